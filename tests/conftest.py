@@ -27,3 +27,97 @@ def astronaut() -> np.ndarray:
     from skimage import data
 
     return data.astronaut()
+
+
+# --- diffusion ---
+def _gravity_hsd(head, n_strokes, *, seed, front_length=0.08, back_length=0.25, n_points=40):
+    """A small procedural HSD on ``head``: strokes that leave the scalp along its normal
+    and fall under gravity, short at the front (z > 3 cm), long elsewhere, with a
+    seeded spread of lengths.  Test input for the diffusion and its applications."""
+    from struct2hair.hsd import HSD
+    from struct2hair.strands import Strands
+
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(head.roots), n_strokes, replace=False)
+    roots = head.roots[idx].astype(np.float64)
+    heading = head.root_normals[idx].astype(np.float64)
+    lengths = np.where(roots[:, 2] > 0.03, front_length, back_length)
+    lengths = lengths * rng.uniform(0.8, 1.2, n_strokes)
+    step = lengths / (n_points - 1)
+    nodes = [roots]
+    for _ in range(n_points - 1):
+        heading = heading + np.array([0.0, -0.15, 0.0])
+        heading /= np.linalg.norm(heading, axis=1, keepdims=True)
+        nxt = head.push_outside(nodes[-1] + heading * step[:, None], margin=0.003)
+        # keep the node spacing (and so the stroke length) after the push
+        d = nxt - nodes[-1]
+        nodes.append(nodes[-1] + d / np.linalg.norm(d, axis=1, keepdims=True) * step[:, None])
+    return HSD(Strands.from_array(np.stack(nodes, axis=1)),
+               meta={"source": f"gravity_{seed}"})
+
+
+@pytest.fixture(scope="session")
+def diffusion_head():
+    """The standard head with 1,000 roots (the fewest a diffusion grows)."""
+    from struct2hair.head import standard_head
+
+    return standard_head(n_roots=1000)
+
+
+@pytest.fixture(scope="session")
+def gravity_hsd_factory():
+    """``make(head, n_strokes, seed=..., front_length=..., back_length=...) -> HSD``."""
+    return _gravity_hsd
+
+
+# --- service ---
+_PG_ADMIN_URL = "postgresql://postgres@127.0.0.1:5432/test"
+
+
+@pytest.fixture(scope="session")
+def service_chs_path(tmp_path_factory) -> Path:
+    """A small CHS index (.npz): 3 tiny library hairstyles x 12 centres, built once."""
+    from struct2hair.chs import build_chs_database
+    from struct2hair.head import standard_head
+    try:  # DEVTMP
+        from struct2hair.library import FAMILIES, generate_hairstyle
+    except ImportError:  # DEVTMP
+        FAMILIES = ()  # DEVTMP
+
+    head = standard_head()
+    items = [(f"{family}_000", generate_hairstyle(family, head, seed=i, n_strands=300)[0])
+             for i, family in enumerate(FAMILIES[:3])] if FAMILIES else _DEVTMP(head)
+    chs = build_chs_database(items, k=12, m=24, seed=0, progress=False)
+    path = tmp_path_factory.mktemp("service_chs") / "chs_small.npz"
+    chs.save(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def postgres_url():
+    """A uniquely named PostgreSQL database for this test run (dropped after it)."""
+    import uuid
+
+    psycopg = pytest.importorskip("psycopg")
+    try:
+        admin = psycopg.connect(_PG_ADMIN_URL, autocommit=True, connect_timeout=3)
+    except psycopg.OperationalError as exc:
+        pytest.skip(f"PostgreSQL on 127.0.0.1:5432 is not reachable: {exc}")
+    name = f"s2h_test_{uuid.uuid4().hex[:12]}"
+    admin.execute(f'CREATE DATABASE "{name}"')
+    try:
+        yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
+    finally:
+        admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        admin.close()
+
+
+def _DEVTMP(head):  # DEVTMP
+    from struct2hair.strands import Strands  # DEVTMP
+    out = []  # DEVTMP
+    for i, drop in enumerate((0.1, 0.2, 0.3)):  # DEVTMP
+        r, n = head.roots[i::30], head.root_normals[i::30]  # DEVTMP
+        s = np.linspace(0, 1, 20)[None, :, None]  # DEVTMP
+        pts = r[:, None] + 0.03 * s * n[:, None] + np.array([0, -drop, 0]) * s ** 2  # DEVTMP
+        out.append((f"dev_{i}", Strands.from_array(pts.astype(np.float32))))  # DEVTMP
+    return out  # DEVTMP

@@ -1,4 +1,8 @@
-"""CLI commands of this area (see struct2hair/cli/__init__.py)."""
+"""CLI commands of this area (see struct2hair/cli/__init__.py).
+
+``reconstruct`` (portrait to strands) lives here, and the ``blend`` / ``edit``
+applications are registered by :func:`_register_applications`.
+"""
 
 from __future__ import annotations
 
@@ -7,3 +11,295 @@ import typer
 
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the main app."""
+    _register_reconstruct(app)
+    _register_applications(app)
+
+
+def _register_reconstruct(app: typer.Typer) -> None:
+    """Register ``struct2hair reconstruct``."""
+    from pathlib import Path
+    from typing import Annotated
+
+    @app.command("reconstruct")
+    def reconstruct(
+        portrait: Annotated[Path, typer.Argument(help="Portrait photo (JPEG, PNG...).")],
+        out: Annotated[list[Path], typer.Option(
+            "--out", "-o", help="Output hair file (.glb .data .hair .obj .usda .usdc); "
+                                "repeat for several formats.")],
+        trimap: Annotated[Path | None, typer.Option(
+            "--trimap", help="Hair trimap (0 background, 255 hair, grey unknown).")] = None,
+        mask: Annotated[Path | None, typer.Option(
+            "--mask", help="Hair mask or alpha matte (instead of a trimap).")] = None,
+        camera: Annotated[Path | None, typer.Option(
+            "--camera", help='Camera JSON {"P": [[4], [4]], "image_size": [w, h]}; '
+                             "skips face landmarks.")] = None,
+        head: Annotated[Path | None, typer.Option(
+            "--head", help="Head directory (default: the standard head).")] = None,
+        chs: Annotated[Path | None, typer.Option(
+            "--chs", help="CHS database .npz (default: built from the procedural "
+                          "library on first use).")] = None,
+        strands: Annotated[int, typer.Option(
+            "--strands", "-n", help="Strands to grow (1,000-100,000).")] = 10_000,
+        strokes: Annotated[int, typer.Option(
+            "--strokes", help="Sketch / HSD strokes.")] = 50,
+        face_index: Annotated[int | None, typer.Option(
+            "--face", help="Face to use, 0 = largest.")] = None,
+        patch_size: Annotated[int, typer.Option(
+            "--patch-size", help="Roots claimed per strand and diffusion round (m).")] = 25,
+        fringe_ratio: Annotated[float, typer.Option(
+            "--fringe-ratio", help="Fraction of frontal roots forming a fringe (0: off).")] = 0.0,
+        fringe_length: Annotated[float, typer.Option(
+            "--fringe-length", help="Length proportion of fringe strands.")] = 0.4,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of every random choice.")] = 0,
+        preview: Annotated[bool, typer.Option(
+            "--preview/--no-preview", help="Write preview.png beside the first output.")] = True,
+    ) -> None:
+        """Reconstruct a full-head strand hairstyle from one portrait.
+
+        Writes every --out file, and hsd.json, camera.json and preview.png beside the
+        first one.
+        """
+        from tqdm.auto import tqdm
+
+        from ..camera import AffineCamera
+        from ..errors import InputError
+        from ..formats import FORMATS, write_strands
+        from ..pipeline import STAGES, Pipeline, PipelineOptions
+
+        if trimap is not None and mask is not None:
+            raise InputError("give --trimap or --mask, not both")
+        for path in out:
+            if path.suffix.lower() not in FORMATS:
+                raise InputError(f"--out {path}: unknown hair format {path.suffix!r}; use one "
+                                 f"of {', '.join(FORMATS)}")
+        options = PipelineOptions.parse(
+            n_strands=strands, n_strokes=strokes, face_index=face_index,
+            patch_size=patch_size, fringe_ratio=fringe_ratio, fringe_length=fringe_length,
+            seed=seed, formats=[p.suffix.lower() for p in out])
+        # Validate every input before the slow part.
+        if not portrait.is_file():
+            raise InputError(f"portrait {portrait} does not exist")
+        cam = AffineCamera.load(camera) if camera is not None else None
+        head_model = chs_db = None
+        if head is not None:
+            from ..head import load_head
+
+            head_model = load_head(head)
+        if chs is not None:
+            from ..chs import CHSDatabase
+
+            chs_db = CHSDatabase.load(chs)
+        pipeline = Pipeline(head=head_model, chs=chs_db, options=options)
+
+        with tqdm(total=100, desc="reconstruct", unit="%", leave=False,
+                  bar_format="{desc:<24}{percentage:3.0f}%|{bar}| {elapsed}") as bar:
+            def progress(stage: str, fraction: float) -> None:
+                bar.set_description_str(f"{stage} ({STAGES.index(stage) + 1}/{len(STAGES)})")
+                bar.n = round(100 * fraction)
+                bar.refresh()
+
+            result = pipeline.run(portrait, trimap=trimap, mask=mask, camera=cam,
+                                  progress=progress)
+        for path in out:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_strands(path, result.strands, head=pipeline.head)
+            typer.echo(f"wrote {path}")
+        folder = out[0].parent
+        result.hsd.save(folder / "hsd.json")
+        result.camera.save(folder / "camera.json")
+        typer.echo(f"wrote {folder / 'hsd.json'} ({len(result.hsd)} strokes), "
+                   f"{folder / 'camera.json'}")
+        if preview:
+            _save_preview(folder / "preview.png", result, pipeline.head)
+            typer.echo(f"wrote {folder / 'preview.png'}")
+        for warning in result.warnings:
+            typer.echo(f"warning: {warning}", err=True)
+        residual = ("given camera" if result.residual_px is None
+                    else f"landmark RMS {result.residual_px:.2f} px")
+        typer.echo(f"{len(result.strands)} strands, {result.strands.n_points} points; "
+                   f"{residual}; {result.timings['total']:.1f} s")
+
+
+def _save_preview(path, result, head) -> None:
+    """The portrait beside front and side renders of the hair on the head."""
+    import numpy as np
+    from PIL import Image
+
+    try:
+        from ..render import front_side_preview
+
+        views = front_side_preview(result.strands, head, size=512)
+    except ImportError:  # pragma: no cover - render module not installed
+        views = _matplotlib_preview(result.strands, head)
+    portrait = Image.fromarray(result.image)
+    scale = views.shape[0] / portrait.height
+    portrait = portrait.resize((max(1, round(portrait.width * scale)), views.shape[0]),
+                               Image.LANCZOS)
+    Image.fromarray(np.concatenate([np.asarray(portrait), views], axis=1)).save(path)
+
+
+def _matplotlib_preview(strands, head):  # pragma: no cover - fallback only
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(1, 2, figsize=(10.24, 5.12), dpi=100)
+    for ax, (a, b) in zip(axes, ((0, 1), (2, 1)), strict=True):
+        for s in strands.subset(slice(None, None, max(1, len(strands) // 3000))):
+            ax.plot(s[:, a] * (1 if a != 2 else -1), s[:, b], lw=0.3, color="saddlebrown")
+        ax.set_aspect("equal")
+        ax.axis("off")
+    fig.canvas.draw()
+    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return image
+
+
+def _register_applications(app: typer.Typer) -> None:
+    """Register ``struct2hair blend`` and ``struct2hair edit`` (applications area).
+
+    Both write every ``--out``: an ``.hsd.json`` (or ``.json``) gets the HSD; a strand
+    file (``.data .hair .glb .obj .usda .usdc``) gets the diffused full head, and the
+    HSD beside it as ``<out>.hsd.json``.
+    """
+    import typing
+    from pathlib import Path
+    from typing import Annotated
+
+    def _command(name: str):
+        """``app.command(name)``, with the string annotations (this module uses
+        ``from __future__ import annotations``) resolved against these local imports,
+        which typer would otherwise look up in the module globals."""
+        def register_command(fn):
+            fn.__annotations__ = typing.get_type_hints(
+                fn, globalns={**globals(), "Path": Path, "Annotated": Annotated},
+                include_extras=True)
+            return app.command(name)(fn)
+        return register_command
+
+    def _targets(outs: list[Path]):
+        from ..errors import InputError
+        from ..formats import FORMATS
+
+        hsd_paths, strand_paths = [], []
+        for out in outs:
+            name = out.name.lower()
+            if name.endswith(".json"):
+                hsd_paths.append(out)
+            elif out.suffix.lower() in FORMATS or name.endswith(".usd"):
+                strand_paths.append(out)
+                hsd_paths.append(out.with_name(out.name + ".hsd.json"))
+            else:
+                raise InputError(f"--out {out}: use an .hsd.json or a strand file "
+                                 f"({' '.join(FORMATS)})")
+        return hsd_paths, strand_paths
+
+    def _head(head_dir: Path | None, n_strands: int):
+        from ..head import load_head, standard_head
+
+        return load_head(head_dir) if head_dir is not None else standard_head(n_strands)
+
+    def _diffuse_and_write(hsd, head, options, hsd_paths, strand_paths, head_dir):
+        from tqdm import tqdm
+
+        from ..diffusion import diffuse_hairstyle
+        from ..formats import write_strands
+
+        for path in hsd_paths:
+            hsd.save(path)
+            typer.echo(f"wrote {path} ({len(hsd)} strokes)")
+        if not strand_paths:
+            return
+        with tqdm(total=100, desc="diffusion", unit="%", leave=False) as bar:
+            def progress(fraction: float) -> None:
+                bar.update(round(100 * fraction) - bar.n)
+
+            strands = diffuse_hairstyle(hsd, head, options, progress=progress)
+        for path in strand_paths:
+            write_strands(path, strands, head=head if head_dir is not None else None)
+            typer.echo(f"wrote {path} ({len(strands)} strands)")
+
+    @_command("blend")
+    def blend(
+        hsd_files: Annotated[list[Path], typer.Argument(help="HSD files (.hsd.json) to blend.")],
+        weights: Annotated[str, typer.Option(
+            "--weights", help="Comma-separated weights, one per HSD, summing to 1.")],
+        out: Annotated[list[Path], typer.Option(
+            "--out", "-o", help="Output .hsd.json and/or strand file (repeatable).")],
+        strands: Annotated[int, typer.Option(
+            "--strands", help="Strands to grow (1000-100000).")] = 10000,
+        head_dir: Annotated[Path | None, typer.Option(
+            "--head", help="Head folder (default: the standard head).")] = None,
+        patch_size: Annotated[int, typer.Option(
+            "--patch-size", help="Roots claimed per strand per diffusion round (m).")] = 25,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of the random choices.")] = 0,
+    ) -> None:
+        """Blend hairstyles by their HSDs (thesis §6.1, eq. 6.1) and diffuse the mix."""
+        from ..applications import blended_hsd
+        from ..diffusion import DiffusionOptions
+        from ..errors import InputError
+        from ..hsd import HSD
+
+        try:
+            gamma = [float(w) for w in weights.split(",")]
+        except ValueError:
+            raise InputError(f"--weights must be comma-separated numbers, got {weights!r}"
+                             ) from None
+        hsd_paths, strand_paths = _targets(out)
+        hsds = [HSD.load(p) for p in hsd_files]
+        options = DiffusionOptions(n_strands=strands, patch_size=patch_size, seed=seed)
+        head = _head(head_dir, strands)
+        # blend_hsds = blended_hsd + diffusion; split so the diffusion shows progress
+        mixed = blended_hsd(hsds, gamma, head, options)
+        _diffuse_and_write(mixed, head, options, hsd_paths, strand_paths, head_dir)
+
+    @_command("edit")
+    def edit(
+        hsd_file: Annotated[Path, typer.Argument(help="HSD file (.hsd.json) to edit.")],
+        out: Annotated[list[Path], typer.Option(
+            "--out", "-o", help="Output .hsd.json and/or strand file (repeatable).")],
+        cut: Annotated[float | None, typer.Option(
+            "--cut", help="Keep this fraction of every stroke's length, in (0, 1].")] = None,
+        extend: Annotated[float | None, typer.Option(
+            "--extend", help="Add this fraction of every stroke's length.")] = None,
+        curl: Annotated[float | None, typer.Option(
+            "--curl", help="Curl radius, in metres.")] = None,
+        fringe: Annotated[bool, typer.Option(
+            "--fringe", help="Add a fringe over the forehead.")] = False,
+        chs_path: Annotated[Path | None, typer.Option(
+            "--chs", help="CHS database (.npz) to draw fringe strokes from.")] = None,
+        strands: Annotated[int, typer.Option(
+            "--strands", help="Strands to grow (1000-100000).")] = 10000,
+        head_dir: Annotated[Path | None, typer.Option(
+            "--head", help="Head folder (default: the standard head).")] = None,
+        patch_size: Annotated[int, typer.Option(
+            "--patch-size", help="Roots claimed per strand per diffusion round (m).")] = 25,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of the random choices.")] = 0,
+    ) -> None:
+        """Edit a hairstyle's HSD (cut, extend, curl, fringe; thesis §6.2) and re-diffuse."""
+        from ..applications import edit_hsd
+        from ..diffusion import DiffusionOptions
+        from ..errors import InputError
+        from ..hsd import HSD
+
+        if cut is None and extend is None and curl is None and not fringe:
+            raise InputError("no edit asked for: give --cut, --extend, --curl or --fringe")
+        hsd_paths, strand_paths = _targets(out)
+        hsd = HSD.load(hsd_file)
+        options = DiffusionOptions(n_strands=strands, patch_size=patch_size, seed=seed)
+        needs_head = strand_paths or fringe or extend is not None or curl is not None
+        head = _head(head_dir, strands) if needs_head else None
+        db = None
+        if chs_path is not None:
+            from ..chs import CHSDatabase
+
+            db = CHSDatabase.load(chs_path)
+        edited = edit_hsd(hsd, cut=cut, extend=extend, curl=curl, fringe=fringe, db=db,
+                          head=head, seed=seed)
+        if "fringe_ratio" in edited.meta:
+            options = DiffusionOptions(**{**options.to_dict(),
+                                          "fringe_ratio": edited.meta["fringe_ratio"],
+                                          "fringe_length": 1.0})
+        _diffuse_and_write(edited, head, options, hsd_paths, strand_paths, head_dir)

@@ -1,0 +1,170 @@
+"""The CHS index in the database: one npz blob of centres per source, and a version.
+
+Every change (seed, append, remove) bumps ``chs_state.version`` in the same
+transaction as the change; workers keep the index in memory and reload it when the
+version they see differs from the one they loaded (:class:`CHSCache`).
+"""
+
+from __future__ import annotations
+
+import io
+import threading
+from collections.abc import Callable
+
+import numpy as np
+from sqlalchemy import delete, select
+from sqlalchemy.orm import Session
+
+from .engine import Database
+from .models import CHSSource, CHSState, utcnow
+
+__all__ = [
+    "CHS_ARRAYS",
+    "chs_version",
+    "database_from_parts",
+    "put_source",
+    "remove_source",
+    "list_sources",
+    "load_chs",
+    "store_chs",
+    "seed_chs",
+    "CHSCache",
+]
+
+#: Per-centre arrays of a :class:`~struct2hair.chs.CHSDatabase` kept per source.
+CHS_ARRAYS = ("points", "roots", "lengths", "region", "member_count", "point_count")
+
+
+def _pack(part) -> bytes:
+    """One source's part of a CHS database as an npz blob (no pickled objects)."""
+    buffer = io.BytesIO()
+    np.savez_compressed(
+        buffer, **{name: np.asarray(getattr(part, name)) for name in CHS_ARRAYS},
+        source_strands=np.asarray(part.source_strands),
+        source_points=np.asarray(part.source_points),
+    )
+    return buffer.getvalue()
+
+
+def _unpack(blob: bytes) -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(blob), allow_pickle=False) as data:
+        return {name: data[name] for name in (*CHS_ARRAYS, "source_strands", "source_points")}
+
+
+def _state(session: Session) -> CHSState:
+    state = session.get(CHSState, 1, with_for_update=session.bind.dialect.name == "postgresql")
+    if state is None:
+        state = CHSState(id=1, version=0)
+        session.add(state)
+        session.flush()
+    return state
+
+
+def chs_version(session: Session) -> int:
+    """The CHS index version (0: never seeded)."""
+    version = session.scalar(select(CHSState.version).where(CHSState.id == 1))
+    return int(version or 0)
+
+
+def database_from_parts(parts: list[tuple[str, dict[str, np.ndarray]]]):
+    """Assemble a :class:`~struct2hair.chs.CHSDatabase` from per-source arrays."""
+    from struct2hair.chs import CHSDatabase
+    from struct2hair.errors import CHSError
+
+    if not parts:
+        raise CHSError("the CHS index in the database is empty: append a hairstyle first",
+                       code="empty_chs")
+    merged = {name: np.concatenate([arrays[name] for _, arrays in parts])
+              for name in (*CHS_ARRAYS, "source_strands", "source_points")}
+    source = np.concatenate([np.full(len(arrays["roots"]), name) for name, arrays in parts])
+    return CHSDatabase(**merged, source=source, sources=np.array([n for n, _ in parts]))
+
+
+def put_source(session: Session, name: str, kind: str, part) -> int:
+    """Add or replace one source's centres (a one-source ``CHSDatabase``); the new version."""
+    from struct2hair.errors import CHSError
+
+    points = np.asarray(part.points)
+    if len(points) == 0:
+        raise CHSError(f"source {name!r} has no centres", code="empty_hairstyle")
+    state = _state(session)
+    if state.n_points is not None and points.shape[1] != state.n_points:
+        raise CHSError(f"centres of {name!r} have {points.shape[1]} points each; the index "
+                       f"uses {state.n_points}", code="invalid_chs")
+    session.execute(delete(CHSSource).where(CHSSource.name == name))
+    session.add(CHSSource(name=name, kind=kind, n_centres=int(points.shape[0]),
+                          arrays_npz=_pack(part)))
+    state.n_points = int(points.shape[1])
+    state.version += 1
+    state.updated_at = utcnow()
+    return state.version
+
+
+def remove_source(session: Session, name: str) -> int | None:
+    """Remove one source; returns the new version, ``None`` if there was no such source."""
+    result = session.execute(delete(CHSSource).where(CHSSource.name == name))
+    if result.rowcount == 0:
+        return None
+    state = _state(session)
+    state.version += 1
+    state.updated_at = utcnow()
+    return state.version
+
+
+def list_sources(session: Session) -> list[CHSSource]:
+    """Every source (without loading the blobs' arrays)."""
+    return list(session.scalars(select(CHSSource).order_by(CHSSource.name)))
+
+
+def load_chs(session: Session):
+    """The whole index as ``(CHSDatabase, version)``."""
+    version = chs_version(session)
+    rows = session.scalars(select(CHSSource).order_by(CHSSource.name)).all()
+    return database_from_parts([(row.name, _unpack(row.arrays_npz)) for row in rows]), version
+
+
+def store_chs(session: Session, chs, kind: str = "library") -> int:
+    """Store every source of ``chs``; returns the new version."""
+    version = 0
+    for name in chs.sources.tolist():
+        version = put_source(session, str(name), kind, chs.subset(sources=[name]))
+    return version
+
+
+def seed_chs(db: Database, *, seed_path: str = "",
+             progress: Callable[[str], None] | None = None) -> int:
+    """Seed an empty index (from ``seed_path`` or ``default_chs_database()``); the version."""
+    with db.sessions() as session:
+        version = chs_version(session)
+        has_rows = session.scalar(select(CHSSource.name).limit(1)) is not None
+    if version > 0 or has_rows:
+        return version
+    from struct2hair.chs import CHSDatabase, default_chs_database
+
+    if progress is not None:
+        progress("seeding the CHS index" + (f" from {seed_path}" if seed_path else ""))
+    chs = CHSDatabase.load(seed_path) if seed_path else default_chs_database()
+    with db.claim_sessions() as session, session.begin():
+        # Another process may have seeded while we built: check again under the lock.
+        if chs_version(session) > 0:
+            return chs_version(session)
+        return store_chs(session, chs)
+
+
+class CHSCache:
+    """A worker's in-memory CHS index, reloaded when the stored version changes."""
+
+    def __init__(self, db: Database):
+        self._db = db
+        self._lock = threading.Lock()
+        self.chs = None
+        self.version: int | None = None
+
+    def get(self):
+        """The current index (reloaded first if the database holds a newer version)."""
+        with self._lock:
+            with self._db.sessions() as session:
+                version = chs_version(session)
+                if self.chs is None or version != self.version:
+                    self.chs, self.version = load_chs(session)
+            return self.chs

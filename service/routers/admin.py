@@ -1,0 +1,149 @@
+"""``/v1/admin``: the CHS index (append an HSD or a hairstyle, list, remove a source)."""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter, File, Form, Request, UploadFile
+
+from db import chs_store
+from db.models import CHSState
+from struct2hair.errors import CHSError, FormatError
+
+from ..deps import AdminDep, SessionDep
+from ..errors import ApiError
+from ..schemas import CHSAppended, CHSSourceView, CHSView, ErrorResponse
+
+__all__ = ["router", "chs_part_from_hsd"]
+
+router = APIRouter(prefix="/v1/admin", tags=["admin"])
+
+_ERRORS = {401: {"model": ErrorResponse}, 403: {"model": ErrorResponse},
+           404: {"model": ErrorResponse}, 409: {"model": ErrorResponse},
+           422: {"model": ErrorResponse}}
+_SOURCE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,99}$")
+_DEFAULT_POINTS = 32
+
+
+def chs_part_from_hsd(hsd, source: str, n_points: int, *, m: int = 100, seed: int = 0):
+    """The CHS entries of an HSD: each stroke becomes one critical hair shape centre.
+
+    An HSD *is* a set of critical hair shapes (thesis §5.4.2: the HSD of a library
+    hairstyle is its centres), so its strokes are stored as centres directly, resampled
+    at the index's ``n_points``; their scalp regions come from a maximin design over the
+    stroke roots (§3.2.1), as for a library hairstyle.
+
+    Parameters
+    ----------
+    hsd : HSD
+        3D strokes in the head frame, metres, root first.
+    source : str
+        Name of the new source.
+    n_points : int
+        Points per centre of the index.
+
+    Returns
+    -------
+    CHSDatabase
+        One source, ``len(usable strokes)`` centres.
+    """
+    from struct2hair.chs import CHSDatabase, assign_regions, maximin_design
+
+    strokes = hsd.strokes
+    if strokes.dim != 3:
+        raise FormatError("the HSD's strokes must be 3D (head frame, metres)")
+    keep = strokes.counts >= 2
+    if keep.any():
+        keep &= strokes.lengths() > 0
+    strokes = strokes.subset(keep)
+    count = len(strokes)
+    if count == 0:
+        raise CHSError("the HSD has no stroke with 2 or more distinct points",
+                       code="empty_hairstyle")
+    roots = strokes.roots
+    m_eff = min(m, count)
+    representatives = maximin_design(roots, m_eff, 50.0, seed)[0] if m_eff >= 2 \
+        else np.zeros(1, np.int64)
+    members = np.ones(count, np.int32)
+    provenance = [p for p, k in zip(hsd.provenance, keep, strict=False) if k] \
+        if len(hsd.provenance) == len(keep) else []
+    if provenance:
+        members = np.array([max(int(p.get("member_count", 1) or 1), 1) for p in provenance],
+                           np.int32)
+    return CHSDatabase(
+        points=strokes.resample(count=n_points).as_array(), roots=roots,
+        lengths=strokes.lengths(), region=assign_regions(roots, roots[representatives]),
+        member_count=members, point_count=strokes.counts, source=np.full(count, source),
+        sources=np.array([source]), source_strands=np.array([count]),
+        source_points=np.array([strokes.n_points]), meta={"kind": "hsd"})
+
+
+@router.post("/hsds", status_code=201, response_model=CHSAppended, responses=_ERRORS,
+             summary="Append an HSD (hsd.json) or a hairstyle (.data) to the CHS index")
+def append_hsd(
+    request: Request,
+    session: SessionDep,
+    principal: AdminDep,
+    file: Annotated[UploadFile, File(description="hsd.json, or a USC-HairSalon .data file")],
+    source: Annotated[str | None, Form(description="Source name (default: file stem)")] = None,
+    k: Annotated[int, Form(ge=1, le=500, description="Centres of a .data hairstyle")] = 50,
+    replace: Annotated[bool, Form(description="Replace a source of the same name")] = False,
+) -> CHSAppended:
+    """A ``.data`` hairstyle is clustered into ``k`` centres (``chs_of_hairstyle``, §3.2)."""
+    from struct2hair.chs import chs_of_hairstyle
+    from struct2hair.formats import strands_from_bytes
+    from struct2hair.hsd import HSD
+
+    filename = file.filename or "upload"
+    name = source or filename.rsplit("/", 1)[-1].rsplit(".", 1)[0]
+    if not _SOURCE_NAME.match(name):
+        raise ApiError(422, "invalid_source", f"source name {name!r}: use 1-100 letters, "
+                       "digits, '_', '.', '-' (starting with a letter or digit)")
+    data = file.file.read()
+    if not data:
+        raise FormatError(f"{filename} is empty")
+    state = session.get(CHSState, 1)
+    n_points = state.n_points if state is not None and state.n_points else _DEFAULT_POINTS
+    existing = {row.name for row in chs_store.list_sources(session)}
+    if name in existing and not replace:
+        raise ApiError(409, "duplicate_source", f"source {name!r} is already in the index "
+                       "(send replace=true to replace it)")
+    looks_json = filename.lower().endswith(".json") or data.lstrip()[:1] in (b"{", b"[")
+    if looks_json:
+        part, kind = chs_part_from_hsd(HSD.from_json(data), name, n_points), "hsd"
+    else:
+        strands = strands_from_bytes(data, "data")
+        part = chs_of_hairstyle(name, strands, k=k, m=max(k, 100), n_points=n_points)
+        kind = "hairstyle"
+    version = chs_store.put_source(session, name, kind, part)
+    session.commit()
+    return CHSAppended(source=name, kind=kind, n_centres=len(part), version=version)
+
+
+@router.get("/chs", response_model=CHSView, responses=_ERRORS, summary="The CHS index")
+def get_chs(session: SessionDep, principal: AdminDep) -> CHSView:
+    rows = chs_store.list_sources(session)
+    state = session.get(CHSState, 1)
+    return CHSView(
+        version=chs_store.chs_version(session), n_sources=len(rows),
+        n_centres=sum(r.n_centres for r in rows),
+        n_points=state.n_points if state is not None else None,
+        sources=[CHSSourceView(name=r.name, kind=r.kind, n_centres=r.n_centres,
+                               created_at=r.created_at) for r in rows])
+
+
+@router.delete("/chs/{source}", response_model=CHSAppended, responses=_ERRORS,
+               summary="Remove a source from the CHS index")
+def delete_source(source: str, session: SessionDep, principal: AdminDep) -> CHSAppended:
+    rows = {r.name: r for r in chs_store.list_sources(session)}
+    if source not in rows:
+        raise ApiError(404, "unknown_source", f"source {source!r} is not in the CHS index")
+    if len(rows) == 1:
+        raise ApiError(409, "last_source", "cannot remove the last source of the CHS index")
+    removed = rows[source]
+    version = chs_store.remove_source(session, source)
+    session.commit()
+    return CHSAppended(source=source, kind=removed.kind, n_centres=removed.n_centres,
+                       version=int(version))

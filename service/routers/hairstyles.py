@@ -1,0 +1,73 @@
+"""``/v1/hairstyles``: blend and edit the HSDs of finished jobs (thesis ch. 6), as jobs."""
+
+from __future__ import annotations
+
+import json
+from typing import Annotated
+
+from fastapi import APIRouter, Header, Request, Response
+
+from ..callbacks import validate_callback_url
+from ..deps import SessionDep, UserDep
+from ..errors import ApiError
+from ..jobs_common import accepted, create_job, request_fingerprint, succeeded_result
+from ..schemas import BlendRequest, EditRequest, ErrorResponse, JobAccepted
+
+__all__ = ["router"]
+
+router = APIRouter(prefix="/v1/hairstyles", tags=["hairstyles"])
+
+_ERRORS = {401: {"model": ErrorResponse}, 404: {"model": ErrorResponse},
+           409: {"model": ErrorResponse}, 422: {"model": ErrorResponse}}
+
+
+def _queue(request: Request, response: Response, session, principal, kind: str, body,
+           idempotency_key: str | None) -> JobAccepted:
+    settings = request.app.state.settings
+    if body.callback_url is not None:
+        validate_callback_url(body.callback_url, settings)
+    params = body.model_dump(mode="json", exclude={"callback_url"})
+    fingerprint = request_fingerprint(kind, json.dumps(params, sort_keys=True),
+                                      body.callback_url)
+    job, created = create_job(session, principal, kind=kind, options={}, params=params,
+                              camera=None, callback_url=body.callback_url, inputs={},
+                              idempotency_key=idempotency_key, fingerprint=fingerprint,
+                              max_attempts=settings.max_attempts)
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    if not created:
+        response.headers["Idempotent-Replayed"] = "true"
+    return accepted(job)
+
+
+@router.post("/blend", status_code=202, response_model=JobAccepted, responses=_ERRORS,
+             summary="Blend the hairstyles of finished jobs")
+def blend(request: Request, response: Response, body: BlendRequest, session: SessionDep,
+          principal: UserDep,
+          idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+          ) -> JobAccepted:
+    """Weights ``γ`` are normalised to sum to 1 (eq. 6.1); default: equal weights."""
+    for job_id in body.jobs:
+        succeeded_result(session, job_id)
+    if body.weights is not None:
+        if len(body.weights) != len(body.jobs):
+            raise ApiError(422, "invalid_weights",
+                           f"{len(body.weights)} weights for {len(body.jobs)} jobs")
+        if any(not (w >= 0) or w == float("inf") for w in body.weights) \
+                or sum(body.weights) <= 0:
+            raise ApiError(422, "invalid_weights",
+                           "weights must be finite, non-negative and not all zero")
+        total = sum(body.weights)
+        body = body.model_copy(update={"weights": [w / total for w in body.weights]})
+    return _queue(request, response, session, principal, "blend", body, idempotency_key)
+
+
+@router.post("/edit", status_code=202, response_model=JobAccepted, responses=_ERRORS,
+             summary="Cut, extend, curl or add a fringe to a finished job's hairstyle")
+def edit(request: Request, response: Response, body: EditRequest, session: SessionDep,
+         principal: UserDep,
+         idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+         ) -> JobAccepted:
+    succeeded_result(session, body.job)
+    if body.cut is None and body.extend is None and body.curl is None and not body.fringe:
+        raise ApiError(422, "invalid_edit", "ask for at least one of cut, extend, curl, fringe")
+    return _queue(request, response, session, principal, "edit", body, idempotency_key)

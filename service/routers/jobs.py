@@ -1,0 +1,220 @@
+"""``/v1/jobs``: submit a portrait, poll the job, download results, cancel."""
+
+from __future__ import annotations
+
+import io
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, File, Form, Header, Query, Request, Response, UploadFile
+from fastapi.responses import JSONResponse
+
+from db.models import JobStatus
+from db.queue import cancel_job
+from struct2hair.errors import CameraError, ImageError, InputError
+
+from ..callbacks import validate_callback_url
+from ..deps import SessionDep, UserDep
+from ..errors import ApiError
+from ..jobs_common import (
+    accepted,
+    create_job,
+    get_job_or_404,
+    request_fingerprint,
+    succeeded_result,
+)
+from ..schemas import RESULT_FORMATS, ErrorResponse, JobAccepted, JobView, ResultFormat, job_view
+
+__all__ = ["router", "parse_options", "parse_camera"]
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+_ERRORS = {401: {"model": ErrorResponse}, 404: {"model": ErrorResponse},
+           409: {"model": ErrorResponse}, 422: {"model": ErrorResponse}}
+
+
+def _json_field(text: str | None, name: str) -> Any:
+    if text is None or text.strip() == "":
+        return None
+    try:
+        return json.loads(text)
+    except ValueError as exc:
+        raise ApiError(422, f"invalid_{name}", f"{name} is not valid JSON: {exc}") from None
+
+
+def parse_options(text: str | None, settings) -> tuple[dict, str | None]:
+    """Validate the ``options`` JSON against ``PipelineOptions``: ``(options, callback_url)``."""
+    from pydantic import ValidationError
+    from struct2hair.pipeline import PipelineOptions
+
+    raw = _json_field(text, "options")
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ApiError(422, "invalid_options", "options must be a JSON object")
+    raw = dict(raw)
+    callback_url = raw.pop("callback_url", None)
+    if callback_url is not None:
+        if not isinstance(callback_url, str):
+            raise ApiError(422, "invalid_callback", "callback_url must be a string")
+        validate_callback_url(callback_url, settings)
+    known = set(PipelineOptions.model_fields)
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise ApiError(422, "invalid_options", f"unknown options: {', '.join(unknown)} "
+                       f"(known: {', '.join(sorted(known | {'callback_url'}))})")
+    try:
+        options = PipelineOptions.model_validate(raw)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "options"
+        raise ApiError(422, "invalid_options", f"options.{where}: {first['msg']}",
+                       details=[{"loc": [str(p) for p in e["loc"]], "msg": str(e["msg"])}
+                                for e in exc.errors()]) from None
+    except InputError as exc:
+        raise ApiError(422, "invalid_options", exc.message) from None
+    return options.model_dump(mode="json", exclude_unset=True), callback_url
+
+
+def parse_camera(text: str | None, portrait_shape) -> dict | None:
+    """Validate the ``camera`` JSON (``{"P": 2x4, "image_size": [w, h]}``) for this portrait."""
+    from struct2hair.camera import AffineCamera
+
+    raw = _json_field(text, "camera")
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise CameraError("camera must be a JSON object {\"P\": [[4], [4]], \"image_size\": "
+                          "[w, h]}")
+    camera = AffineCamera.from_dict(raw)
+    height, width = portrait_shape[:2]
+    if camera.image_size is not None and tuple(camera.image_size) != (width, height):
+        raise CameraError(f"camera image_size {list(camera.image_size)} does not match the "
+                          f"portrait's {width}x{height}")
+    return camera.to_dict()
+
+
+def _read_upload(upload: UploadFile | None) -> bytes | None:
+    if upload is None:
+        return None
+    data = upload.file.read()
+    return data
+
+
+@router.post("", status_code=202, response_model=JobAccepted,
+             responses={**_ERRORS, 413: {"model": ErrorResponse}},
+             summary="Submit a portrait for reconstruction")
+def submit_job(
+    request: Request,
+    response: Response,
+    session: SessionDep,
+    principal: UserDep,
+    portrait: Annotated[UploadFile, File(description="The portrait (JPEG, PNG...).")],
+    trimap: Annotated[UploadFile | None, File(description="Optional hair trimap.")] = None,
+    mask: Annotated[UploadFile | None, File(description="Optional hair mask.")] = None,
+    camera: Annotated[str | None, Form(description='JSON {"P": 2x4, "image_size": [w, h]}')]
+    = None,
+    options: Annotated[str | None, Form(description="JSON PipelineOptions + callback_url")]
+    = None,
+    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+) -> JobAccepted:
+    """Validate everything now (image header and pixels, trimap size, JSON), queue the job."""
+    from struct2hair.image_io import load_mask, load_portrait, load_trimap
+
+    settings = request.app.state.settings
+    if trimap is not None and mask is not None:
+        raise ApiError(422, "invalid_request", "give a trimap or a mask, not both")
+    job_options, callback_url = parse_options(options, settings)
+    portrait_bytes = _read_upload(portrait)
+    if not portrait_bytes:
+        raise ImageError("the portrait file is empty")
+    image = load_portrait(portrait_bytes, max_pixels=settings.max_pixels)
+    inputs = {"portrait": portrait_bytes}
+    for name, upload, loader in (("trimap", trimap, load_trimap), ("mask", mask, load_mask)):
+        data = _read_upload(upload)
+        if data is not None:
+            try:
+                loader(data, image.shape[:2])
+            except ImageError as exc:
+                raise ImageError(f"{name}: {exc.message}", code=exc.code) from None
+            inputs[name] = data
+    job_camera = parse_camera(camera, image.shape)
+    fingerprint = request_fingerprint(
+        "reconstruct", portrait_bytes, inputs.get("trimap"), inputs.get("mask"),
+        json.dumps(job_camera, sort_keys=True), json.dumps(job_options, sort_keys=True),
+        callback_url)
+    job, created = create_job(
+        session, principal, kind="reconstruct", options=job_options, params={},
+        camera=job_camera, callback_url=callback_url, inputs=inputs,
+        idempotency_key=idempotency_key, fingerprint=fingerprint,
+        max_attempts=settings.max_attempts)
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    if not created:
+        response.headers["Idempotent-Replayed"] = "true"
+    return accepted(job)
+
+
+@router.get("/{job_id}", response_model=JobView, responses=_ERRORS, summary="Job status")
+def get_job(job_id: str, session: SessionDep, principal: UserDep) -> JobView:
+    return job_view(get_job_or_404(session, job_id))
+
+
+@router.delete("/{job_id}", response_model=JobView, responses=_ERRORS,
+               summary="Cancel a queued or running job")
+def delete_job(job_id: str, session: SessionDep, principal: UserDep) -> JSONResponse:
+    """A queued job ends ``cancelled`` now; a running one when its worker ends a stage."""
+    job = get_job_or_404(session, job_id)
+    if JobStatus(job.status).terminal:
+        raise ApiError(409, "job_finished", f"job {job_id} has already ended ({job.status})")
+    cancel_job(session, job)
+    session.commit()
+    view = job_view(job)
+    return JSONResponse(view.model_dump(mode="json"),
+                        status_code=200 if job.status == JobStatus.CANCELLED else 202)
+
+
+def _strands(result):
+    from worker.jobs import strands_from_npz
+
+    return strands_from_npz(result.strands_npz)
+
+
+@router.get("/{job_id}/result.{fmt}", responses={**_ERRORS, 200: {"content": {
+    "model/gltf-binary": {}, "application/octet-stream": {}, "text/plain": {}}}},
+    response_class=Response, summary="The hairstyle in a file format")
+def get_result(request: Request, job_id: str, fmt: ResultFormat, session: SessionDep,
+               principal: UserDep,
+               head: Annotated[bool, Query(description="Include the head mesh (glb, usda)")]
+               = True) -> Response:
+    """Produced on request from the stored strands (``.data``, ``.hair``, ``.obj`` ...)."""
+    from struct2hair.formats import CONTENT_TYPES, strands_to_bytes
+
+    if fmt not in RESULT_FORMATS:  # pragma: no cover - the path type already checks
+        raise ApiError(404, "unknown_format", f"unknown format {fmt!r}")
+    result = succeeded_result(session, job_id)
+    head_model = request.app.state.head() if head and fmt in ("glb", "usda") else None
+    data = strands_to_bytes(_strands(result), fmt, head=head_model)
+    return Response(data, media_type=CONTENT_TYPES.get(f".{fmt}", "application/octet-stream"),
+                    headers={"Content-Disposition": f'attachment; filename="{job_id}.{fmt}"'})
+
+
+@router.get("/{job_id}/hsd.json", responses={**_ERRORS, 200: {"content": {
+    "application/json": {}}}}, response_class=Response, summary="The job's HSD")
+def get_hsd(job_id: str, session: SessionDep, principal: UserDep) -> Response:
+    result = succeeded_result(session, job_id)
+    return Response(result.hsd_json, media_type="application/json")
+
+
+@router.get("/{job_id}/preview.png", responses={**_ERRORS, 200: {"content": {
+    "image/png": {}}}}, response_class=Response, summary="Front and side preview")
+def get_preview(request: Request, job_id: str, session: SessionDep,
+                principal: UserDep) -> Response:
+    from PIL import Image
+
+    from struct2hair.render import front_side_preview
+
+    result = succeeded_result(session, job_id)
+    image = front_side_preview(_strands(result), request.app.state.head())
+    buffer = io.BytesIO()
+    Image.fromarray(image).save(buffer, format="PNG")
+    return Response(buffer.getvalue(), media_type="image/png")

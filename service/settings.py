@@ -1,0 +1,85 @@
+"""Service settings, read from the environment (pydantic-settings).
+
+Every setting is ``STRUCT2HAIR_<NAME>`` (``DATABASE_URL`` is also accepted without the
+prefix, the convention of most hosting platforms). Lists are comma-separated.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import AliasChoices, Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+__all__ = ["Settings", "get_settings", "default_database_url"]
+
+CommaList = Annotated[list[str], NoDecode]
+
+
+def default_database_url() -> str:
+    """The embedded default: a SQLite file (WAL mode) under the data directory."""
+    from struct2hair.paths import data_dir
+
+    return f"sqlite:///{Path(data_dir()) / 'service.db'}"
+
+
+class Settings(BaseSettings):
+    """Configuration of the API nodes and the workers (one set for both).
+
+    Examples
+    --------
+    >>> Settings(api_keys="a,b", admin_keys="").api_keys
+    ['a', 'b']
+    """
+
+    model_config = SettingsConfigDict(env_prefix="STRUCT2HAIR_", extra="ignore")
+
+    database_url: str = Field(
+        default_factory=default_database_url,
+        validation_alias=AliasChoices("STRUCT2HAIR_DATABASE_URL", "DATABASE_URL", "database_url"),
+        description="SQLAlchemy URL: sqlite:///path.db or postgresql+psycopg://user@host/db.",
+    )
+    api_keys: CommaList = Field(default_factory=list, description="User API keys.")
+    admin_keys: CommaList = Field(default_factory=list, description="Admin API keys.")
+    max_upload_bytes: int = Field(20 * 1024 * 1024, gt=0, description="Largest request body.")
+    max_pixels: int = Field(16_000_000, gt=0, description="Largest decoded portrait (w*h).")
+    lease_seconds: float = Field(30.0, gt=0, description="Job lease; renewed by heartbeats.")
+    heartbeat_seconds: float | None = Field(
+        None, gt=0, description="Heartbeat period (default: a third of the lease)."
+    )
+    poll_seconds: float = Field(0.5, gt=0, description="Idle worker's queue poll period.")
+    max_attempts: int = Field(3, ge=1, description="Runs of a job before it ends failed.")
+    retry_backoff_seconds: float = Field(2.0, ge=0, description="First retry delay (doubles).")
+    worker_stale_seconds: float = Field(
+        60.0, gt=0, description="/readyz needs a worker heartbeat younger than this."
+    )
+    callback_allowed_hosts: CommaList = Field(
+        default_factory=list, description="Hosts that callback_url may name (none: no callbacks)."
+    )
+    callback_secret: str = Field("", description="HMAC-SHA256 key of callback signatures.")
+    callback_attempts: int = Field(4, ge=1, description="Tries of one callback delivery.")
+    callback_backoff_seconds: float = Field(0.5, ge=0, description="First callback retry delay.")
+    chs_seed_path: str = Field(
+        "", description="CHS .npz seeding an empty index (default: default_chs_database())."
+    )
+    head_dir: str = Field("", description="User head directory (default: the standard head).")
+    log_level: str = Field("INFO", description="Logging level of the JSON logs.")
+
+    @field_validator("api_keys", "admin_keys", "callback_allowed_hosts", mode="before")
+    @classmethod
+    def _split_commas(cls, value):
+        if isinstance(value, str):
+            return [item.strip() for item in value.split(",") if item.strip()]
+        return value
+
+    @property
+    def heartbeat_period(self) -> float:
+        return self.heartbeat_seconds or self.lease_seconds / 3.0
+
+
+@lru_cache(maxsize=1)
+def get_settings() -> Settings:
+    """The process's settings (read once from the environment)."""
+    return Settings()

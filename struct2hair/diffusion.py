@@ -1,0 +1,785 @@
+"""Full-head hair diffusion from a hair shape descriptor (thesis §5.3, Alg. 5.1).
+
+The few strokes of an HSD are the initial strand set ``S``; the head's scalp roots not
+yet grown are ``X``.  Every round, each strand of ``S`` claims its ``m`` nearest roots of
+``X`` (a *patch*, ``m = patch_size``); all claimed roots are grown at once from their
+neighbouring strands of ``S``, appended to ``S`` and removed from ``X``, until ``X`` is
+empty.  Because ``S`` grows, every round grows more strands than the one before, and the
+local shape of the HSD strokes is kept while the strands between them vary smoothly.
+
+Each new strand is built in two phases:
+
+* **length** (§5.3.1): a multiquadric radial basis function (eq. 5.5-5.7) interpolates
+  the lengths of the root's ``n_neighbours`` nearest HSD strokes (the original strokes,
+  not grown strands: a grown strand's length is itself an interpolation, and using it
+  again would smear the centres' lengths across the scalp round after round).  The
+  value is clamped to the neighbours' range, so a length always lies between those of
+  its neighbouring centres.  An optional *fringe* region (the front ``fringe_ratio`` of
+  the scalp) takes its lengths only from the strokes rooted inside it, scaled by
+  ``fringe_length`` (Table 5.1);
+* **direction** (§5.3.2): starting at the root, ``r(s + δs) = r(s) + r'(s) δs`` with
+  ``r'(s)`` the weighted k-NN regression (eq. 5.8) over the ``u`` nearest strands of
+  ``S``, at the same arc length ``s``.  All strands of a round are integrated in
+  lockstep and every new node is pushed out of the head along the SDF gradient.
+
+Every strand is integrated with ``n_points`` nodes (100 by default); the output can be
+resampled at a fixed ``step`` in metres instead.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import InputError
+from .strands import Strands
+
+__all__ = [
+    "DiffusionOptions",
+    "DiffusionResult",
+    "MIN_STRANDS",
+    "MAX_STRANDS",
+    "diffuse",
+    "diffuse_hairstyle",
+    "direction_neighbour_count",
+    "fringe_mask",
+    "multiquadric",
+    "multiquadric_matrix",
+    "rbf_lengths",
+    "regrow_from_chs",
+    "scalp_roots",
+]
+
+#: Fewest and most strands a full-head diffusion may grow.
+MIN_STRANDS = 1_000
+MAX_STRANDS = 100_000
+#: Most strokes an HSD given to the diffusion may have (a sketch has ~50; a library
+#: hairstyle's CHS centres a few hundred at most).
+_MAX_STROKES = 20_000
+#: Relative ridge added to every RBF system (times the largest |phi| of the system): it
+#: keeps the solve finite when two centres (nearly) coincide.
+_RBF_RIDGE = 1e-9
+#: Queries per batched RBF solve, so that (batch, k, k) stays small.
+_RBF_BATCH = 16_384
+
+
+@dataclass(frozen=True)
+class DiffusionOptions:
+    """Parameters of the full-head diffusion (Alg. 5.1).
+
+    Parameters
+    ----------
+    n_strands : int
+        Strands to grow, one per scalp root, in [1000, 100000].  When the head has
+        exactly this many roots each root grows one strand; with fewer, extra roots are
+        sampled on the scalp between them; with more, a seeded subset is used.
+    patch_size : int
+        ``m``: roots claimed by every strand of ``S`` per round (Fig. 5.4 compares 10,
+        25 and 50).
+    rbf_beta : float
+        ``β`` of the multiquadric ``φ(r) = (-1)^⌈β⌉ (r² + c²)^β`` (eq. 5.5); positive,
+        not an integer.  0.5 is Hardy's multiquadric.
+    rbf_c : float
+        Shape parameter ``c`` of eq. 5.5, in metres, ``c >= 0``.  About the size of a
+        neighbourhood of centres (0.1 m) makes the interpolant nearly flat between
+        centres: smaller values pull lengths between centres down (pure MQ has no
+        constant term), larger ones make the small systems ill-conditioned.
+    n_neighbours : int
+        HSD strokes (centres) whose lengths the RBF of a root interpolates (the ``m``
+        of §5.3.1; kept small, as §5.4.2 advises, to keep lengths local).
+    fringe_ratio : float
+        Fraction of the scalp roots, the most frontal (largest ``z``), forming the
+        fringe region, in [0, 1).  0 disables fringe handling.
+    fringe_length : float
+        Proportion in [0, 1] scaling the length of fringe strands (Table 5.1: 1/3 to
+        1/2 looks natural).  0 disables fringe handling; 1 keeps the interpolated
+        length but still separates the region.
+    n_points : int
+        Nodes per grown strand (integration steps + 1), at least 2.
+    step : float or None
+        If given, the output strands are resampled with this spacing, in metres.
+    u0, u_growth : float
+        Search range of the direction regression: ``u`` in round ``i`` is
+        ``u0 * u_growth**i`` (§5.3.2: ``u0 = 1.5``, ``u_{i+1} = 1.5 u_i``), turned into
+        a neighbour count by :func:`direction_neighbour_count`.
+    max_direction_neighbours : int
+        Cap on that count: once ``u`` is large the weights ``ω_i = Σd - d_i`` are
+        nearly uniform and more neighbours only blur and cost time.
+    margin : float
+        Distance, in metres, that :meth:`Head.push_outside` keeps nodes off the head.
+    seed : int
+        Seed of every random choice (root sampling when ``n_strands`` differs from the
+        head's root count).
+
+    Raises
+    ------
+    InputError
+        If a value is out of range.
+
+    References
+    ----------
+    Thesis §5.3, Alg. 5.1; eq. 5.5-5.8; §5.3.1 (fringe hairs, Table 5.1).
+
+    Examples
+    --------
+    >>> DiffusionOptions(n_strands=2000, patch_size=10).patch_size
+    10
+    """
+
+    n_strands: int = 10_000
+    patch_size: int = 25
+    rbf_beta: float = 0.5
+    rbf_c: float = 0.1
+    n_neighbours: int = 6
+    fringe_ratio: float = 0.0
+    fringe_length: float = 0.4
+    n_points: int = 100
+    step: float | None = None
+    u0: float = 1.5
+    u_growth: float = 1.5
+    max_direction_neighbours: int = 16
+    margin: float = 0.002
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        def _int(name, lo, hi):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise InputError(f"{name} must be an integer, got {value!r}")
+            if not lo <= value <= hi:
+                raise InputError(f"{name} must be in [{lo}, {hi}], got {value}")
+
+        def _real(name, lo, hi, *, open_lo=False, open_hi=False):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise InputError(f"{name} must be a number, got {value!r}")
+            value = float(value)
+            bad = (not math.isfinite(value) or value < lo or value > hi
+                   or (open_lo and value == lo) or (open_hi and value == hi))
+            if bad:
+                lo_b, hi_b = "(" if open_lo else "[", ")" if open_hi else "]"
+                raise InputError(f"{name} must be in {lo_b}{lo}, {hi}{hi_b}, got {value}")
+
+        _int("n_strands", MIN_STRANDS, MAX_STRANDS)
+        _int("patch_size", 1, 10_000)
+        _int("n_neighbours", 1, 1_000)
+        _int("n_points", 2, 2_000)
+        _int("max_direction_neighbours", 1, 1_000)
+        _int("seed", 0, 2**63 - 1)
+        _real("rbf_beta", 0.0, 10.0, open_lo=True)
+        if float(self.rbf_beta).is_integer():
+            raise InputError(f"rbf_beta must not be an integer (eq. 5.5), got {self.rbf_beta}")
+        _real("rbf_c", 0.0, 10.0)
+        _real("fringe_ratio", 0.0, 1.0, open_hi=True)
+        _real("fringe_length", 0.0, 1.0)
+        _real("u0", 0.0, 1e6, open_lo=True)
+        _real("u_growth", 1.0, 100.0)
+        _real("margin", 0.0, 0.05)
+        if self.step is not None:
+            _real("step", 0.0, 1.0, open_lo=True)
+
+    @property
+    def fringe_enabled(self) -> bool:
+        """Whether the fringe region gets special handling (both parameters non-zero)."""
+        return self.fringe_ratio > 0 and self.fringe_length > 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class DiffusionResult:
+    """Everything a diffusion produced (for tests, benchmarks and pictures).
+
+    Attributes
+    ----------
+    strands : Strands
+        The grown strands, strand ``i`` rooted at ``roots[i]``.
+    roots : ndarray, shape (N, 3)
+        The scalp roots grown, in metres.
+    round_index : ndarray, shape (N,)
+        Round of Alg. 5.1 that grew each root (0 is the first).
+    target_lengths : ndarray, shape (N,)
+        Length of each strand given by the RBF (after fringe scaling), in metres.
+    length_neighbours : ndarray, shape (N, k)
+        Indices of the HSD strokes each length was interpolated from (-1 pads the
+        rows of a fringe side with fewer than ``k`` strokes).
+    fringe : ndarray of bool, shape (N,)
+        Roots in the fringe region (all False when fringe handling is off).
+    rounds_grown : list of int
+        Strands grown per round.
+    """
+
+    strands: Strands
+    roots: np.ndarray
+    round_index: np.ndarray
+    target_lengths: np.ndarray
+    length_neighbours: np.ndarray
+    fringe: np.ndarray
+    rounds_grown: list[int] = field(default_factory=list)
+
+    @property
+    def n_rounds(self) -> int:
+        return len(self.rounds_grown)
+
+
+# ---------------------------------------------------------------------- RBF (eq. 5.5-5.7)
+def multiquadric(r, beta: float = 0.5, c: float = 0.1) -> np.ndarray:
+    """The multiquadric radial function ``φ(r) = (-1)^⌈β⌉ (r² + c²)^β``.
+
+    Parameters
+    ----------
+    r : array_like
+        Radial distances, in metres.
+    beta : float
+        Exponent, positive and not an integer.
+    c : float
+        Shape parameter, in metres.
+
+    Returns
+    -------
+    ndarray
+        ``φ(r)``, same shape as ``r``.
+
+    References
+    ----------
+    Thesis eq. 5.5 (after Cheng 2012).
+
+    Examples
+    --------
+    >>> float(multiquadric(0.0, 0.5, 1.0))
+    -1.0
+    """
+    r = np.asarray(r, dtype=np.float64)
+    sign = -1.0 if math.ceil(beta) % 2 else 1.0
+    return sign * (r * r + c * c) ** beta
+
+
+def multiquadric_matrix(centres, beta: float = 0.5, c: float = 0.1) -> np.ndarray:
+    """The interpolation matrices ``(φ(||x_i - x_j||))`` of eq. 5.7, batched.
+
+    Parameters
+    ----------
+    centres : array_like, shape (..., k, 3)
+        Centre positions, in metres; leading axes are independent systems.
+    beta, c : float
+        Parameters of :func:`multiquadric`.
+
+    Returns
+    -------
+    ndarray, shape (..., k, k)
+
+    References
+    ----------
+    Thesis eq. 5.7.
+    """
+    x = np.asarray(centres, dtype=np.float64)
+    r = np.linalg.norm(x[..., :, None, :] - x[..., None, :, :], axis=-1)
+    return multiquadric(r, beta, c)
+
+
+def _solve_rbf(matrices: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Coefficients ``a`` of eq. 5.7 for a stack of systems, with a small ridge.
+
+    The multiquadric matrix of distinct centres is non-singular (Micchelli), but two
+    centres at (almost) the same root make it (almost) singular; the ridge, relative to
+    the system's scale, keeps the coefficients finite there.
+    """
+    k = matrices.shape[-1]
+    scale = np.abs(matrices).max(axis=(-2, -1), keepdims=True)
+    scale = np.where(scale > 0, scale, 1.0)
+    regular = matrices + _RBF_RIDGE * scale * np.eye(k)
+    try:
+        return np.linalg.solve(regular, values[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return np.einsum("...ij,...j->...i", np.linalg.pinv(regular), values)
+
+
+def rbf_lengths(queries, centre_roots, centre_lengths, *, n_neighbours: int = 6,
+                beta: float = 0.5, c: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate strand lengths at roots from their nearest centres (eq. 5.5-5.7).
+
+    For every query root the ``n_neighbours`` nearest centre roots are found with a
+    KD-tree; the small multiquadric systems of all queries are solved at once on
+    stacked matrices, the interpolant (eq. 5.6) is evaluated at the query, and the
+    result is clamped to the [min, max] of the neighbours' lengths.
+
+    Parameters
+    ----------
+    queries : array_like, shape (Q, 3)
+        Roots to give a length to, in metres.
+    centre_roots : array_like, shape (C, 3)
+        Roots of the centres (HSD strokes), in metres.
+    centre_lengths : array_like, shape (C,)
+        Their lengths, in metres.
+    n_neighbours : int
+        Centres per query (capped at ``C``).
+    beta, c : float
+        Multiquadric parameters (eq. 5.5); ``c`` in metres.
+
+    Returns
+    -------
+    lengths : ndarray, shape (Q,)
+        Interpolated lengths, in metres.
+    neighbours : ndarray, shape (Q, k)
+        Indices into the centres of the neighbours used.
+
+    Raises
+    ------
+    InputError
+        If there is no centre or the shapes do not match.
+
+    References
+    ----------
+    Thesis §5.3.1, eq. 5.5 (M-Q function), 5.6 (interpolant), 5.7 (coefficients).
+
+    Examples
+    --------
+    >>> roots = np.array([[0.0, 0, 0], [0.1, 0, 0]])
+    >>> lengths, _ = rbf_lengths([[0.05, 0, 0]], roots, [0.2, 0.4], n_neighbours=2)
+    >>> bool(0.2 <= lengths[0] <= 0.4)
+    True
+    """
+    q = np.asarray(queries, dtype=np.float64).reshape(-1, 3)
+    x = np.asarray(centre_roots, dtype=np.float64).reshape(-1, 3)
+    v = np.asarray(centre_lengths, dtype=np.float64).ravel()
+    if x.shape[0] == 0:
+        raise InputError("length interpolation needs at least one centre")
+    if v.shape[0] != x.shape[0]:
+        raise InputError(f"{x.shape[0]} centre roots but {v.shape[0]} centre lengths")
+    k = int(min(max(n_neighbours, 1), x.shape[0]))
+    if q.shape[0] == 0:
+        return np.zeros(0), np.zeros((0, k), np.int64)
+    _, nb = cKDTree(x).query(q, k=k)
+    nb = np.asarray(nb, dtype=np.int64).reshape(q.shape[0], k)
+    out = np.empty(q.shape[0])
+    for start in range(0, q.shape[0], _RBF_BATCH):
+        sl = slice(start, start + _RBF_BATCH)
+        cx = x[nb[sl]]                                     # (B, k, 3)
+        cv = v[nb[sl]]                                     # (B, k)
+        coeff = _solve_rbf(multiquadric_matrix(cx, beta, c), cv)
+        phi_q = multiquadric(np.linalg.norm(cx - q[sl, None, :], axis=-1), beta, c)
+        interp = np.einsum("bk,bk->b", coeff, phi_q)
+        out[sl] = np.clip(interp, cv.min(axis=1), cv.max(axis=1))
+    return out, nb
+
+
+# ---------------------------------------------------------------------- helpers
+def direction_neighbour_count(round_index: int, u0: float = 1.5, growth: float = 1.5,
+                              cap: int = 16) -> int:
+    """Neighbour count of the direction regression in a round (§5.3.2).
+
+    The thesis grows the real-valued search range ``u_{i+1} = 1.5 u_i`` from
+    ``u0 = 1.5``; round ``i`` uses ``ceil(u0 * growth**i)`` neighbours, at least 2 (one
+    neighbour would give the weight ``ω = Σd - d = 0``) and at most ``cap``.
+
+    Examples
+    --------
+    >>> [direction_neighbour_count(i) for i in range(6)]
+    [2, 3, 4, 6, 8, 12]
+    """
+    u = u0 * growth ** int(round_index)
+    # The small tolerance keeps e.g. 1.5 * 1.5**2 = 3.375 from rounding up past 4.
+    return int(min(max(2, math.ceil(u - 1e-9)), max(cap, 2)))
+
+
+def fringe_mask(points, reference_roots, ratio: float) -> np.ndarray:
+    """Which points lie in the fringe region: the front ``ratio`` of the scalp.
+
+    The region is bounded by the ``1 - ratio`` quantile of the ``z`` (toward the face)
+    coordinate of the scalp roots ``reference_roots``.
+
+    Parameters
+    ----------
+    points : array_like, shape (N, 3)
+        Points to classify (roots), in metres.
+    reference_roots : array_like, shape (M, 3)
+        The scalp roots that define the region (its size is ``ratio`` of them).
+    ratio : float
+        In [0, 1); 0 gives an empty region.
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+
+    References
+    ----------
+    Thesis §5.3.1, fringe hairs: "the special area is set as 20% of the whole scalp".
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if ratio <= 0:
+        return np.zeros(p.shape[0], bool)
+    ref = np.asarray(reference_roots, dtype=np.float64).reshape(-1, 3)
+    threshold = np.quantile(ref[:, 2], 1.0 - ratio)
+    return p[:, 2] >= threshold
+
+
+def scalp_roots(head, n_strands: int, seed: int = 0) -> np.ndarray:
+    """``n_strands`` roots on the head's scalp, in metres, shape (n_strands, 3).
+
+    The head's own roots when it has exactly ``n_strands``; an evenly spread subset
+    (:meth:`Head.spread_root_indices`, else a seeded random one) when it has more; when
+    it has fewer, all of them plus extra roots placed at a random offset (up to half the
+    local root spacing, in the tangent plane) from random roots and
+    projected back onto the head surface along the SDF gradient.
+
+    Parameters
+    ----------
+    head : Head
+        The head (``roots``, ``root_normals``, ``signed_distance``, ``sdf_gradient``).
+    n_strands : int
+        Number of roots wanted.
+    seed : int
+        Seed of the random choices.
+
+    Returns
+    -------
+    ndarray, shape (n_strands, 3), float64
+    """
+    roots = np.asarray(head.roots, dtype=np.float64)
+    n_head = roots.shape[0]
+    if n_head == 0:
+        raise InputError("the head has no scalp roots to grow hair from")
+    if n_strands == n_head:
+        return roots.copy()
+    rng = np.random.default_rng(seed)
+    if n_strands < n_head:
+        if hasattr(head, "spread_root_indices"):  # an evenly spread (farthest-point) subset
+            return roots[np.sort(head.spread_root_indices(n_strands))]
+        return roots[np.sort(rng.choice(n_head, n_strands, replace=False))]
+    extra = n_strands - n_head
+    spacing = cKDTree(roots).query(roots, k=min(2, n_head))[0]
+    spacing = spacing[:, -1] if spacing.ndim == 2 else np.full(n_head, 0.005)
+    base = rng.integers(n_head, size=extra)
+    normals = np.asarray(head.root_normals, dtype=np.float64)[base]
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    offset = rng.normal(size=(extra, 3))
+    offset -= np.sum(offset * normals, axis=1, keepdims=True) * normals
+    offset /= np.maximum(np.linalg.norm(offset, axis=1, keepdims=True), 1e-12)
+    offset *= (0.5 * spacing[base] * np.sqrt(rng.random(extra)))[:, None]
+    new = roots[base] + offset
+    for _ in range(2):  # Newton steps onto the zero level set of the SDF
+        sd = np.asarray(head.signed_distance(new), dtype=np.float64)
+        grad = np.asarray(head.sdf_gradient(new), dtype=np.float64)
+        new = new - sd[:, None] * grad
+    return np.concatenate([roots, new])
+
+
+def _dense_strokes(strokes: Strands, n_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Strokes resampled to ``n_points`` nodes: positions (H, n, 3) and lengths (H,)."""
+    dense = strokes.resample(count=n_points).as_array().astype(np.float32)
+    return dense, strokes.lengths()
+
+
+def _segment_directions(points: np.ndarray) -> np.ndarray:
+    """Unit direction of every segment of dense strands, (S, n - 1, 3) float32."""
+    seg = np.diff(points.astype(np.float32), axis=1)
+    norm = np.linalg.norm(seg, axis=-1, keepdims=True)
+    return np.where(norm > 0, seg / np.where(norm > 0, norm, 1), 0).astype(np.float32)
+
+
+def _regression_weights(distances: np.ndarray) -> np.ndarray:
+    """Normalised weights ``ω_i² / Σ ω_j²`` with ``ω_i = (Σ_j d_j) - d_i`` (eq. 5.8).
+
+    When every ω is zero (a single neighbour) the neighbours share equal weights.
+    """
+    omega = distances.sum(axis=-1, keepdims=True) - distances
+    w = omega * omega
+    total = w.sum(axis=-1, keepdims=True)
+    uniform = np.full_like(w, 1.0 / w.shape[-1])
+    return np.where(total > 0, w / np.where(total > 0, total, 1), uniform)
+
+
+@dataclass
+class _Guide:
+    """Strands new strands follow: dense nodes, segment directions, lengths, a weight."""
+
+    neighbours: np.ndarray   # (n_new, u) indices into points
+    points: np.ndarray       # (S, n, 3)
+    dirs: np.ndarray         # (S, n - 1, 3)
+    lengths: np.ndarray      # (S,)
+    weight: float = 1.0      # γ_k of eq. 6.1 (1 for a plain diffusion)
+
+
+def _guide_direction(guide: _Guide, current: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Weighted k-NN regression of eq. 5.8 for every new node at arc length ``s``.
+
+    The neighbours' nodes and segment directions are taken at the same arc length
+    ``s`` (linear between nodes; past a neighbour's tip, its last node and direction);
+    the weights come from the distances between those nodes and the new node.
+    """
+    n_points = guide.points.shape[1]
+    nb = guide.neighbours
+    nb_step = np.maximum(guide.lengths[nb] / (n_points - 1), 1e-12)      # (n, u)
+    pos = s[:, None] / nb_step
+    i0 = np.clip(np.floor(pos).astype(np.int64), 0, n_points - 2)
+    frac = np.clip(pos - i0, 0.0, 1.0)[..., None]
+    p0 = guide.points[nb, i0]
+    nodes = p0 + (guide.points[nb, i0 + 1] - p0) * frac                  # (n, u, 3)
+    d = np.linalg.norm(nodes - current[:, None, :], axis=-1)
+    w = _regression_weights(d)
+    return np.einsum("nu,nuc->nc", w, guide.dirs[nb, i0])
+
+
+def _grow_batch(roots: np.ndarray, lengths: np.ndarray, guides: list[_Guide], head,
+                margin: float, n_points: int) -> np.ndarray:
+    """Integrate new strands in lockstep, ``r(s + δs) = r(s) + r'(s) δs`` (eq. 5.8, 6.1).
+
+    Node ``k`` of strand ``i`` is at arc length ``s = k δs_i``, ``δs_i = L_i / (n-1)``.
+    ``r'(s)`` is the γ-weighted sum over the guides of their regressions (one guide
+    with γ = 1 for Alg. 5.1; one per HSD for blending, eq. 6.1), normalised to unit
+    length.  Each new node is pushed out of the head and put back at distance ``δs``
+    from the previous one, so that the strand keeps exactly its length ``L_i``.
+
+    Returns
+    -------
+    ndarray, shape (n_new, n_points, 3), float32
+    """
+    n_new = roots.shape[0]
+    out = np.empty((n_new, n_points, 3), np.float32)
+    out[:, 0] = roots
+    if n_new == 0:
+        return out
+    ds = np.asarray(lengths, dtype=np.float64) / (n_points - 1)
+    current = np.asarray(roots, dtype=np.float64)
+    previous = None
+    for k in range(n_points - 1):
+        s = k * ds
+        direction = sum(g.weight * _guide_direction(g, current, s) for g in guides)
+        norm = np.linalg.norm(direction, axis=1, keepdims=True)
+        # Opposed neighbour directions can cancel: keep the strand's own heading.
+        if previous is None:
+            g0 = guides[0]
+            previous = g0.dirs[g0.neighbours[:, 0], 0].astype(np.float64)
+        ok = norm > 1e-9
+        direction = np.where(ok, direction / np.where(ok, norm, 1.0), previous)
+        candidate = current + direction * ds[:, None]
+        pushed = np.asarray(head.push_outside(candidate, margin=margin), dtype=np.float64)
+        step_vec = pushed - current
+        step_len = np.linalg.norm(step_vec, axis=1, keepdims=True)
+        moved = step_len > 0
+        step_vec = np.where(moved, step_vec / np.where(moved, step_len, 1.0), direction)
+        current = current + step_vec * ds[:, None]
+        previous = step_vec
+        out[:, k + 1] = current
+    return out
+
+
+# ---------------------------------------------------------------------- Alg. 5.1
+def _validate_hsd(hsd) -> Strands:
+    strokes = getattr(hsd, "strokes", None)
+    if not isinstance(strokes, Strands):
+        raise InputError(f"expected an HSD with Strands strokes, got {type(hsd).__name__}")
+    if strokes.dim != 3:
+        raise InputError(f"HSD strokes must be 3D, got dimension {strokes.dim}")
+    if len(strokes) == 0:
+        raise InputError("the HSD has no strokes to diffuse from")
+    if len(strokes) > _MAX_STROKES:
+        raise InputError(f"the HSD has {len(strokes)} strokes; at most {_MAX_STROKES} "
+                         f"are allowed")
+    lengths = strokes.lengths()
+    short = np.flatnonzero((strokes.counts < 2) | (lengths <= 1e-6))
+    if short.size:
+        raise InputError(f"HSD strokes need at least two points and a positive length; "
+                         f"stroke(s) {short[:10].tolist()} have none")
+    return strokes
+
+
+def _check_head(head) -> None:
+    missing = [name for name in ("roots", "root_normals", "signed_distance", "sdf_gradient",
+                                 "push_outside") if not hasattr(head, name)]
+    if missing:
+        raise InputError(f"expected a Head, got {type(head).__name__} without "
+                         f"{', '.join(missing)}")
+
+
+def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
+            progress: Callable[[float], None] | None = None) -> DiffusionResult:
+    """Grow a full head of strands from an HSD (Alg. 5.1), with diagnostics.
+
+    Parameters
+    ----------
+    hsd : HSD
+        The hair shape descriptor: 3D strokes in the head frame, metres, root first.
+    head : Head
+        The head whose scalp roots are grown and whose SDF keeps strands outside.
+    options : DiffusionOptions, optional
+        Parameters; defaults to ``DiffusionOptions()`` (10,000 strands, m = 25).
+    progress : callable, optional
+        Called with the fraction of roots grown (0 to 1) after every round.
+
+    Returns
+    -------
+    DiffusionResult
+        Strands (``n_points`` nodes each, or resampled at ``step`` metres) and per-root
+        diagnostics (round, length, fringe membership).
+
+    Raises
+    ------
+    InputError
+        If the options, the HSD or the head are unusable.
+
+    References
+    ----------
+    Thesis §5.3: Alg. 5.1 (patch-wise growth), eq. 5.5-5.7 (multiquadric lengths),
+    eq. 5.8 (weighted k-NN orientation), §5.3.1 and Table 5.1 (fringe hairs).
+
+    Examples
+    --------
+    >>> # result = diffuse(hsd, standard_head(), DiffusionOptions(n_strands=2000))
+    >>> # result.strands.n_strands, result.n_rounds
+    """
+    options = options or DiffusionOptions()
+    if not isinstance(options, DiffusionOptions):
+        raise InputError(f"options must be DiffusionOptions, got {type(options).__name__}")
+    strokes = _validate_hsd(hsd)
+    _check_head(head)
+    n_points = options.n_points
+    roots = scalp_roots(head, options.n_strands, options.seed)
+    n_roots = roots.shape[0]
+
+    centre_points, centre_lengths = _dense_strokes(strokes, n_points)
+    centre_roots = centre_points[:, 0].astype(np.float64)
+    target, length_nb, fringe = _root_lengths(roots, head, centre_roots, centre_lengths,
+                                              options)
+
+    # S: the HSD strokes followed by the strands grown so far, as dense arrays.
+    n_hsd = centre_points.shape[0]
+    s_points = np.empty((n_hsd + n_roots, n_points, 3), np.float32)
+    s_points[:n_hsd] = centre_points
+    s_dirs = np.empty((n_hsd + n_roots, n_points - 1, 3), np.float32)
+    s_dirs[:n_hsd] = _segment_directions(centre_points)
+    s_lengths = np.empty(n_hsd + n_roots)
+    s_lengths[:n_hsd] = centre_lengths
+    n_s = n_hsd
+
+    grown = np.empty((n_roots, n_points, 3), np.float32)
+    round_index = np.full(n_roots, -1, np.int64)
+    remaining = np.ones(n_roots, bool)
+    rounds_grown: list[int] = []
+    while remaining.any():
+        free = np.flatnonzero(remaining)
+        m = min(options.patch_size, free.size)
+        _, claimed = cKDTree(roots[free]).query(s_points[:n_s, 0], k=m)
+        new = free[np.unique(np.asarray(claimed).reshape(-1))]
+        u = min(direction_neighbour_count(len(rounds_grown), options.u0, options.u_growth,
+                                          options.max_direction_neighbours), n_s)
+        _, nb = cKDTree(s_points[:n_s, 0]).query(roots[new], k=u)
+        nb = np.asarray(nb, dtype=np.int64).reshape(new.size, u)
+        guide = _Guide(nb, s_points[:n_s], s_dirs[:n_s], s_lengths[:n_s])
+        strands = _grow_batch(roots[new], target[new], [guide], head, options.margin,
+                              n_points)
+        grown[new] = strands
+        s_points[n_s:n_s + new.size] = strands
+        s_dirs[n_s:n_s + new.size] = _segment_directions(strands)
+        s_lengths[n_s:n_s + new.size] = target[new]
+        n_s += new.size
+        remaining[new] = False
+        round_index[new] = len(rounds_grown)
+        rounds_grown.append(int(new.size))
+        if progress is not None:
+            progress(float(1.0 - remaining.mean()))
+
+    result = Strands.from_array(grown)
+    if options.step is not None:
+        result = result.resample(step=options.step)
+    return DiffusionResult(result, roots, round_index, target, length_nb, fringe,
+                           rounds_grown)
+
+
+def _root_lengths(roots, head, centre_roots, centre_lengths, options):
+    """Target length per root (§5.3.1), with the fringe region kept apart."""
+    kw = dict(n_neighbours=options.n_neighbours, beta=options.rbf_beta, c=options.rbf_c)
+    k = min(options.n_neighbours, centre_roots.shape[0])
+    if not options.fringe_enabled:
+        lengths, nb = rbf_lengths(roots, centre_roots, centre_lengths, **kw)
+        return lengths, nb, np.zeros(roots.shape[0], bool)
+    head_roots = np.asarray(head.roots, dtype=np.float64)
+    fringe = fringe_mask(roots, head_roots, options.fringe_ratio)
+    centre_fringe = fringe_mask(centre_roots, head_roots, options.fringe_ratio)
+    lengths = np.empty(roots.shape[0])
+    neighbours = np.full((roots.shape[0], k), -1, np.int64)
+    for region, centres in ((fringe, centre_fringe), (~fringe, ~centre_fringe)):
+        if not region.any():
+            continue
+        # A side without its own centres (e.g. an HSD with no front stroke) falls back
+        # to all of them rather than failing.
+        pool = np.flatnonzero(centres) if centres.any() else np.arange(centre_roots.shape[0])
+        vals, nb = rbf_lengths(roots[region], centre_roots[pool], centre_lengths[pool], **kw)
+        lengths[region] = vals
+        neighbours[np.flatnonzero(region)[:, None], np.arange(nb.shape[1])] = pool[nb]
+    lengths[fringe] *= options.fringe_length
+    return lengths, neighbours, fringe
+
+
+def diffuse_hairstyle(hsd, head, options: DiffusionOptions | None = None, *,
+                      progress: Callable[[float], None] | None = None) -> Strands:
+    """Grow a full head of strands from an HSD (Alg. 5.1); see :func:`diffuse`.
+
+    Parameters
+    ----------
+    hsd : HSD
+        3D strokes, head frame, metres, root first.
+    head : Head
+        The head to grow on.
+    options : DiffusionOptions, optional
+        Parameters (10,000 strands, m = 25 by default).
+    progress : callable, optional
+        Called with the fraction of roots grown after every round.
+
+    Returns
+    -------
+    Strands
+        ``options.n_strands`` strands, strand ``i`` rooted at scalp root ``i``.
+
+    References
+    ----------
+    Thesis §5.3, Alg. 5.1, eq. 5.5-5.8.
+    """
+    return diffuse(hsd, head, options, progress=progress).strands
+
+
+def regrow_from_chs(db, source: str, head, options: DiffusionOptions | None = None, *,
+                    progress: Callable[[float], None] | None = None) -> Strands:
+    """Grow a library hairstyle back from its own HSD, its CHS centres (§5.4.2).
+
+    Parameters
+    ----------
+    db : CHSDatabase
+        The critical hair shape database holding the hairstyle's centres.
+    source : str
+        Id of the hairstyle in the database.
+    head : Head
+        The head it grew on.
+    options : DiffusionOptions, optional
+        Diffusion parameters; ``n_strands`` defaults to the head's root count (clamped
+        to the allowed range) so that strand ``i`` grows from head root ``i``.
+    progress : callable, optional
+        See :func:`diffuse`.
+
+    Returns
+    -------
+    Strands
+        The regrown hairstyle.
+
+    Raises
+    ------
+    CHSError
+        If ``source`` is not in the database.
+
+    References
+    ----------
+    Thesis §5.4.2: a library hairstyle's HSD is its critical hair shape centres; the
+    hairstyle diffused from it is compared with the original.
+    """
+    from .hsd import hsd_from_chs
+
+    hsd = hsd_from_chs(db, source)
+    if options is None:
+        n = int(np.clip(len(np.asarray(head.roots)), MIN_STRANDS, MAX_STRANDS))
+        options = DiffusionOptions(n_strands=n)
+    return diffuse_hairstyle(hsd, head, options, progress=progress)

@@ -1,0 +1,245 @@
+"""Quality metrics for reconstructed hairstyles.
+
+The thesis judges results by eye ("there is no benchmark", §5.4); these are the numbers
+the single-view hair literature uses instead:
+
+* 2D, HairStep-style: the IoU of the rendered and reference hair masks, and *HairSale*,
+  the mean angle between the rendered and reference strand directions over the
+  intersection of the two masks;
+* 3D: Chamfer distance both ways, and strand-point precision / recall / F1 where a point
+  matches when a point of the other set lies within a distance **and** its tangent is
+  within an angle (2 mm / 20°, 3 mm / 30°, 4 mm / 40°);
+* the error of strand lengths, strands paired by their roots.
+
+All metrics take plain arrays or :class:`~struct2hair.strands.Strands` and are
+deterministic (subsampling, when asked, takes a seed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import InputError
+from .strands import Strands
+
+__all__ = [
+    "F1_THRESHOLDS",
+    "PointMatch",
+    "mask_iou",
+    "hair_sale",
+    "chamfer_mm",
+    "point_f1",
+    "strand_length_error_mm",
+    "score_2d",
+    "score_3d",
+]
+
+#: (distance in metres, angle in degrees) pairs used in the literature.
+F1_THRESHOLDS: tuple[tuple[float, float], ...] = ((0.002, 20.0), (0.003, 30.0), (0.004, 40.0))
+
+
+def mask_iou(mask_a, mask_b) -> float:
+    """Intersection over union of two boolean masks of the same shape.
+
+    Two empty masks agree perfectly (1.0); one empty mask against a non-empty one is 0.0.
+
+    Examples
+    --------
+    >>> a = np.zeros((4, 4), bool); a[:2] = True
+    >>> b = np.zeros((4, 4), bool); b[1:3] = True
+    >>> round(mask_iou(a, b), 3)
+    0.333
+    """
+    a = np.asarray(mask_a, bool)
+    b = np.asarray(mask_b, bool)
+    if a.shape != b.shape:
+        raise InputError(f"masks differ in shape: {a.shape} vs {b.shape}")
+    union = np.count_nonzero(a | b)
+    if union == 0:
+        return 1.0
+    return float(np.count_nonzero(a & b) / union)
+
+
+def _undirected_angle_deg(theta_a, theta_b) -> np.ndarray:
+    """Angle between two undirected 2D orientations (radians mod π), in degrees in [0, 90]."""
+    d = np.abs(np.asarray(theta_a, np.float64) - np.asarray(theta_b, np.float64)) % np.pi
+    return np.degrees(np.minimum(d, np.pi - d))
+
+
+def hair_sale(theta_ref, theta_pred, mask_ref, mask_pred) -> float:
+    """HairSale: mean orientation difference over the intersection of two hair masks.
+
+    Parameters
+    ----------
+    theta_ref, theta_pred : ndarray, shape (H, W)
+        Strand direction per pixel in radians (undirected, any range; taken mod π).
+    mask_ref, mask_pred : ndarray of bool, shape (H, W)
+        Hair masks.
+
+    Returns
+    -------
+    float
+        Mean angle in degrees, in [0, 90]. With an empty intersection there is nothing
+        to compare and the worst value, 90, is returned (so that an empty prediction
+        never scores better than a wrong one).
+
+    References
+    ----------
+    Zheng et al., *HairStep* (CVPR 2023), §5: HairSale over the mask intersection.
+    """
+    m = np.asarray(mask_ref, bool) & np.asarray(mask_pred, bool)
+    if np.shape(theta_ref) != m.shape or np.shape(theta_pred) != m.shape:
+        raise InputError("orientation maps and masks must share one shape")
+    if not m.any():
+        return 90.0
+    a = np.asarray(theta_ref)[m]
+    b = np.asarray(theta_pred)[m]
+    ok = np.isfinite(a) & np.isfinite(b)
+    if not ok.any():
+        return 90.0
+    return float(_undirected_angle_deg(a[ok], b[ok]).mean())
+
+
+def _points_and_tangents(strands: Strands, max_points: int | None, seed: int):
+    pts = strands.points.astype(np.float64)
+    tan = strands.tangents().astype(np.float64)
+    if max_points is not None and pts.shape[0] > max_points:
+        idx = np.random.default_rng(seed).choice(pts.shape[0], max_points, replace=False)
+        idx.sort()
+        pts, tan = pts[idx], tan[idx]
+    return pts, tan
+
+
+def chamfer_mm(gt: Strands, pred: Strands, *, max_points: int | None = 200_000,
+               seed: int = 0) -> dict:
+    """Chamfer distance between two strand point sets, both ways, in millimetres.
+
+    Returns
+    -------
+    dict
+        ``gt_to_pred`` (mean distance from each reference point to the nearest predicted
+        point; measures completeness), ``pred_to_gt`` (accuracy) and ``mean`` of the two.
+        ``None`` values where a set is empty.
+    """
+    if gt.n_points == 0 or pred.n_points == 0:
+        return {"gt_to_pred": None, "pred_to_gt": None, "mean": None}
+    g, _ = _points_and_tangents(gt, max_points, seed)
+    p, _ = _points_and_tangents(pred, max_points, seed + 1)
+    d_gp = cKDTree(p).query(g, workers=-1)[0].mean() * 1000.0
+    d_pg = cKDTree(g).query(p, workers=-1)[0].mean() * 1000.0
+    return {"gt_to_pred": float(d_gp), "pred_to_gt": float(d_pg), "mean": float((d_gp + d_pg) / 2)}
+
+
+@dataclass(frozen=True)
+class PointMatch:
+    """Precision, recall and F1 at one distance / angle threshold."""
+
+    distance_mm: float
+    angle_deg: float
+    precision: float
+    recall: float
+    f1: float
+
+    def to_dict(self) -> dict:
+        return {k: float(v) for k, v in self.__dict__.items()}
+
+
+def _matched_fraction(src_p, src_t, dst_tree, dst_t, dist, cos_min, k) -> float:
+    """Fraction of source points with a destination point within ``dist`` and the angle."""
+    if src_p.shape[0] == 0:
+        return 0.0
+    k = min(k, dst_t.shape[0])
+    d, idx = dst_tree.query(src_p, k=k, distance_upper_bound=dist, workers=-1)
+    if k == 1:
+        d, idx = d[:, None], idx[:, None]
+    valid = np.isfinite(d)
+    idx_safe = np.where(valid, idx, 0)
+    # Undirected tangents: a strand traced tip-to-root still lies along the same hair.
+    cos = np.abs(np.einsum("nd,nkd->nk", src_t, dst_t[idx_safe]))
+    return float(np.mean(np.any(valid & (cos >= cos_min), axis=1)))
+
+
+def point_f1(gt: Strands, pred: Strands, thresholds=F1_THRESHOLDS, *, k: int = 16,
+             max_points: int | None = 200_000, seed: int = 0) -> list[PointMatch]:
+    """Strand-point precision / recall / F1 under distance **and** angle thresholds.
+
+    A predicted point is correct when a reference point lies within ``distance`` of it
+    and their tangents differ by less than ``angle`` (precision); symmetrically for the
+    reference points (recall).  The angle test looks at the ``k`` nearest points inside
+    the distance, which is exact whenever fewer than ``k`` points fall in that ball.
+
+    Parameters
+    ----------
+    gt, pred : Strands
+        Reference and predicted strands, in metres.
+    thresholds : sequence of (float, float)
+        (distance in metres, angle in degrees) pairs.
+    k : int
+        Neighbours examined per point.
+    max_points : int or None
+        Random subsample of points per set (seeded) to bound the cost.
+
+    Returns
+    -------
+    list of PointMatch
+    """
+    if gt.n_points == 0 or pred.n_points == 0:
+        return [PointMatch(d * 1000, a, 0.0, 0.0, 0.0) for d, a in thresholds]
+    g, gt_t = _points_and_tangents(gt, max_points, seed)
+    p, pt_t = _points_and_tangents(pred, max_points, seed + 1)
+    g_tree, p_tree = cKDTree(g), cKDTree(p)
+    out = []
+    for dist, angle in thresholds:
+        if dist <= 0 or not 0 < angle <= 90:
+            raise InputError(f"bad threshold ({dist} m, {angle} deg)")
+        cos_min = float(np.cos(np.radians(angle)))
+        precision = _matched_fraction(p, pt_t, g_tree, gt_t, dist, cos_min, k)
+        recall = _matched_fraction(g, gt_t, p_tree, pt_t, dist, cos_min, k)
+        f1 = 0.0 if precision + recall == 0 else 2 * precision * recall / (precision + recall)
+        out.append(PointMatch(dist * 1000.0, angle, precision, recall, f1))
+    return out
+
+
+def strand_length_error_mm(gt: Strands, pred: Strands) -> dict:
+    """Error of strand lengths, each predicted strand paired with the reference strand
+    whose root is nearest to its root.
+
+    Returns
+    -------
+    dict
+        ``mean_abs`` and ``median_abs`` errors in millimetres, ``mean_relative`` (fraction
+        of the reference length), and ``root_distance_mm`` (mean distance of the paired
+        roots, which says how meaningful the pairing is). ``None`` values if a set is empty.
+    """
+    if len(gt) == 0 or len(pred) == 0:
+        return {"mean_abs": None, "median_abs": None, "mean_relative": None,
+                "root_distance_mm": None}
+    d, idx = cKDTree(gt.roots).query(pred.roots, workers=-1)
+    lg = gt.lengths()[idx]
+    lp = pred.lengths()
+    err = np.abs(lp - lg)
+    rel = err / np.maximum(lg, 1e-6)
+    return {"mean_abs": float(err.mean() * 1000), "median_abs": float(np.median(err) * 1000),
+            "mean_relative": float(rel.mean()), "root_distance_mm": float(d.mean() * 1000)}
+
+
+def score_3d(gt: Strands, pred: Strands, *, max_points: int | None = 200_000,
+             seed: int = 0) -> dict:
+    """All 3D scores of ``pred`` against ``gt`` as a JSON-ready dict."""
+    if gt.dim != 3 or pred.dim != 3:
+        raise InputError("3D scores need 3D strands")
+    return {
+        "chamfer_mm": chamfer_mm(gt, pred, max_points=max_points, seed=seed),
+        "point_f1": [m.to_dict() for m in point_f1(gt, pred, max_points=max_points, seed=seed)],
+        "strand_length_error_mm": strand_length_error_mm(gt, pred),
+        "n_strands": {"gt": len(gt), "pred": len(pred)},
+    }
+
+
+def score_2d(mask_ref, theta_ref, mask_pred, theta_pred) -> dict:
+    """2D scores: hair-mask IoU and HairSale (degrees)."""
+    return {"iou": mask_iou(mask_ref, mask_pred),
+            "hair_sale_deg": hair_sale(theta_ref, theta_pred, mask_ref, mask_pred)}

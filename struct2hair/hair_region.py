@@ -1,0 +1,614 @@
+"""The region of hair in a portrait: trimap -> KNN matting -> alpha (thesis §4.1.1).
+
+The thesis marks a trimap by hand (Fig. 4.2(b)) and solves the matte of eq. 4.1,
+``I = αF + (1 − α)B``, with KNN matting (Chen et al., 2012).  Here the trimap may
+also come from a mask (:func:`~struct2hair.image_io.mask_to_trimap`) or be derived
+automatically (:func:`auto_trimap`) from the person segmentation and the face mesh
+that ship inside the ``mediapipe`` wheel (nothing is downloaded), refined by a colour
+model of hair against skin and clothes.
+
+KNN matting is solved only where it matters: on the bounding box of the unknown
+pixels plus a margin (the spatial features keep the full image's normalisation, so
+the graph is the one a full solve would build there), at a reduced scale when that
+box is large, with the alpha brought back to full resolution by a guided filter.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import scipy.sparse
+import scipy.sparse.linalg
+
+from .errors import ImageError, InputError, NoFaceError, NoHairError
+from .image_io import TRIMAP_BACKGROUND, TRIMAP_HAIR, TRIMAP_UNKNOWN, mask_to_trimap
+
+__all__ = [
+    "HairRegion",
+    "knn_matting_region",
+    "auto_trimap",
+    "detect_face_oval",
+    "hair_region",
+]
+
+# Largest number of pixels of the box handed to the KNN solver (about 400 x 400);
+# larger boxes are solved at a reduced scale and upsampled.
+DEFAULT_MAX_SOLVE_PIXELS = 160_000
+
+# pymatting's defaults for KNN matting (Chen et al. 2012 features r, g, b, x, y).
+_KNN_NEIGHBOURS = (20, 10)
+_KNN_DISTANCE_WEIGHTS = (2.0, 0.1)
+
+# Working resolution of the automatic trimap (the long side, in pixels).
+_AUTO_WORK_SIDE = 640
+
+# Landmarks of mediapipe's 468-point face mesh used by the automatic trimap.
+_FACE_OVAL = (10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378,
+              400, 377, 152, 148, 176, 149, 150, 136, 172, 58, 132, 93, 234, 127, 162, 21,
+              54, 103, 67, 109)
+_FOREHEAD_TOP, _CHIN = 10, 152
+_CHEEKS = (50, 280, 101, 330, 205, 425, 36, 266)
+
+
+@dataclass
+class HairRegion:
+    """The hair of a portrait.
+
+    Attributes
+    ----------
+    alpha : ndarray, shape (H, W), float32
+        Matte in [0, 1] (eq. 4.1).
+    mask : ndarray, shape (H, W), bool
+        ``alpha >= 0.5``.
+    trimap : ndarray, shape (H, W), uint8
+        The trimap the matte was solved from (0 / 128 / 255).
+    source : str
+        ``"trimap"``, ``"mask"`` or ``"auto"``.
+    """
+
+    alpha: np.ndarray
+    mask: np.ndarray
+    trimap: np.ndarray
+    source: str
+
+    @property
+    def bbox(self) -> tuple[int, int, int, int]:
+        """``(row0, col0, row1, col1)`` of the hair, end-exclusive."""
+        rows = np.flatnonzero(self.mask.any(axis=1))
+        cols = np.flatnonzero(self.mask.any(axis=0))
+        return int(rows[0]), int(cols[0]), int(rows[-1]) + 1, int(cols[-1]) + 1
+
+
+# ----------------------------------------------------------------------------- validation
+
+
+def _check_image(image) -> np.ndarray:
+    arr = np.asarray(image)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+        raise ImageError(
+            f"the portrait must be an (H, W, 3) uint8 RGB array (see image_io.load_portrait), "
+            f"got shape {arr.shape} and dtype {arr.dtype}"
+        )
+    if min(arr.shape[:2]) < 8:
+        raise ImageError(f"the portrait is too small ({arr.shape[1]}x{arr.shape[0]} pixels)")
+    return arr
+
+
+def _check_trimap(trimap, shape) -> np.ndarray:
+    tri = np.asarray(trimap)
+    if tri.shape != tuple(shape[:2]):
+        got = f"{tri.shape[1]}x{tri.shape[0]}" if tri.ndim == 2 else str(tri.shape)
+        raise ImageError(
+            f"the trimap is {got} pixels but the portrait is {shape[1]}x{shape[0]}",
+            details={"expected": list(shape[:2]), "got": list(tri.shape)},
+        )
+    if tri.dtype != np.uint8:
+        if np.issubdtype(tri.dtype, np.floating) and tri.max() <= 1.0:
+            tri = np.round(tri * 255.0)
+        tri = np.clip(tri, 0, 255).astype(np.uint8)
+    out = np.full(tri.shape, TRIMAP_UNKNOWN, np.uint8)
+    out[tri == 0] = TRIMAP_BACKGROUND
+    out[tri == 255] = TRIMAP_HAIR
+    if not np.any(out == TRIMAP_HAIR):
+        raise NoHairError("the trimap marks no pixel as hair (value 255)")
+    return out
+
+
+# ----------------------------------------------------------------------------- matting
+
+
+def _knn_graph(features: np.ndarray) -> scipy.sparse.csr_matrix:
+    """Symmetric KNN affinity W (binary kernel) over the pixels' feature vectors."""
+    from pymatting.util.kdtree import knn
+
+    n = features[0].shape[0]
+    rows, cols = [], []
+    for feats, k in zip(features, _KNN_NEIGHBOURS, strict=True):
+        _, neighbours = knn(feats, feats, k=min(k, n))
+        rows.append(np.repeat(np.arange(n), neighbours.shape[1]))
+        cols.append(neighbours.ravel())
+    i = np.concatenate(rows + cols)
+    j = np.concatenate(cols + rows)
+    w = scipy.sparse.csr_matrix((np.ones(i.size, np.float64), (i, j)), shape=(n, n))
+    w.setdiag(0)
+    w.eliminate_zeros()
+    return w
+
+
+def _solve_knn_alpha(image: np.ndarray, trimap: np.ndarray, origin, full_shape,
+                     scale: float) -> np.ndarray:
+    """Alpha of one box: (D − W)_uu α_u = W_uk α_k, the KNN matting system.
+
+    KNN matting (Chen et al. 2012) minimises ``αᵀ L α`` with the known pixels fixed;
+    pymatting's row-normalised ``L = I − D⁻¹W`` has the same unknown rows as the
+    graph Laplacian ``D − W`` up to the factor D, so with hard constraints both give
+    this symmetric positive-definite system, solved by conjugate gradients.
+    """
+    h, w = trimap.shape
+    full_h, full_w = full_shape
+    rows, cols = np.mgrid[0:h, 0:w]
+    # Spatial features in the full image's normalisation (pymatting: linspace(0, 1)).
+    x = (origin[1] + cols.ravel() / scale) / max(full_w - 1, 1)
+    y = (origin[0] + rows.ravel() / scale) / max(full_h - 1, 1)
+    rgb = image.reshape(-1, 3).astype(np.float32) / 255.0
+    features = [np.column_stack([rgb, dw * x, dw * y]).astype(np.float32)
+                for dw in _KNN_DISTANCE_WEIGHTS]
+    affinity = _knn_graph(features)
+    flat = trimap.ravel()
+    unknown = flat == TRIMAP_UNKNOWN
+    known_alpha = (flat == TRIMAP_HAIR).astype(np.float64)
+    alpha = known_alpha.copy()
+    if not unknown.any():
+        return alpha.reshape(h, w)
+    degree = np.asarray(affinity.sum(axis=1)).ravel()
+    laplacian = scipy.sparse.diags(degree) - affinity
+    a_uu = laplacian[unknown][:, unknown].tocsr()
+    rhs = affinity[unknown][:, ~unknown] @ known_alpha[~unknown]
+    diag = a_uu.diagonal()
+    # Unknown pixels with no known pixel in their component make A singular;
+    # a tiny ridge keeps it definite and gives them α = 0.
+    a_uu = a_uu + scipy.sparse.diags(np.full(diag.size, 1e-6 * max(diag.mean(), 1.0)))
+    jacobi = scipy.sparse.diags(1.0 / np.maximum(a_uu.diagonal(), 1e-12))
+    guess = np.clip(_initial_guess(trimap, unknown, h, w), 0.0, 1.0)
+    solution, info = scipy.sparse.linalg.cg(a_uu, rhs, x0=guess, M=jacobi, rtol=1e-6,
+                                            maxiter=5000)
+    if info < 0:
+        raise InputError("KNN matting failed: the linear solver broke down")
+    alpha[unknown] = solution
+    return np.clip(alpha, 0.0, 1.0).reshape(h, w)
+
+
+def _initial_guess(trimap, unknown, h, w) -> np.ndarray:
+    """Smooth start for CG: the known values blurred into the unknown band."""
+    known = (trimap != TRIMAP_UNKNOWN).astype(np.float32)
+    value = (trimap == TRIMAP_HAIR).astype(np.float32)
+    k = max(3, int(0.05 * max(h, w)) | 1)
+    num = cv2.GaussianBlur(value, (k, k), 0)
+    den = cv2.GaussianBlur(known, (k, k), 0)
+    guess = np.where(den > 1e-6, num / np.maximum(den, 1e-6), 0.5)
+    return guess.ravel()[unknown].astype(np.float64)
+
+
+def _solve_box(image, trimap, margin):
+    """Bounding box of the unknown pixels plus ``margin``, in (row0, col0, row1, col1)."""
+    h, w = trimap.shape
+    rows = np.flatnonzero((trimap == TRIMAP_UNKNOWN).any(axis=1))
+    cols = np.flatnonzero((trimap == TRIMAP_UNKNOWN).any(axis=0))
+    r0, r1 = max(0, rows[0] - margin), min(h, rows[-1] + 1 + margin)
+    c0, c1 = max(0, cols[0] - margin), min(w, cols[-1] + 1 + margin)
+    return r0, c0, r1, c1
+
+
+def knn_matting_region(image, trimap, *, max_solve_pixels: int = DEFAULT_MAX_SOLVE_PIXELS,
+                       margin: int | None = None) -> np.ndarray:
+    """Solve the hair matte of eq. 4.1 from a trimap by KNN matting.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        The portrait, RGB.
+    trimap : ndarray, shape (H, W), uint8
+        0 = background, 255 = hair, anything else = unknown.
+    max_solve_pixels : int, optional
+        Largest box solved at full resolution; a larger box is solved at the scale
+        that fits and the alpha upsampled by a guided filter on the portrait.
+    margin : int, optional
+        Pixels added around the bounding box of the unknown pixels, so that the
+        KNN graph near the band sees the same known neighbours as a full solve;
+        default 3 % of the image's long side, at least 8 pixels.
+
+    Returns
+    -------
+    alpha : ndarray, shape (H, W), float32
+        In [0, 1]; exactly 1 on sure hair and 0 on sure background.
+
+    Raises
+    ------
+    ImageError
+        If the image is not (H, W, 3) uint8, or the trimap's size differs.
+    NoHairError
+        If the trimap marks no hair.
+
+    References
+    ----------
+    Thesis §4.1.1, eq. 4.1 and Fig. 4.2; Chen, Li and Tang (2012), KNN matting.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> img = np.zeros((24, 24, 3), np.uint8); img[:, 12:] = 200
+    >>> tri = np.full((24, 24), 128, np.uint8); tri[:, :4] = 0; tri[:, 20:] = 255
+    >>> alpha = knn_matting_region(img, tri)
+    >>> float(alpha[5, 8]), float(alpha[5, 15])
+    (0.0, 1.0)
+    """
+    img = _check_image(image)
+    tri = _check_trimap(trimap, img.shape)
+    if not isinstance(max_solve_pixels, (int, np.integer)) or max_solve_pixels < 1024:
+        raise InputError(f"max_solve_pixels must be an integer >= 1024, got {max_solve_pixels!r}")
+    alpha = (tri == TRIMAP_HAIR).astype(np.float32)
+    if not np.any(tri == TRIMAP_UNKNOWN):
+        return alpha
+    h, w = tri.shape
+    if margin is None:
+        margin = max(8, int(round(0.03 * max(h, w))))
+    r0, c0, r1, c1 = _solve_box(img, tri, int(margin))
+    box_img = img[r0:r1, c0:c1]
+    box_tri = tri[r0:r1, c0:c1]
+    area = (r1 - r0) * (c1 - c0)
+    scale = min(1.0, math.sqrt(max_solve_pixels / area))
+    if scale < 1.0:
+        size = (max(2, int(round((c1 - c0) * scale))), max(2, int(round((r1 - r0) * scale))))
+        small_img = cv2.resize(box_img, size, interpolation=cv2.INTER_AREA)
+        # A coarse pixel is known only if every fine pixel under it agrees.
+        hair_frac = cv2.resize((box_tri == TRIMAP_HAIR).astype(np.float32), size,
+                               interpolation=cv2.INTER_AREA)
+        bg_frac = cv2.resize((box_tri == TRIMAP_BACKGROUND).astype(np.float32), size,
+                             interpolation=cv2.INTER_AREA)
+        small_tri = np.full(hair_frac.shape, TRIMAP_UNKNOWN, np.uint8)
+        small_tri[hair_frac > 0.999] = TRIMAP_HAIR
+        small_tri[bg_frac > 0.999] = TRIMAP_BACKGROUND
+        effective = (size[0] / (c1 - c0) + size[1] / (r1 - r0)) / 2
+        small_alpha = _solve_knn_alpha(small_img, small_tri, (r0, c0), (h, w), effective)
+        up = cv2.resize(small_alpha.astype(np.float32), (c1 - c0, r1 - r0),
+                        interpolation=cv2.INTER_LINEAR)
+        radius = max(2, int(round(2.0 / scale)))
+        box_alpha = cv2.ximgproc.guidedFilter(box_img, up, radius, 1e-4)
+    else:
+        box_alpha = _solve_knn_alpha(box_img, box_tri, (r0, c0), (h, w), 1.0)
+    box_alpha = np.clip(box_alpha, 0.0, 1.0).astype(np.float32)
+    box_alpha[box_tri == TRIMAP_HAIR] = 1.0
+    box_alpha[box_tri == TRIMAP_BACKGROUND] = 0.0
+    alpha[r0:r1, c0:c1] = box_alpha
+    return alpha
+
+
+# ----------------------------------------------------------------------------- automatic trimap
+
+
+@dataclass
+class _Face:
+    oval: np.ndarray  # (36, 2) (u, v) pixels, face-oval polygon
+    top: np.ndarray  # (u, v) of the forehead's top landmark
+    chin: np.ndarray  # (u, v) of the chin
+    cheeks: np.ndarray  # (k, 2) skin sample points
+
+    @property
+    def height(self) -> float:
+        return float(np.linalg.norm(self.chin - self.top))
+
+    @property
+    def width(self) -> float:
+        return float(np.ptp(self.oval[:, 0]))
+
+
+def _quiet_mediapipe():
+    import os
+
+    os.environ.setdefault("GLOG_minloglevel", "2")
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+    import mediapipe as mp
+
+    return mp
+
+
+def detect_face_oval(image) -> tuple[np.ndarray, dict]:
+    """The face oval of the largest face, from mediapipe's face mesh.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+
+    Returns
+    -------
+    oval : ndarray, shape (36, 2), float64
+        Polygon (u, v) in pixels, forehead top first.
+    info : dict
+        ``faces`` (number found), ``top`` and ``chin`` (u, v), ``cheeks``.
+
+    Raises
+    ------
+    NoFaceError
+        If no face is found.
+    """
+    img = _check_image(image)
+    face = _detect_face(img)
+    return face.oval, {"top": face.top.tolist(), "chin": face.chin.tolist(),
+                       "cheeks": face.cheeks.tolist()}
+
+
+def _detect_face(img: np.ndarray) -> _Face:
+    mp = _quiet_mediapipe()
+    h, w = img.shape[:2]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with mp.solutions.face_mesh.FaceMesh(static_image_mode=True, max_num_faces=4,
+                                             refine_landmarks=False,
+                                             min_detection_confidence=0.5) as mesh:
+            result = mesh.process(np.ascontiguousarray(img))
+    faces = result.multi_face_landmarks or []
+    if not faces:
+        raise NoFaceError(
+            "no face was found in the portrait, so the hair region cannot be derived "
+            "automatically; give a trimap or a hair mask",
+            details={"faces": 0},
+        )
+    best = None
+    for landmarks in faces:
+        pts = np.array([(p.x * w, p.y * h) for p in landmarks.landmark], np.float64)
+        oval = pts[list(_FACE_OVAL)]
+        area = 0.5 * abs(np.dot(oval[:, 0], np.roll(oval[:, 1], 1))
+                         - np.dot(oval[:, 1], np.roll(oval[:, 0], 1)))
+        if best is None or area > best[0]:
+            best = (area, _Face(oval, pts[_FOREHEAD_TOP], pts[_CHIN], pts[list(_CHEEKS)]))
+    return best[1]
+
+
+def _person_mask(img: np.ndarray) -> np.ndarray:
+    mp = _quiet_mediapipe()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with mp.solutions.selfie_segmentation.SelfieSegmentation(model_selection=0) as seg:
+            result = seg.process(np.ascontiguousarray(img))
+    return np.clip(result.segmentation_mask, 0.0, 1.0).astype(np.float32)
+
+
+def _fit_colour_model(samples: np.ndarray, n_components: int, seed: int):
+    from sklearn.mixture import GaussianMixture
+
+    rng = np.random.default_rng(seed)
+    if samples.shape[0] > 4000:
+        samples = samples[rng.choice(samples.shape[0], 4000, replace=False)]
+    k = max(1, min(n_components, samples.shape[0] // 50))
+    model = GaussianMixture(k, covariance_type="full", reg_covar=1.0, random_state=seed)
+    return model.fit(samples)
+
+
+def _lab(img: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(img, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
+
+
+def auto_trimap(image, *, seed: int = 0, band_px: int | None = None) -> np.ndarray:
+    """Derive a hair trimap without user input.
+
+    1. mediapipe's selfie segmentation gives the person (hair included), its face
+       mesh the face oval, forehead top and chin of the largest face;
+    2. candidate hair = person minus the face oval, minus the neck and body: below
+       the chin only pixels beside the face (long hair) are kept;
+    3. a colour model (Gaussian mixtures in CIELAB) of hair — sampled above the
+       forehead and beside the temples — against skin (cheeks, forehead) and
+       clothes / neck (below the chin) labels each candidate pixel; hair-coloured
+       pixels of the component touching the crown are the hair;
+    4. the result is eroded into sure hair and dilated into an unknown band
+       (:func:`~struct2hair.image_io.mask_to_trimap`).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        The portrait, RGB.
+    seed : int, optional
+        Seed of the colour models' sampling.
+    band_px : int, optional
+        Half-width of the unknown band in pixels (default: 2 % of the image's short
+        side, at least 3).
+
+    Returns
+    -------
+    trimap : ndarray, shape (H, W), uint8 in {0, 128, 255}
+
+    Raises
+    ------
+    NoFaceError
+        If no face is found (code ``no_face``).
+    NoHairError
+        If no hair-coloured region is found around the face (bald head, hat...).
+
+    References
+    ----------
+    Thesis §4.1.1 and Fig. 4.1 (the trimap the user draws, made automatic here).
+    """
+    img = _check_image(image)
+    h, w = img.shape[:2]
+    scale = min(1.0, _AUTO_WORK_SIDE / max(h, w))
+    work = img if scale == 1.0 else cv2.resize(img, (int(round(w * scale)), int(round(h * scale))),
+                                               interpolation=cv2.INTER_AREA)
+    hair = _auto_hair_mask(work, seed)
+    if scale != 1.0:
+        hair = cv2.resize(hair.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    if band_px is None:
+        band_px = max(3, int(round(0.02 * min(h, w))))
+    return mask_to_trimap(hair.astype(np.float32), band_px=band_px)
+
+
+def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
+    h, w = img.shape[:2]
+    face = _detect_face(img)
+    person = _person_mask(img) > 0.5
+    fh, fw = face.height, face.width
+    if fh < 8:
+        raise NoFaceError("the face found is too small to locate the hair", details={"faces": 1})
+
+    oval = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(oval, [np.round(face.oval).astype(np.int32)], 1)
+    oval = oval.astype(bool)
+    vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+    # Unit vectors of the face frame: "up" from chin to forehead, "side" across.
+    up = (face.top - face.chin) / fh
+    side = np.array([-up[1], up[0]])
+    centre = (face.top + face.chin) / 2
+    rel_up = ((uu - centre[0]) * up[0] + (vv - centre[1]) * up[1]) / fh  # +0.5 at top
+    rel_side = ((uu - centre[0]) * side[0] + (vv - centre[1]) * side[1]) / fw
+    below_chin = rel_up < -0.5
+    # The neck and body lie under the chin within about the jaw's width.
+    neck_body = below_chin & (np.abs(rel_side) < 0.45)
+    body_low = rel_up < -0.5 - 1.2  # far below the chin is clothes, whatever its colour
+    candidate = person & ~oval & ~neck_body & ~body_low
+    if not candidate.any():
+        raise NoHairError("no part of the person lies outside the face: no hair to find")
+
+    lab = _lab(img).reshape(h, w, 3)
+    skin_samples = _skin_samples(lab, face, oval, rel_up)
+    crown = candidate & (rel_up > 0.45)
+    temples = candidate & (rel_up > 0.0) & (np.abs(rel_side) < 1.0)
+    hair_seed = crown | temples
+    clothes = person & below_chin & (np.abs(rel_side) < 0.6) & ~oval
+    background = ~person
+
+    skin_model = _fit_colour_model(skin_samples, 2, seed)
+    # Drop scalp / forehead skin from the hair samples before fitting the hair model.
+    skin_threshold = np.percentile(skin_model.score_samples(skin_samples), 5)
+    seed_lab = lab[hair_seed]
+    if seed_lab.shape[0] < 50:
+        raise NoHairError("the region above and beside the face is too small to hold hair")
+    not_skin = skin_model.score_samples(seed_lab) < skin_threshold
+    if not_skin.sum() < max(50, 0.05 * seed_lab.shape[0]):
+        raise NoHairError(
+            "the region above the face has the colour of the face's skin: no hair found "
+            "(bald head?); give a trimap or a hair mask"
+        )
+    hair_model = _fit_colour_model(seed_lab[not_skin], 3, seed)
+    others = [skin_model]
+    if clothes.sum() >= 100:
+        others.append(_fit_colour_model(lab[clothes], 2, seed + 1))
+    if background.sum() >= 100:
+        others.append(_fit_colour_model(lab[background], 3, seed + 2))
+
+    cand_lab = lab[candidate]
+    hair_score = hair_model.score_samples(cand_lab)
+    other_score = np.max([m.score_samples(cand_lab) for m in others], axis=0)
+    # Near the crown the prior favours hair; far below the chin it favours clothes.
+    prior = np.clip(2.0 * rel_up[candidate], -3.0, 1.5)
+    is_hair = np.zeros((h, w), bool)
+    is_hair[candidate] = hair_score + prior > other_score
+
+    is_hair = _clean_hair_mask(is_hair, crown | temples, fh)
+    if is_hair.sum() < 0.02 * fh * fw:
+        raise NoHairError(
+            "too few hair-coloured pixels around the face: no hair found; give a trimap "
+            "or a hair mask"
+        )
+    return is_hair
+
+
+def _skin_samples(lab, face: _Face, oval, rel_up) -> np.ndarray:
+    """Skin colours: the oval's middle band (cheeks, nose, forehead), away from its edge."""
+    core = cv2.erode(oval.astype(np.uint8), np.ones((5, 5), np.uint8), iterations=2).astype(bool)
+    band = core & (rel_up > -0.35) & (rel_up < 0.3)
+    samples = lab[band]
+    if samples.shape[0] < 50:
+        samples = lab[oval]
+    return samples
+
+
+def _clean_hair_mask(mask: np.ndarray, anchor: np.ndarray, face_height: float) -> np.ndarray:
+    """Close small gaps, keep the components touching the crown / temples, fill holes."""
+    k = max(3, int(round(0.03 * face_height)) | 1)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    m = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_OPEN, kernel)
+    m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, kernel)
+    n, labels = cv2.connectedComponents(m, connectivity=8)
+    if n <= 1:
+        return np.zeros(mask.shape, bool)
+    touching = np.unique(labels[anchor & (m > 0)])
+    touching = touching[touching > 0]
+    keep = np.isin(labels, touching)
+    # Fill holes (specular highlights inside the hair) not connected to the border.
+    inv = (~keep).astype(np.uint8)
+    n2, holes = cv2.connectedComponents(inv, connectivity=4)
+    border = np.unique(np.concatenate([holes[0], holes[-1], holes[:, 0], holes[:, -1]]))
+    small = ~np.isin(holes, border) & (holes > 0)
+    return keep | small
+
+
+# ----------------------------------------------------------------------------- entry point
+
+
+def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
+                max_solve_pixels: int = DEFAULT_MAX_SOLVE_PIXELS) -> HairRegion:
+    """The hair region of a portrait, from a trimap, a mask, or automatically.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        The portrait (see :func:`~struct2hair.image_io.load_portrait`).
+    trimap : ndarray, shape (H, W), uint8, optional
+        User trimap (0 background, 255 hair, else unknown): solved by KNN matting.
+    mask : ndarray, shape (H, W), optional
+        Hair mask (bool, uint8 or float coverage): turned into a trimap with an
+        unknown band, then matted.  Ignored when ``trimap`` is given.
+    seed : int, optional
+        Seed of the automatic trimap's colour models.
+    max_solve_pixels : int, optional
+        See :func:`knn_matting_region`.
+
+    Returns
+    -------
+    HairRegion
+
+    Raises
+    ------
+    ImageError
+        Bad image, or a trimap / mask of another size.
+    NoFaceError
+        Automatic path only: no face in the portrait.
+    NoHairError
+        The trimap / mask / portrait has no hair.
+
+    References
+    ----------
+    Thesis §4.1.1, eq. 4.1, Fig. 4.1–4.2.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> img = np.zeros((32, 32, 3), np.uint8); img[:16] = 40
+    >>> m = np.zeros((32, 32), bool); m[:16] = True
+    >>> region = hair_region(img, mask=m)
+    >>> region.source, int(region.mask.sum())
+    ('mask', 512)
+    """
+    img = _check_image(image)
+    if trimap is not None:
+        tri = _check_trimap(trimap, img.shape)
+        source = "trimap"
+    elif mask is not None:
+        m = np.asarray(mask)
+        if m.shape != img.shape[:2]:
+            raise ImageError(
+                f"the mask is {m.shape[1] if m.ndim == 2 else m.shape}x{m.shape[0]} pixels but "
+                f"the portrait is {img.shape[1]}x{img.shape[0]}"
+            )
+        tri = mask_to_trimap(m)
+        source = "mask"
+    else:
+        tri = auto_trimap(img, seed=seed)
+        source = "auto"
+    alpha = knn_matting_region(img, tri, max_solve_pixels=max_solve_pixels)
+    hard = alpha >= 0.5
+    if not hard.any():
+        raise NoHairError("the matte has no pixel of hair coverage 0.5 or more")
+    return HairRegion(alpha=alpha, mask=hard, trimap=tri, source=source)

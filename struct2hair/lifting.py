@@ -1,0 +1,662 @@
+"""Lift the 2D hair sketch to the 3D hair shape descriptor (thesis §5.1-5.2).
+
+Three steps turn the sketch strokes (2D, pixels, root first) into HSD strokes (3D, head
+frame, metres):
+
+1. **Attachment** (§5.1 step 2): the scalp roots are projected with the portrait's
+   camera; every stroke gets the best projected root near its root end as its first
+   point (:func:`choose_roots`) and is refitted as a piecewise polynomial: a quadratic
+   connector from the root to the stroke, tangent to the stroke where they meet, then a
+   polynomial of order 2-5 chosen by the stroke's curvature (:func:`attach_strokes`).
+2. **Matching** (§5.2): every critical hair shape (CHS) centre is projected to the image;
+   each attached stroke is matched to the projected centre closest under the strand
+   distance of eq. 3.3 in 2D.  A :class:`CHSIndex` (KD-tree over a root / middle / tip
+   descriptor of the projected centres) retrieves a few candidates, which are re-ranked
+   exactly (:func:`match_strokes`).
+3. **Depth transfer** (eq. 5.1-5.4): the stroke keeps its image position and takes the
+   matched centre's depth profile at the same relative arc length, then is unprojected
+   into the head frame (:func:`transfer_depth`); :func:`build_hsd` chains the three.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+from scipy.spatial import cKDTree
+
+from .camera import AffineCamera
+from .errors import CHSError, InputError
+from .hsd import HSD
+from .strands import Strands
+
+__all__ = [
+    "Match",
+    "CHSIndex",
+    "choose_roots",
+    "attach_strokes",
+    "polynomial_order",
+    "match_strokes",
+    "transfer_depth",
+    "build_hsd",
+    "ATTACH_STEP_PX",
+]
+
+#: Arc-length spacing, in pixels, of attached strokes.
+ATTACH_STEP_PX = 2.0
+#: Projected roots considered per stroke when choosing its root.
+_ROOT_CANDIDATES = 16
+#: Roots with ``dot(normal, view_direction)`` below this face away from the camera.
+_FRONT_COS = -0.2
+#: RMS error, in pixels, under which a stroke's polynomial order stops increasing.
+_FIT_TOLERANCE_PX = 1.0
+#: Dense samples per piece before the final equal-arc-length resampling.
+_DENSE = 64
+#: Largest turn per pixel of connector (radians / px) accepted at the joint.
+_MAX_TURN_PER_PX = 0.05
+
+
+@dataclass(frozen=True)
+class Match:
+    """The critical hair shape matched to one sketch stroke.
+
+    Attributes
+    ----------
+    centre : int
+        Index of the centre in the CHS database.
+    distance : float
+        Eq. 3.3 distance between the stroke and the projected centre, in pixels.
+    source : str
+        Hairstyle the centre comes from.
+    candidates : int
+        Centres re-ranked exactly for this stroke.
+    """
+
+    centre: int
+    distance: float
+    source: str
+    candidates: int
+
+
+# ====================================================================== attachment
+def choose_roots(strokes_2d: Strands, camera: AffineCamera, head) -> np.ndarray:
+    """Pick the scalp root every stroke is attached to.
+
+    Among the :data:`_ROOT_CANDIDATES` projected roots nearest to the stroke's root end,
+    roots facing away from the camera (``dot(normal, view_direction) < -0.2``) are left
+    out when any facing root is a candidate, because visible hair grows from the visible
+    side of the scalp (a root behind the head projects onto the same pixels as one in
+    front of it).  The remaining candidate minimising
+    ``d · (1 + (1 - cos φ) / 2)`` is taken, with ``d`` the image distance to the stroke's
+    root end and ``φ`` the angle between the connector (root to stroke) and the stroke's
+    initial direction: a root the stroke would have to turn back to reach costs up to
+    twice its distance.
+
+    Parameters
+    ----------
+    strokes_2d : Strands
+        2D sketch strokes, root first, in pixels.
+    camera : AffineCamera
+        The portrait's camera.
+    head : Head
+        Provides ``roots`` (N, 3) and ``root_normals`` (N, 3), metres.
+
+    Returns
+    -------
+    ndarray of int64, shape (S,)
+        Index into ``head.roots`` for every stroke.
+
+    References
+    ----------
+    Thesis §5.1 step 2(b) ("search the nearest hair root for each strand").
+    """
+    _check_strokes(strokes_2d)
+    roots, normals = _head_roots(head)
+    if len(strokes_2d) == 0:
+        return np.zeros(0, np.int64)
+    projected = camera.project(roots)
+    facing = normals @ camera.view_direction >= _FRONT_COS
+    k = min(_ROOT_CANDIDATES, roots.shape[0])
+    starts = strokes_2d.roots.astype(np.float64)
+    _, cand = cKDTree(projected).query(starts, k=k)
+    cand = np.asarray(cand).reshape(len(strokes_2d), k)
+    connector = starts[:, None, :] - projected[cand]
+    dist = np.linalg.norm(connector, axis=2)
+    initial = _initial_directions(strokes_2d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_phi = np.einsum("skd,sd->sk", connector, initial) / dist
+    cos_phi = np.where(dist > 1e-9, cos_phi, 1.0)
+    cost = dist * (2.0 - cos_phi)
+    cand_facing = facing[cand]
+    any_facing = cand_facing.any(axis=1, keepdims=True)
+    cost = np.where(cand_facing | ~any_facing, cost, np.inf)
+    return cand[np.arange(len(strokes_2d)), np.argmin(cost, axis=1)].astype(np.int64)
+
+
+def polynomial_order(stroke_2d) -> int:
+    """Order (2-5) of the polynomial fitted to a stroke, from its total turning angle.
+
+    Straight and gently bent strokes (less than 90° of turning) get a second-order
+    polynomial, each further 90° one order more, up to the fifth order the thesis finds
+    enough for extreme curls.
+
+    Parameters
+    ----------
+    stroke_2d : array_like, shape (n, 2)
+        Stroke points, in pixels.
+
+    Returns
+    -------
+    int
+
+    References
+    ----------
+    Thesis §5.1, "Attach 2D hair sketch".
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 60)
+    >>> polynomial_order(np.c_[t, 0 * t]), polynomial_order(np.c_[np.cos(t), np.sin(t)])
+    (2, 5)
+    """
+    pts = np.asarray(stroke_2d, dtype=np.float64)
+    return 2 + min(3, int(_turning_angle(pts) // (np.pi / 2)))
+
+
+def attach_strokes(strokes_2d: Strands, camera: AffineCamera, head, *,
+                   root_index=None, step: float = ATTACH_STEP_PX) -> Strands:
+    """Attach every stroke to a projected scalp root by a piecewise polynomial.
+
+    Each stroke is refitted as two polynomial pieces joined with a common tangent, so
+    that no rigid line segment is left (thesis §5.1):
+
+    * the stroke itself, fitted by least squares as a polynomial in its normalised arc
+      length, of the order :func:`polynomial_order` gives (raised, at most to 5, while
+      the RMS error exceeds 1 px; strokes with several curls that the fifth order
+      cannot follow get a smoothing cubic spline instead);
+    * a quadratic connector (a quadratic Bézier curve) from the projected root to the
+      fitted stroke, arriving along its tangent; when the root lies beside the stroke's
+      start but against its direction, the connector joins a little further along (in
+      the first quarter of the stroke) so that it never has to make a hairpin.
+
+    The result is resampled at equal arc length ``step``; its first point is exactly the
+    projected root.
+
+    Parameters
+    ----------
+    strokes_2d : Strands
+        2D sketch strokes, root first, in pixels.
+    camera : AffineCamera
+        The portrait's camera.
+    head : Head
+        Provides ``roots`` and ``root_normals``.
+    root_index : array_like of int, shape (S,), optional
+        Root of every stroke (default :func:`choose_roots`).
+    step : float, optional
+        Output point spacing, in pixels.
+
+    Returns
+    -------
+    Strands
+        Attached 2D strokes, in pixels, root first.
+
+    References
+    ----------
+    Thesis §5.1 step 2 and Fig. 5.2.
+    """
+    _check_strokes(strokes_2d)
+    step = float(step)
+    if not np.isfinite(step) or step <= 0:
+        raise InputError(f"step must be a positive number of pixels, got {step}")
+    roots, _ = _head_roots(head)
+    if root_index is None:
+        root_index = choose_roots(strokes_2d, camera, head)
+    root_index = np.asarray(root_index, dtype=np.int64).reshape(-1)
+    if root_index.shape[0] != len(strokes_2d):
+        raise InputError(f"got {root_index.shape[0]} roots for {len(strokes_2d)} strokes")
+    if root_index.size and (root_index.min() < 0 or root_index.max() >= roots.shape[0]):
+        raise InputError(f"root indices must lie in 0..{roots.shape[0] - 1}")
+    if len(strokes_2d) == 0:
+        return Strands.empty(2)
+    projected = camera.project(roots[root_index])
+    dense = [_attach_one(stroke.astype(np.float64), root)
+             for stroke, root in zip(strokes_2d, projected, strict=True)]
+    attached = Strands.from_list(dense, dim=2).resample(step=step)
+    # The resampler keeps roots; restate them in float64-exact form for the caller.
+    pts = attached.points.copy()
+    pts[attached.offsets[:-1]] = projected.astype(np.float32)
+    return attached.with_points(pts)
+
+
+def _attach_one(stroke: np.ndarray, root: np.ndarray) -> np.ndarray:
+    """Dense samples of the connector then the fitted stroke, starting exactly at ``root``."""
+    stroke = _drop_repeats(stroke)
+    fitted = _fit_stroke(stroke)
+    join = _join_index(fitted, root)
+    fitted = fitted[join:]
+    start = fitted[0]
+    gap = float(np.linalg.norm(start - root))
+    if gap < 1e-6:
+        return fitted
+    tangent = _unit(fitted[min(2, len(fitted) - 1)] - fitted[0])
+    if not np.any(tangent):
+        tangent = _unit(start - root)
+    control = start - 0.5 * gap * tangent
+    tau = np.linspace(0.0, 1.0, _DENSE)[:, None]
+    connector = ((1 - tau) ** 2 * root + 2 * tau * (1 - tau) * control + tau ** 2 * start)
+    return np.vstack([connector[:-1], fitted])
+
+
+def _join_index(fitted: np.ndarray, root: np.ndarray) -> int:
+    """Where on the fitted stroke the connector from ``root`` arrives.
+
+    A quadratic arriving tangentially after a chord of length ``c`` that meets the stroke
+    at an angle ``θ`` bends with a curvature of about ``2θ / c``; a root just beside the
+    stroke's start but behind its direction would need a hairpin.  The join slides
+    along the first quarter of the stroke until ``θ / c`` is at most
+    :data:`_MAX_TURN_PER_PX` (else the gentlest join is used); the skipped start is
+    replaced by the connector, which passes next to it.
+    """
+    if fitted.shape[0] < 3:
+        return 0
+    cum = _arc_length(fitted)
+    last = max(1, int(np.searchsorted(cum, 0.25 * cum[-1], side="right")) - 1)
+    chord = fitted[:last] - root
+    length = np.linalg.norm(chord, axis=1)
+    tangent = fitted[1:last + 1] - fitted[:last]
+    tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_theta = np.einsum("nd,nd->n", chord, tangent) / length
+    theta = np.arccos(np.clip(np.where(length > 1e-9, cos_theta, 1.0), -1.0, 1.0))
+    ratio = np.where(length > 1e-9, theta / np.maximum(length, 1e-9), 0.0)
+    ok = np.flatnonzero(ratio <= _MAX_TURN_PER_PX)
+    return int(ok[0]) if ok.size else int(np.argmin(ratio))
+
+
+def _fit_stroke(stroke: np.ndarray) -> np.ndarray:
+    """Least-squares polynomial of the stroke in normalised arc length, densely sampled.
+
+    The order starts at :func:`polynomial_order` and rises to at most 5 while the RMS
+    error exceeds :data:`_FIT_TOLERANCE_PX`; a stroke that even the fifth order cannot
+    follow (several curls) gets a smoothing cubic spline, also a piecewise polynomial,
+    with the same error budget.
+    """
+    n = stroke.shape[0]
+    if n < 3:
+        return np.linspace(stroke[0], stroke[-1], _DENSE) if n == 2 else stroke.copy()
+    s = _arc_length(stroke)
+    s /= s[-1]
+    count = max(_DENSE, 2 * n)
+    t = np.linspace(0.0, 1.0, count)
+    order = polynomial_order(stroke)
+    while True:
+        degree = min(order, n - 1)
+        vander = np.vander(s, degree + 1, increasing=True)
+        coef, *_ = np.linalg.lstsq(vander, stroke, rcond=None)
+        rms = float(np.sqrt(np.mean(np.sum((vander @ coef - stroke) ** 2, axis=1))))
+        if rms <= _FIT_TOLERANCE_PX or degree >= min(5, n - 1):
+            break
+        order += 1
+    if rms <= _FIT_TOLERANCE_PX or n <= 6:
+        return np.vander(t, degree + 1, increasing=True) @ coef
+    from scipy.interpolate import splev, splprep
+
+    tck, _ = splprep(stroke.T, u=s, k=3, s=n * _FIT_TOLERANCE_PX ** 2 * 0.5)
+    return np.column_stack(splev(t, tck))
+
+
+def _turning_angle(points: np.ndarray) -> float:
+    """Total absolute turning angle of a polyline, in radians."""
+    d = np.diff(_drop_repeats(points), axis=0)
+    if d.shape[0] < 2:
+        return 0.0
+    a = np.arctan2(d[:, 1], d[:, 0])
+    turn = np.angle(np.exp(1j * np.diff(a)))
+    return float(np.abs(turn).sum())
+
+
+def _drop_repeats(points: np.ndarray) -> np.ndarray:
+    keep = np.ones(points.shape[0], bool)
+    keep[1:] = np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-9
+    return points[keep]
+
+
+def _initial_directions(strokes: Strands) -> np.ndarray:
+    """Unit direction from each stroke's root to a point ~3 points in, (S, 2)."""
+    counts = strokes.counts
+    far = strokes.offsets[:-1] + np.minimum(3, counts - 1)
+    d = strokes.points[far].astype(np.float64) - strokes.roots
+    norm = np.linalg.norm(d, axis=1, keepdims=True)
+    return np.where(norm > 0, d / np.where(norm > 0, norm, 1.0), 0.0)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = float(np.linalg.norm(v))
+    return v / n if n > 0 else np.zeros_like(v)
+
+
+# ====================================================================== matching
+class CHSIndex:
+    """Projected CHS centres with a KD-tree for candidate retrieval (thesis §5.2).
+
+    Every centre is projected to the image with the camera and resampled at the common
+    arc-length step of the 2D strand distance.  Its descriptor is the image position of
+    its root, its middle and its tip (6 numbers, pixels): strands close under eq. 3.3
+    (a Hausdorff distance) have close ends and middles, so the K nearest descriptors
+    hold the best match in practice, at a cost logarithmic in the database size.
+
+    Parameters
+    ----------
+    db : CHSDatabase
+        The critical hair shape database (head frame, metres).
+    camera : AffineCamera
+        The portrait's camera.
+    step : float, optional
+        Arc-length step, in pixels, at which projected centres and strokes are compared
+        (default: the chs module's 2D step).
+
+    Attributes
+    ----------
+    projected : Strands
+        The projected, resampled centres (2D, pixels).
+    root_depth : ndarray, shape (C,)
+        Depth of every centre's root along the view direction, in metres.
+    tree : scipy.spatial.cKDTree
+        Over the (C, 6) descriptors.
+
+    Raises
+    ------
+    CHSError
+        If the database is empty.
+    """
+
+    def __init__(self, db, camera: AffineCamera, *, step: float | None = None):
+        from .chs import default_step, resample_for_distance
+
+        if not isinstance(camera, AffineCamera):
+            raise InputError(f"camera must be an AffineCamera, got {type(camera).__name__}")
+        points = np.asarray(getattr(db, "points", None), dtype=np.float64)
+        if points.ndim != 3 or points.shape[0] == 0 or points.shape[2] != 3:
+            raise CHSError("the CHS database is empty: there is nothing to match the sketch to",
+                           code="empty_chs")
+        self.db = db
+        self.camera = camera
+        c, length, _ = points.shape
+        flat = camera.project(points.reshape(-1, 3)).reshape(c, length, 2)
+        self.step = float(default_step(2) if step is None else step)
+        self.projected, self.step = resample_for_distance(Strands.from_array(flat), self.step)
+        self.root_depth = camera.depth(points[:, 0])
+        self.sources = np.asarray(db.source, dtype=str)
+        self.tree = cKDTree(_descriptors(self.projected))
+
+    def __len__(self) -> int:
+        return len(self.projected)
+
+    def candidates(self, strokes_2d: Strands, k: int) -> np.ndarray:
+        """Indices (S, k) of the ``k`` centres with the nearest descriptors to each stroke."""
+        k = int(min(max(1, k), len(self)))
+        _, idx = self.tree.query(_descriptors(strokes_2d), k=k)
+        return np.asarray(idx, dtype=np.int64).reshape(len(strokes_2d), k)
+
+
+def _descriptors(strands: Strands) -> np.ndarray:
+    """Root, middle (by arc length) and tip of every strand, (S, 6) float64."""
+    mid = strands.offsets[:-1] + (strands.counts - 1) // 2
+    return np.hstack([strands.roots, strands.points[mid], strands.tips]).astype(np.float64)
+
+
+def match_strokes(strokes_2d: Strands, index: CHSIndex, k_candidates: int = 32, *,
+                  root_depths=None, depth_tolerance: float = 0.03) -> list[Match]:
+    """The CHS centre closest to every attached stroke under the eq. 3.3 distance in 2D.
+
+    The index proposes ``k_candidates`` centres per stroke (KD-tree on the root / middle /
+    tip descriptor); they are re-ranked exactly with
+    :func:`struct2hair.chs.pairwise_strand_distance` on strands resampled at the index's
+    step.  ``k_candidates >= len(index)`` is the exhaustive scan.
+
+    Parameters
+    ----------
+    strokes_2d : Strands
+        Attached strokes (2D, pixels, root first).
+    index : CHSIndex
+    k_candidates : int, optional
+        Candidates per stroke (>= 1).
+    root_depths : array_like, shape (S,), optional
+        Depth (metres, along the view direction) of each stroke's 3D root.  When given,
+        candidates whose root depth differs by more than ``depth_tolerance`` are dropped
+        (unless that leaves none): a centre growing behind the head projects onto the same
+        pixels as one in front.
+    depth_tolerance : float, optional
+        In metres.
+
+    Returns
+    -------
+    list of Match
+        One per stroke, in order.
+
+    References
+    ----------
+    Thesis §5.2 (matching) and eq. 3.3-3.4 (strand distance).
+    """
+    from .chs import pairwise_strand_distance
+
+    _check_strokes(strokes_2d)
+    if not isinstance(index, CHSIndex):
+        raise InputError(f"index must be a CHSIndex, got {type(index).__name__}")
+    if int(k_candidates) < 1:
+        raise InputError(f"k_candidates must be at least 1, got {k_candidates}")
+    if len(strokes_2d) == 0:
+        return []
+    sampled = strokes_2d.resample(step=index.step)
+    cand = index.candidates(sampled, int(k_candidates))
+    if root_depths is not None:
+        depths = np.asarray(root_depths, dtype=np.float64).reshape(-1)
+        if depths.shape[0] != len(strokes_2d):
+            raise InputError(f"got {depths.shape[0]} root depths for {len(strokes_2d)} strokes")
+    unique, inverse = np.unique(cand, return_inverse=True)
+    inverse = inverse.reshape(cand.shape)
+    dist = pairwise_strand_distance(sampled, index.projected.subset(unique))
+    cand_dist = np.take_along_axis(dist, inverse, axis=1)
+    if root_depths is not None:
+        far = np.abs(index.root_depth[cand] - depths[:, None]) > depth_tolerance
+        far &= ~far.all(axis=1, keepdims=True)
+        cand_dist = np.where(far, np.inf, cand_dist)
+    best = np.argmin(cand_dist, axis=1)
+    rows = np.arange(len(strokes_2d))
+    chosen = cand[rows, best]
+    return [Match(int(c), float(cand_dist[i, best[i]]), str(index.sources[c]), cand.shape[1])
+            for i, c in zip(rows, chosen, strict=True)]
+
+
+# ====================================================================== depth transfer
+def transfer_depth(stroke_2d, centre_3d, camera: AffineCamera, *, root_3d=None) -> np.ndarray:
+    """Lift a 2D stroke to 3D with the depth profile of its matched centre (eq. 5.1-5.4).
+
+    The stroke ``(x1, y1)(s1)``, ``s1 ∈ [0, L1]``, keeps its image position; its depth is
+    the centre's depth ``z2`` at the same relative arc length, ``z2(L2 s1 / L1)``
+    (eq. 5.3-5.4), with ``z2`` a cubic spline of the centre's depth along
+    ``view_direction`` over its arc length.  Both arc lengths are measured in the
+    portrait plane (the centre's after projection), so a stroke identical to the
+    projected centre gets exactly the centre's depth at every point; the 3D arc length
+    would shift the depth along the strand wherever the centre turns toward the camera.
+    Each ``(u, v, depth)`` is then unprojected by the camera (one 3×3 solve for all
+    points).
+
+    Parameters
+    ----------
+    stroke_2d : array_like, shape (n, 2)
+        Stroke points, root first, in pixels.
+    centre_3d : array_like, shape (m, 3)
+        Matched centre, root first, head frame, metres.
+    camera : AffineCamera
+    root_3d : array_like, shape (3,), optional
+        The stroke's exact 3D root.  When given, the depth profile is shifted by a
+        constant so that it starts at the root's depth (the centre's shape in depth is
+        kept) and the first output point is ``root_3d`` itself.
+
+    Returns
+    -------
+    ndarray, shape (n, 3), float64
+        The HSD stroke in the head frame, in metres.
+
+    References
+    ----------
+    Thesis §5.2, eq. 5.1-5.4.
+
+    Examples
+    --------
+    >>> cam = AffineCamera([[1000, 0, 0, 256], [0, -1000, 0, 256]])
+    >>> centre = np.c_[np.zeros(5), np.linspace(0.1, 0.0, 5), np.linspace(0, 0.08, 5)]
+    >>> lifted = transfer_depth(cam.project(centre), centre, cam)
+    >>> bool(np.allclose(lifted, centre, atol=1e-9))
+    True
+    """
+    if not isinstance(camera, AffineCamera):
+        raise InputError(f"camera must be an AffineCamera, got {type(camera).__name__}")
+    stroke = _as_array(stroke_2d, 2, "stroke_2d")
+    centre = _as_array(centre_3d, 3, "centre_3d")
+    s1 = _arc_length(stroke)
+    centre_uv = camera.project(centre)
+    s2 = _arc_length(centre_uv)
+    depth = _depth_profile(s2, camera.depth(centre))
+    l1, l2 = s1[-1], s2[-1]
+    z = depth(_mapped_abscissa(s1, l1, l2))
+    if root_3d is not None:
+        root = _as_array(root_3d, 3, "root_3d")[0]
+        z = z + (float(camera.depth(root)[0]) - z[0])
+    lifted = camera.unproject(stroke, z)
+    if root_3d is not None:
+        lifted[0] = root
+    return lifted
+
+
+def _mapped_abscissa(s1: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """``s2 = L2 s1 / L1`` (eq. 5.3); a zero-length stroke maps to the centre's root."""
+    if l1 <= 0:
+        return np.zeros_like(s1)
+    return np.clip(l2 * s1 / l1, 0.0, l2)
+
+
+def _depth_profile(s2: np.ndarray, depth: np.ndarray):
+    """Cubic spline ``z2(s2)`` of eq. 5.2 (lower order for centres of under 4 points)."""
+    keep = np.concatenate([[True], np.diff(s2) > 1e-9])
+    s2, depth = s2[keep], depth[keep]
+    if s2.size == 1:
+        value = float(depth[0])
+        return lambda s: np.full(np.shape(s), value)
+    spline = make_interp_spline(s2, depth, k=min(3, s2.size - 1))
+    return lambda s: spline(s)
+
+
+def _arc_length(points: np.ndarray) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return np.concatenate([[0.0], np.cumsum(seg)])
+
+
+# ====================================================================== HSD
+def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
+              index: CHSIndex | None = None, k_candidates: int = 32,
+              step: float = ATTACH_STEP_PX, push_outside: bool = True) -> HSD:
+    """Build the hair shape descriptor of a portrait from its 2D sketch (§5.1-5.2).
+
+    Chains :func:`choose_roots`, :func:`attach_strokes`, :func:`match_strokes` and
+    :func:`transfer_depth`; each HSD stroke starts at its exact 3D scalp root.  Points
+    that the depth transfer put inside the head are pushed out (``head.push_outside``).
+
+    Parameters
+    ----------
+    sketch_strokes_2d : Strands
+        Sketch strokes (2D, pixels, root first).
+    db : CHSDatabase
+    camera : AffineCamera
+    head : Head
+    index : CHSIndex, optional
+        A prebuilt index for ``db`` and ``camera`` (built when omitted).
+    k_candidates : int, optional
+        Candidates re-ranked per stroke.
+    step : float, optional
+        Spacing of the attached strokes, in pixels.
+    push_outside : bool, optional
+        Push points inside the head onto its surface.
+
+    Returns
+    -------
+    HSD
+        3D strokes with provenance ``{"source", "centre", "distance" (px), "root",
+        "order"}`` per stroke and ``meta`` (camera, CHS version, head, step).
+
+    Raises
+    ------
+    InputError
+        If the sketch has no stroke or is not 2D.
+    CHSError
+        If the database is empty.
+
+    References
+    ----------
+    Thesis §5.1 (attachment), §5.2 (HSD generation, eq. 5.1-5.4).
+    """
+    _check_strokes(sketch_strokes_2d)
+    if len(sketch_strokes_2d) == 0:
+        raise InputError("the hair sketch has no stroke: nothing to build an HSD from")
+    if index is None:
+        index = CHSIndex(db, camera)
+    elif index.camera is not camera and not np.array_equal(index.camera.P, camera.P):
+        raise InputError("the CHS index was built for another camera")
+    roots, _ = _head_roots(head)
+    root_index = choose_roots(sketch_strokes_2d, camera, head)
+    attached = attach_strokes(sketch_strokes_2d, camera, head, root_index=root_index,
+                              step=step)
+    root_3d = roots[root_index]
+    matches = match_strokes(attached, index, k_candidates,
+                            root_depths=camera.depth(root_3d))
+    centres = np.asarray(db.points, dtype=np.float64)
+    lifted = [transfer_depth(stroke, centres[m.centre], camera, root_3d=root)
+              for stroke, m, root in zip(attached, matches, root_3d, strict=True)]
+    strokes = Strands.from_list(lifted, dim=3)
+    if push_outside and hasattr(head, "push_outside"):
+        pts = np.asarray(head.push_outside(strokes.points), dtype=np.float32)
+        pts[strokes.offsets[:-1]] = root_3d.astype(np.float32)
+        strokes = strokes.with_points(pts)
+    orders = [polynomial_order(s) for s in sketch_strokes_2d]
+    provenance = [{"source": m.source, "centre": m.centre, "distance": round(m.distance, 4),
+                   "root": int(r), "order": int(o)}
+                  for m, r, o in zip(matches, root_index, orders, strict=True)]
+    meta = {"kind": "portrait", "camera": camera.to_dict(),
+            "chs_version": getattr(db, "version", None),
+            "head": getattr(head, "name", None), "attach_step_px": float(step),
+            "match_step_px": index.step, "k_candidates": int(k_candidates)}
+    return HSD(strokes, provenance, meta)
+
+
+# ====================================================================== helpers
+def _check_strokes(strokes) -> None:
+    if not isinstance(strokes, Strands):
+        raise InputError(f"strokes must be Strands, got {type(strokes).__name__}")
+    if strokes.dim != 2:
+        raise InputError(f"sketch strokes must be 2D (pixels), got dimension {strokes.dim}")
+
+
+def _head_roots(head) -> tuple[np.ndarray, np.ndarray]:
+    roots = np.asarray(getattr(head, "roots", None), dtype=np.float64)
+    if roots.ndim != 2 or roots.shape[1] != 3 or roots.shape[0] == 0:
+        raise InputError("the head has no scalp roots (expected head.roots of shape (N, 3))")
+    normals = getattr(head, "root_normals", None)
+    if normals is None:
+        normals = roots - roots.mean(axis=0)
+    normals = np.asarray(normals, dtype=np.float64)
+    if normals.shape != roots.shape:
+        raise InputError(f"head.root_normals has shape {normals.shape}, expected {roots.shape}")
+    return roots, normals
+
+
+def _as_array(points, dim: int, name: str) -> np.ndarray:
+    arr = np.asarray(points, dtype=np.float64)
+    if arr.ndim == 1 and arr.size == dim:
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != dim or arr.shape[0] == 0:
+        raise InputError(f"{name} must have shape (n, {dim}) with n >= 1, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InputError(f"{name} contains NaN or infinite values")
+    return arr

@@ -1,0 +1,445 @@
+"""The whole Struct2Hair reconstruction: one portrait in, a full head of strands out.
+
+:class:`Pipeline` chains the stages of the thesis, each a function of the other
+modules working on numpy arrays, and times them:
+
+============  =====================================================================
+stage         what runs
+============  =====================================================================
+load          :func:`~struct2hair.image_io.load_portrait` (and trimap / mask)
+landmarks     :func:`~struct2hair.landmarks.detect_landmarks` (§5.1 step 1(a))
+camera        :func:`~struct2hair.camera.camera_from_landmarks` (§5.1 step 1(b))
+hair_region   :func:`~struct2hair.hair_region.hair_region` (§4.1)
+orientation   :func:`~struct2hair.orientation.orientation_map` (§4.1.2-4.2)
+tracing       tracing and connection in :func:`~struct2hair.sketch.extract_sketch`
+              (Alg. 4.1, eq. 4.16)
+sketch        clustering of the traced strands into sketch strokes (§4.3.2)
+hsd           :func:`~struct2hair.lifting.build_hsd` (§5.1-5.2)
+diffusion     :func:`~struct2hair.diffusion.diffuse_hairstyle` (§5.3, Alg. 5.1)
+============  =====================================================================
+
+The face stages run right after loading, before the expensive image stages, so that a
+portrait without a face fails in a fraction of a second; the camera also gives the
+projected scalp centre that orients the traced strands root to tip.
+
+A :class:`Pipeline` holds the head, the CHS database and its centre arrays, so one
+instance serves many jobs (the service keeps one per worker).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from .camera import AffineCamera, camera_from_landmarks
+from .errors import CameraError, InputError
+from .hsd import HSD
+from .strands import Strands
+
+__all__ = ["STAGES", "PipelineOptions", "PipelineResult", "Pipeline", "reconstruct"]
+
+#: Stage names, in the order they run (``progress(stage, fraction)`` reports them).
+STAGES = ("load", "landmarks", "camera", "hair_region", "orientation", "tracing", "sketch",
+          "hsd", "diffusion")
+
+# Rough share of the run time of each stage, for the overall progress fraction.
+_STAGE_WEIGHTS = {"load": 0.02, "landmarks": 0.04, "camera": 0.01, "hair_region": 0.12,
+                  "orientation": 0.18, "tracing": 0.12, "sketch": 0.08, "hsd": 0.05,
+                  "diffusion": 0.38}
+
+#: Warn when the camera fit leaves this much RMS landmark error, relative to the
+#: distance between the outer eye corners.
+_RESIDUAL_WARNING = 0.08
+
+ProgressCallback = Callable[[str, float], None]
+
+
+class PipelineOptions(BaseModel):
+    """Options of a reconstruction (validated; JSON with ``model_dump_json``).
+
+    Parameters
+    ----------
+    n_strands : int
+        Strands of the output hairstyle, 1,000 to 100,000 (thesis: 10,000).
+    seed : int
+        Seed of every random choice (clustering, root sampling).
+    face_index : int, optional
+        Which face, counted from the largest (default the largest).
+    n_strokes : int
+        Sketch strokes, i.e. HSD strokes (thesis: 50).
+    patch_size : int
+        ``m``, roots claimed per strand and diffusion round (Fig. 5.4: 10, 25, 50).
+    fringe_ratio, fringe_length : float
+        Fringe region (fraction of the most frontal roots) and its length proportion
+        (§5.3.1, Table 5.1); ``fringe_ratio = 0`` disables it.
+    formats : list of str
+        Output formats (``glb``, ``data``, ``hair``, ``obj``, ``usda``, ``usdc``).
+    k_candidates : int
+        CHS centres re-ranked exactly per stroke (§5.2 matching).
+    orientation_method : str
+        Filter of the orientation field (``gabor``, ``sobel``, ``dog``, ``steerable``).
+    n_orientations : int
+        Filter orientations (thesis: 32).
+    refine_passes : int
+        Confidence-weighted refinement passes of the orientation field.
+    scaled_orthographic : bool
+        Project the fitted affine camera onto rotation + scale + translation (§5.1).
+
+    Examples
+    --------
+    >>> PipelineOptions(n_strands=2000).model_dump()["n_strands"]
+    2000
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    n_strands: int = Field(10_000, ge=1_000, le=100_000)
+    seed: int = Field(0, ge=0, le=2**32 - 1)
+    face_index: int | None = Field(None, ge=0, le=100)
+    n_strokes: int = Field(50, ge=1, le=500)
+    patch_size: int = Field(25, ge=1, le=1_000)
+    fringe_ratio: float = Field(0.0, ge=0.0, lt=1.0)
+    fringe_length: float = Field(0.4, ge=0.0, le=1.0)
+    formats: list[str] = Field(default_factory=lambda: ["glb"], min_length=1, max_length=6)
+    k_candidates: int = Field(32, ge=1, le=10_000)
+    orientation_method: str = "gabor"
+    n_orientations: int = Field(32, ge=4, le=180)
+    refine_passes: int = Field(2, ge=0, le=10)
+    scaled_orthographic: bool = True
+
+    @field_validator("formats")
+    @classmethod
+    def _known_formats(cls, value: list[str]) -> list[str]:
+        from .formats import FORMATS
+
+        out = []
+        for fmt in value:
+            ext = "." + str(fmt).lower().lstrip(".")
+            if ext not in FORMATS:
+                raise ValueError(f"unknown output format {fmt!r}; expected one of "
+                                 f"{', '.join(f[1:] for f in FORMATS)}")
+            if ext[1:] not in out:
+                out.append(ext[1:])
+        return out
+
+    @field_validator("orientation_method")
+    @classmethod
+    def _known_method(cls, value: str) -> str:
+        if value not in ("gabor", "sobel", "dog", "steerable"):
+            raise ValueError(f"unknown orientation method {value!r}; expected gabor, sobel, "
+                             "dog or steerable")
+        return value
+
+    @classmethod
+    def parse(cls, data: Any = None, **overrides) -> PipelineOptions:
+        """Validate options from a dict / JSON / instance, raising :class:`InputError`."""
+        try:
+            if isinstance(data, PipelineOptions):
+                return data.model_copy(update=overrides) if overrides else data
+            if isinstance(data, (str, bytes)):
+                base = cls.model_validate_json(data).model_dump()
+            else:
+                base = dict(data or {})
+            base.update(overrides)
+            return cls.model_validate(base)
+        except ValidationError as exc:
+            problems = "; ".join(f"{'.'.join(map(str, e['loc'])) or 'options'}: {e['msg']}"
+                                 for e in exc.errors())
+            raise InputError(f"invalid pipeline options: {problems}") from None
+
+
+@dataclass
+class PipelineResult:
+    """Everything a reconstruction produced.
+
+    Attributes
+    ----------
+    strands : Strands
+        The full-head hairstyle (3D, head frame, metres).
+    hsd : HSD
+        The hair shape descriptor it was diffused from.
+    camera : AffineCamera
+        The portrait's camera.
+    sketch : Sketch
+        The 2D hair sketch (strokes, traced and connected strands).
+    timings : dict
+        Seconds per stage (:data:`STAGES`) and ``total``.
+    residual_px : float or None
+        RMS landmark reprojection error of the camera, in pixels (None when the camera
+        was given).
+    warnings : list of str
+        Things that went worse than expected but did not stop the run.
+    landmarks : ndarray (68, 2) or None
+        Detected landmarks, pixels.
+    image : ndarray (H, W, 3)
+        The portrait as loaded.
+    region : HairRegion
+        The hair region (alpha, mask, trimap).
+    """
+
+    strands: Strands
+    hsd: HSD
+    camera: AffineCamera
+    sketch: Any
+    timings: dict[str, float]
+    residual_px: float | None
+    warnings: list[str] = field(default_factory=list)
+    landmarks: np.ndarray | None = None
+    image: np.ndarray | None = None
+    region: Any = None
+
+    def summary(self) -> dict:
+        """A JSON-serialisable digest (counts, timings, camera, warnings)."""
+        return {"n_strands": len(self.strands), "n_points": self.strands.n_points,
+                "n_strokes": len(self.hsd), "camera": self.camera.to_dict(),
+                "residual_px": self.residual_px,
+                "timings": {k: round(v, 4) for k, v in self.timings.items()},
+                "warnings": list(self.warnings)}
+
+
+class Pipeline:
+    """Portrait-to-hairstyle reconstruction, reusable across portraits.
+
+    Parameters
+    ----------
+    head : Head, optional
+        The head the hair grows on (default :func:`~struct2hair.head.standard_head`).
+    chs : CHSDatabase, optional
+        The critical hair shape database (default
+        :func:`~struct2hair.chs.default_chs_database`); its centres must live in the
+        head's frame.
+    options : PipelineOptions or dict, optional
+        Default options of :meth:`run`.
+
+    Examples
+    --------
+    >>> # result = Pipeline().run("portrait.jpg")
+    >>> # write_strands("hair.glb", result.strands, head=Pipeline().head)
+    """
+
+    def __init__(self, head=None, chs=None, options: PipelineOptions | dict | None = None):
+        self.options = PipelineOptions.parse(options)
+        if head is None:
+            from .head import standard_head
+
+            head = standard_head()
+        if chs is None:
+            from .chs import default_chs_database
+
+            chs = default_chs_database(progress=False)
+        if len(chs) == 0:
+            from .errors import CHSError
+
+            raise CHSError("the CHS database is empty: there is nothing to match the "
+                           "sketch to", code="empty_chs")
+        self.head = head
+        self.chs = chs
+        # The scalp centre is projected per portrait to orient traced strands.
+        self._scalp_centre = np.asarray(head.roots, np.float64).mean(axis=0)
+
+    def run(self, portrait, *, trimap=None, mask=None, camera=None,
+            progress: ProgressCallback | None = None,
+            options: PipelineOptions | dict | None = None) -> PipelineResult:
+        """Reconstruct the hairstyle of one portrait.
+
+        Parameters
+        ----------
+        portrait : path, bytes or ndarray (H, W, 3)
+            The portrait.
+        trimap, mask : path, bytes or ndarray, optional
+            Hair trimap or hair mask of the portrait (at most one); default: automatic.
+        camera : AffineCamera, dict or path, optional
+            A known camera (JSON form accepted); skips landmark detection.
+        progress : callable, optional
+            ``progress(stage, fraction)`` as every stage starts and ends, ``fraction`` the
+            estimated share of the whole run done (0 to 1).
+        options : PipelineOptions or dict, optional
+            Overrides the pipeline's default options for this run.
+
+        Returns
+        -------
+        PipelineResult
+
+        Raises
+        ------
+        ImageError, NoFaceError, NoHairError, CameraError, InputError
+            From the stage that could not proceed.
+
+        References
+        ----------
+        Thesis chapters 4 and 5 (Fig. 1.4, the Struct2Hair framework).
+        """
+        from . import orientation as orient
+        from .diffusion import DiffusionOptions, diffuse_hairstyle
+        from .image_io import load_mask, load_portrait, load_trimap
+        from .landmarks import detect_landmarks
+        from .lifting import CHSIndex, build_hsd
+        from .sketch import extract_sketch
+
+        opts = self.options if options is None else PipelineOptions.parse(options)
+        if trimap is not None and mask is not None:
+            raise InputError("give a hair trimap or a hair mask, not both")
+        given_camera = _parse_camera(camera)
+        clock = _StageClock(progress)
+        warnings: list[str] = []
+
+        with clock.stage("load"):
+            image = load_portrait(portrait)
+            height, width = image.shape[:2]
+            trimap_arr = None if trimap is None else load_trimap(trimap, (height, width))
+            mask_arr = None if mask is None else load_mask(mask, (height, width))
+
+        landmarks = residual = None
+        with clock.stage("landmarks"):
+            if given_camera is None:
+                landmarks = detect_landmarks(image, opts.face_index)
+        with clock.stage("camera"):
+            if given_camera is None:
+                cam, residual = camera_from_landmarks(
+                    landmarks, self.head, scaled_orthographic=opts.scaled_orthographic,
+                    image_size=(width, height))
+                ocular = float(np.linalg.norm(landmarks[36] - landmarks[45]))
+                if residual > _RESIDUAL_WARNING * ocular:
+                    warnings.append(f"the head fits the face landmarks loosely (RMS "
+                                    f"{residual:.1f} px for an eye span of {ocular:.0f} px): "
+                                    "the pose may be off")
+            else:
+                cam = given_camera
+                if cam.image_size is not None and tuple(cam.image_size) != (width, height):
+                    raise CameraError(f"the camera is for a {cam.image_size[0]}x"
+                                      f"{cam.image_size[1]} image but the portrait is "
+                                      f"{width}x{height}")
+                cam = AffineCamera(cam.P, (width, height))
+            scalp_uv = cam.project(self._scalp_centre)[0]
+
+        with clock.stage("hair_region"):
+            from .hair_region import hair_region
+
+            region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
+            hair = _region_mask(region, (height, width))
+
+        with clock.stage("orientation"):
+            lam = orient.DEFAULT_WAVELENGTH
+            fld = orient.orientation_map(image, hair, method=opts.orientation_method,
+                                         n_orientations=opts.n_orientations, wavelength=lam,
+                                         refine_passes=opts.refine_passes)
+
+        sketch_times: dict[str, float] = {}
+        with clock.stage("tracing", end=False):
+            sketch = extract_sketch(image, hair, fld, n_strokes=opts.n_strokes, seed=opts.seed,
+                                    scalp_center_uv=scalp_uv, timings=sketch_times)
+        # extract_sketch traces, connects and clusters in one call: split its time.
+        clustering = float(sketch_times.get("clustering", 0.0))
+        clock.split("tracing", "sketch", clustering)
+        if len(sketch.strokes) < opts.n_strokes:
+            warnings.append(f"only {len(sketch.strokes)} sketch strokes could be extracted "
+                            f"({opts.n_strokes} requested)")
+
+        with clock.stage("hsd"):
+            index = CHSIndex(self.chs, cam)
+            hsd = build_hsd(sketch.strokes, self.chs, cam, self.head, index=index,
+                            k_candidates=opts.k_candidates)
+            hsd.meta.update(options=opts.model_dump(), image_size=[width, height],
+                            residual_px=residual)
+
+        with clock.stage("diffusion"):
+            dopts = DiffusionOptions(n_strands=opts.n_strands, patch_size=opts.patch_size,
+                                     fringe_ratio=opts.fringe_ratio,
+                                     fringe_length=opts.fringe_length, seed=opts.seed)
+            strands = diffuse_hairstyle(hsd, self.head, dopts,
+                                        progress=clock.sub_progress("diffusion"))
+        clock.finish()
+        return PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
+                              timings=clock.timings, residual_px=residual, warnings=warnings,
+                              landmarks=landmarks, image=image, region=region)
+
+
+def reconstruct(portrait, *, head=None, chs=None, options=None, **kwargs) -> PipelineResult:
+    """One-shot :meth:`Pipeline.run` (builds a :class:`Pipeline` first)."""
+    return Pipeline(head=head, chs=chs, options=options).run(portrait, **kwargs)
+
+
+# ---------------------------------------------------------------------- helpers
+def _parse_camera(camera) -> AffineCamera | None:
+    if camera is None or isinstance(camera, AffineCamera):
+        return camera
+    if isinstance(camera, dict):
+        return AffineCamera.from_dict(camera)
+    if isinstance(camera, (str, bytes)) and str(camera).lstrip().startswith("{"):
+        return AffineCamera.from_json(camera)
+    try:
+        from pathlib import Path
+
+        return AffineCamera.load(Path(camera))
+    except TypeError:
+        raise CameraError(f"camera must be an AffineCamera, a dict or a JSON file, got "
+                          f"{type(camera).__name__}") from None
+
+
+def _region_mask(region, shape) -> np.ndarray:
+    mask = getattr(region, "mask", region)
+    mask = np.asarray(mask)
+    if mask.shape != tuple(shape):
+        raise InputError(f"hair region of shape {mask.shape} does not fit the portrait "
+                         f"{tuple(shape)}")
+    return mask.astype(bool) if mask.dtype == bool else mask > 0.5
+
+
+class _StageClock:
+    """Times stages and reports ``progress(stage, overall_fraction)`` at start and end."""
+
+    def __init__(self, progress: ProgressCallback | None):
+        self.progress = progress
+        self.timings: dict[str, float] = {}
+        self._start = time.perf_counter()
+        total = sum(_STAGE_WEIGHTS.values())
+        self._before = {}
+        acc = 0.0
+        for name in STAGES:
+            self._before[name] = acc / total
+            acc += _STAGE_WEIGHTS[name]
+        self._weight = {name: _STAGE_WEIGHTS[name] / total for name in STAGES}
+
+    def _report(self, stage: str, fraction: float) -> None:
+        if self.progress is not None:
+            self.progress(stage, float(min(max(fraction, 0.0), 1.0)))
+
+    def stage(self, name: str, *, end: bool = True):
+        clock = self
+
+        class _Ctx:
+            def __enter__(self):
+                clock._report(name, clock._before[name])
+                self.t0 = time.perf_counter()
+
+            def __exit__(self, exc_type, exc, tb):
+                clock.timings[name] = time.perf_counter() - self.t0
+                if exc_type is None and end:
+                    clock._report(name, clock._before[name] + clock._weight[name])
+                return False
+
+        return _Ctx()
+
+    def split(self, first: str, second: str, seconds_second: float) -> None:
+        """Move ``seconds_second`` of ``first``'s time to ``second`` (one call did both)."""
+        total = self.timings.get(first, 0.0)
+        seconds_second = min(max(seconds_second, 0.0), total)
+        self.timings[first] = total - seconds_second
+        self.timings[second] = seconds_second
+        self._report(first, self._before[first] + self._weight[first])
+        self._report(second, self._before[second])
+        self._report(second, self._before[second] + self._weight[second])
+
+    def sub_progress(self, name: str) -> Callable[[float], None]:
+        def report(fraction: float) -> None:
+            self._report(name, self._before[name] + self._weight[name] * float(fraction))
+
+        return report
+
+    def finish(self) -> None:
+        self.timings["total"] = time.perf_counter() - self._start

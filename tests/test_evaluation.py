@@ -1,0 +1,103 @@
+"""The metrics themselves, on cases with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from struct2hair.errors import InputError
+from struct2hair.evaluation import (
+    chamfer_mm,
+    hair_sale,
+    mask_iou,
+    point_f1,
+    score_2d,
+    score_3d,
+    strand_length_error_mm,
+)
+from struct2hair.strands import Strands
+
+
+def _comb(spacing=0.02, n=6, length=0.2, points=101) -> Strands:
+    """Straight vertical strands hanging from a row of roots ``spacing`` apart (metres)."""
+    t = np.linspace(0.0, length, points)
+    return Strands.from_list(
+        [np.stack([np.full_like(t, i * spacing), 0.1 - t, np.zeros_like(t)], 1) for i in range(n)]
+    )
+
+
+def _shift(s: Strands, offset) -> Strands:
+    return s.with_points(s.points + np.asarray(offset, np.float32))
+
+
+def test_self_scores_are_perfect():
+    s = _comb()
+    scores = score_3d(s, s)
+    assert scores["chamfer_mm"]["mean"] == pytest.approx(0.0, abs=1e-9)
+    assert all(m["f1"] == 1.0 for m in scores["point_f1"])
+    assert scores["strand_length_error_mm"]["mean_abs"] == pytest.approx(0.0, abs=1e-6)
+    theta = np.full((8, 8), 0.3)
+    mask = np.zeros((8, 8), bool)
+    mask[2:6] = True
+    assert score_2d(mask, theta, mask, theta) == {"iou": 1.0, "hair_sale_deg": 0.0}
+
+
+def test_one_centimetre_shift_drops_as_expected():
+    gt = _comb(spacing=0.03)
+    pred = _shift(gt, [0.01, 0.0, 0.0])  # perpendicular to the strands, 1 cm
+    ch = chamfer_mm(gt, pred)
+    assert ch["gt_to_pred"] == pytest.approx(10.0, abs=0.05)
+    assert ch["pred_to_gt"] == pytest.approx(10.0, abs=0.05)
+    # Every threshold (2-4 mm) is far below 1 cm: nothing matches.
+    assert all(m.f1 == 0.0 for m in point_f1(gt, pred))
+    # A 1 mm shift matches everything at 2 mm.
+    near = point_f1(gt, _shift(gt, [0.001, 0, 0]))
+    assert near[0].f1 == pytest.approx(1.0)
+    # Lengths are untouched by a shift.
+    assert strand_length_error_mm(gt, pred)["mean_abs"] == pytest.approx(0.0, abs=1e-4)
+
+
+def test_shift_along_strands_keeps_orientation_but_not_position():
+    gt = _comb(spacing=0.03, length=0.2)
+    pred = _shift(gt, [0.0, -0.01, 0.0])  # 1 cm down along the strands
+    # The overlapping 19 cm of each strand still matches: recall and precision ~ 19/20.
+    m = point_f1(gt, pred)[0]
+    assert m.precision == pytest.approx(0.95, abs=0.02)
+    assert m.recall == pytest.approx(0.95, abs=0.02)
+
+
+def test_angle_gate_rejects_crossing_points():
+    gt = _comb(n=1)
+    t = np.linspace(-0.1, 0.1, 101)
+    horizontal = Strands.from_list([np.stack([t, np.zeros_like(t), np.zeros_like(t)], 1)])
+    # They cross at one point, but the tangents are perpendicular.
+    assert all(m.precision < 0.02 for m in point_f1(gt, horizontal))
+
+
+def test_empty_prediction():
+    gt = _comb()
+    empty = Strands.empty()
+    s = score_3d(gt, empty)
+    assert s["chamfer_mm"]["mean"] is None
+    assert all(m["f1"] == 0.0 for m in s["point_f1"])
+    mask = np.ones((4, 4), bool)
+    assert mask_iou(mask, np.zeros((4, 4), bool)) == 0.0
+    assert hair_sale(np.zeros((4, 4)), np.zeros((4, 4)), mask, np.zeros((4, 4), bool)) == 90.0
+
+
+def test_mask_iou_of_shifted_rectangles():
+    a = np.zeros((20, 20), bool)
+    a[5:15, 5:15] = True
+    b = np.roll(a, 2, axis=1)
+    # 10x8 overlap, 10x12 union.
+    assert mask_iou(a, b) == pytest.approx(80 / 120)
+    with pytest.raises(InputError):
+        mask_iou(a, np.zeros((3, 3), bool))
+
+
+def test_hair_sale_is_undirected_and_bounded():
+    m = np.ones((5, 5), bool)
+    a = np.full((5, 5), 0.1)
+    assert hair_sale(a, a + np.pi, m, m) == pytest.approx(0.0, abs=1e-9)
+    assert hair_sale(a, a + np.pi / 2, m, m) == pytest.approx(90.0)
+    assert hair_sale(a, a + np.radians(10), m, m) == pytest.approx(10.0)

@@ -1,0 +1,173 @@
+"""The whole reconstruction on real portraits: options, stages, progress, CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from struct2hair.camera import AffineCamera
+from struct2hair.errors import CameraError, InputError, NoFaceError
+from struct2hair.pipeline import STAGES, Pipeline, PipelineOptions
+
+
+@pytest.fixture(scope="module")
+def small_chs(diffusion_head, gravity_hsd_factory):
+    """A CHS database of two procedural hairstyles (short and long) on the test head."""
+    from struct2hair.chs import build_chs_database
+
+    short = gravity_hsd_factory(diffusion_head, 300, seed=1, front_length=0.06,
+                                back_length=0.12).strokes
+    long = gravity_hsd_factory(diffusion_head, 300, seed=2, front_length=0.1,
+                               back_length=0.3).strokes
+    return build_chs_database([("short", short), ("long", long)], k=25, m=50, seed=0,
+                              progress=False)
+
+
+@pytest.fixture(scope="module")
+def pipeline(diffusion_head, small_chs):
+    return Pipeline(head=diffusion_head, chs=small_chs,
+                    options={"n_strands": 1000, "n_strokes": 20})
+
+
+@pytest.fixture(scope="module")
+def astronaut_run(pipeline, astronaut):
+    calls = []
+    result = pipeline.run(astronaut, progress=lambda stage, f: calls.append((stage, f)))
+    return result, calls
+
+
+# ---------------------------------------------------------------------- options
+def test_options_defaults_and_validation():
+    opts = PipelineOptions()
+    assert (opts.n_strands, opts.n_strokes, opts.patch_size, opts.formats) == \
+        (10_000, 50, 25, ["glb"])
+    again = PipelineOptions.parse(opts.model_dump_json())
+    assert again == opts
+    assert PipelineOptions.parse(formats=[".GLB", "data", "glb"]).formats == ["glb", "data"]
+    for bad in ({"n_strands": 999}, {"n_strands": 100_001}, {"fringe_ratio": 1.0},
+                {"formats": ["png"]}, {"formats": []}, {"unknown": 1},
+                {"orientation_method": "fft"}, {"face_index": -1}):
+        with pytest.raises(InputError, match="invalid pipeline options"):
+            PipelineOptions.parse(bad)
+
+
+# ---------------------------------------------------------------------- full run
+def test_astronaut_reconstruction(astronaut_run, diffusion_head):
+    result, calls = astronaut_run
+    assert len(result.strands) == 1000 and result.strands.dim == 3
+    # Every strand grows from a scalp root of the head.
+    d = np.linalg.norm(result.strands.roots[:, None] - diffusion_head.roots[None], axis=2)
+    assert d.min(axis=1).max() < 0.02
+    # A frontal portrait: the camera looks at the face (+Z) within 30 degrees.
+    angle = np.degrees(np.arccos(result.camera.view_direction @ [0, 0, 1]))
+    assert angle < 30
+    ocular = np.linalg.norm(result.landmarks[36] - result.landmarks[45])
+    assert result.residual_px < 0.1 * ocular
+    # HSD strokes start at head roots and project onto the portrait near the hair.
+    hsd = result.hsd
+    roots = np.array([p["root"] for p in hsd.provenance])
+    assert np.array_equal(hsd.strokes.roots, diffusion_head.roots[roots])
+    assert len(hsd) == len(result.sketch.strokes) <= 20
+    tips = result.camera.project(hsd.strokes.tips)
+    assert np.all((tips > -50) & (tips < 562))
+    assert set(result.timings) == set(STAGES) | {"total"}
+    assert result.timings["total"] >= sum(result.timings[s] for s in STAGES) - 1e-6
+
+
+def test_progress_reports_every_stage_in_order(astronaut_run):
+    _, calls = astronaut_run
+    stages = [s for s, _ in calls]
+    first_seen = sorted(set(stages), key=stages.index)
+    assert first_seen == list(STAGES)
+    fractions = [f for _, f in calls]
+    assert all(b >= a - 1e-9 for a, b in zip(fractions, fractions[1:], strict=False))
+    assert fractions[0] == 0.0 and fractions[-1] == pytest.approx(1.0)
+
+
+def test_given_camera_skips_landmarks_and_is_validated(pipeline, astronaut_run, astronaut):
+    result, _ = astronaut_run
+    small = np.asarray(Image.fromarray(astronaut).resize((256, 256)))
+    with pytest.raises(CameraError, match="512x512"):
+        pipeline.run(small, camera=result.camera)
+    with pytest.raises(CameraError):
+        pipeline.run(astronaut, camera={"P": [[1, 0, 0]]})
+
+
+def test_no_face_fails_before_the_image_stages(pipeline):
+    from skimage import data
+
+    calls = []
+    with pytest.raises(NoFaceError) as info:
+        pipeline.run(data.coffee(), progress=lambda s, f: calls.append(s))
+    assert info.value.code == "no_face"
+    assert "hair_region" not in calls
+
+
+def test_trimap_and_mask_together_are_refused(pipeline, astronaut):
+    with pytest.raises(InputError, match="not both"):
+        pipeline.run(astronaut, trimap=np.zeros((512, 512), np.uint8),
+                     mask=np.zeros((512, 512), np.float32))
+
+
+# ---------------------------------------------------------------------- CLI
+@pytest.fixture(scope="module")
+def chs_file(tmp_path_factory, small_chs):
+    path = tmp_path_factory.mktemp("chs") / "small.npz"
+    small_chs.save(path)
+    return path
+
+
+def test_cli_reconstruct_writes_outputs(tmp_path, grace_hopper_path, chs_file, capsys):
+    from struct2hair.cli import main
+    from struct2hair.formats import read_strands
+    from struct2hair.hsd import HSD
+
+    out = tmp_path / "out"
+    rc = main(["reconstruct", str(grace_hopper_path), "--out", str(out / "hair.glb"),
+               "--out", str(out / "hair.data"), "--strands", "1000", "--strokes", "12",
+               "--chs", str(chs_file)])
+    assert rc == 0, capsys.readouterr().err
+    glb, data = read_strands(out / "hair.glb"), read_strands(out / "hair.data")
+    assert len(glb) == len(data) == 1000
+    assert np.allclose(glb.points, data.points, atol=1e-5)
+    hsd = HSD.load(out / "hsd.json")
+    assert 1 <= len(hsd) <= 12 and hsd.meta["kind"] == "portrait"
+    camera = AffineCamera.load(out / "camera.json")
+    assert camera.image_size == Image.open(grace_hopper_path).size
+    preview = Image.open(out / "preview.png")
+    assert preview.height == 512 and preview.width > 1024
+
+    # The written camera can be fed back in; the landmarks stage is then skipped.
+    rc = main(["reconstruct", str(grace_hopper_path), "--out", str(tmp_path / "b.obj"),
+               "--strands", "1000", "--strokes", "12", "--chs", str(chs_file),
+               "--camera", str(out / "camera.json"), "--no-preview"])
+    assert rc == 0
+    assert AffineCamera.load(tmp_path / "camera.json") == camera
+
+
+def test_cli_errors(tmp_path, chs_file, capsys):
+    from skimage import data
+
+    from struct2hair.cli import main
+
+    coffee = tmp_path / "coffee.png"
+    Image.fromarray(data.coffee()).save(coffee)
+    rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
+               "--chs", str(chs_file), "--strands", "1000"])
+    assert rc == 2 and "error[no_face]" in capsys.readouterr().err
+
+    bad = tmp_path / "camera.json"
+    bad.write_text(json.dumps({"P": [[1, 0, 0, 0]], "image_size": [1, 1]}))
+    rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
+               "--camera", str(bad), "--chs", str(chs_file)])
+    assert rc == 2 and "error[invalid_camera]" in capsys.readouterr().err
+
+    rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.png")])
+    assert rc == 2 and "unknown hair format" in capsys.readouterr().err
+
+    rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
+               "--strands", "50"])
+    assert rc == 2 and "n_strands" in capsys.readouterr().err

@@ -1,0 +1,211 @@
+"""Strand renderer: projection, depth order, ground-truth orientation and mask, views."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from struct2hair.errors import InputError
+from struct2hair.render import (
+    GroundTruth,
+    front_side_preview,
+    kajiya_kay,
+    render_ground_truth,
+    render_strands,
+    standard_views,
+    view_direction,
+)
+from struct2hair.strands import Strands
+
+SCALE, CENTRE = 500.0, 64.0
+FRONT = np.array([[SCALE, 0, 0, CENTRE], [0, -SCALE, 0, CENTRE]])  # u = s x + c, v = -s y + c
+BLACK = (0, 0, 0)
+
+
+def _line(a, b, n=20):
+    return np.linspace(a, b, n)
+
+
+def _sphere(radius=0.05, subdivisions=3):
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces)
+
+
+class _Camera:  # the AffineCamera protocol: anything with a P attribute
+    def __init__(self, P):
+        self.P = P
+
+
+def test_known_strand_projects_to_expected_pixels():
+    strand = Strands.from_list([_line([-0.1, 0.02, 0], [0.1, 0.02, 0])])
+    gt = render_ground_truth(strand, FRONT, 128)
+    rows, cols = np.nonzero(gt.mask)
+    assert set(rows.tolist()) == {54}  # v = -500 * 0.02 + 64
+    assert cols.min() == 14 and cols.max() == 114 and cols.size == 101
+    image = render_strands(strand, _Camera(FRONT), 128, background=BLACK, supersample=1)
+    assert np.array_equal(image.any(axis=2), gt.mask)
+
+
+def test_size_is_height_width_and_pixel_centres():
+    strand = Strands.from_list([[[0.0, 0.0, 0.0], [0.0, 0.0, 0.01]]])  # a dot at (64, 64)
+    P = FRONT.copy()
+    P[0, 3] = 80  # column 80
+    gt = render_ground_truth(strand, P, (100, 150))
+    assert gt.mask.shape == (100, 150)
+    assert np.argwhere(gt.mask).tolist() == [[64, 80]]
+
+
+@pytest.mark.parametrize("horizontal_near", [True, False])
+def test_nearer_strand_occludes_farther(horizontal_near):
+    z_h, z_v = (0.05, -0.05) if horizontal_near else (-0.05, 0.05)
+    strands = Strands.from_list([_line([-0.1, 0, z_h], [0.1, 0, z_h]),
+                                 _line([0, -0.1, z_v], [0, 0.1, z_v])])
+    red_blue = np.array([[1.0, 0, 0], [0, 0, 1.0]])
+    image = render_strands(strands, FRONT, 128, colors=red_blue, background=BLACK,
+                           supersample=1)
+    pixel = image[64, 64].astype(int)
+    assert (pixel[0] > pixel[2]) == horizontal_near
+    gt = render_ground_truth(strands, FRONT, 128)
+    expected_angle = 0.0 if horizontal_near else np.pi / 2
+    assert gt.orientation[64, 64] == pytest.approx(expected_angle, abs=1e-6)
+    assert gt.depth[64, 64] == pytest.approx(max(z_h, z_v), abs=1e-6)
+    # Away from the crossing both strands are visible.
+    assert gt.orientation[64, 30] == pytest.approx(0.0, abs=1e-6)
+    assert gt.orientation[30, 64] == pytest.approx(np.pi / 2, abs=1e-6)
+
+
+def test_head_hides_the_hair_behind_it():
+    vertices, faces = _sphere(0.05)
+    behind = Strands.from_list([_line([-0.1, 0, -0.08], [0.1, 0, -0.08])])
+    gt = render_ground_truth(behind, FRONT, 128, head=(vertices, faces))
+    cols = np.flatnonzero(gt.mask[64])
+    # Hidden where the sphere (radius 25 px around column 64) covers it, visible outside.
+    assert cols.size and np.all(np.abs(cols - 64) >= 24)
+    in_front = Strands.from_list([_line([-0.1, 0, 0.08], [0.1, 0, 0.08])])
+    assert render_ground_truth(in_front, FRONT, 128, head=(vertices, faces)).mask[64].sum() == 101
+
+
+def test_head_silhouette_and_lambert_shading():
+    vertices, faces = _sphere(0.05, subdivisions=4)
+    image = render_strands(Strands.empty(), FRONT, 128, head=(vertices, faces),
+                           background=BLACK, supersample=1)
+    covered = image.any(axis=2)
+    assert covered.sum() == pytest.approx(np.pi * (0.05 * SCALE) ** 2, rel=0.04)
+    # Light above-left of the camera: the upper-left of the sphere is brighter.
+    luminance = image.astype(float).sum(axis=2)
+    assert luminance[50, 54] > luminance[78, 74] + 60
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_orientation_equals_known_angle_for_any_camera(seed):
+    rng = np.random.default_rng(seed)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    P = np.c_[rng.uniform(300, 600) * q[:2], [64, 64]]
+    directions = rng.normal(size=(5, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    strands = Strands.from_list([_line(-0.06 * d + 0.01 * i, 0.06 * d + 0.01 * i, 8)
+                                 for i, d in enumerate(directions)])
+    gt = render_ground_truth(strands, P, 128)
+    assert gt.mask.sum() > 50
+    duv = directions @ P[:, :3].T
+    expected = np.mod(np.arctan2(duv[:, 1], duv[:, 0]), np.pi)
+    found = np.unique(np.round(gt.orientation[gt.mask], 5))
+    for angle in found:  # every labelled angle is one of the strands' angles
+        assert np.min(np.abs(np.angle(np.exp(2j * (expected - angle))))) < 1e-4
+    assert np.all((gt.orientation[gt.mask] >= 0) & (gt.orientation[gt.mask] < np.pi))
+    assert np.isnan(gt.orientation[~gt.mask]).all() and np.isnan(gt.depth[~gt.mask]).all()
+
+
+def test_screen_angle_convention():
+    # A strand rising to the right on screen (u up, v down) has angle 180° - 30° = 150°.
+    d = np.array([np.cos(np.radians(30)), np.sin(np.radians(30)), 0])
+    gt = render_ground_truth(Strands.from_list([_line(-0.08 * d, 0.08 * d)]), FRONT, 128)
+    assert np.degrees(np.nanmedian(gt.orientation)) == pytest.approx(150, abs=1e-3)
+
+
+def test_mask_is_exactly_the_drawn_pixels(rng):
+    pts = np.cumsum(rng.normal(scale=0.01, size=(30, 15, 3)), axis=1)
+    strands = Strands.from_array(pts)
+    for width in (1.0, 2.5):
+        gt = render_ground_truth(strands, FRONT, 128, line_width=width)
+        image = render_strands(strands, FRONT, 128, background=BLACK, supersample=1,
+                               line_width=width)
+        assert np.array_equal(image.any(axis=2), gt.mask)
+        assert isinstance(gt, GroundTruth) and gt.image.shape == (128, 128, 3)
+    thin = render_ground_truth(strands, FRONT, 128).mask.sum()
+    assert render_ground_truth(strands, FRONT, 128, line_width=3).mask.sum() > 1.5 * thin
+
+
+def test_deterministic_seeded_and_anti_aliased(rng):
+    strands = Strands.from_array(np.cumsum(rng.normal(scale=0.01, size=(40, 12, 3)), axis=1))
+    a = render_strands(strands, FRONT, 96)
+    assert np.array_equal(a, render_strands(strands, FRONT, 96))
+    assert not np.array_equal(a, render_strands(strands, FRONT, 96, seed=5))
+    aliased = render_strands(strands, FRONT, 96, supersample=1, background=BLACK)
+    smooth = render_strands(strands, FRONT, 96, supersample=4, background=BLACK)
+    # Edge pixels get partial coverage: far more distinct grey levels than without AA.
+    assert len(np.unique(smooth.sum(axis=2))) > 1.5 * len(np.unique(aliased.sum(axis=2)))
+
+
+def test_kajiya_kay_terms():
+    light = np.array([0.0, 0.0, 1.0])
+    tangents = np.array([[1.0, 0, 0], [0, 0, 1.0], [np.sqrt(0.5), 0, np.sqrt(0.5)]])
+    diffuse, specular = kajiya_kay(tangents, light, light)
+    assert diffuse == pytest.approx([1.0, 0.0, np.sqrt(0.5)])
+    assert specular == pytest.approx([1.0, 1.0, 1.0])  # eye = light: mirror cone everywhere
+    _, spec_side = kajiya_kay(tangents[:1], light, np.array([1.0, 0, 0]))
+    assert spec_side[0] == pytest.approx(0.0)
+
+
+def test_standard_views_frame_the_bounds():
+    vertices, faces = _sphere(0.1)
+    views = standard_views((vertices, faces)[0], (200, 300))
+    expected = {"front": [0, 0, 1], "side": [1, 0, 0], "back": [0, 0, -1],
+                "three_quarter": [np.sqrt(0.5), 0, np.sqrt(0.5)]}
+    assert set(views) == set(expected)
+    for name, P in views.items():
+        assert view_direction(P) == pytest.approx(expected[name], abs=1e-9)
+        uv = vertices @ P[:, :3].T + P[:, 3]
+        assert uv[:, 0].min() >= 0 and uv[:, 0].max() <= 299
+        assert uv[:, 1].min() >= 0 and uv[:, 1].max() <= 199
+        assert uv[:, 1].max() - uv[:, 1].min() > 0.8 * 200  # fills the height
+        top = vertices[np.argmax(vertices[:, 1])] @ P[1, :3] + P[1, 3]
+        assert top < 100  # +Y is up on screen
+
+
+def test_front_side_preview_shape():
+    vertices, faces = _sphere(0.08, subdivisions=2)
+    strands = Strands.from_list([_line([0, 0.08, 0.0], [0.05, -0.1, 0.05])])
+    preview = front_side_preview(strands, (vertices, faces), size=64)
+    assert preview.shape == (64, 128, 3) and preview.dtype == np.uint8
+    assert np.any(preview[:, :64] != preview[0, 0]) and np.any(preview[:, 64:] != preview[0, 0])
+
+
+def test_background_image_and_off_screen_strands():
+    portrait = np.full((64, 64, 3), 200, np.uint8)
+    portrait[:, :32] = 10
+    far_away = Strands.from_list([_line([50.0, 50, 0], [60.0, 50, 0])])
+    image = render_strands(far_away, FRONT, 64, background=portrait)
+    assert np.array_equal(image, portrait)
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"camera": np.eye(3)}, "2x4"),
+    ({"camera": np.zeros((2, 4))}, "degenerate"),
+    ({"size": 0}, "size"),
+    ({"size": (10, 10, 3)}, "size"),
+    ({"colors": np.ones((5, 3))}, "colors"),
+    ({"background": np.zeros((10, 10, 3))}, "background"),
+    ({"supersample": 0}, "supersample"),
+    ({"line_width": float("nan")}, "line_width"),
+    ({"head": (np.zeros((3, 3)), [[0, 1, 7]])}, "head faces"),
+    ({"strands": Strands.from_list([[[0, 0], [1, 1]]])}, "3-D"),
+])
+def test_bad_input_rejected(kwargs, needle):
+    args = {"strands": Strands.from_list([_line([0, 0, 0], [0.1, 0, 0])]), "camera": FRONT,
+            "size": 64}
+    args.update(kwargs)
+    with pytest.raises(InputError, match=needle):
+        render_strands(args.pop("strands"), args.pop("camera"), args.pop("size"), **args)

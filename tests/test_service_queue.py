@@ -1,0 +1,176 @@
+"""The database queue and CHS store on real SQLite and PostgreSQL (no pipeline run)."""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+
+from db import Database
+from db import chs_store, queue
+from db.models import Job, JobAttempt, JobInput, JobResult, JobStatus
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database(request, tmp_path):
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp_path / 'queue.db'}"
+    else:
+        url = request.getfixturevalue("postgres_url")
+    db = Database(url)
+    with db.sessions() as session, session.begin():
+        session.execute(JobResult.__table__.delete())
+        session.execute(Job.__table__.delete())
+    yield db
+    db.dispose()
+
+
+def _insert(db: Database, n: int, *, max_attempts: int = 3) -> list[str]:
+    ids = [str(uuid.uuid4()) for _ in range(n)]
+    with db.sessions() as session, session.begin():
+        for job_id in ids:
+            session.add(Job(id=job_id, kind="reconstruct", client_key_hash="k" * 64,
+                            max_attempts=max_attempts, options={}, params={}, timings={},
+                            inputs=[JobInput(name="portrait", data=b"x")]))
+    return ids
+
+
+def _complete(db, job, worker):
+    return queue.complete_job(db, job, worker, strands_npz=b"npz", hsd_json="{}", camera=None,
+                              n_strands=1, n_points=2, timings={"x": 1.0}, chs_version=1)
+
+
+def test_concurrent_claims_take_each_job_exactly_once(database):
+    ids = _insert(database, 30)
+    claimed: dict[str, list[str]] = {}
+    lock = threading.Lock()
+
+    def claimer(name):
+        while True:
+            job = queue.claim_job(database, name, lease_seconds=60)
+            if job is None:
+                return
+            with lock:
+                claimed.setdefault(job.id, []).append(name)
+
+    threads = [threading.Thread(target=claimer, args=(f"w{i}",)) for i in range(6)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    assert sorted(claimed) == sorted(ids)
+    assert all(len(owners) == 1 for owners in claimed.values())
+    assert len({o[0] for o in claimed.values()}) > 1  # the work was really shared
+    with database.sessions() as session:
+        rows = session.scalars(select(Job)).all()
+        assert {r.status for r in rows} == {JobStatus.RUNNING}
+        assert all(r.attempts == 1 and r.lease_owner == claimed[r.id][0] for r in rows)
+
+
+def test_expired_lease_is_reclaimed_and_the_stale_worker_is_fenced(database):
+    (job_id,) = _insert(database, 1)
+    first = queue.claim_job(database, "dead", lease_seconds=0.2)
+    assert first.id == job_id and first.attempt == 1
+    assert queue.claim_job(database, "other", lease_seconds=5) is None  # still leased
+    time.sleep(0.4)
+    second = queue.claim_job(database, "alive", lease_seconds=30)
+    assert second is not None and second.id == job_id and second.attempt == 2
+    # The first worker comes back: every write it tries is refused.
+    assert not queue.renew_lease(database, first, "dead", 30)
+    assert queue.report_progress(database, first, "dead", "x", 0.5, {}) == (False, False)
+    assert not _complete(database, first, "dead")
+    assert _complete(database, second, "alive")
+    with database.sessions() as session:
+        job = session.get(Job, job_id)
+        assert job.status == JobStatus.SUCCEEDED and job.progress == 1.0
+        outcomes = session.execute(select(JobAttempt.attempt, JobAttempt.outcome)
+                                   .where(JobAttempt.job_id == job_id)
+                                   .order_by(JobAttempt.attempt)).all()
+        assert [tuple(o) for o in outcomes] == [(1, "lost"), (2, "succeeded")]
+        assert session.scalar(select(func.count()).select_from(JobResult)) == 1
+        # The upload is kept while the job lives and dropped once it has ended.
+        assert session.scalar(select(func.count()).select_from(JobInput)) == 0
+
+
+def test_failures_retry_with_backoff_then_fail_keeping_the_error(database):
+    (job_id,) = _insert(database, 1, max_attempts=2)
+    job = queue.claim_job(database, "w", 30)
+    state = queue.fail_job(database, job, "w", code="internal_error", message="boom",
+                           retryable=True, backoff_seconds=0.3, timings={})
+    assert state == JobStatus.QUEUED
+    assert queue.claim_job(database, "w", 30) is None  # backing off
+    time.sleep(0.45)
+    job = queue.claim_job(database, "w", 30)
+    assert job is not None and job.attempt == 2
+    state = queue.fail_job(database, job, "w", code="internal_error", message="boom again",
+                           retryable=True, backoff_seconds=0.3, timings={})
+    assert state == JobStatus.FAILED
+    with database.sessions() as session:
+        row = session.get(Job, job_id)
+        assert (row.status, row.error_code, row.error_message) == ("failed", "internal_error",
+                                                                   "boom again")
+        assert row.attempts == 2 and row.finished_at is not None
+    assert queue.retry_delay(3, 2.0) == 8.0
+
+
+def test_user_errors_fail_at_once_and_release_gives_the_job_back(database):
+    user_error, released = _insert(database, 2)
+    job = queue.claim_job(database, "w", 30)
+    assert job.id == user_error
+    assert queue.fail_job(database, job, "w", code="no_face", message="no face",
+                          retryable=False, backoff_seconds=0, timings={}) == JobStatus.FAILED
+    job = queue.claim_job(database, "w", 30)
+    assert job.id == released
+    assert queue.release_job(database, job, "w")
+    with database.sessions() as session:
+        row = session.get(Job, released)
+        assert (row.status, row.attempts, row.lease_owner) == ("queued", 0, None)
+        assert session.get(Job, user_error).attempts == 1
+    again = queue.claim_job(database, "w2", 30)
+    assert again.id == released and again.attempt == 1
+
+
+def test_cancel_queued_now_and_running_between_stages(database):
+    queued, running = _insert(database, 2)
+    job = queue.claim_job(database, "w", 30)
+    assert job.id == queued  # oldest first; cancel the other one while queued
+    with database.sessions() as session, session.begin():
+        queue.cancel_job(session, session.get(Job, running))
+        queue.cancel_job(session, session.get(Job, queued))
+    with database.sessions() as session:
+        assert session.get(Job, running).status == JobStatus.CANCELLED
+        assert session.get(Job, queued).status == JobStatus.RUNNING
+    held, cancel = queue.report_progress(database, job, "w", "orientation", 0.3, {})
+    assert held and cancel
+    assert queue.finish_cancelled(database, job, "w")
+    with database.sessions() as session:
+        assert session.get(Job, queued).status == JobStatus.CANCELLED
+
+
+def test_chs_store_round_trip_versions_and_cache_reload(database, service_chs_path):
+    from struct2hair.chs import CHSDatabase
+
+    chs = CHSDatabase.load(service_chs_path)
+    with database.sessions() as session, session.begin():
+        for row in chs_store.list_sources(session):
+            chs_store.remove_source(session, row.name)
+        base = chs_store.chs_version(session)
+        version = chs_store.store_chs(session, chs)
+    assert version == base + len(chs.sources)
+    cache = chs_store.CHSCache(database)
+    loaded = cache.get()
+    assert cache.version == version
+    assert loaded.version == chs.version  # same centres, same content hash
+    np.testing.assert_array_equal(loaded.points, chs.points)
+    assert cache.get() is loaded  # unchanged version: no reload
+    first = str(chs.sources[0])
+    with database.sessions() as session, session.begin():
+        assert chs_store.remove_source(session, first) == version + 1
+        assert chs_store.remove_source(session, "nope") is None
+    reloaded = cache.get()
+    assert reloaded is not loaded and first not in reloaded.sources.tolist()
+    assert len(reloaded) == len(chs) - len(chs.indices_of(first))
