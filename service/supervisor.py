@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import signal
 import subprocess
 import sys
 import threading
@@ -29,7 +30,8 @@ class WorkerPool:
         self._monitor = threading.Thread(target=self._watch, name="worker-pool", daemon=True)
 
     def _spawn(self) -> subprocess.Popen:
-        return subprocess.Popen([sys.executable, "-m", "worker"], env=self.env)
+        return subprocess.Popen([sys.executable, "-m", "worker"], env=self.env,
+                                preexec_fn=_stop_with_parent)
 
     def start(self) -> None:
         self.processes = [self._spawn() for _ in range(self.n)]
@@ -57,6 +59,16 @@ class WorkerPool:
                 proc.wait()
 
 
+def _stop_with_parent() -> None:
+    """In the child: get SIGTERM when the server dies, even by SIGKILL (Linux only)."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1) -> None:
     """Serve the API and ``n_workers`` workers until interrupted."""
     import uvicorn
@@ -82,6 +94,9 @@ def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1
     database.dispose()
     pool = WorkerPool(n_workers, env)
     pool.start()
+    # uvicorn re-raises the SIGTERM it caught once it has shut down; with the default
+    # handler that would end this process before the workers are stopped below.
+    signal.signal(signal.SIGTERM, lambda *_: None)
     try:
         uvicorn.run("service.main:create_app", factory=True, host=host, port=port,
                     log_config=None, access_log=False)

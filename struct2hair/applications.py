@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from .diffusion import (
     DiffusionOptions,
+    _candidate_count,
     _grow_batch,
     _Guide,
     _segment_directions,
@@ -174,9 +175,10 @@ def blended_hsd(hsds: Sequence[HSD], weights, head, options: DiffusionOptions | 
                             c=options.rbf_c)
         lengths += gamma[k] * lk
         u = int(min(n_neighbours, dense.shape[0]))
-        nb = np.asarray(cKDTree(dense[:, 0]).query(f_roots, k=u)[1], np.int64)
-        guides.append(_Guide(nb.reshape(follicles.size, u), dense, _segment_directions(dense),
-                             stroke_lengths, float(gamma[k])))
+        n_cand = int(min(_candidate_count(u), dense.shape[0]))
+        nb = np.asarray(cKDTree(dense[:, 0]).query(f_roots, k=n_cand)[1], np.int64)
+        guides.append(_Guide(nb.reshape(follicles.size, n_cand), u, dense,
+                             _segment_directions(dense), stroke_lengths, float(gamma[k])))
     blended = _grow_batch(f_roots, lengths, guides, head, options.margin, n_points)
     provenance = [{"source": "blend", "follicle": int(i), "distance": 0.0} for i in follicles]
     meta = {"kind": "blend", "weights": gamma.tolist(),

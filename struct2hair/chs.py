@@ -79,6 +79,9 @@ MAX_DISTANCE_POINTS = 96
 GRADIENT_FLOOR = 0.05
 #: Guard against runaway allocations in :func:`pairwise_strand_distance`.
 _MAX_PAIRS = 50_000_000
+#: LLVM fast-math flags of the kernels: reassociation lets the inner loops vectorise;
+#: "ninf"/"nnan" are left out because the kernels rely on comparisons with infinity.
+_FASTMATH = {"nsz", "arcp", "contract", "reassoc"}
 #: Version of the database layout written by :meth:`CHSDatabase.save`.
 CHS_FORMAT_VERSION = 1
 
@@ -400,7 +403,7 @@ def hausdorff_gradient_distance(a, b) -> float:
     return _shape_distance(float(d_h), _gradient_coefficient(ta, tb))
 
 
-@numba.njit(cache=True, fastmath=True, inline="always")
+@numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
 def _pair_distance(pa, a0, la, ta, pb, b0, lb, tb, col_min, bound, g_floor):  # pragma: no cover
     """d_s of one pair; gives up (returns inf) once d_H alone reaches ``bound``.
 
@@ -437,7 +440,7 @@ def _pair_distance(pa, a0, la, ta, pb, b0, lb, tb, col_min, bound, g_floor):  # 
     return np.sqrt(row_max) / max(g, g_floor)
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def _pairwise_kernel(pa, offa, ta, pb, offb, tb, max_b, g_floor, out):  # pragma: no cover
     """out[i, j] = d_s(A_i, B_j): one pass over the point pairs gives both Hausdorff sides."""
     for i in numba.prange(offa.size - 1):
@@ -448,7 +451,7 @@ def _pairwise_kernel(pa, offa, ta, pb, offb, tb, max_b, g_floor, out):  # pragma
                                        offb[j + 1] - offb[j], tb, col_min, np.inf, g_floor)
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def _nearest_kernel(pa, offa, ta, pb, offb, tb, max_b, g_floor, best_j, best_d):
     """Nearest B strand of every A strand, B tried by root distance with early abandon."""
     dim = pa.shape[1]
@@ -525,7 +528,7 @@ def pairwise_strand_distance(A: Strands, B: Strands) -> np.ndarray:
     return out
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def _medoid_kernel(pts, off, tan, pool, pool_off, current, max_len, g_floor, best):
     """For each pool (a cluster's member sample), the member of least summed d_s to the pool.
 
@@ -537,39 +540,30 @@ def _medoid_kernel(pts, off, tan, pool, pool_off, current, max_len, g_floor, bes
         col_min = np.empty(max_len)
         lo = pool_off[c]
         hi = pool_off[c + 1]
-        best_sum = np.inf
-        best_i = current[c]
-        # current centre first (position of it in the pool)
-        order = np.empty(hi - lo, np.int64)
-        order[0] = -1
-        w = 0
+        # Rows in pool order, the current centre's row moved to the front.
+        rows = np.arange(lo, hi)
         for r in range(lo, hi):
             if pool[r] == current[c]:
-                order[0] = r
-        if order[0] == -1:
-            order[0] = lo
-        w = 1
-        for r in range(lo, hi):
-            if r != order[0]:
-                order[w] = r
-                w += 1
-        for r in order:
-            i = pool[r]
+                rows[0] = r
+                rows[r - lo] = lo
+        best_sum = np.inf
+        best_i = current[c]
+        for n_row in range(rows.size):
+            i = pool[rows[n_row]]
             a0 = off[i]
             la = off[i + 1] - a0
             acc = 0.0
             for t in range(lo, hi):
                 j = pool[t]
-                if j == i:
-                    continue
-                acc += _pair_distance(pts, a0, la, tan, pts, off[j], off[j + 1] - off[j],
-                                      tan, col_min, best_sum - acc, g_floor)
-                if acc >= best_sum:
-                    break
-            if acc < best_sum * (1.0 - 1e-12) or r == order[0]:
-                if acc < best_sum:
-                    best_sum = acc
-                    best_i = i
+                if j != i:
+                    acc += _pair_distance(pts, a0, la, tan, pts, off[j], off[j + 1] - off[j],
+                                          tan, col_min, best_sum - acc, g_floor)
+                    if acc >= best_sum:
+                        break
+            # The current centre only gives way to a strictly better member.
+            if n_row == 0 or acc < best_sum * (1.0 - 1e-12):
+                best_sum = acc
+                best_i = i
         best[c] = best_i
 
 
@@ -785,7 +779,9 @@ def cluster_strands(strands: Strands, k: int = 50, *, candidates=None, seed: int
         new_labels[centres] = np.arange(k)
         dist[centres] = 0.0
         new_labels = _reseed_empty(new_labels, dist, centres, k)
-        if np.array_equal(new_labels, labels):
+        n_changed = int(np.count_nonzero(new_labels != labels))
+        log.debug("k-means iteration %d: %d strands changed cluster", n_iter, n_changed)
+        if n_changed == 0:
             converged = True
             break
         labels = new_labels

@@ -60,6 +60,8 @@ MAX_STRANDS = 100_000
 #: Most strokes an HSD given to the diffusion may have (a sketch has ~50; a library
 #: hairstyle's CHS centres a few hundred at most).
 _MAX_STROKES = 20_000
+#: Most nodes (strands x points per strand) one diffusion holds, about 0.7 GB of arrays.
+_MAX_NODES = 20_000_000
 #: Relative ridge added to every RBF system (times the largest |phi| of the system): it
 #: keeps the solve finite when two centres (nearly) coincide.
 _RBF_RIDGE = 1e-9
@@ -181,6 +183,10 @@ class DiffusionOptions:
         _real("margin", 0.0, 0.05)
         if self.step is not None:
             _real("step", 0.0, 1.0, open_lo=True)
+        if self.n_strands * self.n_points > _MAX_NODES:
+            raise InputError(f"n_strands x n_points = {self.n_strands} x {self.n_points} "
+                             f"exceeds {_MAX_NODES:,} nodes (several GB of memory); lower "
+                             f"n_points")
 
     @property
     def fringe_enabled(self) -> bool:
@@ -482,23 +488,41 @@ def _segment_directions(points: np.ndarray) -> np.ndarray:
     return np.where(norm > 0, seg / np.where(norm > 0, norm, 1), 0).astype(np.float32)
 
 
-def _regression_weights(distances: np.ndarray) -> np.ndarray:
+def _regression_weights(distances: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
     """Normalised weights ``ω_i² / Σ ω_j²`` with ``ω_i = (Σ_j d_j) - d_i`` (eq. 5.8).
 
-    When every ω is zero (a single neighbour) the neighbours share equal weights.
+    Only ``valid`` neighbours count (the others get weight 0).  When every ω is zero (a
+    single valid neighbour, or all at the same node) the valid neighbours share equal
+    weights; a row with no valid neighbour is all zeros.
     """
-    omega = distances.sum(axis=-1, keepdims=True) - distances
+    if valid is None:
+        valid = np.ones(distances.shape, bool)
+    d = np.where(valid, distances, 0.0)
+    omega = np.where(valid, d.sum(axis=-1, keepdims=True) - d, 0.0)
     w = omega * omega
     total = w.sum(axis=-1, keepdims=True)
-    uniform = np.full_like(w, 1.0 / w.shape[-1])
+    count = valid.sum(axis=-1, keepdims=True)
+    uniform = valid / np.maximum(count, 1)
     return np.where(total > 0, w / np.where(total > 0, total, 1), uniform)
+
+
+#: Direction candidates per neighbour of the regression: the ``u`` neighbours are the
+#: nearest, at each arc length, of the ``2u + 2`` strands with the nearest roots.
+def _candidate_count(u: int) -> int:
+    return 2 * int(u) + 2
+
+
+#: Turn toward -Y per unit of arc length, in 1/metres, of a strand that has outgrown
+#: every candidate neighbour (it falls under gravity instead of going straight on).
+_GRAVITY_TURN = 8.0
 
 
 @dataclass
 class _Guide:
     """Strands new strands follow: dense nodes, segment directions, lengths, a weight."""
 
-    neighbours: np.ndarray   # (n_new, u) indices into points
+    candidates: np.ndarray   # (n_new, K) indices into points, nearest roots first
+    u: int                   # neighbours of the regression, <= K
     points: np.ndarray       # (S, n, 3)
     dirs: np.ndarray         # (S, n - 1, 3)
     lengths: np.ndarray      # (S,)
@@ -508,21 +532,38 @@ class _Guide:
 def _guide_direction(guide: _Guide, current: np.ndarray, s: np.ndarray) -> np.ndarray:
     """Weighted k-NN regression of eq. 5.8 for every new node at arc length ``s``.
 
-    The neighbours' nodes and segment directions are taken at the same arc length
-    ``s`` (linear between nodes; past a neighbour's tip, its last node and direction);
-    the weights come from the distances between those nodes and the new node.
+    Among the candidate strands that reach arc length ``s`` (a strand shorter than
+    ``s`` has no node there), the ``u`` whose nodes at ``s`` are nearest to the new
+    node are the neighbours; their segment directions at ``s`` are averaged with the
+    weights ``ω_i²``, ``ω_i = Σ d - d_i``.  A node with no candidate left gets a zero
+    vector (the caller then lets it fall under gravity).
     """
     n_points = guide.points.shape[1]
-    nb = guide.neighbours
-    nb_step = np.maximum(guide.lengths[nb] / (n_points - 1), 1e-12)      # (n, u)
-    pos = s[:, None] / nb_step
-    i0 = np.clip(np.floor(pos).astype(np.int64), 0, n_points - 2)
+    nb = guide.candidates
+    lengths = guide.lengths[nb]                                          # (n, K)
+    pos = s[:, None] / np.maximum(lengths / (n_points - 1), 1e-12)
+    i0 = np.clip(pos.astype(np.int64), 0, n_points - 2)                 # pos >= 0
     frac = np.clip(pos - i0, 0.0, 1.0)[..., None]
-    p0 = guide.points[nb, i0]
-    nodes = p0 + (guide.points[nb, i0 + 1] - p0) * frac                  # (n, u, 3)
-    d = np.linalg.norm(nodes - current[:, None, :], axis=-1)
-    w = _regression_weights(d)
-    return np.einsum("nu,nuc->nc", w, guide.dirs[nb, i0])
+    # One flat gather per array is much faster than fancy indexing on two axes.
+    flat = nb * n_points + i0
+    pts = guide.points.reshape(-1, 3)
+    p0 = np.take(pts, flat, axis=0)
+    nodes = p0 + (np.take(pts, flat + 1, axis=0) - p0) * frac           # (n, K, 3)
+    diff = nodes - current[:, None, :]
+    d2 = np.einsum("nkc,nkc->nk", diff, diff)
+    alive = lengths >= s[:, None] * (1 - 1e-9)
+    d2 = np.where(alive, d2, np.inf)
+    u = min(guide.u, nb.shape[1])
+    if u < nb.shape[1]:
+        pick = np.argpartition(d2, u - 1, axis=1)[:, :u]
+        d2 = np.take_along_axis(d2, pick, axis=1)
+        alive = np.take_along_axis(alive, pick, axis=1)
+        flat = np.take_along_axis(nb * (n_points - 1) + i0, pick, axis=1)
+    else:
+        flat = nb * (n_points - 1) + i0
+    w = _regression_weights(np.sqrt(np.where(alive, d2, 0.0)), alive)
+    dirs = np.take(guide.dirs.reshape(-1, 3), flat, axis=0)
+    return np.einsum("nu,nuc->nc", w, dirs)
 
 
 def _grow_batch(roots: np.ndarray, lengths: np.ndarray, guides: list[_Guide], head,
@@ -551,12 +592,15 @@ def _grow_batch(roots: np.ndarray, lengths: np.ndarray, guides: list[_Guide], he
         s = k * ds
         direction = sum(g.weight * _guide_direction(g, current, s) for g in guides)
         norm = np.linalg.norm(direction, axis=1, keepdims=True)
-        # Opposed neighbour directions can cancel: keep the strand's own heading.
         if previous is None:
             g0 = guides[0]
-            previous = g0.dirs[g0.neighbours[:, 0], 0].astype(np.float64)
+            previous = g0.dirs[g0.candidates[:, 0], 0].astype(np.float64)
+        # A strand longer than all its candidates (or whose neighbours' directions
+        # cancel) goes on from its own heading, turning down under gravity.
+        falling = previous + (_GRAVITY_TURN * ds)[:, None] * np.array([0.0, -1.0, 0.0])
+        falling /= np.maximum(np.linalg.norm(falling, axis=1, keepdims=True), 1e-12)
         ok = norm > 1e-9
-        direction = np.where(ok, direction / np.where(ok, norm, 1.0), previous)
+        direction = np.where(ok, direction / np.where(ok, norm, 1.0), falling)
         candidate = current + direction * ds[:, None]
         pushed = np.asarray(head.push_outside(candidate, margin=margin), dtype=np.float64)
         step_vec = pushed - current
@@ -668,9 +712,10 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
         new = free[np.unique(np.asarray(claimed).reshape(-1))]
         u = min(direction_neighbour_count(len(rounds_grown), options.u0, options.u_growth,
                                           options.max_direction_neighbours), n_s)
-        _, nb = cKDTree(s_points[:n_s, 0]).query(roots[new], k=u)
-        nb = np.asarray(nb, dtype=np.int64).reshape(new.size, u)
-        guide = _Guide(nb, s_points[:n_s], s_dirs[:n_s], s_lengths[:n_s])
+        n_cand = min(_candidate_count(u), n_s)
+        _, nb = cKDTree(s_points[:n_s, 0]).query(roots[new], k=n_cand)
+        nb = np.asarray(nb, dtype=np.int64).reshape(new.size, n_cand)
+        guide = _Guide(nb, u, s_points[:n_s], s_dirs[:n_s], s_lengths[:n_s])
         strands = _grow_batch(roots[new], target[new], [guide], head, options.margin,
                               n_points)
         grown[new] = strands

@@ -15,6 +15,7 @@ layouts and what each conversion keeps.
 from __future__ import annotations
 
 import json
+import re
 import struct
 import tempfile
 from collections.abc import Callable
@@ -589,9 +590,11 @@ def _encode_glb(strands: Strands, head=None) -> bytes:
         "asset": {"version": "2.0", "generator": "struct2hair",
                   "extras": {"n_strands": strands.n_strands, "unit": "metre", "up": "+Y"}},
         "scene": 0,
-        "scenes": [{"name": "struct2hair", "nodes": list(range(len(nodes)))}],
-        "nodes": nodes,
+        "scenes": [{"name": "struct2hair"}],
     }
+    if nodes:  # glTF arrays have at least one item: an empty scene has no "nodes" at all
+        document["scenes"][0]["nodes"] = list(range(len(nodes)))
+        document["nodes"] = nodes
     if meshes:
         document.update(meshes=meshes, materials=materials, accessors=accessors,
                         bufferViews=buffer_views, buffers=[{"byteLength": offset}])
@@ -693,6 +696,17 @@ def _strands_from_segments(points: np.ndarray, pairs: np.ndarray) -> Strands:
 
 
 def _decode_glb(buf: bytes, return_head: bool = False):
+    try:
+        return _decode_glb_document(buf, return_head)
+    except (KeyError, TypeError, IndexError, ValueError, AttributeError, OverflowError) as exc:
+        if isinstance(exc, FormatError):
+            raise
+        # Hostile JSON (wrong types where objects or numbers belong): one clear error.
+        raise FormatError(f".glb JSON has an invalid structure ({type(exc).__name__}: "
+                          f"{exc})") from exc
+
+
+def _decode_glb_document(buf: bytes, return_head: bool):
     document, binary = _glb_chunks(buf)
     parts: list[Strands] = []
     head = None
@@ -809,7 +823,36 @@ def _encode_obj(strands: Strands) -> bytes:
     return "".join(lines).encode("ascii")
 
 
+_OBJ_VERTEX = re.compile(rb"^v[ \t]+(\S+)[ \t]+(\S+)[ \t]+(\S+)", re.M)
+_OBJ_VERTEX_START = re.compile(rb"^v[ \t]", re.M)
+_OBJ_POLYLINE = re.compile(rb"^l[ \t]+([^\n]*)", re.M)
+
+
 def _decode_obj(buf: bytes) -> Strands:
+    """Regex-parse every ``v`` and ``l`` record at once; on any irregularity fall back to
+    the line-by-line reader, which names the offending line."""
+    try:
+        vertex_fields = _OBJ_VERTEX.findall(buf)
+        if len(vertex_fields) != len(_OBJ_VERTEX_START.findall(buf)):
+            raise ValueError("a vertex line without 3 coordinates")
+        vertices = np.array(vertex_fields, dtype=np.bytes_).astype(np.float64).reshape(-1, 3)
+        records = _OBJ_POLYLINE.findall(buf)
+        joined = b" ".join(records)
+        if b"/" in joined:
+            joined = re.sub(rb"/\S*", b"", joined)
+        if not records:  # nothing to read: let the line reader check it is text at all
+            return _decode_obj_lines(buf)
+        counts = np.array([len(r.split()) for r in records], dtype=np.int64)
+        idx = np.array(joined.split(), dtype=np.bytes_).astype(np.int64)
+        if (counts.min() < 1 or idx.min() < 1 or idx.max() > len(vertices)
+                or not np.isfinite(vertices).all()):
+            raise ValueError("negative, zero or out-of-range index, or a non-finite value")
+    except (ValueError, UnicodeDecodeError):
+        return _decode_obj_lines(buf)
+    return Strands(vertices[idx - 1], np.concatenate([[0], np.cumsum(counts)]))
+
+
+def _decode_obj_lines(buf: bytes) -> Strands:
     try:
         text = buf.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -961,8 +1004,9 @@ def _decode_usd_file(path: Path, return_head: bool = False):
             points = _usd_array(prim.GetAttribute("points"), 3, prim)
             # USD row vectors: p_world = p_local @ M; then ours: M_head @ p.
             world = np.array(cache.GetLocalToWorldTransform(prim), dtype=np.float64)
-            homog = np.c_[points, np.ones(len(points))] @ world @ to_head.T
-            points = homog[:, :3]
+            transform = world @ to_head.T
+            if not np.allclose(transform, np.eye(4), rtol=0, atol=1e-12):
+                points = _row_affine(points, transform)
             if prim.IsA(UsdGeom.BasisCurves):
                 counts = _usd_array(prim.GetAttribute("curveVertexCounts"), 1, prim)
                 counts = counts.reshape(-1).astype(np.int64)
@@ -981,6 +1025,16 @@ def _decode_usd_file(path: Path, return_head: bool = False):
                     head = (points, fvi.astype(np.int64).reshape(-1, 3))
     strands = Strands.concat(parts) if parts else Strands.empty(3)
     return (strands, head) if return_head else strands
+
+
+def _row_affine(points: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``[p, 1] @ m`` for a 4×4 row-vector matrix, column by column (a BLAS call on a tall
+    (N, 4) array spends more time starting threads than computing)."""
+    out = np.empty_like(points, dtype=np.float64)
+    for j in range(3):
+        out[:, j] = (points[:, 0] * m[0, j] + points[:, 1] * m[1, j] + points[:, 2] * m[2, j]
+                     + m[3, j])
+    return out
 
 
 def _usd_array(attribute, width: int, prim) -> np.ndarray:
@@ -1180,20 +1234,47 @@ def load_head_dir(head_dir):
     """
     head_dir = Path(head_dir)
     if not head_dir.is_dir():
-        raise InputError(f"--head {head_dir} is not a directory")
+        raise InputError(f"head directory {head_dir} does not exist")
+    mesh_path = next((head_dir / n for n in ("head.obj", "head_model.obj")
+                      if (head_dir / n).is_file()), None)
+    if mesh_path is None:
+        raise InputError(f"{head_dir} has no head.obj or head_model.obj")
     try:
         from .head import load_head
     except ImportError:
         load_head = None
-    if load_head is not None:
+    has_roots = any((head_dir / n).is_file() for n in ("roots.npy", "roots10k.obj"))
+    if load_head is not None and has_roots:
         return load_head(head_dir)
-    import trimesh
+    # A bare mesh (no roots or landmarks) is enough to draw or embed the head.
+    return _read_obj_triangles(mesh_path.read_bytes(), mesh_path.name)
 
-    for name in ("head.obj", "head_model.obj"):
-        if (head_dir / name).is_file():
-            mesh = trimesh.load(head_dir / name, force="mesh", process=False)
-            return mesh.vertices, mesh.faces
-    raise InputError(f"{head_dir} has no head.obj or head_model.obj")
+
+def _read_obj_triangles(buf: bytes, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (file order) and fan-triangulated faces of an OBJ mesh."""
+    text = buf.decode("utf-8", errors="replace")
+    vertices: list[str] = []
+    triangles: list[tuple[int, int, int]] = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        if line.startswith("v "):
+            vertices.extend(line.split()[1:4])
+        elif line.startswith("f "):
+            try:
+                ids = [int(t.split("/", 1)[0]) for t in line.split()[1:]]
+            except ValueError as exc:
+                raise FormatError(f"{name} line {number}: face index is not an integer") from exc
+            seen = len(vertices) // 3
+            ids = [i - 1 if i > 0 else seen + i for i in ids]
+            triangles.extend((ids[0], ids[k], ids[k + 1]) for k in range(1, len(ids) - 1))
+    try:
+        v = np.array(vertices, dtype=np.float64).reshape(-1, 3)
+    except ValueError as exc:
+        raise FormatError(f"{name}: a vertex line is malformed ({exc})") from exc
+    f = np.array(triangles, dtype=np.int64).reshape(-1, 3)
+    try:
+        return head_arrays((v, f))
+    except InputError as exc:
+        raise FormatError(f"{name}: {exc.message}") from exc
 
 
 def convert_file(source, target, *, head_dir=None, head=None) -> Strands:

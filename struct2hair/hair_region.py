@@ -121,22 +121,37 @@ def _check_trimap(trimap, shape) -> np.ndarray:
 # ----------------------------------------------------------------------------- matting
 
 
-def _knn_graph(features: np.ndarray) -> scipy.sparse.csr_matrix:
-    """Symmetric KNN affinity W (binary kernel) over the pixels' feature vectors."""
+def _unknown_rows_affinity(features, unknown: np.ndarray,
+                           near: np.ndarray) -> scipy.sparse.csr_matrix:
+    """KNN affinity W (binary kernel) restricted to the rows of the unknown pixels.
+
+    The unknown pixels and the known pixels ``near`` them link to their k nearest
+    pixels in each feature space (all pixels of the box are candidates) and the links
+    are made symmetric, as in a full solve.  A full solve also queries the known
+    pixels far from the band, whose few links into it barely matter; leaving them
+    out makes the cost proportional to the band instead of the box
+    (tests/test_hair_region.py compares against ``pymatting.estimate_alpha_knn``).
+    """
     from pymatting.util.kdtree import knn
 
     n = features[0].shape[0]
+    query = np.flatnonzero(unknown | near)
+    unknown_rows = np.flatnonzero(unknown)
     rows, cols = [], []
     for feats, k in zip(features, _KNN_NEIGHBOURS, strict=True):
-        _, neighbours = knn(feats, feats, k=min(k, n))
-        rows.append(np.repeat(np.arange(n), neighbours.shape[1]))
-        cols.append(neighbours.ravel())
-    i = np.concatenate(rows + cols)
-    j = np.concatenate(cols + rows)
+        _, neighbours = knn(feats, feats[query], k=min(k, n))
+        rows.append(np.repeat(query, neighbours.shape[1]))
+        cols.append(neighbours.ravel().astype(np.int64))
+    i = np.concatenate(rows)
+    j = np.concatenate(cols)
+    # Keep only the links that touch an unknown pixel, in both directions.
+    keep = unknown[i] | unknown[j]
+    i, j = i[keep], j[keep]
+    i, j = np.concatenate([i, j]), np.concatenate([j, i])
     w = scipy.sparse.csr_matrix((np.ones(i.size, np.float64), (i, j)), shape=(n, n))
     w.setdiag(0)
     w.eliminate_zeros()
-    return w
+    return w[unknown_rows]
 
 
 def _solve_knn_alpha(image: np.ndarray, trimap: np.ndarray, origin, full_shape,
@@ -157,21 +172,22 @@ def _solve_knn_alpha(image: np.ndarray, trimap: np.ndarray, origin, full_shape,
     rgb = image.reshape(-1, 3).astype(np.float32) / 255.0
     features = [np.column_stack([rgb, dw * x, dw * y]).astype(np.float32)
                 for dw in _KNN_DISTANCE_WEIGHTS]
-    affinity = _knn_graph(features)
     flat = trimap.ravel()
     unknown = flat == TRIMAP_UNKNOWN
     known_alpha = (flat == TRIMAP_HAIR).astype(np.float64)
     alpha = known_alpha.copy()
     if not unknown.any():
         return alpha.reshape(h, w)
-    degree = np.asarray(affinity.sum(axis=1)).ravel()
-    laplacian = scipy.sparse.diags(degree) - affinity
-    a_uu = laplacian[unknown][:, unknown].tocsr()
-    rhs = affinity[unknown][:, ~unknown] @ known_alpha[~unknown]
-    diag = a_uu.diagonal()
+    band = cv2.dilate((trimap == TRIMAP_UNKNOWN).astype(np.uint8), np.ones((7, 7), np.uint8))
+    near = band.ravel().astype(bool) & ~unknown
+    w_rows = _unknown_rows_affinity(features, unknown, near)
+    degree = np.asarray(w_rows.sum(axis=1)).ravel()
+    w_uu = w_rows[:, unknown]
+    a_uu = (scipy.sparse.diags(degree) - w_uu).tocsr()
+    rhs = w_rows[:, ~unknown] @ known_alpha[~unknown]
     # Unknown pixels with no known pixel in their component make A singular;
     # a tiny ridge keeps it definite and gives them α = 0.
-    a_uu = a_uu + scipy.sparse.diags(np.full(diag.size, 1e-6 * max(diag.mean(), 1.0)))
+    a_uu = a_uu + scipy.sparse.diags(np.full(degree.size, 1e-6 * max(degree.mean(), 1.0)))
     jacobi = scipy.sparse.diags(1.0 / np.maximum(a_uu.diagonal(), 1e-12))
     guess = np.clip(_initial_guess(trimap, unknown, h, w), 0.0, 1.0)
     solution, info = scipy.sparse.linalg.cg(a_uu, rhs, x0=guess, M=jacobi, rtol=1e-6,
@@ -377,15 +393,53 @@ def _person_mask(img: np.ndarray) -> np.ndarray:
     return np.clip(result.segmentation_mask, 0.0, 1.0).astype(np.float32)
 
 
-def _fit_colour_model(samples: np.ndarray, n_components: int, seed: int):
-    from sklearn.mixture import GaussianMixture
+class _ColourModel:
+    """Gaussian mixture of colours: k-means clusters, each a full-covariance Gaussian.
 
-    rng = np.random.default_rng(seed)
-    if samples.shape[0] > 4000:
-        samples = samples[rng.choice(samples.shape[0], 4000, replace=False)]
-    k = max(1, min(n_components, samples.shape[0] // 50))
-    model = GaussianMixture(k, covariance_type="full", reg_covar=1.0, random_state=seed)
-    return model.fit(samples)
+    A one-shot fit (k-means++ then per-cluster moments) rather than EM: it is all
+    the trimap needs and takes milliseconds.
+    """
+
+    def __init__(self, samples: np.ndarray, n_components: int, seed: int):
+        rng = np.random.default_rng(seed)
+        if samples.shape[0] > 4000:
+            samples = samples[rng.choice(samples.shape[0], 4000, replace=False)]
+        k = max(1, min(n_components, samples.shape[0] // 50))
+        data = samples.astype(np.float32)
+        if k > 1:
+            cv2.setRNGSeed(int(seed))
+            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.1)
+            _, labels, _ = cv2.kmeans(data, k, None, criteria, 2, cv2.KMEANS_PP_CENTERS)
+            labels = labels.ravel()
+        else:
+            labels = np.zeros(data.shape[0], np.int32)
+        self.means, self.precisions, self.log_norms = [], [], []
+        for c in range(k):
+            x = samples[labels == c].astype(np.float64)
+            if x.shape[0] < 5:
+                continue
+            # Colour noise floor of a few CIELAB units keeps flat regions' Gaussians sane.
+            cov = np.cov(x, rowvar=False) + np.eye(3) * 4.0
+            sign, logdet = np.linalg.slogdet(cov)
+            self.means.append(x.mean(axis=0))
+            self.precisions.append(np.linalg.inv(cov))
+            weight = x.shape[0] / samples.shape[0]
+            self.log_norms.append(np.log(weight) - 0.5 * (logdet + 3 * np.log(2 * np.pi)))
+
+    def score_samples(self, x: np.ndarray) -> np.ndarray:
+        """Log-likelihood of each colour under the mixture."""
+        x = np.asarray(x, np.float64)
+        per = np.empty((len(self.means), x.shape[0]))
+        for c, (mu, prec, norm) in enumerate(zip(self.means, self.precisions, self.log_norms,
+                                                 strict=True)):
+            d = x - mu
+            per[c] = norm - 0.5 * np.einsum("ni,ij,nj->n", d, prec, d)
+        top = per.max(axis=0)
+        return top + np.log(np.exp(per - top).sum(axis=0))
+
+
+def _fit_colour_model(samples: np.ndarray, n_components: int, seed: int) -> _ColourModel:
+    return _ColourModel(samples, n_components, seed)
 
 
 def _lab(img: np.ndarray) -> np.ndarray:
@@ -466,29 +520,34 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     # The neck and body lie under the chin within about the jaw's width.
     neck_body = below_chin & (np.abs(rel_side) < 0.45)
     body_low = rel_up < -0.5 - 1.2  # far below the chin is clothes, whatever its colour
-    candidate = person & ~oval & ~neck_body & ~body_low
+    # Hair hangs beside the neck, not out over the shoulders' ends, and stays within
+    # about a head's size of the face (this also drops dark background the person
+    # segmentation sometimes merges in).
+    too_far = (below_chin & (np.abs(rel_side) > 1.25)) | (np.abs(rel_side) > 1.7) \
+        | (rel_up > 1.7)
+    fringe = oval & (rel_up > 0.2)  # hair may cover the upper forehead
+    candidate = person & ((~oval & ~neck_body & ~body_low & ~too_far) | fringe)
     if not candidate.any():
         raise NoHairError("no part of the person lies outside the face: no hair to find")
 
     lab = _lab(img).reshape(h, w, 3)
     skin_samples = _skin_samples(lab, face, oval, rel_up)
-    crown = candidate & (rel_up > 0.45)
-    temples = candidate & (rel_up > 0.0) & (np.abs(rel_side) < 1.0)
-    hair_seed = crown | temples
-    clothes = person & below_chin & (np.abs(rel_side) < 0.6) & ~oval
+    hair_seed = candidate & ~oval & ((rel_up > 0.5) | ((rel_up > 0.0) & (np.abs(rel_side) < 1.0)))
+    clothes = person & (rel_up < -0.7) & (np.abs(rel_side) < 0.3) & ~oval
     background = ~person
 
     skin_model = _fit_colour_model(skin_samples, 2, seed)
-    # Drop scalp / forehead skin from the hair samples before fitting the hair model.
-    skin_threshold = np.percentile(skin_model.score_samples(skin_samples), 5)
     seed_lab = lab[hair_seed]
     if seed_lab.shape[0] < 50:
         raise NoHairError("the region above and beside the face is too small to hold hair")
-    not_skin = skin_model.score_samples(seed_lab) < skin_threshold
-    if not_skin.sum() < max(50, 0.05 * seed_lab.shape[0]):
+    # Drop forehead / scalp skin from the hair samples: whatever is as skin-like as
+    # a typical pixel of the face.
+    skin_typical = np.median(skin_model.score_samples(skin_samples))
+    not_skin = skin_model.score_samples(seed_lab) < skin_typical
+    if not_skin.sum() < max(50, 0.1 * seed_lab.shape[0]):
         raise NoHairError(
-            "the region above the face has the colour of the face's skin: no hair found "
-            "(bald head?); give a trimap or a hair mask"
+            "the region above and beside the face has the colour of the face's skin: no "
+            "hair found (bald head?); give a trimap or a hair mask"
         )
     hair_model = _fit_colour_model(seed_lab[not_skin], 3, seed)
     others = [skin_model]
@@ -500,12 +559,15 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     cand_lab = lab[candidate]
     hair_score = hair_model.score_samples(cand_lab)
     other_score = np.max([m.score_samples(cand_lab) for m in others], axis=0)
-    # Near the crown the prior favours hair; far below the chin it favours clothes.
-    prior = np.clip(2.0 * rel_up[candidate], -3.0, 1.5)
+    # Log-odds prior: beside and above the face the person is mostly hair, inside
+    # the face oval (fringe) colour alone decides, below the chin hair is the exception.
+    rel = rel_up[candidate]
+    prior = np.where(rel > -0.5, 2.0, -0.5)
+    prior = np.where(oval[candidate], 0.0, prior)
     is_hair = np.zeros((h, w), bool)
     is_hair[candidate] = hair_score + prior > other_score
 
-    is_hair = _clean_hair_mask(is_hair, crown | temples, fh)
+    is_hair = _clean_hair_mask(is_hair, hair_seed, fh)
     if is_hair.sum() < 0.02 * fh * fw:
         raise NoHairError(
             "too few hair-coloured pixels around the face: no hair found; give a trimap "

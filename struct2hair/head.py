@@ -88,8 +88,8 @@ class _SDFGrid:
     def shape(self) -> tuple[int, int, int]:
         return tuple(int(n) for n in self.table.shape[:3])
 
-    def query(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Trilinear distance (N,) and gradient (N, 3) at ``points`` (N, 3).
+    def query(self, points: np.ndarray, gradient: bool = True):
+        """Trilinear distance (N,) and, if asked, gradient (N, 3) at ``points`` (N, 3).
 
         Outside the grid the value at the nearest grid point plus the distance to it
         is returned (positive, since the grid's border lies outside the surface), with
@@ -99,27 +99,28 @@ class _SDFGrid:
         shape = np.array(self.shape)
         g = (p - self.origin) / self.cell
         g_clamped = np.clip(g, 0.0, shape - 1.0)
-        base = np.minimum(np.floor(g_clamped).astype(np.int64), shape - 2)
-        frac = (g_clamped - base).astype(np.float32)
-        flat = self.table.reshape(-1, 4)
-        sx, sy = shape[1] * shape[2], shape[2]
-        idx0 = base[:, 0] * sx + base[:, 1] * sy + base[:, 2]
-        fx, fy, fz = frac[:, 0:1], frac[:, 1:2], frac[:, 2:3]
-        out = np.zeros((p.shape[0], 4), np.float32)
-        for dx, wx in ((0, 1 - fx), (1, fx)):
-            for dy, wy in ((0, 1 - fy), (1, fy)):
-                wxy = wx * wy
-                row = idx0 + dx * sx + dy * sy
-                out += (wxy * (1 - fz)) * flat[row] + (wxy * fz) * flat[row + 1]
-        dist = out[:, 0].astype(np.float64)
-        grad = out[:, 1:].astype(np.float64)
+        coords = g_clamped.T
+        dist = ndimage.map_coordinates(self._channel(0), coords, order=1,
+                                       prefilter=False).astype(np.float64)
+        grad = None
+        if gradient:
+            grad = np.column_stack([
+                ndimage.map_coordinates(self._channel(c), coords, order=1, prefilter=False)
+                for c in (1, 2, 3)]).astype(np.float64)
         outside = np.any(g != g_clamped, axis=1)
         if np.any(outside):
             delta = (g[outside] - g_clamped[outside]) * self.cell
             gap = np.linalg.norm(delta, axis=1)
             dist[outside] += gap
-            grad[outside] = delta / np.maximum(gap, 1e-12)[:, None]
+            if gradient:
+                grad[outside] = delta / np.maximum(gap, 1e-12)[:, None]
         return dist, grad
+
+    def _channel(self, c: int) -> np.ndarray:
+        cache = self.__dict__.setdefault("_channels", {})
+        if c not in cache:
+            cache[c] = np.ascontiguousarray(self.table[..., c])
+        return cache[c]
 
 
 def _mesh_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, cell: float = 0.0025,
@@ -131,7 +132,7 @@ def _mesh_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, cell: float = 0.0
     than a cell are closed) separate the grid; whatever the fill from the grid border
     cannot reach is inside.  The magnitude is the distance to a surface sample: the
     sample kept in the nearest surface voxel (Euclidean distance transform with feature
-    indices) everywhere, refined within two cells of the surface to the signed distance
+    indices) everywhere, refined within three cells of the surface to the signed distance
     to the tangent plane of the nearest sample (KD-tree), so the zero level set is the
     mesh to a fraction of a millimetre.  The sample normals are oriented with the
     flood-fill mask, so inconsistent face winding does not matter.
@@ -178,7 +179,7 @@ def _mesh_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, cell: float = 0.0
     sdf[inside] *= -1.0
 
     # Near band: signed distance to the nearest sample's tangent plane.
-    near_idx = np.argwhere(ndimage.binary_dilation(surface, iterations=2))
+    near_idx = np.argwhere(ndimage.binary_dilation(surface, iterations=3))
     near = nodes[near_idx[:, 0], near_idx[:, 1], near_idx[:, 2]].astype(np.float64)
     del nodes
     d, j = cKDTree(samples).query(near)
@@ -324,7 +325,7 @@ class Head:
             (accurate to a fraction of a millimetre near the surface); beyond the grid,
             the grid border's value plus the distance to the border.
         """
-        return self.sdf_grid.query(_points3(points))[0]
+        return self.sdf_grid.query(_points3(points), gradient=False)[0]
 
     def sdf_gradient(self, points) -> np.ndarray:
         """Gradient of :meth:`signed_distance`, (N, 3) (about unit length, pointing out)."""
@@ -357,15 +358,16 @@ class Head:
         p = arr.astype(np.float64, copy=True)
         active = np.arange(len(p))
         for _ in range(max(1, int(iterations))):
-            d, g = self.sdf_grid.query(p[active])
+            d = self.sdf_grid.query(p[active], gradient=False)[0]
             low = d < margin
             if not low.any():
                 break
             active = active[low]
-            g = g[low]
+            d = d[low]
+            g = self.sdf_grid.query(p[active])[1]
             gn = np.linalg.norm(g, axis=1, keepdims=True)
             g = np.where(gn > 1e-9, g / np.maximum(gn, 1e-9), [0.0, 1.0, 0.0])
-            p[active] += (margin - d[low] + 1e-5)[:, None] * g
+            p[active] += (margin - d + 1e-5)[:, None] * g
         return p.astype(dtype, copy=False)
 
     # ------------------------------------------------------------------ roots

@@ -24,7 +24,8 @@ import numpy as np
 
 from .errors import ImageError, NoFaceError
 
-__all__ = ["detect_faces", "detect_landmarks", "select_face", "DETECTION_SIDE", "MIN_SCORE"]
+__all__ = ["detect_faces", "detect_landmarks", "select_face", "load_models", "DETECTION_SIDE",
+           "MIN_SCORE"]
 
 #: Longer side, in pixels, of the image copy the face detector sees.
 DETECTION_SIDE = 640
@@ -48,6 +49,15 @@ def _models():
             _MODELS["predictor"] = dlib.shape_predictor(
                 face_recognition_models.pose_predictor_model_location())
         return _MODELS["detector"], _MODELS["predictor"]
+
+
+def load_models() -> None:
+    """Load the detector and the 68-point predictor now (about a second, once per process).
+
+    Called by :class:`~struct2hair.pipeline.Pipeline` so that the first job does not pay
+    for it; otherwise the first detection loads them.
+    """
+    _models()
 
 
 def _as_gray_uint8(image) -> np.ndarray:

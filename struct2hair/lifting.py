@@ -83,15 +83,16 @@ class Match:
 def choose_roots(strokes_2d: Strands, camera: AffineCamera, head) -> np.ndarray:
     """Pick the scalp root every stroke is attached to.
 
-    Among the :data:`_ROOT_CANDIDATES` projected roots nearest to the stroke's root end,
-    roots facing away from the camera (``dot(normal, view_direction) < -0.2``) are left
-    out when any facing root is a candidate, because visible hair grows from the visible
-    side of the scalp (a root behind the head projects onto the same pixels as one in
-    front of it).  The remaining candidate minimising
-    ``d · (1 + (1 - cos φ) / 2)`` is taken, with ``d`` the image distance to the stroke's
-    root end and ``φ`` the angle between the connector (root to stroke) and the stroke's
+    Only roots facing the camera or seen edge-on (``dot(normal, view_direction) >=
+    -0.2``) are candidates: hair visible in the portrait lies in front of or beside the
+    head, so it grows from the visible side of the scalp, whereas a root on the back of
+    the head projects onto the same pixels as the face or the front hair (the whole
+    scalp is used only if no root faces the camera).  Among the
+    :data:`_ROOT_CANDIDATES` candidates nearest to the stroke's root end, the one
+    minimising ``d · (2 - cos φ)`` is taken, with ``d`` the image distance to the root
+    end and ``φ`` the angle between the connector (root to stroke) and the stroke's
     initial direction: a root the stroke would have to turn back to reach costs up to
-    twice its distance.
+    three times its distance.
 
     Parameters
     ----------
@@ -115,9 +116,10 @@ def choose_roots(strokes_2d: Strands, camera: AffineCamera, head) -> np.ndarray:
     roots, normals = _head_roots(head)
     if len(strokes_2d) == 0:
         return np.zeros(0, np.int64)
-    projected = camera.project(roots)
-    facing = normals @ camera.view_direction >= _FRONT_COS
-    k = min(_ROOT_CANDIDATES, roots.shape[0])
+    facing = np.flatnonzero(normals @ camera.view_direction >= _FRONT_COS)
+    pool = facing if facing.size else np.arange(roots.shape[0])
+    projected = camera.project(roots[pool])
+    k = min(_ROOT_CANDIDATES, pool.size)
     starts = strokes_2d.roots.astype(np.float64)
     _, cand = cKDTree(projected).query(starts, k=k)
     cand = np.asarray(cand).reshape(len(strokes_2d), k)
@@ -128,10 +130,8 @@ def choose_roots(strokes_2d: Strands, camera: AffineCamera, head) -> np.ndarray:
         cos_phi = np.einsum("skd,sd->sk", connector, initial) / dist
     cos_phi = np.where(dist > 1e-9, cos_phi, 1.0)
     cost = dist * (2.0 - cos_phi)
-    cand_facing = facing[cand]
-    any_facing = cand_facing.any(axis=1, keepdims=True)
-    cost = np.where(cand_facing | ~any_facing, cost, np.inf)
-    return cand[np.arange(len(strokes_2d)), np.argmin(cost, axis=1)].astype(np.int64)
+    best = cand[np.arange(len(strokes_2d)), np.argmin(cost, axis=1)]
+    return pool[best].astype(np.int64)
 
 
 def polynomial_order(stroke_2d) -> int:
@@ -406,7 +406,7 @@ def _descriptors(strands: Strands) -> np.ndarray:
     return np.hstack([strands.roots, strands.points[mid], strands.tips]).astype(np.float64)
 
 
-def match_strokes(strokes_2d: Strands, index: CHSIndex, k_candidates: int = 32, *,
+def match_strokes(strokes_2d: Strands, index: CHSIndex, k_candidates: int = 64, *,
                   root_depths=None, depth_tolerance: float = 0.03) -> list[Match]:
     """The CHS centre closest to every attached stroke under the eq. 3.3 distance in 2D.
 
@@ -556,7 +556,7 @@ def _arc_length(points: np.ndarray) -> np.ndarray:
 
 # ====================================================================== HSD
 def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
-              index: CHSIndex | None = None, k_candidates: int = 32,
+              index: CHSIndex | None = None, k_candidates: int = 64,
               step: float = ATTACH_STEP_PX, push_outside: bool = True) -> HSD:
     """Build the hair shape descriptor of a portrait from its 2D sketch (§5.1-5.2).
 

@@ -106,7 +106,7 @@ class PipelineOptions(BaseModel):
     fringe_ratio: float = Field(0.0, ge=0.0, lt=1.0)
     fringe_length: float = Field(0.4, ge=0.0, le=1.0)
     formats: list[str] = Field(default_factory=lambda: ["glb"], min_length=1, max_length=6)
-    k_candidates: int = Field(32, ge=1, le=10_000)
+    k_candidates: int = Field(64, ge=1, le=10_000)
     orientation_method: str = "gabor"
     n_orientations: int = Field(32, ge=4, le=180)
     refine_passes: int = Field(2, ge=0, le=10)
@@ -239,6 +239,9 @@ class Pipeline:
                            "sketch to", code="empty_chs")
         self.head = head
         self.chs = chs
+        from .landmarks import load_models
+
+        load_models()
         # The scalp centre is projected per portrait to orient traced strands.
         self._scalp_centre = np.asarray(head.roots, np.float64).mean(axis=0)
 

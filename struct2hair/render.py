@@ -53,7 +53,8 @@ DEFAULT_HAIR_RGB = (0.36, 0.24, 0.15)
 #: Background colour, sRGB uint8.
 DEFAULT_BACKGROUND = (240, 240, 240)
 _HEAD_RGB = np.array([0.86, 0.74, 0.66])
-_MAX_PIXELS = 64_000_000  # supersampled canvas guard (8000 x 8000)
+_MAX_PIXELS = 4096 * 4096  # supersampled canvas guard (≈ 0.4 GB of buffers)
+_MAX_SAMPLES = 2_000_000_000  # rasterisation work guard (≈ a minute): a runaway zoom
 
 
 @dataclass
@@ -218,21 +219,26 @@ def _base_colors(n: int, colors, hair_color, seed: int) -> np.ndarray:
 
 
 def _segment_colors(strands: Strands, seg_start: np.ndarray, seg_strand: np.ndarray,
-                    P: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """Linear-light RGB of every segment: per-strand colour × Kajiya–Kay shading."""
-    p = strands.points.astype(np.float64)
-    tangent = p[seg_start + 1] - p[seg_start]
-    norm = np.linalg.norm(tangent, axis=1, keepdims=True)
-    tangent = np.where(norm > 0, tangent / np.where(norm > 0, norm, 1.0), 0.0)
+                    P: np.ndarray, base: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """Linear-light RGB of segments ``which``: per-strand colour × Kajiya–Kay shading.
+
+    Only the segments that won a pixel are shaded (``which`` is the winner of each hair
+    pixel), so the cost follows the image, not the hairstyle.
+    """
+    start = seg_start[which]
+    strand = seg_strand[which]
+    tangent = (strands.points[start + 1] - strands.points[start]).astype(np.float64)
+    norm = np.sqrt((tangent * tangent).sum(axis=1, keepdims=True))
+    tangent /= np.where(norm > 0, norm, 1.0)
     eye, light = _light_frame(P)
     diffuse, specular = kajiya_kay(tangent, light, eye)
     # Darker toward the root: a cheap stand-in for the self-shadowing inside the volume.
-    counts = strands.counts[seg_strand]
-    along = (seg_start - strands.offsets[:-1][seg_strand]) / np.maximum(counts - 1, 1)
-    occlusion = 0.65 + 0.35 * np.sqrt(along)
-    linear_base = _srgb_to_linear(base)[seg_strand]
-    rgb = linear_base * (0.25 + 0.85 * diffuse[:, None]) * occlusion[:, None]
-    rgb += 0.35 * specular[:, None] * (0.6 + 0.4 * linear_base)
+    counts = strands.counts[strand]
+    along = (start - strands.offsets[strand]) / np.maximum(counts - 1, 1)
+    shade = (0.25 + 0.85 * diffuse) * (0.65 + 0.35 * np.sqrt(along))
+    linear_base = _srgb_to_linear(base)
+    rgb = linear_base[strand] * shade[:, None]
+    rgb += (0.35 * specular)[:, None] * (0.6 + 0.4 * linear_base)[strand]
     return rgb
 
 
@@ -404,39 +410,57 @@ def _rasterise(scene: _Scene, height: int, width: int, ss: int, line_width: floa
     Pss = P * ss
     Pss[:, 3] += 0.5 * ss - 0.5
     hs, ws = height * ss, width * ss
-    keys = np.full((hs, ws), -1, dtype=np.int64)
     uv, z = project(scene.strands.points, Pss)
     head_uv = head_z = None
     if scene.head is not None:
         head_uv, head_z = project(scene.head[0], Pss)
     lo, scale = _depth_quantiser([z, head_z if head_z is not None else np.zeros(0)])
     n_seg = scene.seg_start.size
+    s0 = scene.seg_start
+    half_width = max(line_width * ss - 1.0, 0.0) / 2.0
+    _check_work(uv, s0, head_uv, scene.head, hs, ws, half_width)
+    keys = np.full((hs, ws), -1, dtype=np.int64)
     if scene.head is not None:
         faces = scene.head[1]
         _splat_triangles(keys, np.ascontiguousarray(head_uv[:, 0][faces]),
                          np.ascontiguousarray(head_uv[:, 1][faces]), head_z[faces], lo, scale,
                          n_seg)
-    s0 = scene.seg_start
-    half_width = max(line_width * ss - 1.0, 0.0) / 2.0
     if s0.size:
         _splat_segments(keys, uv[s0, 0], uv[s0, 1], uv[s0 + 1, 0], uv[s0 + 1, 1], z[s0],
                         z[s0 + 1], lo, scale, half_width, 0)
     return _Raster(np.where(keys >= 0, keys & 0xFFFFFFFF, -1), hs, ws)
 
 
+def _check_work(uv, s0, head_uv, head, hs: int, ws: int, half_width: float) -> None:
+    """Refuse a camera that would make the rasterisers run for minutes (an upper bound of
+    their samples: segment lengths and triangle boxes clipped to the canvas)."""
+    span = hs + ws
+    work = 0.0
+    if s0.size:
+        du = np.abs(uv[s0 + 1, 0] - uv[s0, 0])
+        dv = np.abs(uv[s0 + 1, 1] - uv[s0, 1])
+        work += float((np.minimum(np.maximum(du, dv), span) + 1).sum()) * (2 * half_width + 1)
+    if head is not None:
+        tri = head_uv[head[1]]
+        extent = np.minimum(np.ptp(tri, axis=1), [ws, hs]) + 1
+        work += float((extent[:, 0] * extent[:, 1]).sum())
+    if work > _MAX_SAMPLES:
+        raise InputError(f"this camera would rasterise about {work:.2g} samples (limit "
+                         f"{_MAX_SAMPLES:.0e}): it zooms far beyond the image; lower its scale")
+
+
 def _shade(scene: _Scene, raster: _Raster, ss: int, background,
            base_colors: np.ndarray) -> np.ndarray:
     """Linear RGB canvas (hs, ws, 3) from the z-buffer winners."""
     hs, ws = raster.height, raster.width
-    canvas = np.empty((hs, ws, 3), np.float64)
+    canvas = np.empty((hs, ws, 3), np.float32)
     canvas[:] = _background_linear(background, hs, ws, ss)
     ids = raster.ids
     n_seg = scene.seg_start.size
     hair = (ids >= 0) & (ids < n_seg)
     if hair.any():
-        seg_rgb = _segment_colors(scene.strands, scene.seg_start, scene.seg_strand, scene.P,
-                                  base_colors)
-        canvas[hair] = seg_rgb[ids[hair]]
+        canvas[hair] = _segment_colors(scene.strands, scene.seg_start, scene.seg_strand,
+                                       scene.P, base_colors, ids[hair])
     if scene.head is not None:
         on_head = ids >= n_seg
         if on_head.any():

@@ -388,9 +388,17 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
     connected = orient_root_to_tip(connected, centre)
     t2 = time.perf_counter()
     k = min(n_strokes, len(connected))
-    clusters = cluster_strands(connected, k, seed=seed, max_iter=max_iter, step=cluster_step)
-    order = np.argsort(-clusters.member_count, kind="stable")
-    strokes = clusters.centres.subset(order)
+    if k == len(connected):
+        # k-means with one cluster per strand has a unique answer: every strand is its own
+        # centre; skip the O(n²) distance work.
+        member_count, n_iter = np.ones(k, np.int64), 0
+        strokes = connected
+    else:
+        clusters = cluster_strands(connected, k, seed=seed, max_iter=max_iter,
+                                   step=cluster_step)
+        order = np.argsort(-clusters.member_count, kind="stable")
+        member_count, n_iter = clusters.member_count[order], clusters.n_iter
+        strokes = clusters.centres.subset(order)
     t3 = time.perf_counter()
     timings.update(tracing=t1 - t0, connection=t2 - t1, clustering=t3 - t2)
     params = {
@@ -398,12 +406,12 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         "seed": int(seed),
         "tracing": tparams.to_dict(),
         "connection": {"epsilon": float(epsilon), "max_angle": float(max_angle)},
-        "clustering": {"k": int(k), "max_iter": int(max_iter), "n_iter": int(clusters.n_iter),
+        "clustering": {"k": int(k), "max_iter": int(max_iter), "n_iter": int(n_iter),
                        "step": cluster_step, "distance": "hausdorff_gradient (eq. 3.3)"},
     }
     return Sketch(strokes=strokes, traced=traced, connected=connected,
                   image_size=(int(shape[0]), int(shape[1])),
-                  member_count=clusters.member_count[order], scalp_center_uv=centre,
+                  member_count=member_count, scalp_center_uv=centre,
                   params=params)
 
 
@@ -564,16 +572,49 @@ def confidence_to_rgb(confidence, mask=None) -> np.ndarray:
     return rgb
 
 
-def stages_figure(image, field, sketch: Sketch, *, height: int = 320) -> np.ndarray:
+def _hair_crop(mask: np.ndarray, margin: float) -> tuple[slice, slice]:
+    """Rows and columns of the hair's bounding box grown by ``margin`` of its size."""
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        return slice(None), slice(None)
+    h, w = mask.shape
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    pad = int(round(margin * max(r1 - r0, c1 - c0)))
+    return (slice(max(r0 - pad, 0), min(r1 + pad, h)),
+            slice(max(c0 - pad, 0), min(c1 + pad, w)))
+
+
+def stages_figure(image, field, sketch: Sketch, *, height: int = 320,
+                  crop_margin: float | None = 0.25) -> np.ndarray:
     """Side-by-side picture: portrait | orientation | traced strands | sketch strokes.
 
-    Returns an RGB uint8 array, each panel ``height`` pixels tall.
+    Parameters
+    ----------
+    image : ndarray (H, W, 3) uint8
+        The portrait.
+    field : OrientationField
+        Its orientation field (drawn with hue = angle, Fig. 4.9).
+    sketch : Sketch
+        Its sketch (traced strands and strokes).
+    height : int
+        Height of every panel, pixels.
+    crop_margin : float, optional
+        Crop every panel to the hair's bounding box grown by this fraction of its size;
+        ``None`` keeps the whole portrait.
+
+    Returns
+    -------
+    ndarray (height, W', 3) uint8
+        RGB picture, panels separated by white gaps.
     """
     from .orientation import orientation_to_rgb
 
     panels = [np.asarray(image), orientation_to_rgb(field.theta, field.confidence),
               draw_strands(image, sketch.traced),
               draw_strands(image, sketch.strokes, mark_roots=True, thickness=2)]
+    if crop_margin is not None:
+        rows, cols = _hair_crop(np.isfinite(np.asarray(field.theta)), float(crop_margin))
+        panels = [p[rows, cols] for p in panels]
     h, w = panels[0].shape[:2]
     size = (max(1, round(w * height / h)), height)
     gap = np.full((height, 4, 3), 255, np.uint8)

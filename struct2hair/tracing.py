@@ -43,6 +43,9 @@ DEFAULT_C_LOW = 1.0
 #: Largest number of seeds traced in lockstep at once; seeds beyond it are traced in
 #: further batches (which also skip seeds already covered by accepted strands).
 _BATCH_SEEDS = 4096
+#: Bound on the points a batch may record (≈ 24 bytes each): long traces on a large
+#: image get smaller batches instead of an unbounded allocation.
+_MAX_BATCH_POINTS = 8_000_000
 
 
 @dataclass(frozen=True)
@@ -234,6 +237,9 @@ def _resolve_parameters(shape, *, seed_spacing, step, c_low, theta_max, max_turn
     min_len = 2.0 * seed_spacing if min_length is None else float(min_length)
     if not (max_len > 0 and np.isfinite(max_len)):
         raise InputError(f"max_length must be a positive number of pixels, got {max_length}")
+    if max_len > 8 * max(shape):  # a trace circling in a vortex would run that long
+        raise InputError(f"max_length {max_len:g} px exceeds 8 times the image's larger "
+                         f"side ({8 * max(shape)} px)")
     if min_len < 0:
         raise InputError(f"min_length must be >= 0 pixels, got {min_length}")
     radius = float(overlap_radius)
@@ -324,17 +330,22 @@ def _trace_lockstep(table, shape, seeds, directions, params: TracingParameters):
         taken[live] += 1
         from_field = live[~keep_dir]
         last_certain[from_field] = taken[from_field]
-        rec_step.append(np.full(live.size, k, np.int64))
-        rec_tracer.append(live)
-        rec_u.append(u_new)
-        rec_v.append(v_new)
+        rec_step.append(np.full(live.size, k, np.int32))
+        rec_tracer.append(live.astype(np.int32))
+        rec_u.append(u_new.astype(np.float32))
+        rec_v.append(v_new.astype(np.float32))
         active = live
+    if active.size:  # stopped by max_length: the last point has not been checked yet
+        sample = _bilinear(table, shape, pu[active], pv[active])
+        outside = active[sample[:, 3] < 0.5]
+        taken[outside] = np.maximum(taken[outside] - 1, 0)
+        last_certain[outside] = np.minimum(last_certain[outside], taken[outside])
     # Points produced by extrapolation at the end of a trace were never confirmed.
     counts = np.minimum(taken, last_certain)
     if rec_step:
         points = np.stack([np.concatenate(rec_u), np.concatenate(rec_v)], axis=1)
-        return (np.concatenate(rec_step), np.concatenate(rec_tracer),
-                points.astype(np.float32), counts)
+        return (np.concatenate(rec_step).astype(np.int64),
+                np.concatenate(rec_tracer).astype(np.int64), points, counts)
     return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2), np.float32), counts
 
 
@@ -497,8 +508,10 @@ def trace_strands(field, mask=None, *, seed_spacing: float = 5.0, step: float = 
     table = _sampling_stack(theta, conf, valid)
     occupancy = np.zeros(shape, bool)
     kept_parts = []
-    for start in range(0, seeds.shape[0], _BATCH_SEEDS):
-        batch = seeds[start:start + _BATCH_SEEDS]
+    max_steps = int(np.ceil(params.max_length / params.step))
+    batch_size = int(np.clip(_MAX_BATCH_POINTS // (2 * max_steps), 64, _BATCH_SEEDS))
+    for start in range(0, seeds.shape[0], batch_size):
+        batch = seeds[start:start + batch_size]
         if start:  # later batches skip seeds that already lie on an accepted strand
             si = batch.astype(np.int64)
             batch = batch[~occupancy[si[:, 1], si[:, 0]]]

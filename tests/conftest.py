@@ -94,6 +94,42 @@ def service_chs_path(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def service_portrait(grace_hopper_path) -> dict:
+    """A small real portrait (160x188 PNG) with its hair mask (PNG) and camera (JSON dict).
+
+    The mask and camera come from the library's own automatic stages, computed once, so
+    that service jobs can skip them and run in seconds.
+    """
+    import io
+
+    from PIL import Image
+
+    from struct2hair.camera import camera_from_landmarks
+    from struct2hair.hair_region import hair_region
+    from struct2hair.head import standard_head
+    from struct2hair.landmarks import detect_landmarks
+
+    image = np.asarray(Image.open(grace_hopper_path).convert("RGB").resize((256, 300)))
+    region = hair_region(image)
+    camera, _ = camera_from_landmarks(detect_landmarks(image), standard_head(),
+                                      image_size=(256, 300))
+
+    def png(array) -> bytes:
+        buffer = io.BytesIO()
+        Image.fromarray(array).save(buffer, format="PNG")
+        return buffer.getvalue()
+
+    # Detected at 256x300 (dlib needs a face of ~80 px), served at 160x188 for speed.
+    size, scale = (160, 188), 160 / 256
+    small = np.asarray(Image.fromarray(image).resize(size, Image.LANCZOS))
+    mask = Image.fromarray((np.asarray(region.mask, bool) * 255).astype(np.uint8))
+    mask = np.asarray(mask.resize(size, Image.NEAREST))
+    camera = {"P": (np.asarray(camera.P) * scale).tolist(), "image_size": list(size)}
+    return {"portrait": png(small), "mask": png(mask), "camera": camera,
+            "shape": small.shape}
+
+
+@pytest.fixture(scope="session")
 def postgres_url():
     """A uniquely named PostgreSQL database for this test run (dropped after it)."""
     import uuid

@@ -205,6 +205,7 @@ def test_direction_neighbour_count_schedule():
     {"rbf_beta": 1.0}, {"rbf_beta": -0.5}, {"rbf_c": -1.0}, {"fringe_ratio": 1.0},
     {"fringe_length": 1.5}, {"n_points": 1}, {"step": 0.0}, {"step": float("nan")},
     {"n_neighbours": 0}, {"seed": -1}, {"margin": 1.0},
+    {"n_strands": 100_000, "n_points": 1000},
 ])
 def test_options_out_of_range_are_rejected(kwargs):
     with pytest.raises(InputError) as info:
@@ -247,6 +248,6 @@ def test_regrowth_from_chs_is_close_to_the_library_hairstyle(diffusion_head):
     np.testing.assert_array_equal(regrown.roots, diffusion_head.roots)
     error = _matched_distance(original, regrown)
     mean_length = original.lengths().mean()
-    assert error.mean() < 0.15 * mean_length
+    assert error.mean() < 0.12 * mean_length  # measured: 7 % (5.6 mm of 79 mm)
     with pytest.raises(Struct2HairError):
         regrow_from_chs(db, "no_such_style", diffusion_head)

@@ -371,3 +371,48 @@ def test_convert_cli_keeps_head_and_reports_bad_files(tmp_path, capsys):
     assert main(["convert", str(tmp_path / "missing.data"), str(tmp_path / "o.glb")]) == 2
     assert main(["convert", str(tmp_path / "a.glb"), str(tmp_path / "o.xyz")]) == 2
     assert "unknown_format" in capsys.readouterr().err
+
+
+def _write_head_dir(folder, vertices, faces):
+    folder.mkdir()
+    lines = [f"v {x} {y} {z}" for x, y, z in vertices]
+    lines += ["f " + " ".join(f"{i + 1}//{i + 1}" for i in face) for face in faces]
+    (folder / "head.obj").write_text("\n".join(lines) + "\n")
+    return folder
+
+
+def test_convert_cli_with_head_dir(tmp_path):
+    vertices, faces = _tetra()
+    head_dir = _write_head_dir(tmp_path / "head", vertices, faces)
+    formats.write_obj(tmp_path / "a.obj", _random_strands(10))
+    assert main(["convert", str(tmp_path / "a.obj"), str(tmp_path / "b.glb"),
+                 "--head", str(head_dir)]) == 0
+    strands, head = formats.read_glb(tmp_path / "b.glb", return_head=True)
+    assert strands == _random_strands(10)
+    assert np.allclose(head[0], vertices) and np.array_equal(head[1], faces)
+    assert main(["convert", str(tmp_path / "a.obj"), str(tmp_path / "b.glb"),
+                 "--head", str(tmp_path / "nowhere")]) == 2
+
+
+@pytest.mark.parametrize("ext", [".data", ".hair", ".glb", ".obj"])
+def test_corrupted_files_raise_format_error_only(ext):
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    valid = formats.strands_to_bytes(_random_strands(11, n=4), ext, head=None)
+
+    @settings(max_examples=60, deadline=None, derandomize=True)
+    @given(st.integers(0, len(valid)), st.lists(st.tuples(st.integers(0, len(valid) - 1),
+                                                          st.integers(0, 255)), max_size=4))
+    def check(cut, flips):
+        data = bytearray(valid[:cut])
+        for pos, value in flips:
+            if pos < len(data):
+                data[pos] = value
+        try:
+            strands = formats.strands_from_bytes(bytes(data), ext)
+        except FormatError:
+            return
+        assert isinstance(strands, Strands) and np.isfinite(strands.points).all()
+
+    check()

@@ -120,15 +120,21 @@ def chs_file(tmp_path_factory, small_chs):
     return path
 
 
-def test_cli_reconstruct_writes_outputs(tmp_path, grace_hopper_path, chs_file, capsys):
+def test_cli_reconstruct_writes_outputs(tmp_path, astronaut, astronaut_run, chs_file, capsys):
     from struct2hair.cli import main
     from struct2hair.formats import read_strands
     from struct2hair.hsd import HSD
 
+    # The automatic hair region is tested above; a mask and a half-size portrait keep
+    # these runs short.
+    portrait, mask = tmp_path / "astronaut.png", tmp_path / "mask.png"
+    Image.fromarray(astronaut).resize((256, 256), Image.LANCZOS).save(portrait)
+    hair = Image.fromarray(astronaut_run[0].region.mask.astype(np.uint8) * 255)
+    hair.resize((256, 256), Image.NEAREST).save(mask)
     out = tmp_path / "out"
-    rc = main(["reconstruct", str(grace_hopper_path), "--out", str(out / "hair.glb"),
-               "--out", str(out / "hair.data"), "--strands", "1000", "--strokes", "12",
-               "--chs", str(chs_file)])
+    rc = main(["reconstruct", str(portrait), "--mask", str(mask),
+               "--out", str(out / "hair.glb"), "--out", str(out / "hair.data"),
+               "--strands", "1000", "--strokes", "12", "--chs", str(chs_file)])
     assert rc == 0, capsys.readouterr().err
     glb, data = read_strands(out / "hair.glb"), read_strands(out / "hair.data")
     assert len(glb) == len(data) == 1000
@@ -136,12 +142,13 @@ def test_cli_reconstruct_writes_outputs(tmp_path, grace_hopper_path, chs_file, c
     hsd = HSD.load(out / "hsd.json")
     assert 1 <= len(hsd) <= 12 and hsd.meta["kind"] == "portrait"
     camera = AffineCamera.load(out / "camera.json")
-    assert camera.image_size == Image.open(grace_hopper_path).size
+    assert camera.image_size == (256, 256)
     preview = Image.open(out / "preview.png")
     assert preview.height == 512 and preview.width > 1024
 
     # The written camera can be fed back in; the landmarks stage is then skipped.
-    rc = main(["reconstruct", str(grace_hopper_path), "--out", str(tmp_path / "b.obj"),
+    rc = main(["reconstruct", str(portrait), "--mask", str(mask),
+               "--out", str(tmp_path / "b.obj"),
                "--strands", "1000", "--strokes", "12", "--chs", str(chs_file),
                "--camera", str(out / "camera.json"), "--no-preview"])
     assert rc == 0

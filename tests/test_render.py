@@ -209,3 +209,34 @@ def test_bad_input_rejected(kwargs, needle):
     args.update(kwargs)
     with pytest.raises(InputError, match=needle):
         render_strands(args.pop("strands"), args.pop("camera"), args.pop("size"), **args)
+
+
+def test_render_cli(tmp_path, capsys):
+    from PIL import Image
+
+    from struct2hair.cli import main
+    from struct2hair.formats import write_data
+
+    rng = np.random.default_rng(0)
+    write_data(tmp_path / "h.data",
+               Strands.from_array(np.cumsum(rng.normal(scale=0.01, size=(20, 10, 3)), axis=1)))
+    assert main(["render", str(tmp_path / "h.data"), "--out", str(tmp_path / "a.png"),
+                 "--view", "all", "--size", "48"]) == 0
+    image = np.asarray(Image.open(tmp_path / "a.png"))
+    assert image.shape == (96, 96, 3) and len(np.unique(image.reshape(-1, 3), axis=0)) > 10
+    assert main(["render", str(tmp_path / "h.data"), "--out", str(tmp_path / "b.png"),
+                 "--view", "top"]) == 2
+    assert "--view" in capsys.readouterr().err
+    (tmp_path / "bad.data").write_bytes(b"\x05\x00\x00\x00")
+    assert main(["render", str(tmp_path / "bad.data"), "--out", str(tmp_path / "c.png")]) == 2
+
+
+def test_runaway_zoom_rejected_not_hung():
+    # 100,000 segments, each crossing the whole 4096² supersampled canvas many times over.
+    zigzag = np.zeros((1000, 101, 3))
+    zigzag[:, ::2, 0] = 1.0
+    P = np.array([[1e5, 0, 0, -5e4], [0, -1e5, 0, 1024]])
+    with pytest.raises(InputError, match="zooms"):
+        render_strands(Strands.from_array(zigzag), P, 2048, line_width=2)
+    with pytest.raises(InputError, match="size"):
+        render_strands(Strands.from_array(zigzag), P, 4096)  # 8192² supersampled

@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 from sqlalchemy import func, select
 
-from db import Database
-from db import chs_store, queue
+from db import Database, chs_store, queue
 from db.models import Job, JobAttempt, JobInput, JobResult, JobStatus
 
 

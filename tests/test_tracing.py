@@ -89,6 +89,17 @@ def test_trace_sine_image_through_orientation_map():
     _check_sine_trace(strands, mask, tol=2.0)
 
 
+def test_trace_in_small_batches_skips_covered_seeds(monkeypatch):
+    import struct2hair.tracing as tracing
+
+    field, mask = _sine_field()
+    whole = trace_strands(field, mask)
+    monkeypatch.setattr(tracing, "_BATCH_SEEDS", 64)
+    batched = trace_strands(field, mask)
+    _check_sine_trace(batched, mask, tol=1.0)
+    assert abs(len(batched) - len(whole)) <= 0.25 * len(whole)
+
+
 def test_orientation_is_undirected_mod_pi():
     """θ and θ + π (stored as θ in [0, π)) trace the same curves; wrap at 0 ≡ π works."""
     theta = np.full((60, 80), np.float32(np.pi - 1e-3))  # almost horizontal, near the wrap
@@ -165,6 +176,8 @@ def test_trace_empty_and_bad_inputs():
         trace_strands(good, theta_max=4.0)
     with pytest.raises(Struct2HairError):
         trace_strands(good, safe_points=0)
+    with pytest.raises(InputError, match="max_length"):
+        trace_strands(good, max_length=1e9)
 
 
 # ---------------------------------------------------------------------------- connection

@@ -40,4 +40,83 @@ def _register_head_library(app: typer.Typer) -> None:
 
 
 def _register_chs(app: typer.Typer) -> None:
-    pass
+    chs_app = typer.Typer(help="Critical hair shape (CHS) database: build, inspect, export.",
+                          no_args_is_help=True)
+    app.add_typer(chs_app, name="chs")
+
+    @chs_app.command("build")
+    def chs_build(
+        library: Annotated[Path | None, typer.Option(
+            "--library", help="Folder of USC-HairSalon .data hairstyles; omit to build the "
+                              "default database from the procedural library.")] = None,
+        out: Annotated[Path | None, typer.Option(
+            "--out", help="Output .npz (required with --library; default database: cache "
+                          "copy).")] = None,
+        k: Annotated[int, typer.Option("--k", min=1, help="Centres per hairstyle.")] = 50,
+        m: Annotated[int, typer.Option("--m", min=2,
+                                       help="Maximin representative roots per hairstyle.")] = 100,
+        seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+        jobs: Annotated[int, typer.Option("--jobs", min=1, help="Worker processes.")] = 1,
+        points: Annotated[int, typer.Option("--points", min=2,
+                                            help="Points stored per centre.")] = 32,
+        per_family: Annotated[int, typer.Option(
+            "--per-family", min=1, help="Default database: hairstyles per family.")] = 4,
+        strands: Annotated[int, typer.Option(
+            "--strands", min=2, help="Default database: strands per hairstyle.")] = 2000,
+    ) -> None:
+        """Cluster every hairstyle into k wisp centres and save the CHS database (.npz)."""
+        import shutil
+        import time
+
+        from .. import chs
+        from ..errors import InputError
+
+        t0 = time.perf_counter()
+        if library is not None:
+            if out is None:
+                raise InputError("--out is required with --library")
+            db = chs.build_chs_database(library, k=k, m=m, seed=seed, jobs=jobs,
+                                        n_points=points, progress=True)
+            db.save(out)
+        else:
+            db = chs.default_chs_database(per_family=per_family, n_strands=strands, k=k, m=m,
+                                          seed=seed, jobs=jobs, progress=True)
+            if out is not None:
+                db.save(out.with_suffix(".tmp"))
+                shutil.move(out.with_suffix(".tmp"), out)
+        rep = db.size_report()
+        where = f" -> {out}" if out is not None else ""
+        typer.echo(f"CHS database {db.version}: {rep['centres']} centres from "
+                   f"{rep['sources']} hairstyles in {time.perf_counter() - t0:.1f} s{where}; "
+                   f"{rep['stored_bytes'] / 1e6:.2f} MB vs {rep['raw_bytes'] / 1e6:.1f} MB raw "
+                   f"({rep['ratio']:.0f}x smaller)")
+
+    @chs_app.command("info")
+    def chs_info(
+        path: Annotated[Path, typer.Argument(help="CHS database .npz")],
+    ) -> None:
+        """Print the version, size and sources of a CHS database."""
+        import json
+
+        from ..chs import CHSDatabase
+
+        db = CHSDatabase.load(path)
+        rep = db.size_report()
+        info = {"version": db.version, **rep, "points_per_centre": db.n_points,
+                "sources": db.sources.tolist()[:20],
+                "options": {k_: db.meta.get(k_) for k_ in ("k", "m", "b", "seed", "step")}}
+        typer.echo(json.dumps(info, indent=2))
+
+    @chs_app.command("hsd")
+    def chs_hsd(
+        path: Annotated[Path, typer.Argument(help="CHS database .npz")],
+        source: Annotated[str, typer.Argument(help="Hairstyle id in the database")],
+        out: Annotated[Path, typer.Option("--out", help="Output HSD .json")],
+    ) -> None:
+        """Export a library hairstyle's HSD (its critical hair shape centres) as JSON."""
+        from ..chs import CHSDatabase
+        from ..hsd import hsd_from_chs
+
+        hsd = hsd_from_chs(CHSDatabase.load(path), source)
+        hsd.save(out)
+        typer.echo(f"wrote {out}: {len(hsd)} strokes of {source}")

@@ -6,6 +6,9 @@ applications are registered by :func:`_register_applications`.
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
 
@@ -17,8 +20,6 @@ def register(app: typer.Typer) -> None:
 
 def _register_reconstruct(app: typer.Typer) -> None:
     """Register ``struct2hair reconstruct``."""
-    from pathlib import Path
-    from typing import Annotated
 
     @app.command("reconstruct")
     def reconstruct(

@@ -1,0 +1,180 @@
+"""Patch-size trade-off of the full-head diffusion (thesis Fig. 5.4) and its scaling.
+
+For a library hairstyle grown on the standard head, its HSD (the critical hair shape
+centres, §5.4.2) is diffused back with patch sizes m = 10, 25 and 50; for each m the
+script reports the time, the number of rounds of Alg. 5.1 and the regrowth error
+against the original hairstyle (mean distance between root-matched strands, both
+resampled to 32 points).  It then times m = 25 for 1,000, 10,000 and 100,000 strands.
+Times are given as ratios to a baseline measured in the same run (m = 25 and 1,000
+strands respectively), so they compare across machines.
+
+Writes the results between the markers of ``docs/diffusion.md`` and the picture
+``docs/images/patch_tradeoff.png`` (the three regrowths, roots coloured by the round
+that grew them).
+
+Usage::
+
+    .venv/bin/python benchmarks/diffusion_patch.py [--family short_straight] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from struct2hair.chs import chs_of_hairstyle
+from struct2hair.diffusion import DiffusionOptions, diffuse
+from struct2hair.head import standard_head
+from struct2hair.hsd import hsd_from_chs
+from struct2hair.library import generate_hairstyle
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "diffusion.md"
+PICTURE = ROOT / "docs" / "images" / "patch_tradeoff.png"
+START, END = "<!-- results:start -->", "<!-- results:end -->"
+PATCH_SIZES = (10, 25, 50)
+
+
+def matched_error(original, regrown, count: int = 32) -> tuple[float, float]:
+    """Mean root-matched strand distance and mean length error, in metres."""
+    _, match = cKDTree(regrown.roots).query(original.roots)
+    a = original.resample(count=count).as_array()
+    b = regrown.resample(count=count).as_array()[match]
+    distance = float(np.linalg.norm(a - b, axis=-1).mean())
+    length = float(np.abs(original.lengths() - regrown.lengths()[match]).mean())
+    return distance, length
+
+
+def timed(fn, repeats: int):
+    """Best wall time of ``repeats`` calls (the machine is shared) and the last result."""
+    best, out = np.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def render_rounds(results, head, path: Path) -> None:
+    """The three regrowths side by side, each strand coloured by its round."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    try:
+        from struct2hair.render import render_strands, standard_views
+    except ImportError:  # pragma: no cover - render.py is another area's module
+        render_strands = None
+    cmap = plt.get_cmap("tab10")
+    fig, axes = plt.subplots(2, len(results), figsize=(4.2 * len(results), 8.4))
+    for col, (m, res) in enumerate(results.items()):
+        colors = cmap(res["result"].round_index % 10)[:, :3]
+        strands = res["result"].strands
+        for row, view in enumerate(("back", "side")):
+            ax = axes[row, col]
+            if render_strands is not None:
+                cams = standard_views(np.concatenate([strands.points, head.vertices]), 420)
+                img = render_strands(strands.subset(slice(None, None, 2)), cams[view], 420,
+                                     head=head, colors=colors[::2], line_width=1.0)
+                ax.imshow(img)
+            else:  # pragma: no cover
+                arr = strands.as_array()[::4]
+                i, j = (0, 1) if view == "back" else (2, 1)
+                for s, c in zip(arr, colors[::4], strict=True):
+                    ax.plot(s[:, i], s[:, j], color=c, lw=0.3)
+                ax.set_aspect("equal")
+            ax.set_axis_off()
+            if row == 0:
+                ax.set_title(f"m = {m}: {res['rounds']} rounds, {res['time']:.1f} s,\n"
+                             f"error {1000 * res['error']:.1f} mm", fontsize=10)
+    fig.suptitle("Alg. 5.1 patch sizes: strands coloured by the round that grew them "
+                 "(back and side views)", fontsize=11)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--family", default="short_straight")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--quick", action="store_true",
+                        help="2,000 strands and no 100,000-strand run (a smoke test)")
+    args = parser.parse_args()
+    n_main = 2000 if args.quick else 10_000
+    counts = (1000, 2000) if args.quick else (1000, 10_000, 100_000)
+    repeats = 1 if args.quick else 2
+
+    head = standard_head(n_main)
+    original, _ = generate_hairstyle(args.family, head, seed=args.seed, n_strands=n_main)
+    source = f"{args.family}_{args.seed}"
+    t0 = time.perf_counter()
+    db = chs_of_hairstyle(source, original, k=50, m=100, seed=args.seed)
+    chs_time = time.perf_counter() - t0
+    hsd = hsd_from_chs(db, source)
+    mean_length = float(original.lengths().mean())
+    print(f"{args.family}: {len(original)} strands, mean length {mean_length:.3f} m, "
+          f"{len(hsd)} centres (CHS {chs_time:.1f} s)")
+
+    results = {}
+    for m in PATCH_SIZES:
+        opts = DiffusionOptions(n_strands=n_main, patch_size=m, seed=args.seed)
+        t, res = timed(lambda opts=opts: diffuse(hsd, head, opts), repeats)
+        error, length_error = matched_error(original, res.strands)
+        results[m] = {"time": t, "rounds": res.n_rounds, "grown": res.rounds_grown,
+                      "error": error, "length_error": length_error, "result": res}
+        print(f"m={m}: {t:.2f} s, {res.n_rounds} rounds {res.rounds_grown}, "
+              f"error {1000 * error:.1f} mm ({100 * error / mean_length:.1f} % of length), "
+              f"length error {1000 * length_error:.1f} mm")
+
+    scaling = {}
+    for n in counts:
+        h = standard_head(n)
+        opts = DiffusionOptions(n_strands=n, patch_size=25, seed=args.seed)
+        t, res = timed(lambda h=h, opts=opts: diffuse(hsd, h, opts), repeats if n < 50_000 else 1)
+        scaling[n] = {"time": t, "rounds": res.n_rounds}
+        print(f"{n} strands: {t:.2f} s, {res.n_rounds} rounds")
+
+    render_rounds(results, head, PICTURE)
+    write_doc(args, results, scaling, mean_length, len(hsd), n_main)
+    print(f"wrote {DOC.relative_to(ROOT)} and {PICTURE.relative_to(ROOT)}")
+
+
+def write_doc(args, results, scaling, mean_length, n_centres, n_main) -> None:
+    base = results[25]["time"]
+    lines = [
+        f"Measured by `benchmarks/diffusion_patch.py` on `{args.family}` (seed {args.seed}): "
+        f"{n_main} strands, mean length {1000 * mean_length:.0f} mm, HSD of {n_centres} CHS "
+        f"centres. Times are the best of the runs, as ratios to the baseline in the same run.",
+        "",
+        "| patch size m | time / time(m=25) | rounds | strands per round | regrowth error "
+        "| error / mean length | length error |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for m, r in results.items():
+        lines.append(f"| {m} | {r['time'] / base:.2f} | {r['rounds']} | "
+                     f"{', '.join(map(str, r['grown']))} | {1000 * r['error']:.1f} mm | "
+                     f"{100 * r['error'] / mean_length:.1f} % | "
+                     f"{1000 * r['length_error']:.1f} mm |")
+    lines += ["", f"Baseline m = 25: {base:.2f} s.", "",
+              "| strands | time / time(1,000) | rounds |", "| --- | --- | --- |"]
+    t1 = scaling[min(scaling)]["time"]
+    for n, r in scaling.items():
+        lines.append(f"| {n:,} | {r['time'] / t1:.1f} | {r['rounds']} |")
+    lines += ["", f"Baseline 1,000 strands: {t1:.2f} s.", "",
+              "![patch trade-off](images/patch_tradeoff.png)"]
+    block = "\n".join([START, *lines, END])
+    text = DOC.read_text(encoding="utf-8") if DOC.exists() else f"# Diffusion\n\n{START}\n{END}\n"
+    text = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, text, flags=re.S)
+    DOC.write_text(text, encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,200 @@
+"""End-to-end benchmark: one 512×512 portrait to 10,000 strands, every stage timed.
+
+Each measurement runs in a fresh Python subprocess so that its peak resident memory
+(``resource.getrusage(RUSAGE_SELF).ru_maxrss``) is the pipeline's own.  In that process:
+
+1. a reference workload (a fixed 512×512 float64 FFT convolution bank, numpy only) is
+   timed, so that the pipeline time can be given as a ratio to it: the ratio transfers
+   between machines and load levels far better than seconds do;
+2. the :class:`~struct2hair.pipeline.Pipeline` is built (head, CHS database, face models);
+3. the portrait is reconstructed twice (the first run also compiles the numba kernels);
+4. CHS matching with the KD-tree index is compared with the exhaustive scan on the
+   run's own sketch.
+
+Results are written to ``docs/reconstruction.md`` (``--no-write`` to only print).
+
+Usage::
+
+    .venv/bin/python benchmarks/end_to_end.py [--portrait PATH] [--chs chs.npz]
+        [--strands 10000] [--repeat 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "reconstruction.md"
+TARGET_SECONDS = 10.0
+TARGET_PEAK_GB = 1.5
+
+
+def _reference_workload() -> float:
+    """Seconds of a fixed numpy workload (16 FFT convolutions of a 512² image)."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    image = rng.random((512, 512))
+    kernels = rng.random((16, 512, 512))
+    t0 = time.perf_counter()
+    spectrum = np.fft.rfft2(image)
+    for k in kernels:
+        np.fft.irfft2(spectrum * np.fft.rfft2(k), s=image.shape)
+    return time.perf_counter() - t0
+
+
+def _child(args) -> dict:
+    import resource
+
+    import numpy as np
+    from PIL import Image
+
+    from struct2hair.pipeline import Pipeline
+
+    reference = min(_reference_workload() for _ in range(3))
+    if args.portrait:
+        image = np.asarray(Image.open(args.portrait).convert("RGB").resize((512, 512)))
+        name = Path(args.portrait).name
+    else:
+        from skimage import data
+
+        image, name = data.astronaut(), "skimage astronaut"
+    t0 = time.perf_counter()
+    chs = None
+    if args.chs:
+        from struct2hair.chs import CHSDatabase
+
+        chs = CHSDatabase.load(args.chs)
+    pipeline = Pipeline(chs=chs, options={"n_strands": args.strands})
+    setup = time.perf_counter() - t0
+    runs, cpu = [], []
+    result = None
+    for _ in range(args.repeat):
+        before = resource.getrusage(resource.RUSAGE_SELF)
+        result = pipeline.run(image)
+        after = resource.getrusage(resource.RUSAGE_SELF)
+        runs.append(result.timings)
+        cpu.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+
+    from struct2hair.lifting import CHSIndex, attach_strokes, match_strokes
+
+    index = CHSIndex(pipeline.chs, result.camera)
+    attached = attach_strokes(result.sketch.strokes, result.camera, pipeline.head)
+    match_strokes(attached, index, 64)  # warm the numba kernel
+    t0 = time.perf_counter()
+    fast = match_strokes(attached, index, 64)
+    t_fast = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    brute = match_strokes(attached, index, len(index))
+    t_brute = time.perf_counter() - t0
+    agree = float(np.mean([f.centre == b.centre for f, b in zip(fast, brute, strict=True)]))
+    peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {"portrait": name, "shape": list(image.shape), "reference_s": reference,
+            "setup_s": setup, "runs": runs, "cpu_s": cpu, "n_strands": len(result.strands),
+            "n_strokes": len(result.hsd), "chs_centres": len(pipeline.chs),
+            "residual_px": result.residual_px, "warnings": result.warnings,
+            "match_index_s": t_fast, "match_brute_s": t_brute, "match_agreement": agree,
+            "peak_rss_gb": peak_kb / 1024 ** 2}
+
+
+def _markdown(res: dict) -> str:
+    warm = res["runs"][-1]
+    cold = res["runs"][0]
+    stages = [k for k in warm if k != "total"]
+    ref = res["reference_s"]
+    lines = [
+        "# Reconstruction: portrait to strands",
+        "",
+        "Measured by `benchmarks/end_to_end.py` (fresh subprocess; peak memory from "
+        "`resource.getrusage`).",
+        "",
+        f"- machine: {platform.machine()}, {platform.python_implementation()} "
+        f"{platform.python_version()}, {res['cpus']} CPU cores (shared; "
+        f"load average {res['load']:.1f} when measured)",
+        f"- portrait: {res['portrait']} {res['shape'][1]}×{res['shape'][0]}; "
+        f"{res['n_strands']:,} strands from {res['n_strokes']} HSD strokes; "
+        f"{res['chs_centres']:,} CHS centres; landmark RMS {res['residual_px']:.2f} px",
+        f"- reference workload (16 FFT convolutions of a 512² image, same process): "
+        f"{ref * 1000:.0f} ms",
+        "",
+        "| stage | first run (s) | warm run (s) | warm / reference |",
+        "| --- | ---: | ---: | ---: |",
+    ]
+    for stage in stages:
+        lines.append(f"| {stage} | {cold[stage]:.2f} | {warm[stage]:.2f} | "
+                     f"{warm[stage] / ref:.1f}× |")
+    lines.append(f"| **total** | **{cold['total']:.2f}** | **{warm['total']:.2f}** | "
+                 f"**{warm['total'] / ref:.1f}×** |")
+    ok_time = "meets" if warm["total"] <= TARGET_SECONDS else "misses"
+    ok_mem = "meets" if res["peak_rss_gb"] <= TARGET_PEAK_GB else "misses"
+    lines += [
+        "",
+        f"- pipeline construction (head, CHS database, face models): {res['setup_s']:.2f} s, "
+        "paid once per process",
+        f"- warm end-to-end {warm['total']:.2f} s wall, {res['cpu_s'][-1]:.2f} s CPU (all "
+        f"threads): {ok_time} the {TARGET_SECONDS:.0f} s target on this machine at this load",
+        f"- peak resident memory {res['peak_rss_gb']:.2f} GB: {ok_mem} the "
+        f"{TARGET_PEAK_GB} GB target",
+        f"- CHS matching of the sketch: KD-tree index with 64 candidates "
+        f"{res['match_index_s'] * 1000:.1f} ms vs exhaustive scan "
+        f"{res['match_brute_s'] * 1000:.1f} ms "
+        f"(**{res['match_brute_s'] / max(res['match_index_s'], 1e-9):.1f}× faster**), same "
+        f"centre for {100 * res['match_agreement']:.0f}% of the strokes",
+    ]
+    if res["warnings"]:
+        lines.append(f"- warnings: {'; '.join(res['warnings'])}")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--portrait", help="portrait file (default: skimage astronaut)")
+    parser.add_argument("--chs", help="CHS database .npz (default: the default database)")
+    parser.add_argument("--strands", type=int, default=10_000)
+    parser.add_argument("--repeat", type=int, default=2)
+    parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        print(json.dumps(_child(args)))
+        return 0
+    cmd = [sys.executable, __file__, "--child", "--strands", str(args.strands),
+           "--repeat", str(max(1, args.repeat))]
+    if args.portrait:
+        cmd += ["--portrait", args.portrait]
+    if args.chs:
+        cmd += ["--chs", args.chs]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if proc.returncode != 0:
+        sys.stderr.write(proc.stderr)
+        return proc.returncode
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    import os
+
+    res["cpus"] = os.cpu_count()
+    res["load"] = os.getloadavg()[0]
+    text = _markdown(res)
+    print(text)
+    if not args.no_write:
+        DOC.write_text(_existing_prefix() + text)
+    return 0
+
+
+def _existing_prefix() -> str:
+    """Keep any hand-written part of docs/reconstruction.md above the generated block."""
+    marker = "<!-- benchmark results below are generated by benchmarks/end_to_end.py -->\n"
+    if DOC.exists():
+        text = DOC.read_text()
+        if marker in text:
+            return text[:text.index(marker) + len(marker)]
+    return marker
+
+
+if __name__ == "__main__":
+    sys.exit(main())

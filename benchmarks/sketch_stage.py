@@ -1,0 +1,187 @@
+"""Benchmark of the chapter-4 stage (region → orientation → tracing → connection → sketch).
+
+Runs :func:`struct2hair.sketch.sketch_pipeline` on scikit-image's 512×512 astronaut
+portrait (automatic hair region), reports each step's time and share, and compares the
+lockstep tracer with a per-seed Python loop of Algorithm 4.1 measured in the same run
+(the speed-up is a ratio, so it does not depend on the machine).  Writes
+``docs/sketch.md`` and the stage picture ``docs/images/sketch_stages.png``.
+
+Usage::
+
+    .venv/bin/python benchmarks/sketch_stage.py [--repeats 3] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import platform
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from struct2hair.sketch import SKETCH_STEPS, sketch_pipeline, stages_figure
+from struct2hair.tracing import (
+    _bilinear,
+    _directions_from_doubled,
+    _field_arrays,
+    _sampling_stack,
+    seed_points,
+    trace_strands,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+THESIS_GABOR_S = 2.65  # thesis Table 4.1: Gabor bank at 512², 90 orientations, MATLAB
+
+
+def _trace_one_seed_python(table, shape, seed, direction, params) -> int:
+    """Alg. 4.1 for one tracer as a plain Python loop; returns the steps taken."""
+    h, w = shape
+    u, v = float(seed[0]), float(seed[1])
+    du, dv = float(direction[0]), float(direction[1])
+    certain, budget, steps = True, params.safe_points, 0
+    cos_turn, cos_tmax = math.cos(params.max_turn), math.cos(params.theta_max)
+    for _ in range(int(math.ceil(params.max_length / params.step))):
+        s = _bilinear(table, shape, np.array([u]), np.array([v]))[0]
+        if s[3] < 0.5 or not (0 <= u <= w - 1 and 0 <= v <= h - 1):
+            break
+        fu, fv = (float(x[0]) for x in _directions_from_doubled(s[:1], s[1:2]))
+        cos_bend = fu * du + fv * dv
+        if cos_bend < 0:
+            fu, fv, cos_bend = -fu, -fv, -cos_bend
+        low = s[2] < params.c_low
+        if certain:
+            use_prev = low
+            certain = not low
+        elif not low or cos_bend > cos_tmax:
+            use_prev, certain, budget = False, True, params.safe_points
+        else:
+            use_prev = True
+        if use_prev:
+            budget -= 1
+        elif cos_bend < cos_turn:
+            break
+        if budget <= 0:
+            break
+        if not use_prev:
+            du, dv = fu, fv
+        u, v = u + params.step * du, v + params.step * dv
+        steps += 1
+    return steps
+
+
+def _tracing_speedup(field, mask, n_reference: int = 150) -> dict:
+    """Lockstep tracer vs a per-seed Python loop (on a subset, scaled per tracer)."""
+    t0 = time.perf_counter()
+    _, params = trace_strands(field, mask, return_parameters=True)
+    lockstep = time.perf_counter() - t0
+    theta, conf, valid = _field_arrays(field, mask)
+    table = _sampling_stack(theta, conf, valid)
+    seeds = seed_points(valid, params.seed_spacing, confidence=conf)
+    pick = np.random.default_rng(0).choice(len(seeds), min(n_reference, len(seeds)),
+                                           replace=False)
+    d0 = np.stack(_directions_from_doubled(*_bilinear(table, theta.shape, seeds[pick, 0],
+                                                      seeds[pick, 1])[:, :2].T), axis=1)
+    t0 = time.perf_counter()
+    for s, d in zip(seeds[pick], d0, strict=True):
+        _trace_one_seed_python(table, theta.shape, s, d, params)
+        _trace_one_seed_python(table, theta.shape, s, -d, params)
+    per_seed = (time.perf_counter() - t0) / len(pick)
+    loop_total = per_seed * len(seeds)
+    return {"seeds": int(len(seeds)), "lockstep_s": lockstep, "python_loop_s": loop_total,
+            "speedup": loop_total / lockstep}
+
+
+BEGIN, END = "<!-- BEGIN BENCHMARK -->", "<!-- END BENCHMARK -->"
+
+
+def _write_section(path: Path, text: str) -> None:
+    """Replace the benchmark section of ``path`` (between the markers), or append it."""
+    block = f"{BEGIN}\n{text}\n{END}\n"
+    doc = path.read_text(encoding="utf-8") if path.exists() else "# The 2D hair sketch\n\n"
+    if BEGIN in doc and END in doc:
+        head, rest = doc.split(BEGIN, 1)
+        doc = head + block + rest.split(END, 1)[1].lstrip("\n")
+    else:
+        doc = doc.rstrip("\n") + "\n\n" + block
+    path.write_text(doc, encoding="utf-8")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args()
+
+    from skimage import data
+
+    image = data.astronaut()
+    sketch_pipeline(image, n_strokes=50, seed=0)  # warm-up: numba compilation, caches
+    runs = []
+    for _ in range(max(1, args.repeats)):
+        result = sketch_pipeline(image, n_strokes=50, seed=0)
+        runs.append(result.timings)
+    med = {k: float(np.median([r[k] for r in runs])) for k in SKETCH_STEPS}
+    total = sum(med.values())
+    speed = _tracing_speedup(result.field, result.region.mask)
+    sk = result.sketch
+    lines = [
+        "## Benchmark",
+        "",
+        "Produced by `benchmarks/sketch_stage.py` on scikit-image's astronaut (512×512, "
+        "automatic hair region), median of "
+        f"{len(runs)} runs after a warm-up; {platform.processor() or platform.machine()}, "
+        f"Python {platform.python_version()}. Wall-clock times on a shared 2-core machine "
+        "vary with its load: read the shares and ratios, not the seconds.",
+        "",
+        f"Hair pixels: {int(result.region.mask.sum())}; seeds: {speed['seeds']}; "
+        f"traced strands: {len(sk.traced)}; connected: {len(sk.connected)}; "
+        f"strokes: {len(sk.strokes)}.",
+        "",
+        "| step | seconds | share |",
+        "| --- | ---: | ---: |",
+    ]
+    for k in SKETCH_STEPS:
+        lines.append(f"| {k} | {med[k]:.3f} | {100 * med[k] / total:.1f} % |")
+    lines += [
+        f"| **total** | **{total:.3f}** | 100 % |",
+        "",
+        f"Target: at most 1 s for the whole stage. Measured: {total:.2f} s "
+        f"({'met' if total <= 1.0 else 'not met'}). The thesis's Gabor bank alone took "
+        f"{THESIS_GABOR_S} s at 512² (90 orientations, MATLAB); here orientation + "
+        f"refinement take {med['orientation'] + med['refinement']:.2f} s "
+        f"({THESIS_GABOR_S / (med['orientation'] + med['refinement']):.1f}× faster).",
+        "",
+        f"The steps of this area (tracing, connection, clustering) take "
+        f"{med['tracing'] + med['connection'] + med['clustering']:.3f} s, "
+        f"{100 * (med['tracing'] + med['connection'] + med['clustering']) / total:.0f} % "
+        "of the stage.",
+        "",
+        "### Tracing: lockstep numpy vs a per-seed loop",
+        "",
+        "Same field, seeds and Algorithm 4.1 rules; the per-seed Python loop is timed on a "
+        "random subset of seeds and scaled to all of them.",
+        "",
+        "| tracer | seconds |",
+        "| --- | ---: |",
+        f"| per-seed Python loop (baseline) | {speed['python_loop_s']:.2f} |",
+        f"| lockstep, all seeds as arrays | {speed['lockstep_s']:.3f} |",
+        f"| **speed-up** | **{speed['speedup']:.0f}×** |",
+        "",
+        "![stages](images/sketch_stages.png)",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        (ROOT / "docs" / "images").mkdir(parents=True, exist_ok=True)
+        _write_section(ROOT / "docs" / "sketch.md", text)
+        fig = stages_figure(result.image, result.field, sk, height=384)
+        cv2.imwrite(str(ROOT / "docs" / "images" / "sketch_stages.png"),
+                    cv2.cvtColor(fig, cv2.COLOR_RGB2BGR))
+
+
+if __name__ == "__main__":
+    main()

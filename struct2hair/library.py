@@ -1,0 +1,709 @@
+"""Procedural hairstyle library: full-head strand hairstyles of many families.
+
+The thesis builds its critical hair shape (CHS) database from the 343 USC-HairSalon
+hairstyles (§3.1-3.2), which cannot ship with the project.  This module grows
+equivalent hairstyles procedurally on any :class:`~struct2hair.head.Head`, so that the
+CHS database, the evaluation set and the tests have real full-head strand models:
+10,000 strands of 100 points (the USC-HairSalon layout) from the head's scalp roots.
+
+A hairstyle is a family (``bob``, ``long_wavy``, ``tied_back``...) plus a parameter
+dict drawn by :func:`sample_parameters`.  Every parameter acts as a smooth field over
+the scalp (length, parting side, fringe region, wave phase), so that neighbouring
+strands are similar, and all strands are grown at once:
+
+1. **Comb direction** at each root: a flow vector (away from the parting, backwards,
+   down, forwards for a fringe, towards the tie for a ponytail) projected onto the
+   scalp's tangent plane, lifted off the scalp by ``lift``.
+2. **Growth** (lockstep over an ``(n_strands, 3)`` array): each step the direction bends
+   under gravity (curvature ``gravity``, per metre), the new points are pushed out of the
+   head to a volume layer (strands from higher roots lie farther out, so they cover the
+   lower ones) and out of a shoulder ellipsoid, and the direction is re-taken from the
+   pushed points, so hair drapes over the head and the shoulders.
+3. **Haircut**: strands end at their length field or where they first cross a cut
+   surface (bob line, fringe line above the brows), then are resampled to ``n_points``
+   equally spaced points.
+4. **Wisps**: strands are pulled towards the strand of their wisp guide, more at the tip.
+5. **Waves and curls**: a sine (waves) or helix (curls) offset in a frame that turns
+   round the head, ramped in from the root; a wisp's strands share its guide's offsets.
+6. A last push keeps every point but the root outside the head.
+
+References
+----------
+W. Zhang, *Hairstyle Modelling Based on A Single Image*, §3.1.1 (USC-HairSalon: 343
+hairstyles of ~10,000 strands of 100 points aligned to one head), §3.1.3 (``.data``),
+§5.3.1 (a fringe region of 20 % of the scalp), §5.4.2 (short straight and long wavy
+reference hairstyles).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import InputError
+from .strands import Strands
+
+__all__ = [
+    "FAMILIES",
+    "FAMILY_DESCRIPTIONS",
+    "generate_hairstyle",
+    "sample_parameters",
+    "build_library",
+]
+
+FAMILY_DESCRIPTIONS: dict[str, str] = {
+    "buzz": "very short (1.5-3 cm), standing off the scalp",
+    "short_straight": "short (5-10 cm), combed back and down, shorter at the sides",
+    "side_part": "medium (10-20 cm), parted on one side and combed over",
+    "bob": "chin-length cut along a straight line, centre or side parting",
+    "shoulder_length": "straight, cut at the shoulders",
+    "long_straight": "long (35-60 cm) straight hair falling over the back and shoulders",
+    "long_wavy": "long hair with waves (amplitude 6-15 mm, period 4-8 cm)",
+    "curly": "medium-long ringlets (radius 7-14 mm)",
+    "tight_curls": "short dense tight curls standing off the head",
+    "fringe": "bangs cut above the brows over a bob or longer hair",
+    "tied_back": "gathered at the back of the head into a ponytail",
+    "asymmetric": "deep side parting, one side much longer than the other",
+}
+FAMILIES: tuple[str, ...] = tuple(FAMILY_DESCRIPTIONS)
+
+_DOWN = np.array([0.0, -1.0, 0.0])
+_MAX_STRANDS = 200_000
+_MAX_POINTS = 1000
+
+#: Default value, and the allowed range, of every parameter.
+_PARAMETER_RANGES: dict[str, tuple[float, float]] = {
+    "length": (0.005, 1.2),            # longest strands, metres
+    "length_variation": (0.0, 0.5),    # relative amplitude of the smooth length noise
+    "side_length": (0.1, 2.0),         # length factor at the sides (ears) vs the top
+    "back_length": (0.1, 2.0),         # length factor at the back vs the top
+    "left_right": (-0.9, 0.9),         # +: the subject's left (+X) side longer
+    "parting_x": (-0.06, 0.06),        # metres; the parting line's x
+    "parting_strength": (0.0, 3.0),    # how strongly hair is combed away from it
+    "comb_back": (0.0, 3.0),           # backwards component of the comb flow
+    "comb_down": (0.0, 3.0),           # downwards component of the comb flow
+    "lift": (0.0, 4.0),                # root elevation: normal weight at the root
+    "volume": (0.0, 0.04),             # metres of offset of the outermost layer
+    "gravity": (0.0, 80.0),            # curvature towards -Y, per metre
+    "cut_height": (-1.0, 0.2),         # metres (head frame y) of the cut line; -1: none
+    "cut_slope": (-1.0, 1.0),          # cut height change per metre towards +Z
+    "fringe": (0.0, 0.4),              # fraction of scalp roots in the fringe region
+    "fringe_height": (-0.05, 0.08),    # fringe cut height relative to the brows, metres
+    "wave_amplitude": (0.0, 0.03),     # metres
+    "wave_period": (0.01, 0.3),        # metres of arc length
+    "curl_radius": (0.0, 0.03),        # metres
+    "curl_period": (0.004, 0.2),       # metres of arc length per turn
+    "clump": (0.0, 0.95),              # pull of a strand's tip towards its wisp guide
+    "n_wisps": (4, 2000),              # number of wisp guides
+    "ponytail": (0.0, 1.0),            # 1: gather at the tie point
+    "tie_height": (-0.08, 0.1),        # metres above eye height of the ponytail tie
+    "tail_length": (0.02, 0.6),        # metres of ponytail below the tie
+    "noise_seed": (0, 2**31 - 1),      # seed of the smooth random fields
+}
+_INTEGER_PARAMETERS = {"n_wisps", "noise_seed"}
+
+_DEFAULTS: dict[str, float] = {
+    "length": 0.2, "length_variation": 0.08, "side_length": 1.0, "back_length": 1.0,
+    "left_right": 0.0, "parting_x": 0.0, "parting_strength": 0.0, "comb_back": 1.0,
+    "comb_down": 1.0, "lift": 0.3, "volume": 0.01, "gravity": 25.0, "cut_height": -1.0,
+    "cut_slope": 0.0, "fringe": 0.0, "fringe_height": 0.012, "wave_amplitude": 0.0,
+    "wave_period": 0.06, "curl_radius": 0.0, "curl_period": 0.03, "clump": 0.3,
+    "n_wisps": 150, "ponytail": 0.0, "tie_height": 0.0, "tail_length": 0.25,
+    "noise_seed": 0,
+}
+
+
+# ====================================================================== parameters
+def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
+    """Random parameters of a hairstyle of ``family``.
+
+    Parameters
+    ----------
+    family : str
+        One of :data:`FAMILIES`.
+    rng : numpy.random.Generator or int
+        Random generator (or its seed).
+
+    Returns
+    -------
+    dict
+        Every key of the parameter table (JSON-serialisable floats and ints), lengths
+        and heights in metres in the head frame (relative to eye height).
+
+    Examples
+    --------
+    >>> p = sample_parameters("bob", 0)
+    >>> 0.0 < p["length"] < 1.2 and p["cut_height"] < 0
+    True
+    """
+    _check_family(family)
+    rng = np.random.default_rng(rng)
+    u = rng.uniform
+    side = float(rng.choice([-1.0, 1.0]))
+    p = dict(_DEFAULTS)
+    p["noise_seed"] = int(rng.integers(0, 2**31 - 1))
+    p["length_variation"] = u(0.04, 0.12)
+    p["clump"] = u(0.2, 0.5)
+    p["n_wisps"] = int(rng.integers(80, 250))
+    if family == "buzz":
+        p.update(length=u(0.015, 0.03), lift=u(0.6, 1.2), gravity=u(3.0, 8.0),
+                 comb_back=u(0.5, 1.5), comb_down=u(0.3, 1.0), volume=u(0.0, 0.003),
+                 side_length=u(0.6, 0.9), back_length=u(0.7, 1.0), clump=u(0.0, 0.15),
+                 length_variation=u(0.03, 0.08))
+    elif family == "short_straight":
+        p.update(length=u(0.05, 0.10), lift=u(0.1, 0.3), gravity=u(10.0, 18.0),
+                 comb_back=u(1.0, 2.0), comb_down=u(0.5, 1.2), volume=u(0.004, 0.01),
+                 side_length=u(0.45, 0.7), back_length=u(0.55, 0.8),
+                 parting_x=side * u(0.015, 0.035), parting_strength=u(0.0, 0.8))
+    elif family == "side_part":
+        p.update(length=u(0.10, 0.20), lift=u(0.2, 0.5), gravity=u(15.0, 25.0),
+                 comb_back=u(0.3, 0.8), comb_down=u(0.8, 1.2), volume=u(0.006, 0.014),
+                 side_length=u(0.6, 0.9), back_length=u(0.7, 1.0),
+                 parting_x=side * u(0.025, 0.04), parting_strength=u(1.5, 2.5))
+    elif family == "bob":
+        p.update(length=u(0.25, 0.32), lift=u(0.15, 0.35), gravity=u(25.0, 40.0),
+                 comb_back=u(0.1, 0.4), comb_down=u(1.0, 1.5), volume=u(0.008, 0.016),
+                 cut_height=u(-0.10, -0.06), cut_slope=u(-0.15, 0.25),
+                 parting_x=float(rng.choice([0.0, side * u(0.02, 0.035)])),
+                 parting_strength=u(1.5, 2.5), length_variation=u(0.02, 0.05))
+    elif family == "shoulder_length":
+        p.update(length=u(0.30, 0.40), lift=u(0.1, 0.3), gravity=u(30.0, 45.0),
+                 comb_back=u(0.2, 0.6), comb_down=u(1.0, 1.5), volume=u(0.008, 0.015),
+                 cut_height=u(-0.26, -0.20), cut_slope=u(-0.1, 0.2),
+                 parting_x=side * u(0.0, 0.03), parting_strength=u(1.2, 2.2))
+    elif family == "long_straight":
+        p.update(length=u(0.40, 0.60), lift=u(0.1, 0.3), gravity=u(35.0, 50.0),
+                 comb_back=u(0.3, 0.8), comb_down=u(1.0, 1.5), volume=u(0.008, 0.015),
+                 side_length=u(0.8, 1.0), parting_x=side * u(0.0, 0.03),
+                 parting_strength=u(1.2, 2.2))
+    elif family == "long_wavy":
+        p.update(length=u(0.35, 0.55), lift=u(0.2, 0.4), gravity=u(30.0, 45.0),
+                 comb_back=u(0.3, 0.8), comb_down=u(1.0, 1.5), volume=u(0.01, 0.02),
+                 wave_amplitude=u(0.004, 0.01), wave_period=u(0.05, 0.09),
+                 parting_x=side * u(0.0, 0.03), parting_strength=u(1.2, 2.2),
+                 clump=u(0.4, 0.6))
+    elif family == "curly":
+        p.update(length=u(0.20, 0.40), lift=u(0.4, 0.8), gravity=u(20.0, 35.0),
+                 comb_back=u(0.3, 0.8), comb_down=u(0.8, 1.2), volume=u(0.015, 0.03),
+                 curl_radius=u(0.007, 0.014), curl_period=u(0.025, 0.045),
+                 parting_x=side * u(0.0, 0.03), parting_strength=u(1.0, 2.0),
+                 clump=u(0.5, 0.7), n_wisps=int(rng.integers(150, 350)))
+    elif family == "tight_curls":
+        p.update(length=u(0.07, 0.15), lift=u(1.0, 2.0), gravity=u(3.0, 8.0),
+                 comb_back=u(0.3, 0.8), comb_down=u(0.2, 0.6), volume=u(0.015, 0.03),
+                 curl_radius=u(0.003, 0.005), curl_period=u(0.008, 0.012),
+                 side_length=u(0.7, 0.9), clump=u(0.3, 0.5), n_wisps=int(rng.integers(300, 600)))
+    elif family == "fringe":
+        p.update(length=u(0.22, 0.45), lift=u(0.15, 0.35), gravity=u(30.0, 45.0),
+                 comb_back=u(0.2, 0.6), comb_down=u(1.0, 1.5), volume=u(0.01, 0.016),
+                 fringe=u(0.15, 0.25), fringe_height=u(0.006, 0.02),
+                 cut_height=float(rng.choice([u(-0.10, -0.06), -1.0])),
+                 parting_strength=u(1.0, 2.0))
+    elif family == "tied_back":
+        p.update(length=u(0.3, 0.5), lift=u(0.05, 0.2), gravity=u(30.0, 45.0),
+                 comb_back=u(1.0, 2.0), comb_down=u(0.2, 0.6), volume=u(0.003, 0.007),
+                 ponytail=1.0, tie_height=u(-0.03, 0.06), tail_length=u(0.12, 0.35),
+                 clump=u(0.3, 0.6), length_variation=u(0.02, 0.06))
+    elif family == "asymmetric":
+        p.update(length=u(0.22, 0.35), lift=u(0.2, 0.4), gravity=u(25.0, 40.0),
+                 comb_back=u(0.1, 0.5), comb_down=u(1.0, 1.5), volume=u(0.008, 0.015),
+                 parting_x=side * u(0.035, 0.05), parting_strength=u(1.8, 2.8),
+                 left_right=-side * u(0.45, 0.7), cut_height=float(rng.choice(
+                     [u(-0.14, -0.08), -1.0])), cut_slope=u(0.0, 0.4))
+    return {k: (int(v) if k in _INTEGER_PARAMETERS else float(v)) for k, v in p.items()}
+
+
+def _check_family(family) -> None:
+    if family not in FAMILY_DESCRIPTIONS:
+        raise InputError(f"unknown hairstyle family {family!r}; choose one of "
+                         f"{', '.join(FAMILIES)}")
+
+
+def _validated(params: dict) -> dict:
+    out = {}
+    for key, value in params.items():
+        if key not in _PARAMETER_RANGES:
+            raise InputError(f"unknown hairstyle parameter {key!r}; known: "
+                             f"{', '.join(sorted(_PARAMETER_RANGES))}")
+        lo, hi = _PARAMETER_RANGES[key]
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise InputError(f"hairstyle parameter {key} must be a number, got "
+                             f"{value!r}") from None
+        if not np.isfinite(number) or not lo <= number <= hi:
+            raise InputError(f"hairstyle parameter {key}={value!r} is outside [{lo}, {hi}]")
+        out[key] = int(round(number)) if key in _INTEGER_PARAMETERS else number
+    return out
+
+
+# ====================================================================== smooth fields
+def _smooth_noise(directions: np.ndarray, seed: int, *, frequency: float = 3.0,
+                  terms: int = 8) -> np.ndarray:
+    """A smooth random field of unit variance over unit directions (random Fourier terms)."""
+    rng = np.random.default_rng(seed)
+    omega = rng.normal(size=(terms, 3)) * frequency / np.sqrt(3.0)
+    phase = rng.uniform(0, 2 * np.pi, terms)
+    return np.sqrt(2.0 / terms) * np.cos(directions @ omega.T + phase).sum(axis=1)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(n, 1e-12)
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+class _Frame:
+    """Head-relative reference positions: works for the standard head and user heads."""
+
+    def __init__(self, head):
+        roots = np.asarray(head.roots, np.float64)
+        lm = np.asarray(head.landmarks, np.float64)
+        self.eye_y = float(lm[36:48, 1].mean())
+        self.brow_y = float(lm[17:27, 1].mean())
+        self.chin = lm[8]
+        self.centre = np.array([float(lm[[0, 16], 0].mean()), self.eye_y,
+                                float(0.5 * (roots[:, 2].min() + roots[:, 2].max()))])
+        self.back_z = float(roots[:, 2].min())
+        self.top_y = float(roots[:, 1].max())
+        self.scale = float(np.ptp(roots[:, 0])) / 0.15  # 1 for an average head
+        # Shoulders/torso: an ellipsoid whose top is ~11 cm below the chin.
+        s = self.scale
+        self.body_centre = self.chin + s * np.array([0.0, -0.25, -0.095])
+        self.body_radii = s * np.array([0.20, 0.14, 0.115])
+        jaw = lm[2:15]
+        self.face_half_width = float(0.5 * np.ptp(jaw[:, 0])) + 0.012 * s
+        self.face_z = float(jaw[:, 2].min() - self.centre[2])
+        top = 0.07 * s                                       # front hairline, above the eyes
+        bottom = float(self.chin[1] - self.eye_y) - 0.015 * s
+        self.face_mid = 0.5 * (top + bottom)
+        self.face_half_height = 0.5 * (top - bottom)
+
+
+def _ellipsoid_distance(p, centre, radii):
+    """Approximate signed distance to an ellipsoid (exact on its surface) and gradient."""
+    q = (p - centre) / radii
+    k0 = np.linalg.norm(q, axis=1)
+    k1 = np.linalg.norm(q / radii, axis=1)
+    d = k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
+    return d, _unit(q / radii)
+
+
+def _push_out_of_body(p, frame: _Frame, margin: float) -> np.ndarray:
+    d, g = _ellipsoid_distance(p, frame.body_centre, frame.body_radii)
+    low = d < margin
+    if low.any():
+        p = p.copy()
+        p[low] += (margin - d[low])[:, None] * g[low]
+    return p
+
+
+# ====================================================================== growth
+def _comb_directions(roots, normals, params, frame: _Frame, fringe_mask, rel):
+    """Unit comb direction of every root in its tangent plane (§ module docstring 1)."""
+    x = roots[:, 0] - frame.centre[0]
+    side = np.tanh((x - params["parting_x"]) / 0.006)
+    flow = (params["parting_strength"] * side[:, None] * np.array([1.0, 0.0, 0.0])
+            + params["comb_back"] * np.array([0.0, 0.0, -1.0])
+            + params["comb_down"] * _DOWN)
+    # At the front of the head, hair is combed away from the face unless it is fringe.
+    front = _smoothstep((rel[:, 2] - 0.02) / 0.06)[:, None]
+    flow = flow + front * (np.array([0.0, 0.1, -0.6]) * params["comb_back"]
+                           + np.array([1.0, 0.0, 0.0]) * side[:, None])
+    if params["ponytail"] > 0:
+        tie = frame.tie_point
+        flow = (1 - params["ponytail"]) * flow + params["ponytail"] * 3.0 * _unit(tie - roots)
+    if fringe_mask.any():
+        fringe_flow = np.array([0.0, -0.3, 1.0]) + 0.4 * side[:, None] * [1.0, 0, 0]
+        flow = np.where(fringe_mask[:, None], fringe_flow, flow)
+    tangent = flow - np.einsum("ij,ij->i", flow, normals)[:, None] * normals
+    weak = np.linalg.norm(tangent, axis=1) < 1e-3
+    if weak.any():  # flow along the normal: fall back to across the scalp
+        across = np.cross(normals[weak], [0.0, 0.0, 1.0])
+        across[np.linalg.norm(across, axis=1) < 1e-3] = [1.0, 0.0, 0.0]
+        tangent[weak] = across
+    return _unit(tangent)
+
+
+def _fringe_mask(roots, frame: _Frame, ratio: float) -> np.ndarray:
+    """The ``ratio`` of roots nearest the front hairline centre (thesis §5.3.1: 20 %)."""
+    if ratio <= 0:
+        return np.zeros(len(roots), bool)
+    front = roots[:, 2] + 0.6 * (roots[:, 1] - frame.top_y)
+    # Score: in front and near the midline.
+    score = front - 0.5 * np.abs(roots[:, 0] - frame.centre[0])
+    k = max(1, int(round(ratio * len(roots))))
+    return score >= np.partition(score, len(score) - k)[len(score) - k]
+
+
+def _length_field(roots, params, frame: _Frame, rel):
+    """Nominal strand lengths (metres): top/side/back profile times smooth noise."""
+    direction = _unit(rel)
+    side_w = _smoothstep((np.abs(rel[:, 0]) - 0.03) / 0.05) * _smoothstep(
+        (0.06 - rel[:, 1]) / 0.06)
+    back_w = _smoothstep((-rel[:, 2] - 0.02) / 0.06) * (1 - side_w)
+    profile = ((1 - side_w - back_w) + side_w * params["side_length"]
+               + back_w * params["back_length"])
+    lr = params["left_right"]
+    profile = profile * (1 + lr * np.tanh(rel[:, 0] / 0.03))
+    noise = _smooth_noise(direction, params["noise_seed"])
+    noise = np.clip(noise, -2.5, 2.5)
+    return params["length"] * profile * np.maximum(1 + params["length_variation"] * noise, 0.3)
+
+
+def _keep_off_face(points, frame: _Frame, active):
+    """Push points of the ``active`` strands sideways out of the region before the face.
+
+    The region is a super-ellipse (exponent 4) in (x, y) spanning the face's width (the
+    jaw landmarks 2-14) from the front hairline down to below the chin, in front of the
+    jaw: hair falls beside the face, not over it.  Points move in x only, onto the
+    region's smooth boundary, so strands bend round it instead of jumping.
+    """
+    if not active.any():
+        return points
+    rel = points - frame.centre
+    t = (rel[:, 1] - frame.face_mid) / frame.face_half_height
+    inside_y = np.abs(t) < 1.0
+    half = frame.face_half_width * np.sqrt(np.sqrt(np.clip(1.0 - t**4, 0.0, 1.0)))
+    inside = active & inside_y & (rel[:, 2] > frame.face_z) & (np.abs(rel[:, 0]) < half)
+    if inside.any():
+        points = points.copy()
+        x = rel[inside, 0]
+        points[inside, 0] = frame.centre[0] + np.where(x >= 0, 1.0, -1.0) * half[inside]
+    return points
+
+
+def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_steps,
+          face_free):
+    """Integrate all strands in lockstep; returns (n_strands, n_steps, 3) points."""
+    n = len(roots)
+    step = lengths / (n_steps - 1)
+    lift = params["lift"]
+    direction = _unit(comb + lift * normals)
+    gravity = params["gravity"]
+    ramp_len = 0.025 * frame.scale
+    volume = params["volume"] * frame.scale
+    min_offset = 0.0015 * frame.scale
+    tie_radius = 0.018 * frame.scale
+    out = np.empty((n, n_steps, 3))
+    out[:, 0] = roots
+    p = roots.copy()
+    arc = np.zeros(n)
+    tied = np.zeros(n, bool)
+    ponytail = params["ponytail"] > 0
+    for k in range(1, n_steps):
+        # Near the root the scalp and the neighbours hold a strand up against gravity.
+        bend = gravity * step * (0.25 + 0.75 * _smoothstep(arc / (0.03 * frame.scale)))
+        if ponytail:
+            to_tie = frame.tie_point - p
+            dist = np.linalg.norm(to_tie, axis=1)
+            tied |= dist < tie_radius
+            pull = np.where(tied[:, None], 0.0, 4.0 * _unit(to_tie))
+            # Below the tie, strands hang and gather round the tail's axis.
+            axis_pull = frame.tie_point - p
+            axis_pull[:, 1] = 0.0
+            hang = np.where(tied[:, None], 60.0 * axis_pull + 3.0 * _DOWN, 0.0)
+            direction = _unit(direction + step[:, None] * (40.0 * pull + 25.0 * hang))
+            bend = np.where(tied, gravity * step, 0.2 * gravity * step)
+        direction = _unit(direction + bend[:, None] * _DOWN)
+        new = p + step[:, None] * direction
+        arc += step
+        offset = min_offset + volume * layer * _smoothstep(arc / ramp_len)
+        if ponytail:
+            offset = np.where(tied, min_offset, offset)
+        new = _push_out_with(head, new, offset)
+        new = _push_out_of_body(new, frame, 0.004 * frame.scale)
+        new = _keep_off_face(new, frame, face_free)
+        moved = new - p
+        direction = np.where(np.linalg.norm(moved, axis=1, keepdims=True) > 1e-9,
+                             _unit(moved), direction)
+        out[:, k] = new
+        p = new
+    return out
+
+
+def _push_out_with(head, points, offset):
+    """Push each point out of the head to its own offset (a per-point margin)."""
+    grid = head.sdf_grid
+    d = grid.query(points, gradient=False)[0]
+    low = np.flatnonzero(d < offset)
+    if not low.size:
+        return points
+    points = points.copy()
+    for _ in range(2):  # a second projection corrects for the curvature of the scalp
+        d, g = grid.query(points[low])
+        points[low] += (offset[low] - d)[:, None] * _unit(g)
+    return points
+
+
+# ====================================================================== haircut
+def _cut_index(grown, params, frame: _Frame, fringe_mask, n_steps) -> np.ndarray:
+    """Number of points each strand keeps after the haircut (at least 2)."""
+    n = len(grown)
+    seg = np.linalg.norm(np.diff(grown, axis=1), axis=2)
+    arc = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
+    keep = np.full(n, n_steps)
+    min_len = 0.015 * frame.scale
+    y = grown[..., 1] - frame.eye_y
+    z = grown[..., 2] - frame.centre[2]
+    if params["cut_height"] > -1.0:
+        below = (y < params["cut_height"] * frame.scale + params["cut_slope"] * z) & (
+            arc > min_len)
+        below &= ~fringe_mask[:, None]
+        keep = np.where(below.any(axis=1), np.argmax(below, axis=1) + 1, keep)
+    if fringe_mask.any():
+        fringe_line = (frame.brow_y - frame.eye_y) + params["fringe_height"] * frame.scale
+        below = (y < fringe_line) & (arc > min_len) & fringe_mask[:, None]
+        keep = np.where(below.any(axis=1), np.minimum(keep, np.argmax(below, axis=1) + 1),
+                        keep)
+    return np.maximum(keep, 2)
+
+
+# ====================================================================== waves, curls, wisps
+def _strand_frames(points: np.ndarray, frame: _Frame):
+    """Unit tangent ``t`` and two normals ``u`` (around the head), ``v = t x u`` (outwards).
+
+    ``u`` is perpendicular to the strand and to the direction from the head's centre
+    (from its vertical axis below eye level), so it points around the head the same way
+    for neighbouring strands: waves along ``u`` stay in the sheet of hair.
+    """
+    t = _unit(np.gradient(points, axis=1))
+    radial = points - frame.centre
+    below = radial[..., 1] < 0
+    radial[..., 1] = np.where(below, 0.0, radial[..., 1])
+    u = np.cross(radial, t)
+    weak = np.linalg.norm(u, axis=-1) < 1e-6
+    if weak.any():
+        u[weak] = np.cross([1.0, 0.0, 0.0], t[weak])
+    u = _unit(u)
+    return t, u, np.cross(t, u)
+
+
+def _add_waves_and_curls(points, normals, params, phase, frame: _Frame, wisp):
+    """Add waves or curls; the members of a wisp share their guide's offsets, so a wisp
+    waves (or forms a ringlet) as one."""
+    amp = params["wave_amplitude"] * frame.scale
+    radius = params["curl_radius"] * frame.scale
+    if amp <= 0 and radius <= 0:
+        return points
+    guides, member_of = np.unique(wisp, return_inverse=True)
+    offsets = _wave_offsets(points[guides], normals[guides], params, phase[guides], frame)
+    return points + offsets[member_of]
+
+
+def _wave_offsets(points, normals, params, phase, frame: _Frame):
+    amp = params["wave_amplitude"] * frame.scale
+    radius = params["curl_radius"] * frame.scale
+    seg = np.linalg.norm(np.diff(points, axis=1), axis=2)
+    arc = np.concatenate([np.zeros((len(points), 1)), np.cumsum(seg, axis=1)], axis=1)
+    _, u, v = _strand_frames(points, frame)
+    out = np.zeros_like(points)
+    if amp > 0:
+        # Waves keep their height across the sheet: the phase follows the height.
+        ramp = _smoothstep(arc / (0.05 * frame.scale))
+        angle = (2 * np.pi * (frame.eye_y - points[..., 1]) / (params["wave_period"]
+                                                              * frame.scale)
+                 + phase[:, None])
+        out += (amp * ramp * np.sin(angle))[..., None] * u
+    if radius > 0:
+        ramp = _smoothstep(arc / (0.02 * frame.scale))
+        angle = 2 * np.pi * arc / params["curl_period"] + phase[:, None]
+        out += (radius * ramp)[..., None] * (np.cos(angle)[..., None] * u
+                                             + np.sin(angle)[..., None] * v)
+    return out
+
+
+def _clump(points, roots, params, seed):
+    """Pull every strand towards its wisp guide (nearest guide root), more at the tip."""
+    n = len(points)
+    n_wisps = int(min(params["n_wisps"], n))
+    strength = params["clump"]
+    if strength <= 0 or n_wisps < 1 or n < 2:
+        return points, np.arange(n)
+    from .head import farthest_point_order
+
+    rng = np.random.default_rng(seed)
+    guides = farthest_point_order(roots, n_wisps, start=int(rng.integers(n)))
+    wisp = guides[cKDTree(roots[guides]).query(roots)[1]]
+    t = np.linspace(0.0, 1.0, points.shape[1]) ** 0.8
+    pull = strength * t[None, :, None]
+    guide_pts = points[wisp] + (roots - roots[wisp])[:, None, :] * (1 - t)[None, :, None]
+    return points + pull * (guide_pts - points), wisp
+
+
+# ====================================================================== public API
+def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = None,
+                       params: dict | None = None, n_points: int = 100
+                       ) -> tuple[Strands, dict]:
+    """Grow a full-head hairstyle of ``family`` on ``head``.
+
+    Parameters
+    ----------
+    family : str
+        One of :data:`FAMILIES`.
+    head : Head
+        The head (its roots, normals, landmarks and signed distance).
+    seed : int
+        Seed of the parameters and of the wisps: the same seed gives the same strands.
+    n_strands : int, optional
+        Grow from this many evenly spread roots (a farthest-point subset of the head's
+        roots, so small hairstyles still cover the scalp); default all roots.
+    params : dict, optional
+        Parameters that replace the sampled ones (see :func:`sample_parameters`; lengths
+        in metres); unknown keys or values out of range raise :class:`InputError`.
+    n_points : int
+        Points per strand, 2 to 1000 (USC-HairSalon uses 100).
+
+    Returns
+    -------
+    strands : Strands
+        ``n_strands`` strands of ``n_points`` points in the head frame, in metres; the
+        first point of every strand is exactly its root; no point is inside the head.
+    params : dict
+        The parameters used (JSON-serialisable), with ``family`` and ``seed``.
+
+    References
+    ----------
+    Thesis §3.1.1 (USC-HairSalon layout), §5.3.1 (fringe region of 20 % of the scalp).
+
+    Examples
+    --------
+    >>> from struct2hair.head import standard_head
+    >>> strands, p = generate_hairstyle("bob", standard_head(), seed=1, n_strands=200)
+    >>> len(strands), strands.counts[0]
+    (200, 100)
+    """
+    _check_family(family)
+    for attr in ("roots", "root_normals", "landmarks", "sdf_grid"):
+        if not hasattr(head, attr):
+            raise InputError(f"head must be a struct2hair.head.Head (missing {attr!r})")
+    try:
+        seed = int(seed)
+    except (TypeError, ValueError):
+        raise InputError(f"seed must be an integer, got {seed!r}") from None
+    n_points = int(n_points)
+    if not 2 <= n_points <= _MAX_POINTS:
+        raise InputError(f"n_points must be between 2 and {_MAX_POINTS}, got {n_points}")
+    n_head = len(head.roots)
+    if n_strands is None:
+        index = np.arange(n_head)
+    else:
+        n_strands = int(n_strands)
+        if not 1 <= n_strands <= min(n_head, _MAX_STRANDS):
+            raise InputError(f"n_strands must be between 1 and {n_head} (the head's roots), "
+                             f"got {n_strands}")
+        index = np.sort(head.spread_root_indices(n_strands))
+    if params is not None and not isinstance(params, dict):
+        raise InputError("params must be a dict of hairstyle parameters")
+    rng = np.random.default_rng(seed)
+    p = sample_parameters(family, rng)
+    p.update(_validated(params or {}))
+
+    roots = np.asarray(head.roots, np.float64)[index]
+    normals = _unit(np.asarray(head.root_normals, np.float64)[index])
+    frame = _Frame(head)
+    frame.tie_point = frame.centre + frame.scale * np.array(
+        [0.0, p["tie_height"], 0.0]) + np.array([0.0, 0.0, frame.back_z - frame.centre[2]
+                                                  - 0.012 * frame.scale])
+    rel = (roots - frame.centre) / frame.scale
+    fringe = _fringe_mask(roots, frame, p["fringe"])
+    comb = _comb_directions(roots, normals, p, frame, fringe, rel)
+    lengths = _length_field(roots, p, frame, rel) * frame.scale
+    if p["ponytail"] > 0:
+        lengths = 1.25 * np.linalg.norm(frame.tie_point - roots, axis=1) + p["tail_length"] * (
+            1 + p["length_variation"] * _smooth_noise(_unit(rel), p["noise_seed"]))
+    if p["curl_radius"] > 0:  # a helix of this radius and pitch is longer than its axis
+        k = 2 * np.pi * p["curl_radius"] / p["curl_period"]
+        lengths = lengths / np.sqrt(1 + k * k)
+    lengths = np.maximum(lengths, 0.004 * frame.scale)
+    height = (roots[:, 1] - roots[:, 1].min()) / max(np.ptp(roots[:, 1]), 1e-9)
+    layer = 0.25 + 0.75 * height
+    n_steps = max(n_points, 100)
+    grown = _grow(head, roots, normals, comb, lengths, p, frame, layer, n_steps, ~fringe)
+
+    keep = _cut_index(grown, p, frame, fringe, n_steps)
+    ragged_idx = np.arange(n_steps)[None, :] < keep[:, None]
+    cut = Strands(grown[ragged_idx].astype(np.float32),
+                  np.concatenate([[0], np.cumsum(keep)]))
+    pts = cut.resample(count=n_points).as_array().astype(np.float64)
+    pts[:, 0] = roots
+
+    pts, wisp = _clump(pts, roots, p, seed)
+    phase = 0.5 * np.pi * _smooth_noise(_unit(rel), p["noise_seed"] + 1, frequency=2.0)
+    pts = _add_waves_and_curls(pts, normals, p, phase, frame, wisp)
+
+    body = pts[:, 1:].reshape(-1, 3)
+    body = _push_out_of_body(body, frame, 0.002 * frame.scale)
+    body = head.push_outside(body, margin=0.001 * frame.scale)
+    pts[:, 1:] = body.reshape(len(pts), n_points - 1, 3)
+    pts[:, 0] = roots
+    strands = Strands.from_array(pts.astype(np.float32))
+    strands.points[strands.offsets[:-1]] = np.asarray(head.roots, np.float32)[index]
+    p = {"family": family, "seed": seed, **p}
+    return strands, p
+
+
+def build_library(out_dir, *, count: int, seed: int, n_strands: int | None = None,
+                  head=None, progress: bool = True, n_points: int = 100) -> list[dict]:
+    """Generate ``count`` hairstyles, families cycling, as ``.data`` files plus ``index.json``.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output folder (created).
+    count : int
+        Number of hairstyles, 1 to 100,000.
+    seed : int
+        Master seed; hairstyle ``i`` gets its own seed drawn from it.
+    n_strands : int, optional
+        Strands per hairstyle (default all the head's roots).
+    head : Head, optional
+        Default :func:`~struct2hair.head.standard_head`.
+    progress : bool
+        Show a tqdm progress bar.
+    n_points : int
+        Points per strand.
+
+    Returns
+    -------
+    list of dict
+        The index entries ``{id, family, seed, parameters, n_strands, file}`` (also in
+        ``index.json``, with ``seconds`` per hairstyle).
+    """
+    from tqdm.auto import tqdm
+
+    from .formats import write_data
+    from .head import standard_head
+
+    count = int(count)
+    if not 1 <= count <= 100_000:
+        raise InputError(f"count must be between 1 and 100000, got {count}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    head = head if head is not None else standard_head()
+    seeds = np.random.default_rng(int(seed)).integers(0, 2**31 - 1, size=count)
+    index = []
+    for i in tqdm(range(count), desc="library", unit="hairstyle", disable=not progress):
+        family = FAMILIES[i % len(FAMILIES)]
+        start = time.perf_counter()
+        strands, params = generate_hairstyle(family, head, seed=int(seeds[i]),
+                                             n_strands=n_strands, n_points=n_points)
+        ident = f"{i:04d}_{family}"
+        write_data(out / f"{ident}.data", strands)
+        index.append({"id": ident, "family": family, "seed": int(seeds[i]),
+                      "parameters": {k: v for k, v in params.items()
+                                     if k not in ("family", "seed")},
+                      "n_strands": strands.n_strands, "file": f"{ident}.data",
+                      "seconds": round(time.perf_counter() - start, 3)})
+    (out / "index.json").write_text(json.dumps(index, indent=1))
+    return index

@@ -1,0 +1,227 @@
+"""The service as real processes: API (uvicorn) + worker processes, on PostgreSQL (scale-out)
+and on SQLite (``struct2hair serve`` embedded mode): 20 concurrent submissions, a worker
+killed with SIGKILL mid-job, and the demo page in headless Chromium.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import httpx
+import pytest
+from sqlalchemy import func, select
+
+from db.engine import Database
+from db.models import Job, JobAttempt, JobResult, WorkerHeartbeat
+
+ROOT = Path(__file__).resolve().parents[1]
+KEY = "e2e-user-key"
+HEADERS = {"X-API-Key": KEY}
+
+
+class Processes:
+    """The processes a test starts; every one is stopped (then killed) at the end."""
+
+    def __init__(self, env: dict[str, str]):
+        self.env = env
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, *args: str) -> subprocess.Popen:
+        proc = subprocess.Popen([sys.executable, *args], cwd=ROOT, env=self.env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+        self.procs.append(proc)
+        return proc
+
+    def stop(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+
+
+def _env(database_url: str, chs_path, **extra) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update({"STRUCT2HAIR_DATABASE_URL": database_url, "STRUCT2HAIR_API_KEYS": KEY,
+                "STRUCT2HAIR_ADMIN_KEYS": "e2e-admin-key",
+                "STRUCT2HAIR_CHS_SEED_PATH": str(chs_path), "STRUCT2HAIR_POLL_SECONDS": "0.1",
+                "STRUCT2HAIR_LOG_LEVEL": "WARNING", "PYTHONPATH": str(ROOT)})
+    env.update({f"STRUCT2HAIR_{k.upper()}": str(v) for k, v in extra.items()})
+    return env
+
+
+def _wait_ready(base: str, workers: int, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    last = None
+    while time.monotonic() < deadline:
+        try:
+            last = httpx.get(f"{base}/readyz", timeout=2)
+            if last.status_code == 200 and last.json()["workers"] >= workers:
+                return
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.2)
+    raise AssertionError(f"service at {base} never became ready: {last and last.text}")
+
+
+def _submit(base: str, portrait: dict, seed: int) -> str:
+    response = httpx.post(f"{base}/v1/jobs", headers=HEADERS, timeout=60, files={
+        "portrait": ("p.png", portrait["portrait"], "image/png"),
+        "mask": ("m.png", portrait["mask"], "image/png")}, data={
+        "camera": json.dumps(portrait["camera"]),
+        "options": json.dumps({"n_strands": 1000, "seed": seed})})
+    assert response.status_code == 202, response.text
+    return response.json()["id"]
+
+
+def _wait_done(base: str, job_ids, timeout: float) -> dict[str, dict]:
+    deadline = time.monotonic() + timeout
+    views: dict[str, dict] = {}
+    pending = set(job_ids)
+    while pending and time.monotonic() < deadline:
+        for job_id in list(pending):
+            view = httpx.get(f"{base}/v1/jobs/{job_id}", headers=HEADERS, timeout=10).json()
+            views[job_id] = view
+            if view["status"] in ("succeeded", "failed", "cancelled"):
+                pending.discard(job_id)
+        time.sleep(0.3)
+    assert not pending, {j: views.get(j) for j in pending}
+    return views
+
+
+@pytest.fixture(scope="module")
+def postgres_service(postgres_url, service_chs_path):
+    """API + 2 separate worker processes on PostgreSQL (the scale-out deployment)."""
+    port = 18421
+    processes = Processes(_env(postgres_url, service_chs_path))
+    try:
+        processes.start("-m", "uvicorn", "service.main:create_app", "--factory",
+                        "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning")
+        for _ in range(2):
+            processes.start("-m", "worker")
+        base = f"http://127.0.0.1:{port}"
+        _wait_ready(base, workers=2)
+        yield base, postgres_url
+    finally:
+        processes.stop()
+
+
+def test_twenty_concurrent_submissions_each_run_exactly_once(postgres_service,
+                                                            service_portrait):
+    base, url = postgres_service
+    with ThreadPoolExecutor(max_workers=20) as pool:
+        job_ids = list(pool.map(lambda seed: _submit(base, service_portrait, seed), range(20)))
+    assert len(set(job_ids)) == 20
+    views = _wait_done(base, job_ids, timeout=200)
+    assert all(v["status"] == "succeeded" and v["attempts"] == 1 for v in views.values()), views
+    db = Database(url, run_migrations=False)
+    with db.sessions() as session:
+        attempts = session.execute(select(JobAttempt.job_id, JobAttempt.outcome, JobAttempt
+                                          .worker_id).where(JobAttempt.job_id.in_(job_ids))).all()
+        results = session.scalar(select(func.count()).select_from(JobResult)
+                                 .where(JobResult.job_id.in_(job_ids)))
+    db.dispose()
+    assert sorted(a.job_id for a in attempts) == sorted(job_ids)  # one run per job
+    assert {a.outcome for a in attempts} == {"succeeded"}
+    assert results == 20
+    assert len({a.worker_id for a in attempts}) == 2  # both workers took jobs
+
+
+def test_demo_page_shows_a_finished_job_in_headless_chromium(postgres_service,
+                                                             service_portrait):
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("chromium is not installed (scripts/test installs Debian's package)")
+    base, _ = postgres_service
+    job_id = _submit(base, service_portrait, seed=7)
+    _wait_done(base, [job_id], timeout=120)
+    with tempfile.TemporaryDirectory() as profile:
+        result = subprocess.run(
+            [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+             "--no-first-run", "--disable-background-networking", "--disable-component-update",
+             "--disable-sync", f"--user-data-dir={profile}", "--virtual-time-budget=30000",
+             "--run-all-compositor-stages-before-draw", "--dump-dom",
+             f"{base}/?job={job_id}#key={KEY}"],
+            capture_output=True, text=True, timeout=120)
+    dom = result.stdout
+    assert 'id="state"' in dom, result.stderr[-2000:]
+    import re
+
+    state = dict(re.findall(r'data-([a-z]+)="([^"]*)"', dom.split('id="state"', 1)[1]
+                            .split(">", 1)[0]))
+    assert state["status"] == "succeeded", state
+    assert state.get("loaded") == "glb" and int(state["lines"]) >= 1, state
+    assert state["error"] == "", state
+
+
+def test_a_worker_killed_mid_job_and_the_job_still_succeeds(tmp_path, service_chs_path,
+                                                            service_portrait):
+    """``struct2hair serve --workers 2`` on SQLite; SIGKILL the worker holding the job."""
+    port = 18422
+    url = f"sqlite:///{tmp_path / 'kill.db'}"
+    processes = Processes(_env(url, service_chs_path, lease_seconds=2, heartbeat_seconds=0.4))
+    base = f"http://127.0.0.1:{port}"
+    try:
+        serve = processes.start("-m", "struct2hair", "serve", "--port", str(port),
+                                "--workers", "2")
+        _wait_ready(base, workers=2)
+        job_id = _submit(base, service_portrait, seed=11)
+        db = Database(url, run_migrations=False)
+        deadline = time.monotonic() + 60
+        victim = None
+        while time.monotonic() < deadline and victim is None:
+            with db.sessions() as session:
+                job = session.get(Job, job_id)
+                if job.status == "running" and job.stage in ("hair_region", "orientation",
+                                                             "tracing", "sketch"):
+                    victim = session.scalars(select(WorkerHeartbeat).where(
+                        WorkerHeartbeat.id == job.lease_owner)).first()
+            time.sleep(0.02)
+        assert victim is not None, "the job was never seen running"
+        os.kill(victim.pid, signal.SIGKILL)
+        view = _wait_done(base, [job_id], timeout=120)[job_id]
+        assert view["status"] == "succeeded" and view["attempts"] == 2, view
+        with db.sessions() as session:
+            runs = session.execute(select(JobAttempt.worker_id, JobAttempt.outcome)
+                                   .where(JobAttempt.job_id == job_id)
+                                   .order_by(JobAttempt.attempt)).all()
+        assert [r.outcome for r in runs] == ["lost", "succeeded"]
+        assert runs[0].worker_id == victim.id != runs[1].worker_id
+        assert httpx.get(f"{base}/v1/jobs/{job_id}/result.obj", headers=HEADERS,
+                         timeout=30).status_code == 200
+        # Stopping the server stops its workers.
+        worker_pids = [w.pid for w in db.sessions().scalars(select(WorkerHeartbeat))]
+        db.dispose()
+        serve.send_signal(signal.SIGTERM)
+        serve.wait(timeout=60)
+        time.sleep(0.5)
+        alive = [pid for pid in worker_pids if _alive(pid)]
+        assert not alive, f"workers still running after the server stopped: {alive}"
+    finally:
+        processes.stop()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie (exited, not yet reaped by its parent) is not running.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
