@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import time
 from pathlib import Path
@@ -109,76 +110,118 @@ def _write_section(path: Path, text: str) -> None:
     path.write_text(doc, encoding="utf-8")
 
 
+def _portraits() -> list[tuple[str, np.ndarray]]:
+    import matplotlib
+    from skimage import data
+
+    from struct2hair.image_io import load_portrait
+
+    grace = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
+    return [("astronaut", data.astronaut()), ("grace_hopper", load_portrait(grace))]
+
+
+def _clustering_costs(connected, repeats: int) -> list[tuple[int, float, float]]:
+    """(k, seconds, seconds per strand pair) of the k-means++ / k-medoids clustering."""
+    from struct2hair.chs import cluster_strands
+
+    out = []
+    for k in sorted({max(1, len(connected) // 4), max(1, len(connected) // 2)}):
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            cluster_strands(connected, k, seed=0)
+            ts.append(time.perf_counter() - t0)
+        out.append((k, float(np.median(ts)), float(np.median(ts)) / (k * len(connected))))
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
+    repeats = max(1, args.repeats)
 
-    from skimage import data
-
-    image = data.astronaut()
-    sketch_pipeline(image, n_strokes=50, seed=0)  # warm-up: numba compilation, caches
-    runs = []
-    for _ in range(max(1, args.repeats)):
-        result = sketch_pipeline(image, n_strokes=50, seed=0)
-        runs.append(result.timings)
-    med = {k: float(np.median([r[k] for r in runs])) for k in SKETCH_STEPS}
-    total = sum(med.values())
-    speed = _tracing_speedup(result.field, result.region.mask)
-    sk = result.sketch
+    load_before = os.getloadavg()[0]
+    results, medians = {}, {}
+    for name, image in _portraits():
+        sketch_pipeline(image, n_strokes=50, seed=0)  # warm-up: numba compilation, caches
+        runs = []
+        for _ in range(repeats):
+            result = sketch_pipeline(image, n_strokes=50, seed=0)
+            runs.append(result.timings)
+        results[name] = result
+        medians[name] = {k: float(np.median([r[k] for r in runs])) for k in SKETCH_STEPS}
+    astro, med = results["astronaut"], medians["astronaut"]
+    speed = _tracing_speedup(astro.field, astro.region.mask)
+    clustering = _clustering_costs(astro.sketch.connected, repeats)
+    load_after = os.getloadavg()[0]
+    names = list(results)
+    totals = {n: sum(medians[n].values()) for n in names}
+    total = totals["astronaut"]
+    ours = med["tracing"] + med["connection"] + med["clustering"]
+    filters = med["orientation"] + med["refinement"]
     lines = [
         "## Benchmark",
         "",
-        "Produced by `benchmarks/sketch_stage.py` on scikit-image's astronaut (512×512, "
-        "automatic hair region), median of "
-        f"{len(runs)} runs after a warm-up; {platform.processor() or platform.machine()}, "
-        f"Python {platform.python_version()}. Wall-clock times on a shared 2-core machine "
-        "vary with its load: read the shares and ratios, not the seconds.",
+        "Produced by `benchmarks/sketch_stage.py`: `sketch_pipeline` (automatic hair region, "
+        f"50 strokes) on packaged 512-px portraits, median of {repeats} runs after a warm-up; "
+        f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+        f"load average {load_before:.1f} before and {load_after:.1f} after the run (the "
+        "machine is shared: read shares and ratios, the seconds scale with the load).",
         "",
-        f"Hair pixels: {int(result.region.mask.sum())}; seeds: {speed['seeds']}; "
-        f"traced strands: {len(sk.traced)}; connected: {len(sk.connected)}; "
-        f"strokes: {len(sk.strokes)}.",
-        "",
-        "| step | seconds | share |",
-        "| --- | ---: | ---: |",
+        "| step | " + " | ".join(f"{n} s | share" for n in names) + " |",
+        "| --- | " + " | ".join("---: | ---:" for _ in names) + " |",
     ]
     for k in SKETCH_STEPS:
-        lines.append(f"| {k} | {med[k]:.3f} | {100 * med[k] / total:.1f} % |")
+        cells = " | ".join(f"{medians[n][k]:.3f} | {100 * medians[n][k] / totals[n]:.1f} %"
+                           for n in names)
+        lines.append(f"| {k} | {cells} |")
     lines += [
-        f"| **total** | **{total:.3f}** | 100 % |",
+        "| **total** | " + " | ".join(f"**{totals[n]:.3f}** | 100 %" for n in names) + " |",
         "",
-        f"Target: at most 1 s for the whole stage. Measured: {total:.2f} s "
-        f"({'met' if total <= 1.0 else 'not met'}). The thesis's Gabor bank alone took "
-        f"{THESIS_GABOR_S} s at 512² (90 orientations, MATLAB); here orientation + "
-        f"refinement take {med['orientation'] + med['refinement']:.2f} s "
-        f"({THESIS_GABOR_S / (med['orientation'] + med['refinement']):.1f}× faster).",
+        "Strands (astronaut / grace_hopper): hair pixels "
+        + " / ".join(str(int(results[n].region.mask.sum())) for n in names)
+        + ", traced " + " / ".join(str(len(results[n].sketch.traced)) for n in names)
+        + ", connected " + " / ".join(str(len(results[n].sketch.connected)) for n in names)
+        + ", strokes " + " / ".join(str(len(results[n].sketch.strokes)) for n in names) + ".",
         "",
-        f"The steps of this area (tracing, connection, clustering) take "
-        f"{med['tracing'] + med['connection'] + med['clustering']:.3f} s, "
-        f"{100 * (med['tracing'] + med['connection'] + med['clustering']) / total:.0f} % "
-        "of the stage.",
+        f"Target: at most 1 s for the whole stage on astronaut. Measured: {total:.2f} s "
+        f"({'met' if total <= 1.0 else 'not met'}). What dominates is the hair region "
+        f"({100 * med['region'] / total:.0f} %) and the Gabor filtering with its refinement "
+        f"({100 * filters / total:.0f} %, {filters:.2f} s; for scale the thesis's Gabor bank "
+        f"alone took {THESIS_GABOR_S} s at 512², 90 orientations, MATLAB). Tracing, "
+        f"connection and clustering together take {ours:.3f} s ({100 * ours / total:.0f} %).",
         "",
         "### Tracing: lockstep numpy vs a per-seed loop",
         "",
-        "Same field, seeds and Algorithm 4.1 rules; the per-seed Python loop is timed on a "
-        "random subset of seeds and scaled to all of them.",
+        "Same field, seeds and Algorithm 4.1 rules on astronaut; the per-seed Python loop "
+        "is timed on a random subset of seeds and scaled to all of them.",
         "",
         "| tracer | seconds |",
         "| --- | ---: |",
         f"| per-seed Python loop (baseline) | {speed['python_loop_s']:.2f} |",
-        f"| lockstep, all seeds as arrays | {speed['lockstep_s']:.3f} |",
+        f"| lockstep, all {speed['seeds']} seeds as arrays | {speed['lockstep_s']:.3f} |",
         f"| **speed-up** | **{speed['speedup']:.0f}×** |",
         "",
-        "![stages](images/sketch_stages.png)",
+        "### Clustering",
         "",
+        "With 50 strokes and no more than 50 connected strands the clustering is skipped "
+        "(every strand is its own centre, the unique k-means answer). Cost of "
+        "`chs.cluster_strands` (k-means++ seeding + k-medoids under d_s, 3-px resampling) "
+        f"on astronaut's {len(astro.sketch.connected)} connected strands:",
+        "",
+        "| k | seconds | µs per strand × centre |",
+        "| ---: | ---: | ---: |",
     ]
+    lines += [f"| {k} | {t:.3f} | {1e6 * per:.1f} |" for k, t, per in clustering]
+    lines += ["", "![stages](images/sketch_stages.png)", ""]
     text = "\n".join(lines)
     print(text)
     if not args.no_write:
         (ROOT / "docs" / "images").mkdir(parents=True, exist_ok=True)
         _write_section(ROOT / "docs" / "sketch.md", text)
-        fig = stages_figure(result.image, result.field, sk, height=384)
+        fig = stages_figure(astro.image, astro.field, astro.sketch, height=384)
         cv2.imwrite(str(ROOT / "docs" / "images" / "sketch_stages.png"),
                     cv2.cvtColor(fig, cv2.COLOR_RGB2BGR))
 

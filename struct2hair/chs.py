@@ -403,6 +403,20 @@ def hausdorff_gradient_distance(a, b) -> float:
     return _shape_distance(float(d_h), _gradient_coefficient(ta, tb))
 
 
+def _kernel_arrays(strands: Strands) -> tuple[np.ndarray, np.ndarray]:
+    """Points and forward tangents as (3, P) float32 rows (2D strands padded with z = 0).
+
+    Coordinate rows let the kernels' inner loop over the other strand's points run on
+    contiguous float32 lanes (SIMD); distances and dot products are unchanged by the
+    zero third coordinate of 2D strands.
+    """
+    pts = np.zeros((3, strands.n_points), np.float32)
+    tan = np.zeros((3, strands.n_points), np.float32)
+    pts[: strands.dim] = strands.points.T
+    tan[: strands.dim] = _forward_tangents(strands).T
+    return pts, tan
+
+
 @numba.njit(cache=True, fastmath=_FASTMATH, inline="always")
 def _pair_distance(pa, a0, la, ta, pb, b0, lb, tb, col_min, bound, g_floor):  # pragma: no cover
     """d_s of one pair; gives up (returns inf) once d_H alone reaches ``bound``.
@@ -410,18 +424,23 @@ def _pair_distance(pa, a0, la, ta, pb, b0, lb, tb, col_min, bound, g_floor):  # 
     d_s >= d_H because g <= 1, and the running maximum of the row minima is a lower
     bound of d_H, so a pair can be abandoned as soon as that maximum passes ``bound``.
     """
-    dim = pa.shape[1]
     bound2 = bound * bound
     for q in range(lb):
         col_min[q] = np.inf
-    row_max = 0.0
+    row_max = np.float32(0.0)
+    bx = pb[0, b0:b0 + lb]
+    by = pb[1, b0:b0 + lb]
+    bz = pb[2, b0:b0 + lb]
     for p in range(la):
-        row_min = np.inf
+        x = pa[0, a0 + p]
+        y = pa[1, a0 + p]
+        z = pa[2, a0 + p]
+        row_min = np.float32(np.inf)
         for q in range(lb):
-            d2 = 0.0
-            for c in range(dim):
-                diff = pa[a0 + p, c] - pb[b0 + q, c]
-                d2 += diff * diff
+            dx = x - bx[q]
+            dy = y - by[q]
+            dz = z - bz[q]
+            d2 = dx * dx + dy * dy + dz * dz
             row_min = min(row_min, d2)
             col_min[q] = min(col_min[q], d2)
         row_max = max(row_max, row_min)
@@ -434,17 +453,17 @@ def _pair_distance(pa, a0, la, ta, pb, b0, lb, tb, col_min, bound, g_floor):  # 
     if l >= 2:
         acc = 0.0
         for k in range(l - 1):
-            for c in range(dim):
-                acc += ta[a0 + k, c] * tb[b0 + k, c]
+            acc += (ta[0, a0 + k] * tb[0, b0 + k] + ta[1, a0 + k] * tb[1, b0 + k]
+                    + ta[2, a0 + k] * tb[2, b0 + k])
         g = acc / (l - 1)
-    return np.sqrt(row_max) / max(g, g_floor)
+    return np.sqrt(np.float64(row_max)) / max(g, g_floor)
 
 
 @numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def _pairwise_kernel(pa, offa, ta, pb, offb, tb, max_b, g_floor, out):  # pragma: no cover
     """out[i, j] = d_s(A_i, B_j): one pass over the point pairs gives both Hausdorff sides."""
     for i in numba.prange(offa.size - 1):
-        col_min = np.empty(max_b)
+        col_min = np.empty(max_b, np.float32)
         a0 = offa[i]
         for j in range(offb.size - 1):
             out[i, j] = _pair_distance(pa, a0, offa[i + 1] - a0, ta, pb, offb[j],
@@ -454,18 +473,14 @@ def _pairwise_kernel(pa, offa, ta, pb, offb, tb, max_b, g_floor, out):  # pragma
 @numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def _nearest_kernel(pa, offa, ta, pb, offb, tb, max_b, g_floor, best_j, best_d):
     """Nearest B strand of every A strand, B tried by root distance with early abandon."""
-    dim = pa.shape[1]
     n_b = offb.size - 1
     for i in numba.prange(offa.size - 1):  # pragma: no cover
-        col_min = np.empty(max_b)
+        col_min = np.empty(max_b, np.float32)
         a0 = offa[i]
         root_d = np.empty(n_b)
         for j in range(n_b):
-            acc = 0.0
-            for c in range(dim):
-                diff = pa[a0, c] - pb[offb[j], c]
-                acc += diff * diff
-            root_d[j] = acc
+            root_d[j] = ((pa[0, a0] - pb[0, offb[j]]) ** 2 + (pa[1, a0] - pb[1, offb[j]]) ** 2
+                         + (pa[2, a0] - pb[2, offb[j]]) ** 2)
         bj = -1
         bd = np.inf
         for j in np.argsort(root_d):
@@ -522,9 +537,9 @@ def pairwise_strand_distance(A: Strands, B: Strands) -> np.ndarray:
     out = np.empty((len(A), len(B)), np.float64)
     if out.size == 0:
         return out
-    _pairwise_kernel(A.points.astype(np.float64), A.offsets, _forward_tangents(A),
-                     B.points.astype(np.float64), B.offsets, _forward_tangents(B),
-                     int(B.counts.max()), GRADIENT_FLOOR, out)
+    pa, ta = _kernel_arrays(A)
+    pb, tb = _kernel_arrays(B)
+    _pairwise_kernel(pa, A.offsets, ta, pb, B.offsets, tb, int(B.counts.max()), GRADIENT_FLOOR, out)
     return out
 
 
@@ -537,7 +552,7 @@ def _medoid_kernel(pts, off, tan, pool, pool_off, current, max_len, g_floor, bes
     its bound), so most rows stop after a few pairs.
     """
     for c in numba.prange(pool_off.size - 1):  # pragma: no cover
-        col_min = np.empty(max_len)
+        col_min = np.empty(max_len, np.float32)
         lo = pool_off[c]
         hi = pool_off[c + 1]
         # Rows in pool order, the current centre's row moved to the front.
@@ -603,9 +618,9 @@ def nearest_strand(A: Strands, B: Strands) -> tuple[np.ndarray, np.ndarray]:
     index = np.empty(len(A), np.int64)
     distance = np.empty(len(A), np.float64)
     if len(A):
-        _nearest_kernel(A.points.astype(np.float64), A.offsets, _forward_tangents(A),
-                        B.points.astype(np.float64), B.offsets, _forward_tangents(B),
-                        int(B.counts.max()), GRADIENT_FLOOR, index, distance)
+        pa, ta = _kernel_arrays(A)
+        pb, tb = _kernel_arrays(B)
+        _nearest_kernel(pa, A.offsets, ta, pb, B.offsets, tb, int(B.counts.max()), GRADIENT_FLOOR, index, distance)
     return index, distance
 
 
@@ -839,8 +854,8 @@ def _update_medoids(sampled, labels, centres, k, sample_size, rng):
         pools.append(np.union1d(members, [centres[c]]))
     pool_off = np.concatenate([[0], np.cumsum([p.size for p in pools])]).astype(np.int64)
     best = np.empty(k, np.int64)
-    _medoid_kernel(sampled.points.astype(np.float64), sampled.offsets,
-                   _forward_tangents(sampled), np.concatenate(pools).astype(np.int64),
+    pts, tan = _kernel_arrays(sampled)
+    _medoid_kernel(pts, sampled.offsets, tan, np.concatenate(pools).astype(np.int64),
                    pool_off, centres.astype(np.int64), int(sampled.counts.max()),
                    GRADIENT_FLOOR, best)
     return best

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .evaluation import score_2d, score_3d
+from .evaluation import hair_sale, mask_iou, score_3d
 from .strands import Strands
 
 __all__ = [
@@ -31,6 +31,7 @@ __all__ = [
     "make_eval_set",
     "load_eval_case",
     "trimap_from_mask",
+    "hair_region_mask",
     "check_held_out",
     "score_files",
     "score_prediction",
@@ -89,6 +90,22 @@ def eval_camera(size: int, *, yaw_deg: float = 0.0, pitch_deg: float = 0.0,
     P[0, 3] = (size - 1) / 2 - P[0, :3] @ c
     P[1, 3] = (size - 1) / 2 - P[1, :3] @ c
     return AffineCamera(P, image_size=(size, size))
+
+
+def hair_region_mask(strand_mask, *, radius: int | None = None) -> np.ndarray:
+    """The hair *region* of a strand render: its strand pixels closed by a disc.
+
+    A render of a few thousand strands leaves gaps between them that a photo of a full
+    head of hair would not have; the region a person would paint as hair (and that
+    matting recovers) is the closing of the strand pixels.  ``radius`` defaults to 1.5 %
+    of the image's larger side.
+    """
+    import cv2
+
+    m = np.asarray(strand_mask, bool).astype(np.uint8)
+    r = int(radius if radius is not None else max(2, round(0.015 * max(m.shape))))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    return cv2.morphologyEx(m, cv2.MORPH_CLOSE, kernel) > 0
 
 
 def trimap_from_mask(mask, *, band: int = 6) -> np.ndarray:
@@ -175,8 +192,9 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
                                   seed=style_seed)
         gt = render_ground_truth(strands, camera.P, size, head=head)
         _save_png(case / "portrait.png", portrait)
-        _save_png(case / "trimap.png", trimap_from_mask(gt.mask))
-        _save_png(case / "gt_mask.png", (gt.mask * 255).astype(np.uint8))
+        region = hair_region_mask(gt.mask)
+        _save_png(case / "trimap.png", trimap_from_mask(region))
+        _save_png(case / "gt_mask.png", (region * 255).astype(np.uint8))
         np.save(case / "gt_orientation.npy", gt.orientation.astype(np.float32))
         write_data(case / "gt.data", strands)
         (case / "camera.json").write_text(camera.to_json())
@@ -244,7 +262,9 @@ def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
     else:
         mask_p = np.zeros_like(ref.mask)
         theta_p = np.full(ref.mask.shape, np.nan, np.float32)
-    out = {"2d": score_2d(ref.mask, ref.orientation, mask_p, theta_p)}
+    # IoU on hair regions (strand pixels closed); HairSale where both have a strand.
+    out = {"2d": {"iou": mask_iou(hair_region_mask(ref.mask), hair_region_mask(mask_p)),
+                  "hair_sale_deg": hair_sale(ref.orientation, theta_p, ref.mask, mask_p)}}
     out["3d"] = score_3d(gt, pred, max_points=max_points, seed=seed)
     return out
 
@@ -278,4 +298,5 @@ def score_portrait_2d(portrait, trimap, pred: Strands, camera, *, head=None) -> 
     ref_mask = tri == 255
     field = orientation_map(image, ref_mask)
     got = render_ground_truth(pred, getattr(camera, "P", camera), image.shape[:2], head=head)
-    return {"2d": score_2d(ref_mask, field.theta, got.mask, got.orientation)}
+    return {"2d": {"iou": mask_iou(ref_mask, hair_region_mask(got.mask)),
+                   "hair_sale_deg": hair_sale(field.theta, got.orientation, ref_mask, got.mask)}}

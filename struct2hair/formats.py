@@ -596,6 +596,11 @@ def _encode_glb(strands: Strands, head=None) -> bytes:
         document["scenes"][0]["nodes"] = list(range(len(nodes)))
         document["nodes"] = nodes
     if meshes:
+        # One material per mesh present (the validator flags unused ones).
+        used = [mesh["name"] for mesh in meshes]
+        materials = [m for m in materials if m["name"] in used]
+        for mesh in meshes:
+            mesh["primitives"][0]["material"] = used.index(mesh["name"])
         document.update(meshes=meshes, materials=materials, accessors=accessors,
                         bufferViews=buffer_views, buffers=[{"byteLength": offset}])
     json_chunk = _pad4(json.dumps(document, separators=(",", ":")).encode("utf-8"), b" ")
@@ -976,6 +981,15 @@ def _encode_usd_file(path: Path, strands: Strands, head=None,
 
 
 def _decode_usd_file(path: Path, return_head: bool = False):
+    from pxr import Tf
+
+    try:
+        return _decode_usd_stage(path, return_head)
+    except Tf.ErrorException as exc:
+        raise FormatError(f"{path.name} is not a readable USD file: {_first_line(exc)}") from exc
+
+
+def _decode_usd_stage(path: Path, return_head: bool):
     from pxr import Sdf, Tf, Usd, UsdGeom
 
     try:

@@ -160,7 +160,7 @@ def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
                  side_length=u(0.45, 0.7), back_length=u(0.55, 0.8),
                  parting_x=side * u(0.015, 0.035), parting_strength=u(0.0, 0.8))
     elif family == "side_part":
-        p.update(length=u(0.10, 0.20), lift=u(0.2, 0.5), gravity=u(15.0, 25.0),
+        p.update(length=u(0.10, 0.20), lift=u(0.1, 0.3), gravity=u(25.0, 35.0),
                  comb_back=u(0.3, 0.8), comb_down=u(0.8, 1.2), volume=u(0.006, 0.014),
                  side_length=u(0.6, 0.9), back_length=u(0.7, 1.0),
                  parting_x=side * u(0.025, 0.04), parting_strength=u(1.5, 2.5))
@@ -206,7 +206,7 @@ def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
     elif family == "tied_back":
         p.update(length=u(0.3, 0.5), lift=u(0.05, 0.2), gravity=u(30.0, 45.0),
                  comb_back=u(1.0, 2.0), comb_down=u(0.2, 0.6), volume=u(0.003, 0.007),
-                 ponytail=1.0, tie_height=u(-0.03, 0.06), tail_length=u(0.12, 0.35),
+                 ponytail=1.0, tie_height=u(-0.03, 0.06), tail_length=u(0.18, 0.4),
                  clump=u(0.3, 0.6), length_variation=u(0.02, 0.06))
     elif family == "asymmetric":
         p.update(length=u(0.22, 0.35), lift=u(0.2, 0.4), gravity=u(25.0, 40.0),
@@ -401,7 +401,7 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
     ponytail = params["ponytail"] > 0
     for k in range(1, n_steps):
         # Near the root the scalp and the neighbours hold a strand up against gravity.
-        bend = gravity * step * (0.25 + 0.75 * _smoothstep(arc / (0.03 * frame.scale)))
+        bend = gravity * step * (0.6 + 0.4 * _smoothstep(arc / (0.03 * frame.scale)))
         if ponytail:
             to_tie = frame.tie_point - p
             dist = np.linalg.norm(to_tie, axis=1)
@@ -410,7 +410,7 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
             # Below the tie, strands hang and gather round the tail's axis.
             axis_pull = frame.tie_point - p
             axis_pull[:, 1] = 0.0
-            hang = np.where(tied[:, None], 60.0 * axis_pull + 3.0 * _DOWN, 0.0)
+            hang = np.where(tied[:, None], 20.0 * axis_pull + 3.0 * _DOWN, 0.0)
             direction = _unit(direction + step[:, None] * (40.0 * pull + 25.0 * hang))
             bend = np.where(tied, gravity * step, 0.2 * gravity * step)
         direction = _unit(direction + bend[:, None] * _DOWN)
@@ -641,6 +641,7 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     pts = _add_waves_and_curls(pts, normals, p, phase, frame, wisp)
 
     body = pts[:, 1:].reshape(-1, 3)
+    body = _keep_off_face(body, frame, np.repeat(~fringe, n_points - 1))
     body = _push_out_of_body(body, frame, 0.002 * frame.scale)
     body = head.push_outside(body, margin=0.001 * frame.scale)
     pts[:, 1:] = body.reshape(len(pts), n_points - 1, 3)

@@ -609,16 +609,27 @@ def stages_figure(image, field, sketch: Sketch, *, height: int = 320,
     """
     from .orientation import orientation_to_rgb
 
-    panels = [np.asarray(image), orientation_to_rgb(field.theta, field.confidence),
-              draw_strands(image, sketch.traced),
-              draw_strands(image, sketch.strokes, mark_roots=True, thickness=2)]
+    img = np.asarray(image)
+    colour_field = orientation_to_rgb(field.theta, field.confidence)
+    rows, cols = slice(None), slice(None)
     if crop_margin is not None:
         rows, cols = _hair_crop(np.isfinite(np.asarray(field.theta)), float(crop_margin))
-        panels = [p[rows, cols] for p in panels]
-    h, w = panels[0].shape[:2]
-    size = (max(1, round(w * height / h)), height)
+    img, colour_field = img[rows, cols], colour_field[rows, cols]
+    h, w = img.shape[:2]
+    scale = height / h
+    size = (max(1, round(w * scale)), height)
+    img = cv2.resize(img, size, interpolation=cv2.INTER_AREA)
+    colour_field = cv2.resize(colour_field, size, interpolation=cv2.INTER_AREA)
+    # strands are drawn after resizing so that lines keep their width at any zoom
+    origin = np.array([cols.start or 0, rows.start or 0], np.float32)
+
+    def moved(strands: Strands) -> Strands:
+        return strands.with_points((strands.points - origin + 0.5) * scale - 0.5)
+
+    panels = [img, colour_field, draw_strands(img, moved(sketch.traced)),
+              draw_strands(img, moved(sketch.strokes), mark_roots=True, thickness=2)]
     gap = np.full((height, 4, 3), 255, np.uint8)
     row = []
     for p in panels:
-        row += [cv2.resize(p, size, interpolation=cv2.INTER_AREA), gap]
+        row += [p, gap]
     return np.hstack(row[:-1])

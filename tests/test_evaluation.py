@@ -101,3 +101,52 @@ def test_hair_sale_is_undirected_and_bounded():
     assert hair_sale(a, a + np.pi, m, m) == pytest.approx(0.0, abs=1e-9)
     assert hair_sale(a, a + np.pi / 2, m, m) == pytest.approx(90.0)
     assert hair_sale(a, a + np.radians(10), m, m) == pytest.approx(10.0)
+
+
+# ---------------------------------------------------------------- end-to-end scoring
+
+
+@pytest.fixture(scope="module")
+def small_case():
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+
+    head = standard_head()
+    strands, _ = generate_hairstyle("bob", head, seed=3, n_strands=600)
+    return head, strands, eval_camera(192)
+
+
+def test_score_prediction_against_itself_shifted_and_empty(small_case):
+    from struct2hair.eval_set import score_prediction
+
+    head, gt, camera = small_case
+    same = score_prediction(gt, gt, camera, 192, head=head)
+    assert same["2d"]["iou"] == 1.0
+    assert same["2d"]["hair_sale_deg"] == pytest.approx(0.0, abs=1e-6)
+    assert [m["f1"] for m in same["3d"]["point_f1"]] == [1.0, 1.0, 1.0]
+
+    shifted = score_prediction(gt, _shift(gt, [0.01, 0.0, 0.0]), camera, 192, head=head)
+    assert 0.5 < shifted["2d"]["iou"] < 0.99  # 1 cm is ~6 px at this scale
+    assert shifted["3d"]["chamfer_mm"]["mean"] > 3.0
+    f1 = [m["f1"] for m in shifted["3d"]["point_f1"]]
+    assert f1[0] < 0.5 and f1 == sorted(f1)  # looser thresholds never score lower
+
+    empty = score_prediction(gt, Strands.empty(), camera, 192, head=head)
+    assert empty["2d"] == {"iou": 0.0, "hair_sale_deg": 90.0}
+    assert [m["f1"] for m in empty["3d"]["point_f1"]] == [0.0, 0.0, 0.0]
+
+
+def test_eval_set_files_round_trip(tmp_path, small_case):
+    from struct2hair.eval_set import load_eval_case, make_eval_set, score_files
+
+    head, _, _ = small_case
+    index = make_eval_set(tmp_path, count=1, seed=0, size=128, n_strands=400, head=head,
+                          progress=False)
+    case = load_eval_case(tmp_path / index[0]["case"])
+    assert case.portrait.shape == (128, 128, 3)
+    assert set(np.unique(case.trimap)) <= {0, 128, 255} and (case.trimap == 255).any()
+    assert np.isnan(case.gt_orientation[~case.gt_mask]).all()
+    result = score_files(case.directory / "gt.data", case.directory / "gt.data",
+                         case.directory / "camera.json", head=head)
+    assert result["2d"]["iou"] == 1.0

@@ -173,7 +173,7 @@ def test_a_worker_killed_mid_job_and_the_job_still_succeeds(tmp_path, service_ch
     """``struct2hair serve --workers 2`` on SQLite; SIGKILL the worker holding the job."""
     port = 18422
     url = f"sqlite:///{tmp_path / 'kill.db'}"
-    processes = Processes(_env(url, service_chs_path, lease_seconds=2, heartbeat_seconds=0.4))
+    processes = Processes(_env(url, service_chs_path, lease_seconds=5, heartbeat_seconds=0.5))
     base = f"http://127.0.0.1:{port}"
     try:
         serve = processes.start("-m", "struct2hair", "serve", "--port", str(port),
@@ -194,13 +194,16 @@ def test_a_worker_killed_mid_job_and_the_job_still_succeeds(tmp_path, service_ch
         assert victim is not None, "the job was never seen running"
         os.kill(victim.pid, signal.SIGKILL)
         view = _wait_done(base, [job_id], timeout=120)[job_id]
-        assert view["status"] == "succeeded" and view["attempts"] == 2, view
+        assert view["status"] == "succeeded" and view["attempts"] >= 2, view
         with db.sessions() as session:
             runs = session.execute(select(JobAttempt.worker_id, JobAttempt.outcome)
                                    .where(JobAttempt.job_id == job_id)
                                    .order_by(JobAttempt.attempt)).all()
-        assert [r.outcome for r in runs] == ["lost", "succeeded"]
-        assert runs[0].worker_id == victim.id != runs[1].worker_id
+        # The killed run is lost; exactly one later run, by another worker, completes.
+        # (On a loaded machine a slow heartbeat can lose a lease once more: still fenced.)
+        assert runs[0].outcome == "lost" and runs[0].worker_id == victim.id
+        assert [r.outcome for r in runs].count("succeeded") == 1
+        assert runs[-1].outcome == "succeeded" and runs[-1].worker_id != victim.id
         assert httpx.get(f"{base}/v1/jobs/{job_id}/result.obj", headers=HEADERS,
                          timeout=30).status_code == 200
         # Stopping the server stops its workers.

@@ -72,4 +72,60 @@ def _register_render(app: typer.Typer) -> None:
 
 
 def _register_eval(app: typer.Typer) -> None:
-    pass
+    eval_app = typer.Typer(help="Evaluation: synthetic portraits with ground truth, and scores.",
+                           no_args_is_help=True)
+    app.add_typer(eval_app, name="eval")
+
+    @eval_app.command("make")
+    def make(
+        out: Annotated[Path, typer.Option("--out", "-o", help="Folder to write the set into.")],
+        count: Annotated[int, typer.Option("--count", "-n", help="Number of cases.")] = 12,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of the set.")] = 0,
+        size: Annotated[int, typer.Option("--size", help="Portrait size in pixels.")] = 512,
+        strands: Annotated[int, typer.Option(
+            "--strands", help="Strands per ground-truth hairstyle.")] = 4000,
+        head: Annotated[Path | None, typer.Option("--head", help="Head directory.")] = None,
+    ) -> None:
+        """Render held-out library hairstyles as portraits with exact ground truth."""
+        from ..eval_set import make_eval_set
+        from ..head import load_head
+
+        index = make_eval_set(out, count=count, seed=seed, size=size, n_strands=strands,
+                              head=load_head(head) if head else None)
+        typer.echo(f"wrote {len(index)} cases to {out}")
+
+    @eval_app.command("score")
+    def score(
+        pred: Annotated[Path, typer.Option("--pred", help="Predicted hair file.")],
+        camera: Annotated[Path, typer.Option("--camera", help="camera.json of the portrait.")],
+        gt: Annotated[Path | None, typer.Option("--gt", help="Ground-truth hair file.")] = None,
+        portrait: Annotated[Path | None, typer.Option(
+            "--portrait", help="Real portrait (2D scores only, with --trimap).")] = None,
+        trimap: Annotated[Path | None, typer.Option("--trimap", help="Trimap of --portrait.")
+                          ] = None,
+        size: Annotated[int | None, typer.Option(
+            "--size", help="Render size (default: the camera's image size).")] = None,
+        head: Annotated[Path | None, typer.Option("--head", help="Head directory.")] = None,
+    ) -> None:
+        """Print JSON scores: mask IoU, HairSale, Chamfer, point F1, strand-length error."""
+        import json
+
+        from .. import eval_set
+        from ..camera import AffineCamera
+        from ..errors import InputError
+        from ..formats import read_strands
+        from ..head import load_head
+
+        head_obj = load_head(head) if head else None
+        if gt is not None:
+            result = eval_set.score_files(gt, pred, camera, size=size, head=head_obj)
+        elif portrait is not None and trimap is not None:
+            from ..image_io import load_portrait, load_trimap
+
+            image = load_portrait(portrait)
+            result = eval_set.score_portrait_2d(
+                image, load_trimap(trimap, image.shape[:2]), read_strands(pred),
+                AffineCamera.from_json(camera.read_text()), head=head_obj)
+        else:
+            raise InputError("give --gt (synthetic case) or --portrait with --trimap (real)")
+        typer.echo(json.dumps(result, indent=1))

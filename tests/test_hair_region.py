@@ -1,0 +1,112 @@
+"""Hair region (thesis §4.1.1): KNN matting equivalence, automatic trimap, bad input."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from struct2hair.errors import ImageError, NoFaceError, NoHairError
+from struct2hair.hair_region import auto_trimap, hair_region, knn_matting_region
+from struct2hair.image_io import TRIMAP_HAIR, TRIMAP_UNKNOWN
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = a >= 0.5, b >= 0.5
+    return float((a & b).sum() / max(1, (a | b).sum()))
+
+
+@pytest.fixture(scope="module")
+def small_astronaut(astronaut) -> np.ndarray:
+    return cv2.resize(astronaut, (192, 192), interpolation=cv2.INTER_AREA)
+
+
+@pytest.fixture(scope="module")
+def astronaut_trimap(small_astronaut) -> np.ndarray:
+    return auto_trimap(small_astronaut)
+
+
+def test_auto_trimap_finds_hair_above_the_face(small_astronaut, astronaut_trimap):
+    tri = astronaut_trimap
+    assert set(np.unique(tri).tolist()) <= {0, 128, 255}
+    hair = tri == TRIMAP_HAIR
+    assert hair.sum() > 300
+    # Rough expectation: her hair is a cap over the forehead, about rows 8-50 and
+    # columns 60-115 of the 192-pixel image; the face (eyes ~ row 42) and the suit
+    # are not hair.
+    expected = np.zeros(tri.shape, bool)
+    expected[5:55, 55:120] = True
+    assert (hair & expected).sum() / hair.sum() > 0.9
+    rows = np.flatnonzero(hair.any(axis=1))
+    assert rows.max() < 60
+    assert not hair[80:].any()
+    # The unknown band surrounds the sure hair.
+    band = tri == TRIMAP_UNKNOWN
+    grown = cv2.dilate(hair.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    assert (grown & ~hair & band).sum() / max(1, (grown & ~hair).sum()) > 0.99
+
+
+def test_matting_matches_a_full_pymatting_solve(small_astronaut, astronaut_trimap):
+    import pymatting
+
+    img, tri = small_astronaut, astronaut_trimap
+    full = pymatting.estimate_alpha_knn(img / 255.0, tri / 255.0)
+    boxed = knn_matting_region(img, tri)
+    assert boxed.dtype == np.float32 and boxed.shape == tri.shape
+    assert iou(boxed, full) > 0.95
+    # A box solved at ~0.6 scale and upsampled by the guided filter agrees too.
+    rows = np.flatnonzero((tri == TRIMAP_UNKNOWN).any(axis=1))
+    cols = np.flatnonzero((tri == TRIMAP_UNKNOWN).any(axis=0))
+    box_area = (np.ptp(rows) + 1 + 16) * (np.ptp(cols) + 1 + 16)
+    scaled = knn_matting_region(img, tri, max_solve_pixels=max(1024, int(0.4 * box_area)))
+    assert iou(scaled, full) > 0.95
+    # Known pixels keep their values exactly.
+    assert np.all(boxed[tri == 255] == 1) and np.all(boxed[tri == 0] == 0)
+
+
+def test_matting_follows_a_colour_edge():
+    img = np.zeros((40, 40, 3), np.uint8)
+    img[:, :23] = (30, 20, 10)  # dark "hair" on the left
+    img[:, 23:] = (200, 210, 220)
+    tri = np.full((40, 40), 128, np.uint8)
+    tri[:, :5] = 255
+    tri[:, 35:] = 0
+    alpha = knn_matting_region(img, tri)
+    assert np.all(alpha[:, :22] > 0.9) and np.all(alpha[:, 24:] < 0.1)
+
+
+def test_no_face_raises_no_face():
+    from skimage import data
+
+    with pytest.raises(NoFaceError) as info:
+        auto_trimap(cv2.resize(data.coffee(), (200, 150)))
+    assert info.value.code == "no_face"
+    with pytest.raises(NoFaceError):
+        hair_region(np.full((64, 64, 3), 128, np.uint8))
+
+
+def test_hair_region_paths(small_astronaut, astronaut_trimap):
+    region = hair_region(small_astronaut, trimap=astronaut_trimap)
+    assert region.source == "trimap" and region.mask.dtype == bool
+    np.testing.assert_array_equal(region.mask, region.alpha >= 0.5)
+    r0, c0, r1, c1 = region.bbox
+    assert r1 < 70 and 50 < c0 < c1 < 125
+
+    mask = region.alpha
+    from_mask = hair_region(small_astronaut, mask=mask)
+    assert from_mask.source == "mask"
+    assert iou(from_mask.alpha, region.alpha) > 0.8
+
+
+def test_bad_trimaps_and_images(small_astronaut):
+    with pytest.raises(ImageError) as info:
+        hair_region(small_astronaut, trimap=np.zeros((10, 10), np.uint8))
+    assert "10x10" in info.value.message and "192x192" in info.value.message
+    with pytest.raises(NoHairError):
+        hair_region(small_astronaut, trimap=np.full((192, 192), 128, np.uint8))
+    with pytest.raises(NoHairError):
+        hair_region(small_astronaut, mask=np.zeros((192, 192), bool))
+    with pytest.raises(ImageError):
+        hair_region(small_astronaut[:, :, 0])
+    with pytest.raises(ImageError):
+        knn_matting_region(small_astronaut, np.zeros((192, 191), np.uint8))
