@@ -14,7 +14,7 @@ that grew them).
 
 Usage::
 
-    .venv/bin/python benchmarks/diffusion_patch.py [--family short_straight] [--quick]
+    .venv/bin/python benchmarks/diffusion_patch.py [--family bob] [--quick]
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def render_rounds(results, head, path: Path) -> None:
     except ImportError:  # pragma: no cover - render.py is another area's module
         render_strands = None
     cmap = plt.get_cmap("tab10")
-    fig, axes = plt.subplots(2, len(results), figsize=(4.2 * len(results), 8.4))
+    fig, axes = plt.subplots(3, len(results), figsize=(4.2 * len(results), 12.6))
     for col, (m, res) in enumerate(results.items()):
         colors = cmap(res["result"].round_index % 10)[:, :3]
         strands = res["result"].strands
@@ -93,8 +93,16 @@ def render_rounds(results, head, path: Path) -> None:
             if row == 0:
                 ax.set_title(f"m = {m}: {res['rounds']} rounds, {res['time']:.1f} s,\n"
                              f"error {1000 * res['error']:.1f} mm", fontsize=10)
-    fig.suptitle("Alg. 5.1 patch sizes: strands coloured by the round that grew them "
-                 "(back and side views)", fontsize=11)
+        # Fig. 5.4: the scalp roots seen from above, coloured by their round
+        roots = res["result"].roots
+        ax = axes[2, col]
+        order = np.argsort(roots[:, 1])
+        ax.scatter(roots[order, 0], -roots[order, 2], c=colors[order], s=2, linewidths=0)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        ax.set_title("roots from above (face at the bottom)", fontsize=9)
+    fig.suptitle("Alg. 5.1 patch sizes: strands and roots coloured by the round that "
+                 "grew them", fontsize=11)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
@@ -103,7 +111,7 @@ def render_rounds(results, head, path: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--family", default="short_straight")
+    parser.add_argument("--family", default="bob")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true",
                         help="2,000 strands and no 100,000-strand run (a smoke test)")

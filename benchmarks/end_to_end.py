@@ -94,6 +94,8 @@ def _child(args) -> dict:
     brute = match_strokes(attached, index, len(index))
     t_brute = time.perf_counter() - t0
     agree = float(np.mean([f.centre == b.centre for f, b in zip(fast, brute, strict=True)]))
+    if args.figure:
+        Image.fromarray(lifting_figure(result, pipeline.head)).save(args.figure)
     peak_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {"portrait": name, "shape": list(image.shape), "reference_s": reference,
             "setup_s": setup, "runs": runs, "cpu_s": cpu, "n_strands": len(result.strands),
@@ -101,6 +103,43 @@ def _child(args) -> dict:
             "residual_px": result.residual_px, "warnings": result.warnings,
             "match_index_s": t_fast, "match_brute_s": t_brute, "match_agreement": agree,
             "peak_rss_gb": peak_kb / 1024 ** 2}
+
+
+def lifting_figure(result, head):
+    """Portrait with landmarks, projected scalp roots and sketch strokes; the attached and
+    lifted HSD strokes; then front and side renders of the hairstyle (one row)."""
+    import cv2
+    import numpy as np
+    from PIL import Image
+
+    from struct2hair.render import front_side_preview
+
+    cam = result.camera
+    left = result.image.copy()
+    contours, _ = cv2.findContours(result.region.mask.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(left, contours, -1, (255, 255, 0), 1)
+    facing = head.root_normals @ cam.view_direction >= -0.2
+    for (u, v) in cam.project(head.roots[facing][::8]):
+        cv2.circle(left, (int(u), int(v)), 1, (40, 90, 255), -1)
+    for (u, v) in cam.project(head.landmarks):
+        cv2.circle(left, (int(u), int(v)), 2, (255, 40, 40), -1)
+    for (u, v) in result.landmarks:
+        cv2.circle(left, (int(u), int(v)), 2, (40, 255, 40), -1)
+    for stroke in result.sketch.strokes:
+        cv2.polylines(left, [np.round(stroke).astype(np.int32)], False, (255, 0, 255), 1,
+                      cv2.LINE_AA)
+    middle = (result.image * 0.6).astype(np.uint8)
+    for stroke in result.hsd.strokes:
+        uv = np.round(cam.project(stroke)).astype(np.int32)
+        cv2.polylines(middle, [uv], False, (255, 220, 0), 1, cv2.LINE_AA)
+        cv2.circle(middle, tuple(int(c) for c in uv[0]), 3, (255, 60, 60), -1)
+    views = front_side_preview(result.strands, head, size=result.image.shape[0])
+    panels = [left, middle]
+    height = views.shape[0]
+    panels = [np.asarray(Image.fromarray(p).resize(
+        (round(p.shape[1] * height / p.shape[0]), height))) for p in panels]
+    return np.concatenate(panels + [views], axis=1)
 
 
 def _markdown(res: dict) -> str:
@@ -159,6 +198,7 @@ def main(argv=None) -> int:
     parser.add_argument("--strands", type=int, default=10_000)
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--figure", help="also save the lifting figure (PNG) here")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -170,6 +210,8 @@ def main(argv=None) -> int:
         cmd += ["--portrait", args.portrait]
     if args.chs:
         cmd += ["--chs", args.chs]
+    if args.figure:
+        cmd += ["--figure", str(Path(args.figure).resolve())]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if proc.returncode != 0:
         sys.stderr.write(proc.stderr)

@@ -143,21 +143,22 @@ def main() -> None:
     repeats = max(1, args.repeats)
 
     load_before = os.getloadavg()[0]
-    results, medians = {}, {}
+    results, medians, cpu = {}, {}, {}
     for name, image in _portraits():
         sketch_pipeline(image, n_strokes=50, seed=0)  # warm-up: numba compilation, caches
-        runs = []
-        for _ in range(repeats):
-            result = sketch_pipeline(image, n_strokes=50, seed=0)
-            runs.append(result.timings)
-        results[name] = result
-        medians[name] = {k: float(np.median([r[k] for r in runs])) for k in SKETCH_STEPS}
+        runs = [sketch_pipeline(image, n_strokes=50, seed=0) for _ in range(repeats)]
+        results[name] = runs[-1]
+        medians[name] = {k: float(np.median([r.timings[k] for r in runs]))
+                         for k in SKETCH_STEPS}
+        cpu[name] = {k: float(np.median([r.cpu_timings[k] for r in runs]))
+                     for k in SKETCH_STEPS}
     astro, med = results["astronaut"], medians["astronaut"]
     speed = _tracing_speedup(astro.field, astro.region.mask)
     clustering = _clustering_costs(astro.sketch.connected, repeats)
     load_after = os.getloadavg()[0]
     names = list(results)
     totals = {n: sum(medians[n].values()) for n in names}
+    cpu_totals = {n: sum(cpu[n].values()) for n in names}
     total = totals["astronaut"]
     ours = med["tracing"] + med["connection"] + med["clustering"]
     filters = med["orientation"] + med["refinement"]
@@ -170,15 +171,19 @@ def main() -> None:
         f"load average {load_before:.1f} before and {load_after:.1f} after the run (the "
         "machine is shared: read shares and ratios, the seconds scale with the load).",
         "",
-        "| step | " + " | ".join(f"{n} s | share" for n in names) + " |",
-        "| --- | " + " | ".join("---: | ---:" for _ in names) + " |",
+        "Wall = elapsed seconds; CPU = CPU seconds of the process (all its threads), which "
+        "other programs on the machine disturb less; shares are of the wall total.",
+        "",
+        "| step | " + " | ".join(f"{n} wall s | CPU s | share" for n in names) + " |",
+        "| --- | " + " | ".join("---: | ---: | ---:" for _ in names) + " |",
     ]
     for k in SKETCH_STEPS:
-        cells = " | ".join(f"{medians[n][k]:.3f} | {100 * medians[n][k] / totals[n]:.1f} %"
-                           for n in names)
+        cells = " | ".join(f"{medians[n][k]:.3f} | {cpu[n][k]:.3f} | "
+                           f"{100 * medians[n][k] / totals[n]:.1f} %" for n in names)
         lines.append(f"| {k} | {cells} |")
     lines += [
-        "| **total** | " + " | ".join(f"**{totals[n]:.3f}** | 100 %" for n in names) + " |",
+        "| **total** | " + " | ".join(f"**{totals[n]:.3f}** | **{cpu_totals[n]:.3f}** | 100 %"
+                                      for n in names) + " |",
         "",
         "Strands (astronaut / grace_hopper): hair pixels "
         + " / ".join(str(int(results[n].region.mask.sum())) for n in names)
@@ -186,8 +191,9 @@ def main() -> None:
         + ", connected " + " / ".join(str(len(results[n].sketch.connected)) for n in names)
         + ", strokes " + " / ".join(str(len(results[n].sketch.strokes)) for n in names) + ".",
         "",
-        f"Target: at most 1 s for the whole stage on astronaut. Measured: {total:.2f} s "
-        f"({'met' if total <= 1.0 else 'not met'}). What dominates is the hair region "
+        f"Target: at most 1 s for the whole stage on astronaut. Measured: {total:.2f} s wall, "
+        f"{cpu_totals['astronaut']:.2f} s CPU ({'met' if total <= 1.0 else 'not met'}). "
+        "What dominates is the hair region "
         f"({100 * med['region'] / total:.0f} %) and the Gabor filtering with its refinement "
         f"({100 * filters / total:.0f} %, {filters:.2f} s; for scale the thesis's Gabor bank "
         f"alone took {THESIS_GABOR_S} s at 512², 90 orientations, MATLAB). Tracing, "

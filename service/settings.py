@@ -10,7 +10,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import AliasChoices, Field, field_validator
+from pydantic import AliasChoices, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 __all__ = ["Settings", "get_settings", "default_database_url"]
@@ -74,6 +74,13 @@ class Settings(BaseSettings):
             return [item.strip() for item in value.split(",") if item.strip()]
         return value
 
+    @model_validator(mode="after")
+    def _heartbeat_inside_lease(self):
+        if self.heartbeat_seconds is not None and self.heartbeat_seconds >= self.lease_seconds:
+            raise ValueError(f"heartbeat_seconds ({self.heartbeat_seconds}) must be shorter "
+                             f"than lease_seconds ({self.lease_seconds}), or leases expire")
+        return self
+
     @property
     def heartbeat_period(self) -> float:
         return self.heartbeat_seconds or self.lease_seconds / 3.0
@@ -81,5 +88,20 @@ class Settings(BaseSettings):
 
 @lru_cache(maxsize=1)
 def get_settings() -> Settings:
-    """The process's settings (read once from the environment)."""
-    return Settings()
+    """The process's settings (read once from the environment).
+
+    Raises
+    ------
+    InputError
+        If an environment variable holds an invalid value (named in the message).
+    """
+    from pydantic import ValidationError
+
+    from struct2hair.errors import InputError
+
+    try:
+        return Settings()
+    except ValidationError as exc:
+        problems = "; ".join(f"STRUCT2HAIR_{'.'.join(map(str, e['loc'])).upper() or 'SETTINGS'}"
+                             f": {e['msg']}" for e in exc.errors())
+        raise InputError(f"invalid service settings: {problems}") from None

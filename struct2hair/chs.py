@@ -28,7 +28,6 @@ import hashlib
 import json
 import logging
 import os
-import struct
 import time
 import zipfile
 import zlib
@@ -41,7 +40,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
-from .errors import CHSError, FormatError, InputError
+from .errors import CHSError, InputError
 from .strands import Strands
 
 __all__ = [
@@ -55,6 +54,7 @@ __all__ = [
     "chs_of_hairstyle",
     "cluster_strands",
     "default_chs_database",
+    "default_step",
     "hausdorff_gradient_distance",
     "kmeans_plusplus",
     "maximin_design",
@@ -72,7 +72,7 @@ DEFAULT_STEP_3D = 0.008
 DEFAULT_STEP_2D = 3.0
 #: Most points a strand gets when resampled for the distance; longer strands make the
 #: common step coarser rather than the cost quadratic in their length.
-MAX_DISTANCE_POINTS = 96
+MAX_DISTANCE_POINTS = 64
 #: Floor of the gradient coefficient g in d_s = d_H / max(g, GRADIENT_FLOOR) (eq. 3.3):
 #: strands with opposed or perpendicular tangents (g <= 0.05) are 20 d_H apart, far but
 #: finite, and ordered by d_H among themselves.
@@ -620,7 +620,8 @@ def nearest_strand(A: Strands, B: Strands) -> tuple[np.ndarray, np.ndarray]:
     if len(A):
         pa, ta = _kernel_arrays(A)
         pb, tb = _kernel_arrays(B)
-        _nearest_kernel(pa, A.offsets, ta, pb, B.offsets, tb, int(B.counts.max()), GRADIENT_FLOOR, index, distance)
+        _nearest_kernel(pa, A.offsets, ta, pb, B.offsets, tb, int(B.counts.max()),
+                        GRADIENT_FLOOR, index, distance)
     return index, distance
 
 
@@ -708,6 +709,9 @@ class ClusterResult:
         k-means iterations run.
     converged : bool
         True if the assignments stopped changing before ``max_iter``.
+    stop_reason : str
+        ``"converged"``, ``"cycle"`` (the sampled-medoid update revisited an earlier
+        set of centres: further iterations would only loop) or ``"max_iter"``.
     """
 
     labels: np.ndarray
@@ -717,6 +721,7 @@ class ClusterResult:
     distance: np.ndarray
     n_iter: int
     converged: bool
+    stop_reason: str = "converged"
 
 
 def cluster_strands(strands: Strands, k: int = 50, *, candidates=None, seed: int = 0,
@@ -786,7 +791,8 @@ def cluster_strands(strands: Strands, k: int = 50, *, candidates=None, seed: int
     centres = cand[_kmeanspp_local(sampled.subset(cand), k, rng)]
 
     labels = np.full(n, -1, np.int64)
-    converged = False
+    stop_reason = "max_iter"
+    seen = {centres.tobytes()}
     n_iter = 0
     for n_iter in range(1, int(max_iter) + 1):  # noqa: B007 - n_iter is reported
         new_labels, dist = nearest_strand(sampled, sampled.subset(centres))
@@ -796,21 +802,35 @@ def cluster_strands(strands: Strands, k: int = 50, *, candidates=None, seed: int
         new_labels = _reseed_empty(new_labels, dist, centres, k)
         n_changed = int(np.count_nonzero(new_labels != labels))
         log.debug("k-means iteration %d: %d strands changed cluster", n_iter, n_changed)
-        if n_changed == 0:
-            converged = True
-            break
         labels = new_labels
+        if n_changed == 0:
+            stop_reason = "converged"
+            break
         moved = _update_medoids(sampled, labels, centres, k, medoid_sample, rng)
         if np.array_equal(moved, centres):
-            converged = True  # same centres: the next assignment would be the same
+            stop_reason = "converged"  # same centres: the next assignment is the same
             break
+        if moved.tobytes() in seen:
+            # Sampled medoids can cycle through a few near-equal centre sets; stop at
+            # the current one (its assignment is exact) rather than loop to max_iter.
+            stop_reason = "cycle"
+            break
+        seen.add(moved.tobytes())
         centres = moved
+    converged = stop_reason == "converged"
+    if stop_reason == "max_iter":
+        # The last update moved the centres: assign once more so labels match them.
+        labels, dist = nearest_strand(sampled, sampled.subset(centres))
+        labels[centres] = np.arange(k)
+        dist[centres] = 0.0
+        labels = _reseed_empty(labels, dist, centres, k)
     centre_strands = sampled.subset(centres)
     own = _own_distance(sampled, labels, centre_strands)
     return ClusterResult(labels=labels, centres=strands.subset(centres),
                          centre_index=centres.astype(np.int64),
                          member_count=np.bincount(labels, minlength=k).astype(np.int64),
-                         distance=own, n_iter=n_iter, converged=converged)
+                         distance=own, n_iter=n_iter, converged=converged,
+                         stop_reason=stop_reason)
 
 
 def _own_distance(sampled, labels, centre_strands):
@@ -903,7 +923,8 @@ class CHSDatabase:
     sources : ndarray, shape (Q,) str
         Hairstyles in the database, in build order.
     source_strands, source_points : ndarray, shape (Q,) int64
-        Strands and points of each source hairstyle (for the size report).
+        Strands and points of each source hairstyle as given (skipped one-point strands
+        included), for the size report.
     meta : dict
         Build options (``k``, ``m``, ``b``, ``seed``, ``step``...), JSON-serialisable.
 
@@ -1157,6 +1178,7 @@ def chs_of_hairstyle(source: str, strands: Strands, *, k: int = 50, m: int = 100
     """
     if not isinstance(strands, Strands) or strands.dim != 3:
         raise InputError(f"hairstyle {source!r}: expected 3D Strands")
+    raw_strands, raw_points = len(strands), strands.n_points  # as stored in its file
     keep = (strands.counts >= 2)
     if keep.any():
         keep &= strands.lengths() > 0
@@ -1185,11 +1207,11 @@ def chs_of_hairstyle(source: str, strands: Strands, *, k: int = 50, m: int = 100
         points=resampled, roots=centres.roots, lengths=centres.lengths(),
         region=regions[res.centre_index], member_count=res.member_count,
         point_count=centres.counts, source=np.full(k_eff, source),
-        sources=np.array([source]), source_strands=np.array([n]),
-        source_points=np.array([strands.n_points]),
+        sources=np.array([source]), source_strands=np.array([raw_strands]),
+        source_points=np.array([raw_points]),
         meta={"phi_b": {source: phi}, "k": k, "m": m, "b": b, "seed": seed,
               "n_points": n_points, "step": step, "max_iter": max_iter,
-              "iterations": {source: res.n_iter}})
+              "iterations": {source: res.n_iter}, "stop": {source: res.stop_reason}})
 
 
 def _source_seed(seed: int, source: str) -> int:
@@ -1198,40 +1220,10 @@ def _source_seed(seed: int, source: str) -> int:
 
 
 def _read_data_file(path: Path) -> Strands:
-    """Read a USC-HairSalon ``.data`` file (``formats.read_data`` when available)."""
-    try:
-        from .formats import read_data  # the formats engineer's reader
-    except ImportError:
-        read_data = None
-    if read_data is not None:
-        return read_data(path)
-    raw = path.read_bytes()
-    if len(raw) < 4:
-        raise FormatError(f"{path}: too short for a .data file")
-    (n_strands,) = struct.unpack_from("<i", raw, 0)
-    if n_strands < 0 or n_strands > len(raw) // 4:
-        raise FormatError(f"{path}: invalid strand count {n_strands}")
-    pos = 4
-    counts = np.empty(n_strands, np.int64)
-    starts = np.empty(n_strands, np.int64)
-    for i in range(n_strands):
-        if pos + 4 > len(raw):
-            raise FormatError(f"{path}: truncated at strand {i} of {n_strands}")
-        (c,) = struct.unpack_from("<i", raw, pos)
-        if c < 0 or pos + 4 + 12 * c > len(raw):
-            raise FormatError(f"{path}: strand {i} has an invalid vertex count {c}")
-        counts[i] = c
-        starts[i] = pos + 4
-        pos += 4 + 12 * c
-    flat = np.frombuffer(raw, "<f4")
-    keep = counts > 0
-    idx = np.concatenate([np.arange(s // 4, s // 4 + 3 * c) for s, c in
-                          zip(starts[keep], counts[keep], strict=True)]) \
-        if keep.any() else np.zeros(0, np.int64)
-    pts = flat[idx].reshape(-1, 3)
-    if not np.isfinite(pts).all():
-        raise FormatError(f"{path}: NaN or infinite vertex coordinates")
-    return Strands(pts, np.concatenate([[0], np.cumsum(counts[keep])]))
+    """Read a USC-HairSalon ``.data`` file (root first; 0-vertex strands dropped)."""
+    from .formats import read_data
+
+    return read_data(path)
 
 
 def _build_one(item, options: dict):
@@ -1344,7 +1336,7 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
                 bar.update()
     bar.close()
     parts = []
-    phi, iters, seconds, skipped = {}, {}, {}, []
+    phi, iters, stops, seconds, skipped = {}, {}, {}, {}, []
     for src, _ in items:
         part, secs = results[src]
         seconds[src] = round(secs, 3)
@@ -1353,11 +1345,12 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
             continue
         phi.update(part.meta["phi_b"])
         iters.update(part.meta["iterations"])
+        stops.update(part.meta["stop"])
         parts.append(part)
     if not parts:
         raise CHSError("no hairstyle in the inputs has strands", code="empty_library")
     db = _concat_many(parts)
-    db.meta = {**{k_: v for k_, v in options.items()}, "phi_b": phi, "iterations": iters,
+    db.meta = {**options, "phi_b": phi, "iterations": iters, "stop": stops,
                "build_seconds": seconds, "skipped": skipped,
                "step": step if step is not None else DEFAULT_STEP_3D}
     db._version = None

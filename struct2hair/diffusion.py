@@ -60,6 +60,11 @@ MAX_STRANDS = 100_000
 #: Most strokes an HSD given to the diffusion may have (a sketch has ~50; a library
 #: hairstyle's CHS centres a few hundred at most).
 _MAX_STROKES = 20_000
+#: Weights of height and of distance from the midline in the fringe score (see
+#: :func:`fringe_mask`); environment overrides for experiments only.
+import os as _os
+_FRONT_Y = float(_os.environ.get("S2H_FRONT_Y", 0.6))
+_FRONT_X = float(_os.environ.get("S2H_FRONT_X", 0.5))
 #: Most nodes (strands x points per strand) one diffusion holds, about 0.7 GB of arrays.
 _MAX_NODES = 20_000_000
 #: Relative ridge added to every RBF system (times the largest |phi| of the system): it
@@ -420,8 +425,17 @@ def fringe_mask(points, reference_roots, ratio: float) -> np.ndarray:
     if ratio <= 0:
         return np.zeros(p.shape[0], bool)
     ref = np.asarray(reference_roots, dtype=np.float64).reshape(-1, 3)
-    threshold = np.quantile(ref[:, 2], 1.0 - ratio)
-    return p[:, 2] >= threshold
+    threshold = np.quantile(_frontness(ref), 1.0 - ratio)
+    return _frontness(p) >= threshold
+
+
+def _frontness(points: np.ndarray) -> np.ndarray:
+    """How far toward the front hairline centre a root is, in metres.
+
+    ``z + FRONT_Y * y - FRONT_X * |x|``: forward, high on the forehead, and near the
+    midline (the temples, as far forward as the forehead, are not fringe).
+    """
+    return points[:, 2] + _FRONT_Y * points[:, 1] - _FRONT_X * np.abs(points[:, 0])
 
 
 def scalp_roots(head, n_strands: int, seed: int = 0) -> np.ndarray:
@@ -506,9 +520,9 @@ def _regression_weights(distances: np.ndarray, valid: np.ndarray | None = None) 
     return np.where(total > 0, w / np.where(total > 0, total, 1), uniform)
 
 
-#: Direction candidates per neighbour of the regression: the ``u`` neighbours are the
-#: nearest, at each arc length, of the ``2u + 2`` strands with the nearest roots.
 def _candidate_count(u: int) -> int:
+    """Direction candidates for ``u`` neighbours: at each arc length the ``u``
+    neighbours are the nearest of the ``2u + 2`` strands with the nearest roots."""
     return 2 * int(u) + 2
 
 
@@ -543,13 +557,14 @@ def _guide_direction(guide: _Guide, current: np.ndarray, s: np.ndarray) -> np.nd
     lengths = guide.lengths[nb]                                          # (n, K)
     pos = s[:, None] / np.maximum(lengths / (n_points - 1), 1e-12)
     i0 = np.clip(pos.astype(np.int64), 0, n_points - 2)                 # pos >= 0
-    frac = np.clip(pos - i0, 0.0, 1.0)[..., None]
+    # float32 from here on: the gathers dominate the cost and 1e-7 relative is plenty.
+    frac = np.clip(pos - i0, 0.0, 1.0).astype(np.float32)[..., None]
     # One flat gather per array is much faster than fancy indexing on two axes.
     flat = nb * n_points + i0
     pts = guide.points.reshape(-1, 3)
     p0 = np.take(pts, flat, axis=0)
     nodes = p0 + (np.take(pts, flat + 1, axis=0) - p0) * frac           # (n, K, 3)
-    diff = nodes - current[:, None, :]
+    diff = nodes - current.astype(np.float32)[:, None, :]
     d2 = np.einsum("nkc,nkc->nk", diff, diff)
     alive = lengths >= s[:, None] * (1 - 1e-9)
     d2 = np.where(alive, d2, np.inf)
@@ -674,8 +689,16 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
 
     Examples
     --------
-    >>> # result = diffuse(hsd, standard_head(), DiffusionOptions(n_strands=2000))
-    >>> # result.strands.n_strands, result.n_rounds
+    >>> from struct2hair.head import standard_head
+    >>> from struct2hair.hsd import HSD
+    >>> head = standard_head(n_roots=1000)
+    >>> roots, normals = head.roots[:20], head.root_normals[:20]
+    >>> strokes = np.stack([roots + t * (0.05 * normals - [0, 0.1, 0])
+    ...                     for t in np.linspace(0, 1, 10)], axis=1)
+    >>> result = diffuse(HSD(Strands.from_array(strokes)), head,
+    ...                  DiffusionOptions(n_strands=1000, n_points=20))
+    >>> len(result.strands), bool(result.n_rounds >= 2)
+    (1000, True)
     """
     options = options or DiffusionOptions()
     if not isinstance(options, DiffusionOptions):

@@ -14,10 +14,12 @@ layouts and what each conversion keeps.
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import struct
 import tempfile
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -29,6 +31,7 @@ from .strands import Strands
 __all__ = [
     "FORMATS",
     "CONTENT_TYPES",
+    "HEAD_FORMATS",
     "read_strands",
     "write_strands",
     "strands_to_bytes",
@@ -829,7 +832,6 @@ def _encode_obj(strands: Strands) -> bytes:
 
 
 _OBJ_VERTEX = re.compile(rb"^v[ \t]+(\S+)[ \t]+(\S+)[ \t]+(\S+)", re.M)
-_OBJ_VERTEX_START = re.compile(rb"^v[ \t]", re.M)
 _OBJ_POLYLINE = re.compile(rb"^l[ \t]+([^\n]*)", re.M)
 
 
@@ -838,9 +840,17 @@ def _decode_obj(buf: bytes) -> Strands:
     the line-by-line reader, which names the offending line."""
     try:
         vertex_fields = _OBJ_VERTEX.findall(buf)
-        if len(vertex_fields) != len(_OBJ_VERTEX_START.findall(buf)):
+        n_vertex_lines = (buf.count(b"\nv ") + buf.count(b"\nv\t")
+                          + buf.startswith((b"v ", b"v\t")))
+        if len(vertex_fields) != n_vertex_lines:
             raise ValueError("a vertex line without 3 coordinates")
-        vertices = np.array(vertex_fields, dtype=np.bytes_).astype(np.float64).reshape(-1, 3)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # fromstring warns (and stops) on a bad token
+            coordinates = np.fromstring(b" ".join(itertools.chain.from_iterable(vertex_fields)),
+                                        dtype=np.float64, sep=" ")
+        if coordinates.size != 3 * n_vertex_lines:
+            raise ValueError("a vertex coordinate is not a number")
+        vertices = coordinates.reshape(-1, 3)
         records = _OBJ_POLYLINE.findall(buf)
         joined = b" ".join(records)
         if b"/" in joined:
@@ -852,7 +862,7 @@ def _decode_obj(buf: bytes) -> Strands:
         if (counts.min() < 1 or idx.min() < 1 or idx.max() > len(vertices)
                 or not np.isfinite(vertices).all()):
             raise ValueError("negative, zero or out-of-range index, or a non-finite value")
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, DeprecationWarning):
         return _decode_obj_lines(buf)
     return Strands(vertices[idx - 1], np.concatenate([[0], np.cumsum(counts)]))
 
@@ -1140,7 +1150,7 @@ _READERS: dict[str, Callable[[bytes], Strands]] = {
     ".obj": _decode_obj,
 }
 #: Formats that can hold the head mesh next to the strands.
-HEAD_FORMATS = (".glb", ".usda", ".usdc")
+HEAD_FORMATS = (".glb", ".usda", ".usdc", ".usd")
 
 
 def read_strands(path) -> Strands:

@@ -53,7 +53,7 @@ __all__ = [
 ]
 
 #: Bump when the standard head's geometry or the cache layout changes.
-_STANDARD_HEAD_VERSION = 3
+_STANDARD_HEAD_VERSION = 5
 _MAX_ROOTS = 200_000
 _MAX_MESH_FACES = 5_000_000
 
@@ -127,12 +127,12 @@ def _mesh_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, cell: float = 0.0
                    margin: float = 0.03, seed: int = 0) -> _SDFGrid:
     """Signed distance grid of a triangle mesh, right even for meshes with small holes.
 
-    Inside/outside comes from a voxel flood fill: the voxels the surface passes through
-    (found by dense surface sampling, then dilated by one voxel so that holes smaller
-    than a cell are closed) separate the grid; whatever the fill from the grid border
-    cannot reach is inside.  The magnitude is the distance to a surface sample: the
+    Inside/outside comes from a voxel flood fill (:func:`_flood_fill_inside`): the
+    voxels the surface passes through (found by dense surface sampling, then dilated so
+    that holes in the mesh are closed) separate the grid; whatever the fill from the grid
+    border cannot reach is inside.  The magnitude is the distance to a surface sample: the
     sample kept in the nearest surface voxel (Euclidean distance transform with feature
-    indices) everywhere, refined within three cells of the surface to the signed distance
+    indices) everywhere, refined within four cells (1 cm) of the surface to the signed distance
     to the tangent plane of the nearest sample (KD-tree), so the zero level set is the
     mesh to a fraction of a millimetre.  The sample normals are oriented with the
     flood-fill mask, so inconsistent face winding does not matter.
@@ -149,15 +149,7 @@ def _mesh_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, cell: float = 0.0
     surface = np.zeros(shape, bool)
     ijk = np.clip(np.rint((samples - lo) / cell).astype(np.int64), 0, shape - 1)
     surface[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
-    shell = ndimage.binary_dilation(surface, iterations=1)
-    labels, _ = ndimage.label(~shell)
-    border = np.unique(np.concatenate([
-        labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(), labels[:, -1].ravel(),
-        labels[:, :, 0].ravel(), labels[:, :, -1].ravel()]))
-    outside = np.isin(labels, border[border > 0])
-    # Give back the voxel layer the dilation took from the outside.
-    outside |= ndimage.binary_dilation(outside, iterations=1) & ~surface
-    inside = ~outside
+    inside = _flood_fill_inside(surface)
 
     # Orient every sample normal so that it points from inside to outside.
     probe = 1.5 * cell
@@ -179,7 +171,7 @@ def _mesh_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, cell: float = 0.0
     sdf[inside] *= -1.0
 
     # Near band: signed distance to the nearest sample's tangent plane.
-    near_idx = np.argwhere(ndimage.binary_dilation(surface, iterations=3))
+    near_idx = np.argwhere(ndimage.binary_dilation(surface, iterations=4))
     near = nodes[near_idx[:, 0], near_idx[:, 1], near_idx[:, 2]].astype(np.float64)
     del nodes
     d, j = cKDTree(samples).query(near)
@@ -190,6 +182,29 @@ def _mesh_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, cell: float = 0.0
     grad = np.stack(np.gradient(sdf, cell), axis=-1)
     table = np.concatenate([sdf[..., None], grad], axis=-1).astype(np.float32)
     return _SDFGrid(origin=lo, cell=float(cell), table=table)
+
+
+def _flood_fill_inside(surface: np.ndarray, max_closing: int = 8) -> np.ndarray:
+    """Voxels enclosed by the ``surface`` voxels, closing holes in the surface.
+
+    The surface is dilated by ``k`` voxels before filling from the grid border, and the
+    outside is grown back by ``k`` voxels after, which closes holes up to about
+    ``2 k`` voxels wide.  ``k`` starts at 1 and grows while the fill leaks inside (the
+    enclosed volume stays empty), up to ``max_closing``.
+    """
+    for k in range(1, max_closing + 1):
+        shell = ndimage.binary_dilation(surface, iterations=k)
+        labels, _ = ndimage.label(~shell)
+        border = np.unique(np.concatenate([
+            labels[0].ravel(), labels[-1].ravel(), labels[:, 0].ravel(),
+            labels[:, -1].ravel(), labels[:, :, 0].ravel(), labels[:, :, -1].ravel()]))
+        outside = np.isin(labels, border[border > 0])
+        enclosed = np.count_nonzero(~outside & ~shell)
+        if enclosed > 0.02 * surface.size:
+            break
+    # Give back the layers the dilation took from the outside.
+    outside = ndimage.binary_dilation(outside, iterations=k, mask=~surface)
+    return ~outside
 
 
 def _mask_lookup(mask: np.ndarray, lo: np.ndarray, cell: float, points: np.ndarray):
@@ -511,7 +526,7 @@ def _ellipsoid(p: np.ndarray, centre, radii) -> np.ndarray:
 _CRANIUM = ((0.0, 0.018, -0.006), (0.0785, 0.097, 0.099))
 _FACE = ((0.0, -0.030, 0.030), (0.061, 0.080, 0.064))
 _JAW = ((0.0, -0.086, 0.046), (0.040, 0.030, 0.040))
-_NOSE = ((0.0, -0.017, 0.094), (0.0115, 0.027, 0.021))
+_NOSE = ((0.0, -0.026, 0.092), (0.0115, 0.024, 0.022))
 _EAR_X = 0.075
 _EAR = ((_EAR_X, -0.006, -0.012), (0.011, 0.030, 0.018))
 _NECK_AXIS = (0.0, -0.020)      # (x, z) of the neck axis
@@ -573,7 +588,7 @@ def _landmark_template() -> np.ndarray:
                      [-0.012, 0.024]])
     pts[17:22] = brow
     pts[22:27] = brow[::-1] * [-1, 1]
-    pts[27:31] = np.column_stack([np.zeros(4), [0.004, -0.009, -0.021, -0.034]])
+    pts[27:31] = np.column_stack([np.zeros(4), [0.004, -0.007, -0.018, -0.028]])
     pts[31:36] = [[-0.014, -0.043], [-0.007, -0.045], [0.0, -0.046], [0.007, -0.045],
                   [0.014, -0.043]]
     right_eye = np.array([[-0.046, 0.0], [-0.039, 0.005], [-0.030, 0.0055], [-0.019, 0.001],
@@ -614,15 +629,17 @@ def _project_to_face(xy: np.ndarray, *, z_start: float = 0.2, z_end: float = -0.
     return np.column_stack([xy, 0.5 * (hi + lo)])
 
 
-def _build_standard_head(n_roots: int, seed: int, cell: float = 0.002) -> Head:
+@functools.lru_cache(maxsize=1)
+def _standard_mesh(cell: float = 0.002):
+    """Mesh, scalp mask, landmarks and SDF grid of the standard head (seed-independent)."""
     import trimesh
     from skimage.measure import marching_cubes
 
     lo = np.array([-0.1, _NECK_BOTTOM - 0.0111, -0.1251])  # no node on the neck cap
     hi = np.array([0.1, 0.13, 0.135])
-    # Centre the grid on x = 0 so that the mesh is mirror-symmetric.
     n = np.ceil((hi - lo) / cell).astype(int) + 1
     axes = [lo[i] + cell * np.arange(n[i]) for i in range(3)]
+    # Centre the grid on x = 0 so that the mesh is mirror-symmetric.
     axes[0] = cell * (np.arange(n[0]) - (n[0] - 1) / 2.0)
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     volume = _head_implicit(grid)
@@ -636,10 +653,17 @@ def _build_standard_head(n_roots: int, seed: int, cell: float = 0.002) -> Head:
         raise RuntimeError("procedural head is not a closed outward mesh")  # programming
     vertices = np.asarray(mesh.vertices, np.float64)
     faces = np.asarray(mesh.faces, np.int64)
+    scalp = _scalp_mask(vertices[faces].mean(axis=1))
+    landmarks = _project_to_face(_landmark_template())
+    landmark_ids = cKDTree(vertices).query(landmarks)[1]
+    grid = _mesh_sdf_grid(vertices, faces)
+    for arr in (vertices, faces, scalp, landmarks, landmark_ids):
+        arr.flags.writeable = False
+    return vertices, faces, scalp, landmarks, landmark_ids, grid
 
-    centroids = vertices[faces].mean(axis=1)
-    scalp = _scalp_mask(centroids)
 
+def _build_standard_head(n_roots: int, seed: int) -> Head:
+    vertices, faces, scalp, landmarks, landmark_ids, grid = _standard_mesh()
     rng_seed = int(seed)
     pool = max(3 * n_roots, 30_000)
     scalp_faces_idx = np.flatnonzero(scalp)
@@ -649,13 +673,10 @@ def _build_standard_head(n_roots: int, seed: int, cell: float = 0.002) -> Head:
     cand = cand[_scalp_mask(cand)]
     order = farthest_point_order(cand, n_roots, start=int(np.argmax(cand[:, 1])))
     roots = cand[order]
-
-    landmarks = _project_to_face(_landmark_template())
-    landmark_ids = cKDTree(vertices).query(landmarks)[1]
-
     head = Head(vertices=vertices, faces=faces, roots=roots,
-                root_normals=np.zeros_like(roots), landmarks=landmarks, scalp_faces=scalp,
-                name="standard", landmark_ids=landmark_ids)
+                root_normals=np.zeros_like(roots), landmarks=landmarks,
+                scalp_faces=scalp.copy(), name="standard", landmark_ids=landmark_ids.copy(),
+                _grid=grid)
     head.root_normals = _unit(head.sdf_gradient(roots)).astype(np.float32)
     head._spread_order = np.arange(len(roots))
     return head
@@ -836,9 +857,9 @@ def load_head(directory) -> Head:
       without merging or reordering vertices, so vertex ids stay valid; polygons are
       fanned into triangles);
     * the roots: ``roots.npy`` (N, 3) or ``roots10k.obj`` (``v x y z`` lines);
-    * optionally the root normals: ``root_normals.npy`` (N, 3); otherwise the outward
-      surface normal at the nearest surface point, from the head's SDF gradient (whose
-      orientation comes from a flood fill, so the mesh's winding does not matter);
+    * optionally the root normals: ``root_normals.npy`` (N, 3); otherwise the mesh
+      normal at the nearest surface point, oriented outwards with the head's SDF (whose
+      sign comes from a flood fill, so the mesh's winding does not matter);
     * the landmarks: ``landmarks.npy`` (68, 3) positions, or ``landmark_ids.npy`` (68,)
       or ``landmark_id_uschair.obj`` (``v ID`` lines), 0-based vertex indices.
 
@@ -920,18 +941,38 @@ def load_head(directory) -> Head:
             raise FormatError(f"root_normals.npy has {len(normals)} rows for {len(roots)} roots")
         head.root_normals = _unit(normals).astype(np.float32)
     else:
-        head.root_normals = _unit(head.sdf_gradient(head.roots)).astype(np.float32)
+        head.root_normals = _surface_normals_at(head, head.roots).astype(np.float32)
     if head.landmark_ids is None:
         head.landmark_ids = cKDTree(vertices).query(head.landmarks)[1].astype(np.int64)
     head.scalp_faces = _faces_near(vertices, faces, head.roots)
     return head
 
 
+def _surface_normals_at(head: Head, points: np.ndarray, k: int = 6) -> np.ndarray:
+    """Outward mesh normal at the surface nearest to each point.
+
+    The face normals of dense surface samples are oriented outwards with the head's
+    SDF (so the mesh's winding does not matter) and the ``k`` samples nearest each point
+    are averaged.
+    """
+    samples, normals = _dense_surface_samples(head.vertices, head.faces, spacing=0.001,
+                                              seed=0, max_samples=500_000)
+    probe = 0.002
+    outward = (head.signed_distance(samples + probe * normals)
+               >= head.signed_distance(samples - probe * normals))
+    normals = np.where(outward[:, None], normals, -normals)
+    dist, idx = cKDTree(samples).query(points, k=k)
+    weights = 1.0 / (dist + 1e-4)
+    return _unit(np.einsum("nk,nkj->nj", weights, normals[idx]))
+
+
 def _faces_near(vertices, faces, roots) -> np.ndarray:
+    """Faces whose centroid is within 1.5 root spacings (plus a mean edge) of a root."""
     tree = cKDTree(roots)
     spacing = np.median(tree.query(roots, k=2)[0][:, 1]) if len(roots) > 1 else 0.01
+    edge = np.linalg.norm(vertices[faces[:, 0]] - vertices[faces[:, 1]], axis=1).mean()
     dist = tree.query(vertices[faces].mean(axis=1))[0]
-    return dist < 1.5 * max(spacing, 1e-4) + 1e-4
+    return dist < 1.5 * max(spacing, 1e-4) + edge
 
 
 def save_head(head: Head, directory) -> Path:

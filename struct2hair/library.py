@@ -282,7 +282,7 @@ class _Frame:
         jaw = lm[2:15]
         self.face_half_width = float(0.5 * np.ptp(jaw[:, 0])) + 0.012 * s
         self.face_z = float(jaw[:, 2].min() - self.centre[2])
-        top = 0.07 * s                                       # front hairline, above the eyes
+        top = self.brow_y - self.eye_y + 0.025 * s           # below the front hairline
         bottom = float(self.chin[1] - self.eye_y) - 0.015 * s
         self.face_mid = 0.5 * (top + bottom)
         self.face_half_height = 0.5 * (top - bottom)
@@ -297,12 +297,14 @@ def _ellipsoid_distance(p, centre, radii):
     return d, _unit(q / radii)
 
 
-def _push_out_of_body(p, frame: _Frame, margin: float) -> np.ndarray:
+def _push_out_of_body(p, frame: _Frame, margin: float, return_normal: bool = False):
     d, g = _ellipsoid_distance(p, frame.body_centre, frame.body_radii)
     low = d < margin
     if low.any():
         p = p.copy()
         p[low] += (margin - d[low])[:, None] * g[low]
+    if return_normal:
+        return p, np.where(low[:, None], g, 0.0)
     return p
 
 
@@ -419,29 +421,39 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
         offset = min_offset + volume * layer * _smoothstep(arc / ramp_len)
         if ponytail:
             offset = np.where(tied, min_offset, offset)
-        new = _push_out_with(head, new, offset)
-        new = _push_out_of_body(new, frame, 0.004 * frame.scale)
+        new, head_normal = _push_out_with(head, new, offset)
+        new, body_normal = _push_out_of_body(new, frame, 0.004 * frame.scale,
+                                             return_normal=True)
         new = _keep_off_face(new, frame, face_free)
-        moved = new - p
-        direction = np.where(np.linalg.norm(moved, axis=1, keepdims=True) > 1e-9,
-                             _unit(moved), direction)
+        # A strand that meets the scalp or the shoulders slides along them: drop the
+        # inward part of its direction (the push itself only lifts the points).
+        for normal in (head_normal, body_normal):
+            inward = np.minimum(np.einsum("ij,ij->i", direction, normal), 0.0)
+            direction = direction - inward[:, None] * normal
+        direction = _unit(direction)
         out[:, k] = new
         p = new
     return out
 
 
 def _push_out_with(head, points, offset):
-    """Push each point out of the head to its own offset (a per-point margin)."""
+    """Push each point out of the head to its own offset (a per-point margin).
+
+    Returns the points and, for the pushed ones, the outward unit normal (else 0).
+    """
     grid = head.sdf_grid
     d = grid.query(points, gradient=False)[0]
     low = np.flatnonzero(d < offset)
+    normal = np.zeros_like(points)
     if not low.size:
-        return points
+        return points, normal
     points = points.copy()
     for _ in range(2):  # a second projection corrects for the curvature of the scalp
         d, g = grid.query(points[low])
-        points[low] += (offset[low] - d)[:, None] * _unit(g)
-    return points
+        g = _unit(g)
+        points[low] += (offset[low] - d)[:, None] * g
+    normal[low] = g
+    return points, normal
 
 
 # ====================================================================== haircut

@@ -58,7 +58,7 @@ __all__ = [
 
 METHODS = ("gabor", "steerable", "dog", "sobel")
 
-DEFAULT_WAVELENGTH = 6.0
+DEFAULT_WAVELENGTH = 8.0
 """Gabor wavelength λ in pixels, chosen by ``benchmarks/orientation_filters.py``."""
 
 DEFAULT_SIGMA = 1.5
@@ -70,6 +70,9 @@ MAX_ORIENTATIONS = 180
 # orientations are streamed in chunks and reduced in two passes.
 _STACK_BUDGET = 48_000_000
 _MAX_PIXELS = 40_000_000
+# Up to this many pixels one batched FFT beats OpenCV's per-kernel filter2D
+# (docs/orientation.md, "FFT or filter2D").
+_FFT_MAX_PIXELS = 600_000
 
 
 @dataclass
@@ -444,7 +447,8 @@ def apply_bank(image, kernels, *, backend: str = "auto", chunk: int | None = Non
     backend : {"auto", "fft", "filter2d"}, optional
         ``fft``: one FFT of the image times the FFT of every kernel; ``filter2d``:
         OpenCV per kernel.  ``auto`` picks the faster by the rule measured in
-        ``benchmarks/orientation_filters.py`` (FFT for kernels wider than 11 pixels).
+        ``benchmarks/orientation_filters.py`` (FFT up to ``_FFT_MAX_PIXELS``
+        pixels, filter2D for larger images).
     chunk : int, optional
         Orientations computed at once (bounds the memory).
 
@@ -463,7 +467,7 @@ def apply_bank(image, kernels, *, backend: str = "auto", chunk: int | None = Non
     if kernels.ndim != 3 or kernels.shape[1] != kernels.shape[2] or kernels.shape[1] % 2 == 0:
         raise InputError(f"kernels must have shape (N, k, k) with k odd, got {kernels.shape}")
     if backend == "auto":
-        backend = "fft" if kernels.shape[1] > 11 else "filter2d"
+        backend = "fft" if gray.size <= _FFT_MAX_PIXELS else "filter2d"
     if chunk is None:
         chunk = max(1, min(kernels.shape[0], 16_000_000 // max(1, gray.size)))
     if backend == "fft":
@@ -471,6 +475,36 @@ def apply_bank(image, kernels, *, backend: str = "auto", chunk: int | None = Non
     if backend == "filter2d":
         return _filter2d_chunks(gray, kernels, chunk)
     raise InputError(f"backend must be 'auto', 'fft' or 'filter2d', got {backend!r}")
+
+
+def _steered_fft_chunks(wc, ws, kernels, cos_t, sin_t, spectra: dict, chunk: int = 8):
+    """``cos 2θ_i (E_i * wc) + sin 2θ_i (E_i * ws)`` per orientation, by FFT.
+
+    The combination is linear, so it is formed in the frequency domain: one inverse
+    FFT per orientation, and the kernels' spectra are computed once and kept in
+    ``spectra`` (when they fit ``_STACK_BUDGET``) for the next refinement pass.
+    """
+    h, w = wc.shape
+    r = kernels.shape[1] // 2
+    shape = (scipy.fft.next_fast_len(h + 2 * r, real=True),
+             scipy.fft.next_fast_len(w + 2 * r, real=True))
+    pads = [cv2.copyMakeBorder(np.ascontiguousarray(f, dtype=np.float32), r, r, r, r,
+                               cv2.BORDER_REFLECT_101) for f in (wc, ws)]
+    fc, fs = (scipy.fft.rfft2(p, s=shape, workers=-1) for p in pads)
+    n = kernels.shape[0]
+    keep = n * shape[0] * (shape[1] // 2 + 1) <= _STACK_BUDGET
+    for start in range(0, n, chunk):
+        stop = min(n, start + chunk)
+        kernel_ft = spectra.get(start)
+        if kernel_ft is None:
+            kernel_ft = scipy.fft.rfft2(kernels[start:stop, ::-1, ::-1], s=shape, axes=(1, 2),
+                                        workers=-1)
+            if keep:
+                spectra[start] = kernel_ft
+        mix = (cos_t[start:stop, None, None] * fc[None]
+               + sin_t[start:stop, None, None] * fs[None]) * kernel_ft
+        out = scipy.fft.irfft2(mix, s=shape, axes=(1, 2), workers=-1)
+        yield start, out[:, 2 * r:2 * r + h, 2 * r:2 * r + w].astype(np.float32)
 
 
 def _gradient_response_chunks(ix: np.ndarray, iy: np.ndarray, thetas: np.ndarray, chunk: int):
@@ -870,18 +904,23 @@ def refine_orientation(field_: OrientationField, passes: int = 2, *,
     weight = np.where(inside, field_.confidence, 0.0).astype(np.float32)
     cos_t = np.cos(2 * thetas).astype(np.float32)
     sin_t = np.sin(2 * thetas).astype(np.float32)
+    spectra: dict = {}  # envelope spectra, shared by the passes
     conf = None
     for _ in range(int(passes)):
         wc = weight * np.cos(2 * theta)
         ws = weight * np.sin(2 * theta)
 
-        def factory(wc=wc, ws=ws):
-            for (start, bc), (_, bs) in zip(apply_bank(wc, envelopes, backend=backend),
-                                             apply_bank(ws, envelopes, backend=backend),
-                                             strict=True):
-                k = bc.shape[0]
-                yield start, (cos_t[start:start + k, None, None] * bc
-                              + sin_t[start:start + k, None, None] * bs)
+        if backend == "filter2d":
+            def factory(wc=wc, ws=ws):
+                for (start, bc), (_, bs) in zip(apply_bank(wc, envelopes, backend=backend),
+                                                 apply_bank(ws, envelopes, backend=backend),
+                                                 strict=True):
+                    k = bc.shape[0]
+                    yield start, (cos_t[start:start + k, None, None] * bc
+                                  + sin_t[start:start + k, None, None] * bs)
+        else:
+            def factory(wc=wc, ws=ws):
+                return _steered_fft_chunks(wc, ws, envelopes, cos_t, sin_t, spectra)
 
         theta, _, conf = _reduce_stack(factory, thetas, theta.shape, want_confidence=True,
                                        subbin=True)

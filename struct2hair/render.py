@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numba
 import numpy as np
 
@@ -258,6 +259,7 @@ class _Raster:
     """Per-pixel winner of the z-buffer: primitive id (-1 none) and quantised depth."""
 
     ids: np.ndarray     # (H, W) int64; hair segment k -> k, head face f -> n_seg + f
+    depth: np.ndarray   # (H, W) float32 depth in metres (-inf where empty)
     height: int
     width: int
 
@@ -428,7 +430,8 @@ def _rasterise(scene: _Scene, height: int, width: int, ss: int, line_width: floa
     if s0.size:
         _splat_segments(keys, uv[s0, 0], uv[s0, 1], uv[s0 + 1, 0], uv[s0 + 1, 1], z[s0],
                         z[s0 + 1], lo, scale, half_width, 0)
-    return _Raster(np.where(keys >= 0, keys & 0xFFFFFFFF, -1), hs, ws)
+    depth = np.where(keys >= 0, (keys >> 32) / scale + lo, -np.inf).astype(np.float32)
+    return _Raster(np.where(keys >= 0, keys & 0xFFFFFFFF, -1), depth, hs, ws)
 
 
 def _check_work(uv, s0, head_uv, head, hs: int, ws: int, half_width: float) -> None:
@@ -459,14 +462,32 @@ def _shade(scene: _Scene, raster: _Raster, ss: int, background,
     n_seg = scene.seg_start.size
     hair = (ids >= 0) & (ids < n_seg)
     if hair.any():
-        canvas[hair] = _segment_colors(scene.strands, scene.seg_start, scene.seg_strand,
-                                       scene.P, base_colors, ids[hair])
+        rgb = _segment_colors(scene.strands, scene.seg_start, scene.seg_strand, scene.P,
+                              base_colors, ids[hair])
+        canvas[hair] = rgb * _volume_occlusion(raster, hair, scene.P, ss)[:, None]
     if scene.head is not None:
         on_head = ids >= n_seg
         if on_head.any():
             canvas[on_head] = _head_shading(scene, ids[on_head] - n_seg,
                                             np.flatnonzero(on_head.reshape(-1)), ws, ss)
     return canvas
+
+
+def _volume_occlusion(raster: _Raster, hair: np.ndarray, P: np.ndarray, ss: int,
+                      reach_m: float = 0.006, radius_px: float = 3.0) -> np.ndarray:
+    """Darkening of hair seen through gaps in the outer layer, per hair pixel in (0.45, 1].
+
+    A strand whose depth lies ``d`` behind the nearest hair within ``radius_px`` output
+    pixels is inside the volume, shadowed by the strands around it: its brightness falls
+    linearly with ``d`` over ``reach_m`` metres (a screen-space stand-in for the deep
+    shadow maps of offline hair renderers).
+    """
+    hair_depth = np.where(hair, raster.depth, -np.inf).astype(np.float32)
+    size = 2 * int(round(radius_px * ss)) + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    front = cv2.dilate(hair_depth, kernel)
+    behind = front[hair] - hair_depth[hair]
+    return np.clip(1.0 - 0.55 * behind / reach_m, 0.45, 1.0)
 
 
 def _head_shading(scene: _Scene, face: np.ndarray, flat: np.ndarray, ws: int, ss: int):

@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -236,7 +237,10 @@ class SketchResult:
     sketch : Sketch
         Strokes, traced and connected strands.
     timings : dict of str to float
-        Seconds spent in each of :data:`SKETCH_STEPS`.
+        Wall-clock seconds spent in each of :data:`SKETCH_STEPS`.
+    cpu_timings : dict of str to float
+        CPU seconds of this process (all its threads) in each step: less sensitive than
+        wall-clock time to other programs sharing the machine.
     """
 
     image: np.ndarray
@@ -244,6 +248,7 @@ class SketchResult:
     field: Any
     sketch: Sketch
     timings: dict[str, float]
+    cpu_timings: dict[str, float] = field(default_factory=dict)
 
 
 def _strands_to_lists(strands: Strands) -> list:
@@ -304,7 +309,8 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
                    scalp_center_uv=None, tracing: dict | None = None,
                    epsilon: float = 8.0, max_angle: float = np.pi / 6,
                    max_iter: int = 20, cluster_step: float | None = None,
-                   timings: dict | None = None) -> Sketch:
+                   timings: dict | None = None, cpu_timings: dict | None = None,
+                   on_step: Callable[[str], None] | None = None) -> Sketch:
     """Trace, connect and cluster the strands of a portrait into sketch strokes (§4.3).
 
     Parameters
@@ -332,6 +338,10 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         :func:`struct2hair.chs.resample_for_distance`, 3 px).
     timings : dict, optional
         If given, ``tracing``, ``connection`` and ``clustering`` seconds are stored in it.
+    cpu_timings : dict, optional
+        The same, in CPU seconds of this process.
+    on_step : callable, optional
+        Called with ``"tracing"``, ``"connection"`` and ``"clustering"`` as each starts.
 
     Returns
     -------
@@ -362,6 +372,8 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
     from .chs import cluster_strands
 
     timings = {} if timings is None else timings
+    cpu_timings = {} if cpu_timings is None else cpu_timings
+    on_step = on_step or (lambda step: None)
     shape = None if image is None else np.asarray(image).shape[:2]
     if shape is None:
         if not hasattr(field, "theta"):
@@ -375,18 +387,21 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         raise InputError(f"the number of strokes must be at least 1, got {n_strokes}")
     options = dict(tracing or {})
     options.setdefault("c_low", DEFAULT_C_LOW)
-    t0 = time.perf_counter()
+    on_step("tracing")
+    t0, c0 = time.perf_counter(), time.process_time()
     traced, tparams = trace_strands(field, mask, return_parameters=True, **options)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     if len(traced) == 0:
         raise NoHairError("no hair strand could be traced in the hair region (the "
                           "orientation confidence may be too low everywhere; try a "
                           "lower c_low)")
+    on_step("connection")
     connected = connect_strands(traced, field, epsilon=epsilon, max_angle=max_angle)
     centre = (upper_centroid(mask) if scalp_center_uv is None
               else np.asarray(scalp_center_uv, np.float64).reshape(-1))
     connected = orient_root_to_tip(connected, centre)
-    t2 = time.perf_counter()
+    on_step("clustering")
+    t2, c2 = time.perf_counter(), time.process_time()
     k = min(n_strokes, len(connected))
     if k == len(connected):
         # k-means with one cluster per strand has a unique answer: every strand is its own
@@ -399,8 +414,9 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         order = np.argsort(-clusters.member_count, kind="stable")
         member_count, n_iter = clusters.member_count[order], clusters.n_iter
         strokes = clusters.centres.subset(order)
-    t3 = time.perf_counter()
+    t3, c3 = time.perf_counter(), time.process_time()
     timings.update(tracing=t1 - t0, connection=t2 - t1, clustering=t3 - t2)
+    cpu_timings.update(tracing=c1 - c0, connection=c2 - c1, clustering=c3 - c2)
     params = {
         "n_strokes": n_strokes,
         "seed": int(seed),
@@ -413,6 +429,22 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
                   image_size=(int(shape[0]), int(shape[1])),
                   member_count=member_count, scalp_center_uv=centre,
                   params=params)
+
+
+class _StepClock:
+    """Context manager factory recording wall and CPU seconds of named steps."""
+
+    def __init__(self, wall: dict, cpu: dict):
+        self.wall, self.cpu = wall, cpu
+
+    @contextmanager
+    def __call__(self, name: str):
+        t0, c0 = time.perf_counter(), time.process_time()
+        try:
+            yield
+        finally:
+            self.wall[name] = time.perf_counter() - t0
+            self.cpu[name] = time.process_time() - c0
 
 
 def sketch_pipeline(image, trimap=None, mask=None, *, n_strokes: int = 50, seed: int = 0,
@@ -463,41 +495,41 @@ def sketch_pipeline(image, trimap=None, mask=None, *, n_strokes: int = 50, seed:
         raise InputError("give a trimap or a mask, not both")
     report = progress or (lambda step, fraction: None)
     timings: dict[str, float] = {}
+    cpu: dict[str, float] = {}
     n_steps = len(SKETCH_STEPS)
 
     report("region", 0.0)
-    t0 = time.perf_counter()
-    img = load_portrait(image)
-    trimap_arr = None if trimap is None else load_trimap(trimap, img.shape[:2])
-    mask_arr = None if mask is None else load_mask(mask, img.shape[:2])
-    region = hair_region(img, trimap=trimap_arr, mask=mask_arr)
-    hair = _region_mask(region, img.shape[:2])
-    if not hair.any():
-        raise NoHairError("no hair was found in the portrait")
-    timings["region"] = time.perf_counter() - t0
+    clock = _StepClock(timings, cpu)
+    with clock("region"):
+        img = load_portrait(image)
+        trimap_arr = None if trimap is None else load_trimap(trimap, img.shape[:2])
+        mask_arr = None if mask is None else load_mask(mask, img.shape[:2])
+        region = hair_region(img, trimap=trimap_arr, mask=mask_arr)
+        hair = _region_mask(region, img.shape[:2])
+        if not hair.any():
+            raise NoHairError("no hair was found in the portrait")
 
     report("orientation", 1 / n_steps)
-    t0 = time.perf_counter()
     lam = orient.DEFAULT_WAVELENGTH if wavelength is None else float(wavelength)
-    raw = orient.orientation_map(img, hair, method=method, n_orientations=n_orientations,
-                                 wavelength=lam, refine_passes=0)
-    timings["orientation"] = time.perf_counter() - t0
+    with clock("orientation"):
+        raw = orient.orientation_map(img, hair, method=method, n_orientations=n_orientations,
+                                     wavelength=lam, refine_passes=0)
 
     report("refinement", 2 / n_steps)
-    t0 = time.perf_counter()
-    fld = orient.refine_orientation(raw, refine_passes, wavelength=lam)
-    timings["refinement"] = time.perf_counter() - t0
+    with clock("refinement"):
+        fld = orient.refine_orientation(raw, refine_passes, wavelength=lam)
 
-    report("tracing", 3 / n_steps)
     sk = extract_sketch(img, hair, fld, n_strokes=n_strokes, seed=seed,
                         scalp_center_uv=scalp_center_uv, tracing=tracing, epsilon=epsilon,
-                        max_angle=max_angle, timings=timings)
+                        max_angle=max_angle, timings=timings, cpu_timings=cpu,
+                        on_step=lambda step: report(step, SKETCH_STEPS.index(step) / n_steps))
     sk.params["orientation"] = {"method": method, "n_orientations": int(n_orientations),
                                 "wavelength": lam, "refine_passes": int(refine_passes)}
     sk.params["region_source"] = str(getattr(region, "source", "mask"))
     report("done", 1.0)
     return SketchResult(image=img, region=region, field=fld, sketch=sk,
-                        timings={k: timings[k] for k in SKETCH_STEPS})
+                        timings={k: timings[k] for k in SKETCH_STEPS},
+                        cpu_timings={k: cpu[k] for k in SKETCH_STEPS})
 
 
 # ---------------------------------------------------------------------------- pictures

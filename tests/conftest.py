@@ -79,14 +79,11 @@ def service_chs_path(tmp_path_factory) -> Path:
     """A small CHS index (.npz): 3 tiny library hairstyles x 12 centres, built once."""
     from struct2hair.chs import build_chs_database
     from struct2hair.head import standard_head
-    try:  # DEVTMP
-        from struct2hair.library import FAMILIES, generate_hairstyle
-    except ImportError:  # DEVTMP
-        FAMILIES = ()  # DEVTMP
+    from struct2hair.library import FAMILIES, generate_hairstyle
 
     head = standard_head()
     items = [(f"{family}_000", generate_hairstyle(family, head, seed=i, n_strands=300)[0])
-             for i, family in enumerate(FAMILIES[:3])] if FAMILIES else _DEVTMP(head)
+             for i, family in enumerate(FAMILIES[:3])]
     chs = build_chs_database(items, k=12, m=24, seed=0, progress=False)
     path = tmp_path_factory.mktemp("service_chs") / "chs_small.npz"
     chs.save(path)
@@ -148,12 +145,20 @@ def postgres_url():
         admin.close()
 
 
-def _DEVTMP(head):  # DEVTMP
-    from struct2hair.strands import Strands  # DEVTMP
-    out = []  # DEVTMP
-    for i, drop in enumerate((0.1, 0.2, 0.3)):  # DEVTMP
-        r, n = head.roots[i::30], head.root_normals[i::30]  # DEVTMP
-        s = np.linspace(0, 1, 20)[None, :, None]  # DEVTMP
-        pts = r[:, None] + 0.03 * s * n[:, None] + np.array([0, -drop, 0]) * s ** 2  # DEVTMP
-        out.append((f"dev_{i}", Strands.from_array(pts.astype(np.float32))))  # DEVTMP
-    return out  # DEVTMP
+
+# --- chs ---
+@pytest.fixture(scope="session")
+def small_chs():
+    """A small CHS database of the procedural library: 4 families x 300 strands x 10 centres.
+
+    Built once per session (a few seconds); centres in the standard head's frame.
+    """
+    from struct2hair.chs import build_chs_database
+    from struct2hair.head import standard_head
+    from struct2hair.library import FAMILIES, generate_hairstyle
+
+    head = standard_head()
+    families = [f for f in ("short_straight", "bob", "long_wavy", "curly") if f in FAMILIES]
+    items = [(f"{family}_000", generate_hairstyle(family, head, seed=i, n_strands=300)[0])
+             for i, family in enumerate(families)]
+    return build_chs_database(items, k=10, m=20, seed=0, progress=False)

@@ -187,17 +187,19 @@ def test_batched_distance_matches_scalar(dim):
     batched = pairwise_strand_distance(strands, other)
     assert batched.shape == (12, 7)
     scalar = np.array([[hausdorff_gradient_distance(a, b) for b in other] for a in strands])
-    np.testing.assert_allclose(batched, scalar, rtol=1e-9, atol=1e-12)
+    # float32 kernel against the float64 reference
+    np.testing.assert_allclose(batched, scalar, rtol=1e-5, atol=1e-7)
     index, dist = nearest_strand(strands, other)
-    np.testing.assert_allclose(dist, scalar.min(axis=1), rtol=1e-9)
-    assert np.all(scalar[np.arange(12), index] <= scalar.min(axis=1) * (1 + 1e-9))
+    np.testing.assert_allclose(dist, batched.min(axis=1), rtol=1e-9)
+    assert np.all(batched[np.arange(12), index] <= batched.min(axis=1) * (1 + 1e-9))
 
 
 def test_resample_for_distance_uses_one_step():
     s = Strands.from_list([_line(5, 0.05), _line(40, 0.01)])
-    out, step = resample_for_distance(s, step=0.005)
+    out, step = resample_for_distance(s, step=0.008)
     seg = np.linalg.norm(np.diff(out[1], axis=0), axis=1)
-    assert step == 0.005 and np.allclose(seg, 0.005, rtol=1e-3)
+    assert step == 0.008 and np.allclose(seg, 0.008, rtol=1e-3)
+    assert out.counts.tolist() == [26, 49]  # 0.2 m and 0.39 m at 8 mm
     # the longest strand is capped at MAX_DISTANCE_POINTS by a coarser common step
     out, step = resample_for_distance(s, step=1e-5)
     assert out.counts.max() <= chs.MAX_DISTANCE_POINTS and step > 1e-5
@@ -252,11 +254,12 @@ def test_clustering_is_repeatable_and_assigns_to_nearest_centre():
     b = cluster_strands(strands, 12, candidates=idx, seed=5)
     assert np.array_equal(a.labels, b.labels) and np.array_equal(a.centre_index, b.centre_index)
     assert a.member_count.sum() == 400 and a.member_count.min() >= 1
-    if a.converged:
-        sampled, _ = resample_for_distance(strands)
-        d = pairwise_strand_distance(sampled, sampled.subset(a.centre_index))
-        np.testing.assert_allclose(d[np.arange(400), a.labels], d.min(axis=1), rtol=1e-9)
-        np.testing.assert_allclose(a.distance, d.min(axis=1), rtol=1e-9)
+    assert a.stop_reason in ("converged", "cycle", "max_iter")
+    # whatever stopped it, every strand ends assigned to its nearest final centre
+    sampled, _ = resample_for_distance(strands)
+    d = pairwise_strand_distance(sampled, sampled.subset(a.centre_index))
+    np.testing.assert_allclose(d[np.arange(400), a.labels], d.min(axis=1), rtol=1e-6)
+    np.testing.assert_allclose(a.distance, d.min(axis=1), rtol=1e-6)
 
 
 def test_clustering_lowers_cost_against_the_seeding():
@@ -370,7 +373,10 @@ def test_build_from_data_folder(tmp_path):
     _write_data(tmp_path / "bald.data", [np.zeros((1, 3))] * 4)
     db = build_chs_database(tmp_path, k=6, m=12, seed=0, progress=False)
     assert db.sources.tolist() == ["h0", "h1"] and db.meta["skipped"] == ["bald"]
-    assert len(db) == 12 and db.source_strands.tolist() == [120, 120]
+    assert len(db) == 12 and db.source_strands.tolist() == [121, 121]
+    assert db.member_count[db.source == "h0"].sum() == 120  # the bald root is not clustered
+    raw = sum((tmp_path / f"h{i}.data").stat().st_size for i in range(2))
+    assert db.size_report()["raw_bytes"] == raw
 
 
 def test_build_is_independent_of_order_and_jobs():
@@ -415,3 +421,35 @@ def test_any_pair_order_gives_the_same_distance():
     for i, j in combinations(range(5), 2):
         assert d[i, j] == pytest.approx(d[j, i], rel=1e-9)
     assert np.allclose(np.diag(d), 0.0)
+
+
+def test_cli_build_info_and_hsd(tmp_path, capsys):
+    import json
+
+    from struct2hair.cli import main
+
+    rng = np.random.default_rng(16)
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    for i in range(2):
+        _write_data(lib / f"h{i}.data", _hairstyle(60, rng).to_list())
+    out = tmp_path / "chs.npz"
+    assert main(["chs", "build", "--library", str(lib), "--out", str(out),
+                 "--k", "4", "--m", "8"]) == 0
+    db = CHSDatabase.load(out)
+    assert len(db) == 8 and db.sources.tolist() == ["h0", "h1"]
+    capsys.readouterr()
+    assert main(["chs", "info", str(out)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["centres"] == 8 and info["version"] == db.version
+    hsd_path = tmp_path / "h1.json"
+    assert main(["chs", "hsd", str(out), "h1", "--out", str(hsd_path)]) == 0
+    from struct2hair.hsd import HSD
+
+    assert len(HSD.load(hsd_path)) == 4
+    # user errors: a clear message and status 2, no traceback
+    assert main(["chs", "build", "--library", str(tmp_path / "none"), "--out",
+                 str(out)]) == 2
+    assert main(["chs", "hsd", str(out), "nope", "--out", str(hsd_path)]) == 2
+    err = capsys.readouterr().err
+    assert "error[invalid_input]" in err and "error[unknown_source]" in err

@@ -381,7 +381,7 @@ def _write_head_dir(folder, vertices, faces):
     return folder
 
 
-def test_convert_cli_with_head_dir(tmp_path):
+def test_convert_cli_with_head_dir(tmp_path, capsys):
     vertices, faces = _tetra()
     head_dir = _write_head_dir(tmp_path / "head", vertices, faces)
     formats.write_obj(tmp_path / "a.obj", _random_strands(10))
@@ -392,6 +392,9 @@ def test_convert_cli_with_head_dir(tmp_path):
     assert np.allclose(head[0], vertices) and np.array_equal(head[1], faces)
     assert main(["convert", str(tmp_path / "a.obj"), str(tmp_path / "b.glb"),
                  "--head", str(tmp_path / "nowhere")]) == 2
+    assert main(["convert", str(tmp_path / "b.glb"), str(tmp_path / "c.hair"),
+                 "--head", str(head_dir)]) == 0
+    assert "cannot hold a mesh" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("ext", [".data", ".hair", ".glb", ".obj"])

@@ -108,3 +108,30 @@ def test_constructor_validates():
         HSD(Strands.from_list([[[0, 0], [1, 1]]]))
     with pytest.raises(InputError, match="one provenance entry"):
         HSD(Strands.from_list([[[0, 0, 0], [1, 1, 1]]]), [{}, {}])
+
+
+def test_hsd_from_chs_is_the_list_of_centres():
+    from struct2hair.chs import build_chs_database
+    from struct2hair.errors import CHSError
+    from struct2hair.hsd import hsd_from_chs
+
+    rng = np.random.default_rng(3)
+    items = []
+    for name in ("a", "b"):
+        roots = rng.normal(size=(60, 3))
+        roots = 0.09 * roots / np.linalg.norm(roots, axis=1, keepdims=True)
+        t = np.linspace(0, 1, 12)[:, None]
+        items.append((name, Strands.from_list([r + 0.1 * t * np.array([0, -1.0, 0])
+                                               for r in roots])))
+    db = build_chs_database(items, k=5, m=10, seed=0, progress=False)
+    hsd = hsd_from_chs(db, "b")
+    assert len(hsd) == 5
+    idx = np.flatnonzero(db.source == "b")
+    assert np.allclose(hsd.strokes.as_array(), db.points[idx])
+    assert [p["centre"] for p in hsd.provenance] == idx.tolist()
+    assert all(p["source"] == "b" and p["distance"] == 0.0 for p in hsd.provenance)
+    assert hsd.meta["chs_version"] == db.version
+    back = HSD.from_json(json.dumps(hsd.to_json()))
+    assert back.strokes.allclose(hsd.strokes, atol=1e-6)
+    with pytest.raises(CHSError, match="not in the CHS database"):
+        hsd_from_chs(db, "zzz")

@@ -256,3 +256,13 @@ def test_bad_inputs(head, db):
         match_strokes(Strands.from_list([[[0, 0], [1, 1]]]), CHSIndex(db, cam), 0)
     with pytest.raises(InputError, match="NaN"):
         transfer_depth(np.array([[0, np.nan]]), db.points[0], cam)
+
+
+def test_tiny_strokes_attach_and_lift(head, db):
+    """One- and two-point strokes still get a root and a smooth connector."""
+    cam = _camera(yaw=0.0, pitch=0.0)
+    strokes = Strands.from_list([[[256.0, 150.0]], [[230.0, 160.0], [228.0, 190.0]]])
+    attached = attach_strokes(strokes, cam, head)
+    assert all(len(s) >= 2 for s in attached)
+    hsd = build_hsd(strokes, db, cam, head)
+    assert len(hsd) == 2 and np.isfinite(hsd.strokes.points).all()

@@ -65,12 +65,12 @@ def test_gabor_kernel_shape_symmetry_and_tuning():
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("deg", [10.0, 37.0, 90.0, 128.0, 163.0])
 def test_each_filter_recovers_stripe_angle(method, deg):
-    inner = np.s_[12:-12, 12:-12]
-    field = orientation_map(stripes(np.radians(deg)), method=method)
+    inner = np.s_[20:-20, 20:-20]  # away from the border by the Gabor kernel's radius
+    field = orientation_map(stripes(np.radians(deg), size=80), method=method)
     err = error_deg(field.theta, np.radians(deg), inner)
     assert err.max() < 2.0
     assert err.mean() < 1.0
-    raw = orientation_map(stripes(np.radians(deg)), method=method, refine_passes=0)
+    raw = orientation_map(stripes(np.radians(deg), size=80), method=method, refine_passes=0)
     assert np.median(error_deg(raw.theta, np.radians(deg), inner)) < 1.0
 
 

@@ -143,10 +143,20 @@ def test_deterministic_seeded_and_anti_aliased(rng):
     a = render_strands(strands, FRONT, 96)
     assert np.array_equal(a, render_strands(strands, FRONT, 96))
     assert not np.array_equal(a, render_strands(strands, FRONT, 96, seed=5))
-    aliased = render_strands(strands, FRONT, 96, supersample=1, background=BLACK)
-    smooth = render_strands(strands, FRONT, 96, supersample=4, background=BLACK)
-    # Edge pixels get partial coverage: far more distinct grey levels than without AA.
-    assert len(np.unique(smooth.sum(axis=2))) > 1.5 * len(np.unique(aliased.sum(axis=2)))
+    # A diagonal strand: anti-aliasing spreads it over more, partially covered pixels while
+    # keeping its total (linear) brightness.
+    diagonal = Strands.from_list([_line([-0.05, -0.03, 0], [0.05, 0.04, 0])])
+    aliased = render_strands(diagonal, FRONT, 96, supersample=1, background=BLACK,
+                             colors=(1.0, 1.0, 1.0))
+    smooth = render_strands(diagonal, FRONT, 96, supersample=4, background=BLACK,
+                            colors=(1.0, 1.0, 1.0))
+    assert smooth.any(axis=2).sum() > 1.3 * aliased.any(axis=2).sum()
+
+    def linear_total(img):
+        c = img.astype(float) / 255
+        return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).sum()
+
+    assert linear_total(smooth) == pytest.approx(linear_total(aliased), rel=0.25)
 
 
 def test_kajiya_kay_terms():
@@ -240,3 +250,16 @@ def test_runaway_zoom_rejected_not_hung():
         render_strands(Strands.from_array(zigzag), P, 2048, line_width=2)
     with pytest.raises(InputError, match="size"):
         render_strands(Strands.from_array(zigzag), P, 4096)  # 8192² supersampled
+
+
+def test_hair_behind_the_outer_layer_is_darker():
+    back = _line([-0.1, 0, -0.01], [0.1, 0, -0.01])
+    front = _line([-0.1, 0.004, 0.0], [0.1, 0.004, 0.0])  # 2 px above on screen, 1 cm nearer
+    white = (1.0, 1.0, 1.0)
+    alone = render_strands(Strands.from_list([back]), FRONT, 128, colors=white,
+                           background=BLACK, supersample=1)
+    both = render_strands(Strands.from_list([back, front]), FRONT, 128, colors=white,
+                          background=BLACK, supersample=1)
+    row = 64
+    assert both[row, 40:90].mean() < 0.8 * alone[row, 40:90].mean()
+    assert (both[row - 2, 40:90] > 0).all() and not alone[row - 2, 40:90].any()

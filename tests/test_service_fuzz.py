@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 import schemathesis
 from fastapi.testclient import TestClient
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, given, settings
 
 from db.chs_store import seed_chs
 from db.engine import Database
@@ -38,16 +38,35 @@ def api_schema(fuzz_app):
     return schemathesis.openapi.from_asgi("/openapi.json", fuzz_app)
 
 
-schema = schemathesis.pytest.from_fixture("api_schema")
+def _operations():
+    app = create_app(Settings(database_url="sqlite://", api_keys="x"), seed=False)
+    return [f"{path} {method.upper()}" for path, item in app.openapi()["paths"].items()
+            for method in item]
 
 
-@schema.parametrize()
-@settings(max_examples=12, deadline=None, derandomize=True,
-          suppress_health_check=list(HealthCheck))
-def test_no_operation_answers_500(case):
+def _check(case) -> None:
     response = case.call(headers=ADMIN)
+    if case.path == "/readyz":  # 503 is its documented "not ready" (no worker here)
+        assert response.status_code in (200, 503)
+        return
     assert response.status_code < 500, (case.as_curl_command(), response.text[:500])
     if response.status_code >= 400:
         assert response.json()["error"]["code"]
     anonymous = case.call(headers={"X-API-Key": ""})
-    assert anonymous.status_code < 500
+    assert anonymous.status_code < 500, (case.as_curl_command(), anonymous.text[:500])
+
+
+# One test per operation; schemathesis's own pytest plugin does not run under pytest 9,
+# so the operations' hypothesis strategies are driven directly.
+@pytest.mark.parametrize("operation", sorted(_operations()))
+def test_no_operation_answers_500(api_schema, operation):
+    path, method = operation.split(" ")
+    found = api_schema[path][method]
+
+    @settings(max_examples=12, deadline=None, derandomize=True, database=None,
+              suppress_health_check=list(HealthCheck))
+    @given(case=found.as_strategy())
+    def fuzz(case):
+        _check(case)
+
+    fuzz()

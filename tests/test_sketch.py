@@ -18,7 +18,6 @@ from struct2hair.sketch import (
     stages_figure,
     stroke_colors,
 )
-from struct2hair.strands import Strands
 
 H, W = 150, 170
 CENTRE = np.array([85.0, -30.0])  # hair falls radially from above the image
@@ -187,8 +186,10 @@ def test_cli_sketch_bad_inputs_exit_2(tmp_path, astronaut, capsys):
         ([str(portrait), "--trimap", str(small)], "invalid_image"),
         ([str(portrait), "--trimap", str(empty)], "no_hair"),
         ([str(portrait), "--trimap", str(small), "--mask", str(small)], "invalid_input"),
+        ([str(portrait), "--strokes", "0"], "invalid_input"),
+        ([str(portrait), "--out", str(not_image)], "invalid_input"),  # --out is a file
     ]
     for args, code in cases:
         capsys.readouterr()
-        assert main(["sketch", *args, "--out", out]) == 2, args
+        assert main(["sketch", *args] + ([] if "--out" in args else ["--out", out])) == 2, args
         assert f"error[{code}]" in capsys.readouterr().err, args

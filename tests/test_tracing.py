@@ -6,6 +6,8 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from struct2hair.errors import InputError, Struct2HairError
 from struct2hair.strands import Strands
@@ -84,7 +86,8 @@ def test_trace_sine_image_through_orientation_map():
     orientation = pytest.importorskip("struct2hair.orientation")
     image = _sine_image()
     _, mask = _sine_field()
-    field = orientation.orientation_map(image, mask)
+    # λ pinned near the stripes' period across the curves (8·cos 32° ≈ 6.8 to 8 px)
+    field = orientation.orientation_map(image, mask, wavelength=6.0)
     strands = trace_strands(field, mask)
     _check_sine_trace(strands, mask, tol=2.0)
 
@@ -204,6 +207,27 @@ def test_connection_chains_three_pieces_in_any_direction():
     joined = connect_strands(Strands.from_list(parts[::-1]), epsilon=8.0)
     assert len(joined) == 1
     u = joined[0][:, 0]
+    assert np.all(np.diff(u) > 0) or np.all(np.diff(u) < 0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(cuts=st.lists(st.integers(20, 130), min_size=1, max_size=4, unique=True),
+       gap=st.integers(2, 6), flips=st.lists(st.booleans(), min_size=5, max_size=5),
+       order_seed=st.integers(0, 1000))
+def test_connection_rejoins_any_cut_of_a_curve(cuts, gap, flips, order_seed):
+    whole = _sine_curve(0, 150)
+    bounds = sorted(cuts)
+    if np.any(np.diff(bounds) <= gap + 8):
+        return  # pieces too short to carry a tangent
+    starts = [0] + [b + gap for b in bounds]
+    ends = bounds + [len(whole)]
+    pieces = [whole[a:b][::-1] if f else whole[a:b]
+              for a, b, f in zip(starts, ends, flips, strict=False)]
+    order = np.random.default_rng(order_seed).permutation(len(pieces))
+    joined = connect_strands(Strands.from_list([pieces[i] for i in order]), epsilon=8.0)
+    assert len(joined) == 1
+    u = joined[0][:, 0]
+    assert u.size == sum(p.shape[0] for p in pieces)
     assert np.all(np.diff(u) > 0) or np.all(np.diff(u) < 0)
 
 

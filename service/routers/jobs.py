@@ -6,14 +6,24 @@ import io
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, File, Form, Header, Query, Request, Response, UploadFile
+from fastapi import (
+    APIRouter,
+    BackgroundTasks,
+    File,
+    Form,
+    Header,
+    Query,
+    Request,
+    Response,
+    UploadFile,
+)
 from fastapi.responses import JSONResponse
 
 from db.models import JobStatus
 from db.queue import cancel_job
 from struct2hair.errors import CameraError, ImageError, InputError
 
-from ..callbacks import validate_callback_url
+from ..callbacks import deliver, validate_callback_url
 from ..deps import SessionDep, UserDep
 from ..errors import ApiError
 from ..jobs_common import (
@@ -45,6 +55,7 @@ def _json_field(text: str | None, name: str) -> Any:
 def parse_options(text: str | None, settings) -> tuple[dict, str | None]:
     """Validate the ``options`` JSON against ``PipelineOptions``: ``(options, callback_url)``."""
     from pydantic import ValidationError
+
     from struct2hair.pipeline import PipelineOptions
 
     raw = _json_field(text, "options")
@@ -134,7 +145,7 @@ def submit_job(
         data = _read_upload(upload)
         if data is not None:
             try:
-                loader(data, image.shape[:2])
+                loader(data, image.shape[:2], max_pixels=settings.max_pixels)
             except ImageError as exc:
                 raise ImageError(f"{name}: {exc.message}", code=exc.code) from None
             inputs[name] = data
@@ -161,7 +172,8 @@ def get_job(job_id: str, session: SessionDep, principal: UserDep) -> JobView:
 
 @router.delete("/{job_id}", response_model=JobView, responses=_ERRORS,
                summary="Cancel a queued or running job")
-def delete_job(job_id: str, session: SessionDep, principal: UserDep) -> JSONResponse:
+def delete_job(request: Request, job_id: str, session: SessionDep, principal: UserDep,
+               background: BackgroundTasks) -> JSONResponse:
     """A queued job ends ``cancelled`` now; a running one when its worker ends a stage."""
     job = get_job_or_404(session, job_id)
     if JobStatus(job.status).terminal:
@@ -169,6 +181,10 @@ def delete_job(job_id: str, session: SessionDep, principal: UserDep) -> JSONResp
     cancel_job(session, job)
     session.commit()
     view = job_view(job)
+    if job.status == JobStatus.CANCELLED and job.callback_url:
+        # No worker will see this job again: the API sends its end-of-job callback.
+        background.add_task(deliver, job.callback_url, view.model_dump(mode="json"),
+                            request.app.state.settings)
     return JSONResponse(view.model_dump(mode="json"),
                         status_code=200 if job.status == JobStatus.CANCELLED else 202)
 

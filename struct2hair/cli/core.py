@@ -33,10 +33,57 @@ def _register_convert(app: typer.Typer) -> None:
 
         strands = formats.convert_file(source, target, head_dir=head)
         typer.echo(f"wrote {target}: {strands.n_strands} strands, {strands.n_points} points")
+        if head is not None and target.suffix.lower() not in formats.HEAD_FORMATS:
+            typer.echo(f"note: {target.suffix} cannot hold a mesh; the head was not written "
+                       f"(use {' or '.join(formats.HEAD_FORMATS)})", err=True)
 
 
 def _register_head_library(app: typer.Typer) -> None:
-    pass
+    @app.command("head")
+    def head_command(
+        out: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
+        roots: Annotated[int, typer.Option(
+            "--roots", help="Number of scalp hair roots (1 to 200000).")] = 10000,
+        seed: Annotated[int, typer.Option("--seed", help="Seed of the root sampling.")] = 0,
+    ) -> None:
+        """Write the procedural standard head: head.obj, roots.npy, root_normals.npy,
+        landmarks.npy (68 iBUG points) and landmark_ids.npy."""
+        from rich.console import Console
+
+        from ..head import save_head, standard_head
+
+        with Console(stderr=True).status("building the standard head"):
+            head = standard_head(n_roots=roots, seed=seed)
+            save_head(head, out)
+        typer.echo(f"wrote {out}: {len(head.vertices)} vertices, {len(head.faces)} faces, "
+                   f"{len(head.roots)} roots, 68 landmarks")
+
+    library_app = typer.Typer(help="The procedural hairstyle library.", no_args_is_help=True)
+
+    @library_app.command("build")
+    def library_build(
+        out: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
+        count: Annotated[int, typer.Option(
+            "--count", help="Number of hairstyles (1 to 100000).")] = 12,
+        seed: Annotated[int, typer.Option("--seed", help="Master seed.")] = 0,
+        strands: Annotated[int | None, typer.Option(
+            "--strands", help="Strands per hairstyle (default: all roots).")] = None,
+        head_dir: Annotated[Path | None, typer.Option(
+            "--head", help="User head folder (see `struct2hair head`); default the "
+                           "standard head.")] = None,
+    ) -> None:
+        """Grow COUNT hairstyles (families cycling) into OUT as .data files + index.json."""
+        from ..head import load_head
+        from ..library import build_library
+
+        head = load_head(head_dir) if head_dir is not None else None
+        index = build_library(out, count=count, seed=seed, n_strands=strands, head=head,
+                              progress=True)
+        seconds = sum(entry["seconds"] for entry in index)
+        typer.echo(f"wrote {len(index)} hairstyles to {out} ({seconds:.1f} s), "
+                   f"index in {out / 'index.json'}")
+
+    app.add_typer(library_app, name="library")
 
 
 def _register_chs(app: typer.Typer) -> None:

@@ -14,6 +14,85 @@ def register(app: typer.Typer) -> None:
 def _register_relief(app: typer.Typer) -> None:
     """The ``relief`` command (owned by the image_a area)."""
 
+    @app.command("relief")
+    def relief(
+        portrait: str = typer.Argument(..., help="Portrait image (JPEG, PNG, WebP)."),
+        out: str = typer.Option(
+            ..., "--out", "-o", help="Output mesh: .stl, .obj or .glb (a shaded .png is "
+            "written beside it)."),
+        trimap: str | None = typer.Option(
+            None, "--trimap", help="Hair trimap: 0 background, 255 hair, grey unknown."),
+        mask: str | None = typer.Option(
+            None, "--mask", help="Hair mask or alpha (grey or RGBA), instead of a trimap."),
+        filter_name: str = typer.Option(
+            "gabor", "--filter", help="Pre-processing filter: gabor, steerable, dog or sobel."),
+        depth: float = typer.Option(4.0, "--depth", help="Relief depth in millimetres."),
+        base: float = typer.Option(2.0, "--base", help="Back plate thickness in millimetres."),
+        width_mm: float = typer.Option(
+            100.0, "--width", help="Width of the hair region's bounding box, in millimetres."),
+        dome: float = typer.Option(
+            0.5, "--dome", help="Share of the depth given to a rounded base (0 to 1)."),
+        compression: str = typer.Option(
+            "attenuation", "--compression", help="Gradient compression: attenuation, log, none."),
+        max_side: int = typer.Option(
+            640, "--max-side", help="Working resolution (long side, pixels) of the relief."),
+    ) -> None:
+        """Carve a bas-relief of the hair (thesis §6.3): filter, unsharp mask, compress the
+        gradient, solve the Poisson equation, and write a printable solid."""
+        from pathlib import Path
+
+        import numpy as np
+        from PIL import Image
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from ..errors import InputError
+        from ..hair_region import hair_region
+        from ..image_io import load_mask, load_portrait, load_trimap
+        from ..orientation import METHODS
+        from ..relief import COMPRESSIONS, bas_relief, relief_mesh, shade_relief
+
+        out_path = Path(out)
+        if out_path.suffix.lower() not in (".stl", ".obj", ".glb"):
+            raise InputError(f"--out must end in .stl, .obj or .glb, got {out_path.name!r}")
+        if filter_name not in METHODS:
+            raise InputError(f"--filter must be one of {', '.join(METHODS)}, got {filter_name!r}")
+        if compression not in COMPRESSIONS:
+            raise InputError(f"--compression must be one of {', '.join(COMPRESSIONS)}, "
+                             f"got {compression!r}")
+        if not (1.0 <= width_mm <= 5000.0):
+            raise InputError(f"--width must be between 1 and 5000 mm, got {width_mm}")
+        if trimap is not None and mask is not None:
+            raise InputError("give either --trimap or --mask, not both")
+
+        stages = ["load", "hair region", "filter + Poisson", "mesh", "write"]
+        with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                      transient=True) as progress:
+            task = progress.add_task(stages[0], total=len(stages))
+            image = load_portrait(portrait)
+            tri = load_trimap(trimap, image.shape) if trimap is not None else None
+            msk = load_mask(mask, image.shape) if mask is not None else None
+            progress.update(task, advance=1, description=stages[1])
+            region = hair_region(image, trimap=tri, mask=msk)
+            progress.update(task, advance=1, description=stages[2])
+            height = bas_relief(image, region.mask, filter_name, depth=depth, dome=dome,
+                                compression=compression, max_side=max_side)
+            progress.update(task, advance=1, description=stages[3])
+            r0, c0, r1, c1 = region.bbox
+            pixel_size = width_mm / max(1, c1 - c0)
+            crop = np.s_[max(0, r0 - 1):r1 + 1, max(0, c0 - 1):c1 + 1]
+            mesh = relief_mesh(height[crop], region.mask[crop], pixel_size=pixel_size,
+                               base=base)
+            progress.update(task, advance=1, description=stages[4])
+            out_path.parent.mkdir(parents=True, exist_ok=True)
+            mesh.export(out_path)
+            shaded = shade_relief(height[crop] / pixel_size, region.mask[crop])
+            png_path = out_path.with_suffix(".png")
+            Image.fromarray(shaded).save(png_path)
+            progress.update(task, advance=1)
+        typer.echo(f"wrote {out_path}: {len(mesh.faces)} triangles, "
+                   f"{mesh.extents[0]:.1f} x {mesh.extents[1]:.1f} x {mesh.extents[2]:.1f} mm, "
+                   f"watertight={mesh.is_watertight}; preview {png_path}")
+
 
 def _register_sketch(app: typer.Typer) -> None:
     """The ``sketch`` command (owned by the sketch area)."""
@@ -28,8 +107,8 @@ def _register_sketch(app: typer.Typer) -> None:
             None, "--trimap", help="Hair trimap: 0 background, 255 hair, grey unknown."),
         mask: str | None = typer.Option(
             None, "--mask", help="Hair mask or alpha (grey or RGBA), instead of a trimap."),
-        strokes: int = typer.Option(50, "--strokes", min=1, max=500,
-                                    help="Number of sketch strokes (clusters)."),
+        strokes: int = typer.Option(50, "--strokes",
+                                    help="Number of sketch strokes (clusters), 1-1000."),
         seed: int = typer.Option(0, "--seed", help="Seed of the clustering."),
         method: str = typer.Option("gabor", "--method",
                                    help="Orientation filter: gabor, steerable, dog, sobel."),
@@ -55,11 +134,15 @@ def _register_sketch(app: typer.Typer) -> None:
 
         if trimap is not None and mask is not None:
             raise InputError("give --trimap or --mask, not both")
+        if not 1 <= strokes <= 1000:
+            raise InputError(f"--strokes must be between 1 and 1000, got {strokes}")
         out_dir = Path(out)
         if out_dir.exists() and not out_dir.is_dir():
             raise InputError(f"--out {out_dir} exists and is not a directory")
         steps = list(sk.SKETCH_STEPS) + ["writing"]
-        with tqdm(total=len(steps), desc="sketch", unit="step", leave=False) as bar:
+        # disable=None: no bar when stderr is not a terminal (pipes, logs, tests)
+        with tqdm(total=len(steps), desc="sketch", unit="step", leave=False,
+                  disable=None) as bar:
             done = {"n": 0}
 
             def progress(step: str, fraction: float) -> None:

@@ -1,0 +1,205 @@
+"""The procedural hairstyle library: every family on the standard head."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from struct2hair.errors import InputError
+from struct2hair.head import standard_head
+from struct2hair.library import (
+    FAMILIES,
+    build_library,
+    generate_hairstyle,
+    sample_parameters,
+)
+
+N_STRANDS = 160
+
+
+@pytest.fixture(scope="module")
+def head():
+    return standard_head(n_roots=1000)
+
+
+@pytest.fixture(scope="module")
+def styles(head):
+    """Every family at two seeds, grown once for the whole module."""
+    return {(family, seed): generate_hairstyle(family, head, seed=seed, n_strands=N_STRANDS)
+            for family in FAMILIES for seed in (3, 4)}
+
+
+def test_at_least_ten_families():
+    assert len(FAMILIES) >= 10 and len(set(FAMILIES)) == len(FAMILIES)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_family_strands_are_valid(family, head, styles):
+    strands, params = styles[family, 3]
+    assert params["family"] == family and params["seed"] == 3
+    json.dumps(params)  # serialisable
+    assert len(strands) == N_STRANDS
+    assert np.all(strands.counts == 100)
+    # Roots are exactly head roots, an evenly spread subset of them.
+    idx = np.sort(head.spread_root_indices(N_STRANDS))
+    np.testing.assert_array_equal(strands.roots, head.roots[idx])
+    # No point inside the head.
+    assert head.signed_distance(strands.points).min() >= -0.001
+    # Lengths in the USC-HairSalon range, 1 cm to 70 cm.
+    lengths = strands.lengths()
+    assert lengths.min() > 0.005 and lengths.max() < 0.7
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_family_is_deterministic_and_seeded(family, head, styles):
+    strands, params = styles[family, 3]
+    again, params_again = generate_hairstyle(family, head, seed=3, n_strands=N_STRANDS)
+    assert again == strands and params_again == params
+    other, _ = styles[family, 4]
+    assert not np.allclose(other.points, strands.points, atol=1e-4)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_neighbouring_strands_are_similar(family, styles):
+    strands, _ = styles[family, 3]
+    pts = strands.as_array().astype(np.float64)
+    roots = pts[:, 0]
+    _, nearest = cKDTree(roots).query(roots, k=2)
+    # Mean distance between corresponding points of a strand and its neighbour...
+    neighbour = np.linalg.norm(pts - pts[nearest[:, 1]], axis=2).mean()
+    shuffled = np.random.default_rng(0).permutation(len(pts))
+    random_pairs = np.linalg.norm(pts - pts[shuffled], axis=2).mean()
+    assert neighbour < 0.35 * random_pairs
+
+
+def test_lengths_match_family(styles):
+    def median_length(family):
+        return np.median(styles[family, 3][0].lengths())
+
+    assert median_length("buzz") < 0.04
+    assert 0.03 < median_length("short_straight") < 0.12
+    assert median_length("long_straight") > 0.3
+    assert median_length("long_wavy") > 0.3
+    order = ["buzz", "short_straight", "bob", "long_straight"]
+    assert [median_length(f) for f in order] == sorted(median_length(f) for f in order)
+
+
+def test_long_hair_falls_and_drapes(head, styles):
+    strands, _ = styles["long_straight", 3]
+    tips = strands.tips
+    chin_y = head.landmarks[8, 1]
+    assert np.median(tips[:, 1]) < chin_y - 0.05       # gravity
+    # Hair is beside the face, not over it: no point in front of the eyes and nose.
+    pts = strands.points
+    face = (np.abs(pts[:, 0]) < 0.03) & (pts[:, 1] < 0.02) & (pts[:, 1] > chin_y) & (
+        pts[:, 2] > 0.06)
+    assert not face.any()
+
+
+def test_wavy_and_curly_are_not_straight(styles):
+    def straightness(family):  # chord / arc length of the strands
+        s = styles[family, 3][0]
+        return np.median(np.linalg.norm(s.tips - s.roots, axis=1) / s.lengths())
+
+    assert straightness("curly") < straightness("long_wavy") < straightness("long_straight")
+    assert straightness("tight_curls") < 0.6
+
+
+def test_fringe_covers_forehead_above_brows(head, styles):
+    strands, params = styles["fringe", 3]
+    brow_y = head.landmarks[17:27, 1].mean()
+    tips = strands.tips
+    forehead = (tips[:, 2] > 0.06) & (np.abs(tips[:, 0]) < 0.04)
+    assert forehead.sum() >= 0.1 * len(strands) * params["fringe"]
+    assert np.all(tips[forehead, 1] > brow_y - 0.005)
+    assert np.median(tips[forehead, 1]) < brow_y + 0.04
+
+
+def test_parting_flips_direction(head):
+    strands, params = generate_hairstyle("side_part", head, seed=5, n_strands=400,
+                                         params={"parting_x": 0.03})
+    roots, tips = strands.roots, strands.tips
+    top = roots[:, 1] > 0.07
+    left = top & (roots[:, 0] > 0.045)
+    right = top & (roots[:, 0] < 0.015)
+    assert np.mean(tips[left, 0] > roots[left, 0]) > 0.9
+    assert np.mean(tips[right, 0] < roots[right, 0]) > 0.9
+
+
+def test_ponytail_gathers_behind_head(head, styles):
+    strands, _ = styles["tied_back", 3]
+    tips = strands.tips
+    assert np.median(tips[:, 2]) < -0.08
+    assert np.std(tips[:, 0]) < 0.03  # gathered: a narrow tail
+
+
+def test_params_override_and_validation(head):
+    strands, params = generate_hairstyle("bob", head, seed=1, n_strands=50,
+                                         params={"length": 0.05, "cut_height": -1.0})
+    assert params["length"] == 0.05
+    assert strands.lengths().max() < 0.08
+    for bad in ({"length": -1}, {"nonsense": 1}, {"wave_amplitude": float("nan")},
+                {"length": "long"}):
+        with pytest.raises(InputError):
+            generate_hairstyle("bob", head, seed=1, n_strands=50, params=bad)
+    with pytest.raises(InputError, match="family"):
+        generate_hairstyle("mohawk", head, seed=1)
+    with pytest.raises(InputError):
+        generate_hairstyle("bob", head, seed=1, n_strands=0)
+    with pytest.raises(InputError):
+        generate_hairstyle("bob", head, seed=1, n_strands=len(head.roots) + 1)
+    with pytest.raises(InputError):
+        generate_hairstyle("bob", object(), seed=1)
+    with pytest.raises(InputError):
+        sample_parameters("nope", 0)
+
+
+def test_small_hairstyles_cover_the_scalp(head):
+    strands, _ = generate_hairstyle("buzz", head, seed=0, n_strands=60, n_points=12)
+    assert np.all(strands.counts == 12)
+    gap = cKDTree(strands.roots).query(head.roots)[0]
+    spacing = cKDTree(strands.roots).query(strands.roots, k=2)[0][:, 1].mean()
+    assert gap.max() < 1.5 * spacing
+
+
+def test_build_library_writes_data_and_index(head, tmp_path):
+    from struct2hair.formats import read_data
+
+    index = build_library(tmp_path / "lib", count=3, seed=9, n_strands=40, head=head,
+                          progress=False)
+    assert [e["family"] for e in index] == list(FAMILIES[:3])
+    on_disk = json.loads((tmp_path / "lib" / "index.json").read_text())
+    assert [e["id"] for e in on_disk] == [e["id"] for e in index]
+    for entry in on_disk:
+        assert set(entry) >= {"id", "family", "seed", "parameters", "n_strands", "file"}
+        strands = read_data(tmp_path / "lib" / entry["file"])
+        expected, _ = generate_hairstyle(entry["family"], head, seed=entry["seed"],
+                                         n_strands=40)
+        assert strands.allclose(expected) and entry["n_strands"] == 40
+    with pytest.raises(InputError):
+        build_library(tmp_path / "x", count=0, seed=0)
+
+
+def test_cli_head_and_library_build(tmp_path, head):
+    from struct2hair.cli import main
+
+    assert main(["head", "--out", str(tmp_path / "head"), "--roots", "1000"]) == 0
+    roots = np.load(tmp_path / "head" / "roots.npy")
+    assert roots.shape == (1000, 3) and roots.dtype == np.float32
+    assert np.load(tmp_path / "head" / "root_normals.npy").shape == (1000, 3)
+    assert np.load(tmp_path / "head" / "landmarks.npy").shape == (68, 3)
+    ids = np.load(tmp_path / "head" / "landmark_ids.npy")
+    assert ids.shape == (68,) and ids.max() < len(head.vertices)
+    assert (tmp_path / "head" / "head.obj").stat().st_size > 1000
+
+    code = main(["library", "build", "--out", str(tmp_path / "lib"), "--count", "2",
+                 "--seed", "1", "--strands", "30"])
+    assert code == 0
+    index = json.loads((tmp_path / "lib" / "index.json").read_text())
+    assert [e["family"] for e in index] == list(FAMILIES[:2])
+    assert all((tmp_path / "lib" / e["file"]).stat().st_size > 30 * 100 * 12 for e in index)
+    assert main(["library", "build", "--out", str(tmp_path / "bad"), "--count", "0"]) == 2
+    assert main(["head", "--out", str(tmp_path / "bad"), "--roots", "-3"]) == 2
