@@ -8,9 +8,9 @@ resampled to 32 points).  It then times m = 25 for 1,000, 10,000 and 100,000 str
 Times are given as ratios to a baseline measured in the same run (m = 25 and 1,000
 strands respectively), so they compare across machines.
 
-Writes the results between the markers of ``docs/diffusion.md`` and the picture
+Writes the results between the markers of ``docs/diffusion.md`` and the pictures
 ``docs/images/patch_tradeoff.png`` (the three regrowths, roots coloured by the round
-that grew them).
+that grew them) and ``docs/images/diffusion_edits.png`` (blending and editing).
 
 Usage::
 
@@ -36,6 +36,7 @@ from struct2hair.library import generate_hairstyle
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "diffusion.md"
 PICTURE = ROOT / "docs" / "images" / "patch_tradeoff.png"
+EDITS_PICTURE = ROOT / "docs" / "images" / "diffusion_edits.png"
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 PATCH_SIZES = (10, 25, 50)
 
@@ -109,6 +110,47 @@ def render_rounds(results, head, path: Path) -> None:
     plt.close(fig)
 
 
+def render_applications(path: Path, seed: int = 0, n: int = 3000) -> None:
+    """Blending (§6.1) and editing (§6.2) of two library hairstyles, front views."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from struct2hair.applications import blend_hsds, edit_hsd
+    from struct2hair.render import render_strands, standard_views
+
+    head = standard_head(n)
+    hsds = []
+    for family in ("short_straight", "long_straight"):
+        strands, _ = generate_hairstyle(family, head, seed=seed, n_strands=n)
+        hsds.append(hsd_from_chs(chs_of_hairstyle(family, strands, k=50, m=100, seed=seed),
+                                 family))
+    opts = DiffusionOptions(n_strands=n, seed=seed)
+    panels = []
+    for gamma in (1.0, 0.5, 0.0):
+        _, mixed = blend_hsds(hsds, [gamma, 1 - gamma], head, opts)
+        panels.append((f"blend {gamma:g} : {1 - gamma:g}", mixed))
+    long_hsd = hsds[1]
+    edits = [("cut 0.5", edit_hsd(long_hsd, cut=0.5), opts),
+             ("cut 0.5 + curl 8 mm", edit_hsd(long_hsd, cut=0.5, curl=0.008, head=head), opts),
+             ("fringe", edit_hsd(long_hsd, fringe=True, head=head, seed=seed),
+              DiffusionOptions(n_strands=n, seed=seed, fringe_ratio=0.2, fringe_length=1.0))]
+    for title, hsd, o in edits:
+        panels.append((title, diffuse(hsd, head, o).strands))
+    cams = standard_views(np.concatenate([p[1].points for p in panels] + [head.vertices]), 360)
+    fig, axes = plt.subplots(2, 3, figsize=(10.5, 7.4))
+    for ax, (title, strands) in zip(axes.ravel(), panels, strict=True):
+        ax.imshow(render_strands(strands, cams["three_quarter"], 360, head=head))
+        ax.set_title(title, fontsize=10)
+        ax.set_axis_off()
+    fig.suptitle("HSD blending (short straight : long straight) and editing of the long one",
+                 fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--family", default="bob")
@@ -151,8 +193,10 @@ def main() -> None:
         print(f"{n} strands: {t:.2f} s, {res.n_rounds} rounds")
 
     render_rounds(results, head, PICTURE)
+    render_applications(EDITS_PICTURE, args.seed)
     write_doc(args, results, scaling, mean_length, len(hsd), n_main)
-    print(f"wrote {DOC.relative_to(ROOT)} and {PICTURE.relative_to(ROOT)}")
+    print(f"wrote {DOC.relative_to(ROOT)}, {PICTURE.relative_to(ROOT)} and "
+          f"{EDITS_PICTURE.relative_to(ROOT)}")
 
 
 def write_doc(args, results, scaling, mean_length, n_centres, n_main) -> None:
@@ -177,7 +221,8 @@ def write_doc(args, results, scaling, mean_length, n_centres, n_main) -> None:
     for n, r in scaling.items():
         lines.append(f"| {n:,} | {r['time'] / t1:.1f} | {r['rounds']} |")
     lines += ["", f"Baseline 1,000 strands: {t1:.2f} s.", "",
-              "![patch trade-off](images/patch_tradeoff.png)"]
+              "![patch trade-off](images/patch_tradeoff.png)", "",
+              "![blending and editing](images/diffusion_edits.png)"]
     block = "\n".join([START, *lines, END])
     text = DOC.read_text(encoding="utf-8") if DOC.exists() else f"# Diffusion\n\n{START}\n{END}\n"
     text = re.sub(re.escape(START) + ".*?" + re.escape(END), lambda _: block, text, flags=re.S)

@@ -82,17 +82,17 @@ def main() -> None:
             ax.imshow(panels[(row, name)])
             ax.set_title(titles[(row, name)], fontsize=10)
             ax.axis("off")
-    # Scalp segmentation, seen from above (x right, -z down = back of the head down).
+    # Scalp segmentation, seen from above: x to the right, +z (the face) up.
     ax = axes[0, 2]
     roots = strands.roots
-    ax.scatter(roots[:, 0], -roots[:, 2], s=3, c=region_colours[regions], linewidths=0)
-    ax.scatter(roots[rep, 0], -roots[rep, 2], s=14, c="k", marker="x", linewidths=0.8)
+    ax.scatter(roots[:, 0], roots[:, 2], s=3, c=region_colours[regions], linewidths=0)
+    ax.scatter(roots[rep, 0], roots[rep, 2], s=14, c="k", marker="x", linewidths=0.8)
     ax.set_aspect("equal")
     ax.set_title(f"scalp regions from {args.m} maximin roots (x), top view\n"
                  f"Φ_50 = {phi:.1f} /m (eq. 3.1)", fontsize=10)
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.set_xlabel("front of the head up")
+    ax.set_xlabel("face towards the top; +x to the right")
     ax = axes[1, 2]
     ax.bar(np.arange(args.k), np.sort(res.member_count)[::-1],
            color=colours[np.argsort(res.member_count)[::-1]])

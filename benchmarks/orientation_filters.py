@@ -73,7 +73,8 @@ def run_timing(sizes, n_orientations: int, repeats: int):
                 img, n_orientations=n_orientations, confidence=False),
         }
         for name, fn in calls.items():
-            fn()  # warm-up (FFT plans, caches)
+            ori._SPECTRA_CACHE.clear()
+            row[name + "_first"] = best_time(fn, 1)  # cold: kernel spectra computed
             row[name] = best_time(fn, repeats if size < 1024 or name in ("sobel", "dog") else 1)
         img_conf = best_time(lambda img=img: ori.gabor_orientation(img, n_orientations=32), 1)
         row["gabor32_with_confidence"] = img_conf
@@ -270,7 +271,9 @@ def write_doc(path: Path, timing, accuracy, sweep, backends, args, periods, chos
     add("")
     add("## Running time (Table 4.1 re-measured)")
     add("")
-    add("Orientation only (no confidence, no refinement), best of several runs, N = "
+    add("Orientation only (no confidence, no refinement), best of several runs (repeat "
+        "calls on one image size reuse the Gabor kernels' spectra; the cold first call is "
+        "listed too), N = "
         f"{args.n_orientations} orientations for the steerable and Gabor filters as in the "
         "thesis. **Ratio** = time / OpenCV 3x3 Sobel pair on the same image, measured in the "
         "same run (the thesis's MATLAB milliseconds beside for reference; different machine).")
@@ -285,6 +288,9 @@ def write_doc(path: Path, timing, accuracy, sweep, backends, args, periods, chos
                 128, 512, 1024) else float("nan")
             cells.append(f"{t * 1e3:.1f} ms ({t / r['baseline_s']:.0f}×) | {th:g} ms")
         add(f"| {LABELS[method]} | " + " | ".join(cells) + " |")
+    add("| Gabor, first call (kernel spectra not cached) | " + " | ".join(
+        f"{r['gabor_first'] * 1e3:.1f} ms ({r['gabor_first'] / r['baseline_s']:.0f}×) | "
+        for r in timing) + " |")
     add("| *baseline: cv2.Sobel x+y* | " + " | ".join(
         f"{r['baseline_s'] * 1e3:.2f} ms (1×) | " for r in timing) + " |")
     add("")

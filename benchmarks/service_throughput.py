@@ -130,6 +130,8 @@ def main() -> None:
 
     from tqdm import tqdm
 
+    from service.supervisor import worker_thread_env
+
     tmp = Path(tempfile.mkdtemp(prefix="s2h-bench-"))
     url = args.database_url or f"sqlite:///{tmp / 'bench.db'}"
     print("preparing the portrait, its mask and camera, and a small CHS index ...")
@@ -143,7 +145,7 @@ def main() -> None:
              "cwd": ROOT}
     api = subprocess.Popen([sys.executable, "-m", "uvicorn", "service.main:create_app",
                             "--factory", "--port", str(PORT), "--log-level", "warning"], **quiet)
-    results: dict[str, float] = {}
+    results: dict[str, float] = {"load_before": os.getloadavg()[0]}
     try:
         for _ in range(600):
             try:
@@ -170,7 +172,10 @@ def main() -> None:
         drained.check_returncode()
         # --- throughput with 1 and 2 workers -------------------------------------------
         for n_workers in (1, 2):
-            workers = [subprocess.Popen([sys.executable, "-m", "worker"], **quiet)
+            # Threads per worker as `struct2hair serve --workers N` sizes them.
+            worker_env = worker_thread_env(env, n_workers)
+            workers = [subprocess.Popen([sys.executable, "-m", "worker"],
+                                        **{**quiet, "env": worker_env})
                        for _ in range(n_workers)]
             try:
                 _wait_workers(base, n_workers)
@@ -192,6 +197,7 @@ def main() -> None:
     finally:
         api.send_signal(signal.SIGTERM)
         api.wait(timeout=60)
+    results["load_after"] = os.getloadavg()[0]
     report = _report(results, args, url)
     print(report)
     if not args.no_write:
@@ -206,7 +212,9 @@ def _report(r: dict[str, float], args, url: str) -> str:
     return "\n".join([
         f"Measured by `benchmarks/service_throughput.py` on {time.strftime('%Y-%m-%d')}, "
         f"{os.cpu_count()} CPU cores, {backend}; jobs: 160x188 portrait + mask + camera, "
-        f"1,000 strands ({args.jobs} jobs per run, after one warm-up job per worker).",
+        f"1,000 strands ({args.jobs} jobs per run, after one warm-up job per worker). "
+        f"The machine was shared: load average {r['load_before']:.1f} before, "
+        f"{r['load_after']:.1f} after (2 cores), so absolute numbers are pessimistic.",
         "",
         "| measure | value | ratio to baseline |",
         "| --- | --- | --- |",

@@ -16,7 +16,20 @@ import sys
 import threading
 import time
 
-__all__ = ["run_service", "WorkerPool"]
+__all__ = ["run_service", "WorkerPool", "worker_thread_env"]
+
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                     "NUMBA_NUM_THREADS")
+
+
+def worker_thread_env(env: dict[str, str], n_workers: int) -> dict[str, str]:
+    """``env`` with each worker's native thread pools sized to its share of the cores.
+
+    N workers that each start one thread per core oversubscribe the machine N times;
+    variables the operator already set are kept.
+    """
+    threads = str(max(1, (os.cpu_count() or 1) // max(n_workers, 1)))
+    return {**{name: threads for name in _THREAD_VARIABLES}, **env}
 
 
 class WorkerPool:
@@ -92,7 +105,7 @@ def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1
     seed_chs(database, seed_path=settings.chs_seed_path,
              progress=lambda msg: print(f"struct2hair: {msg}", file=sys.stderr, flush=True))
     database.dispose()
-    pool = WorkerPool(n_workers, env)
+    pool = WorkerPool(n_workers, worker_thread_env(env, n_workers))
     pool.start()
     # uvicorn re-raises the SIGTERM it caught once it has shut down; with the default
     # handler that would end this process before the workers are stopped below.

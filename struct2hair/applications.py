@@ -504,12 +504,13 @@ def edit_hsd(hsd: HSD, *, cut: float | None = None, extend: float | None = None,
         edits.append({"curl": float(curl), "pitch": curl_pitch or 5.0 * float(curl)})
     if fringe:
         added = fringe_strokes(head, ratio=fringe_ratio, db=db, seed=seed)
+        added = added.resample(count=int(max(strokes.counts.max(), 2)))
         in_front = fringe_mask(strokes.roots, head.roots, fringe_ratio)
         if in_front.any():
             limit = float(added.lengths().max())
             keep = np.minimum(1.0, limit / np.maximum(strokes.lengths(), 1e-12))
             strokes = cut_strokes(strokes, np.where(in_front, keep, 1.0))
-        strokes = Strands.concat([strokes, added.resample(count=int(strokes.counts.max()))])
+        strokes = Strands.concat([strokes, added])
         provenance += [{"source": "edit:fringe", "distance": 0.0} for _ in range(len(added))]
         edits.append({"fringe": True, "ratio": float(fringe_ratio), "strokes": len(added),
                       "from_chs": db is not None})

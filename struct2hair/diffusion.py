@@ -61,10 +61,10 @@ MAX_STRANDS = 100_000
 #: hairstyle's CHS centres a few hundred at most).
 _MAX_STROKES = 20_000
 #: Weights of height and of distance from the midline in the fringe score (see
-#: :func:`fringe_mask`); environment overrides for experiments only.
-import os as _os
-_FRONT_Y = float(_os.environ.get("S2H_FRONT_Y", 0.6))
-_FRONT_X = float(_os.environ.get("S2H_FRONT_X", 0.5))
+#: :func:`fringe_mask`): on the library's fringe hairstyles they halve the front
+#: regrowth error against a plain ``z`` ranking (docs/diffusion.md).
+_FRONT_Y = 0.6
+_FRONT_X = 0.5
 #: Most nodes (strands x points per strand) one diffusion holds, about 0.7 GB of arrays.
 _MAX_NODES = 20_000_000
 #: Relative ridge added to every RBF system (times the largest |phi| of the system): it
@@ -99,8 +99,9 @@ class DiffusionOptions:
         HSD strokes (centres) whose lengths the RBF of a root interpolates (the ``m``
         of §5.3.1; kept small, as §5.4.2 advises, to keep lengths local).
     fringe_ratio : float
-        Fraction of the scalp roots, the most frontal (largest ``z``), forming the
-        fringe region, in [0, 1).  0 disables fringe handling.
+        Fraction of the scalp roots, those nearest the front hairline centre (see
+        :func:`fringe_mask`), forming the fringe region, in [0, 1).  0 disables fringe
+        handling.
     fringe_length : float
         Proportion in [0, 1] scaling the length of fringe strands (Table 5.1: 1/3 to
         1/2 looks natural).  0 disables fringe handling; 1 keeps the interpolated
@@ -401,8 +402,10 @@ def direction_neighbour_count(round_index: int, u0: float = 1.5, growth: float =
 def fringe_mask(points, reference_roots, ratio: float) -> np.ndarray:
     """Which points lie in the fringe region: the front ``ratio`` of the scalp.
 
-    The region is bounded by the ``1 - ratio`` quantile of the ``z`` (toward the face)
-    coordinate of the scalp roots ``reference_roots``.
+    Roots are ranked by their *frontness* ``z + 0.6 y - 0.5 |x|`` (toward the face, up
+    the forehead, near the midline: the front hairline centre, so that the temples are
+    not fringe); the region is bounded by the ``1 - ratio`` quantile of the frontness
+    of the scalp roots ``reference_roots``.
 
     Parameters
     ----------

@@ -298,14 +298,18 @@ def _ellipsoid_distance(p, centre, radii):
 
 
 def _push_out_of_body(p, frame: _Frame, margin: float, return_normal: bool = False):
-    d, g = _ellipsoid_distance(p, frame.body_centre, frame.body_radii)
-    low = d < margin
-    if low.any():
-        p = p.copy()
-        p[low] += (margin - d[low])[:, None] * g[low]
-    if return_normal:
-        return p, np.where(low[:, None], g, 0.0)
-    return p
+    normal = np.zeros_like(p) if return_normal else None
+    top = frame.body_centre[1] + frame.body_radii[1] + margin
+    near = np.flatnonzero(p[:, 1] < top)
+    if near.size:
+        d, g = _ellipsoid_distance(p[near], frame.body_centre, frame.body_radii)
+        low = d < margin
+        if low.any():
+            p = p.copy()
+            p[near[low]] += (margin - d[low])[:, None] * g[low]
+            if return_normal:
+                normal[near[low]] = g[low]
+    return (p, normal) if return_normal else p
 
 
 # ====================================================================== growth
@@ -369,17 +373,17 @@ def _keep_off_face(points, frame: _Frame, active):
     jaw: hair falls beside the face, not over it.  Points move in x only, onto the
     region's smooth boundary, so strands bend round it instead of jumping.
     """
-    if not active.any():
+    cand = np.flatnonzero(active & (points[:, 2] - frame.centre[2] > frame.face_z))
+    if not cand.size:
         return points
-    rel = points - frame.centre
+    rel = points[cand] - frame.centre
     t = (rel[:, 1] - frame.face_mid) / frame.face_half_height
-    inside_y = np.abs(t) < 1.0
     half = frame.face_half_width * np.sqrt(np.sqrt(np.clip(1.0 - t**4, 0.0, 1.0)))
-    inside = active & inside_y & (rel[:, 2] > frame.face_z) & (np.abs(rel[:, 0]) < half)
+    inside = (np.abs(t) < 1.0) & (np.abs(rel[:, 0]) < half)
     if inside.any():
         points = points.copy()
         x = rel[inside, 0]
-        points[inside, 0] = frame.centre[0] + np.where(x >= 0, 1.0, -1.0) * half[inside]
+        points[cand[inside], 0] = frame.centre[0] + np.where(x >= 0, 1.0, -1.0) * half[inside]
     return points
 
 
@@ -477,6 +481,29 @@ def _cut_index(grown, params, frame: _Frame, fringe_mask, n_steps) -> np.ndarray
         keep = np.where(below.any(axis=1), np.minimum(keep, np.argmax(below, axis=1) + 1),
                         keep)
     return np.maximum(keep, 2)
+
+
+def _resample_prefix(points: np.ndarray, keep: np.ndarray, count: int) -> np.ndarray:
+    """Resample the first ``keep[i]`` points of every strand to ``count`` points equally
+    spaced in arc length (piecewise linear; the grown steps are short and smooth).
+    All strands at once: one ``searchsorted`` over the strands laid end to end."""
+    n, length, _ = points.shape
+    seg = np.linalg.norm(np.diff(points, axis=1), axis=2)
+    seg = np.where(np.arange(1, length)[None, :] < keep[:, None], seg, 0.0)
+    arc = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
+    total = arc[:, -1]
+    target = np.linspace(0.0, 1.0, count)[None, :] * total[:, None]
+    # Offset each strand's arc so that all strands share one increasing axis.
+    shift = (np.cumsum(total + 1.0) - (total + 1.0))[:, None]
+    flat = (arc + shift).ravel()
+    j = np.searchsorted(flat, (target + shift).ravel(), side="right") - 1
+    row = np.repeat(np.arange(n), count)
+    j = np.clip(j - row * length, 0, (keep - 2)[row])
+    a = arc[row, j]
+    h = arc[row, j + 1] - a
+    w = np.clip(np.where(h > 0, ((target.ravel()) - a) / np.where(h > 0, h, 1.0), 0.0), 0, 1)
+    out = points[row, j] + w[:, None] * (points[row, j + 1] - points[row, j])
+    return out.reshape(n, count, 3)
 
 
 # ====================================================================== waves, curls, wisps
@@ -642,10 +669,7 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     grown = _grow(head, roots, normals, comb, lengths, p, frame, layer, n_steps, ~fringe)
 
     keep = _cut_index(grown, p, frame, fringe, n_steps)
-    ragged_idx = np.arange(n_steps)[None, :] < keep[:, None]
-    cut = Strands(grown[ragged_idx].astype(np.float32),
-                  np.concatenate([[0], np.cumsum(keep)]))
-    pts = cut.resample(count=n_points).as_array().astype(np.float64)
+    pts = _resample_prefix(grown, keep, n_points)
     pts[:, 0] = roots
 
     pts, wisp = _clump(pts, roots, p, seed)

@@ -410,21 +410,41 @@ def gaussian_derivative_kernels(sigma: float = DEFAULT_SIGMA) -> tuple[np.ndarra
 # ----------------------------------------------------------------------------- filtering
 
 
+# One bank's kernel spectra, kept between calls on images of the same size (the
+# pipeline filters each portrait more than once); at most _SPECTRA_CACHE_LIMIT values.
+_SPECTRA_CACHE: dict = {}
+_SPECTRA_CACHE_LIMIT = 16_000_000
+
+
 def _fft_correlate_chunks(gray: np.ndarray, kernels: np.ndarray, chunk: int):
     """Yield correlations of ``gray`` with the kernels (reflect border) by one FFT."""
+    import hashlib
+
     h, w = gray.shape
     r = kernels.shape[1] // 2
     padded = cv2.copyMakeBorder(gray, r, r, r, r, cv2.BORDER_REFLECT_101)
     shape = (scipy.fft.next_fast_len(h + 2 * r, real=True),
              scipy.fft.next_fast_len(w + 2 * r, real=True))
     image_ft = scipy.fft.rfft2(padded, s=shape, workers=-1)
-    for start in range(0, kernels.shape[0], chunk):
-        block = kernels[start : start + chunk, ::-1, ::-1]  # correlation = flipped convolution
-        kernel_ft = scipy.fft.rfft2(block, s=shape, axes=(1, 2), workers=-1)
-        kernel_ft *= image_ft[None]
-        out = scipy.fft.irfft2(kernel_ft, s=shape, axes=(1, 2), workers=-1)
+    key = (shape, chunk, hashlib.blake2b(np.ascontiguousarray(kernels).tobytes(),
+                                         digest_size=16).hexdigest())
+    cacheable = kernels.shape[0] * shape[0] * (shape[1] // 2 + 1) <= _SPECTRA_CACHE_LIMIT
+    cached = _SPECTRA_CACHE.get(key) if cacheable else None
+    blocks = []
+    for n_block, start in enumerate(range(0, kernels.shape[0], chunk)):
+        if cached is not None:
+            kernel_ft = cached[n_block]
+        else:
+            block = kernels[start : start + chunk, ::-1, ::-1]  # correlation = flipped conv.
+            kernel_ft = scipy.fft.rfft2(block, s=shape, axes=(1, 2), workers=-1)
+            if cacheable:
+                blocks.append(kernel_ft)
+        out = scipy.fft.irfft2(kernel_ft * image_ft[None], s=shape, axes=(1, 2), workers=-1)
         yield start, np.ascontiguousarray(out[:, 2 * r : 2 * r + h, 2 * r : 2 * r + w],
                                           dtype=np.float32)
+    if cacheable and cached is None:
+        _SPECTRA_CACHE.clear()
+        _SPECTRA_CACHE[key] = blocks
 
 
 def _filter2d_chunks(gray: np.ndarray, kernels: np.ndarray, chunk: int):
@@ -616,16 +636,20 @@ def confidence_map(responses, thetas=None) -> np.ndarray:
 
 
 def _finish(theta, confidence, response, mask, method, params) -> OrientationField:
-    inside = np.ones(theta.shape, bool) if mask is None else mask
-    theta = np.where(inside, theta, np.nan).astype(np.float32)
-    response = np.where(inside, response, 0.0).astype(np.float32)
+    theta = np.asarray(theta, np.float32)
+    response = np.asarray(response, np.float32)
+    if mask is not None:
+        theta = np.where(mask, theta, np.float32(np.nan))
+        response = np.where(mask, response, np.float32(0.0))
     if confidence is None:
         confidence = np.zeros(theta.shape, np.float32)
         scale = 0.0
     else:
-        scale = float(confidence[inside].mean()) if inside.any() else 0.0
-        confidence = np.where(inside, confidence / scale if scale > 0 else 0.0, 0.0)
-        confidence = confidence.astype(np.float32)
+        values = confidence if mask is None else confidence[mask]
+        scale = float(values.mean()) if values.size else 0.0
+        confidence = np.asarray(confidence / scale if scale > 0 else confidence * 0, np.float32)
+        if mask is not None:
+            confidence = np.where(mask, confidence, np.float32(0.0))
     params = dict(params, confidence_scale=scale)
     return OrientationField(theta, confidence, response, method, params)
 

@@ -3,15 +3,18 @@
 The renderer is a small vectorised z-buffer rasteriser for any affine camera
 ``[u, v] = P @ [x, y, z, 1]`` (head metres to pixels):
 
-* every hair segment is sampled at sub-pixel spacing (and across its width), every head
-  triangle over the pixel centres of its bounding box (barycentric inside test);
-* each sample carries a 64-bit key ``(quantised depth << 32) | primitive id`` and one
-  ``np.maximum.at`` per chunk keeps, per pixel, the frontmost primitive — exact
-  per-sample depth order (a per-pixel painter's algorithm), no Python loop over
-  segments;
-* hair is shaded per segment with the Kajiya–Kay model along the tangent, the head per
-  pixel with Lambert shading of interpolated vertex normals;
-* anti-aliasing is supersampling followed by an area-averaging downscale.
+* every hair segment is sampled at ≤ 1-pixel steps along and across its width (clipped
+  to the canvas), every head triangle over the pixel centres of its bounding box
+  (edge-function inside test);
+* each sample carries a 64-bit key ``(quantised depth << 32) | primitive id`` and a
+  pixel keeps the largest key, i.e. the frontmost primitive: exact per-sample depth
+  order (a per-pixel painter's algorithm).  The two scan loops are compiled with numba,
+  since each segment and triangle needs a different number of samples and materialising
+  them all costs more than drawing; everything else is vectorised numpy;
+* hair is shaded per segment with the Kajiya–Kay model along the tangent, darkened
+  toward the root and where it lies behind the outer layer of hair; the head per pixel
+  with Lambert shading of interpolated vertex normals;
+* anti-aliasing is supersampling followed by an area average in linear light.
 
 :func:`render_ground_truth` runs the same rasteriser without supersampling and returns,
 for every pixel, whether hair is frontmost, the image orientation of that strand and its
@@ -109,7 +112,21 @@ def view_direction(camera) -> np.ndarray:
 
 
 def project(points, camera) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel coordinates (N, 2) and depth (N,) of head-frame points (N, 3)."""
+    """Pixel coordinates and depth of head-frame points.
+
+    Parameters
+    ----------
+    points : array_like (N, 3)
+        Points in the head frame, in metres.
+    camera : ndarray (2, 4) or object with attribute ``P``
+
+    Returns
+    -------
+    uv : ndarray (N, 2)
+        ``P @ [x, 1]``, in pixels.
+    depth : ndarray (N,)
+        ``dot(x, view_direction)``, in metres (larger is nearer the camera).
+    """
     P = camera_matrix(camera)
     x = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     return _affine(x, P[:, :3], P[:, 3]), _affine(x, view_direction(P)[None], np.zeros(1))[:, 0]
@@ -150,8 +167,11 @@ def kajiya_kay(tangents, light, eye, *, shininess: float = 60.0) -> tuple[np.nda
     """Kajiya–Kay diffuse and specular terms for unit hair tangents.
 
     ``diffuse = sin(T, L) = sqrt(1 - (T·L)²)`` and
-    ``specular = max(0, (T·L)(T·E) + sin(T, L) sin(T, E)) ** shininess``, the cosine
-    of the angle between the reflected cone and the eye direction.
+    ``specular = max(0, sin(T, L) sin(T, E) - (T·L)(T·E)) ** shininess``: the cosine of
+    the angle between the eye direction and the cone of mirror reflections, whose
+    directions ``R`` satisfy ``R·T = -L·T`` (a fibre keeps the tangential part of the
+    incoming ray ``-L``).  With the eye at the light, fibres perpendicular to the view
+    shine and fibres along it do not.
 
     Parameters
     ----------
@@ -176,7 +196,7 @@ def kajiya_kay(tangents, light, eye, *, shininess: float = 60.0) -> tuple[np.nda
     te = t @ np.asarray(eye, dtype=np.float64)
     sin_tl = np.sqrt(np.clip(1.0 - tl * tl, 0.0, 1.0))
     sin_te = np.sqrt(np.clip(1.0 - te * te, 0.0, 1.0))
-    specular = np.clip(tl * te + sin_tl * sin_te, 0.0, 1.0) ** shininess
+    specular = np.clip(sin_tl * sin_te - tl * te, 0.0, 1.0) ** shininess
     return sin_tl, specular
 
 
@@ -239,7 +259,8 @@ def _segment_colors(strands: Strands, seg_start: np.ndarray, seg_strand: np.ndar
     shade = (0.25 + 0.85 * diffuse) * (0.65 + 0.35 * np.sqrt(along))
     linear_base = _srgb_to_linear(base)
     rgb = linear_base[strand] * shade[:, None]
-    rgb += (0.35 * specular)[:, None] * (0.6 + 0.4 * linear_base)[strand]
+    # The highlight keeps some hair colour (light also scatters through the fibre).
+    rgb += (0.3 * specular)[:, None] * (0.3 + 0.7 * linear_base)[strand]
     return rgb
 
 

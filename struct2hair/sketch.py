@@ -90,7 +90,8 @@ class Sketch:
     image_size : tuple of int
         ``(height, width)`` of the portrait, pixels.
     member_count : ndarray of int64
-        Connected strands in each stroke's cluster.
+        Clustered strands in each stroke's cluster (connected strands shorter than the
+        clustering's ``min_length`` are not clustered).
     scalp_center_uv : ndarray of shape (2,), optional
         The scalp centre used to decide roots, pixels.
     params : dict
@@ -309,6 +310,7 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
                    scalp_center_uv=None, tracing: dict | None = None,
                    epsilon: float = 8.0, max_angle: float = np.pi / 6,
                    max_iter: int = 20, cluster_step: float | None = None,
+                   min_cluster_length: float = 20.0,
                    timings: dict | None = None, cpu_timings: dict | None = None,
                    on_step: Callable[[str], None] | None = None) -> Sketch:
     """Trace, connect and cluster the strands of a portrait into sketch strokes (§4.3).
@@ -336,6 +338,11 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
     cluster_step : float, optional
         Resampling step of the strand distance, pixels (default that of
         :func:`struct2hair.chs.resample_for_distance`, 3 px).
+    min_cluster_length : float
+        Connected strands shorter than this (pixels) are kept in ``connected`` but not
+        clustered: k-means++ draws centres with probability ∝ d², so short isolated
+        fragments at the region's border would otherwise become strokes that carry no
+        hairstyle structure.  If no strand is that long, all are clustered.
     timings : dict, optional
         If given, ``tracing``, ``connection`` and ``clustering`` seconds are stored in it.
     cpu_timings : dict, optional
@@ -402,14 +409,18 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
     connected = orient_root_to_tip(connected, centre)
     on_step("clustering")
     t2, c2 = time.perf_counter(), time.process_time()
-    k = min(n_strokes, len(connected))
-    if k == len(connected):
+    pool = np.flatnonzero(connected.lengths() >= float(min_cluster_length))
+    if pool.size == 0:
+        pool = np.arange(len(connected))
+    candidates = connected.subset(pool)
+    k = min(n_strokes, len(candidates))
+    if k == len(candidates):
         # k-means with one cluster per strand has a unique answer: every strand is its own
         # centre; skip the O(n²) distance work.
         member_count, n_iter = np.ones(k, np.int64), 0
-        strokes = connected
+        strokes = candidates
     else:
-        clusters = cluster_strands(connected, k, seed=seed, max_iter=max_iter,
+        clusters = cluster_strands(candidates, k, seed=seed, max_iter=max_iter,
                                    step=cluster_step)
         order = np.argsort(-clusters.member_count, kind="stable")
         member_count, n_iter = clusters.member_count[order], clusters.n_iter
@@ -422,7 +433,9 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         "seed": int(seed),
         "tracing": tparams.to_dict(),
         "connection": {"epsilon": float(epsilon), "max_angle": float(max_angle)},
-        "clustering": {"k": int(k), "max_iter": int(max_iter), "n_iter": int(n_iter),
+        "clustering": {"k": int(k), "clustered": int(len(candidates)),
+                       "min_length": float(min_cluster_length), "max_iter": int(max_iter),
+                       "n_iter": int(n_iter),
                        "step": cluster_step, "distance": "hausdorff_gradient (eq. 3.3)"},
     }
     return Sketch(strokes=strokes, traced=traced, connected=connected,

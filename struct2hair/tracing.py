@@ -379,13 +379,16 @@ def _disk_offsets(radius: float) -> np.ndarray:
 
 
 def _greedy_deduplicate(strands: Strands, occupancy: np.ndarray,
-                        params: TracingParameters) -> np.ndarray:
-    """Indices of the strands kept by a greedy longest-first occupancy pass.
+                        params: TracingParameters) -> Strands:
+    """The strands kept by a greedy longest-first occupancy pass.
 
-    A strand is a duplicate when more than ``max_overlap`` of its points fall on pixels
-    already covered (within ``overlap_radius``) by longer accepted strands.  The loop is
-    over strands; each strand's points are handled as one array.  ``occupancy`` is
-    updated in place.
+    Strands are visited longest first.  One with at most ``max_overlap`` of its points on
+    pixels already covered (within ``overlap_radius``) by accepted strands is accepted
+    whole.  One mostly covered is a duplicate of longer strands, but the runs of it that
+    leave them (a strand that merges into a wisp and then continues alone) are new hair:
+    those uncovered runs at least ``min_length`` long are accepted as strands of their
+    own.  The loop is over strands; each strand's points are handled as one array.
+    ``occupancy`` is updated in place.
     """
     h, w = occupancy.shape
     lengths = strands.lengths()
@@ -397,18 +400,34 @@ def _greedy_deduplicate(strands: Strands, occupancy: np.ndarray,
     flat = pix[:, 1] * w + pix[:, 0]
     disk = _disk_offsets(params.overlap_radius)
     occ = occupancy.reshape(-1)
-    kept = []
+    min_points = int(np.ceil(params.min_length / params.step)) + 1
+    first, last = [], []  # accepted pieces as global point ranges [first, last)
     off = strands.offsets
     for i in order:
-        cells = flat[off[i]:off[i + 1]]
-        if occ[cells].mean() > params.max_overlap:
-            continue
-        kept.append(i)
-        p = pix[off[i]:off[i + 1]]
-        vv = np.clip(p[:, None, 1] + disk[None, :, 0], 0, h - 1)
-        uu = np.clip(p[:, None, 0] + disk[None, :, 1], 0, w - 1)
-        occ[(vv * w + uu).reshape(-1)] = True
-    return np.asarray(kept, np.int64)
+        a, b = int(off[i]), int(off[i + 1])
+        covered = occ[flat[a:b]]
+        if covered.mean() <= params.max_overlap:
+            runs = [(a, b)]
+        else:
+            edge = np.diff(np.concatenate([[0], (~covered).astype(np.int8), [0]]))
+            starts, stops = np.flatnonzero(edge == 1), np.flatnonzero(edge == -1)
+            good = stops - starts >= min_points
+            runs = [(a + int(s0), a + int(s1)) for s0, s1 in zip(starts[good], stops[good],
+                                                                 strict=True)]
+        for r0, r1 in runs:
+            first.append(r0)
+            last.append(r1)
+            p = pix[r0:r1]
+            vv = np.clip(p[:, None, 1] + disk[None, :, 0], 0, h - 1)
+            uu = np.clip(p[:, None, 0] + disk[None, :, 1], 0, w - 1)
+            occ[(vv * w + uu).reshape(-1)] = True
+    if not first:
+        return Strands.empty(2)
+    first_a, last_a = np.asarray(first, np.int64), np.asarray(last, np.int64)
+    counts = last_a - first_a
+    new_off = np.concatenate([[0], np.cumsum(counts)])
+    gather = np.repeat(first_a - new_off[:-1], counts) + np.arange(new_off[-1])
+    return Strands(strands.points[gather], new_off)
 
 
 def trace_strands(field, mask=None, *, seed_spacing: float = 5.0, step: float = 1.0,
@@ -427,7 +446,7 @@ def trace_strands(field, mask=None, *, seed_spacing: float = 5.0, step: float = 
     run, after ``max_length`` pixels, or on a sharp reversal (a confident bend of more
     than ``max_turn`` in one step).  Trailing extrapolated points are dropped, strands
     shorter than ``min_length`` are dropped, and strands mostly covered by longer ones
-    are removed (greedy, longest first).
+    are reduced to the runs that leave them (greedy, longest first).
 
     Parameters
     ----------
@@ -463,7 +482,8 @@ def trace_strands(field, mask=None, *, seed_spacing: float = 5.0, step: float = 
         Euler steps drift by that much), so 1.5 px marks "the same curve" while two
         curves a few pixels apart both stay: the sketch clusters need many strands.
     max_overlap : float
-        Fraction of covered points above which a strand is dropped as a duplicate.
+        Fraction of covered points above which a strand is a duplicate: only its
+        uncovered runs of at least ``min_length`` are kept.
     return_parameters : bool
         Also return the resolved :class:`TracingParameters`.
 
@@ -523,8 +543,7 @@ def trace_strands(field, mask=None, *, seed_spacing: float = 5.0, step: float = 
         dirs = np.concatenate([d0, -d0])
         steps, tracer, pts, counts = _trace_lockstep(table, shape, tracers, dirs, params)
         raw = _assemble_bidirectional(batch.astype(np.float32), steps, tracer, pts, counts)
-        kept = _greedy_deduplicate(raw, occupancy, params)
-        kept_parts.append(raw.subset(kept))
+        kept_parts.append(_greedy_deduplicate(raw, occupancy, params))
     out = Strands.concat(kept_parts) if kept_parts else Strands.empty(2)
     if out.n_strands:
         out = out.subset(np.argsort(-out.lengths(), kind="stable"))

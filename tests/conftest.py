@@ -122,8 +122,9 @@ def service_portrait(grace_hopper_path) -> dict:
     mask = Image.fromarray((np.asarray(region.mask, bool) * 255).astype(np.uint8))
     mask = np.asarray(mask.resize(size, Image.NEAREST))
     camera = {"P": (np.asarray(camera.P) * scale).tolist(), "image_size": list(size)}
+    full_mask = (np.asarray(region.mask, bool) * 255).astype(np.uint8)
     return {"portrait": png(small), "mask": png(mask), "camera": camera,
-            "shape": small.shape}
+            "shape": small.shape, "portrait_256": png(image), "mask_256": png(full_mask)}
 
 
 @pytest.fixture(scope="session")

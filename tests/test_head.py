@@ -150,7 +150,7 @@ def test_standard_head_cache_round_trip(tmp_path, monkeypatch):
         standard_head(n_roots=0)
 
 
-def _write_user_head(folder, *, holes=False, flip=False, quads=False):
+def _write_user_head(folder, *, holes=False, flip=False, with_normals=False):
     """A small user head: an icosphere 'head' at y = 1.7 m (like the USC head), with
     roots on its upper half and landmark ids as ``v ID`` lines."""
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.09)
@@ -162,8 +162,8 @@ def _write_user_head(folder, *, holes=False, flip=False, quads=False):
         f = f[3:]  # three missing triangles (2 cm wide): not watertight
     folder.mkdir()
     lines = ["# test head"] + [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in v]
-    lines += [f"vn 0 0 1" for _ in range(3)]
-    if quads:
+    lines += ["vn 0 0 1" for _ in range(3)]
+    if with_normals:
         lines += [f"f {a + 1}//1 {b + 1}//1 {c + 1}//1" for a, b, c in f]
     else:
         lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
@@ -179,7 +179,7 @@ def _write_user_head(folder, *, holes=False, flip=False, quads=False):
 
 @pytest.mark.parametrize("holes,flip", [(False, False), (True, True)])
 def test_load_user_head(tmp_path, holes, flip):
-    v, roots, ids = _write_user_head(tmp_path / "usc", holes=holes, flip=flip, quads=True)
+    v, roots, ids = _write_user_head(tmp_path / "usc", holes=holes, flip=flip, with_normals=True)
     head = load_head(tmp_path / "usc")
     np.testing.assert_allclose(head.vertices, v, atol=1e-6)  # file order, no merging
     np.testing.assert_allclose(head.roots, roots, atol=1e-6)

@@ -164,9 +164,14 @@ def test_kajiya_kay_terms():
     tangents = np.array([[1.0, 0, 0], [0, 0, 1.0], [np.sqrt(0.5), 0, np.sqrt(0.5)]])
     diffuse, specular = kajiya_kay(tangents, light, light)
     assert diffuse == pytest.approx([1.0, 0.0, np.sqrt(0.5)])
-    assert specular == pytest.approx([1.0, 1.0, 1.0])  # eye = light: mirror cone everywhere
-    _, spec_side = kajiya_kay(tangents[:1], light, np.array([1.0, 0, 0]))
-    assert spec_side[0] == pytest.approx(0.0)
+    # Eye at the light: only the fibre across the view reflects back (mirror cylinder).
+    assert specular == pytest.approx([1.0, 0.0, 0.0], abs=1e-12)
+    # Light 45° in front of a fibre: the reflection cone opens 45° behind it.
+    t = np.array([[1.0, 0, 0]])
+    to_light = np.array([np.sqrt(0.5), 0, np.sqrt(0.5)])
+    on_cone = np.array([-np.sqrt(0.5), np.sqrt(0.5) * 0.6, np.sqrt(0.5) * 0.8])
+    assert kajiya_kay(t, to_light, on_cone)[1][0] == pytest.approx(1.0)
+    assert kajiya_kay(t, to_light, to_light)[1][0] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_standard_views_frame_the_bounds():

@@ -11,7 +11,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -141,31 +140,145 @@ def test_twenty_concurrent_submissions_each_run_exactly_once(postgres_service,
     assert len({a.worker_id for a in attempts}) == 2  # both workers took jobs
 
 
-def test_demo_page_shows_a_finished_job_in_headless_chromium(postgres_service,
-                                                             service_portrait):
+class DevTools:
+    """A tiny Chrome DevTools Protocol client over a hand-rolled websocket (RFC 6455)."""
+
+    def __init__(self, ws_url: str, timeout: float = 60):
+        import base64
+        import socket
+        from urllib.parse import urlsplit
+
+        parts = urlsplit(ws_url)
+        self.sock = socket.create_connection((parts.hostname, parts.port), timeout=timeout)
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f"GET {parts.path} HTTP/1.1\r\nHost: {parts.netloc}\r\n"
+                           "Upgrade: websocket\r\nConnection: Upgrade\r\n"
+                           f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n")
+                          .encode())
+        head = b""
+        while b"\r\n\r\n" not in head:
+            head += self.sock.recv(1)
+        assert head.startswith(b"HTTP/1.1 101"), head
+        self.next_id = 0
+
+    def _read(self, n: int) -> bytes:
+        data = b""
+        while len(data) < n:
+            chunk = self.sock.recv(n - len(data))
+            if not chunk:
+                raise ConnectionError("DevTools closed the connection")
+            data += chunk
+        return data
+
+    def _frame(self) -> bytes:
+        payload = b""
+        while True:
+            first, second = self._read(2)
+            length = second & 0x7F
+            if length == 126:
+                length = int.from_bytes(self._read(2), "big")
+            elif length == 127:
+                length = int.from_bytes(self._read(8), "big")
+            payload += self._read(length)
+            if first & 0x80:  # FIN
+                return payload
+
+    def call(self, method: str, **params):
+        self.next_id += 1
+        body = json.dumps({"id": self.next_id, "method": method, "params": params}).encode()
+        mask = os.urandom(4)
+        header = bytes([0x81])
+        if len(body) < 126:
+            header += bytes([0x80 | len(body)])
+        else:
+            header += bytes([0x80 | 127]) + len(body).to_bytes(8, "big")
+        masked = bytes(b ^ mask[i % 4] for i, b in enumerate(body))
+        self.sock.sendall(header + mask + masked)
+        while True:
+            message = json.loads(self._frame())
+            if message.get("id") == self.next_id:
+                assert "error" not in message, message
+                return message["result"]
+
+    def evaluate(self, expression: str):
+        result = self.call("Runtime.evaluate", expression=expression, returnByValue=True)
+        return result["result"].get("value")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def test_demo_page_uploads_follows_and_shows_the_hair_in_headless_chromium(
+        postgres_service, service_portrait, tmp_path):
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
     if chromium is None:
         pytest.skip("chromium is not installed (scripts/test installs Debian's package)")
     base, _ = postgres_service
-    job_id = _submit(base, service_portrait, seed=7)
-    _wait_done(base, [job_id], timeout=120)
-    with tempfile.TemporaryDirectory() as profile:
-        result = subprocess.run(
-            [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-             "--no-first-run", "--disable-background-networking", "--disable-component-update",
-             "--disable-sync", f"--user-data-dir={profile}", "--virtual-time-budget=30000",
-             "--run-all-compositor-stages-before-draw", "--dump-dom",
-             f"{base}/?job={job_id}#key={KEY}"],
-            capture_output=True, text=True, timeout=120)
-    dom = result.stdout
-    assert 'id="state"' in dom, result.stderr[-2000:]
-    import re
+    portrait, mask = tmp_path / "portrait.png", tmp_path / "mask.png"
+    portrait.write_bytes(service_portrait["portrait_256"])
+    mask.write_bytes(service_portrait["mask_256"])
+    port = 18423
+    browser = subprocess.Popen(
+        [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+         "--no-first-run", "--disable-background-networking", "--disable-component-update",
+         "--disable-sync", f"--user-data-dir={tmp_path / 'profile'}",
+         f"--remote-debugging-port={port}", "--window-size=1000,900", "about:blank"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    devtools = None
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                pages = httpx.get(f"http://127.0.0.1:{port}/json/list", timeout=2).json()
+                page = next(p for p in pages if p["type"] == "page")
+                break
+            except (httpx.HTTPError, StopIteration):
+                assert time.monotonic() < deadline, "chromium's DevTools never answered"
+                time.sleep(0.2)
+        devtools = DevTools(page["webSocketDebuggerUrl"])
+        devtools.call("Page.enable")
+        devtools.call("Page.navigate", url=f"{base}/#key={KEY}")
+        while devtools.evaluate("document.readyState") != "complete" or \
+                devtools.evaluate("document.getElementById('state').dataset.status") != "idle":
+            assert time.monotonic() < deadline, "the demo page did not load"
+            time.sleep(0.1)
+        root = devtools.call("DOM.getDocument")["root"]["nodeId"]
+        for selector, path in (("#portrait", portrait), ("#mask", mask)):
+            node = devtools.call("DOM.querySelector", nodeId=root, selector=selector)["nodeId"]
+            devtools.call("DOM.setFileInputFiles", nodeId=node, files=[str(path)])
+        devtools.evaluate("document.getElementById('n-strands').value = '1000';"
+                          "document.getElementById('submit').click()")
+        seen, state = set(), {}
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline:
+            state = devtools.evaluate("Object.assign({}, document.getElementById('state')"
+                                      ".dataset)")
+            seen.add(state.get("status"))
+            if state.get("loaded") or state.get("status") in ("failed", "cancelled",
+                                                               "rejected", "unknown"):
+                break
+            time.sleep(0.2)
+        assert state.get("status") == "succeeded", state
+        assert state.get("loaded") == "glb" and int(state["lines"]) >= 1, state
+        assert state.get("error") == "", state
+        assert seen & {"queued", "running"}, seen  # the page followed the job
+        job_id = devtools.evaluate("document.getElementById('job-id').textContent")
+        assert httpx.get(f"{base}/v1/jobs/{job_id}", headers=HEADERS).json()["status"] \
+            == "succeeded"
+        assert devtools.evaluate("!document.getElementById('downloads').hidden")
+        shot = devtools.call("Page.captureScreenshot", format="png")["data"]
+        import base64
 
-    state = dict(re.findall(r'data-([a-z]+)="([^"]*)"', dom.split('id="state"', 1)[1]
-                            .split(">", 1)[0]))
-    assert state["status"] == "succeeded", state
-    assert state.get("loaded") == "glb" and int(state["lines"]) >= 1, state
-    assert state["error"] == "", state
+        assert base64.b64decode(shot).startswith(b"\x89PNG")
+    finally:
+        if devtools is not None:
+            devtools.close()
+        browser.terminate()
+        try:
+            browser.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(browser.pid, signal.SIGKILL)
+            browser.wait()
 
 
 def test_a_worker_killed_mid_job_and_the_job_still_succeeds(tmp_path, service_chs_path,

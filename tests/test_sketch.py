@@ -44,7 +44,8 @@ def test_sketch_strokes_are_cluster_centres_root_first(falling_sketch):
     sk, field, mask = falling_sketch
     assert 1 <= len(sk.strokes) <= 12
     assert len(sk.connected) >= len(sk.strokes)
-    assert sk.member_count.sum() == len(sk.connected)
+    clustered = sk.connected.lengths() >= sk.params["clustering"]["min_length"]
+    assert sk.member_count.sum() == clustered.sum() == sk.params["clustering"]["clustered"]
     assert np.all(np.diff(sk.member_count) <= 0)  # most populous stroke first
     # every stroke is one of the connected strands (a medoid), root end first
     connected = {tuple(np.round(s[0], 3)) + tuple(np.round(s[-1], 3)) for s in sk.connected}
@@ -67,7 +68,8 @@ def test_sketch_is_deterministic_and_fewer_strokes_when_few_strands(falling_sket
     again = extract_sketch(None, mask, field, n_strokes=12, seed=3, scalp_center_uv=CENTRE)
     assert again.strokes == sk.strokes
     many = extract_sketch(None, mask, field, n_strokes=10_000, seed=3)
-    assert len(many.strokes) == len(many.connected) < 10_000
+    assert len(many.strokes) == many.params["clustering"]["clustered"] < 10_000
+    assert np.all(many.strokes.lengths() >= 20.0)
 
 
 def test_sketch_json_round_trip(falling_sketch, tmp_path):

@@ -39,6 +39,7 @@ async function submit(event) {
   const form = new FormData();
   form.append("portrait", $("portrait").files[0]);
   if ($("trimap").files.length) form.append("trimap", $("trimap").files[0]);
+  else if ($("mask").files.length) form.append("mask", $("mask").files[0]);
   form.append("options", JSON.stringify({ n_strands: Number($("n-strands").value) }));
   $("job-error").hidden = true;
   try {

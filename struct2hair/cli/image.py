@@ -74,18 +74,29 @@ def _register_relief(app: typer.Typer) -> None:
             progress.update(task, advance=1, description=stages[1])
             region = hair_region(image, trimap=tri, mask=msk)
             progress.update(task, advance=1, description=stages[2])
-            height = bas_relief(image, region.mask, filter_name, depth=depth, dome=dome,
+            # Work (and mesh) at most at max_side pixels: a 12-Mpixel photo would
+            # otherwise give tens of millions of triangles.
+            scale = min(1.0, max_side / max(image.shape[:2]))
+            hair = region.mask
+            if scale < 1.0:
+                import cv2
+
+                size = (max(1, round(image.shape[1] * scale)),
+                        max(1, round(image.shape[0] * scale)))
+                image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+                hair = cv2.resize(region.alpha, size, interpolation=cv2.INTER_AREA) >= 0.5
+            height = bas_relief(image, hair, filter_name, depth=depth, dome=dome,
                                 compression=compression, max_side=max_side)
             progress.update(task, advance=1, description=stages[3])
-            r0, c0, r1, c1 = region.bbox
+            rows, cols = np.flatnonzero(hair.any(axis=1)), np.flatnonzero(hair.any(axis=0))
+            r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
             pixel_size = width_mm / max(1, c1 - c0)
             crop = np.s_[max(0, r0 - 1):r1 + 1, max(0, c0 - 1):c1 + 1]
-            mesh = relief_mesh(height[crop], region.mask[crop], pixel_size=pixel_size,
-                               base=base)
+            mesh = relief_mesh(height[crop], hair[crop], pixel_size=pixel_size, base=base)
             progress.update(task, advance=1, description=stages[4])
             out_path.parent.mkdir(parents=True, exist_ok=True)
             mesh.export(out_path)
-            shaded = shade_relief(height[crop] / pixel_size, region.mask[crop])
+            shaded = shade_relief(height[crop] / pixel_size, hair[crop])
             png_path = out_path.with_suffix(".png")
             Image.fromarray(shaded).save(png_path)
             progress.update(task, advance=1)
