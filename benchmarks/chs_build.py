@@ -13,7 +13,7 @@ measured in the same run on the same machine:
 
 Usage::
 
-    .venv/bin/python benchmarks/chs_build.py [--full] [--strands 500 1000 2000 4000]
+    .venv/bin/python benchmarks/chs_build.py [--full] [--default] [--strands 500 1000 ...]
 """
 
 from __future__ import annotations
@@ -75,22 +75,24 @@ def kernel_rows(head) -> list[str]:
 
 
 def build_rows(head, strand_counts, full) -> tuple[list[str], dict]:
-    rows = ["| family | strands | mean points | build s | k-means iterations | stop | "
-            "time / time(1,000 strands) |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    rows = ["| family | strands | mean points | build s (wall) | CPU s | k-means iterations "
+            "| stop | time / time(1,000 strands) |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     per_count: dict[int, list[float]] = {}
     counts = list(strand_counts) + ([10000] if full and 10000 not in strand_counts else [])
     for family in FAMILIES:
         base = None
         for n in counts:
             strands, _ = generate_hairstyle(family, head, seed=3, n_strands=n)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             part = chs.chs_of_hairstyle(family, strands, k=50, m=100, seed=0)
-            secs = time.perf_counter() - t0
+            secs, cpu = time.perf_counter() - t0, time.process_time() - c0
             sampled, _ = chs.resample_for_distance(strands)
             res = part.meta["iterations"][family]
             base = secs if n == 1000 else base
             ratio = f"{secs / base:.2f}" if base else "-"
-            rows.append(f"| {family} | {n} | {sampled.counts.mean():.0f} | {secs:.2f} | {res} "
+            rows.append(f"| {family} | {n} | {sampled.counts.mean():.0f} | {secs:.2f} | "
+                        f"{cpu:.2f} | {res} "
                         f"| {part.meta.get('stop', {}).get(family, '')} | {ratio} |")
             per_count.setdefault(n, []).append(secs)
     return rows, per_count
@@ -101,6 +103,8 @@ def main() -> None:
     parser.add_argument("--full", action="store_true",
                         help="also time 10,000-strand hairstyles (minutes)")
     parser.add_argument("--strands", type=int, nargs="+", default=[500, 1000, 2000, 4000])
+    parser.add_argument("--default", action="store_true",
+                        help="also time the first build of the default database (minutes)")
     args = parser.parse_args()
     head = standard_head()
     t_start = time.perf_counter()
@@ -124,9 +128,23 @@ def main() -> None:
     lines += ["", "## Full-size build", "",
               f"Mean time of one 10,000-strand hairstyle ({how}): {t10k:.1f} s; the "
               f"USC-HairSalon-size build of 343 hairstyles x 10,000 strands takes about "
-              f"{343 * t10k / 60:.0f} min with `--jobs 1` and about "
-              f"{343 * t10k / 60 / 2:.0f} min with `--jobs 2` on this machine "
-              f"(`struct2hair chs build --library DIR --out chs.npz --jobs 2`).", ""]
+              f"{343 * t10k / 60:.0f} min of wall time with `--jobs 1` at this load "
+              f"(`struct2hair chs build --library DIR --out chs.npz`; `--jobs 2` runs two "
+              f"hairstyles at once).", ""]
+    if args.default:
+        import tempfile
+
+        t0, c0 = time.perf_counter(), time.process_time()
+        with tempfile.TemporaryDirectory() as tmp:
+            db = chs.default_chs_database(tmp, progress=False)
+        secs, cpu = time.perf_counter() - t0, time.process_time() - c0
+        lib = db.meta["library"]
+        lines += ["## Default database", "",
+                  f"`default_chs_database()` first build: {len(db.sources)} hairstyles "
+                  f"({lib['per_family']} per family x {len(lib['families'])} families, "
+                  f"{lib['n_strands']} strands each) -> {len(db)} centres in {secs:.0f} s "
+                  f"wall, {cpu:.0f} s CPU of this process (library generation "
+                  f"{lib['generate_seconds']:.0f} s of it). Later calls load the cache.", ""]
     strands = Strands.concat([generate_hairstyle("long_wavy", head, seed=0,
                                                  n_strands=10000)[0]])
     part = chs.chs_of_hairstyle("long_wavy", strands.subset(np.arange(0, 10000, 5)))

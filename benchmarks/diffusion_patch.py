@@ -110,6 +110,38 @@ def render_rounds(results, head, path: Path) -> None:
     plt.close(fig)
 
 
+def fringe_comparison(seeds=(0, 1, 2), n: int = 2000) -> list[dict]:
+    """Regrowth of the library's ``fringe`` hairstyles with and without fringe handling.
+
+    The errors are measured on the same front roots for both runs (the fringe region at
+    the hairstyle's own fringe ratio) and on the rest of the head.
+    """
+    from struct2hair.diffusion import fringe_mask
+
+    head = standard_head(n)
+    rows = []
+    for seed in seeds:
+        original, params = generate_hairstyle("fringe", head, seed=seed, n_strands=n)
+        hsd = hsd_from_chs(chs_of_hairstyle("fringe", original, k=50, m=100, seed=seed),
+                           "fringe")
+        front = fringe_mask(original.roots, head.roots, params["fringe"])
+        row = {"seed": seed, "ratio": params["fringe"]}
+        for name, ratio in (("off", 0.0), ("on", 0.2)):
+            opts = DiffusionOptions(n_strands=n, seed=seed, fringe_ratio=ratio,
+                                    fringe_length=1.0)
+            regrown = diffuse(hsd, head, opts).strands
+            _, match = cKDTree(regrown.roots).query(original.roots)
+            a = original.resample(count=32).as_array()
+            b = regrown.resample(count=32).as_array()[match]
+            error = np.linalg.norm(a - b, axis=-1).mean(axis=1)
+            length_error = np.abs(original.lengths() - regrown.lengths()[match])
+            row[name] = {"front": float(error[front].mean()), "rest": float(error[~front].mean()),
+                         "front_length": float(length_error[front].mean())}
+        rows.append(row)
+        print(f"fringe seed {seed}: off {row['off']}, on {row['on']}")
+    return rows
+
+
 def render_applications(path: Path, seed: int = 0, n: int = 3000) -> None:
     """Blending (§6.1) and editing (§6.2) of two library hairstyles, front views."""
     import matplotlib
@@ -192,14 +224,15 @@ def main() -> None:
         scaling[n] = {"time": t, "rounds": res.n_rounds}
         print(f"{n} strands: {t:.2f} s, {res.n_rounds} rounds")
 
+    fringe_rows = fringe_comparison()
     render_rounds(results, head, PICTURE)
     render_applications(EDITS_PICTURE, args.seed)
-    write_doc(args, results, scaling, mean_length, len(hsd), n_main)
+    write_doc(args, results, scaling, mean_length, len(hsd), n_main, fringe_rows)
     print(f"wrote {DOC.relative_to(ROOT)}, {PICTURE.relative_to(ROOT)} and "
           f"{EDITS_PICTURE.relative_to(ROOT)}")
 
 
-def write_doc(args, results, scaling, mean_length, n_centres, n_main) -> None:
+def write_doc(args, results, scaling, mean_length, n_centres, n_main, fringe_rows) -> None:
     base = results[25]["time"]
     lines = [
         f"Measured by `benchmarks/diffusion_patch.py` on `{args.family}` (seed {args.seed}): "
@@ -221,6 +254,17 @@ def write_doc(args, results, scaling, mean_length, n_centres, n_main) -> None:
     for n, r in scaling.items():
         lines.append(f"| {n:,} | {r['time'] / t1:.1f} | {r['rounds']} |")
     lines += ["", f"Baseline 1,000 strands: {t1:.2f} s.", "",
+              "Fringe handling (§5.3.1; `fringe_ratio` 0.2, `fringe_length` 1) when regrowing "
+              "the library's `fringe` hairstyles (2,000 strands), errors on the hairstyle's "
+              "fringe roots and on the rest:", "",
+              "| seed | front error off → on | front length error off → on "
+              "| rest error off → on |", "| --- | --- | --- | --- |"]
+    for r in fringe_rows:
+        off, on = r["off"], r["on"]
+        lines.append(f"| {r['seed']} | {1000 * off['front']:.1f} → {1000 * on['front']:.1f} mm "
+                     f"| {1000 * off['front_length']:.1f} → {1000 * on['front_length']:.1f} mm "
+                     f"| {1000 * off['rest']:.1f} → {1000 * on['rest']:.1f} mm |")
+    lines += ["",
               "![patch trade-off](images/patch_tradeoff.png)", "",
               "![blending and editing](images/diffusion_edits.png)"]
     block = "\n".join([START, *lines, END])

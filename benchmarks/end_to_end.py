@@ -86,9 +86,9 @@ def _child(args) -> dict:
 
     index = CHSIndex(pipeline.chs, result.camera)
     attached = attach_strokes(result.sketch.strokes, result.camera, pipeline.head)
-    match_strokes(attached, index, 64)  # warm the numba kernel
+    match_strokes(attached, index, 128)  # warm the numba kernel
     t0 = time.perf_counter()
-    fast = match_strokes(attached, index, 64)
+    fast = match_strokes(attached, index, 128)
     t_fast = time.perf_counter() - t0
     t0 = time.perf_counter()
     brute = match_strokes(attached, index, len(index))
@@ -148,7 +148,7 @@ def _markdown(res: dict) -> str:
     stages = [k for k in warm if k != "total"]
     ref = res["reference_s"]
     lines = [
-        "# Reconstruction: portrait to strands",
+        "## Benchmark: portrait to strands",
         "",
         "Measured by `benchmarks/end_to_end.py` (fresh subprocess; peak memory from "
         "`resource.getrusage`).",
@@ -178,9 +178,12 @@ def _markdown(res: dict) -> str:
         "paid once per process",
         f"- warm end-to-end {warm['total']:.2f} s wall, {res['cpu_s'][-1]:.2f} s CPU (all "
         f"threads): {ok_time} the {TARGET_SECONDS:.0f} s target on this machine at this load",
+        f"- the run got {res['cpu_s'][-1] / warm['total']:.2f} cores on average (load "
+        f"average {res['load']:.1f} on {res['cpus']} cores): with the CPU to itself the "
+        f"wall time would be at most its CPU time, {res['cpu_s'][-1]:.1f} s",
         f"- peak resident memory {res['peak_rss_gb']:.2f} GB: {ok_mem} the "
         f"{TARGET_PEAK_GB} GB target",
-        f"- CHS matching of the sketch: KD-tree index with 64 candidates "
+        f"- CHS matching of the sketch: KD-tree index with 128 candidates "
         f"{res['match_index_s'] * 1000:.1f} ms vs exhaustive scan "
         f"{res['match_brute_s'] * 1000:.1f} ms "
         f"(**{res['match_brute_s'] / max(res['match_index_s'], 1e-9):.1f}× faster**), same "

@@ -39,7 +39,7 @@ def _scene_mesh(head):
     frame = _Frame(head)
     body = trimesh.creation.icosphere(subdivisions=4)
     body.vertices = body.vertices * frame.body_radii + frame.body_centre
-    keep = body.vertices[body.faces].mean(axis=1)[:, 1] > frame.body_centre[1] - 0.04
+    keep = body.vertices[body.faces].mean(axis=1)[:, 1] > frame.body_centre[1] - 0.08
     vertices = np.concatenate([head.vertices, body.vertices])
     faces = np.concatenate([head.faces, body.faces[keep] + len(head.vertices)])
     return vertices, faces
@@ -55,9 +55,9 @@ def render_families(head, n_strands: int, size: int = 320) -> None:
     from struct2hair.render import render_strands, standard_views
 
     scene = _scene_mesh(head)
-    frame_pts = np.concatenate([head.vertices, scene[0][-2000:],
-                                [[0.0, -0.42, 0.0], [0.0, 0.16, 0.0]]])
-    views = standard_views(frame_pts, size)
+    # Frame the head, the shoulders and the longest hair (60 cm from the crown).
+    frame_pts = np.array([[-0.19, -0.40, -0.16], [0.19, 0.135, 0.16]])
+    views = standard_views(frame_pts, size, margin=0.02)
     cols = 4
     rows = int(np.ceil(2 * len(FAMILIES) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(cols * 2.6, rows * 2.75), dpi=110)
@@ -73,7 +73,7 @@ def render_families(head, n_strands: int, size: int = 320) -> None:
         print(f"rendered {family}: median length {np.median(strands.lengths()):.3f} m")
     fig.suptitle(f"Struct2Hair procedural library: {len(FAMILIES)} families, "
                  f"{n_strands} strands each", fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.975))
     IMAGE.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(IMAGE)
     print(f"wrote {IMAGE}")
@@ -97,9 +97,10 @@ def time_sdf(head, n_queries: int = 1_000_000) -> dict:
     assert head.signed_distance(pushed).min() > 0.0015
     samples, _ = _dense_surface_samples(head.vertices, head.faces, spacing=0.00125, seed=0)
     tree = cKDTree(samples)
+    subset = points[: n_queries // 20]  # the brute force is slow: time 5 % and scale up
     start = time.perf_counter()
-    tree.query(points)
-    kd_s = time.perf_counter() - start
+    tree.query(subset)
+    kd_s = (time.perf_counter() - start) * n_queries / len(subset)
     return {"queries": n_queries, "grid_s": grid_s, "push_s": push_s, "kdtree_s": kd_s}
 
 
@@ -140,7 +141,7 @@ def write_timings(sdf: dict, lib: dict, build_s: float) -> None:
         f"| `signed_distance`, {sdf['queries']:,} points | {sdf['grid_s']:.2f} s "
         f"({sdf['queries'] / sdf['grid_s'] / 1e6:.1f} M points/s) | "
         f"{sdf['kdtree_s'] / sdf['grid_s']:.1f}x faster than a KD-tree on surface samples "
-        f"({sdf['kdtree_s']:.2f} s, unsigned) |",
+        f"({sdf['kdtree_s']:.1f} s, unsigned; timed on 5 %) |",
         f"| `push_outside`, {sdf['queries']:,} points | {sdf['push_s']:.2f} s | |",
         f"| one hairstyle, {lib['strands']:,} strands x 100 points (mean of {lib['styles']}) "
         f"| {lib['mean_s']:.1f} s | |",

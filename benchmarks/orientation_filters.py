@@ -141,26 +141,31 @@ def run_backends(sizes, wavelengths, repeats: int):
     return rows
 
 
+def _portrait():
+    from skimage import data
+
+    return data.astronaut()
+
+
 def portrait_figure(out_path: Path):
-    import matplotlib
-
     from struct2hair.hair_region import hair_region
-    from struct2hair.image_io import load_portrait
 
-    img = load_portrait(Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg")
+    img = _portrait()
     region = hair_region(img)
+    raw = orientation_map(img, region.mask, refine_passes=0)
     field = orientation_map(img, region.mask)
     r0, c0, r1, c1 = region.bbox
-    pad = 20
+    pad = 10
     r0, c0 = max(0, r0 - pad), max(0, c0 - pad)
     r1, c1 = min(img.shape[0], r1 + pad), min(img.shape[1], c1 + pad)
     crop = np.s_[r0:r1, c0:c1]
     conf = np.clip(field.confidence[crop] / 2.0, 0, 1)
     conf_rgb = (np.dstack([conf] * 3) * 255).astype(np.uint8)
-    panels = [img[crop], orientation_to_rgb(field.theta[crop]),
-              orientation_to_rgb(field.theta[crop], field.confidence[crop]), conf_rgb]
-    return _save_row(panels, ["portrait (hair region auto)", "Gabor orientation (hue)",
-                              "orientation x confidence", "confidence (eq. 4.15)"], out_path, 3)
+    panels = [img[crop], orientation_to_rgb(raw.theta[crop], raw.confidence[crop]),
+              orientation_to_rgb(field.theta[crop]), conf_rgb]
+    return _save_row(panels, ["portrait (hair region: auto)", "Gabor, raw (hue x confidence)",
+                              "Gabor, 2 refinement passes", "refined confidence (eq. 4.15)"],
+                     out_path)
 
 
 def _save_row(panels, titles, out_path: Path, scale: int = 1):
@@ -181,13 +186,10 @@ def _save_row(panels, titles, out_path: Path, scale: int = 1):
 
 
 def relief_figure(out_path: Path):
-    import matplotlib
-
     from struct2hair.hair_region import hair_region
-    from struct2hair.image_io import load_portrait
     from struct2hair.relief import bas_relief, shade_relief
 
-    img = load_portrait(Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg")
+    img = _portrait()
     region = hair_region(img)
     r0, c0, r1, c1 = region.bbox
     crop = np.s_[max(0, r0 - 4):r1 + 4, max(0, c0 - 4):c1 + 4]
@@ -343,11 +345,13 @@ def write_doc(path: Path, timing, accuracy, sweep, backends, args, periods, chos
     add("")
     add("## Real portrait")
     add("")
-    add("![grace hopper: orientation and confidence](images/orientation_portrait.png)")
+    add("![astronaut: orientation and confidence](images/orientation_portrait.png)")
     add("")
-    add("Hair region found automatically (`hair_region(img)`: mediapipe person mask minus the "
-        "face oval, colour mixtures, KNN matting); her hat is part of it, as nothing tells a "
-        "hat from hair by colour and place alone.")
+    add("`skimage.data.astronaut()`, hair region found automatically (`hair_region(img)`: "
+        "mediapipe person mask minus the face oval and neck, CIELAB colour mixtures, KNN "
+        "matting). The raw Gabor field follows single strands but its confidence pulses "
+        "across them (|even response| vanishes on a strand's flanks; `quadrature=True` "
+        "removes that); the refined field keeps the wisps' flow and drops the noise.")
     add("")
     add("## Application: bas-relief (thesis §6.3)")
     add("")

@@ -264,3 +264,6 @@ def beat(db: Database, worker_id: str, *, hostname: str, pid: int, current_job: 
             row.last_seen = utcnow()
             row.current_job = current_job
             row.chs_version = chs_version
+        # Rows of workers gone for a day are history, not capacity: drop them.
+        session.execute(delete(WorkerHeartbeat).where(
+            WorkerHeartbeat.last_seen < utcnow() - dt.timedelta(days=1)))

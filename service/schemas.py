@@ -9,6 +9,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = [
     "RESULT_FORMATS",
+    "ResultFormat",
     "ErrorBody",
     "ErrorResponse",
     "JobLinks",

@@ -77,6 +77,8 @@ MAX_DISTANCE_POINTS = 64
 #: strands with opposed or perpendicular tangents (g <= 0.05) are 20 d_H apart, far but
 #: finite, and ordered by d_H among themselves.
 GRADIENT_FLOOR = 0.05
+#: Largest maximin design (its m x m distance matrix is 32 MB at this size).
+_MAX_DESIGN = 2000
 #: Guard against runaway allocations in :func:`pairwise_strand_distance`.
 _MAX_PAIRS = 50_000_000
 #: LLVM fast-math flags of the kernels: reassociation lets the inner loops vectorise;
@@ -159,7 +161,7 @@ def maximin_design(points, m: int = 100, b: float = 50.0, seed: int = 0, *,
     seed : int, optional
         Seed of the first point and of the candidate subsets.
     max_swaps : int, optional
-        Largest number of accepted swaps (default ``2 m``).
+        Largest number of accepted swaps (default ``min(2 m, 400)``).
     n_candidates : int, optional
         Candidates evaluated per swap attempt (all points if fewer).
 
@@ -189,10 +191,13 @@ def maximin_design(points, m: int = 100, b: float = 50.0, seed: int = 0, *,
     if not 2 <= m <= n:
         raise InputError(f"maximin design size m must be between 2 and the number of "
                          f"points ({n}), got {m}")
+    if m > _MAX_DESIGN:
+        raise InputError(f"maximin design size m must be at most {_MAX_DESIGN} (Φ_b works on "
+                         f"the m x m distance matrix), got {m}")
     if b <= 0:
         raise InputError(f"b must be positive, got {b}")
     rng = np.random.default_rng(seed)
-    max_swaps = 2 * m if max_swaps is None else int(max_swaps)
+    max_swaps = min(2 * m, 400) if max_swaps is None else int(max_swaps)
 
     # Farthest-point sampling: already a good maximin design.
     selected = np.empty(m, np.int64)
@@ -308,6 +313,13 @@ def resample_for_distance(strands: Strands, step: float | None = None, *,
     References
     ----------
     Thesis §3.2.3, Fig. 3.8.
+
+    Examples
+    --------
+    >>> s = Strands.from_list([[[0, 0, 0], [0, -0.1, 0]], [[0, 0, 0], [0, -0.05, 0]]])
+    >>> out, step = resample_for_distance(s)
+    >>> step, out.counts.tolist()
+    (0.008, [13, 7])
     """
     if not isinstance(strands, Strands):
         raise InputError(f"expected Strands, got {type(strands).__name__}")
@@ -658,6 +670,13 @@ def kmeans_plusplus(strands: Strands, k: int, *, candidates=None, seed: int = 0,
     References
     ----------
     Thesis Alg. 3.2; Arthur and Vassilvitskii (2007).
+
+    Examples
+    --------
+    >>> lines = [[[x, 0.0], [x, 10.0]] for x in (0, 0.1, 50, 50.1)]
+    >>> centres = kmeans_plusplus(Strands.from_list(lines), 2, seed=0)
+    >>> sorted(int(c) // 2 for c in centres)  # one centre per pair of close strands
+    [0, 1]
     """
     cand = _candidate_indices(strands, candidates)
     k = int(k)
@@ -1175,6 +1194,21 @@ def chs_of_hairstyle(source: str, strands: Strands, *, k: int = 50, m: int = 100
     -------
     CHSDatabase
         The ``k`` centres of this hairstyle; ``meta["phi_b"]`` holds Φ_b of its design.
+
+    References
+    ----------
+    Thesis §3.2.1-3.2.3 (eq. 3.1-3.4, Alg. 3.1-3.2).
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> roots = rng.normal(size=(200, 3))
+    >>> roots = 0.09 * roots / np.linalg.norm(roots, axis=1, keepdims=True)
+    >>> hair = Strands.from_list([r + np.outer(np.linspace(0, 0.1, 10), [0, -1, 0])
+    ...                           for r in roots])
+    >>> db = chs_of_hairstyle("demo", hair, k=5, m=20)
+    >>> len(db), int(db.member_count.sum())
+    (5, 200)
     """
     if not isinstance(strands, Strands) or strands.dim != 3:
         raise InputError(f"hairstyle {source!r}: expected 3D Strands")
@@ -1305,6 +1339,11 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
     References
     ----------
     Thesis §3.2; 343 USC-HairSalon hairstyles × 50 centres = 17,150 critical hair shapes.
+
+    Examples
+    --------
+    >>> # db = build_chs_database("usc_hairsalon/", k=50, m=100, jobs=2)
+    >>> # db.save("chs.npz"); db.size_report()["ratio"]
     """
     from tqdm.auto import tqdm
 
@@ -1400,6 +1439,11 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     -------
     CHSDatabase
         ``meta["library"]`` records the library parameters.
+
+    Examples
+    --------
+    >>> # db = default_chs_database()      # first call: ~1.5 min of CPU, then cached
+    >>> # len(db)                          # 12 families x 4 hairstyles x 50 centres
     """
     from .paths import data_dir
 

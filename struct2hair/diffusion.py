@@ -4,8 +4,8 @@ The few strokes of an HSD are the initial strand set ``S``; the head's scalp roo
 yet grown are ``X``.  Every round, each strand of ``S`` claims its ``m`` nearest roots of
 ``X`` (a *patch*, ``m = patch_size``); all claimed roots are grown at once from their
 neighbouring strands of ``S``, appended to ``S`` and removed from ``X``, until ``X`` is
-empty.  Because ``S`` grows, every round grows more strands than the one before, and the
-local shape of the HSD strokes is kept while the strands between them vary smoothly.
+empty.  As ``S`` grows each round grows more strands (until ``X`` runs short), the
+local shape of the HSD strokes is kept and the strands between them vary smoothly.
 
 Each new strand is built in two phases:
 
@@ -16,11 +16,13 @@ Each new strand is built in two phases:
   value is clamped to the neighbours' range, so a length always lies between those of
   its neighbouring centres.  An optional *fringe* region (the front ``fringe_ratio`` of
   the scalp) takes its lengths only from the strokes rooted inside it, scaled by
-  ``fringe_length`` (Table 5.1);
+  ``fringe_length`` (Table 5.1), and the rest only from the strokes outside it;
 * **direction** (§5.3.2): starting at the root, ``r(s + δs) = r(s) + r'(s) δs`` with
-  ``r'(s)`` the weighted k-NN regression (eq. 5.8) over the ``u`` nearest strands of
-  ``S``, at the same arc length ``s``.  All strands of a round are integrated in
-  lockstep and every new node is pushed out of the head along the SDF gradient.
+  ``r'(s)`` the weighted k-NN regression (eq. 5.8) over the nodes, at the same arc
+  length ``s``, of the ``u`` nearest strands of ``S`` (among the ``2u + 2`` with the
+  nearest roots; ``u`` grows 1.5 times per round).  All strands of a round are
+  integrated in lockstep and every new node is pushed out of the head along the SDF
+  gradient.
 
 Every strand is integrated with ``n_points`` nodes (100 by default); the output can be
 resampled at a fixed ``step`` in metres instead.

@@ -14,9 +14,7 @@ layouts and what each conversion keeps.
 
 from __future__ import annotations
 
-import itertools
 import json
-import re
 import struct
 import tempfile
 import warnings
@@ -831,40 +829,61 @@ def _encode_obj(strands: Strands) -> bytes:
     return "".join(lines).encode("ascii")
 
 
-_OBJ_VERTEX = re.compile(rb"^v[ \t]+(\S+)[ \t]+(\S+)[ \t]+(\S+)", re.M)
-_OBJ_POLYLINE = re.compile(rb"^l[ \t]+([^\n]*)", re.M)
-
-
 def _decode_obj(buf: bytes) -> Strands:
-    """Regex-parse every ``v`` and ``l`` record at once; on any irregularity fall back to
-    the line-by-line reader, which names the offending line."""
-    try:
-        vertex_fields = _OBJ_VERTEX.findall(buf)
-        n_vertex_lines = (buf.count(b"\nv ") + buf.count(b"\nv\t")
-                          + buf.startswith((b"v ", b"v\t")))
-        if len(vertex_fields) != n_vertex_lines:
-            raise ValueError("a vertex line without 3 coordinates")
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # fromstring warns (and stops) on a bad token
-            coordinates = np.fromstring(b" ".join(itertools.chain.from_iterable(vertex_fields)),
-                                        dtype=np.float64, sep=" ")
-        if coordinates.size != 3 * n_vertex_lines:
-            raise ValueError("a vertex coordinate is not a number")
-        vertices = coordinates.reshape(-1, 3)
-        records = _OBJ_POLYLINE.findall(buf)
-        joined = b" ".join(records)
-        if b"/" in joined:
-            joined = re.sub(rb"/\S*", b"", joined)
-        if not records:  # nothing to read: let the line reader check it is text at all
-            return _decode_obj_lines(buf)
-        counts = np.array([len(r.split()) for r in records], dtype=np.int64)
-        idx = np.array(joined.split(), dtype=np.bytes_).astype(np.int64)
-        if (counts.min() < 1 or idx.min() < 1 or idx.max() > len(vertices)
-                or not np.isfinite(vertices).all()):
-            raise ValueError("negative, zero or out-of-range index, or a non-finite value")
-    except (ValueError, UnicodeDecodeError, DeprecationWarning):
-        return _decode_obj_lines(buf)
-    return Strands(vertices[idx - 1], np.concatenate([[0], np.cumsum(counts)]))
+    """Vectorised parse of the common case (plain ``v x y z`` and ``l i j …`` records);
+    anything else (negative or ``i/t`` indices, extra coordinates, errors) goes to the
+    line-by-line reader, which handles every case and names the offending line."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # np.fromstring warns (and stops) at a bad token
+        try:
+            strands = _decode_obj_vectorised(buf)
+        except (ValueError, DeprecationWarning):
+            strands = None
+    return strands if strands is not None else _decode_obj_lines(buf)
+
+
+def _decode_obj_vectorised(buf: bytes) -> Strands | None:
+    buf = buf if buf.endswith(b"\n") else buf + b"\n"
+    data = np.frombuffer(buf, dtype=np.uint8)
+    ends = np.flatnonzero(data == 10)  # the '\n' closing each line
+    starts = np.concatenate([[0], ends[:-1] + 1])
+    keyword = data[starts]
+    separated = (ends - starts >= 2) & np.isin(data[np.minimum(starts + 1, ends)], (32, 9))
+    vertex_line = separated & (keyword == ord("v"))
+    polyline = separated & (keyword == ord("l"))
+    n_vertices = int(vertex_line.sum())
+    if n_vertices == 0 or not polyline.any():
+        return None
+
+    def record_text(lines: np.ndarray, key: bytes) -> bytes | None:
+        """The selected lines without their keyword, newlines kept: one slice per run of
+        consecutive selected lines (a writer emits few runs; many mean an odd file)."""
+        change = np.flatnonzero(np.diff(np.concatenate([[0], lines.astype(np.int8), [0]])))
+        first, stop = change[::2], change[1::2]
+        if first.size > 64:
+            return None
+        blocks = [buf[starts[i]:ends[j - 1] + 1] for i, j in zip(first, stop, strict=True)]
+        text = b"".join(blocks)
+        for sep in (b" ", b"\t"):  # drop the keyword of every line
+            text = text.replace(b"\n" + key + sep, b"\n  ")
+        return b"  " + text[2:] if text[:1] == key else text
+
+    vertex_text = record_text(vertex_line, b"v")
+    index_text = record_text(polyline, b"l")
+    if vertex_text is None or index_text is None:
+        return None
+    coordinates = np.fromstring(vertex_text, dtype=np.float64, sep=" ")
+    if coordinates.size != 3 * n_vertices or not np.isfinite(coordinates).all():
+        return None
+    if b"/" in index_text or b"-" in index_text:
+        return None
+    indices = np.fromstring(index_text, dtype=np.int64, sep=" ")
+    counts = np.array([len(r.split()) for r in index_text.split(b"\n")[:-1]], dtype=np.int64)
+    if (counts.size != polyline.sum() or indices.size != counts.sum() or counts.min() < 1
+            or indices.min() < 1 or indices.max() > n_vertices):
+        return None
+    vertices = coordinates.reshape(-1, 3)
+    return Strands(vertices[indices - 1], np.concatenate([[0], np.cumsum(counts)]))
 
 
 def _decode_obj_lines(buf: bytes) -> Strands:
@@ -876,13 +895,13 @@ def _decode_obj_lines(buf: bytes) -> Strands:
     vertex_lines = 0
     polylines: list[tuple[int, int, list[str]]] = []  # (line number, vertices so far, ids)
     for number, line in enumerate(text.splitlines(), start=1):
-        if line.startswith("v "):
+        if line.startswith(("v ", "v\t")):
             tokens = line.split()
             if len(tokens) < 4:
                 raise FormatError(f".obj line {number}: vertex needs 3 coordinates: {line!r}")
             vertex_tokens.extend(tokens[1:4])
             vertex_lines += 1
-        elif line.startswith("l ") or line.startswith("l\t"):
+        elif line.startswith(("l ", "l\t")):
             polylines.append((number, vertex_lines, line.split()[1:]))
     try:
         vertices = np.array(vertex_tokens, dtype=np.float64).reshape(-1, 3)
@@ -1280,7 +1299,7 @@ def _read_obj_triangles(buf: bytes, name: str) -> tuple[np.ndarray, np.ndarray]:
     vertices: list[str] = []
     triangles: list[tuple[int, int, int]] = []
     for number, line in enumerate(text.splitlines(), start=1):
-        if line.startswith("v "):
+        if line.startswith(("v ", "v\t")):
             vertices.extend(line.split()[1:4])
         elif line.startswith("f "):
             try:

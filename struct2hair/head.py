@@ -54,7 +54,9 @@ __all__ = [
 
 #: Bump when the standard head's geometry or the cache layout changes.
 _STANDARD_HEAD_VERSION = 5
-_MAX_ROOTS = 200_000
+_MAX_ROOTS = 200_000            # roots of a user head
+_MAX_STANDARD_ROOTS = 50_000    # farthest-point sampling is O(n_roots x candidates)
+_MAX_GRID_CELLS = 8_000_000     # ~60 bytes per cell at peak while building the SDF
 _MAX_MESH_FACES = 5_000_000
 
 #: ``IBUG_MIRROR[i]`` is the landmark that is the mirror image (x -> -x) of landmark ``i``.
@@ -140,10 +142,10 @@ def _mesh_sdf_grid(vertices: np.ndarray, faces: np.ndarray, *, cell: float = 0.0
     v = np.asarray(vertices, np.float64)
     f = np.asarray(faces, np.int64)
     lo = v.min(axis=0) - margin
-    shape = np.ceil((v.max(axis=0) + margin - lo) / cell).astype(np.int64) + 1
-    if np.prod(shape) > 60_000_000:
-        raise InputError(f"head mesh is too large for a {cell * 1000:.1f} mm SDF grid "
-                         f"({shape.tolist()} cells); is it in metres?")
+    box = v.max(axis=0) + margin - lo
+    # A big mesh (a whole body) gets coarser cells rather than gigabytes of grid.
+    cell = max(cell, float(np.cbrt(np.prod(box) / _MAX_GRID_CELLS)) * 1.01)
+    shape = np.ceil(box / cell).astype(np.int64) + 1
     samples, normals = _dense_surface_samples(v, f, spacing=cell / 2.0, seed=seed)
 
     surface = np.zeros(shape, bool)
@@ -337,8 +339,9 @@ class Head:
         -------
         ndarray, shape (N,)
             Distance in metres: trilinear interpolation of a grid of 2.5 mm cells
-            (accurate to a fraction of a millimetre near the surface); beyond the grid,
-            the grid border's value plus the distance to the border.
+            (coarser for meshes much bigger than a head), accurate to a fraction of a
+            millimetre near the surface; beyond the grid, the grid border's value plus
+            the distance to the border.
         """
         return self.sdf_grid.query(_points3(points), gradient=False)[0]
 
@@ -346,7 +349,7 @@ class Head:
         """Gradient of :meth:`signed_distance`, (N, 3) (about unit length, pointing out)."""
         return self.sdf_grid.query(_points3(points))[1]
 
-    def push_outside(self, points, margin: float = 0.002, iterations: int = 3) -> np.ndarray:
+    def push_outside(self, points, margin: float = 0.002, iterations: int = 6) -> np.ndarray:
         """Move every point closer than ``margin`` (or inside) out to ``margin``.
 
         Parameters
@@ -404,11 +407,6 @@ class Head:
         if self._spread_order is None or len(self._spread_order) < count:
             self._spread_order = farthest_point_order(self.roots, max(count, 0))
         return self._spread_order[:count].copy()
-
-    @property
-    def scale(self) -> float:
-        """Head width across the roots' bounding box, in metres (about 0.16)."""
-        return float(np.ptp(self.roots[:, 0]))
 
 
 def _points3(points) -> np.ndarray:
@@ -720,7 +718,7 @@ def standard_head(n_roots: int = 10000, seed: int = 0) -> Head:
     Parameters
     ----------
     n_roots : int
-        Number of hair roots, 1 to 200,000 (the thesis uses 10,000).
+        Number of hair roots, 1 to 50,000 (the thesis uses 10,000).
     seed : int
         Seed of the root sampling.
 
@@ -750,8 +748,9 @@ def standard_head(n_roots: int = 10000, seed: int = 0) -> Head:
     ((1000, 3), (68, 3))
     """
     n_roots = int(n_roots)
-    if not 1 <= n_roots <= _MAX_ROOTS:
-        raise InputError(f"n_roots must be between 1 and {_MAX_ROOTS}, got {n_roots}")
+    if not 1 <= n_roots <= _MAX_STANDARD_ROOTS:
+        raise InputError(f"n_roots must be between 1 and {_MAX_STANDARD_ROOTS}, got "
+                         f"{n_roots}")
     seed = int(seed)
     path = _cache_path(n_roots, seed)
     if path.exists():

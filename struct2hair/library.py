@@ -74,6 +74,7 @@ FAMILIES: tuple[str, ...] = tuple(FAMILY_DESCRIPTIONS)
 _DOWN = np.array([0.0, -1.0, 0.0])
 _MAX_STRANDS = 200_000
 _MAX_POINTS = 1000
+_MAX_TOTAL_POINTS = 20_000_000  # strands x growth steps: ~1 GB of float64 at most
 
 #: Default value, and the allowed range, of every parameter.
 _PARAMETER_RANGES: dict[str, tuple[float, float]] = {
@@ -365,7 +366,7 @@ def _length_field(roots, params, frame: _Frame, rel):
     return params["length"] * profile * np.maximum(1 + params["length_variation"] * noise, 0.3)
 
 
-def _keep_off_face(points, frame: _Frame, active):
+def _keep_off_face(points, frame: _Frame, active, clearance: float = 0.0):
     """Push points of the ``active`` strands sideways out of the region before the face.
 
     The region is a super-ellipse (exponent 4) in (x, y) spanning the face's width (the
@@ -378,7 +379,7 @@ def _keep_off_face(points, frame: _Frame, active):
         return points
     rel = points[cand] - frame.centre
     t = (rel[:, 1] - frame.face_mid) / frame.face_half_height
-    half = frame.face_half_width * np.sqrt(np.sqrt(np.clip(1.0 - t**4, 0.0, 1.0)))
+    half = (frame.face_half_width + clearance) * np.sqrt(np.sqrt(np.clip(1.0 - t**4, 0, 1)))
     inside = (np.abs(t) < 1.0) & (np.abs(rel[:, 0]) < half)
     if inside.any():
         points = points.copy()
@@ -405,6 +406,9 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
     arc = np.zeros(n)
     tied = np.zeros(n, bool)
     ponytail = params["ponytail"] > 0
+    tail_radius = 0.015 * frame.scale
+    # Waves and curls are added round the grown centre lines: keep those clear of the face.
+    clearance = params["wave_amplitude"] + params["curl_radius"]
     for k in range(1, n_steps):
         # Near the root the scalp and the neighbours hold a strand up against gravity.
         bend = gravity * step * (0.6 + 0.4 * _smoothstep(arc / (0.03 * frame.scale)))
@@ -416,7 +420,10 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
             # Below the tie, strands hang and gather round the tail's axis.
             axis_pull = frame.tie_point - p
             axis_pull[:, 1] = 0.0
-            hang = np.where(tied[:, None], 20.0 * axis_pull + 3.0 * _DOWN, 0.0)
+            # Gather into a tail of about tail_radius, not onto its axis.
+            spread = np.linalg.norm(axis_pull, axis=1, keepdims=True)
+            axis_pull *= np.clip(1.0 - tail_radius / np.maximum(spread, 1e-9), 0.0, None)
+            hang = np.where(tied[:, None], 40.0 * axis_pull + 3.0 * _DOWN, 0.0)
             direction = _unit(direction + step[:, None] * (40.0 * pull + 25.0 * hang))
             bend = np.where(tied, gravity * step, 0.2 * gravity * step)
         direction = _unit(direction + bend[:, None] * _DOWN)
@@ -428,7 +435,7 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
         new, head_normal = _push_out_with(head, new, offset)
         new, body_normal = _push_out_of_body(new, frame, 0.004 * frame.scale,
                                              return_normal=True)
-        new = _keep_off_face(new, frame, face_free)
+        new = _keep_off_face(new, frame, face_free, clearance)
         # A strand that meets the scalp or the shoulders slides along them: drop the
         # inward part of its direction (the push itself only lifts the points).
         for normal in (head_normal, body_normal):
@@ -640,6 +647,9 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
             raise InputError(f"n_strands must be between 1 and {n_head} (the head's roots), "
                              f"got {n_strands}")
         index = np.sort(head.spread_root_indices(n_strands))
+    if len(index) * max(n_points, 100) > _MAX_TOTAL_POINTS:
+        raise InputError(f"{len(index)} strands x {n_points} points is too many; at most "
+                         f"{_MAX_TOTAL_POINTS:,} points per hairstyle")
     if params is not None and not isinstance(params, dict):
         raise InputError("params must be a dict of hairstyle parameters")
     rng = np.random.default_rng(seed)
@@ -677,7 +687,6 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     pts = _add_waves_and_curls(pts, normals, p, phase, frame, wisp)
 
     body = pts[:, 1:].reshape(-1, 3)
-    body = _keep_off_face(body, frame, np.repeat(~fringe, n_points - 1))
     body = _push_out_of_body(body, frame, 0.002 * frame.scale)
     body = head.push_outside(body, margin=0.001 * frame.scale)
     pts[:, 1:] = body.reshape(len(pts), n_points - 1, 3)

@@ -106,7 +106,7 @@ class PipelineOptions(BaseModel):
     fringe_ratio: float = Field(0.0, ge=0.0, lt=1.0)
     fringe_length: float = Field(0.4, ge=0.0, le=1.0)
     formats: list[str] = Field(default_factory=lambda: ["glb"], min_length=1, max_length=6)
-    k_candidates: int = Field(64, ge=1, le=10_000)
+    k_candidates: int = Field(128, ge=1, le=10_000)
     orientation_method: str = "gabor"
     n_orientations: int = Field(32, ge=4, le=180)
     refine_passes: int = Field(2, ge=0, le=10)
@@ -245,6 +245,18 @@ class Pipeline:
         # The scalp centre is projected per portrait to orient traced strands.
         self._scalp_centre = np.asarray(head.roots, np.float64).mean(axis=0)
 
+    def options_for(self, options: PipelineOptions | dict | None = None) -> PipelineOptions:
+        """The options of one run: the pipeline's, replaced by a ``PipelineOptions`` or
+        overridden field by field by a dict (validated, :class:`InputError`)."""
+        if options is None:
+            return self.options
+        if isinstance(options, PipelineOptions):
+            return options
+        if not isinstance(options, dict):
+            raise InputError(f"options must be a dict or PipelineOptions, got "
+                             f"{type(options).__name__}")
+        return PipelineOptions.parse(self.options.model_dump(), **options)
+
     def run(self, portrait, *, trimap=None, mask=None, camera=None,
             progress: ProgressCallback | None = None,
             options: PipelineOptions | dict | None = None) -> PipelineResult:
@@ -262,7 +274,8 @@ class Pipeline:
             ``progress(stage, fraction)`` as every stage starts and ends, ``fraction`` the
             estimated share of the whole run done (0 to 1).
         options : PipelineOptions or dict, optional
-            Overrides the pipeline's default options for this run.
+            Options of this run: a ``PipelineOptions`` replaces the pipeline's, a dict
+            overrides some of them.
 
         Returns
         -------
@@ -284,7 +297,7 @@ class Pipeline:
         from .lifting import CHSIndex, build_hsd
         from .sketch import extract_sketch
 
-        opts = self.options if options is None else PipelineOptions.parse(options)
+        opts = self.options_for(options)
         if trimap is not None and mask is not None:
             raise InputError("give a hair trimap or a hair mask, not both")
         given_camera = _parse_camera(camera)

@@ -70,8 +70,19 @@ class Strands:
     @classmethod
     def from_list(cls, strands: Iterable[Sequence], dim: int | None = None) -> Strands:
         """Build from a sequence of (n_i, D) arrays (empty sequence allowed)."""
-        arrays = [np.asarray(s, dtype=np.float32).reshape(-1, dim or np.shape(s)[-1])
-                  for s in strands]
+        arrays = []
+        for i, s in enumerate(strands):
+            a = np.asarray(s, dtype=np.float32)
+            if a.ndim == 1 and a.size in (2, 3):
+                a = a[None]  # a single point
+            if a.ndim != 2 or a.shape[1] not in (2, 3):
+                raise InputError(f"strand {i} must be an (n, 2) or (n, 3) array, got {a.shape}")
+            if dim is not None and a.shape[1] != dim:
+                raise InputError(f"strand {i} has dimension {a.shape[1]}, expected {dim}")
+            if arrays and a.shape[1] != arrays[0].shape[1]:
+                raise InputError(f"strand {i} has dimension {a.shape[1]}, strand 0 has "
+                                 f"{arrays[0].shape[1]}")
+            arrays.append(a)
         if not arrays:
             return cls.empty(dim or 3)
         counts = np.array([a.shape[0] for a in arrays], dtype=np.int64)
@@ -329,12 +340,23 @@ def _hermite_eval(strands: Strands, s: np.ndarray, strand_of: np.ndarray) -> np.
 
 
 def _catmull_rom_derivatives(p, cum, off):
-    """d p / d s at every point: central chord difference, one-sided at strand ends."""
+    """d p / d s at every point: central chord difference inside a strand, and the
+    parabolic end condition ``m0 = 2 (p1 - p0) / h0 - m1`` at its ends (exact for a
+    quadratic, where a one-sided chord would halve the accuracy of the end segments)."""
     n = p.shape[0]
     a = np.arange(n) - 1
     b = np.arange(n) + 1
-    a[off[:-1]] += 1
-    b[off[1:] - 1] -= 1
+    first, last = off[:-1], off[1:] - 1
+    a[first] += 1
+    b[last] -= 1
     dt = (cum[b] - cum[a])[:, None]
     dp = p[b] - p[a]
-    return np.where(dt > 0, dp / np.where(dt > 0, dt, 1.0), 0.0)
+    m = np.where(dt > 0, dp / np.where(dt > 0, dt, 1.0), 0.0)
+    long_enough = (last - first) >= 2  # a third point gives the interior tangent
+    f, lst = first[long_enough], last[long_enough]
+    for end, nxt in ((f, f + 1), (lst, lst - 1)):
+        h = np.abs(cum[nxt] - cum[end])[:, None]
+        chord = (p[nxt] - p[end]) * np.where(end < nxt, 1.0, -1.0)[:, None]
+        ok = h[:, 0] > 0
+        m[end[ok]] = 2 * chord[ok] / h[ok] - m[nxt[ok]]
+    return m

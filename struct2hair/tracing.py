@@ -386,8 +386,8 @@ def _greedy_deduplicate(strands: Strands, occupancy: np.ndarray,
     pixels already covered (within ``overlap_radius``) by accepted strands is accepted
     whole.  One mostly covered is a duplicate of longer strands, but the runs of it that
     leave them (a strand that merges into a wisp and then continues alone) are new hair:
-    those uncovered runs at least ``min_length`` long are accepted as strands of their
-    own.  The loop is over strands; each strand's points are handled as one array.
+    those uncovered runs at least ``min_length`` and five seed spacings long are accepted
+    as strands of their own.  The loop is over strands; each strand's points are handled as one array.
     ``occupancy`` is updated in place.
     """
     h, w = occupancy.shape
@@ -400,7 +400,10 @@ def _greedy_deduplicate(strands: Strands, occupancy: np.ndarray,
     flat = pix[:, 1] * w + pix[:, 0]
     disk = _disk_offsets(params.overlap_radius)
     occ = occupancy.reshape(-1)
-    min_points = int(np.ceil(params.min_length / params.step)) + 1
+    # A salvaged run must be a real continuation, not the wobble of a near-duplicate in
+    # and out of the coverage band: at least five seed spacings long.
+    min_run = max(params.min_length, 5.0 * params.seed_spacing)
+    min_points = int(np.ceil(min_run / params.step)) + 1
     first, last = [], []  # accepted pieces as global point ranges [first, last)
     off = strands.offsets
     for i in order:
@@ -483,7 +486,7 @@ def trace_strands(field, mask=None, *, seed_spacing: float = 5.0, step: float = 
         curves a few pixels apart both stay: the sketch clusters need many strands.
     max_overlap : float
         Fraction of covered points above which a strand is a duplicate: only its
-        uncovered runs of at least ``min_length`` are kept.
+        uncovered runs of at least ``min_length`` and ``5 · seed_spacing`` are kept.
     return_parameters : bool
         Also return the resolved :class:`TracingParameters`.
 

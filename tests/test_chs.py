@@ -115,6 +115,12 @@ def test_maximin_rejects_bad_sizes(m):
         maximin_design(np.zeros((500, 3)) + np.arange(500)[:, None], m=m)
 
 
+def test_maximin_refuses_designs_too_big_for_memory():
+    pts = np.random.default_rng(0).uniform(size=(3000, 3))
+    with pytest.raises(InputError, match="at most 2000"):
+        maximin_design(pts, m=2500)
+
+
 def test_regions_partition_roots_by_nearest_representative():
     rng = np.random.default_rng(3)
     roots = _scalp_roots(1500, rng)
@@ -453,3 +459,24 @@ def test_cli_build_info_and_hsd(tmp_path, capsys):
     assert main(["chs", "hsd", str(out), "nope", "--out", str(hsd_path)]) == 2
     err = capsys.readouterr().err
     assert "error[invalid_input]" in err and "error[unknown_source]" in err
+
+
+def test_library_hairstyles_give_centres_rooted_on_the_scalp(small_chs):
+    from scipy.spatial import cKDTree
+
+    from struct2hair.head import standard_head
+    from struct2hair.hsd import hsd_from_chs
+
+    head = standard_head()
+    db = small_chs
+    assert len(db) == 10 * len(db.sources) and db.points.shape[1:] == (32, 3)
+    # centres are real strands of the hairstyles: their roots are scalp roots of the head
+    dist, _ = cKDTree(head.roots).query(db.roots)
+    assert dist.max() < 1e-5
+    assert np.all(head.signed_distance(db.points[:, 1:].reshape(-1, 3)) > -0.003)
+    # families differ: long_wavy centres are much longer than short_straight ones
+    long = db.lengths[np.char.startswith(db.source, "long_wavy")]
+    short = db.lengths[np.char.startswith(db.source, "short_straight")]
+    assert np.median(long) > 3 * np.median(short)
+    hsd = hsd_from_chs(db, db.sources[0])
+    assert len(hsd) == 10 and np.allclose(hsd.strokes.roots, db.roots[db.source == db.sources[0]])

@@ -419,3 +419,26 @@ def test_corrupted_files_raise_format_error_only(ext):
         assert isinstance(strands, Strands) and np.isfinite(strands.points).all()
 
     check()
+
+
+def test_obj_vectorised_reader_agrees_with_line_reader():
+    strands = _random_strands(12)
+    ours = formats.strands_to_bytes(strands, "obj")
+    assert formats._decode_obj_vectorised(ours) == strands  # the fast path takes our files
+    mixed = b"""# two vertex blocks, faces and normals between them\r
+v 0 0 0\r
+v\t1 0 0\r
+vn 0 1 0\r
+f 1 2 3\r
+v 0 1 0\r
+l 1 2 3\r
+o next\r
+v 2 2 2\r
+l 4 1\r
+l 2"""
+    fast = formats._decode_obj_vectorised(mixed)
+    assert fast is not None and fast == formats._decode_obj_lines(mixed)
+    assert fast.counts.tolist() == [3, 2, 1] and fast[1].tolist() == [[2, 2, 2], [0, 0, 0]]
+    for odd in (b"v 0 0 0 1\nl 1\n", b"v 0 0 0\nl -1\n", b"v 0 0 0\nl 1/1\n"):
+        assert formats._decode_obj_vectorised(odd) is None  # left to the line reader
+        assert formats.strands_from_bytes(odd, "obj").points.tolist() == [[0, 0, 0]]

@@ -178,3 +178,13 @@ def test_cli_errors(tmp_path, chs_file, capsys):
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
                "--strands", "50"])
     assert rc == 2 and "n_strands" in capsys.readouterr().err
+
+
+def test_run_options_override_only_what_they_name(pipeline):
+    """A dict of run options overrides the pipeline's options field by field."""
+    merged = pipeline.options_for({"n_strokes": 5})
+    assert merged.n_strands == 1000 and merged.n_strokes == 5
+    assert pipeline.options_for(None) is pipeline.options
+    assert pipeline.options_for(PipelineOptions()).n_strands == 10_000
+    with pytest.raises(InputError, match="n_strokes"):
+        pipeline.options_for({"n_strokes": 0})

@@ -244,6 +244,15 @@ def test_render_cli(tmp_path, capsys):
     assert "--view" in capsys.readouterr().err
     (tmp_path / "bad.data").write_bytes(b"\x05\x00\x00\x00")
     assert main(["render", str(tmp_path / "bad.data"), "--out", str(tmp_path / "c.png")]) == 2
+    # A .glb carries its head: the render shows it without --head.
+    from struct2hair.formats import write_glb
+
+    vertices, faces = _sphere(0.05, subdivisions=2)
+    write_glb(tmp_path / "h.glb", Strands.empty(), head=(vertices, faces))
+    assert main(["render", str(tmp_path / "h.glb"), "--out", str(tmp_path / "d.png"),
+                 "--size", "32"]) == 0
+    head_only = np.asarray(Image.open(tmp_path / "d.png"))
+    assert (head_only != head_only[0, 0]).any(axis=2).mean() > 0.3
 
 
 def test_runaway_zoom_rejected_not_hung():

@@ -173,3 +173,17 @@ def test_chs_store_round_trip_versions_and_cache_reload(database, service_chs_pa
     reloaded = cache.get()
     assert reloaded is not loaded and first not in reloaded.sources.tolist()
     assert len(reloaded) == len(chs) - len(chs.indices_of(first))
+
+
+def test_migrations_build_exactly_the_models_schema(database):
+    from alembic.autogenerate import compare_metadata
+    from alembic.migration import MigrationContext
+
+    from db.models import Base, CHSState
+
+    with database.engine.connect() as connection:
+        context = MigrationContext.configure(connection)
+        assert context.get_current_revision() == "0002"
+        assert compare_metadata(context, Base.metadata) == []
+    with database.sessions() as session:
+        assert session.get(CHSState, 1) is not None  # created by migration 0002

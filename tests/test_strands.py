@@ -195,15 +195,11 @@ def test_with_points_and_equality():
     assert s != "not strands"
 
 
-@pytest.mark.xfail(strict=True, reason="strands.py bug reported to the lead: from_list(dim=2) "
-                   "reshapes (n, 3) points into (3n/2, 2) instead of rejecting them")
 def test_from_list_rejects_points_of_another_dimension():
     with pytest.raises(InputError):
         Strands.from_list([np.zeros((2, 3))], dim=2)
 
 
-@pytest.mark.xfail(strict=True, reason="strands.py bug reported to the lead: mixed dimensions "
-                   "raise numpy's ValueError, not InputError")
 def test_from_list_mixed_dimensions_is_input_error():
     with pytest.raises(InputError):
         Strands.from_list([np.zeros((2, 3)), np.zeros((2, 2))])

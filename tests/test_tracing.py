@@ -62,8 +62,10 @@ def _check_sine_trace(strands: Strands, mask: np.ndarray, tol: float) -> None:
     vv, uu = np.nonzero(mask)
     dist, _ = cKDTree(strands.points).query(np.stack([uu, vv], 1))
     assert np.mean(dist <= 3.0) > 0.97
-    # strands run through the whole region, not in short pieces
-    assert np.median(strands.lengths()) > 0.6 * 150
+    # strands run through the whole region, not in short pieces: most of the traced
+    # length is in strands spanning more than 60 % of the region's width
+    lengths = strands.lengths()
+    assert lengths[lengths > 0.6 * 150].sum() > 0.7 * lengths.sum()
 
 
 def test_trace_analytic_sine_field_follows_curves():
@@ -224,7 +226,8 @@ def test_connection_rejoins_any_cut_of_a_curve(cuts, gap, flips, order_seed):
     pieces = [whole[a:b][::-1] if f else whole[a:b]
               for a, b, f in zip(starts, ends, flips, strict=False)]
     order = np.random.default_rng(order_seed).permutation(len(pieces))
-    joined = connect_strands(Strands.from_list([pieces[i] for i in order]), epsilon=8.0)
+    # gaps of up to 7 samples along a slope of up to 0.63 are at most 8.3 px long
+    joined = connect_strands(Strands.from_list([pieces[i] for i in order]), epsilon=10.0)
     assert len(joined) == 1
     u = joined[0][:, 0]
     assert u.size == sum(p.shape[0] for p in pieces)

@@ -91,8 +91,8 @@ def append_hsd(
     k: Annotated[int, Form(ge=1, le=500, description="Centres of a .data hairstyle")] = 50,
     replace: Annotated[bool, Form(description="Replace a source of the same name")] = False,
 ) -> CHSAppended:
-    """A ``.data`` hairstyle is clustered into ``k`` centres (``chs_of_hairstyle``, §3.2)."""
-    from struct2hair.chs import chs_of_hairstyle
+    """A ``.data`` hairstyle is clustered into ``k`` centres (``build_chs_database``, §3.2)."""
+    from struct2hair.chs import build_chs_database
     from struct2hair.formats import strands_from_bytes
     from struct2hair.hsd import HSD
 
@@ -115,7 +115,8 @@ def append_hsd(
         part, kind = chs_part_from_hsd(HSD.from_json(data), name, n_points), "hsd"
     else:
         strands = strands_from_bytes(data, "data")
-        part = chs_of_hairstyle(name, strands, k=k, m=max(k, 100), n_points=n_points)
+        part = build_chs_database([(name, strands)], k=k, m=max(k, 100), n_points=n_points,
+                                  progress=False)
         kind = "hairstyle"
     version = chs_store.put_source(session, name, kind, part)
     session.commit()

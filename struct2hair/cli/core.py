@@ -43,7 +43,7 @@ def _register_head_library(app: typer.Typer) -> None:
     def head_command(
         out: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
         roots: Annotated[int, typer.Option(
-            "--roots", help="Number of scalp hair roots (1 to 200000).")] = 10000,
+            "--roots", help="Number of scalp hair roots (1 to 50000).")] = 10000,
         seed: Annotated[int, typer.Option("--seed", help="Seed of the root sampling.")] = 0,
     ) -> None:
         """Write the procedural standard head: head.obj, roots.npy, root_normals.npy,

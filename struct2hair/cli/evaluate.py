@@ -34,7 +34,10 @@ def _register_render(app: typer.Typer) -> None:
         line_width: Annotated[float, typer.Option(
             "--line-width", help="Strand width in pixels.")] = 1.0,
     ) -> None:
-        """Render a hair file to an image (shaded strands over the shaded head)."""
+        """Render a hair file to an image (shaded strands over the shaded head).
+
+        The head is the one of --head, else the one stored in a .glb / .usd* file.
+        """
         import numpy as np
         from PIL import Image
         from tqdm import tqdm
@@ -47,8 +50,16 @@ def _register_render(app: typer.Typer) -> None:
             raise InputError(f"--view must be one of {', '.join(_RENDER_VIEWS)}, got {view!r}")
         if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
             raise InputError(f"--out must be a .png or .jpg file, got {out.name!r}")
-        strands = formats.read_strands(hair)
         head_mesh = formats.load_head_dir(head) if head is not None else None
+        ext = hair.suffix.lower()
+        if ext == ".glb" or ext.startswith(".usd"):  # draw the head stored in the file
+            reader = formats.read_glb if ext == ".glb" else formats.read_usd
+            if not hair.is_file():
+                raise FileNotFoundError(2, "No such file", str(hair))
+            strands, stored_head = reader(hair, return_head=True)
+            head_mesh = head_mesh if head_mesh is not None else stored_head
+        else:
+            strands = formats.read_strands(hair)
         framed = [strands.points]
         if head_mesh is not None:
             framed.append(formats.head_arrays(head_mesh)[0])

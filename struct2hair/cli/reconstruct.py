@@ -90,6 +90,11 @@ def _register_reconstruct(app: typer.Typer) -> None:
             from ..chs import CHSDatabase
 
             chs_db = CHSDatabase.load(chs)
+        else:
+            from ..chs import default_chs_database
+
+            # Built from the procedural library on first use (minutes): show its bars.
+            chs_db = default_chs_database(progress=True)
         pipeline = Pipeline(head=head_model, chs=chs_db, options=options)
 
         with tqdm(total=100, desc="reconstruct", unit="%", leave=False,
