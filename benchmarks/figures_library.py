@@ -121,7 +121,7 @@ def time_library(head, n_styles: int, n_strands: int) -> dict:
 def time_head_build() -> float:
     from struct2hair import head as head_module
 
-    head_module._standard_mesh.cache_clear()
+    head_module._MESH_CACHE.clear()
     start = time.perf_counter()
     head_module._build_standard_head(10000, 0)
     return time.perf_counter() - start

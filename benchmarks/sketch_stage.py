@@ -120,19 +120,31 @@ def _portraits() -> list[tuple[str, np.ndarray]]:
     return [("astronaut", data.astronaut()), ("grace_hopper", load_portrait(grace))]
 
 
-def _clustering_costs(connected, repeats: int) -> list[tuple[int, float, float]]:
-    """(k, seconds, seconds per strand pair) of the k-means++ / k-medoids clustering."""
+def _clustering_costs(sketch, repeats: int) -> tuple[int, list[tuple[int, float, float]]]:
+    """(k, seconds with numba's default threads, seconds on one thread) of the CHS
+    clustering of the strands :func:`extract_sketch` clusters, for a few k."""
     from struct2hair.chs import cluster_strands
+    from struct2hair.sketch import _single_numba_thread
 
-    out = []
-    for k in sorted({max(1, len(connected) // 4), max(1, len(connected) // 2)}):
+    keep = sketch.connected.lengths() >= sketch.params["clustering"]["min_length"]
+    pool = sketch.connected.subset(keep)
+    n = len(pool)
+
+    def timed(k: int) -> float:
         ts = []
         for _ in range(repeats):
             t0 = time.perf_counter()
-            cluster_strands(connected, k, seed=0)
+            cluster_strands(pool, k, seed=0)
             ts.append(time.perf_counter() - t0)
-        out.append((k, float(np.median(ts)), float(np.median(ts)) / (k * len(connected))))
-    return out
+        return float(np.median(ts))
+
+    out = []
+    for k in sorted({max(1, n // 4), max(1, n // 2), min(50, max(1, n - 1))}):
+        default = timed(k)
+        with _single_numba_thread():
+            single = timed(k)
+        out.append((k, default, single))
+    return n, out
 
 
 def main() -> None:
@@ -154,7 +166,7 @@ def main() -> None:
                      for k in SKETCH_STEPS}
     astro, med = results["astronaut"], medians["astronaut"]
     speed = _tracing_speedup(astro.field, astro.region.mask)
-    clustering = _clustering_costs(astro.sketch.connected, repeats)
+    n_clustered, clustering = _clustering_costs(astro.sketch, repeats)
     load_after = os.getloadavg()[0]
     names = list(results)
     totals = {n: sum(medians[n].values()) for n in names}
@@ -212,15 +224,23 @@ def main() -> None:
         "",
         "### Clustering",
         "",
-        "With 50 strokes and no more than 50 connected strands the clustering is skipped "
-        "(every strand is its own centre, the unique k-means answer). Cost of "
-        "`chs.cluster_strands` (k-means++ seeding + k-medoids under d_s, 3-px resampling) "
-        f"on astronaut's {len(astro.sketch.connected)} connected strands:",
+        "Connected strands of at least 20 px are clustered; when there are no more of them "
+        "than strokes, every strand is its own centre (the unique k-means answer) and the "
+        "clustering is skipped. Cost of `chs.cluster_strands` (k-means++ seeding + "
+        f"k-medoids under d_s, 3-px resampling) on astronaut's {n_clustered} clustered "
+        "strands (wall-clock, medians):",
         "",
-        "| k | seconds | µs per strand × centre |",
-        "| ---: | ---: | ---: |",
+        "| k | numba default threads, s | one thread, s (used) | ratio |",
+        "| ---: | ---: | ---: | ---: |",
     ]
-    lines += [f"| {k} | {t:.3f} | {1e6 * per:.1f} |" for k, t, per in clustering]
+    lines += [f"| {k} | {a:.3f} | {b:.3f} | {a / b:.1f}× |" for k, a, b in clustering]
+    lines += [
+        "",
+        "The clustering calls its parallel distance kernel once per k-means++ centre and "
+        "per medoid update, each on a few thousand points: the parallel launch and "
+        "spin-wait cost more than the work, so `extract_sketch` runs it on one numba "
+        "thread (identical results).",
+    ]
     lines += ["", "![stages](images/sketch_stages.png)", ""]
     text = "\n".join(lines)
     print(text)

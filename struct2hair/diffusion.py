@@ -63,8 +63,8 @@ MAX_STRANDS = 100_000
 #: hairstyle's CHS centres a few hundred at most).
 _MAX_STROKES = 20_000
 #: Weights of height and of distance from the midline in the fringe score (see
-#: :func:`fringe_mask`): on the library's fringe hairstyles they halve the front
-#: regrowth error against a plain ``z`` ranking (docs/diffusion.md).
+#: :func:`fringe_mask`): the region is the front hairline centre, not the temples,
+#: whose long side hair would otherwise mix with the fringe.
 _FRONT_Y = 0.6
 _FRONT_X = 0.5
 #: Most nodes (strands x points per strand) one diffusion holds, about 0.7 GB of arrays.

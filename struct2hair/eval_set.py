@@ -5,7 +5,10 @@ database used for the evaluation (their sources use a seed range the default dat
 never uses, and :func:`check_held_out` verifies it), each as
 
 ``portrait.png``, ``trimap.png``, ``camera.json``, ``gt.data``, ``gt_orientation.npy``,
-``gt_mask.png`` and ``meta.json``.
+``gt_mask.png``, ``gt_landmarks.npy`` (the head's 68 landmarks projected, pixels) and
+``meta.json``.  The portraits have painted facial features (``render_strands(...,
+face_features=True)``) so that the pipeline can also find the face and estimate the camera
+itself, as on a photo.
 
 ``score_files`` scores a predicted hairstyle against one of these (2D and 3D), and
 ``score_portrait_2d`` scores one on a real portrait (2D only: the trimap's hair region and
@@ -136,7 +139,8 @@ def _save_png(path: Path, image: np.ndarray) -> None:
 
 def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
                   n_strands: int = 4000, head=None, families=None,
-                  max_yaw_deg: float = 15.0, progress: bool = True) -> list[dict]:
+                  max_yaw_deg: float = 15.0, progress: bool = True,
+                  face_features: bool = True) -> list[dict]:
     """Render held-out library hairstyles as portraits with exact ground truth.
 
     Parameters
@@ -157,6 +161,11 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
         Defaults to every family of the procedural library.
     max_yaw_deg : float
         Cameras turn the head by a uniformly random yaw in ±max_yaw_deg (pitch ±5°).
+    progress : bool
+        Show a progress bar.
+    face_features : bool
+        Paint eyes, brows, nose and lips on the head (see :func:`render_strands`), so
+        that dlib finds the face; ``False`` renders the plain shaded head.
 
     Returns
     -------
@@ -189,7 +198,7 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
         case.mkdir(exist_ok=True)
         background = np.array(rng.integers(150, 235, 3), np.uint8)
         portrait = render_strands(strands, camera.P, size, head=head, background=background,
-                                  seed=style_seed)
+                                  seed=style_seed, face_features=face_features)
         gt = render_ground_truth(strands, camera.P, size, head=head)
         _save_png(case / "portrait.png", portrait)
         region = hair_region_mask(gt.mask)
@@ -197,10 +206,12 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
         _save_png(case / "gt_mask.png", (region * 255).astype(np.uint8))
         np.save(case / "gt_orientation.npy", gt.orientation.astype(np.float32))
         write_data(case / "gt.data", strands)
+        np.save(case / "gt_landmarks.npy", camera.project(head.landmarks).astype(np.float32))
         (case / "camera.json").write_text(camera.to_json())
         meta = {"case": case.name, "family": family, "source": f"eval-{family}-{style_seed}",
                 "seed": style_seed, "yaw_deg": yaw, "pitch_deg": pitch, "size": size,
-                "n_strands": len(strands), "parameters": params}
+                "n_strands": len(strands), "face_features": bool(face_features),
+                "parameters": params}
         (case / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default))
         index.append(meta)
     (out / "index.json").write_text(json.dumps(index, indent=1, default=_json_default))

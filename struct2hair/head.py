@@ -627,9 +627,18 @@ def _project_to_face(xy: np.ndarray, *, z_start: float = 0.2, z_end: float = -0.
     return np.column_stack([xy, 0.5 * (hi + lo)])
 
 
-@functools.lru_cache(maxsize=1)
-def _standard_mesh(cell: float = 0.002):
-    """Mesh, scalp mask, landmarks and SDF grid of the standard head (seed-independent)."""
+_MESH_CACHE: dict = {}
+
+
+def _standard_mesh():
+    """Mesh, scalp mask, landmarks and SDF grid of the standard head (seed-independent),
+    built once per process (or taken from the first standard head loaded from disk)."""
+    if "mesh" not in _MESH_CACHE:
+        _MESH_CACHE["mesh"] = _build_standard_mesh()
+    return _MESH_CACHE["mesh"]
+
+
+def _build_standard_mesh(cell: float = 0.002):
     import trimesh
     from skimage.measure import marching_cubes
 
@@ -700,9 +709,16 @@ def _head_to_arrays(head: Head) -> dict:
                 grid_origin=grid.origin, grid_cell=np.float64(grid.cell), grid_table=grid.table)
 
 
-def _head_from_arrays(data, name: str) -> Head:
+def _head_from_arrays(npz, name: str) -> Head:
+    data = {key: npz[key] for key in npz.files}
     grid = _SDFGrid(origin=np.asarray(data["grid_origin"], np.float64),
                     cell=float(data["grid_cell"]), table=np.asarray(data["grid_table"]))
+    mesh_keys = ("vertices", "faces", "scalp_faces", "landmarks", "landmark_ids")
+    if name == "standard":
+        for key in mesh_keys:
+            data[key].flags.writeable = False
+        # The mesh is seed-independent: other root counts need not rebuild it.
+        _MESH_CACHE.setdefault("mesh", (*(data[k] for k in mesh_keys), grid))
     head = Head(vertices=data["vertices"], faces=data["faces"], roots=data["roots"],
                 root_normals=data["root_normals"], landmarks=data["landmarks"],
                 scalp_faces=data["scalp_faces"], name=name,
@@ -886,7 +902,7 @@ def load_head(directory) -> Head:
     Examples
     --------
     >>> head = load_head("/path/to/usc_head")  # doctest: +SKIP
-    >>> head.vertices.shape, head.roots.shape
+    >>> head.vertices.shape, head.roots.shape  # doctest: +SKIP
     ((6918, 3), (10000, 3))
     """
     folder = Path(directory)

@@ -567,8 +567,12 @@ def _wave_offsets(points, normals, params, phase, frame: _Frame):
     return out
 
 
-def _clump(points, roots, params, seed):
-    """Pull every strand towards its wisp guide (nearest guide root), more at the tip."""
+def _clump(points, roots, params, seed, groups):
+    """Pull every strand towards its wisp guide, more at the tip.
+
+    A strand's guide is the nearest guide root of its own group (the same side of the
+    parting, fringe or not), so no wisp straddles a parting or drags hair over the face.
+    """
     n = len(points)
     n_wisps = int(min(params["n_wisps"], n))
     strength = params["clump"]
@@ -578,7 +582,13 @@ def _clump(points, roots, params, seed):
 
     rng = np.random.default_rng(seed)
     guides = farthest_point_order(roots, n_wisps, start=int(rng.integers(n)))
-    wisp = guides[cKDTree(roots[guides]).query(roots)[1]]
+    wisp = np.arange(n)
+    for group in np.unique(groups):
+        members = np.flatnonzero(groups == group)
+        own = guides[groups[guides] == group]
+        if own.size == 0:
+            own = members[:1]
+        wisp[members] = own[cKDTree(roots[own]).query(roots[members])[1]]
     t = np.linspace(0.0, 1.0, points.shape[1]) ** 0.8
     pull = strength * t[None, :, None]
     guide_pts = points[wisp] + (roots - roots[wisp])[:, None, :] * (1 - t)[None, :, None]
@@ -624,8 +634,8 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     --------
     >>> from struct2hair.head import standard_head
     >>> strands, p = generate_hairstyle("bob", standard_head(), seed=1, n_strands=200)
-    >>> len(strands), strands.counts[0]
-    (200, 100)
+    >>> len(strands), int(strands.counts[0]), p["family"]
+    (200, 100, 'bob')
     """
     _check_family(family)
     for attr in ("roots", "root_normals", "landmarks", "sdf_grid"):
@@ -682,7 +692,11 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     pts = _resample_prefix(grown, keep, n_points)
     pts[:, 0] = roots
 
-    pts, wisp = _clump(pts, roots, p, seed)
+    groups = 2 * (roots[:, 0] - frame.centre[0] > p["parting_x"]) + fringe
+    pts, wisp = _clump(pts, roots, p, seed, groups)
+    flat = _keep_off_face(pts.reshape(-1, 3), frame, np.repeat(~fringe, n_points),
+                          p["wave_amplitude"] + p["curl_radius"])
+    pts = flat.reshape(pts.shape)
     phase = 0.5 * np.pi * _smooth_noise(_unit(rel), p["noise_seed"] + 1, frequency=2.0)
     pts = _add_waves_and_curls(pts, normals, p, phase, frame, wisp)
 

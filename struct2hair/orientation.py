@@ -541,44 +541,50 @@ def _reduce_stack(chunk_factory, thetas: np.ndarray, shape, *, want_confidence: 
                   subbin: bool):
     """Arg-max orientation, max response and eq. 4.15 confidence of a response stack.
 
-    ``chunk_factory()`` returns a fresh iterator of ``(start, block)``; it is called
-    once when the stack fits ``_STACK_BUDGET`` (the blocks are kept) and twice
-    otherwise (pass 1: arg-max; pass 2: confidence and the neighbours for sub-bin
-    interpolation).
+    ``chunk_factory()`` returns a fresh iterator of ``(start, block)``.  Pass 1 finds
+    the arg-max and, on the fly, the responses of its two neighbouring orientations
+    (for the sub-bin parabola); pass 2, only for the confidence, needs the arg-max
+    and reuses the blocks when the stack fits ``_STACK_BUDGET``, or filters again.
     """
     n = thetas.size
     h, w = shape
-    keep = n * h * w <= _STACK_BUDGET
+    keep = want_confidence and n * h * w <= _STACK_BUDGET
     kept = []
     best = np.full(shape, -np.inf, np.float32)
     arg = np.zeros(shape, np.int32)
+    prev = np.zeros(shape, np.float32)
+    nxt = np.zeros(shape, np.float32)
+    first = last = None
     for start, block in chunk_factory():
         if keep:
             kept.append((start, block))
-        m = block.max(axis=0)
-        a = block.argmax(axis=0).astype(np.int32) + start
-        better = m > best
-        best = np.where(better, m, best)
-        arg = np.where(better, a, arg)
-    need_second = want_confidence or subbin
-    conf2 = np.zeros(shape, np.float32) if want_confidence else None
-    prev = np.zeros(shape, np.float32)
-    nxt = np.zeros(shape, np.float32)
-    if need_second:
+        for j in range(block.shape[0]):
+            i = start + j
+            resp = block[j]
+            if subbin:
+                if last is not None:
+                    np.copyto(nxt, resp, where=arg == i - 1)
+                else:
+                    first = resp.copy()
+            better = resp > best
+            np.copyto(best, resp, where=better)
+            arg[better] = i
+            if subbin and last is not None:
+                np.copyto(prev, last, where=better)
+            last = resp
+    if subbin and last is not None:
+        # The orientations wrap around: θ_0 follows θ_{N−1}.
+        np.copyto(prev, last, where=arg == 0)
+        np.copyto(nxt, first, where=arg == n - 1)
+    conf2 = None
+    if want_confidence:
+        conf2 = np.zeros(shape, np.float32)
         best_theta = thetas[arg].astype(np.float32)
-        prev_idx = (arg - 1) % n
-        next_idx = (arg + 1) % n
         for start, block in (kept if keep else chunk_factory()):
             for j in range(block.shape[0]):
-                i = start + j
-                resp = block[j]
-                if want_confidence:
-                    d = np.abs(np.float32(thetas[i]) - best_theta)
-                    d = np.minimum(d, np.float32(np.pi) - d)
-                    conf2 += d * (resp - best) ** 2
-                if subbin:
-                    np.copyto(prev, resp, where=prev_idx == i)
-                    np.copyto(nxt, resp, where=next_idx == i)
+                d = np.abs(np.float32(thetas[start + j]) - best_theta)
+                d = np.minimum(d, np.float32(np.pi) - d)
+                conf2 += d * (block[j] - best) ** 2
     theta = thetas[arg].astype(np.float64)
     if subbin:
         theta = theta + _parabolic_offset(prev, best, nxt) * (np.pi / n)

@@ -41,7 +41,8 @@ from .errors import CameraError, InputError
 from .hsd import HSD
 from .strands import Strands
 
-__all__ = ["STAGES", "PipelineOptions", "PipelineResult", "Pipeline", "reconstruct"]
+__all__ = ["STAGES", "PipelineOptions", "PipelineResult", "Pipeline", "reconstruct",
+           "align_chs_to_head"]
 
 #: Stage names, in the order they run (``progress(stage, fraction)`` reports them).
 STAGES = ("load", "landmarks", "camera", "hair_region", "orientation", "tracing", "sketch",
@@ -55,6 +56,10 @@ _STAGE_WEIGHTS = {"load": 0.02, "landmarks": 0.04, "camera": 0.01, "hair_region"
 #: Warn when the camera fit leaves this much RMS landmark error, relative to the
 #: distance between the outer eye corners.
 _RESIDUAL_WARNING = 0.08
+
+#: A sketch stroke matched farther than this (metres at the head, through the camera
+#: scale) has no real counterpart in the CHS database.
+_POOR_MATCH_M = 0.05
 
 ProgressCallback = Callable[[str, float], None]
 
@@ -238,7 +243,7 @@ class Pipeline:
             raise CHSError("the CHS database is empty: there is nothing to match the "
                            "sketch to", code="empty_chs")
         self.head = head
-        self.chs = chs
+        self.chs, self.chs_alignment = align_chs_to_head(chs, head)
         from .landmarks import load_models
 
         load_models()
@@ -360,8 +365,15 @@ class Pipeline:
             index = CHSIndex(self.chs, cam)
             hsd = build_hsd(sketch.strokes, self.chs, cam, self.head, index=index,
                             k_candidates=opts.k_candidates)
+            far = _poor_matches(hsd, cam)
+            if far:
+                warnings.append(f"{far} of {len(hsd)} sketch strokes have no close critical "
+                                f"hair shape (eq. 3.3 distance above {_POOR_MATCH_M * 100:.0f} "
+                                "cm in the image): their depth is a guess; a larger CHS "
+                                "database would help")
             hsd.meta.update(options=opts.model_dump(), image_size=[width, height],
-                            residual_px=residual)
+                            residual_px=residual,
+                            chs_alignment=self.chs_alignment["method"])
 
         with clock.stage("diffusion"):
             dopts = DiffusionOptions(n_strands=opts.n_strands, patch_size=opts.patch_size,
@@ -380,6 +392,78 @@ def reconstruct(portrait, *, head=None, chs=None, options=None, **kwargs) -> Pip
     return Pipeline(head=head, chs=chs, options=options).run(portrait, **kwargs)
 
 
+def align_chs_to_head(chs, head) -> tuple[Any, dict]:
+    """The CHS database in the frame of ``head`` (a similarity transform if needed).
+
+    CHS centres are matched in the image after projection with the camera fitted to
+    ``head``'s landmarks (§5.2), so they must live in that head's frame.  The default
+    database grows on the standard head, whose frame differs from, e.g., the
+    USC-HairSalon head (origin at the feet, 1.7 m below).  When the centres' roots are not
+    on ``head``'s scalp (median distance to its nearest root above 1 cm), the database is
+    mapped by the similarity (scale, rotation, translation; Umeyama's least squares) that
+    takes the landmarks 17-67 of the head it was built on (the standard head, recorded in
+    ``chs.meta["library"]["head"]``) onto ``head``'s; a database of unknown origin is
+    mapped by matching the centroid and RMS radius of its roots to the scalp's.
+
+    Parameters
+    ----------
+    chs : CHSDatabase
+    head : Head
+
+    Returns
+    -------
+    chs : CHSDatabase
+        ``chs`` itself, or a transformed copy.
+    alignment : dict
+        ``{"method": "none" | "landmarks" | "roots", "scale", "offset_m", ...}``.
+
+    References
+    ----------
+    Umeyama (1991), least-squares similarity between two point sets.
+    """
+    from dataclasses import replace
+
+    from scipy.spatial import cKDTree
+
+    roots = np.asarray(chs.roots, np.float64)
+    scalp = np.asarray(head.roots, np.float64)
+    offset = float(np.median(cKDTree(scalp).query(roots)[0])) if len(roots) else 0.0
+    if offset <= 0.01:
+        return chs, {"method": "none", "offset_m": offset}
+    built_on = (chs.meta.get("library") or {}).get("head") if isinstance(chs.meta, dict) else None
+    if built_on == "standard":
+        from .camera import CAMERA_LANDMARKS
+        from .head import standard_head
+
+        source = np.asarray(standard_head().landmarks, np.float64)[CAMERA_LANDMARKS]
+        target = np.asarray(head.landmarks, np.float64)[CAMERA_LANDMARKS]
+        scale, rotation, shift = _umeyama(source, target)
+        method = "landmarks"
+    else:
+        c_src, c_dst = roots.mean(axis=0), scalp.mean(axis=0)
+        scale = float(np.sqrt(np.mean(np.sum((scalp - c_dst) ** 2, axis=1))
+                              / np.mean(np.sum((roots - c_src) ** 2, axis=1))))
+        rotation, shift = np.eye(3), c_dst - scale * c_src
+        method = "roots"
+    points = np.asarray(chs.points, np.float64) @ (scale * rotation).T + shift
+    aligned = replace(chs, points=points.astype(np.float32),
+                      roots=(roots @ (scale * rotation).T + shift).astype(np.float32),
+                      lengths=np.asarray(chs.lengths) * scale, _version=None)
+    return aligned, {"method": method, "offset_m": offset, "scale": scale,
+                     "rotation": rotation.tolist(), "translation": shift.tolist()}
+
+
+def _umeyama(source: np.ndarray, target: np.ndarray):
+    """Least-squares ``s, R, t`` with ``target ≈ s R source + t`` (Umeyama 1991, eq. 40-42)."""
+    mu_s, mu_t = source.mean(axis=0), target.mean(axis=0)
+    xs, xt = source - mu_s, target - mu_t
+    u, sv, vt = np.linalg.svd(xt.T @ xs / len(source))
+    sign = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    rotation = u @ sign @ vt
+    scale = float(np.trace(np.diag(sv) @ sign) / np.mean(np.sum(xs * xs, axis=1)))
+    return scale, rotation, mu_t - scale * rotation @ mu_s
+
+
 # ---------------------------------------------------------------------- helpers
 def _parse_camera(camera) -> AffineCamera | None:
     if camera is None or isinstance(camera, AffineCamera):
@@ -395,6 +479,12 @@ def _parse_camera(camera) -> AffineCamera | None:
     except TypeError:
         raise CameraError(f"camera must be an AffineCamera, a dict or a JSON file, got "
                           f"{type(camera).__name__}") from None
+
+
+def _poor_matches(hsd: HSD, camera: AffineCamera) -> int:
+    """Strokes whose eq. 3.3 match distance exceeds :data:`_POOR_MATCH_M` at head scale."""
+    limit = _POOR_MATCH_M * camera.decompose()[1]
+    return sum(1 for p in hsd.provenance if float(p.get("distance", 0.0)) > limit)
 
 
 def _region_mask(region, shape) -> np.ndarray:

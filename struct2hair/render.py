@@ -530,6 +530,205 @@ def _head_shading(scene: _Scene, face: np.ndarray, flat: np.ndarray, ws: int, ss
     return _srgb_to_linear(_HEAD_RGB) * (0.3 + 0.7 * lambert[:, None])
 
 
+# ====================================================================== face features
+#: sRGB albedos of the painted facial features.
+_FEATURE_RGB = {
+    "sclera": (0.93, 0.91, 0.88),
+    "iris": (0.33, 0.22, 0.14),
+    "pupil": (0.03, 0.03, 0.03),
+    "lid": (0.12, 0.08, 0.07),
+    "brow": (0.20, 0.13, 0.09),
+    "lip": (0.72, 0.40, 0.40),
+    "mouth": (0.28, 0.11, 0.11),
+    "nostril": (0.22, 0.12, 0.10),
+}
+#: A feature is painted where the frontmost head surface lies at most this far (metres)
+#: in front of the feature's landmarks: the nose hides the far eye, not the near one.
+_FEATURE_DEPTH_TOLERANCE = 0.008
+
+
+def _head_landmarks(head) -> np.ndarray:
+    """(68, 3) iBUG landmarks of ``head``; the face features need them."""
+    landmarks = getattr(head, "landmarks", None)
+    if landmarks is None:
+        raise InputError("face_features=True needs a Head with 68 landmarks (head.landmarks), "
+                         "not a bare (vertices, faces) mesh")
+    landmarks = np.asarray(landmarks, np.float64)
+    if landmarks.shape != (68, 3) or not np.isfinite(landmarks).all():
+        raise InputError(f"head.landmarks must be 68 finite 3D points, got {landmarks.shape}")
+    return landmarks
+
+
+def _closed_contour(points: np.ndarray) -> np.ndarray:
+    """The points ordered by angle around their centroid: a simple polygon even when a
+    landmark set lists two neighbours in swapped order."""
+    d = points - points.mean(axis=0)
+    return points[np.argsort(np.arctan2(d[:, 1], d[:, 0]))]
+
+
+class _FacePainter:
+    """Albedo and shading layers of the facial features over a crop of the canvas.
+
+    ``albedo`` starts as the skin colour (linear RGB) and every feature is composited
+    over it with its coverage ``alpha`` (anti-aliased polygons on the supersampled canvas);
+    ``shade`` multiplies the lit colour (soft shadows of the eye sockets and under the
+    jaw).  Coordinates are supersampled pixels of the crop.
+    """
+
+    _SHIFT = 4  # cv2 sub-pixel bits
+
+    def __init__(self, shape: tuple[int, int], surface_depth: np.ndarray):
+        self.shape = shape
+        self.albedo = np.empty(shape + (3,), np.float32)
+        self.albedo[:] = _srgb_to_linear(_HEAD_RGB)
+        self.shade = np.ones(shape, np.float32)
+        self.surface_depth = surface_depth
+
+    def _coverage(self, draw) -> np.ndarray:
+        layer = np.zeros(self.shape, np.uint8)
+        draw(layer)
+        return layer.astype(np.float32) / 255.0
+
+    def _fixed(self, pts) -> np.ndarray:
+        return np.round(np.asarray(pts, np.float64) * (1 << self._SHIFT)).astype(np.int32)
+
+    def polygon(self, pts) -> np.ndarray:
+        return self._coverage(lambda m: cv2.fillPoly(m, [self._fixed(pts)], 255, cv2.LINE_AA,
+                                                     self._SHIFT))
+
+    def polyline(self, pts, thickness: float) -> np.ndarray:
+        t = max(1, int(round(thickness)))
+        return self._coverage(lambda m: cv2.polylines(m, [self._fixed(pts)], False, 255, t,
+                                                      cv2.LINE_AA, self._SHIFT))
+
+    def ellipse(self, centre, axes, angle_deg: float) -> np.ndarray:
+        c = tuple(int(v) for v in self._fixed(centre))
+        a = tuple(max(1, int(v)) for v in self._fixed(axes))
+        return self._coverage(lambda m: cv2.ellipse(m, c, a, angle_deg, 0, 360, 255, -1,
+                                                    cv2.LINE_AA, self._SHIFT))
+
+    def paint(self, alpha: np.ndarray, name: str, depth: float) -> None:
+        """Composite feature ``name`` where no head surface lies in front of it."""
+        visible = self.surface_depth <= depth + _FEATURE_DEPTH_TOLERANCE
+        a = (alpha * visible)[..., None]
+        colour = _srgb_to_linear(np.asarray(_FEATURE_RGB[name])).astype(np.float32)
+        self.albedo = self.albedo * (1.0 - a) + colour * a
+
+    def darken(self, alpha: np.ndarray, amount: float, blur_px: float) -> None:
+        if blur_px > 0.5:
+            alpha = cv2.GaussianBlur(alpha, (0, 0), blur_px)
+        self.shade *= 1.0 - amount * alpha
+
+
+def _paint_face(uv: np.ndarray, depth: np.ndarray, surface_depth: np.ndarray,
+                on_head: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[slice, slice]]:
+    """Albedo (h, w, 3) and shade (h, w) of the facial features over a crop of the canvas.
+
+    Everything is sized from the inter-ocular distance, so the features follow the
+    camera's scale, and from the face's screen "up" (perpendicular to the eye line),
+    so they follow its roll; the landmark polygons themselves carry yaw and pitch.
+
+    Parameters
+    ----------
+    uv, depth : ndarray (68, 2), (68,)
+        Landmarks in supersampled pixels and their depths (metres, larger is nearer).
+    surface_depth : ndarray (H, W)
+        Depth of the frontmost head surface (``-inf`` elsewhere).
+    on_head : ndarray (H, W) bool
+        Pixels whose frontmost primitive is the head.
+
+    Returns
+    -------
+    albedo, shade, crop
+        ``crop`` is the (rows, cols) slice of the canvas the layers cover.
+    """
+    hs, ws = on_head.shape
+    right_eye, left_eye = uv[36:42].mean(axis=0), uv[42:48].mean(axis=0)
+    eye_line = left_eye - right_eye  # toward the image right for a frontal face
+    iod = float(np.linalg.norm(eye_line))
+    lo = np.floor(uv.min(axis=0) - 0.8 * iod).astype(int)
+    hi = np.ceil(uv.max(axis=0) + 0.8 * iod).astype(int)
+    c0, r0 = max(lo[0], 0), max(lo[1], 0)
+    c1, r1 = min(hi[0], ws), min(hi[1], hs)
+    crop = (slice(r0, max(r1, r0)), slice(c0, max(c1, c0)))
+    if iod < 2.0 or r1 <= r0 or c1 <= c0:  # face too small or off the canvas
+        return None, None, crop
+    pts = uv - [c0, r0]
+    up = np.array([eye_line[1], -eye_line[0]]) / iod  # screen "up" of the face
+    angle = float(np.degrees(np.arctan2(eye_line[1], eye_line[0])))
+    painter = _FacePainter((r1 - r0, c1 - c0), np.asarray(surface_depth[crop], np.float32))
+
+    # Soft shadows: eye sockets under the brows, the neck under the jaw.
+    for eye, brow in ((range(36, 42), range(17, 22)), (range(42, 48), range(22, 27))):
+        ring = np.concatenate([pts[list(brow)] - 0.05 * iod * up,
+                               pts[list(eye)] - 0.12 * iod * up,
+                               pts[list(eye)] - 0.18 * iod * up])
+        hull = cv2.convexHull(ring.astype(np.float32)).reshape(-1, 2)
+        painter.darken(painter.polygon(hull), 0.28, 0.08 * iod)
+    jaw = pts[0:17]
+    below = np.concatenate([jaw, jaw[::-1] - 0.9 * iod * up])
+    neck = painter.polygon(below) * (1.0 - painter.polygon(np.concatenate(
+        [jaw, jaw[::-1] + 2.0 * iod * up])))
+    painter.darken(neck, 0.35, 0.06 * iod)
+    # Nose: shadowed flanks along the bridge and under the tip, dark nostrils.
+    for side in (-1.0, 1.0):
+        flank = pts[27:31] + side * 0.11 * iod * (eye_line / iod)
+        painter.darken(painter.polyline(flank, 0.06 * iod), 0.22, 0.04 * iod)
+    painter.darken(painter.polyline(pts[31:36] - 0.03 * iod * up, 0.06 * iod), 0.25,
+                   0.03 * iod)
+    for a, b in ((31, 32), (34, 35)):
+        centre = 0.5 * (pts[a] + pts[b]) + 0.02 * iod * up
+        alpha = painter.ellipse(centre, (0.045 * iod, 0.022 * iod), angle)
+        painter.paint(alpha, "nostril", float(depth[[a, b]].mean()))
+    # Eyebrows: a band around the landmark line, thicker at the inner end.
+    for brow in (np.arange(17, 22), np.arange(26, 21, -1)):
+        half = np.linspace(0.045, 0.07, 5)[:, None] * iod  # outer -> inner
+        band = np.concatenate([pts[brow] + half * up, (pts[brow] - half * up)[::-1]])
+        painter.paint(painter.polygon(band), "brow", float(depth[brow].mean()))
+    # Eyes: white sclera, iris and pupil inside it, dark upper lid and lashes.
+    for eye in (np.arange(36, 42), np.arange(42, 48)):
+        outline = pts[eye]
+        eye_depth = float(depth[eye].mean())
+        inside = painter.polygon(outline)
+        painter.paint(inside, "sclera", eye_depth)
+        width = float(np.linalg.norm(outline[3] - outline[0]))
+        centre = outline.mean(axis=0)
+        iris = painter.ellipse(centre, (0.23 * width, 0.24 * iod * 0.45), angle)
+        painter.paint(iris * inside, "iris", eye_depth)
+        pupil = painter.ellipse(centre, (0.09 * width, 0.09 * iod * 0.45), angle)
+        painter.paint(pupil * inside, "pupil", eye_depth)
+        painter.paint(painter.polyline(outline[[0, 1, 2, 3]], 0.045 * iod), "lid", eye_depth)
+        lower = painter.polyline(outline[[3, 4, 5, 0]], 0.015 * iod)
+        painter.paint(0.6 * lower, "lid", eye_depth)
+    # Lips and the line between them.
+    mouth_depth = float(depth[48:68].mean())
+    painter.paint(painter.polygon(_closed_contour(pts[48:60])), "lip", mouth_depth)
+    painter.paint(painter.polyline(pts[[48, 60, 61, 62, 63, 64, 54]], 0.03 * iod), "mouth",
+                  mouth_depth)
+    head_crop = on_head[crop]
+    painter.shade = np.where(head_crop, painter.shade, 1.0)
+    return painter.albedo, painter.shade, crop
+
+
+def _apply_face(scene: _Scene, raster: _Raster, canvas: np.ndarray, ss: int,
+                landmarks: np.ndarray) -> None:
+    """Paint the facial features over the head pixels of ``canvas`` (in place)."""
+    Pss = scene.P * ss
+    Pss[:, 3] += 0.5 * ss - 0.5
+    uv, depth = project(landmarks, Pss)
+    on_head = raster.ids >= scene.seg_start.size
+    surface = np.where(on_head, raster.depth, -np.inf)
+    albedo, shade, crop = _paint_face(uv, depth, surface, on_head)
+    if albedo is None:
+        return
+    head_crop = on_head[crop]
+    skin = _srgb_to_linear(_HEAD_RGB).astype(np.float32)
+    region = canvas[crop]
+    lit = region / skin  # the Lambert factor of each head pixel
+    painted = albedo * (lit * shade[..., None])
+    region[head_crop] = painted[head_crop]
+
+
 def _background_linear(background, hs: int, ws: int, ss: int):
     if background is None:
         background = DEFAULT_BACKGROUND
@@ -555,7 +754,8 @@ def _to_uint8(canvas: np.ndarray, ss: int) -> np.ndarray:
 # ====================================================================== public API
 def render_strands(strands: Strands, camera, size, *, head=None, colors=None, background=None,
                    line_width: float = 1.0, supersample: int = 2,
-                   hair_color=DEFAULT_HAIR_RGB, seed: int = 0) -> np.ndarray:
+                   hair_color=DEFAULT_HAIR_RGB, seed: int = 0,
+                   face_features: bool = False) -> np.ndarray:
     """Render strands as shaded, anti-aliased lines over the shaded head.
 
     Parameters
@@ -581,6 +781,12 @@ def render_strands(strands: Strands, camera, size, *, head=None, colors=None, ba
         sRGB base hair colour in [0, 1].
     seed : int, optional
         Seed of the per-strand colour variation.
+    face_features : bool, optional
+        Paint eyes (sclera, iris, pupil, lids), eyebrows, nostrils, lips and soft shadows
+        (eye sockets, nose flanks, under the jaw) on the head from its 68 landmarks
+        (``head.landmarks``, projected with ``camera``), hidden by hair and by the head's
+        own nearer surfaces through the z-buffer: a face that dlib's HOG detector and
+        68-point predictor accept.  Needs a ``Head``.
 
     Returns
     -------
@@ -590,7 +796,8 @@ def render_strands(strands: Strands, camera, size, *, head=None, colors=None, ba
     Raises
     ------
     InputError
-        On a malformed camera, size, head, colour or background.
+        On a malformed camera, size, head, colour or background, or ``face_features``
+        without head landmarks.
 
     References
     ----------
@@ -615,8 +822,11 @@ def render_strands(strands: Strands, camera, size, *, head=None, colors=None, ba
     scene = _prepare(strands, camera, head)
     base = _base_colors(scene.strands.n_strands, colors, hair_color, seed)
     _background_linear(background, height, width, 1)  # validate before the work
+    landmarks = _head_landmarks(head) if face_features else None
     raster = _rasterise(scene, height, width, ss, line_width)
     canvas = _shade(scene, raster, ss, background, base)
+    if landmarks is not None:
+        _apply_face(scene, raster, canvas, ss, landmarks)
     return _to_uint8(canvas, ss)
 
 

@@ -25,6 +25,7 @@ The JSON form of a sketch (``sketch.json`` of the CLI)::
 
 from __future__ import annotations
 
+import inspect
 import json
 import time
 from collections.abc import Callable
@@ -72,6 +73,11 @@ _DECIMALS = 2
 _MAX_POINTS = 5_000_000
 
 ProgressCallback = Callable[[str, float], None]
+
+#: Keyword arguments of :func:`trace_strands` that ``extract_sketch(tracing=...)`` passes.
+_TRACING_OPTIONS = frozenset(
+    name for name in inspect.signature(trace_strands).parameters
+    if name not in ("field", "mask", "return_parameters"))
 
 
 # ---------------------------------------------------------------------------- data
@@ -393,6 +399,10 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
     if n_strokes < 1:
         raise InputError(f"the number of strokes must be at least 1, got {n_strokes}")
     options = dict(tracing or {})
+    unknown = sorted(set(options) - _TRACING_OPTIONS)
+    if unknown:
+        raise InputError(f"unknown tracing option(s) {unknown}; valid: "
+                         f"{sorted(_TRACING_OPTIONS)}")
     options.setdefault("c_low", DEFAULT_C_LOW)
     on_step("tracing")
     t0, c0 = time.perf_counter(), time.process_time()
@@ -404,9 +414,9 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
                           "lower c_low)")
     on_step("connection")
     connected = connect_strands(traced, field, epsilon=epsilon, max_angle=max_angle)
+    connected = orient_root_to_tip(connected, scalp_center_uv, mask=mask)
     centre = (upper_centroid(mask) if scalp_center_uv is None
               else np.asarray(scalp_center_uv, np.float64).reshape(-1))
-    connected = orient_root_to_tip(connected, centre)
     on_step("clustering")
     t2, c2 = time.perf_counter(), time.process_time()
     pool = np.flatnonzero(connected.lengths() >= float(min_cluster_length))
@@ -420,8 +430,9 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         member_count, n_iter = np.ones(k, np.int64), 0
         strokes = candidates
     else:
-        clusters = cluster_strands(candidates, k, seed=seed, max_iter=max_iter,
-                                   step=cluster_step)
+        with _single_numba_thread():
+            clusters = cluster_strands(candidates, k, seed=seed, max_iter=max_iter,
+                                       step=cluster_step)
         order = np.argsort(-clusters.member_count, kind="stable")
         member_count, n_iter = clusters.member_count[order], clusters.n_iter
         strokes = clusters.centres.subset(order)
@@ -442,6 +453,26 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
                   image_size=(int(shape[0]), int(shape[1])),
                   member_count=member_count, scalp_center_uv=centre,
                   params=params)
+
+
+@contextmanager
+def _single_numba_thread():
+    """Run numba kernels on one thread (of the calling thread) inside the block.
+
+    The clustering calls its parallel distance kernels once per k-means++ centre and per
+    medoid update, each on a few thousand points: on a small machine the parallel
+    launch and spin-wait cost more than the work.  Measured on the 2-core machine with
+    50–975 sketch strands: 5–10× less wall-clock and CPU time on one thread
+    (docs/sketch.md).  The results are identical.
+    """
+    import numba
+
+    before = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
 
 
 class _StepClock:

@@ -387,8 +387,8 @@ def _greedy_deduplicate(strands: Strands, occupancy: np.ndarray,
     whole.  One mostly covered is a duplicate of longer strands, but the runs of it that
     leave them (a strand that merges into a wisp and then continues alone) are new hair:
     those uncovered runs at least ``min_length`` and five seed spacings long are accepted
-    as strands of their own.  The loop is over strands; each strand's points are handled as one array.
-    ``occupancy`` is updated in place.
+    as strands of their own.  The loop is over strands; each strand's points are handled
+    as one array.  ``occupancy`` is updated in place.
     """
     h, w = occupancy.shape
     lengths = strands.lengths()
@@ -813,7 +813,10 @@ def orient_root_to_tip(strands: Strands, scalp_center_uv=None, *, mask=None,
     if strands.n_strands == 0:
         return strands.copy()
     if scalp_center_uv is not None:
-        centre = np.asarray(scalp_center_uv, dtype=np.float64).reshape(-1)
+        try:
+            centre = np.asarray(scalp_center_uv, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            centre = np.zeros(0)
         if centre.shape != (2,) or not np.isfinite(centre).all():
             raise InputError(f"scalp_center_uv must be two finite pixel coordinates, "
                              f"got {scalp_center_uv!r}")

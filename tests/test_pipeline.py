@@ -188,3 +188,38 @@ def test_run_options_override_only_what_they_name(pipeline):
     assert pipeline.options_for(PipelineOptions()).n_strands == 10_000
     with pytest.raises(InputError, match="n_strokes"):
         pipeline.options_for({"n_strokes": 0})
+
+
+def test_chs_is_moved_into_the_head_frame(diffusion_head, small_chs):
+    """A head in another frame (scaled, rotated, moved up 1.7 m like the USC head)."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    from scipy.spatial import cKDTree
+    from scipy.spatial.transform import Rotation
+
+    from struct2hair.pipeline import align_chs_to_head
+
+    scale, rot = 1.2, Rotation.from_euler("y", 0.1).as_matrix()
+    shift = np.array([0.01, 1.7, -0.02])
+
+    def move(x):
+        return np.asarray(x, np.float64) @ (scale * rot).T + shift
+
+    moved = SimpleNamespace(roots=move(diffusion_head.roots),
+                            landmarks=move(diffusion_head.landmarks))
+    same, info = align_chs_to_head(small_chs, diffusion_head)
+    assert same is small_chs and info["method"] == "none"
+
+    on_standard = replace(small_chs, meta={**small_chs.meta, "library": {"head": "standard"}},
+                          _version=None)
+    aligned, info = align_chs_to_head(on_standard, moved)
+    assert info["method"] == "landmarks"
+    assert info["scale"] == pytest.approx(scale, rel=1e-6)
+    assert np.allclose(aligned.points, move(small_chs.points), atol=1e-5)
+    assert np.allclose(aligned.lengths, small_chs.lengths * scale, rtol=1e-5)
+
+    fallback, info = align_chs_to_head(small_chs, moved)
+    assert info["method"] == "roots"
+    offsets = cKDTree(moved.roots).query(fallback.roots)[0]
+    assert np.median(offsets) < 0.02

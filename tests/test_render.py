@@ -277,3 +277,75 @@ def test_hair_behind_the_outer_layer_is_darker():
     row = 64
     assert both[row, 40:90].mean() < 0.8 * alone[row, 40:90].mean()
     assert (both[row - 2, 40:90] > 0).all() and not alone[row - 2, 40:90].any()
+
+
+# --- painted facial features (face_features=True) ---
+@pytest.fixture(scope="module")
+def face_scene(diffusion_head):
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.library import generate_hairstyle
+
+    strands, _ = generate_hairstyle("short_straight", diffusion_head, seed=900_123,
+                                    n_strands=1000)
+    return diffusion_head, strands, eval_camera(512, yaw_deg=12.0, pitch_deg=3.0)
+
+
+def test_painted_face_is_found_by_dlib_at_the_true_landmarks(face_scene):
+    from struct2hair.landmarks import detect_faces, detect_landmarks
+
+    head, strands, camera = face_scene
+    image = render_strands(strands, camera, 512, head=head, face_features=True,
+                           background=(190, 200, 210))
+    truth = camera.project(head.landmarks)
+    boxes = detect_faces(image)
+    assert len(boxes) == 1
+    left, top, right, bottom = boxes[0]
+    inner = truth[17:]  # brows, nose, eyes, mouth: the jaw line is a silhouette, not a point
+    assert (left < inner[:, 0].min()) and (inner[:, 0].max() < right)
+    assert (top < inner[:, 1].min()) and (inner[:, 1].max() < bottom)
+    error = np.linalg.norm(detect_landmarks(image) - truth, axis=1)
+    # Measured 2.5-3.5 px mean on 512² renders (the interocular distance is ~60 px).
+    assert error[17:].mean() < 5.0
+    assert np.median(error[36:48]) < 4.0  # the eyes, which fix the camera most
+
+
+def test_face_features_paint_only_visible_head_pixels(face_scene):
+    from struct2hair.eval_set import eval_camera
+
+    head, strands, _ = face_scene
+    camera = eval_camera(256, yaw_deg=12.0, pitch_deg=3.0)
+    # A curtain of strands 4 cm in front of the subject's right eye.
+    eye = head.landmarks[36:42].mean(axis=0)
+    xs = np.linspace(eye[0] - 0.02, eye[0] + 0.02, 40)
+    curtain = Strands.from_list([_line([x, eye[1] + 0.03, eye[2] + 0.04],
+                                       [x, eye[1] - 0.03, eye[2] + 0.04]) for x in xs])
+    scene = Strands.concat([strands, curtain])
+    plain = render_strands(scene, camera, 256, head=head, supersample=1)
+    painted = render_strands(scene, camera, 256, head=head, supersample=1, face_features=True)
+    gt = render_ground_truth(scene, camera, 256, head=head)
+    changed = (plain != painted).any(axis=2)
+    assert changed.sum() > 200  # the features are there
+    assert not (changed & gt.mask).any()  # never over hair, the curtain included
+    uv = camera.project(head.landmarks)
+    rows, cols = np.nonzero(changed)
+    iod = np.linalg.norm(uv[42:48].mean(axis=0) - uv[36:42].mean(axis=0))
+    assert cols.min() > uv[:, 0].min() - iod and cols.max() < uv[:, 0].max() + iod
+    assert rows.min() > uv[:, 1].min() - iod and rows.max() < uv[:, 1].max() + iod
+    # The curtain does cover the right eye (so the check above saw an occluded feature),
+    # while the left eye is painted.
+    right_eye, left_eye = (uv[e].mean(axis=0).round().astype(int)
+                           for e in (slice(36, 42), slice(42, 48)))
+    assert gt.mask[right_eye[1], right_eye[0]]
+    assert changed[left_eye[1] - 1:left_eye[1] + 2, left_eye[0] - 1:left_eye[0] + 2].all()
+    # Identical without features, as before the option existed.
+    assert np.array_equal(plain, render_strands(scene, camera, 256, head=head, supersample=1,
+                                                face_features=False))
+
+
+def test_face_features_need_head_landmarks(face_scene):
+    head, strands, camera = face_scene
+    with pytest.raises(InputError, match="landmarks"):
+        render_strands(strands, camera, 64, face_features=True)
+    with pytest.raises(InputError, match="landmarks"):
+        render_strands(strands, camera, 64, head=(head.vertices, head.faces),
+                       face_features=True)

@@ -49,8 +49,13 @@ class Processes:
             try:
                 proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
+                pass
+            # Each process leads its own group: no child of it (a worker) may outlive it.
+            try:
                 os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait()
+            except ProcessLookupError:
+                pass
+            proc.wait()
 
 
 def _env(database_url: str, chs_path, **extra) -> dict[str, str]:

@@ -67,6 +67,14 @@ def test_sketch_is_deterministic_and_fewer_strokes_when_few_strands(falling_sket
     sk, field, mask = falling_sketch
     again = extract_sketch(None, mask, field, n_strokes=12, seed=3, scalp_center_uv=CENTRE)
     assert again.strokes == sk.strokes
+    # the strokes are exactly the CHS clustering's centres (run here with numba's default
+    # threads; extract_sketch runs it on one thread)
+    from struct2hair.chs import cluster_strands
+
+    pool = sk.connected.subset(sk.connected.lengths() >= sk.params["clustering"]["min_length"])
+    direct = cluster_strands(pool, len(sk.strokes), seed=3)
+    order = np.argsort(-direct.member_count, kind="stable")
+    assert direct.centres.subset(order) == sk.strokes
     many = extract_sketch(None, mask, field, n_strokes=10_000, seed=3)
     assert len(many.strokes) == many.params["clustering"]["clustered"] < 10_000
     assert np.all(many.strokes.lengths() >= 20.0)
@@ -109,6 +117,10 @@ def test_extract_sketch_errors():
         extract_sketch(np.zeros((10, 10, 3), np.uint8), mask, field)
     with pytest.raises(InputError, match="strokes"):
         extract_sketch(None, mask, field, n_strokes=0)
+    with pytest.raises(InputError, match="unknown tracing option"):
+        extract_sketch(None, mask, field, tracing={"seed_spacin": 3})
+    with pytest.raises(InputError, match="scalp_center_uv"):
+        extract_sketch(None, mask, field, scalp_center_uv="top")
     flat = SimpleNamespace(theta=field.theta, confidence=np.zeros_like(field.confidence))
     with pytest.raises(NoHairError, match="c_low"):  # no confidence anywhere: nothing traced
         extract_sketch(None, mask, flat, tracing={"seed_min_confidence": True})

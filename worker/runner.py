@@ -110,8 +110,21 @@ class Worker:
         except Exception:  # the database may be briefly away: the lease margin covers it
             logger.warning("heartbeat failed", exc_info=True, extra={"worker": self.id})
 
+    def warm_up(self) -> None:
+        """Import the pipeline, load the head and the CHS index before the first claim.
+
+        Done before the first heartbeat, so that a worker counted by ``/readyz`` starts
+        its first job as fast as its later ones.
+        """
+        import struct2hair.pipeline  # noqa: F401 - the heavy imports, once
+
+        self._head_model()
+        if self._index_ready():
+            self.chs_cache.get()
+
     def run(self, *, max_jobs: int | None = None, exit_when_idle: bool = False) -> int:
         """Claim and run jobs until stopped; returns the number of jobs that succeeded."""
+        self.warm_up()
         self._beat()
         beater = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
         beater.start()

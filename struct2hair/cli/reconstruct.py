@@ -32,8 +32,9 @@ def _register_reconstruct(app: typer.Typer) -> None:
         mask: Annotated[Path | None, typer.Option(
             "--mask", help="Hair mask or alpha matte (instead of a trimap).")] = None,
         camera: Annotated[Path | None, typer.Option(
-            "--camera", help='Camera JSON {"P": [[4], [4]], "image_size": [w, h]}; '
-                             "skips face landmarks.")] = None,
+            "--camera", help='Camera JSON: "P" (2 rows of 4 numbers) and "image_size" '
+                             "(width, height), as written to camera.json; skips face "
+                             "landmarks.")] = None,
         head: Annotated[Path | None, typer.Option(
             "--head", help="Head directory (default: the standard head).")] = None,
         chs: Annotated[Path | None, typer.Option(
