@@ -133,7 +133,8 @@ def write_timings(sdf: dict, lib: dict, build_s: float) -> None:
     block = "\n".join([
         "<!-- bench:start -->",
         f"Measured by `benchmarks/figures_library.py` ({os.cpu_count()} CPU cores, shared "
-        "machine; ratios are within one run):",
+        f"machine, load average {os.getloadavg()[0]:.1f} at the end: absolute times are "
+        "pessimistic, ratios are within one run):",
         "",
         "| what | time | ratio |",
         "| --- | --- | --- |",
