@@ -1261,17 +1261,30 @@ def _read_data_file(path: Path) -> Strands:
 
 
 def _build_one(item, options: dict):
-    """Worker: one hairstyle (a path or a (source, Strands) pair) to its CHS part."""
+    """Worker: one hairstyle to its CHS part; returns (source, part, seconds, load seconds).
+
+    ``item`` is ``(source, data)`` with data a ``.data`` path, a ``Strands`` or a
+    zero-argument callable returning one (so that workers also generate hairstyles).
+    """
     source, data = item
-    strands = _read_data_file(Path(data)) if isinstance(data, (str, Path)) else data
     t0 = time.perf_counter()
+    if isinstance(data, (str, Path)):
+        strands = _read_data_file(Path(data))
+    elif callable(data):
+        strands = data()
+        if not isinstance(strands, Strands):
+            raise InputError(f"the generator of hairstyle {source!r} returned "
+                             f"{type(strands).__name__}, not Strands")
+    else:
+        strands = data
+    t_load = time.perf_counter() - t0
     try:
         part = chs_of_hairstyle(source, strands, **options)
     except CHSError as exc:
         if exc.code == "empty_hairstyle":
-            return source, None, time.perf_counter() - t0
+            return source, None, time.perf_counter() - t0, t_load
         raise
-    return source, part, time.perf_counter() - t0
+    return source, part, time.perf_counter() - t0, t_load
 
 
 def _normalise_inputs(inputs) -> list[tuple[str, object]]:
@@ -1287,7 +1300,8 @@ def _normalise_inputs(inputs) -> list[tuple[str, object]]:
     for item in inputs:
         if isinstance(item, (str, os.PathLike)):
             items.append((Path(item).stem, Path(item)))
-        elif isinstance(item, Sequence) and len(item) == 2 and isinstance(item[1], Strands):
+        elif (isinstance(item, Sequence) and len(item) == 2
+              and (isinstance(item[1], Strands) or callable(item[1]))):
             items.append((str(item[0]), item[1]))
         else:
             raise InputError("inputs must be a folder, .data paths, or (source_id, Strands) "
@@ -1309,7 +1323,9 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
     ----------
     inputs : path or iterable
         A folder of USC-HairSalon ``.data`` files (ids are the file stems), a list of
-        ``.data`` paths, or a list of ``(source_id, Strands)`` pairs (3D, metres).
+        ``.data`` paths, or a list of ``(source_id, Strands)`` pairs (3D, metres); the
+        second item may also be a picklable zero-argument callable returning the
+        ``Strands`` (evaluated in the worker).
     k : int, optional
         Centres per hairstyle (thesis: 50).
     m : int, optional
@@ -1322,7 +1338,8 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
     progress : bool, optional
         Show a tqdm bar over hairstyles.
     jobs : int, optional
-        Worker processes (1: in this process).
+        Worker processes (1: in this process; also inside a daemonic process, which
+        cannot start workers).
     n_points : int, optional
         L, points per stored centre (resampled by count).
     step : float, optional
@@ -1354,31 +1371,34 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
         raise InputError(f"jobs must be at least 1, got {jobs}")
     options = dict(k=int(k), m=int(m), b=float(b), seed=int(seed), n_points=int(n_points),
                    step=step, max_iter=int(max_iter))
+    import multiprocessing as mp
+
     results = {}
     bar = tqdm(total=len(items), desc="CHS build", unit="hairstyle", disable=not progress)
-    if int(jobs) == 1 or len(items) == 1:
+    if int(jobs) == 1 or len(items) == 1 or mp.current_process().daemon:
         for item in items:
-            src, part, secs = _build_one(item, options)
-            results[src] = (part, secs)
+            src, *rest = _build_one(item, options)
+            results[src] = rest
             bar.update()
     else:
-        import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         # spawn: numba's threading layer is not fork-safe once it has started.
-        with ProcessPoolExecutor(max_workers=int(jobs),
+        with ProcessPoolExecutor(max_workers=min(int(jobs), len(items)),
                                  mp_context=mp.get_context("spawn")) as pool:
             futures = [pool.submit(_build_one, item, options) for item in items]
             for fut in as_completed(futures):
-                src, part, secs = fut.result()
-                results[src] = (part, secs)
+                src, *rest = fut.result()
+                results[src] = rest
                 bar.update()
     bar.close()
     parts = []
     phi, iters, stops, seconds, skipped = {}, {}, {}, {}, []
+    load_seconds = 0.0
     for src, _ in items:
-        part, secs = results[src]
+        part, secs, t_load = results[src]
         seconds[src] = round(secs, 3)
+        load_seconds += t_load
         if part is None:
             skipped.append(src)
             continue
@@ -1390,7 +1410,8 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
         raise CHSError("no hairstyle in the inputs has strands", code="empty_library")
     db = _concat_many(parts)
     db.meta = {**options, "phi_b": phi, "iterations": iters, "stop": stops,
-               "build_seconds": seconds, "skipped": skipped,
+               "build_seconds": seconds, "load_seconds": round(load_seconds, 2),
+               "skipped": skipped,
                "step": step if step is not None else DEFAULT_STEP_3D}
     db._version = None
     return db
@@ -1413,7 +1434,7 @@ DEFAULT_STRANDS = 2000
 def default_chs_database(cache_dir: str | Path | None = None, *,
                          per_family: int = DEFAULT_PER_FAMILY,
                          n_strands: int = DEFAULT_STRANDS, k: int = 50, m: int = 100,
-                         seed: int = 0, progress: bool = True, jobs: int = 1,
+                         seed: int = 0, progress: bool = True, jobs: int | None = None,
                          rebuild: bool = False) -> CHSDatabase:
     """The CHS database the service starts from, built once from the procedural library.
 
@@ -1428,8 +1449,11 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
         Cache folder (default :func:`struct2hair.paths.data_dir`).
     per_family, n_strands : int, optional
         Library size (default 4 hairstyles per family of 2,000 strands).
-    k, m, seed, jobs
+    k, m, seed
         As in :func:`build_chs_database`.
+    jobs : int, optional
+        Worker processes generating and clustering hairstyles (default: 2, or 1 on a
+        one-core machine); the result does not depend on it.
     progress : bool, optional
         Show progress bars while building.
     rebuild : bool, optional
@@ -1460,36 +1484,35 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
             return CHSDatabase.load(path)
         except CHSError as exc:
             log.warning("rebuilding the default CHS database: %s", exc.message)
+    jobs = min(2, os.cpu_count() or 1) if jobs is None else int(jobs)
     db = _build_default(per_family=int(per_family), n_strands=int(n_strands), k=int(k),
-                        m=int(m), seed=int(seed), progress=progress, jobs=int(jobs))
+                        m=int(m), seed=int(seed), progress=progress, jobs=jobs)
     tmp = path.with_suffix(".tmp")
     db.save(tmp)
     os.replace(tmp, path)
     return db
 
 
-def _build_default(*, per_family, n_strands, k, m, seed, progress, jobs) -> CHSDatabase:
-    from tqdm.auto import tqdm
-
+def _library_hairstyle(family: str, seed: int, n_strands: int) -> Strands:
+    """One procedural hairstyle on the standard head (top level: picklable for workers)."""
     from .head import standard_head
-    from .library import FAMILIES, generate_hairstyle
+    from .library import generate_hairstyle
 
-    head = standard_head()
-    t0 = time.perf_counter()
-    items = []
-    total = len(FAMILIES) * per_family
-    with tqdm(total=total, desc="library", unit="hairstyle", disable=not progress) as bar:
-        for fam in FAMILIES:
-            for r in range(per_family):
-                hair_seed = seed * 10_000 + r
-                strands, _ = generate_hairstyle(fam, head, seed=hair_seed, n_strands=n_strands)
-                items.append((f"{fam}_{r:03d}", strands))
-                bar.update()
-    t_lib = time.perf_counter() - t0
+    return generate_hairstyle(family, standard_head(), seed=seed, n_strands=n_strands)[0]
+
+
+def _build_default(*, per_family, n_strands, k, m, seed, progress, jobs) -> CHSDatabase:
+    from functools import partial
+
+    from .library import FAMILIES
+
+    items = [(f"{fam}_{r:03d}", partial(_library_hairstyle, fam, seed * 10_000 + r, n_strands))
+             for fam in FAMILIES for r in range(per_family)]
     db = build_chs_database(items, k=k, m=m, seed=seed, progress=progress, jobs=jobs)
     db.meta["library"] = {"families": list(FAMILIES), "per_family": per_family,
-                          "n_strands": n_strands, "generate_seconds": round(t_lib, 2),
-                          "head": getattr(head, "name", "standard")}
+                          "n_strands": n_strands,
+                          "generate_seconds": db.meta.get("load_seconds"),
+                          "head": "standard"}
     return db
 
 

@@ -53,9 +53,9 @@ __all__ = [
 ]
 
 #: Bump when the standard head's geometry or the cache layout changes.
-_STANDARD_HEAD_VERSION = 5
+_STANDARD_HEAD_VERSION = 6
 _MAX_ROOTS = 200_000            # roots of a user head
-_MAX_STANDARD_ROOTS = 50_000    # farthest-point sampling is O(n_roots x candidates)
+_MAX_STANDARD_ROOTS = 100_000   # the diffusion grows up to 100,000 strands
 _MAX_GRID_CELLS = 8_000_000     # ~60 bytes per cell at peak while building the SDF
 _MAX_MESH_FACES = 5_000_000
 
@@ -474,33 +474,91 @@ def farthest_point_order(points, count: int | None = None, start: int = 0) -> np
 def _fps_compiled():
     import numba
 
-    # A greedy sequential loop: each pick depends on all previous ones.
+    # A greedy sequential loop: each pick depends on all previous ones.  Points are
+    # bucketed in a uniform grid: a new pick can only lower the distances of points
+    # closer to it than the current largest distance, so only the cells within that
+    # radius are updated, and the next pick is found from per-cell maxima.
     @numba.njit(cache=True, nogil=True)
-    def fps(p, count, start):
+    def fps(p, count, start, cell):
         n = p.shape[0]
+        lo = np.empty(3)
+        dims = np.empty(3, np.int64)
+        for a in range(3):
+            lo[a] = p[:, a].min()
+            dims[a] = int((p[:, a].max() - lo[a]) / cell) + 1
+        n_cells = dims[0] * dims[1] * dims[2]
+        cid = np.empty(n, np.int64)
+        for i in range(n):
+            ix = int((p[i, 0] - lo[0]) / cell)
+            iy = int((p[i, 1] - lo[1]) / cell)
+            iz = int((p[i, 2] - lo[2]) / cell)
+            cid[i] = (ix * dims[1] + iy) * dims[2] + iz
+        perm = np.argsort(cid, kind="mergesort")
+        ps = p[perm]
+        where = np.empty(n, np.int64)
+        where[perm] = np.arange(n)
+        cell_start = np.zeros(n_cells + 1, np.int64)
+        for i in range(n):
+            cell_start[cid[i] + 1] += 1
+        for c in range(n_cells):
+            cell_start[c + 1] += cell_start[c]
         best = np.full(n, np.inf)
+        cell_max = np.full(n_cells, -1.0)
+        for c in range(n_cells):
+            if cell_start[c + 1] > cell_start[c]:
+                cell_max[c] = np.inf
         order = np.empty(count, np.int64)
-        current = start
+        current = where[start]
         for k in range(count):
-            order[k] = current
-            cx, cy, cz = p[current, 0], p[current, 1], p[current, 2]
-            far, far_d = 0, -1.0
-            for i in range(n):
-                dx, dy, dz = p[i, 0] - cx, p[i, 1] - cy, p[i, 2] - cz
-                d = dx * dx + dy * dy + dz * dz
-                if d < best[i]:
-                    best[i] = d
-                if best[i] > far_d:
-                    far_d = best[i]
-                    far = i
-            current = far
+            order[k] = perm[current]
+            cx, cy, cz = ps[current, 0], ps[current, 1], ps[current, 2]
+            radius2 = best[current]
+            lo_i = np.zeros(3, np.int64)
+            hi_i = dims - 1
+            if radius2 < np.inf:
+                r = np.sqrt(radius2)
+                centre = (cx, cy, cz)
+                for a in range(3):
+                    lo_i[a] = max(0, int((centre[a] - r - lo[a]) / cell))
+                    hi_i[a] = min(dims[a] - 1, int((centre[a] + r - lo[a]) / cell))
+            for ix in range(lo_i[0], hi_i[0] + 1):
+                for iy in range(lo_i[1], hi_i[1] + 1):
+                    for iz in range(lo_i[2], hi_i[2] + 1):
+                        c = (ix * dims[1] + iy) * dims[2] + iz
+                        s, e = cell_start[c], cell_start[c + 1]
+                        if s == e:
+                            continue
+                        m = -1.0
+                        for i in range(s, e):
+                            dx = ps[i, 0] - cx
+                            dy = ps[i, 1] - cy
+                            dz = ps[i, 2] - cz
+                            d = dx * dx + dy * dy + dz * dz
+                            if d < best[i]:
+                                best[i] = d
+                            if best[i] > m:
+                                m = best[i]
+                        cell_max[c] = m
+            far_cell, far_value = 0, -1.0
+            for c in range(n_cells):
+                if cell_max[c] > far_value:
+                    far_value = cell_max[c]
+                    far_cell = c
+            s, e = cell_start[far_cell], cell_start[far_cell + 1]
+            current, far_value = s, -1.0
+            for i in range(s, e):
+                if best[i] > far_value:
+                    far_value = best[i]
+                    current = i
         return order
 
     return fps
 
 
 def _fps_kernel(p: np.ndarray, count: int, start: int) -> np.ndarray:
-    return _fps_compiled()(p, count, start)
+    extent = float(np.ptp(p, axis=0).max()) if len(p) > 1 else 0.0
+    cell = max(extent / 24.0, 1e-9)  # at most 24^3 cells
+    return _fps_compiled()(p, count, start, cell)
 
 
 # ====================================================================== procedural head
@@ -630,12 +688,55 @@ def _project_to_face(xy: np.ndarray, *, z_start: float = 0.2, z_end: float = -0.
 _MESH_CACHE: dict = {}
 
 
+_MESH_KEYS = ("vertices", "faces", "scalp_faces", "landmarks", "landmark_ids")
+
+
 def _standard_mesh():
-    """Mesh, scalp mask, landmarks and SDF grid of the standard head (seed-independent),
-    built once per process (or taken from the first standard head loaded from disk)."""
-    if "mesh" not in _MESH_CACHE:
-        _MESH_CACHE["mesh"] = _build_standard_mesh()
-    return _MESH_CACHE["mesh"]
+    """Mesh, scalp mask, landmarks and SDF grid of the standard head (seed-independent):
+    from memory, else from the cache file under ``data_dir()``, else built (and saved)."""
+    if "mesh" in _MESH_CACHE:
+        return _MESH_CACHE["mesh"]
+    path = _cache_path("mesh")
+    mesh = None
+    if path.exists():
+        try:
+            with np.load(path) as data:
+                arrays = [data[key] for key in _MESH_KEYS]
+                grid = _SDFGrid(origin=np.asarray(data["grid_origin"], np.float64),
+                                cell=float(data["grid_cell"]),
+                                table=np.asarray(data["grid_table"]))
+            for arr in arrays:
+                arr.flags.writeable = False
+            mesh = (*arrays, grid)
+        except Exception:  # a corrupt or partial cache file: rebuild it
+            mesh = None
+    if mesh is None:
+        _remove_stale_caches(path.parent)
+        mesh = _build_standard_mesh()
+        grid = mesh[-1]
+        arrays = dict(zip(_MESH_KEYS, mesh[:-1], strict=True))
+        _save_npz(path, {**arrays, "grid_origin": grid.origin,
+                         "grid_cell": np.float64(grid.cell), "grid_table": grid.table})
+    _MESH_CACHE["mesh"] = mesh
+    return mesh
+
+
+def _remove_stale_caches(folder: Path) -> None:
+    """Delete standard-head cache files of other geometry versions (tens of MB each)."""
+    current = f"standard_head_v{_STANDARD_HEAD_VERSION}_"
+    for old in folder.glob("standard_head_v*.npz"):
+        if not old.name.startswith(current):
+            old.unlink(missing_ok=True)
+
+
+def _save_npz(path: Path, arrays: dict) -> None:
+    """Write atomically (a concurrent reader never sees a partial file); best effort."""
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
 
 
 def _build_standard_mesh(cell: float = 0.002):
@@ -669,8 +770,8 @@ def _build_standard_mesh(cell: float = 0.002):
     return vertices, faces, scalp, landmarks, landmark_ids, grid
 
 
-def _build_standard_head(n_roots: int, seed: int) -> Head:
-    vertices, faces, scalp, landmarks, landmark_ids, grid = _standard_mesh()
+def _standard_roots(vertices, faces, scalp, n_roots: int, seed: int) -> np.ndarray:
+    """Blue-noise scalp roots: farthest-point order over dense random scalp points."""
     rng_seed = int(seed)
     pool = max(3 * n_roots, 30_000)
     scalp_faces_idx = np.flatnonzero(scalp)
@@ -679,12 +780,29 @@ def _build_standard_head(n_roots: int, seed: int) -> Head:
     cand, _ = _random_surface_points(tri, double_area, pool, rng_seed)
     cand = cand[_scalp_mask(cand)]
     order = farthest_point_order(cand, n_roots, start=int(np.argmax(cand[:, 1])))
-    roots = cand[order]
-    head = Head(vertices=vertices, faces=faces, roots=roots,
-                root_normals=np.zeros_like(roots), landmarks=landmarks,
-                scalp_faces=scalp.copy(), name="standard", landmark_ids=landmark_ids.copy(),
-                _grid=grid)
-    head.root_normals = _unit(head.sdf_gradient(roots)).astype(np.float32)
+    return cand[order]
+
+
+def _build_standard_head(n_roots: int, seed: int) -> Head:
+    """The standard head with its roots, from the cached mesh; roots cached on disk too."""
+    vertices, faces, scalp, landmarks, landmark_ids, grid = _standard_mesh()
+    path = _cache_path("roots", n_roots, seed)
+    roots = normals = None
+    if path.exists():
+        try:
+            with np.load(path) as data:
+                roots, normals = data["roots"], data["root_normals"]
+            if roots.shape != (n_roots, 3) or normals.shape != (n_roots, 3):
+                roots = normals = None
+        except Exception:  # a corrupt or partial cache file: rebuild it
+            roots = normals = None
+    if roots is None:
+        roots = _standard_roots(vertices, faces, scalp, n_roots, seed).astype(np.float32)
+        normals = _unit(grid.query(roots)[1]).astype(np.float32)
+        _save_npz(path, {"roots": roots, "root_normals": normals})
+    head = Head(vertices=vertices, faces=faces, roots=roots, root_normals=normals,
+                landmarks=landmarks, scalp_faces=scalp.copy(), name="standard",
+                landmark_ids=landmark_ids.copy(), _grid=grid)
     head._spread_order = np.arange(len(roots))
     return head
 
@@ -694,37 +812,13 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(n, 1e-12)
 
 
-def _cache_path(n_roots: int, seed: int) -> Path:
+def _cache_path(kind: str, *key) -> Path:
     from .paths import data_dir
 
-    key = hashlib.sha1(repr((_STANDARD_HEAD_VERSION, n_roots, seed)).encode()).hexdigest()[:12]
-    return data_dir() / f"standard_head_v{_STANDARD_HEAD_VERSION}_{n_roots}_{seed}_{key}.npz"
-
-
-def _head_to_arrays(head: Head) -> dict:
-    grid = head.sdf_grid
-    return dict(vertices=head.vertices, faces=head.faces, roots=head.roots,
-                root_normals=head.root_normals, landmarks=head.landmarks,
-                scalp_faces=head.scalp_faces, landmark_ids=head.landmark_ids,
-                grid_origin=grid.origin, grid_cell=np.float64(grid.cell), grid_table=grid.table)
-
-
-def _head_from_arrays(npz, name: str) -> Head:
-    data = {key: npz[key] for key in npz.files}
-    grid = _SDFGrid(origin=np.asarray(data["grid_origin"], np.float64),
-                    cell=float(data["grid_cell"]), table=np.asarray(data["grid_table"]))
-    mesh_keys = ("vertices", "faces", "scalp_faces", "landmarks", "landmark_ids")
-    if name == "standard":
-        for key in mesh_keys:
-            data[key].flags.writeable = False
-        # The mesh is seed-independent: other root counts need not rebuild it.
-        _MESH_CACHE.setdefault("mesh", (*(data[k] for k in mesh_keys), grid))
-    head = Head(vertices=data["vertices"], faces=data["faces"], roots=data["roots"],
-                root_normals=data["root_normals"], landmarks=data["landmarks"],
-                scalp_faces=data["scalp_faces"], name=name,
-                landmark_ids=data["landmark_ids"], _grid=grid)
-    head._spread_order = np.arange(len(head.roots))
-    return head
+    tag = "_".join(str(k) for k in key)
+    digest = hashlib.sha1(repr((_STANDARD_HEAD_VERSION, kind, key)).encode()).hexdigest()[:10]
+    name = f"standard_head_v{_STANDARD_HEAD_VERSION}_{kind}{'_' + tag if tag else ''}"
+    return data_dir() / f"{name}_{digest}.npz"
 
 
 @functools.lru_cache(maxsize=4)
@@ -734,7 +828,7 @@ def standard_head(n_roots: int = 10000, seed: int = 0) -> Head:
     Parameters
     ----------
     n_roots : int
-        Number of hair roots, 1 to 50,000 (the thesis uses 10,000).
+        Number of hair roots, 1 to 100,000 (the thesis uses 10,000).
     seed : int
         Seed of the root sampling.
 
@@ -746,7 +840,8 @@ def standard_head(n_roots: int = 10000, seed: int = 0) -> Head:
         with a neck down to y = -0.23 m.  The roots are in farthest-point order, so
         ``roots[:k]`` is an evenly spread subset; for a given seed, the first ``k``
         roots are the same for every ``n_roots <= 10000``.  Built in a few seconds and
-        cached in memory and under :func:`struct2hair.paths.data_dir`.
+        cached in memory and under :func:`struct2hair.paths.data_dir` (one file for the
+        mesh and its SDF grid, one small file per ``(n_roots, seed)``).
 
     Notes
     -----
@@ -767,22 +862,7 @@ def standard_head(n_roots: int = 10000, seed: int = 0) -> Head:
     if not 1 <= n_roots <= _MAX_STANDARD_ROOTS:
         raise InputError(f"n_roots must be between 1 and {_MAX_STANDARD_ROOTS}, got "
                          f"{n_roots}")
-    seed = int(seed)
-    path = _cache_path(n_roots, seed)
-    if path.exists():
-        try:
-            with np.load(path) as data:
-                return _head_from_arrays(data, "standard")
-        except Exception:  # a corrupt or partial cache file: rebuild it
-            pass
-    head = _build_standard_head(n_roots, seed)
-    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npz")
-    try:
-        np.savez(tmp, **_head_to_arrays(head))
-        os.replace(tmp, path)
-    except OSError:
-        tmp.unlink(missing_ok=True)
-    return head
+    return _build_standard_head(n_roots, int(seed))
 
 
 # ====================================================================== user heads

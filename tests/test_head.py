@@ -135,7 +135,7 @@ def test_push_outside_moves_inside_points_out(head, rng):
 def test_standard_head_cache_round_trip(tmp_path, monkeypatch):
     monkeypatch.setenv("STRUCT2HAIR_DATA_DIR", str(tmp_path))
     built = standard_head.__wrapped__(n_roots=150, seed=7)
-    cached = list(tmp_path.glob("standard_head_*.npz"))
+    cached = list(tmp_path.glob("standard_head_*roots*.npz"))
     assert len(cached) == 1
     loaded = standard_head.__wrapped__(n_roots=150, seed=7)
     np.testing.assert_array_equal(built.roots, loaded.roots)

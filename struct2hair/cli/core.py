@@ -43,7 +43,7 @@ def _register_head_library(app: typer.Typer) -> None:
     def head_command(
         out: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
         roots: Annotated[int, typer.Option(
-            "--roots", help="Number of scalp hair roots (1 to 50000).")] = 10000,
+            "--roots", help="Number of scalp hair roots (1 to 100000).")] = 10000,
         seed: Annotated[int, typer.Option("--seed", help="Seed of the root sampling.")] = 0,
     ) -> None:
         """Write the procedural standard head: head.obj, roots.npy, root_normals.npy,
@@ -103,7 +103,9 @@ def _register_chs(app: typer.Typer) -> None:
         m: Annotated[int, typer.Option("--m", min=2,
                                        help="Maximin representative roots per hairstyle.")] = 100,
         seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
-        jobs: Annotated[int, typer.Option("--jobs", min=1, help="Worker processes.")] = 1,
+        jobs: Annotated[int | None, typer.Option(
+            "--jobs", min=1, help="Worker processes (default: 1 with --library, 2 for the "
+                                  "default database).")] = None,
         points: Annotated[int, typer.Option("--points", min=2,
                                             help="Points stored per centre.")] = 32,
         per_family: Annotated[int, typer.Option(
@@ -122,7 +124,7 @@ def _register_chs(app: typer.Typer) -> None:
         if library is not None:
             if out is None:
                 raise InputError("--out is required with --library")
-            db = chs.build_chs_database(library, k=k, m=m, seed=seed, jobs=jobs,
+            db = chs.build_chs_database(library, k=k, m=m, seed=seed, jobs=jobs or 1,
                                         n_points=points, progress=True)
             db.save(out)
         else:
