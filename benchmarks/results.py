@@ -185,7 +185,9 @@ def run_regrowth(ctx: Context) -> str:
     t_total = 0.0
     for source in sources:
         family, r = source.rsplit("_", 1)
-        original, _ = generate_hairstyle(family, ctx.head, seed=int(r), n_strands=n_strands)
+        # The default database grows "<family>_<r>" with seed `seed * 10_000 + r`.
+        style_seed = int(db.meta.get("seed", 0)) * 10_000 + int(r)
+        original, _ = generate_hairstyle(family, ctx.head, seed=style_seed, n_strands=n_strands)
         t0 = time.perf_counter()
         regrown = regrow_from_chs(db, source, ctx.head,
                                   DiffusionOptions(n_strands=max(1000, n_strands), seed=0))
@@ -209,8 +211,10 @@ def run_pipeline_on_renders(ctx: Context) -> str:
     check_held_out(ctx.db, [c.meta["source"] for c in cases])
     pipe = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 4000 if ctx.quick else 10000})
     parts = []
+    roots = ctx.head.roots[ctx.head.spread_root_indices(500)].astype(np.float64)
     for mode in ("given camera", "estimated camera"):
         rows, failures, seconds = [], defaultdict(int), []
+        landmark_px, camera_px = [], []
         for case in cases:
             t0 = time.perf_counter()
             try:
@@ -220,6 +224,14 @@ def run_pipeline_on_renders(ctx: Context) -> str:
                 failures[exc.code] += 1
                 continue
             seconds.append(time.perf_counter() - t0)
+            if mode == "estimated camera":
+                truth = case.camera.project(ctx.head.landmarks)
+                if res.landmarks is not None:  # brows, nose, eyes, mouth (not the jaw line)
+                    found = np.asarray(res.landmarks, np.float64)
+                    landmark_px.append(float(np.linalg.norm(found[17:] - truth[17:],
+                                                            axis=1).mean()))
+                diff = res.camera.project(roots) - case.camera.project(roots)
+                camera_px.append(float(np.sqrt((diff ** 2).sum(axis=1).mean())))
             row = _flat_scores(score_prediction(case.gt, res.strands, case.camera, 512,
                                                 head=ctx.head))
             row["family"] = case.meta["family"]
@@ -227,9 +239,16 @@ def run_pipeline_on_renders(ctx: Context) -> str:
         head = (f"**{mode}**: {len(rows)} of {len(cases)} cases reconstructed"
                 + (f" (failed: {dict(failures)})" if failures else "")
                 + (f", {statistics.mean(seconds):.1f} s per portrait" if seconds else "") + ".")
+        if camera_px:
+            head += (f" dlib's landmarks (brows, nose, eyes, mouth) lie "
+                     f"{statistics.mean(landmark_px):.1f} px (mean) from the projected true "
+                     f"ones; the estimated camera puts the hair roots "
+                     f"{statistics.mean(camera_px):.1f} px RMS from where the true camera "
+                     f"does (worst case {max(camera_px):.1f} px).")
         parts.append(head + ("\n\n" + _summary_tables(rows) if rows else ""))
     return ("Held-out library hairstyles (seeds the CHS database never used) rendered at 512² "
-            "with a random yaw of ±15°, reconstructed from the portrait and its trimap; "
+            "with a random yaw of ±15° on the standard head with painted facial features "
+            "(so that dlib finds the face), reconstructed from the portrait and its trimap; "
             "scored against the true strands.\n\n" + "\n\n".join(parts))
 
 

@@ -367,6 +367,17 @@ class Head:
         ndarray, shape (N, 3)
             New points (same dtype as the input if it is floating point); points
             already at least ``margin`` outside are unchanged.
+
+        References
+        ----------
+        Thesis §5.3: grown strands must stay outside the head model.
+
+        Examples
+        --------
+        >>> head = standard_head(n_roots=500)
+        >>> inside = head.roots[:3] - 0.01 * head.root_normals[:3]
+        >>> bool((head.signed_distance(head.push_outside(inside)) > 0.0019).all())
+        True
         """
         margin = float(margin)
         if not np.isfinite(margin) or margin < 0 or margin > 0.5:
@@ -400,6 +411,12 @@ class Head:
         Returns
         -------
         ndarray of int64, shape (count,)
+
+        Examples
+        --------
+        >>> head = standard_head(n_roots=500)
+        >>> head.spread_root_indices(4).tolist()  # the standard head's roots are in order
+        [0, 1, 2, 3]
         """
         count = int(count)
         if not 1 <= count <= len(self.roots):
@@ -1084,6 +1101,13 @@ def save_head(head: Head, directory) -> Path:
     -------
     Path
         The folder.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = save_head(standard_head(n_roots=500), tempfile.mkdtemp())
+    >>> len(load_head(folder).roots)
+    500
     """
     folder = Path(directory)
     folder.mkdir(parents=True, exist_ok=True)

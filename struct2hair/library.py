@@ -737,6 +737,19 @@ def build_library(out_dir, *, count: int, seed: int, n_strands: int | None = Non
     list of dict
         The index entries ``{id, family, seed, parameters, n_strands, file}`` (also in
         ``index.json``, with ``seconds`` per hairstyle).
+
+    References
+    ----------
+    Thesis §3.1.1 (a library of full-head hairstyles on one head, 343 in USC-HairSalon),
+    §3.1.3 (the ``.data`` layout).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> index = build_library(tempfile.mkdtemp(), count=2, seed=0, n_strands=50,
+    ...                       progress=False)
+    >>> [entry["family"] for entry in index]
+    ['buzz', 'short_straight']
     """
     from tqdm.auto import tqdm
 
