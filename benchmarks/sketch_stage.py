@@ -247,9 +247,9 @@ def main() -> None:
     if not args.no_write:
         (ROOT / "docs" / "images").mkdir(parents=True, exist_ok=True)
         _write_section(ROOT / "docs" / "sketch.md", text)
-        fig = stages_figure(astro.image, astro.field, astro.sketch, height=384)
+        fig = stages_figure(astro.image, astro.field, astro.sketch, height=300)
         cv2.imwrite(str(ROOT / "docs" / "images" / "sketch_stages.png"),
-                    cv2.cvtColor(fig, cv2.COLOR_RGB2BGR))
+                    cv2.cvtColor(fig, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 if __name__ == "__main__":
