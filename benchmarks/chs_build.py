@@ -132,19 +132,26 @@ def main() -> None:
               f"(`struct2hair chs build --library DIR --out chs.npz`; `--jobs 2` runs two "
               f"hairstyles at once).", ""]
     if args.default:
+        import resource
         import tempfile
 
-        t0, c0 = time.perf_counter(), time.process_time()
+        def cpu_all():  # this process and its (finished) worker processes
+            own = resource.getrusage(resource.RUSAGE_SELF)
+            kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+            return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+        t0, c0 = time.perf_counter(), cpu_all()
         with tempfile.TemporaryDirectory() as tmp:
             db = chs.default_chs_database(tmp, progress=False)
-        secs, cpu = time.perf_counter() - t0, time.process_time() - c0
+        secs, cpu = time.perf_counter() - t0, cpu_all() - c0
         lib = db.meta["library"]
         lines += ["## Default database", "",
                   f"`default_chs_database()` first build: {len(db.sources)} hairstyles "
                   f"({lib['per_family']} per family x {len(lib['families'])} families, "
                   f"{lib['n_strands']} strands each) -> {len(db)} centres in {secs:.0f} s "
-                  f"wall, {cpu:.0f} s CPU of this process (library generation "
-                  f"{lib['generate_seconds']:.0f} s of it). Later calls load the cache.", ""]
+                  f"wall with its default 2 worker processes, {cpu:.0f} CPU seconds in all "
+                  f"(generating the library: {lib['generate_seconds']:.0f} s of worker "
+                  f"time). Later calls load the cache.", ""]
     strands = Strands.concat([generate_hairstyle("long_wavy", head, seed=0,
                                                  n_strands=10000)[0]])
     part = chs.chs_of_hairstyle("long_wavy", strands.subset(np.arange(0, 10000, 5)))

@@ -34,6 +34,7 @@ import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -43,6 +44,7 @@ from .strands import Strands
 __all__ = [
     "DiffusionOptions",
     "DiffusionResult",
+    "FaceKeepout",
     "MIN_STRANDS",
     "MAX_STRANDS",
     "diffuse",
@@ -124,6 +126,10 @@ class DiffusionOptions:
     seed : int
         Seed of every random choice (root sampling when ``n_strands`` differs from the
         head's root count).
+    face_keepout : bool
+        Keep every strand outside the fringe region out of the volume in front of the
+        face (:class:`FaceKeepout`, from the head's landmarks): such strands fall beside
+        the face instead of across it.
 
     Raises
     ------
@@ -154,6 +160,7 @@ class DiffusionOptions:
     max_direction_neighbours: int = 16
     margin: float = 0.002
     seed: int = 0
+    face_keepout: bool = True
 
     def __post_init__(self) -> None:
         def _int(name, lo, hi):
@@ -180,6 +187,8 @@ class DiffusionOptions:
         _int("n_points", 2, 2_000)
         _int("max_direction_neighbours", 1, 1_000)
         _int("seed", 0, 2**63 - 1)
+        if not isinstance(self.face_keepout, (bool, np.bool_)):
+            raise InputError(f"face_keepout must be True or False, got {self.face_keepout!r}")
         _real("rbf_beta", 0.0, 10.0, open_lo=True)
         if float(self.rbf_beta).is_integer():
             raise InputError(f"rbf_beta must not be an integer (eq. 5.5), got {self.rbf_beta}")
@@ -535,6 +544,112 @@ def _candidate_count(u: int) -> int:
 #: every candidate neighbour (it falls under gravity instead of going straight on).
 _GRAVITY_TURN = 8.0
 
+# ---------------------------------------------------------------------- face keep-out
+#: Landmarks (iBUG) of the jaw contour, the brows, the chin and the nose tip.
+_JAW = np.arange(0, 17)
+_BROWS = np.arange(17, 27)
+_CHIN, _NOSE_TIP = 8, 30
+
+
+@dataclass(frozen=True)
+class FaceKeepout:
+    """The volume in front of the face that non-fringe hair stays out of.
+
+    Real hair is tucked behind the ears or falls beside the face; only a fringe hangs
+    in front of it.  The diffusion interpolates directions between HSD strokes, and
+    side or top strands whose neighbours run over the forehead would otherwise cross
+    the face.  The keep-out is an elliptic cylinder along the face's forward axis, in
+    a frame built from the head's 68 iBUG landmarks:
+
+    * *lateral* axis from the outer corner of one eye (36) to the other (45); *up*
+      from the chin (8) toward the brows (17-26), made orthogonal to it; *forward*
+      their cross product, signed toward the nose tip (30);
+    * origin midway between the ends of the jaw contour (0, 16), just in front of the
+      ears;
+    * cross-section (lateral x up): the ellipse spanning the chin to the highest brow
+      point in height and the jaw contour's width;
+    * it starts at the depth of the jaw ends (the front of the ears) and extends
+      forward without bound.
+
+    A node of a kept-out strand that falls inside is moved sideways, in the lateral
+    direction, onto the ellipse, on its own side of the face (the root's side near the
+    midline).  A strand coming down over the forehead thus slides round the face
+    outline, and the forehead above the brows (where a fringe ends) stays free.
+
+    Attributes
+    ----------
+    frame : ndarray, shape (4, 3)
+        Origin, lateral, up and forward unit axes, in the head frame (metres).
+    shape : ndarray, shape (4,)
+        Centre height, half-width, half-height and front depth of the cylinder, in
+        metres, in that frame.
+
+    References
+    ----------
+    Thesis §5.3.1: only the fringe region's hair falls over the forehead (fringe hairs,
+    Table 5.1); the keep-out makes that true of the grown strands.
+
+    Examples
+    --------
+    >>> from struct2hair.head import standard_head
+    >>> head = standard_head(n_roots=1000)
+    >>> keepout = FaceKeepout.from_landmarks(head.landmarks)
+    >>> bool(keepout.contains(head.landmarks[[30]] + [0, 0, 0.02])[0])
+    True
+    """
+
+    frame: np.ndarray
+    shape: np.ndarray
+
+    @classmethod
+    def from_landmarks(cls, landmarks) -> FaceKeepout:
+        """The keep-out of a head from its (68, 3) iBUG landmarks, in metres."""
+        lm = np.asarray(landmarks, dtype=np.float64)
+        if lm.shape != (68, 3) or not np.isfinite(lm).all():
+            raise InputError(f"the face keep-out needs 68 finite 3D landmarks, got shape "
+                             f"{lm.shape}")
+        lateral = lm[45] - lm[36]
+        up = lm[_BROWS].mean(axis=0) - lm[_CHIN]
+        if np.linalg.norm(lateral) < 1e-6 or np.linalg.norm(up) < 1e-6:
+            raise InputError("the head's landmarks are degenerate (eyes or brows and chin "
+                             "coincide)")
+        lateral /= np.linalg.norm(lateral)
+        up -= np.dot(up, lateral) * lateral
+        up /= np.linalg.norm(up)
+        forward = np.cross(lateral, up)
+        origin = 0.5 * (lm[_JAW[0]] + lm[_JAW[-1]])
+        if np.dot(lm[_NOSE_TIP] - origin, forward) < 0:
+            forward = -forward
+        frame = np.stack([origin, lateral, up, forward])
+        local = (lm - origin) @ frame[1:].T
+        bottom, top = local[_CHIN, 1], local[_BROWS, 1].max()
+        half_width = np.abs(local[_JAW, 0]).max()
+        depth = 0.5 * (local[_JAW[0], 2] + local[_JAW[-1], 2])
+        shape = np.array([0.5 * (bottom + top), half_width, 0.5 * (top - bottom), depth])
+        if not (shape[1] > 0 and shape[2] > 0):
+            raise InputError("the head's landmarks give an empty face region")
+        return cls(frame, shape)
+
+    def to_face(self, points) -> np.ndarray:
+        """Points (N, 3) in the keep-out frame: (lateral, up, forward), metres."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        return (p - self.frame[0]) @ self.frame[1:].T
+
+    def contains(self, points) -> np.ndarray:
+        """Whether each point (N, 3), in metres, lies inside the keep-out."""
+        a, b, c = self.to_face(points).T
+        return (c > self.shape[3]) & ((a / self.shape[1]) ** 2
+                                      + ((b - self.shape[0]) / self.shape[2]) ** 2 < 1)
+
+    def penetration(self, points) -> np.ndarray:
+        """Lateral distance, in metres, each point would move to leave the keep-out
+        (0 outside)."""
+        a, b, _ = self.to_face(points).T
+        tb = np.clip((b - self.shape[0]) / self.shape[2], -1, 1)
+        half = self.shape[1] * np.sqrt(1 - tb ** 2)
+        return np.where(self.contains(points), half - np.abs(a), 0.0)
+
+
 
 @dataclass
 class _Guide:
@@ -548,53 +663,25 @@ class _Guide:
     weight: float = 1.0      # γ_k of eq. 6.1 (1 for a plain diffusion)
 
 
-def _guide_direction(guide: _Guide, current: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Weighted k-NN regression of eq. 5.8 for every new node at arc length ``s``.
-
-    Among the candidate strands that reach arc length ``s`` (a strand shorter than
-    ``s`` has no node there), the ``u`` whose nodes at ``s`` are nearest to the new
-    node are the neighbours; their segment directions at ``s`` are averaged with the
-    weights ``ω_i²``, ``ω_i = Σ d - d_i``.  A node with no candidate left gets a zero
-    vector (the caller then lets it fall under gravity).
-    """
-    n_points = guide.points.shape[1]
-    nb = guide.candidates
-    lengths = guide.lengths[nb]                                          # (n, K)
-    pos = s[:, None] / np.maximum(lengths / (n_points - 1), 1e-12)
-    i0 = np.clip(pos.astype(np.int64), 0, n_points - 2)                 # pos >= 0
-    # float32 from here on: the gathers dominate the cost and 1e-7 relative is plenty.
-    frac = np.clip(pos - i0, 0.0, 1.0).astype(np.float32)[..., None]
-    # One flat gather per array is much faster than fancy indexing on two axes.
-    flat = nb * n_points + i0
-    pts = guide.points.reshape(-1, 3)
-    p0 = np.take(pts, flat, axis=0)
-    nodes = p0 + (np.take(pts, flat + 1, axis=0) - p0) * frac           # (n, K, 3)
-    diff = nodes - current.astype(np.float32)[:, None, :]
-    d2 = np.einsum("nkc,nkc->nk", diff, diff)
-    alive = lengths >= s[:, None] * (1 - 1e-9)
-    d2 = np.where(alive, d2, np.inf)
-    u = min(guide.u, nb.shape[1])
-    if u < nb.shape[1]:
-        pick = np.argpartition(d2, u - 1, axis=1)[:, :u]
-        d2 = np.take_along_axis(d2, pick, axis=1)
-        alive = np.take_along_axis(alive, pick, axis=1)
-        flat = np.take_along_axis(nb * (n_points - 1) + i0, pick, axis=1)
-    else:
-        flat = nb * (n_points - 1) + i0
-    w = _regression_weights(np.sqrt(np.where(alive, d2, 0.0)), alive)
-    dirs = np.take(guide.dirs.reshape(-1, 3), flat, axis=0)
-    return np.einsum("nu,nuc->nc", w, dirs)
-
-
 def _grow_batch(roots: np.ndarray, lengths: np.ndarray, guides: list[_Guide], head,
-                margin: float, n_points: int) -> np.ndarray:
-    """Integrate new strands in lockstep, ``r(s + δs) = r(s) + r'(s) δs`` (eq. 5.8, 6.1).
+                margin: float, n_points: int, keepout: FaceKeepout | None = None,
+                keep: np.ndarray | None = None) -> np.ndarray:
+    """Integrate new strands, ``r(s + δs) = r(s) + r'(s) δs`` (eq. 5.8, 6.1).
 
     Node ``k`` of strand ``i`` is at arc length ``s = k δs_i``, ``δs_i = L_i / (n-1)``.
-    ``r'(s)`` is the γ-weighted sum over the guides of their regressions (one guide
-    with γ = 1 for Alg. 5.1; one per HSD for blending, eq. 6.1), normalised to unit
-    length.  Each new node is pushed out of the head and put back at distance ``δs``
-    from the previous one, so that the strand keeps exactly its length ``L_i``.
+    ``r'(s)`` is the γ-weighted sum over the guides of their weighted k-NN regressions
+    (one guide with γ = 1 for Alg. 5.1; one per HSD for blending, eq. 6.1), normalised
+    to unit length: among a guide's candidate strands that reach arc length ``s`` (a
+    shorter one has no node there), the ``u`` whose nodes at ``s`` are nearest to the
+    new node are the neighbours, and their segment directions at ``s`` are averaged
+    with the weights ``ω_i²``, ``ω_i = Σ d - d_i``.  A strand with no neighbour left
+    goes on from its own heading, turning down under gravity.  Each new node is pushed
+    out of the head (the head's SDF grid, as :meth:`Head.push_outside`) and, for the
+    strands flagged in ``keep``, out of the face keep-out, then put back at distance
+    ``δs`` from the previous node, so that the strand keeps exactly its length.
+
+    The strands of one call are independent (they follow the guides only), so the
+    compiled kernel grows them in parallel, one strand at a time through all its nodes.
 
     Returns
     -------
@@ -602,35 +689,231 @@ def _grow_batch(roots: np.ndarray, lengths: np.ndarray, guides: list[_Guide], he
     """
     n_new = roots.shape[0]
     out = np.empty((n_new, n_points, 3), np.float32)
-    out[:, 0] = roots
     if n_new == 0:
         return out
-    ds = np.asarray(lengths, dtype=np.float64) / (n_points - 1)
-    current = np.asarray(roots, dtype=np.float64)
-    previous = None
-    for k in range(n_points - 1):
-        s = k * ds
-        direction = sum(g.weight * _guide_direction(g, current, s) for g in guides)
-        norm = np.linalg.norm(direction, axis=1, keepdims=True)
-        if previous is None:
-            g0 = guides[0]
-            previous = g0.dirs[g0.candidates[:, 0], 0].astype(np.float64)
-        # A strand longer than all its candidates (or whose neighbours' directions
-        # cancel) goes on from its own heading, turning down under gravity.
-        falling = previous + (_GRAVITY_TURN * ds)[:, None] * np.array([0.0, -1.0, 0.0])
-        falling /= np.maximum(np.linalg.norm(falling, axis=1, keepdims=True), 1e-12)
-        ok = norm > 1e-9
-        direction = np.where(ok, direction / np.where(ok, norm, 1.0), falling)
-        candidate = current + direction * ds[:, None]
-        pushed = np.asarray(head.push_outside(candidate, margin=margin), dtype=np.float64)
-        step_vec = pushed - current
-        step_len = np.linalg.norm(step_vec, axis=1, keepdims=True)
-        moved = step_len > 0
-        step_vec = np.where(moved, step_vec / np.where(moved, step_len, 1.0), direction)
-        current = current + step_vec * ds[:, None]
-        previous = step_vec
-        out[:, k + 1] = current
+    grid = head.sdf_grid
+    points, dirs, guide_lengths, candidates = _stack_guides(guides)
+    g0 = guides[0]
+    first_dir = g0.dirs[g0.candidates[:, 0], 0].astype(np.float64)
+    if keepout is None:
+        keep = np.zeros(n_new, bool)
+        frame, shape = np.zeros((4, 3)), np.zeros(4)
+        side = np.ones(n_new)
+    else:
+        keep = np.ones(n_new, bool) if keep is None else np.asarray(keep, bool)
+        frame, shape = keepout.frame, keepout.shape
+        side = np.where(keepout.to_face(roots)[:, 0] >= 0, 1.0, -1.0)
+    _grow_kernel(np.ascontiguousarray(roots, np.float64),
+                 np.asarray(lengths, np.float64) / (n_points - 1), first_dir, candidates,
+                 np.array([min(g.u, g.candidates.shape[1]) for g in guides], np.int64),
+                 np.array([g.weight for g in guides], np.float64),
+                 points, dirs, guide_lengths, grid.table,
+                 np.asarray(grid.origin, np.float64), float(grid.cell), float(margin),
+                 keep, side, frame, shape, out)
     return out
+
+
+def _stack_guides(guides: list[_Guide]):
+    """The guides' strands in one array and their candidates as (G, n, K) indices into
+    it (-1 pads a guide with fewer candidates)."""
+    if len(guides) == 1:
+        g = guides[0]
+        return (np.ascontiguousarray(g.points, np.float32),
+                np.ascontiguousarray(g.dirs, np.float32),
+                np.ascontiguousarray(g.lengths, np.float64),
+                np.ascontiguousarray(g.candidates[None], np.int64))
+    k = max(g.candidates.shape[1] for g in guides)
+    cand = np.full((len(guides), guides[0].candidates.shape[0], k), -1, np.int64)
+    offset = 0
+    for i, g in enumerate(guides):
+        cand[i, :, :g.candidates.shape[1]] = g.candidates + offset
+        offset += g.points.shape[0]
+    return (np.concatenate([g.points for g in guides]).astype(np.float32),
+            np.concatenate([g.dirs for g in guides]).astype(np.float32),
+            np.concatenate([np.asarray(g.lengths, np.float64) for g in guides]), cand)
+
+
+# ---------------------------------------------------------------------- compiled growth
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sdf_query(table, origin, cell, x, y, z):
+    """Trilinear signed distance and gradient of a head's SDF grid at one point.
+
+    The same rule as the head's grid query: inside the grid trilinear interpolation
+    of ``(d, dd/dx, dd/dy, dd/dz)``; beyond it, the border value plus the distance to
+    the border, with the direction away from the grid as gradient.
+    """
+    gx = (x - origin[0]) / cell
+    gy = (y - origin[1]) / cell
+    gz = (z - origin[2]) / cell
+    nx, ny, nz = table.shape[0], table.shape[1], table.shape[2]
+    cx = min(max(gx, 0.0), nx - 1.0)
+    cy = min(max(gy, 0.0), ny - 1.0)
+    cz = min(max(gz, 0.0), nz - 1.0)
+    i = min(int(cx), nx - 2)
+    j = min(int(cy), ny - 2)
+    k = min(int(cz), nz - 2)
+    fx, fy, fz = cx - i, cy - j, cz - k
+    out = np.zeros(4)
+    for c in range(4):
+        c00 = table[i, j, k, c] * (1 - fx) + table[i + 1, j, k, c] * fx
+        c10 = table[i, j + 1, k, c] * (1 - fx) + table[i + 1, j + 1, k, c] * fx
+        c01 = table[i, j, k + 1, c] * (1 - fx) + table[i + 1, j, k + 1, c] * fx
+        c11 = table[i, j + 1, k + 1, c] * (1 - fx) + table[i + 1, j + 1, k + 1, c] * fx
+        out[c] = ((c00 * (1 - fy) + c10 * fy) * (1 - fz)
+                  + (c01 * (1 - fy) + c11 * fy) * fz)
+    dx, dy, dz = (gx - cx) * cell, (gy - cy) * cell, (gz - cz) * cell
+    gap = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if gap > 0:
+        out[0] += gap
+        out[1], out[2], out[3] = dx / gap, dy / gap, dz / gap
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _push_point(p, table, origin, cell, margin, iterations):
+    """:meth:`Head.push_outside` for one point, in place."""
+    for _ in range(iterations):
+        q = _sdf_query(table, origin, cell, p[0], p[1], p[2])
+        if q[0] >= margin:
+            return
+        gn = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        amount = margin - q[0] + 1e-5
+        if gn > 1e-9:
+            for c in range(3):
+                p[c] += amount * q[1 + c] / gn
+        else:
+            p[1] += amount
+
+
+@numba.njit(cache=True, nogil=True)
+def _keep_out_of_face(p, root_side, frame, shape):
+    """Move a point inside the face keep-out sideways onto its boundary, in place.
+
+    ``frame`` rows: origin, lateral, up and forward unit axes; ``shape``: centre height,
+    half-width, half-height and front depth of the elliptic cylinder (see
+    :class:`FaceKeepout`).
+    """
+    a = b = c = 0.0
+    for t in range(3):
+        d = p[t] - frame[0, t]
+        a += d * frame[1, t]
+        b += d * frame[2, t]
+        c += d * frame[3, t]
+    if c <= shape[3]:
+        return
+    tb = (b - shape[0]) / shape[2]
+    if tb * tb >= 1.0:
+        return
+    half = shape[1] * math.sqrt(1.0 - tb * tb)
+    if abs(a) >= half:
+        return
+    side = root_side if abs(a) < 0.005 else (1.0 if a > 0 else -1.0)
+    shift = side * (half + 1e-4) - a
+    for t in range(3):
+        p[t] += shift * frame[1, t]
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _grow_kernel(roots, ds, first_dir, candidates, us, weights, points, dirs, lengths,
+                 table, origin, cell, margin, keep, root_side, frame, shape, out):
+    """Integrate every new strand of a round (eq. 5.8, 6.1), one strand per thread.
+
+    ``candidates`` (G, n, K) index the stacked guide strands (``points``, ``dirs``,
+    ``lengths``), -1 padding; guide ``g`` regresses over its ``us[g]`` nearest live
+    candidates and weighs in with ``weights[g]``.  Strands are independent within a
+    round, so the result does not depend on the thread count.
+    """
+    n_new = roots.shape[0]
+    n_points = out.shape[1]
+    n_guides, n_cand = candidates.shape[0], candidates.shape[2]
+    gravity = _GRAVITY_TURN
+    for i in numba.prange(n_new):
+        best_d = np.empty(n_cand)
+        best_j = np.empty(n_cand, np.int64)
+        best_s = np.empty(n_cand, np.int64)
+        cur = roots[i].copy()
+        prev = first_dir[i].copy()
+        step = ds[i]
+        new = np.empty(3)
+        out[i, 0] = cur
+        for k in range(n_points - 1):
+            s = k * step
+            direction = np.zeros(3)
+            for g in range(n_guides):
+                count = 0
+                u = us[g]
+                for jj in range(n_cand):
+                    j = candidates[g, i, jj]
+                    if j < 0:
+                        continue
+                    length = lengths[j]
+                    if length < s * (1 - 1e-9):
+                        continue
+                    pos = s / max(length / (n_points - 1), 1e-12)
+                    i0 = min(max(int(pos), 0), n_points - 2)
+                    frac = min(max(pos - i0, 0.0), 1.0)
+                    d2 = 0.0
+                    for c in range(3):
+                        node = points[j, i0, c] + (points[j, i0 + 1, c] - points[j, i0, c]) * frac
+                        diff = node - cur[c]
+                        d2 += diff * diff
+                    # keep the u nearest, sorted (insertion into a short list)
+                    if count < u:
+                        slot = count
+                        count += 1
+                    elif d2 < best_d[count - 1]:
+                        slot = count - 1
+                    else:
+                        continue
+                    while slot > 0 and best_d[slot - 1] > d2:
+                        best_d[slot] = best_d[slot - 1]
+                        best_j[slot] = best_j[slot - 1]
+                        best_s[slot] = best_s[slot - 1]
+                        slot -= 1
+                    best_d[slot] = d2
+                    best_j[slot] = j
+                    best_s[slot] = i0
+                if count == 0:
+                    continue
+                total_d = 0.0
+                for t in range(count):
+                    best_d[t] = math.sqrt(best_d[t])
+                    total_d += best_d[t]
+                total_w = 0.0
+                for t in range(count):
+                    omega = total_d - best_d[t]
+                    best_d[t] = omega * omega
+                    total_w += best_d[t]
+                for t in range(count):
+                    w = best_d[t] / total_w if total_w > 0 else 1.0 / count
+                    for c in range(3):
+                        direction[c] += weights[g] * w * dirs[best_j[t], best_s[t], c]
+            norm = math.sqrt(direction[0] ** 2 + direction[1] ** 2 + direction[2] ** 2)
+            if norm > 1e-9:
+                for c in range(3):
+                    direction[c] /= norm
+            else:
+                # outgrew every candidate (or they cancel): go on, turning down
+                direction[0] = prev[0]
+                direction[1] = prev[1] - gravity * step
+                direction[2] = prev[2]
+                fn = max(math.sqrt(direction[0] ** 2 + direction[1] ** 2
+                                   + direction[2] ** 2), 1e-12)
+                for c in range(3):
+                    direction[c] /= fn
+            for c in range(3):
+                new[c] = cur[c] + direction[c] * step
+            _push_point(new, table, origin, cell, margin, 6)
+            if keep[i]:
+                _keep_out_of_face(new, root_side[i], frame, shape)
+                _push_point(new, table, origin, cell, margin, 6)
+            sl = math.sqrt((new[0] - cur[0]) ** 2 + (new[1] - cur[1]) ** 2
+                           + (new[2] - cur[2]) ** 2)
+            for c in range(3):
+                prev[c] = (new[c] - cur[c]) / sl if sl > 0 else direction[c]
+                cur[c] += prev[c] * step
+            for c in range(3):
+                out[i, k + 1, c] = cur[c]
 
 
 # ---------------------------------------------------------------------- Alg. 5.1
@@ -654,8 +937,9 @@ def _validate_hsd(hsd) -> Strands:
 
 
 def _check_head(head) -> None:
-    missing = [name for name in ("roots", "root_normals", "signed_distance", "sdf_gradient",
-                                 "push_outside") if not hasattr(head, name)]
+    missing = [name for name in ("roots", "root_normals", "landmarks", "signed_distance",
+                                 "sdf_gradient", "push_outside", "sdf_grid")
+               if not hasattr(head, name)]
     if missing:
         raise InputError(f"expected a Head, got {type(head).__name__} without "
                          f"{', '.join(missing)}")
@@ -718,6 +1002,7 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
     centre_roots = centre_points[:, 0].astype(np.float64)
     target, length_nb, fringe = _root_lengths(roots, head, centre_roots, centre_lengths,
                                               options)
+    keepout = FaceKeepout.from_landmarks(head.landmarks) if options.face_keepout else None
 
     # S: the HSD strokes followed by the strands grown so far, as dense arrays.
     n_hsd = centre_points.shape[0]
@@ -745,7 +1030,7 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
         nb = np.asarray(nb, dtype=np.int64).reshape(new.size, n_cand)
         guide = _Guide(nb, u, s_points[:n_s], s_dirs[:n_s], s_lengths[:n_s])
         strands = _grow_batch(roots[new], target[new], [guide], head, options.margin,
-                              n_points)
+                              n_points, keepout, ~fringe[new])
         grown[new] = strands
         s_points[n_s:n_s + new.size] = strands
         s_dirs[n_s:n_s + new.size] = _segment_directions(strands)

@@ -16,6 +16,7 @@ box is large, with the alpha brought back to full resolution by a guided filter.
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 from dataclasses import dataclass
 
@@ -35,8 +36,11 @@ __all__ = [
     "hair_region",
 ]
 
-# Largest number of pixels of the box handed to the KNN solver (about 400 x 400);
-# larger boxes are solved at a reduced scale and upsampled.
+# Largest box handed to the KNN solver: its long side (pixels) and its area; larger
+# boxes are solved at a reduced scale and the alpha upsampled by a guided filter.
+# 256 px keeps the matte equivalent to a full solve (IoU > 0.95 on the astronaut,
+# tests/test_hair_region.py) at a fraction of its cost (docs/orientation.md).
+DEFAULT_MAX_SOLVE_SIDE = 256
 DEFAULT_MAX_SOLVE_PIXELS = 160_000
 
 # pymatting's defaults for KNN matting (Chen et al. 2012 features r, g, b, x, y).
@@ -132,14 +136,16 @@ def _unknown_rows_affinity(features, unknown: np.ndarray,
     out makes the cost proportional to the band instead of the box
     (tests/test_hair_region.py compares against ``pymatting.estimate_alpha_knn``).
     """
-    from pymatting.util.kdtree import knn
+    from scipy.spatial import cKDTree
 
     n = features[0].shape[0]
     query = np.flatnonzero(unknown | near)
     unknown_rows = np.flatnonzero(unknown)
     rows, cols = [], []
     for feats, k in zip(features, _KNN_NEIGHBOURS, strict=True):
-        _, neighbours = knn(feats, feats[query], k=min(k, n))
+        # scipy's tree rather than pymatting's numba one: same neighbours, no JIT start-up.
+        _, neighbours = cKDTree(feats).query(feats[query], k=min(k, n))
+        neighbours = neighbours.reshape(query.size, -1)
         rows.append(np.repeat(query, neighbours.shape[1]))
         cols.append(neighbours.ravel().astype(np.int64))
     i = np.concatenate(rows)
@@ -220,6 +226,7 @@ def _solve_box(image, trimap, margin):
 
 
 def knn_matting_region(image, trimap, *, max_solve_pixels: int = DEFAULT_MAX_SOLVE_PIXELS,
+                       max_solve_side: int | None = DEFAULT_MAX_SOLVE_SIDE,
                        margin: int | None = None) -> np.ndarray:
     """Solve the hair matte of eq. 4.1 from a trimap by KNN matting.
 
@@ -230,8 +237,13 @@ def knn_matting_region(image, trimap, *, max_solve_pixels: int = DEFAULT_MAX_SOL
     trimap : ndarray, shape (H, W), uint8
         0 = background, 255 = hair, anything else = unknown.
     max_solve_pixels : int, optional
-        Largest box solved at full resolution; a larger box is solved at the scale
-        that fits and the alpha upsampled by a guided filter on the portrait.
+        Largest box (in pixels) solved at full resolution; a larger box is solved
+        at the scale that fits and the alpha upsampled by a guided filter on the
+        portrait.
+    max_solve_side : int or None, optional
+        Longest side (in pixels) of the box as solved, default 256: the matte of a
+        512² portrait is solved at about half scale, several times faster and
+        equivalent to a full solve (IoU > 0.95).  ``None`` lifts this limit.
     margin : int, optional
         Pixels added around the bounding box of the unknown pixels, so that the
         KNN graph near the band sees the same known neighbours as a full solve;
@@ -266,6 +278,10 @@ def knn_matting_region(image, trimap, *, max_solve_pixels: int = DEFAULT_MAX_SOL
     tri = _check_trimap(trimap, img.shape)
     if not isinstance(max_solve_pixels, (int, np.integer)) or max_solve_pixels < 1024:
         raise InputError(f"max_solve_pixels must be an integer >= 1024, got {max_solve_pixels!r}")
+    if max_solve_side is not None and (not isinstance(max_solve_side, (int, np.integer))
+                                       or max_solve_side < 32):
+        raise InputError(f"max_solve_side must be an integer >= 32 or None, got "
+                         f"{max_solve_side!r}")
     alpha = (tri == TRIMAP_HAIR).astype(np.float32)
     if not np.any(tri == TRIMAP_UNKNOWN):
         return alpha
@@ -277,6 +293,8 @@ def knn_matting_region(image, trimap, *, max_solve_pixels: int = DEFAULT_MAX_SOL
     box_tri = tri[r0:r1, c0:c1]
     area = (r1 - r0) * (c1 - c0)
     scale = min(1.0, math.sqrt(max_solve_pixels / area))
+    if max_solve_side is not None:
+        scale = min(scale, max_solve_side / max(r1 - r0, c1 - c0))
     if scale < 1.0:
         size = (max(2, int(round((c1 - c0) * scale))), max(2, int(round((r1 - r0) * scale))))
         small_img = cv2.resize(box_img, size, interpolation=cv2.INTER_AREA)
@@ -332,6 +350,47 @@ def _quiet_mediapipe():
     return mp
 
 
+class _GraphCache:
+    """mediapipe graphs built once per process and reused.
+
+    Building a graph loads its TFLite model (about half a second of CPU, more on a
+    loaded machine); with ``static_image_mode`` every ``process`` call is
+    independent of the previous one, so one graph serves every portrait.  A graph is
+    not safe to run from two threads at once: each has its own lock, held while it
+    runs (the service's worker threads share them).
+    """
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._graphs: dict[str, tuple[object, threading.Lock]] = {}
+
+    def get(self, name: str):
+        with self._lock:
+            if name not in self._graphs:
+                self._graphs[name] = (self._build(name), threading.Lock())
+            return self._graphs[name]
+
+    @staticmethod
+    def _build(name: str):
+        mp = _quiet_mediapipe()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            if name == "face_mesh":
+                return mp.solutions.face_mesh.FaceMesh(
+                    static_image_mode=True, max_num_faces=4, refine_landmarks=False,
+                    min_detection_confidence=0.5)
+            return mp.solutions.selfie_segmentation.SelfieSegmentation(model_selection=0)
+
+    def process(self, name: str, img: np.ndarray):
+        graph, lock = self.get(name)
+        with lock, warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return graph.process(np.ascontiguousarray(img))
+
+
+_GRAPHS = _GraphCache()
+
+
 def detect_face_oval(image) -> tuple[np.ndarray, dict]:
     """The face oval of the largest face, from mediapipe's face mesh.
 
@@ -358,14 +417,8 @@ def detect_face_oval(image) -> tuple[np.ndarray, dict]:
 
 
 def _detect_face(img: np.ndarray) -> _Face:
-    mp = _quiet_mediapipe()
     h, w = img.shape[:2]
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with mp.solutions.face_mesh.FaceMesh(static_image_mode=True, max_num_faces=4,
-                                             refine_landmarks=False,
-                                             min_detection_confidence=0.5) as mesh:
-            result = mesh.process(np.ascontiguousarray(img))
+    result = _GRAPHS.process("face_mesh", img)
     faces = result.multi_face_landmarks or []
     if not faces:
         raise NoFaceError(
@@ -385,11 +438,7 @@ def _detect_face(img: np.ndarray) -> _Face:
 
 
 def _person_mask(img: np.ndarray) -> np.ndarray:
-    mp = _quiet_mediapipe()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with mp.solutions.selfie_segmentation.SelfieSegmentation(model_selection=0) as seg:
-            result = seg.process(np.ascontiguousarray(img))
+    result = _GRAPHS.process("selfie_segmentation", img)
     return np.clip(result.segmentation_mask, 0.0, 1.0).astype(np.float32)
 
 
@@ -610,7 +659,8 @@ def _clean_hair_mask(mask: np.ndarray, anchor: np.ndarray, face_height: float) -
 
 
 def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
-                max_solve_pixels: int = DEFAULT_MAX_SOLVE_PIXELS) -> HairRegion:
+                max_solve_pixels: int = DEFAULT_MAX_SOLVE_PIXELS,
+                max_solve_side: int | None = DEFAULT_MAX_SOLVE_SIDE) -> HairRegion:
     """The hair region of a portrait, from a trimap, a mask, or automatically.
 
     Parameters
@@ -624,7 +674,7 @@ def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
         unknown band, then matted.  Ignored when ``trimap`` is given.
     seed : int, optional
         Seed of the automatic trimap's colour models.
-    max_solve_pixels : int, optional
+    max_solve_pixels, max_solve_side : int, optional
         See :func:`knn_matting_region`.
 
     Returns
@@ -669,7 +719,8 @@ def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
     else:
         tri = auto_trimap(img, seed=seed)
         source = "auto"
-    alpha = knn_matting_region(img, tri, max_solve_pixels=max_solve_pixels)
+    alpha = knn_matting_region(img, tri, max_solve_pixels=max_solve_pixels,
+                               max_solve_side=max_solve_side)
     hard = alpha >= 0.5
     if not hard.any():
         raise NoHairError("the matte has no pixel of hair coverage 0.5 or more")

@@ -405,6 +405,16 @@ def test_build_validates_options():
         build_chs_database("/nonexistent/folder", progress=False)
     with pytest.raises(CHSError, match="no strand"):
         chs_of_hairstyle("x", Strands.from_list([[[0, 0, 0]]]))
+    with pytest.raises(InputError, match="not Strands"):
+        build_chs_database([("gen", lambda: np.zeros((3, 3)))], k=2, m=4, progress=False)
+
+
+def test_build_accepts_hairstyle_generators():
+    rng = np.random.default_rng(17)
+    hair = _hairstyle(50, rng)
+    direct = build_chs_database([("s", hair)], k=3, m=6, seed=1, progress=False)
+    lazy = build_chs_database([("s", lambda: hair)], k=3, m=6, seed=1, progress=False)
+    assert lazy.version == direct.version
 
 
 def test_small_hairstyle_shrinks_k_and_m():
