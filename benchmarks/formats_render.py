@@ -123,10 +123,13 @@ def bench_render(strands: Strands, head, repeats: int, size: int = 512):
     t_base = _best(lambda: _polylines_baseline(strands, P, size), repeats)
     t_hair = _best(lambda: render_strands(strands, P, size), repeats)
     t_head = _best(lambda: render_strands(strands, P, size, head=head), repeats)
+    t_face = _best(lambda: render_strands(strands, P, size, head=head, face_features=True),
+                   repeats)
     t_gt = _best(lambda: render_ground_truth(strands, P, size, head=head), repeats)
     return [("`cv2.polylines` per strand, flat colour (baseline)", t_base, 1.0),
             ("`render_strands`, hair only", t_hair, t_hair / t_base),
             ("`render_strands`, hair + head", t_head, t_head / t_base),
+            ("`render_strands`, hair + head + face features", t_face, t_face / t_base),
             ("`render_ground_truth`, hair + head", t_gt, t_gt / t_base)]
 
 
@@ -156,7 +159,48 @@ def pictures(strands: Strands, head, out_dir: Path) -> list[Path]:
     rows = [np.concatenate(tiles[i:i + columns], axis=1) for i in range(0, len(tiles), columns)]
     paths.append(out_dir / "render_families.png")
     Image.fromarray(np.concatenate(rows, axis=0)).save(paths[-1])
+    paths.append(face_picture(head, out_dir))
     return paths
+
+
+def face_picture(head, out_dir: Path, families=("bob", "long_wavy", "side_part"),
+                 yaws=(-15.0, 0.0, 15.0)) -> Path:
+    """Plain and ``face_features=True`` portraits (as in the evaluation set), the painted
+    ones with dlib's 68 landmarks (green) over the projected true ones (red)."""
+    from PIL import Image
+
+    from struct2hair.errors import NoFaceError
+    from struct2hair.eval_set import EVAL_SEED_BASE, eval_camera
+    from struct2hair.landmarks import detect_landmarks
+    from struct2hair.library import generate_hairstyle
+
+    crop = (slice(120, 420), slice(106, 406))
+    columns = []
+    for family, yaw in zip(families, yaws, strict=True):
+        style, _ = generate_hairstyle(family, head, seed=EVAL_SEED_BASE + 1, n_strands=4000)
+        camera = eval_camera(512, yaw_deg=yaw, pitch_deg=3.0)
+        tiles = []
+        for paint in (False, True):
+            image = render_strands(style, camera, 512, head=head, face_features=paint,
+                                   background=(190, 200, 210))
+            try:
+                found = detect_landmarks(image)
+            except NoFaceError:
+                found = None
+            if paint:
+                marks = [(camera.project(head.landmarks), (220, 30, 30))]
+                marks += [(found, (30, 200, 30))] if found is not None else []
+                for uv, colour in marks:
+                    for u, v in np.round(uv).astype(int):
+                        cv2.circle(image, (int(u), int(v)), 2, colour, -1, cv2.LINE_AA)
+            if found is None:
+                cv2.putText(image, "no face", (190, 400), cv2.FONT_HERSHEY_SIMPLEX, 0.8,
+                            (200, 0, 0), 2)
+            tiles.append(image[crop])
+        columns.append(np.concatenate(tiles, axis=0))
+    path = out_dir / "render_face_features.png"
+    Image.fromarray(np.concatenate(columns, axis=1)).save(path)
+    return path
 
 
 def main() -> None:

@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from .diffusion import (
     DiffusionOptions,
+    FaceKeepout,
     _candidate_count,
     _grow_batch,
     _Guide,
@@ -179,7 +180,8 @@ def blended_hsd(hsds: Sequence[HSD], weights, head, options: DiffusionOptions | 
         nb = np.asarray(cKDTree(dense[:, 0]).query(f_roots, k=n_cand)[1], np.int64)
         guides.append(_Guide(nb.reshape(follicles.size, n_cand), u, dense,
                              _segment_directions(dense), stroke_lengths, float(gamma[k])))
-    blended = _grow_batch(f_roots, lengths, guides, head, options.margin, n_points)
+    keepout = FaceKeepout.from_landmarks(head.landmarks) if options.face_keepout else None
+    blended = _grow_batch(f_roots, lengths, guides, head, options.margin, n_points, keepout)
     provenance = [{"source": "blend", "follicle": int(i), "distance": 0.0} for i in follicles]
     meta = {"kind": "blend", "weights": gamma.tolist(),
             "sources": [h.meta.get("source") for h in hsds],

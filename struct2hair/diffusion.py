@@ -126,6 +126,13 @@ class DiffusionOptions:
     seed : int
         Seed of every random choice (root sampling when ``n_strands`` differs from the
         head's root count).
+    length_coverage : float
+        Radius, in units of the spacing the HSD's strokes would have if spread evenly
+        over the scalp, within which a root's length is the RBF value; farther from
+        every stroke the length relaxes toward the strokes' median (see
+        :func:`rbf_lengths` and the module notes), so that roots the portrait does not
+        show (the back of the head) do not copy the nearest visible strokes.  0 turns
+        the relaxation off.
     face_keepout : bool
         Keep every strand outside the fringe region out of the volume in front of the
         face (:class:`FaceKeepout`, from the head's landmarks): such strands fall beside
@@ -160,6 +167,7 @@ class DiffusionOptions:
     max_direction_neighbours: int = 16
     margin: float = 0.002
     seed: int = 0
+    length_coverage: float = 1.0
     face_keepout: bool = True
 
     def __post_init__(self) -> None:
@@ -198,6 +206,7 @@ class DiffusionOptions:
         _real("u0", 0.0, 1e6, open_lo=True)
         _real("u_growth", 1.0, 100.0)
         _real("margin", 0.0, 0.05)
+        _real("length_coverage", 0.0, 100.0)
         if self.step is not None:
             _real("step", 0.0, 1.0, open_lo=True)
         if self.n_strands * self.n_points > _MAX_NODES:
@@ -1049,12 +1058,45 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
                            rounds_grown)
 
 
+def _stroke_spacing(head, n_strokes: int) -> float:
+    """Root spacing, in metres, of ``n_strokes`` strokes spread evenly over the scalp.
+
+    The head's roots cover the scalp evenly, so ``n`` strokes spread over it sit
+    ``sqrt(N / n)`` root spacings apart (N head roots).
+    """
+    head_roots = np.asarray(head.roots, dtype=np.float64)
+    if head_roots.shape[0] < 2:
+        return 0.0
+    sample = head_roots[:: max(1, head_roots.shape[0] // 2000)]
+    spacing = np.median(cKDTree(head_roots).query(sample, k=2)[0][:, 1])
+    return float(spacing * math.sqrt(head_roots.shape[0] / max(n_strokes, 1)))
+
+
+def _relax_uncovered(queries, centre_roots, centre_lengths, lengths, radius: float):
+    """Lengths of roots far from every centre relaxed toward the centres' median.
+
+    The RBF of a root the HSD does not cover (the back of the head, for a sketch of
+    the visible hair) would copy whatever centres happen to be nearest.  Like a kriging
+    prediction with a constant mean, the length reverts to the centres' typical
+    (median) length with the distance ``d`` to the nearest centre: the weight of the
+    interpolated value is 1 up to ``radius`` and ``exp(-((d - radius) / radius)²)``
+    beyond it.
+    """
+    if radius <= 0 or centre_roots.shape[0] < 2:
+        return lengths
+    d = cKDTree(centre_roots).query(queries)[0]
+    w = np.exp(-(np.maximum(d - radius, 0.0) / radius) ** 2)
+    return w * lengths + (1 - w) * np.median(centre_lengths)
+
+
 def _root_lengths(roots, head, centre_roots, centre_lengths, options):
     """Target length per root (§5.3.1), with the fringe region kept apart."""
     kw = dict(n_neighbours=options.n_neighbours, beta=options.rbf_beta, c=options.rbf_c)
     k = min(options.n_neighbours, centre_roots.shape[0])
+    radius = options.length_coverage * _stroke_spacing(head, centre_roots.shape[0])
     if not options.fringe_enabled:
         lengths, nb = rbf_lengths(roots, centre_roots, centre_lengths, **kw)
+        lengths = _relax_uncovered(roots, centre_roots, centre_lengths, lengths, radius)
         return lengths, nb, np.zeros(roots.shape[0], bool)
     head_roots = np.asarray(head.roots, dtype=np.float64)
     fringe = fringe_mask(roots, head_roots, options.fringe_ratio)
@@ -1068,7 +1110,8 @@ def _root_lengths(roots, head, centre_roots, centre_lengths, options):
         # to all of them rather than failing.
         pool = np.flatnonzero(centres) if centres.any() else np.arange(centre_roots.shape[0])
         vals, nb = rbf_lengths(roots[region], centre_roots[pool], centre_lengths[pool], **kw)
-        lengths[region] = vals
+        lengths[region] = _relax_uncovered(roots[region], centre_roots[pool],
+                                           centre_lengths[pool], vals, radius)
         neighbours[np.flatnonzero(region)[:, None], np.arange(nb.shape[1])] = pool[nb]
     lengths[fringe] *= options.fringe_length
     return lengths, neighbours, fringe

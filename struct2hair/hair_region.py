@@ -46,6 +46,9 @@ DEFAULT_MAX_SOLVE_PIXELS = 160_000
 # pymatting's defaults for KNN matting (Chen et al. 2012 features r, g, b, x, y).
 _KNN_NEIGHBOURS = (20, 10)
 _KNN_DISTANCE_WEIGHTS = (2.0, 0.1)
+# Relative residual of the conjugate gradients: the matte is thresholded at 0.5, and
+# 1e-4 changes no pixel of it against 1e-6 on the test portraits, in half the iterations.
+_CG_RTOL = 1e-4
 
 # Working resolution of the automatic trimap (the long side, in pixels).
 _AUTO_WORK_SIDE = 640
@@ -144,7 +147,8 @@ def _unknown_rows_affinity(features, unknown: np.ndarray,
     rows, cols = [], []
     for feats, k in zip(features, _KNN_NEIGHBOURS, strict=True):
         # scipy's tree rather than pymatting's numba one: same neighbours, no JIT start-up.
-        _, neighbours = cKDTree(feats).query(feats[query], k=min(k, n))
+        tree = cKDTree(feats, balanced_tree=False, compact_nodes=False)
+        _, neighbours = tree.query(feats[query], k=min(k, n))
         neighbours = neighbours.reshape(query.size, -1)
         rows.append(np.repeat(query, neighbours.shape[1]))
         cols.append(neighbours.ravel().astype(np.int64))
@@ -196,7 +200,7 @@ def _solve_knn_alpha(image: np.ndarray, trimap: np.ndarray, origin, full_shape,
     a_uu = a_uu + scipy.sparse.diags(np.full(degree.size, 1e-6 * max(degree.mean(), 1.0)))
     jacobi = scipy.sparse.diags(1.0 / np.maximum(a_uu.diagonal(), 1e-12))
     guess = np.clip(_initial_guess(trimap, unknown, h, w), 0.0, 1.0)
-    solution, info = scipy.sparse.linalg.cg(a_uu, rhs, x0=guess, M=jacobi, rtol=1e-6,
+    solution, info = scipy.sparse.linalg.cg(a_uu, rhs, x0=guess, M=jacobi, rtol=_CG_RTOL,
                                             maxiter=5000)
     if info < 0:
         raise InputError("KNN matting failed: the linear solver broke down")
@@ -289,6 +293,32 @@ def knn_matting_region(image, trimap, *, max_solve_pixels: int = DEFAULT_MAX_SOL
     if margin is None:
         margin = max(8, int(round(0.03 * max(h, w))))
     r0, c0, r1, c1 = _solve_box(img, tri, int(margin))
+    with _one_blas_thread():
+        box_alpha = _matte_box(img, tri, (r0, c0, r1, c1), max_solve_pixels, max_solve_side)
+    alpha[r0:r1, c0:c1] = box_alpha
+    return alpha
+
+
+def _one_blas_thread():
+    """BLAS on one thread while the solver runs.
+
+    The conjugate gradients' dot products are small; OpenBLAS's threads spin for
+    them and, on a busy machine, triple the CPU time of the solve (measured in
+    docs/orientation.md).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
+def _matte_box(img, tri, box, max_solve_pixels, max_solve_side) -> np.ndarray:
+    """Alpha of the box ``(r0, c0, r1, c1)``, solved at the scale the limits allow."""
+    h, w = tri.shape
+    r0, c0, r1, c1 = box
     box_img = img[r0:r1, c0:c1]
     box_tri = tri[r0:r1, c0:c1]
     area = (r1 - r0) * (c1 - c0)
@@ -317,8 +347,7 @@ def knn_matting_region(image, trimap, *, max_solve_pixels: int = DEFAULT_MAX_SOL
     box_alpha = np.clip(box_alpha, 0.0, 1.0).astype(np.float32)
     box_alpha[box_tri == TRIMAP_HAIR] = 1.0
     box_alpha[box_tri == TRIMAP_BACKGROUND] = 0.0
-    alpha[r0:r1, c0:c1] = box_alpha
-    return alpha
+    return box_alpha
 
 
 # ----------------------------------------------------------------------------- automatic trimap
@@ -550,7 +579,6 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None) -> np.ndarr
 def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     h, w = img.shape[:2]
     face = _detect_face(img)
-    person = _person_mask(img) > 0.5
     fh, fw = face.height, face.width
     if fh < 8:
         raise NoFaceError("the face found is too small to locate the hair", details={"faces": 1})
@@ -558,6 +586,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     oval = np.zeros((h, w), np.uint8)
     cv2.fillPoly(oval, [np.round(face.oval).astype(np.int32)], 1)
     oval = oval.astype(bool)
+    person = _main_person(_person_mask(img) > 0.5, oval)
     vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
     # Unit vectors of the face frame: "up" from chin to forehead, "side" across.
     up = (face.top - face.chin) / fh
@@ -566,40 +595,47 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     rel_up = ((uu - centre[0]) * up[0] + (vv - centre[1]) * up[1]) / fh  # +0.5 at top
     rel_side = ((uu - centre[0]) * side[0] + (vv - centre[1]) * side[1]) / fw
     below_chin = rel_up < -0.5
-    # The neck and body lie under the chin within about the jaw's width.
-    neck_body = below_chin & (np.abs(rel_side) < 0.45)
-    body_low = rel_up < -0.5 - 1.2  # far below the chin is clothes, whatever its colour
-    # Hair hangs beside the neck, not out over the shoulders' ends, and stays within
-    # about a head's size of the face (this also drops dark background the person
-    # segmentation sometimes merges in).
-    too_far = (below_chin & (np.abs(rel_side) > 1.25)) | (np.abs(rel_side) > 1.7) \
-        | (rel_up > 1.7)
+    # The neck lies under the chin within about half the jaw's width; the body far
+    # below the chin is clothes whatever its colour.  Long hair hangs beside the
+    # neck and over the shoulders, within about a head's width of the face (this
+    # also drops dark background the person segmentation sometimes merges in).
+    neck = below_chin & (np.abs(rel_side) < 0.3)
+    # Above the chin the hair stays inside an ellipse around the face, which leaves
+    # out the hair of a person behind (hairstep 0d28...).
+    outside_head = (rel_side / 1.35) ** 2 + (rel_up / 1.5) ** 2 > 1.0
+    too_far = (below_chin & (np.abs(rel_side) > 1.6)) | (~below_chin & outside_head) \
+        | (rel_up < -0.5 - 3.0)
     fringe = oval & (rel_up > 0.2)  # hair may cover the upper forehead
-    candidate = person & ((~oval & ~neck_body & ~body_low & ~too_far) | fringe)
+    candidate = person & ((~oval & ~neck & ~too_far) | fringe)
     if not candidate.any():
         raise NoHairError("no part of the person lies outside the face: no hair to find")
 
     lab = _lab(img).reshape(h, w, 3)
     skin_samples = _skin_samples(lab, face, oval, rel_up)
-    hair_seed = candidate & ~oval & ((rel_up > 0.5) | ((rel_up > 0.0) & (np.abs(rel_side) < 1.0)))
+    # Hair samples: the crown above the forehead and the temples beside the eyes,
+    # both within a head's width of the face (not a neighbour's hair).
+    top_seed = candidate & ~oval & (rel_up > 0.5) & (rel_up < 0.95) & (np.abs(rel_side) < 0.7)
+    side_seed = candidate & ~oval & (rel_up > -0.1) & (rel_up <= 0.3) \
+        & (np.abs(rel_side) < 0.85)
+    hair_seed = top_seed | side_seed
     clothes = person & (rel_up < -0.7) & (np.abs(rel_side) < 0.3) & ~oval
     background = ~person
 
     skin_model = _fit_colour_model(skin_samples, 2, seed)
-    seed_lab = lab[hair_seed]
-    if seed_lab.shape[0] < 50:
+    if hair_seed.sum() < 50:
         raise NoHairError("the region above and beside the face is too small to hold hair")
     # Drop forehead / scalp skin from the hair samples: whatever is as skin-like as
     # a typical pixel of the face.
     skin_typical = np.median(skin_model.score_samples(skin_samples))
-    not_skin = skin_model.score_samples(seed_lab) < skin_typical
-    if not_skin.sum() < max(50, 0.1 * seed_lab.shape[0]):
+    seed_hair = hair_seed.copy()
+    seed_hair[hair_seed] = skin_model.score_samples(lab[hair_seed]) < skin_typical
+    if seed_hair.sum() < max(50, 0.1 * hair_seed.sum()):
         raise NoHairError(
             "the region above and beside the face has the colour of the face's skin: no "
             "hair found (bald head?); give a trimap or a hair mask"
         )
-    hair_model = _fit_colour_model(seed_lab[not_skin], 3, seed)
     others = [skin_model]
+    hair_model = _fit_colour_model(lab[seed_hair], 3, seed)
     if clothes.sum() >= 100:
         others.append(_fit_colour_model(lab[clothes], 2, seed + 1))
     if background.sum() >= 100:
@@ -615,14 +651,51 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     prior = np.where(oval[candidate], 0.0, prior)
     is_hair = np.zeros((h, w), bool)
     is_hair[candidate] = hair_score + prior > other_score
+    # Below the chin keep only the hair that hangs from the hair beside the face.
+    is_hair = _hanging_hair(is_hair, below_chin, max(1, int(round(0.015 * fw))))
 
-    is_hair = _clean_hair_mask(is_hair, hair_seed, fh)
+    is_hair = _clean_hair_mask(is_hair, seed_hair, fh)
     if is_hair.sum() < 0.02 * fh * fw:
         raise NoHairError(
             "too few hair-coloured pixels around the face: no hair found; give a trimap "
             "or a hair mask"
         )
     return is_hair
+
+
+def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:
+    """The component(s) of the person mask that hold the main face (not a passer-by)."""
+    n, labels = cv2.connectedComponents(person.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return person
+    ring = cv2.dilate(oval.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    keep = np.unique(labels[ring & person])
+    keep = keep[keep > 0]
+    return np.isin(labels, keep) if keep.size else person
+
+
+def _hanging_hair(hair: np.ndarray, below: np.ndarray, drift: int) -> np.ndarray:
+    """Hair below the chin reachable straight down from the hair above it.
+
+    Grows the hair row by row downwards through the hair-coloured pixels of
+    ``below``, moving at most ``drift`` pixels sideways per row, so that long hair
+    over the neck and shoulders is kept and dark clothes that only touch it at a
+    corner are not.
+    """
+    rows = np.flatnonzero(below.any(axis=1))
+    if rows.size == 0:
+        return hair
+    out = hair & ~below
+    kernel = np.ones(2 * drift + 1, np.uint8)
+    previous = out[max(rows[0] - 1, 0)].astype(np.uint8)
+    for r in range(rows[0], hair.shape[0]):
+        grown = cv2.dilate(previous.reshape(1, -1), kernel.reshape(1, -1)).ravel() > 0
+        reach = hair[r] & (grown | ~below[r])
+        out[r] = reach
+        previous = reach.astype(np.uint8)
+        if not reach.any():
+            break
+    return out
 
 
 def _skin_samples(lab, face: _Face, oval, rel_up) -> np.ndarray:

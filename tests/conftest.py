@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture
 def rng() -> np.random.Generator:
+    """A fresh seeded generator per test, so no test depends on which ran before it."""
     return np.random.default_rng(12345)
 
 

@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -68,10 +69,20 @@ def _env(database_url: str, chs_path, **extra) -> dict[str, str]:
     return env
 
 
-def _wait_ready(base: str, workers: int, timeout: float = 120) -> None:
+def _free_port() -> int:
+    """A TCP port that is free on 127.0.0.1 now (so that parallel test runs don't collide)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _wait_ready(base: str, workers: int, timeout: float = 120,
+                server: subprocess.Popen | None = None) -> None:
     deadline = time.monotonic() + timeout
     last = None
     while time.monotonic() < deadline:
+        # A server that exited (say, its port was taken) must not be mistaken for another one.
+        assert server is None or server.poll() is None, f"the server exited ({server.returncode})"
         try:
             last = httpx.get(f"{base}/readyz", timeout=2)
             if last.status_code == 200 and last.json()["workers"] >= workers:
@@ -110,15 +121,15 @@ def _wait_done(base: str, job_ids, timeout: float) -> dict[str, dict]:
 @pytest.fixture(scope="module")
 def postgres_service(postgres_url, service_chs_path):
     """API + 2 separate worker processes on PostgreSQL (the scale-out deployment)."""
-    port = 18421
+    port = _free_port()
     processes = Processes(_env(postgres_url, service_chs_path))
     try:
-        processes.start("-m", "uvicorn", "service.main:create_app", "--factory",
-                        "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning")
+        api = processes.start("-m", "uvicorn", "service.main:create_app", "--factory",
+                              "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning")
         for _ in range(2):
             processes.start("-m", "worker")
         base = f"http://127.0.0.1:{port}"
-        _wait_ready(base, workers=2)
+        _wait_ready(base, workers=2, server=api)
         yield base, postgres_url
     finally:
         processes.stop()
@@ -222,7 +233,7 @@ def test_demo_page_uploads_follows_and_shows_the_hair_in_headless_chromium(
     portrait, mask = tmp_path / "portrait.png", tmp_path / "mask.png"
     portrait.write_bytes(service_portrait["portrait_256"])
     mask.write_bytes(service_portrait["mask_256"])
-    port = 18423
+    port = _free_port()
     browser = subprocess.Popen(
         [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
          "--no-first-run", "--disable-background-networking", "--disable-component-update",
@@ -289,14 +300,14 @@ def test_demo_page_uploads_follows_and_shows_the_hair_in_headless_chromium(
 def test_a_worker_killed_mid_job_and_the_job_still_succeeds(tmp_path, service_chs_path,
                                                             service_portrait):
     """``struct2hair serve --workers 2`` on SQLite; SIGKILL the worker holding the job."""
-    port = 18422
+    port = _free_port()
     url = f"sqlite:///{tmp_path / 'kill.db'}"
     processes = Processes(_env(url, service_chs_path, lease_seconds=5, heartbeat_seconds=0.5))
     base = f"http://127.0.0.1:{port}"
     try:
         serve = processes.start("-m", "struct2hair", "serve", "--port", str(port),
                                 "--workers", "2")
-        _wait_ready(base, workers=2)
+        _wait_ready(base, workers=2, server=serve)
         job_id = _submit(base, service_portrait, seed=11)
         db = Database(url, run_migrations=False)
         deadline = time.monotonic() + 60

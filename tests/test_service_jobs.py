@@ -27,7 +27,6 @@ from worker.runner import Worker
 
 USER = {"X-API-Key": "user-key"}
 ADMIN = {"X-API-Key": "admin-key"}
-CALLBACK_PORT = 18431
 
 
 @pytest.fixture(scope="module")
@@ -236,10 +235,10 @@ class _Hook(http.server.BaseHTTPRequestHandler):
 
 
 def test_callback_is_signed_and_retried(client, worker, service_portrait, settings):
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", CALLBACK_PORT), _Hook)
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), _Hook)  # any free port
     threading.Thread(target=server.serve_forever, daemon=True).start()
     try:
-        url = f"http://127.0.0.1:{CALLBACK_PORT}/hook"
+        url = f"http://127.0.0.1:{server.server_address[1]}/hook"
         job_id = _submit(client, service_portrait, options={"callback_url": url})
         _drain(worker)
         deadline = time.monotonic() + 20

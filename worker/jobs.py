@@ -80,8 +80,9 @@ def run_reconstruct(job: ClaimedJob, db: Database, *, chs, head, max_pixels: int
     trimap = load_trimap(inputs["trimap"], portrait.shape[:2]) if "trimap" in inputs else None
     mask = load_mask(inputs["mask"], portrait.shape[:2]) if "mask" in inputs else None
     camera = AffineCamera.from_dict(job.camera) if job.camera else None
-    # parse() turns a validation problem into InputError (a failed job, not a crash).
-    options = PipelineOptions.parse(
+    # Options were validated at submission; a stored job whose options no longer validate
+    # is an internal fault (retried, then failed as internal_error), not the user's error.
+    options = PipelineOptions.model_validate(
         {k: v for k, v in job.options.items() if k not in SERVICE_OPTIONS})
     result = Pipeline(head=head, chs=chs, options=options).run(
         portrait, trimap=trimap, mask=mask, camera=camera, progress=progress)
