@@ -76,7 +76,7 @@ def kernel_rows(head) -> list[str]:
 
 def build_rows(head, strand_counts, full) -> tuple[list[str], dict]:
     rows = ["| family | strands | mean points | build s (wall) | CPU s | k-means iterations "
-            "| stop | time / time(1,000 strands) |",
+            "| stop | CPU time / CPU time(1,000 strands) |",
             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     per_count: dict[int, list[float]] = {}
     counts = list(strand_counts) + ([10000] if full and 10000 not in strand_counts else [])
@@ -89,8 +89,8 @@ def build_rows(head, strand_counts, full) -> tuple[list[str], dict]:
             secs, cpu = time.perf_counter() - t0, time.process_time() - c0
             sampled, _ = chs.resample_for_distance(strands)
             res = part.meta["iterations"][family]
-            base = secs if n == 1000 else base
-            ratio = f"{secs / base:.2f}" if base else "-"
+            base = cpu if n == 1000 else base
+            ratio = f"{cpu / base:.2f}" if base else "-"
             rows.append(f"| {family} | {n} | {sampled.counts.mean():.0f} | {secs:.2f} | "
                         f"{cpu:.2f} | {res} "
                         f"| {part.meta.get('stop', {}).get(family, '')} | {ratio} |")
@@ -150,8 +150,8 @@ def main() -> None:
                   f"({lib['per_family']} per family x {len(lib['families'])} families, "
                   f"{lib['n_strands']} strands each) -> {len(db)} centres in {secs:.0f} s "
                   f"wall with its default 2 worker processes, {cpu:.0f} CPU seconds in all "
-                  f"(generating the library: {lib['generate_seconds']:.0f} s of worker "
-                  f"time). Later calls load the cache.", ""]
+                  f"(generating the library: {lib['generate_seconds']:.0f} wall seconds summed "
+                  f"over the workers). Later calls load the cache.", ""]
     strands = Strands.concat([generate_hairstyle("long_wavy", head, seed=0,
                                                  n_strands=10000)[0]])
     part = chs.chs_of_hairstyle("long_wavy", strands.subset(np.arange(0, 10000, 5)))

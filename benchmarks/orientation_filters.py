@@ -372,6 +372,11 @@ def write_doc(path: Path, timing, accuracy, sweep, backends, args, periods, chos
     add("")
     add("![bas-relief by filter](images/relief_filters.png)")
     add("")
+    # Keep the section benchmarks/hair_region_speed.py maintains in the same page.
+    old = path.read_text() if path.exists() else ""
+    begin, end = "<!-- hair-region-speed -->", "<!-- /hair-region-speed -->"
+    if begin in old and end in old:
+        lines += ["", old[old.index(begin):old.index(end) + len(end)]]
     path.write_text("\n".join(lines) + "\n")
 
 

@@ -267,9 +267,13 @@ def _real_portraits():
     for name in ("1", "2"):
         img, seg = hairnet / f"{name}.png", hairnet / f"{name}_seg.png"
         if img.exists() and seg.exists():
-            s = np.asarray(Image.open(seg))
-            alpha = s[..., 3] if s.ndim == 3 and s.shape[2] == 4 else (
-                s.mean(axis=2) if s.ndim == 3 else s)
+            s = np.asarray(Image.open(seg)).astype(np.float64)
+            if s.ndim == 2:
+                alpha = s
+            elif s.shape[2] == 4 and np.ptp(s[..., 3]) > 0:
+                alpha = s[..., 3]
+            else:  # the HairNet masks are white-on-black RGB with an opaque alpha
+                alpha = s[..., :3].mean(axis=2)
             out.append((f"hairnet/{name}", np.asarray(Image.open(img).convert("RGB")),
                         trimap_from_mask(alpha > 127, band=4)))
     for p in sorted((SHARED / "portraits" / "hairstep").glob("*.png")):

@@ -751,11 +751,14 @@ def cluster_strands(strands: Strands, k: int = 50, *, candidates=None, seed: int
     Alg. 3.2 seeds the centres from the candidates S', then Alg. 3.1 alternates over
     *all* strands: (2) assign every strand to its nearest centre by d_s; (3) update
     every centre.  d_s has no centre of mass, so step 3 takes the **medoid**: the member
-    minimising the sum of d_s to the members, evaluated on a seeded subsample of at most
-    ``medoid_sample`` members (candidates and evaluation set alike, plus the current
-    centre); the centre only moves when that lowers the sum.  Medoids keep the centres
-    real strands of the hairstyle (curls are not averaged away, roots stay on the
-    scalp).  Iteration stops when no assignment changes, or after ``max_iter``.
+    minimising the sum of d_s to the members, evaluated on an evenly strided sample of at
+    most ``medoid_sample`` members (candidates and evaluation set alike, plus the current
+    centre); the centre only moves when that strictly lowers the sum.  Medoids keep the
+    centres real strands of the hairstyle (curls are not averaged away, roots stay on
+    the scalp).  Iteration stops when no assignment changes or the centres stay put
+    (``"converged"``), when the centres repeat an earlier set (``"cycle"``), or after
+    ``max_iter`` (then a last assignment matches the labels to the final centres); in
+    every case each strand ends in the cluster of its nearest centre.
 
     An empty cluster (only possible with duplicate strands) is re-seeded with the
     strand farthest from its centre.
@@ -769,7 +772,7 @@ def cluster_strands(strands: Strands, k: int = 50, *, candidates=None, seed: int
     candidates : array_like of int, optional
         Indices of S' for the seeding (default: all strands).
     seed : int, optional
-        Seed of the seeding and of the medoid subsamples; same seed, same result.
+        Seed of the k-means++ draws; same seed, same result (whatever the thread count).
     max_iter : int, optional
         Largest number of k-means iterations.
     step : float, optional

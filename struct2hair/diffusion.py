@@ -14,15 +14,19 @@ Each new strand is built in two phases:
   not grown strands: a grown strand's length is itself an interpolation, and using it
   again would smear the centres' lengths across the scalp round after round).  The
   value is clamped to the neighbours' range, so a length always lies between those of
-  its neighbouring centres.  An optional *fringe* region (the front ``fringe_ratio`` of
-  the scalp) takes its lengths only from the strokes rooted inside it, scaled by
-  ``fringe_length`` (Table 5.1), and the rest only from the strokes outside it;
+  its neighbouring centres.  Roots far from every stroke (the back of the head, which
+  a portrait does not show) relax toward the strokes' median length instead of copying
+  the nearest visible strokes (``length_coverage``).  An optional *fringe* region
+  (the front ``fringe_ratio`` of the scalp) takes its lengths only from the strokes
+  rooted inside it, scaled by ``fringe_length`` (Table 5.1), and the rest only from
+  the strokes outside it;
 * **direction** (§5.3.2): starting at the root, ``r(s + δs) = r(s) + r'(s) δs`` with
   ``r'(s)`` the weighted k-NN regression (eq. 5.8) over the nodes, at the same arc
   length ``s``, of the ``u`` nearest strands of ``S`` (among the ``2u + 2`` with the
   nearest roots; ``u`` grows 1.5 times per round).  All strands of a round are
-  integrated in lockstep and every new node is pushed out of the head along the SDF
-  gradient.
+  grown independently by a compiled kernel; every new node is pushed out of the head
+  along the SDF gradient and, unless it is fringe hair, out of the volume in front of
+  the face (:class:`FaceKeepout`), so that hair falls beside the face, not across it.
 
 Every strand is integrated with ``n_points`` nodes (100 by default); the output can be
 resampled at a fixed ``step`` in metres instead.

@@ -49,9 +49,14 @@ _KNN_DISTANCE_WEIGHTS = (2.0, 0.1)
 # Relative residual of the conjugate gradients: the matte is thresholded at 0.5, and
 # 1e-4 changes no pixel of it against 1e-6 on the test portraits, in half the iterations.
 _CG_RTOL = 1e-4
+# Known pixels within (_NEAR - 1) / 2 pixels of the band are queried too (symmetric links);
+# 3 or 1 would shave 10-20 % of the solve's time but move the matte (IoU 0.97-0.99).
+_NEAR = 7
 
-# Working resolution of the automatic trimap (the long side, in pixels).
-_AUTO_WORK_SIDE = 640
+# Working resolution of the automatic trimap (the long side, in pixels): the colour
+# classification's cost goes with its area, and the matte restores the edge; 384 px
+# scores the same IoU on the HairNet masks as 640 px in two thirds of the time.
+_AUTO_WORK_SIDE = 384
 
 # Landmarks of mediapipe's 468-point face mesh used by the automatic trimap.
 _FACE_OVAL = (10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 361, 288, 397, 365, 379, 378,
@@ -188,7 +193,7 @@ def _solve_knn_alpha(image: np.ndarray, trimap: np.ndarray, origin, full_shape,
     alpha = known_alpha.copy()
     if not unknown.any():
         return alpha.reshape(h, w)
-    band = cv2.dilate((trimap == TRIMAP_UNKNOWN).astype(np.uint8), np.ones((7, 7), np.uint8))
+    band = cv2.dilate((trimap == TRIMAP_UNKNOWN).astype(np.uint8), np.ones((_NEAR, _NEAR), np.uint8))
     near = band.ravel().astype(bool) & ~unknown
     w_rows = _unknown_rows_affinity(features, unknown, near)
     degree = np.asarray(w_rows.sum(axis=1)).ravel()
@@ -527,16 +532,24 @@ def _lab(img: np.ndarray) -> np.ndarray:
 def auto_trimap(image, *, seed: int = 0, band_px: int | None = None) -> np.ndarray:
     """Derive a hair trimap without user input.
 
-    1. mediapipe's selfie segmentation gives the person (hair included), its face
-       mesh the face oval, forehead top and chin of the largest face;
-    2. candidate hair = person minus the face oval, minus the neck and body: below
-       the chin only pixels beside the face (long hair) are kept;
-    3. a colour model (Gaussian mixtures in CIELAB) of hair — sampled above the
-       forehead and beside the temples — against skin (cheeks, forehead) and
-       clothes / neck (below the chin) labels each candidate pixel; hair-coloured
-       pixels of the component touching the crown are the hair;
+    1. mediapipe's selfie segmentation gives the person (hair included; only its
+       component(s) holding the face), its face mesh the face oval, forehead top and
+       chin of the largest face (graphs built once per process and reused);
+    2. candidate hair = person minus the face oval and the neck, within an ellipse
+       around the face above the chin (not the hair of someone behind) and within
+       a head's width of it below the chin;
+    3. a colour model (Gaussian mixtures in CIELAB) of hair — sampled on the crown
+       just above the forehead and beside the temples — against skin (cheeks,
+       forehead), clothes (below the chin) and background labels each candidate
+       pixel; inside the oval only a fringe joined to the hairline is kept, below
+       the chin only hair hanging from the hair above it (long hair over the neck
+       and shoulders); hair-coloured pixels of the components touching the crown
+       or temples are the hair;
     4. the result is eroded into sure hair and dilated into an unknown band
        (:func:`~struct2hair.image_io.mask_to_trimap`).
+
+    A cap or hat of a colour unlike skin is taken for hair (grace_hopper's cap):
+    colour alone cannot tell them apart; give a trimap or a mask there.
 
     Parameters
     ----------
@@ -651,6 +664,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     prior = np.where(oval[candidate], 0.0, prior)
     is_hair = np.zeros((h, w), bool)
     is_hair[candidate] = hair_score + prior > other_score
+    is_hair = _fringe_from_hairline(is_hair, oval, rel_up > 0.35)
     # Below the chin keep only the hair that hangs from the hair beside the face.
     is_hair = _hanging_hair(is_hair, below_chin, max(1, int(round(0.015 * fw))))
 
@@ -672,6 +686,21 @@ def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:
     keep = np.unique(labels[ring & person])
     keep = keep[keep > 0]
     return np.isin(labels, keep) if keep.size else person
+
+
+def _fringe_from_hairline(hair: np.ndarray, oval: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Keep the hair inside the face oval only where it falls from the hairline.
+
+    A fringe is joined to the hair above the forehead; eyebrows (as dark as the hair
+    on many portraits) are not, or only at the temples, below ``upper``.
+    """
+    inside = (hair & oval).astype(np.uint8)
+    n, labels = cv2.connectedComponents(inside, connectivity=8)
+    if n <= 1:
+        return hair
+    hairline = cv2.dilate((hair & ~oval & upper).astype(np.uint8), np.ones((3, 3), np.uint8))
+    keep = np.unique(labels[(hairline > 0) & (inside > 0)])
+    return (hair & ~oval) | np.isin(labels, keep[keep > 0])
 
 
 def _hanging_hair(hair: np.ndarray, below: np.ndarray, drift: int) -> np.ndarray:

@@ -926,6 +926,16 @@ def refine_orientation(field_: OrientationField, passes: int = 2, *,
         return OrientationField(field_.theta, field_.confidence, field_.response,
                                 field_.method, params)
     lam = float(wavelength or params.get("wavelength", DEFAULT_WAVELENGTH))
+    box = _mask_box(field_.mask, _support_radius("gabor", lam, DEFAULT_SIGMA))
+    if box is not None:
+        # The weights are zero off the mask: refining its box plus the envelopes'
+        # radius gives the whole image's result (see orientation_map).
+        r0, c0, r1, c1 = box
+        inner = OrientationField(field_.theta[r0:r1, c0:c1], field_.confidence[r0:r1, c0:c1],
+                                 field_.response[r0:r1, c0:c1], field_.method, params)
+        inner = refine_orientation(inner, passes, wavelength=lam,
+                                   n_orientations=n_orientations, backend=backend)
+        return _paste_field(inner, box, field_.theta.shape)
     n = _check_n_orientations(n_orientations or params.get("n_orientations", 32))
     envelopes, thetas = gabor_envelope_bank(lam, n, gamma=params.get("gamma", 0.5),
                                             bandwidth=params.get("bandwidth", 1.0))
@@ -1034,7 +1044,9 @@ def orientation_map(image, mask=None, method: str = "gabor", n_orientations: int
     image : ndarray, shape (H, W) or (H, W, 3)
         The portrait (uint8 RGB, or float grey in [0, 1]).
     mask : ndarray, shape (H, W), optional
-        Hair region (bool, or alpha > 0.5); the field is NaN / 0 outside it.
+        Hair region (bool, or alpha > 0.5); the field is NaN / 0 outside it.  Only
+        the mask's bounding box plus the filters' radius is filtered (the same field
+        as a whole-image pass, at a fraction of the cost for a small region).
     method : {"gabor", "steerable", "dog", "sobel"}, optional
         The filter.
     n_orientations : int, optional
@@ -1072,6 +1084,18 @@ def orientation_map(image, mask=None, method: str = "gabor", n_orientations: int
     """
     if method not in METHODS:
         raise InputError(f"unknown orientation method {method!r}; choose one of {METHODS}")
+    gray = to_gray(image)
+    m = _check_mask(mask, gray.shape)
+    box = None if m is None else _mask_box(m, _support_radius(method, wavelength, sigma))
+    if box is not None:
+        # Every output is zero / NaN off the mask and a pixel of the mask sees only
+        # the pixels within the filters' radius, so filtering the mask's box plus that
+        # margin gives the full image's field there at a fraction of the cost.
+        r0, c0, r1, c1 = box
+        inner = orientation_map(gray[r0:r1, c0:c1], m[r0:r1, c0:c1], method, n_orientations,
+                                wavelength, refine_passes, sigma=sigma, backend=backend)
+        return _paste_field(inner, box, gray.shape)
+    image, mask = gray, m
     if method == "gabor":
         result = gabor_orientation(image, mask, wavelength=wavelength,
                                    n_orientations=n_orientations, backend=backend)
@@ -1082,6 +1106,40 @@ def orientation_map(image, mask=None, method: str = "gabor", n_orientations: int
     else:
         result = sobel_orientation(image, mask, n_orientations=n_orientations)
     return refine_orientation(result, refine_passes, wavelength=wavelength, backend=backend)
+
+
+def _support_radius(method: str, wavelength: float, sigma: float) -> int:
+    """Radius in pixels of the widest kernel the method and its refinement apply."""
+    lam = float(wavelength or DEFAULT_WAVELENGTH)
+    radius = gabor_bank(lam, 2)[0].shape[1] // 2  # the refinement's envelopes too
+    if method in ("steerable", "dog"):
+        radius = max(radius, int(math.ceil(4.0 * float(sigma))))
+    return radius + 2
+
+
+def _mask_box(mask: np.ndarray, margin: int):
+    """Bounding box of the mask plus ``margin``, or None when it is most of the image."""
+    if not mask.any():
+        return None
+    h, w = mask.shape
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    r0, r1 = max(0, rows[0] - margin), min(h, rows[-1] + 1 + margin)
+    c0, c1 = max(0, cols[0] - margin), min(w, cols[-1] + 1 + margin)
+    if (r1 - r0) * (c1 - c0) > 0.8 * h * w or min(r1 - r0, c1 - c0) < 3:
+        return None
+    return int(r0), int(c0), int(r1), int(c1)
+
+
+def _paste_field(field_: OrientationField, box, shape) -> OrientationField:
+    r0, c0, r1, c1 = box
+    theta = np.full(shape, np.nan, np.float32)
+    confidence = np.zeros(shape, np.float32)
+    response = np.zeros(shape, np.float32)
+    theta[r0:r1, c0:c1] = field_.theta
+    confidence[r0:r1, c0:c1] = field_.confidence
+    response[r0:r1, c0:c1] = field_.response
+    return OrientationField(theta, confidence, response, field_.method, dict(field_.params))
 
 
 def orientation_to_rgb(theta, confidence=None) -> np.ndarray:

@@ -545,13 +545,18 @@ _FEATURE_RGB = {
 #: A feature is painted where the frontmost head surface lies at most this far (metres)
 #: in front of the feature's landmarks: the nose hides the far eye, not the near one.
 _FEATURE_DEPTH_TOLERANCE = 0.008
-#: The brows are painted this far (× the inter-ocular distance) above their landmarks and
-#: the nose flanks start this far above landmark 27: dlib's predictor, trained on real
-#: faces, reads the brow and bridge landmarks below the painted lines (measured 3-7 px at
-#: 60 px between the eyes), which tilts the estimated camera; these offsets cancel that.
-_BROW_LIFT = 0.0
-_BRIDGE_LIFT = 0.0
-_NOSTRIL_LIFT = 0.0
+#: The same for the soft shadows, which spread over curved skin around their landmarks.
+_SHADOW_DEPTH_TOLERANCE = 0.03
+#: Calibration of the painting to dlib's predictor (× the inter-ocular distance, along the
+#: face's "up"): the brows are painted this far from their landmarks, the nose flanks start
+#: this far above landmark 27 and the nostrils sit this far higher.  Painted exactly at
+#: the landmarks, dlib reads the bridge and nostrils 2-4 px low relative to the eyes (at
+#: 60 px between the eyes); since the nose stands ~2 cm in front of the eyes, that tilts
+#: the camera estimated from the landmarks by ~6° and moves the projected hair roots by
+#: ~17 px RMS.  These values, fitted on 9 renders, bring that to ~6 px.
+_BROW_LIFT = -0.06
+_BRIDGE_LIFT = 0.3
+_NOSTRIL_LIFT = 0.08
 
 
 def _head_landmarks(head) -> np.ndarray:
@@ -625,10 +630,13 @@ class _FacePainter:
         colour = _srgb_to_linear(np.asarray(_FEATURE_RGB[name])).astype(np.float32)
         self.albedo[box] = self.albedo[box] * (1.0 - a) + colour * a
 
-    def darken(self, alpha: np.ndarray, amount: float, blur_px: float) -> None:
+    def darken(self, alpha: np.ndarray, amount: float, blur_px: float, depth: float) -> None:
+        """A soft shadow, on surfaces near the face's depth (not, say, the back of the
+        head when the camera looks at it from behind)."""
         if blur_px > 0.5:
             alpha = cv2.GaussianBlur(alpha, (0, 0), blur_px)
-        self.shade *= 1.0 - amount * alpha
+        visible = self.surface_depth <= depth + _SHADOW_DEPTH_TOLERANCE
+        self.shade *= 1.0 - amount * alpha * visible
 
 
 def _paint_face(uv: np.ndarray, depth: np.ndarray, surface_depth: np.ndarray,
@@ -675,20 +683,22 @@ def _paint_face(uv: np.ndarray, depth: np.ndarray, surface_depth: np.ndarray,
                                pts[list(eye)] - 0.12 * iod * up,
                                pts[list(eye)] - 0.18 * iod * up])
         hull = cv2.convexHull(ring.astype(np.float32)).reshape(-1, 2)
-        painter.darken(painter.polygon(hull), 0.28, 0.08 * iod)
+        painter.darken(painter.polygon(hull), 0.28, 0.08 * iod,
+                       float(depth[list(eye) + list(brow)].mean()))
     jaw = pts[0:17]
     below = np.concatenate([jaw, jaw[::-1] - 0.9 * iod * up])
     neck = painter.polygon(below) * (1.0 - painter.polygon(np.concatenate(
         [jaw, jaw[::-1] + 2.0 * iod * up])))
-    painter.darken(neck, 0.35, 0.06 * iod)
+    painter.darken(neck, 0.35, 0.06 * iod, float(depth[0:17].mean()))
     # Nose: shadowed flanks along the bridge and under the tip, dark nostrils.
     bridge = np.concatenate([pts[27:28] + _BRIDGE_LIFT * iod * up, pts[27:31]])
     for side in (-1.0, 1.0):
         flank = bridge + side * 0.11 * iod * (eye_line / iod)
-        painter.darken(painter.polyline(flank, 0.06 * iod), 0.22, 0.04 * iod)
+        painter.darken(painter.polyline(flank, 0.06 * iod), 0.22, 0.04 * iod,
+                       float(depth[27:31].mean()))
     nose_lift = _NOSTRIL_LIFT * iod * up
     painter.darken(painter.polyline(pts[31:36] - 0.03 * iod * up + nose_lift, 0.06 * iod),
-                   0.25, 0.03 * iod)
+                   0.25, 0.03 * iod, float(depth[31:36].mean()))
     for a, b in ((31, 32), (34, 35)):
         centre = 0.5 * (pts[a] + pts[b]) + 0.02 * iod * up + nose_lift
         alpha = painter.ellipse(centre, (0.045 * iod, 0.022 * iod), angle)

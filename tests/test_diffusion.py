@@ -251,3 +251,97 @@ def test_regrowth_from_chs_is_close_to_the_library_hairstyle(diffusion_head):
     assert error.mean() < 0.12 * mean_length  # measured: 7 % (5.6 mm of 79 mm)
     with pytest.raises(Struct2HairError):
         regrow_from_chs(db, "no_such_style", diffusion_head)
+
+
+# ---------------------------------------------------------------------- compiled kernel
+def test_compiled_push_matches_the_heads_push_outside(diffusion_head, rng):
+    from struct2hair.diffusion import _push_point
+
+    grid = diffusion_head.sdf_grid
+    # points inside, on and just outside the head, and beyond the SDF grid
+    base = diffusion_head.roots[rng.choice(N, 200)].astype(np.float64)
+    points = base + rng.normal(scale=0.01, size=base.shape)
+    points = np.concatenate([points, [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])
+    expected = diffusion_head.push_outside(points, margin=0.002)
+    got = points.copy()
+    for p in got:
+        _push_point(p, grid.table, np.asarray(grid.origin, np.float64), float(grid.cell),
+                    0.002, 6)
+    np.testing.assert_allclose(got, expected, atol=1e-6)
+
+
+# ---------------------------------------------------------------------- face keep-out
+def test_face_keepout_covers_the_face_and_nothing_else(diffusion_head):
+    from struct2hair.diffusion import FaceKeepout
+
+    keepout = FaceKeepout.from_landmarks(diffusion_head.landmarks)
+    lm = diffusion_head.landmarks
+    forward = keepout.frame[3]
+    # in front of the eyes, nose and mouth: inside
+    assert keepout.contains(lm[[30, 36, 45, 51, 57]] + 0.01 * forward).all()
+    # the scalp, the ears' front (jaw ends), below the chin, behind the face: outside
+    assert not keepout.contains(diffusion_head.roots).any()
+    assert not keepout.contains(lm[[0, 16]] - 0.005 * forward).any()
+    assert not keepout.contains(lm[[8]] - 0.02 * keepout.frame[2]).any()
+    assert not keepout.contains(lm[[30]] - 0.2 * forward).any()
+    pen = keepout.penetration(lm[[30]] + 0.01 * forward)
+    assert 0.03 < pen[0] < 0.07  # half the face's width at nose height
+    with pytest.raises(InputError):
+        FaceKeepout.from_landmarks(np.zeros((68, 3)))
+
+
+@pytest.fixture(scope="module")
+def covering_hsd(diffusion_head, gravity_hsd_factory):
+    """Long strokes all over the head, the front ones falling across the face."""
+    return gravity_hsd_factory(diffusion_head, 30, seed=2, front_length=0.25,
+                               back_length=0.25)
+
+
+def test_strands_fall_beside_the_face_not_across_it(covering_hsd, diffusion_head):
+    from struct2hair.diffusion import FaceKeepout
+
+    keepout = FaceKeepout.from_landmarks(diffusion_head.landmarks)
+    opts = dict(n_strands=N, patch_size=10)
+    crossing = {}
+    for on in (False, True):
+        res = diffuse(covering_hsd, diffusion_head, DiffusionOptions(**opts, face_keepout=on))
+        depth = np.maximum.reduceat(keepout.penetration(res.strands.points),
+                                    res.strands.offsets[:-1])
+        crossing[on] = depth
+        # the keep-out moves nodes sideways but keeps lengths and the head clearance
+        np.testing.assert_allclose(res.strands.lengths(), res.target_lengths, rtol=1e-4)
+        assert diffusion_head.signed_distance(res.strands.points).min() >= -1e-3
+    assert (crossing[False] > 0.01).mean() > 0.01      # the case arises without it
+    assert (crossing[True] > 0.005).sum() == 0         # and is gone with it
+    # fringe strands are exempt: with a fringe region they may hang over the face
+    res = diffuse(covering_hsd, diffusion_head,
+                  DiffusionOptions(**opts, fringe_ratio=0.2, fringe_length=1.0))
+    depth = np.maximum.reduceat(keepout.penetration(res.strands.points),
+                                res.strands.offsets[:-1])
+    assert depth[~res.fringe].max() < 0.005
+
+
+# ---------------------------------------------------------------------- uncovered roots
+def test_roots_far_from_every_stroke_relax_to_the_typical_length(diffusion_head):
+    # a sketch of the visible (front) hair only: short strokes, plus long ones at the
+    # sides next to the uncovered back
+    rng = np.random.default_rng(4)
+    front = np.flatnonzero(diffusion_head.roots[:, 2] > 0.02)
+    idx = rng.choice(front, 30, replace=False)
+    roots = diffusion_head.roots[idx].astype(np.float64)
+    side = np.argsort(roots[:, 2])[:4]
+    lengths = np.full(30, 0.05)
+    lengths[side] = 0.4
+    t = np.linspace(0, 1, 20)[None, :, None]
+    normals = diffusion_head.root_normals[idx].astype(np.float64)[:, None]
+    strokes = roots[:, None] + t * lengths[:, None, None] * normals
+    hsd = HSD(Strands.from_array(strokes))
+    opts = dict(n_strands=N, n_points=20)
+    plain = diffuse(hsd, diffusion_head, DiffusionOptions(**opts, length_coverage=0.0))
+    relaxed = diffuse(hsd, diffusion_head, DiffusionOptions(**opts))
+    back = plain.roots[:, 2] < -0.06
+    assert np.median(plain.target_lengths[back]) > 0.2           # copied from the sides
+    assert np.median(relaxed.target_lengths[back]) < 0.1         # ~ the strokes' median
+    # where the strokes cover the scalp nothing changes
+    near = cKDTree(roots).query(plain.roots)[0] < 0.01
+    np.testing.assert_allclose(relaxed.target_lengths[near], plain.target_lengths[near])

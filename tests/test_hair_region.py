@@ -110,3 +110,47 @@ def test_bad_trimaps_and_images(small_astronaut):
         hair_region(small_astronaut[:, :, 0])
     with pytest.raises(ImageError):
         knn_matting_region(small_astronaut, np.zeros((192, 191), np.uint8))
+
+
+def test_half_scale_matting_matches_a_full_solve(astronaut):
+    # The default (box solved at <= 256 px) solves a 512-pixel portrait's hair box at
+    # about half scale; the same ratio here, on a smaller image.
+    img = cv2.resize(astronaut, (384, 384), interpolation=cv2.INTER_AREA)
+    tri = auto_trimap(img)
+    rows = np.flatnonzero((tri == TRIMAP_UNKNOWN).any(axis=1))
+    cols = np.flatnonzero((tri == TRIMAP_UNKNOWN).any(axis=0))
+    long_side = max(np.ptp(rows), np.ptp(cols)) + 1 + 2 * 12  # + the default margin
+    half = knn_matting_region(img, tri, max_solve_side=int(long_side // 2))
+    full = knn_matting_region(img, tri, max_solve_side=None)
+    assert iou(half, full) > 0.95
+    assert np.abs(half - full).mean() < 0.02
+
+
+def test_mediapipe_graphs_are_built_once_and_shared_by_threads(small_astronaut,
+                                                               astronaut_trimap):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from struct2hair import hair_region as hr
+
+    graph, _ = hr._GRAPHS.get("face_mesh")
+    with ThreadPoolExecutor(2) as pool:
+        trimaps = list(pool.map(lambda _: auto_trimap(small_astronaut), range(2)))
+    assert hr._GRAPHS.get("face_mesh")[0] is graph
+    for tri in trimaps:
+        np.testing.assert_array_equal(tri, astronaut_trimap)
+
+
+def test_hanging_hair_keeps_long_hair_and_drops_what_only_touches_it():
+    from struct2hair.hair_region import _hanging_hair
+
+    hair = np.zeros((60, 40), bool)
+    hair[:20, 5:35] = True  # above the chin
+    hair[20:55, 5:10] = True  # a lock hanging straight down
+    hair[40:55, 10:38] = True  # dark clothes touching the lock's lower end
+    below = np.zeros_like(hair)
+    below[20:] = True
+    out = _hanging_hair(hair, below, drift=1)
+    assert out[:20].sum() == hair[:20].sum()
+    assert out[20:55, 5:10].all()
+    # Drift of one pixel per row: the clothes' far side is not reached.
+    assert not out[40:55, 30:38].any()

@@ -183,3 +183,22 @@ def test_bad_inputs():
         orientation_map(np.full((8, 8), np.nan))
     with pytest.raises(InputError, match="passes"):
         orientation_map(img, refine_passes=9)
+
+
+@pytest.mark.parametrize("method", ["gabor", "steerable"])
+def test_mask_box_crop_gives_the_full_image_field(monkeypatch, circles, method):
+    img, _, _ = circles
+    mask = np.zeros(img.shape, bool)
+    mask[30:70, 40:90] = True  # a small hair region: orientation_map filters its box only
+    cropped = orientation_map(img, mask, method=method, refine_passes=1)
+    monkeypatch.setattr(ori, "_mask_box", lambda m, margin: None)
+    full = orientation_map(img, mask, method=method, refine_passes=1)
+    assert np.all(np.isnan(cropped.theta[~mask])) and np.all(cropped.confidence[~mask] == 0)
+    assert np.max(angular_difference(cropped.theta[mask], full.theta[mask])) < 1e-3
+    np.testing.assert_allclose(cropped.confidence, full.confidence, atol=1e-4)
+    np.testing.assert_allclose(cropped.response, full.response, atol=1e-4)
+    # refine_orientation on its own (as sketch_pipeline calls it) crops as well.
+    monkeypatch.undo()
+    raw = orientation_map(img, mask, method=method, refine_passes=0)
+    again = refine_orientation(raw, 1)
+    assert np.max(angular_difference(again.theta[mask], full.theta[mask])) < 1e-3

@@ -349,3 +349,13 @@ def test_face_features_need_head_landmarks(face_scene):
     with pytest.raises(InputError, match="landmarks"):
         render_strands(strands, camera, 64, head=(head.vertices, head.faces),
                        face_features=True)
+
+
+def test_face_features_are_not_painted_on_the_back_of_the_head(face_scene):
+    from struct2hair.eval_set import eval_camera
+
+    head, _, _ = face_scene
+    back = eval_camera(128, yaw_deg=180.0)
+    plain = render_strands(Strands.empty(), back, 128, head=head)
+    assert np.array_equal(plain, render_strands(Strands.empty(), back, 128, head=head,
+                                                face_features=True))
