@@ -127,7 +127,10 @@ def write_section(path: Path, rows: dict, quad, load) -> None:
              f"(load average {load[0]:.1f} → {os.getloadavg()[0]:.1f}). *Before* = the earlier "
              "code path re-enacted in the same run: a mediapipe graph built per call, the matte "
              "solved on the unknown band's box at up to 160,000 pixels with multi-threaded "
-             "BLAS, the orientation filters over the whole image. *Stage* = "
+             "BLAS, the orientation filters over the whole image (the k-d tree, the CG "
+             "tolerance and the trimap's working resolution are today's in both columns, so "
+             "the original code was slower still: 1.5–2.4 s of CPU per 512² hairstep "
+             "portrait when this change began). *Stage* = "
              "`sketch_pipeline`'s CPU time for region + orientation + refinement + tracing + "
              "connection + clustering (the issue's budget: 1 s at 512²).", "",
              "| portrait | size | hair | region before | region | speed-up | orientation before "
@@ -151,6 +154,14 @@ def write_section(path: Path, rows: dict, quad, load) -> None:
               "tripled the solve's CPU time on the busy machine), and `orientation_map` filters "
               "only the hair mask's bounding box plus the kernels' radius (exact: every output "
               "is masked and a hair pixel sees only pixels within that radius).", "",
+              "The automatic mask (IoU against the HairNet reference masks, when given): the "
+              "person mask is cut to the component(s) holding the face, the hair kept inside "
+              "an ellipse around the face above the chin (the hair of someone behind is "
+              "dropped), hair below the chin kept where it hangs from the hair above it "
+              "(long hair over the neck and shoulders), the colour samples taken closer to "
+              "the face. Before that change the same two HairNet portraits scored IoU 0.753 "
+              "and 0.851. A cap of a colour unlike skin is still taken for hair "
+              "(grace_hopper): colour alone cannot tell it apart.", "",
               "### Quadrature Gabor pair as the default?", "",
               "`gabor_orientation(quadrature=True)` takes the energy of the even and odd "
               "kernels. On `synthetic_circles(512, period=8)`:", "",

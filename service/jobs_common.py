@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import uuid
 
+from fastapi import Response
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
@@ -15,7 +16,7 @@ from .deps import Principal
 from .errors import ApiError
 from .schemas import JobAccepted, job_links
 
-__all__ = ["request_fingerprint", "create_job", "get_job_or_404", "succeeded_result"]
+__all__ = ["request_fingerprint", "create_job", "accepted", "get_job_or_404", "succeeded_result"]
 
 
 def request_fingerprint(*parts: bytes | str | None) -> str:
@@ -73,7 +74,12 @@ def create_job(session: Session, principal: Principal, *, kind: str, options: di
     return job, True
 
 
-def accepted(job: Job) -> JobAccepted:
+def accepted(response: Response, job: Job, created: bool) -> JobAccepted:
+    """The 202 body of a submitted job; sets ``Location`` (and ``Idempotent-Replayed`` when
+    ``create_job`` returned an existing job for a retried Idempotency-Key)."""
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    if not created:
+        response.headers["Idempotent-Replayed"] = "true"
     return JobAccepted(id=job.id, status=job.status, links=job_links(job.id, False))
 
 

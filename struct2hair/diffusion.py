@@ -1076,7 +1076,8 @@ def _stroke_spacing(head, n_strokes: int) -> float:
     return float(spacing * math.sqrt(head_roots.shape[0] / max(n_strokes, 1)))
 
 
-def _relax_uncovered(queries, centre_roots, centre_lengths, lengths, radius: float):
+def _relax_uncovered(queries, centre_roots, centre_lengths, lengths, radius: float,
+                     covering_roots=None):
     """Lengths of roots far from every centre relaxed toward the centres' median.
 
     The RBF of a root the HSD does not cover (the back of the head, for a sketch of
@@ -1084,11 +1085,14 @@ def _relax_uncovered(queries, centre_roots, centre_lengths, lengths, radius: flo
     prediction with a constant mean, the length reverts to the centres' typical
     (median) length with the distance ``d`` to the nearest centre: the weight of the
     interpolated value is 1 up to ``radius`` and ``exp(-((d - radius) / radius)²)``
-    beyond it.
+    beyond it.  Coverage is measured to ``covering_roots`` (default ``centre_roots``):
+    every HSD stroke, when the fringe region takes its lengths from its own strokes
+    only, since a root beside the fringe is covered even if not by its own side.
     """
     if radius <= 0 or centre_roots.shape[0] < 2:
         return lengths
-    d = cKDTree(centre_roots).query(queries)[0]
+    covering = centre_roots if covering_roots is None else covering_roots
+    d = cKDTree(covering).query(queries)[0]
     w = np.exp(-(np.maximum(d - radius, 0.0) / radius) ** 2)
     return w * lengths + (1 - w) * np.median(centre_lengths)
 
@@ -1115,7 +1119,7 @@ def _root_lengths(roots, head, centre_roots, centre_lengths, options):
         pool = np.flatnonzero(centres) if centres.any() else np.arange(centre_roots.shape[0])
         vals, nb = rbf_lengths(roots[region], centre_roots[pool], centre_lengths[pool], **kw)
         lengths[region] = _relax_uncovered(roots[region], centre_roots[pool],
-                                           centre_lengths[pool], vals, radius)
+                                           centre_lengths[pool], vals, radius, centre_roots)
         neighbours[np.flatnonzero(region)[:, None], np.arange(nb.shape[1])] = pool[nb]
     lengths[fringe] *= options.fringe_length
     return lengths, neighbours, fringe

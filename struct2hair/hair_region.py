@@ -391,15 +391,23 @@ class _GraphCache:
     loaded machine); with ``static_image_mode`` every ``process`` call is
     independent of the previous one, so one graph serves every portrait.  A graph is
     not safe to run from two threads at once: each has its own lock, held while it
-    runs (the service's worker threads share them).
+    runs (the service's worker threads share them); a forked process builds its own.
     """
 
     def __init__(self):
+        import os
+
         self._lock = threading.Lock()
         self._graphs: dict[str, tuple[object, threading.Lock]] = {}
+        self._pid = os.getpid()
 
     def get(self, name: str):
+        import os
+
         with self._lock:
+            if os.getpid() != self._pid:
+                # A forked child: the parent's graphs' threads did not come along.
+                self._graphs, self._pid = {}, os.getpid()
             if name not in self._graphs:
                 self._graphs[name] = (self._build(name), threading.Lock())
             return self._graphs[name]

@@ -16,7 +16,6 @@ The JSON form is the exchange format of the CLI and the service::
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import CHSError, FormatError, InputError
+from .formats import _json_document, _jsonable, _strokes_from_json, _strokes_to_json
 from .strands import Strands
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -107,13 +107,10 @@ class HSD:
             ``{"format", "version", "strokes", "provenance", "meta"}``; pass it to
             :func:`json.dumps` as is.
         """
-        pts = np.round(self.strokes.points.astype(np.float64), _DECIMALS)
-        strokes = [s.tolist() for s in np.split(pts, self.strokes.offsets[1:-1])] \
-            if len(self.strokes) else []
         return {
             "format": HSD_FORMAT,
             "version": HSD_VERSION,
-            "strokes": strokes,
+            "strokes": _strokes_to_json(self.strokes, _DECIMALS),
             "provenance": [_jsonable(p) for p in self.provenance],
             "meta": _jsonable(self.meta),
         }
@@ -137,45 +134,13 @@ class HSD:
             If the document is not an HSD, has another version, or its strokes are not
             lists of finite [x, y, z] points.
         """
-        if isinstance(data, (str, bytes, bytearray)):
-            try:
-                data = json.loads(data)
-            except (ValueError, UnicodeDecodeError) as exc:
-                raise FormatError(f"HSD is not valid JSON: {exc}") from None
-        if not isinstance(data, dict):
-            raise FormatError(f"HSD must be a JSON object, got {type(data).__name__}")
-        if data.get("format") != HSD_FORMAT:
-            raise FormatError(f"not an HSD document: 'format' is {data.get('format')!r}, "
-                              f"expected {HSD_FORMAT!r}")
-        if data.get("version") != HSD_VERSION:
-            raise FormatError(f"unsupported HSD version {data.get('version')!r} "
-                              f"(this build reads version {HSD_VERSION})")
-        raw = data.get("strokes")
-        if not isinstance(raw, list):
-            raise FormatError("HSD 'strokes' must be a list of strokes")
-        arrays = []
-        total = 0
-        for i, stroke in enumerate(raw):
-            if not isinstance(stroke, list) or not stroke:
-                raise FormatError(f"HSD stroke {i} must be a non-empty list of [x, y, z] points")
-            total += len(stroke)
-            if total > _MAX_POINTS:
-                raise FormatError(f"HSD has more than {_MAX_POINTS} points")
-            try:
-                arr = np.asarray(stroke, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise FormatError(f"HSD stroke {i} has non-numeric or ragged points") from None
-            if arr.ndim != 2 or arr.shape[1] != 3:
-                raise FormatError(f"HSD stroke {i} must be a list of [x, y, z] points, "
-                                  f"got an array of shape {arr.shape}")
-            if not np.isfinite(arr).all():
-                raise FormatError(f"HSD stroke {i} has NaN or infinite coordinates")
-            arrays.append(arr)
-        strokes = Strands.from_list(arrays, dim=3) if arrays else Strands.empty(3)
-        provenance = data.get("provenance") or [{} for _ in arrays]
-        if not isinstance(provenance, list) or len(provenance) != len(arrays):
+        data = _json_document(data, "HSD", HSD_FORMAT, HSD_VERSION, article="an")
+        strokes = _strokes_from_json(data.get("strokes"), 3, "HSD 'strokes'", "HSD stroke",
+                                     _MAX_POINTS)
+        provenance = data.get("provenance") or [{} for _ in range(len(strokes))]
+        if not isinstance(provenance, list) or len(provenance) != len(strokes):
             raise FormatError(f"HSD 'provenance' must be a list with one entry per stroke "
-                              f"({len(arrays)} strokes)")
+                              f"({len(strokes)} strokes)")
         if not all(isinstance(p, dict) for p in provenance):
             raise FormatError("every HSD provenance entry must be an object")
         meta = data.get("meta") or {}
@@ -253,18 +218,3 @@ def hsd_from_chs(db: CHSDatabase, source: str) -> HSD:
                   for i in index]
     meta = {"source": source, "chs_version": db.version, "kind": "library"}
     return HSD(strokes, provenance, meta)
-
-
-def _jsonable(value: Any) -> Any:
-    """Convert numpy scalars/arrays (and non-finite floats) to plain JSON values."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value

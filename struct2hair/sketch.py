@@ -38,6 +38,7 @@ import cv2
 import numpy as np
 
 from .errors import FormatError, InputError, NoHairError
+from .formats import _json_document, _jsonable, _strokes_from_json, _strokes_to_json
 from .strands import Strands
 from .tracing import (
     DEFAULT_C_LOW,
@@ -156,7 +157,8 @@ class Sketch:
             "scalp_center_uv": (None if self.scalp_center_uv is None
                                 else np.round(np.asarray(self.scalp_center_uv, float),
                                               _DECIMALS).tolist()),
-            "params": _jsonable(self.params),
+            # NaN / infinite options stay floats, so params read back as given
+            "params": _jsonable(self.params, finite=False),
         }
         if include_strands:
             out["traced"] = _strands_to_lists(self.traced)
@@ -177,19 +179,7 @@ class Sketch:
             If the document is not a sketch of this version or its strokes are not lists
             of finite ``[u, v]`` points.
         """
-        if isinstance(data, (str, bytes, bytearray)):
-            try:
-                data = json.loads(data)
-            except (ValueError, UnicodeDecodeError) as exc:
-                raise FormatError(f"sketch is not valid JSON: {exc}") from None
-        if not isinstance(data, dict):
-            raise FormatError(f"sketch must be a JSON object, got {type(data).__name__}")
-        if data.get("format") != SKETCH_FORMAT:
-            raise FormatError(f"not a sketch document: 'format' is {data.get('format')!r}, "
-                              f"expected {SKETCH_FORMAT!r}")
-        if data.get("version") != SKETCH_VERSION:
-            raise FormatError(f"unsupported sketch version {data.get('version')!r} "
-                              f"(this build reads version {SKETCH_VERSION})")
+        data = _json_document(data, "sketch", SKETCH_FORMAT, SKETCH_VERSION)
         size = data.get("image_size")
         try:
             image_size = (int(size["height"]), int(size["width"]))
@@ -259,42 +249,11 @@ class SketchResult:
 
 
 def _strands_to_lists(strands: Strands) -> list:
-    if len(strands) == 0:
-        return []
-    pts = np.round(strands.points.astype(np.float64), _DECIMALS)
-    return [s.tolist() for s in np.split(pts, strands.offsets[1:-1])]
+    return _strokes_to_json(strands, _DECIMALS)
 
 
 def _strands_from_lists(raw, name: str) -> Strands:
-    if not isinstance(raw, list):
-        raise FormatError(f"sketch {name!r} must be a list of polylines")
-    arrays, total = [], 0
-    for i, stroke in enumerate(raw):
-        if not isinstance(stroke, list) or not stroke:
-            raise FormatError(f"sketch {name} {i} must be a non-empty list of [u, v] points")
-        total += len(stroke)
-        if total > _MAX_POINTS:
-            raise FormatError(f"sketch {name!r} has more than {_MAX_POINTS} points")
-        try:
-            arr = np.asarray(stroke, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise FormatError(f"sketch {name} {i} has non-numeric or ragged points") from None
-        if arr.ndim != 2 or arr.shape[1] != 2 or not np.isfinite(arr).all():
-            raise FormatError(f"sketch {name} {i} must be a list of finite [u, v] points")
-        arrays.append(arr)
-    return Strands.from_list(arrays, dim=2) if arrays else Strands.empty(2)
-
-
-def _jsonable(value):
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+    return _strokes_from_json(raw, 2, f"sketch {name!r}", f"sketch {name}", _MAX_POINTS)
 
 
 # ---------------------------------------------------------------------------- extraction

@@ -205,6 +205,7 @@ def test_direction_neighbour_count_schedule():
     {"rbf_beta": 1.0}, {"rbf_beta": -0.5}, {"rbf_c": -1.0}, {"fringe_ratio": 1.0},
     {"fringe_length": 1.5}, {"n_points": 1}, {"step": 0.0}, {"step": float("nan")},
     {"n_neighbours": 0}, {"seed": -1}, {"margin": 1.0},
+    {"length_coverage": -1.0}, {"face_keepout": 1},
     {"n_strands": 100_000, "n_points": 1000},
 ])
 def test_options_out_of_range_are_rejected(kwargs):

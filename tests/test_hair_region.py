@@ -154,3 +154,25 @@ def test_hanging_hair_keeps_long_hair_and_drops_what_only_touches_it():
     assert out[20:55, 5:10].all()
     # Drift of one pixel per row: the clothes' far side is not reached.
     assert not out[40:55, 30:38].any()
+
+
+def test_main_person_and_fringe_keep_only_what_joins_the_face():
+    from struct2hair.hair_region import _fringe_from_hairline, _main_person
+
+    oval = np.zeros((50, 60), bool)
+    oval[15:40, 20:40] = True
+    person = np.zeros_like(oval)
+    person[10:50, 15:45] = True  # the portrait's subject, around the face
+    person[0:8, 50:60] = True  # someone behind, apart from the face
+    main = _main_person(person, oval)
+    assert main[10:50, 15:45].all() and not main[0:8, 50:60].any()
+
+    hair = np.zeros_like(oval)
+    hair[5:15, 15:45] = True  # above the forehead
+    hair[15:20, 25:35] = True  # a fringe falling from it
+    hair[24:26, 22:28] = True  # an eyebrow, apart from the hairline
+    upper = np.zeros_like(oval)
+    upper[:20] = True
+    kept = _fringe_from_hairline(hair, oval, upper)
+    assert kept[15:20, 25:35].all() and kept[5:15].sum() == hair[5:15].sum()
+    assert not kept[24:26, 22:28].any()

@@ -33,10 +33,7 @@ def _queue(request: Request, response: Response, session, principal, kind: str, 
                               camera=None, callback_url=body.callback_url, inputs={},
                               idempotency_key=idempotency_key, fingerprint=fingerprint,
                               max_attempts=settings.max_attempts)
-    response.headers["Location"] = f"/v1/jobs/{job.id}"
-    if not created:
-        response.headers["Idempotent-Replayed"] = "true"
-    return accepted(job)
+    return accepted(response, job, created)
 
 
 @router.post("/blend", status_code=202, response_model=JobAccepted, responses=_ERRORS,

@@ -159,10 +159,7 @@ def submit_job(
         camera=job_camera, callback_url=callback_url, inputs=inputs,
         idempotency_key=idempotency_key, fingerprint=fingerprint,
         max_attempts=settings.max_attempts)
-    response.headers["Location"] = f"/v1/jobs/{job.id}"
-    if not created:
-        response.headers["Idempotent-Replayed"] = "true"
-    return accepted(job)
+    return accepted(response, job, created)
 
 
 @router.get("/{job_id}", response_model=JobView, responses=_ERRORS, summary="Job status")

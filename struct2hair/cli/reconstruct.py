@@ -12,6 +12,17 @@ from typing import Annotated
 import typer
 
 
+# Options of ``blend`` and ``edit`` (typer copies an option's info for each command).
+_OutFiles = Annotated[list[Path], typer.Option(
+    "--out", "-o", help="Output .hsd.json and/or strand file (repeatable).")]
+_NStrands = Annotated[int, typer.Option("--strands", help="Strands to grow (1000-100000).")]
+_HeadDir = Annotated[Path | None, typer.Option(
+    "--head", help="Head folder (default: the standard head).")]
+_PatchSize = Annotated[int, typer.Option(
+    "--patch-size", help="Roots claimed per strand per diffusion round (m).")]
+_Seed = Annotated[int, typer.Option("--seed", help="Seed of the random choices.")]
+
+
 def register(app: typer.Typer) -> None:
     """Add this area's commands to the main app."""
     _register_reconstruct(app)
@@ -233,15 +244,11 @@ def _register_applications(app: typer.Typer) -> None:
         hsd_files: Annotated[list[Path], typer.Argument(help="HSD files (.hsd.json) to blend.")],
         weights: Annotated[str, typer.Option(
             "--weights", help="Comma-separated weights, one per HSD, summing to 1.")],
-        out: Annotated[list[Path], typer.Option(
-            "--out", "-o", help="Output .hsd.json and/or strand file (repeatable).")],
-        strands: Annotated[int, typer.Option(
-            "--strands", help="Strands to grow (1000-100000).")] = 10000,
-        head_dir: Annotated[Path | None, typer.Option(
-            "--head", help="Head folder (default: the standard head).")] = None,
-        patch_size: Annotated[int, typer.Option(
-            "--patch-size", help="Roots claimed per strand per diffusion round (m).")] = 25,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of the random choices.")] = 0,
+        out: _OutFiles,
+        strands: _NStrands = 10000,
+        head_dir: _HeadDir = None,
+        patch_size: _PatchSize = 25,
+        seed: _Seed = 0,
     ) -> None:
         """Blend hairstyles by their HSDs (thesis §6.1, eq. 6.1) and diffuse the mix."""
         from ..applications import blended_hsd
@@ -265,8 +272,7 @@ def _register_applications(app: typer.Typer) -> None:
     @_command("edit")
     def edit(
         hsd_file: Annotated[Path, typer.Argument(help="HSD file (.hsd.json) to edit.")],
-        out: Annotated[list[Path], typer.Option(
-            "--out", "-o", help="Output .hsd.json and/or strand file (repeatable).")],
+        out: _OutFiles,
         cut: Annotated[float | None, typer.Option(
             "--cut", help="Keep this fraction of every stroke's length, in (0, 1].")] = None,
         extend: Annotated[float | None, typer.Option(
@@ -277,13 +283,10 @@ def _register_applications(app: typer.Typer) -> None:
             "--fringe", help="Add a fringe over the forehead.")] = False,
         chs_path: Annotated[Path | None, typer.Option(
             "--chs", help="CHS database (.npz) to draw fringe strokes from.")] = None,
-        strands: Annotated[int, typer.Option(
-            "--strands", help="Strands to grow (1000-100000).")] = 10000,
-        head_dir: Annotated[Path | None, typer.Option(
-            "--head", help="Head folder (default: the standard head).")] = None,
-        patch_size: Annotated[int, typer.Option(
-            "--patch-size", help="Roots claimed per strand per diffusion round (m).")] = 25,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of the random choices.")] = 0,
+        strands: _NStrands = 10000,
+        head_dir: _HeadDir = None,
+        patch_size: _PatchSize = 25,
+        seed: _Seed = 0,
     ) -> None:
         """Edit a hairstyle's HSD (cut, extend, curl, fringe; thesis §6.2) and re-diffuse."""
         from ..applications import edit_hsd
