@@ -1378,8 +1378,8 @@ def strands_from_bytes(data: bytes, fmt: str) -> Strands:
 
 # ====================================================================== conversion
 def load_head_dir(head_dir):
-    """The head mesh of a directory: ``struct2hair.head.load_head`` when that module exists,
-    else the ``head.obj`` / ``head_model.obj`` mesh as ``(vertices, faces)``.
+    """The head of a directory: :func:`struct2hair.head.load_head` when it has roots, else
+    its ``head.obj`` / ``head_model.obj`` mesh as ``(vertices, faces)``.
 
     Parameters
     ----------
@@ -1394,19 +1394,11 @@ def load_head_dir(head_dir):
     InputError
         If it is not a directory or has no head mesh.
     """
+    from .head import _head_mesh_path, load_head
+
     head_dir = Path(head_dir)
-    if not head_dir.is_dir():
-        raise InputError(f"head directory {head_dir} does not exist")
-    mesh_path = next((head_dir / n for n in ("head.obj", "head_model.obj")
-                      if (head_dir / n).is_file()), None)
-    if mesh_path is None:
-        raise InputError(f"{head_dir} has no head.obj or head_model.obj")
-    try:
-        from .head import load_head
-    except ImportError:
-        load_head = None
-    has_roots = any((head_dir / n).is_file() for n in ("roots.npy", "roots10k.obj"))
-    if load_head is not None and has_roots:
+    mesh_path = _head_mesh_path(head_dir, "head directory")
+    if any((head_dir / n).is_file() for n in ("roots.npy", "roots10k.obj")):
         return load_head(head_dir)
     # A bare mesh (no roots or landmarks) is enough to draw or embed the head.
     return _read_obj_triangles(mesh_path.read_bytes(), mesh_path.name)

@@ -193,7 +193,8 @@ def _solve_knn_alpha(image: np.ndarray, trimap: np.ndarray, origin, full_shape,
     alpha = known_alpha.copy()
     if not unknown.any():
         return alpha.reshape(h, w)
-    band = cv2.dilate((trimap == TRIMAP_UNKNOWN).astype(np.uint8), np.ones((_NEAR, _NEAR), np.uint8))
+    band = cv2.dilate((trimap == TRIMAP_UNKNOWN).astype(np.uint8),
+                      np.ones((_NEAR, _NEAR), np.uint8))
     near = band.ravel().astype(bool) & ~unknown
     w_rows = _unknown_rows_affinity(features, unknown, near)
     degree = np.asarray(w_rows.sum(axis=1)).ravel()

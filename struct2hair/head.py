@@ -960,6 +960,23 @@ def _load_npy(path: Path, shape_tail: tuple, what: str) -> np.ndarray:
     return arr
 
 
+def _head_mesh_path(folder: Path, noun: str = "head folder") -> Path:
+    """The mesh of a head folder: ``head.obj``, else ``head_model.obj`` (USC-HairSalon).
+
+    Raises
+    ------
+    InputError
+        If ``folder`` is not a directory (``noun`` names it) or holds neither file.
+    """
+    if not folder.is_dir():
+        raise InputError(f"{noun} {folder} does not exist")
+    mesh_path = next((folder / n for n in ("head.obj", "head_model.obj")
+                      if (folder / n).is_file()), None)
+    if mesh_path is None:
+        raise InputError(f"{folder} has no head.obj or head_model.obj")
+    return mesh_path
+
+
 def load_head(directory) -> Head:
     """Load a user head from a folder (for instance the USC-HairSalon head).
 
@@ -1003,12 +1020,7 @@ def load_head(directory) -> Head:
     ((6918, 3), (10000, 3))
     """
     folder = Path(directory)
-    if not folder.is_dir():
-        raise InputError(f"head folder {folder} does not exist")
-    mesh_path = next((folder / n for n in ("head.obj", "head_model.obj")
-                      if (folder / n).is_file()), None)
-    if mesh_path is None:
-        raise InputError(f"{folder} has no head.obj or head_model.obj")
+    mesh_path = _head_mesh_path(folder)
     vertices, faces = _read_obj_mesh(mesh_path)
     _check_mesh(vertices, faces)
 

@@ -138,6 +138,10 @@ def test_mediapipe_graphs_are_built_once_and_shared_by_threads(small_astronaut,
     assert hr._GRAPHS.get("face_mesh")[0] is graph
     for tri in trimaps:
         np.testing.assert_array_equal(tri, astronaut_trimap)
+    # In a forked child (another pid) the graphs are built afresh.
+    hr._GRAPHS._pid = -1
+    assert hr._GRAPHS.get("face_mesh")[0] is not graph
+    np.testing.assert_array_equal(auto_trimap(small_astronaut), astronaut_trimap)
 
 
 def test_hanging_hair_keeps_long_hair_and_drops_what_only_touches_it():

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import io
+import resource
 import struct
-import time
 import zlib
 
 import numpy as np
@@ -116,10 +116,12 @@ def test_bad_inputs_raise_image_error(tmp_path, colour_image):
 def test_decompression_bomb_fails_fast_from_header():
     bomb = _bomb_png(50_000, 50_000)
     assert len(bomb) < 200
-    start = time.perf_counter()
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     with pytest.raises(ImageTooLargeError) as info:
         load_portrait(bomb)
-    assert time.perf_counter() - start < 5.0  # no 7.5 GB allocation happened
+    # Rejected from the header: the peak resident size did not grow by the 7.5 GB a
+    # decode would need (ru_maxrss is in KiB on Linux).
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before < 256 * 1024
     assert info.value.code == "image_too_large"
     # Below PIL's own guard, our limit still applies from the header alone.
     with pytest.raises(ImageTooLargeError, match="exceeds the limit"):

@@ -11,7 +11,6 @@ from typing import Annotated
 
 import typer
 
-
 # Options of ``blend`` and ``edit`` (typer copies an option's info for each command).
 _OutFiles = Annotated[list[Path], typer.Option(
     "--out", "-o", help="Output .hsd.json and/or strand file (repeatable).")]
