@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import Depends, Request, Security
+from fastapi import Depends, Header, Request, Security
 from fastapi.security import APIKeyHeader
 from sqlalchemy.orm import Session
 
@@ -18,7 +18,8 @@ from .errors import ApiError
 from .settings import Settings
 
 __all__ = ["Principal", "get_settings_dep", "get_database", "get_session", "require_user",
-           "require_admin", "key_hash", "SessionDep", "UserDep", "AdminDep"]
+           "require_admin", "key_hash", "SessionDep", "UserDep", "AdminDep",
+           "IdempotencyKey"]
 
 _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
                                description="A user or admin API key.")
@@ -81,3 +82,5 @@ def require_admin(principal: Annotated[Principal, Depends(require_user)]) -> Pri
 SessionDep = Annotated[Session, Depends(get_session)]
 UserDep = Annotated[Principal, Depends(require_user)]
 AdminDep = Annotated[Principal, Depends(require_admin)]
+#: The optional ``Idempotency-Key`` header of the routes that create jobs.
+IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key")]

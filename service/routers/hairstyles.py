@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import json
-from typing import Annotated
 
-from fastapi import APIRouter, Header, Request, Response
+from fastapi import APIRouter, Request, Response
 
 from ..callbacks import validate_callback_url
-from ..deps import SessionDep, UserDep
+from ..deps import IdempotencyKey, SessionDep, UserDep
 from ..errors import ApiError
 from ..jobs_common import accepted, create_job, request_fingerprint, succeeded_result
 from ..schemas import BlendRequest, EditRequest, ErrorResponse, JobAccepted
@@ -40,7 +39,7 @@ def _queue(request: Request, response: Response, session, principal, kind: str, 
              summary="Blend the hairstyles of finished jobs")
 def blend(request: Request, response: Response, body: BlendRequest, session: SessionDep,
           principal: UserDep,
-          idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+          idempotency_key: IdempotencyKey = None,
           ) -> JobAccepted:
     """Weights ``γ`` are normalised to sum to 1 (eq. 6.1); default: equal weights."""
     for job_id in body.jobs:
@@ -62,7 +61,7 @@ def blend(request: Request, response: Response, body: BlendRequest, session: Ses
              summary="Cut, extend, curl or add a fringe to a finished job's hairstyle")
 def edit(request: Request, response: Response, body: EditRequest, session: SessionDep,
          principal: UserDep,
-         idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+         idempotency_key: IdempotencyKey = None,
          ) -> JobAccepted:
     succeeded_result(session, body.job)
     if body.cut is None and body.extend is None and body.curl is None and not body.fringe:

@@ -11,7 +11,6 @@ from fastapi import (
     BackgroundTasks,
     File,
     Form,
-    Header,
     Query,
     Request,
     Response,
@@ -24,7 +23,7 @@ from db.queue import cancel_job
 from struct2hair.errors import CameraError, ImageError, InputError
 
 from ..callbacks import deliver, validate_callback_url
-from ..deps import SessionDep, UserDep
+from ..deps import IdempotencyKey, SessionDep, UserDep
 from ..errors import ApiError
 from ..jobs_common import (
     accepted,
@@ -127,7 +126,7 @@ def submit_job(
     = None,
     options: Annotated[str | None, Form(description="JSON PipelineOptions + callback_url")]
     = None,
-    idempotency_key: Annotated[str | None, Header(alias="Idempotency-Key")] = None,
+    idempotency_key: IdempotencyKey = None,
 ) -> JobAccepted:
     """Validate everything now (image header and pixels, trimap size, JSON), queue the job."""
     from struct2hair.image_io import load_mask, load_portrait, load_trimap
