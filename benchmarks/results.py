@@ -470,26 +470,52 @@ def run_database_size(ctx: Context) -> str:
             + "\n\n![database size](images/results_chs_size.png)")
 
 
+# Thesis Table 4.1 (MATLAB, 90 orientations), seconds at 128², 512², 1024².
+_THESIS_TABLE_4_1 = {
+    "sobel": (0.000347, 0.0039, 0.0174),
+    "dog": (0.003, 0.013, 0.0406),
+    "steerable": (0.0826, 1.1856, 4.5036),
+    "gabor": (0.1682, 2.6503, 11.7213),
+}
+
+
 def run_filter_table(ctx: Context) -> str:
-    """The thesis's Table 4.1 beside ours (orientation filters)."""
+    """The thesis's Table 4.1 beside ours (orientation filters, 90 orientations)."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import orientation_filters as bench  # benchmarks/orientation_filters.py
 
-    if hasattr(bench, "table_4_1"):
-        return bench.table_4_1(quick=ctx.quick)
-    doc = DOCS / "orientation.md"
-    return ("See the filter evaluation in [orientation.md](orientation.md) (re-measured by "
-            "`benchmarks/orientation_filters.py`)." if doc.exists() else "not measured")
+    sizes = (128, 512) if ctx.quick else (128, 512, 1024)
+    rows_in = bench.run_timing(sizes, 90, 1 if ctx.quick else 3)
+    names = {"sobel": "Sobel", "dog": "Gaussian derivative", "steerable": "steerable",
+             "gabor": "Gabor"}
+    rows = []
+    for key, label in names.items():
+        for i, r in enumerate(rows_in):
+            thesis = _THESIS_TABLE_4_1[key][i]
+            rows.append([label, f"{r['size']}²", thesis * 1000, r[key] * 1000,
+                         r[key] / r["baseline_s"], thesis / r[key]])
+    return ("Each filter on the noisy concentric-circle image, 90 orientations for the "
+            "directional ones, best of several runs; the baseline is OpenCV's two Sobel "
+            "derivatives on the same image in the same run. The thesis's numbers are MATLAB "
+            "on its own machine, so the last column compares implementations only roughly. "
+            "Accuracy and the 32-orientation default: [orientation.md](orientation.md).\n\n"
+            + _table(["filter", "size", "thesis (ms)", "ours (ms)", "ours / baseline",
+                      "thesis / ours"], rows))
 
 
 def run_service(ctx: Context) -> str:
-    """Jobs per minute with 1 and 2 worker processes."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    import service_throughput as bench  # benchmarks/service_throughput.py
-
-    if hasattr(bench, "results_markdown"):
-        return bench.results_markdown(quick=ctx.quick)
-    return ("See [service.md](service.md) (measured by `benchmarks/service_throughput.py`).")
+    """Jobs per minute with 1 and 2 worker processes (benchmarks/service_throughput.py)."""
+    jobs = "4" if ctx.quick else "8"
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "service_throughput.py"),
+                          "--jobs", jobs, "--no-write"], capture_output=True, text=True,
+                         cwd=ROOT, timeout=1800)
+    if out.returncode != 0:
+        tail = (out.stderr or out.stdout).strip().splitlines()[-3:]
+        raise RuntimeError("service benchmark failed: " + " | ".join(tail))
+    text = out.stdout
+    if "Measured by" not in text:
+        raise RuntimeError("service benchmark printed no report")
+    return text[text.index("Measured by"):].strip()
 
 
 SECTIONS = [
