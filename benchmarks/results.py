@@ -409,15 +409,13 @@ def _scaled_database(db, size: int, seed: int = 0):
 
     rng = np.random.default_rng(seed)
     reps = int(np.ceil(size / len(db)))
-    parts = []
-    for r in range(reps):
-        jitter = np.zeros_like(db.points) if r == 0 else rng.normal(
-            0, 0.004, (len(db), 1, 3)).astype(db.points.dtype)
-        parts.append(jitter)
     idx = np.arange(reps * len(db))[:size]
     base = idx % len(db)
-    jit = np.concatenate(parts)[:size]
-    points = db.points[base] + jit
+    # Copy r > 0 of every centre is shifted rigidly by a few millimetres.
+    shift = rng.normal(0, 0.004, (reps, 1, 3)).astype(db.points.dtype)
+    shift[0] = 0
+    shift = np.repeat(shift, len(db), axis=0)[:size]
+    points = db.points[base] + shift
     source = np.array([f"{s}~{i // len(db)}" for i, s in zip(idx, db.source[base], strict=True)])
     sources = np.unique(source)
     return CHSDatabase(points=points, roots=points[:, 0], lengths=db.lengths[base],

@@ -1,14 +1,19 @@
 """Benchmark of the chapter-4 stage (region → orientation → tracing → connection → sketch).
 
-Runs :func:`struct2hair.sketch.sketch_pipeline` on scikit-image's 512×512 astronaut
-portrait (automatic hair region), reports each step's time and share, and compares the
-lockstep tracer with a per-seed Python loop of Algorithm 4.1 measured in the same run
-(the speed-up is a ratio, so it does not depend on the machine).  Writes
-``docs/sketch.md`` and the stage picture ``docs/images/sketch_stages.png``.
+Runs :func:`struct2hair.sketch.sketch_pipeline` on scikit-image's 512×512 astronaut and
+matplotlib's grace_hopper portraits (automatic hair region) and, when the shared
+portraits exist (``--portraits``, default ``/work/shared/portraits``), on the HairStep
+and HairNet portraits there (read only, nothing is copied).  Reports every step's CPU
+seconds (``time.process_time``, which other programs on the shared machine disturb less
+than the wall clock) and share, and compares in the same run the compiled tracer
+(numba kernels, 512-seed batches that skip covered seeds) with the previous numpy
+lockstep tracer (one 4096-seed batch, Python de-duplication loop) on each portrait's
+field.  Writes ``docs/sketch.md`` and the stage picture ``docs/images/sketch_stages.png``.
 
 Usage::
 
     .venv/bin/python benchmarks/sketch_stage.py [--repeats 3] [--no-write]
+        [--portraits /work/shared/portraits]
 """
 
 from __future__ import annotations
@@ -37,62 +42,35 @@ ROOT = Path(__file__).resolve().parents[1]
 THESIS_GABOR_S = 2.65  # thesis Table 4.1: Gabor bank at 512², 90 orientations, MATLAB
 
 
-def _trace_one_seed_python(table, shape, seed, direction, params) -> int:
-    """Alg. 4.1 for one tracer as a plain Python loop; returns the steps taken."""
-    h, w = shape
-    u, v = float(seed[0]), float(seed[1])
-    du, dv = float(direction[0]), float(direction[1])
-    certain, budget, steps = True, params.safe_points, 0
-    cos_turn, cos_tmax = math.cos(params.max_turn), math.cos(params.theta_max)
-    for _ in range(int(math.ceil(params.max_length / params.step))):
-        s = _bilinear(table, shape, np.array([u]), np.array([v]))[0]
-        if s[3] < 0.5 or not (0 <= u <= w - 1 and 0 <= v <= h - 1):
-            break
-        fu, fv = (float(x[0]) for x in _directions_from_doubled(s[:1], s[1:2]))
-        cos_bend = fu * du + fv * dv
-        if cos_bend < 0:
-            fu, fv, cos_bend = -fu, -fv, -cos_bend
-        low = s[2] < params.c_low
-        if certain:
-            use_prev = low
-            certain = not low
-        elif not low or cos_bend > cos_tmax:
-            use_prev, certain, budget = False, True, params.safe_points
-        else:
-            use_prev = True
-        if use_prev:
-            budget -= 1
-        elif cos_bend < cos_turn:
-            break
-        if budget <= 0:
-            break
-        if not use_prev:
-            du, dv = fu, fv
-        u, v = u + params.step * du, v + params.step * dv
-        steps += 1
-    return steps
+def _tracing_cpu(field, mask, repeats: int) -> dict:
+    """CPU seconds of the compiled tracer vs the numpy lockstep reference on one field."""
+    import struct2hair.tracing as tracing
+    from struct2hair.strands import Strands
 
-
-def _tracing_speedup(field, mask, n_reference: int = 150) -> dict:
-    """Lockstep tracer vs a per-seed Python loop (on a subset, scaled per tracer)."""
-    t0 = time.perf_counter()
-    _, params = trace_strands(field, mask, return_parameters=True)
-    lockstep = time.perf_counter() - t0
     theta, conf, valid = _field_arrays(field, mask)
-    table = _sampling_stack(theta, conf, valid)
-    seeds = seed_points(valid, params.seed_spacing, confidence=conf)
-    pick = np.random.default_rng(0).choice(len(seeds), min(n_reference, len(seeds)),
-                                           replace=False)
-    d0 = np.stack(_directions_from_doubled(*_bilinear(table, theta.shape, seeds[pick, 0],
-                                                      seeds[pick, 1])[:, :2].T), axis=1)
-    t0 = time.perf_counter()
-    for s, d in zip(seeds[pick], d0, strict=True):
-        _trace_one_seed_python(table, theta.shape, s, d, params)
-        _trace_one_seed_python(table, theta.shape, s, -d, params)
-    per_seed = (time.perf_counter() - t0) / len(pick)
-    loop_total = per_seed * len(seeds)
-    return {"seeds": int(len(seeds)), "lockstep_s": lockstep, "python_loop_s": loop_total,
-            "speedup": loop_total / lockstep}
+    _, params = trace_strands(field, mask, return_parameters=True)
+
+    def timed(engine: str, batch: int | None, threads: int = 1) -> tuple[float, Strands]:
+        before, tracing._TRACE_THREADS = tracing._TRACE_THREADS, threads
+        try:
+            ts = []
+            for _ in range(repeats):
+                c0 = time.process_time()
+                seeds = seed_points(valid, params.seed_spacing, confidence=conf)
+                kept = Strands.concat(tracing._trace_batches(
+                    theta, conf, valid, seeds, params, engine=engine, batch_seeds=batch))
+                ts.append(time.process_time() - c0)
+        finally:
+            tracing._TRACE_THREADS = before
+        return float(np.median(ts)), kept
+
+    old_s, old = timed("numpy", 4096)
+    new_s, new = timed("numba", None)
+    two_s, _ = timed("numba", None, threads=2)
+    return {"seeds": int(seed_points(valid, params.seed_spacing).shape[0]),
+            "numpy_s": old_s, "numba_s": new_s, "numba_2threads_s": two_s,
+            "strands": (len(old), len(new)),
+            "length": (float(old.lengths().sum()), float(new.lengths().sum()))}
 
 
 BEGIN, END = "<!-- BEGIN BENCHMARK -->", "<!-- END BENCHMARK -->"
@@ -110,14 +88,18 @@ def _write_section(path: Path, text: str) -> None:
     path.write_text(doc, encoding="utf-8")
 
 
-def _portraits() -> list[tuple[str, np.ndarray]]:
+def _portraits(shared: Path) -> list[tuple[str, np.ndarray]]:
     import matplotlib
     from skimage import data
 
     from struct2hair.image_io import load_portrait
 
     grace = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
-    return [("astronaut", data.astronaut()), ("grace_hopper", load_portrait(grace))]
+    out = [("astronaut", data.astronaut()), ("grace_hopper", load_portrait(grace))]
+    paths = sorted((shared / "hairstep").glob("*.png"))
+    paths += sorted(p for p in (shared / "hairnet").glob("*.png") if "_seg" not in p.name)
+    out += [(f"{p.parent.name}/{p.stem[:6]}", load_portrait(p)) for p in paths]
+    return out
 
 
 def _clustering_costs(sketch, repeats: int) -> tuple[int, list[tuple[int, float, float]]]:

@@ -53,7 +53,7 @@ __all__ = [
 ]
 
 #: Bump when the standard head's geometry or the cache layout changes.
-_STANDARD_HEAD_VERSION = 6
+_STANDARD_HEAD_VERSION = 7
 _MAX_ROOTS = 200_000            # roots of a user head
 _MAX_STANDARD_ROOTS = 100_000   # the diffusion grows up to 100,000 strands
 _MAX_GRID_CELLS = 8_000_000     # ~60 bytes per cell at peak while building the SDF
@@ -668,13 +668,15 @@ def _landmark_template() -> np.ndarray:
                           [-0.028, -0.004], [-0.038, -0.0035]])
     pts[36:42] = right_eye
     pts[42:48] = right_eye[[3, 2, 1, 0, 5, 4]] * [-1, 1]
+    # The outer lip (48-59) goes round the mouth as dlib orders it: from the right
+    # corner 48 along the upper lip to the left corner 54, back along the lower lip.
     upper = np.array([[-0.025, -0.068], [-0.016, -0.062], [-0.006, -0.059], [0.0, -0.060]])
     lower = np.array([[-0.016, -0.075], [-0.007, -0.079], [0.0, -0.080]])
     pts[48:52] = upper
     pts[52:55] = upper[2::-1] * [-1, 1]
-    pts[55:57] = lower[1::-1] * [-1, 1]
+    pts[55:57] = lower[:2] * [-1, 1]
     pts[57] = lower[2]
-    pts[58:60] = lower[1::-1][::-1]
+    pts[58:60] = lower[1::-1]
     pts[60] = [-0.021, -0.068]
     pts[61:64] = [[-0.008, -0.066], [0.0, -0.0665], [0.008, -0.066]]
     pts[64] = [0.021, -0.068]

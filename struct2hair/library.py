@@ -366,25 +366,44 @@ def _length_field(roots, params, frame: _Frame, rel):
     return params["length"] * profile * np.maximum(1 + params["length_variation"] * noise, 0.3)
 
 
-def _keep_off_face(points, frame: _Frame, active, clearance: float = 0.0):
-    """Push points of the ``active`` strands sideways out of the region before the face.
+def _face_region_half_width(points, frame: _Frame, clearance: float = 0.0):
+    """Half-width (x) of the region before the face at each point's height, and whether
+    each point is inside it.
 
     The region is a super-ellipse (exponent 4) in (x, y) spanning the face's width (the
-    jaw landmarks 2-14) from the front hairline down to below the chin, in front of the
-    jaw: hair falls beside the face, not over it.  Points move in x only, onto the
-    region's smooth boundary, so strands bend round it instead of jumping.
+    jaw landmarks 2-14, plus ``clearance``) from the front hairline down to below the
+    chin, in front of the jaw.
     """
-    cand = np.flatnonzero(active & (points[:, 2] - frame.centre[2] > frame.face_z))
+    rel = points - frame.centre
+    t = (rel[..., 1] - frame.face_mid) / frame.face_half_height
+    half = (frame.face_half_width + clearance) * np.sqrt(np.sqrt(np.clip(1.0 - t**4, 0, 1)))
+    inside = ((rel[..., 2] > frame.face_z) & (np.abs(t) < 1.0)
+              & (np.abs(rel[..., 0]) < half))
+    return half, inside
+
+
+def _keep_off_face(points, frame: _Frame, active, clearance: float = 0.0, strand_of=None):
+    """Push points of the ``active`` strands sideways out of the region before the face
+    (:func:`_face_region_half_width`): hair falls beside the face, not over it.  Points
+    move in x only, onto the region's smooth boundary, so strands bend round it.
+
+    ``strand_of`` (optional, the strand index of every point) sends all the inside
+    points of a strand to one side, the side most of them are on: deciding per point
+    would split a strand that crosses the midline to both sides of the face, a straight
+    jump of the face's whole width.
+    """
+    half, inside = _face_region_half_width(points, frame, clearance)
+    cand = np.flatnonzero(active & inside)
     if not cand.size:
         return points
-    rel = points[cand] - frame.centre
-    t = (rel[:, 1] - frame.face_mid) / frame.face_half_height
-    half = (frame.face_half_width + clearance) * np.sqrt(np.sqrt(np.clip(1.0 - t**4, 0, 1)))
-    inside = (np.abs(t) < 1.0) & (np.abs(rel[:, 0]) < half)
-    if inside.any():
-        points = points.copy()
-        x = rel[inside, 0]
-        points[cand[inside], 0] = frame.centre[0] + np.where(x >= 0, 1.0, -1.0) * half[inside]
+    x = points[cand, 0] - frame.centre[0]
+    side = np.where(x >= 0, 1.0, -1.0)
+    if strand_of is not None:
+        owner = np.asarray(strand_of)[cand]
+        vote = np.bincount(owner, weights=x, minlength=int(owner.max()) + 1)
+        side = np.where(vote[owner] >= 0, 1.0, -1.0)
+    points = points.copy()
+    points[cand, 0] = frame.centre[0] + side * half[cand]
     return points
 
 
@@ -695,7 +714,8 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     groups = 2 * (roots[:, 0] - frame.centre[0] > p["parting_x"]) + fringe
     pts, wisp = _clump(pts, roots, p, seed, groups)
     flat = _keep_off_face(pts.reshape(-1, 3), frame, np.repeat(~fringe, n_points),
-                          p["wave_amplitude"] + p["curl_radius"])
+                          p["wave_amplitude"] + p["curl_radius"],
+                          strand_of=np.repeat(np.arange(len(pts)), n_points))
     pts = flat.reshape(pts.shape)
     phase = 0.5 * np.pi * _smooth_noise(_unit(rel), p["noise_seed"] + 1, frequency=2.0)
     pts = _add_waves_and_curls(pts, normals, p, phase, frame, wisp)

@@ -16,6 +16,21 @@ frame, metres):
 3. **Depth transfer** (eq. 5.1-5.4): the stroke keeps its image position and takes the
    matched centre's depth profile at the same relative arc length, then is unprojected
    into the head frame (:func:`transfer_depth`); :func:`build_hsd` chains the three.
+
+Two guards keep a bad match from poisoning the HSD (and so the diffusion, which grows
+every strand from its nearest HSD strokes):
+
+* **Poor matches are dropped** (:func:`poor_matches`): a stroke whose best centre is
+  far worse than the sketch's typical match (more than ``max_match_ratio`` times the
+  median distance) *and* far in absolute terms (more than ``match_floor_m`` metres at
+  the head, through the camera scale) has no counterpart in the CHS database: it is
+  typically a tracing artefact (a loop, or a trace zig-zagging across curls) whose
+  depth would be a guess and whose 2D length alone can exceed a metre.
+* **The lifted length stays plausible** (:func:`transfer_depth`, ``limit_length``): a
+  lifted stroke is at most as foreshortened as its centre, i.e. its 3D length is at
+  most its in-plane length times the centre's ratio of 3D to in-plane length; eq. 5.4
+  squeezes the centre's depth range onto the stroke's arc length, which inflates that
+  ratio whenever the projected centre is longer than the stroke (``L2 > L1``).
 """
 
 from __future__ import annotations
@@ -39,6 +54,7 @@ __all__ = [
     "polynomial_order",
     "match_strokes",
     "transfer_depth",
+    "poor_matches",
     "build_hsd",
     "ATTACH_STEP_PX",
 ]
@@ -57,6 +73,10 @@ _DENSE = 64
 _DESCRIPTOR_STEPS = np.array([0, 4, 12, 30, 95])
 #: Largest turn per pixel of connector (radians / px) accepted at the joint.
 _MAX_TURN_PER_PX = 0.05
+#: Relative slack of the lifted-length bound (spline interpolation of the depth).
+_LENGTH_SLACK = 0.02
+#: Bisection steps on the depth scale when the lifted length is bounded.
+_LENGTH_BISECTIONS = 40
 
 
 @dataclass(frozen=True)
@@ -482,7 +502,8 @@ def match_strokes(strokes_2d: Strands, index: CHSIndex, k_candidates: int = 128,
 
 
 # ====================================================================== depth transfer
-def transfer_depth(stroke_2d, centre_3d, camera: AffineCamera, *, root_3d=None) -> np.ndarray:
+def transfer_depth(stroke_2d, centre_3d, camera: AffineCamera, *, root_3d=None,
+                   limit_length: bool = True) -> np.ndarray:
     """Lift a 2D stroke to 3D with the depth profile of its matched centre (eq. 5.1-5.4).
 
     The stroke ``(x1, y1)(s1)``, ``s1 ∈ [0, L1]``, keeps its image position; its depth is
@@ -495,6 +516,17 @@ def transfer_depth(stroke_2d, centre_3d, camera: AffineCamera, *, root_3d=None) 
     Each ``(u, v, depth)`` is then unprojected by the camera (one 3×3 solve for all
     points).
 
+    With ``limit_length`` the lifted stroke may be at most as foreshortened as the
+    centre: its 3D length is bounded by ``ℓ1 · ρ2``, with ``ℓ1`` the stroke's in-plane
+    length (metres, the stroke unprojected at constant depth) and ``ρ2`` the centre's
+    3D length over its own in-plane length (2 % slack for the spline).  Eq. 5.4 keeps
+    the centre's whole depth range but spreads it over ``L1`` instead of ``L2`` pixels,
+    so when ``L2 > L1`` (a long centre matched to a short stroke, or one seen nearly
+    end-on) the depth slope, and with it the 3D length, is multiplied by ``L2 / L1``.
+    Above the bound, the depth offsets from the root are scaled by the largest factor
+    in [0, 1] that meets it (bisection on the convex length), so the shape in depth is
+    kept and only its amplitude shrinks.
+
     Parameters
     ----------
     stroke_2d : array_like, shape (n, 2)
@@ -506,6 +538,8 @@ def transfer_depth(stroke_2d, centre_3d, camera: AffineCamera, *, root_3d=None) 
         The stroke's exact 3D root.  When given, the depth profile is shifted by a
         constant so that it starts at the root's depth (the centre's shape in depth is
         kept) and the first output point is ``root_3d`` itself.
+    limit_length : bool, optional
+        Bound the lifted 3D length by the centre's foreshortening (see above).
 
     Returns
     -------
@@ -538,9 +572,46 @@ def transfer_depth(stroke_2d, centre_3d, camera: AffineCamera, *, root_3d=None) 
         root = _as_array(root_3d, 3, "root_3d")[0]
         z = z + (float(camera.depth(root)[0]) - z[0])
     lifted = camera.unproject(stroke, z)
+    if limit_length and stroke.shape[0] > 1:
+        allowed = _foreshortening(centre, centre_uv, camera) * (1.0 + _LENGTH_SLACK)
+        flat = camera.unproject(stroke, np.full_like(z, z[0]))
+        lifted = _bound_length(flat, lifted, allowed * _arc_length(flat)[-1])
     if root_3d is not None:
         lifted[0] = root
     return lifted
+
+
+def _foreshortening(centre: np.ndarray, centre_uv: np.ndarray,
+                    camera: AffineCamera) -> float:
+    """``ρ2``: the centre's 3D length over its in-plane length (>= 1 for a scaled
+    orthographic camera; 1 for a centre of a single point or seen end-on as a point)."""
+    flat = _arc_length(camera.unproject(centre_uv, np.zeros(centre.shape[0])))[-1]
+    full = _arc_length(centre)[-1]
+    return float(full / flat) if flat > 1e-12 else 1.0
+
+
+def _bound_length(flat: np.ndarray, lifted: np.ndarray, bound: float) -> np.ndarray:
+    """``flat + α (lifted - flat)`` with the largest ``α ∈ [0, 1]`` of length <= ``bound``.
+
+    Both polylines share their image positions and first point's depth, so the
+    segments are ``a + α b``: the length is convex in ``α``, and bisection finds the
+    largest admissible ``α`` (``α = 0`` when even the flat stroke is longer).
+    """
+    base = np.diff(flat, axis=0)
+    delta = np.diff(lifted, axis=0) - base
+
+    def length(alpha: float) -> float:
+        return float(np.linalg.norm(base + alpha * delta, axis=1).sum())
+
+    if length(1.0) <= bound:
+        return lifted
+    lo, hi = 0.0, 1.0
+    if length(lo) > bound:
+        hi = lo
+    for _ in range(_LENGTH_BISECTIONS if hi > lo else 0):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if length(mid) <= bound else (lo, mid)
+    return flat + lo * (lifted - flat)
 
 
 def _mapped_abscissa(s1: np.ndarray, l1: float, l2: float) -> np.ndarray:
@@ -567,14 +638,78 @@ def _arc_length(points: np.ndarray) -> np.ndarray:
 
 
 # ====================================================================== HSD
+def poor_matches(distances, scale: float, *, max_match_ratio: float = 4.0,
+                 match_floor_m: float = 0.05, min_kept: float = 0.75) -> np.ndarray:
+    """Which strokes matched no critical hair shape well enough to be lifted.
+
+    A stroke is poor when its eq. 3.3 match distance exceeds both ``max_match_ratio``
+    times the median distance of the sketch (robust to the few outliers it looks for:
+    a relative test adapts to how well the database covers this hairstyle as a whole)
+    and ``match_floor_m`` metres at the head (``match_floor_m · scale`` pixels: a
+    match within a few centimetres is kept however good the others are).  At most
+    ``1 - min_kept`` of the strokes are flagged, the worst first, so that the HSD
+    keeps most of the sketch even when the database fits the hairstyle badly.
+
+    Parameters
+    ----------
+    distances : array_like, shape (S,)
+        Match distances (eq. 3.3), in pixels.
+    scale : float
+        Camera scale, in pixels per metre (``AffineCamera.decompose()[1]``).
+    max_match_ratio : float, optional
+        Relative threshold, in multiples of the median distance (> 1).
+    match_floor_m : float, optional
+        Absolute floor of the threshold, in metres at the head (>= 0).
+    min_kept : float, optional
+        Smallest fraction of strokes kept, in (0, 1] (a quarter may go).
+
+    Returns
+    -------
+    ndarray of bool, shape (S,)
+        True for the strokes to drop.
+
+    References
+    ----------
+    Thesis §5.2 (every stroke takes the depth of its closest CHS; the closest may
+    still be far when the database lacks the shape).
+
+    Examples
+    --------
+    >>> poor_matches([10, 12, 9, 11, 300], scale=1000.0).tolist()
+    [False, False, False, False, True]
+    """
+    d = np.asarray(distances, dtype=np.float64).reshape(-1)
+    if not np.isfinite(d).all() or (d < 0).any():
+        raise InputError("match distances must be finite and non-negative")
+    if not np.isfinite(scale) or scale <= 0:
+        raise InputError(f"scale must be a positive number of pixels per metre, got {scale}")
+    if not max_match_ratio > 1 or not match_floor_m >= 0 or not 0 < min_kept <= 1:
+        raise InputError(f"need max_match_ratio > 1, match_floor_m >= 0 and 0 < min_kept <= 1, "
+                         f"got {max_match_ratio}, {match_floor_m}, {min_kept}")
+    if d.size == 0:
+        return np.zeros(0, bool)
+    limit = max(max_match_ratio * float(np.median(d)), match_floor_m * float(scale))
+    poor = d > limit
+    most = d.size - int(np.ceil(min_kept * d.size))
+    if poor.sum() > most:
+        worst = np.argsort(-d, kind="stable")[:most]
+        poor = np.zeros(d.size, bool)
+        poor[worst] = True
+    return poor
+
+
 def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
               index: CHSIndex | None = None, k_candidates: int = 128,
-              step: float = ATTACH_STEP_PX, push_outside: bool = True) -> HSD:
+              step: float = ATTACH_STEP_PX, push_outside: bool = True,
+              max_match_ratio: float | None = 4.0, match_floor_m: float = 0.05,
+              limit_length: bool = True) -> HSD:
     """Build the hair shape descriptor of a portrait from its 2D sketch (§5.1-5.2).
 
     Chains :func:`choose_roots`, :func:`attach_strokes`, :func:`match_strokes` and
     :func:`transfer_depth`; each HSD stroke starts at its exact 3D scalp root.  Points
     that the depth transfer put inside the head are pushed out (``head.push_outside``).
+    Strokes without a good match (:func:`poor_matches`) are left out of the HSD and
+    listed in ``meta["dropped_strokes"]``.
 
     Parameters
     ----------
@@ -591,12 +726,21 @@ def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
         Spacing of the attached strokes, in pixels.
     push_outside : bool, optional
         Push points inside the head onto its surface.
+    max_match_ratio : float or None, optional
+        Drop strokes matched more than this many times the median distance away (and
+        farther than ``match_floor_m``); None keeps every stroke.
+    match_floor_m : float, optional
+        Matches within this distance, in metres at the head, are always kept.
+    limit_length : bool, optional
+        Bound each lifted length by its centre's foreshortening (:func:`transfer_depth`).
 
     Returns
     -------
     HSD
         3D strokes with provenance ``{"source", "centre", "distance" (px), "root",
-        "order"}`` per stroke and ``meta`` (camera, CHS version, head, step).
+        "order", "stroke"}`` per stroke (``stroke``: index in the sketch) and ``meta``
+        (camera, CHS version, head, step, ``dropped_strokes``: ``{"stroke",
+        "distance", "limit_px"}`` per stroke left out).
 
     Raises
     ------
@@ -623,22 +767,38 @@ def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
     root_3d = roots[root_index]
     matches = match_strokes(attached, index, k_candidates,
                             root_depths=camera.depth(root_3d))
+    distances = np.array([m.distance for m in matches])
+    scale = float(camera.decompose()[1])
+    if max_match_ratio is None:
+        drop = np.zeros(len(matches), bool)
+    else:
+        drop = poor_matches(distances, scale, max_match_ratio=max_match_ratio,
+                            match_floor_m=match_floor_m)
+    limit_px = (max(float(max_match_ratio) * float(np.median(distances)),
+                    match_floor_m * scale) if max_match_ratio is not None else None)
+    dropped = [{"stroke": int(i), "distance": round(float(distances[i]), 4),
+                "limit_px": round(limit_px, 4)} for i in np.flatnonzero(drop)]
+    kept = np.flatnonzero(~drop)
     centres = np.asarray(db.points, dtype=np.float64)
-    lifted = [transfer_depth(stroke, centres[m.centre], camera, root_3d=root)
-              for stroke, m, root in zip(attached, matches, root_3d, strict=True)]
+    root_3d = root_3d[kept]
+    lifted = [transfer_depth(attached[int(i)], centres[matches[i].centre], camera,
+                             root_3d=root, limit_length=limit_length)
+              for i, root in zip(kept, root_3d, strict=True)]
     strokes = Strands.from_list(lifted, dim=3)
     if push_outside and hasattr(head, "push_outside"):
         pts = np.asarray(head.push_outside(strokes.points), dtype=np.float32)
         pts[strokes.offsets[:-1]] = root_3d.astype(np.float32)
         strokes = strokes.with_points(pts)
     orders = [polynomial_order(s) for s in sketch_strokes_2d]
-    provenance = [{"source": m.source, "centre": m.centre, "distance": round(m.distance, 4),
-                   "root": int(r), "order": int(o)}
-                  for m, r, o in zip(matches, root_index, orders, strict=True)]
+    provenance = [{"source": matches[i].source, "centre": matches[i].centre,
+                   "distance": round(matches[i].distance, 4), "root": int(root_index[i]),
+                   "order": int(orders[i]), "stroke": int(i)} for i in kept]
     meta = {"kind": "portrait", "camera": camera.to_dict(),
             "chs_version": getattr(db, "version", None),
             "head": getattr(head, "name", None), "attach_step_px": float(step),
-            "match_step_px": index.step, "k_candidates": int(k_candidates)}
+            "match_step_px": index.step, "k_candidates": int(k_candidates),
+            "max_match_ratio": max_match_ratio, "match_floor_m": float(match_floor_m),
+            "limit_length": bool(limit_length), "dropped_strokes": dropped}
     return HSD(strokes, provenance, meta)
 
 

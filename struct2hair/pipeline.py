@@ -365,6 +365,14 @@ class Pipeline:
             index = CHSIndex(self.chs, cam)
             hsd = build_hsd(sketch.strokes, self.chs, cam, self.head, index=index,
                             k_candidates=opts.k_candidates)
+            dropped = hsd.meta.get("dropped_strokes") or []
+            if dropped:
+                worst = max(float(d["distance"]) for d in dropped)
+                warnings.append(f"{len(dropped)} of {len(sketch.strokes)} sketch strokes were "
+                                f"left out of the HSD: their closest critical hair shape is "
+                                f"more than {dropped[0]['limit_px']:.0f} px away (up to "
+                                f"{worst:.0f} px; {hsd.meta['max_match_ratio']:g}x the "
+                                "median match), so their depth and length would be guesses")
             far = _poor_matches(hsd, cam)
             if far:
                 warnings.append(f"{far} of {len(hsd)} sketch strokes have no close critical "

@@ -15,8 +15,11 @@ Conventions (docs/ARCHITECTURE.md): points are ``(u, v)`` pixels, ``u`` the colu
 
 from __future__ import annotations
 
+import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -42,7 +45,13 @@ DEFAULT_C_LOW = 1.0
 
 #: Largest number of seeds traced in lockstep at once; seeds beyond it are traced in
 #: further batches (which also skip seeds already covered by accepted strands).
-_BATCH_SEEDS = 4096
+_BATCH_SEEDS = 512
+#: Batch of the numpy lockstep reference tracer, whose per-step overhead wants big batches.
+_NUMPY_BATCH_SEEDS = 4096
+#: Threads of the parallel tracing kernel.  A batch is 5–10 ms of work: on the 2-core
+#: machine the parallel launch and spin-wait of a second thread cost more CPU (and, under
+#: load, more wall-clock) time than they save (docs/sketch.md), so one by default.
+_TRACE_THREADS = 1
 #: Bound on the points a batch may record (≈ 24 bytes each): long traces on a large
 #: image get smaller batches instead of an unbounded allocation.
 _MAX_BATCH_POINTS = 8_000_000
@@ -125,11 +134,14 @@ def _sampling_stack(theta: np.ndarray, confidence: np.ndarray,
     The undirected angle is interpolated through its doubled-angle vector
     ``(cos 2θ, sin 2θ)``, which is continuous across the wrap-around at 0 ≡ π.
     """
-    t = np.where(valid, theta, 0.0).astype(np.float64)
-    w = valid.astype(np.float32)
-    stack = np.stack([np.cos(2 * t) * w, np.sin(2 * t) * w,
-                      np.where(valid, confidence, 0.0), w], axis=-1).astype(np.float32)
-    return stack.reshape(-1, 4)
+    stack = np.zeros((theta.size, 4), np.float32)
+    inside = np.flatnonzero(valid)  # only the hair pixels need the trigonometry
+    doubled = 2.0 * theta.reshape(-1)[inside].astype(np.float64)
+    stack[inside, 0] = np.cos(doubled)
+    stack[inside, 1] = np.sin(doubled)
+    stack[inside, 2] = confidence.reshape(-1)[inside]
+    stack[inside, 3] = 1.0
+    return stack
 
 
 def _bilinear(table: np.ndarray, shape: tuple[int, int], u: np.ndarray,
@@ -391,7 +403,7 @@ def _greedy_deduplicate(strands: Strands, occupancy: np.ndarray,
     as one array.  ``occupancy`` is updated in place.
     """
     h, w = occupancy.shape
-    lengths = strands.lengths()
+    lengths = (strands.counts - 1) * params.step  # traced points are one step apart
     order = np.argsort(-lengths, kind="stable")
     order = order[lengths[order] >= params.min_length]
     pix = np.rint(strands.points).astype(np.int64)
@@ -431,6 +443,260 @@ def _greedy_deduplicate(strands: Strands, occupancy: np.ndarray,
     new_off = np.concatenate([[0], np.cumsum(counts)])
     gather = np.repeat(first_a - new_off[:-1], counts) + np.arange(new_off[-1])
     return Strands(strands.points[gather], new_off)
+
+
+# ---------------------------------------------------------------------------- numba kernels
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sample_at(table, h, w, u, v):
+    """Bilinear sample of the (H·W, 4) table at ``(u, v)`` (clamped), as in :func:`_bilinear`."""
+    uc = min(max(u, 0.0), w - 1.000001)
+    vc = min(max(v, 0.0), h - 1.000001)
+    u0 = int(uc)
+    v0 = int(vc)
+    fu = uc - u0
+    fv = vc - v0
+    i = v0 * w + u0
+    c2 = 0.0
+    s2 = 0.0
+    conf = 0.0
+    inside = 0.0
+    for c in range(4):
+        top = table[i, c] + (table[i + 1, c] - table[i, c]) * fu
+        bottom = table[i + w, c] + (table[i + w + 1, c] - table[i + w, c]) * fu
+        value = top + (bottom - top) * fv
+        if c == 0:
+            c2 = value
+        elif c == 1:
+            s2 = value
+        elif c == 2:
+            conf = value
+        else:
+            inside = value
+    return c2, s2, conf, inside
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _half_angle(c2, s2):
+    """Scalar :func:`_directions_from_doubled`."""
+    r = math.hypot(c2, s2)
+    c = c2 / r if r > 0 else 1.0
+    du = math.sqrt(max(0.5 * (1.0 + c), 0.0))
+    dv = math.sqrt(max(0.5 * (1.0 - c), 0.0))
+    if s2 < 0:
+        dv = -dv
+    return du, dv
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _trace_kernel(table, h, w, seeds, directions, step, c_low, cos_theta_max, cos_turn,
+                  safe_points, max_steps, out):
+    """Algorithm 4.1 for every tracer, in parallel over tracers.
+
+    Tracer ``t`` writes its ``k``-th point to ``out[t, k - 1]``; returns the points kept
+    per tracer (the trailing extrapolated run cut), exactly the rules of
+    :func:`_trace_lockstep`.
+    """
+    n = seeds.shape[0]
+    counts = np.zeros(n, np.int64)
+    for t in numba.prange(n):
+        u = seeds[t, 0]
+        v = seeds[t, 1]
+        du = directions[t, 0]
+        dv = directions[t, 1]
+        certain = True
+        budget = safe_points
+        last_certain = 0
+        taken = 0
+        finished = False
+        for _ in range(max_steps):
+            c2, s2, conf, flag = _sample_at(table, h, w, u, v)
+            inside = flag >= 0.5 and 0.0 <= u <= w - 1 and 0.0 <= v <= h - 1
+            fu, fv = _half_angle(c2, s2)
+            cos_bend = fu * du + fv * dv
+            if cos_bend < 0:  # the field is undirected: take the sign that agrees
+                fu = -fu
+                fv = -fv
+                cos_bend = -cos_bend
+            low = conf < c_low
+            recover = (not certain) and ((not low) or cos_bend > cos_theta_max)
+            use_prev = (certain and low) or ((not certain) and not recover)
+            reversal = (not use_prev) and cos_bend < cos_turn
+            bud = safe_points if recover else budget - (1 if use_prev else 0)
+            if not inside:  # the current point was recorded last step: drop it
+                taken = max(taken - 1, 0)
+                last_certain = min(last_certain, taken)
+            if not inside or reversal or bud <= 0:
+                finished = True
+                break
+            if not use_prev:
+                du = fu
+                dv = fv
+            u += step * du
+            v += step * dv
+            certain = (certain and not low) or recover
+            budget = bud
+            out[t, taken, 0] = u
+            out[t, taken, 1] = v
+            taken += 1
+            if not use_prev:
+                last_certain = taken
+        if not finished:  # stopped by max_length: the last point is not checked yet
+            flag = _sample_at(table, h, w, u, v)[3]
+            if flag < 0.5:
+                taken = max(taken - 1, 0)
+                last_certain = min(last_certain, taken)
+        counts[t] = min(taken, last_certain)
+    return counts
+
+
+@numba.njit(cache=True, nogil=True)
+def _assemble_kernel(seeds, out, counts):
+    """Backward trace (reversed), seed and forward trace of every seed, as one ragged array."""
+    n = seeds.shape[0]
+    offsets = np.zeros(n + 1, np.int64)
+    for i in range(n):
+        offsets[i + 1] = offsets[i] + counts[i] + counts[n + i] + 1
+    points = np.empty((offsets[n], 2), np.float32)
+    for i in range(n):
+        j = offsets[i]
+        for k in range(counts[n + i] - 1, -1, -1):
+            points[j, 0] = out[n + i, k, 0]
+            points[j, 1] = out[n + i, k, 1]
+            j += 1
+        points[j, 0] = seeds[i, 0]
+        points[j, 1] = seeds[i, 1]
+        j += 1
+        for k in range(counts[i]):
+            points[j, 0] = out[i, k, 0]
+            points[j, 1] = out[i, k, 1]
+            j += 1
+    return points, offsets
+
+
+@numba.njit(cache=True, nogil=True)
+def _dedup_kernel(pix, offsets, order, occ, h, w, disk, max_overlap, min_points):
+    """:func:`_greedy_deduplicate`'s pass as one compiled loop; ``occ`` (H·W) in place.
+
+    Returns the accepted pieces as global point ranges ``[first, last)``.
+    """
+    first = np.empty(pix.shape[0], np.int64)
+    last = np.empty(pix.shape[0], np.int64)
+    n_kept = 0
+    for i in order:
+        a = offsets[i]
+        b = offsets[i + 1]
+        n_cov = 0
+        for p in range(a, b):
+            if occ[pix[p, 1] * w + pix[p, 0]]:
+                n_cov += 1
+        start = n_kept
+        if n_cov / (b - a) <= max_overlap:
+            first[n_kept] = a
+            last[n_kept] = b
+            n_kept += 1
+        else:  # keep the uncovered runs long enough to be a continuation of their own
+            run = -1
+            for p in range(a, b + 1):
+                free = p < b and not occ[pix[p, 1] * w + pix[p, 0]]
+                if free and run < 0:
+                    run = p
+                elif not free and run >= 0:
+                    if p - run >= min_points:
+                        first[n_kept] = run
+                        last[n_kept] = p
+                        n_kept += 1
+                    run = -1
+        for r in range(start, n_kept):
+            for p in range(first[r], last[r]):
+                for d in range(disk.shape[0]):
+                    vv = min(max(pix[p, 1] + disk[d, 0], 0), h - 1)
+                    uu = min(max(pix[p, 0] + disk[d, 1], 0), w - 1)
+                    occ[vv * w + uu] = True
+    return first[:n_kept], last[:n_kept]
+
+
+def _deduplicate_compiled(strands: Strands, occupancy: np.ndarray,
+                          params: TracingParameters) -> Strands:
+    """:func:`_greedy_deduplicate` with its loop over strands compiled (same result)."""
+    h, w = occupancy.shape
+    # traced points are exactly one step apart: a strand's length is its step count
+    lengths = (strands.counts - 1) * params.step
+    order = np.argsort(-lengths, kind="stable")
+    order = order[lengths[order] >= params.min_length]
+    pix = np.rint(strands.points).astype(np.int64)
+    np.clip(pix[:, 0], 0, w - 1, out=pix[:, 0])
+    np.clip(pix[:, 1], 0, h - 1, out=pix[:, 1])
+    min_run = max(params.min_length, 5.0 * params.seed_spacing)
+    min_points = int(np.ceil(min_run / params.step)) + 1
+    first, last = _dedup_kernel(pix, strands.offsets, order, occupancy.reshape(-1), h, w,
+                                _disk_offsets(params.overlap_radius).astype(np.int64),
+                                params.max_overlap, min_points)
+    if first.size == 0:
+        return Strands.empty(2)
+    counts = last - first
+    new_off = np.concatenate([[0], np.cumsum(counts)])
+    gather = np.repeat(first - new_off[:-1], counts) + np.arange(new_off[-1])
+    return Strands(strands.points[gather], new_off)
+
+
+@contextmanager
+def _numba_threads(n: int):
+    """Run numba's parallel kernels on at most ``n`` threads inside the block."""
+    before = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(before)
+
+
+def _trace_batches(theta, conf, valid, seeds, params: TracingParameters, *,
+                   engine: str = "numba", batch_seeds: int | None = None) -> list[Strands]:
+    """Trace ``seeds`` batch by batch and de-duplicate; the kept strands of each batch.
+
+    Seeds go in confidence order, so the first batch traces the most reliable curves;
+    every later batch first drops the seeds that already lie on an accepted strand (a
+    seed on a covered pixel traces a curve that is there already, and most seeds are
+    such).  ``engine="numba"`` traces with :func:`_trace_kernel` (parallel over tracers)
+    and de-duplicates with :func:`_dedup_kernel`; ``"numpy"`` uses the lockstep array
+    version :func:`_trace_lockstep` and :func:`_greedy_deduplicate`, the reference the
+    compiled kernels are tested against.
+    """
+    shape = theta.shape
+    table = _sampling_stack(theta, conf, valid)
+    occupancy = np.zeros(shape, bool)
+    kept_parts = []
+    max_steps = int(np.ceil(params.max_length / params.step))
+    default = _BATCH_SEEDS if engine == "numba" else _NUMPY_BATCH_SEEDS
+    batch_size = int(np.clip(_MAX_BATCH_POINTS // (2 * max_steps), 1,
+                             default if batch_seeds is None else batch_seeds))
+    cos_theta_max, cos_turn = math.cos(params.theta_max), math.cos(params.max_turn)
+    for start in range(0, seeds.shape[0], batch_size):
+        batch = seeds[start:start + batch_size]
+        if start:  # later batches skip seeds that already lie on an accepted strand
+            si = batch.astype(np.int64)
+            batch = batch[~occupancy[si[:, 1], si[:, 0]]]
+            if batch.shape[0] == 0:
+                continue
+        sample = _bilinear(table, shape, batch[:, 0], batch[:, 1])
+        d0 = np.stack(_directions_from_doubled(sample[:, 0], sample[:, 1]), axis=1)
+        tracers = np.concatenate([batch, batch])
+        dirs = np.concatenate([d0, -d0]).astype(np.float64)
+        if engine == "numba":
+            out = np.empty((tracers.shape[0], max_steps, 2), np.float32)
+            with _numba_threads(_TRACE_THREADS):
+                counts = _trace_kernel(table, shape[0], shape[1], tracers, dirs,
+                                       params.step, params.c_low, cos_theta_max, cos_turn,
+                                       params.safe_points, max_steps, out)
+            points, offsets = _assemble_kernel(batch.astype(np.float32), out, counts)
+            kept_parts.append(_deduplicate_compiled(Strands(points, offsets), occupancy,
+                                                    params))
+        else:
+            steps, tracer, pts, counts = _trace_lockstep(table, shape, tracers, dirs, params)
+            raw = _assemble_bidirectional(batch.astype(np.float32), steps, tracer, pts,
+                                          counts)
+            kept_parts.append(_greedy_deduplicate(raw, occupancy, params))
+    return kept_parts
 
 
 def trace_strands(field, mask=None, *, seed_spacing: float = 5.0, step: float = 1.0,
@@ -528,25 +794,7 @@ def trace_strands(field, mask=None, *, seed_spacing: float = 5.0, step: float = 
     if seeds.shape[0] == 0:
         out = Strands.empty(2)
         return (out, params) if return_parameters else out
-    table = _sampling_stack(theta, conf, valid)
-    occupancy = np.zeros(shape, bool)
-    kept_parts = []
-    max_steps = int(np.ceil(params.max_length / params.step))
-    batch_size = int(np.clip(_MAX_BATCH_POINTS // (2 * max_steps), 64, _BATCH_SEEDS))
-    for start in range(0, seeds.shape[0], batch_size):
-        batch = seeds[start:start + batch_size]
-        if start:  # later batches skip seeds that already lie on an accepted strand
-            si = batch.astype(np.int64)
-            batch = batch[~occupancy[si[:, 1], si[:, 0]]]
-            if batch.shape[0] == 0:
-                continue
-        sample = _bilinear(table, shape, batch[:, 0], batch[:, 1])
-        d0 = np.stack(_directions_from_doubled(sample[:, 0], sample[:, 1]), axis=1)
-        tracers = np.concatenate([batch, batch])
-        dirs = np.concatenate([d0, -d0])
-        steps, tracer, pts, counts = _trace_lockstep(table, shape, tracers, dirs, params)
-        raw = _assemble_bidirectional(batch.astype(np.float32), steps, tracer, pts, counts)
-        kept_parts.append(_greedy_deduplicate(raw, occupancy, params))
+    kept_parts = _trace_batches(theta, conf, valid, seeds, params)
     out = Strands.concat(kept_parts) if kept_parts else Strands.empty(2)
     if out.n_strands:
         out = out.subset(np.argsort(-out.lengths(), kind="stable"))

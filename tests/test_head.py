@@ -66,6 +66,71 @@ def test_landmarks_on_face_in_front_and_symmetric(head):
         head.landmark_ids, cKDTree(head.vertices).query(lm)[1])
 
 
+def _signed_area(contour: np.ndarray) -> float:
+    x, y = contour[:, 0], contour[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _segments_cross(segments: np.ndarray) -> bool:
+    """Whether two non-adjacent segments of ``segments`` (M, 2, 2) properly cross."""
+    def orient(a, b, c):
+        return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1])
+                       - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
+
+    i, j = np.triu_indices(len(segments), k=2)
+    closed_neighbours = (i == 0) & (j == len(segments) - 1)
+    p, q = segments[i], segments[j]
+    cross = ((orient(p[:, 0], p[:, 1], q[:, 0]) * orient(p[:, 0], p[:, 1], q[:, 1]) < 0)
+             & (orient(q[:, 0], q[:, 1], p[:, 0]) * orient(q[:, 0], q[:, 1], p[:, 1]) < 0))
+    return bool(np.any(cross & ~closed_neighbours))
+
+
+@pytest.mark.parametrize("name, first, stop", [
+    ("right eye", 36, 42), ("left eye", 42, 48), ("outer lip", 48, 60),
+    ("inner lip", 60, 68)])
+def test_landmark_contours_are_simple_and_clockwise(head, name, first, stop):
+    """Closed contours go round in dlib's order: clockwise as seen from the front
+    (x to the viewer's right, y up), and never cross themselves, so no two points of a
+    contour are swapped (the lower lip once had 55<->56 and 58<->59 swapped)."""
+    contour = head.landmarks[first:stop, :2]
+    # dlib's own detections on a portrait have the same (negative) sign in this view.
+    assert _signed_area(contour) < -1e-5, name
+    closed = np.stack([contour, np.roll(contour, -1, axis=0)], axis=1)
+    assert not _segments_cross(closed), name
+    # Seen from its centroid the contour sweeps clockwise once, every step (a cupid's
+    # bow may be concave, but no point goes back).
+    rel = contour - contour.mean(axis=0)
+    angle = np.arctan2(rel[:, 1], rel[:, 0])
+    steps = np.angle(np.exp(1j * (np.roll(angle, -1) - angle)))
+    assert np.all(steps < 0) and np.sum(steps) == pytest.approx(-2 * np.pi), name
+
+
+def test_landmark_open_curves_run_from_right_to_left(head):
+    """Jaw 0-16, brows 17-21 / 22-26 and the nostrils 31-35 run along +x (from the
+    subject's right to the left); the jaw with its closing chord is a simple, clockwise
+    outline and the nose bridge 27-30 runs downwards."""
+    lm = head.landmarks[:, :2]
+    for first, stop in [(0, 17), (17, 22), (22, 27), (31, 36)]:
+        assert np.all(np.diff(lm[first:stop, 0]) > 0), (first, stop)
+    assert np.all(np.diff(lm[27:31, 1]) < 0)
+    jaw = lm[0:17]
+    assert _signed_area(jaw[::-1]) < 0 < _signed_area(jaw)
+    assert not _segments_cross(np.stack([jaw, np.roll(jaw, -1, axis=0)], axis=1))
+    # The mouth lies inside the jaw outline, the lower lip below the upper lip.
+    assert np.all(lm[55:60, 1] < lm[[53, 52, 51, 50, 49], 1])
+    assert np.all(lm[65:68, 1] < lm[[63, 62, 61], 1])
+
+
+def test_segments_cross_detects_a_swap():
+    """The crossing check itself: a square is simple, the same square with two points
+    swapped is a bow tie."""
+    square = np.array([[0, 0], [0, 1], [1, 1], [1, 0]], float)
+    bow_tie = square[[0, 2, 1, 3]]
+    for contour, crosses in [(square, False), (bow_tie, True)]:
+        closed = np.stack([contour, np.roll(contour, -1, axis=0)], axis=1)
+        assert _segments_cross(closed) is crosses
+
+
 def test_roots_on_scalp_evenly_spread_with_outward_normals(head):
     roots = head.roots
     assert roots.shape == (1000, 3) and roots.dtype == np.float32

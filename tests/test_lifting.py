@@ -18,6 +18,7 @@ from struct2hair.lifting import (
     choose_roots,
     match_strokes,
     polynomial_order,
+    poor_matches,
     transfer_depth,
 )
 from struct2hair.strands import Strands
@@ -266,3 +267,69 @@ def test_tiny_strokes_attach_and_lift(head, db):
     assert all(len(s) >= 2 for s in attached)
     hsd = build_hsd(strokes, db, cam, head)
     assert len(hsd) == 2 and np.isfinite(hsd.strokes.points).all()
+
+
+# ---------------------------------------------------------------------- bad-match guards
+def test_lifted_length_is_bounded_by_the_centres_foreshortening():
+    """Eq. 5.4 squeezes a long centre's depth range onto a short stroke (L2 >> L1); the
+    bound keeps the stroke no more foreshortened than the centre, keeping its shape."""
+    cam = AffineCamera([[1000, 0, 0, 0], [0, -1000, 0, 0]])
+    t = np.linspace(0, 1, 40)
+    # 0.1 m down in the image while swinging 0.06 m in depth: ratio 3D / in-plane > 1.
+    centre = np.c_[np.zeros(40), -0.1 * t, 0.03 * np.sin(2 * np.pi * t)]
+    rho = np.linalg.norm(np.diff(centre, axis=0), axis=1).sum() / 0.1
+    stroke = np.c_[np.full(21, 50.0), np.linspace(0, 20, 21)]  # 2 cm: L2 / L1 = 5
+    free = transfer_depth(stroke, centre, cam, limit_length=False)
+    bounded = transfer_depth(stroke, centre, cam)
+
+    def length(p):
+        return np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
+
+    assert length(free) > 2.5 * 0.02 * rho  # the unbounded transfer blows the length up
+    assert length(bounded) <= 0.02 * rho * 1.021
+    assert length(bounded) >= 0.02 * rho * 0.99  # the bound is met, not undershot
+    assert np.allclose(bounded[:, :2], free[:, :2])  # image position untouched
+    # Same depth shape, smaller amplitude: the offsets from the root are proportional.
+    alpha = (bounded[-5, 2] - bounded[0, 2]) / (free[-5, 2] - free[0, 2])
+    assert 0 < alpha < 1
+    assert np.allclose(bounded[:, 2] - bounded[0, 2], alpha * (free[:, 2] - free[0, 2]),
+                       atol=1e-9)
+
+
+def test_poor_matches_relative_floor_and_majority():
+    d = np.array([10, 12, 9, 11, 13, 10, 60, 300.0])
+    scale = 1000.0  # px per metre: the 5 cm floor is 50 px
+    assert np.flatnonzero(poor_matches(d, scale)).tolist() == [6, 7]
+    # 60 px is 5.5x the median but within a 10 cm floor: kept.
+    assert np.flatnonzero(poor_matches(d, scale, match_floor_m=0.1)).tolist() == [7]
+    # A tighter ratio finds more; min_kept caps the share dropped, the worst first.
+    few = poor_matches(d, 100.0, max_match_ratio=1.01, min_kept=0.5)
+    assert np.flatnonzero(few).tolist() == [1, 4, 6, 7]
+    assert poor_matches(d, 100.0, max_match_ratio=1.01).sum() == 2  # default: 3/4 kept
+    assert np.flatnonzero(poor_matches(d, scale, min_kept=0.8)).tolist() == [7]
+    assert not poor_matches(np.full(5, 400.0), scale).any()  # uniform: nothing stands out
+    with pytest.raises(InputError):
+        poor_matches(d, scale, max_match_ratio=1.0)
+    with pytest.raises(InputError):
+        poor_matches([1.0, np.nan], scale)
+
+
+def test_build_hsd_drops_a_stroke_with_no_counterpart(head, db):
+    cam = _camera()
+    rng = np.random.default_rng(5)
+    picks = rng.choice(len(db), 8, replace=False)
+    strokes = [cam.project(db.points[c][3:]) for c in picks]
+    # A trace looping four times around the side of the head: no hanging centre
+    # resembles it, and its 2D length alone is over a metre at the head.
+    a = np.linspace(0, 8 * np.pi, 400)
+    loop = np.c_[300 + 60 * np.cos(a) + 0.2 * a, 200 + 60 * np.sin(a)]
+    sketch = Strands.from_list(strokes[:4] + [loop] + strokes[4:])
+    hsd = build_hsd(sketch, db, cam, head, k_candidates=16)
+    assert len(hsd) == 8
+    assert [p["stroke"] for p in hsd.provenance] == [0, 1, 2, 3, 5, 6, 7, 8]
+    (dropped,) = hsd.meta["dropped_strokes"]
+    assert dropped["stroke"] == 4 and dropped["distance"] > dropped["limit_px"]
+    assert max(p["distance"] for p in hsd.provenance) <= dropped["limit_px"]
+    kept_all = build_hsd(sketch, db, cam, head, k_candidates=16, max_match_ratio=None)
+    assert len(kept_all) == 9 and kept_all.meta["dropped_strokes"] == []
+    assert kept_all.strokes.lengths().max() > 1.0 > hsd.strokes.lengths().max()

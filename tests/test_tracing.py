@@ -296,3 +296,48 @@ def test_root_to_tip_tie_falls_downward_and_mask_default():
     assert out[0][0, 1] == 70.0
     with pytest.raises(InputError):
         orient_root_to_tip(Strands.from_list([vertical]), scalp_center_uv=(1, 2, 3))
+
+
+def test_compiled_tracer_matches_the_numpy_lockstep_reference():
+    """The numba kernel follows the same Algorithm 4.1 rules as the array version."""
+    import math
+
+    import struct2hair.tracing as tracing
+
+    field, mask = _sine_field(noise_deg=3.0, seed=1)
+    field.confidence[:, 60:75] = 0.3  # an uncertain band: safe points and recovery
+    theta, conf, valid = tracing._field_arrays(field, mask)
+    _, params = trace_strands(field, mask, return_parameters=True)
+    seeds = seed_points(valid, params.seed_spacing, confidence=conf)
+    table = tracing._sampling_stack(theta, conf, valid)
+    sample = tracing._bilinear(table, theta.shape, seeds[:, 0], seeds[:, 1])
+    d0 = np.stack(tracing._directions_from_doubled(sample[:, 0], sample[:, 1]), axis=1)
+    tracers, dirs = np.concatenate([seeds, seeds]), np.concatenate([d0, -d0])
+    steps, tracer, pts, ref_counts = tracing._trace_lockstep(table, theta.shape, tracers,
+                                                             dirs, params)
+    max_steps = int(np.ceil(params.max_length / params.step))
+    out = np.empty((len(tracers), max_steps, 2), np.float32)
+    counts = tracing._trace_kernel(table, H, W, tracers, dirs, params.step, params.c_low,
+                                   math.cos(params.theta_max), math.cos(params.max_turn),
+                                   params.safe_points, max_steps, out)
+    # float32 vs float64 sampling may move a stop by a step on a rare tracer
+    same = counts == ref_counts
+    assert same.mean() > 0.95 and np.abs(counts - ref_counts).max() <= 3
+    assert ref_counts.sum() > 20 * len(tracers)  # real traces, not stubs
+    keep = (steps <= np.minimum(counts, ref_counts)[tracer])
+    fast_pts = out[tracer[keep], steps[keep] - 1]
+    assert np.abs(fast_pts - pts[keep]).max() < 0.05
+    # and the compiled de-duplication keeps exactly what the Python loop keeps
+    raw = tracing._assemble_bidirectional(seeds.astype(np.float32), steps, tracer, pts,
+                                          ref_counts)
+    kept_ref = tracing._greedy_deduplicate(raw, np.zeros(theta.shape, bool), params)
+    kept = tracing._deduplicate_compiled(raw, np.zeros(theta.shape, bool), params)
+    assert len(kept) > 10
+    assert np.array_equal(kept.offsets, kept_ref.offsets)
+    assert np.array_equal(kept.points, kept_ref.points)
+
+
+def test_tracing_is_deterministic():
+    field, mask = _sine_field(noise_deg=6.0, seed=2)
+    a, b = trace_strands(field, mask), trace_strands(field, mask)
+    assert np.array_equal(a.offsets, b.offsets) and np.array_equal(a.points, b.points)
