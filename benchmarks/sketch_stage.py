@@ -6,7 +6,7 @@ portraits exist (``--portraits``, default ``/work/shared/portraits``), on the Ha
 and HairNet portraits there (read only, nothing is copied).  Reports every step's CPU
 seconds (``time.process_time``, which other programs on the shared machine disturb less
 than the wall clock) and share, and compares in the same run the compiled tracer
-(numba kernels, 512-seed batches that skip covered seeds) with the previous numpy
+(numba kernels, small seed batches that skip covered seeds) with the previous numpy
 lockstep tracer (one 4096-seed batch, Python de-duplication loop) on each portrait's
 field.  Writes ``docs/sketch.md`` and the stage picture ``docs/images/sketch_stages.png``.
 
@@ -19,7 +19,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 import time
@@ -30,16 +29,12 @@ import numpy as np
 
 from struct2hair.sketch import SKETCH_STEPS, sketch_pipeline, stages_figure
 from struct2hair.tracing import (
-    _bilinear,
-    _directions_from_doubled,
     _field_arrays,
-    _sampling_stack,
     seed_points,
     trace_strands,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
-THESIS_GABOR_S = 2.65  # thesis Table 4.1: Gabor bank at 512², 90 orientations, MATLAB
 
 
 def _tracing_cpu(field, mask, repeats: int) -> dict:
@@ -133,76 +128,104 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--portraits", type=Path, default=Path("/work/shared/portraits"))
     args = parser.parse_args()
     repeats = max(1, args.repeats)
+    from struct2hair import tracing
 
     load_before = os.getloadavg()[0]
-    results, medians, cpu = {}, {}, {}
-    for name, image in _portraits():
+    results, wall, cpu, tracers = {}, {}, {}, {}
+    for name, image in _portraits(args.portraits):
         sketch_pipeline(image, n_strokes=50, seed=0)  # warm-up: numba compilation, caches
         runs = [sketch_pipeline(image, n_strokes=50, seed=0) for _ in range(repeats)]
         results[name] = runs[-1]
-        medians[name] = {k: float(np.median([r.timings[k] for r in runs]))
-                         for k in SKETCH_STEPS}
+        wall[name] = float(np.median([sum(r.timings.values()) for r in runs]))
         cpu[name] = {k: float(np.median([r.cpu_timings[k] for r in runs]))
                      for k in SKETCH_STEPS}
-    astro, med = results["astronaut"], medians["astronaut"]
-    speed = _tracing_speedup(astro.field, astro.region.mask)
+        tracers[name] = _tracing_cpu(runs[-1].field, runs[-1].region.mask, repeats)
+        print(name, {k: round(v, 3) for k, v in cpu[name].items()}, flush=True)
+    astro = results["astronaut"]
     n_clustered, clustering = _clustering_costs(astro.sketch, repeats)
     load_after = os.getloadavg()[0]
     names = list(results)
-    totals = {n: sum(medians[n].values()) for n in names}
     cpu_totals = {n: sum(cpu[n].values()) for n in names}
-    total = totals["astronaut"]
-    ours = med["tracing"] + med["connection"] + med["clustering"]
-    filters = med["orientation"] + med["refinement"]
+    met = [n for n in names if cpu_totals[n] <= 1.0]
+    steps = " | ".join(SKETCH_STEPS)
     lines = [
         "## Benchmark",
         "",
         "Produced by `benchmarks/sketch_stage.py`: `sketch_pipeline` (automatic hair region, "
-        f"50 strokes) on packaged 512-px portraits, median of {repeats} runs after a warm-up; "
+        f"50 strokes) on 512-px portraits, median of {repeats} runs after a warm-up; "
         f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-        f"load average {load_before:.1f} before and {load_after:.1f} after the run (the "
-        "machine is shared: read shares and ratios, the seconds scale with the load).",
+        f"load average {load_before:.1f} before and {load_after:.1f} after the run. The "
+        "machine is shared, so the times are **CPU seconds** of the process "
+        "(`time.process_time`, all its threads), which the other programs disturb less than "
+        "the wall clock; shares are of the CPU total. astronaut and grace_hopper are the "
+        "packaged portraits; `hairstep/…` and `hairnet/…` are the shared test portraits "
+        "(`/work/shared/portraits`, named by their file-name prefix). The `clustering` step "
+        "is the sketch (k-means++ / k-medoids into 50 strokes).",
         "",
-        "Wall = elapsed seconds; CPU = CPU seconds of the process (all its threads), which "
-        "other programs on the machine disturb less; shares are of the wall total.",
+        "CPU seconds per step (share of the stage):",
         "",
-        "| step | " + " | ".join(f"{n} wall s | CPU s | share" for n in names) + " |",
-        "| --- | " + " | ".join("---: | ---: | ---:" for _ in names) + " |",
+        f"| portrait | hair % | {steps} | **total CPU** | wall | CPU with the numpy tracer |",
+        "| --- | ---: | " + " | ".join("---:" for _ in SKETCH_STEPS) + " | ---: | ---: | ---: |",
     ]
-    for k in SKETCH_STEPS:
-        cells = " | ".join(f"{medians[n][k]:.3f} | {cpu[n][k]:.3f} | "
-                           f"{100 * medians[n][k] / totals[n]:.1f} %" for n in names)
-        lines.append(f"| {k} | {cells} |")
+    for n in names:
+        hair = 100 * float(np.mean(results[n].region.mask > 0.5))
+        cells = " | ".join(f"{cpu[n][k]:.3f} ({100 * cpu[n][k] / cpu_totals[n]:.0f} %)"
+                           for k in SKETCH_STEPS)
+        before = cpu_totals[n] + tracers[n]["numpy_s"] - tracers[n]["numba_s"]
+        lines.append(f"| {n} | {hair:.0f} | {cells} | **{cpu_totals[n]:.2f}** | "
+                     f"{wall[n]:.2f} | {before:.2f} |")
+    ours = {n: cpu[n]["tracing"] + cpu[n]["connection"] + cpu[n]["clustering"]
+            for n in names}
     lines += [
-        "| **total** | " + " | ".join(f"**{totals[n]:.3f}** | **{cpu_totals[n]:.3f}** | 100 %"
-                                      for n in names) + " |",
         "",
-        "Strands (astronaut / grace_hopper): hair pixels "
-        + " / ".join(str(int(results[n].region.mask.sum())) for n in names)
-        + ", traced " + " / ".join(str(len(results[n].sketch.traced)) for n in names)
-        + ", connected " + " / ".join(str(len(results[n].sketch.connected)) for n in names)
-        + ", strokes " + " / ".join(str(len(results[n].sketch.strokes)) for n in names) + ".",
+        "The last column is the stage's CPU total with the previous (numpy lockstep) "
+        "tracer instead, from the tracer comparison below (same run, same fields).",
         "",
-        f"Target: at most 1 s for the whole stage on astronaut. Measured: {total:.2f} s wall, "
-        f"{cpu_totals['astronaut']:.2f} s CPU ({'met' if total <= 1.0 else 'not met'}). "
-        "What dominates is the hair region "
-        f"({100 * med['region'] / total:.0f} %) and the Gabor filtering with its refinement "
-        f"({100 * filters / total:.0f} %, {filters:.2f} s; for scale the thesis's Gabor bank "
-        f"alone took {THESIS_GABOR_S} s at 512², 90 orientations, MATLAB). Tracing, "
-        f"connection and clustering together take {ours:.3f} s ({100 * ours / total:.0f} %).",
+        "Target: at most 1 s for the whole stage on a 512² portrait. Met (CPU) on "
+        + ("all " if len(met) == len(names) else f"{len(met)} of ") + f"{len(names)} "
+        "portraits" + (f" (not on {', '.join(n for n in names if n not in met)})"
+                       if len(met) < len(names) else "") + "; the slowest takes "
+        f"{max(cpu_totals.values()):.2f} s CPU ({max(cpu_totals, key=cpu_totals.get)}). "
+        "Tracing, connection and sketch together take "
+        f"{min(ours.values()):.3f}–{max(ours.values()):.3f} s CPU "
+        f"({min(100 * ours[n] / cpu_totals[n] for n in names):.0f}–"
+        f"{max(100 * ours[n] / cpu_totals[n] for n in names):.0f} % of the stage); the rest "
+        "is the hair region and the orientation filters with their refinement.",
         "",
-        "### Tracing: lockstep numpy vs a per-seed loop",
+        "### Tracing: compiled kernels vs the numpy lockstep tracer",
         "",
-        "Same field, seeds and Algorithm 4.1 rules on astronaut; the per-seed Python loop "
-        "is timed on a random subset of seeds and scaled to all of them.",
+        "Same field and Algorithm 4.1 rules, CPU seconds (median) of seeding, tracing and "
+        "de-duplication. *numpy* is the previous tracer: all seeds in one 4096-seed "
+        "lockstep batch of array operations and a Python de-duplication loop. *numba* is "
+        "`trace_strands` now: `_trace_kernel` (one compiled loop per tracer, parallel over "
+        "tracers, bilinear sampling of the doubled-angle field inside) and `_dedup_kernel`, "
+        f"on {tracing._BATCH_SEEDS}-seed batches in confidence order, each later batch "
+        "skipping the seeds that "
+        "already lie on accepted strands; on one thread (the default) and on two.",
         "",
-        "| tracer | seconds |",
-        "| --- | ---: |",
-        f"| per-seed Python loop (baseline) | {speed['python_loop_s']:.2f} |",
-        f"| lockstep, all {speed['seeds']} seeds as arrays | {speed['lockstep_s']:.3f} |",
-        f"| **speed-up** | **{speed['speedup']:.0f}×** |",
+        "| portrait | seeds | numpy s | numba s (1 thread, used) | speed-up | "
+        "numba 2 threads s | strands numpy → numba | traced length numpy → numba, px |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for n in names:
+        t = tracers[n]
+        lines.append(
+            f"| {n} | {t['seeds']} | {t['numpy_s']:.3f} | {t['numba_s']:.3f} | "
+            f"**{t['numpy_s'] / t['numba_s']:.1f}×** | {t['numba_2threads_s']:.3f} | "
+            f"{t['strands'][0]} → {t['strands'][1]} | "
+            f"{t['length'][0]:.0f} → {t['length'][1]:.0f} |")
+    lines += [
+        "",
+        "The compiled tracer keeps fewer near-duplicate strands (the skipped seeds would "
+        "have retraced accepted curves) while the traced length, the curves and the "
+        "coverage of the hair stay the same (tests: the kernel matches the numpy "
+        "lockstep tracer step for step, the compiled de-duplication matches the Python "
+        "loop exactly, sine curves are followed within 1–2 px and > 97 % of the hair is "
+        "within 3 px of a strand). A batch is a few milliseconds of work, too little for a second "
+        "thread to pay for its launch and spin-wait on this machine.",
         "",
         "### Clustering",
         "",

@@ -22,7 +22,9 @@ strands are similar, and all strands are grown at once:
 3. **Haircut**: strands end at their length field or where they first cross a cut
    surface (bob line, fringe line above the brows), then are resampled to ``n_points``
    equally spaced points.
-4. **Wisps**: strands are pulled towards the strand of their wisp guide, more at the tip.
+4. **Wisps**: strands are pulled towards the strand of their wisp guide, more at the tip;
+   a strand's pull is scaled down where it would drag it into the head, the shoulders
+   or the face region (the last push would then make straight jumps across them).
 5. **Waves and curls**: a sine (waves) or helix (curls) offset in a frame that turns
    round the head, ramped in from the root; a wisp's strands share its guide's offsets.
 6. A last push keeps every point but the root outside the head.
@@ -382,10 +384,15 @@ def _face_region_half_width(points, frame: _Frame, clearance: float = 0.0):
     return half, inside
 
 
-def _keep_off_face(points, frame: _Frame, active, clearance: float = 0.0, strand_of=None):
-    """Push points of the ``active`` strands sideways out of the region before the face
-    (:func:`_face_region_half_width`): hair falls beside the face, not over it.  Points
-    move in x only, onto the region's smooth boundary, so strands bend round it.
+def _keep_off_face(points, frame: _Frame, active, clearance: float = 0.0, strand_of=None,
+                   allow_up: bool = False):
+    """Push points of the ``active`` strands out of the region before the face
+    (:func:`_face_region_half_width`): hair falls beside the face, not over it.  A point
+    moves onto the region's smooth boundary in x, so strands bend round it; with
+    ``allow_up``, up over the forehead instead where that is shorter (under the flat top
+    of the region a sideways move would be a jump of up to the face's half-width).
+    Growth moves sideways only: it runs on from the moved point, and moving it up would
+    make a strand that runs into the region there grow forwards along the top edge.
 
     ``strand_of`` (optional, the strand index of every point) sends all the inside
     points of a strand to one side, the side most of them are on: deciding per point
@@ -402,8 +409,15 @@ def _keep_off_face(points, frame: _Frame, active, clearance: float = 0.0, strand
         owner = np.asarray(strand_of)[cand]
         vote = np.bincount(owner, weights=x, minlength=int(owner.max()) + 1)
         side = np.where(vote[owner] >= 0, 1.0, -1.0)
+    sideways = frame.centre[0] + side * half[cand] - points[cand, 0]
+    rel_x = x / (frame.face_half_width + clearance)
+    top = frame.centre[1] + frame.face_mid + frame.face_half_height * np.sqrt(np.sqrt(
+        np.clip(1.0 - rel_x**4, 0, 1)))
+    upwards = top - points[cand, 1]
+    up = (upwards < np.abs(sideways)) & allow_up
     points = points.copy()
-    points[cand, 0] = frame.centre[0] + side * half[cand]
+    points[cand[~up], 0] += sideways[~up]
+    points[cand[up], 1] += upwards[up]
     return points
 
 
@@ -586,11 +600,19 @@ def _wave_offsets(points, normals, params, phase, frame: _Frame):
     return out
 
 
-def _clump(points, roots, params, seed, groups):
+def _clump(points, roots, params, seed, groups, head, frame: _Frame, face_free,
+           clearance: float = 0.0):
     """Pull every strand towards its wisp guide, more at the tip.
 
     A strand's guide is the nearest guide root of its own group (the same side of the
-    parting, fringe or not), so no wisp straddles a parting or drags hair over the face.
+    parting, fringe or not), so no wisp straddles a parting.  The pull is a straight
+    blend towards the guide, which can cut through the neck or the shoulders, or (for
+    the ``face_free`` strands, whose grown centre lines keep clear of the face) into the
+    region before the face; the final push out of the head would then move such points
+    to the nearest surface, a jump across the neck or the face.  So a strand's pull is
+    scaled down (1, 1/2, 1/4, 1/8, else 0; the whole strand alike, so it stays smooth)
+    until no point of it goes more than 3 mm into the head or the shoulders, or into the
+    region before the face.
     """
     n = len(points)
     n_wisps = int(min(params["n_wisps"], n))
@@ -609,9 +631,25 @@ def _clump(points, roots, params, seed, groups):
             own = members[:1]
         wisp[members] = own[cKDTree(roots[own]).query(roots[members])[1]]
     t = np.linspace(0.0, 1.0, points.shape[1]) ** 0.8
-    pull = strength * t[None, :, None]
     guide_pts = points[wisp] + (roots - roots[wisp])[:, None, :] * (1 - t)[None, :, None]
-    return points + pull * (guide_pts - points), wisp
+    towards = strength * t[None, :, None] * (guide_pts - points)
+    too_deep = 0.003 * frame.scale
+    scale = np.zeros(n)
+    pending = np.arange(n)
+    for factor in (1.0, 0.5, 0.25, 0.125):
+        moved = points[pending] + factor * towards[pending]
+        enters = (_face_region_half_width(moved, frame, clearance)[1].any(axis=1)
+                  & face_free[pending])
+        flat = moved[:, 1:].reshape(-1, 3)
+        depth = np.minimum(
+            head.sdf_grid.query(flat, gradient=False)[0],
+            _ellipsoid_distance(flat, frame.body_centre, frame.body_radii)[0])
+        enters |= (depth < -too_deep).reshape(len(pending), -1).any(axis=1)
+        scale[pending[~enters]] = factor
+        pending = pending[enters]
+        if not pending.size:
+            break
+    return points + scale[:, None, None] * towards, wisp
 
 
 # ====================================================================== public API
@@ -712,10 +750,11 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     pts[:, 0] = roots
 
     groups = 2 * (roots[:, 0] - frame.centre[0] > p["parting_x"]) + fringe
-    pts, wisp = _clump(pts, roots, p, seed, groups)
+    pts, wisp = _clump(pts, roots, p, seed, groups, head, frame, ~fringe,
+                       p["wave_amplitude"] + p["curl_radius"])
     flat = _keep_off_face(pts.reshape(-1, 3), frame, np.repeat(~fringe, n_points),
                           p["wave_amplitude"] + p["curl_radius"],
-                          strand_of=np.repeat(np.arange(len(pts)), n_points))
+                          strand_of=np.repeat(np.arange(len(pts)), n_points), allow_up=True)
     pts = flat.reshape(pts.shape)
     phase = 0.5 * np.pi * _smooth_noise(_unit(rel), p["noise_seed"] + 1, frequency=2.0)
     pts = _add_waves_and_curls(pts, normals, p, phase, frame, wisp)

@@ -23,9 +23,11 @@ every strand from its nearest HSD strokes):
 * **Poor matches are dropped** (:func:`poor_matches`): a stroke whose best centre is
   far worse than the sketch's typical match (more than ``max_match_ratio`` times the
   median distance) *and* far in absolute terms (more than ``match_floor_m`` metres at
-  the head, through the camera scale) has no counterpart in the CHS database: it is
-  typically a tracing artefact (a loop, or a trace zig-zagging across curls) whose
-  depth would be a guess and whose 2D length alone can exceed a metre.
+  the head, through the camera scale), or whose in-plane length alone is more than
+  ``max_stretch`` times its centre's 3D length (eq. 5.3 would stretch the centre's
+  depth profile over a trace it does not describe), has no counterpart in the CHS
+  database: it is typically a tracing artefact (a loop, or a trace zig-zagging across
+  curls) whose depth would be a guess and whose 2D length alone can exceed a metre.
 * **The lifted length stays plausible** (:func:`transfer_depth`, ``limit_length``): a
   lifted stroke is at most as foreshortened as its centre, i.e. its 3D length is at
   most its in-plane length times the centre's ratio of 3D to in-plane length; eq. 5.4
@@ -639,16 +641,22 @@ def _arc_length(points: np.ndarray) -> np.ndarray:
 
 # ====================================================================== HSD
 def poor_matches(distances, scale: float, *, max_match_ratio: float = 4.0,
-                 match_floor_m: float = 0.05, min_kept: float = 0.75) -> np.ndarray:
+                 match_floor_m: float = 0.05, stretch=None, max_stretch: float = 3.0,
+                 min_kept: float = 0.75) -> np.ndarray:
     """Which strokes matched no critical hair shape well enough to be lifted.
 
     A stroke is poor when its eq. 3.3 match distance exceeds both ``max_match_ratio``
     times the median distance of the sketch (robust to the few outliers it looks for:
     a relative test adapts to how well the database covers this hairstyle as a whole)
     and ``match_floor_m`` metres at the head (``match_floor_m · scale`` pixels: a
-    match within a few centimetres is kept however good the others are).  At most
-    ``1 - min_kept`` of the strokes are flagged, the worst first, so that the HSD
-    keeps most of the sketch even when the database fits the hairstyle badly.
+    match within a few centimetres is kept however good the others are), or when
+    its ``stretch`` (in-plane length of the stroke over the 3D length of its centre)
+    exceeds ``max_stretch``: however close in shape, a centre several times shorter
+    than the trace cannot give it a depth, and no depth can make the lifted stroke
+    shorter than the trace.  Each stroke's badness is the larger of ``distance /
+    limit`` and ``stretch / max_stretch``; those above 1 are flagged, but at most
+    ``1 - min_kept`` of the strokes, the worst first, so that the HSD keeps most of
+    the sketch even when the database fits the hairstyle badly.
 
     Parameters
     ----------
@@ -660,6 +668,10 @@ def poor_matches(distances, scale: float, *, max_match_ratio: float = 4.0,
         Relative threshold, in multiples of the median distance (> 1).
     match_floor_m : float, optional
         Absolute floor of the threshold, in metres at the head (>= 0).
+    stretch : array_like, shape (S,), optional
+        In-plane length of each stroke (metres) over its centre's 3D length (metres).
+    max_stretch : float, optional
+        Largest admissible stretch (> 1).
     min_kept : float, optional
         Smallest fraction of strokes kept, in (0, 1] (a quarter may go).
 
@@ -686,13 +698,21 @@ def poor_matches(distances, scale: float, *, max_match_ratio: float = 4.0,
     if not max_match_ratio > 1 or not match_floor_m >= 0 or not 0 < min_kept <= 1:
         raise InputError(f"need max_match_ratio > 1, match_floor_m >= 0 and 0 < min_kept <= 1, "
                          f"got {max_match_ratio}, {match_floor_m}, {min_kept}")
+    if not max_stretch > 1:
+        raise InputError(f"max_stretch must exceed 1, got {max_stretch}")
     if d.size == 0:
         return np.zeros(0, bool)
     limit = max(max_match_ratio * float(np.median(d)), match_floor_m * float(scale))
-    poor = d > limit
+    badness = d / limit if limit > 0 else np.where(d > 0, np.inf, 0.0)
+    if stretch is not None:
+        stretch = np.asarray(stretch, dtype=np.float64).reshape(-1)
+        if stretch.shape != d.shape or np.isnan(stretch).any():
+            raise InputError(f"stretch must have one value per distance ({d.size})")
+        badness = np.maximum(badness, stretch / max_stretch)
+    poor = badness > 1
     most = d.size - int(np.ceil(min_kept * d.size))
     if poor.sum() > most:
-        worst = np.argsort(-d, kind="stable")[:most]
+        worst = np.argsort(-badness, kind="stable")[:most]
         poor = np.zeros(d.size, bool)
         poor[worst] = True
     return poor
@@ -702,7 +722,7 @@ def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
               index: CHSIndex | None = None, k_candidates: int = 128,
               step: float = ATTACH_STEP_PX, push_outside: bool = True,
               max_match_ratio: float | None = 4.0, match_floor_m: float = 0.05,
-              limit_length: bool = True) -> HSD:
+              max_stretch: float = 3.0, limit_length: bool = True) -> HSD:
     """Build the hair shape descriptor of a portrait from its 2D sketch (§5.1-5.2).
 
     Chains :func:`choose_roots`, :func:`attach_strokes`, :func:`match_strokes` and
@@ -731,6 +751,9 @@ def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
         farther than ``match_floor_m``); None keeps every stroke.
     match_floor_m : float, optional
         Matches within this distance, in metres at the head, are always kept.
+    max_stretch : float, optional
+        Drop strokes whose in-plane length exceeds this many times their centre's 3D
+        length (with ``max_match_ratio``; see :func:`poor_matches`).
     limit_length : bool, optional
         Bound each lifted length by its centre's foreshortening (:func:`transfer_depth`).
 
@@ -740,7 +763,7 @@ def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
         3D strokes with provenance ``{"source", "centre", "distance" (px), "root",
         "order", "stroke"}`` per stroke (``stroke``: index in the sketch) and ``meta``
         (camera, CHS version, head, step, ``dropped_strokes``: ``{"stroke",
-        "distance", "limit_px"}`` per stroke left out).
+        "distance", "limit_px", "stretch"}`` per stroke left out).
 
     Raises
     ------
@@ -769,17 +792,21 @@ def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
                             root_depths=camera.depth(root_3d))
     distances = np.array([m.distance for m in matches])
     scale = float(camera.decompose()[1])
+    centres = np.asarray(db.points, dtype=np.float64)
+    centre_length = np.array([_arc_length(centres[m.centre])[-1] for m in matches])
+    stretch = attached.lengths() / scale / np.maximum(centre_length, 1e-9)
     if max_match_ratio is None:
         drop = np.zeros(len(matches), bool)
     else:
         drop = poor_matches(distances, scale, max_match_ratio=max_match_ratio,
-                            match_floor_m=match_floor_m)
+                            match_floor_m=match_floor_m, stretch=stretch,
+                            max_stretch=max_stretch)
     limit_px = (max(float(max_match_ratio) * float(np.median(distances)),
                     match_floor_m * scale) if max_match_ratio is not None else None)
     dropped = [{"stroke": int(i), "distance": round(float(distances[i]), 4),
-                "limit_px": round(limit_px, 4)} for i in np.flatnonzero(drop)]
+                "limit_px": round(limit_px, 4), "stretch": round(float(stretch[i]), 3)}
+               for i in np.flatnonzero(drop)]
     kept = np.flatnonzero(~drop)
-    centres = np.asarray(db.points, dtype=np.float64)
     root_3d = root_3d[kept]
     lifted = [transfer_depth(attached[int(i)], centres[matches[i].centre], camera,
                              root_3d=root, limit_length=limit_length)
@@ -798,6 +825,7 @@ def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
             "head": getattr(head, "name", None), "attach_step_px": float(step),
             "match_step_px": index.step, "k_candidates": int(k_candidates),
             "max_match_ratio": max_match_ratio, "match_floor_m": float(match_floor_m),
+            "max_stretch": float(max_stretch),
             "limit_length": bool(limit_length), "dropped_strokes": dropped}
     return HSD(strokes, provenance, meta)
 

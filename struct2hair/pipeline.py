@@ -367,12 +367,14 @@ class Pipeline:
                             k_candidates=opts.k_candidates)
             dropped = hsd.meta.get("dropped_strokes") or []
             if dropped:
-                worst = max(float(d["distance"]) for d in dropped)
+                far_px = sum(d["distance"] > d["limit_px"] for d in dropped)
                 warnings.append(f"{len(dropped)} of {len(sketch.strokes)} sketch strokes were "
-                                f"left out of the HSD: their closest critical hair shape is "
-                                f"more than {dropped[0]['limit_px']:.0f} px away (up to "
-                                f"{worst:.0f} px; {hsd.meta['max_match_ratio']:g}x the "
-                                "median match), so their depth and length would be guesses")
+                                f"left out of the HSD as they match no critical hair shape "
+                                f"({far_px} lie more than {dropped[0]['limit_px']:.0f} px, "
+                                f"{hsd.meta['max_match_ratio']:g}x the median match, from "
+                                f"the closest; {len(dropped) - far_px} are over "
+                                f"{hsd.meta['max_stretch']:g}x longer than it): their depth "
+                                "and length would be guesses")
             far = _poor_matches(hsd, cam)
             if far:
                 warnings.append(f"{far} of {len(hsd)} sketch strokes have no close critical "

@@ -1,10 +1,13 @@
 """2D hair strand tracing, connection and root-to-tip orientation (thesis ch. 4).
 
 The orientation field of a portrait is converted into 2D strands by growing a curve from
-regularly spaced seeds in both directions along the field (Algorithm 4.1, §4.2).  All
-seeds advance together as numpy arrays: one loop iteration is one step of every live
-tracer, never one step of one tracer.  Many seeds trace the same curve, so the traced
-curves are de-duplicated greedily with an occupancy grid (longest first).  Segments cut by
+regularly spaced seeds in both directions along the field (Algorithm 4.1, §4.2).  The
+tracing loop is a compiled numba kernel, parallel over tracers, with the bilinear sampling
+of the doubled-angle field inside it (:func:`_trace_kernel`); the numpy version that
+advances all tracers together as arrays (:func:`_trace_lockstep`) is kept as its tested
+reference.  Seeds go in batches in confidence order and each batch skips the seeds that
+already lie on accepted strands, since many seeds trace the same curve; the traced curves
+are de-duplicated greedily with an occupancy grid (longest first).  Segments cut by
 occlusion or bad illumination are then joined with the asymmetric end-to-end distance of
 eq. 4.16 (§4.3.1), and each strand is turned so it runs from its root to its tip.
 
@@ -45,10 +48,10 @@ DEFAULT_C_LOW = 1.0
 
 #: Largest number of seeds traced in lockstep at once; seeds beyond it are traced in
 #: further batches (which also skip seeds already covered by accepted strands).
-_BATCH_SEEDS = 512
+_BATCH_SEEDS = 256
 #: Batch of the numpy lockstep reference tracer, whose per-step overhead wants big batches.
 _NUMPY_BATCH_SEEDS = 4096
-#: Threads of the parallel tracing kernel.  A batch is 5–10 ms of work: on the 2-core
+#: Threads of the parallel tracing kernel.  A batch is a few ms of work: on the 2-core
 #: machine the parallel launch and spin-wait of a second thread cost more CPU (and, under
 #: load, more wall-clock) time than they save (docs/sketch.md), so one by default.
 _TRACE_THREADS = 1

@@ -118,6 +118,48 @@ def test_fringe_covers_forehead_above_brows(head, styles):
     assert np.median(tips[forehead, 1]) < brow_y + 0.04
 
 
+@pytest.fixture(scope="module")
+def dense_styles(head):
+    """Every family with all 1000 roots of the test head: the jumps these tests guard
+    against hit ~0.5 % of the strands, too few to show in 160."""
+    return {family: generate_hairstyle(family, head, seed=3, n_strands=1000)[0]
+            for family in FAMILIES}
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_strands_have_no_jumps(family, dense_styles):
+    """No segment is much longer than its strand's nominal step (length / segments).
+
+    Clumping used to blend strands through the neck or over the face, and the last push
+    out of the head and face then split them to both sides: straight segments of up to
+    17 cm across the face (``curly``, ``asymmetric``).  The root may be 1 mm farther
+    from the next point (the push-out margin)."""
+    strands = dense_styles[family]
+    points = strands.points.reshape(len(strands), -1, 3).astype(np.float64)
+    segments = np.linalg.norm(np.diff(points, axis=1), axis=2)
+    nominal = segments.mean(axis=1, keepdims=True)
+    excess = segments - (3.0 * nominal + 0.0015)
+    assert excess.max() <= 0, (f"{np.mean(excess.max(axis=1) > 0):.2%} of the strands "
+                               f"jump, up to {1000 * segments.max():.0f} mm")
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_no_hair_before_the_face_below_the_brows(family, head, dense_styles):
+    """No strand, segments included (sampled every 1/8), crosses the box before the eyes,
+    nose and mouth: from the chin up to the brows, within the outer eye corners (+5 mm),
+    in front of the jaw's ends.  Fringe strands are cut above the brows, so this holds
+    for every family."""
+    lm = head.landmarks
+    strands = dense_styles[family]
+    points = strands.points.reshape(len(strands), -1, 3).astype(np.float64)
+    w = np.linspace(0.0, 1.0, 9)[:, None]
+    samples = (points[:, :-1, None] * (1 - w) + points[:, 1:, None] * w).reshape(-1, 3)
+    before_face = ((samples[:, 1] < lm[17:27, 1].min()) & (samples[:, 1] > lm[8, 1])
+                   & (np.abs(samples[:, 0]) < np.abs(lm[[36, 45], 0]).max() + 0.005)
+                   & (samples[:, 2] > lm[[0, 16], 2].max()))
+    assert not before_face.any(), f"{before_face.sum()} samples before the face"
+
+
 def test_parting_flips_direction(head):
     strands, params = generate_hairstyle("side_part", head, seed=5, n_strands=400,
                                          params={"parting_x": 0.03})

@@ -55,7 +55,7 @@ def test_options_defaults_and_validation():
 
 
 # ---------------------------------------------------------------------- full run
-def test_astronaut_reconstruction(astronaut_run, diffusion_head):
+def test_astronaut_reconstruction(astronaut_run, diffusion_head, pipeline):
     result, calls = astronaut_run
     assert len(result.strands) == 1000 and result.strands.dim == 3
     # Every strand grows from a scalp root of the head.
@@ -70,7 +70,21 @@ def test_astronaut_reconstruction(astronaut_run, diffusion_head):
     hsd = result.hsd
     roots = np.array([p["root"] for p in hsd.provenance])
     assert np.array_equal(hsd.strokes.roots, diffusion_head.roots[roots])
-    assert len(hsd) == len(result.sketch.strokes) <= 20
+    # Strokes with no close CHS are left out (at most a quarter), and said so.
+    dropped = hsd.meta["dropped_strokes"]
+    assert len(hsd) + len(dropped) == len(result.sketch.strokes) <= 20
+    assert len(dropped) <= 0.25 * len(result.sketch.strokes)
+    kept = {p["stroke"] for p in hsd.provenance}
+    assert kept.isdisjoint(d["stroke"] for d in dropped)
+    assert bool(dropped) == any("left out of the HSD" in w for w in result.warnings)
+    # No kept stroke is much longer in the image than the centre that gave its depth.
+    scale = result.camera.decompose()[1]
+    flat = result.camera.project(hsd.strokes.points)
+    for i, p in enumerate(hsd.provenance):
+        lo, hi = hsd.strokes.offsets[i], hsd.strokes.offsets[i + 1]
+        in_plane = np.linalg.norm(np.diff(flat[lo:hi], axis=0), axis=1).sum() / scale
+        centre = np.asarray(pipeline.chs.points[p["centre"]], np.float64)
+        assert in_plane <= 2.0 * np.linalg.norm(np.diff(centre, axis=0), axis=1).sum() + 0.01
     tips = result.camera.project(hsd.strokes.tips)
     assert np.all((tips > -50) & (tips < 562))
     assert set(result.timings) == set(STAGES) | {"total"}
