@@ -1477,7 +1477,12 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     if int(per_family) < 1 or int(n_strands) < 2:
         raise InputError(f"per_family must be >= 1 and n_strands >= 2, got {per_family}, "
                          f"{n_strands}")
-    key = hashlib.sha256(json.dumps([CHS_FORMAT_VERSION, per_family, n_strands, k, m, seed,
+    from .head import _STANDARD_HEAD_VERSION
+    from .library import LIBRARY_VERSION
+
+    # The cache depends on the library's and the head's geometry, not only on the options.
+    key = hashlib.sha256(json.dumps([CHS_FORMAT_VERSION, LIBRARY_VERSION, _STANDARD_HEAD_VERSION,
+                                     per_family, n_strands, k, m, seed,
                                      DEFAULT_STEP_3D]).encode()).hexdigest()[:12]
     folder = Path(cache_dir) if cache_dir is not None else data_dir()
     folder.mkdir(parents=True, exist_ok=True)

@@ -52,6 +52,7 @@ from .strands import Strands
 __all__ = [
     "FAMILIES",
     "FAMILY_DESCRIPTIONS",
+    "LIBRARY_VERSION",
     "generate_hairstyle",
     "sample_parameters",
     "build_library",
@@ -72,6 +73,10 @@ FAMILY_DESCRIPTIONS: dict[str, str] = {
     "asymmetric": "deep side parting, one side much longer than the other",
 }
 FAMILIES: tuple[str, ...] = tuple(FAMILY_DESCRIPTIONS)
+
+#: Bumped whenever the same (family, seed) grows different strands, so that caches built
+#: from the library (the default CHS database) are rebuilt.
+LIBRARY_VERSION = 2
 
 _DOWN = np.array([0.0, -1.0, 0.0])
 _MAX_STRANDS = 200_000

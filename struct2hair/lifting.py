@@ -641,7 +641,7 @@ def _arc_length(points: np.ndarray) -> np.ndarray:
 
 # ====================================================================== HSD
 def poor_matches(distances, scale: float, *, max_match_ratio: float = 4.0,
-                 match_floor_m: float = 0.05, stretch=None, max_stretch: float = 3.0,
+                 match_floor_m: float = 0.05, stretch=None, max_stretch: float = 2.0,
                  min_kept: float = 0.75) -> np.ndarray:
     """Which strokes matched no critical hair shape well enough to be lifted.
 
@@ -722,7 +722,7 @@ def build_hsd(sketch_strokes_2d: Strands, db, camera: AffineCamera, head, *,
               index: CHSIndex | None = None, k_candidates: int = 128,
               step: float = ATTACH_STEP_PX, push_outside: bool = True,
               max_match_ratio: float | None = 4.0, match_floor_m: float = 0.05,
-              max_stretch: float = 3.0, limit_length: bool = True) -> HSD:
+              max_stretch: float = 2.0, limit_length: bool = True) -> HSD:
     """Build the hair shape descriptor of a portrait from its 2D sketch (§5.1-5.2).
 
     Chains :func:`choose_roots`, :func:`attach_strokes`, :func:`match_strokes` and
