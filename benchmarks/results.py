@@ -503,7 +503,7 @@ def run_filter_table(ctx: Context) -> str:
 
 def run_service(ctx: Context) -> str:
     """Jobs per minute with 1 and 2 worker processes (benchmarks/service_throughput.py)."""
-    jobs = "4" if ctx.quick else "8"
+    jobs = "8" if ctx.quick else "24"
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "service_throughput.py"),
                           "--jobs", jobs, "--no-write"], capture_output=True, text=True,
                          cwd=ROOT, timeout=1800)

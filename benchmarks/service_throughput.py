@@ -20,6 +20,7 @@ import io
 import json
 import os
 import re
+import shutil
 import signal
 import statistics
 import subprocess
@@ -93,18 +94,24 @@ def _submit(base: str, portrait: dict, seed: int) -> tuple[str, float]:
 
 
 def _wait(base: str, ids: list[str], timeout: float = 1800) -> None:
-    pending = set(ids)
+    """Wait for every job to succeed, polling one job at a time in submission order.
+
+    The queue runs jobs oldest first, so the oldest pending job is the one to watch: a
+    round of GETs over every pending job would cost the API (and the workers beside it on
+    a small machine) more CPU than the jobs it measures.
+    """
     deadline = time.monotonic() + timeout
-    while pending:
-        if time.monotonic() > deadline:
-            raise SystemExit(f"jobs did not finish: {sorted(pending)[:3]}")
-        for job_id in list(pending):
-            view = httpx.get(f"{base}/v1/jobs/{job_id}", headers={"X-API-Key": KEY}).json()
-            if view["status"] in ("succeeded", "failed", "cancelled"):
-                if view["status"] != "succeeded":
-                    raise SystemExit(f"job {job_id} ended {view['status']}: {view['error']}")
-                pending.discard(job_id)
-        time.sleep(0.2)
+    with httpx.Client(base_url=base, headers={"X-API-Key": KEY}) as client:
+        for job_id in ids:
+            while True:
+                if time.monotonic() > deadline:
+                    raise SystemExit(f"job {job_id} did not finish")
+                view = client.get(f"/v1/jobs/{job_id}").json()
+                if view["status"] in ("succeeded", "failed", "cancelled"):
+                    break
+                time.sleep(0.05)
+            if view["status"] != "succeeded":
+                raise SystemExit(f"job {job_id} ended {view['status']}: {view['error']}")
 
 
 def _wait_workers(base: str, n: int) -> None:
@@ -197,6 +204,7 @@ def main() -> None:
     finally:
         api.send_signal(signal.SIGTERM)
         api.wait(timeout=60)
+        shutil.rmtree(tmp, ignore_errors=True)
     results["load_after"] = os.getloadavg()[0]
     report = _report(results, args, url)
     print(report)

@@ -144,7 +144,7 @@ def seed_chs(db: Database, *, seed_path: str = "",
     if progress is not None:
         progress("seeding the CHS index" + (f" from {seed_path}" if seed_path else ""))
     chs = CHSDatabase.load(seed_path) if seed_path else default_chs_database()
-    with db.claim_sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         # Another process may have seeded while we built: check again under the lock.
         if chs_version(session) > 0:
             return chs_version(session)

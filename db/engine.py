@@ -1,8 +1,10 @@
 """Engines, sessions and migrations for SQLite (WAL) and PostgreSQL.
 
 SQLite needs two things the driver does not do by default: WAL mode (readers never wait
-for the writer) and ``BEGIN IMMEDIATE`` for the queue's claim transaction (the write
-lock is taken at the start, so two workers can never read the same queued row as free).
+for the writer) and ``BEGIN IMMEDIATE`` for every transaction that writes (the write
+lock is taken at the start, so two workers can never read the same queued row as free,
+and a transaction that reads before it writes waits on the busy timeout instead of
+failing with "database is locked" when another process committed after its read).
 """
 
 from __future__ import annotations
@@ -107,7 +109,11 @@ def migrate(engine: Engine, revision: str = "head") -> None:
 
 
 class Database:
-    """An engine, its session factory and its claim engine (``BEGIN IMMEDIATE``).
+    """An engine with two session factories: ``sessions`` and ``write_sessions``.
+
+    ``sessions`` are for reading; a transaction that writes takes ``write_sessions``
+    (``BEGIN IMMEDIATE`` on SQLite, the same as ``sessions`` on PostgreSQL).
+    ``claim_sessions`` is the older name of ``write_sessions``.
 
     Parameters
     ----------
@@ -122,7 +128,8 @@ class Database:
         self.engine = make_engine(url)
         self.claim_engine = self.engine.execution_options(immediate=True)
         self.sessions = sessionmaker(self.engine, expire_on_commit=False)
-        self.claim_sessions = sessionmaker(self.claim_engine, expire_on_commit=False)
+        self.write_sessions = sessionmaker(self.claim_engine, expire_on_commit=False)
+        self.claim_sessions = self.write_sessions
         if run_migrations:
             migrate(self.engine)
 

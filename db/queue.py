@@ -6,6 +6,13 @@ when it is queued and due, or running with an expired lease (its worker died). T
 claim increments ``attempts`` and sets ``lease_owner``; the pair ``(lease_owner,
 attempts)`` fences every later write, so a worker that lost its lease can never
 overwrite the job's state or store a result (:func:`complete_job` returns ``False``).
+
+Every transaction here that writes runs in ``db.write_sessions`` (``BEGIN IMMEDIATE`` on
+SQLite). A deferred SQLite transaction that reads and then writes fails at once with
+"database is locked" (``SQLITE_BUSY_SNAPSHOT``, no busy wait) when another process
+committed in between; with two workers that happened to heartbeats, progress reports
+and ``complete_job``, and a worker whose ``complete_job`` failed left its job to wait
+for the lease to expire.
 """
 
 from __future__ import annotations
@@ -86,7 +93,7 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
     ClaimedJob or None
     """
     now = utcnow()
-    with db.claim_sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         query = (
             select(Job)
             .where(
@@ -128,7 +135,7 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
 
 def renew_lease(db: Database, job: ClaimedJob, worker_id: str, lease_seconds: float) -> bool:
     """Extend the lease; ``False`` when this worker no longer holds the job."""
-    with db.sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         result = session.execute(
             update(Job)
             .where(*_fence(job.id, worker_id, job.attempt))
@@ -140,7 +147,7 @@ def renew_lease(db: Database, job: ClaimedJob, worker_id: str, lease_seconds: fl
 def report_progress(db: Database, job: ClaimedJob, worker_id: str, stage: str,
                     progress: float, timings: dict[str, float]) -> tuple[bool, bool]:
     """Store the stage and progress; returns ``(still_held, cancel_requested)``."""
-    with db.sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         result = session.execute(
             update(Job)
             .where(*_fence(job.id, worker_id, job.attempt))
@@ -177,7 +184,7 @@ def complete_job(db: Database, job: ClaimedJob, worker_id: str, *, strands_npz: 
 
     Returns ``False`` (and stores nothing) when the worker lost the job meanwhile.
     """
-    with db.sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         row = _held(session, job, worker_id)
         if row is None:
             return False
@@ -197,7 +204,7 @@ def complete_job(db: Database, job: ClaimedJob, worker_id: str, *, strands_npz: 
 def fail_job(db: Database, job: ClaimedJob, worker_id: str, *, code: str, message: str,
              retryable: bool, backoff_seconds: float, timings: dict[str, float]) -> str | None:
     """Record a failure: retry later (``"queued"``) or end ``"failed"``; ``None`` if lost."""
-    with db.sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         row = _held(session, job, worker_id)
         if row is None:
             return None
@@ -218,7 +225,7 @@ def fail_job(db: Database, job: ClaimedJob, worker_id: str, *, code: str, messag
 
 def release_job(db: Database, job: ClaimedJob, worker_id: str) -> bool:
     """Give a held job back to the queue unfinished (worker shutting down)."""
-    with db.sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         row = _held(session, job, worker_id)
         if row is None:
             return False
@@ -235,7 +242,7 @@ def release_job(db: Database, job: ClaimedJob, worker_id: str) -> bool:
 
 def finish_cancelled(db: Database, job: ClaimedJob, worker_id: str) -> bool:
     """End a held job ``cancelled`` (its cancellation was seen between two stages)."""
-    with db.sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         row = _held(session, job, worker_id)
         if row is None:
             return False
@@ -255,7 +262,7 @@ def cancel_job(session: Session, job: Job) -> None:
 def beat(db: Database, worker_id: str, *, hostname: str, pid: int, current_job: str | None,
          chs_version: int | None) -> None:
     """Upsert the worker's heartbeat row."""
-    with db.sessions() as session, session.begin():
+    with db.write_sessions() as session, session.begin():
         row = session.get(WorkerHeartbeat, worker_id)
         if row is None:
             session.add(WorkerHeartbeat(id=worker_id, hostname=hostname, pid=pid,

@@ -18,7 +18,7 @@ from .errors import ApiError
 from .settings import Settings
 
 __all__ = ["Principal", "get_settings_dep", "get_database", "get_session", "require_user",
-           "require_admin", "key_hash", "SessionDep", "UserDep", "AdminDep",
+           "require_admin", "key_hash", "SessionDep", "WriteSessionDep", "UserDep", "AdminDep",
            "IdempotencyKey"]
 
 _api_key_header = APIKeyHeader(name="X-API-Key", auto_error=False,
@@ -58,6 +58,13 @@ def get_session(database: Annotated[Database, Depends(get_database)]) -> Iterato
         yield session
 
 
+def get_write_session(database: Annotated[Database, Depends(get_database)]
+                      ) -> Iterator[Session]:
+    """A session for endpoints that write (``BEGIN IMMEDIATE`` on SQLite, see db.engine)."""
+    with database.write_sessions() as session:
+        yield session
+
+
 def require_user(request: Request,
                  api_key: Annotated[str | None, Security(_api_key_header)] = None) -> Principal:
     """Any valid key (user or admin); 401 otherwise."""
@@ -80,6 +87,7 @@ def require_admin(principal: Annotated[Principal, Depends(require_user)]) -> Pri
 
 
 SessionDep = Annotated[Session, Depends(get_session)]
+WriteSessionDep = Annotated[Session, Depends(get_write_session)]
 UserDep = Annotated[Principal, Depends(require_user)]
 AdminDep = Annotated[Principal, Depends(require_admin)]
 #: The optional ``Idempotency-Key`` header of the routes that create jobs.

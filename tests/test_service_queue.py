@@ -187,3 +187,56 @@ def test_migrations_build_exactly_the_models_schema(database):
         assert compare_metadata(context, Base.metadata) == []
     with database.sessions() as session:
         assert session.get(CHSState, 1) is not None  # created by migration 0002
+
+
+def test_two_workers_complete_every_job_while_heartbeating(database):
+    # Two processes' worth of connections (one Database each), each with a heartbeat
+    # thread writing beside its job loop, as `python -m worker` does. On SQLite a
+    # transaction that reads before it writes must not fail with "database is locked"
+    # when the other worker committed in between (it used to: complete_job then failed
+    # and the job waited for a retry backoff or an expired lease).
+    ids = _insert(database, 40)
+    errors: list[BaseException] = []
+    done: dict[str, str] = {}
+    stop = threading.Event()
+    others = [Database(database.url, run_migrations=False) for _ in range(2)]
+
+    def heartbeat(db, name, holder):
+        while not stop.is_set():
+            try:
+                job = holder.get("job")
+                if job is not None:
+                    queue.renew_lease(db, job, name, lease_seconds=60)
+                queue.beat(db, name, hostname="h", pid=1, current_job=job.id if job else None,
+                           chs_version=1)
+            except BaseException as exc:  # noqa: BLE001 - collected, asserted below
+                errors.append(exc)
+            time.sleep(0.001)
+
+    def work(db, name):
+        holder: dict = {}
+        beater = threading.Thread(target=heartbeat, args=(db, name, holder))
+        beater.start()
+        try:
+            while (job := queue.claim_job(db, name, lease_seconds=60)) is not None:
+                holder["job"] = job
+                queue.report_progress(db, job, name, "tracing", 0.5, {"x": 1.0})
+                assert _complete(db, job, name)
+                holder["job"] = None
+                done[job.id] = name
+        except BaseException as exc:  # noqa: BLE001
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(db, f"w{i}")) for i, db in enumerate(others)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=120)
+    stop.set()
+    for db in others:
+        db.dispose()
+    assert errors == []
+    assert sorted(done) == sorted(ids)
+    assert set(done.values()) == {"w0", "w1"}
+    with database.sessions() as session:
+        assert set(session.scalars(select(Job.status))) == {JobStatus.SUCCEEDED}

@@ -136,7 +136,12 @@ class Worker:
                 if not self._index_ready():
                     self.stop_event.wait(self.settings.poll_seconds)
                     continue
-                job = queue.claim_job(self.db, self.id, self.settings.lease_seconds)
+                try:
+                    job = queue.claim_job(self.db, self.id, self.settings.lease_seconds)
+                except Exception:  # the database briefly away or locked: try again
+                    logger.warning("claim failed", exc_info=True, extra={"worker": self.id})
+                    self.stop_event.wait(self.settings.poll_seconds)
+                    continue
                 if job is None:
                     if exit_when_idle:
                         break
@@ -224,10 +229,15 @@ class Worker:
             log.update(error_code=exc.code, error=exc.message)
         except Exception as exc:
             logger.exception("job raised", extra=log)
-            outcome = queue.fail_job(self.db, job, self.id, code="internal_error",
-                                     message=f"{type(exc).__name__}: {exc}", retryable=True,
-                                     backoff_seconds=self.settings.retry_backoff_seconds,
-                                     timings=timings)
+            try:
+                outcome = queue.fail_job(self.db, job, self.id, code="internal_error",
+                                         message=f"{type(exc).__name__}: {exc}",
+                                         retryable=True, timings=timings,
+                                         backoff_seconds=self.settings.retry_backoff_seconds)
+            except Exception:
+                # The worker lives on; the job is retried once its lease expires.
+                logger.exception("recording the failure failed", extra=log)
+                outcome = "lost"
         finally:
             self._job = None
         logger.info("job ended", extra={**log, "outcome": str(outcome), "timings": timings})

@@ -12,7 +12,7 @@ from db import chs_store
 from db.models import CHSState
 from struct2hair.errors import CHSError, FormatError
 
-from ..deps import AdminDep, SessionDep
+from ..deps import AdminDep, SessionDep, WriteSessionDep
 from ..errors import ApiError
 from ..schemas import CHSAppended, CHSSourceView, CHSView, ErrorResponse
 
@@ -84,7 +84,7 @@ def chs_part_from_hsd(hsd, source: str, n_points: int, *, m: int = 100, seed: in
              summary="Append an HSD (hsd.json) or a hairstyle (.data) to the CHS index")
 def append_hsd(
     request: Request,
-    session: SessionDep,
+    session: WriteSessionDep,
     principal: AdminDep,
     file: Annotated[UploadFile, File(description="hsd.json, or a USC-HairSalon .data file")],
     source: Annotated[str | None, Form(description="Source name (default: file stem)")] = None,
@@ -110,6 +110,9 @@ def append_hsd(
     if name in existing and not replace:
         raise ApiError(409, "duplicate_source", f"source {name!r} is already in the index "
                        "(send replace=true to replace it)")
+    # End the read: on SQLite this session's transactions hold the write lock, which the
+    # (possibly long) build below must not keep from the workers.
+    session.rollback()
     looks_json = filename.lower().endswith(".json") or data.lstrip()[:1] in (b"{", b"[")
     if looks_json:
         part, kind = chs_part_from_hsd(HSD.from_json(data), name, n_points), "hsd"
@@ -137,7 +140,8 @@ def get_chs(session: SessionDep, principal: AdminDep) -> CHSView:
 
 @router.delete("/chs/{source}", response_model=CHSAppended, responses=_ERRORS,
                summary="Remove a source from the CHS index")
-def delete_source(source: str, session: SessionDep, principal: AdminDep) -> CHSAppended:
+def delete_source(source: str, session: WriteSessionDep,
+                  principal: AdminDep) -> CHSAppended:
     rows = {r.name: r for r in chs_store.list_sources(session)}
     if source not in rows:
         raise ApiError(404, "unknown_source", f"source {source!r} is not in the CHS index")

@@ -7,7 +7,7 @@ import json
 from fastapi import APIRouter, Request, Response
 
 from ..callbacks import validate_callback_url
-from ..deps import IdempotencyKey, SessionDep, UserDep
+from ..deps import IdempotencyKey, UserDep, WriteSessionDep
 from ..errors import ApiError
 from ..jobs_common import accepted, create_job, request_fingerprint, succeeded_result
 from ..schemas import BlendRequest, EditRequest, ErrorResponse, JobAccepted
@@ -37,7 +37,8 @@ def _queue(request: Request, response: Response, session, principal, kind: str, 
 
 @router.post("/blend", status_code=202, response_model=JobAccepted, responses=_ERRORS,
              summary="Blend the hairstyles of finished jobs")
-def blend(request: Request, response: Response, body: BlendRequest, session: SessionDep,
+def blend(request: Request, response: Response, body: BlendRequest,
+          session: WriteSessionDep,
           principal: UserDep,
           idempotency_key: IdempotencyKey = None,
           ) -> JobAccepted:
@@ -59,7 +60,8 @@ def blend(request: Request, response: Response, body: BlendRequest, session: Ses
 
 @router.post("/edit", status_code=202, response_model=JobAccepted, responses=_ERRORS,
              summary="Cut, extend, curl or add a fringe to a finished job's hairstyle")
-def edit(request: Request, response: Response, body: EditRequest, session: SessionDep,
+def edit(request: Request, response: Response, body: EditRequest,
+         session: WriteSessionDep,
          principal: UserDep,
          idempotency_key: IdempotencyKey = None,
          ) -> JobAccepted:

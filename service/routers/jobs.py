@@ -23,7 +23,7 @@ from db.queue import cancel_job
 from struct2hair.errors import CameraError, ImageError, InputError
 
 from ..callbacks import deliver, validate_callback_url
-from ..deps import IdempotencyKey, SessionDep, UserDep
+from ..deps import IdempotencyKey, SessionDep, UserDep, WriteSessionDep
 from ..errors import ApiError
 from ..jobs_common import (
     accepted,
@@ -117,7 +117,7 @@ def _read_upload(upload: UploadFile | None) -> bytes | None:
 def submit_job(
     request: Request,
     response: Response,
-    session: SessionDep,
+    session: WriteSessionDep,
     principal: UserDep,
     portrait: Annotated[UploadFile, File(description="The portrait (JPEG, PNG...).")],
     trimap: Annotated[UploadFile | None, File(description="Optional hair trimap.")] = None,
@@ -168,7 +168,8 @@ def get_job(job_id: str, session: SessionDep, principal: UserDep) -> JobView:
 
 @router.delete("/{job_id}", response_model=JobView, responses=_ERRORS,
                summary="Cancel a queued or running job")
-def delete_job(request: Request, job_id: str, session: SessionDep, principal: UserDep,
+def delete_job(request: Request, job_id: str, session: WriteSessionDep,
+               principal: UserDep,
                background: BackgroundTasks) -> JSONResponse:
     """A queued job ends ``cancelled`` now; a running one when its worker ends a stage."""
     job = get_job_or_404(session, job_id)
