@@ -237,6 +237,7 @@ def test_two_workers_complete_every_job_while_heartbeating(database):
         db.dispose()
     assert errors == []
     assert sorted(done) == sorted(ids)
-    assert set(done.values()) == {"w0", "w1"}
+    # Which worker wins each claim is the scheduler's business (one may take them all on a
+    # busy machine); what matters is that no transaction failed and every job ended once.
     with database.sessions() as session:
         assert set(session.scalars(select(Job.status))) == {JobStatus.SUCCEEDED}
