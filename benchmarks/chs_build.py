@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _timing import best_time
 
 from struct2hair import chs
 from struct2hair.head import standard_head
@@ -35,13 +36,7 @@ OUT = Path(__file__).resolve().parents[1] / "docs" / "chs_build.md"
 FAMILIES = ("short_straight", "shoulder_length", "long_wavy")
 
 
-def _best_of(fn, repeat=3):
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+_best_of = best_time
 
 
 def kernel_rows(head) -> list[str]:

@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _timing import best_time_and_result
 from scipy.spatial import cKDTree
 
 from struct2hair.chs import chs_of_hairstyle
@@ -51,14 +52,7 @@ def matched_error(original, regrown, count: int = 32) -> tuple[float, float]:
     return distance, length
 
 
-def timed(fn, repeats: int):
-    """Best wall time of ``repeats`` calls (the machine is shared) and the last result."""
-    best, out = np.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+timed = best_time_and_result  # best wall time of ``repeats`` calls, and the last result
 
 
 def render_rounds(results, head, path: Path) -> None:

@@ -24,11 +24,11 @@ import os
 import platform
 import struct
 import tempfile
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
+from _timing import best_time
 
 from struct2hair import formats
 from struct2hair.render import (
@@ -67,13 +67,7 @@ def demo_hairstyle(head, n_strands: int = 10_000, n_points: int = 100,
     return Strands.from_array(flat.reshape(pts.shape))
 
 
-def _best(fn, repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+_best = best_time
 
 
 def _naive_read_data(path: Path) -> Strands:

@@ -31,6 +31,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _timing import best_time_and_result  # noqa: E402
+
 from struct2hair import hair_region as hr  # noqa: E402
 from struct2hair import orientation as ori  # noqa: E402
 from struct2hair.image_io import load_mask, load_portrait  # noqa: E402
@@ -39,12 +41,8 @@ BEGIN, END = "<!-- hair-region-speed -->", "<!-- /hair-region-speed -->"
 
 
 def cpu_best(fn, repeats: int):
-    best, out = np.inf, None
-    for _ in range(repeats):
-        start = time.process_time()
-        out = fn()
-        best = min(best, time.process_time() - start)
-    return best, out
+    """Best CPU time of ``repeats`` calls, and the last result."""
+    return best_time_and_result(fn, repeats, clock=time.process_time)
 
 
 @contextlib.contextmanager

@@ -18,7 +18,6 @@ import argparse
 import os
 import platform
 import sys
-import time
 from pathlib import Path
 
 import cv2
@@ -26,6 +25,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _timing import best_time  # noqa: E402, F401 - used here and by benchmarks/results.py
 
 from struct2hair import orientation as ori  # noqa: E402
 from struct2hair.orientation import (  # noqa: E402
@@ -43,15 +44,6 @@ THESIS_MS = {  # Table 4.1 (MATLAB, 90 orientations), milliseconds
 }
 LABELS = {"sobel": "Sobel", "dog": "Gaussian derivative", "steerable": "Steerable",
           "gabor": "Gabor"}
-
-
-def best_time(fn, repeats: int) -> float:
-    best = np.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def mean_error_deg(theta, truth, valid) -> float:
