@@ -529,6 +529,47 @@ def _segment_directions(points: np.ndarray) -> np.ndarray:
     return np.where(norm > 0, seg / np.where(norm > 0, norm, 1), 0).astype(np.float32)
 
 
+@numba.njit(cache=True, nogil=True)
+def _strand_directions(points, out):
+    """:func:`_segment_directions` of one (n, 3) float32 strand into ``out`` (n - 1, 3)
+    (the same float32 arithmetic, so the same values)."""
+    for k in range(points.shape[0] - 1):
+        a = points[k + 1, 0] - points[k, 0]
+        b = points[k + 1, 1] - points[k, 1]
+        c = points[k + 1, 2] - points[k, 2]
+        norm = np.float32(math.sqrt(np.float32(a * a + b * b + c * c)))
+        if norm > 0:
+            out[k, 0] = a / norm
+            out[k, 1] = b / norm
+            out[k, 2] = c / norm
+        else:
+            out[k, 0] = 0.0
+            out[k, 1] = 0.0
+            out[k, 2] = 0.0
+
+
+def _workers(neighbours: int) -> int:
+    """Threads for a KD-tree query returning ``neighbours`` neighbours in all: all
+    cores for big queries, one for small ones (threads cost more than they save)."""
+    return -1 if neighbours >= 200_000 else 1
+
+
+def _spatial_rank(points: np.ndarray, bits: int = 10) -> np.ndarray:
+    """Rank of each point (N, 3) along a Morton (Z-order) curve over its bounding box.
+
+    Points close in space get close ranks (mostly), which is all the growth needs:
+    it orders work for cache locality and never changes a result.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    q = ((p - lo) / np.maximum(hi - lo, 1e-12) * ((1 << bits) - 1)).astype(np.uint64)
+    code = np.zeros(p.shape[0], np.uint64)
+    for bit in range(bits):
+        for axis in range(3):
+            code |= ((q[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    return np.argsort(np.argsort(code, kind="stable"), kind="stable")
+
+
 def _regression_weights(distances: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
     """Normalised weights ``ω_i² / Σ ω_j²`` with ``ω_i = (Σ_j d_j) - d_i`` (eq. 5.8).
 
@@ -678,7 +719,8 @@ class _Guide:
 
 def _grow_batch(roots: np.ndarray, lengths: np.ndarray, guides: list[_Guide], head,
                 margin: float, n_points: int, keepout: FaceKeepout | None = None,
-                keep: np.ndarray | None = None) -> np.ndarray:
+                keep: np.ndarray | None = None, out: np.ndarray | None = None,
+                out_dirs: np.ndarray | None = None) -> np.ndarray:
     """Integrate new strands, ``r(s + δs) = r(s) + r'(s) δs`` (eq. 5.8, 6.1).
 
     Node ``k`` of strand ``i`` is at arc length ``s = k δs_i``, ``δs_i = L_i / (n-1)``.
@@ -696,12 +738,18 @@ def _grow_batch(roots: np.ndarray, lengths: np.ndarray, guides: list[_Guide], he
     The strands of one call are independent (they follow the guides only), so the
     compiled kernel grows them in parallel, one strand at a time through all its nodes.
 
+    ``out``, when given, is the C-contiguous float32 (n_new, n_points, 3) array the
+    strands are written into, and ``out_dirs`` (n_new, n_points - 1, 3) the one their
+    segment directions are written into (the diffusion passes the rows of its strand
+    store, so no round's strands are copied or traversed again).
+
     Returns
     -------
     ndarray, shape (n_new, n_points, 3), float32
     """
     n_new = roots.shape[0]
-    out = np.empty((n_new, n_points, 3), np.float32)
+    if out is None:
+        out = np.empty((n_new, n_points, 3), np.float32)
     if n_new == 0:
         return out
     grid = head.sdf_grid
@@ -722,7 +770,8 @@ def _grow_batch(roots: np.ndarray, lengths: np.ndarray, guides: list[_Guide], he
                  np.array([g.weight for g in guides], np.float64),
                  points, dirs, guide_lengths, grid.table,
                  np.asarray(grid.origin, np.float64), float(grid.cell), float(margin),
-                 keep, side, frame, shape, out)
+                 keep, side, frame, shape, out,
+                 np.zeros((0, 1, 3), np.float32) if out_dirs is None else out_dirs)
     return out
 
 
@@ -766,34 +815,42 @@ def _sdf_query(table, origin, cell, x, y, z):
     j = min(int(cy), ny - 2)
     k = min(int(cz), nz - 2)
     fx, fy, fz = cx - i, cy - j, cz - k
-    out = np.zeros(4)
-    for c in range(4):
-        c00 = table[i, j, k, c] * (1 - fx) + table[i + 1, j, k, c] * fx
-        c10 = table[i, j + 1, k, c] * (1 - fx) + table[i + 1, j + 1, k, c] * fx
-        c01 = table[i, j, k + 1, c] * (1 - fx) + table[i + 1, j, k + 1, c] * fx
-        c11 = table[i, j + 1, k + 1, c] * (1 - fx) + table[i + 1, j + 1, k + 1, c] * fx
-        out[c] = ((c00 * (1 - fy) + c10 * fy) * (1 - fz)
-                  + (c01 * (1 - fy) + c11 * fy) * fz)
+    # Four scalars, not an array: this runs for every node of every strand, and a heap
+    # allocation per call cost more than the interpolation.
+    d = _trilinear(table, i, j, k, 0, fx, fy, fz)
+    ddx = _trilinear(table, i, j, k, 1, fx, fy, fz)
+    ddy = _trilinear(table, i, j, k, 2, fx, fy, fz)
+    ddz = _trilinear(table, i, j, k, 3, fx, fy, fz)
     dx, dy, dz = (gx - cx) * cell, (gy - cy) * cell, (gz - cz) * cell
     gap = math.sqrt(dx * dx + dy * dy + dz * dz)
     if gap > 0:
-        out[0] += gap
-        out[1], out[2], out[3] = dx / gap, dy / gap, dz / gap
-    return out
+        return d + gap, dx / gap, dy / gap, dz / gap
+    return d, ddx, ddy, ddz
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _trilinear(table, i, j, k, c, fx, fy, fz):
+    """Trilinear interpolation of channel ``c`` of ``table`` in cell (i, j, k)."""
+    c00 = table[i, j, k, c] * (1 - fx) + table[i + 1, j, k, c] * fx
+    c10 = table[i, j + 1, k, c] * (1 - fx) + table[i + 1, j + 1, k, c] * fx
+    c01 = table[i, j, k + 1, c] * (1 - fx) + table[i + 1, j, k + 1, c] * fx
+    c11 = table[i, j + 1, k + 1, c] * (1 - fx) + table[i + 1, j + 1, k + 1, c] * fx
+    return (c00 * (1 - fy) + c10 * fy) * (1 - fz) + (c01 * (1 - fy) + c11 * fy) * fz
 
 
 @numba.njit(cache=True, nogil=True)
 def _push_point(p, table, origin, cell, margin, iterations):
     """:meth:`Head.push_outside` for one point, in place."""
     for _ in range(iterations):
-        q = _sdf_query(table, origin, cell, p[0], p[1], p[2])
-        if q[0] >= margin:
+        d, qx, qy, qz = _sdf_query(table, origin, cell, p[0], p[1], p[2])
+        if d >= margin:
             return
-        gn = math.sqrt(q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        amount = margin - q[0] + 1e-5
+        gn = math.sqrt(qx * qx + qy * qy + qz * qz)
+        amount = margin - d + 1e-5
         if gn > 1e-9:
-            for c in range(3):
-                p[c] += amount * q[1 + c] / gn
+            p[0] += amount * qx / gn
+            p[1] += amount * qy / gn
+            p[2] += amount * qz / gn
         else:
             p[1] += amount
 
@@ -828,13 +885,15 @@ def _keep_out_of_face(p, root_side, frame, shape):
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _grow_kernel(roots, ds, first_dir, candidates, us, weights, points, dirs, lengths,
-                 table, origin, cell, margin, keep, root_side, frame, shape, out):
+                 table, origin, cell, margin, keep, root_side, frame, shape, out, out_dirs):
     """Integrate every new strand of a round (eq. 5.8, 6.1), one strand per thread.
 
     ``candidates`` (G, n, K) index the stacked guide strands (``points``, ``dirs``,
     ``lengths``), -1 padding; guide ``g`` regresses over its ``us[g]`` nearest live
     candidates and weighs in with ``weights[g]``.  Strands are independent within a
-    round, so the result does not depend on the thread count.
+    round, so the result does not depend on the thread count.  When ``out_dirs`` has
+    a row per strand, each finished strand's segment directions are written there
+    (:func:`_segment_directions`, while its nodes are still in cache).
     """
     n_new = roots.shape[0]
     n_points = out.shape[1]
@@ -848,21 +907,32 @@ def _grow_kernel(roots, ds, first_dir, candidates, us, weights, points, dirs, le
         prev = first_dir[i].copy()
         step = ds[i]
         new = np.empty(3)
+        direction = np.empty(3)
+        # Per candidate, once per strand: its length and node spacing (the candidates'
+        # lengths are random reads; the division result is the same every node).
+        cand_len = np.empty((n_guides, n_cand))
+        cand_sp = np.empty((n_guides, n_cand))
+        for g in range(n_guides):
+            for jj in range(n_cand):
+                j = candidates[g, i, jj]
+                length = lengths[j] if j >= 0 else -1.0
+                cand_len[g, jj] = length
+                cand_sp[g, jj] = max(length / (n_points - 1), 1e-12)
         out[i, 0] = cur
         for k in range(n_points - 1):
             s = k * step
-            direction = np.zeros(3)
+            direction[0] = 0.0
+            direction[1] = 0.0
+            direction[2] = 0.0
             for g in range(n_guides):
                 count = 0
                 u = us[g]
                 for jj in range(n_cand):
+                    length = cand_len[g, jj]
+                    if length < s * (1 - 1e-9):   # also skips the -1 padding
+                        continue
                     j = candidates[g, i, jj]
-                    if j < 0:
-                        continue
-                    length = lengths[j]
-                    if length < s * (1 - 1e-9):
-                        continue
-                    pos = s / max(length / (n_points - 1), 1e-12)
+                    pos = s / cand_sp[g, jj]
                     i0 = min(max(int(pos), 0), n_points - 2)
                     frac = min(max(pos - i0, 0.0), 1.0)
                     d2 = 0.0
@@ -927,6 +997,8 @@ def _grow_kernel(roots, ds, first_dir, candidates, us, weights, points, dirs, le
                 cur[c] += prev[c] * step
             for c in range(3):
                 out[i, k + 1, c] = cur[c]
+        if out_dirs.shape[0] == n_new:
+            _strand_directions(out[i], out_dirs[i])
 
 
 # ---------------------------------------------------------------------- Alg. 5.1
@@ -1017,7 +1089,12 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
                                               options)
     keepout = FaceKeepout.from_landmarks(head.landmarks) if options.face_keepout else None
 
-    # S: the HSD strokes followed by the strands grown so far, as dense arrays.
+    # S: the HSD strokes followed by the strands grown so far, as dense arrays.  Grown
+    # strands are written straight into these rows (``row_of_root``), each round's in
+    # a space-filling-curve order of their roots: a strand's candidates are the strands
+    # rooted nearest it, so neighbouring new strands (grown one after another by a
+    # thread) share most of them and find their nodes in cache instead of in memory —
+    # at 100,000 strands the store is ~0.25 GB and the growth was memory-bound.
     n_hsd = centre_points.shape[0]
     s_points = np.empty((n_hsd + n_roots, n_points, 3), np.float32)
     s_points[:n_hsd] = centre_points
@@ -1025,29 +1102,37 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
     s_dirs[:n_hsd] = _segment_directions(centre_points)
     s_lengths = np.empty(n_hsd + n_roots)
     s_lengths[:n_hsd] = centre_lengths
+    s_roots = np.empty((n_hsd + n_roots, 3))   # roots of S, contiguous, for the KD-trees
+    s_roots[:n_hsd] = centre_roots
     n_s = n_hsd
+    curve = _spatial_rank(roots)
 
-    grown = np.empty((n_roots, n_points, 3), np.float32)
+    row_of_root = np.empty(n_roots, np.int64)
     round_index = np.full(n_roots, -1, np.int64)
     remaining = np.ones(n_roots, bool)
     rounds_grown: list[int] = []
     while remaining.any():
         free = np.flatnonzero(remaining)
         m = min(options.patch_size, free.size)
-        _, claimed = cKDTree(roots[free]).query(s_points[:n_s, 0], k=m)
-        new = free[np.unique(np.asarray(claimed).reshape(-1))]
+        _, claimed = cKDTree(roots[free]).query(s_roots[:n_s], k=m,
+                                                workers=_workers(n_s * m))
+        is_claimed = np.zeros(free.size, bool)
+        is_claimed[np.asarray(claimed).reshape(-1)] = True   # = np.unique, in O(n)
+        new = free[is_claimed]
+        new = new[np.argsort(curve[new], kind="stable")]
         u = min(direction_neighbour_count(len(rounds_grown), options.u0, options.u_growth,
                                           options.max_direction_neighbours), n_s)
         n_cand = min(_candidate_count(u), n_s)
-        _, nb = cKDTree(s_points[:n_s, 0]).query(roots[new], k=n_cand)
+        _, nb = cKDTree(s_roots[:n_s]).query(roots[new], k=n_cand,
+                                             workers=_workers(new.size * n_cand))
         nb = np.asarray(nb, dtype=np.int64).reshape(new.size, n_cand)
         guide = _Guide(nb, u, s_points[:n_s], s_dirs[:n_s], s_lengths[:n_s])
-        strands = _grow_batch(roots[new], target[new], [guide], head, options.margin,
-                              n_points, keepout, ~fringe[new])
-        grown[new] = strands
-        s_points[n_s:n_s + new.size] = strands
-        s_dirs[n_s:n_s + new.size] = _segment_directions(strands)
-        s_lengths[n_s:n_s + new.size] = target[new]
+        rows = slice(n_s, n_s + new.size)
+        _grow_batch(roots[new], target[new], [guide], head, options.margin, n_points,
+                    keepout, ~fringe[new], out=s_points[rows], out_dirs=s_dirs[rows])
+        s_lengths[rows] = target[new]
+        s_roots[rows] = s_points[rows, 0]   # the stored (float32) root, as before
+        row_of_root[new] = np.arange(n_s, n_s + new.size)
         n_s += new.size
         remaining[new] = False
         round_index[new] = len(rounds_grown)
@@ -1055,7 +1140,7 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
         if progress is not None:
             progress(float(1.0 - remaining.mean()))
 
-    result = Strands.from_array(grown)
+    result = Strands.from_array(s_points[row_of_root])
     if options.step is not None:
         result = result.resample(step=options.step)
     return DiffusionResult(result, roots, round_index, target, length_nb, fringe,
