@@ -53,6 +53,8 @@ __all__ = [
 MAX_VOXELS = 80_000_000
 #: Farthest a root-to-tip walk may go, in metres, when the caller gives no bound.
 _DEFAULT_MAX_LENGTH = 1.2
+#: Strands walked per kernel call (bounds the raw walks' memory: ~50 MB at 1.2 m).
+_GROW_CHUNK = 8192
 
 
 # ====================================================================== validation
@@ -960,6 +962,42 @@ def _grow_kernel(roots, start_dir, occ, ori, origin, vs, h, max_steps, cos_turn,
         counts[s] = count
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _resample_kernel(walks, counts, table, sdf_origin, cell, margin, res):
+    """Resample every walk (its first ``counts[i]`` points) at ``res.shape[1]`` points
+    equally spaced in arc length, linearly; all but the root pushed ``margin`` off the
+    head."""
+    n_out = res.shape[1]
+    for i in numba.prange(walks.shape[0]):
+        n = counts[i]
+        cum = np.empty(n)
+        cum[0] = 0.0
+        for k in range(1, n):
+            d = 0.0
+            for c in range(3):
+                e = float(walks[i, k, c]) - float(walks[i, k - 1, c])
+                d += e * e
+            cum[k] = cum[k - 1] + math.sqrt(d)
+        total = cum[n - 1]
+        seg = 0
+        p = np.empty(3)
+        for t in range(n_out):
+            target = total * t / (n_out - 1)
+            while seg < n - 2 and cum[seg + 1] < target:
+                seg += 1
+            span = cum[seg + 1] - cum[seg] if n > 1 else 0.0
+            f = (target - cum[seg]) / span if span > 0 else 0.0
+            f = min(max(f, 0.0), 1.0)
+            for c in range(3):
+                a = float(walks[i, seg, c])
+                b = float(walks[i, min(seg + 1, n - 1), c])
+                p[c] = a + (b - a) * f
+            if t > 0:
+                _push_point(p, table, sdf_origin, cell, margin, 6)
+            for c in range(3):
+                res[i, t, c] = p[c]
+
+
 def _resolve_roots(head, roots):
     """Root positions (N, 3) and outward normals (N, 3) from points or root indices."""
     arr = np.asarray(roots)
@@ -1045,9 +1083,8 @@ def grow_strands(volume: HairVolume, head, roots, *, n_points: int = 100,
     vs = volume.voxel_size
     h = 0.5 * vs
     max_steps = int(math.ceil(max_len / h))
-    if pts.shape[0] * (max_steps + 1) > 200_000_000:
-        raise InputError(f"{pts.shape[0]} strands x {max_steps} steps is too much work; lower "
-                         f"max_length or use fewer roots")
+    if pts.shape[0] > 1_000_000:
+        raise InputError(f"at most 1,000,000 roots per call, got {pts.shape[0]}")
     # Heading at the root: the field just off the scalp, else the root normal.
     probe = pts + normals * vs
     field = volume.sample_orientation(probe)
@@ -1055,27 +1092,46 @@ def grow_strands(volume: HairVolume, head, roots, *, n_points: int = 100,
     start = np.where(has[:, None], field, normals)
     start = _unit_rows(start + 0.5 * normals * has[:, None])
     grid = head.sdf_grid
+    grace = int(math.ceil(1.5 * vs / h))
+    cos_turn = float(math.cos(math.radians(turn)))
+    # Walk in chunks, so the raw walks (max_steps points each) never hold much memory.
+    parts = []
+    for lo in range(0, pts.shape[0], _GROW_CHUNK):
+        sl = slice(lo, lo + _GROW_CHUNK)
+        parts.append(_walk(volume, head, grid, pts[sl], start[sl], normals[sl], h, max_steps,
+                           cos_turn, grace, margin, n_points, step))
+    return Strands.concat(parts)
+
+
+def _walk(volume, head, grid, pts, start, normals, h, max_steps, cos_turn, grace, margin,
+          n_points, step) -> Strands:
+    """Grow one chunk of strands (see :func:`grow_strands`) and resample them."""
     out = np.zeros((pts.shape[0], max_steps + 1, 3), np.float32)
     counts = np.zeros(pts.shape[0], np.int64)
-    grace = int(math.ceil(1.5 * vs / h))
     _grow_kernel(np.ascontiguousarray(pts), np.ascontiguousarray(start), volume.occupancy,
-                 volume.orientation, volume.origin, float(vs), float(h), max_steps,
-                 float(math.cos(math.radians(turn))), grace, grid.table,
-                 np.asarray(grid.origin, np.float64), float(grid.cell), margin, out, counts)
+                 volume.orientation, volume.origin, float(volume.voxel_size), float(h),
+                 max_steps, cos_turn, grace, grid.table, np.asarray(grid.origin, np.float64),
+                 float(grid.cell), margin, out, counts)
     # Stubs: a root that could not move gets one step along its normal.
     stub = counts < 2
     if stub.any():
         out[stub, 1] = head.push_outside(pts[stub] + h * normals[stub], margin=margin)
         counts[stub] = 2
-    offsets = np.concatenate([[0], np.cumsum(counts)])
-    keep = np.arange(out.shape[1])[None, :] < counts[:, None]
-    strands = Strands(out[keep], offsets)
-    strands = strands.resample(step=step) if step is not None else strands.resample(
-        count=n_points)
-    # The spline through the points may dip a hair's breadth toward the scalp (the
-    # roots stay where they are: on it).
-    pts = strands.points.copy()
-    body = np.ones(len(pts), bool)
-    body[strands.offsets[:-1]] = False
-    pts[body] = head.push_outside(pts[body], margin=0.5 * margin)
-    return strands.with_points(pts)
+    if step is not None:
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        keep = np.arange(out.shape[1])[None, :] < counts[:, None]
+        strands = Strands(out[keep], offsets).resample(step=step)
+        # The spline through the points may dip a hair's breadth toward the scalp (the
+        # roots stay where they are: on it).
+        pts = strands.points.copy()
+        body = np.ones(len(pts), bool)
+        body[strands.offsets[:-1]] = False
+        pts[body] = head.push_outside(pts[body], margin=0.5 * margin)
+        return strands.with_points(pts)
+    # n_points at equal arc length along each walk: linear between walk points half a
+    # voxel apart (the walk turns little per step, so this is as smooth as a spline and
+    # several times faster), then kept off the head like the walk.
+    res = np.empty((pts.shape[0], n_points, 3), np.float32)
+    _resample_kernel(out, counts, grid.table, np.asarray(grid.origin, np.float64),
+                     float(grid.cell), 0.5 * margin, res)
+    return Strands.from_array(res)
