@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
@@ -31,7 +32,14 @@ from scipy.spatial import cKDTree
 from .diffusion import FaceKeepout
 from .errors import InputError
 from .strands import Strands
-from .volume import _check_camera, _check_head, _check_mask, _disk, head_occlusion
+from .volume import (
+    _check_camera,
+    _check_head,
+    _check_mask,
+    _disk,
+    head_occlusion,
+    project_points,
+)
 
 __all__ = ["CLEANUP_REASONS", "clean_strands"]
 
@@ -73,44 +81,59 @@ def _trim(strands: Strands, keep_counts: np.ndarray) -> Strands:
     return Strands(strands.points[mask], offsets)
 
 
-def _segment_flags(strands: Strands, jump_ratio: float, cos_turn: float):
-    """Points that start a jump segment, and points where the strand reverses."""
-    p = strands.points.astype(np.float64)
-    off = strands.offsets
-    n = p.shape[0]
-    seg = np.zeros((n, 3))
-    if n > 1:
-        seg[:-1] = p[1:] - p[:-1]
-    last = off[1:] - 1
-    seg[last] = 0
-    length = np.linalg.norm(seg, axis=1)
-    valid = np.ones(n, bool)
-    valid[last] = False
-    # Typical segment: the strand's median segment length.  Sorted by (strand, length),
-    # each strand's block starts with its last point (length 0, not a segment).
-    counts = strands.counts
-    strand = np.repeat(np.arange(counts.size), counts)
-    sl = length[np.lexsort((length, strand))]
-    n_seg = counts - 1
-    med = np.where(n_seg > 0, sl[np.minimum(off[:-1] + 1 + np.maximum(n_seg - 1, 0) // 2,
-                                            n - 1)], 0.0)
-    jump = valid & (length > jump_ratio * np.maximum(med[strand], 1e-6))
-    # Reversal at point j: the strand's heading turns by more than the limit there,
-    # between consecutive segments or between the two-segment chords on either side
-    # (a hairpin spread over two segments).
-    local = np.arange(n) - np.repeat(off[:-1], counts)
-    rest = np.repeat(counts, counts) - 1 - local      # points after j in its strand
-    rev = np.zeros(n, bool)
-    for span in (1, 2):
-        ok = (local >= span) & (rest >= span)
-        j = np.flatnonzero(ok)
-        inc = p[j] - p[j - span]
-        out = p[j + span] - p[j]
-        ni, no = np.linalg.norm(inc, axis=1), np.linalg.norm(out, axis=1)
-        good = (ni > 1e-12) & (no > 1e-12)
-        cosang = np.sum(inc * out, axis=1) / np.maximum(ni * no, 1e-24)
-        rev[j[good & (cosang < cos_turn)]] = True
-    return jump, rev
+@numba.njit(cache=True, nogil=True)
+def _defect_cuts(points, offsets, jump_ratio, cos_turn):
+    """Points to keep per strand before its first jump, then before its first reversal.
+
+    A *jump* is a segment longer than ``jump_ratio`` times the strand's median
+    segment; the strand keeps the points up to the segment's start.  A *reversal*
+    is a point where the heading turns by more than ``acos(cos_turn)``, between
+    consecutive segments or between the two-segment chords on either side (a hairpin
+    spread over two segments); the strand keeps the points up to it.  Returns the
+    counts after the jump cut and after both cuts (``counts`` where there is none).
+    """
+    n_strands = offsets.size - 1
+    after_jump = np.empty(n_strands, np.int64)
+    after_rev = np.empty(n_strands, np.int64)
+    for i in range(n_strands):
+        a, b = offsets[i], offsets[i + 1]
+        n = b - a
+        keep = n
+        if n > 2:
+            seg = np.empty(n - 1)
+            for k in range(n - 1):
+                d = 0.0
+                for c in range(3):
+                    e = points[a + k + 1, c] - points[a + k, c]
+                    d += e * e
+                seg[k] = math.sqrt(d)
+            limit = jump_ratio * max(np.median(seg), 1e-6)
+            for k in range(n - 1):
+                if seg[k] > limit:
+                    keep = k + 1
+                    break
+        after_jump[i] = keep
+        cut = keep
+        for j in range(1, keep - 1):
+            for span in (1, 2):
+                if j < span or j + span > keep - 1:
+                    continue
+                dot = 0.0
+                ni = 0.0
+                no = 0.0
+                for c in range(3):
+                    u = points[a + j, c] - points[a + j - span, c]
+                    v = points[a + j + span, c] - points[a + j, c]
+                    dot += u * v
+                    ni += u * u
+                    no += v * v
+                if ni > 1e-24 and no > 1e-24 and dot < cos_turn * math.sqrt(ni * no):
+                    cut = j + 1
+                    break
+            if cut < keep:
+                break
+        after_rev[i] = cut
+    return after_jump, after_rev
 
 
 def _isolated_points(strands: Strands, radius: float) -> np.ndarray:
@@ -118,30 +141,35 @@ def _isolated_points(strands: Strands, radius: float) -> np.ndarray:
 
     Points are binned in cells of ``radius``; a point is isolated when no other
     strand has a point in its cell's 3x3x3 neighbourhood.  Exact set lookups on
-    sorted (cell, strand) keys, so the cost is linear in the points.
+    sorted integer keys, per distinct cell and per distinct (cell, strand) pair rather
+    than per point, so the cost is about linear in the points.
     """
     p = strands.points.astype(np.float64)
     strand = strands.strand_index().astype(np.int64)
     cell = np.floor((p - p.min(axis=0)) / radius).astype(np.int64) + 1
     dims = cell.max(axis=0) + 2
     key = (cell[:, 0] * dims[1] + cell[:, 1]) * dims[2] + cell[:, 2]
-    # Distinct strands per cell.
-    pair = np.unique(np.stack([key, strand], axis=1), axis=0)
-    cell_keys, n_strands = np.unique(pair[:, 0], return_counts=True)
-    # (cell, strand) pairs as one sorted key, to ask whether a strand is in a cell.
     base = int(strand.max()) + 1
-    pair_keys = pair[:, 0] * base + pair[:, 1]
-    others = np.zeros(p.shape[0], np.int64)
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                k = key + (dx * dims[1] + dy) * dims[2] + dz
-                pos = np.minimum(np.searchsorted(cell_keys, k), cell_keys.size - 1)
-                total = np.where(cell_keys[pos] == k, n_strands[pos], 0)
-                mine_key = k * base + strand
-                pk = np.minimum(np.searchsorted(pair_keys, mine_key), pair_keys.size - 1)
-                others += total - (pair_keys[pk] == mine_key)
-    return others == 0
+    pair_keys, pair_of_point = np.unique(key * base + strand, return_inverse=True)
+    pair_cell, pair_strand = pair_keys // base, pair_keys % base
+    cells, cell_of_pair, strands_in_cell = np.unique(pair_cell, return_inverse=True,
+                                                     return_counts=True)
+    offsets = [(dx * dims[1] + dy) * dims[2] + dz
+               for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1)]
+    # Distinct strands summed over each cell's neighbourhood (a strand in several of
+    # the cells counts several times; so does the point's own strand, removed below).
+    around = np.zeros(cells.size, np.int64)
+    for off in offsets:
+        k = cells + off
+        pos = np.minimum(np.searchsorted(cells, k), cells.size - 1)
+        around += np.where(cells[pos] == k, strands_in_cell[pos], 0)
+    own = np.zeros(pair_keys.size, np.int64)
+    for off in offsets:
+        k = (pair_cell + off) * base + pair_strand
+        pos = np.minimum(np.searchsorted(pair_keys, k), pair_keys.size - 1)
+        own += pair_keys[pos] == k
+    others = around[cell_of_pair] - own
+    return (others == 0)[pair_of_point.reshape(-1)]
 
 
 def _length_outliers(strands: Strands, ratio: float, k: int) -> np.ndarray:
@@ -262,14 +290,14 @@ def clean_strands(strands: Strands, head, *, camera=None, region_mask=None,
         report.update(removed=0, output=0)
         return s, report
 
-    def apply(flags: np.ndarray, reason: str, keep_flagged: bool = False):
-        """Cut every strand before its first flagged point (after it if keep_flagged)."""
+    def apply(flags: np.ndarray | None, reason: str | None, first: np.ndarray | None = None):
+        """Cut every strand before its first flagged point (or to ``first`` points)."""
         nonlocal s, ids
-        first = _first_true_per_strand(flags, s.offsets)
-        if keep_flagged:
-            first = np.where(first < s.counts, first + 1, first)
+        if first is None:
+            first = _first_true_per_strand(flags, s.offsets)
         changed = first < s.counts
-        report[reason] += int(np.count_nonzero(changed))
+        if reason is not None:
+            report[reason] += int(np.count_nonzero(changed))
         keep = np.where(first < 2, 0, first)   # a lone root is no strand
         keep = np.where(changed, keep, s.counts)
         alive = keep > 0
@@ -277,10 +305,12 @@ def clean_strands(strands: Strands, head, *, camera=None, region_mask=None,
         ids = ids[alive]
 
     # 1. jumps and reversals (cut at the defect; the segment before it stays)
-    jump, rev = _segment_flags(s, jump_ratio, cos_turn)
-    apply(jump, "jump", keep_flagged=True)
-    jump, rev = _segment_flags(s, jump_ratio, cos_turn)
-    apply(rev, "reversal", keep_flagged=True)
+    after_jump, after_rev = _defect_cuts(s.points.astype(np.float64), s.offsets,
+                                         jump_ratio, cos_turn)
+    report["reversal"] += int(np.count_nonzero(after_rev < after_jump))
+    apply(None, "jump", first=after_jump)
+    alive = after_jump >= 2
+    apply(None, None, first=np.minimum(after_rev[alive], s.counts))   # counted above
 
     # 2. head penetration: push out
     if len(s):
@@ -299,7 +329,7 @@ def clean_strands(strands: Strands, head, *, camera=None, region_mask=None,
     visible_hair = None
     if cam is not None and len(s):
         grown = ndimage.binary_dilation(mask, structure=_disk(band)) if band >= 1 else mask
-        uv = cam.project(s.points)
+        uv = project_points(cam, s.points)
         col, row = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
         inside_img = (row >= 0) & (row < mask.shape[0]) & (col >= 0) & (col < mask.shape[1])
         on_hair = np.zeros(s.n_points, bool)
@@ -313,7 +343,7 @@ def clean_strands(strands: Strands, head, *, camera=None, region_mask=None,
             in_face &= ~visible_hair
         apply(in_face, "face")
         if visible_hair is not None:
-            uv = cam.project(s.points)
+            uv = project_points(cam, s.points)
             col, row = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
             inside_img = ((row >= 0) & (row < mask.shape[0]) & (col >= 0)
                           & (col < mask.shape[1]))

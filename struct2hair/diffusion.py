@@ -687,7 +687,8 @@ class FaceKeepout:
     def to_face(self, points) -> np.ndarray:
         """Points (N, 3) in the keep-out frame: (lateral, up, forward), metres."""
         p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        return (p - self.frame[0]) @ self.frame[1:].T
+        # a contiguous matrix: matmul with the transposed view is a slow loop
+        return (p - self.frame[0]) @ np.ascontiguousarray(self.frame[1:].T)
 
     def contains(self, points) -> np.ndarray:
         """Whether each point (N, 3), in metres, lies inside the keep-out."""

@@ -46,6 +46,7 @@ __all__ = [
     "extrude_to_region",
     "grow_strands",
     "head_occlusion",
+    "project_points",
     "volume_from_strands",
 ]
 
@@ -474,6 +475,17 @@ def head_occlusion(head, camera, points, *, max_distance: float = 0.6) -> np.nda
     return hidden
 
 
+def project_points(camera, points) -> np.ndarray:
+    """:meth:`AffineCamera.project` for many points, (N, 2) pixels.
+
+    The same product with a contiguous 3x2 matrix: numpy's matmul with the transposed
+    2x3 view falls back to a slow loop (about 1 s per million points).
+    """
+    cam = _check_camera(camera)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return p @ np.ascontiguousarray(cam.P[:, :3].T) + cam.P[:, 3]
+
+
 def _head_front_depth(head, cam: AffineCamera, uv: np.ndarray) -> np.ndarray:
     """Depth of the head's surface nearest the camera along each pixel's ray (NaN if
     the ray misses the head), by sphere tracing its SDF from in front of it."""
@@ -498,7 +510,7 @@ def _head_front_depth(head, cam: AffineCamera, uv: np.ndarray) -> np.ndarray:
 
 def _pixels(cam: AffineCamera, points: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
     """Rounded pixel (row, col) of points and whether it lies in the image."""
-    uv = cam.project(points)
+    uv = project_points(cam, points)
     col = np.rint(uv[:, 0]).astype(np.int64)
     row = np.rint(uv[:, 1]).astype(np.int64)
     inside = (row >= 0) & (row < shape[0]) & (col >= 0) & (col < shape[1])
@@ -612,7 +624,7 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     back = np.full(cshape, np.inf)
     if occ_idx.size:
         c = volume.centres(occ_idx)
-        uv = cam.project(c)
+        uv = project_points(cam, c)
         vr = np.floor(uv[:, 1] / cell).astype(np.int64)
         vc = np.floor(uv[:, 0] / cell).astype(np.int64)
         ok = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
@@ -662,7 +674,7 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     # Candidate voxels: every voxel of the new grid whose centre falls in a missing cell.
     idx = np.indices(shape).reshape(3, -1).T
     centres = origin + vs * (idx + 0.5)
-    uvc = cam.project(centres)
+    uvc = project_points(cam, centres)
     vr = np.floor(uvc[:, 1] / cell).astype(np.int64)
     vc = np.floor(uvc[:, 0] / cell).astype(np.int64)
     ok = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
@@ -773,7 +785,7 @@ def constrain_orientation(volume: HairVolume, camera, theta, confidence, mask, *
         depth = centres @ view
         scale = float(np.linalg.norm(cam.P[0, :3]))
         cell = max(1.0, vs * scale)
-        uv = cam.project(centres)
+        uv = project_points(cam, centres)
         cr = np.floor(uv[:, 1] / cell).astype(np.int64)
         cc = np.floor(uv[:, 0] / cell).astype(np.int64)
         cr -= cr.min()
