@@ -92,8 +92,8 @@ def slices(volume, head, path, family):
     ix = int(round((0.0 - volume.origin[0]) / volume.voxel_size))
     iy = int(round((0.0 - volume.origin[1]) / volume.voxel_size))
     for ax, (name, occ, ori, extent, labels) in zip(axes, [
-        ("sagittal slice x = 0 (face to the right)", volume.occupancy[ix].T,
-         volume.orientation[ix].transpose(1, 0, 2),
+        ("sagittal slice x = 0 (face to the right)", volume.occupancy[ix],
+         volume.orientation[ix],
          [volume.bounds[0, 2], volume.bounds[1, 2], volume.bounds[0, 1], volume.bounds[1, 1]],
          ("z (m)", "y (m)")),
         ("horizontal slice y = 0 (face down)", volume.occupancy[:, iy].T,

@@ -576,12 +576,16 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
                       thickness_m: float | None = None, max_pad_m: float = 0.15) -> HairVolume:
     """Add volume where the photo shows hair that the volume does not cover.
 
-    The grid is enlarged to cover the region's unprojection.  A pixel of the region no
-    occupied voxel projects to takes the depth range (front and back) of the nearest
-    covered pixel (at most ``thickness_m`` thick); the voxels projecting there within
-    that range, outside the head, become occupied, and their orientation is diffused
-    from the existing field.  Where the volume covers nothing at all, the depth range
-    is that of the head's front half.
+    Image cells (one voxel's footprint) of the region that no occupied voxel projects
+    to are *missing*.  The volume grows into them from its neighbouring voxels, one
+    voxel per pass (3D region growing: a voxel joins when it touches the volume,
+    projects into a missing cell and lies outside the head), so the new hair takes
+    the depth of the hair next to it — side hair below a too-short prior continues
+    down at the depth of the side hair.  Missing cells the growth cannot reach (no
+    voxel path to them) get a slab copied from the depth range of the nearest covered
+    cell, at most ``thickness_m`` thick and moved in front of the head where it would
+    lie behind it (hair the photo shows is not hidden).  The new voxels' orientation is
+    diffused from the existing field.
 
     Parameters
     ----------
@@ -592,13 +596,14 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     head : Head
         Keeps the new voxels outside the head.
     thickness_m : float, optional
-        Cap on the depth range copied into a new pixel, metres (default 6 voxels).
+        Cap on a copied slab, metres (default 6 voxels).
     max_pad_m : float
-        Most the grid may grow on each side, metres.
+        Most the grid (and the growth) may extend on each side, metres.
 
     Returns
     -------
     HairVolume
+        The grid enlarged as needed; every voxel of ``volume`` is still occupied.
     """
     volume = _check_volume(volume)
     cam = _check_camera(camera)
@@ -610,7 +615,6 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     view = cam.view_direction
     if not mask.any():
         return volume.copy()
-    # Coarse pixel cells (one voxel footprint) so that voxel centres cover every cell.
     scale = float(np.linalg.norm(cam.P[0, :3]))
     cell = max(1.0, vs * scale)
     rows, cols = np.nonzero(mask)
@@ -618,45 +622,38 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     cshape = (int(cr.max()) + 2, int(cc.max()) + 2)
     region = np.zeros(cshape, bool)
     region[cr, cc] = True
-    # The volume's depth range per cell.
-    occ_idx = np.argwhere(volume.occupancy)
-    front = np.full(cshape, -np.inf)
-    back = np.full(cshape, np.inf)
-    if occ_idx.size:
-        c = volume.centres(occ_idx)
-        uv = project_points(cam, c)
-        vr = np.floor(uv[:, 1] / cell).astype(np.int64)
-        vc = np.floor(uv[:, 0] / cell).astype(np.int64)
-        ok = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
-        depth = c[ok] @ view
-        np.maximum.at(front, (vr[ok], vc[ok]), depth)
-        np.minimum.at(back, (vr[ok], vc[ok]), depth)
-    covered = np.isfinite(front)
-    missing = region & ~covered
+
+    def depth_range(vol):
+        """Front and back depth of the occupied voxels per image cell (-inf / inf)."""
+        front = np.full(cshape, -np.inf)
+        back = np.full(cshape, np.inf)
+        idx = np.argwhere(vol.occupancy)
+        if idx.size:
+            c = vol.centres(idx)
+            uv = project_points(cam, c)
+            vr = np.floor(uv[:, 1] / cell).astype(np.int64)
+            vc = np.floor(uv[:, 0] / cell).astype(np.int64)
+            ok = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
+            depth = c[ok] @ view
+            np.maximum.at(front, (vr[ok], vc[ok]), depth)
+            np.minimum.at(back, (vr[ok], vc[ok]), depth)
+        return front, back
+
+    front, back = depth_range(volume)
+    missing = region & ~np.isfinite(front)
     if not missing.any():
         return volume.copy()
-    if covered.any():
-        _, (nr, nc) = ndimage.distance_transform_edt(~covered, return_indices=True)
-        f = front[nr, nc]
-        b = np.maximum(back[nr, nc], f - thickness)
-    else:
-        hd = head.vertices @ view
-        f = np.full(cshape, hd.max())
-        b = np.full(cshape, 0.5 * (hd.max() + hd.min()))
+
+    # Enlarge the grid to hold the missing cells' rays over the head's and the hair's
+    # depth range (within max_pad of the old grid).
+    hd = np.asarray(head.vertices) @ view
+    occ_depth = front[np.isfinite(front)]
+    d_lo = min(hd.min(), occ_depth.min() if occ_depth.size else hd.min()) - vs
+    d_hi = max(hd.max(), occ_depth.max() if occ_depth.size else hd.max()) + thickness
     mr, mc = np.nonzero(missing)
     uv = np.column_stack([(mc + 0.5) * cell, (mr + 0.5) * cell])
-    # Hair the photo shows lies in front of the head: where the copied slab is behind
-    # the head's surface along this pixel's ray, it moves in front of it.
-    surface = _head_front_depth(head, cam, uv)
-    b = b.copy()
-    f = f.copy()
-    hit = np.isfinite(surface)
-    slab = np.maximum(f[mr, mc] - b[mr, mc], 2 * vs)
-    nb_ = np.where(hit, np.maximum(b[mr, mc], surface + 0.5 * vs), b[mr, mc])
-    f[mr, mc] = np.maximum(f[mr, mc], nb_ + slab)
-    b[mr, mc] = nb_
-    # Grow the grid to hold the missing cells' unprojection (within max_pad).
-    ends = np.concatenate([cam.unproject(uv, f[mr, mc]), cam.unproject(uv, b[mr, mc])])
+    ends = np.concatenate([cam.unproject(uv, np.full(len(uv), d_lo)),
+                           cam.unproject(uv, np.full(len(uv), d_hi))])
     lo = np.maximum(np.minimum(volume.bounds[0], ends.min(axis=0) - vs),
                     volume.bounds[0] - max_pad)
     hi = np.minimum(np.maximum(volume.bounds[1], ends.max(axis=0) + vs),
@@ -671,7 +668,10 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     sl = tuple(slice(int(s), int(s) + n) for s, n in zip(shift, volume.shape, strict=True))
     occ[sl] = volume.occupancy
     ori[sl] = volume.orientation
-    # Candidate voxels: every voxel of the new grid whose centre falls in a missing cell.
+
+    # Voxels that may join: their centre projects into a missing cell, outside the head
+    # and not behind it (the photo shows the hair at that pixel, so it is in front),
+    # within the depth range of the existing hair.
     idx = np.indices(shape).reshape(3, -1).T
     centres = origin + vs * (idx + 0.5)
     uvc = project_points(cam, centres)
@@ -679,17 +679,58 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     vc = np.floor(uvc[:, 0] / cell).astype(np.int64)
     ok = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
     ok[ok] = missing[vr[ok], vc[ok]]
-    depth = centres[ok] @ view
+    surface = np.full(cshape, -np.inf)
+    surface[mr, mc] = np.nan_to_num(_head_front_depth(head, cam, uv), nan=-np.inf)
     sel = np.flatnonzero(ok)
-    within = (depth <= f[vr[sel], vc[sel]] + 0.5 * vs) & (depth >= b[vr[sel], vc[sel]] - 0.5 * vs)
-    sel = sel[within]
     if sel.size:
-        outside_head = np.asarray(head.signed_distance(centres[sel])) > 0.5 * vs
-        sel = sel[outside_head]
-        new = idx[sel]
-        occ[new[:, 0], new[:, 1], new[:, 2]] = True
-        ori = _fill_orientation(occ, ori)
-    return HairVolume(origin, vs, occ, ori)
+        depth = centres[sel] @ view
+        bad = np.asarray(head.signed_distance(centres[sel])) <= 0.5 * vs
+        bad |= depth < surface[vr[sel], vc[sel]]
+        if occ_depth.size:
+            all_back = back[np.isfinite(back)]
+            bad |= (depth > occ_depth.max() + vs) | (depth < all_back.min() - vs)
+        ok[sel[bad]] = False
+    candidate = ok.reshape(shape) & ~occ
+    grown = occ.copy()
+    for _ in range(int(math.ceil(max_pad / vs))):
+        add = ndimage.binary_dilation(grown, iterations=1, mask=candidate) & ~grown
+        if not add.any():
+            break
+        grown |= add
+
+    # Cells still uncovered: a slab from the nearest covered cell, in front of the head.
+    new_vol = HairVolume(origin, vs, grown, np.zeros(shape + (3,), np.float32))
+    front2, back2 = depth_range(new_vol)
+    covered = np.isfinite(front2)
+    left = region & ~covered
+    if left.any() and covered.any():
+        _, (nr, nc) = ndimage.distance_transform_edt(~covered, return_indices=True)
+        lr, lc = np.nonzero(left)
+        f = front2[nr[lr, lc], nc[lr, lc]]
+        b = np.maximum(back2[nr[lr, lc], nc[lr, lc]], f - thickness)
+        luv = np.column_stack([(lc + 0.5) * cell, (lr + 0.5) * cell])
+        surface = _head_front_depth(head, cam, luv)
+        hit = np.isfinite(surface)
+        slab = np.maximum(f - b, 2 * vs)
+        b = np.where(hit, np.maximum(b, surface + 0.5 * vs), b)
+        f = np.maximum(f, b + slab)
+        fmap = np.full(cshape, -np.inf)
+        bmap = np.full(cshape, np.inf)
+        fmap[lr, lc], bmap[lr, lc] = f, b
+        inleft = np.zeros(idx.shape[0], bool)
+        inb = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
+        inleft[inb] = left[vr[inb], vc[inb]]
+        sel = np.flatnonzero(inleft)
+        depth = centres[sel] @ view
+        within = (depth <= fmap[vr[sel], vc[sel]] + 0.5 * vs) & \
+            (depth >= bmap[vr[sel], vc[sel]] - 0.5 * vs)
+        sel = sel[within]
+        if sel.size:
+            sel = sel[np.asarray(head.signed_distance(centres[sel])) > 0.5 * vs]
+            grown.reshape(-1)[sel] = True
+    if not (grown & ~occ).any():
+        return HairVolume(origin, vs, occ, ori)
+    return HairVolume(origin, vs, grown, _fill_orientation(grown, ori))
 
 
 def constrain_orientation(volume: HairVolume, camera, theta, confidence, mask, *,
