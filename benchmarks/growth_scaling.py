@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _timing import best_time_and_result
+from _timing import best_time, best_time_and_result
 
 from struct2hair.chs import chs_of_hairstyle
 from struct2hair.diffusion import (
@@ -72,12 +72,14 @@ def main() -> None:
     diff_rows = []
     for n in counts:
         opts = DiffusionOptions(n_strands=n, seed=0)
-        t, res = best_time_and_result(lambda o=opts: diffuse(hsd, head, o),
-                                      5 if n <= 10_000 else 2)
-        diff_rows.append((n, t, res.n_rounds, mean_candidates(res.rounds_grown, opts,
-                                                              len(hsd))))
-        print(f"diffusion {n:>7} strands: {t:.3f} s, {res.n_rounds} rounds, "
-              f"{diff_rows[-1][3]:.1f} candidates/strand", flush=True)
+        repeats = 5 if n <= 10_000 else 2
+        t, res = best_time_and_result(lambda o=opts: diffuse(hsd, head, o), repeats)
+        cpu = best_time(lambda o=opts: diffuse(hsd, head, o), repeats,
+                        clock=time.process_time)
+        diff_rows.append((n, t, cpu, res.n_rounds,
+                          mean_candidates(res.rounds_grown, opts, len(hsd))))
+        print(f"diffusion {n:>7} strands: {t:.3f} s ({cpu:.3f} s CPU), {res.n_rounds} "
+              f"rounds, {diff_rows[-1][4]:.1f} candidates/strand", flush=True)
 
     volume = volume_from_strands(original, head)
     t_volume, _ = best_time_and_result(lambda: volume_from_strands(original, head), 3)
@@ -87,10 +89,13 @@ def main() -> None:
     for n in counts:
         idx = rng.integers(0, len(head.roots), n) if n > len(head.roots) else \
             head.spread_root_indices(n)
+        repeats = 5 if n <= 10_000 else 2
         t, strands = best_time_and_result(lambda i=idx: grow_strands(volume, head, i),
-                                          5 if n <= 10_000 else 2)
-        grow_rows.append((n, t, float(np.median(strands.lengths()))))
-        print(f"volume growth {n:>7} strands: {t:.3f} s", flush=True)
+                                          repeats)
+        cpu = best_time(lambda i=idx: grow_strands(volume, head, i), repeats,
+                        clock=time.process_time)
+        grow_rows.append((n, t, cpu, float(np.median(strands.lengths()))))
+        print(f"volume growth {n:>7} strands: {t:.3f} s ({cpu:.3f} s CPU)", flush=True)
 
     lines = [
         "# Growth cost against strand count",
@@ -99,15 +104,18 @@ def main() -> None:
         f"strands: {len(hsd)} centres), standard head, "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
         f"{time.strftime('%Y-%m-%d')}. Best of several runs; ratios to the 1,000-strand "
-        "time of the same run.",
+        "time of the same run. CPU seconds add up every thread's time (a fairer measure of "
+        "the work when other jobs share the machine).",
         "",
         "## Diffusion (thesis Alg. 5.1)",
         "",
-        "| strands | seconds | ratio to 1,000 | rounds | direction candidates / strand |",
-        "| --- | --- | --- | --- | --- |",
+        "| strands | seconds | ratio to 1,000 | CPU seconds | CPU ratio to 1,000 | rounds "
+        "| direction candidates / strand |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for n, t, rounds, cand in diff_rows:
-        lines.append(f"| {n:,} | {t:.3f} | {t / diff_rows[0][1]:.1f} | {rounds} | {cand:.1f} |")
+    for n, t, cpu, rounds, cand in diff_rows:
+        lines.append(f"| {n:,} | {t:.3f} | {t / diff_rows[0][1]:.1f} | {cpu:.3f} | "
+                     f"{cpu / diff_rows[0][2]:.1f} | {rounds} | {cand:.1f} |")
     lines += [
         "",
         "More strands need more rounds (each strand claims 25 roots a round, and 100,000 "
@@ -119,11 +127,13 @@ def main() -> None:
         f"## Volume growth (`grow_strands`, volume of {volume.n_occupied:,} voxels built in "
         f"{t_volume:.2f} s)",
         "",
-        "| strands | seconds | ratio to 1,000 | median length (m) |",
-        "| --- | --- | --- | --- |",
+        "| strands | seconds | ratio to 1,000 | CPU seconds | CPU ratio to 1,000 "
+        "| median length (m) |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
-    for n, t, length in grow_rows:
-        lines.append(f"| {n:,} | {t:.3f} | {t / grow_rows[0][1]:.1f} | {length:.3f} |")
+    for n, t, cpu, length in grow_rows:
+        lines.append(f"| {n:,} | {t:.3f} | {t / grow_rows[0][1]:.1f} | {cpu:.3f} | "
+                     f"{cpu / grow_rows[0][2]:.1f} | {length:.3f} |")
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:

@@ -900,10 +900,13 @@ def _grow_kernel(roots, ds, first_dir, candidates, us, weights, points, dirs, le
     n_points = out.shape[1]
     n_guides, n_cand = candidates.shape[0], candidates.shape[2]
     gravity = _GRAVITY_TURN
+    # One index per neighbour (strand, segment) instead of two: the insertion below
+    # moves one array less.
+    n_seg = dirs.shape[1]
+    flat_dirs = dirs.reshape((dirs.shape[0] * n_seg, 3))
     for i in numba.prange(n_new):
         best_d = np.empty(n_cand)
-        best_j = np.empty(n_cand, np.int64)
-        best_s = np.empty(n_cand, np.int64)
+        best_q = np.empty(n_cand, np.int64)   # row of the neighbour's segment in flat_dirs
         cur = roots[i].copy()
         prev = first_dir[i].copy()
         step = ds[i]
@@ -951,12 +954,10 @@ def _grow_kernel(roots, ds, first_dir, candidates, us, weights, points, dirs, le
                         continue
                     while slot > 0 and best_d[slot - 1] > d2:
                         best_d[slot] = best_d[slot - 1]
-                        best_j[slot] = best_j[slot - 1]
-                        best_s[slot] = best_s[slot - 1]
+                        best_q[slot] = best_q[slot - 1]
                         slot -= 1
                     best_d[slot] = d2
-                    best_j[slot] = j
-                    best_s[slot] = i0
+                    best_q[slot] = j * n_seg + i0
                 if count == 0:
                     continue
                 total_d = 0.0
@@ -971,7 +972,7 @@ def _grow_kernel(roots, ds, first_dir, candidates, us, weights, points, dirs, le
                 for t in range(count):
                     w = best_d[t] / total_w if total_w > 0 else 1.0 / count
                     for c in range(3):
-                        direction[c] += weights[g] * w * dirs[best_j[t], best_s[t], c]
+                        direction[c] += weights[g] * w * flat_dirs[best_q[t], c]
             norm = math.sqrt(direction[0] ** 2 + direction[1] ** 2 + direction[2] ** 2)
             if norm > 1e-9:
                 for c in range(3):
