@@ -55,6 +55,13 @@ def mean_candidates(rounds_grown: list[int], options: DiffusionOptions, n_hsd: i
     return total / max(sum(rounds_grown), 1)
 
 
+def claim_queries(rounds_grown: list[int], n_hsd: int) -> float:
+    """Claim queries per grown strand: every strand of S asks for its nearest free roots
+    every round (Alg. 5.1), so the sum over rounds of |S| divided by the strands."""
+    sizes = n_hsd + np.concatenate([[0], np.cumsum(rounds_grown)[:-1]])
+    return float(sizes.sum() / max(sum(rounds_grown), 1))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="1,000 and 10,000 only")
@@ -77,7 +84,8 @@ def main() -> None:
         cpu = best_time(lambda o=opts: diffuse(hsd, head, o), repeats,
                         clock=time.process_time)
         diff_rows.append((n, t, cpu, res.n_rounds,
-                          mean_candidates(res.rounds_grown, opts, len(hsd))))
+                          mean_candidates(res.rounds_grown, opts, len(hsd)),
+                          claim_queries(res.rounds_grown, len(hsd))))
         print(f"diffusion {n:>7} strands: {t:.3f} s ({cpu:.3f} s CPU), {res.n_rounds} "
               f"rounds, {diff_rows[-1][4]:.1f} candidates/strand", flush=True)
 
@@ -110,19 +118,22 @@ def main() -> None:
         "## Diffusion (thesis Alg. 5.1)",
         "",
         "| strands | seconds | ratio to 1,000 | CPU seconds | CPU ratio to 1,000 | rounds "
-        "| direction candidates / strand |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| direction candidates / strand | claim queries / strand |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for n, t, cpu, rounds, cand in diff_rows:
+    for n, t, cpu, rounds, cand, claims in diff_rows:
         lines.append(f"| {n:,} | {t:.3f} | {t / diff_rows[0][1]:.1f} | {cpu:.3f} | "
-                     f"{cpu / diff_rows[0][2]:.1f} | {rounds} | {cand:.1f} |")
+                     f"{cpu / diff_rows[0][2]:.1f} | {rounds} | {cand:.1f} | {claims:.1f} |")
     lines += [
         "",
-        "More strands need more rounds (each strand claims 25 roots a round, and 100,000 "
-        "roots are denser), and round `i` regresses each node over `2u + 2` candidate "
-        "strands with `u = ceil(1.5^(i+1))` capped at 16 (§5.3.2): the work per strand "
-        "grows with the candidate count shown, which is the algorithm, not the "
-        "implementation.",
+        "Every step is linear in the strands, but the algorithm does more work per strand "
+        "when there are more of them: more strands need more rounds (each strand claims 25 "
+        "roots a round, and 100,000 roots are denser); every round, every strand grown so "
+        "far asks the KD-tree for its 25 nearest free roots (claim queries / strand), and "
+        "round `i` regresses each node over `2u + 2` candidate strands with "
+        "`u = ceil(1.5^(i+1))` capped at 16 (§5.3.2; direction candidates / strand). "
+        "Both are the thesis's algorithm: faster code cannot remove them without changing "
+        "which roots each round grows and from which neighbours.",
         "",
         f"## Volume growth (`grow_strands`, volume of {volume.n_occupied:,} voxels built in "
         f"{t_volume:.2f} s)",
