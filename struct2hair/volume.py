@@ -763,7 +763,7 @@ def constrain_orientation(volume: HairVolume, camera, theta, confidence, mask, *
     theta : array_like, shape (H, W)
         Orientation, radians in [0, π), image frame (NaN where unknown).
     confidence : array_like, shape (H, W)
-        Orientation confidence (mean about 1 over the hair, 0 where unknown).
+        Orientation confidence (mean about 1 over the hair, 0 or NaN where unknown).
     mask : array_like, shape (H, W)
         Hair region the orientation is valid in.
     strokes : Strands, optional
@@ -791,7 +791,9 @@ def constrain_orientation(volume: HairVolume, camera, theta, confidence, mask, *
     cam = _check_camera(camera)
     m = _check_mask(mask, "mask")
     th = np.asarray(theta, dtype=np.float64)
+    # NaN / infinite confidence (unknown orientation) weighs nothing.
     conf = np.asarray(confidence, dtype=np.float64)
+    conf = np.where(np.isfinite(conf), conf, 0.0)
     if th.shape != m.shape or conf.shape != m.shape:
         raise InputError(f"theta {th.shape}, confidence {conf.shape} and mask {m.shape} "
                          f"must have the same (H, W) shape")

@@ -242,6 +242,11 @@ def test_constrain_orientation_follows_the_image_and_keeps_the_sign(head):
     # zero confidence: nothing changes beyond smoothing of an already constant field
     same = constrain_orientation(vol, cam, theta, np.zeros_like(conf), mask)
     assert np.allclose(same.orientation[same.occupancy], start, atol=1e-5)
+    # unknown orientation (NaN theta or confidence, as an OrientationField has off the
+    # hair) leaves the field as it was
+    unknown = constrain_orientation(vol, cam, np.full_like(theta, np.nan),
+                                    np.full_like(conf, np.nan), mask)
+    assert np.allclose(unknown.orientation[unknown.occupancy], start, atol=1e-5)
     with pytest.raises(InputError, match="same"):
         constrain_orientation(vol, cam, theta[:10], conf, mask)
 
