@@ -75,8 +75,12 @@ def _flat_scores(score: dict) -> dict:
     """One row of numbers out of a score dict (2D and/or 3D parts)."""
     row = {}
     if "2d" in score:
-        row["iou"] = score["2d"]["iou"]
-        row["hair_sale"] = score["2d"]["hair_sale_deg"]
+        s2 = score["2d"]
+        row["iou"] = s2["iou"]
+        for key in ("precision", "recall", "side_iou"):
+            if key in s2:
+                row[key] = s2[key]
+        row["hair_sale"] = s2["hair_sale_deg"]
     if "3d" in score:
         s3 = score["3d"]
         row["chamfer"] = s3["chamfer_mm"]["mean"]
@@ -88,7 +92,8 @@ def _flat_scores(score: dict) -> dict:
 
 # metric name -> (label, True if higher is better)
 _METRICS = {
-    "iou": ("IoU", True), "hair_sale": ("HairSale (°)", False),
+    "iou": ("IoU", True), "precision": ("precision", True), "recall": ("recall", True),
+    "side_iou": ("side IoU", True), "hair_sale": ("HairSale (°)", False),
     "chamfer": ("Chamfer (mm)", False), "f1@2mm": ("F1 2mm/20°", True),
     "f1@3mm": ("F1 3mm/30°", True), "f1@4mm": ("F1 4mm/40°", True),
     "len_err": ("length err (mm)", False),

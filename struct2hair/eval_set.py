@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .evaluation import hair_sale, mask_iou, score_3d
+from .evaluation import hair_sale, mask_iou, mask_precision_recall, score_3d
 from .strands import Strands
 
 __all__ = [
@@ -36,6 +36,8 @@ __all__ = [
     "trimap_from_mask",
     "hair_region_mask",
     "check_held_out",
+    "SIDE_VIEW_REACH_M",
+    "side_view_camera",
     "score_files",
     "score_prediction",
     "score_portrait_2d",
@@ -259,23 +261,92 @@ def check_held_out(db, sources) -> None:
         raise InputError(f"evaluation hairstyles are in the CHS database: {leaked[:5]}")
 
 
+#: How far (metres) beyond the head the side view frames hair; a prediction reaching
+#: further is clipped there (its spill inside the frame is still counted).
+SIDE_VIEW_REACH_M = 0.35
+
+
+def side_view_camera(head, size, *strand_sets) -> np.ndarray:
+    """The side-view camera (looking along −X, from the head's +X side) both the truth
+    and a prediction are rendered with for :func:`score_prediction`.
+
+    It frames the head and every given strand set together (one camera for all, so the
+    masks are comparable), with strand points more than :data:`SIDE_VIEW_REACH_M` beyond
+    the head's bounds left out of the framing so that one stray strand cannot shrink the
+    view to a few pixels.
+
+    Returns
+    -------
+    ndarray (2, 4)
+        Camera matrix of :func:`~struct2hair.render.standard_views`'s ``side`` view.
+    """
+    from .render import standard_views
+
+    vertices = np.asarray(head.vertices, np.float64)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    pts = [vertices]
+    for strands in strand_sets:
+        if strands is not None and strands.n_points:
+            p = np.asarray(strands.points, np.float64)
+            pts.append(np.clip(p, lo - SIDE_VIEW_REACH_M, hi + SIDE_VIEW_REACH_M))
+    pts = np.concatenate(pts)
+    bounds = np.stack([pts.min(axis=0), pts.max(axis=0)])
+    return standard_views(bounds, size, margin=0.04)["side"]
+
+
+def _view_masks(strands: Strands, P, size, head):
+    from .render import render_ground_truth
+
+    if len(strands):
+        got = render_ground_truth(strands, P, size, head=head)
+        return got.mask, got.orientation
+    h, w = (size, size) if np.isscalar(size) else tuple(size)
+    return np.zeros((h, w), bool), np.full((h, w), np.nan, np.float32)
+
+
 def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
                      max_points: int | None = 200_000, seed: int = 0) -> dict:
-    """2D (rendered with ``camera``) and 3D scores of ``pred`` against ``gt``."""
+    """2D (rendered with ``camera`` and from the side) and 3D scores of ``pred``.
+
+    Parameters
+    ----------
+    gt, pred : Strands
+        Reference and predicted hairstyles in the head frame, metres.
+    camera : AffineCamera or ndarray (2, 4)
+        The portrait's camera: the front view is rendered through it.
+    size : int or (int, int)
+        Image size of the portrait in pixels; the side view is square with the larger side.
+    head : Head, optional
+        Occludes hair behind it in both views; defaults to the standard head.
+
+    Returns
+    -------
+    dict
+        ``"2d"``: ``iou``, ``precision`` (1 − spill), ``recall`` (1 − holes) of the front
+        hair regions (strand pixels closed, :func:`hair_region_mask`), ``hair_sale_deg``
+        where both have a frontmost strand, and ``side_iou``, ``side_precision``,
+        ``side_recall`` of the hair regions rendered from the side (yaw 90°,
+        :func:`side_view_camera`).  ``"3d"``: :func:`~struct2hair.evaluation.score_3d`.
+    """
     from .head import standard_head
     from .render import render_ground_truth
 
     head = head or standard_head()
     ref = render_ground_truth(gt, getattr(camera, "P", camera), size, head=head)
-    if len(pred):
-        got = render_ground_truth(pred, getattr(camera, "P", camera), size, head=head)
-        mask_p, theta_p = got.mask, got.orientation
-    else:
-        mask_p = np.zeros_like(ref.mask)
-        theta_p = np.full(ref.mask.shape, np.nan, np.float32)
+    mask_p, theta_p = _view_masks(pred, getattr(camera, "P", camera), size, head)
     # IoU on hair regions (strand pixels closed); HairSale where both have a strand.
-    out = {"2d": {"iou": mask_iou(hair_region_mask(ref.mask), hair_region_mask(mask_p)),
+    region_ref, region_pred = hair_region_mask(ref.mask), hair_region_mask(mask_p)
+    precision, recall = mask_precision_recall(region_ref, region_pred)
+    out = {"2d": {"iou": mask_iou(region_ref, region_pred), "precision": precision,
+                  "recall": recall,
                   "hair_sale_deg": hair_sale(ref.orientation, theta_p, ref.mask, mask_p)}}
+    side_size = int(max(size) if not np.isscalar(size) else size)
+    side = side_view_camera(head, side_size, gt, pred)
+    side_ref = hair_region_mask(_view_masks(gt, side, side_size, head)[0])
+    side_pred = hair_region_mask(_view_masks(pred, side, side_size, head)[0])
+    side_precision, side_recall = mask_precision_recall(side_ref, side_pred)
+    out["2d"].update(side_iou=mask_iou(side_ref, side_pred), side_precision=side_precision,
+                     side_recall=side_recall)
     out["3d"] = score_3d(gt, pred, max_points=max_points, seed=seed)
     return out
 

@@ -5,7 +5,9 @@ the single-view hair literature uses instead:
 
 * 2D, HairStep-style: the IoU of the rendered and reference hair masks, and *HairSale*,
   the mean angle between the rendered and reference strand directions over the
-  intersection of the two masks;
+  intersection of the two masks; the IoU split into mask *precision* (how much of the
+  rendered hair lies on reference hair: 1 − spill) and *recall* (how much of the reference
+  hair is covered: 1 − holes), since one IoU hides which of the two went wrong;
 * 3D: Chamfer distance both ways, and strand-point precision / recall / F1 where a point
   matches when a point of the other set lies within a distance **and** its tangent is
   within an angle (2 mm / 20°, 3 mm / 30°, 4 mm / 40°);
@@ -29,6 +31,7 @@ __all__ = [
     "F1_THRESHOLDS",
     "PointMatch",
     "mask_iou",
+    "mask_precision_recall",
     "hair_sale",
     "chamfer_mm",
     "point_f1",
@@ -61,6 +64,45 @@ def mask_iou(mask_a, mask_b) -> float:
     if union == 0:
         return 1.0
     return float(np.count_nonzero(a & b) / union)
+
+
+def mask_precision_recall(mask_ref, mask_pred) -> tuple[float, float]:
+    """Precision and recall of a predicted mask against a reference mask.
+
+    Parameters
+    ----------
+    mask_ref, mask_pred : array_like of bool, shape (H, W)
+        Reference and predicted masks.
+
+    Returns
+    -------
+    precision : float
+        Fraction of predicted pixels that are reference pixels (1 − spill onto the
+        background).  An empty prediction has precision 0 unless the reference is empty
+        too (then 1): an empty result never scores better than a wrong one.
+    recall : float
+        Fraction of reference pixels the prediction covers (1 − holes).  An empty
+        reference gives 1.
+
+    Examples
+    --------
+    >>> ref = np.zeros((4, 4), bool); ref[:2] = True          # 8 pixels
+    >>> pred = np.zeros((4, 4), bool); pred[1:4] = True       # 12 pixels, 4 on ref
+    >>> [round(x, 3) for x in mask_precision_recall(ref, pred)]
+    [0.333, 0.5]
+    """
+    a = np.asarray(mask_ref, bool)
+    b = np.asarray(mask_pred, bool)
+    if a.shape != b.shape:
+        raise InputError(f"masks differ in shape: {a.shape} vs {b.shape}")
+    n_ref, n_pred = np.count_nonzero(a), np.count_nonzero(b)
+    hit = np.count_nonzero(a & b)
+    recall = 1.0 if n_ref == 0 else hit / n_ref
+    if n_pred == 0:
+        precision = 1.0 if n_ref == 0 else 0.0
+    else:
+        precision = hit / n_pred
+    return float(precision), float(recall)
 
 
 def _undirected_angle_deg(theta_a, theta_b) -> np.ndarray:
@@ -240,6 +282,7 @@ def score_3d(gt: Strands, pred: Strands, *, max_points: int | None = 200_000,
 
 
 def score_2d(mask_ref, theta_ref, mask_pred, theta_pred) -> dict:
-    """2D scores: hair-mask IoU and HairSale (degrees)."""
-    return {"iou": mask_iou(mask_ref, mask_pred),
+    """2D scores: hair-mask IoU, precision, recall and HairSale (degrees)."""
+    precision, recall = mask_precision_recall(mask_ref, mask_pred)
+    return {"iou": mask_iou(mask_ref, mask_pred), "precision": precision, "recall": recall,
             "hair_sale_deg": hair_sale(theta_ref, theta_pred, mask_ref, mask_pred)}

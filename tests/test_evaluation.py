@@ -10,6 +10,7 @@ from struct2hair.evaluation import (
     chamfer_mm,
     hair_sale,
     mask_iou,
+    mask_precision_recall,
     point_f1,
     score_2d,
     score_3d,
@@ -39,7 +40,8 @@ def test_self_scores_are_perfect():
     theta = np.full((8, 8), 0.3)
     mask = np.zeros((8, 8), bool)
     mask[2:6] = True
-    assert score_2d(mask, theta, mask, theta) == {"iou": 1.0, "hair_sale_deg": 0.0}
+    assert score_2d(mask, theta, mask, theta) == {"iou": 1.0, "precision": 1.0, "recall": 1.0,
+                                                  "hair_sale_deg": 0.0}
 
 
 def test_one_centimetre_shift_drops_as_expected():
@@ -95,6 +97,22 @@ def test_mask_iou_of_shifted_rectangles():
         mask_iou(a, np.zeros((3, 3), bool))
 
 
+def test_mask_precision_recall_separate_spill_from_holes():
+    ref = np.zeros((20, 20), bool)
+    ref[5:15, 5:15] = True  # 100 pixels
+    spill = ref.copy()
+    spill[5:15, 15:20] = True  # 50 extra pixels on the background
+    assert mask_precision_recall(ref, spill) == pytest.approx((100 / 150, 1.0))
+    holes = ref.copy()
+    holes[5:10, 5:15] = False  # half of the hair missing
+    assert mask_precision_recall(ref, holes) == pytest.approx((1.0, 0.5))
+    # Empty prediction: no credit; both empty: perfect.
+    assert mask_precision_recall(ref, np.zeros_like(ref)) == (0.0, 0.0)
+    assert mask_precision_recall(np.zeros_like(ref), np.zeros_like(ref)) == (1.0, 1.0)
+    with pytest.raises(InputError):
+        mask_precision_recall(ref, np.zeros((3, 3), bool))
+
+
 def test_hair_sale_is_undirected_and_bounded():
     m = np.ones((5, 5), bool)
     a = np.full((5, 5), 0.1)
@@ -133,8 +151,35 @@ def test_score_prediction_against_itself_shifted_and_empty(small_case):
     assert f1[0] < 0.5 and f1 == sorted(f1)  # looser thresholds never score lower
 
     empty = score_prediction(gt, Strands.empty(), camera, 192, head=head)
-    assert empty["2d"] == {"iou": 0.0, "hair_sale_deg": 90.0}
+    assert empty["2d"] == {"iou": 0.0, "precision": 0.0, "recall": 0.0, "hair_sale_deg": 90.0,
+                           "side_iou": 0.0, "side_precision": 0.0, "side_recall": 0.0}
     assert [m["f1"] for m in empty["3d"]["point_f1"]] == [0.0, 0.0, 0.0]
+
+
+def test_side_view_sees_depth_the_front_view_cannot(small_case):
+    from struct2hair.eval_set import score_prediction
+
+    head, gt, camera = small_case
+    same = score_prediction(gt, gt, camera, 192, head=head)["2d"]
+    assert same["side_iou"] == 1.0 and same["side_precision"] == same["side_recall"] == 1.0
+    # 1 cm sideways (along the side view's axis): the front drops, the side does not.
+    sideways = score_prediction(gt, _shift(gt, [0.01, 0.0, 0.0]), camera, 192, head=head)["2d"]
+    assert sideways["iou"] < 0.8 and sideways["side_iou"] > 0.98
+    # 2 cm backwards (along the front view's axis): the side view sees it; from the
+    # front the hair only slides behind the head, i.e. holes (recall) and no spill.
+    back = score_prediction(gt, _shift(gt, [0.0, 0.0, -0.02]), camera, 192, head=head)["2d"]
+    assert back["side_iou"] < 0.8
+    assert back["precision"] > 0.98 and back["recall"] < 0.85
+
+
+def test_front_precision_and_recall_on_a_partial_prediction(small_case):
+    from struct2hair.eval_set import score_prediction
+
+    head, gt, camera = small_case
+    left = gt.subset(np.flatnonzero(gt.roots[:, 0] < 0))  # only the left half of the scalp
+    half = score_prediction(gt, left, camera, 192, head=head)["2d"]
+    assert half["precision"] > 0.97 and half["recall"] < 0.75
+    assert half["iou"] == pytest.approx(half["recall"], abs=0.03)  # no spill: IoU = recall
 
 
 def test_eval_set_files_round_trip(tmp_path, small_case):
