@@ -213,7 +213,7 @@ def run_pipeline_on_renders(ctx: Context) -> str:
     from struct2hair.pipeline import Pipeline
 
     cases = ctx.eval_cases()
-    check_held_out(ctx.db, [c.meta["source"] for c in cases])
+    check_held_out(ctx.db, cases)
     pipe = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 4000 if ctx.quick else 10000})
     parts = []
     roots = ctx.head.roots[ctx.head.spread_root_indices(500)].astype(np.float64)

@@ -1056,11 +1056,15 @@ class CHSDatabase:
             idx = np.arange(len(self))[index]
             idx = np.atleast_1d(idx)
             keep_src = np.isin(self.sources, np.unique(self.source[idx]))
+        meta = dict(self.meta)
+        if isinstance(meta.get("provenance"), dict):
+            kept = set(self.sources[keep_src].tolist())
+            meta["provenance"] = {k: v for k, v in meta["provenance"].items() if k in kept}
         return CHSDatabase(
             self.points[idx], self.roots[idx], self.lengths[idx], self.region[idx],
             self.member_count[idx], self.point_count[idx], self.source[idx],
             self.sources[keep_src], self.source_strands[keep_src],
-            self.source_points[keep_src], dict(self.meta))
+            self.source_points[keep_src], meta)
 
     def remove_source(self, source: str) -> CHSDatabase:
         """A database without the centres of ``source``."""
@@ -1084,6 +1088,10 @@ class CHSDatabase:
         parts = [db for db in (self, other) if len(db)] or [CHSDatabase.empty(n_points)]
         meta = dict(self.meta)
         meta.update({k: v for k, v in other.meta.items() if k not in meta})
+        if "provenance" in self.meta or "provenance" in other.meta:
+            # Where each hairstyle came from must survive a merge (held-out checks).
+            meta["provenance"] = {**(other.meta.get("provenance") or {}),
+                                  **(self.meta.get("provenance") or {})}
         return CHSDatabase(
             np.concatenate([p.points for p in parts]).reshape(-1, n_points, 3),
             *(np.concatenate([getattr(p, f) for p in parts]) for f in _ARRAY_FIELDS[1:]),
@@ -1319,7 +1327,8 @@ def _normalise_inputs(inputs) -> list[tuple[str, object]]:
 
 def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, seed: int = 0,
                        progress: bool = True, jobs: int = 1, n_points: int = 32,
-                       step: float | None = None, max_iter: int = 20) -> CHSDatabase:
+                       step: float | None = None, max_iter: int = 20,
+                       provenance: dict | None = None) -> CHSDatabase:
     """Build the CHS database of a hairstyle library (thesis §3.2).
 
     Parameters
@@ -1349,12 +1358,19 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
         Arc-length step of the distance, metres (default 8 mm).
     max_iter : int, optional
         k-means iterations per hairstyle.
+    provenance : dict, optional
+        Where each hairstyle came from, ``{source_id: {"family", "seed", "parameters"}}``
+        for procedural ones; stored as ``meta["provenance"]`` so that an evaluation can
+        verify its hairstyles are not in the database
+        (:func:`struct2hair.eval_set.check_held_out`).  For a folder written by
+        :func:`struct2hair.library.build_library` it is read from its ``index.json``.
 
     Returns
     -------
     CHSDatabase
         Centres of every hairstyle that has strands (empty hairstyles are skipped and
-        listed in ``meta["skipped"]``); ``meta["build_seconds"]`` per hairstyle.
+        listed in ``meta["skipped"]``); ``meta["build_seconds"]`` per hairstyle;
+        ``meta["provenance"]`` as above (only for the hairstyles kept).
 
     References
     ----------
@@ -1368,6 +1384,10 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
     from tqdm.auto import tqdm
 
     items = _normalise_inputs(inputs)
+    if provenance is None and isinstance(inputs, (str, os.PathLike)):
+        provenance = _library_index_provenance(Path(inputs))
+    if provenance is not None and not isinstance(provenance, dict):
+        raise InputError("provenance must be a dict {source_id: {family, seed, parameters}}")
     if int(k) < 1 or int(m) < 2 or int(k) > int(m):
         raise InputError(f"need 1 <= k <= m and m >= 2, got k={k}, m={m}")
     if int(jobs) < 1:
@@ -1416,8 +1436,27 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
                "build_seconds": seconds, "load_seconds": round(load_seconds, 2),
                "skipped": skipped,
                "step": step if step is not None else DEFAULT_STEP_3D}
+    if provenance:
+        kept = set(db.sources.tolist())
+        db.meta["provenance"] = {str(src): dict(info) for src, info in provenance.items()
+                                 if str(src) in kept}
     db._version = None
     return db
+
+
+def _library_index_provenance(folder: Path) -> dict | None:
+    """``{id: {family, seed, parameters}}`` from a :func:`build_library` ``index.json``."""
+    index_path = folder / "index.json"
+    if not index_path.is_file():
+        return None
+    try:
+        entries = json.loads(index_path.read_text())
+        return {Path(e["file"]).stem: {"family": e["family"], "seed": int(e["seed"]),
+                                       "parameters": dict(e["parameters"])}
+                for e in entries}
+    except (ValueError, KeyError, TypeError) as exc:
+        log.warning("ignoring %s (not a library index: %s)", index_path, exc)
+        return None
 
 
 def _concat_many(parts: list[CHSDatabase]) -> CHSDatabase:
@@ -1489,7 +1528,10 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     path = folder / f"chs_default_{key}.npz"
     if path.exists() and not rebuild:
         try:
-            return CHSDatabase.load(path)
+            db = CHSDatabase.load(path)
+            if "provenance" not in db.meta:  # cached before provenance was recorded
+                db.meta["provenance"] = _default_provenance(db.sources, per_family, seed)
+            return db
         except CHSError as exc:
             log.warning("rebuilding the default CHS database: %s", exc.message)
     jobs = min(2, os.cpu_count() or 1) if jobs is None else int(jobs)
@@ -1499,6 +1541,31 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     db.save(tmp)
     os.replace(tmp, path)
     return db
+
+
+def _default_style_seed(seed: int, replica: int) -> int:
+    """Seed of the ``replica``-th default-library hairstyle of a family."""
+    return int(seed) * 10_000 + int(replica)
+
+
+def _default_provenance(sources, per_family: int, seed: int) -> dict:
+    """``{source: {family, seed, parameters}}`` of the default library's hairstyles.
+
+    The parameters are those :func:`~struct2hair.library.generate_hairstyle` samples from
+    the seed (:func:`~struct2hair.library.sample_parameters`), so they are recomputed
+    without growing any strand.
+    """
+    from .library import FAMILIES, sample_parameters
+
+    out = {}
+    for fam in FAMILIES:
+        for r in range(int(per_family)):
+            src = f"{fam}_{r:03d}"
+            style_seed = _default_style_seed(seed, r)
+            out[src] = {"family": fam, "seed": style_seed,
+                        "parameters": sample_parameters(fam, style_seed)}
+    wanted = set(map(str, sources))
+    return {k: v for k, v in out.items() if k in wanted}
 
 
 def _library_hairstyle(family: str, seed: int, n_strands: int) -> Strands:
@@ -1514,9 +1581,12 @@ def _build_default(*, per_family, n_strands, k, m, seed, progress, jobs) -> CHSD
 
     from .library import FAMILIES
 
-    items = [(f"{fam}_{r:03d}", partial(_library_hairstyle, fam, seed * 10_000 + r, n_strands))
+    items = [(f"{fam}_{r:03d}", partial(_library_hairstyle, fam, _default_style_seed(seed, r),
+                                        n_strands))
              for fam in FAMILIES for r in range(per_family)]
-    db = build_chs_database(items, k=k, m=m, seed=seed, progress=progress, jobs=jobs)
+    db = build_chs_database(items, k=k, m=m, seed=seed, progress=progress, jobs=jobs,
+                            provenance=_default_provenance([s for s, _ in items], per_family,
+                                                           seed))
     db.meta["library"] = {"families": list(FAMILIES), "per_family": per_family,
                           "n_strands": n_strands,
                           "generate_seconds": db.meta.get("load_seconds"),

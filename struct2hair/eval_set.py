@@ -35,7 +35,9 @@ __all__ = [
     "load_eval_case",
     "trimap_from_mask",
     "hair_region_mask",
+    "eval_case_plan",
     "check_held_out",
+    "leave_family_out",
     "SIDE_VIEW_REACH_M",
     "side_view_camera",
     "score_files",
@@ -189,9 +191,9 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     index = []
+    plan = eval_case_plan(count, seed=seed, families=families)
     for i in tqdm(range(count), desc="eval set", disable=not progress):
-        family = families[i % len(families)]
-        style_seed = EVAL_SEED_BASE + seed * 10_000 + i
+        family, style_seed = plan[i]["family"], plan[i]["seed"]
         strands, params = generate_hairstyle(family, head, seed=style_seed, n_strands=n_strands)
         yaw = float(rng.uniform(-max_yaw_deg, max_yaw_deg))
         pitch = float(rng.uniform(-5.0, 5.0))
@@ -253,12 +255,141 @@ def load_eval_case(directory) -> EvalCase:
     )
 
 
-def check_held_out(db, sources) -> None:
-    """Raise :class:`InputError` if any evaluation source is in the CHS database."""
-    present = set(map(str, getattr(db, "sources", [])))
-    leaked = sorted(set(sources) & present)
+def eval_case_plan(count: int, *, seed: int = 0, families=None) -> list[dict]:
+    """Family, hairstyle seed and parameters of each case :func:`make_eval_set` renders.
+
+    Computed without growing or rendering anything, so a database can be checked against
+    an evaluation set before the set exists (:func:`check_held_out`).
+
+    Returns
+    -------
+    list of dict
+        ``{"case", "family", "seed", "source", "parameters"}`` per case.
+    """
+    from .library import FAMILIES, sample_parameters
+
+    if int(count) < 1:
+        raise InputError(f"count must be at least 1, got {count}")
+    families = tuple(families or FAMILIES)
+    plan = []
+    for i in range(int(count)):
+        family = families[i % len(families)]
+        style_seed = EVAL_SEED_BASE + int(seed) * 10_000 + i
+        plan.append({"case": f"case_{i:03d}", "family": family, "seed": style_seed,
+                     "source": f"eval-{family}-{style_seed}",
+                     "parameters": {"family": family, "seed": style_seed,
+                                    **sample_parameters(family, style_seed)}})
+    return plan
+
+
+def _case_identity(case) -> tuple[str | None, str | None, int | None, dict | None]:
+    """(source name, family, seed, parameters) of an eval case, its meta, or a name."""
+    if isinstance(case, str):
+        return case, None, None, None
+    meta = getattr(case, "meta", case)
+    if not isinstance(meta, dict):
+        raise InputError("check_held_out takes eval cases, their meta dicts or source names")
+    params = meta.get("parameters")
+    seed = meta.get("seed")
+    return (meta.get("source"), meta.get("family"), None if seed is None else int(seed),
+            dict(params) if isinstance(params, dict) else None)
+
+
+def _same_parameters(a: dict, b: dict, rtol: float = 1e-9) -> bool:
+    """Whether two hairstyle parameter dicts are equal (family and every shared number)."""
+    a = {k: v for k, v in a.items() if k != "seed"}
+    b = {k: v for k, v in b.items() if k != "seed"}
+    if set(a) != set(b):
+        return False
+    for key, va in a.items():
+        vb = b[key]
+        if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
+            if not np.isclose(float(va), float(vb), rtol=rtol, atol=1e-12):
+                return False
+        elif va != vb:
+            return False
+    return True
+
+
+def check_held_out(db, cases, *, allow_unknown: bool = False) -> None:
+    """Raise :class:`InputError` if an evaluation hairstyle is in the CHS database.
+
+    A database hairstyle leaks into the evaluation when it has the same source name, the
+    same family **and** seed (the same strands), or the same family and parameters (the
+    same hairstyle from another seed) as an evaluation case.  The database's
+    ``meta["provenance"]`` (``{source: {family, seed, parameters}}``, recorded by
+    :func:`~struct2hair.chs.build_chs_database` and
+    :func:`~struct2hair.chs.default_chs_database`) is what makes the last two checkable.
+
+    Parameters
+    ----------
+    db : CHSDatabase
+    cases : iterable
+        :class:`EvalCase` objects, their ``meta`` dicts (``family``, ``seed``,
+        ``parameters``, ``source``), entries of :func:`eval_case_plan`, or plain source
+        names (name check only).
+    allow_unknown : bool
+        Accept database sources without provenance (they can only be checked by name);
+        by default they raise, since nothing says they are not the evaluation hairstyles.
+
+    Raises
+    ------
+    InputError
+        Naming the leaked (or unverifiable) sources.
+    """
+    sources = [str(s) for s in getattr(db, "sources", [])]
+    provenance = (getattr(db, "meta", None) or {}).get("provenance") or {}
+    identities = [_case_identity(c) for c in cases]
+    names = {name for name, *_ in identities if name is not None}
+    leaked = []
+    for src in sources:
+        if src in names:
+            leaked.append(f"{src} (same name)")
+            continue
+        info = provenance.get(src)
+        if not info:
+            continue
+        fam, seed = info.get("family"), info.get("seed")
+        params = {"family": fam, **(info.get("parameters") or {})}
+        for name, c_fam, c_seed, c_params in identities:
+            if c_fam is None or c_fam != fam:
+                continue
+            if c_seed is not None and seed is not None and int(seed) == c_seed:
+                leaked.append(f"{src} (family {fam}, seed {seed} = {name})")
+                break
+            if c_params is not None and _same_parameters(params, {"family": c_fam,
+                                                                   **c_params}):
+                leaked.append(f"{src} (same {fam} parameters as {name})")
+                break
     if leaked:
-        raise InputError(f"evaluation hairstyles are in the CHS database: {leaked[:5]}")
+        raise InputError(f"{len(leaked)} evaluation hairstyle(s) are in the CHS database: "
+                         f"{'; '.join(leaked[:5])}")
+    unknown = [s for s in sources if s not in provenance]
+    if unknown and not allow_unknown:
+        raise InputError(f"{len(unknown)} CHS database source(s) have no recorded provenance "
+                         f"(family, seed, parameters), so the evaluation cannot be shown to be "
+                         f"held out: {unknown[:5]}; pass allow_unknown=True to check names only")
+
+
+def leave_family_out(db, family: str):
+    """The database without the hairstyles of ``family`` (by ``meta["provenance"]``).
+
+    The evaluation's *leave-one-family-out* run scores each case against this: the
+    pipeline has then never seen a hairstyle of the kind it is asked to reconstruct.
+
+    Raises
+    ------
+    InputError
+        If the database has no provenance, or nothing would be left.
+    """
+    provenance = (getattr(db, "meta", None) or {}).get("provenance")
+    if not provenance:
+        raise InputError("the CHS database records no provenance; cannot tell families apart")
+    keep = [s for s in db.sources.tolist()
+            if (provenance.get(s) or {}).get("family") != family]
+    if not keep:
+        raise InputError(f"every hairstyle of the CHS database is of family {family!r}")
+    return db.subset(sources=keep)
 
 
 #: How far (metres) beyond the head the side view frames hair; a prediction reaching
