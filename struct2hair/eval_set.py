@@ -11,8 +11,9 @@ face_features=True)``) so that the pipeline can also find the face and estimate 
 itself, as on a photo.
 
 ``score_files`` scores a predicted hairstyle against one of these (2D and 3D), and
-``score_portrait_2d`` scores one on a real portrait (2D only: the trimap's hair region and
-the Gabor orientation field are the reference).
+``score_portrait_2d`` scores one on a real portrait (2D only) against a hair mask or trimap a
+person made — its full hair region, sure hair plus the matted band — and, for HairSale, an
+orientation field from another filter at another scale than the pipeline's.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from .errors import ImageError, InputError, NoHairError
 from .evaluation import hair_sale, mask_iou, mask_precision_recall, score_3d
 from .strands import Strands
 
@@ -42,6 +43,8 @@ __all__ = [
     "side_view_camera",
     "score_files",
     "score_prediction",
+    "PORTRAIT_ORIENTATION_REFERENCE",
+    "portrait_reference_region",
     "score_portrait_2d",
 ]
 
@@ -496,20 +499,146 @@ def score_files(gt_path, pred_path, camera_path, *, size=None, head=None) -> dic
                             head=head)
 
 
-def score_portrait_2d(portrait, trimap, pred: Strands, camera, *, head=None) -> dict:
-    """2D scores on a real portrait: the trimap's hair (255, plus the unknown band when it
-    was matted into hair) and the Gabor orientation field are the reference."""
+#: The orientation reference :func:`score_portrait_2d` uses when asked for HairSale on a
+#: real portrait: another filter (steerable, not the pipeline's Gabor bank) at twice the
+#: default scale, without the refinement the pipeline applies, so that HairSale does not
+#: measure the pipeline against the field its own strokes were traced along.  It is
+#: image-derived, not ground truth: on synthetic renders it lies some 25-35° from the
+#: true strand directions (``benchmarks/results.py`` measures it), which is why the
+#: benchmark does not report HairSale on real photos and the default is off.
+PORTRAIT_ORIENTATION_REFERENCE = {"method": "steerable", "sigma": 3.0, "refine_passes": 0}
+
+
+def _as_reference_array(reference, shape) -> np.ndarray:
+    """An (H, W) uint8 0..255 array from a bool / 0-1 / 0-255 / float / image reference."""
+    from .image_io import _array_to_uint8, _decode, _grey
+
+    if isinstance(reference, np.ndarray):
+        arr = reference
+        if arr.ndim == 3:
+            arr = _grey(_array_to_uint8(arr, "the reference"))
+        if arr.dtype != bool and np.issubdtype(arr.dtype, np.integer) and arr.size \
+                and arr.min() >= 0 and arr.max() <= 1:
+            arr = arr.astype(bool)  # a 0/1 mask, not an almost-black image
+        arr = _array_to_uint8(arr, "the reference")
+    else:
+        decoded, has_alpha = _decode(reference, 40_000_000)
+        if has_alpha and decoded[..., 3].min() != decoded[..., 3].max():
+            arr = decoded[..., 3]
+        else:
+            arr = _grey(decoded)
+    if arr.shape != tuple(shape[:2]):
+        raise ImageError(f"the reference is {arr.shape[1] if arr.ndim == 2 else arr.shape}"
+                         f"x{arr.shape[0]} pixels but the portrait is {shape[1]}x{shape[0]}")
+    return arr
+
+
+def portrait_reference_region(portrait, reference, *, kind: str = "auto") -> np.ndarray:
+    """The full hair region a reference marks on a portrait (what is scored against).
+
+    Parameters
+    ----------
+    portrait : ndarray, shape (H, W, 3), uint8
+    reference : ndarray, path or image
+        A hair **mask** (bool, 0/1, 0/255, soft coverage, JPEG-compressed values like 250)
+        or a **trimap** (0 background, 255 hair, anything else unknown; values within 16
+        levels of 0 / 255 count as those, as :func:`~struct2hair.image_io.load_trimap`).
+    kind : {"auto", "mask", "trimap"}
+        ``"auto"`` takes a bool or two-level array as a mask and anything with an unknown
+        band (more than 0.1 % of the pixels strictly between the two levels) as a trimap.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+        For a mask, coverage ≥ 0.5.  For a trimap, the sure hair **plus** the unknown band
+        where the KNN matte (:func:`~struct2hair.hair_region.knn_matting_region`) gives
+        coverage ≥ 0.5 — the whole hair, not only its eroded core.
+
+    Raises
+    ------
+    NoHairError
+        If the reference marks no pixel as hair.
+    ImageError
+        If its size differs from the portrait's.
+    InputError
+        For an unknown ``kind``.
+    """
+    from .image_io import load_trimap
+
+    image = np.asarray(portrait)
+    if kind not in ("auto", "mask", "trimap"):
+        raise InputError(f"kind must be 'auto', 'mask' or 'trimap', got {kind!r}")
+    grey = _as_reference_array(reference, image.shape)
+    if kind == "auto":
+        between = (grey >= 16) & (grey <= 239)
+        kind = "trimap" if between.mean() > 0.001 else "mask"
+    if kind == "mask":
+        region = grey >= 128
+        if not region.any():
+            raise NoHairError("the reference mask marks no pixel as hair")
+        return region
+    tri = load_trimap(grey, image.shape[:2])  # raises NoHairError without sure hair
+    region = tri == 255
+    band = tri == 128
+    if band.any():
+        from .hair_region import knn_matting_region
+
+        alpha = knn_matting_region(image, tri)
+        region |= band & (alpha >= 0.5)
+    return region
+
+
+def score_portrait_2d(portrait, reference, pred: Strands, camera, *, head=None,
+                      kind: str = "auto", orientation: bool = False) -> dict:
+    """2D scores of a reconstruction on a real portrait against an independent reference.
+
+    Parameters
+    ----------
+    portrait : ndarray, shape (H, W, 3), uint8
+    reference : mask or trimap
+        The hair as a person marked it (see :func:`portrait_reference_region`); it must
+        not be an output of the pipeline being scored.
+    pred : Strands
+        The reconstruction, head frame, metres (empty: a failure, IoU 0 / HairSale 90).
+    camera : AffineCamera or ndarray (2, 4)
+        The camera the reconstruction came with.
+    head : Head, optional
+        Occludes hair behind it; default the standard head.
+    kind : {"auto", "mask", "trimap"}
+        How to read ``reference``.
+    orientation : bool
+        Also compute HairSale against :data:`PORTRAIT_ORIENTATION_REFERENCE` (a steerable
+        filter at σ = 3 px: a different filter at another scale than the pipeline's).  Off
+        by default: that reference is itself far from the true directions (see there).
+
+    Returns
+    -------
+    dict
+        ``{"2d": {"iou", "precision", "recall", "hair_sale_deg" (when asked),
+        "reference_pixels"}}``; the rendered hair region is the strand pixels closed
+        (:func:`hair_region_mask`), as on the synthetic set.
+
+    Raises
+    ------
+    NoHairError
+        If the reference marks nothing as hair.
+    ImageError
+        If reference and portrait differ in size.
+    """
     from .head import standard_head
     from .orientation import orientation_map
-    from .render import render_ground_truth
 
     head = head or standard_head()
     image = np.asarray(portrait)
-    tri = np.asarray(trimap)
-    if tri.shape != image.shape[:2]:
-        raise InputError(f"trimap {tri.shape} and portrait {image.shape[:2]} differ in size")
-    ref_mask = tri == 255
-    field = orientation_map(image, ref_mask)
-    got = render_ground_truth(pred, getattr(camera, "P", camera), image.shape[:2], head=head)
-    return {"2d": {"iou": mask_iou(ref_mask, hair_region_mask(got.mask)),
-                   "hair_sale_deg": hair_sale(field.theta, got.orientation, ref_mask, got.mask)}}
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ImageError(f"the portrait must be (H, W, 3) RGB, got shape {image.shape}")
+    ref_mask = portrait_reference_region(image, reference, kind=kind)
+    mask_p, theta_p = _view_masks(pred, getattr(camera, "P", camera), image.shape[:2], head)
+    region_p = hair_region_mask(mask_p)
+    precision, recall = mask_precision_recall(ref_mask, region_p)
+    out = {"iou": mask_iou(ref_mask, region_p), "precision": precision, "recall": recall,
+           "reference_pixels": int(ref_mask.sum())}
+    if orientation:
+        field = orientation_map(image, ref_mask, **PORTRAIT_ORIENTATION_REFERENCE)
+        out["hair_sale_deg"] = hair_sale(field.theta, theta_p, ref_mask, mask_p)
+    return {"2d": out}

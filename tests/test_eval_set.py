@@ -98,3 +98,60 @@ def test_leave_family_out_drops_exactly_that_family(tiny_default):
     assert fams == set(FAMILIES) - {family}
     assert len(rest) == len(clean) - len(clean.indices_of(f"{family}_000"))
     assert set(rest.meta["provenance"]) == set(rest.sources.tolist())
+
+
+# ------------------------------------------------------------ real-portrait scoring
+@pytest.fixture(scope="module")
+def rendered_portrait():
+    """A 128² portrait of a bob, its true strands, camera and exact hair region."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+
+    head = standard_head()
+    strands, _ = generate_hairstyle("bob", head, seed=7, n_strands=1500)
+    camera = eval_camera(128)
+    image = render_strands(strands, camera.P, 128, head=head, background=(200, 210, 220),
+                           seed=7)
+    region = hair_region_mask(render_ground_truth(strands, camera.P, 128, head=head).mask)
+    return head, strands, camera, image, region
+
+
+def test_portrait_scores_truth_against_its_own_reference(rendered_portrait):
+    from struct2hair.eval_set import score_portrait_2d, trimap_from_mask
+
+    head, strands, camera, image, region = rendered_portrait
+    # The exact region as a mask, in every encoding a user may hand in: perfect IoU.
+    for ref in (region, region.astype(np.uint8), region.astype(np.uint8) * 250,
+                region.astype(np.float32)):
+        s = score_portrait_2d(image, ref, strands, camera, head=head)["2d"]
+        assert s["iou"] == 1.0 and s["precision"] == s["recall"] == 1.0
+    # As a trimap (sure hair eroded by 6 px, JPEG-ish 250 for hair): the matted band
+    # counts as hair, so the truth scores close to 1, not the ~0.05 of the eroded core
+    # at this size.
+    tri = trimap_from_mask(region, band=6)
+    tri[tri == 255] = 250
+    s = score_portrait_2d(image, tri, strands, camera, head=head)["2d"]
+    assert s["iou"] > 0.85 and s["recall"] > 0.85
+    assert "hair_sale_deg" not in s  # no independent orientation reference by default
+    with_flow = score_portrait_2d(image, tri, strands, camera, head=head, orientation=True)
+    assert 0.0 < with_flow["2d"]["hair_sale_deg"] < 45.0
+
+
+def test_portrait_score_failures_and_bad_references(rendered_portrait):
+    from struct2hair.errors import ImageError, NoHairError
+    from struct2hair.eval_set import score_portrait_2d
+    from struct2hair.strands import Strands
+
+    head, strands, camera, image, region = rendered_portrait
+    empty = score_portrait_2d(image, region, Strands.empty(), camera, head=head,
+                              orientation=True)["2d"]
+    assert empty["iou"] == 0.0 and empty["hair_sale_deg"] == 90.0 and empty["recall"] == 0.0
+    with pytest.raises(NoHairError, match="no pixel as hair"):
+        score_portrait_2d(image, np.zeros(region.shape, bool), strands, camera, head=head)
+    with pytest.raises(NoHairError):
+        score_portrait_2d(image, np.full(region.shape, 128, np.uint8), strands, camera,
+                          head=head, kind="trimap")
+    with pytest.raises(ImageError, match="pixels"):
+        score_portrait_2d(image, region[:64], strands, camera, head=head)

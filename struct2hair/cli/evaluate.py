@@ -136,7 +136,7 @@ def _register_eval(app: typer.Typer) -> None:
             image = load_portrait(portrait)
             result = eval_set.score_portrait_2d(
                 image, load_trimap(trimap, image.shape[:2]), read_strands(pred),
-                AffineCamera.from_json(camera.read_text()), head=head_obj)
+                AffineCamera.from_json(camera.read_text()), head=head_obj, kind="trimap")
         else:
             raise InputError("give --gt (synthetic case) or --portrait with --trimap (real)")
         typer.echo(json.dumps(result, indent=1))
