@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -71,8 +72,31 @@ def gravity_hsd_factory():
     return _gravity_hsd
 
 
+# --- dependencies that must not skip under CI ---
+def in_ci() -> bool:
+    """Whether this run is CI (``CI`` set, and not ``false`` / ``0``; as scripts/test)."""
+    value = os.environ.get("CI", "")
+    return value not in ("", "false", "0")
+
+
+def skip_unless_ci(reason: str) -> None:
+    """Skip for a missing external dependency on a developer's machine; under CI, fail.
+
+    A CI run that skips the PostgreSQL or browser tests would report green without
+    having run them; ``scripts/test`` installs and starts what they need, so a missing
+    one there is an error to fix, not a reason to skip.
+    """
+    if in_ci():
+        pytest.fail(f"{reason} — under CI (CI={os.environ.get('CI')!r}) this test must run, "
+                    "not skip; scripts/test installs and starts it", pytrace=False)
+    pytest.skip(reason)
+
+
 # --- service ---
-_PG_ADMIN_URL = "postgresql://postgres@127.0.0.1:5432/test"
+#: Admin connection of the PostgreSQL tests (trust auth as user postgres); override with
+#: STRUCT2HAIR_TEST_PG_URL for a server elsewhere.
+_PG_ADMIN_URL = os.environ.get("STRUCT2HAIR_TEST_PG_URL",
+                               "postgresql://postgres@127.0.0.1:5432/test")
 
 
 @pytest.fixture(scope="session")
@@ -133,15 +157,21 @@ def postgres_url():
     """A uniquely named PostgreSQL database for this test run (dropped after it)."""
     import uuid
 
-    psycopg = pytest.importorskip("psycopg")
+    import psycopg  # a pinned dependency: a broken install must fail, not skip
+    from psycopg.conninfo import conninfo_to_dict
+
     try:
         admin = psycopg.connect(_PG_ADMIN_URL, autocommit=True, connect_timeout=3)
     except psycopg.OperationalError as exc:
-        pytest.skip(f"PostgreSQL on 127.0.0.1:5432 is not reachable: {exc}")
+        skip_unless_ci(f"PostgreSQL at {_PG_ADMIN_URL} is not reachable: "
+                       f"{str(exc).strip().splitlines()[0] if str(exc).strip() else exc}")
     name = f"s2h_test_{uuid.uuid4().hex[:12]}"
     admin.execute(f'CREATE DATABASE "{name}"')
+    info = conninfo_to_dict(_PG_ADMIN_URL)
+    host, port, user = info.get("host", "127.0.0.1"), info.get("port", "5432"), info.get(
+        "user", "postgres")
     try:
-        yield f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
+        yield f"postgresql+psycopg://{user}@{host}:{port}/{name}"
     finally:
         admin.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
         admin.close()

@@ -174,7 +174,8 @@ def test_fringe_appends_front_strokes(long_hsd, diffusion_head):
 
 
 def test_fringe_strokes_from_a_chs_database(diffusion_head, gravity_hsd_factory):
-    chs = pytest.importorskip("struct2hair.chs")
+    from struct2hair import chs
+
     fringe_like = fringe_strokes(diffusion_head, count=10, seed=1).resample(count=16)
     back = gravity_hsd_factory(diffusion_head, 10, seed=3).strokes.resample(count=16)
     both = Strands.concat([fringe_like, back])

@@ -238,7 +238,7 @@ def _matched_distance(original: Strands, regrown: Strands, count: int = 32) -> n
 
 
 def test_regrowth_from_chs_is_close_to_the_library_hairstyle(diffusion_head):
-    library = pytest.importorskip("struct2hair.library")
+    from struct2hair import library
     from struct2hair.chs import chs_of_hairstyle
 
     original, _ = library.generate_hairstyle("short_straight", diffusion_head, seed=0,

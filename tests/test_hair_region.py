@@ -46,6 +46,31 @@ def test_auto_trimap_finds_hair_above_the_face(small_astronaut, astronaut_trimap
     assert (grown & ~hair & band).sum() / max(1, (grown & ~hair).sum()) > 0.99
 
 
+def test_automatic_region_covers_the_hair_of_a_rendered_portrait():
+    """Recall as well as precision: on a rendered bob with a painted face (exact truth),
+    the automatic region keeps to the hair *and* covers most of it, down to the ends."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.evaluation import mask_precision_recall
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+
+    head = standard_head()
+    strands, _ = generate_hairstyle("bob", head, seed=7, n_strands=4000)
+    camera = eval_camera(192)
+    image = render_strands(strands, camera.P, 192, head=head, background=(200, 210, 220),
+                           seed=7, face_features=True)
+    truth = hair_region_mask(render_ground_truth(strands, camera.P, 192, head=head).mask)
+    region = hair_region(image)
+    precision, recall = mask_precision_recall(truth, region.mask)
+    # Measured: precision 0.999, recall 0.93 (the sure hair alone: recall 0.44).
+    assert precision > 0.95
+    assert recall > 0.85
+    rows = np.flatnonzero(truth.any(axis=1))
+    lowest = region.mask[rows[-1] - 8:rows[-1] + 1].sum() / truth[rows[-1] - 8:rows[-1] + 1].sum()
+    assert lowest > 0.5  # the ends of the bob, not only the cap over the forehead
+
+
 def test_matting_matches_a_full_pymatting_solve(small_astronaut, astronaut_trimap):
     import pymatting
 

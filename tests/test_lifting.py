@@ -239,8 +239,52 @@ def test_build_hsd_keeps_image_positions_and_exact_roots(head, db):
         assert set(p) >= {"source", "centre", "distance", "root", "order"}
         assert p["source"] == db.source[p["centre"]] and p["distance"] >= 0
     assert hsd.meta["camera"]["P"] == cam.P.tolist()
-    # Matching finds the centres the strokes were cut from most of the time.
+    # Each stroke takes the depth profile of the centre it was matched to (relative to its
+    # root, which sits on the scalp): measured at most 0.12 mm off on average here.
+    depth = cam.view_direction
+    for lifted, p in zip(hsd.strokes, hsd.provenance, strict=True):
+        lifted = np.asarray(lifted, np.float64)
+        centre = np.asarray(db.points[p["centre"]], np.float64)
+        expected = np.interp(_relative_arc(cam.project(lifted)),
+                             _relative_arc(cam.project(centre)), centre @ depth)
+        error_mm = np.abs((lifted - lifted[0]) @ depth - (expected - centre[0] @ depth)) * 1000
+        assert error_mm.mean() < 1.0, p
+    # End to end, the roots are chosen from the image alone, and on this sphere a stroke
+    # that starts 3 points down its strand is often attached to another root (median
+    # 24 mm away), which rules the true centre out by root depth: the match rate is only
+    # about 2/3 here.  The next test isolates matching and depth transfer.
     assert np.mean([p["centre"] == c for p, c in zip(hsd.provenance, picks, strict=True)]) >= 0.5
+
+
+def _relative_arc(uv: np.ndarray) -> np.ndarray:
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(uv, axis=0), axis=1))]
+    return s / s[-1]
+
+
+def test_matching_and_depth_transfer_with_the_true_roots(head, db):
+    """Strokes cut from known centres, attached at those centres' roots: the matcher
+    must find the centres and the lifted strokes must take their depth."""
+    cam = _camera()
+    picks = np.random.default_rng(5).choice(len(db), 12, replace=False)
+    centres = np.asarray(db.points, np.float64)[picks]
+    strokes = Strands.from_list([cam.project(c[3:]) for c in centres])
+    roots = np.argmin(np.linalg.norm(head.roots[None] - centres[:, None, 0], axis=2), axis=1)
+    assert np.linalg.norm(head.roots[roots] - centres[:, 0], axis=1).max() < 1e-6
+    attached = attach_strokes(strokes, cam, head, root_index=roots)
+    depth = cam.view_direction
+    matches = match_strokes(attached, CHSIndex(db, cam), k_candidates=len(db),
+                            root_depths=head.roots[roots] @ depth)
+    assert np.mean([m.centre == c for m, c in zip(matches, picks, strict=True)]) >= 11 / 12
+    for stroke, match, root in zip(attached, matches, roots, strict=True):
+        centre = np.asarray(db.points[match.centre], np.float64)
+        lifted = transfer_depth(stroke, centre, cam, root_3d=head.roots[root])
+        assert np.allclose(cam.project(lifted), stroke, atol=0.05)  # image position kept
+        # Depth along the view at the same relative arc length (in the image) as on the
+        # matched centre: within a millimetre on average, 3 mm everywhere.
+        expected = np.interp(_relative_arc(stroke), _relative_arc(cam.project(centre)),
+                             centre @ depth)
+        error_mm = np.abs(lifted @ depth - expected) * 1000
+        assert error_mm.mean() < 1.0 and error_mm.max() < 3.0
 
 
 def test_bad_inputs(head, db):

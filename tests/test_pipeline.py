@@ -10,6 +10,7 @@ from PIL import Image
 
 from struct2hair.camera import AffineCamera
 from struct2hair.errors import CameraError, InputError, NoFaceError
+from struct2hair.evaluation import mask_iou, mask_precision_recall
 from struct2hair.pipeline import STAGES, Pipeline, PipelineOptions
 
 
@@ -55,6 +56,14 @@ def test_options_defaults_and_validation():
 
 
 # ---------------------------------------------------------------------- full run
+def _drawn_region(strands, camera, shape, head):
+    """The hair region of ``strands`` rendered through ``camera`` (closed strand pixels)."""
+    from struct2hair.eval_set import hair_region_mask
+    from struct2hair.render import render_ground_truth
+
+    return hair_region_mask(render_ground_truth(strands, camera.P, shape, head=head).mask)
+
+
 def test_astronaut_reconstruction(astronaut_run, diffusion_head, pipeline):
     result, calls = astronaut_run
     assert len(result.strands) == 1000 and result.strands.dim == 3
@@ -85,8 +94,15 @@ def test_astronaut_reconstruction(astronaut_run, diffusion_head, pipeline):
         in_plane = np.linalg.norm(np.diff(flat[lo:hi], axis=0), axis=1).sum() / scale
         centre = np.asarray(pipeline.chs.points[p["centre"]], np.float64)
         assert in_plane <= 2.0 * np.linalg.norm(np.diff(centre, axis=0), axis=1).sum() + 0.01
-    tips = result.camera.project(hsd.strokes.tips)
-    assert np.all((tips > -50) & (tips < 562))
+    # Projected back through the camera, the strokes lie on the hair region and the
+    # hairstyle covers it (measured: stroke precision 1.00; strands IoU 0.54, recall 0.91;
+    # with the camera moved 120 px sideways the IoU is 0.05).
+    region = result.region.mask
+    strokes_drawn = _drawn_region(hsd.strokes, result.camera, region.shape, diffusion_head)
+    assert mask_precision_recall(region, strokes_drawn)[0] > 0.95
+    drawn = _drawn_region(result.strands, result.camera, region.shape, diffusion_head)
+    assert mask_iou(region, drawn) > 0.4
+    assert mask_precision_recall(region, drawn)[1] > 0.8
     assert set(result.timings) == set(STAGES) | {"total"}
     assert result.timings["total"] >= sum(result.timings[s] for s in STAGES) - 1e-6
 

@@ -224,11 +224,21 @@ class DevTools:
         self.sock.close()
 
 
+@pytest.fixture
+def chromium() -> str:
+    """Path of headless Chromium (STRUCT2HAIR_CHROMIUM, else ``chromium`` on PATH)."""
+    from conftest import skip_unless_ci
+
+    path = os.environ.get("STRUCT2HAIR_CHROMIUM") or shutil.which("chromium") \
+        or shutil.which("chromium-browser")
+    if path is None or not os.access(path, os.X_OK):
+        skip_unless_ci(f"chromium is not installed ({path or 'not on PATH'}; scripts/test "
+                       "installs Debian's package)")
+    return path
+
+
 def test_demo_page_uploads_follows_and_shows_the_hair_in_headless_chromium(
-        postgres_service, service_portrait, tmp_path):
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        pytest.skip("chromium is not installed (scripts/test installs Debian's package)")
+        chromium, postgres_service, service_portrait, tmp_path):
     base, _ = postgres_service
     portrait, mask = tmp_path / "portrait.png", tmp_path / "mask.png"
     portrait.write_bytes(service_portrait["portrait_256"])

@@ -144,7 +144,6 @@ def test_pictures_draw_each_stroke_in_its_colour(falling_sketch):
 # ---------------------------------------------------------------------------- pipeline + CLI
 @pytest.fixture(scope="module")
 def astronaut_sketch_dir(tmp_path_factory, astronaut):
-    pytest.importorskip("struct2hair.hair_region")
     from struct2hair.cli import main
 
     folder = tmp_path_factory.mktemp("sketch")
@@ -183,7 +182,6 @@ def test_cli_sketch_writes_every_file(astronaut_sketch_dir, astronaut):
 
 
 def test_cli_sketch_bad_inputs_exit_2(tmp_path, astronaut, capsys):
-    pytest.importorskip("struct2hair.hair_region")
     from struct2hair.cli import main
 
     portrait = tmp_path / "p.png"

@@ -85,7 +85,8 @@ def test_trace_noisy_field_still_follows_curves():
 
 
 def test_trace_sine_image_through_orientation_map():
-    orientation = pytest.importorskip("struct2hair.orientation")
+    from struct2hair import orientation
+
     image = _sine_image()
     _, mask = _sine_field()
     # λ pinned near the stripes' period across the curves (8·cos 32° ≈ 6.8 to 8 px)
