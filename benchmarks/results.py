@@ -32,9 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 IMAGES = DOCS / "images"
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
-
-SHARED = ROOT.parent / "shared"
 
 
 def _git_commit() -> str:
@@ -139,6 +138,7 @@ class Context:
         self._head = None
         self._db = None
         self._eval = None
+        self._synthetic = None
 
     @property
     def head(self):
@@ -157,16 +157,27 @@ class Context:
         return self._db
 
     def eval_cases(self):
+        """The held-out synthetic set (max(24, 2 per family) cases; 4 in a quick run)."""
         if self._eval is None:
-            from struct2hair.eval_set import load_eval_case, make_eval_set
-            from struct2hair.library import FAMILIES
+            import quality
 
-            count = 4 if self.quick else len(FAMILIES)
-            out = self.workdir / "evalset"
-            index = make_eval_set(out, count=count, seed=0, size=512,
-                                  n_strands=2000 if self.quick else 6000, head=self.head)
-            self._eval = [load_eval_case(out / m["case"]) for m in index]
+            count = 4 if self.quick else quality.eval_count()
+            self._eval = quality.make_cases(self.workdir, self.head, count=count,
+                                            gt_strands=2000 if self.quick else
+                                            quality.GT_STRANDS)
         return self._eval
+
+    def synthetic(self):
+        """Every method under every configuration on the synthetic set (run once)."""
+        if self._synthetic is None:
+            import quality
+
+            configs = [quality.CONFIGS[i] for i in (0, 2, 4)] if self.quick \
+                else list(quality.CONFIGS)
+            self._synthetic = quality.run_synthetic(
+                self.db, self.head, self.eval_cases(), methods=quality.methods_available(),
+                configs=configs)
+        return self._synthetic
 
 
 # ============================================================== quality runs
@@ -188,10 +199,9 @@ def run_regrowth(ctx: Context) -> str:
         sources = sources[:: max(1, per_family)]  # one hairstyle per family
     camera = eval_camera(512)
     t_total = 0.0
+    provenance = db.meta.get("provenance") or {}
     for source in sources:
-        family, r = source.rsplit("_", 1)
-        # The default database grows "<family>_<r>" with seed `seed * 10_000 + r`.
-        style_seed = int(db.meta.get("seed", 0)) * 10_000 + int(r)
+        family, style_seed = provenance[source]["family"], provenance[source]["seed"]
         original, _ = generate_hairstyle(family, ctx.head, seed=style_seed, n_strands=n_strands)
         t0 = time.perf_counter()
         regrown = regrow_from_chs(db, source, ctx.head,
@@ -207,113 +217,94 @@ def run_regrowth(ctx: Context) -> str:
 
 
 def run_pipeline_on_renders(ctx: Context) -> str:
-    """(b) the whole pipeline on held-out renders, with the given and the estimated camera."""
-    from struct2hair.errors import Struct2HairError
-    from struct2hair.eval_set import check_held_out, score_prediction
-    from struct2hair.pipeline import Pipeline
+    """(b) every method on the held-out renders, every configuration, baseline beside."""
+    import quality
 
-    cases = ctx.eval_cases()
-    check_held_out(ctx.db, cases)
-    pipe = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 4000 if ctx.quick else 10000})
-    parts = []
-    roots = ctx.head.roots[ctx.head.spread_root_indices(500)].astype(np.float64)
-    for mode in ("given camera", "estimated camera"):
-        rows, failures, seconds = [], defaultdict(int), []
-        landmark_px, camera_px = [], []
-        for case in cases:
-            t0 = time.perf_counter()
-            try:
-                res = pipe.run(case.portrait, trimap=case.trimap,
-                               camera=case.camera if mode == "given camera" else None)
-            except Struct2HairError as exc:
-                failures[exc.code] += 1
-                continue
-            seconds.append(time.perf_counter() - t0)
-            if mode == "estimated camera":
-                truth = case.camera.project(ctx.head.landmarks)
-                if res.landmarks is not None:  # brows, nose, eyes, mouth (not the jaw line)
-                    found = np.asarray(res.landmarks, np.float64)
-                    landmark_px.append(float(np.linalg.norm(found[17:] - truth[17:],
-                                                            axis=1).mean()))
-                diff = res.camera.project(roots) - case.camera.project(roots)
-                camera_px.append(float(np.sqrt((diff ** 2).sum(axis=1).mean())))
-            row = _flat_scores(score_prediction(case.gt, res.strands, case.camera, 512,
-                                                head=ctx.head))
-            row["family"] = case.meta["family"]
-            rows.append(row)
-        head = (f"**{mode}**: {len(rows)} of {len(cases)} cases reconstructed"
-                + (f" (failed: {dict(failures)})" if failures else "")
-                + (f", {statistics.mean(seconds):.1f} s per portrait" if seconds else "") + ".")
-        if camera_px:
-            head += (f" dlib's landmarks (brows, nose, eyes, mouth) lie "
-                     f"{statistics.mean(landmark_px):.1f} px (mean) from the projected true "
-                     f"ones; the estimated camera puts the hair roots "
-                     f"{statistics.mean(camera_px):.1f} px RMS from where the true camera "
-                     f"does (worst case {max(camera_px):.1f} px).")
-        parts.append(head + ("\n\n" + _summary_tables(rows) if rows else ""))
-    return ("Held-out library hairstyles (seeds the CHS database never used) rendered at 512² "
-            "with a random yaw of ±15° on the standard head with painted facial features "
-            "(so that dlib finds the face), reconstructed from the portrait and its trimap; "
-            "scored against the true strands.\n\n" + "\n\n".join(parts))
-
-
-def _real_portraits():
-    """(name, image, trimap or None) for the portraits this machine has."""
-    import matplotlib
-    from PIL import Image
-    from skimage import data
-
-    from struct2hair.eval_set import trimap_from_mask
-
-    out = [("astronaut", data.astronaut(), None)]
-    gh = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
-    out.append(("grace_hopper", np.asarray(Image.open(gh).convert("RGB")), None))
-    hairnet = SHARED / "portraits" / "hairnet"
-    for name in ("1", "2"):
-        img, seg = hairnet / f"{name}.png", hairnet / f"{name}_seg.png"
-        if img.exists() and seg.exists():
-            s = np.asarray(Image.open(seg)).astype(np.float64)
-            if s.ndim == 2:
-                alpha = s
-            elif s.shape[2] == 4 and np.ptp(s[..., 3]) > 0:
-                alpha = s[..., 3]
-            else:  # the HairNet masks are white-on-black RGB with an opaque alpha
-                alpha = s[..., :3].mean(axis=2)
-            out.append((f"hairnet/{name}", np.asarray(Image.open(img).convert("RGB")),
-                        trimap_from_mask(alpha > 127, band=4)))
-    for p in sorted((SHARED / "portraits" / "hairstep").glob("*.png")):
-        out.append((f"hairstep/{p.stem[:8]}", np.asarray(Image.open(p).convert("RGB")), None))
-    return out
+    return quality.synthetic_report(ctx.synthetic(), IMAGES, ctx.head)
 
 
 def run_real_portraits(ctx: Context) -> str:
-    """(c) real portraits: 2D scores against the trimap's hair and the Gabor field."""
-    from struct2hair.errors import Struct2HairError
-    from struct2hair.eval_set import score_portrait_2d
-    from struct2hair.pipeline import Pipeline
+    """(c) real portraits against hand-made and HairNet masks (automatic region)."""
+    import quality
 
-    pipe = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 4000 if ctx.quick else 10000})
-    rows = []
-    portraits = _real_portraits()
+    shared = quality.shared_dir()
+    portraits = quality.real_portraits(shared)
     if ctx.quick:
         portraits = portraits[:2]
-    for name, image, trimap in portraits:
-        try:
-            res = pipe.run(image, trimap=trimap)
-        except Struct2HairError as exc:
-            rows.append([name, "user" if trimap is not None else "auto", None, None,
-                         f"failed: {exc.code}"])
-            continue
-        ref = trimap if trimap is not None else res.region.trimap
-        s = score_portrait_2d(image, ref, res.strands, res.camera, head=ctx.head)["2d"]
-        rows.append([name, "reference mask" if trimap is not None else "auto trimap",
-                     s["iou"], s["hair_sale_deg"], f"{res.timings.get('total', 0):.1f} s"])
-    return ("Real portraits have no 3D truth: the reconstruction is rendered with the "
-            "estimated camera and compared with the hair region (the HairNet reference masks "
-            "where the portrait has one, else the automatic trimap's sure-hair region — which "
-            "the pipeline itself used, so that IoU is optimistic) and with the Gabor "
-            "orientation field.\n\n"
-            + _table(["portrait", "reference", "IoU", "HairSale (°)", "time"], rows))
+    run = quality.run_real(ctx.db, ctx.head, portraits,
+                           methods=quality.methods_available()) if portraits else None
+    floor = ctx._synthetic.reference_floor if ctx._synthetic is not None else []
+    return quality.real_report(run, shared, floor, IMAGES, ctx.head)
+
+
+def run_constants(ctx: Context) -> str:
+    """Which constants were tuned on what, and an out-of-sample check of the one tuned on
+    the evaluation's own seed range (the painted-face calibration)."""
+    import inspect
+
+    from struct2hair import hair_region, orientation, render
+    from struct2hair.camera import camera_from_landmarks
+    from struct2hair.eval_set import eval_camera, trimap_from_mask
+    from struct2hair.landmarks import detect_landmarks
+    from struct2hair.library import FAMILIES, generate_hairstyle
+
+    def camera_rms(seed_base: int, count: int) -> list[float]:
+        rng = np.random.default_rng(seed_base)
+        roots = ctx.head.roots[ctx.head.spread_root_indices(500)].astype(np.float64)
+        out = []
+        for i in range(count):
+            strands, _ = generate_hairstyle(FAMILIES[i % len(FAMILIES)], ctx.head,
+                                            seed=seed_base + i, n_strands=1500)
+            cam = eval_camera(512, yaw_deg=float(rng.uniform(-15, 15)),
+                              pitch_deg=float(rng.uniform(-5, 5)))
+            img = render.render_strands(strands, cam.P, 512, head=ctx.head,
+                                        background=(200, 205, 210), seed=seed_base + i,
+                                        face_features=True)
+            try:
+                fit, _ = camera_from_landmarks(detect_landmarks(img), ctx.head,
+                                               image_size=(512, 512))
+            except Exception:  # no face found: the worst case, reported as such
+                out.append(float("inf"))
+                continue
+            diff = fit.project(roots) - cam.project(roots)
+            out.append(float(np.sqrt((diff ** 2).sum(axis=1).mean())))
+        return out
+
+    n = 4 if ctx.quick else 12
+    reported = camera_rms(900_000, n)  # the evaluation's own seed range
+    fresh = camera_rms(5_000_000, n)  # a range no evaluation or database uses
+
+    def fmt(v):
+        finite = [x for x in v if np.isfinite(x)]
+        miss = len(v) - len(finite)
+        return (f"{statistics.mean(finite):.1f} px mean, {max(finite):.1f} px worst"
+                if finite else "no face found") + (f", {miss} without a face" if miss else "")
+
+    rows = [
+        ["painted-face calibration `render._BROW_LIFT`, `_BRIDGE_LIFT`, `_NOSTRIL_LIFT` "
+         f"({render._BROW_LIFT}, {render._BRIDGE_LIFT}, {render._NOSTRIL_LIFT})",
+         "9 renders from the evaluation's seed range (900,000+), i.e. cases that are reported",
+         f"re-checked here on {n} renders of seeds 5,000,000+ (never reported, never tuned on): "
+         f"landmark camera {fmt(fresh)} from the truth vs {fmt(reported)} on the reported "
+         "range"],
+        ["automatic-trimap ellipse in `hair_region._auto_hair_mask` (1.35 × face width, "
+         "1.5 × face height)",
+         "one HairStep portrait (0d28…, a person behind)",
+         "that portrait is not scored any more (no reference mask); the masked/ and HairNet "
+         "portraits scored below were not used for it"],
+        [f"`hair_region._AUTO_WORK_SIDE` = {hair_region._AUTO_WORK_SIDE} px",
+         "the HairNet masks (IoU at 384 vs 640 px)",
+         "**the HairNet rows of the real-portrait table are its tuning set**; the hand-made "
+         "masks (masked/) were never used to tune anything"],
+        [f"`orientation.DEFAULT_WAVELENGTH` = {orientation.DEFAULT_WAVELENGTH} px",
+         "`benchmarks/orientation_filters.py` (synthetic concentric circles)",
+         "not a reported case"],
+        ["`eval_set.hair_region_mask` closing radius (1.5 % of the image side), "
+         f"trimap band {inspect.signature(trimap_from_mask).parameters['band'].default} px",
+         "chosen by eye on renders", "define the synthetic reference region itself"],
+    ]
+    return ("Constants that were set by looking at data, what data, and what that means for "
+            "the numbers above.\n\n" + _table(["constant", "tuned on", "status"], rows))
 
 
 # ============================================================== speed and scale
@@ -524,7 +515,8 @@ def run_service(ctx: Context) -> str:
 SECTIONS = [
     ("Quality (a): regrowth from the HSD (§5.4.2)", run_regrowth),
     ("Quality (b): the pipeline on held-out synthetic portraits", run_pipeline_on_renders),
-    ("Quality (c): real portraits (2D)", run_real_portraits),
+    ("Quality (c): real portraits against hand-made masks (2D)", run_real_portraits),
+    ("Constants and what they were tuned on", run_constants),
     ("Speed: per stage, per image size", run_stage_speed),
     ("Scale: strand count", run_strand_count),
     ("Scale: CHS database size", run_database_size),
@@ -563,8 +555,9 @@ def main(argv=None) -> int:
         f"`{commit}`, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, on "
         f"{platform.machine()} with {os.cpu_count()} CPU cores, Python "
         f"{platform.python_version()}; {time.perf_counter() - started:.0f} s in all.\n\n"
-        "Metrics (see `struct2hair/evaluation.py`): hair-mask IoU and HairSale (mean angle "
-        "between strand directions over the intersection of the masks, HairStep); Chamfer "
+        "Metrics (see `struct2hair/evaluation.py`): hair-mask IoU, its precision (1 − spill) "
+        "and recall (1 − holes), the same IoU from the side (yaw 90°), and HairSale (mean "
+        "angle between strand directions over the intersection of the masks, HairStep); Chamfer "
         "distance both ways; strand-point F1 where a point matches when the other set has a "
         "point within the distance *and* the angle; strand-length error, strands paired by "
         "root.\n"

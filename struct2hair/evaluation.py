@@ -189,19 +189,29 @@ class PointMatch:
         return {k: float(v) for k, v in self.__dict__.items()}
 
 
-def _matched_fraction(src_p, src_t, dst_tree, dst_t, dist, cos_min, k) -> float:
-    """Fraction of source points with a destination point within ``dist`` and the angle."""
-    if src_p.shape[0] == 0:
-        return 0.0
-    k = min(k, dst_t.shape[0])
+def _neighbours(src_p, src_t, dst_tree, dst_t, dist, k):
+    """Distances to, and tangent cosines with, the ``k`` nearest destination points of
+    every source point within ``dist``.
+
+    One query at the largest threshold serves every smaller one: the neighbours within
+    a smaller distance are a prefix of these (nearest first), exactly what a query
+    bounded at that distance would return.
+    """
+    k = min(k, dst_tree.n)
     d, idx = dst_tree.query(src_p, k=k, distance_upper_bound=dist, workers=-1)
     if k == 1:
         d, idx = d[:, None], idx[:, None]
-    valid = np.isfinite(d)
-    idx_safe = np.where(valid, idx, 0)
+    idx = np.where(np.isfinite(d), idx, 0)
     # Undirected tangents: a strand traced tip-to-root still lies along the same hair.
-    cos = np.abs(np.einsum("nd,nkd->nk", src_t, dst_t[idx_safe]))
-    return float(np.mean(np.any(valid & (cos >= cos_min), axis=1)))
+    cos = np.abs(np.einsum("nd,nkd->nk", src_t, dst_t[idx]))
+    return d, cos
+
+
+def _matched_fraction(d, cos, dist, cos_min) -> float:
+    """Fraction of source points with a neighbour within ``dist`` and the angle."""
+    if d.shape[0] == 0:
+        return 0.0
+    return float(np.mean(np.any((d <= dist) & (cos >= cos_min), axis=1)))
 
 
 def point_f1(gt: Strands, pred: Strands, thresholds=F1_THRESHOLDS, *, k: int = 16,
@@ -232,14 +242,18 @@ def point_f1(gt: Strands, pred: Strands, thresholds=F1_THRESHOLDS, *, k: int = 1
         return [PointMatch(d * 1000, a, 0.0, 0.0, 0.0) for d, a in thresholds]
     g, gt_t = _points_and_tangents(gt, max_points, seed)
     p, pt_t = _points_and_tangents(pred, max_points, seed + 1)
-    g_tree, p_tree = cKDTree(g), cKDTree(p)
-    out = []
     for dist, angle in thresholds:
         if dist <= 0 or not 0 < angle <= 90:
             raise InputError(f"bad threshold ({dist} m, {angle} deg)")
+    g_tree, p_tree = cKDTree(g), cKDTree(p)
+    reach = max(d for d, _ in thresholds)
+    p_d, p_cos = _neighbours(p, pt_t, g_tree, gt_t, reach, k)  # precision side
+    g_d, g_cos = _neighbours(g, gt_t, p_tree, pt_t, reach, k)  # recall side
+    out = []
+    for dist, angle in thresholds:
         cos_min = float(np.cos(np.radians(angle)))
-        precision = _matched_fraction(p, pt_t, g_tree, gt_t, dist, cos_min, k)
-        recall = _matched_fraction(g, gt_t, p_tree, pt_t, dist, cos_min, k)
+        precision = _matched_fraction(p_d, p_cos, dist, cos_min)
+        recall = _matched_fraction(g_d, g_cos, dist, cos_min)
         f1 = 0.0 if precision + recall == 0 else 2 * precision * recall / (precision + recall)
         out.append(PointMatch(dist * 1000.0, angle, precision, recall, f1))
     return out
