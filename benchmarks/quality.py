@@ -205,19 +205,89 @@ def make_cases(workdir: Path, head, *, count: int, gt_strands: int = GT_STRANDS,
     return [load_eval_case(workdir / "evalset" / m["case"]) for m in index]
 
 
-def run_synthetic(db, head, cases: list, *, methods: list[str], configs=CONFIGS,
-                  progress: bool = True) -> SyntheticRun:
-    """Reconstruct and score the held-out synthetic set under every configuration."""
+#: Per-process state of the synthetic run (set by :func:`_init_worker`).
+_STATE: dict = {}
+
+
+def _init_worker(db, head) -> None:
+    """Set up one process of the synthetic run: the database, head, baseline, pipelines."""
+    from struct2hair.pipeline import Pipeline
+
+    _STATE.clear()
+    _STATE.update(db=db, head=head, baseline=baseline_hairstyle(head), lofo={},
+                  pipe=Pipeline(head=head, chs=db, options={"n_strands": N_STRANDS}))
+
+
+def _pipeline_for(database: str, family: str):
+    from struct2hair.eval_set import leave_family_out
+    from struct2hair.pipeline import Pipeline
+
+    if database == "in-distribution":
+        return _STATE["pipe"]
+    lofo = _STATE["lofo"]
+    if family not in lofo:
+        lofo[family] = Pipeline(head=_STATE["head"], chs=leave_family_out(_STATE["db"], family),
+                                options={"n_strands": N_STRANDS})
+    return lofo[family]
+
+
+def _run_case(case_dir: str, methods: list[str], configs: list[Config],
+              sheet_config: Config) -> dict:
+    """Every method under every configuration on one case (runs in a worker process)."""
     from struct2hair.errors import Struct2HairError
     from struct2hair.eval_set import (
         PORTRAIT_ORIENTATION_REFERENCE,
-        check_held_out,
-        leave_family_out,
+        load_eval_case,
         score_prediction,
     )
     from struct2hair.evaluation import hair_sale
     from struct2hair.orientation import orientation_map
-    from struct2hair.pipeline import Pipeline
+
+    head = _STATE["head"]
+    case = load_eval_case(case_dir)
+    fam, name = case.meta["family"], case.meta["case"]
+    out = {"rows": [], "sheet": {}, "camera_px": {}}
+    base_row = flat_scores(score_prediction(case.gt, _STATE["baseline"], case.camera, SIZE,
+                                            head=head, chamfer=False))
+    ref = orientation_map(case.portrait, case.gt_mask, **PORTRAIT_ORIENTATION_REFERENCE)
+    out["floor"] = hair_sale(case.gt_orientation, ref.theta, case.gt_mask, case.gt_mask)
+    roots = head.roots[head.spread_root_indices(500)].astype(np.float64)
+    for cfg in configs:
+        out["rows"].append(Row(BASELINE_LABEL, cfg.label, name, fam, base_row))
+        pipe = _pipeline_for(cfg.database, fam)
+        for method in methods:
+            t0 = time.perf_counter()
+            try:
+                res = pipe.run(case.portrait,
+                               trimap=case.trimap if cfg.region == "exact trimap" else None,
+                               camera=case.camera if cfg.camera == "given camera" else None,
+                               options=method_options(method))
+            except Struct2HairError as exc:
+                out["rows"].append(Row(method, cfg.label, name, fam, failure_scores(case.gt),
+                                       failed=exc.code))
+                if cfg == sheet_config:
+                    out["sheet"][method] = None
+                continue
+            seconds = time.perf_counter() - t0
+            row = flat_scores(score_prediction(case.gt, res.strands, case.camera, SIZE,
+                                               head=head, chamfer=False))
+            out["rows"].append(Row(method, cfg.label, name, fam, row, seconds=seconds))
+            if cfg == Config("in-distribution", "exact trimap", "estimated camera"):
+                diff = res.camera.project(roots) - case.camera.project(roots)
+                out["camera_px"][method] = float(np.sqrt((diff ** 2).sum(axis=1).mean()))
+            if cfg == sheet_config:
+                out["sheet"][method] = res.strands
+    return out
+
+
+def run_synthetic(db, head, cases: list, *, methods: list[str], configs=CONFIGS,
+                  progress: bool = True, jobs: int | None = None) -> SyntheticRun:
+    """Reconstruct and score the held-out synthetic set under every configuration.
+
+    ``jobs`` worker processes take one case each at a time (default: 2, or 1 on a
+    one-core machine); the scores do not depend on it.
+    """
+    from struct2hair.eval_set import check_held_out
 
     t_start = time.perf_counter()
     out = SyntheticRun()
@@ -225,55 +295,34 @@ def run_synthetic(db, head, cases: list, *, methods: list[str], configs=CONFIGS,
     out.cases = cases
     configs = list(configs)
     out.sheet_config = SHEET_CONFIG if SHEET_CONFIG in configs else configs[0]
-    baseline = baseline_hairstyle(head)
-    base_opts = {"n_strands": N_STRANDS}
-    pipelines = {"in-distribution": Pipeline(head=head, chs=db, options=base_opts)}
-    lofo = {}
-    roots = head.roots[head.spread_root_indices(500)].astype(np.float64)
-    for case in cases:
-        fam = case.meta["family"]
-        base_row = flat_scores(score_prediction(case.gt, baseline, case.camera, SIZE,
-                                                head=head))
-        ref = orientation_map(case.portrait, case.gt_mask, **PORTRAIT_ORIENTATION_REFERENCE)
-        out.reference_floor.append(hair_sale(case.gt_orientation, ref.theta, case.gt_mask,
-                                             case.gt_mask))
-        for cfg in configs:
-            out.rows.append(Row(BASELINE_LABEL, cfg.label, case.meta["case"], fam, base_row))
-            if cfg.database == "in-distribution":
-                pipe = pipelines["in-distribution"]
-            else:
-                if fam not in lofo:
-                    lofo[fam] = Pipeline(head=head, chs=leave_family_out(db, fam),
-                                         options=base_opts)
-                pipe = lofo[fam]
-            for method in methods:
-                t0 = time.perf_counter()
-                try:
-                    res = pipe.run(case.portrait,
-                                   trimap=case.trimap if cfg.region == "exact trimap" else None,
-                                   camera=case.camera if cfg.camera == "given camera" else None,
-                                   options=method_options(method))
-                except Struct2HairError as exc:
-                    out.rows.append(Row(method, cfg.label, case.meta["case"], fam,
-                                        failure_scores(case.gt), failed=exc.code))
-                    if cfg == out.sheet_config:
-                        out.sheet.setdefault(method, []).append((case, None))
-                    continue
-                seconds = time.perf_counter() - t0
-                row = flat_scores(score_prediction(case.gt, res.strands, case.camera, SIZE,
-                                                   head=head))
-                out.rows.append(Row(method, cfg.label, case.meta["case"], fam, row,
-                                    seconds=seconds))
-                if cfg.camera == "estimated camera" and cfg.database == "in-distribution" \
-                        and cfg.region == "exact trimap":
-                    diff = res.camera.project(roots) - case.camera.project(roots)
-                    out.camera_px.setdefault(method, []).append(
-                        float(np.sqrt((diff ** 2).sum(axis=1).mean())))
-                if cfg == out.sheet_config:
-                    out.sheet.setdefault(method, []).append((case, res.strands))
-        if progress:
-            print(f"  {case.meta['case']} ({fam}) done, "
-                  f"{time.perf_counter() - t_start:.0f} s", flush=True)
+    jobs = min(2, os.cpu_count() or 1) if jobs is None else int(jobs)
+    args = [(str(c.directory), list(methods), configs, out.sheet_config) for c in cases]
+    if jobs <= 1:
+        _init_worker(db, head)
+        results = (_run_case(*a) for a in args)
+        pool = None
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn: numba's threading layer is not fork-safe once it has started.
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
+                                   initializer=_init_worker, initargs=(db, head))
+        results = pool.map(_run_case, *zip(*args, strict=True))
+    try:
+        for case, res in zip(cases, results, strict=True):
+            out.rows += res["rows"]
+            out.reference_floor.append(res["floor"])
+            for method, px in res["camera_px"].items():
+                out.camera_px.setdefault(method, []).append(px)
+            for method, strands in res["sheet"].items():
+                out.sheet.setdefault(method, []).append((case, strands))
+            if progress:
+                print(f"  {case.meta['case']} ({case.meta['family']}) done, "
+                      f"{time.perf_counter() - t_start:.0f} s", flush=True)
+    finally:
+        if pool is not None:
+            pool.shutdown()
     out.seconds = time.perf_counter() - t_start
     return out
 
@@ -637,6 +686,7 @@ def main(argv=None) -> int:
     parser.add_argument("--methods", nargs="*", default=None)
     parser.add_argument("--configs", type=int, nargs="*", default=None,
                         help="indices into CONFIGS (default all)")
+    parser.add_argument("--jobs", type=int, default=None, help="worker processes (default 2)")
     parser.add_argument("--no-real", action="store_true")
     parser.add_argument("--real-limit", type=int, default=None, help="first N real portraits")
     parser.add_argument("--out", type=Path, required=True)
@@ -656,7 +706,7 @@ def main(argv=None) -> int:
     prefix = os.path.relpath(images, args.out.parent) + "/"
     with tempfile.TemporaryDirectory(prefix="s2h-quality-") as tmp:
         cases = make_cases(Path(tmp), head, count=args.cases or eval_count())
-        syn = run_synthetic(db, head, cases, methods=methods, configs=configs)
+        syn = run_synthetic(db, head, cases, methods=methods, configs=configs, jobs=args.jobs)
         text = "## Synthetic\n\n" + synthetic_report(syn, images, head, image_prefix=prefix)
     shared = shared_dir()
     real = None if args.no_real else run_real(
@@ -669,4 +719,9 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as the importable module "quality", so that the worker processes (spawned)
+    # and this one agree on its classes (Row, Config) when results come back.
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import quality
+
+    sys.exit(quality.main())

@@ -132,8 +132,9 @@ def _summary_tables(rows: list[dict]) -> str:
 
 # ============================================================== shared fixtures
 class Context:
-    def __init__(self, quick: bool, workdir: Path):
+    def __init__(self, quick: bool, workdir: Path, configs=None):
         self.quick = quick
+        self.configs = configs  # indices into quality.CONFIGS, None for the default
         self.workdir = workdir
         self._head = None
         self._db = None
@@ -172,8 +173,9 @@ class Context:
         if self._synthetic is None:
             import quality
 
-            configs = [quality.CONFIGS[i] for i in (0, 2, 4)] if self.quick \
-                else list(quality.CONFIGS)
+            picks = self.configs if self.configs is not None else (
+                (0, 2, 4) if self.quick else range(len(quality.CONFIGS)))
+            configs = [quality.CONFIGS[i] for i in picks]
             self._synthetic = quality.run_synthetic(
                 self.db, self.head, self.eval_cases(), methods=quality.methods_available(),
                 configs=configs)
@@ -530,13 +532,16 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="smaller sets (smoke test)")
     parser.add_argument("--only", nargs="*", help="run only sections whose title has these words")
     parser.add_argument("--out", type=Path, default=DOCS / "RESULTS.md")
+    parser.add_argument("--configs", type=int, nargs="*", default=None,
+                        help="indices into benchmarks/quality.py CONFIGS (default: all; "
+                             "0, 2, 4 with --quick)")
     args = parser.parse_args(argv)
     IMAGES.mkdir(parents=True, exist_ok=True)
     commit = _git_commit()  # before this run rewrites its own pictures
     started = time.perf_counter()
     body = []
     with tempfile.TemporaryDirectory(prefix="s2h-results-") as tmp:
-        ctx = Context(args.quick, Path(tmp))
+        ctx = Context(args.quick, Path(tmp), args.configs)
         for title, fn in SECTIONS:
             if args.only and not any(w.lower() in title.lower() for w in args.only):
                 continue

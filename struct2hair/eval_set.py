@@ -439,7 +439,8 @@ def _view_masks(strands: Strands, P, size, head):
 
 
 def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
-                     max_points: int | None = 200_000, seed: int = 0) -> dict:
+                     max_points: int | None = 200_000, seed: int = 0,
+                     chamfer: bool = True) -> dict:
     """2D (rendered with ``camera`` and from the side) and 3D scores of ``pred``.
 
     Parameters
@@ -452,6 +453,8 @@ def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
         Image size of the portrait in pixels; the side view is square with the larger side.
     head : Head, optional
         Occludes hair behind it in both views; defaults to the standard head.
+    max_points, seed, chamfer
+        As in :func:`~struct2hair.evaluation.score_3d`.
 
     Returns
     -------
@@ -481,7 +484,7 @@ def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
     side_precision, side_recall = mask_precision_recall(side_ref, side_pred)
     out["2d"].update(side_iou=mask_iou(side_ref, side_pred), side_precision=side_precision,
                      side_recall=side_recall)
-    out["3d"] = score_3d(gt, pred, max_points=max_points, seed=seed)
+    out["3d"] = score_3d(gt, pred, max_points=max_points, seed=seed, chamfer=chamfer)
     return out
 
 

@@ -283,12 +283,17 @@ def strand_length_error_mm(gt: Strands, pred: Strands) -> dict:
 
 
 def score_3d(gt: Strands, pred: Strands, *, max_points: int | None = 200_000,
-             seed: int = 0) -> dict:
-    """All 3D scores of ``pred`` against ``gt`` as a JSON-ready dict."""
+             seed: int = 0, chamfer: bool = True) -> dict:
+    """All 3D scores of ``pred`` against ``gt`` as a JSON-ready dict.
+
+    ``chamfer=False`` leaves the Chamfer distance out (``None`` values), a third of the
+    cost, for evaluations that do not report it.
+    """
     if gt.dim != 3 or pred.dim != 3:
         raise InputError("3D scores need 3D strands")
     return {
-        "chamfer_mm": chamfer_mm(gt, pred, max_points=max_points, seed=seed),
+        "chamfer_mm": chamfer_mm(gt, pred, max_points=max_points, seed=seed) if chamfer
+        else {"gt_to_pred": None, "pred_to_gt": None, "mean": None},
         "point_f1": [m.to_dict() for m in point_f1(gt, pred, max_points=max_points, seed=seed)],
         "strand_length_error_mm": strand_length_error_mm(gt, pred),
         "n_strands": {"gt": len(gt), "pred": len(pred)},
