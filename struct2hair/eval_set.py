@@ -11,8 +11,9 @@ face_features=True)``) so that the pipeline can also find the face and estimate 
 itself, as on a photo.
 
 ``score_files`` scores a predicted hairstyle against one of these (2D and 3D), and
-``score_portrait_2d`` scores one on a real portrait (2D only: the trimap's hair region and
-the Gabor orientation field are the reference).
+``score_portrait_2d`` scores one on a real portrait (2D only) against a hair mask or trimap a
+person made — its full hair region, sure hair plus the matted band — and, for HairSale, an
+orientation field from another filter at another scale than the pipeline's.
 """
 
 from __future__ import annotations
@@ -23,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
-from .evaluation import hair_sale, mask_iou, score_3d
+from .errors import ImageError, InputError, NoHairError
+from .evaluation import hair_sale, mask_iou, mask_precision_recall, score_3d
 from .strands import Strands
 
 __all__ = [
@@ -35,9 +36,15 @@ __all__ = [
     "load_eval_case",
     "trimap_from_mask",
     "hair_region_mask",
+    "eval_case_plan",
     "check_held_out",
+    "leave_family_out",
+    "SIDE_VIEW_REACH_M",
+    "side_view_camera",
     "score_files",
     "score_prediction",
+    "PORTRAIT_ORIENTATION_REFERENCE",
+    "portrait_reference_region",
     "score_portrait_2d",
 ]
 
@@ -187,9 +194,9 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     index = []
+    plan = eval_case_plan(count, seed=seed, families=families)
     for i in tqdm(range(count), desc="eval set", disable=not progress):
-        family = families[i % len(families)]
-        style_seed = EVAL_SEED_BASE + seed * 10_000 + i
+        family, style_seed = plan[i]["family"], plan[i]["seed"]
         strands, params = generate_hairstyle(family, head, seed=style_seed, n_strands=n_strands)
         yaw = float(rng.uniform(-max_yaw_deg, max_yaw_deg))
         pitch = float(rng.uniform(-5.0, 5.0))
@@ -251,32 +258,233 @@ def load_eval_case(directory) -> EvalCase:
     )
 
 
-def check_held_out(db, sources) -> None:
-    """Raise :class:`InputError` if any evaluation source is in the CHS database."""
-    present = set(map(str, getattr(db, "sources", [])))
-    leaked = sorted(set(sources) & present)
+def eval_case_plan(count: int, *, seed: int = 0, families=None) -> list[dict]:
+    """Family, hairstyle seed and parameters of each case :func:`make_eval_set` renders.
+
+    Computed without growing or rendering anything, so a database can be checked against
+    an evaluation set before the set exists (:func:`check_held_out`).
+
+    Returns
+    -------
+    list of dict
+        ``{"case", "family", "seed", "source", "parameters"}`` per case.
+    """
+    from .library import FAMILIES, sample_parameters
+
+    if int(count) < 1:
+        raise InputError(f"count must be at least 1, got {count}")
+    families = tuple(families or FAMILIES)
+    plan = []
+    for i in range(int(count)):
+        family = families[i % len(families)]
+        style_seed = EVAL_SEED_BASE + int(seed) * 10_000 + i
+        plan.append({"case": f"case_{i:03d}", "family": family, "seed": style_seed,
+                     "source": f"eval-{family}-{style_seed}",
+                     "parameters": {"family": family, "seed": style_seed,
+                                    **sample_parameters(family, style_seed)}})
+    return plan
+
+
+def _case_identity(case) -> tuple[str | None, str | None, int | None, dict | None]:
+    """(source name, family, seed, parameters) of an eval case, its meta, or a name."""
+    if isinstance(case, str):
+        return case, None, None, None
+    meta = getattr(case, "meta", case)
+    if not isinstance(meta, dict):
+        raise InputError("check_held_out takes eval cases, their meta dicts or source names")
+    params = meta.get("parameters")
+    seed = meta.get("seed")
+    return (meta.get("source"), meta.get("family"), None if seed is None else int(seed),
+            dict(params) if isinstance(params, dict) else None)
+
+
+def _same_parameters(a: dict, b: dict, rtol: float = 1e-9) -> bool:
+    """Whether two hairstyle parameter dicts are equal (family and every shared number)."""
+    a = {k: v for k, v in a.items() if k != "seed"}
+    b = {k: v for k, v in b.items() if k != "seed"}
+    if set(a) != set(b):
+        return False
+    for key, va in a.items():
+        vb = b[key]
+        if isinstance(va, (int, float)) and isinstance(vb, (int, float)):
+            if not np.isclose(float(va), float(vb), rtol=rtol, atol=1e-12):
+                return False
+        elif va != vb:
+            return False
+    return True
+
+
+def check_held_out(db, cases, *, allow_unknown: bool = False) -> None:
+    """Raise :class:`InputError` if an evaluation hairstyle is in the CHS database.
+
+    A database hairstyle leaks into the evaluation when it has the same source name, the
+    same family **and** seed (the same strands), or the same family and parameters (the
+    same hairstyle from another seed) as an evaluation case.  The database's
+    ``meta["provenance"]`` (``{source: {family, seed, parameters}}``, recorded by
+    :func:`~struct2hair.chs.build_chs_database` and
+    :func:`~struct2hair.chs.default_chs_database`) is what makes the last two checkable.
+
+    Parameters
+    ----------
+    db : CHSDatabase
+    cases : iterable
+        :class:`EvalCase` objects, their ``meta`` dicts (``family``, ``seed``,
+        ``parameters``, ``source``), entries of :func:`eval_case_plan`, or plain source
+        names (name check only).
+    allow_unknown : bool
+        Accept database sources without provenance (they can only be checked by name);
+        by default they raise, since nothing says they are not the evaluation hairstyles.
+
+    Raises
+    ------
+    InputError
+        Naming the leaked (or unverifiable) sources.
+    """
+    sources = [str(s) for s in getattr(db, "sources", [])]
+    provenance = (getattr(db, "meta", None) or {}).get("provenance") or {}
+    identities = [_case_identity(c) for c in cases]
+    names = {name for name, *_ in identities if name is not None}
+    leaked = []
+    for src in sources:
+        if src in names:
+            leaked.append(f"{src} (same name)")
+            continue
+        info = provenance.get(src)
+        if not info:
+            continue
+        fam, seed = info.get("family"), info.get("seed")
+        params = {"family": fam, **(info.get("parameters") or {})}
+        for name, c_fam, c_seed, c_params in identities:
+            if c_fam is None or c_fam != fam:
+                continue
+            if c_seed is not None and seed is not None and int(seed) == c_seed:
+                leaked.append(f"{src} (family {fam}, seed {seed} = {name})")
+                break
+            if c_params is not None and _same_parameters(params, {"family": c_fam,
+                                                                   **c_params}):
+                leaked.append(f"{src} (same {fam} parameters as {name})")
+                break
     if leaked:
-        raise InputError(f"evaluation hairstyles are in the CHS database: {leaked[:5]}")
+        raise InputError(f"{len(leaked)} evaluation hairstyle(s) are in the CHS database: "
+                         f"{'; '.join(leaked[:5])}")
+    unknown = [s for s in sources if s not in provenance]
+    if unknown and not allow_unknown:
+        raise InputError(f"{len(unknown)} CHS database source(s) have no recorded provenance "
+                         f"(family, seed, parameters), so the evaluation cannot be shown to be "
+                         f"held out: {unknown[:5]}; pass allow_unknown=True to check names only")
+
+
+def leave_family_out(db, family: str):
+    """The database without the hairstyles of ``family`` (by ``meta["provenance"]``).
+
+    The evaluation's *leave-one-family-out* run scores each case against this: the
+    pipeline has then never seen a hairstyle of the kind it is asked to reconstruct.
+
+    Raises
+    ------
+    InputError
+        If the database has no provenance, or nothing would be left.
+    """
+    provenance = (getattr(db, "meta", None) or {}).get("provenance")
+    if not provenance:
+        raise InputError("the CHS database records no provenance; cannot tell families apart")
+    keep = [s for s in db.sources.tolist()
+            if (provenance.get(s) or {}).get("family") != family]
+    if not keep:
+        raise InputError(f"every hairstyle of the CHS database is of family {family!r}")
+    return db.subset(sources=keep)
+
+
+#: How far (metres) beyond the head the side view frames hair; a prediction reaching
+#: further is clipped there (its spill inside the frame is still counted).
+SIDE_VIEW_REACH_M = 0.35
+
+
+def side_view_camera(head, size, *strand_sets) -> np.ndarray:
+    """The side-view camera (looking along −X, from the head's +X side) both the truth
+    and a prediction are rendered with for :func:`score_prediction`.
+
+    It frames the head and every given strand set together (one camera for all, so the
+    masks are comparable), with strand points more than :data:`SIDE_VIEW_REACH_M` beyond
+    the head's bounds left out of the framing so that one stray strand cannot shrink the
+    view to a few pixels.
+
+    Returns
+    -------
+    ndarray (2, 4)
+        Camera matrix of :func:`~struct2hair.render.standard_views`'s ``side`` view.
+    """
+    from .render import standard_views
+
+    vertices = np.asarray(head.vertices, np.float64)
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    pts = [vertices]
+    for strands in strand_sets:
+        if strands is not None and strands.n_points:
+            p = np.asarray(strands.points, np.float64)
+            pts.append(np.clip(p, lo - SIDE_VIEW_REACH_M, hi + SIDE_VIEW_REACH_M))
+    pts = np.concatenate(pts)
+    bounds = np.stack([pts.min(axis=0), pts.max(axis=0)])
+    return standard_views(bounds, size, margin=0.04)["side"]
+
+
+def _view_masks(strands: Strands, P, size, head):
+    from .render import render_ground_truth
+
+    if len(strands):
+        got = render_ground_truth(strands, P, size, head=head)
+        return got.mask, got.orientation
+    h, w = (size, size) if np.isscalar(size) else tuple(size)
+    return np.zeros((h, w), bool), np.full((h, w), np.nan, np.float32)
 
 
 def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
-                     max_points: int | None = 200_000, seed: int = 0) -> dict:
-    """2D (rendered with ``camera``) and 3D scores of ``pred`` against ``gt``."""
+                     max_points: int | None = 200_000, seed: int = 0,
+                     chamfer: bool = True) -> dict:
+    """2D (rendered with ``camera`` and from the side) and 3D scores of ``pred``.
+
+    Parameters
+    ----------
+    gt, pred : Strands
+        Reference and predicted hairstyles in the head frame, metres.
+    camera : AffineCamera or ndarray (2, 4)
+        The portrait's camera: the front view is rendered through it.
+    size : int or (int, int)
+        Image size of the portrait in pixels; the side view is square with the larger side.
+    head : Head, optional
+        Occludes hair behind it in both views; defaults to the standard head.
+    max_points, seed, chamfer
+        As in :func:`~struct2hair.evaluation.score_3d`.
+
+    Returns
+    -------
+    dict
+        ``"2d"``: ``iou``, ``precision`` (1 − spill), ``recall`` (1 − holes) of the front
+        hair regions (strand pixels closed, :func:`hair_region_mask`), ``hair_sale_deg``
+        where both have a frontmost strand, and ``side_iou``, ``side_precision``,
+        ``side_recall`` of the hair regions rendered from the side (yaw 90°,
+        :func:`side_view_camera`).  ``"3d"``: :func:`~struct2hair.evaluation.score_3d`.
+    """
     from .head import standard_head
     from .render import render_ground_truth
 
     head = head or standard_head()
     ref = render_ground_truth(gt, getattr(camera, "P", camera), size, head=head)
-    if len(pred):
-        got = render_ground_truth(pred, getattr(camera, "P", camera), size, head=head)
-        mask_p, theta_p = got.mask, got.orientation
-    else:
-        mask_p = np.zeros_like(ref.mask)
-        theta_p = np.full(ref.mask.shape, np.nan, np.float32)
+    mask_p, theta_p = _view_masks(pred, getattr(camera, "P", camera), size, head)
     # IoU on hair regions (strand pixels closed); HairSale where both have a strand.
-    out = {"2d": {"iou": mask_iou(hair_region_mask(ref.mask), hair_region_mask(mask_p)),
+    region_ref, region_pred = hair_region_mask(ref.mask), hair_region_mask(mask_p)
+    precision, recall = mask_precision_recall(region_ref, region_pred)
+    out = {"2d": {"iou": mask_iou(region_ref, region_pred), "precision": precision,
+                  "recall": recall,
                   "hair_sale_deg": hair_sale(ref.orientation, theta_p, ref.mask, mask_p)}}
-    out["3d"] = score_3d(gt, pred, max_points=max_points, seed=seed)
+    side_size = int(max(size) if not np.isscalar(size) else size)
+    side = side_view_camera(head, side_size, gt, pred)
+    side_ref = hair_region_mask(_view_masks(gt, side, side_size, head)[0])
+    side_pred = hair_region_mask(_view_masks(pred, side, side_size, head)[0])
+    side_precision, side_recall = mask_precision_recall(side_ref, side_pred)
+    out["2d"].update(side_iou=mask_iou(side_ref, side_pred), side_precision=side_precision,
+                     side_recall=side_recall)
+    out["3d"] = score_3d(gt, pred, max_points=max_points, seed=seed, chamfer=chamfer)
     return out
 
 
@@ -294,20 +502,146 @@ def score_files(gt_path, pred_path, camera_path, *, size=None, head=None) -> dic
                             head=head)
 
 
-def score_portrait_2d(portrait, trimap, pred: Strands, camera, *, head=None) -> dict:
-    """2D scores on a real portrait: the trimap's hair (255, plus the unknown band when it
-    was matted into hair) and the Gabor orientation field are the reference."""
+#: The orientation reference :func:`score_portrait_2d` uses when asked for HairSale on a
+#: real portrait: another filter (steerable, not the pipeline's Gabor bank) at twice the
+#: default scale, without the refinement the pipeline applies, so that HairSale does not
+#: measure the pipeline against the field its own strokes were traced along.  It is
+#: image-derived, not ground truth: on synthetic renders it lies some 25-35° from the
+#: true strand directions (``benchmarks/results.py`` measures it), which is why the
+#: benchmark does not report HairSale on real photos and the default is off.
+PORTRAIT_ORIENTATION_REFERENCE = {"method": "steerable", "sigma": 3.0, "refine_passes": 0}
+
+
+def _as_reference_array(reference, shape) -> np.ndarray:
+    """An (H, W) uint8 0..255 array from a bool / 0-1 / 0-255 / float / image reference."""
+    from .image_io import _array_to_uint8, _decode, _grey
+
+    if isinstance(reference, np.ndarray):
+        arr = reference
+        if arr.ndim == 3:
+            arr = _grey(_array_to_uint8(arr, "the reference"))
+        if arr.dtype != bool and np.issubdtype(arr.dtype, np.integer) and arr.size \
+                and arr.min() >= 0 and arr.max() <= 1:
+            arr = arr.astype(bool)  # a 0/1 mask, not an almost-black image
+        arr = _array_to_uint8(arr, "the reference")
+    else:
+        decoded, has_alpha = _decode(reference, 40_000_000)
+        if has_alpha and decoded[..., 3].min() != decoded[..., 3].max():
+            arr = decoded[..., 3]
+        else:
+            arr = _grey(decoded)
+    if arr.shape != tuple(shape[:2]):
+        raise ImageError(f"the reference is {arr.shape[1] if arr.ndim == 2 else arr.shape}"
+                         f"x{arr.shape[0]} pixels but the portrait is {shape[1]}x{shape[0]}")
+    return arr
+
+
+def portrait_reference_region(portrait, reference, *, kind: str = "auto") -> np.ndarray:
+    """The full hair region a reference marks on a portrait (what is scored against).
+
+    Parameters
+    ----------
+    portrait : ndarray, shape (H, W, 3), uint8
+    reference : ndarray, path or image
+        A hair **mask** (bool, 0/1, 0/255, soft coverage, JPEG-compressed values like 250)
+        or a **trimap** (0 background, 255 hair, anything else unknown; values within 16
+        levels of 0 / 255 count as those, as :func:`~struct2hair.image_io.load_trimap`).
+    kind : {"auto", "mask", "trimap"}
+        ``"auto"`` takes a bool or two-level array as a mask and anything with an unknown
+        band (more than 0.1 % of the pixels strictly between the two levels) as a trimap.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+        For a mask, coverage ≥ 0.5.  For a trimap, the sure hair **plus** the unknown band
+        where the KNN matte (:func:`~struct2hair.hair_region.knn_matting_region`) gives
+        coverage ≥ 0.5 — the whole hair, not only its eroded core.
+
+    Raises
+    ------
+    NoHairError
+        If the reference marks no pixel as hair.
+    ImageError
+        If its size differs from the portrait's.
+    InputError
+        For an unknown ``kind``.
+    """
+    from .image_io import load_trimap
+
+    image = np.asarray(portrait)
+    if kind not in ("auto", "mask", "trimap"):
+        raise InputError(f"kind must be 'auto', 'mask' or 'trimap', got {kind!r}")
+    grey = _as_reference_array(reference, image.shape)
+    if kind == "auto":
+        between = (grey >= 16) & (grey <= 239)
+        kind = "trimap" if between.mean() > 0.001 else "mask"
+    if kind == "mask":
+        region = grey >= 128
+        if not region.any():
+            raise NoHairError("the reference mask marks no pixel as hair")
+        return region
+    tri = load_trimap(grey, image.shape[:2])  # raises NoHairError without sure hair
+    region = tri == 255
+    band = tri == 128
+    if band.any():
+        from .hair_region import knn_matting_region
+
+        alpha = knn_matting_region(image, tri)
+        region |= band & (alpha >= 0.5)
+    return region
+
+
+def score_portrait_2d(portrait, reference, pred: Strands, camera, *, head=None,
+                      kind: str = "auto", orientation: bool = False) -> dict:
+    """2D scores of a reconstruction on a real portrait against an independent reference.
+
+    Parameters
+    ----------
+    portrait : ndarray, shape (H, W, 3), uint8
+    reference : mask or trimap
+        The hair as a person marked it (see :func:`portrait_reference_region`); it must
+        not be an output of the pipeline being scored.
+    pred : Strands
+        The reconstruction, head frame, metres (empty: a failure, IoU 0 / HairSale 90).
+    camera : AffineCamera or ndarray (2, 4)
+        The camera the reconstruction came with.
+    head : Head, optional
+        Occludes hair behind it; default the standard head.
+    kind : {"auto", "mask", "trimap"}
+        How to read ``reference``.
+    orientation : bool
+        Also compute HairSale against :data:`PORTRAIT_ORIENTATION_REFERENCE` (a steerable
+        filter at σ = 3 px: a different filter at another scale than the pipeline's).  Off
+        by default: that reference is itself far from the true directions (see there).
+
+    Returns
+    -------
+    dict
+        ``{"2d": {"iou", "precision", "recall", "hair_sale_deg" (when asked),
+        "reference_pixels"}}``; the rendered hair region is the strand pixels closed
+        (:func:`hair_region_mask`), as on the synthetic set.
+
+    Raises
+    ------
+    NoHairError
+        If the reference marks nothing as hair.
+    ImageError
+        If reference and portrait differ in size.
+    """
     from .head import standard_head
     from .orientation import orientation_map
-    from .render import render_ground_truth
 
     head = head or standard_head()
     image = np.asarray(portrait)
-    tri = np.asarray(trimap)
-    if tri.shape != image.shape[:2]:
-        raise InputError(f"trimap {tri.shape} and portrait {image.shape[:2]} differ in size")
-    ref_mask = tri == 255
-    field = orientation_map(image, ref_mask)
-    got = render_ground_truth(pred, getattr(camera, "P", camera), image.shape[:2], head=head)
-    return {"2d": {"iou": mask_iou(ref_mask, hair_region_mask(got.mask)),
-                   "hair_sale_deg": hair_sale(field.theta, got.orientation, ref_mask, got.mask)}}
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise ImageError(f"the portrait must be (H, W, 3) RGB, got shape {image.shape}")
+    ref_mask = portrait_reference_region(image, reference, kind=kind)
+    mask_p, theta_p = _view_masks(pred, getattr(camera, "P", camera), image.shape[:2], head)
+    region_p = hair_region_mask(mask_p)
+    precision, recall = mask_precision_recall(ref_mask, region_p)
+    out = {"iou": mask_iou(ref_mask, region_p), "precision": precision, "recall": recall,
+           "reference_pixels": int(ref_mask.sum())}
+    if orientation:
+        field = orientation_map(image, ref_mask, **PORTRAIT_ORIENTATION_REFERENCE)
+        out["hair_sale_deg"] = hair_sale(field.theta, theta_p, ref_mask, mask_p)
+    return {"2d": out}

@@ -5,7 +5,9 @@ the single-view hair literature uses instead:
 
 * 2D, HairStep-style: the IoU of the rendered and reference hair masks, and *HairSale*,
   the mean angle between the rendered and reference strand directions over the
-  intersection of the two masks;
+  intersection of the two masks; the IoU split into mask *precision* (how much of the
+  rendered hair lies on reference hair: 1 − spill) and *recall* (how much of the reference
+  hair is covered: 1 − holes), since one IoU hides which of the two went wrong;
 * 3D: Chamfer distance both ways, and strand-point precision / recall / F1 where a point
   matches when a point of the other set lies within a distance **and** its tangent is
   within an angle (2 mm / 20°, 3 mm / 30°, 4 mm / 40°);
@@ -29,6 +31,7 @@ __all__ = [
     "F1_THRESHOLDS",
     "PointMatch",
     "mask_iou",
+    "mask_precision_recall",
     "hair_sale",
     "chamfer_mm",
     "point_f1",
@@ -61,6 +64,45 @@ def mask_iou(mask_a, mask_b) -> float:
     if union == 0:
         return 1.0
     return float(np.count_nonzero(a & b) / union)
+
+
+def mask_precision_recall(mask_ref, mask_pred) -> tuple[float, float]:
+    """Precision and recall of a predicted mask against a reference mask.
+
+    Parameters
+    ----------
+    mask_ref, mask_pred : array_like of bool, shape (H, W)
+        Reference and predicted masks.
+
+    Returns
+    -------
+    precision : float
+        Fraction of predicted pixels that are reference pixels (1 − spill onto the
+        background).  An empty prediction has precision 0 unless the reference is empty
+        too (then 1): an empty result never scores better than a wrong one.
+    recall : float
+        Fraction of reference pixels the prediction covers (1 − holes).  An empty
+        reference gives 1.
+
+    Examples
+    --------
+    >>> ref = np.zeros((4, 4), bool); ref[:2] = True          # 8 pixels
+    >>> pred = np.zeros((4, 4), bool); pred[1:4] = True       # 12 pixels, 4 on ref
+    >>> [round(x, 3) for x in mask_precision_recall(ref, pred)]
+    [0.333, 0.5]
+    """
+    a = np.asarray(mask_ref, bool)
+    b = np.asarray(mask_pred, bool)
+    if a.shape != b.shape:
+        raise InputError(f"masks differ in shape: {a.shape} vs {b.shape}")
+    n_ref, n_pred = np.count_nonzero(a), np.count_nonzero(b)
+    hit = np.count_nonzero(a & b)
+    recall = 1.0 if n_ref == 0 else hit / n_ref
+    if n_pred == 0:
+        precision = 1.0 if n_ref == 0 else 0.0
+    else:
+        precision = hit / n_pred
+    return float(precision), float(recall)
 
 
 def _undirected_angle_deg(theta_a, theta_b) -> np.ndarray:
@@ -147,19 +189,29 @@ class PointMatch:
         return {k: float(v) for k, v in self.__dict__.items()}
 
 
-def _matched_fraction(src_p, src_t, dst_tree, dst_t, dist, cos_min, k) -> float:
-    """Fraction of source points with a destination point within ``dist`` and the angle."""
-    if src_p.shape[0] == 0:
-        return 0.0
-    k = min(k, dst_t.shape[0])
+def _neighbours(src_p, src_t, dst_tree, dst_t, dist, k):
+    """Distances to, and tangent cosines with, the ``k`` nearest destination points of
+    every source point within ``dist``.
+
+    One query at the largest threshold serves every smaller one: the neighbours within
+    a smaller distance are a prefix of these (nearest first), exactly what a query
+    bounded at that distance would return.
+    """
+    k = min(k, dst_tree.n)
     d, idx = dst_tree.query(src_p, k=k, distance_upper_bound=dist, workers=-1)
     if k == 1:
         d, idx = d[:, None], idx[:, None]
-    valid = np.isfinite(d)
-    idx_safe = np.where(valid, idx, 0)
+    idx = np.where(np.isfinite(d), idx, 0)
     # Undirected tangents: a strand traced tip-to-root still lies along the same hair.
-    cos = np.abs(np.einsum("nd,nkd->nk", src_t, dst_t[idx_safe]))
-    return float(np.mean(np.any(valid & (cos >= cos_min), axis=1)))
+    cos = np.abs(np.einsum("nd,nkd->nk", src_t, dst_t[idx]))
+    return d, cos
+
+
+def _matched_fraction(d, cos, dist, cos_min) -> float:
+    """Fraction of source points with a neighbour within ``dist`` and the angle."""
+    if d.shape[0] == 0:
+        return 0.0
+    return float(np.mean(np.any((d <= dist) & (cos >= cos_min), axis=1)))
 
 
 def point_f1(gt: Strands, pred: Strands, thresholds=F1_THRESHOLDS, *, k: int = 16,
@@ -190,14 +242,18 @@ def point_f1(gt: Strands, pred: Strands, thresholds=F1_THRESHOLDS, *, k: int = 1
         return [PointMatch(d * 1000, a, 0.0, 0.0, 0.0) for d, a in thresholds]
     g, gt_t = _points_and_tangents(gt, max_points, seed)
     p, pt_t = _points_and_tangents(pred, max_points, seed + 1)
-    g_tree, p_tree = cKDTree(g), cKDTree(p)
-    out = []
     for dist, angle in thresholds:
         if dist <= 0 or not 0 < angle <= 90:
             raise InputError(f"bad threshold ({dist} m, {angle} deg)")
+    g_tree, p_tree = cKDTree(g), cKDTree(p)
+    reach = max(d for d, _ in thresholds)
+    p_d, p_cos = _neighbours(p, pt_t, g_tree, gt_t, reach, k)  # precision side
+    g_d, g_cos = _neighbours(g, gt_t, p_tree, pt_t, reach, k)  # recall side
+    out = []
+    for dist, angle in thresholds:
         cos_min = float(np.cos(np.radians(angle)))
-        precision = _matched_fraction(p, pt_t, g_tree, gt_t, dist, cos_min, k)
-        recall = _matched_fraction(g, gt_t, p_tree, pt_t, dist, cos_min, k)
+        precision = _matched_fraction(p_d, p_cos, dist, cos_min)
+        recall = _matched_fraction(g_d, g_cos, dist, cos_min)
         f1 = 0.0 if precision + recall == 0 else 2 * precision * recall / (precision + recall)
         out.append(PointMatch(dist * 1000.0, angle, precision, recall, f1))
     return out
@@ -227,12 +283,17 @@ def strand_length_error_mm(gt: Strands, pred: Strands) -> dict:
 
 
 def score_3d(gt: Strands, pred: Strands, *, max_points: int | None = 200_000,
-             seed: int = 0) -> dict:
-    """All 3D scores of ``pred`` against ``gt`` as a JSON-ready dict."""
+             seed: int = 0, chamfer: bool = True) -> dict:
+    """All 3D scores of ``pred`` against ``gt`` as a JSON-ready dict.
+
+    ``chamfer=False`` leaves the Chamfer distance out (``None`` values), a third of the
+    cost, for evaluations that do not report it.
+    """
     if gt.dim != 3 or pred.dim != 3:
         raise InputError("3D scores need 3D strands")
     return {
-        "chamfer_mm": chamfer_mm(gt, pred, max_points=max_points, seed=seed),
+        "chamfer_mm": chamfer_mm(gt, pred, max_points=max_points, seed=seed) if chamfer
+        else {"gt_to_pred": None, "pred_to_gt": None, "mean": None},
         "point_f1": [m.to_dict() for m in point_f1(gt, pred, max_points=max_points, seed=seed)],
         "strand_length_error_mm": strand_length_error_mm(gt, pred),
         "n_strands": {"gt": len(gt), "pred": len(pred)},
@@ -240,6 +301,7 @@ def score_3d(gt: Strands, pred: Strands, *, max_points: int | None = 200_000,
 
 
 def score_2d(mask_ref, theta_ref, mask_pred, theta_pred) -> dict:
-    """2D scores: hair-mask IoU and HairSale (degrees)."""
-    return {"iou": mask_iou(mask_ref, mask_pred),
+    """2D scores: hair-mask IoU, precision, recall and HairSale (degrees)."""
+    precision, recall = mask_precision_recall(mask_ref, mask_pred)
+    return {"iou": mask_iou(mask_ref, mask_pred), "precision": precision, "recall": recall,
             "hair_sale_deg": hair_sale(theta_ref, theta_pred, mask_ref, mask_pred)}
