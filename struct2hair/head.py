@@ -888,43 +888,6 @@ def standard_head(n_roots: int = 10000, seed: int = 0) -> Head:
 _OBJ_V = re.compile(rb"^v\s+(\S+)\s+(\S+)\s+(\S+)", re.MULTILINE)
 
 
-def _read_obj_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``v`` and ``f`` lines of an OBJ file, vertices in file order (no merging)."""
-    verts, faces = [], []
-    try:
-        text = path.read_text(errors="replace")
-    except OSError as exc:
-        raise FormatError(f"cannot read {path}: {exc}") from exc
-    for lineno, line in enumerate(text.splitlines(), 1):
-        if line.startswith("v "):
-            parts = line.split()
-            try:
-                verts.append([float(x) for x in parts[1:4]])
-            except ValueError:
-                raise FormatError(f"{path.name}:{lineno}: bad vertex line {line!r}") from None
-            if len(parts) < 4:
-                raise FormatError(f"{path.name}:{lineno}: vertex needs 3 coordinates")
-        elif line.startswith("f "):
-            try:
-                idx = [int(t.split("/")[0]) for t in line.split()[1:]]
-            except ValueError:
-                raise FormatError(f"{path.name}:{lineno}: bad face line {line!r}") from None
-            if len(idx) < 3:
-                raise FormatError(f"{path.name}:{lineno}: a face needs 3 vertices")
-            # Negative indices are relative to the vertices read so far.
-            idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
-            faces.extend([idx[0], idx[k], idx[k + 1]] for k in range(1, len(idx) - 1))
-    if not verts or not faces:
-        raise FormatError(f"{path} has no vertices or no faces")
-    v = np.asarray(verts, np.float64)
-    f = np.asarray(faces, np.int64)
-    if f.min() < 0 or f.max() >= len(v):
-        raise FormatError(f"{path}: a face refers to a vertex that does not exist")
-    if not np.isfinite(v).all():
-        raise FormatError(f"{path}: vertex coordinates contain NaN or infinity")
-    return v, f
-
-
 def _read_obj_points(path: Path) -> np.ndarray:
     rows = _OBJ_V.findall(path.read_bytes())
     if not rows:
@@ -1023,7 +986,9 @@ def load_head(directory) -> Head:
     """
     folder = Path(directory)
     mesh_path = _head_mesh_path(folder)
-    vertices, faces = _read_obj_mesh(mesh_path)
+    from .formats.obj import read_obj_triangles  # the one OBJ mesh reader
+
+    vertices, faces = read_obj_triangles(mesh_path)
     _check_mesh(vertices, faces)
 
     if (folder / "roots.npy").is_file():

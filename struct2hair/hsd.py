@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import CHSError, FormatError, InputError
-from .formats import _json_document, _jsonable, _strokes_from_json, _strokes_to_json
+from .formats.strokes import json_document, jsonable, strokes_from_json, strokes_to_json
 from .strands import Strands
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -110,9 +110,9 @@ class HSD:
         return {
             "format": HSD_FORMAT,
             "version": HSD_VERSION,
-            "strokes": _strokes_to_json(self.strokes, _DECIMALS),
-            "provenance": [_jsonable(p) for p in self.provenance],
-            "meta": _jsonable(self.meta),
+            "strokes": strokes_to_json(self.strokes, _DECIMALS),
+            "provenance": [jsonable(p) for p in self.provenance],
+            "meta": jsonable(self.meta),
         }
 
     @classmethod
@@ -134,8 +134,8 @@ class HSD:
             If the document is not an HSD, has another version, or its strokes are not
             lists of finite [x, y, z] points.
         """
-        data = _json_document(data, "HSD", HSD_FORMAT, HSD_VERSION, article="an")
-        strokes = _strokes_from_json(data.get("strokes"), 3, "HSD 'strokes'", "HSD stroke",
+        data = json_document(data, "HSD", HSD_FORMAT, HSD_VERSION, article="an")
+        strokes = strokes_from_json(data.get("strokes"), 3, "HSD 'strokes'", "HSD stroke",
                                      _MAX_POINTS)
         provenance = data.get("provenance") or [{} for _ in range(len(strokes))]
         if not isinstance(provenance, list) or len(provenance) != len(strokes):

@@ -224,10 +224,10 @@ def strand_colors(n_strands: int, *, base=DEFAULT_HAIR_RGB, variation: float = 0
 def _base_colors(n: int, colors, hair_color, seed: int) -> np.ndarray:
     """Validated per-strand sRGB colours (n, 3) in [0, 1]."""
     if colors is None:
-        hair = np.asarray(hair_color, dtype=np.float64)
-        if hair.shape != (3,) or not np.isfinite(hair).all():
-            raise InputError(f"hair_color must be 3 floats in [0, 1], got {hair_color!r}")
-        return strand_colors(n, base=hair, seed=seed)
+        from .formats.color import parse_color  # the one colour parser ('#rrggbb' too)
+
+        base = parse_color(hair_color, "hair_color")
+        return strand_colors(n, base=DEFAULT_HAIR_RGB if base is None else base, seed=seed)
     arr = np.asarray(colors, dtype=np.float64)
     if np.asarray(colors).dtype.kind in "ui" or arr.max(initial=0) > 1.0:
         arr = arr / 255.0
@@ -801,8 +801,8 @@ def render_strands(strands: Strands, camera, size, *, head=None, colors=None, ba
         Strand width in output pixels.
     supersample : int, optional
         Supersampling factor per axis for anti-aliasing (1 = aliased, exact pixels).
-    hair_color : sequence of 3 floats, optional
-        sRGB base hair colour in [0, 1].
+    hair_color : str or sequence of 3 floats, optional
+        sRGB base hair colour: ``'#rrggbb'`` or floats in [0, 1].
     seed : int, optional
         Seed of the per-strand colour variation.
     face_features : bool, optional
@@ -1008,7 +1008,8 @@ def front_side_preview(strands: Strands, head=None, size: int = 512, **render_kw
     size : int, optional
         Height and width of each view, in pixels.
     **render_kwargs
-        Passed to :func:`render_strands` (``colors``, ``line_width``...).
+        Passed to :func:`render_strands` (``hair_color`` as ``'#rrggbb'`` or sRGB floats,
+        ``colors``, ``line_width``...).
 
     Returns
     -------

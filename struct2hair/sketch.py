@@ -38,7 +38,7 @@ import cv2
 import numpy as np
 
 from .errors import FormatError, InputError, NoHairError
-from .formats import _json_document, _jsonable, _strokes_from_json, _strokes_to_json
+from .formats.strokes import json_document, jsonable, strokes_from_json, strokes_to_json
 from .strands import Strands
 from .tracing import (
     DEFAULT_C_LOW,
@@ -158,7 +158,7 @@ class Sketch:
                                 else np.round(np.asarray(self.scalp_center_uv, float),
                                               _DECIMALS).tolist()),
             # NaN / infinite options stay floats, so params read back as given
-            "params": _jsonable(self.params, finite=False),
+            "params": jsonable(self.params, finite=False),
         }
         if include_strands:
             out["traced"] = _strands_to_lists(self.traced)
@@ -179,7 +179,7 @@ class Sketch:
             If the document is not a sketch of this version or its strokes are not lists
             of finite ``[u, v]`` points.
         """
-        data = _json_document(data, "sketch", SKETCH_FORMAT, SKETCH_VERSION)
+        data = json_document(data, "sketch", SKETCH_FORMAT, SKETCH_VERSION)
         size = data.get("image_size")
         try:
             image_size = (int(size["height"]), int(size["width"]))
@@ -249,11 +249,11 @@ class SketchResult:
 
 
 def _strands_to_lists(strands: Strands) -> list:
-    return _strokes_to_json(strands, _DECIMALS)
+    return strokes_to_json(strands, _DECIMALS)
 
 
 def _strands_from_lists(raw, name: str) -> Strands:
-    return _strokes_from_json(raw, 2, f"sketch {name!r}", f"sketch {name}", _MAX_POINTS)
+    return strokes_from_json(raw, 2, f"sketch {name!r}", f"sketch {name}", _MAX_POINTS)
 
 
 # ---------------------------------------------------------------------------- extraction

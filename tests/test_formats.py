@@ -119,7 +119,7 @@ def test_hair_reads_default_segments_and_all_arrays():
     pts = np.arange(18, dtype="<f4")
     blob = (header + pts.tobytes() + np.full(6, 2, "<f4").tobytes()
             + np.full(6, 0.75, "<f4").tobytes() + np.ones(18, "<f4").tobytes())
-    strands, attrs = formats._decode_hair(blob)
+    strands, attrs = formats.hair._decode_hair(blob)
     assert strands.counts.tolist() == [3, 3]
     assert np.array_equal(strands.points.ravel(), pts)
     assert attrs["thickness"].tolist() == [2] * 6
@@ -424,7 +424,7 @@ def test_corrupted_files_raise_format_error_only(ext):
 def test_obj_vectorised_reader_agrees_with_line_reader():
     strands = _random_strands(12)
     ours = formats.strands_to_bytes(strands, "obj")
-    assert formats._decode_obj_vectorised(ours) == strands  # the fast path takes our files
+    assert formats.obj._decode_obj_vectorised(ours) == strands  # the fast path takes our files
     mixed = b"""# two vertex blocks, faces and normals between them\r
 v 0 0 0\r
 v\t1 0 0\r
@@ -436,9 +436,9 @@ o next\r
 v 2 2 2\r
 l 4 1\r
 l 2"""
-    fast = formats._decode_obj_vectorised(mixed)
-    assert fast is not None and fast == formats._decode_obj_lines(mixed)
+    fast = formats.obj._decode_obj_vectorised(mixed)
+    assert fast is not None and fast == formats.obj._decode_obj_lines(mixed)
     assert fast.counts.tolist() == [3, 2, 1] and fast[1].tolist() == [[2, 2, 2], [0, 0, 0]]
     for odd in (b"v 0 0 0 1\nl 1\n", b"v 0 0 0\nl -1\n", b"v 0 0 0\nl 1/1\n"):
-        assert formats._decode_obj_vectorised(odd) is None  # left to the line reader
+        assert formats.obj._decode_obj_vectorised(odd) is None  # left to the line reader
         assert formats.strands_from_bytes(odd, "obj").points.tolist() == [[0, 0, 0]]
