@@ -164,3 +164,28 @@ def small_chs():
     items = [(f"{family}_000", generate_hairstyle(family, head, seed=i, n_strands=300)[0])
              for i, family in enumerate(families)]
     return build_chs_database(items, k=10, m=20, seed=0, progress=False)
+
+
+# --- every asset the suite writes goes through the engines' own validators ---
+@pytest.fixture(scope="session", autouse=True)
+def _validate_written_assets(tmp_path_factory):
+    """After the session, run glTF-Validator on every ``.glb`` and usd-core's validation
+    on every ``.usda`` under the session's temporary directory: 0 errors, 0 warnings."""
+    yield
+    from asset_validators import gltf_validator_missing, in_ci, validate_glb, validate_usd
+
+    base = tmp_path_factory.getbasetemp()
+    problems = []
+    glbs = sorted(base.rglob("*.glb"))
+    if glbs:
+        missing = gltf_validator_missing()
+        if missing is None:
+            for report in validate_glb(glbs):
+                if report["errors"] or report["warnings"]:
+                    problems.append(f"{report['file']}: {report['messages'][:5]}")
+        elif in_ci():
+            problems.append(f"glTF validator missing under CI: {missing}")
+    for usda in sorted(base.rglob("*.usda")):
+        problems.extend(f"{usda}: {message}" for message in validate_usd(usda))
+    if problems:
+        pytest.fail("asset validation failed:\n" + "\n".join(problems[:20]), pytrace=False)

@@ -130,3 +130,150 @@ def test_unknown_writer_option_is_an_error(tmp_path):
         formats.write_strands(tmp_path / "a.data", _wavy(2, 3), compact=True)
     with pytest.raises(InputError, match="option"):
         formats.write_strands(tmp_path / "a.glb", _wavy(2, 3), bogus=1)
+
+
+# --- compact glTF ---
+def _hairstyle(n_strands=600):
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+
+    return generate_hairstyle("shoulder_length", standard_head(n_roots=1000), seed=0,
+                              n_strands=n_strands)[0]
+
+
+def test_compact_glb_within_half_a_millimetre_and_much_smaller(tmp_path):
+    strands = _hairstyle()
+    exact = formats.strands_to_bytes(strands, "glb")
+    compact = formats.strands_to_bytes(strands, "glb", compact=True)
+    (tmp_path / "compact.glb").write_bytes(compact)
+    back = formats.read_glb(tmp_path / "compact.glb")
+    assert back.n_strands == strands.n_strands
+    assert np.allclose(back.roots, strands.roots, atol=1e-5)  # roots kept, 16-bit steps
+    assert formats.polyline_error(strands, back) <= 5e-4
+    assert len(compact) < len(exact) / 5
+    document, _ = formats.glb._glb_chunks(compact)
+    assert "KHR_mesh_quantization" in document["extensionsRequired"]
+    position = document["accessors"][document["meshes"][0]["primitives"][0]["attributes"][
+        "POSITION"]]
+    assert position["componentType"] == 5122  # int16
+
+
+def test_simplify_keeps_every_point_within_tolerance():
+    strands = _wavy(20, 100)
+    for tolerance in (1e-4, 5e-4, 2e-3):
+        simple = formats.simplify_strands(strands, tolerance)
+        assert simple.n_points < strands.n_points
+        assert np.array_equal(simple.roots, strands.roots)
+        assert np.array_equal(simple.tips, strands.tips)
+        assert formats.polyline_error(strands, simple) <= tolerance + 1e-9
+
+
+def test_decimation_options(tmp_path):
+    strands = _wavy(50, 100)
+    formats.write_glb(tmp_path / "d.glb", strands, compact=True, n_strands=20, n_points=30)
+    back = formats.read_glb(tmp_path / "d.glb")
+    assert back.n_strands == 20 and back.counts.max() <= 30
+    with pytest.raises(InputError, match="n_points"):
+        formats.decimate_strands(strands, n_points=1)
+
+
+def test_compact_glb_splits_primitives_for_uint16_indices(tmp_path):
+    strands = Strands.from_array(np.cumsum(np.random.default_rng(1).normal(
+        0, 1e-2, (900, 100, 3)), axis=1))  # rough strands: simplification keeps most points
+    formats.write_glb(tmp_path / "big.glb", strands, compact=True)
+    document, _ = formats.glb._glb_chunks((tmp_path / "big.glb").read_bytes())
+    primitives = document["meshes"][0]["primitives"]
+    assert len(primitives) > 1
+    assert all(document["accessors"][p["attributes"]["POSITION"]]["count"] < 65536
+               for p in primitives)
+    back = formats.read_glb(tmp_path / "big.glb")
+    assert back.n_strands == 900 and formats.polyline_error(strands, back) <= 5e-4
+
+
+def test_meshopt_glb_is_smaller_and_refused_by_our_reader(tmp_path):
+    if formats.glb.gltfpack_command() is None:
+        from asset_validators import in_ci
+
+        if in_ci():
+            pytest.fail("gltfpack missing under CI (run scripts/setup)")
+        pytest.skip("gltfpack is not installed (run scripts/setup)")
+    strands = _hairstyle(300)
+    compact = formats.strands_to_bytes(strands, "glb", compact=True)
+    packed = formats.strands_to_bytes(strands, "glb", compact=True, meshopt=True)
+    (tmp_path / "meshopt.glb").write_bytes(packed)  # validated at the end of the session
+    assert len(packed) < len(compact)
+    with pytest.raises(FormatError, match="EXT_meshopt_compression"):
+        formats.read_glb(tmp_path / "meshopt.glb")
+
+
+# --- OBJ lines ---
+def test_obj_reads_back_whole_as_99_edges_per_strand(tmp_path):
+    import trimesh
+
+    strands = _wavy(7, 100)
+    formats.write_obj(tmp_path / "a.obj", strands)
+    text = (tmp_path / "a.obj").read_text()
+    records = [line for line in text.splitlines() if line.startswith("l ")]
+    assert len(records) == 7 * 99 and all(len(r.split()) == 3 for r in records)
+    assert formats.read_obj(tmp_path / "a.obj").allclose(strands, atol=1e-7)
+    # trimesh reads every vertex (its OBJ loader keeps no line records); its graph tools
+    # on the records' edges find one connected chain of 100 vertices and 99 edges per
+    # strand -- what Blender's importer builds from these records (it keeps only the
+    # first edge of a longer `l a b c ...` record).
+    cloud = trimesh.load(tmp_path / "a.obj")
+    assert np.allclose(cloud.vertices, strands.points, atol=1e-7)
+    edges = np.array([[int(i) - 1 for i in r.split()[1:]] for r in records])
+    components = trimesh.graph.connected_components(edges, min_len=1)
+    assert sorted(len(c) for c in components) == [100] * 7
+    for component, strand in zip(sorted(components, key=min), range(7), strict=True):
+        assert set(component) == set(range(100 * strand, 100 * strand + 100))
+        inside = np.isin(edges, component).all(axis=1)
+        assert inside.sum() == 99
+
+
+def test_obj_polylines_option_and_old_files_still_read(tmp_path):
+    strands = _wavy(3, 10)
+    formats.write_obj(tmp_path / "p.obj", strands, polylines=True)
+    assert sum(line.startswith("l ") for line in open(tmp_path / "p.obj")) == 3
+    assert formats.read_obj(tmp_path / "p.obj").allclose(strands, atol=1e-7)
+    one = Strands.from_list([[[0, 0, 0]], [[1, 0, 0], [1, 1, 0]]])
+    formats.write_obj(tmp_path / "one.obj", one)
+    assert formats.read_obj(tmp_path / "one.obj") == one
+
+
+# --- the validators themselves ---
+def test_gltf_validator_finds_a_broken_file(tmp_path):
+    from asset_validators import gltf_validator_missing, in_ci, validate_glb
+
+    missing = gltf_validator_missing()
+    if missing:
+        if in_ci():
+            pytest.fail(missing)
+        pytest.skip(missing)
+    good = formats.strands_to_bytes(_wavy(3, 5), "glb", compact=True)
+    (tmp_path / "good.glb").write_bytes(good)
+    broken = tmp_path.parent / "broken_outside_the_session_check.gltf.bin"
+    broken.write_bytes(good.replace(b'"KHR_mesh_quantization"]', b'"KHR_mesh_quantizatioX"]'))
+    reports = validate_glb([tmp_path / "good.glb", broken])
+    assert (reports[0]["errors"], reports[0]["warnings"]) == (0, 0)
+    assert reports[1]["errors"] > 0
+
+
+def test_usd_validation_finds_a_broken_stage(tmp_path):
+    from asset_validators import validate_usd
+
+    formats.write_strands(tmp_path / "a.usda", _wavy(3, 5), head=_tetra_head())
+    assert validate_usd(tmp_path / "a.usda") == []
+    # No default prim: usd-core's StageMetadataChecker reports an error.
+    text = (tmp_path / "a.usda").read_text().replace('defaultPrim = "Hairstyle"', "")
+    bad = tmp_path / "bad_outside.usda"  # removed before the session's own check
+    bad.write_text(text)
+    try:
+        assert validate_usd(bad)
+    finally:
+        bad.unlink()
+
+
+def _tetra_head():
+    v = np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [0, 0, 0.1]], float)
+    return v, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
