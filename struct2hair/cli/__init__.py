@@ -1,7 +1,7 @@
 """The ``struct2hair`` command line: every pipeline stage runnable and inspectable alone.
 
 Each area registers its commands from its own module (``core``, ``image``,
-``reconstruct``, ``evaluate``, ``serve``) so that they stay next to the code they drive.
+``reconstruct``, ``evaluate``, ``serve``, ``assets``) so that they stay next to the code they drive.
 Errors that are the user's to fix (:class:`~struct2hair.errors.Struct2HairError`) are
 printed as ``error[code]: message`` with exit status 2, never as a traceback.
 """
@@ -39,9 +39,9 @@ def version() -> None:
 
 
 def _register_all() -> None:
-    from . import core, evaluate, image, reconstruct, serve
+    from . import assets, core, evaluate, image, reconstruct, serve
 
-    for module in (core, image, reconstruct, evaluate, serve):
+    for module in (core, image, reconstruct, evaluate, serve, assets):
         module.register(app)
 
 

@@ -27,11 +27,29 @@ def _register_convert(app: typer.Typer) -> None:
             help="Output hair file; its extension picks the format.")],
         head: Annotated[Path | None, typer.Option(
             "--head", help="Head directory to include in .glb / .usd* output.")] = None,
+        color: Annotated[str | None, typer.Option(
+            "--color", help="sRGB hair colour '#rrggbb' (.glb .hair .usd*).")] = None,
+        compact: Annotated[bool, typer.Option(
+            "--compact", help=".glb: simplified (0.3 mm), 16-bit quantised strands.")] = False,
+        n_strands: Annotated[int | None, typer.Option(
+            "--strands", help=".glb: keep this many strands (seeded subset).")] = None,
+        n_points: Annotated[int | None, typer.Option(
+            "--points", help=".glb: resample every strand to this many points.")] = None,
+        meshopt: Annotated[bool, typer.Option(
+            "--meshopt", help=".glb: EXT_meshopt_compression through gltfpack.")] = False,
     ) -> None:
         """Convert a hair file between formats (chosen by the file extensions)."""
         from .. import formats
 
-        strands = formats.convert_file(source, target, head_dir=head)
+        options = {k: v for k, v in {"compact": compact or None, "n_strands": n_strands,
+                                     "n_points": n_points, "meshopt": meshopt or None}.items()
+                   if v is not None}
+        if options and target.suffix.lower() != ".glb":
+            from ..errors import InputError
+
+            raise InputError("--compact, --strands, --points and --meshopt are "
+                                     ".glb options")
+        strands = formats.convert_file(source, target, head_dir=head, color=color, **options)
         typer.echo(f"wrote {target}: {strands.n_strands} strands, {strands.n_points} points")
         if head is not None and target.suffix.lower() not in formats.HEAD_FORMATS:
             typer.echo(f"note: {target.suffix} cannot hold a mesh; the head was not written "
