@@ -170,13 +170,17 @@ def small_chs():
 @pytest.fixture(scope="session", autouse=True)
 def _validate_written_assets(tmp_path_factory):
     """After the session, run glTF-Validator on every ``.glb`` and usd-core's validation
-    on every ``.usda`` under the session's temporary directory: 0 errors, 0 warnings."""
+    on every ``.usda`` that struct2hair wrote under the session's temporary directory:
+    0 errors, 0 warnings."""
     yield
     from asset_validators import gltf_validator_missing, in_ci, validate_glb, validate_usd
 
     base = tmp_path_factory.getbasetemp()
     problems = []
-    glbs = sorted(base.rglob("*.glb"))
+    # Only what our writers wrote (tests also hand-write odd input files on purpose).
+    glbs = [p for p in sorted(base.rglob("*.glb"))
+            if b'"generator":"struct2hair' in p.read_bytes()[:4096]
+            or b'"generator":"gltfpack' in p.read_bytes()[:4096]]
     if glbs:
         missing = gltf_validator_missing()
         if missing is None:
@@ -185,7 +189,9 @@ def _validate_written_assets(tmp_path_factory):
                     problems.append(f"{report['file']}: {report['messages'][:5]}")
         elif in_ci():
             problems.append(f"glTF validator missing under CI: {missing}")
-    for usda in sorted(base.rglob("*.usda")):
+    usdas = [p for p in sorted(base.rglob("*.usda"))
+             if b"struct2hair hairstyle" in p.read_bytes()[:4096]]
+    for usda in usdas:
         problems.extend(f"{usda}: {message}" for message in validate_usd(usda))
     if problems:
         pytest.fail("asset validation failed:\n" + "\n".join(problems[:20]), pytrace=False)

@@ -39,6 +39,7 @@ def _encode_usd_file(path: Path, strands: Strands, head=None,
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     root = UsdGeom.Xform.Define(stage, "/Hairstyle")
     stage.SetDefaultPrim(root.GetPrim())
+    stage.GetRootLayer().documentation = "struct2hair hairstyle"  # the file's writer
     curves = UsdGeom.BasisCurves.Define(stage, "/Hairstyle/Hair")
     curves.CreateTypeAttr(UsdGeom.Tokens.linear)
     curves.CreateBasisAttr(UsdGeom.Tokens.bezier)  # ignored for linear curves
