@@ -138,7 +138,8 @@ def job_links(job_id: str, succeeded: bool) -> JobLinks:
     base = f"/v1/jobs/{job_id}"
     if not succeeded:
         return JobLinks(self=base)
-    return JobLinks(self=base, result={fmt: f"{base}/result.{fmt}" for fmt in RESULT_FORMATS},
+    result = {fmt: f"{base}/result.{fmt}" for fmt in (*RESULT_FORMATS, "cards.glb")}
+    return JobLinks(self=base, result=result,
                     hsd=f"{base}/hsd.json", preview=f"{base}/preview.png")
 
 

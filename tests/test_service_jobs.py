@@ -81,7 +81,8 @@ def finished_jobs(client, worker, service_portrait) -> list[str]:
     return ids
 
 
-def test_a_job_succeeds_and_every_format_round_trips(client, settings, finished_jobs):
+def test_a_job_succeeds_and_every_format_round_trips(client, settings, finished_jobs,
+                                                     tmp_path_factory):
     from struct2hair.formats import strands_from_bytes
     from struct2hair.hsd import HSD
 
@@ -90,7 +91,13 @@ def test_a_job_succeeds_and_every_format_round_trips(client, settings, finished_
     assert view["status"] == "succeeded", view
     assert view["progress"] == 1.0 and view["attempts"] == 1 and view["error"] is None
     assert {"hair_region", "orientation", "hsd", "diffusion"} <= set(view["timings"])
-    assert set(view["links"]["result"]) == {"glb", "data", "hair", "obj", "usda"}
+    assert set(view["links"]["result"]) == {"glb", "data", "hair", "obj", "usda", "cards.glb"}
+    cards = client.get(view["links"]["result"]["cards.glb"], headers=USER)
+    assert cards.status_code == 200 and cards.headers["content-type"] == "model/gltf-binary"
+    (tmp_path_factory.mktemp("cards") / "cards.glb").write_bytes(cards.content)  # validated
+    compact = client.get(view["links"]["result"]["glb"] + "?compact=true", headers=USER)
+    assert len(compact.content) < len(client.get(view["links"]["result"]["glb"],
+                                                 headers=USER).content)
     reference = None
     types = {"glb": "model/gltf-binary", "data": "application/octet-stream",
              "hair": "application/octet-stream", "obj": "model/obj", "usda": "model/vnd.usda"}

@@ -192,13 +192,43 @@ def _strands(result):
     return strands_from_npz(result.strands_npz)
 
 
+def _hair_color(result):
+    """The result's sRGB hair colour ('#rrggbb'), if it carries one (else the default)."""
+    color = getattr(result, "hair_color", None)
+    if color is None:
+        try:
+            color = (json.loads(result.hsd_json).get("meta") or {}).get("hair_color")
+        except (ValueError, AttributeError):
+            color = None
+    return color if isinstance(color, str) else None
+
+
+@router.get("/{job_id}/result.cards.glb", responses={**_ERRORS, 200: {"content": {
+    "model/gltf-binary": {}}}}, response_class=Response, summary="Hair cards with LODs")
+def get_cards(request: Request, job_id: str, session: SessionDep, principal: UserDep,
+              head: Annotated[bool, Query(description="Include the head mesh")] = False
+              ) -> Response:
+    """Textured hair cards (400 / 150 / 60 cards, ``MSFT_lod``) for real-time engines."""
+    from struct2hair.cards import build_cards, cards_to_glb
+
+    result = succeeded_result(session, job_id)
+    head_model = request.app.state.head()
+    cards = build_cards(_strands(result), head_model, color=_hair_color(result))
+    data = cards_to_glb(cards, head=head_model if head else None)
+    return Response(data, media_type="model/gltf-binary", headers={
+        "Content-Disposition": f'attachment; filename="{job_id}.cards.glb"'})
+
+
 @router.get("/{job_id}/result.{fmt}", responses={**_ERRORS, 200: {"content": {
     "model/gltf-binary": {}, "application/octet-stream": {}, "text/plain": {}}}},
     response_class=Response, summary="The hairstyle in a file format")
 def get_result(request: Request, job_id: str, fmt: ResultFormat, session: SessionDep,
                principal: UserDep,
                head: Annotated[bool, Query(description="Include the head mesh (glb, usda)")]
-               = True) -> Response:
+               = True,
+               compact: Annotated[bool, Query(description="glb: simplified (0.3 mm), 16-bit "
+                                                          "quantised strands")] = False,
+               ) -> Response:
     """Produced on request from the stored strands (``.data``, ``.hair``, ``.obj`` ...)."""
     from struct2hair.formats import CONTENT_TYPES, strands_to_bytes
 
@@ -206,7 +236,9 @@ def get_result(request: Request, job_id: str, fmt: ResultFormat, session: Sessio
         raise ApiError(404, "unknown_format", f"unknown format {fmt!r}")
     result = succeeded_result(session, job_id)
     head_model = request.app.state.head() if head and fmt in ("glb", "usda") else None
-    data = strands_to_bytes(_strands(result), fmt, head=head_model)
+    options = {"compact": True} if compact and fmt == "glb" else {}
+    data = strands_to_bytes(_strands(result), fmt, head=head_model, color=_hair_color(result),
+                            **options)
     return Response(data, media_type=CONTENT_TYPES.get(f".{fmt}", "application/octet-stream"),
                     headers={"Content-Disposition": f'attachment; filename="{job_id}.{fmt}"'})
 
@@ -224,10 +256,11 @@ def get_preview(request: Request, job_id: str, session: SessionDep,
                 principal: UserDep) -> Response:
     from PIL import Image
 
-    from struct2hair.render import front_side_preview
+    from struct2hair.render import DEFAULT_HAIR_RGB, front_side_preview
 
     result = succeeded_result(session, job_id)
-    image = front_side_preview(_strands(result), request.app.state.head())
+    image = front_side_preview(_strands(result), request.app.state.head(),
+                               hair_color=_hair_color(result) or DEFAULT_HAIR_RGB)
     buffer = io.BytesIO()
     Image.fromarray(image).save(buffer, format="PNG")
     return Response(buffer.getvalue(), media_type="image/png")
