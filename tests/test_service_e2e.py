@@ -282,6 +282,26 @@ def test_demo_page_uploads_follows_and_shows_the_hair_in_headless_chromium(
         assert httpx.get(f"{base}/v1/jobs/{job_id}", headers=HEADERS).json()["status"] \
             == "succeeded"
         assert devtools.evaluate("!document.getElementById('downloads').hidden")
+        # The state JSON is for this test, not for a person: out of sight.
+        assert devtools.evaluate("document.getElementById('state').offsetParent === null")
+        assert devtools.evaluate("!document.getElementById('portrait-figure').hidden")
+        assert state.get("mode") == "strands" and state.get("color", "").startswith("#")
+        devtools.evaluate("document.getElementById('show-cards').click()")
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (state.get("cards") not in (None, "0")
+                                                   and state.get("mode") == "cards"):
+            state = devtools.evaluate("Object.assign({}, document.getElementById('state')"
+                                      ".dataset)")
+            assert state.get("error") == "", state
+            time.sleep(0.2)
+        assert state.get("mode") == "cards" and int(state["cards"]) == 3, state
+        top = int(state["triangles"])
+        devtools.evaluate("const s = document.getElementById('lod'); s.value = '2';"
+                          "s.dispatchEvent(new Event('change'))")
+        devtools.evaluate("document.querySelector('[data-view=side]').click()")
+        state = devtools.evaluate("Object.assign({}, document.getElementById('state').dataset)")
+        assert state["lod"] == "2" and 0 < int(state["triangles"]) < top, state
+        assert state["view"] == "side", state
         shot = devtools.call("Page.captureScreenshot", format="png")["data"]
         import base64
 
