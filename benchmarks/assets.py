@@ -78,6 +78,8 @@ def _picture(strands, head, cards, path: Path) -> None:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--families", nargs="+", default=["shoulder_length", "long_wavy"],
+                        help="library families to measure (default: both)")
     args = parser.parse_args(argv)
     head = standard_head()
     lines = ["# Game-ready assets: sizes and errors", "",
@@ -87,36 +89,45 @@ def main(argv=None) -> int:
     picture_inputs = None
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        for family in ("shoulder_length", "long_wavy"):
+        for family in args.families:
             strands = generate_hairstyle(family, head, seed=0, n_strands=10000)[0]
             rows = []
 
-            def add(name, data, error=None, note="", _rows=rows, _family=family):
+            def add(name, data, error=None, note="", _rows=rows, _family=family,
+                    _strands=strands):
                 target = tmp / f"{_family}_{name}"
                 target.write_bytes(data)
+                if error == "measure":  # read it back: the strands, not the claim
+                    error = formats.polyline_error(_strands, formats.read_strands(target))
                 _rows.append((name, len(data) / 1e6, error, note, target))
 
             add("hair.glb", formats.strands_to_bytes(strands, "glb", color=COLOR),
-                0.0, "exact float32 LINES (baseline)")
+                "measure", "exact float32 LINES (baseline)")
             add("hair+head.glb", formats.strands_to_bytes(strands, "glb", head=head,
-                                                          color=COLOR), 0.0,
+                                                          color=COLOR), "measure",
                 "what `result.glb` serves")
             compact = formats.strands_to_bytes(strands, "glb", color=COLOR, compact=True)
             back = formats.strands_from_bytes(compact, "glb")
-            add("compact.glb", compact, formats.polyline_error(strands, back),
+            add("compact.glb", compact, "measure",
                 f"RDP 0.3 mm + int16, {back.n_points:,} points kept")
             try:
                 packed = formats.meshopt_compress(compact)
-                add("meshopt.glb", packed, formats.polyline_error(strands, back),
-                    "compact + EXT_meshopt_compression (gltfpack)")
+                add("meshopt.glb", packed, None,
+                    "compact + EXT_meshopt_compression (gltfpack); decoded by engines")
             except formats.InputError as exc:
                 print(f"meshopt skipped: {exc.message}", file=sys.stderr)
             decimated = formats.strands_to_bytes(strands, "glb", color=COLOR, compact=True,
-                                                 n_strands=5000, n_points=40)
-            add("compact_5000x40.glb", decimated, None, "`--strands 5000 --points 40`")
+                                                 n_points=40)
+            add("compact_points40.glb", decimated, "measure", "`--compact --points 40`")
+            fewer = formats.strands_to_bytes(strands, "glb", color=COLOR, compact=True,
+                                             n_strands=5000)
+            add("compact_strands5000.glb", fewer, None,
+                "`--compact --strands 5000` (half the strands: no per-strand error)")
             for ext in ("hair", "usdc", "usda", "obj", "data"):
-                add(f"hair.{ext}", formats.strands_to_bytes(strands, ext, color=COLOR), 0.0,
-                    "")
+                add(f"hair.{ext}", formats.strands_to_bytes(strands, ext, color=COLOR),
+                    "measure", "")
+            add("hair_polylines.obj", formats.strands_to_bytes(strands, "obj", polylines=True),
+                "measure", "`polylines=True`: one `l` record per strand")
             t = time.perf_counter()
             cards = build_cards(strands, head, color=COLOR)
             build_s = time.perf_counter() - t
@@ -138,7 +149,7 @@ def main(argv=None) -> int:
             print("\n".join(lines[-(len(rows) + 4):]))
             if picture_inputs is None:
                 picture_inputs = (strands, cards)
-    if not args.no_write:
+    if not args.no_write and picture_inputs is not None:
         (ROOT / "docs" / "bench_assets.md").write_text("\n".join(lines) + "\n")
         _picture(*picture_inputs[:1], head, picture_inputs[1],
                  ROOT / "docs" / "images" / "cards_vs_strands.png")

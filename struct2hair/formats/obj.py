@@ -28,7 +28,7 @@ def _encode_obj(strands: Strands, polylines: bool = False) -> bytes:
             lines.append("l " + " ".join(piece.tolist()) + "\n")
     else:
         # One 2-vertex record per segment: Blender's importer keeps only the first
-        # segment of a longer `l` record, but joins 2-vertex records that share vertices.
+        # segment of a longer `l` record; 2-vertex records sharing vertices chain up.
         pairs = _segment_pairs(strands) + 1
         lines.append(("l %d %d\n" * len(pairs)) % tuple(pairs.ravel().tolist()))
     return "".join(lines).encode("ascii")
@@ -201,11 +201,11 @@ def write_obj(path, strands: Strands, *, polylines: bool = False) -> None:
     """Write strands as ``.obj`` lines; coordinates keep ``float32`` precision (9 digits).
 
     Each segment is a 2-vertex ``l`` record (``l 1 2``, ``l 2 3``, …), consecutive along
-    the strand and sharing its vertices: Blender's OBJ importer (3.x and 4.x) keeps only
-    the first segment of a longer ``l`` record but reads these as one connected edge
-    chain (99 edges for a 100-point strand), and Maya, Houdini and trimesh read them
-    as the same edges.  A one-point strand is ``l i i``.  ``polylines=True`` writes one
-    ``l`` record per strand instead (smaller, read whole by trimesh and Houdini).
+    the strand and sharing its vertices, so a 100-point strand is 100 vertices and 99
+    edges.  Blender 3.4's OBJ importer keeps only the first segment of a longer ``l``
+    record; a 2-vertex record is one edge in every importer.  A one-point strand is
+    ``l i i``.  ``polylines=True`` writes one ``l`` record per strand instead (smaller;
+    read whole by :func:`read_obj` and by importers that keep long records).
     """
     Path(path).write_bytes(_encode_obj(strands, polylines))
 
