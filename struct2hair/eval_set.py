@@ -25,6 +25,7 @@ import numpy as np
 
 from .errors import InputError
 from .evaluation import hair_sale, mask_iou, score_3d
+from .masks import as_mask
 from .strands import Strands
 
 __all__ = [
@@ -105,7 +106,7 @@ def hair_region_mask(strand_mask, *, radius: int | None = None) -> np.ndarray:
     """
     import cv2
 
-    m = np.asarray(strand_mask, bool).astype(np.uint8)
+    m = as_mask(strand_mask, what="the strand mask").astype(np.uint8)
     r = int(radius if radius is not None else max(2, round(0.015 * max(m.shape))))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     return cv2.morphologyEx(m, cv2.MORPH_CLOSE, kernel) > 0
@@ -119,7 +120,7 @@ def trimap_from_mask(mask, *, band: int = 6) -> np.ndarray:
     """
     import cv2
 
-    m = np.asarray(mask, bool).astype(np.uint8)
+    m = as_mask(mask).astype(np.uint8)
     if band < 1:
         raise InputError(f"band must be at least 1 pixel, got {band}")
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .masks import as_mask
 from .strands import Strands
 
 __all__ = [
@@ -42,7 +43,10 @@ F1_THRESHOLDS: tuple[tuple[float, float], ...] = ((0.002, 20.0), (0.003, 30.0), 
 
 
 def mask_iou(mask_a, mask_b) -> float:
-    """Intersection over union of two boolean masks of the same shape.
+    """Intersection over union of two hair masks of the same shape.
+
+    Each mask may be bool, 0/1, 0/255 or a float alpha (:func:`~struct2hair.masks.as_mask`);
+    a soft matte counts as hair where its coverage is at least 0.5.
 
     Two empty masks agree perfectly (1.0); one empty mask against a non-empty one is 0.0.
 
@@ -53,8 +57,8 @@ def mask_iou(mask_a, mask_b) -> float:
     >>> round(mask_iou(a, b), 3)
     0.333
     """
-    a = np.asarray(mask_a, bool)
-    b = np.asarray(mask_b, bool)
+    a = as_mask(mask_a, what="mask_a")
+    b = as_mask(mask_b, what="mask_b")
     if a.shape != b.shape:
         raise InputError(f"masks differ in shape: {a.shape} vs {b.shape}")
     union = np.count_nonzero(a | b)
@@ -90,7 +94,10 @@ def hair_sale(theta_ref, theta_pred, mask_ref, mask_pred) -> float:
     ----------
     Zheng et al., *HairStep* (CVPR 2023), §5: HairSale over the mask intersection.
     """
-    m = np.asarray(mask_ref, bool) & np.asarray(mask_pred, bool)
+    ref, pred = as_mask(mask_ref, what="mask_ref"), as_mask(mask_pred, what="mask_pred")
+    if ref.shape != pred.shape:
+        raise InputError("orientation maps and masks must share one shape")
+    m = ref & pred
     if np.shape(theta_ref) != m.shape or np.shape(theta_pred) != m.shape:
         raise InputError("orientation maps and masks must share one shape")
     if not m.any():

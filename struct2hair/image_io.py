@@ -23,6 +23,7 @@ import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
 from .errors import ImageError, ImageTooLargeError, InputError, NoHairError
+from .masks import MASK_THRESHOLD, mask_coverage
 
 __all__ = [
     "DEFAULT_MAX_PIXELS",
@@ -126,9 +127,19 @@ def _to_8bit(img: Image.Image) -> Image.Image:
         return Image.fromarray(np.clip(arr / peak * 255.0 + 0.5, 0, 255).astype(np.uint8))
     if img.mode == "F":
         arr = np.asarray(img, dtype=np.float64)
-        peak = 1.0 if arr.max() <= 1.0 else 255.0
-        return Image.fromarray(np.clip(arr / peak * 255.0 + 0.5, 0, 255).astype(np.uint8))
+        return Image.fromarray(np.clip(arr * _float_scale(arr) + 0.5, 0, 255).astype(np.uint8))
     return img
+
+
+#: A float image whose maximum is at most this is in [0, 1] (a bicubic resize of a
+#: [0, 1] image overshoots to ~1.1); above it, in [0, 255].  Reading an overshooting
+#: [0, 1] image as 0-255 would return it nearly black.
+_UNIT_FLOAT_MAX = 1.5
+
+
+def _float_scale(arr: np.ndarray) -> float:
+    """Factor taking a float image to 0-255: 255 for a [0, 1] image, 1 for a [0, 255] one."""
+    return 255.0 if float(np.max(arr)) <= _UNIT_FLOAT_MAX else 1.0
 
 
 def _array_to_uint8(arr: np.ndarray, what: str) -> np.ndarray:
@@ -139,10 +150,12 @@ def _array_to_uint8(arr: np.ndarray, what: str) -> np.ndarray:
     if np.issubdtype(arr.dtype, np.floating):
         if not np.all(np.isfinite(arr)):
             raise ImageError(f"{what}: the image array contains NaN or infinite values")
-        lo, hi = float(arr.min()), float(arr.max())
-        if lo < 0.0 or hi > 255.0:
-            raise ImageError(f"{what}: float pixel values must lie in [0, 1] or [0, 255]")
-        scale = 255.0 if hi <= 1.0 else 1.0
+        scale = _float_scale(arr)
+        # Resampling over- and undershoot (a few per cent of the range) is clipped.
+        lo, hi = float(arr.min()) * scale, float(arr.max()) * scale
+        if lo < -0.5 * 255 or hi > 1.5 * 255:
+            raise ImageError(f"{what}: float pixel values must lie in [0, 1] or [0, 255], "
+                             f"got {lo / scale:g}..{hi / scale:g}")
         return np.clip(arr * scale + 0.5, 0, 255).astype(np.uint8)
     if arr.dtype == np.uint16:
         return (arr >> 8).astype(np.uint8)
@@ -321,7 +334,8 @@ def load_mask(source, shape=None, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.nd
     source : str, Path, bytes, binary file, PIL.Image.Image or ndarray
         A grey image (0 = no hair, 255 = hair, in-between = partial coverage), an
         RGBA image whose alpha channel is the coverage (when the alpha is not
-        constant), or a bool / float array.
+        constant), or an array; values follow :func:`~struct2hair.masks.mask_coverage`
+        (bool, 0/1, 0/255 or float alpha all mean the same mask).
     shape : tuple of int, optional
         ``(H, W)`` the mask must match.
     max_pixels : int, optional
@@ -348,18 +362,16 @@ def load_mask(source, shape=None, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.nd
     [[0.0, 1.0]]
     """
     what = _describe(source)
-    if isinstance(source, np.ndarray) and np.issubdtype(source.dtype, np.floating) \
-            and source.ndim == 2:
-        if not np.all(np.isfinite(source)) or source.min() < 0 or source.max() > 1:
-            raise ImageError(f"{what}: a float mask must have values in [0, 1]")
-        mask = source.astype(np.float32)
+    if isinstance(source, np.ndarray) and source.ndim == 2:
+        # Arrays follow the one mask convention (bool, 0/1, 0/255, float alpha).
+        mask = mask_coverage(source, what=f"{what}: the mask")
     else:
         arr, has_alpha = _decode(source, max_pixels)
         if has_alpha and arr[:, :, 3].min() != arr[:, :, 3].max():
             coverage = arr[:, :, 3]
         else:
             coverage = _grey(arr)
-        mask = coverage.astype(np.float32) / 255.0
+        mask = mask_coverage(coverage, what=f"{what}: the mask")
     _check_shape(mask, shape, what, "mask")
     return mask
 
@@ -378,7 +390,7 @@ def mask_to_trimap(mask, band_px: int | None = None) -> np.ndarray:
     Parameters
     ----------
     mask : array_like, shape (H, W)
-        Hair coverage in [0, 1] (float) or a bool / uint8 mask.
+        Bool, 0/1, 0/255 or float alpha (:func:`~struct2hair.masks.mask_coverage`).
     band_px : int, optional
         Half-width of the unknown band, in pixels.  Default: 2 % of the smaller
         image side, between 3 and 25 pixels.
@@ -405,20 +417,12 @@ def mask_to_trimap(mask, band_px: int | None = None) -> np.ndarray:
     >>> int(t[20, 20]), int(t[10, 10]), int(t[0, 0])
     (255, 128, 0)
     """
-    m = np.asarray(mask)
-    if m.ndim != 2 or m.size == 0:
-        raise InputError(f"mask must be a non-empty (H, W) array, got shape {m.shape}")
-    if m.dtype == bool:
-        m = m.astype(np.float32)
-    elif m.dtype == np.uint8:
-        m = m.astype(np.float32) / 255.0
-    else:
-        m = m.astype(np.float32)
+    m = mask_coverage(mask)
     if band_px is None:
         band_px = int(np.clip(round(0.02 * min(m.shape)), 3, 25))
     if band_px < 1:
         raise InputError(f"band_px must be at least 1 pixel, got {band_px}")
-    hard = (m >= 0.5).astype(np.uint8)
+    hard = (m >= MASK_THRESHOLD).astype(np.uint8)
     if not hard.any():
         raise NoHairError("the hair mask is empty: no pixel has coverage of 0.5 or more")
     kernel = _disk(int(band_px))

@@ -33,6 +33,7 @@ import numpy as np
 import scipy.fft
 
 from .errors import ImageError, InputError
+from .masks import as_mask
 
 __all__ = [
     "METHODS",
@@ -180,9 +181,7 @@ def _check_mask(mask, shape) -> np.ndarray | None:
             f"the mask is {m.shape[1] if m.ndim > 1 else '?'}x{m.shape[0]} pixels but the image "
             f"is {shape[1]}x{shape[0]}",
         )
-    if m.dtype != bool:
-        m = m > (127 if m.dtype == np.uint8 else 0.5)
-    return m
+    return as_mask(m)
 
 
 def _check_n_orientations(n) -> int:

@@ -503,7 +503,9 @@ def _region_mask(region, shape) -> np.ndarray:
     if mask.shape != tuple(shape):
         raise InputError(f"hair region of shape {mask.shape} does not fit the portrait "
                          f"{tuple(shape)}")
-    return mask.astype(bool) if mask.dtype == bool else mask > 0.5
+    from .masks import as_mask
+
+    return as_mask(mask)
 
 
 class _StageClock:

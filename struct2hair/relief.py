@@ -29,6 +29,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .errors import ImageError, InputError, NoHairError
+from .masks import as_mask
 from .orientation import METHODS, orientation_map, to_gray
 
 __all__ = [
@@ -55,8 +56,7 @@ def _check_mask(mask, shape) -> np.ndarray:
             f"the hair mask is {m.shape[1] if m.ndim == 2 else m.shape}x{m.shape[0]} pixels but "
             f"the image is {shape[1]}x{shape[0]}"
         )
-    if m.dtype != bool:
-        m = m > (127 if m.dtype == np.uint8 else 0.5)
+    m = as_mask(m)
     if m.sum() < 9:
         raise NoHairError("the hair mask has fewer than 9 pixels: nothing to carve")
     return m

@@ -39,6 +39,7 @@ import numpy as np
 
 from .errors import FormatError, InputError, NoHairError
 from .formats import _json_document, _jsonable, _strokes_from_json, _strokes_to_json
+from .masks import as_mask
 from .strands import Strands
 from .tracing import (
     DEFAULT_C_LOW,
@@ -268,7 +269,7 @@ def _region_mask(region, shape) -> np.ndarray:
     if shape is not None and mask.shape != tuple(shape):
         raise InputError(f"hair mask of shape {mask.shape} does not match the image "
                          f"of shape {tuple(shape)}")
-    return mask if mask.dtype == bool else mask > 0.5
+    return as_mask(mask)
 
 
 def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
