@@ -16,8 +16,6 @@ box is large, with the alpha brought back to full resolution by a guided filter.
 from __future__ import annotations
 
 import math
-import threading
-import warnings
 from dataclasses import dataclass
 
 import cv2
@@ -27,6 +25,7 @@ import scipy.sparse.linalg
 
 from .errors import ImageError, InputError, NoFaceError, NoHairError
 from .image_io import TRIMAP_BACKGROUND, TRIMAP_HAIR, TRIMAP_UNKNOWN, mask_to_trimap
+from .mp_graphs import GRAPHS, GraphCache
 
 __all__ = [
     "HairRegion",
@@ -375,63 +374,9 @@ class _Face:
         return float(np.ptp(self.oval[:, 0]))
 
 
-def _quiet_mediapipe():
-    import os
-
-    os.environ.setdefault("GLOG_minloglevel", "2")
-    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
-    import mediapipe as mp
-
-    return mp
-
-
-class _GraphCache:
-    """mediapipe graphs built once per process and reused.
-
-    Building a graph loads its TFLite model (about half a second of CPU, more on a
-    loaded machine); with ``static_image_mode`` every ``process`` call is
-    independent of the previous one, so one graph serves every portrait.  A graph is
-    not safe to run from two threads at once: each has its own lock, held while it
-    runs (the service's worker threads share them); a forked process builds its own.
-    """
-
-    def __init__(self):
-        import os
-
-        self._lock = threading.Lock()
-        self._graphs: dict[str, tuple[object, threading.Lock]] = {}
-        self._pid = os.getpid()
-
-    def get(self, name: str):
-        import os
-
-        with self._lock:
-            if os.getpid() != self._pid:
-                # A forked child: the parent's graphs' threads did not come along.
-                self._graphs, self._pid = {}, os.getpid()
-            if name not in self._graphs:
-                self._graphs[name] = (self._build(name), threading.Lock())
-            return self._graphs[name]
-
-    @staticmethod
-    def _build(name: str):
-        mp = _quiet_mediapipe()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            if name == "face_mesh":
-                return mp.solutions.face_mesh.FaceMesh(
-                    static_image_mode=True, max_num_faces=4, refine_landmarks=False,
-                    min_detection_confidence=0.5)
-            return mp.solutions.selfie_segmentation.SelfieSegmentation(model_selection=0)
-
-    def process(self, name: str, img: np.ndarray):
-        graph, lock = self.get(name)
-        with lock, warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return graph.process(np.ascontiguousarray(img))
-
-
-_GRAPHS = _GraphCache()
+# The mediapipe graphs live in one process-wide cache shared with the face finder.
+_GraphCache = GraphCache
+_GRAPHS = GRAPHS
 
 
 def detect_face_oval(image) -> tuple[np.ndarray, dict]:

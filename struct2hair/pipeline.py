@@ -7,7 +7,7 @@ modules working on numpy arrays, and times them:
 stage         what runs
 ============  =====================================================================
 load          :func:`~struct2hair.image_io.load_portrait` (and trimap / mask)
-landmarks     :func:`~struct2hair.landmarks.detect_landmarks` (§5.1 step 1(a))
+landmarks     :func:`~struct2hair.landmarks.find_face` (§5.1 step 1(a); dlib, then mediapipe)
 camera        :func:`~struct2hair.camera.camera_from_landmarks` (§5.1 step 1(b))
 hair_region   :func:`~struct2hair.hair_region.hair_region` (§4.1)
 orientation   :func:`~struct2hair.orientation.orientation_map` (§4.1.2-4.2)
@@ -185,6 +185,9 @@ class PipelineResult:
         The portrait as loaded.
     region : HairRegion
         The hair region (alpha, mask, trimap).
+    face : dict or None
+        How the face was found (:meth:`~struct2hair.landmarks.FaceFinding.to_dict`:
+        ``detector``, ``box``, ``roll_deg``, ``other_faces`` ...); None with a given camera.
     """
 
     strands: Strands
@@ -197,6 +200,7 @@ class PipelineResult:
     landmarks: np.ndarray | None = None
     image: np.ndarray | None = None
     region: Any = None
+    face: dict | None = None
 
     def summary(self) -> dict:
         """A JSON-serialisable digest (counts, timings, camera, warnings)."""
@@ -204,7 +208,7 @@ class PipelineResult:
                 "n_strokes": len(self.hsd), "camera": self.camera.to_dict(),
                 "residual_px": self.residual_px,
                 "timings": {k: round(v, 4) for k, v in self.timings.items()},
-                "warnings": list(self.warnings)}
+                "warnings": list(self.warnings), "face": self.face}
 
 
 class Pipeline:
@@ -298,7 +302,7 @@ class Pipeline:
         from . import orientation as orient
         from .diffusion import DiffusionOptions, diffuse_hairstyle
         from .image_io import load_mask, load_portrait, load_trimap
-        from .landmarks import detect_landmarks
+        from .landmarks import find_face
         from .lifting import CHSIndex, build_hsd
         from .sketch import extract_sketch
 
@@ -315,10 +319,12 @@ class Pipeline:
             trimap_arr = None if trimap is None else load_trimap(trimap, (height, width))
             mask_arr = None if mask is None else load_mask(mask, (height, width))
 
-        landmarks = residual = None
+        landmarks = residual = face = None
         with clock.stage("landmarks"):
             if given_camera is None:
-                landmarks = detect_landmarks(image, opts.face_index)
+                found = find_face(image, opts.face_index)
+                landmarks, face = found.landmarks, found.to_dict()
+                warnings.extend(_face_warnings(found, opts.face_index))
         with clock.stage("camera"):
             if given_camera is None:
                 cam, residual = camera_from_landmarks(
@@ -381,7 +387,7 @@ class Pipeline:
                                 f"hair shape (eq. 3.3 distance above {_POOR_MATCH_M * 100:.0f} "
                                 "cm in the image): their depth is a guess; a larger CHS "
                                 "database would help")
-            hsd.meta.update(options=opts.model_dump(), image_size=[width, height],
+            hsd.meta.update(options=opts.model_dump(), image_size=[width, height], face=face,
                             residual_px=residual,
                             chs_alignment=self.chs_alignment["method"])
 
@@ -394,7 +400,7 @@ class Pipeline:
         clock.finish()
         return PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
                               timings=clock.timings, residual_px=residual, warnings=warnings,
-                              landmarks=landmarks, image=image, region=region)
+                              landmarks=landmarks, image=image, region=region, face=face)
 
 
 def reconstruct(portrait, *, head=None, chs=None, options=None, **kwargs) -> PipelineResult:
@@ -489,6 +495,19 @@ def _parse_camera(camera) -> AffineCamera | None:
     except TypeError:
         raise CameraError(f"camera must be an AffineCamera, a dict or a JSON file, got "
                           f"{type(camera).__name__}") from None
+
+
+def _face_warnings(found, face_index) -> list[str]:
+    """Say which face was used when there were several, and how it was found."""
+    out = []
+    if found.other_faces:
+        which = "the largest" if face_index is None else f"face {face_index}"
+        out.append(f"{len(found.other_faces) + 1} faces found; {which} was used, at "
+                   f"{list(found.box)} (face_index picks another, counted from the largest)")
+    if found.detector != "dlib" or found.landmarks_from != "dlib":
+        out.append(f"the face was found by {found.detector} (landmarks from "
+                   f"{found.landmarks_from}, roll {found.roll_deg:.0f} degrees)")
+    return out
 
 
 def _poor_matches(hsd: HSD, camera: AffineCamera) -> int:

@@ -97,3 +97,100 @@ def test_bad_images(image):
 def test_bad_box(astronaut):
     with pytest.raises(NoFaceError, match="box"):
         detect_landmarks(astronaut, face=(10, 10, 12))
+
+
+# --------------------------------------------------------------------------- find_face
+def _eye_span(lm: np.ndarray) -> float:
+    return float(np.linalg.norm(lm[36:42].mean(axis=0) - lm[42:48].mean(axis=0)))
+
+
+def _rolled(image: np.ndarray, degrees: float):
+    import cv2
+
+    h, w = image.shape[:2]
+    mat = cv2.getRotationMatrix2D((w / 2, h / 2), degrees, 1.0)
+    return cv2.warpAffine(image, mat, (w, h), borderMode=cv2.BORDER_CONSTANT), mat
+
+
+@pytest.mark.parametrize("degrees", [30.0, -30.0, 45.0])
+def test_rolled_face_is_found_with_upright_accuracy(astronaut, degrees):
+    """A head rolled by ±30° (and 45°, past dlib's HOG detector) gets the landmarks the
+    upright face has, rotated: mean error under 5 % of the eye span."""
+    from struct2hair.landmarks import find_face
+
+    upright = detect_landmarks(astronaut)
+    image, mat = _rolled(astronaut, degrees)
+    found = find_face(image)
+    expected = upright @ mat[:, :2].T + mat[:, 2]
+    err = np.linalg.norm(found.landmarks - expected, axis=1)
+    assert err.mean() < 0.05 * _eye_span(upright)
+    assert found.normalised and found.landmarks_from == "dlib"
+    # cv2 turns the picture counter-clockwise for a positive angle: roll = -angle.
+    assert abs(found.roll_deg + degrees) < 8.0
+    if abs(degrees) > 40:
+        assert found.detector.startswith("mediapipe")
+
+
+@pytest.mark.parametrize("face_px", [50, 36])
+def test_small_face_in_a_large_picture(astronaut, face_px):
+    """A 50 px face (and a 36 px one, which dlib's detector misses and mediapipe's finds on
+    a tile) in a 1024 px picture: landmarks within 5 % of the eye span of the scaled ones."""
+    import cv2
+
+    from struct2hair.landmarks import find_face
+
+    upright = detect_landmarks(astronaut)
+    box = detect_faces(astronaut)[0]
+    scale = face_px / (box[2] - box[0])
+    small = cv2.resize(astronaut, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    canvas = np.full((1024, 1024, 3), 110, np.uint8)
+    top, left = 520, 380
+    canvas[top:top + small.shape[0], left:left + small.shape[1]] = small
+    found = find_face(canvas)
+    expected = upright * scale + np.array([left, top])
+    err = np.linalg.norm(found.landmarks - expected, axis=1)
+    assert err.mean() < 0.05 * _eye_span(expected)
+    if face_px < 40:
+        assert not detect_faces(canvas)
+        assert found.detector == "mediapipe_full+tiled"
+
+
+def test_mesh_to_ibug_matches_dlib_on_a_sample(astronaut):
+    """The documented 468 → 68 table puts the mesh points near dlib's (mean < 8 % of the
+    eye span) and mirrors left and right (jaw, eyebrows, eyes swap under a flip)."""
+    from struct2hair.landmarks import MESH_TO_IBUG, mesh_to_ibug
+    from struct2hair.mp_graphs import GRAPHS
+
+    h, w = astronaut.shape[:2]
+    mesh = GRAPHS.process("face_mesh", astronaut).multi_face_landmarks[0]
+    pts = np.array([(p.x * w, p.y * h) for p in mesh.landmark])
+    mapped = mesh_to_ibug(pts)
+    ref = detect_landmarks(astronaut)
+    assert len(MESH_TO_IBUG) == 68 and len(set(MESH_TO_IBUG)) == 68
+    assert np.linalg.norm(mapped - ref, axis=1).mean() < 0.08 * _eye_span(ref)
+    assert mapped[0, 0] < mapped[8, 0] < mapped[16, 0]
+    with pytest.raises(ImageError):
+        mesh_to_ibug(np.zeros((10, 2)))
+
+
+def test_no_face_is_reported_quickly_with_what_was_tried():
+    from skimage import data
+
+    from struct2hair.landmarks import find_face
+
+    with pytest.raises(NoFaceError) as info:
+        find_face(np.full((600, 800, 3), 90, np.uint8))
+    assert info.value.code == "no_face"
+    with pytest.raises(NoFaceError):
+        find_face(data.coffee())
+
+
+def test_find_face_records_the_other_faces(astronaut):
+    from struct2hair.landmarks import find_face
+
+    pair = np.concatenate([astronaut, astronaut[::2, ::2].repeat(2, 0).repeat(2, 1)], axis=1)
+    found = find_face(pair)
+    assert found.detector == "dlib" and len(found.other_faces) == 1
+    second = find_face(pair, 1)
+    assert second.box == found.other_faces[0] and second.other_faces == [found.box]
+    assert found.to_dict()["other_faces"] == [list(found.other_faces[0])]

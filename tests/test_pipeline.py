@@ -237,3 +237,12 @@ def test_chs_is_moved_into_the_head_frame(diffusion_head, small_chs):
     assert info["method"] == "roots"
     offsets = cKDTree(moved.roots).query(fallback.roots)[0]
     assert np.median(offsets) < 0.02
+
+
+def test_result_records_how_the_face_was_found(astronaut_run):
+    result, _ = astronaut_run
+    assert result.face["detector"] == "dlib" and result.face["other_faces"] == []
+    left, top, right, bottom = result.face["box"]
+    assert left < result.landmarks[30, 0] < right and top < result.landmarks[30, 1] < bottom
+    assert result.hsd.meta["face"] == result.face
+    assert result.summary()["face"] == result.face
