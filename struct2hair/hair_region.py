@@ -16,7 +16,7 @@ box is large, with the alpha brought back to full resolution by a guided filter.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -79,12 +79,19 @@ class HairRegion:
         The trimap the matte was solved from (0 / 128 / 255).
     source : str
         ``"trimap"``, ``"mask"`` or ``"auto"``.
+    headwear : ndarray, shape (H, W), bool, or None
+        Automatic path: what was recognised as a hat, cap or hood and left out of
+        the hair (None on the other paths).
+    warnings : list of str
+        ``"headwear_excluded: ..."`` when headwear was left out.
     """
 
     alpha: np.ndarray
     mask: np.ndarray
     trimap: np.ndarray
     source: str
+    headwear: np.ndarray | None = None
+    warnings: list = field(default_factory=list)
 
     @property
     def bbox(self) -> tuple[int, int, int, int]:
@@ -483,7 +490,8 @@ def _lab(img: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
 
 
-def auto_trimap(image, *, seed: int = 0, band_px: int | None = None) -> np.ndarray:
+def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
+                refine: bool = True) -> np.ndarray:
     """Derive a hair trimap without user input.
 
     1. mediapipe's selfie segmentation gives the person (hair included; only its
@@ -502,8 +510,11 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None) -> np.ndarr
     4. the result is eroded into sure hair and dilated into an unknown band
        (:func:`~struct2hair.image_io.mask_to_trimap`).
 
-    A cap or hat of a colour unlike skin is taken for hair (grace_hopper's cap):
-    colour alone cannot tell them apart; give a trimap or a mask there.
+    With ``refine`` (the default) the classification is refined: a crown whose
+    colour differs from the hair at the temples (and has little strand texture, the
+    eq. 4.15 confidence) is headwear and gets a colour model of its own; skin joined
+    to the forehead above the face oval (a receding hairline) is not hair; and a
+    GrabCut graph cut (Rother et al. 2004) makes the labels follow image edges.
 
     Parameters
     ----------
@@ -514,6 +525,8 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None) -> np.ndarr
     band_px : int, optional
         Half-width of the unknown band in pixels (default: 2 % of the image's short
         side, at least 3).
+    refine : bool, optional
+        Headwear, bare-forehead and graph-cut refinement (default True).
 
     Returns
     -------
@@ -530,20 +543,28 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None) -> np.ndarr
     ----------
     Thesis §4.1.1 and Fig. 4.1 (the trimap the user draws, made automatic here).
     """
-    img = _check_image(image)
+    return _auto_trimap(_check_image(image), seed, band_px, refine)[0]
+
+
+def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
+    """The automatic trimap and the headwear mask, at the portrait's resolution."""
     h, w = img.shape[:2]
     scale = min(1.0, _AUTO_WORK_SIDE / max(h, w))
     work = img if scale == 1.0 else cv2.resize(img, (int(round(w * scale)), int(round(h * scale))),
                                                interpolation=cv2.INTER_AREA)
-    hair = _auto_hair_mask(work, seed)
+    hair, headwear = _auto_hair_mask(work, seed, refine)
     if scale != 1.0:
         hair = cv2.resize(hair.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+        headwear = cv2.resize(headwear.astype(np.uint8), (w, h),
+                              interpolation=cv2.INTER_NEAREST) > 0
     if band_px is None:
         band_px = max(3, int(round(0.02 * min(h, w))))
-    return mask_to_trimap(hair.astype(np.float32), band_px=band_px)
+    return mask_to_trimap(hair.astype(np.float32), band_px=band_px), headwear
 
 
-def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
+def _auto_hair_mask(img: np.ndarray, seed: int,
+                    refine: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(hair, headwear) masks of a portrait at its own resolution."""
     h, w = img.shape[:2]
     face = _detect_face(img)
     fh, fw = face.height, face.width
@@ -602,6 +623,12 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
             "hair found (bald head?); give a trimap or a hair mask"
         )
     others = [skin_model]
+    headwear_model = None
+    if refine:
+        hat = _headwear_seed(img, lab, seed_hair & top_seed, seed_hair & side_seed, fh)
+        if hat is not None:
+            headwear_model = _fit_colour_model(lab[hat], 2, seed + 3)
+            seed_hair &= ~top_seed
     hair_model = _fit_colour_model(lab[seed_hair], 3, seed)
     if clothes.sum() >= 100:
         others.append(_fit_colour_model(lab[clothes], 2, seed + 1))
@@ -611,6 +638,13 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     cand_lab = lab[candidate]
     hair_score = hair_model.score_samples(cand_lab)
     other_score = np.max([m.score_samples(cand_lab) for m in others], axis=0)
+    headwear = np.zeros((h, w), bool)
+    if headwear_model is not None:
+        hat_score = headwear_model.score_samples(cand_lab)
+        headwear[candidate] = (hat_score > np.maximum(hair_score, other_score)) \
+            & (rel_up[candidate] > 0.2)
+        headwear = _clean_hair_mask(headwear, top_seed & headwear, fh)
+        other_score = np.maximum(other_score, hat_score)
     # Log-odds prior: beside and above the face the person is mostly hair, inside
     # the face oval (fringe) colour alone decides, below the chin hair is the exception.
     rel = rel_up[candidate]
@@ -623,12 +657,145 @@ def _auto_hair_mask(img: np.ndarray, seed: int) -> np.ndarray:
     is_hair = _hanging_hair(is_hair, below_chin, max(1, int(round(0.015 * fw))))
 
     is_hair = _clean_hair_mask(is_hair, seed_hair, fh)
+    if refine and is_hair.any():
+        bare = _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far)
+        is_hair &= ~bare
+        is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
+                                    rel_up, rel_side, too_far | bare | headwear, fh)
     if is_hair.sum() < 0.02 * fh * fw:
         raise NoHairError(
             "too few hair-coloured pixels around the face: no hair found; give a trimap "
             "or a hair mask"
         )
-    return is_hair
+    return is_hair, headwear & ~is_hair
+
+
+#: GrabCut iterations of the refinement (each re-fits both colour mixtures).
+_GRABCUT_ITERATIONS = 4
+#: Smallest share of the colour classification's hair the graph cut may keep.
+_GRABCUT_MIN_KEPT = 0.5
+
+
+def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_far,
+                      face_height) -> np.ndarray:
+    """GrabCut (Rother et al. 2004) started from the colour classification.
+
+    The colour models above label pixels one by one; the graph cut makes the labels of
+    neighbouring pixels agree unless the image has an edge between them, and re-fits
+    the hair / not-hair mixtures to the region it finds.  Hard labels where the face
+    tells us: the inner face (eyes, nose, mouth), the throat and the clothes below the
+    chin and everything far from the head are not hair; the core of the hair found
+    above the face is hair.  Everything else is only "probably" what the colour said.
+    """
+    h, w = hair.shape
+    k = max(3, int(round(0.06 * face_height)) | 1)
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    gc = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
+    gc[hair] = cv2.GC_PR_FGD
+    core = cv2.erode(hair.astype(np.uint8), disk).astype(bool) & ~oval
+    anchor = core & cv2.dilate(seed_hair.astype(np.uint8), disk).astype(bool)
+    gc[anchor] = cv2.GC_FGD
+    inner_face = cv2.erode(oval.astype(np.uint8), disk).astype(bool) & (rel_up < 0.3)
+    throat = (rel_up < -0.5) & (rel_up > -1.2) & (np.abs(rel_side) < 0.25)
+    clothes = (rel_up < -0.8) & (np.abs(rel_side) < 0.45) & ~hair
+    near_person = cv2.dilate(person.astype(np.uint8), disk, iterations=2).astype(bool)
+    gc[inner_face | throat | clothes | too_far | ~near_person] = cv2.GC_BGD
+    if not np.any(gc == cv2.GC_FGD) and not np.any(gc == cv2.GC_PR_FGD):
+        return hair
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    cv2.setRNGSeed(0)
+    try:
+        cv2.grabCut(cv2.cvtColor(img, cv2.COLOR_RGB2BGR), gc, None, bgd, fgd,
+                    _GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+    except cv2.error:  # a degenerate mixture (one colour everywhere): keep the colour labels
+        return hair
+    out = _clean_hair_mask((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD), seed_hair | anchor,
+                           face_height)
+    # A cut that keeps under half of the colour labels has followed another object's
+    # edges (two similar mixtures): the colour labels are the safer answer.
+    if out.sum() < _GRABCUT_MIN_KEPT * hair.sum():
+        return hair
+    return out
+
+
+#: Log-likelihood margin (nats) by which a pixel must be more skin than hair to count as
+#: bare scalp: blond hair scores close to skin.
+_SKIN_MARGIN = 2.0
+
+
+def _lab_units(lab8: np.ndarray) -> np.ndarray:
+    """OpenCV's 8-bit CIELAB (L scaled to 0-255, a and b offset by 128) in CIE units."""
+    out = np.asarray(lab8, np.float64).copy()
+    out[..., 0] *= 100.0 / 255.0
+    out[..., 1:] -= 128.0
+    return out
+
+
+#: Colour difference (CIE76 ΔE) between the crown and the temples above which the crown
+#: is headwear whatever its texture, and above which it is headwear when its strand
+#: texture is weak: the median eq. 4.15 confidence on the crown below
+#: _HEADWEAR_COHERENCE times that beside the temples.  Natural hair differs by up to
+#: ~28 between crown and temples (highlights, roots) on the portraits tuned on
+#: (hairstep, HairNet, astronaut); a cap (grace_hopper) by 51.
+_HEADWEAR_DE = 40.0
+#: Face height (pixels) at which the strand texture is measured.
+_TEXTURE_FACE_PX = 120.0
+_HEADWEAR_DE_TEXTURE = 25.0
+_HEADWEAR_COHERENCE = 0.55
+
+
+def _headwear_seed(img, lab, top, side, face_height):
+    """The crown's seed pixels when they are a hat, not hair; else None.
+
+    A hat, cap or hood sits on the crown where the hair seeds are sampled: its colour
+    differs from the hair the temples show, and felt, knit or cloth has no coherent
+    strand orientation (low eq. 4.15 confidence).
+    """
+    if top.sum() < 50 or side.sum() < 50:
+        return None
+    from .orientation import orientation_map
+
+    # Strand texture is judged at one scale whatever the photo's: the face resized to
+    # _TEXTURE_FACE_PX pixels, the Gabor wavelength then a few hair widths.
+    h, w = img.shape[:2]
+    scale = _TEXTURE_FACE_PX / max(face_height, 1.0)
+    size = (max(16, int(round(w * scale))), max(16, int(round(h * scale))))
+    small = cv2.resize(img, size, interpolation=cv2.INTER_AREA if scale < 1 else
+                       cv2.INTER_LINEAR)
+    conf = orientation_map(small, None, method="gabor", n_orientations=16,
+                           refine_passes=0).confidence
+    conf = cv2.resize(conf, (w, h), interpolation=cv2.INTER_LINEAR)
+    de = float(np.linalg.norm(np.median(_lab_units(lab[top]), axis=0)
+                              - np.median(_lab_units(lab[side]), axis=0)))
+    ratio = float(np.median(conf[top]) / max(np.median(conf[side]), 1e-6))
+    if de > _HEADWEAR_DE or (de > _HEADWEAR_DE_TEXTURE and ratio < _HEADWEAR_COHERENCE):
+        return top
+    return None
+
+
+def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far) -> np.ndarray:
+    """Skin above the eyebrows joined to the forehead: a high or receding hairline.
+
+    The face mesh's oval ends near a typical hairline; a receding or bald one leaves
+    skin above it, which the hair seeds and the graph cut would otherwise take for
+    (grey or blond) hair.  Pixels more skin-like than hair-like in the upper head,
+    in components that touch the forehead inside the oval, are not hair.  A fringe
+    covers the forehead, so its pixels are hair-like and nothing is removed.
+    """
+    region = (rel_up > 0.1) & ~too_far
+    if not region.any():
+        return np.zeros(oval.shape, bool)
+    skin_like = np.zeros(oval.shape, bool)
+    x = lab[region]
+    skin_like[region] = skin_model.score_samples(x) > hair_model.score_samples(x) \
+        + _SKIN_MARGIN
+    forehead = oval & (rel_up > 0.15) & (rel_up < 0.4)
+    n, labels = cv2.connectedComponents(skin_like.astype(np.uint8), connectivity=4)
+    if n <= 1:
+        return skin_like & False
+    touching = np.unique(labels[forehead & skin_like])
+    touching = touching[touching > 0]
+    return np.isin(labels, touching) & ~oval
 
 
 def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:
@@ -716,7 +883,8 @@ def _clean_hair_mask(mask: np.ndarray, anchor: np.ndarray, face_height: float) -
 
 def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
                 max_solve_pixels: int = DEFAULT_MAX_SOLVE_PIXELS,
-                max_solve_side: int | None = DEFAULT_MAX_SOLVE_SIDE) -> HairRegion:
+                max_solve_side: int | None = DEFAULT_MAX_SOLVE_SIDE,
+                refine: bool = True) -> HairRegion:
     """The hair region of a portrait, from a trimap, a mask, or automatically.
 
     Parameters
@@ -732,6 +900,9 @@ def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
         Seed of the automatic trimap's colour models.
     max_solve_pixels, max_solve_side : int, optional
         See :func:`knn_matting_region`.
+    refine : bool, optional
+        Automatic path: refine the colour classification (headwear left out, bare
+        forehead, GrabCut); ``False`` gives the colour classification alone.
 
     Returns
     -------
@@ -773,11 +944,18 @@ def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
         tri = mask_to_trimap(m)
         source = "mask"
     else:
-        tri = auto_trimap(img, seed=seed)
+        tri, headwear = _auto_trimap(img, seed, None, refine)
         source = "auto"
     alpha = knn_matting_region(img, tri, max_solve_pixels=max_solve_pixels,
                                max_solve_side=max_solve_side)
     hard = alpha >= 0.5
     if not hard.any():
         raise NoHairError("the matte has no pixel of hair coverage 0.5 or more")
-    return HairRegion(alpha=alpha, mask=hard, trimap=tri, source=source)
+    notes = []
+    if source == "auto" and headwear.any():
+        headwear &= ~hard
+        notes.append(f"headwear_excluded: a hat, cap or hood of {int(headwear.sum())} pixels "
+                     "(colour unlike the hair beside the face, little strand texture) was "
+                     "left out of the hair")
+    return HairRegion(alpha=alpha, mask=hard, trimap=tri, source=source,
+                      headwear=headwear if source == "auto" else None, warnings=notes)

@@ -348,6 +348,7 @@ class Pipeline:
             from .hair_region import hair_region
 
             region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
+            warnings.extend(region.warnings)
             hair = _region_mask(region, (height, width))
 
         with clock.stage("orientation"):

@@ -59,6 +59,7 @@ __all__ = [
     "sketch_pipeline",
     "stroke_colors",
     "draw_strands",
+    "EXCLUDED_COLOR",
     "confidence_to_rgb",
     "stages_figure",
 ]
@@ -551,8 +552,14 @@ def stroke_colors(n: int) -> np.ndarray:
     return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)[0] if n else np.zeros((0, 3), np.uint8)
 
 
+#: Tint of what the automatic hair region left out as headwear (hat, cap, hood): a
+#: hatched cyan no stroke colour is close to (the strokes are saturated hues at full value).
+EXCLUDED_COLOR = (0, 170, 200)
+
+
 def draw_strands(image, strands: Strands, *, colors=None, mark_roots: bool = False,
-                 thickness: int = 1, background_dim: float = 0.45) -> np.ndarray:
+                 thickness: int = 1, background_dim: float = 0.45,
+                 excluded=None) -> np.ndarray:
     """Draw 2D strands over a dimmed copy of the portrait (OpenCV anti-aliased polylines).
 
     Parameters
@@ -569,6 +576,9 @@ def draw_strands(image, strands: Strands, *, colors=None, mark_roots: bool = Fal
         Line width, pixels.
     background_dim : float
         Brightness factor of the portrait under the strands.
+    excluded : array_like (H, W) bool, optional
+        Pixels left out of the hair as headwear, drawn hatched in
+        :data:`EXCLUDED_COLOR` under the strands.
 
     Returns
     -------
@@ -579,6 +589,13 @@ def draw_strands(image, strands: Strands, *, colors=None, mark_roots: bool = Fal
     if img.ndim != 3 or img.shape[2] != 3:
         raise InputError(f"image must be (H, W, 3), got shape {img.shape}")
     out = np.ascontiguousarray((img.astype(np.float32) * background_dim).astype(np.uint8))
+    if excluded is not None:
+        ex = as_mask(excluded, img.shape, what="the excluded (headwear) mask")
+        vv, uu = np.nonzero(ex)
+        hatch = ((uu + vv) // 4) % 2 == 0
+        tint = np.asarray(EXCLUDED_COLOR, np.float32)
+        out[vv, uu] = (0.5 * out[vv, uu] + 0.5 * tint).astype(np.uint8)
+        out[vv[hatch], uu[hatch]] = tint.astype(np.uint8)
     cols = stroke_colors(len(strands)) if colors is None else np.asarray(colors, np.uint8)
     shift = 4  # sub-pixel precision of the polylines: 1/16 px
     for i, pts in enumerate(strands):

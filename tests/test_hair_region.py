@@ -180,3 +180,73 @@ def test_main_person_and_fringe_keep_only_what_joins_the_face():
     kept = _fringe_from_hairline(hair, oval, upper)
     assert kept[15:20, 25:35].all() and kept[5:15].sum() == hair[5:15].sum()
     assert not kept[24:26, 22:28].any()
+
+
+# --------------------------------------------------------------------------- headwear
+@pytest.fixture(scope="module")
+def synthetic_bob():
+    """A rendered portrait (painted face, brown bob) at 384 px, and its hair region."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+
+    head, size = standard_head(), 384
+    camera = eval_camera(size)
+    strands, _ = generate_hairstyle("bob", head, seed=5, n_strands=3000)
+    image = render_strands(strands, camera.P, size, head=head,
+                           background=np.array([190, 200, 210], np.uint8), seed=1,
+                           face_features=True)
+    gt = hair_region_mask(render_ground_truth(strands, camera.P, size, head=head).mask)
+    return image, gt, camera.project(head.landmarks)
+
+
+def _draw_hat(image, gt, landmarks, seed=0):
+    """A felt hat (crown and brim, red with fine isotropic noise) over the top of the hair."""
+    brow, chin = landmarks[17:27, 1].mean(), landmarks[8, 1]
+    fh, cx = chin - brow, landmarks[27, 0]
+    top = np.flatnonzero(gt.any(axis=1))[0]
+    line = int(brow - 0.45 * fh)
+    hat = np.zeros(gt.shape, np.uint8)
+    cv2.ellipse(hat, (int(cx), line), (int(0.75 * fh), int(line - top + 8)), 0, 180, 360, 1, -1)
+    cv2.ellipse(hat, (int(cx), line), (int(1.05 * fh), int(0.12 * fh)), 0, 0, 360, 1, -1)
+    hat = hat.astype(bool)
+    noise = cv2.GaussianBlur(np.random.default_rng(seed).normal(0, 12, gt.shape).astype(
+        np.float32), (0, 0), 2)
+    felt = np.clip(np.array([150, 40, 45], np.float32) + noise[..., None], 0, 255)
+    out = image.copy()
+    out[hat] = felt[hat].astype(np.uint8)
+    return out, hat
+
+
+def test_a_hat_over_the_hair_is_not_hair(synthetic_bob):
+    image, gt, landmarks = synthetic_bob
+    with_hat, hat = _draw_hat(image, gt, landmarks)
+    region = hair_region(with_hat)
+    assert (region.mask & hat).sum() < 0.02 * hat.sum()
+    assert region.headwear is not None and (region.headwear & hat).sum() > 0.8 * hat.sum()
+    assert any(w.startswith("headwear_excluded") for w in region.warnings)
+    # The hair the hat leaves visible is still found.
+    visible = gt & ~hat
+    assert (region.mask & visible).sum() / (region.mask | visible).sum() > 0.7
+    # The colour classification alone (the code before) took the hat for hair.
+    assert (hair_region(with_hat, refine=False).mask & hat).sum() > 0.5 * hat.sum()
+
+
+def test_no_hat_no_headwear(synthetic_bob):
+    image, gt, _ = synthetic_bob
+    region = hair_region(image)
+    assert not region.headwear.any() and not region.warnings
+    assert (region.mask & gt).sum() / (region.mask | gt).sum() > 0.8
+
+
+def test_excluded_headwear_is_drawn_in_its_own_colour(synthetic_bob):
+    from struct2hair.sketch import EXCLUDED_COLOR, draw_strands
+    from struct2hair.strands import Strands
+
+    image, gt, landmarks = synthetic_bob
+    with_hat, hat = _draw_hat(image, gt, landmarks)
+    empty = Strands.from_array(np.zeros((0, 2, 2)))
+    picture = draw_strands(with_hat, empty, excluded=hat)
+    assert (picture[hat] == np.array(EXCLUDED_COLOR, np.uint8)).all(axis=1).mean() > 0.3
+    assert not (picture[~hat] == np.array(EXCLUDED_COLOR, np.uint8)).all(axis=1).any()

@@ -172,12 +172,13 @@ def _register_sketch(app: typer.Typer) -> None:
             result.sketch.save(out_dir / "sketch.json", include_strands=include_strands)
             np.save(out_dir / "orientation.npy", fld.theta.astype(np.float32))
             np.save(out_dir / "confidence.npy", fld.confidence.astype(np.float32))
+            headwear = getattr(result.region, "headwear", None)
             pictures = {
                 "orientation.png": orientation_to_rgb(fld.theta, fld.confidence),
                 "confidence.png": sk.confidence_to_rgb(fld.confidence, fld.mask),
-                "traced.png": sk.draw_strands(image, result.sketch.traced),
+                "traced.png": sk.draw_strands(image, result.sketch.traced, excluded=headwear),
                 "sketch.png": sk.draw_strands(image, result.sketch.strokes, mark_roots=True,
-                                              thickness=2),
+                                              thickness=2, excluded=headwear),
             }
             for name, rgb in pictures.items():
                 cv2.imwrite(str(out_dir / name), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
