@@ -94,6 +94,9 @@ class PipelineOptions(BaseModel):
         Confidence-weighted refinement passes of the orientation field.
     scaled_orthographic : bool
         Project the fitted affine camera onto rotation + scale + translation (§5.1).
+    hair_color : str, optional
+        ``'#rrggbb'`` sRGB hair colour of the assets; default: estimated from the
+        portrait (:func:`~struct2hair.hair_color.estimate_hair_color`).
 
     Examples
     --------
@@ -116,6 +119,19 @@ class PipelineOptions(BaseModel):
     n_orientations: int = Field(32, ge=4, le=180)
     refine_passes: int = Field(2, ge=0, le=10)
     scaled_orthographic: bool = True
+    hair_color: str | None = None
+
+    @field_validator("hair_color")
+    @classmethod
+    def _hex_colour(cls, value: str | None) -> str | None:
+        if value is None:
+            return None
+        from .hair_color import parse_hex_color, to_hex_color
+
+        try:
+            return to_hex_color(parse_hex_color(value))
+        except InputError as exc:
+            raise ValueError(str(exc)) from None
 
     @field_validator("formats")
     @classmethod
@@ -185,6 +201,8 @@ class PipelineResult:
         The portrait as loaded.
     region : HairRegion
         The hair region (alpha, mask, trimap).
+    hair_color : str or None
+        ``'#rrggbb'`` sRGB colour of the hair (estimated, or ``options.hair_color``).
     face : dict or None
         How the face was found (:meth:`~struct2hair.landmarks.FaceFinding.to_dict`:
         ``detector``, ``box``, ``roll_deg``, ``other_faces`` ...); None with a given camera.
@@ -201,6 +219,7 @@ class PipelineResult:
     image: np.ndarray | None = None
     region: Any = None
     face: dict | None = None
+    hair_color: str | None = None
 
     def summary(self) -> dict:
         """A JSON-serialisable digest (counts, timings, camera, warnings)."""
@@ -208,7 +227,8 @@ class PipelineResult:
                 "n_strokes": len(self.hsd), "camera": self.camera.to_dict(),
                 "residual_px": self.residual_px,
                 "timings": {k: round(v, 4) for k, v in self.timings.items()},
-                "warnings": list(self.warnings), "face": self.face}
+                "warnings": list(self.warnings), "face": self.face,
+                "hair_color": self.hair_color}
 
 
 class Pipeline:
@@ -349,6 +369,7 @@ class Pipeline:
 
             region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
             warnings.extend(region.warnings)
+            hair_color = _hair_color(image, region, opts.hair_color, warnings)
             hair = _region_mask(region, (height, width))
 
         with clock.stage("orientation"):
@@ -389,6 +410,7 @@ class Pipeline:
                                 "cm in the image): their depth is a guess; a larger CHS "
                                 "database would help")
             hsd.meta.update(options=opts.model_dump(), image_size=[width, height], face=face,
+                            hair_color=hair_color,
                             residual_px=residual,
                             chs_alignment=self.chs_alignment["method"])
 
@@ -401,7 +423,8 @@ class Pipeline:
         clock.finish()
         return PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
                               timings=clock.timings, residual_px=residual, warnings=warnings,
-                              landmarks=landmarks, image=image, region=region, face=face)
+                              landmarks=landmarks, image=image, region=region, face=face,
+                              hair_color=hair_color)
 
 
 def reconstruct(portrait, *, head=None, chs=None, options=None, **kwargs) -> PipelineResult:
@@ -496,6 +519,20 @@ def _parse_camera(camera) -> AffineCamera | None:
     except TypeError:
         raise CameraError(f"camera must be an AffineCamera, a dict or a JSON file, got "
                           f"{type(camera).__name__}") from None
+
+
+def _hair_color(image, region, override: str | None, warnings: list) -> str | None:
+    """The asset colour: the option, else the estimate from the confident hair pixels."""
+    if override is not None:
+        return override
+    from .errors import NoHairError
+    from .hair_color import estimate_hair_color
+
+    try:
+        return estimate_hair_color(image, region).hex
+    except NoHairError as exc:
+        warnings.append(f"hair colour not estimated ({exc}); the writers' default is used")
+        return None
 
 
 def _face_warnings(found, face_index) -> list[str]:

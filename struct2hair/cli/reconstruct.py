@@ -119,7 +119,8 @@ def _register_reconstruct(app: typer.Typer) -> None:
                                   progress=progress)
         for path in out:
             path.parent.mkdir(parents=True, exist_ok=True)
-            write_strands(path, result.strands, head=pipeline.head)
+            write_strands(path, result.strands, head=pipeline.head,
+                          **_color_kwargs(write_strands, result.hair_color))
             typer.echo(f"wrote {path}")
         folder = out[0].parent
         result.hsd.save(folder / "hsd.json")
@@ -143,9 +144,12 @@ def _save_preview(path, result, head) -> None:
     from PIL import Image
 
     try:
+        from ..hair_color import parse_hex_color
         from ..render import front_side_preview
 
-        views = front_side_preview(result.strands, head, size=512)
+        colour = getattr(result, "hair_color", None)
+        extra = {"hair_color": parse_hex_color(colour)} if colour else {}
+        views = front_side_preview(result.strands, head, size=512, **extra)
     except ImportError:  # pragma: no cover - render module not installed
         views = _matplotlib_preview(result.strands, head)
     portrait = Image.fromarray(result.image)
@@ -312,3 +316,17 @@ def _register_applications(app: typer.Typer) -> None:
                                           "fringe_ratio": edited.meta["fringe_ratio"],
                                           "fringe_length": 1.0})
         _diffuse_and_write(edited, head, options, hsd_paths, strand_paths, head_dir)
+
+
+def _color_kwargs(writer, color) -> dict:
+    """``{"color": color}`` when ``writer`` takes a colour (the writers gain ``color=``
+    with the asset-colour work) and a colour is known; else nothing."""
+    import inspect
+
+    if color is None:
+        return {}
+    try:
+        params = inspect.signature(writer).parameters
+    except (TypeError, ValueError):
+        return {}
+    return {"color": color} if "color" in params else {}
