@@ -37,8 +37,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .camera import AffineCamera, camera_from_landmarks
-from .errors import CameraError, InputError
+from .errors import CameraError, InputError, NoHairError
 from .hsd import HSD
+from .scalp import BUZZ_LENGTH_M, assess_scalp, short_hair_strands
 from .strands import Strands
 
 __all__ = ["STAGES", "PipelineOptions", "PipelineResult", "Pipeline", "reconstruct",
@@ -367,9 +368,26 @@ class Pipeline:
         with clock.stage("hair_region"):
             from .hair_region import hair_region
 
-            region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
-            warnings.extend(region.warnings)
-            hair_color = _hair_color(image, region, opts.hair_color, warnings)
+            try:
+                region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
+            except NoHairError as exc:
+                # The automatic path finds no hair on a bald head: not an error.
+                if trimap_arr is not None or mask_arr is not None:
+                    raise
+                region, no_hair = None, str(exc)
+            if region is not None:
+                warnings.extend(region.warnings)
+                hair_color = _hair_color(image, region, opts.hair_color, warnings)
+            else:
+                hair_color = opts.hair_color
+            # Pre-step of every reconstruction method: a bald head or a buzz cut is
+            # reconstructed as what it is, not traced.
+            scalp = assess_scalp(None if region is None else region.mask, cam, self.head,
+                                 headwear=None if region is None else region.headwear)
+        if scalp["kind"] != "hair":
+            return self._short_hair_result(
+                scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
+                hair_color, no_hair if region is None else None)
             hair = _region_mask(region, (height, width))
 
         with clock.stage("orientation"):
@@ -421,6 +439,40 @@ class Pipeline:
             strands = diffuse_hairstyle(hsd, self.head, dopts,
                                         progress=clock.sub_progress("diffusion"))
         clock.finish()
+        return PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
+                              timings=clock.timings, residual_px=residual, warnings=warnings,
+                              landmarks=landmarks, image=image, region=region, face=face,
+                              hair_color=hair_color)
+
+
+    def _short_hair_result(self, scalp, region, image, cam, opts, clock, warnings, residual,
+                           landmarks, face, hair_color, no_hair) -> PipelineResult:
+        """A bald head's visible fringe (or nothing), or a buzz cut's uniform short strands."""
+        from .sketch import Sketch
+
+        height, width = image.shape[:2]
+        mask = None if region is None else region.mask
+        strands = short_hair_strands(self.head, cam, mask, kind=scalp["kind"],
+                                     n_strands=opts.n_strands, seed=opts.seed)
+        figures = (f"crown {scalp['crown_coverage']:.0%} under hair, hair within "
+                   f"{scalp['extent_m'] * 1000:.0f} mm of the skull")
+        if scalp["kind"] == "bald":
+            what = f"{len(strands)} short strands of the fringe the photo shows" if len(
+                strands) else "an empty hairstyle"
+            warnings.append(f"bald: the head looks bald ({no_hair or figures}); "
+                            f"reconstructed as {what}")
+        else:
+            warnings.append(f"buzz: a buzz cut or shaved head ({figures}); reconstructed as "
+                            f"{len(strands)} uniform {BUZZ_LENGTH_M * 1000:.0f} mm strands")
+        step = max(1, len(strands) // max(opts.n_strokes, 1))
+        hsd = HSD(strands.subset(np.arange(0, len(strands), step)[:opts.n_strokes]),
+                  meta={"options": opts.model_dump(), "image_size": [width, height],
+                        "face": face, "hair_color": hair_color, "residual_px": residual,
+                        "scalp": scalp, "chs_alignment": self.chs_alignment["method"]})
+        for name in STAGES:
+            clock.timings.setdefault(name, 0.0)
+        clock.finish()
+        sketch = Sketch(strokes=Strands.empty(2), image_size=(width, height))
         return PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
                               timings=clock.timings, residual_px=residual, warnings=warnings,
                               landmarks=landmarks, image=image, region=region, face=face,

@@ -256,3 +256,35 @@ def test_result_carries_the_hair_colour(astronaut_run, pipeline, astronaut):
     assert r > b and max(r, g, b) < 0.6  # the astronaut's hair is a mid brown
     assert result.hsd.meta["hair_color"] == result.hair_color
     assert result.summary()["hair_color"] == result.hair_color
+
+
+def _rendered(head, strands, size=384):
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.render import render_strands
+
+    return render_strands(strands, eval_camera(size).P, size, head=head, seed=1,
+                          background=np.array([190, 200, 210], np.uint8), face_features=True)
+
+
+def _strand_lengths(strands) -> np.ndarray:
+    return np.array([float(np.linalg.norm(np.diff(s, axis=0), axis=1).sum()) for s in strands])
+
+
+def test_a_shaved_head_is_bald_not_an_error(pipeline, diffusion_head):
+    from struct2hair.strands import Strands
+
+    result = pipeline.run(_rendered(diffusion_head, Strands.empty(3)))
+    assert any(w.startswith("bald:") for w in result.warnings)
+    crown = [s for s in result.strands if s[0, 1] > np.median(diffusion_head.roots[:, 1])]
+    assert all(length <= 0.02 for length in _strand_lengths(crown))
+    assert result.hsd.meta["scalp"]["kind"] == "bald"
+
+
+def test_a_buzz_cut_gets_uniform_short_strands(pipeline, diffusion_head):
+    from struct2hair.library import generate_hairstyle
+
+    buzz, _ = generate_hairstyle("buzz", diffusion_head, seed=5, n_strands=1000)
+    result = pipeline.run(_rendered(diffusion_head, buzz))
+    assert any(w.startswith("buzz:") for w in result.warnings)
+    lengths = _strand_lengths(result.strands)
+    assert len(lengths) > 300 and lengths.max() <= 0.015 and np.ptp(lengths) < 1e-3

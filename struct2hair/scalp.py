@@ -1,0 +1,190 @@
+"""Bald, shaved and very short hair: told from the hair region and the skull outline.
+
+The reconstruction of chapters 4–5 traces strands in the hair region and grows a full
+head from them; on a bald head or a buzz cut there is nothing to trace, and it returns a
+messy short hairstyle with strands sticking up.  Before it runs, :func:`assess_scalp`
+compares the hair region with the scalp the fitted camera projects:
+
+* ``crown_coverage``: the share of the visible scalp roots above the forehead (the
+  upper half of the visible roots) whose pixel is hair;
+* ``side_coverage``: the same for the lower half (temples, sides, back of the head);
+* ``extent_m``: how far the hair reaches outside the projected skull outline (95th
+  percentile of the distance of the hair pixels outside it, in metres through the
+  camera's scale).
+
+and calls the head ``"bald"`` when the crown is mostly skin, ``"buzz"`` when hair
+covers it but stays within :data:`BUZZ_EXTENT_M` of the skull, else ``"hair"``.
+:func:`short_hair_strands` grows uniform short strands (:data:`BUZZ_LENGTH_M`) on the
+roots the photo shows covered (a bald head's fringe at the sides, or a buzz cut's
+hairline) and, for a buzz cut, on the roots the photo cannot see.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .errors import InputError
+from .masks import as_mask
+from .strands import Strands
+
+__all__ = ["BUZZ_EXTENT_M", "BUZZ_LENGTH_M", "BALD_CROWN_COVERAGE", "assess_scalp",
+           "short_hair_strands"]
+
+#: Hair within this distance (metres) of the skull outline is a buzz cut or a crop.
+BUZZ_EXTENT_M = 0.015
+#: A crown with less of its visible roots under hair than this is bald.
+BALD_CROWN_COVERAGE = 0.25
+#: Length of the uniform short strands of a buzz cut (and a bald head's fringe).
+BUZZ_LENGTH_M = 0.010
+#: Roots whose outward normal faces the camera at least this much are visible.
+_VISIBLE_COS = 0.2
+
+
+def _projected(camera, points: np.ndarray) -> np.ndarray:
+    P = np.asarray(camera.P, np.float64)
+    return points @ P[:, :3].T + P[:, 3]
+
+
+def _visible(camera, normals: np.ndarray) -> np.ndarray:
+    from .render import view_direction
+
+    return normals @ view_direction(camera) > _VISIBLE_COS
+
+
+def _covered(uv: np.ndarray, hair: np.ndarray) -> np.ndarray:
+    h, w = hair.shape[:2]
+    u = np.clip(np.round(uv[:, 0]).astype(int), 0, w - 1)
+    v = np.clip(np.round(uv[:, 1]).astype(int), 0, h - 1)
+    return _inside(uv, hair.shape) & hair[v, u]
+
+
+def _inside(uv: np.ndarray, shape) -> np.ndarray:
+    return (uv[:, 0] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < shape[0])
+
+
+def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
+    """How much of the scalp the photo shows under hair, and how thick the hair is.
+
+    Parameters
+    ----------
+    hair_mask : array_like (H, W) or None
+        The hair region (bool, 0/1, 0/255 or alpha); None when none was found.
+    camera : AffineCamera
+        The portrait's camera (head metres → pixels).
+    head : Head
+        The head the camera was fitted to (its roots, normals and mesh).
+    headwear : array_like (H, W), optional
+        Pixels recognised as a hat: the roots under it are unknown, not bald.
+
+    Returns
+    -------
+    dict
+        ``kind`` (``"bald"``, ``"buzz"`` or ``"hair"``), ``crown_coverage``,
+        ``side_coverage``, ``extent_m``.  Roots projecting outside the picture or under
+        headwear are left out; a crown the photo does not show (hat, cropped) is
+        ``"hair"``: the reconstruction decides.
+
+    References
+    ----------
+    Thesis §5.1 (the camera that projects the head into the portrait).
+    """
+    roots = np.asarray(head.roots, np.float64)
+    visible = _visible(camera, np.asarray(head.root_normals, np.float64))
+    if not visible.any():
+        raise InputError("no scalp root faces the camera: the camera does not look at "
+                         "the head")
+    if hair_mask is None:
+        return {"kind": "bald", "crown_coverage": 0.0, "side_coverage": 0.0, "extent_m": 0.0,
+                "crown_seen": 1.0}
+    size = np.shape(hair_mask)
+    hair = as_mask(hair_mask, what="the hair mask")
+    uv = _projected(camera, roots[visible])
+    covered = _covered(uv, hair)
+    # Above the forehead = the upper half of the visible roots in the image.
+    crown = uv[:, 1] <= np.median(uv[:, 1])
+    known = _inside(uv, size)
+    if headwear is not None:
+        known &= ~_covered(uv, as_mask(headwear, size, what="the headwear mask"))
+    seen_crown, seen_side = crown & known, ~crown & known
+    crown_cov = float(covered[seen_crown].mean()) if seen_crown.any() else 1.0
+    side_cov = float(covered[seen_side].mean()) if seen_side.any() else 1.0
+    crown_seen = float(seen_crown.sum() / max(crown.sum(), 1))
+    skull = np.zeros(size, np.uint8)
+    outline = cv2.convexHull(np.round(_projected(camera, np.asarray(
+        head.vertices, np.float64))).astype(np.int32))
+    cv2.fillConvexPoly(skull, outline, 1)
+    outside = hair & (skull == 0)
+    extent = 0.0
+    if outside.any():
+        dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
+        scale = float(camera.decompose()[1])
+        extent = float(np.percentile(dist[outside], 95)) / max(scale, 1e-9)
+    if crown_seen < 0.5:
+        kind = "hair"  # the photo does not show the crown: nothing to tell
+    elif crown_cov < BALD_CROWN_COVERAGE:
+        kind = "bald"
+    elif extent < BUZZ_EXTENT_M:
+        kind = "buzz"
+    else:
+        kind = "hair"
+    return {"kind": kind, "crown_coverage": round(crown_cov, 3),
+            "side_coverage": round(side_cov, 3), "extent_m": round(extent, 4),
+            "crown_seen": round(crown_seen, 3)}
+
+
+def short_hair_strands(head, camera, hair_mask, *, kind: str, n_strands: int,
+                       length_m: float = BUZZ_LENGTH_M, n_points: int = 5,
+                       seed: int = 0) -> Strands:
+    """Uniform short strands on the roots the photo shows under hair.
+
+    Parameters
+    ----------
+    head : Head
+    camera : AffineCamera
+    hair_mask : array_like (H, W) or None
+        The hair region; None = no hair seen.
+    kind : {"bald", "buzz"}
+        ``"bald"``: only the visible roots under hair (a fringe; none = an empty
+        hairstyle); ``"buzz"``: those and every root the camera cannot see.
+    n_strands : int
+        Largest number of strands (an evenly spread subset of the roots).
+    length_m : float
+        Strand length in metres, along the root's normal (at most 15 mm).
+    n_points : int
+        Points per strand.
+    seed : int
+        Seed of the root subset.
+
+    Returns
+    -------
+    Strands
+        3D strands in the head frame (possibly none).
+    """
+    if kind not in ("bald", "buzz"):
+        raise InputError(f"kind must be 'bald' or 'buzz', got {kind!r}")
+    if not 0 < length_m <= 0.015:
+        raise InputError(f"short strands are at most 15 mm long, got {length_m} m")
+    roots = np.asarray(head.roots, np.float64)
+    normals = np.asarray(head.root_normals, np.float64)
+    visible = _visible(camera, normals)
+    keep = np.zeros(len(roots), bool)
+    if hair_mask is not None:
+        keep[visible] = _covered(_projected(camera, roots[visible]),
+                                 as_mask(hair_mask, what="the hair mask"))
+    if kind == "buzz":
+        keep |= normals @ _view(camera) < 0.0  # the back the photo cannot see
+    idx = np.flatnonzero(keep)
+    if idx.size == 0:
+        return Strands.empty(3)
+    if idx.size > n_strands:
+        idx = np.sort(np.random.default_rng(seed).choice(idx, n_strands, replace=False))
+    t = np.linspace(0.0, length_m, n_points)
+    pts = roots[idx, None, :] + normals[idx, None, :] * t[None, :, None]
+    return Strands.from_array(pts.astype(np.float32))
+
+
+def _view(camera) -> np.ndarray:
+    from .render import view_direction
+
+    return view_direction(camera)
