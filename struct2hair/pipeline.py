@@ -388,7 +388,7 @@ class Pipeline:
             return self._short_hair_result(
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
                 hair_color, no_hair if region is None else None)
-            hair = _region_mask(region, (height, width))
+        hair = _region_mask(region, (height, width))
 
         with clock.stage("orientation"):
             lam = orient.DEFAULT_WAVELENGTH
