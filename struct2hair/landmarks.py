@@ -90,9 +90,11 @@ def _as_gray_uint8(image) -> np.ndarray:
             arr = arr * 255.0
         arr = np.clip(np.nan_to_num(arr.astype(np.float64)), 0, 255).astype(np.uint8)
     if arr.ndim == 3:
-        # ITU-R BT.601 luma, as cv2 / PIL compute it.
-        arr = (arr[..., 0] * 0.299 + arr[..., 1] * 0.587 + arr[..., 2] * 0.114 + 0.5)
-        arr = arr.astype(np.uint8)
+        import cv2
+
+        # ITU-R BT.601 luma (cv2's fixed-point version: a fraction of numpy's time on a
+        # 12-megapixel photo).
+        arr = cv2.cvtColor(np.ascontiguousarray(arr), cv2.COLOR_RGB2GRAY)
     return np.ascontiguousarray(arr)
 
 
@@ -545,7 +547,8 @@ def find_faces(image) -> list[tuple[tuple[int, int, int, int], str, float, np.nd
     ImageError
         If ``image`` is not an image.
     """
-    boxes = detect_faces(image)
+    gray = _as_gray_uint8(image)
+    boxes = detect_faces(gray)
     if boxes:
         return [(tuple(b), "dlib", 1.0, None) for b in boxes]
     cands = _mediapipe_candidates(_as_rgb_uint8(image))

@@ -340,12 +340,22 @@ class Pipeline:
             trimap_arr = None if trimap is None else load_trimap(trimap, (height, width))
             mask_arr = None if mask is None else load_mask(mask, (height, width))
 
-        landmarks = residual = face = None
+        landmarks = residual = face = frame = None
         with clock.stage("landmarks"):
             if given_camera is None:
                 found = find_face(image, opts.face_index)
                 landmarks, face = found.landmarks, found.to_dict()
                 warnings.extend(_face_warnings(found, opts.face_index))
+                # A phone-sized photo: the image stages work on a crop around the head
+                # at a fixed resolution; the results are mapped back at the end.
+                frame = _head_frame(found.box, (height, width))
+                if frame is not None:
+                    full = (image, landmarks)
+                    image = frame.apply(image, "image")
+                    trimap_arr = frame.apply(trimap_arr, "trimap")
+                    mask_arr = frame.apply(mask_arr, "mask")
+                    landmarks = frame.to_work(landmarks)
+                    height, width = image.shape[:2]
         with clock.stage("camera"):
             if given_camera is None:
                 cam, residual = camera_from_landmarks(
@@ -385,9 +395,10 @@ class Pipeline:
             scalp = assess_scalp(None if region is None else region.mask, cam, self.head,
                                  headwear=None if region is None else region.headwear)
         if scalp["kind"] != "hair":
-            return self._short_hair_result(
+            result = self._short_hair_result(
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
                 hair_color, no_hair if region is None else None)
+            return result if frame is None else frame.map_back(result, *full)
         hair = _region_mask(region, (height, width))
 
         with clock.stage("orientation"):
@@ -439,11 +450,11 @@ class Pipeline:
             strands = diffuse_hairstyle(hsd, self.head, dopts,
                                         progress=clock.sub_progress("diffusion"))
         clock.finish()
-        return PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
-                              timings=clock.timings, residual_px=residual, warnings=warnings,
-                              landmarks=landmarks, image=image, region=region, face=face,
-                              hair_color=hair_color)
-
+        result = PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
+                                timings=clock.timings, residual_px=residual, warnings=warnings,
+                                landmarks=landmarks, image=image, region=region, face=face,
+                                hair_color=hair_color)
+        return result if frame is None else frame.map_back(result, *full)
 
     def _short_hair_result(self, scalp, region, image, cam, opts, clock, warnings, residual,
                            landmarks, face, hair_color, no_hair) -> PipelineResult:
@@ -477,6 +488,113 @@ class Pipeline:
                               timings=clock.timings, residual_px=residual, warnings=warnings,
                               landmarks=landmarks, image=image, region=region, face=face,
                               hair_color=hair_color)
+
+
+#: Long side (pixels) of the head crop the image stages of a large photo work on: above
+#: it (a phone photo) the crop is shrunk to it, so that a 12-megapixel upload costs about
+#: what a 1-megapixel one does.  Portraits whose crop is smaller are left as they are.
+WORK_SIDE = 768
+#: The crop around the face box, in face-box sides: beside it, above it and below it
+#: (long hair falls to the shoulders and past them).
+_CROP_SIDES, _CROP_ABOVE, _CROP_BELOW = 2.0, 1.6, 3.5
+
+
+@dataclass
+class _HeadFrame:
+    """A crop ``[x0, x1) x [y0, y1)`` of the full image, scaled by ``scale``."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+    scale: float
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return (max(1, int(round((self.x1 - self.x0) * self.scale))),
+                max(1, int(round((self.y1 - self.y0) * self.scale))))
+
+    def to_work(self, uv) -> np.ndarray:
+        return (np.asarray(uv, np.float64) - [self.x0, self.y0]) * self.scale
+
+    def to_full(self, uv) -> np.ndarray:
+        return np.asarray(uv, np.float64) / self.scale + [self.x0, self.y0]
+
+    def apply(self, array, kind: str):
+        """``array`` (image, trimap or mask of the full photo) cropped and resized."""
+        import cv2
+
+        if array is None:
+            return None
+        crop = np.ascontiguousarray(array[self.y0:self.y1, self.x0:self.x1])
+        if crop.dtype == bool:
+            crop = crop.astype(np.float32)
+        interp = cv2.INTER_NEAREST if kind == "trimap" else cv2.INTER_AREA
+        return cv2.resize(crop, self.size, interpolation=interp)
+
+    def _paste(self, array, full_shape, interp):
+        import cv2
+
+        big = cv2.resize(np.ascontiguousarray(array), (self.x1 - self.x0, self.y1 - self.y0),
+                         interpolation=interp)
+        out = np.zeros(tuple(full_shape[:2]) + big.shape[2:], big.dtype)
+        out[self.y0:self.y1, self.x0:self.x1] = big
+        return out
+
+    def map_back(self, result: PipelineResult, image, landmarks) -> PipelineResult:
+        """The result in the full photo's pixels (camera, landmarks, region, sketch)."""
+        from dataclasses import replace
+
+        import cv2
+
+        height, width = image.shape[:2]
+        P = np.asarray(result.camera.P, np.float64) / self.scale
+        P[:, 3] += [self.x0, self.y0]
+        result.camera = AffineCamera(P, (width, height))
+        result.image, result.landmarks = image, landmarks
+        if result.residual_px is not None:
+            result.residual_px = float(result.residual_px) / self.scale
+        region = result.region
+        if region is not None:
+            alpha = self._paste(region.alpha.astype(np.float32), image.shape, cv2.INTER_LINEAR)
+            headwear = region.headwear
+            if headwear is not None:
+                headwear = self._paste(headwear.astype(np.uint8), image.shape,
+                                       cv2.INTER_NEAREST) > 0
+            result.region = replace(region, alpha=alpha, mask=alpha >= 0.5,
+                                    trimap=self._paste(region.trimap, image.shape,
+                                                       cv2.INTER_NEAREST),
+                                    headwear=headwear)
+        sk = result.sketch
+        for name in ("strokes", "traced", "connected"):
+            strands = getattr(sk, name, None)
+            if strands is not None and len(strands):
+                setattr(sk, name, strands.with_points(
+                    self.to_full(strands.points).astype(strands.points.dtype)))
+        if getattr(sk, "scalp_center_uv", None) is not None:
+            sk.scalp_center_uv = self.to_full(sk.scalp_center_uv)
+        if sk is not None:
+            sk.image_size = (width, height)
+        result.hsd.meta.update(image_size=[width, height], residual_px=result.residual_px,
+                               work_frame={"box": [self.x0, self.y0, self.x1, self.y1],
+                                           "scale": round(self.scale, 6)})
+        return result
+
+
+def _head_frame(box, shape) -> _HeadFrame | None:
+    """The crop of a large photo the image stages work on; None when the photo is small."""
+    height, width = shape
+    left, top, right, bottom = (float(v) for v in box)
+    side = max(right - left, bottom - top, 1.0)
+    cx = (left + right) / 2.0
+    x0 = int(max(0, np.floor(cx - (0.5 + _CROP_SIDES) * side)))
+    x1 = int(min(width, np.ceil(cx + (0.5 + _CROP_SIDES) * side)))
+    y0 = int(max(0, np.floor(top - _CROP_ABOVE * side)))
+    y1 = int(min(height, np.ceil(bottom + _CROP_BELOW * side)))
+    long_side = max(x1 - x0, y1 - y0)
+    if long_side <= WORK_SIDE:
+        return None  # a portrait-sized photo: the whole image, as before
+    return _HeadFrame(x0, y0, x1, y1, WORK_SIDE / long_side)
 
 
 def reconstruct(portrait, *, head=None, chs=None, options=None, **kwargs) -> PipelineResult:

@@ -288,3 +288,26 @@ def test_a_buzz_cut_gets_uniform_short_strands(pipeline, diffusion_head):
     assert any(w.startswith("buzz:") for w in result.warnings)
     lengths = _strand_lengths(result.strands)
     assert len(lengths) > 300 and lengths.max() <= 0.015 and np.ptp(lengths) < 1e-3
+
+
+def test_a_large_photo_works_on_the_head_crop_and_maps_back(pipeline, astronaut_run, astronaut):
+    """A 1536 px photo: the image stages run on a 768 px head crop; camera, landmarks,
+    hair region and sketch come back in the photo's pixels and agree with the 512 px run."""
+    import cv2
+
+    from struct2hair.evaluation import mask_iou
+
+    small, _ = astronaut_run
+    big = cv2.resize(astronaut, (1536, 1536), interpolation=cv2.INTER_CUBIC)
+    result = pipeline.run(big)
+    frame = result.hsd.meta["work_frame"]
+    assert frame["scale"] < 1.0 and result.camera.image_size == (1536, 1536)
+    assert result.region.mask.shape == (1536, 1536) and result.image.shape == big.shape
+    np.testing.assert_allclose(result.camera.P, 3 * np.asarray(small.camera.P),
+                               atol=0.03 * np.abs(3 * np.asarray(small.camera.P)).max())
+    assert np.abs(result.landmarks - 3 * small.landmarks).mean() < 3.0
+    down = cv2.resize(result.region.mask.astype(np.uint8), (512, 512),
+                      interpolation=cv2.INTER_AREA) > 0
+    assert mask_iou(down, small.region.mask) > 0.9
+    strokes = result.sketch.strokes.points
+    assert strokes[:, 0].max() > 512 and result.sketch.image_size == (1536, 1536)
