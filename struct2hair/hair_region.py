@@ -702,13 +702,21 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
     gc[inner_face | throat | clothes | too_far | ~near_person] = cv2.GC_BGD
     if not np.any(gc == cv2.GC_FGD) and not np.any(gc == cv2.GC_PR_FGD):
         return hair
+    # Only the box of the undecided pixels (plus a margin of sure background for the
+    # background mixture) is cut: the rest is background already.
+    rows = np.flatnonzero((gc != cv2.GC_BGD).any(axis=1))
+    cols = np.flatnonzero((gc != cv2.GC_BGD).any(axis=0))
+    r0, r1 = max(0, rows[0] - 2 * k), min(h, rows[-1] + 1 + 2 * k)
+    c0, c1 = max(0, cols[0] - 2 * k), min(w, cols[-1] + 1 + 2 * k)
+    box = np.ascontiguousarray(gc[r0:r1, c0:c1])
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.setRNGSeed(0)
     try:
-        cv2.grabCut(cv2.cvtColor(img, cv2.COLOR_RGB2BGR), gc, None, bgd, fgd,
-                    _GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+        cv2.grabCut(cv2.cvtColor(np.ascontiguousarray(img[r0:r1, c0:c1]), cv2.COLOR_RGB2BGR),
+                    box, None, bgd, fgd, _GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
     except cv2.error:  # a degenerate mixture (one colour everywhere): keep the colour labels
         return hair
+    gc[r0:r1, c0:c1] = box
     out = _clean_hair_mask((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD), seed_hair | anchor,
                            face_height)
     # A cut that keeps under half of the colour labels has followed another object's
@@ -753,6 +761,12 @@ def _headwear_seed(img, lab, top, side, face_height):
     """
     if top.sum() < 50 or side.sum() < 50:
         return None
+    de = float(np.linalg.norm(np.median(_lab_units(lab[top]), axis=0)
+                              - np.median(_lab_units(lab[side]), axis=0)))
+    if de > _HEADWEAR_DE:
+        return top
+    if de <= _HEADWEAR_DE_TEXTURE:
+        return None  # the texture is only asked when the colour leaves a doubt
     from .orientation import orientation_map
 
     # Strand texture is judged at one scale whatever the photo's: the face resized to
@@ -765,12 +779,8 @@ def _headwear_seed(img, lab, top, side, face_height):
     conf = orientation_map(small, None, method="gabor", n_orientations=16,
                            refine_passes=0).confidence
     conf = cv2.resize(conf, (w, h), interpolation=cv2.INTER_LINEAR)
-    de = float(np.linalg.norm(np.median(_lab_units(lab[top]), axis=0)
-                              - np.median(_lab_units(lab[side]), axis=0)))
     ratio = float(np.median(conf[top]) / max(np.median(conf[side]), 1e-6))
-    if de > _HEADWEAR_DE or (de > _HEADWEAR_DE_TEXTURE and ratio < _HEADWEAR_COHERENCE):
-        return top
-    return None
+    return top if ratio < _HEADWEAR_COHERENCE else None
 
 
 def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far) -> np.ndarray:
