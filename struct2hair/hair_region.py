@@ -670,8 +670,9 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     return is_hair, headwear & ~is_hair
 
 
-#: GrabCut iterations of the refinement (each re-fits both colour mixtures).
-_GRABCUT_ITERATIONS = 4
+#: GrabCut iterations of the refinement (each re-fits both colour mixtures); 4 scored
+#: the same IoU on the HairNet photos as 2, in more time.
+_GRABCUT_ITERATIONS = 2
 #: Smallest share of the colour classification's hair the graph cut may keep.
 _GRABCUT_MIN_KEPT = 0.5
 
@@ -771,14 +772,20 @@ def _headwear_seed(img, lab, top, side, face_height):
 
     # Strand texture is judged at one scale whatever the photo's: the face resized to
     # _TEXTURE_FACE_PX pixels, the Gabor wavelength then a few hair widths.
-    h, w = img.shape[:2]
+    # Only the box of the seeds is filtered.
+    rows = np.flatnonzero((top | side).any(axis=1))
+    cols = np.flatnonzero((top | side).any(axis=0))
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    box = np.ascontiguousarray(img[r0:r1, c0:c1])
+    h, w = box.shape[:2]
     scale = _TEXTURE_FACE_PX / max(face_height, 1.0)
     size = (max(16, int(round(w * scale))), max(16, int(round(h * scale))))
-    small = cv2.resize(img, size, interpolation=cv2.INTER_AREA if scale < 1 else
+    small = cv2.resize(box, size, interpolation=cv2.INTER_AREA if scale < 1 else
                        cv2.INTER_LINEAR)
     conf = orientation_map(small, None, method="gabor", n_orientations=16,
                            refine_passes=0).confidence
     conf = cv2.resize(conf, (w, h), interpolation=cv2.INTER_LINEAR)
+    top, side = top[r0:r1, c0:c1], side[r0:r1, c0:c1]
     ratio = float(np.median(conf[top]) / max(np.median(conf[side]), 1e-6))
     return top if ratio < _HEADWEAR_COHERENCE else None
 
