@@ -785,8 +785,8 @@ def _headwear_seed(img, lab, top, side, face_height):
     conf = orientation_map(small, None, method="gabor", n_orientations=16,
                            refine_passes=0).confidence
     conf = cv2.resize(conf, (w, h), interpolation=cv2.INTER_LINEAR)
-    top, side = top[r0:r1, c0:c1], side[r0:r1, c0:c1]
-    ratio = float(np.median(conf[top]) / max(np.median(conf[side]), 1e-6))
+    ratio = float(np.median(conf[top[r0:r1, c0:c1]])
+                  / max(np.median(conf[side[r0:r1, c0:c1]]), 1e-6))
     return top if ratio < _HEADWEAR_COHERENCE else None
 
 
