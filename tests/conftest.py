@@ -108,7 +108,10 @@ def service_portrait(grace_hopper_path) -> dict:
     from struct2hair.landmarks import detect_landmarks
 
     image = np.asarray(Image.open(grace_hopper_path).convert("RGB").resize((256, 300)))
-    region = hair_region(image)
+    # The colour classification alone (refine=False): grace_hopper's cap counts as hair,
+    # which leaves the service jobs a mask thick enough to trace (the refined region
+    # leaves the cap out, and the grey hair under it is a thin band at 160 px).
+    region = hair_region(image, refine=False)
     camera, _ = camera_from_landmarks(detect_landmarks(image), standard_head(),
                                       image_size=(256, 300))
 
