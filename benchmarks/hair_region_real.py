@@ -68,7 +68,11 @@ def score(photo: Path, mask: Path, refine: bool) -> tuple[float, float, str]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--portraits", type=Path, default=ROOT.parent / "shared" / "portraits")
+    # ../shared beside the repository (a worktree one level deeper also finds it).
+    default = next((p for p in (ROOT.parent / "shared" / "portraits",
+                                ROOT.parents[1] / "shared" / "portraits") if p.is_dir()),
+                   ROOT.parent / "shared" / "portraits")
+    parser.add_argument("--portraits", type=Path, default=default)
     parser.add_argument("--no-write", action="store_true", help="print only")
     args = parser.parse_args(argv)
     pairs = photo_pairs(args.portraits) if args.portraits.is_dir() else []
