@@ -137,7 +137,7 @@ def main() -> int:
                         f"photo | after {colour.hex}")])
     sheet = np.concatenate([np.concatenate(r, axis=1) for r in rows], axis=0)
     OUT.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(OUT), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(OUT), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
     print(f"wrote {OUT.relative_to(ROOT)} {sheet.shape[1]}x{sheet.shape[0]}")
     return 0
 
