@@ -7,7 +7,7 @@ modules working on numpy arrays, and times them:
 stage         what runs
 ============  =====================================================================
 load          :func:`~struct2hair.image_io.load_portrait` (and trimap / mask)
-landmarks     :func:`~struct2hair.landmarks.detect_landmarks` (§5.1 step 1(a))
+landmarks     :func:`~struct2hair.landmarks.find_face` (§5.1 step 1(a); dlib, then mediapipe)
 camera        :func:`~struct2hair.camera.camera_from_landmarks` (§5.1 step 1(b))
 hair_region   :func:`~struct2hair.hair_region.hair_region` (§4.1)
 orientation   :func:`~struct2hair.orientation.orientation_map` (§4.1.2-4.2)
@@ -37,8 +37,9 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .camera import AffineCamera, camera_from_landmarks
-from .errors import CameraError, InputError
+from .errors import CameraError, InputError, NoHairError
 from .hsd import HSD
+from .scalp import BUZZ_LENGTH_M, assess_scalp, short_hair_strands
 from .strands import Strands
 
 __all__ = ["STAGES", "PipelineOptions", "PipelineResult", "Pipeline", "reconstruct",
@@ -94,6 +95,9 @@ class PipelineOptions(BaseModel):
         Confidence-weighted refinement passes of the orientation field.
     scaled_orthographic : bool
         Project the fitted affine camera onto rotation + scale + translation (§5.1).
+    hair_color : str, optional
+        ``'#rrggbb'`` sRGB hair colour of the assets; default: estimated from the
+        portrait (:func:`~struct2hair.hair_color.estimate_hair_color`).
 
     Examples
     --------
@@ -116,6 +120,19 @@ class PipelineOptions(BaseModel):
     n_orientations: int = Field(32, ge=4, le=180)
     refine_passes: int = Field(2, ge=0, le=10)
     scaled_orthographic: bool = True
+    hair_color: str | None = None
+
+    @field_validator("hair_color")
+    @classmethod
+    def _hex_colour(cls, value: str | None) -> str | None:
+        if value is None:
+            return None
+        from .hair_color import parse_hex_color, to_hex_color
+
+        try:
+            return to_hex_color(parse_hex_color(value))
+        except InputError as exc:
+            raise ValueError(str(exc)) from None
 
     @field_validator("formats")
     @classmethod
@@ -185,6 +202,11 @@ class PipelineResult:
         The portrait as loaded.
     region : HairRegion
         The hair region (alpha, mask, trimap).
+    hair_color : str or None
+        ``'#rrggbb'`` sRGB colour of the hair (estimated, or ``options.hair_color``).
+    face : dict or None
+        How the face was found (:meth:`~struct2hair.landmarks.FaceFinding.to_dict`:
+        ``detector``, ``box``, ``roll_deg``, ``other_faces`` ...); None with a given camera.
     """
 
     strands: Strands
@@ -197,6 +219,8 @@ class PipelineResult:
     landmarks: np.ndarray | None = None
     image: np.ndarray | None = None
     region: Any = None
+    face: dict | None = None
+    hair_color: str | None = None
 
     def summary(self) -> dict:
         """A JSON-serialisable digest (counts, timings, camera, warnings)."""
@@ -204,7 +228,8 @@ class PipelineResult:
                 "n_strokes": len(self.hsd), "camera": self.camera.to_dict(),
                 "residual_px": self.residual_px,
                 "timings": {k: round(v, 4) for k, v in self.timings.items()},
-                "warnings": list(self.warnings)}
+                "warnings": list(self.warnings), "face": self.face,
+                "hair_color": self.hair_color}
 
 
 class Pipeline:
@@ -298,7 +323,7 @@ class Pipeline:
         from . import orientation as orient
         from .diffusion import DiffusionOptions, diffuse_hairstyle
         from .image_io import load_mask, load_portrait, load_trimap
-        from .landmarks import detect_landmarks
+        from .landmarks import find_face
         from .lifting import CHSIndex, build_hsd
         from .sketch import extract_sketch
 
@@ -315,10 +340,22 @@ class Pipeline:
             trimap_arr = None if trimap is None else load_trimap(trimap, (height, width))
             mask_arr = None if mask is None else load_mask(mask, (height, width))
 
-        landmarks = residual = None
+        landmarks = residual = face = frame = None
         with clock.stage("landmarks"):
             if given_camera is None:
-                landmarks = detect_landmarks(image, opts.face_index)
+                found = find_face(image, opts.face_index)
+                landmarks, face = found.landmarks, found.to_dict()
+                warnings.extend(_face_warnings(found, opts.face_index))
+                # A phone-sized photo: the image stages work on a crop around the head
+                # at a fixed resolution; the results are mapped back at the end.
+                frame = _head_frame(found.box, (height, width))
+                if frame is not None:
+                    full = (image, landmarks)
+                    image = frame.apply(image, "image")
+                    trimap_arr = frame.apply(trimap_arr, "trimap")
+                    mask_arr = frame.apply(mask_arr, "mask")
+                    landmarks = frame.to_work(landmarks)
+                    height, width = image.shape[:2]
         with clock.stage("camera"):
             if given_camera is None:
                 cam, residual = camera_from_landmarks(
@@ -341,8 +378,28 @@ class Pipeline:
         with clock.stage("hair_region"):
             from .hair_region import hair_region
 
-            region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
-            hair = _region_mask(region, (height, width))
+            try:
+                region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
+            except NoHairError as exc:
+                # The automatic path finds no hair on a bald head: not an error.
+                if trimap_arr is not None or mask_arr is not None:
+                    raise
+                region, no_hair = None, str(exc)
+            if region is not None:
+                warnings.extend(region.warnings)
+                hair_color = _hair_color(image, region, opts.hair_color, warnings)
+            else:
+                hair_color = opts.hair_color
+            # Pre-step of every reconstruction method: a bald head or a buzz cut is
+            # reconstructed as what it is, not traced.
+            scalp = assess_scalp(None if region is None else region.mask, cam, self.head,
+                                 headwear=None if region is None else region.headwear)
+        if scalp["kind"] != "hair":
+            result = self._short_hair_result(
+                scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
+                hair_color, no_hair if region is None else None)
+            return result if frame is None else frame.map_back(result, *full)
+        hair = _region_mask(region, (height, width))
 
         with clock.stage("orientation"):
             lam = orient.DEFAULT_WAVELENGTH
@@ -381,7 +438,8 @@ class Pipeline:
                                 f"hair shape (eq. 3.3 distance above {_POOR_MATCH_M * 100:.0f} "
                                 "cm in the image): their depth is a guess; a larger CHS "
                                 "database would help")
-            hsd.meta.update(options=opts.model_dump(), image_size=[width, height],
+            hsd.meta.update(options=opts.model_dump(), image_size=[width, height], face=face,
+                            hair_color=hair_color,
                             residual_px=residual,
                             chs_alignment=self.chs_alignment["method"])
 
@@ -392,9 +450,151 @@ class Pipeline:
             strands = diffuse_hairstyle(hsd, self.head, dopts,
                                         progress=clock.sub_progress("diffusion"))
         clock.finish()
+        result = PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
+                                timings=clock.timings, residual_px=residual, warnings=warnings,
+                                landmarks=landmarks, image=image, region=region, face=face,
+                                hair_color=hair_color)
+        return result if frame is None else frame.map_back(result, *full)
+
+    def _short_hair_result(self, scalp, region, image, cam, opts, clock, warnings, residual,
+                           landmarks, face, hair_color, no_hair) -> PipelineResult:
+        """A bald head's visible fringe (or nothing), or a buzz cut's uniform short strands."""
+        from .sketch import Sketch
+
+        height, width = image.shape[:2]
+        mask = None if region is None else region.mask
+        strands = short_hair_strands(self.head, cam, mask, kind=scalp["kind"],
+                                     n_strands=opts.n_strands, seed=opts.seed)
+        figures = (f"crown {scalp['crown_coverage']:.0%} under hair, hair within "
+                   f"{scalp['extent_m'] * 1000:.0f} mm of the skull")
+        if scalp["kind"] == "bald":
+            what = f"{len(strands)} short strands of the fringe the photo shows" if len(
+                strands) else "an empty hairstyle"
+            warnings.append(f"bald: the head looks bald ({no_hair or figures}); "
+                            f"reconstructed as {what}")
+        else:
+            warnings.append(f"buzz: a buzz cut or shaved head ({figures}); reconstructed as "
+                            f"{len(strands)} uniform {BUZZ_LENGTH_M * 1000:.0f} mm strands")
+        step = max(1, len(strands) // max(opts.n_strokes, 1))
+        hsd = HSD(strands.subset(np.arange(0, len(strands), step)[:opts.n_strokes]),
+                  meta={"options": opts.model_dump(), "image_size": [width, height],
+                        "face": face, "hair_color": hair_color, "residual_px": residual,
+                        "scalp": scalp, "chs_alignment": self.chs_alignment["method"]})
+        for name in STAGES:
+            clock.timings.setdefault(name, 0.0)
+        clock.finish()
+        sketch = Sketch(strokes=Strands.empty(2), image_size=(width, height))
         return PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
                               timings=clock.timings, residual_px=residual, warnings=warnings,
-                              landmarks=landmarks, image=image, region=region)
+                              landmarks=landmarks, image=image, region=region, face=face,
+                              hair_color=hair_color)
+
+
+#: Long side (pixels) of the head crop the image stages of a large photo work on: above
+#: it (a phone photo) the crop is shrunk to it, so that a 12-megapixel upload costs about
+#: what a 1-megapixel one does.  Portraits whose crop is smaller are left as they are.
+WORK_SIDE = 768
+#: The crop around the face box, in face-box sides: beside it, above it and below it
+#: (long hair falls to the shoulders and past them).
+_CROP_SIDES, _CROP_ABOVE, _CROP_BELOW = 2.0, 1.6, 3.5
+
+
+@dataclass
+class _HeadFrame:
+    """A crop ``[x0, x1) x [y0, y1)`` of the full image, scaled by ``scale``."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+    scale: float
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return (max(1, int(round((self.x1 - self.x0) * self.scale))),
+                max(1, int(round((self.y1 - self.y0) * self.scale))))
+
+    def to_work(self, uv) -> np.ndarray:
+        return (np.asarray(uv, np.float64) - [self.x0, self.y0]) * self.scale
+
+    def to_full(self, uv) -> np.ndarray:
+        return np.asarray(uv, np.float64) / self.scale + [self.x0, self.y0]
+
+    def apply(self, array, kind: str):
+        """``array`` (image, trimap or mask of the full photo) cropped and resized."""
+        import cv2
+
+        if array is None:
+            return None
+        crop = np.ascontiguousarray(array[self.y0:self.y1, self.x0:self.x1])
+        if crop.dtype == bool:
+            crop = crop.astype(np.float32)
+        interp = cv2.INTER_NEAREST if kind == "trimap" else cv2.INTER_AREA
+        return cv2.resize(crop, self.size, interpolation=interp)
+
+    def _paste(self, array, full_shape, interp):
+        import cv2
+
+        big = cv2.resize(np.ascontiguousarray(array), (self.x1 - self.x0, self.y1 - self.y0),
+                         interpolation=interp)
+        out = np.zeros(tuple(full_shape[:2]) + big.shape[2:], big.dtype)
+        out[self.y0:self.y1, self.x0:self.x1] = big
+        return out
+
+    def map_back(self, result: PipelineResult, image, landmarks) -> PipelineResult:
+        """The result in the full photo's pixels (camera, landmarks, region, sketch)."""
+        from dataclasses import replace
+
+        import cv2
+
+        height, width = image.shape[:2]
+        P = np.asarray(result.camera.P, np.float64) / self.scale
+        P[:, 3] += [self.x0, self.y0]
+        result.camera = AffineCamera(P, (width, height))
+        result.image, result.landmarks = image, landmarks
+        if result.residual_px is not None:
+            result.residual_px = float(result.residual_px) / self.scale
+        region = result.region
+        if region is not None:
+            alpha = self._paste(region.alpha.astype(np.float32), image.shape, cv2.INTER_LINEAR)
+            headwear = region.headwear
+            if headwear is not None:
+                headwear = self._paste(headwear.astype(np.uint8), image.shape,
+                                       cv2.INTER_NEAREST) > 0
+            result.region = replace(region, alpha=alpha, mask=alpha >= 0.5,
+                                    trimap=self._paste(region.trimap, image.shape,
+                                                       cv2.INTER_NEAREST),
+                                    headwear=headwear)
+        sk = result.sketch
+        for name in ("strokes", "traced", "connected"):
+            strands = getattr(sk, name, None)
+            if strands is not None and len(strands):
+                setattr(sk, name, strands.with_points(
+                    self.to_full(strands.points).astype(strands.points.dtype)))
+        if getattr(sk, "scalp_center_uv", None) is not None:
+            sk.scalp_center_uv = self.to_full(sk.scalp_center_uv)
+        if sk is not None:
+            sk.image_size = (width, height)
+        result.hsd.meta.update(image_size=[width, height], residual_px=result.residual_px,
+                               work_frame={"box": [self.x0, self.y0, self.x1, self.y1],
+                                           "scale": round(self.scale, 6)})
+        return result
+
+
+def _head_frame(box, shape) -> _HeadFrame | None:
+    """The crop of a large photo the image stages work on; None when the photo is small."""
+    height, width = shape
+    left, top, right, bottom = (float(v) for v in box)
+    side = max(right - left, bottom - top, 1.0)
+    cx = (left + right) / 2.0
+    x0 = int(max(0, np.floor(cx - (0.5 + _CROP_SIDES) * side)))
+    x1 = int(min(width, np.ceil(cx + (0.5 + _CROP_SIDES) * side)))
+    y0 = int(max(0, np.floor(top - _CROP_ABOVE * side)))
+    y1 = int(min(height, np.ceil(bottom + _CROP_BELOW * side)))
+    long_side = max(x1 - x0, y1 - y0)
+    if long_side <= WORK_SIDE:
+        return None  # a portrait-sized photo: the whole image, as before
+    return _HeadFrame(x0, y0, x1, y1, WORK_SIDE / long_side)
 
 
 def reconstruct(portrait, *, head=None, chs=None, options=None, **kwargs) -> PipelineResult:
@@ -491,6 +691,33 @@ def _parse_camera(camera) -> AffineCamera | None:
                           f"{type(camera).__name__}") from None
 
 
+def _hair_color(image, region, override: str | None, warnings: list) -> str | None:
+    """The asset colour: the option, else the estimate from the confident hair pixels."""
+    if override is not None:
+        return override
+    from .errors import NoHairError
+    from .hair_color import estimate_hair_color
+
+    try:
+        return estimate_hair_color(image, region).hex
+    except NoHairError as exc:
+        warnings.append(f"hair colour not estimated ({exc}); the writers' default is used")
+        return None
+
+
+def _face_warnings(found, face_index) -> list[str]:
+    """Say which face was used when there were several, and how it was found."""
+    out = []
+    if found.other_faces:
+        which = "the largest" if face_index is None else f"face {face_index}"
+        out.append(f"{len(found.other_faces) + 1} faces found; {which} was used, at "
+                   f"{list(found.box)} (face_index picks another, counted from the largest)")
+    if found.detector != "dlib" or found.landmarks_from != "dlib":
+        out.append(f"the face was found by {found.detector} (landmarks from "
+                   f"{found.landmarks_from}, roll {found.roll_deg:.0f} degrees)")
+    return out
+
+
 def _poor_matches(hsd: HSD, camera: AffineCamera) -> int:
     """Strokes whose eq. 3.3 match distance exceeds :data:`_POOR_MATCH_M` at head scale."""
     limit = _POOR_MATCH_M * camera.decompose()[1]
@@ -503,7 +730,9 @@ def _region_mask(region, shape) -> np.ndarray:
     if mask.shape != tuple(shape):
         raise InputError(f"hair region of shape {mask.shape} does not fit the portrait "
                          f"{tuple(shape)}")
-    return mask.astype(bool) if mask.dtype == bool else mask > 0.5
+    from .masks import as_mask
+
+    return as_mask(mask)
 
 
 class _StageClock:

@@ -253,3 +253,77 @@ def test_chs_is_moved_into_the_head_frame(diffusion_head, small_chs):
     assert info["method"] == "roots"
     offsets = cKDTree(moved.roots).query(fallback.roots)[0]
     assert np.median(offsets) < 0.02
+
+
+def test_result_records_how_the_face_was_found(astronaut_run):
+    result, _ = astronaut_run
+    assert result.face["detector"] == "dlib" and result.face["other_faces"] == []
+    left, top, right, bottom = result.face["box"]
+    assert left < result.landmarks[30, 0] < right and top < result.landmarks[30, 1] < bottom
+    assert result.hsd.meta["face"] == result.face
+    assert result.summary()["face"] == result.face
+
+
+def test_result_carries_the_hair_colour(astronaut_run, pipeline, astronaut):
+    result, _ = astronaut_run
+    from struct2hair.hair_color import parse_hex_color
+
+    r, g, b = parse_hex_color(result.hair_color)
+    assert r > b and max(r, g, b) < 0.6  # the astronaut's hair is a mid brown
+    assert result.hsd.meta["hair_color"] == result.hair_color
+    assert result.summary()["hair_color"] == result.hair_color
+
+
+def _rendered(head, strands, size=384):
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.render import render_strands
+
+    return render_strands(strands, eval_camera(size).P, size, head=head, seed=1,
+                          background=np.array([190, 200, 210], np.uint8), face_features=True)
+
+
+def _strand_lengths(strands) -> np.ndarray:
+    return np.array([float(np.linalg.norm(np.diff(s, axis=0), axis=1).sum()) for s in strands])
+
+
+def test_a_shaved_head_is_bald_not_an_error(pipeline, diffusion_head):
+    from struct2hair.strands import Strands
+
+    result = pipeline.run(_rendered(diffusion_head, Strands.empty(3)))
+    assert any(w.startswith("bald:") for w in result.warnings)
+    crown = [s for s in result.strands if s[0, 1] > np.median(diffusion_head.roots[:, 1])]
+    assert all(length <= 0.02 for length in _strand_lengths(crown))
+    assert result.hsd.meta["scalp"]["kind"] == "bald"
+
+
+def test_a_buzz_cut_gets_uniform_short_strands(pipeline, diffusion_head):
+    from struct2hair.library import generate_hairstyle
+
+    buzz, _ = generate_hairstyle("buzz", diffusion_head, seed=5, n_strands=1000)
+    result = pipeline.run(_rendered(diffusion_head, buzz))
+    assert any(w.startswith("buzz:") for w in result.warnings)
+    lengths = _strand_lengths(result.strands)
+    assert len(lengths) > 300 and lengths.max() <= 0.015 and np.ptp(lengths) < 1e-3
+
+
+def test_a_large_photo_works_on_the_head_crop_and_maps_back(pipeline, astronaut_run, astronaut):
+    """A 1536 px photo: the image stages run on a 768 px head crop; camera, landmarks,
+    hair region and sketch come back in the photo's pixels and agree with the 512 px run."""
+    import cv2
+
+    from struct2hair.evaluation import mask_iou
+
+    small, _ = astronaut_run
+    big = cv2.resize(astronaut, (1536, 1536), interpolation=cv2.INTER_CUBIC)
+    result = pipeline.run(big)
+    frame = result.hsd.meta["work_frame"]
+    assert frame["scale"] < 1.0 and result.camera.image_size == (1536, 1536)
+    assert result.region.mask.shape == (1536, 1536) and result.image.shape == big.shape
+    np.testing.assert_allclose(result.camera.P, 3 * np.asarray(small.camera.P),
+                               atol=0.03 * np.abs(3 * np.asarray(small.camera.P)).max())
+    assert np.abs(result.landmarks - 3 * small.landmarks).mean() < 3.0
+    down = cv2.resize(result.region.mask.astype(np.uint8), (512, 512),
+                      interpolation=cv2.INTER_AREA) > 0
+    assert mask_iou(down, small.region.mask) > 0.9
+    strokes = result.sketch.strokes.points
+    assert strokes[:, 0].max() > 512 and result.sketch.image_size == (1536, 1536)
