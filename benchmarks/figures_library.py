@@ -30,8 +30,9 @@ IMAGE = ROOT / "docs" / "images" / "library_families.png"
 DOC = ROOT / "docs" / "head_library.md"
 
 
-def _scene_mesh(head):
-    """Head mesh plus the (clipped) shoulder ellipsoid the library drapes hair on."""
+def _scene_mesh(head, torso: bool = False):
+    """Head mesh plus the (clipped) shoulder ellipsoid the library drapes hair on, and
+    with ``torso`` the cylinder below its equator that very long hair also avoids."""
     import trimesh
 
     from struct2hair.library import _Frame
@@ -39,13 +40,19 @@ def _scene_mesh(head):
     frame = _Frame(head)
     body = trimesh.creation.icosphere(subdivisions=4)
     body.vertices = body.vertices * frame.body_radii + frame.body_centre
-    keep = body.vertices[body.faces].mean(axis=1)[:, 1] > frame.body_centre[1] - 0.08
+    if torso:  # the lower half stretched down into the cylinder
+        below = body.vertices[:, 1] < frame.body_centre[1]
+        body.vertices[below, 1] = frame.body_centre[1] - 0.5
+        keep = np.ones(len(body.faces), bool)
+    else:
+        keep = body.vertices[body.faces].mean(axis=1)[:, 1] > frame.body_centre[1] - 0.08
     vertices = np.concatenate([head.vertices, body.vertices])
     faces = np.concatenate([head.faces, body.faces[keep] + len(head.vertices)])
     return vertices, faces
 
 
-def render_families(head, n_strands: int, size: int = 320) -> None:
+def render_families(head, n_strands: int, size: int = 320, families=None,
+                    image=IMAGE) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -54,29 +61,33 @@ def render_families(head, n_strands: int, size: int = 320) -> None:
     from struct2hair.library import FAMILIES, generate_hairstyle
     from struct2hair.render import render_strands, standard_views
 
-    scene = _scene_mesh(head)
-    # Frame the head, the shoulders and the longest hair (60 cm from the crown).
-    frame_pts = np.array([[-0.19, -0.40, -0.16], [0.19, 0.135, 0.16]])
+    families = tuple(families or FAMILIES)
+    scenes = {torso: _scene_mesh(head, torso) for torso in (False, True)}
+    # Frame the head, the shoulders and the longest hair (75 cm from the crown) and the afro ball.
+    frame_pts = np.array([[-0.23, -0.55, -0.23], [0.23, 0.30, 0.23]])
     views = standard_views(frame_pts, size, margin=0.02)
     cols = 4
-    rows = int(np.ceil(2 * len(FAMILIES) / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(cols * 2.6, rows * 2.75), dpi=110)
+    rows = int(np.ceil(2 * len(families) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(cols * 2.6, rows * 2.75), dpi=110,
+                             squeeze=False)
     for ax in axes.ravel():
         ax.axis("off")
-    for i, family in enumerate(FAMILIES):
-        strands, params = generate_hairstyle(family, head, seed=7 + i, n_strands=n_strands)
+    for i, family in enumerate(families):
+        seed = 7 + FAMILIES.index(family)
+        strands, params = generate_hairstyle(family, head, seed=seed, n_strands=n_strands)
+        scene = scenes[params["torso"] > 0]
         for j, view in enumerate(("front", "side")):
-            image = render_strands(strands, views[view], size, head=scene, seed=i)
+            image_ = render_strands(strands, views[view], size, head=scene, seed=seed)
             ax = axes.ravel()[2 * i + j]
-            ax.imshow(image)
+            ax.imshow(image_)
             ax.set_title(f"{family} ({view})", fontsize=9)
         print(f"rendered {family}: median length {np.median(strands.lengths()):.3f} m")
-    fig.suptitle(f"Struct2Hair procedural library: {len(FAMILIES)} families, "
+    fig.suptitle(f"Struct2Hair procedural library: {len(families)} families, "
                  f"{n_strands} strands each", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 0.975))
-    IMAGE.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(IMAGE)
-    print(f"wrote {IMAGE}")
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.3 / rows))
+    Path(image).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(image)
+    print(f"wrote {image}")
 
 
 def time_sdf(head, n_queries: int = 1_000_000) -> dict:
@@ -161,17 +172,25 @@ def main() -> None:
     parser.add_argument("--strands", type=int, default=10000)
     parser.add_argument("--timing-styles", type=int, default=3)
     parser.add_argument("--no-figure", action="store_true")
+    parser.add_argument("--figure-only", action="store_true",
+                        help="only draw the figure (no timings, docs unchanged)")
+    parser.add_argument("--families", nargs="*", help="draw only these families")
+    parser.add_argument("--out", type=Path, default=IMAGE, help="figure path")
     args = parser.parse_args()
 
     from struct2hair.head import standard_head
 
+    if args.figure_only:
+        render_families(standard_head(), args.strands, families=args.families,
+                        image=args.out)
+        return
     build_s = time_head_build()
     head = standard_head()
     sdf = time_sdf(head)
     lib = time_library(head, args.timing_styles, args.strands)
     write_timings(sdf, lib, build_s)
     if not args.no_figure:
-        render_families(head, args.strands)
+        render_families(head, args.strands, families=args.families, image=args.out)
 
 
 if __name__ == "__main__":

@@ -71,12 +71,19 @@ FAMILY_DESCRIPTIONS: dict[str, str] = {
     "fringe": "bangs cut above the brows over a bob or longer hair",
     "tied_back": "gathered at the back of the head into a ponytail",
     "asymmetric": "deep side parting, one side much longer than the other",
+    "afro": "big rounded volume of tight kinky coils standing 8-20 cm off the scalp",
+    "shaved": "uniform clipper cut, 6-12 mm everywhere",
+    "bald_sides": "bald crown and front, a horseshoe of short hair at the sides and back",
+    "receding": "short cut with the hairline receded at the temples and the front",
+    "ponytail": "gathered high at the back of the head, a long tail hanging down",
+    "bun": "gathered at the back of the head and coiled into a round knot",
+    "very_long": "straight or softly waved, 50-75 cm, over the shoulders and down the back",
 }
 FAMILIES: tuple[str, ...] = tuple(FAMILY_DESCRIPTIONS)
 
 #: Bumped whenever the same (family, seed) grows different strands, so that caches built
 #: from the library (the default CHS database) are rebuilt.
-LIBRARY_VERSION = 2
+LIBRARY_VERSION = 3
 
 _DOWN = np.array([0.0, -1.0, 0.0])
 _MAX_STRANDS = 200_000
@@ -111,6 +118,14 @@ _PARAMETER_RANGES: dict[str, tuple[float, float]] = {
     "tie_height": (-0.08, 0.1),        # metres above eye height of the ponytail tie
     "tail_length": (0.02, 0.6),        # metres of ponytail below the tie
     "noise_seed": (0, 2**31 - 1),      # seed of the smooth random fields
+    "nape_length": (0.1, 2.0),         # length factor at the lowest roots vs the top
+    "recession": (0.0, 0.08),          # metres the front hairline has receded (up)
+    "temple_recession": (0.0, 0.06),   # metres more at the temples (the "M" shape)
+    "crown_band": (0.0, 0.2),          # >0: bald top, hair only in a band this high
+    "bun": (0.0, 1.0),                 # 1: the gathered tail coils into a knot
+    "bun_radius": (0.015, 0.05),       # metres
+    "torso": (0.0, 1.0),               # 1: a torso below the shoulders stops the hair
+    "puff_radius": (0.0, 0.3),         # >0: axes radial, ending on a ball this big (m)
 }
 _INTEGER_PARAMETERS = {"n_wisps", "noise_seed"}
 
@@ -121,7 +136,8 @@ _DEFAULTS: dict[str, float] = {
     "cut_slope": 0.0, "fringe": 0.0, "fringe_height": 0.012, "wave_amplitude": 0.0,
     "wave_period": 0.06, "curl_radius": 0.0, "curl_period": 0.03, "clump": 0.3,
     "n_wisps": 150, "ponytail": 0.0, "tie_height": 0.0, "tail_length": 0.25,
-    "noise_seed": 0,
+    "noise_seed": 0, "nape_length": 1.0, "recession": 0.0, "temple_recession": 0.0,
+    "crown_band": 0.0, "bun": 0.0, "bun_radius": 0.03, "torso": 0.0, "puff_radius": 0.0,
 }
 
 
@@ -222,6 +238,54 @@ def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
                  parting_x=side * u(0.035, 0.05), parting_strength=u(1.8, 2.8),
                  left_right=-side * u(0.45, 0.7), cut_height=float(rng.choice(
                      [u(-0.14, -0.08), -1.0])), cut_slope=u(0.0, 0.4))
+    elif family == "afro":
+        # Coils of radius r and period c lengthen the strand by sqrt(1 + (2 pi r / c)^2)
+        # over its axis; the axis stands 10-17 cm off the scalp.
+        radius, period = u(0.003, 0.0045), u(0.010, 0.014)
+        stretch = float(np.sqrt(1 + (2 * np.pi * radius / period) ** 2))
+        # The axes run out from above the head's centre and end on a ball of
+        # puff_radius (the rounded silhouette); length is the longest strand allowed.
+        p.update(length=0.2 * stretch, lift=u(3.0, 4.0), gravity=u(0.5, 2.0),
+                 comb_back=u(0.2, 0.6), comb_down=u(0.0, 0.3), volume=u(0.03, 0.04),
+                 curl_radius=radius, curl_period=period, puff_radius=u(0.17, 0.22),
+                 length_variation=u(0.02, 0.05), clump=u(0.3, 0.5),
+                 n_wisps=int(rng.integers(400, 800)))
+    elif family == "shaved":
+        p.update(length=u(0.007, 0.012), lift=u(0.8, 1.5), gravity=u(1.0, 4.0),
+                 comb_back=u(0.5, 1.5), comb_down=u(0.3, 1.0), volume=0.0,
+                 side_length=u(0.9, 1.0), back_length=u(0.9, 1.0), clump=u(0.0, 0.1),
+                 length_variation=u(0.02, 0.05))
+    elif family == "bald_sides":
+        p.update(length=u(0.01, 0.035), lift=u(0.2, 0.5), gravity=u(10.0, 20.0),
+                 comb_back=u(0.8, 1.5), comb_down=u(0.5, 1.2), volume=u(0.0, 0.003),
+                 crown_band=u(0.035, 0.045), side_length=1.0, back_length=1.0,
+                 clump=u(0.0, 0.2), length_variation=u(0.03, 0.08))
+    elif family == "receding":
+        p.update(length=u(0.03, 0.08), lift=u(0.15, 0.4), gravity=u(8.0, 16.0),
+                 comb_back=u(1.0, 2.0), comb_down=u(0.4, 1.0), volume=u(0.003, 0.008),
+                 side_length=u(0.45, 0.7), back_length=u(0.55, 0.8),
+                 recession=u(0.015, 0.035), temple_recession=u(0.015, 0.03),
+                 parting_x=side * u(0.0, 0.03), parting_strength=u(0.0, 0.6),
+                 clump=u(0.1, 0.3))
+    elif family == "ponytail":
+        p.update(length=u(0.3, 0.5), lift=u(0.05, 0.15), gravity=u(35.0, 50.0),
+                 comb_back=u(1.0, 2.0), comb_down=u(0.0, 0.4), volume=u(0.003, 0.006),
+                 ponytail=1.0, tie_height=u(0.045, 0.09), tail_length=u(0.3, 0.5),
+                 clump=u(0.3, 0.6), length_variation=u(0.02, 0.06))
+    elif family == "bun":
+        radius = u(0.022, 0.032)
+        p.update(length=u(0.3, 0.5), lift=u(0.05, 0.15), gravity=u(30.0, 45.0),
+                 comb_back=u(1.0, 2.0), comb_down=u(0.0, 0.5), volume=u(0.003, 0.006),
+                 ponytail=1.0, bun=1.0, bun_radius=radius, tie_height=u(0.0, 0.08),
+                 tail_length=min(2 * np.pi * radius * u(1.4, 2.2), 0.6),
+                 clump=u(0.1, 0.3), length_variation=u(0.02, 0.05))
+    elif family == "very_long":
+        p.update(length=u(0.55, 0.75), lift=u(0.1, 0.3), gravity=u(40.0, 55.0),
+                 comb_back=u(0.3, 0.8), comb_down=u(1.0, 1.5), volume=u(0.008, 0.015),
+                 side_length=u(0.85, 1.0), back_length=u(1.0, 1.1),
+                 parting_x=side * u(0.0, 0.03), parting_strength=u(1.2, 2.2), torso=1.0,
+                 wave_amplitude=float(rng.choice([0.0, u(0.003, 0.007)])),
+                 wave_period=u(0.06, 0.1), clump=u(0.3, 0.6))
     return {k: (int(v) if k in _INTEGER_PARAMETERS else float(v)) for k, v in p.items()}
 
 
@@ -287,6 +351,9 @@ class _Frame:
         s = self.scale
         self.body_centre = self.chin + s * np.array([0.0, -0.25, -0.095])
         self.body_radii = s * np.array([0.20, 0.14, 0.115])
+        # Very long hair also meets the torso: below the ellipsoid's equator the body
+        # goes on as a vertical elliptic cylinder of the equator's radii.
+        self.torso = False
         jaw = lm[2:15]
         self.face_half_width = float(0.5 * np.ptp(jaw[:, 0])) + 0.012 * s
         self.face_z = float(jaw[:, 2].min() - self.centre[2])
@@ -305,12 +372,25 @@ def _ellipsoid_distance(p, centre, radii):
     return d, _unit(q / radii)
 
 
+def _body_distance(p, frame: _Frame):
+    """Signed distance (approximate) to the shoulder ellipsoid, and with ``frame.torso``
+    to its union with the torso cylinder below the equator; and the outward normal."""
+    if not frame.torso:
+        return _ellipsoid_distance(p, frame.body_centre, frame.body_radii)
+    # Below the equator, the distance to the cylinder is the distance to the equator's
+    # ellipse in the horizontal plane: query the point lifted to the equator's height.
+    lifted = p.copy()
+    lifted[:, 1] = np.maximum(lifted[:, 1], frame.body_centre[1])
+    d, g = _ellipsoid_distance(lifted, frame.body_centre, frame.body_radii)
+    return d, g
+
+
 def _push_out_of_body(p, frame: _Frame, margin: float, return_normal: bool = False):
     normal = np.zeros_like(p) if return_normal else None
     top = frame.body_centre[1] + frame.body_radii[1] + margin
     near = np.flatnonzero(p[:, 1] < top)
     if near.size:
-        d, g = _ellipsoid_distance(p[near], frame.body_centre, frame.body_radii)
+        d, g = _body_distance(p[near], frame)
         low = d < margin
         if low.any():
             p = p.copy()
@@ -358,6 +438,51 @@ def _fringe_mask(roots, frame: _Frame, ratio: float) -> np.ndarray:
     return score >= np.partition(score, len(score) - k)[len(score) - k]
 
 
+def _root_region(head_roots, params, frame: _Frame) -> np.ndarray | None:
+    """Which of the head's roots grow hair (``None``: all of them).
+
+    Heights are arcs over the scalp up from the head's own hairline: at every azimuth
+    round the vertical axis, the lowest root (by elevation seen from the head's centre,
+    smoothed over neighbouring azimuths; an arc of 9 cm per radian), so the rule works
+    on any head and keeps working over the top, where heights in y would saturate.
+    A receding hairline (``recession`` at the front, more by ``temple_recession`` at
+    the temples, ~30 degrees off the midline) drops the roots less than that far above it;
+    a horseshoe (``crown_band`` > 0) keeps only the roots less than ``crown_band`` above
+    it at the sides, 2.8 times that at the back and none at the front.
+    """
+    recede, temple, band = (params["recession"], params["temple_recession"],
+                            params["crown_band"])
+    if recede <= 0 and temple <= 0 and band <= 0:
+        return None
+    rel = (np.asarray(head_roots, np.float64) - frame.centre) / frame.scale
+    azimuth = np.arctan2(rel[:, 0], rel[:, 2])  # 0 at the front, +-pi at the back
+    bins = 36
+    which = np.clip(((azimuth + np.pi) / (2 * np.pi) * bins).astype(int), 0, bins - 1)
+    elevation = np.arctan2(rel[:, 1], np.hypot(rel[:, 0], rel[:, 2]))
+    lowest = np.full(bins, np.nan)
+    np.fmin.at(lowest, which, elevation)
+    filled = np.isfinite(lowest)
+    if not filled.any():
+        return None
+    centres = (np.arange(bins) + 0.5) / bins * 2 * np.pi - np.pi
+    # Empty bins (a sparse root set) take their circular neighbours' value.
+    lowest = np.interp(centres, centres[filled], lowest[filled], period=2 * np.pi)
+    lowest = (np.roll(lowest, 1) + lowest + np.roll(lowest, -1)) / 3.0
+    above = 0.09 * (elevation - lowest[which])
+    keep = np.ones(len(rel), bool)
+    front = np.cos(azimuth)
+    if recede > 0 or temple > 0:
+        at_front = _smoothstep((front - 0.2) / 0.6)
+        at_temples = np.exp(-(((np.abs(azimuth) - 0.5) / 0.2) ** 2))  # ~30 degrees
+        keep &= above >= recede * at_front + temple * at_temples
+    if band > 0:
+        # Round the back the hairline drops to the nape: the band is 2.8 times higher.
+        width = band * (1 + 1.8 * _smoothstep(-front / 0.9)) * _smoothstep(
+            (0.55 - front) / 0.45)
+        keep &= (above < width) & (width > 1e-4)
+    return keep
+
+
 def _length_field(roots, params, frame: _Frame, rel):
     """Nominal strand lengths (metres): top/side/back profile times smooth noise."""
     direction = _unit(rel)
@@ -368,6 +493,11 @@ def _length_field(roots, params, frame: _Frame, rel):
                + back_w * params["back_length"])
     lr = params["left_right"]
     profile = profile * (1 + lr * np.tanh(rel[:, 0] / 0.03))
+    if params["nape_length"] != 1.0:
+        # Shorter (or longer) towards the lowest roots, smoothly from eye height down:
+        # an afro rounds off at the nape and above the ears instead of hanging down.
+        low = _smoothstep((0.04 - rel[:, 1]) / 0.1)
+        profile = profile * (1 + (params["nape_length"] - 1) * low)
     noise = _smooth_noise(direction, params["noise_seed"])
     noise = np.clip(noise, -2.5, 2.5)
     return params["length"] * profile * np.maximum(1 + params["length_variation"] * noise, 0.3)
@@ -426,13 +556,39 @@ def _keep_off_face(points, frame: _Frame, active, clearance: float = 0.0, strand
     return points
 
 
+def _puff(roots, normals, params, frame: _Frame, rel):
+    """Initial directions and axis lengths of a puffed-out hairstyle (an afro).
+
+    The axes leave the scalp radially from a point 4 cm above and 2.5 cm behind the
+    head's centre (tilted out along the scalp normal, so none grazes the scalp) and end
+    where they reach a ball of ``puff_radius`` round that point, slightly flattened
+    front to back and modulated by the smooth length noise: a rounded silhouette, not
+    an offset of the scalp.
+    """
+    s = frame.scale
+    centre = frame.centre + s * np.array([0.0, 0.04, -0.025])
+    direction = _unit(_unit(roots - centre) + 0.5 * normals)
+    radii = s * params["puff_radius"] * np.array([1.0, 1.0, 0.92])
+    # Ray-ellipsoid intersection in the ellipsoid's unit-sphere coordinates.
+    o = (roots - centre) / radii
+    d = direction / radii
+    a = np.einsum("ij,ij->i", d, d)
+    b = np.einsum("ij,ij->i", o, d)
+    c = np.einsum("ij,ij->i", o, o) - 1.0
+    t = (-b + np.sqrt(np.maximum(b * b - a * c, 0.0))) / a
+    noise = np.clip(_smooth_noise(_unit(rel), params["noise_seed"] + 2), -2.5, 2.5)
+    t = t * (1 + params["length_variation"] * noise)
+    return direction, np.maximum(t, 0.01 * s)
+
+
 def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_steps,
-          face_free):
-    """Integrate all strands in lockstep; returns (n_strands, n_steps, 3) points."""
+          face_free, initial=None):
+    """Integrate all strands in lockstep; returns (n_strands, n_steps, 3) points.
+    ``initial`` (optional) replaces the comb-and-lift start directions."""
     n = len(roots)
     step = lengths / (n_steps - 1)
     lift = params["lift"]
-    direction = _unit(comb + lift * normals)
+    direction = _unit(comb + lift * normals) if initial is None else initial
     gravity = params["gravity"]
     ramp_len = 0.025 * frame.scale
     volume = params["volume"] * frame.scale
@@ -483,6 +639,47 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
         out[:, k] = new
         p = new
     return out
+
+
+def _coil_bun(grown, step, params, frame: _Frame, head):
+    """Coil every strand, from where it reaches the tie, round the bun's centre.
+
+    The bun is a ball of radius ``bun_radius`` resting on the back of the head at the
+    tie: each strand leaves the tie on a circle round the ball's centre in the plane of
+    its arrival direction (so it turns on smoothly, and neighbouring strands, arriving
+    alike, wind together), the radius shrinking to half as it winds in.
+    """
+    tie = frame.tie_point
+    radius = params["bun_radius"] * frame.scale
+    normal = _unit(head.sdf_grid.query(tie[None])[1][0])
+    centre = tie + radius * normal
+    reached = np.linalg.norm(grown - tie, axis=2) < 0.018 * frame.scale
+    reached[:, :2] = False
+    rows = np.flatnonzero(reached.any(axis=1))
+    if not rows.size:
+        return grown
+    grown = grown.copy()
+    n_steps = grown.shape[1]
+    start = np.argmax(reached[rows], axis=1)
+    at = grown[rows, start]
+    arrive = _unit(at - grown[rows, start - 1])
+    a = at - centre
+    r0 = np.linalg.norm(a, axis=1)
+    a = _unit(a)
+    b = arrive - np.einsum("ij,ij->i", arrive, a)[:, None] * a
+    weak = np.linalg.norm(b, axis=1) < 1e-6
+    b[weak] = np.cross(a[weak], [1.0, 0.0, 0.0])
+    b = _unit(b)
+    k = np.arange(n_steps)[None, :] - start[:, None]          # steps after the tie
+    s = np.maximum(k, 0) * step[rows, None]
+    total = np.maximum((n_steps - 1 - start) * step[rows], 1e-9)[:, None]
+    r = r0[:, None] * (1.0 - 0.5 * s / total)
+    # Arc length along a shrinking circle: the angle grows by ds / r.
+    angle = np.cumsum(np.where(k > 0, step[rows, None] / np.maximum(r, 1e-6), 0.0), axis=1)
+    coil = centre + r[..., None] * (np.cos(angle)[..., None] * a[:, None]
+                                    + np.sin(angle)[..., None] * b[:, None])
+    grown[rows] = np.where((k > 0)[..., None], coil, grown[rows])
+    return grown
 
 
 def _push_out_with(head, points, offset):
@@ -648,7 +845,7 @@ def _clump(points, roots, params, seed, groups, head, frame: _Frame, face_free,
         flat = moved[:, 1:].reshape(-1, 3)
         depth = np.minimum(
             head.sdf_grid.query(flat, gradient=False)[0],
-            _ellipsoid_distance(flat, frame.body_centre, frame.body_radii)[0])
+            _body_distance(flat, frame)[0])
         enters |= (depth < -too_deep).reshape(len(pending), -1).any(axis=1)
         scale[pending[~enters]] = factor
         pending = pending[enters]
@@ -711,26 +908,37 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     if not 2 <= n_points <= _MAX_POINTS:
         raise InputError(f"n_points must be between 2 and {_MAX_POINTS}, got {n_points}")
     n_head = len(head.roots)
-    if n_strands is None:
-        index = np.arange(n_head)
-    else:
+    if n_strands is not None:
         n_strands = int(n_strands)
         if not 1 <= n_strands <= min(n_head, _MAX_STRANDS):
             raise InputError(f"n_strands must be between 1 and {n_head} (the head's roots), "
                              f"got {n_strands}")
-        index = np.sort(head.spread_root_indices(n_strands))
-    if len(index) * max(n_points, 100) > _MAX_TOTAL_POINTS:
-        raise InputError(f"{len(index)} strands x {n_points} points is too many; at most "
-                         f"{_MAX_TOTAL_POINTS:,} points per hairstyle")
     if params is not None and not isinstance(params, dict):
         raise InputError("params must be a dict of hairstyle parameters")
     rng = np.random.default_rng(seed)
     p = sample_parameters(family, rng)
     p.update(_validated(params or {}))
+    frame = _Frame(head)
+    frame.torso = p["torso"] > 0
+    region = _root_region(head.roots, p, frame)
+    if region is None:
+        index = np.arange(n_head) if n_strands is None else np.sort(
+            head.spread_root_indices(n_strands))
+    else:
+        from .head import farthest_point_order
+
+        allowed = np.flatnonzero(region)
+        if not allowed.size:
+            raise InputError("the hairline parameters (recession, temple_recession, "
+                             "crown_band) leave no root on this head's scalp")
+        count = len(allowed) if n_strands is None else min(n_strands, len(allowed))
+        index = np.sort(allowed[farthest_point_order(head.roots[allowed], count)])
+    if len(index) * max(n_points, 100) > _MAX_TOTAL_POINTS:
+        raise InputError(f"{len(index)} strands x {n_points} points is too many; at most "
+                         f"{_MAX_TOTAL_POINTS:,} points per hairstyle")
 
     roots = np.asarray(head.roots, np.float64)[index]
     normals = _unit(np.asarray(head.root_normals, np.float64)[index])
-    frame = _Frame(head)
     frame.tie_point = frame.centre + frame.scale * np.array(
         [0.0, p["tie_height"], 0.0]) + np.array([0.0, 0.0, frame.back_z - frame.centre[2]
                                                   - 0.012 * frame.scale])
@@ -744,11 +952,18 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     if p["curl_radius"] > 0:  # a helix of this radius and pitch is longer than its axis
         k = 2 * np.pi * p["curl_radius"] / p["curl_period"]
         lengths = lengths / np.sqrt(1 + k * k)
+    initial = None
+    if p["puff_radius"] > 0:
+        initial, axis = _puff(roots, normals, p, frame, rel)
+        lengths = np.minimum(lengths, axis)
     lengths = np.maximum(lengths, 0.004 * frame.scale)
     height = (roots[:, 1] - roots[:, 1].min()) / max(np.ptp(roots[:, 1]), 1e-9)
     layer = 0.25 + 0.75 * height
     n_steps = max(n_points, 100)
-    grown = _grow(head, roots, normals, comb, lengths, p, frame, layer, n_steps, ~fringe)
+    grown = _grow(head, roots, normals, comb, lengths, p, frame, layer, n_steps, ~fringe,
+                  initial)
+    if p["bun"] > 0 and p["ponytail"] > 0:
+        grown = _coil_bun(grown, lengths / (n_steps - 1), p, frame, head)
 
     keep = _cut_index(grown, p, frame, fringe, n_steps)
     pts = _resample_prefix(grown, keep, n_points)

@@ -18,6 +18,8 @@ from struct2hair.library import (
 )
 
 N_STRANDS = 160
+#: Families whose hair grows on part of the scalp only (a receded or bald top).
+PARTIAL_SCALP = ("bald_sides", "receding")
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +36,9 @@ def styles(head):
 
 def test_at_least_ten_families():
     assert len(FAMILIES) >= 10 and len(set(FAMILIES)) == len(FAMILIES)
+    # The families real photos show that the first library lacked (issue 10).
+    assert set(FAMILIES) >= {"afro", "shaved", "bald_sides", "receding", "ponytail", "bun",
+                             "very_long"}
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -43,14 +48,20 @@ def test_family_strands_are_valid(family, head, styles):
     json.dumps(params)  # serialisable
     assert len(strands) == N_STRANDS
     assert np.all(strands.counts == 100)
-    # Roots are exactly head roots, an evenly spread subset of them.
-    idx = np.sort(head.spread_root_indices(N_STRANDS))
-    np.testing.assert_array_equal(strands.roots, head.roots[idx])
+    if family in PARTIAL_SCALP:
+        # Roots are exactly head roots, distinct, from part of the scalp.
+        match = cKDTree(head.roots).query(strands.roots)
+        assert match[0].max() == 0.0 and len(set(match[1])) == N_STRANDS
+    else:
+        # Roots are exactly head roots, an evenly spread subset of them.
+        idx = np.sort(head.spread_root_indices(N_STRANDS))
+        np.testing.assert_array_equal(strands.roots, head.roots[idx])
     # No point inside the head.
     assert head.signed_distance(strands.points).min() >= -0.001
-    # Lengths in the USC-HairSalon range, 1 cm to 70 cm.
+    # Lengths in the USC-HairSalon range, 5 mm to 70 cm (very long hair: 90 cm).
     lengths = strands.lengths()
-    assert lengths.min() > 0.005 and lengths.max() < 0.7
+    assert lengths.min() > 0.005
+    assert lengths.max() < (0.9 if family == "very_long" else 0.7)
 
 
 @pytest.mark.parametrize("family", FAMILIES)
@@ -245,3 +256,99 @@ def test_cli_head_and_library_build(tmp_path, head):
     assert all((tmp_path / "lib" / e["file"]).stat().st_size > 30 * 100 * 12 for e in index)
     assert main(["library", "build", "--out", str(tmp_path / "bad"), "--count", "0"]) == 2
     assert main(["head", "--out", str(tmp_path / "bad"), "--roots", "-3"]) == 2
+
+
+# ----------------------------------------------------------------- the families of issue 10
+def test_afro_is_a_big_rounded_volume_of_coils(head, styles):
+    strands, params = styles["afro", 3]
+    tips = strands.tips.astype(np.float64)
+    # Tips stand far off the scalp (8-20 cm), on a rounded silhouette...
+    out = head.signed_distance(tips)
+    assert out.mean() >= 0.08 and np.percentile(out, 95) <= 0.2
+    assert np.ptp(tips[:, 0]) > 0.3                        # wider than the head by far
+    above = tips[tips[:, 1] > 0.05]
+    centre = np.array([0.0, 0.04, -0.037])
+    spread = np.linalg.norm(above - centre, axis=1)
+    assert spread.std() < 0.15 * spread.mean()             # a ball, not a brush
+    # ...and the strands are tight coils, not straight spikes.
+    chord = np.linalg.norm(strands.tips - strands.roots, axis=1)
+    assert np.median(chord / strands.lengths()) < 0.65
+
+
+def test_shaved_is_uniformly_under_15_mm(head, styles):
+    for seed in (3, 4):
+        strands, _ = styles["shaved", seed]
+        lengths = strands.lengths()
+        assert lengths.max() <= 0.015 and lengths.min() >= 0.005
+        assert lengths.std() < 0.15 * lengths.mean()       # uniform, clipper cut
+        assert head.signed_distance(strands.points).max() <= 0.015
+
+
+def test_bald_sides_is_a_horseshoe(head, styles):
+    strands, _ = styles["bald_sides", 3]
+    roots = strands.roots
+    top_y = head.roots[:, 1].max()
+    # No root above a crown line 4 cm below the top of the head, none at the front...
+    assert roots[:, 1].max() < top_y - 0.04
+    assert not np.any(roots[:, 2] > 0.03)
+    # ...but hair all round the sides and the back.
+    assert np.sum(roots[:, 0] > 0.06) > 10 and np.sum(roots[:, 0] < -0.06) > 10
+    assert np.sum(roots[:, 2] < -0.08) > 20
+    assert np.median(strands.lengths()) < 0.04
+
+
+def test_receding_hairline_is_farther_back_at_the_temples(head, styles):
+    strands, params = styles["receding", 3]
+
+    def front(points, lo, hi):  # how far forward the hairline comes, between |x| lo and hi
+        near = (np.abs(points[:, 0]) >= lo) & (np.abs(points[:, 0]) < hi) & (
+            points[:, 1] > 0.03)
+        return points[near, 2].max()
+
+    middle = front(head.roots, 0.0, 0.015) - front(strands.roots, 0.0, 0.015)
+    temples = front(head.roots, 0.03, 0.045) - front(strands.roots, 0.03, 0.045)
+    assert middle >= 0.5 * params["recession"] > 0
+    assert temples > middle + 0.01                         # the "M" of a receding hairline
+    assert np.sum(strands.roots[:, 2] < -0.08) > 20        # full at the back
+
+
+def test_ponytail_tips_converge_behind_and_below(head, styles):
+    strands, params = styles["ponytail", 3]
+    tips = strands.tips
+    back_z = head.roots[:, 2].min()
+    assert np.median(tips[:, 2]) < back_z                  # behind the head
+    assert np.median(tips[:, 1]) < head.landmarks[8, 1]    # hanging below the chin
+    assert np.std(tips[:, 0]) < 0.03 and np.std(tips[:, 2]) < 0.04   # one tail
+
+
+def test_bun_is_a_knot_at_the_back(head, styles):
+    strands, params = styles["bun", 3]
+    tips = strands.tips.astype(np.float64)
+    back_z = head.roots[:, 2].min()
+    knot = np.median(tips, axis=0)
+    assert knot[2] < back_z and knot[1] > head.landmarks[8, 1] + 0.05   # not hanging
+    # Every tip lies within the knot's ball (radius bun_radius round its centre).
+    assert np.percentile(np.linalg.norm(tips - knot, axis=1), 95) < 2.5 * params["bun_radius"]
+    # The strands wind round: their last part turns more than a full circle.
+    pts = strands.points.reshape(len(strands), -1, 3).astype(np.float64)
+    tangent = np.diff(pts[:, -40:], axis=1)
+    turn = np.arccos(np.clip(np.einsum("ijk,ijk->ij", tangent[:, 1:], tangent[:, :-1])
+                             / np.linalg.norm(tangent[:, 1:], axis=2)
+                             / np.linalg.norm(tangent[:, :-1], axis=2), -1, 1)).sum(axis=1)
+    assert np.median(turn) > 2 * np.pi * 0.7
+
+
+def test_very_long_falls_below_the_shoulders_outside_the_body(head, styles):
+    from struct2hair.library import _Frame
+
+    strands, params = styles["very_long", 3]
+    assert np.median(strands.lengths()) >= 0.45
+    frame = _Frame(head)
+    shoulder_top = frame.body_centre[1] + frame.body_radii[1]
+    assert np.median(strands.tips[:, 1]) < shoulder_top - 0.1
+    # No point inside a shoulder-and-torso proxy: the shoulder ellipsoid, and below its
+    # equator a vertical elliptic cylinder (1 mm tolerance).
+    p = strands.points.astype(np.float64)
+    q = (p - frame.body_centre) / frame.body_radii
+    q[:, 1] = np.maximum(q[:, 1], 0.0)
+    assert np.linalg.norm(q, axis=1).min() > 1.0 - 0.001 / frame.body_radii.max()
