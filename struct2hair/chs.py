@@ -1428,10 +1428,14 @@ def _concat_many(parts: list[CHSDatabase]) -> CHSDatabase:
 
 
 # ====================================================================== default database
-#: Size of the default library: hairstyles per family and strands per hairstyle.  Sized
-#: so that the first build takes at most ~5 minutes on a 2-core machine.
-DEFAULT_PER_FAMILY = 4
-DEFAULT_STRANDS = 2000
+#: Size of the default library: hairstyles per family and strands per hairstyle.  11 x 19
+#: families = 209 hairstyles (the thesis used 343), built in under 5 minutes on 2 cores:
+#: clustering 1,000 strands instead of 2,000 halves the time, and the hairstyles grow
+#: back from their centres as well (docs/head_library.md, benchmarks/chs_default.py).
+DEFAULT_PER_FAMILY = 11
+DEFAULT_STRANDS = 1000
+#: Seeds of the default library are ``seed * DEFAULT_SEED_STRIDE + r`` (r < per_family).
+DEFAULT_SEED_STRIDE = 10_000
 
 
 def default_chs_database(cache_dir: str | Path | None = None, *,
@@ -1444,14 +1448,17 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     On first use every family of :data:`struct2hair.library.FAMILIES` is generated
     ``per_family`` times on the standard head with ``n_strands`` strands, clustered into
     ``k`` centres each, and the result cached as
-    ``<cache_dir>/chs_default_<options hash>.npz``; later calls load the cache.
+    ``<cache_dir>/chs_default_<options hash>.npz``; later calls load the cache.  Source
+    ``"<family>_<r:03d>"`` grows with seed ``seed * 10_000 + r``, always below the
+    seeds of the held-out evaluation hairstyles
+    (:data:`struct2hair.eval_set.EVAL_SEED_BASE`).
 
     Parameters
     ----------
     cache_dir : path, optional
         Cache folder (default :func:`struct2hair.paths.data_dir`).
     per_family, n_strands : int, optional
-        Library size (default 4 hairstyles per family of 2,000 strands).
+        Library size (default 11 hairstyles per family of 1,000 strands: 209 hairstyles).
     k, m, seed
         As in :func:`build_chs_database`.
     jobs : int, optional
@@ -1465,18 +1472,35 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     Returns
     -------
     CHSDatabase
-        ``meta["library"]`` records the library parameters.
+        ``meta["library"]`` records the library parameters, and
+        ``meta["library"]["sources"][source]`` every source's ``family``, ``seed`` and
+        ``params`` (the :func:`~struct2hair.library.sample_parameters` dict it grew
+        from), so that a hairstyle can be regrown or checked against held-out ones.
+
+    Raises
+    ------
+    InputError
+        If the options are out of range, or the seeds would reach the evaluation seeds.
 
     Examples
     --------
-    >>> # db = default_chs_database()      # first call: ~1.5 min of CPU, then cached
-    >>> # len(db)                          # 12 families x 4 hairstyles x 50 centres
+    >>> # db = default_chs_database()      # first call: ~3 min of CPU, then cached
+    >>> # len(db)                          # 19 families x 11 hairstyles x 50 centres
     """
     from .paths import data_dir
 
     if int(per_family) < 1 or int(n_strands) < 2:
         raise InputError(f"per_family must be >= 1 and n_strands >= 2, got {per_family}, "
                          f"{n_strands}")
+    from .eval_set import EVAL_SEED_BASE
+
+    if (int(seed) < 0 or int(per_family) > DEFAULT_SEED_STRIDE
+            or int(seed) * DEFAULT_SEED_STRIDE + int(per_family) > EVAL_SEED_BASE):
+        raise InputError(f"seed={seed}, per_family={per_family} would grow library seeds "
+                         f"outside [0, {EVAL_SEED_BASE}), the held-out evaluation seeds "
+                         f"start there: use 0 <= seed < "
+                         f"{EVAL_SEED_BASE // DEFAULT_SEED_STRIDE} and per_family <= "
+                         f"{DEFAULT_SEED_STRIDE}")
     from .head import _STANDARD_HEAD_VERSION
     from .library import LIBRARY_VERSION
 
@@ -1512,15 +1536,24 @@ def _library_hairstyle(family: str, seed: int, n_strands: int) -> Strands:
 def _build_default(*, per_family, n_strands, k, m, seed, progress, jobs) -> CHSDatabase:
     from functools import partial
 
-    from .library import FAMILIES
+    from .library import FAMILIES, LIBRARY_VERSION, sample_parameters
 
-    items = [(f"{fam}_{r:03d}", partial(_library_hairstyle, fam, seed * 10_000 + r, n_strands))
-             for fam in FAMILIES for r in range(per_family)]
+    sources = {f"{fam}_{r:03d}": (fam, seed * DEFAULT_SEED_STRIDE + r)
+               for fam in FAMILIES for r in range(per_family)}
+    items = [(source, partial(_library_hairstyle, fam, style_seed, n_strands))
+             for source, (fam, style_seed) in sources.items()]
     db = build_chs_database(items, k=k, m=m, seed=seed, progress=progress, jobs=jobs)
+    built = set(map(str, db.sources))
+    # generate_hairstyle draws its parameters as sample_parameters(family, seed): record
+    # them here (cheap) instead of shipping them back from the workers.
     db.meta["library"] = {"families": list(FAMILIES), "per_family": per_family,
-                          "n_strands": n_strands,
+                          "n_strands": n_strands, "version": LIBRARY_VERSION,
                           "generate_seconds": db.meta.get("load_seconds"),
-                          "head": "standard"}
+                          "head": "standard",
+                          "sources": {source: {"family": fam, "seed": style_seed,
+                                               "params": sample_parameters(fam, style_seed)}
+                                      for source, (fam, style_seed) in sources.items()
+                                      if source in built}}
     return db
 
 

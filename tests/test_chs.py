@@ -7,6 +7,7 @@ from itertools import combinations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from struct2hair import chs
 from struct2hair.chs import (
@@ -490,3 +491,35 @@ def test_library_hairstyles_give_centres_rooted_on_the_scalp(small_chs):
     assert np.median(long) > 3 * np.median(short)
     hsd = hsd_from_chs(db, db.sources[0])
     assert len(hsd) == 10 and np.allclose(hsd.strokes.roots, db.roots[db.source == db.sources[0]])
+
+
+def test_default_database_records_sources_and_caches(tmp_path):
+    """The default library covers every family, each source's meta says how to regrow
+    it (family, seed, params), its seeds stay below the held-out evaluation seeds, and
+    a second call loads the cache instead of rebuilding."""
+    from struct2hair.eval_set import EVAL_SEED_BASE
+    from struct2hair.head import standard_head
+    from struct2hair.library import FAMILIES, generate_hairstyle
+
+    options = dict(per_family=1, n_strands=40, k=4, m=8, progress=False, jobs=1)
+    db = chs.default_chs_database(tmp_path, **options)
+    assert sorted(map(str, db.sources)) == sorted(f"{f}_000" for f in FAMILIES)
+    meta = db.meta["library"]["sources"]
+    assert set(meta) == set(map(str, db.sources))
+    head = standard_head()
+    for source in ("afro_000", "bun_000"):
+        entry = meta[source]
+        assert set(entry) == {"family", "seed", "params"}
+        assert 0 <= entry["seed"] < EVAL_SEED_BASE
+        strands, params = generate_hairstyle(entry["family"], head, seed=entry["seed"],
+                                             n_strands=40)
+        assert {k: v for k, v in params.items() if k not in ("family", "seed")} \
+            == entry["params"]
+        # The centres are this hairstyle's: their roots are among its roots.
+        gap = cKDTree(strands.roots).query(db.roots[db.indices_of(source)])[0]
+        assert gap.max() < 1e-6
+    again = chs.default_chs_database(tmp_path, **options)
+    assert again.version == db.version and again.meta["library"]["sources"] == meta
+    assert len(list(tmp_path.glob("chs_default_*.npz"))) == 1
+    with pytest.raises(InputError, match="evaluation"):
+        chs.default_chs_database(tmp_path, **{**options, "seed": 90})

@@ -108,10 +108,12 @@ def _register_chs(app: typer.Typer) -> None:
                                   "default database).")] = None,
         points: Annotated[int, typer.Option("--points", min=2,
                                             help="Points stored per centre.")] = 32,
-        per_family: Annotated[int, typer.Option(
-            "--per-family", min=1, help="Default database: hairstyles per family.")] = 4,
-        strands: Annotated[int, typer.Option(
-            "--strands", min=2, help="Default database: strands per hairstyle.")] = 2000,
+        per_family: Annotated[int | None, typer.Option(
+            "--per-family", min=1, help="Default database: hairstyles per family "
+                                        "(default chs.DEFAULT_PER_FAMILY, 11).")] = None,
+        strands: Annotated[int | None, typer.Option(
+            "--strands", min=2, help="Default database: strands per hairstyle "
+                                     "(default chs.DEFAULT_STRANDS, 1000).")] = None,
     ) -> None:
         """Cluster every hairstyle into k wisp centres and save the CHS database (.npz)."""
         import shutil
@@ -128,8 +130,10 @@ def _register_chs(app: typer.Typer) -> None:
                                         n_points=points, progress=True)
             db.save(out)
         else:
-            db = chs.default_chs_database(per_family=per_family, n_strands=strands, k=k, m=m,
-                                          seed=seed, jobs=jobs, progress=True)
+            db = chs.default_chs_database(
+                per_family=chs.DEFAULT_PER_FAMILY if per_family is None else per_family,
+                n_strands=chs.DEFAULT_STRANDS if strands is None else strands, k=k, m=m,
+                seed=seed, jobs=jobs, progress=True)
             if out is not None:
                 db.save(out.with_suffix(".tmp"))
                 shutil.move(out.with_suffix(".tmp"), out)
