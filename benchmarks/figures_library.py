@@ -51,7 +51,7 @@ def _scene_mesh(head, torso: bool = False):
     return vertices, faces
 
 
-def render_families(head, n_strands: int, size: int = 320, families=None,
+def render_families(head, n_strands: int, size: int = 360, families=None,
                     image=IMAGE) -> None:
     import matplotlib
 
@@ -64,7 +64,7 @@ def render_families(head, n_strands: int, size: int = 320, families=None,
     families = tuple(families or FAMILIES)
     scenes = {torso: _scene_mesh(head, torso) for torso in (False, True)}
     # Frame the head, the shoulders and the longest hair (75 cm from the crown) and the afro ball.
-    frame_pts = np.array([[-0.23, -0.55, -0.23], [0.23, 0.30, 0.23]])
+    frame_pts = np.array([[-0.21, -0.50, -0.21], [0.21, 0.30, 0.21]])
     views = standard_views(frame_pts, size, margin=0.02)
     cols = 4
     rows = int(np.ceil(2 * len(families) / cols))

@@ -635,6 +635,12 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
         for normal in (head_normal, body_normal):
             inward = np.minimum(np.einsum("ij,ij->i", direction, normal), 0.0)
             direction = direction - inward[:, None] * normal
+        if frame.torso:
+            # Friction: hair lying on the shoulders slides off to the front or the back,
+            # not out along them to the arms (the ellipsoid's slope would spread it into
+            # a cape as wide as the shoulders).
+            on_body = np.any(body_normal != 0.0, axis=1)
+            direction[on_body, 0] *= 0.2
         direction = _unit(direction)
         out[:, k] = new
         p = new
