@@ -34,6 +34,7 @@ from .diffusion import (
 from .errors import InputError
 from .hsd import HSD
 from .strands import Strands
+from .vectors import unitize
 
 __all__ = [
     "blend_hsds",
@@ -275,17 +276,17 @@ def extend_strokes(strokes: Strands, fraction: float, head=None, *,
     step = added / n_new
     tips = strokes.tips.astype(np.float64)
     prev = strokes.points[np.maximum(strokes.offsets[1:] - 2, 0)].astype(np.float64)
-    heading = _unit(tips - prev, fallback=np.array([0.0, -1.0, 0.0]))
+    heading = unitize(tips - prev, fallback=np.array([0.0, -1.0, 0.0]))
     down = np.array([0.0, -1.0, 0.0])
     current = tips
     nodes = []
     for j in range(1, n_new + 1):
         w = gravity * j / n_new
-        direction = _unit((1 - w) * heading + w * down, fallback=down)
+        direction = unitize((1 - w) * heading + w * down, fallback=down)
         candidate = current + direction * step[:, None]
         if head is not None:
             pushed = np.asarray(head.push_outside(candidate, margin=margin), np.float64)
-            direction = _unit(pushed - current, fallback=direction)
+            direction = unitize(pushed - current, fallback=direction)
             candidate = current + direction * step[:, None]
         current = candidate
         nodes.append(current)
@@ -327,7 +328,7 @@ def curl_strokes(strokes: Strands, radius: float, *, pitch: float | None = None,
     lengths = strokes.lengths()
     n = int(np.clip(math.ceil(lengths.max() / min(_EDIT_STEP, pitch / 12)), 8, 2000))
     dense = strokes.resample(count=n).as_array().astype(np.float64)     # (S, n, 3)
-    tangent = _unit(np.gradient(dense, axis=1), fallback=np.array([0.0, -1.0, 0.0]))
+    tangent = unitize(np.gradient(dense, axis=1), fallback=np.array([0.0, -1.0, 0.0]))
     normal = _rotation_minimising_normals(tangent)
     binormal = np.cross(tangent, normal)
     s = np.linspace(0.0, 1.0, n)[None, :] * lengths[:, None]           # arc length (S, n)
@@ -396,16 +397,16 @@ def fringe_strokes(head, *, ratio: float = 0.2, db=None, count: int = _FRINGE_ST
         raise InputError(f"the fringe region (ratio {ratio}) holds no scalp root")
     picks = _spread(head_roots[region], min(count, region.size), rng)
     start = head_roots[region[picks]]
-    normal = _unit(np.asarray(head.root_normals, np.float64)[region[picks]],
+    normal = unitize(np.asarray(head.root_normals, np.float64)[region[picks]],
                    fallback=np.array([0.0, 0.0, 1.0]))
-    heading = _unit(normal + np.array([0.0, 0.0, 0.6]), fallback=np.array([0.0, 0.0, 1.0]))
+    heading = unitize(normal + np.array([0.0, 0.0, 0.6]), fallback=np.array([0.0, 0.0, 1.0]))
     current = start.copy()
     nodes = [current]
     done = np.zeros(len(start), bool)
     stop_at = np.full(len(start), -1)
     max_steps = 80
     for j in range(1, max_steps + 1):
-        heading = _unit(heading + np.array([0.0, -0.18, 0.02]), fallback=heading)
+        heading = unitize(heading + np.array([0.0, -0.18, 0.02]), fallback=heading)
         candidate = current + heading * _EDIT_STEP
         pushed = np.asarray(head.push_outside(candidate, margin=margin), np.float64)
         current = np.where(done[:, None], current, pushed)
@@ -533,12 +534,6 @@ def _check_range(name: str, value, lo: float, hi: float, *, closed_hi: bool = Tr
                          f"got {value}")
 
 
-def _unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    ok = norm > 1e-12
-    return np.where(ok, v / np.where(ok, norm, 1.0), np.broadcast_to(fallback, v.shape))
-
-
 def _rotation_minimising_normals(tangent: np.ndarray) -> np.ndarray:
     """Normals of a rotation-minimising frame along dense strokes (double reflection).
 
@@ -558,7 +553,7 @@ def _rotation_minimising_normals(tangent: np.ndarray) -> np.ndarray:
     """
     s, n, _ = tangent.shape
     ref = np.where(np.abs(tangent[:, 0, 1:2]) < 0.9, [[0.0, 1.0, 0.0]], [[1.0, 0.0, 0.0]])
-    first = _unit(np.cross(tangent[:, 0], ref), fallback=np.array([1.0, 0.0, 0.0]))
+    first = unitize(np.cross(tangent[:, 0], ref), fallback=np.array([1.0, 0.0, 0.0]))
     normals = np.empty_like(tangent)
     normals[:, 0] = first
     for i in range(n - 1):
@@ -573,7 +568,7 @@ def _rotation_minimising_normals(tangent: np.ndarray) -> np.ndarray:
         c2 = np.maximum(np.sum(v2 * v2, axis=1, keepdims=True), 1e-24)
         r1 = r_l - (2 / c2) * np.sum(v2 * r_l, axis=1, keepdims=True) * v2
         r1 -= np.sum(r1 * t1, axis=1, keepdims=True) * t1
-        normals[:, i + 1] = _unit(r1, fallback=r0)
+        normals[:, i + 1] = unitize(r1, fallback=r0)
     return normals
 
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import FormatError, InputError
 from .strands import Strands
+from .vectors import vertex_normals
 
 __all__ = [
     "FORMATS",
@@ -511,19 +512,6 @@ def _pad4(data: bytes, fill: bytes) -> bytes:
     return data + fill * (-len(data) % 4)
 
 
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals (so three.js shades the head smoothly)."""
-    v = vertices.astype(np.float64)
-    tri = v[faces.astype(np.int64)]
-    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normals = np.zeros_like(v)
-    for corner in range(3):
-        np.add.at(normals, faces[:, corner].astype(np.int64), face_normal)
-    norm = np.linalg.norm(normals, axis=1, keepdims=True)
-    normals = np.where(norm > 0, normals / np.where(norm > 0, norm, 1.0), [0.0, 1.0, 0.0])
-    return normals.astype(np.float32)
-
-
 def _line_indices(strands: Strands) -> np.ndarray:
     """Index pairs of every segment; a one-point strand becomes the degenerate pair (i, i)."""
     counts = strands.counts
@@ -581,8 +569,9 @@ def _encode_glb(strands: Strands, head=None) -> bytes:
     if head_mesh is not None:
         vertices, faces = head_mesh
         position = add_accessor(vertices.astype("<f4"), _GLTF_FLOAT, "VEC3", 34962, True)
-        normal = add_accessor(_vertex_normals(vertices, faces).astype("<f4"), _GLTF_FLOAT,
-                              "VEC3", 34962)
+        # Area-weighted normals so three.js shades the head smoothly; +Y where no face.
+        shading = vertex_normals(vertices, faces, fallback=(0.0, 1.0, 0.0)).astype("<f4")
+        normal = add_accessor(shading, _GLTF_FLOAT, "VEC3", 34962)
         indices = add_accessor(faces.reshape(-1).astype("<u4"), _GLTF_UINT, "SCALAR", 34963)
         meshes.append({"name": "head", "primitives": [
             {"attributes": {"POSITION": position, "NORMAL": normal}, "indices": indices,

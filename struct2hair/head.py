@@ -42,6 +42,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .errors import FormatError, InputError
+from .vectors import unitize
 
 __all__ = [
     "Head",
@@ -817,18 +818,13 @@ def _build_standard_head(n_roots: int, seed: int) -> Head:
             roots = normals = None
     if roots is None:
         roots = _standard_roots(vertices, faces, scalp, n_roots, seed).astype(np.float32)
-        normals = _unit(grid.query(roots)[1]).astype(np.float32)
+        normals = unitize(grid.query(roots)[1]).astype(np.float32)
         _save_npz(path, {"roots": roots, "root_normals": normals})
     head = Head(vertices=vertices, faces=faces, roots=roots, root_normals=normals,
                 landmarks=landmarks, scalp_faces=scalp.copy(), name="standard",
                 landmark_ids=landmark_ids.copy(), _grid=grid)
     head._spread_order = np.arange(len(roots))
     return head
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, 1e-12)
 
 
 def _cache_path(kind: str, *key) -> Path:
@@ -1065,7 +1061,7 @@ def load_head(directory) -> Head:
         normals = _load_npy(folder / "root_normals.npy", (3,), "root normals")
         if normals.shape != roots.shape:
             raise FormatError(f"root_normals.npy has {len(normals)} rows for {len(roots)} roots")
-        head.root_normals = _unit(normals).astype(np.float32)
+        head.root_normals = unitize(normals).astype(np.float32)
     else:
         head.root_normals = _surface_normals_at(head, head.roots).astype(np.float32)
     if head.landmark_ids is None:
@@ -1089,7 +1085,7 @@ def _surface_normals_at(head: Head, points: np.ndarray, k: int = 6) -> np.ndarra
     normals = np.where(outward[:, None], normals, -normals)
     dist, idx = cKDTree(samples).query(points, k=k)
     weights = 1.0 / (dist + 1e-4)
-    return _unit(np.einsum("nk,nkj->nj", weights, normals[idx]))
+    return unitize(np.einsum("nk,nkj->nj", weights, normals[idx]))
 
 
 def _faces_near(vertices, faces, roots) -> np.ndarray:

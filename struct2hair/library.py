@@ -48,6 +48,7 @@ from scipy.spatial import cKDTree
 
 from .errors import InputError
 from .strands import Strands
+from .vectors import unitize
 
 __all__ = [
     "FAMILIES",
@@ -323,11 +324,6 @@ def _smooth_noise(directions: np.ndarray, seed: int, *, frequency: float = 3.0,
     return np.sqrt(2.0 / terms) * np.cos(directions @ omega.T + phase).sum(axis=1)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, 1e-12)
-
-
 def _smoothstep(x):
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
@@ -369,7 +365,7 @@ def _ellipsoid_distance(p, centre, radii):
     k0 = np.linalg.norm(q, axis=1)
     k1 = np.linalg.norm(q / radii, axis=1)
     d = k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
-    return d, _unit(q / radii)
+    return d, unitize(q / radii)
 
 
 def _body_distance(p, frame: _Frame):
@@ -414,7 +410,7 @@ def _comb_directions(roots, normals, params, frame: _Frame, fringe_mask, rel):
                            + np.array([1.0, 0.0, 0.0]) * side[:, None])
     if params["ponytail"] > 0:
         tie = frame.tie_point
-        flow = (1 - params["ponytail"]) * flow + params["ponytail"] * 3.0 * _unit(tie - roots)
+        flow = (1 - params["ponytail"]) * flow + params["ponytail"] * 3.0 * unitize(tie - roots)
     if fringe_mask.any():
         fringe_flow = np.array([0.0, -0.3, 1.0]) + 0.4 * side[:, None] * [1.0, 0, 0]
         flow = np.where(fringe_mask[:, None], fringe_flow, flow)
@@ -424,7 +420,7 @@ def _comb_directions(roots, normals, params, frame: _Frame, fringe_mask, rel):
         across = np.cross(normals[weak], [0.0, 0.0, 1.0])
         across[np.linalg.norm(across, axis=1) < 1e-3] = [1.0, 0.0, 0.0]
         tangent[weak] = across
-    return _unit(tangent)
+    return unitize(tangent)
 
 
 def _fringe_mask(roots, frame: _Frame, ratio: float) -> np.ndarray:
@@ -485,7 +481,7 @@ def _root_region(head_roots, params, frame: _Frame) -> np.ndarray | None:
 
 def _length_field(roots, params, frame: _Frame, rel):
     """Nominal strand lengths (metres): top/side/back profile times smooth noise."""
-    direction = _unit(rel)
+    direction = unitize(rel)
     side_w = _smoothstep((np.abs(rel[:, 0]) - 0.03) / 0.05) * _smoothstep(
         (0.06 - rel[:, 1]) / 0.06)
     back_w = _smoothstep((-rel[:, 2] - 0.02) / 0.06) * (1 - side_w)
@@ -567,7 +563,7 @@ def _puff(roots, normals, params, frame: _Frame, rel):
     """
     s = frame.scale
     centre = frame.centre + s * np.array([0.0, 0.04, -0.025])
-    direction = _unit(_unit(roots - centre) + 0.5 * normals)
+    direction = unitize(unitize(roots - centre) + 0.5 * normals)
     radii = s * params["puff_radius"] * np.array([1.0, 1.0, 0.92])
     # Ray-ellipsoid intersection in the ellipsoid's unit-sphere coordinates.
     o = (roots - centre) / radii
@@ -576,7 +572,7 @@ def _puff(roots, normals, params, frame: _Frame, rel):
     b = np.einsum("ij,ij->i", o, d)
     c = np.einsum("ij,ij->i", o, o) - 1.0
     t = (-b + np.sqrt(np.maximum(b * b - a * c, 0.0))) / a
-    noise = np.clip(_smooth_noise(_unit(rel), params["noise_seed"] + 2), -2.5, 2.5)
+    noise = np.clip(_smooth_noise(unitize(rel), params["noise_seed"] + 2), -2.5, 2.5)
     t = t * (1 + params["length_variation"] * noise)
     return direction, np.maximum(t, 0.01 * s)
 
@@ -588,7 +584,7 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
     n = len(roots)
     step = lengths / (n_steps - 1)
     lift = params["lift"]
-    direction = _unit(comb + lift * normals) if initial is None else initial
+    direction = unitize(comb + lift * normals) if initial is None else initial
     gravity = params["gravity"]
     ramp_len = 0.025 * frame.scale
     volume = params["volume"] * frame.scale
@@ -610,7 +606,7 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
             to_tie = frame.tie_point - p
             dist = np.linalg.norm(to_tie, axis=1)
             tied |= dist < tie_radius
-            pull = np.where(tied[:, None], 0.0, 4.0 * _unit(to_tie))
+            pull = np.where(tied[:, None], 0.0, 4.0 * unitize(to_tie))
             # Below the tie, strands hang and gather round the tail's axis.
             axis_pull = frame.tie_point - p
             axis_pull[:, 1] = 0.0
@@ -618,9 +614,9 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
             spread = np.linalg.norm(axis_pull, axis=1, keepdims=True)
             axis_pull *= np.clip(1.0 - tail_radius / np.maximum(spread, 1e-9), 0.0, None)
             hang = np.where(tied[:, None], 40.0 * axis_pull + 3.0 * _DOWN, 0.0)
-            direction = _unit(direction + step[:, None] * (40.0 * pull + 25.0 * hang))
+            direction = unitize(direction + step[:, None] * (40.0 * pull + 25.0 * hang))
             bend = np.where(tied, gravity * step, 0.2 * gravity * step)
-        direction = _unit(direction + bend[:, None] * _DOWN)
+        direction = unitize(direction + bend[:, None] * _DOWN)
         new = p + step[:, None] * direction
         arc += step
         offset = min_offset + volume * layer * _smoothstep(arc / ramp_len)
@@ -641,7 +637,7 @@ def _grow(head, roots, normals, comb, lengths, params, frame: _Frame, layer, n_s
             # a cape as wide as the shoulders).
             on_body = np.any(body_normal != 0.0, axis=1)
             direction[on_body, 0] *= 0.2
-        direction = _unit(direction)
+        direction = unitize(direction)
         out[:, k] = new
         p = new
     return out
@@ -657,7 +653,7 @@ def _coil_bun(grown, step, params, frame: _Frame, head):
     """
     tie = frame.tie_point
     radius = params["bun_radius"] * frame.scale
-    normal = _unit(head.sdf_grid.query(tie[None])[1][0])
+    normal = unitize(head.sdf_grid.query(tie[None])[1][0])
     centre = tie + radius * normal
     reached = np.linalg.norm(grown - tie, axis=2) < 0.018 * frame.scale
     reached[:, :2] = False
@@ -668,14 +664,14 @@ def _coil_bun(grown, step, params, frame: _Frame, head):
     n_steps = grown.shape[1]
     start = np.argmax(reached[rows], axis=1)
     at = grown[rows, start]
-    arrive = _unit(at - grown[rows, start - 1])
+    arrive = unitize(at - grown[rows, start - 1])
     a = at - centre
     r0 = np.linalg.norm(a, axis=1)
-    a = _unit(a)
+    a = unitize(a)
     b = arrive - np.einsum("ij,ij->i", arrive, a)[:, None] * a
     weak = np.linalg.norm(b, axis=1) < 1e-6
     b[weak] = np.cross(a[weak], [1.0, 0.0, 0.0])
-    b = _unit(b)
+    b = unitize(b)
     k = np.arange(n_steps)[None, :] - start[:, None]          # steps after the tie
     s = np.maximum(k, 0) * step[rows, None]
     total = np.maximum((n_steps - 1 - start) * step[rows], 1e-9)[:, None]
@@ -702,7 +698,7 @@ def _push_out_with(head, points, offset):
     points = points.copy()
     for _ in range(2):  # a second projection corrects for the curvature of the scalp
         d, g = grid.query(points[low])
-        g = _unit(g)
+        g = unitize(g)
         points[low] += (offset[low] - d)[:, None] * g
     normal[low] = g
     return points, normal
@@ -762,7 +758,7 @@ def _strand_frames(points: np.ndarray, frame: _Frame):
     (from its vertical axis below eye level), so it points around the head the same way
     for neighbouring strands: waves along ``u`` stay in the sheet of hair.
     """
-    t = _unit(np.gradient(points, axis=1))
+    t = unitize(np.gradient(points, axis=1))
     radial = points - frame.centre
     below = radial[..., 1] < 0
     radial[..., 1] = np.where(below, 0.0, radial[..., 1])
@@ -770,7 +766,7 @@ def _strand_frames(points: np.ndarray, frame: _Frame):
     weak = np.linalg.norm(u, axis=-1) < 1e-6
     if weak.any():
         u[weak] = np.cross([1.0, 0.0, 0.0], t[weak])
-    u = _unit(u)
+    u = unitize(u)
     return t, u, np.cross(t, u)
 
 
@@ -944,7 +940,7 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
                          f"{_MAX_TOTAL_POINTS:,} points per hairstyle")
 
     roots = np.asarray(head.roots, np.float64)[index]
-    normals = _unit(np.asarray(head.root_normals, np.float64)[index])
+    normals = unitize(np.asarray(head.root_normals, np.float64)[index])
     frame.tie_point = frame.centre + frame.scale * np.array(
         [0.0, p["tie_height"], 0.0]) + np.array([0.0, 0.0, frame.back_z - frame.centre[2]
                                                   - 0.012 * frame.scale])
@@ -954,7 +950,7 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
     lengths = _length_field(roots, p, frame, rel) * frame.scale
     if p["ponytail"] > 0:
         lengths = 1.25 * np.linalg.norm(frame.tie_point - roots, axis=1) + p["tail_length"] * (
-            1 + p["length_variation"] * _smooth_noise(_unit(rel), p["noise_seed"]))
+            1 + p["length_variation"] * _smooth_noise(unitize(rel), p["noise_seed"]))
     if p["curl_radius"] > 0:  # a helix of this radius and pitch is longer than its axis
         k = 2 * np.pi * p["curl_radius"] / p["curl_period"]
         lengths = lengths / np.sqrt(1 + k * k)
@@ -982,7 +978,7 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
                           p["wave_amplitude"] + p["curl_radius"],
                           strand_of=np.repeat(np.arange(len(pts)), n_points), allow_up=True)
     pts = flat.reshape(pts.shape)
-    phase = 0.5 * np.pi * _smooth_noise(_unit(rel), p["noise_seed"] + 1, frequency=2.0)
+    phase = 0.5 * np.pi * _smooth_noise(unitize(rel), p["noise_seed"] + 1, frequency=2.0)
     pts = _add_waves_and_curls(pts, normals, p, phase, frame, wisp)
 
     body = pts[:, 1:].reshape(-1, 3)

@@ -47,6 +47,7 @@ from .camera import AffineCamera
 from .errors import CHSError, InputError
 from .hsd import HSD
 from .strands import Strands
+from .vectors import unitize
 
 __all__ = [
     "Match",
@@ -263,9 +264,9 @@ def _attach_one(stroke: np.ndarray, root: np.ndarray) -> np.ndarray:
     gap = float(np.linalg.norm(start - root))
     if gap < 1e-6:
         return fitted
-    tangent = _unit(fitted[min(2, len(fitted) - 1)] - fitted[0])
+    tangent = unitize(fitted[min(2, len(fitted) - 1)] - fitted[0])
     if not np.any(tangent):
-        tangent = _unit(start - root)
+        tangent = unitize(start - root)
     control = start - 0.5 * gap * tangent
     tau = np.linspace(0.0, 1.0, _DENSE)[:, None]
     connector = ((1 - tau) ** 2 * root + 2 * tau * (1 - tau) * control + tau ** 2 * start)
@@ -353,11 +354,6 @@ def _initial_directions(strokes: Strands) -> np.ndarray:
     d = strokes.points[far].astype(np.float64) - strokes.roots
     norm = np.linalg.norm(d, axis=1, keepdims=True)
     return np.where(norm > 0, d / np.where(norm > 0, norm, 1.0), 0.0)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = float(np.linalg.norm(v))
-    return v / n if n > 0 else np.zeros_like(v)
 
 
 # ====================================================================== matching

@@ -36,6 +36,7 @@ import numpy as np
 
 from .errors import InputError
 from .strands import Strands
+from .vectors import vertex_normals
 
 __all__ = [
     "GroundTruth",
@@ -397,16 +398,6 @@ def _head_arrays(head):
     return vertices.astype(np.float64), faces.astype(np.int64)
 
 
-def _vertex_normals(vertices, faces):
-    tri = vertices[faces]
-    face_n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normals = np.zeros_like(vertices)
-    for corner in range(3):
-        np.add.at(normals, faces[:, corner], face_n)
-    norm = np.linalg.norm(normals, axis=1, keepdims=True)
-    return np.where(norm > 0, normals / np.where(norm > 0, norm, 1.0), 0.0)
-
-
 @dataclass
 class _Scene:
     P: np.ndarray
@@ -521,7 +512,7 @@ def _head_shading(scene: _Scene, face: np.ndarray, flat: np.ndarray, ws: int, ss
     q = np.stack([flat % ws, flat // ws], axis=1).astype(np.float64)
     area = _edge(uv[tri[:, 0]], uv[tri[:, 1]], uv[tri[:, 2]])
     bary = _barycentric(uv[tri], q, area)
-    normals = _vertex_normals(vertices, faces)
+    normals = vertex_normals(vertices, faces)
     n = (bary[:, :, None] * normals[tri]).sum(axis=1)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     eye, light = _light_frame(scene.P)
