@@ -29,6 +29,12 @@ strands are similar, and all strands are grown at once:
    round the head, ramped in from the root; a wisp's strands share its guide's offsets.
 6. A last push keeps every point but the root outside the head.
 
+Some families (library version 3) switch on more: a hairline region (``receding``,
+``bald_sides``: only part of the scalp grows hair), a puffed ball the strand axes end on
+(``afro``), a bun the gathered strands coil round (``bun``), and a torso below the
+shoulders with friction on it (``very_long``).  All are off in the older families, which
+grow the same strands as in version 2.
+
 References
 ----------
 W. Zhang, *Hairstyle Modelling Based on A Single Image*, §3.1.1 (USC-HairSalon: 343
@@ -872,7 +878,9 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
         Seed of the parameters and of the wisps: the same seed gives the same strands.
     n_strands : int, optional
         Grow from this many evenly spread roots (a farthest-point subset of the head's
-        roots, so small hairstyles still cover the scalp); default all roots.
+        roots, so small hairstyles still cover the scalp); default all roots.  Families
+        with a receded or bald top grow ``min(n_strands, roots left)`` strands, spread
+        evenly over their part of the scalp.
     params : dict, optional
         Parameters that replace the sampled ones (see :func:`sample_parameters`; lengths
         in metres); unknown keys or values out of range raise :class:`InputError`.
