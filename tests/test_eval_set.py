@@ -20,11 +20,16 @@ from struct2hair.library import FAMILIES
 @pytest.fixture(scope="module")
 def tiny_default(tmp_path_factory):
     """The default database at seed 90 (sources ``fam_000`` grown from seed 900000, the
-    seed of evaluation case 0) and at seed 0, tiny: one 40-strand hairstyle per family."""
+    seed of evaluation case 0) and at seed 0, tiny: one 40-strand hairstyle per family.
+
+    ``default_chs_database`` now refuses seed 90 up front; the leaky one is built the way
+    the unguarded code did, so that ``check_held_out`` is tested on a real leak."""
+    from struct2hair.chs import _build_default
+
     folder = tmp_path_factory.mktemp("chs")
     kw = dict(per_family=1, n_strands=40, k=2, m=4, progress=False, jobs=1)
-    return (default_chs_database(folder, seed=90, **kw), default_chs_database(folder, seed=0,
-                                                                               **kw))
+    leaky = _build_default(seed=90, **kw)
+    return leaky, default_chs_database(folder, seed=0, **kw)
 
 
 def test_plan_matches_the_rendered_set(tmp_path):

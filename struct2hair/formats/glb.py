@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import FormatError, InputError
 from ..strands import Strands
+from ..vectors import vertex_normals
 from ._core import (
     DEFAULT_HAIR_COLOR,
     Codec,
@@ -261,7 +262,9 @@ def _chunks_by_vertices(counts: np.ndarray, limit: int) -> list[tuple[int, int]]
 def _add_head(builder: GlbBuilder, head_mesh) -> None:
     vertices, faces = head_mesh
     position = builder.accessor(vertices.astype("<f4"), "VEC3", bounds=True)
-    normal = builder.accessor(_vertex_normals(vertices, faces).astype("<f4"), "VEC3")
+    # Area-weighted normals so three.js shades the head smoothly; +Y where no face.
+    shading = vertex_normals(vertices, faces, fallback=(0.0, 1.0, 0.0)).astype("<f4")
+    normal = builder.accessor(shading, "VEC3")
     indices = builder.accessor(faces.reshape(-1).astype("<u4"), "SCALAR", indices=True)
     material = builder.material({"name": "head", "pbrMetallicRoughness": {
         "baseColorFactor": list(_HEAD_COLOR), "metallicFactor": 0.0, "roughnessFactor": 0.9}})
@@ -462,19 +465,6 @@ def _strands_from_segments(points: np.ndarray, pairs: np.ndarray) -> Strands:
     strand_of = np.repeat(np.cumsum(starts) - 1, emit.sum(axis=1))
     counts = np.bincount(strand_of, minlength=int(starts.sum()))
     return Strands(points[vertex], np.concatenate([[0], np.cumsum(counts)]))
-
-
-def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """Area-weighted vertex normals (so three.js shades the head smoothly)."""
-    v = vertices.astype(np.float64)
-    tri = v[faces.astype(np.int64)]
-    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    normals = np.zeros_like(v)
-    for corner in range(3):
-        np.add.at(normals, faces[:, corner].astype(np.int64), face_normal)
-    norm = np.linalg.norm(normals, axis=1, keepdims=True)
-    normals = np.where(norm > 0, normals / np.where(norm > 0, norm, 1.0), [0.0, 1.0, 0.0])
-    return normals.astype(np.float32)
 
 
 def _line_indices(strands: Strands) -> np.ndarray:
