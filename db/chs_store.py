@@ -29,6 +29,7 @@ __all__ = [
     "store_chs",
     "seed_chs",
     "CHSCache",
+    "chs_part_from_hsd",
 ]
 
 #: Per-centre arrays of a :class:`~struct2hair.chs.CHSDatabase` kept per source.
@@ -168,3 +169,57 @@ class CHSCache:
                 if self.chs is None or version != self.version:
                     self.chs, self.version = load_chs(session)
             return self.chs
+
+
+def chs_part_from_hsd(hsd, source: str, n_points: int, *, m: int = 100, seed: int = 0):
+    """The CHS entries of an HSD: each stroke becomes one critical hair shape centre.
+
+    An HSD *is* a set of critical hair shapes (thesis §5.4.2: the HSD of a library
+    hairstyle is its centres), so its strokes are stored as centres directly, resampled
+    at the index's ``n_points``; their scalp regions come from a maximin design over the
+    stroke roots (§3.2.1), as for a library hairstyle.
+
+    Parameters
+    ----------
+    hsd : HSD
+        3D strokes in the head frame, metres, root first.
+    source : str
+        Name of the new source.
+    n_points : int
+        Points per centre of the index.
+
+    Returns
+    -------
+    CHSDatabase
+        One source, ``len(usable strokes)`` centres.
+    """
+    from struct2hair.chs import CHSDatabase, assign_regions, maximin_design
+    from struct2hair.errors import CHSError, FormatError
+
+    strokes = hsd.strokes
+    if strokes.dim != 3:
+        raise FormatError("the HSD's strokes must be 3D (head frame, metres)")
+    keep = strokes.counts >= 2
+    if keep.any():
+        keep &= strokes.lengths() > 0
+    strokes = strokes.subset(keep)
+    count = len(strokes)
+    if count == 0:
+        raise CHSError("the HSD has no stroke with 2 or more distinct points",
+                       code="empty_hairstyle")
+    roots = strokes.roots
+    m_eff = min(m, count)
+    representatives = maximin_design(roots, m_eff, 50.0, seed)[0] if m_eff >= 2 \
+        else np.zeros(1, np.int64)
+    members = np.ones(count, np.int32)
+    provenance = [p for p, k in zip(hsd.provenance, keep, strict=False) if k] \
+        if len(hsd.provenance) == len(keep) else []
+    if provenance:
+        members = np.array([max(int(p.get("member_count", 1) or 1), 1) for p in provenance],
+                           np.int32)
+    return CHSDatabase(
+        points=strokes.resample(count=n_points).as_array(), roots=roots,
+        lengths=strokes.lengths(), region=assign_regions(roots, roots[representatives]),
+        member_count=members, point_count=strokes.counts, source=np.full(count, source),
+        sources=np.array([source]), source_strands=np.array([count]),
+        source_points=np.array([strokes.n_points]), meta={"kind": "hsd"})

@@ -89,6 +89,8 @@ class Job(Base):
     __table_args__ = (
         UniqueConstraint("client_key_hash", "idempotency_key", name="uq_jobs_idempotency"),
         Index("ix_jobs_claim", "status", "run_after"),
+        Index("ix_jobs_tenant_created", "tenant", "created_at"),
+        Index("ix_jobs_tenant_status", "tenant", "status"),
     )
 
     id: Mapped[str] = mapped_column(String(36), primary_key=True)
@@ -110,6 +112,8 @@ class Job(Base):
     error_message: Mapped[str | None] = mapped_column(Text)
     callback_url: Mapped[str | None] = mapped_column(Text)
     client_key_hash: Mapped[str] = mapped_column(String(64))
+    #: The owner: every read, download, cancel and reference checks it (404 otherwise).
+    tenant: Mapped[str] = mapped_column(String(64), default="")
     idempotency_key: Mapped[str | None] = mapped_column(String(255))
     request_hash: Mapped[str | None] = mapped_column(String(64))
     chs_version: Mapped[int | None]

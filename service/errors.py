@@ -23,6 +23,11 @@ STATUS_OF_CODE = {
     "unknown_source": 404,
     "duplicate_source": 409,
     "job_not_ready": 409,
+    "job_finished": 409,
+    "job_cancelling": 409,
+    "idempotency_conflict": 409,
+    "too_many_jobs": 429,
+    "rate_limited": 429,
 }
 
 
@@ -61,8 +66,10 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Struct2HairError)
     async def _library_error(_request: Request, exc: Struct2HairError):
+        retry_after = getattr(exc, "retry_after", None)  # db.errors.QuotaExceeded
+        headers = {"Retry-After": str(retry_after)} if retry_after is not None else None
         return error_response(STATUS_OF_CODE.get(exc.code, 422), exc.code, exc.message,
-                              exc.details or None)
+                              exc.details or None, headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(_request: Request, exc: RequestValidationError):

@@ -21,12 +21,13 @@ from fastapi.staticfiles import StaticFiles
 
 from db.chs_store import seed_chs
 from db.engine import Database
+from db.logs import configure_logging
+from db.settings import Settings, get_settings
 
+from .deps import KeyTable, parse_keys
 from .errors import install_error_handlers
-from .logs import configure_logging
 from .middleware import AccessLogMiddleware, BodyLimitMiddleware
 from .routers import admin, hairstyles, health, jobs
-from .settings import Settings, get_settings
 
 __all__ = ["create_app", "STATIC_DIR"]
 
@@ -34,16 +35,16 @@ logger = logging.getLogger("struct2hair.api")
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 
 
-def _keys(settings: Settings) -> dict[str, list[str]]:
-    keys = {"user": list(settings.api_keys), "admin": list(settings.admin_keys)}
-    if not keys["user"] and not keys["admin"]:
+def _keys(settings: Settings) -> KeyTable:
+    user, admin = list(settings.api_keys), list(settings.admin_keys)
+    if not user and not admin:
         generated = secrets.token_urlsafe(24)
-        keys["admin"] = [generated]
+        admin = [generated]
         # Printed (not only logged) so that the operator of the embedded default sees it.
         print(f"struct2hair: no API key configured (STRUCT2HAIR_API_KEYS / "
               f"STRUCT2HAIR_ADMIN_KEYS); generated admin key for this run: {generated}",
               file=sys.stderr, flush=True)
-    return keys
+    return parse_keys(user, admin)
 
 
 def _head_loader(settings: Settings):

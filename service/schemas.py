@@ -3,9 +3,21 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
+
+from db.views import (  # noqa: F401 - part of the API's schemas
+    RESULT_FORMATS,
+    ErrorBody,
+    JobLinks,
+    JobView,
+    ResultFormat,
+    job_links,
+    job_view,
+)
+from struct2hair.diffusion import MAX_STRANDS, MIN_STRANDS
+from struct2hair.pipeline import PipelineOptions
 
 __all__ = [
     "RESULT_FORMATS",
@@ -15,6 +27,7 @@ __all__ = [
     "JobLinks",
     "JobView",
     "JobAccepted",
+    "JobList",
     "BlendRequest",
     "EditRequest",
     "CHSSourceView",
@@ -23,48 +36,11 @@ __all__ = [
     "Health",
     "Ready",
     "job_view",
+    "SEED_BOUNDS",
 ]
-
-#: Formats a result can be downloaded in (``GET /v1/jobs/{id}/result.{fmt}``).
-RESULT_FORMATS = ("glb", "data", "hair", "obj", "usda")
-ResultFormat = Literal["glb", "data", "hair", "obj", "usda"]
-
-
-class ErrorBody(BaseModel):
-    code: str = Field(description="Stable machine-readable code, e.g. no_face, image_too_large.")
-    message: str = Field(description="What was wrong, in words.")
-    details: Any | None = None
-
 
 class ErrorResponse(BaseModel):
     error: ErrorBody
-
-
-class JobLinks(BaseModel):
-    self: str
-    result: dict[str, str] = Field(default_factory=dict, description="Download URL per format.")
-    hsd: str | None = None
-    preview: str | None = None
-
-
-class JobView(BaseModel):
-    """A job's state as ``GET /v1/jobs/{id}`` returns it."""
-
-    id: str
-    kind: Literal["reconstruct", "blend", "edit"]
-    status: Literal["queued", "running", "succeeded", "failed", "cancelled"]
-    stage: str | None = Field(None, description="Current pipeline stage.")
-    progress: float = Field(ge=0.0, le=1.0)
-    attempts: int
-    max_attempts: int
-    timings: dict[str, float] = Field(description="Seconds per finished stage.")
-    error: ErrorBody | None = None
-    cancel_requested: bool = False
-    chs_version: int | None = Field(None, description="CHS index version the result used.")
-    created_at: dt.datetime
-    started_at: dt.datetime | None = None
-    finished_at: dt.datetime | None = None
-    links: JobLinks
 
 
 class JobAccepted(BaseModel):
@@ -73,10 +49,35 @@ class JobAccepted(BaseModel):
     links: JobLinks
 
 
+def _bounds(model, name: str) -> dict:
+    """The ``ge``/``le`` bounds of ``model``'s field ``name`` (one source for each limit)."""
+    out = {}
+    for item in model.model_fields[name].metadata:
+        for key in ("ge", "le", "gt", "lt"):
+            if getattr(item, key, None) is not None:
+                out[key] = getattr(item, key)
+    return out
+
+
+#: Bounds of a seed everywhere in the API: the library's ``PipelineOptions.seed``.
+SEED_BOUNDS = _bounds(PipelineOptions, "seed")
+
+
+class JobList(BaseModel):
+    """A page of ``GET /v1/jobs``: newest first."""
+
+    jobs: list[JobView]
+    next_cursor: str | None = Field(None, description="Pass as ?cursor= for the next page; "
+                                    "null on the last page.")
+
+
 class _JobRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    n_strands: int = Field(2000, ge=1, le=100_000, description="Strands of the result.")
-    seed: int = Field(0, ge=0, le=2**31 - 1)
+    # The diffusion (struct2hair.diffusion.DiffusionOptions) grows MIN..MAX_STRANDS
+    # strands: a request the worker cannot run is refused here with 422.
+    n_strands: int = Field(2000, ge=MIN_STRANDS, le=MAX_STRANDS,
+                           description="Strands of the result.")
+    seed: int = Field(0, **SEED_BOUNDS, description="Seed of every random choice.")
     callback_url: str | None = Field(None, description="POSTed the job's status when it ends.")
 
 
@@ -132,27 +133,3 @@ class Ready(BaseModel):
     chs_version: int
     chs_centres: int
     workers: int = Field(description="Workers with a recent heartbeat.")
-
-
-def job_links(job_id: str, succeeded: bool) -> JobLinks:
-    base = f"/v1/jobs/{job_id}"
-    if not succeeded:
-        return JobLinks(self=base)
-    return JobLinks(self=base, result={fmt: f"{base}/result.{fmt}" for fmt in RESULT_FORMATS},
-                    hsd=f"{base}/hsd.json", preview=f"{base}/preview.png")
-
-
-def job_view(job) -> JobView:
-    """The public view of a :class:`db.models.Job`."""
-    error = None
-    if job.error_code and job.status in ("failed", "cancelled", "queued"):
-        error = ErrorBody(code=job.error_code, message=job.error_message or job.error_code)
-    return JobView(
-        id=job.id, kind=job.kind, status=job.status, stage=job.stage,
-        progress=float(job.progress or 0.0), attempts=job.attempts,
-        max_attempts=job.max_attempts,
-        timings={k: float(v) for k, v in (job.timings or {}).items()}, error=error,
-        cancel_requested=bool(job.cancel_requested), chs_version=job.chs_version,
-        created_at=job.created_at, started_at=job.started_at, finished_at=job.finished_at,
-        links=job_links(job.id, job.status == "succeeded"),
-    )

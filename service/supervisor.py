@@ -88,8 +88,7 @@ def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1
 
     from db.chs_store import seed_chs
     from db.engine import Database
-
-    from .settings import get_settings
+    from db.settings import get_settings
 
     settings = get_settings()
     env = dict(os.environ)

@@ -14,8 +14,8 @@ from PIL import Image
 
 from db.chs_store import seed_chs
 from db.engine import Database
+from db.settings import Settings
 from service.main import create_app
-from service.settings import Settings
 
 USER = {"X-API-Key": "user-key-1"}
 ADMIN = {"X-API-Key": "admin-key-1"}
@@ -190,7 +190,9 @@ def test_submit_accepts_polls_is_idempotent_and_cancels(client, portrait_bytes):
                        headers=USER), 409, "job_not_ready")
     cancelled = client.delete(f"/v1/jobs/{job_id}", headers=USER)
     assert cancelled.status_code == 200 and cancelled.json()["status"] == "cancelled"
-    _error(client.delete(f"/v1/jobs/{job_id}", headers=USER), 409, "job_finished")
+    # Deleting a finished (here: cancelled) job erases it: 204, then 404.
+    assert client.delete(f"/v1/jobs/{job_id}", headers=USER).status_code == 204
+    _error(client.get(f"/v1/jobs/{job_id}", headers=USER), 404, "unknown_job")
     client.delete(f"/v1/jobs/{other.json()['id']}", headers=USER)
 
 

@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, given, settings
 
 from db.chs_store import seed_chs
 from db.engine import Database
+from db.settings import Settings
 from service.main import create_app
-from service.settings import Settings
 
 ADMIN = {"X-API-Key": "fuzz-admin"}
 

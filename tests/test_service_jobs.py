@@ -17,12 +17,12 @@ from fastapi.testclient import TestClient
 from PIL import Image
 from sqlalchemy import select, update
 
+from db.callbacks import SIGNATURE_HEADER, TIMESTAMP_HEADER, verify
 from db.chs_store import seed_chs
 from db.engine import Database
 from db.models import Job, JobAttempt, JobInput
-from service.callbacks import SIGNATURE_HEADER, TIMESTAMP_HEADER, verify
+from db.settings import Settings
 from service.main import create_app
-from service.settings import Settings
 from worker.runner import Worker
 
 USER = {"X-API-Key": "user-key"}

@@ -183,7 +183,7 @@ def test_migrations_build_exactly_the_models_schema(database):
 
     with database.engine.connect() as connection:
         context = MigrationContext.configure(connection)
-        assert context.get_current_revision() == "0002"
+        assert context.get_current_revision() == "0003"
         assert compare_metadata(context, Base.metadata) == []
     with database.sessions() as session:
         assert session.get(CHSState, 1) is not None  # created by migration 0002

@@ -6,19 +6,17 @@ a :class:`JobOutput` (strands + HSD); the runner stores it atomically.
 
 from __future__ import annotations
 
-import io
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
 from sqlalchemy import select
 
 from db.engine import Database
 from db.models import JobInput, JobResult
 from db.queue import ClaimedJob
 
-__all__ = ["JobOutput", "run_job", "strands_to_npz", "strands_from_npz", "SERVICE_OPTIONS"]
+__all__ = ["JobOutput", "run_job", "SERVICE_OPTIONS"]
 
 #: Options the service handles itself; the rest go to ``PipelineOptions``.
 SERVICE_OPTIONS = ("callback_url",)
@@ -32,20 +30,6 @@ class JobOutput:
     hsd: object
     camera: dict | None = None
     timings: dict[str, float] = field(default_factory=dict)
-
-
-def strands_to_npz(strands) -> bytes:
-    """Strands as an npz blob (``points`` float32, ``offsets`` int64): the stored result."""
-    buffer = io.BytesIO()
-    np.savez(buffer, points=strands.points, offsets=strands.offsets)
-    return buffer.getvalue()
-
-
-def strands_from_npz(blob: bytes):
-    from struct2hair.strands import Strands
-
-    with np.load(io.BytesIO(blob), allow_pickle=False) as data:
-        return Strands(data["points"], data["offsets"])
 
 
 def _inputs(db: Database, job_id: str) -> dict[str, bytes]:

@@ -31,9 +31,10 @@ from db import queue
 from db.chs_store import CHSCache
 from db.engine import Database
 from db.models import Job
-from service.settings import Settings, get_settings
+from db.results import strands_to_npz
+from db.settings import Settings, get_settings
 
-from .jobs import run_job, strands_to_npz
+from .jobs import run_job
 
 __all__ = ["Worker", "run_worker", "main", "PIPELINE_STAGES"]
 
@@ -245,8 +246,8 @@ class Worker:
             self._send_callback(job)
 
     def _send_callback(self, job: queue.ClaimedJob) -> None:
-        from service.callbacks import deliver
-        from service.schemas import job_view
+        from db.callbacks import deliver
+        from db.views import job_view
 
         with self.db.sessions() as session:
             row = session.get(Job, job.id)
@@ -265,7 +266,7 @@ def _overall_progress(stage: str, fraction: float, kind: str) -> float:
 def run_worker(settings: Settings | None = None, *, max_jobs: int | None = None,
                exit_when_idle: bool = False) -> int:
     """Run a worker in this process until SIGTERM/SIGINT; returns the jobs it completed."""
-    from service.logs import configure_logging
+    from db.logs import configure_logging
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import os
-
 from alembic import context
 from sqlalchemy import engine_from_config, pool
 
 from db.models import Base
+from db.settings import get_settings
 
 config = context.config
 target_metadata = Base.metadata
@@ -28,12 +27,9 @@ def run_migrations_online() -> None:
     if connection is not None:
         _run(connection)
         return
-    url = (config.get_main_option("sqlalchemy.url") or os.environ.get("STRUCT2HAIR_DATABASE_URL")
-           or os.environ.get("DATABASE_URL"))
-    if not url:
-        from service.settings import default_database_url
-
-        url = default_database_url()
+    # The service hands its URL over; ``alembic`` on the command line reads the same
+    # settings as the API and the workers (STRUCT2HAIR_DATABASE_URL, DATABASE_URL, default).
+    url = config.get_main_option("sqlalchemy.url") or get_settings().database_url
     section = {"sqlalchemy.url": url}
     engine = engine_from_config(section, prefix="sqlalchemy.", poolclass=pool.NullPool)
     with engine.connect() as connection:

@@ -5,18 +5,17 @@ from __future__ import annotations
 import re
 from typing import Annotated
 
-import numpy as np
 from fastapi import APIRouter, File, Form, Request, UploadFile
 
 from db import chs_store
 from db.models import CHSState
-from struct2hair.errors import CHSError, FormatError
+from struct2hair.errors import FormatError
 
 from ..deps import AdminDep, SessionDep, WriteSessionDep
 from ..errors import ApiError
 from ..schemas import CHSAppended, CHSSourceView, CHSView, ErrorResponse
 
-__all__ = ["router", "chs_part_from_hsd"]
+__all__ = ["router"]
 
 router = APIRouter(prefix="/v1/admin", tags=["admin"])
 
@@ -25,59 +24,6 @@ _ERRORS = {401: {"model": ErrorResponse}, 403: {"model": ErrorResponse},
            422: {"model": ErrorResponse}}
 _SOURCE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,99}$")
 _DEFAULT_POINTS = 32
-
-
-def chs_part_from_hsd(hsd, source: str, n_points: int, *, m: int = 100, seed: int = 0):
-    """The CHS entries of an HSD: each stroke becomes one critical hair shape centre.
-
-    An HSD *is* a set of critical hair shapes (thesis §5.4.2: the HSD of a library
-    hairstyle is its centres), so its strokes are stored as centres directly, resampled
-    at the index's ``n_points``; their scalp regions come from a maximin design over the
-    stroke roots (§3.2.1), as for a library hairstyle.
-
-    Parameters
-    ----------
-    hsd : HSD
-        3D strokes in the head frame, metres, root first.
-    source : str
-        Name of the new source.
-    n_points : int
-        Points per centre of the index.
-
-    Returns
-    -------
-    CHSDatabase
-        One source, ``len(usable strokes)`` centres.
-    """
-    from struct2hair.chs import CHSDatabase, assign_regions, maximin_design
-
-    strokes = hsd.strokes
-    if strokes.dim != 3:
-        raise FormatError("the HSD's strokes must be 3D (head frame, metres)")
-    keep = strokes.counts >= 2
-    if keep.any():
-        keep &= strokes.lengths() > 0
-    strokes = strokes.subset(keep)
-    count = len(strokes)
-    if count == 0:
-        raise CHSError("the HSD has no stroke with 2 or more distinct points",
-                       code="empty_hairstyle")
-    roots = strokes.roots
-    m_eff = min(m, count)
-    representatives = maximin_design(roots, m_eff, 50.0, seed)[0] if m_eff >= 2 \
-        else np.zeros(1, np.int64)
-    members = np.ones(count, np.int32)
-    provenance = [p for p, k in zip(hsd.provenance, keep, strict=False) if k] \
-        if len(hsd.provenance) == len(keep) else []
-    if provenance:
-        members = np.array([max(int(p.get("member_count", 1) or 1), 1) for p in provenance],
-                           np.int32)
-    return CHSDatabase(
-        points=strokes.resample(count=n_points).as_array(), roots=roots,
-        lengths=strokes.lengths(), region=assign_regions(roots, roots[representatives]),
-        member_count=members, point_count=strokes.counts, source=np.full(count, source),
-        sources=np.array([source]), source_strands=np.array([count]),
-        source_points=np.array([strokes.n_points]), meta={"kind": "hsd"})
 
 
 @router.post("/hsds", status_code=201, response_model=CHSAppended, responses=_ERRORS,
@@ -115,7 +61,7 @@ def append_hsd(
     session.rollback()
     looks_json = filename.lower().endswith(".json") or data.lstrip()[:1] in (b"{", b"[")
     if looks_json:
-        part, kind = chs_part_from_hsd(HSD.from_json(data), name, n_points), "hsd"
+        part, kind = chs_store.chs_part_from_hsd(HSD.from_json(data), name, n_points), "hsd"
     else:
         strands = strands_from_bytes(data, "data")
         part = build_chs_database([(name, strands)], k=k, m=max(k, 100), n_points=n_points,

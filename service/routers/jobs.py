@@ -1,4 +1,8 @@
-"""``/v1/jobs``: submit a portrait, poll the job, download results, cancel."""
+"""``/v1/jobs``: submit a portrait, list and poll jobs, download results, cancel or delete.
+
+The routes translate HTTP to calls of :mod:`db.jobs` (which enforces ownership and the
+per-tenant limits) and back; a job of another tenant is a 404, as if it did not exist.
+"""
 
 from __future__ import annotations
 
@@ -18,28 +22,54 @@ from fastapi import (
 )
 from fastapi.responses import JSONResponse
 
+from db import jobs as job_store
+from db.callbacks import deliver, validate_callback_url
 from db.models import JobStatus
-from db.queue import cancel_job
+from db.results import strands_from_npz
 from struct2hair.errors import CameraError, ImageError, InputError
 
-from ..callbacks import deliver, validate_callback_url
 from ..deps import IdempotencyKey, SessionDep, UserDep, WriteSessionDep
 from ..errors import ApiError
-from ..jobs_common import (
-    accepted,
-    create_job,
-    get_job_or_404,
-    request_fingerprint,
-    succeeded_result,
+from ..schemas import (
+    RESULT_FORMATS,
+    ErrorResponse,
+    JobAccepted,
+    JobList,
+    JobView,
+    ResultFormat,
+    job_links,
+    job_view,
 )
-from ..schemas import RESULT_FORMATS, ErrorResponse, JobAccepted, JobView, ResultFormat, job_view
 
-__all__ = ["router", "parse_options", "parse_camera"]
+__all__ = ["router", "parse_options", "parse_camera", "accepted", "quota_of",
+           "RATE_LIMIT_RESPONSE"]
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
 _ERRORS = {401: {"model": ErrorResponse}, 404: {"model": ErrorResponse},
            409: {"model": ErrorResponse}, 422: {"model": ErrorResponse}}
+#: The 429 of the routes that create jobs (per-tenant limits), as OpenAPI shows it.
+RATE_LIMIT_RESPONSE = {429: {
+    "model": ErrorResponse,
+    "description": "The tenant is over its queued-or-running jobs or submissions per "
+                   "minute limit (error code too_many_jobs or rate_limited).",
+    "headers": {"Retry-After": {"description": "Seconds to wait before trying again.",
+                                "schema": {"type": "integer"}}}}}
+
+
+def quota_of(settings) -> job_store.Quota:
+    """The per-tenant limits of the settings."""
+    return job_store.Quota(max_active_jobs=settings.max_active_jobs,
+                           max_submissions_per_minute=settings.max_submissions_per_minute)
+
+
+def accepted(response: Response, job, created: bool) -> JobAccepted:
+    """The 202 body of a submitted job; sets ``Location`` (and ``Idempotent-Replayed`` when
+    an Idempotency-Key retry found the existing job)."""
+    response.headers["Location"] = f"/v1/jobs/{job.id}"
+    if not created:
+        response.headers["Idempotent-Replayed"] = "true"
+    return JobAccepted(id=job.id, status=job.status, links=job_links(job.id, False))
 
 
 def _json_field(text: str | None, name: str) -> Any:
@@ -112,7 +142,7 @@ def _read_upload(upload: UploadFile | None) -> bytes | None:
 
 
 @router.post("", status_code=202, response_model=JobAccepted,
-             responses={**_ERRORS, 413: {"model": ErrorResponse}},
+             responses={**_ERRORS, 413: {"model": ErrorResponse}, **RATE_LIMIT_RESPONSE},
              summary="Submit a portrait for reconstruction")
 def submit_job(
     request: Request,
@@ -149,36 +179,55 @@ def submit_job(
                 raise ImageError(f"{name}: {exc.message}", code=exc.code) from None
             inputs[name] = data
     job_camera = parse_camera(camera, image.shape)
-    fingerprint = request_fingerprint(
+    fingerprint = job_store.request_fingerprint(
         "reconstruct", portrait_bytes, inputs.get("trimap"), inputs.get("mask"),
         json.dumps(job_camera, sort_keys=True), json.dumps(job_options, sort_keys=True),
         callback_url)
-    job, created = create_job(
-        session, principal, kind="reconstruct", options=job_options, params={},
-        camera=job_camera, callback_url=callback_url, inputs=inputs,
-        idempotency_key=idempotency_key, fingerprint=fingerprint,
-        max_attempts=settings.max_attempts)
+    job, created = job_store.create_job(
+        session, principal.tenant, principal.key_hash, kind="reconstruct",
+        options=job_options, params={}, camera=job_camera, callback_url=callback_url,
+        inputs=inputs, idempotency_key=idempotency_key, fingerprint=fingerprint,
+        max_attempts=settings.max_attempts, quota=quota_of(settings))
     return accepted(response, job, created)
+
+
+@router.get("", response_model=JobList, responses=_ERRORS, summary="The caller's jobs")
+def list_jobs(
+    session: SessionDep, principal: UserDep,
+    status: Annotated[JobStatus | None, Query(description="Only jobs in this status.")] = None,
+    limit: Annotated[int, Query(ge=1, le=200, description="Jobs per page.")] = 50,
+    cursor: Annotated[str | None, Query(max_length=512,
+                                        description="next_cursor of the previous page.")]
+    = None,
+) -> JobList:
+    """Newest first; an admin key lists every tenant's jobs."""
+    rows, next_cursor = job_store.list_jobs(session, principal.scope, status=status,
+                                            limit=limit, cursor=cursor)
+    return JobList(jobs=[job_view(row) for row in rows], next_cursor=next_cursor)
 
 
 @router.get("/{job_id}", response_model=JobView, responses=_ERRORS, summary="Job status")
 def get_job(job_id: str, session: SessionDep, principal: UserDep) -> JobView:
-    return job_view(get_job_or_404(session, job_id))
+    return job_view(job_store.get_job(session, job_id, principal.scope))
 
 
-@router.delete("/{job_id}", response_model=JobView, responses=_ERRORS,
-               summary="Cancel a queued or running job")
+@router.delete("/{job_id}", response_model=JobView,
+               responses={**_ERRORS, 204: {"description": "The finished job and its "
+                                                          "portrait, masks and results are "
+                                                          "erased."}},
+               summary="Cancel a queued or running job; erase a finished one")
 def delete_job(request: Request, job_id: str, session: WriteSessionDep,
                principal: UserDep,
-               background: BackgroundTasks) -> JSONResponse:
-    """A queued job ends ``cancelled`` now; a running one when its worker ends a stage."""
-    job = get_job_or_404(session, job_id)
-    if JobStatus(job.status).terminal:
-        raise ApiError(409, "job_finished", f"job {job_id} has already ended ({job.status})")
-    cancel_job(session, job)
+               background: BackgroundTasks) -> Response:
+    """A queued job ends ``cancelled`` now (200); a running one when its worker ends a
+    stage (202). A finished job is erased with its uploads and results (204; then 404)."""
+    outcome = job_store.delete_job(session, job_id, principal.scope)
     session.commit()
+    if outcome == "erased":
+        return Response(status_code=204)
+    job = job_store.get_job(session, job_id, principal.scope)
     view = job_view(job)
-    if job.status == JobStatus.CANCELLED and job.callback_url:
+    if outcome == "cancelled" and job.callback_url:
         # No worker will see this job again: the API sends its end-of-job callback.
         background.add_task(deliver, job.callback_url, view.model_dump(mode="json"),
                             request.app.state.settings)
@@ -187,8 +236,6 @@ def delete_job(request: Request, job_id: str, session: WriteSessionDep,
 
 
 def _strands(result):
-    from worker.jobs import strands_from_npz
-
     return strands_from_npz(result.strands_npz)
 
 
@@ -204,7 +251,7 @@ def get_result(request: Request, job_id: str, fmt: ResultFormat, session: Sessio
 
     if fmt not in RESULT_FORMATS:  # pragma: no cover - the path type already checks
         raise ApiError(404, "unknown_format", f"unknown format {fmt!r}")
-    result = succeeded_result(session, job_id)
+    result = job_store.succeeded_result(session, job_id, principal.scope)
     head_model = request.app.state.head() if head and fmt in ("glb", "usda") else None
     data = strands_to_bytes(_strands(result), fmt, head=head_model)
     return Response(data, media_type=CONTENT_TYPES.get(f".{fmt}", "application/octet-stream"),
@@ -214,7 +261,7 @@ def get_result(request: Request, job_id: str, fmt: ResultFormat, session: Sessio
 @router.get("/{job_id}/hsd.json", responses={**_ERRORS, 200: {"content": {
     "application/json": {}}}}, response_class=Response, summary="The job's HSD")
 def get_hsd(job_id: str, session: SessionDep, principal: UserDep) -> Response:
-    result = succeeded_result(session, job_id)
+    result = job_store.succeeded_result(session, job_id, principal.scope)
     return Response(result.hsd_json, media_type="application/json")
 
 
@@ -226,7 +273,7 @@ def get_preview(request: Request, job_id: str, session: SessionDep,
 
     from struct2hair.render import front_side_preview
 
-    result = succeeded_result(session, job_id)
+    result = job_store.succeeded_result(session, job_id, principal.scope)
     image = front_side_preview(_strands(result), request.app.state.head())
     buffer = io.BytesIO()
     Image.fromarray(image).save(buffer, format="PNG")
