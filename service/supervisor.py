@@ -2,12 +2,27 @@
 
 ``run_service`` migrates the database, seeds the CHS index (with progress bars on the
 first start), starts ``n_workers`` worker processes (``python -m worker``; a worker that
-dies is restarted), serves the API with uvicorn, and on exit stops the workers with
-SIGTERM (each finishes or hands back its job), then SIGKILL after a grace period.
+dies is restarted), and serves the API with uvicorn.
+
+Shutdown (SIGTERM or SIGINT): the workers get SIGTERM at once, in parallel with the
+API's graceful shutdown (at most ``_HTTP_GRACE_SECONDS`` for open requests); each hands
+its job back and exits (see :mod:`worker.shutdown`), and one still alive
+``shutdown_grace_seconds`` + 3 s after the signal is killed. A second signal kills the
+workers and exits at once.
+
+Why ``serve`` once hung for over 60 s after SIGTERM: workers were spawned with a
+``preexec_fn`` (Python code run in the child between ``fork`` and ``exec``), from the
+pool's monitor thread while the API's threads were running. Such a child can deadlock
+before ``exec`` (Python's documentation warns against ``preexec_fn`` with threads) and it
+ignores SIGTERM, having inherited the parent's Python-level handler, so the pool waited
+its whole 60 s grace before SIGKILL. A respawn racing ``stop()`` could also start a
+worker that never got SIGTERM. Workers are now plain ``fork``+``exec`` children that set
+their parent-death signal themselves, and spawning and stopping share a lock.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import signal
@@ -32,58 +47,120 @@ def worker_thread_env(env: dict[str, str], n_workers: int) -> dict[str, str]:
     return {**{name: threads for name in _THREAD_VARIABLES}, **env}
 
 
+_HTTP_GRACE_SECONDS = 4.0
+
+
 class WorkerPool:
-    """``n`` worker subprocesses, restarted when they die, stopped together."""
+    """``n`` worker subprocesses, restarted when they die, stopped together.
+
+    Spawning and stopping hold one lock, so that no worker is started after (or
+    while) the pool is told to stop.
+    """
 
     def __init__(self, n: int, env: dict[str, str]):
+        from worker.shutdown import PARENT_PID_VARIABLE
+
         self.n = n
-        self.env = env
+        self.env = {**env, PARENT_PID_VARIABLE: str(os.getpid())}
         self.processes: list[subprocess.Popen] = []
+        self._lock = threading.Lock()
         self._stopping = threading.Event()
+        self._stop_deadline: float | None = None
         self._monitor = threading.Thread(target=self._watch, name="worker-pool", daemon=True)
 
     def _spawn(self) -> subprocess.Popen:
-        return subprocess.Popen([sys.executable, "-m", "worker"], env=self.env,
-                                preexec_fn=_stop_with_parent)
+        # No preexec_fn: nothing may run between fork and exec (see the module notes).
+        return subprocess.Popen([sys.executable, "-m", "worker"], env=self.env)
 
     def start(self) -> None:
-        self.processes = [self._spawn() for _ in range(self.n)]
+        with self._lock:
+            if self._stopping.is_set():
+                return
+            self.processes = [self._spawn() for _ in range(self.n)]
         self._monitor.start()
 
     def _watch(self) -> None:
         while not self._stopping.wait(1.0):
-            for i, proc in enumerate(self.processes):
-                if proc.poll() is not None and not self._stopping.is_set():
-                    print(f"struct2hair: worker {proc.pid} exited ({proc.returncode}); "
-                          "restarting", file=sys.stderr, flush=True)
-                    self.processes[i] = self._spawn()
+            with self._lock:
+                if self._stopping.is_set():
+                    return
+                for i, proc in enumerate(self.processes):
+                    if proc.poll() is not None:
+                        print(f"struct2hair: worker {proc.pid} exited ({proc.returncode}); "
+                              "restarting", file=sys.stderr, flush=True)
+                        self.processes[i] = self._spawn()
 
-    def stop(self, grace_seconds: float = 60.0) -> None:
-        self._stopping.set()
-        for proc in self.processes:
-            if proc.poll() is None:
-                proc.terminate()
-        deadline = time.monotonic() + grace_seconds
-        for proc in self.processes:
+    def begin_stop(self, grace_seconds: float) -> None:
+        """Send every worker SIGTERM (once); they have ``grace_seconds`` to exit."""
+        with self._lock:
+            if self._stopping.is_set():
+                return
+            self._stopping.set()
+            self._stop_deadline = time.monotonic() + grace_seconds
+            for proc in self.processes:
+                if proc.poll() is None:
+                    proc.terminate()
+
+    def stop(self, grace_seconds: float = 11.0) -> None:
+        """Stop the workers: SIGTERM, then SIGKILL for any alive past the grace period."""
+        self.begin_stop(grace_seconds)
+        with self._lock:
+            processes = list(self.processes)
+        for proc in processes:
             try:
-                proc.wait(timeout=max(deadline - time.monotonic(), 0.1))
+                proc.wait(timeout=max(self._stop_deadline - time.monotonic(), 0.1))
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
 
+    def kill(self) -> None:
+        """SIGKILL every worker now (a second stop signal)."""
+        for proc in list(self.processes):
+            with contextlib.suppress(ProcessLookupError):
+                proc.kill()
 
-def _stop_with_parent() -> None:
-    """In the child: get SIGTERM when the server dies, even by SIGKILL (Linux only)."""
-    try:
-        import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
+def _server_class():
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        """uvicorn's server whose stop signals also stop the workers.
+
+        The first SIGTERM/SIGINT starts the graceful shutdown of the API and of the
+        workers together; a later one (also while the workers are being waited for,
+        after uvicorn has returned) kills the workers and exits at once.
+        """
+
+        def __init__(self, config, pool: WorkerPool, grace_seconds: float):
+            super().__init__(config)
+            self.pool = pool
+            self.grace_seconds = grace_seconds
+
+        def handle_exit(self, sig, frame) -> None:
+            if self.should_exit:
+                print("struct2hair: second stop signal: exiting now", file=sys.stderr,
+                      flush=True)
+                self.pool.kill()
+                os._exit(128 + int(sig))
+            self.pool.begin_stop(self.grace_seconds)
+            super().handle_exit(sig, frame)
+
+        @contextlib.contextmanager
+        def capture_signals(self):
+            # Unlike uvicorn's own, these handlers stay installed after the server
+            # returns (so a second signal still forces the exit) and nothing is re-raised.
+            self.install_signal_handlers()
+            yield
+
+        def install_signal_handlers(self) -> None:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, self.handle_exit)
+
+    return Server
 
 
 def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1) -> None:
-    """Serve the API and ``n_workers`` workers until interrupted."""
+    """Serve the API and ``n_workers`` workers until SIGTERM/SIGINT."""
     import uvicorn
 
     from db.chs_store import seed_chs
@@ -100,17 +177,21 @@ def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1
               file=sys.stderr, flush=True)
         get_settings.cache_clear()
         settings = get_settings()
+    # Until the server's handlers are installed below, SIGTERM's default action ends
+    # this process at once: nothing is held yet.
     database = Database(settings.database_url)
     seed_chs(database, seed_path=settings.chs_seed_path,
              progress=lambda msg: print(f"struct2hair: {msg}", file=sys.stderr, flush=True))
     database.dispose()
+    grace = settings.shutdown_grace_seconds + 3.0
+    config = uvicorn.Config("service.main:create_app", factory=True, host=host, port=port,
+                            log_config=None, access_log=False,
+                            timeout_graceful_shutdown=_HTTP_GRACE_SECONDS)
     pool = WorkerPool(n_workers, worker_thread_env(env, n_workers))
+    server = _server_class()(config, pool, grace)
+    server.install_signal_handlers()  # before the workers exist: none is ever orphaned
     pool.start()
-    # uvicorn re-raises the SIGTERM it caught once it has shut down; with the default
-    # handler that would end this process before the workers are stopped below.
-    signal.signal(signal.SIGTERM, lambda *_: None)
     try:
-        uvicorn.run("service.main:create_app", factory=True, host=host, port=port,
-                    log_config=None, access_log=False)
+        server.run()
     finally:
-        pool.stop()
+        pool.stop(grace)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import socket
 import threading
 import time
@@ -87,6 +86,26 @@ class Worker:
         """Ask the worker to stop: it hands its job back at the next stage boundary."""
         self.stop_event.set()
 
+    def hand_back(self) -> bool:
+        """Give the held job (if any) back to the queue now; whether one was given back.
+
+        Fenced by the lease: if the job's result was stored meanwhile, nothing changes.
+        Called by :class:`~worker.shutdown.StopSignals` when a stage outlasts the
+        shutdown grace period.
+        """
+        job = self._job
+        if job is None:
+            return False
+        try:
+            released = queue.release_job(self.db, job, self.id)
+        except Exception:
+            logger.warning("handing the job back failed; its lease will expire",
+                           exc_info=True, extra={"worker": self.id, "job_id": job.id})
+            return False
+        logger.info("job handed back", extra={"worker": self.id, "job_id": job.id,
+                                              "released": released})
+        return released
+
     def _head_model(self):
         if self._head is None:
             from struct2hair.head import load_head, standard_head
@@ -119,13 +138,18 @@ class Worker:
         """
         import struct2hair.pipeline  # noqa: F401 - the heavy imports, once
 
+        if self.stop_event.is_set():
+            return
         self._head_model()
-        if self._index_ready():
+        if not self.stop_event.is_set() and self._index_ready():
+            logger.info("loading the CHS index", extra={"worker": self.id})
             self.chs_cache.get()
 
     def run(self, *, max_jobs: int | None = None, exit_when_idle: bool = False) -> int:
         """Claim and run jobs until stopped; returns the number of jobs that succeeded."""
         self.warm_up()
+        if self.stop_event.is_set():
+            return self.jobs_done
         self._beat()
         beater = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
         beater.start()
@@ -151,9 +175,11 @@ class Worker:
                 self._run_one(job)
         finally:
             self._exited.set()
-            beater.join(timeout=5)
+            beater.join(timeout=2)
+            # Callbacks in flight get a short while; a stopping worker must exit promptly.
+            deadline = time.monotonic() + 3.0
             for thread in self._callbacks:
-                thread.join(timeout=30)
+                thread.join(timeout=max(deadline - time.monotonic(), 0.0))
             logger.info("worker stopped", extra={"worker": self.id, "jobs": self.jobs_done})
         return self.jobs_done
 
@@ -265,19 +291,21 @@ def _overall_progress(stage: str, fraction: float, kind: str) -> float:
 
 def run_worker(settings: Settings | None = None, *, max_jobs: int | None = None,
                exit_when_idle: bool = False) -> int:
-    """Run a worker in this process until SIGTERM/SIGINT; returns the jobs it completed."""
+    """Run a worker in this process until SIGTERM/SIGINT; returns the jobs it completed.
+
+    Signals are routed first (before the database is opened), so that the process
+    stops promptly in every state; see :mod:`worker.shutdown`.
+    """
     from db.logs import configure_logging
+
+    from .shutdown import StopSignals, die_with_parent
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)
+    signals = StopSignals(settings.shutdown_grace_seconds).install()
+    die_with_parent()
     worker = Worker(settings)
-
-    def _on_signal(signum, _frame):
-        logger.info("stop requested", extra={"worker": worker.id, "signal": signum})
-        worker.stop()
-
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
+    signals.attach(worker)
     return worker.run(max_jobs=max_jobs, exit_when_idle=exit_when_idle)
 
 
