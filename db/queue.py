@@ -21,7 +21,7 @@ import datetime as dt
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import delete, or_, select, update
+from sqlalchemy import delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from .engine import Database
@@ -78,7 +78,10 @@ def _close_attempt(session: Session, job_id: str, attempt: int, outcome: str,
 
 
 def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob | None:
-    """Claim the oldest runnable job for ``worker_id``, or ``None`` when there is none.
+    """Claim a runnable job for ``worker_id``, or ``None`` when there is none.
+
+    The tenant is chosen first (:func:`_tenants_in_claim_order`: fewest running jobs,
+    then round robin), then that tenant's oldest runnable job.
 
     Parameters
     ----------
@@ -93,21 +96,20 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
     ClaimedJob or None
     """
     now = utcnow()
+    runnable = or_(
+        (Job.status == JobStatus.QUEUED) & (Job.run_after <= now),
+        (Job.status == JobStatus.RUNNING) & (Job.lease_expires_at < now),
+    )
     with db.write_sessions() as session, session.begin():
-        query = (
-            select(Job)
-            .where(
-                or_(
-                    (Job.status == JobStatus.QUEUED) & (Job.run_after <= now),
-                    (Job.status == JobStatus.RUNNING) & (Job.lease_expires_at < now),
-                )
-            )
-            .order_by(Job.run_after, Job.created_at)
-            .limit(1)
-        )
-        if db.dialect == "postgresql":
-            query = query.with_for_update(skip_locked=True)
-        job = session.scalars(query).first()
+        job = None
+        for tenant in _tenants_in_claim_order(session, runnable, now):
+            query = (select(Job).where(runnable, Job.tenant == tenant)
+                     .order_by(Job.run_after, Job.created_at).limit(1))
+            if db.dialect == "postgresql":
+                query = query.with_for_update(skip_locked=True)
+            job = session.scalars(query).first()
+            if job is not None:
+                break
         if job is None:
             return None
         if job.status == JobStatus.RUNNING:
@@ -131,6 +133,27 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
             options=dict(job.options or {}), params=dict(job.params or {}),
             camera=job.camera, callback_url=job.callback_url, timings=dict(job.timings or {}),
         )
+
+
+def _tenants_in_claim_order(session: Session, runnable, now: dt.datetime) -> list[str]:
+    """Tenants with runnable jobs, the one to serve first first (fair share).
+
+    Fewest jobs running now first; among equals, the one whose latest job started
+    longest ago (round robin), so that one tenant's burst of submissions cannot keep
+    another tenant's jobs waiting behind all of it.
+    """
+    tenants = list(session.scalars(select(Job.tenant).where(runnable).distinct()))
+    if len(tenants) <= 1:
+        return tenants
+    running = dict(session.execute(
+        select(Job.tenant, func.count()).where(
+            Job.status == JobStatus.RUNNING, Job.lease_expires_at >= now,
+            Job.tenant.in_(tenants)).group_by(Job.tenant)).all())
+    latest = dict(session.execute(
+        select(Job.tenant, func.max(Job.started_at)).where(Job.tenant.in_(tenants))
+        .group_by(Job.tenant)).all())
+    never = dt.datetime.min.replace(tzinfo=dt.UTC)
+    return sorted(tenants, key=lambda t: (running.get(t, 0), latest.get(t) or never, t))
 
 
 def renew_lease(db: Database, job: ClaimedJob, worker_id: str, lease_seconds: float) -> bool:

@@ -15,7 +15,12 @@ from typing import Annotated
 from pydantic import AliasChoices, Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-__all__ = ["Settings", "get_settings", "default_database_url", "parse_duration"]
+__all__ = ["Settings", "get_settings", "default_database_url", "parse_duration",
+           "PARENT_PID_VARIABLE"]
+
+#: Set by ``struct2hair serve`` for its workers to its pid: a worker whose parent is gone
+#: exits (``worker.shutdown.die_with_parent``).
+PARENT_PID_VARIABLE = "STRUCT2HAIR_PARENT_PID"
 
 CommaList = Annotated[list[str], NoDecode]
 _UNITS = {"s": 1.0, "m": 60.0, "h": 3600.0, "d": 86400.0}

@@ -83,9 +83,15 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
             seeder = threading.Thread(
                 target=_seed, args=(database, settings), name="chs-seed", daemon=True)
             seeder.start()
+        stopping = threading.Event()
+        purger = threading.Thread(target=_purge_loop, args=(database, settings, stopping),
+                                  name="retention-purge", daemon=True)
+        purger.start()
         try:
             yield
         finally:
+            stopping.set()
+            purger.join(timeout=2)
             database.dispose()
 
     app = FastAPI(
@@ -113,6 +119,20 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes)
     app.add_middleware(AccessLogMiddleware)
     return app
+
+
+def _purge_loop(database: Database, settings: Settings, stopping: threading.Event) -> None:
+    """Apply the retention settings every ``purge_seconds`` (every node does; it is safe)."""
+    from db.jobs import purge_expired
+
+    while not stopping.wait(settings.purge_seconds):
+        try:
+            removed = purge_expired(database, upload_ttl=settings.upload_ttl,
+                                    result_ttl=settings.result_ttl)
+            if any(removed.values()):
+                logger.info("retention purge", extra=removed)
+        except Exception:
+            logger.warning("retention purge failed", exc_info=True)
 
 
 def _seed(database: Database, settings: Settings) -> None:

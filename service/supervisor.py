@@ -58,7 +58,7 @@ class WorkerPool:
     """
 
     def __init__(self, n: int, env: dict[str, str]):
-        from worker.shutdown import PARENT_PID_VARIABLE
+        from db.settings import PARENT_PID_VARIABLE
 
         self.n = n
         self.env = {**env, PARENT_PID_VARIABLE: str(os.getpid())}

@@ -116,8 +116,26 @@ class Worker:
 
     def _heartbeat_loop(self) -> None:
         # Beats go on after a stop request until the loop exits: the job is still held.
+        next_purge = time.monotonic()
         while not self._exited.wait(self.settings.heartbeat_period):
             self._beat()
+            if time.monotonic() >= next_purge:
+                next_purge = time.monotonic() + self.settings.purge_seconds
+                self.purge()
+
+    def purge(self) -> dict[str, int]:
+        """Apply the retention settings once (:func:`db.jobs.purge_expired`)."""
+        from db.jobs import purge_expired
+
+        try:
+            removed = purge_expired(self.db, upload_ttl=self.settings.upload_ttl,
+                                    result_ttl=self.settings.result_ttl)
+        except Exception:  # the next period tries again
+            logger.warning("retention purge failed", exc_info=True, extra={"worker": self.id})
+            return {}
+        if any(removed.values()):
+            logger.info("retention purge", extra={"worker": self.id, **removed})
+        return removed
 
     def _beat(self) -> None:
         job = self._job

@@ -23,12 +23,12 @@ import signal
 import threading
 import time
 
-__all__ = ["StopSignals", "die_with_parent", "PARENT_PID_VARIABLE"]
+from db.settings import PARENT_PID_VARIABLE
+
+__all__ = ["StopSignals", "die_with_parent", "FORCED_EXIT"]
 
 logger = logging.getLogger("struct2hair.worker")
 
-#: Set by ``struct2hair serve`` to its pid: a worker whose parent is gone exits.
-PARENT_PID_VARIABLE = "STRUCT2HAIR_PARENT_PID"
 _HANDLED = (signal.SIGTERM, signal.SIGINT)
 #: Exit status after a forced stop (128 + SIGTERM, as if killed by it).
 FORCED_EXIT = 143
