@@ -55,6 +55,9 @@ class ClaimedJob:
     camera: dict[str, Any] | None
     callback_url: str | None
     timings: dict[str, Any]
+    tenant: str = ""
+    #: Taken over from a worker whose lease had expired (that run was lost).
+    recovered: bool = False
 
 
 def retry_delay(attempt: int, base_seconds: float) -> float:
@@ -112,7 +115,8 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
                 break
         if job is None:
             return None
-        if job.status == JobStatus.RUNNING:
+        recovered = job.status == JobStatus.RUNNING
+        if recovered:
             # Its worker stopped heartbeating: that attempt is lost.
             _close_attempt(session, job.id, job.attempts, "lost", "worker_lost")
             if job.attempts >= job.max_attempts:
@@ -132,6 +136,7 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
             id=job.id, kind=job.kind, attempt=job.attempts, max_attempts=job.max_attempts,
             options=dict(job.options or {}), params=dict(job.params or {}),
             camera=job.camera, callback_url=job.callback_url, timings=dict(job.timings or {}),
+            tenant=job.tenant, recovered=recovered,
         )
 
 

@@ -27,7 +27,7 @@ from db.settings import Settings, get_settings
 from .deps import KeyTable, parse_keys
 from .errors import install_error_handlers
 from .middleware import AccessLogMiddleware, BodyLimitMiddleware
-from .routers import admin, hairstyles, health, jobs
+from .routers import admin, hairstyles, health, jobs, metrics
 
 __all__ = ["create_app", "STATIC_DIR"]
 
@@ -110,6 +110,7 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
     app.include_router(hairstyles.router)
     app.include_router(admin.router)
     app.include_router(health.router)
+    app.include_router(metrics.router)
 
     @app.get("/", include_in_schema=False)
     def demo_page() -> FileResponse:

@@ -25,9 +25,11 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -167,6 +169,12 @@ def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1
     from db.engine import Database
     from db.settings import get_settings
 
+    # Metrics of the API and its workers add up in one directory (db.metrics); it must
+    # be set before any process imports prometheus_client.
+    metrics_dir = None
+    if not os.environ.get("PROMETHEUS_MULTIPROC_DIR"):
+        metrics_dir = tempfile.mkdtemp(prefix="struct2hair-metrics-")
+        os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir
     settings = get_settings()
     env = dict(os.environ)
     if not settings.api_keys and not settings.admin_keys:
@@ -195,3 +203,5 @@ def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1
         server.run()
     finally:
         pool.stop(grace)
+        if metrics_dir is not None:
+            shutil.rmtree(metrics_dir, ignore_errors=True)

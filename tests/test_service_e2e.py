@@ -18,6 +18,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from prometheus_client.parser import text_string_to_metric_families
 from sqlalchemy import func, select
 
 from db.engine import Database
@@ -335,11 +336,21 @@ def test_a_worker_killed_mid_job_and_the_job_still_succeeds(tmp_path, service_ch
         assert runs[-1].outcome == "succeeded" and runs[-1].worker_id != victim.id
         assert httpx.get(f"{base}/v1/jobs/{job_id}/result.obj", headers=HEADERS,
                          timeout=30).status_code == 200
+        # The API adds up the metrics its worker processes wrote (multi-process mode):
+        # the takeover of the killed run counts as a lease loss.
+        scrape = httpx.get(f"{base}/metrics", headers={"X-API-Key": "e2e-admin-key"},
+                           timeout=30)
+        assert scrape.status_code == 200
+        samples = {(s.name, tuple(sorted(s.labels.items()))): s.value
+                   for family in text_string_to_metric_families(scrape.text)
+                   for s in family.samples}
+        assert samples[("struct2hair_lease_losses_total", ())] >= 1
+        assert samples[("struct2hair_stage_seconds_count", (("stage", "diffusion"),))] >= 1
         # Stopping the server stops its workers.
         worker_pids = [w.pid for w in db.sessions().scalars(select(WorkerHeartbeat))]
         db.dispose()
         serve.send_signal(signal.SIGTERM)
-        serve.wait(timeout=60)
+        serve.wait(timeout=15)
         time.sleep(0.5)
         alive = [pid for pid in worker_pids if _alive(pid)]
         assert not alive, f"workers still running after the server stopped: {alive}"

@@ -26,7 +26,7 @@ import threading
 import time
 import uuid
 
-from db import queue
+from db import metrics, queue
 from db.chs_store import CHSCache
 from db.engine import Database
 from db.models import Job
@@ -145,6 +145,7 @@ class Worker:
                 self._lost.set()
             queue.beat(self.db, self.id, hostname=self.hostname, pid=os.getpid(),
                        current_job=job.id if job else None, chs_version=self.chs_cache.version)
+            metrics.HEARTBEATS.inc()
         except Exception:  # the database may be briefly away: the lease margin covers it
             logger.warning("heartbeat failed", exc_info=True, extra={"worker": self.id})
 
@@ -269,10 +270,12 @@ class Worker:
             else:
                 outcome = "lost"
         except Struct2HairError as exc:
+            log.update(error_code=exc.code)
             outcome = queue.fail_job(self.db, job, self.id, code=exc.code, message=exc.message,
                                      retryable=False, backoff_seconds=0.0, timings=timings)
             log.update(error_code=exc.code, error=exc.message)
         except Exception as exc:
+            log.update(error_code="internal_error")
             logger.exception("job raised", extra=log)
             try:
                 outcome = queue.fail_job(self.db, job, self.id, code="internal_error",
@@ -286,6 +289,7 @@ class Worker:
         finally:
             self._job = None
         logger.info("job ended", extra={**log, "outcome": str(outcome), "timings": timings})
+        _count(job, str(outcome), log.get("error_code"), timings)
         if outcome in ("succeeded", "failed", "cancelled") and job.callback_url:
             self._send_callback(job)
 
@@ -300,6 +304,23 @@ class Worker:
                                   name=f"callback-{job.id}", daemon=True)
         thread.start()
         self._callbacks = [t for t in self._callbacks if t.is_alive()] + [thread]
+
+
+def _count(job: queue.ClaimedJob, outcome: str, error_code: str | None,
+           timings: dict[str, float]) -> None:
+    """Record one run in the Prometheus metrics (see :mod:`db.metrics`)."""
+    if job.recovered:
+        metrics.LEASE_LOSSES.inc()  # the previous run of this job was lost
+    for stage, seconds in timings.items():
+        metrics.STAGE_SECONDS.labels(stage).observe(float(seconds))
+    if error_code is not None:
+        metrics.JOB_FAILURES.labels(error_code).inc()
+    if outcome == "queued":
+        metrics.JOB_RETRIES.inc()
+    elif outcome == "lost":
+        metrics.LEASE_LOSSES.inc()
+    elif outcome in ("succeeded", "failed", "cancelled"):
+        metrics.JOBS_FINISHED.labels(outcome, job.tenant).inc()
 
 
 def _overall_progress(stage: str, fraction: float, kind: str) -> float:
