@@ -92,6 +92,7 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
         finally:
             stopping.set()
             purger.join(timeout=2)
+            _end_seeding_processes()
             database.dispose()
 
     app = FastAPI(
@@ -120,6 +121,17 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes)
     app.add_middleware(AccessLogMiddleware)
     return app
+
+
+def _end_seeding_processes() -> None:
+    """Kill the process pool of a CHS build still running in the seeding thread.
+
+    The thread is a daemon and dies with the process; its pool's processes would not.
+    """
+    import multiprocessing
+
+    for child in multiprocessing.active_children():
+        child.kill()
 
 
 def _purge_loop(database: Database, settings: Settings, stopping: threading.Event) -> None:

@@ -161,6 +161,15 @@ def _server_class():
     return Server
 
 
+def _stop_seeding(signum, _frame) -> None:
+    import multiprocessing
+
+    print("struct2hair: stopped while seeding the CHS index", file=sys.stderr, flush=True)
+    for child in multiprocessing.active_children():
+        child.kill()
+    os._exit(128 + signum)
+
+
 def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1) -> None:
     """Serve the API and ``n_workers`` workers until SIGTERM/SIGINT."""
     import uvicorn
@@ -185,8 +194,10 @@ def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1
               file=sys.stderr, flush=True)
         get_settings.cache_clear()
         settings = get_settings()
-    # Until the server's handlers are installed below, SIGTERM's default action ends
-    # this process at once: nothing is held yet.
+    # While the CHS index is seeded (building the default one takes minutes, in a pool of
+    # processes), a stop signal ends the build's processes and this one at once.
+    signal.signal(signal.SIGTERM, _stop_seeding)
+    signal.signal(signal.SIGINT, _stop_seeding)
     database = Database(settings.database_url)
     seed_chs(database, seed_path=settings.chs_seed_path,
              progress=lambda msg: print(f"struct2hair: {msg}", file=sys.stderr, flush=True))

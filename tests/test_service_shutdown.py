@@ -333,3 +333,29 @@ def test_a_second_signal_ends_serve_at_once(chs_locked, service_chs_path, servic
         assert _stopped_within(serve, 5.0) == 128 + signal.SIGINT
     finally:
         _reap(serve)
+
+
+def _group_gone(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_serve_while_it_builds_the_default_chs_index_exits_promptly(tmp_path,
+                                                                     service_chs_path):
+    """No seed file and an empty data dir: serve builds the default CHS index first."""
+    env = _env(f"sqlite:///{tmp_path / 'seed.db'}", service_chs_path)
+    del env["STRUCT2HAIR_CHS_SEED_PATH"]
+    env["STRUCT2HAIR_DATA_DIR"] = str(tmp_path / "data")
+    serve = _serve(env, _free_port())
+    try:
+        time.sleep(4.0)  # well inside the build (minutes on a small machine)
+        assert serve.poll() is None, "serve ended before the test could stop it"
+        serve.send_signal(signal.SIGTERM)
+        assert _stopped_within(serve, EXIT_WITHIN) is not None
+        # Nothing it started (the build's pool processes) outlives it for long.
+        _until(lambda: _group_gone(serve.pid), EXIT_WITHIN, "serve's children to exit")
+    finally:
+        _reap(serve)
