@@ -91,6 +91,7 @@ class Job(Base):
         Index("ix_jobs_claim", "status", "run_after"),
         Index("ix_jobs_tenant_created", "tenant", "created_at"),
         Index("ix_jobs_tenant_status", "tenant", "status"),
+        Index("ix_jobs_tenant_started", "tenant", "started_at"),
     )
 
     id: Mapped[str] = mapped_column(String(36), primary_key=True)

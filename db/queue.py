@@ -83,8 +83,8 @@ def _close_attempt(session: Session, job_id: str, attempt: int, outcome: str,
 def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob | None:
     """Claim a runnable job for ``worker_id``, or ``None`` when there is none.
 
-    The tenant is chosen first (:func:`_tenants_in_claim_order`: fewest running jobs,
-    then round robin), then that tenant's oldest runnable job.
+    The tenant is chosen first (:func:`_tenants_in_claim_order`: least recent use of
+    the workers, then round robin), then that tenant's oldest runnable job.
 
     Parameters
     ----------
@@ -140,25 +140,34 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
         )
 
 
+#: How far back a tenant's use of the workers counts when choosing whom to serve next.
+FAIR_SHARE_WINDOW = dt.timedelta(minutes=5)
+
+
 def _tenants_in_claim_order(session: Session, runnable, now: dt.datetime) -> list[str]:
     """Tenants with runnable jobs, the one to serve first first (fair share).
 
-    Fewest jobs running now first; among equals, the one whose latest job started
-    longest ago (round robin), so that one tenant's burst of submissions cannot keep
-    another tenant's jobs waiting behind all of it.
+    Least recent use of the workers first: the jobs of the tenant started within
+    :data:`FAIR_SHARE_WINDOW`, plus its jobs running now; among equals, the one whose
+    latest job started longest ago (round robin). A tenant that submits a few jobs is
+    served as soon as a worker frees, however many jobs another tenant has queued, and
+    two busy tenants alternate.
     """
     tenants = list(session.scalars(select(Job.tenant).where(runnable).distinct()))
     if len(tenants) <= 1:
         return tenants
-    running = dict(session.execute(
+    recent = now - FAIR_SHARE_WINDOW
+    used = dict(session.execute(
         select(Job.tenant, func.count()).where(
-            Job.status == JobStatus.RUNNING, Job.lease_expires_at >= now,
-            Job.tenant.in_(tenants)).group_by(Job.tenant)).all())
+            Job.tenant.in_(tenants),
+            (Job.started_at >= recent) | ((Job.status == JobStatus.RUNNING)
+                                          & (Job.lease_expires_at >= now)))
+        .group_by(Job.tenant)).all())
     latest = dict(session.execute(
         select(Job.tenant, func.max(Job.started_at)).where(Job.tenant.in_(tenants))
         .group_by(Job.tenant)).all())
     never = dt.datetime.min.replace(tzinfo=dt.UTC)
-    return sorted(tenants, key=lambda t: (running.get(t, 0), latest.get(t) or never, t))
+    return sorted(tenants, key=lambda t: (used.get(t, 0), latest.get(t) or never, t))
 
 
 def renew_lease(db: Database, job: ClaimedJob, worker_id: str, lease_seconds: float) -> bool:

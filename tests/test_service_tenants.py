@@ -251,16 +251,18 @@ def test_workers_claim_round_robin_across_tenants(tmp_path):
                             n_strands=0, n_points=0, timings={}, chs_version=1)
     assert order[:6] == ["a0", "b0", "a1", "b1", "a2", "b2"], order
     assert sorted(order) == sorted([f"a{i}" for i in range(8)] + ["b0", "b1", "b2"])
-    # a was served last, so b's new job goes first although a's are older; then a's,
-    # since b now has a job running and a none.
+    # b used the workers less in the last minutes (3 jobs against 8), so its new jobs go
+    # first although a's are older, even while one of b's is already running.
     with db.write_sessions() as session, session.begin():
-        for job_id, tenant, ago in (("a8", "a", 20), ("a9", "a", 19), ("b3", "b", 5)):
+        for job_id, tenant, ago in (("a8", "a", 20), ("a9", "a", 19), ("b3", "b", 5),
+                                    ("b4", "b", 4)):
             session.add(Job(id=job_id, kind="blend", tenant=tenant, client_key_hash="h",
                             options={}, params={}, timings={},
                             created_at=now - dt.timedelta(seconds=ago),
                             run_after=now - dt.timedelta(seconds=ago)))
     held = claim_job(db, "w1", 30)
-    assert [held.id, claim_job(db, "w2", 30).id] == ["b3", "a8"]
+    assert [held.id, claim_job(db, "w2", 30).id, claim_job(db, "w3", 30).id] \
+        == ["b3", "b4", "a8"]
     db.dispose()
 
 

@@ -27,9 +27,11 @@ def upgrade() -> None:
                "WHERE tenant = ''")
     op.create_index("ix_jobs_tenant_created", "jobs", ["tenant", "created_at"])
     op.create_index("ix_jobs_tenant_status", "jobs", ["tenant", "status"])
+    op.create_index("ix_jobs_tenant_started", "jobs", ["tenant", "started_at"])
 
 
 def downgrade() -> None:
+    op.drop_index("ix_jobs_tenant_started", table_name="jobs")
     op.drop_index("ix_jobs_tenant_status", table_name="jobs")
     op.drop_index("ix_jobs_tenant_created", table_name="jobs")
     with op.batch_alter_table("jobs") as batch:
