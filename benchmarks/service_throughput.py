@@ -146,6 +146,9 @@ def main() -> None:
     env = dict(os.environ, STRUCT2HAIR_DATABASE_URL=url, STRUCT2HAIR_API_KEYS=KEY,
                STRUCT2HAIR_CHS_SEED_PATH=str(_small_chs(tmp)), STRUCT2HAIR_POLL_SECONDS="0.1",
                STRUCT2HAIR_LOG_LEVEL="WARNING", STRUCT2HAIR_WORKER_STALE_SECONDS="5",
+               # One client measures raw throughput: the per-tenant limits stay out of it.
+               STRUCT2HAIR_MAX_ACTIVE_JOBS="10000",
+               STRUCT2HAIR_MAX_SUBMISSIONS_PER_MINUTE="100000",
                PYTHONPATH=str(ROOT))
     base = f"http://127.0.0.1:{PORT}"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "env": env,

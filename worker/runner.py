@@ -8,7 +8,8 @@ Life of a job in a worker:
    the worker's row in ``workers`` (``/readyz`` looks at it).
 3. The job runs (the real pipeline). Between stages its progress is stored and the
    worker checks whether the job was cancelled, whether it still holds the lease, and
-   whether it was asked to stop (SIGTERM): it then hands the job back to the queue.
+   whether it was asked to stop (SIGTERM): it then hands the job back to the queue
+   (:mod:`worker.shutdown` does it even when a stage outlasts the grace period).
 4. The result is stored and the job marked succeeded in one transaction, fenced by the
    lease, so a job that was taken over never gets two results.
 
@@ -273,7 +274,7 @@ class Worker:
             log.update(error_code=exc.code)
             outcome = queue.fail_job(self.db, job, self.id, code=exc.code, message=exc.message,
                                      retryable=False, backoff_seconds=0.0, timings=timings)
-            log.update(error_code=exc.code, error=exc.message)
+            log.update(error=exc.message)
         except Exception as exc:
             log.update(error_code="internal_error")
             logger.exception("job raised", extra=log)
