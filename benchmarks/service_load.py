@@ -8,7 +8,8 @@ Measured, with real processes on loopback only (uvicorn API + ``python -m worker
 * **fair share**: the quiet tenant submits 4 bursts of 5 jobs while two busy tenants
   flood the queue; its median wait (claim time - submission time) is compared with its
   median wait *alone* (same bursts, same workers, no other tenant, no faults), measured
-  first in the same run;
+  first in the same run, and with the same flood *without faults* (which separates the
+  claim order from the capacity the kills take away);
 * p50/p95 latency of ``POST /v1/jobs`` under 30 concurrent clients, and jobs/minute;
 * ``/metrics`` is scraped before and after: the counters must have moved.
 
@@ -207,7 +208,7 @@ def run(args) -> dict:
     chs = _small_chs(folder)
     portrait = _portrait()
     out: dict = {}
-    for phase in ("alone", "loaded"):
+    for phase in ("alone", "clean", "loaded"):
         name = f"s2h_load_{uuid.uuid4().hex[:10]}"
         admin.execute(f'CREATE DATABASE "{name}"')
         url = f"postgresql+psycopg://postgres@127.0.0.1:5432/{name}"
@@ -219,8 +220,13 @@ def run(args) -> dict:
                 rows = _wait_all(url, quiet, args.timeout)
                 out["alone_waits"] = _waits(rows, quiet)
                 continue
+            if phase == "clean":
+                clean = _loaded(cluster, url, portrait, args, faults=False)
+                out["clean_waits"], out["clean_elapsed"] = clean["loaded_waits"], \
+                    clean["elapsed"]
+                continue
             out["metrics_before"] = _metric(cluster.base)
-            out.update(_loaded(cluster, url, portrait, args))
+            out.update(_loaded(cluster, url, portrait, args, faults=True))
             out["metrics_after"] = _metric(cluster.base)
         finally:
             cluster.stop()
@@ -229,14 +235,16 @@ def run(args) -> dict:
     return out
 
 
-def _loaded(cluster: Cluster, url: str, portrait: dict, args) -> dict:
+def _loaded(cluster: Cluster, url: str, portrait: dict, args, *, faults: bool) -> dict:
     n_quiet = QUIET_BURSTS * QUIET_BURST_SIZE
     n_busy = args.jobs - n_quiet
     plan = [("busy_a" if i % 2 == 0 else "busy_b", 1000 + i) for i in range(n_busy)]
     stop_faults = threading.Event()
     cuts = []
 
-    def faults() -> None:
+    def inject() -> None:
+        if not faults:
+            return
         started = time.monotonic()
         while not stop_faults.wait(args.kill_every):
             cluster.kill("w1")
@@ -244,7 +252,7 @@ def _loaded(cluster: Cluster, url: str, portrait: dict, args) -> dict:
                 cuts.append(_cut_connections("w2"))
 
     t0 = time.monotonic()
-    fault_thread = threading.Thread(target=faults, daemon=True)
+    fault_thread = threading.Thread(target=inject, daemon=True)
     fault_thread.start()
     with ThreadPoolExecutor(1) as quiet_client, ThreadPoolExecutor(args.clients) as pool:
         # The quiet tenant starts once the busy tenants' flood is under way.
@@ -257,7 +265,7 @@ def _loaded(cluster: Cluster, url: str, portrait: dict, args) -> dict:
     elapsed = time.monotonic() - t0
     stop_faults.set()
     fault_thread.join()
-    if not cuts:  # the run was shorter than the first kill: cut once now
+    if faults and not cuts:  # the run was shorter than the first kill: cut once now
         cuts.append(_cut_connections("w2"))
     succeeded_attempts = {}
     for job_id, outcome in rows["attempts"]:
@@ -265,7 +273,8 @@ def _loaded(cluster: Cluster, url: str, portrait: dict, args) -> dict:
             succeeded_attempts[job_id] = succeeded_attempts.get(job_id, 0) + 1
     latencies = sorted(lat for _, lat in busy)
     return {
-        "jobs": len(ids), "elapsed": elapsed, "kills": cluster.kills, "cut": cuts[0],
+        "jobs": len(ids), "elapsed": elapsed, "kills": cluster.kills,
+        "cut": cuts[0] if cuts else 0,
         "statuses": sorted({j.status for j in rows["jobs"].values()}),
         "all_succeeded": all(j.status == "succeeded" for j in rows["jobs"].values()),
         "one_result_each": sorted(rows["results"]) == sorted(ids),
@@ -283,6 +292,9 @@ def _report(r: dict, args) -> str:
     alone = statistics.median(r["alone_waits"])
     loaded = statistics.median(r["loaded_waits"])
     ratio = loaded / alone if alone > 0 else float("inf")
+    clean = statistics.median(r["clean_waits"])
+    clean_ratio = clean / alone if alone > 0 else float("inf")
+    clean_rate = 60 * r["jobs"] / r["clean_elapsed"]
     before, after = r["metrics_before"], r["metrics_after"]
     moved = ", ".join(f"`{k}` {before.get(k, 0):g} → {after.get(k, 0):g}" for k in sorted(after))
     ok = r["all_succeeded"] and r["one_result_each"] and r["one_success_each"]
@@ -304,10 +316,11 @@ terminated once ({r['cut']} connections). Loopback only; this machine (2 shared 
 | every job succeeded exactly once (one result, one succeeded attempt) | {once} |
 | runs lost to kills / retried after the cut | {r['lost_runs']} / {r['retried_runs']} |
 | quiet tenant's median wait alone (baseline, same run) | {alone:.2f} s |
+| quiet tenant's median wait under the same load, no faults | {clean:.2f} s ({clean_ratio:.2f}x) |
 | quiet tenant's median wait under load and faults | {loaded:.2f} s ({ratio:.2f}x) |
 | busy tenants' median wait | {busy_wait:.2f} s |
 | `POST /v1/jobs` latency p50 / p95, {args.clients} clients | {p50:.0f} / {p95:.0f} ms |
-| throughput | {rate:.1f} jobs/min ({r['elapsed']:.0f} s) |
+| throughput with faults (without) | {rate:.1f} ({clean_rate:.1f}) jobs/min |
 
 Wait = claim time - submission time. `/metrics` during the run: {moved}.
 """

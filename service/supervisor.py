@@ -65,9 +65,12 @@ class WorkerPool:
         self.n = n
         self.env = {**env, PARENT_PID_VARIABLE: str(os.getpid())}
         self.processes: list[subprocess.Popen] = []
-        self._lock = threading.Lock()
+        # Re-entrant: a stop signal's handler may run in the main thread while it holds
+        # the lock in start().
+        self._lock = threading.RLock()
         self._stopping = threading.Event()
         self._stop_deadline: float | None = None
+        self._signalled: set[int] = set()  # one SIGTERM each: a second one means "now"
         self._monitor = threading.Thread(target=self._watch, name="worker-pool", daemon=True)
 
     def _spawn(self) -> subprocess.Popen:
@@ -76,9 +79,10 @@ class WorkerPool:
 
     def start(self) -> None:
         with self._lock:
-            if self._stopping.is_set():
-                return
-            self.processes = [self._spawn() for _ in range(self.n)]
+            for _ in range(self.n):
+                if self._stopping.is_set():
+                    return
+                self.processes.append(self._spawn())
         self._monitor.start()
 
     def _watch(self) -> None:
@@ -92,6 +96,12 @@ class WorkerPool:
                               "restarting", file=sys.stderr, flush=True)
                         self.processes[i] = self._spawn()
 
+    def _terminate_unsignalled(self) -> None:
+        for proc in self.processes:
+            if proc.poll() is None and proc.pid not in self._signalled:
+                proc.terminate()
+                self._signalled.add(proc.pid)
+
     def begin_stop(self, grace_seconds: float) -> None:
         """Send every worker SIGTERM (once); they have ``grace_seconds`` to exit."""
         with self._lock:
@@ -99,14 +109,13 @@ class WorkerPool:
                 return
             self._stopping.set()
             self._stop_deadline = time.monotonic() + grace_seconds
-            for proc in self.processes:
-                if proc.poll() is None:
-                    proc.terminate()
+            self._terminate_unsignalled()
 
     def stop(self, grace_seconds: float = 11.0) -> None:
         """Stop the workers: SIGTERM, then SIGKILL for any alive past the grace period."""
         self.begin_stop(grace_seconds)
         with self._lock:
+            self._terminate_unsignalled()  # one started while the signal was handled
             processes = list(self.processes)
         for proc in processes:
             try:
