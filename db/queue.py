@@ -21,7 +21,7 @@ import datetime as dt
 from dataclasses import dataclass
 from typing import Any
 
-from sqlalchemy import delete, or_, select, update
+from sqlalchemy import delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from .engine import Database
@@ -55,6 +55,9 @@ class ClaimedJob:
     camera: dict[str, Any] | None
     callback_url: str | None
     timings: dict[str, Any]
+    tenant: str = ""
+    #: Taken over from a worker whose lease had expired (that run was lost).
+    recovered: bool = False
 
 
 def retry_delay(attempt: int, base_seconds: float) -> float:
@@ -78,7 +81,10 @@ def _close_attempt(session: Session, job_id: str, attempt: int, outcome: str,
 
 
 def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob | None:
-    """Claim the oldest runnable job for ``worker_id``, or ``None`` when there is none.
+    """Claim a runnable job for ``worker_id``, or ``None`` when there is none.
+
+    The tenant is chosen first (:func:`_tenants_in_claim_order`: least recent use of
+    the workers, then round robin), then that tenant's oldest runnable job.
 
     Parameters
     ----------
@@ -93,24 +99,24 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
     ClaimedJob or None
     """
     now = utcnow()
+    runnable = or_(
+        (Job.status == JobStatus.QUEUED) & (Job.run_after <= now),
+        (Job.status == JobStatus.RUNNING) & (Job.lease_expires_at < now),
+    )
     with db.write_sessions() as session, session.begin():
-        query = (
-            select(Job)
-            .where(
-                or_(
-                    (Job.status == JobStatus.QUEUED) & (Job.run_after <= now),
-                    (Job.status == JobStatus.RUNNING) & (Job.lease_expires_at < now),
-                )
-            )
-            .order_by(Job.run_after, Job.created_at)
-            .limit(1)
-        )
-        if db.dialect == "postgresql":
-            query = query.with_for_update(skip_locked=True)
-        job = session.scalars(query).first()
+        job = None
+        for tenant in _tenants_in_claim_order(session, runnable, now):
+            query = (select(Job).where(runnable, Job.tenant == tenant)
+                     .order_by(Job.run_after, Job.created_at).limit(1))
+            if db.dialect == "postgresql":
+                query = query.with_for_update(skip_locked=True)
+            job = session.scalars(query).first()
+            if job is not None:
+                break
         if job is None:
             return None
-        if job.status == JobStatus.RUNNING:
+        recovered = job.status == JobStatus.RUNNING
+        if recovered:
             # Its worker stopped heartbeating: that attempt is lost.
             _close_attempt(session, job.id, job.attempts, "lost", "worker_lost")
             if job.attempts >= job.max_attempts:
@@ -130,7 +136,38 @@ def claim_job(db: Database, worker_id: str, lease_seconds: float) -> ClaimedJob 
             id=job.id, kind=job.kind, attempt=job.attempts, max_attempts=job.max_attempts,
             options=dict(job.options or {}), params=dict(job.params or {}),
             camera=job.camera, callback_url=job.callback_url, timings=dict(job.timings or {}),
+            tenant=job.tenant, recovered=recovered,
         )
+
+
+#: How far back a tenant's use of the workers counts when choosing whom to serve next.
+FAIR_SHARE_WINDOW = dt.timedelta(minutes=5)
+
+
+def _tenants_in_claim_order(session: Session, runnable, now: dt.datetime) -> list[str]:
+    """Tenants with runnable jobs, the one to serve first first (fair share).
+
+    Least recent use of the workers first: the jobs of the tenant started within
+    :data:`FAIR_SHARE_WINDOW`, plus its jobs running now; among equals, the one whose
+    latest job started longest ago (round robin). A tenant that submits a few jobs is
+    served as soon as a worker frees, however many jobs another tenant has queued, and
+    two busy tenants alternate.
+    """
+    tenants = list(session.scalars(select(Job.tenant).where(runnable).distinct()))
+    if len(tenants) <= 1:
+        return tenants
+    recent = now - FAIR_SHARE_WINDOW
+    used = dict(session.execute(
+        select(Job.tenant, func.count()).where(
+            Job.tenant.in_(tenants),
+            (Job.started_at >= recent) | ((Job.status == JobStatus.RUNNING)
+                                          & (Job.lease_expires_at >= now)))
+        .group_by(Job.tenant)).all())
+    latest = dict(session.execute(
+        select(Job.tenant, func.max(Job.started_at)).where(Job.tenant.in_(tenants))
+        .group_by(Job.tenant)).all())
+    never = dt.datetime.min.replace(tzinfo=dt.UTC)
+    return sorted(tenants, key=lambda t: (used.get(t, 0), latest.get(t) or never, t))
 
 
 def renew_lease(db: Database, job: ClaimedJob, worker_id: str, lease_seconds: float) -> bool:

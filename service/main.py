@@ -21,12 +21,13 @@ from fastapi.staticfiles import StaticFiles
 
 from db.chs_store import seed_chs
 from db.engine import Database
+from db.logs import configure_logging
+from db.settings import Settings, get_settings
 
+from .deps import KeyTable, parse_keys
 from .errors import install_error_handlers
-from .logs import configure_logging
 from .middleware import AccessLogMiddleware, BodyLimitMiddleware
-from .routers import admin, hairstyles, health, jobs
-from .settings import Settings, get_settings
+from .routers import admin, hairstyles, health, jobs, metrics
 
 __all__ = ["create_app", "STATIC_DIR"]
 
@@ -34,16 +35,16 @@ logger = logging.getLogger("struct2hair.api")
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 
 
-def _keys(settings: Settings) -> dict[str, list[str]]:
-    keys = {"user": list(settings.api_keys), "admin": list(settings.admin_keys)}
-    if not keys["user"] and not keys["admin"]:
+def _keys(settings: Settings) -> KeyTable:
+    user, admin = list(settings.api_keys), list(settings.admin_keys)
+    if not user and not admin:
         generated = secrets.token_urlsafe(24)
-        keys["admin"] = [generated]
+        admin = [generated]
         # Printed (not only logged) so that the operator of the embedded default sees it.
         print(f"struct2hair: no API key configured (STRUCT2HAIR_API_KEYS / "
               f"STRUCT2HAIR_ADMIN_KEYS); generated admin key for this run: {generated}",
               file=sys.stderr, flush=True)
-    return keys
+    return parse_keys(user, admin)
 
 
 def _head_loader(settings: Settings):
@@ -82,9 +83,16 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
             seeder = threading.Thread(
                 target=_seed, args=(database, settings), name="chs-seed", daemon=True)
             seeder.start()
+        stopping = threading.Event()
+        purger = threading.Thread(target=_purge_loop, args=(database, settings, stopping),
+                                  name="retention-purge", daemon=True)
+        purger.start()
         try:
             yield
         finally:
+            stopping.set()
+            purger.join(timeout=2)
+            _end_seeding_processes()
             database.dispose()
 
     app = FastAPI(
@@ -103,6 +111,7 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
     app.include_router(hairstyles.router)
     app.include_router(admin.router)
     app.include_router(health.router)
+    app.include_router(metrics.router)
 
     @app.get("/", include_in_schema=False)
     def demo_page() -> FileResponse:
@@ -112,6 +121,31 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes)
     app.add_middleware(AccessLogMiddleware)
     return app
+
+
+def _end_seeding_processes() -> None:
+    """Kill the process pool of a CHS build still running in the seeding thread.
+
+    The thread is a daemon and dies with the process; its pool's processes would not.
+    """
+    import multiprocessing
+
+    for child in multiprocessing.active_children():
+        child.kill()
+
+
+def _purge_loop(database: Database, settings: Settings, stopping: threading.Event) -> None:
+    """Apply the retention settings every ``purge_seconds`` (every node does; it is safe)."""
+    from db.jobs import purge_expired
+
+    while not stopping.wait(settings.purge_seconds):
+        try:
+            removed = purge_expired(database, upload_ttl=settings.upload_ttl,
+                                    result_ttl=settings.result_ttl)
+            if any(removed.values()):
+                logger.info("retention purge", extra=removed)
+        except Exception:
+            logger.warning("retention purge failed", exc_info=True)
 
 
 def _seed(database: Database, settings: Settings) -> None:

@@ -8,7 +8,8 @@ Life of a job in a worker:
    the worker's row in ``workers`` (``/readyz`` looks at it).
 3. The job runs (the real pipeline). Between stages its progress is stored and the
    worker checks whether the job was cancelled, whether it still holds the lease, and
-   whether it was asked to stop (SIGTERM): it then hands the job back to the queue.
+   whether it was asked to stop (SIGTERM): it then hands the job back to the queue
+   (:mod:`worker.shutdown` does it even when a stage outlasts the grace period).
 4. The result is stored and the job marked succeeded in one transaction, fenced by the
    lease, so a job that was taken over never gets two results.
 
@@ -21,19 +22,19 @@ from __future__ import annotations
 
 import logging
 import os
-import signal
 import socket
 import threading
 import time
 import uuid
 
-from db import queue
+from db import metrics, queue
 from db.chs_store import CHSCache
 from db.engine import Database
 from db.models import Job
-from service.settings import Settings, get_settings
+from db.results import strands_to_npz
+from db.settings import Settings, get_settings
 
-from .jobs import run_job, strands_to_npz
+from .jobs import run_job
 
 __all__ = ["Worker", "run_worker", "main", "PIPELINE_STAGES"]
 
@@ -86,6 +87,26 @@ class Worker:
         """Ask the worker to stop: it hands its job back at the next stage boundary."""
         self.stop_event.set()
 
+    def hand_back(self) -> bool:
+        """Give the held job (if any) back to the queue now; whether one was given back.
+
+        Fenced by the lease: if the job's result was stored meanwhile, nothing changes.
+        Called by :class:`~worker.shutdown.StopSignals` when a stage outlasts the
+        shutdown grace period.
+        """
+        job = self._job
+        if job is None:
+            return False
+        try:
+            released = queue.release_job(self.db, job, self.id)
+        except Exception:
+            logger.warning("handing the job back failed; its lease will expire",
+                           exc_info=True, extra={"worker": self.id, "job_id": job.id})
+            return False
+        logger.info("job handed back", extra={"worker": self.id, "job_id": job.id,
+                                              "released": released})
+        return released
+
     def _head_model(self):
         if self._head is None:
             from struct2hair.head import load_head, standard_head
@@ -96,8 +117,26 @@ class Worker:
 
     def _heartbeat_loop(self) -> None:
         # Beats go on after a stop request until the loop exits: the job is still held.
+        next_purge = time.monotonic()
         while not self._exited.wait(self.settings.heartbeat_period):
             self._beat()
+            if time.monotonic() >= next_purge:
+                next_purge = time.monotonic() + self.settings.purge_seconds
+                self.purge()
+
+    def purge(self) -> dict[str, int]:
+        """Apply the retention settings once (:func:`db.jobs.purge_expired`)."""
+        from db.jobs import purge_expired
+
+        try:
+            removed = purge_expired(self.db, upload_ttl=self.settings.upload_ttl,
+                                    result_ttl=self.settings.result_ttl)
+        except Exception:  # the next period tries again
+            logger.warning("retention purge failed", exc_info=True, extra={"worker": self.id})
+            return {}
+        if any(removed.values()):
+            logger.info("retention purge", extra={"worker": self.id, **removed})
+        return removed
 
     def _beat(self) -> None:
         job = self._job
@@ -107,6 +146,7 @@ class Worker:
                 self._lost.set()
             queue.beat(self.db, self.id, hostname=self.hostname, pid=os.getpid(),
                        current_job=job.id if job else None, chs_version=self.chs_cache.version)
+            metrics.HEARTBEATS.inc()
         except Exception:  # the database may be briefly away: the lease margin covers it
             logger.warning("heartbeat failed", exc_info=True, extra={"worker": self.id})
 
@@ -118,13 +158,18 @@ class Worker:
         """
         import struct2hair.pipeline  # noqa: F401 - the heavy imports, once
 
+        if self.stop_event.is_set():
+            return
         self._head_model()
-        if self._index_ready():
+        if not self.stop_event.is_set() and self._index_ready():
+            logger.info("loading the CHS index", extra={"worker": self.id})
             self.chs_cache.get()
 
     def run(self, *, max_jobs: int | None = None, exit_when_idle: bool = False) -> int:
         """Claim and run jobs until stopped; returns the number of jobs that succeeded."""
         self.warm_up()
+        if self.stop_event.is_set():
+            return self.jobs_done
         self._beat()
         beater = threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True)
         beater.start()
@@ -150,9 +195,11 @@ class Worker:
                 self._run_one(job)
         finally:
             self._exited.set()
-            beater.join(timeout=5)
+            beater.join(timeout=2)
+            # Callbacks in flight get a short while; a stopping worker must exit promptly.
+            deadline = time.monotonic() + 3.0
             for thread in self._callbacks:
-                thread.join(timeout=30)
+                thread.join(timeout=max(deadline - time.monotonic(), 0.0))
             logger.info("worker stopped", extra={"worker": self.id, "jobs": self.jobs_done})
         return self.jobs_done
 
@@ -224,10 +271,12 @@ class Worker:
             else:
                 outcome = "lost"
         except Struct2HairError as exc:
+            log.update(error_code=exc.code)
             outcome = queue.fail_job(self.db, job, self.id, code=exc.code, message=exc.message,
                                      retryable=False, backoff_seconds=0.0, timings=timings)
-            log.update(error_code=exc.code, error=exc.message)
+            log.update(error=exc.message)
         except Exception as exc:
+            log.update(error_code="internal_error")
             logger.exception("job raised", extra=log)
             try:
                 outcome = queue.fail_job(self.db, job, self.id, code="internal_error",
@@ -241,12 +290,13 @@ class Worker:
         finally:
             self._job = None
         logger.info("job ended", extra={**log, "outcome": str(outcome), "timings": timings})
+        _count(job, str(outcome), log.get("error_code"), timings)
         if outcome in ("succeeded", "failed", "cancelled") and job.callback_url:
             self._send_callback(job)
 
     def _send_callback(self, job: queue.ClaimedJob) -> None:
-        from service.callbacks import deliver
-        from service.schemas import job_view
+        from db.callbacks import deliver
+        from db.views import job_view
 
         with self.db.sessions() as session:
             row = session.get(Job, job.id)
@@ -257,6 +307,23 @@ class Worker:
         self._callbacks = [t for t in self._callbacks if t.is_alive()] + [thread]
 
 
+def _count(job: queue.ClaimedJob, outcome: str, error_code: str | None,
+           timings: dict[str, float]) -> None:
+    """Record one run in the Prometheus metrics (see :mod:`db.metrics`)."""
+    if job.recovered:
+        metrics.LEASE_LOSSES.inc()  # the previous run of this job was lost
+    for stage, seconds in timings.items():
+        metrics.STAGE_SECONDS.labels(stage).observe(float(seconds))
+    if error_code is not None:
+        metrics.JOB_FAILURES.labels(error_code).inc()
+    if outcome == "queued":
+        metrics.JOB_RETRIES.inc()
+    elif outcome == "lost":
+        metrics.LEASE_LOSSES.inc()
+    elif outcome in ("succeeded", "failed", "cancelled"):
+        metrics.JOBS_FINISHED.labels(outcome, job.tenant).inc()
+
+
 def _overall_progress(stage: str, fraction: float, kind: str) -> float:
     """Job progress 0..1: ``Pipeline.run`` reports the share of the whole run done."""
     return min(max(float(fraction), 0.0), 1.0)
@@ -264,19 +331,21 @@ def _overall_progress(stage: str, fraction: float, kind: str) -> float:
 
 def run_worker(settings: Settings | None = None, *, max_jobs: int | None = None,
                exit_when_idle: bool = False) -> int:
-    """Run a worker in this process until SIGTERM/SIGINT; returns the jobs it completed."""
-    from service.logs import configure_logging
+    """Run a worker in this process until SIGTERM/SIGINT; returns the jobs it completed.
+
+    Signals are routed first (before the database is opened), so that the process
+    stops promptly in every state; see :mod:`worker.shutdown`.
+    """
+    from db.logs import configure_logging
+
+    from .shutdown import StopSignals, die_with_parent
 
     settings = settings or get_settings()
     configure_logging(settings.log_level)
+    signals = StopSignals(settings.shutdown_grace_seconds).install()
+    die_with_parent()
     worker = Worker(settings)
-
-    def _on_signal(signum, _frame):
-        logger.info("stop requested", extra={"worker": worker.id, "signal": signum})
-        worker.stop()
-
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
+    signals.attach(worker)
     return worker.run(max_jobs=max_jobs, exit_when_idle=exit_when_idle)
 
 
