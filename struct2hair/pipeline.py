@@ -31,7 +31,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -41,17 +41,34 @@ from .errors import CameraError, InputError
 from .hsd import HSD
 from .strands import Strands
 
-__all__ = ["STAGES", "PipelineOptions", "PipelineResult", "Pipeline", "reconstruct",
-           "align_chs_to_head"]
+__all__ = ["STAGES", "FITTED_STAGES", "METHODS", "stages_for", "PipelineOptions",
+           "PipelineResult", "Pipeline", "reconstruct", "align_chs_to_head"]
 
-#: Stage names, in the order they run (``progress(stage, fraction)`` reports them).
+#: Stage names of the thesis method, in the order they run (``progress(stage,
+#: fraction)`` reports them).
 STAGES = ("load", "landmarks", "camera", "hair_region", "orientation", "tracing", "sketch",
           "hsd", "diffusion")
+
+#: Stage names of the fitted method (:mod:`struct2hair.fitted`): retrieval,
+#: deformation, densification and clipping all run in ``fitting``.
+FITTED_STAGES = ("load", "landmarks", "camera", "hair_region", "orientation", "fitting")
+
+#: Reconstruction methods (``PipelineOptions.method``).
+METHODS = ("fitted", "thesis")
 
 # Rough share of the run time of each stage, for the overall progress fraction.
 _STAGE_WEIGHTS = {"load": 0.02, "landmarks": 0.04, "camera": 0.01, "hair_region": 0.12,
                   "orientation": 0.18, "tracing": 0.12, "sketch": 0.08, "hsd": 0.05,
                   "diffusion": 0.38}
+_FITTED_WEIGHTS = {"load": 0.02, "landmarks": 0.06, "camera": 0.01, "hair_region": 0.15,
+                   "orientation": 0.06, "fitting": 0.70}
+
+
+def stages_for(method: str) -> tuple[str, ...]:
+    """The stage names ``Pipeline.run`` reports for ``method`` (``fitted``/``thesis``)."""
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    return FITTED_STAGES if method == "fitted" else STAGES
 
 #: Warn when the camera fit leaves this much RMS landmark error, relative to the
 #: distance between the outer eye corners.
@@ -94,6 +111,10 @@ class PipelineOptions(BaseModel):
         Confidence-weighted refinement passes of the orientation field.
     scaled_orthographic : bool
         Project the fitted affine camera onto rotation + scale + translation (§5.1).
+    method : {"thesis", "fitted"}
+        ``thesis``: sketch strokes lifted to an HSD and diffused (chapters 4-5);
+        ``fitted``: a retrieved library hairstyle deformed to the photo
+        (:mod:`struct2hair.fitted`; ``n_strokes`` guides form its HSD).
 
     Examples
     --------
@@ -116,6 +137,7 @@ class PipelineOptions(BaseModel):
     n_orientations: int = Field(32, ge=4, le=180)
     refine_passes: int = Field(2, ge=0, le=10)
     scaled_orthographic: bool = True
+    method: Literal["fitted", "thesis"] = "thesis"
 
     @field_validator("formats")
     @classmethod
@@ -185,6 +207,11 @@ class PipelineResult:
         The portrait as loaded.
     region : HairRegion
         The hair region (alpha, mask, trimap).
+    method : str
+        ``"thesis"`` or ``"fitted"``.
+    fitted : FittedResult or None
+        The fitted method's retrieval winners, guides and clip report (None for the
+        thesis method, whose ``sketch`` is then set; the fitted method has no sketch).
     """
 
     strands: Strands
@@ -197,10 +224,13 @@ class PipelineResult:
     landmarks: np.ndarray | None = None
     image: np.ndarray | None = None
     region: Any = None
+    method: str = "thesis"
+    fitted: Any = None
 
     def summary(self) -> dict:
         """A JSON-serialisable digest (counts, timings, camera, warnings)."""
-        return {"n_strands": len(self.strands), "n_points": self.strands.n_points,
+        return {"method": self.method,
+                "n_strands": len(self.strands), "n_points": self.strands.n_points,
                 "n_strokes": len(self.hsd), "camera": self.camera.to_dict(),
                 "residual_px": self.residual_px,
                 "timings": {k: round(v, 4) for k, v in self.timings.items()},
@@ -227,12 +257,26 @@ class Pipeline:
     >>> # write_strands("hair.glb", result.strands, head=Pipeline().head)
     """
 
-    def __init__(self, head=None, chs=None, options: PipelineOptions | dict | None = None):
+    def __init__(self, head=None, chs=None, options: PipelineOptions | dict | None = None,
+                 retrieval=None):
         self.options = PipelineOptions.parse(options)
         if head is None:
             from .head import standard_head
 
             head = standard_head()
+        self.head = head
+        self._chs = self.chs_alignment = None
+        if chs is not None or self.options.method == "thesis":
+            self._set_chs(chs)
+        # The retrieval library of the fitted method (default: built on first use).
+        self._retrieval = retrieval
+        from .landmarks import load_models
+
+        load_models()
+        # The scalp centre is projected per portrait to orient traced strands.
+        self._scalp_centre = np.asarray(head.roots, np.float64).mean(axis=0)
+
+    def _set_chs(self, chs) -> None:
         if chs is None:
             from .chs import default_chs_database
 
@@ -242,13 +286,24 @@ class Pipeline:
 
             raise CHSError("the CHS database is empty: there is nothing to match the "
                            "sketch to", code="empty_chs")
-        self.head = head
-        self.chs, self.chs_alignment = align_chs_to_head(chs, head)
-        from .landmarks import load_models
+        self._chs, self.chs_alignment = align_chs_to_head(chs, self.head)
 
-        load_models()
-        # The scalp centre is projected per portrait to orient traced strands.
-        self._scalp_centre = np.asarray(head.roots, np.float64).mean(axis=0)
+    @property
+    def chs(self):
+        """The CHS database in the head's frame (the default one loaded on first use
+        when the pipeline was made for the fitted method without one)."""
+        if self._chs is None:
+            self._set_chs(None)
+        return self._chs
+
+    @property
+    def retrieval(self):
+        """The retrieval library of the fitted method (built or loaded on first use)."""
+        if self._retrieval is None:
+            from .retrieval import default_retrieval_library
+
+            self._retrieval = default_retrieval_library(self.head, progress=False)
+        return self._retrieval
 
     def options_for(self, options: PipelineOptions | dict | None = None) -> PipelineOptions:
         """The options of one run: the pipeline's, replaced by a ``PipelineOptions`` or
@@ -306,7 +361,7 @@ class Pipeline:
         if trimap is not None and mask is not None:
             raise InputError("give a hair trimap or a hair mask, not both")
         given_camera = _parse_camera(camera)
-        clock = _StageClock(progress)
+        clock = _StageClock(progress, opts.method)
         warnings: list[str] = []
 
         with clock.stage("load"):
@@ -349,6 +404,14 @@ class Pipeline:
             fld = orient.orientation_map(image, hair, method=opts.orientation_method,
                                          n_orientations=opts.n_orientations, wavelength=lam,
                                          refine_passes=opts.refine_passes)
+
+        if opts.method == "fitted":
+            from .fitted import fitted_pipeline_result
+
+            return fitted_pipeline_result(self, opts, clock, image=image, region=region,
+                                          hair=hair, field=fld, camera=cam,
+                                          landmarks=landmarks, residual=residual,
+                                          warnings=warnings)
 
         sketch_times: dict[str, float] = {}
         with clock.stage("tracing", end=False):
@@ -509,17 +572,19 @@ def _region_mask(region, shape) -> np.ndarray:
 class _StageClock:
     """Times stages and reports ``progress(stage, overall_fraction)`` at start and end."""
 
-    def __init__(self, progress: ProgressCallback | None):
+    def __init__(self, progress: ProgressCallback | None, method: str = "thesis"):
         self.progress = progress
         self.timings: dict[str, float] = {}
         self._start = time.perf_counter()
-        total = sum(_STAGE_WEIGHTS.values())
+        stages = stages_for(method)
+        weights = _FITTED_WEIGHTS if method == "fitted" else _STAGE_WEIGHTS
+        total = sum(weights[name] for name in stages)
         self._before = {}
         acc = 0.0
-        for name in STAGES:
+        for name in stages:
             self._before[name] = acc / total
-            acc += _STAGE_WEIGHTS[name]
-        self._weight = {name: _STAGE_WEIGHTS[name] / total for name in STAGES}
+            acc += weights[name]
+        self._weight = {name: weights[name] / total for name in stages}
 
     def _report(self, stage: str, fraction: float) -> None:
         if self.progress is not None:

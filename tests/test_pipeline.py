@@ -10,7 +10,7 @@ from PIL import Image
 
 from struct2hair.camera import AffineCamera
 from struct2hair.errors import CameraError, InputError, NoFaceError
-from struct2hair.pipeline import STAGES, Pipeline, PipelineOptions
+from struct2hair.pipeline import FITTED_STAGES, STAGES, Pipeline, PipelineOptions, stages_for
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +29,7 @@ def small_chs(diffusion_head, gravity_hsd_factory):
 @pytest.fixture(scope="module")
 def pipeline(diffusion_head, small_chs):
     return Pipeline(head=diffusion_head, chs=small_chs,
-                    options={"n_strands": 1000, "n_strokes": 20})
+                    options={"n_strands": 1000, "n_strokes": 20, "method": "thesis"})
 
 
 @pytest.fixture(scope="module")
@@ -237,3 +237,77 @@ def test_chs_is_moved_into_the_head_frame(diffusion_head, small_chs):
     assert info["method"] == "roots"
     offsets = cKDTree(moved.roots).query(fallback.roots)[0]
     assert np.median(offsets) < 0.02
+
+
+# ---------------------------------------------------------------------- methods
+def test_method_option_and_stages():
+    assert PipelineOptions.parse(method="fitted").method == "fitted"
+    with pytest.raises(InputError, match="method"):
+        PipelineOptions.parse(method="magic")
+    assert stages_for("thesis") == STAGES and stages_for("fitted") == FITTED_STAGES
+    with pytest.raises(InputError):
+        stages_for("magic")
+
+
+def test_thesis_path_is_the_thesis_stages_unchanged(astronaut_run, pipeline):
+    """The thesis run is exactly the chapter 4-5 stages composed by hand (what
+    Pipeline.run did before the fitted method existed)."""
+    from struct2hair import orientation as orient
+    from struct2hair.diffusion import DiffusionOptions, diffuse_hairstyle
+    from struct2hair.lifting import CHSIndex, build_hsd
+    from struct2hair.sketch import extract_sketch
+
+    result, _ = astronaut_run
+    assert result.method == "thesis" and result.fitted is None
+    opts = pipeline.options
+    hair = result.region.mask.astype(bool)
+    fld = orient.orientation_map(result.image, hair, method=opts.orientation_method,
+                                 n_orientations=opts.n_orientations,
+                                 wavelength=orient.DEFAULT_WAVELENGTH,
+                                 refine_passes=opts.refine_passes)
+    scalp = np.asarray(pipeline.head.roots, np.float64).mean(axis=0)
+    sketch = extract_sketch(result.image, hair, fld, n_strokes=opts.n_strokes, seed=opts.seed,
+                            scalp_center_uv=result.camera.project(scalp)[0])
+    hsd = build_hsd(sketch.strokes, pipeline.chs, result.camera, pipeline.head,
+                    index=CHSIndex(pipeline.chs, result.camera),
+                    k_candidates=opts.k_candidates)
+    strands = diffuse_hairstyle(hsd, pipeline.head, DiffusionOptions(
+        n_strands=opts.n_strands, patch_size=opts.patch_size, fringe_ratio=opts.fringe_ratio,
+        fringe_length=opts.fringe_length, seed=opts.seed))
+    assert strands.allclose(result.strands, atol=0.0)
+
+
+@pytest.fixture(scope="module")
+def small_retrieval(diffusion_head):
+    from struct2hair.retrieval import build_retrieval_library
+
+    return build_retrieval_library(diffusion_head, count=8, n_strands=120, n_points=16,
+                                   families=("buzz", "bob", "long_straight", "side_part"),
+                                   progress=False)
+
+
+def test_fitted_method_on_a_photo(diffusion_head, small_retrieval, astronaut):
+    pipe = Pipeline(head=diffusion_head, retrieval=small_retrieval,
+                    options={"n_strands": 1000, "n_strokes": 12, "method": "fitted"})
+    calls = []
+    result = pipe.run(astronaut, progress=lambda stage, f: calls.append((stage, f)))
+    stages = [s for s, _ in calls]
+    assert sorted(set(stages), key=stages.index) == list(FITTED_STAGES)
+    fractions = [f for _, f in calls]
+    assert all(b >= a - 1e-9 for a, b in zip(fractions, fractions[1:], strict=False))
+    assert fractions[-1] == pytest.approx(1.0)
+    assert result.method == "fitted" and result.sketch is None
+    assert 500 <= len(result.strands) <= 1000
+    sd = diffusion_head.signed_distance(result.strands.points)
+    assert sd.min() > -1e-3
+    # The HSD is made of deformed guides rooted on the head, with their source named.
+    assert 1 <= len(result.hsd) <= 12 and result.hsd.meta["kind"] == "portrait"
+    roots = [p["root"] for p in result.hsd.provenance]
+    assert np.allclose(result.hsd.strokes.roots, diffusion_head.roots[roots], atol=1e-6)
+    assert result.hsd.meta["candidates"][0]["family"] in ("bob", "side_part", "long_straight",
+                                                           "buzz")
+    assert set(FITTED_STAGES) | {"total"} <= set(result.timings)
+    # The fitted method never needed the CHS database.
+    assert pipe._chs is None
+    summary = result.summary()
+    assert summary["method"] == "fitted" and summary["n_strands"] == len(result.strands)

@@ -63,6 +63,9 @@ def _register_reconstruct(app: typer.Typer) -> None:
         fringe_length: Annotated[float, typer.Option(
             "--fringe-length", help="Length proportion of fringe strands.")] = 0.4,
         seed: Annotated[int, typer.Option("--seed", help="Seed of every random choice.")] = 0,
+        method: Annotated[str, typer.Option(
+            "--method", help="fitted (a retrieved library hairstyle deformed to the photo) "
+                             "or thesis (sketch, HSD lifting, diffusion).")] = "thesis",
         preview: Annotated[bool, typer.Option(
             "--preview/--no-preview", help="Write preview.png beside the first output.")] = True,
     ) -> None:
@@ -76,7 +79,7 @@ def _register_reconstruct(app: typer.Typer) -> None:
         from ..camera import AffineCamera
         from ..errors import InputError
         from ..formats import FORMATS, write_strands
-        from ..pipeline import STAGES, Pipeline, PipelineOptions
+        from ..pipeline import Pipeline, PipelineOptions, stages_for
 
         if trimap is not None and mask is not None:
             raise InputError("give --trimap or --mask, not both")
@@ -87,7 +90,7 @@ def _register_reconstruct(app: typer.Typer) -> None:
         options = PipelineOptions.parse(
             n_strands=strands, n_strokes=strokes, face_index=face_index,
             patch_size=patch_size, fringe_ratio=fringe_ratio, fringe_length=fringe_length,
-            seed=seed, formats=[p.suffix.lower() for p in out])
+            seed=seed, formats=[p.suffix.lower() for p in out], method=method)
         # Validate every input before the slow part.
         if not portrait.is_file():
             raise InputError(f"portrait {portrait} does not exist")
@@ -101,17 +104,24 @@ def _register_reconstruct(app: typer.Typer) -> None:
             from ..chs import CHSDatabase
 
             chs_db = CHSDatabase.load(chs)
-        else:
+        elif options.method == "thesis":
             from ..chs import default_chs_database
 
             # Built from the procedural library on first use (minutes): show its bars.
             chs_db = default_chs_database(progress=True)
-        pipeline = Pipeline(head=head_model, chs=chs_db, options=options)
+        retrieval = None
+        if options.method == "fitted":
+            from ..retrieval import default_retrieval_library
+
+            # Built from the procedural library on first use (~20 s): show its bar.
+            retrieval = default_retrieval_library(head_model, progress=True)
+        pipeline = Pipeline(head=head_model, chs=chs_db, options=options, retrieval=retrieval)
+        stages = stages_for(options.method)
 
         with tqdm(total=100, desc="reconstruct", unit="%", leave=False,
                   bar_format="{desc:<24}{percentage:3.0f}%|{bar}| {elapsed}") as bar:
             def progress(stage: str, fraction: float) -> None:
-                bar.set_description_str(f"{stage} ({STAGES.index(stage) + 1}/{len(STAGES)})")
+                bar.set_description_str(f"{stage} ({stages.index(stage) + 1}/{len(stages)})")
                 bar.n = round(100 * fraction)
                 bar.refresh()
 

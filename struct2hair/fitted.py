@@ -1,0 +1,340 @@
+"""The ``fitted`` reconstruction: a retrieved whole hairstyle, deformed to the photo.
+
+Where the thesis path lifts ~50 sketch strokes to 3D and diffuses them over the scalp,
+this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai et al.
+2016), so the hair the photo cannot see comes from a real hairstyle:
+
+1. **retrieval** (:func:`~struct2hair.retrieval.rank_hairstyles`): the library
+   hairstyles whose projection through the fitted camera best matches the hair region
+   and its orientation map, after a length-class filter;
+2. **guides**: the best few (scores within a margin of the best) regenerated at guide
+   resolution from their ``(family, seed, params)``, more guides for a better score;
+3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
+   the image plane so that their silhouette fills the hair region, depth kept, roots
+   on the scalp, the head never penetrated;
+4. **densify**: ``n_strands`` scalp roots, each given to one of the winners (at random,
+   in proportion to its weight, seeded) and grown as the inverse-distance blend of that
+   winner's three nearest deformed guides (offsets from their roots);
+5. **clip** (:func:`clip_to_region`): every strand is cut where it first shows over the
+   background (a visible point outside the hair region dilated by the matting band);
+   strands whose visible root is already outside are dropped.
+
+References
+----------
+L. Hu, C. Ma, L. Luo, H. Li, *Single-view hair modeling using a hairstyle database*,
+ACM TOG 34(4), 2015.  M. Chai, T. Shao, H. Wu, Y. Weng, K. Zhou, *AutoHair*, ACM TOG
+35(4), 2016.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .strands import Strands
+
+__all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "clip_to_region",
+           "default_band_px", "guides_hsd", "fitted_pipeline_result"]
+
+
+@dataclass
+class FittedResult:
+    """What :func:`fit_hairstyle` produced.
+
+    Attributes
+    ----------
+    strands : Strands
+        The hairstyle, head frame, metres.
+    guides : Strands
+        The deformed guide strands it was densified from.
+    guide_sources : list of str
+        ``"<family>-<seed>"`` of each guide.
+    guide_roots : ndarray of int
+        Head root index of each guide.
+    candidates : list of dict
+        The winners (:meth:`Candidate.to_dict` plus ``weight``), best first.
+    meta : dict
+        ``deform`` (silhouette IoU before / after), ``clip`` (strands cut, dropped),
+        ``timings`` (seconds per step).
+    """
+
+    strands: Strands
+    guides: Strands
+    guide_sources: list[str]
+    guide_roots: np.ndarray
+    candidates: list[dict]
+    meta: dict = field(default_factory=dict)
+
+
+def default_band_px(shape) -> int:
+    """The matting band the clip allows around the hair region: 1 % of the larger side
+    of the image (5 px at 512², about the trimap band a user paints)."""
+    return max(2, int(round(0.01 * max(int(shape[0]), int(shape[1])))))
+
+
+def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
+    """Strands at ``roots`` blended from the ``k`` nearest guides (inverse squared
+    distance weights of the roots), every guide resampled to one point count.
+
+    Parameters
+    ----------
+    guides : Strands
+        Guide strands, all with the same point count, root first.
+    head : Head
+        Keeps every non-root point 1 mm outside.
+    roots : ndarray, shape (N, 3)
+        New roots on the scalp, metres.
+    k : int
+        Guides blended per strand.
+
+    Returns
+    -------
+    Strands
+        ``N`` strands with the guides' point count; ``points[offsets[i]] == roots[i]``.
+    """
+    from scipy.spatial import cKDTree
+
+    counts = guides.counts
+    if len(guides) == 0 or np.any(counts != counts[0]):
+        raise InputError("guides must be a non-empty set of strands of one point count")
+    n_pts = int(counts[0])
+    g = guides.points.astype(np.float64).reshape(len(guides), n_pts, 3)
+    offsets = g - g[:, :1]
+    roots = np.asarray(roots, np.float64)
+    k = int(min(max(1, k), len(guides)))
+    dist, idx = cKDTree(g[:, 0]).query(roots, k=k)
+    dist, idx = dist.reshape(len(roots), k), idx.reshape(len(roots), k)
+    w = 1.0 / (dist + 1e-3) ** 2
+    w /= w.sum(axis=1, keepdims=True)
+    pts = roots[:, None, :] + np.einsum("nk,nkpd->npd", w, offsets[idx])
+    body = pts[:, 1:].reshape(-1, 3)
+    pts[:, 1:] = head.push_outside(body, margin=0.001).reshape(len(roots), n_pts - 1, 3)
+    pts[:, 0] = roots
+    return Strands.from_array(pts.astype(np.float32))
+
+
+def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None
+                   ) -> tuple[Strands, dict]:
+    """Cut every strand where it first shows over the portrait's background.
+
+    A point *shows* when the head does not hide it
+    (:class:`~struct2hair.retrieval.HeadOccluder`); it is over the background when it
+    projects inside the image but outside the hair region dilated by ``band_px`` (the
+    photo says nothing about hair beyond its frame).
+    Each strand keeps the points before its first such point; a strand left with fewer
+    than two points is dropped.
+
+    Parameters
+    ----------
+    strands : Strands
+    camera : AffineCamera
+    region : ndarray (H, W)
+        Hair region (bool, alpha or uint8).
+    head : Head
+    band_px : int, optional
+        Default :func:`default_band_px`.
+
+    Returns
+    -------
+    strands : Strands
+    report : dict
+        ``{"cut": strands shortened, "dropped": strands removed, "band_px": band}``.
+    """
+    import cv2
+
+    from .retrieval import HeadOccluder, _check_region, project_points
+
+    mask = _check_region(region, camera)
+    h, w = mask.shape
+    band = default_band_px(mask.shape) if band_px is None else int(band_px)
+    if band < 0:
+        raise InputError(f"band_px must be >= 0, got {band}")
+    allowed = mask
+    if band > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))
+        allowed = cv2.dilate(mask.astype(np.uint8), kernel) > 0
+    uv, depth = project_points(camera, strands.points)
+    occluder = HeadOccluder(head, camera, (h, w), 1.0)
+    hidden = occluder.hidden(uv, depth)
+    iu = np.round(uv[:, 0]).astype(np.int64)
+    iv = np.round(uv[:, 1]).astype(np.int64)
+    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+    # Beyond the image frame the photo shows nothing either way: not background.
+    ok = ~inside
+    ok[inside] = allowed[iv[inside], iu[inside]]
+    bad = ~hidden & ~ok
+    n = len(strands)
+    local = np.arange(len(uv)) - np.repeat(strands.offsets[:-1], strands.counts)
+    first_bad = np.minimum.reduceat(np.where(bad, local, np.iinfo(np.int64).max),
+                                    strands.offsets[:-1])
+    keep = np.minimum(first_bad, strands.counts)
+    survive = keep >= 2
+    starts = strands.offsets[:-1][survive]
+    lengths = keep[survive]
+    take = np.repeat(starts, lengths) + (np.arange(lengths.sum())
+                                         - np.repeat(np.cumsum(lengths) - lengths, lengths))
+    out = Strands(strands.points[take], np.concatenate([[0], np.cumsum(lengths)]))
+    report = {"cut": int(np.count_nonzero((keep < strands.counts) & survive)),
+              "dropped": int(n - np.count_nonzero(survive)), "band_px": band}
+    return out, report
+
+
+def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
+                  n_strands: int = 10_000, seed: int = 0, n_combine: int = 3,
+                  n_guides: int = 1500, combine_margin: float = 0.02,
+                  band_px: int | None = None, progress=None) -> FittedResult:
+    """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
+
+    Parameters
+    ----------
+    region : ndarray (H, W)
+        The portrait's hair region.
+    camera : AffineCamera
+        The portrait's camera (fitted to the face, or given).
+    head : Head
+    library : RetrievalLibrary
+        Built on ``head`` (:func:`~struct2hair.retrieval.default_retrieval_library`).
+    theta, confidence : ndarray (H, W), optional
+        The photo's orientation map and confidence (ranking by flow).
+    n_strands : int
+        Strands of the result before clipping (1 to 200,000).
+    seed : int
+        Seed of the root assignment among winners and of extra roots.
+    n_combine : int
+        At most this many winners are combined.
+    n_guides : int
+        Guide strands over all winners.
+    combine_margin : float
+        Winners beyond the best one count when their score is within this of the
+        best's; weights ``exp(-(score - best) / margin)``.
+    band_px : int, optional
+        Matting band of the clip (:func:`default_band_px`).
+    progress : callable, optional
+        ``progress(fraction)`` after each step.
+
+    Returns
+    -------
+    FittedResult
+    """
+    from .deform import deform_strands
+    from .diffusion import scalp_roots
+    from .retrieval import rank_hairstyles, regenerate
+
+    n_strands = int(n_strands)
+    if not 1 <= n_strands <= 200_000:
+        raise InputError(f"n_strands must be between 1 and 200000, got {n_strands}")
+    if int(n_combine) < 1 or int(n_guides) < 3:
+        raise InputError("n_combine must be >= 1 and n_guides >= 3")
+    timings: dict[str, float] = {}
+    report = progress or (lambda fraction: None)
+    t0 = time.perf_counter()
+    ranked = rank_hairstyles(library, head, camera, region, theta=theta,
+                             confidence=confidence)
+    best = ranked[0].score
+    winners = [c for c in ranked[:int(n_combine)] if c.score - best <= combine_margin]
+    weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
+    weights /= weights.sum()
+    timings["retrieval"] = time.perf_counter() - t0
+    report(0.3)
+
+    t0 = time.perf_counter()
+    n_roots = len(head.roots)
+    parts, sources, roots_idx = [], [], []
+    for cand, wgt in zip(winners, weights, strict=True):
+        n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
+        parts.append(regenerate(cand, head, n_strands=n_g, n_points=100))
+        sources += [f"{cand.family}-{cand.seed}"] * n_g
+        roots_idx.append(np.sort(head.spread_root_indices(n_g)))
+    guides = Strands(np.concatenate([p.points for p in parts]),
+                     np.concatenate([[0], np.cumsum(np.concatenate([p.counts for p in parts]))]))
+    timings["guides"] = time.perf_counter() - t0
+    report(0.5)
+
+    t0 = time.perf_counter()
+    guides, deform_info = deform_strands(guides, camera, region, head)
+    timings["deformation"] = time.perf_counter() - t0
+    report(0.7)
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    roots = scalp_roots(head, n_strands, seed=seed)
+    owner = rng.choice(len(winners), size=len(roots), p=weights)
+    pieces = [None] * len(winners)
+    starts = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
+    for i in range(len(winners)):
+        mine = owner == i
+        if mine.any():
+            own = Strands.from_array(guides.points.reshape(len(guides), -1, 3)[
+                starts[i]:starts[i + 1]])
+            pieces[i] = densify_from_guides(own, head, roots[mine])
+    dense = np.zeros((len(roots), 100, 3), np.float32)
+    for i, piece in enumerate(pieces):
+        if piece is not None:
+            dense[owner == i] = piece.points.reshape(-1, 100, 3)
+    strands = Strands.from_array(dense)
+    timings["densify"] = time.perf_counter() - t0
+    report(0.9)
+
+    t0 = time.perf_counter()
+    strands, clip_report = clip_to_region(strands, camera, region, head, band_px=band_px)
+    timings["clip"] = time.perf_counter() - t0
+    report(1.0)
+    candidates = [dict(c.to_dict(), weight=float(w)) for c, w in zip(winners, weights,
+                                                                     strict=True)]
+    return FittedResult(strands=strands, guides=guides, guide_sources=sources,
+                        guide_roots=np.concatenate(roots_idx), candidates=candidates,
+                        meta={"deform": deform_info, "clip": clip_report,
+                              "timings": timings, "n_ranked": len(ranked)})
+
+
+def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
+    """An HSD of ``n_strokes`` evenly spread deformed guides of a fitted hairstyle.
+
+    The fitted method has no sketch; its guides play the strokes' part, so that the
+    applications built on HSDs (blending, editing) work on fitted results too.  Each
+    stroke's provenance names its source hairstyle and head root.
+    """
+    from .head import farthest_point_order
+    from .hsd import HSD
+
+    n = int(min(max(1, n_strokes), len(result.guides)))
+    order = np.sort(farthest_point_order(result.guides.roots.astype(np.float64), n))
+    pts = result.guides.points.reshape(len(result.guides), -1, 3)[order]
+    provenance = [{"source": result.guide_sources[i], "root": int(result.guide_roots[i]),
+                   "method": "fitted"} for i in order]
+    return HSD(Strands.from_array(pts), provenance, dict(meta or {}))
+
+
+def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
+                           landmarks, residual, warnings):
+    """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
+    ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
+    library, returned as a ``PipelineResult`` (sub-step timings under their names)."""
+    from .pipeline import PipelineResult
+
+    with clock.stage("fitting"):
+        fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
+                               theta=field.theta, confidence=field.confidence,
+                               n_strands=opts.n_strands, seed=opts.seed,
+                               progress=clock.sub_progress("fitting"))
+        height, width = hair.shape
+        hsd = guides_hsd(fitted, opts.n_strokes, {
+            "kind": "portrait", "method": "fitted", "options": opts.model_dump(),
+            "image_size": [width, height], "residual_px": residual,
+            "candidates": fitted.candidates})
+    clip = fitted.meta["clip"]
+    if clip["dropped"] > 0.2 * opts.n_strands:
+        warnings.append(f"{clip['dropped']} of {opts.n_strands} strands were left out: their "
+                        "roots show where the photo has no hair (a receding hairline or a "
+                        "hair region that misses part of the hair)")
+    clock.finish()
+    timings = dict(clock.timings)
+    for name, seconds in fitted.meta["timings"].items():
+        timings[f"fitting.{name}"] = seconds
+    return PipelineResult(strands=fitted.strands, hsd=hsd, camera=camera, sketch=None,
+                          timings=timings, residual_px=residual, warnings=warnings,
+                          landmarks=landmarks, image=image, region=region, method="fitted",
+                          fitted=fitted)

@@ -1,0 +1,681 @@
+"""Whole-hairstyle prior by retrieval: the library hairstyle that best matches a portrait.
+
+Single-view hair modelling from a hairstyle database (Hu et al. 2015; AutoHair, Chai et
+al. 2016) starts from a *whole* example hairstyle whose projection already looks like
+the photo, so that the hair the photo cannot see (the back, under the visible layer,
+behind the ears) comes from a real hairstyle instead of extrapolated strokes.  This
+module keeps a compact *retrieval library* of the procedural hairstyles of
+:mod:`struct2hair.library` (a few hundred strands of a few dozen points each, cached on
+disk) and ranks it for one portrait:
+
+1. **Length class**: where the hair region ends relative to the projected head
+   landmarks (above the ears, at the ears, the jaw, the chin, below the chin;
+   :func:`length_class`).  Candidates more than one class away from the portrait's are
+   left out.
+2. **Silhouette and flow distance** of each remaining candidate, projected through the
+   portrait's camera with the head occluding the hair behind it
+   (:func:`hair_silhouette`): the symmetric mean distance between the two hair-mask
+   boundaries, in units of the eye span, plus the mean undirected angle between the
+   candidate's strand directions and the photo's orientation map where the two masks
+   overlap.
+3. The best few are **regenerated** at guide resolution from their ``(family, seed,
+   params)`` (:func:`regenerate`), for :mod:`struct2hair.fitted` to deform and combine.
+
+The library's seeds (:data:`RETRIEVAL_SEED_BASE` upwards) are disjoint from the
+evaluation sets' (:data:`struct2hair.eval_set.EVAL_SEED_BASE` upwards) and from the
+default CHS database's (below 10,000 per master seed).
+
+References
+----------
+L. Hu, C. Ma, L. Luo, H. Li, *Single-view hair modeling using a hairstyle database*,
+ACM TOG 34(4), 2015 (retrieval by projected silhouette and direction, then combination).
+M. Chai, T. Shao, H. Wu, Y. Weng, K. Zhou, *AutoHair: fully automatic hair modeling from a
+single image*, ACM TOG 35(4), 2016 (database retrieval by hair-region and direction-map
+distance).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError, Struct2HairError
+from .strands import Strands
+
+__all__ = [
+    "RETRIEVAL_VERSION",
+    "RETRIEVAL_SEED_BASE",
+    "LENGTH_CLASSES",
+    "RetrievalLibrary",
+    "Candidate",
+    "build_retrieval_library",
+    "default_retrieval_library",
+    "HeadOccluder",
+    "hair_silhouette",
+    "project_points",
+    "unproject_points",
+    "length_class",
+    "rank_hairstyles",
+    "regenerate",
+]
+
+#: Bumped whenever the retrieval library's content for the same options changes.
+RETRIEVAL_VERSION = 1
+
+#: Seeds of retrieval hairstyles: ``RETRIEVAL_SEED_BASE + 1000 * family_index + j``.
+#: Evaluation hairstyles start at 900,000, the default CHS database stays below 10,000.
+RETRIEVAL_SEED_BASE = 500_000
+
+#: Names of the length classes of :func:`length_class`, shortest first.
+LENGTH_CLASSES = ("above_ears", "ears", "jaw", "chin", "below_chin")
+
+_DEFAULT_COUNT = 204
+_DEFAULT_STRANDS = 256
+_DEFAULT_POINTS = 24
+_WORK_SIDE = 128
+
+
+# ====================================================================== library
+@dataclass
+class RetrievalLibrary:
+    """Reduced procedural hairstyles to rank against a portrait.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n_styles, n_strands, n_points, 3), float32
+        Every hairstyle's strands, root first, in the head frame, in metres.
+    entries : list of dict
+        ``{"family", "seed", "params"}`` of each hairstyle: enough to regenerate it at
+        any resolution with :func:`~struct2hair.library.generate_hairstyle`.
+    root_index : ndarray of int, shape (n_strands,)
+        The head roots the reduced strands grow from.
+    meta : dict
+        ``head`` digest, ``library_version``, ``families``, build options.
+    """
+
+    points: np.ndarray
+    entries: list[dict]
+    root_index: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.points = np.asarray(self.points, np.float32)
+        if self.points.ndim != 4 or self.points.shape[-1] != 3 or self.points.shape[2] < 2:
+            raise InputError(f"retrieval points must have shape (styles, strands, points>=2, "
+                             f"3), got {self.points.shape}")
+        if len(self.entries) != len(self.points):
+            raise InputError(f"{len(self.entries)} entries for {len(self.points)} hairstyles")
+        self.root_index = np.asarray(self.root_index, np.int64)
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def strands(self, i: int) -> Strands:
+        """The reduced strands of hairstyle ``i``."""
+        return Strands.from_array(self.points[int(i)])
+
+    def save(self, path) -> None:
+        """Write an ``.npz`` (atomically: a temporary file renamed)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, points=self.points, root_index=self.root_index,
+                            entries=np.array(json.dumps(self.entries)),
+                            meta=np.array(json.dumps(self.meta)))
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> RetrievalLibrary:
+        """Read a library written by :meth:`save` (:class:`InputError` if it is not one)."""
+        try:
+            with np.load(Path(path), allow_pickle=False) as z:
+                return cls(points=z["points"], root_index=z["root_index"],
+                           entries=json.loads(str(z["entries"])),
+                           meta=json.loads(str(z["meta"])))
+        except (OSError, KeyError, ValueError) as exc:
+            raise InputError(f"{path} is not a retrieval library: {exc}") from None
+
+
+def _head_digest(head) -> str:
+    h = hashlib.sha1()
+    for arr in (head.roots, head.landmarks, head.vertices):
+        h.update(np.ascontiguousarray(arr, np.float32).tobytes())
+    return h.hexdigest()[:12]
+
+
+def _family_seed(family_index: int, j: int) -> int:
+    return RETRIEVAL_SEED_BASE + 1000 * int(family_index) + int(j)
+
+
+def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
+                            n_strands: int = _DEFAULT_STRANDS, n_points: int = _DEFAULT_POINTS,
+                            families=None, progress: bool = True) -> RetrievalLibrary:
+    """Grow ``count`` reduced library hairstyles on ``head``, families cycling.
+
+    Parameters
+    ----------
+    head : Head
+        The head the hairstyles grow on (the reconstruction's head).
+    count : int
+        Number of hairstyles, 1 to 10,000 (default 204: every family many times).
+    n_strands, n_points : int
+        Strands per hairstyle (evenly spread roots) and points per strand.
+    families : sequence of str, optional
+        Default every family of :data:`struct2hair.library.FAMILIES`.
+    progress : bool
+        Show a tqdm progress bar.
+
+    Returns
+    -------
+    RetrievalLibrary
+        Hairstyle ``j`` of family ``f`` (its index in ``families``) has seed
+        ``RETRIEVAL_SEED_BASE + 1000 f + j``.
+    """
+    from tqdm.auto import tqdm
+
+    from .library import FAMILIES, generate_hairstyle
+
+    families = tuple(families or FAMILIES)
+    count = int(count)
+    if not 1 <= count <= 10_000:
+        raise InputError(f"count must be between 1 and 10000, got {count}")
+    n_strands = int(n_strands)
+    if not 1 <= n_strands <= len(head.roots):
+        raise InputError(f"n_strands must be between 1 and {len(head.roots)}, got {n_strands}")
+    points, entries = [], []
+    for i in tqdm(range(count), desc="retrieval library", unit="hairstyle",
+                  disable=not progress):
+        fi = i % len(families)
+        seed = _family_seed(fi, i // len(families))
+        strands, params = generate_hairstyle(families[fi], head, seed=seed,
+                                             n_strands=n_strands, n_points=n_points)
+        points.append(strands.points.reshape(n_strands, n_points, 3))
+        entries.append({"family": families[fi], "seed": seed,
+                        "params": {k: v for k, v in params.items()
+                                   if k not in ("family", "seed")}})
+    from .library import LIBRARY_VERSION
+
+    meta = {"head": _head_digest(head), "library_version": LIBRARY_VERSION,
+            "retrieval_version": RETRIEVAL_VERSION, "families": list(families),
+            "count": count, "n_strands": n_strands, "n_points": n_points}
+    return RetrievalLibrary(np.stack(points), entries,
+                            np.sort(head.spread_root_indices(n_strands)), meta)
+
+
+def default_retrieval_library(head=None, *, cache_dir=None, progress: bool = True,
+                              count: int = _DEFAULT_COUNT, rebuild: bool = False
+                              ) -> RetrievalLibrary:
+    """The retrieval library of ``head``, built once and cached on disk.
+
+    The cache file ``retrieval_<key>.npz`` in ``cache_dir`` (default
+    :func:`struct2hair.paths.data_dir`) is keyed by :data:`RETRIEVAL_VERSION`, the
+    library's version and families, the head's geometry and the options, so a change
+    of any of them builds a new one (about 20 s on 2 cores for the default).
+
+    Parameters
+    ----------
+    head : Head, optional
+        Default the standard head.
+    cache_dir : path, optional
+    progress : bool
+        Progress bar while building.
+    count : int
+        Hairstyles in the library.
+    rebuild : bool
+        Ignore an existing cache.
+
+    Returns
+    -------
+    RetrievalLibrary
+    """
+    from .library import FAMILIES, LIBRARY_VERSION
+    from .paths import data_dir
+
+    if head is None:
+        from .head import standard_head
+
+        head = standard_head()
+    key = hashlib.sha256(json.dumps([RETRIEVAL_VERSION, LIBRARY_VERSION, list(FAMILIES),
+                                     _head_digest(head), int(count), _DEFAULT_STRANDS,
+                                     _DEFAULT_POINTS]).encode()).hexdigest()[:12]
+    folder = Path(cache_dir) if cache_dir is not None else data_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"retrieval_{key}.npz"
+    if path.exists() and not rebuild:
+        try:
+            return RetrievalLibrary.load(path)
+        except InputError:
+            pass  # a damaged cache is rebuilt
+    lib = build_retrieval_library(head, count=count, progress=progress)
+    lib.save(path)
+    return lib
+
+
+# ====================================================================== projection
+def project_points(camera, points) -> tuple[np.ndarray, np.ndarray]:
+    """Image positions (pixels) and depths (metres) of head-frame points, (N, 2), (N,).
+
+    The same numbers as :meth:`AffineCamera.project` / :meth:`~AffineCamera.depth`,
+    computed with ``einsum``: a BLAS product of an (N, 3) by a (3, 2) matrix is many
+    times slower on some builds, and the fitted path projects millions of points.
+    """
+    pts = np.asarray(points, np.float64)
+    P = np.asarray(camera.P, np.float64)
+    uv = np.einsum("nd,kd->nk", pts, P[:, :3]) + P[:, 3]
+    return uv, np.einsum("nd,d->n", pts, np.asarray(camera.view_direction, np.float64))
+
+
+def unproject_points(camera, uv, depth) -> np.ndarray:
+    """Head-frame points with image position ``uv`` and depth ``depth`` (N, 3), as
+    :meth:`AffineCamera.unproject` computes them (one 3x3 inverse, then ``einsum``)."""
+    P = np.asarray(camera.P, np.float64)
+    system = np.vstack([P[:, :3], camera.view_direction])
+    inv = np.linalg.inv(system)
+    rhs = np.column_stack([np.asarray(uv, np.float64) - P[:, 3], np.asarray(depth, np.float64)])
+    return np.einsum("kd,nd->nk", inv, rhs)
+
+
+class HeadOccluder:
+    """The head's projection through a camera, to hide the hair behind it.
+
+    Parameters
+    ----------
+    head : Head
+    camera : AffineCamera
+    shape : (int, int)
+        ``(height, width)`` of the raster, in pixels of ``scale``-scaled image space.
+    scale : float
+        Raster pixels per image pixel.
+
+    Notes
+    -----
+    A hair point is hidden when it projects inside the head's silhouette and lies
+    behind the head's front surface there (a 3 mm tolerance): the front surface's depth
+    per pixel is the largest depth of the head's triangles drawn there.
+    """
+
+    def __init__(self, head, camera, shape, scale: float = 1.0):
+        import cv2
+
+        self.shape = (int(shape[0]), int(shape[1]))
+        self.scale = float(scale)
+        verts = np.asarray(head.vertices, np.float64)
+        uv, depth = project_points(camera, verts)
+        uv = uv * self.scale
+        faces = np.asarray(head.faces, np.int64)
+        # Silhouette and front depth from the (dense, ~2 mm) mesh vertices splatted and
+        # closed: much faster than filling every triangle, and as exact at this scale.
+        iu = np.clip(np.round(uv[:, 0]).astype(int), 0, self.shape[1] - 1)
+        iv = np.clip(np.round(uv[:, 1]).astype(int), 0, self.shape[0] - 1)
+        on = ((uv[:, 0] >= 0) & (uv[:, 0] <= self.shape[1] - 1) & (uv[:, 1] >= 0)
+              & (uv[:, 1] <= self.shape[0] - 1))
+        spacing = float(np.median(np.linalg.norm(verts[faces[:, 0]] - verts[faces[:, 1]],
+                                                 axis=1))) * camera.decompose()[1] * self.scale
+        r = max(1, int(np.ceil(spacing)))
+        splat = np.zeros(self.shape, np.uint8)
+        splat[iv[on], iu[on]] = 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        from scipy.ndimage import binary_fill_holes, grey_dilation
+
+        self.mask = binary_fill_holes(cv2.morphologyEx(splat, cv2.MORPH_CLOSE, kernel) > 0)
+        front = np.full(self.shape, -np.inf)
+        np.maximum.at(front, (iv[on], iu[on]), depth[on])
+        for _ in range(r + 2):
+            empty = ~np.isfinite(front)
+            if not (empty & self.mask).any():
+                break
+            grown = grey_dilation(np.where(np.isfinite(front), front, -1e9), size=3)
+            front = np.where(empty & (grown > -1e8), grown, front)
+        self.front_depth = np.where(np.isfinite(front), front, -np.inf)
+
+    def hidden(self, uv_scaled: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Which points (raster coordinates, depths in metres) the head hides."""
+        iu = np.clip(np.round(uv_scaled[:, 0]).astype(np.int64), 0, self.shape[1] - 1)
+        iv = np.clip(np.round(uv_scaled[:, 1]).astype(np.int64), 0, self.shape[0] - 1)
+        inside = ((uv_scaled[:, 0] >= 0) & (uv_scaled[:, 0] < self.shape[1])
+                  & (uv_scaled[:, 1] >= 0) & (uv_scaled[:, 1] < self.shape[0]))
+        return inside & self.mask[iv, iu] & (depth < self.front_depth[iv, iu] - 0.003)
+
+
+def _segments_of(points: np.ndarray, offsets: np.ndarray | None):
+    """Start and end indices of the segments of strands laid end to end."""
+    n = len(points)
+    start = np.arange(n - 1)
+    if offsets is not None:
+        last = np.zeros(n, bool)
+        last[np.asarray(offsets[1:], np.int64) - 1] = True
+        start = start[~last[:-1]]
+    return start, start + 1
+
+
+def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None,
+                    radius_px: float | None = None, with_orientation: bool = False):
+    """The hair region a hairstyle covers in the image, seen through ``camera``.
+
+    Strand segments are sampled densely (about every raster pixel), the samples the
+    head hides are dropped (``occluder``), and the rest are splatted and closed by a
+    disc of ``radius_px``, as :func:`struct2hair.eval_set.hair_region_mask` closes a
+    strand render into the region a person would paint.
+
+    Parameters
+    ----------
+    strands : Strands or ndarray (n_strands, n_points, 3)
+        The hairstyle, head frame, metres.
+    camera : AffineCamera
+    shape : (int, int)
+        ``(height, width)`` of the raster.
+    scale : float
+        Raster pixels per image pixel (``< 1`` for a fast low-resolution silhouette).
+    occluder : HeadOccluder, optional
+        Built for the same camera, shape and scale; without it nothing is hidden.
+    radius_px : float, optional
+        Closing radius in raster pixels (default 1.5 % of the raster's larger side).
+    with_orientation : bool
+        Also return the strand direction per pixel.
+
+    Returns
+    -------
+    mask : ndarray of bool, shape ``shape``
+    theta : ndarray of float, shape ``shape`` (only with ``with_orientation``)
+        Undirected 2D direction in radians (NaN where no strand sample falls), the
+        mean of the doubled angles of the samples in each pixel.
+    """
+    import cv2
+
+    if isinstance(strands, Strands):
+        pts = strands.points.astype(np.float64)
+        offsets = strands.offsets
+    else:
+        arr = np.asarray(strands, np.float64)
+        if arr.ndim != 3 or arr.shape[-1] != 3:
+            raise InputError(f"strands must be a Strands or an (n, points, 3) array, got "
+                             f"shape {arr.shape}")
+        pts = arr.reshape(-1, 3)
+        offsets = np.arange(0, arr.shape[0] + 1) * arr.shape[1]
+    h, w = int(shape[0]), int(shape[1])
+    mask = np.zeros((h, w), bool)
+    theta = np.full((h, w), np.nan) if with_orientation else None
+    if len(pts) < 2:
+        return (mask, theta) if with_orientation else mask
+    uv, depth = project_points(camera, pts)
+    uv *= scale
+    hidden = (occluder.hidden(uv, depth) if occluder is not None
+              else np.zeros(len(pts), bool))
+    a, b = _segments_of(pts, offsets)
+    seg = np.linalg.norm(uv[b] - uv[a], axis=1)
+    n_sub = int(np.clip(np.ceil(np.percentile(seg, 95)), 1, 8)) if len(seg) else 1
+    t = ((np.arange(n_sub) + 0.5) / n_sub).astype(np.float32)
+    ua, ub = uv[a].astype(np.float32), uv[b].astype(np.float32)
+    su = (ua[:, None, :] * (1 - t)[None, :, None] + ub[:, None, :] * t[None, :, None])
+    # A sample is hidden when the strand point it is nearer to is.
+    sh = np.where(t[None, :] < 0.5, hidden[a, None], hidden[b, None])
+    su = su.reshape(-1, 2)
+    keep = ~sh.reshape(-1)
+    keep &= (su[:, 0] >= 0) & (su[:, 0] <= w - 1) & (su[:, 1] >= 0) & (su[:, 1] <= h - 1)
+    iu = np.round(su[keep, 0]).astype(np.int64)
+    iv = np.round(su[keep, 1]).astype(np.int64)
+    mask[iv, iu] = True
+    r = radius_px if radius_px is not None else max(1.0, 0.015 * max(h, w))
+    r = max(1, int(round(r)))
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+    if not with_orientation:
+        return closed
+    d = (uv[b] - uv[a])
+    ang = np.repeat(2.0 * np.arctan2(d[:, 1], d[:, 0]), n_sub)[keep]
+    flat = iv * w + iu
+    c = np.bincount(flat, np.cos(ang), minlength=h * w).reshape(h, w)
+    s = np.bincount(flat, np.sin(ang), minlength=h * w).reshape(h, w)
+    hit = (c * c + s * s) > 1e-12
+    theta[hit] = (0.5 * np.arctan2(s[hit], c[hit])) % np.pi
+    return closed, theta
+
+
+# ====================================================================== length class
+def length_class(mask, landmarks_uv) -> int:
+    """Where the hair region ends relative to the face: an index of :data:`LENGTH_CLASSES`.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+        Hair region.
+    landmarks_uv : ndarray, shape (68, 2)
+        The 68 facial landmarks in the same pixel frame (e.g. the head's landmarks
+        projected through the fitted camera).
+
+    Returns
+    -------
+    int
+        0 above the middle of the ears (landmarks 1/15), 1 down to the ear lobes
+        (landmarks 3/13), 2 to the jaw (landmarks 5/11), 3 to the chin (landmark 8) plus
+        a quarter of the eye-to-chin height, 4 below that (shoulders and longer).
+
+    Notes
+    -----
+    The lowest hair row is the lowest row at least 8 % as wide (and 2 pixels) as the
+    widest hair row, so that a few stray pixels do not make a buzz cut "long"; image rows
+    grow downwards.
+    """
+    m = np.asarray(mask, bool)
+    lm = np.asarray(landmarks_uv, np.float64)
+    if lm.shape != (68, 2):
+        raise InputError(f"landmarks must be 68 points (68, 2), got {lm.shape}")
+    if not m.any():
+        return 0
+    rows = m.sum(axis=1)
+    enough = rows >= max(2.0, 0.08 * rows.max())
+    lowest = float(np.flatnonzero(enough).max())
+    eye = lm[36:48, 1].mean()
+    chin = lm[8, 1]
+    # Rows grow downwards: "ends above a level" is "lowest row < the level's row".
+    thresholds = (lm[[1, 15], 1].mean(),    # the ears' middle
+                  lm[[3, 13], 1].mean(),    # ear lobes / jaw corners
+                  lm[[5, 11], 1].mean(),    # the jaw
+                  chin + 0.25 * (chin - eye))
+    return int(np.searchsorted(np.asarray(thresholds), lowest, side="right"))
+
+
+# ====================================================================== ranking
+@dataclass
+class Candidate:
+    """One ranked library hairstyle."""
+
+    index: int
+    family: str
+    seed: int
+    params: dict
+    score: float
+    boundary: float
+    orientation_deg: float
+    length_class: int
+
+    def to_dict(self) -> dict:
+        return {"index": self.index, "family": self.family, "seed": self.seed,
+                "score": round(self.score, 4), "boundary": round(self.boundary, 4),
+                "orientation_deg": round(self.orientation_deg, 2),
+                "length_class": LENGTH_CLASSES[self.length_class]}
+
+
+def _boundary(mask: np.ndarray) -> np.ndarray:
+    import cv2
+
+    m = mask.astype(np.uint8)
+    return (m - cv2.erode(m, np.ones((3, 3), np.uint8))) > 0
+
+
+def _distance_to(mask_boundary: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.distanceTransform((~mask_boundary).astype(np.uint8), cv2.DIST_L2, 3)
+
+
+def _downsampled_orientation(theta, confidence, region, shape):
+    """The photo's orientation map at the raster size (doubled-angle averaging)."""
+    import cv2
+
+    th = np.asarray(theta, np.float64)
+    conf = np.ones_like(th) if confidence is None else np.asarray(confidence, np.float64)
+    ok = np.isfinite(th) & np.asarray(region, bool) & np.isfinite(conf)
+    wgt = np.where(ok, np.clip(conf, 0, None) + 1e-6, 0.0)
+    c = cv2.resize(np.where(ok, np.cos(2 * th), 0) * wgt, shape[::-1], interpolation=cv2.INTER_AREA)
+    s = cv2.resize(np.where(ok, np.sin(2 * th), 0) * wgt, shape[::-1], interpolation=cv2.INTER_AREA)
+    out = np.full(shape, np.nan)
+    hit = (c * c + s * s) > 1e-12
+    out[hit] = (0.5 * np.arctan2(s[hit], c[hit])) % np.pi
+    return out
+
+
+def _check_region(region, camera) -> np.ndarray:
+    m = np.asarray(region)
+    if m.ndim != 2:
+        raise InputError(f"the hair region must be a 2D mask, got shape {m.shape}")
+    m = m.astype(bool) if m.dtype == bool else m > (127 if m.dtype == np.uint8 else 0.5)
+    if not m.any():
+        from .errors import NoHairError
+
+        raise NoHairError("the hair region is empty: there is no hair to match",
+                          code="no_hair")
+    size = getattr(camera, "image_size", None)
+    if size is not None and tuple(size) != (m.shape[1], m.shape[0]):
+        raise InputError(f"the camera is for a {size[0]}x{size[1]} image but the hair region "
+                         f"is {m.shape[1]}x{m.shape[0]}")
+    return m
+
+
+def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=None,
+                    confidence=None, orientation_weight: float = 0.5,
+                    work_side: int = _WORK_SIDE, length_tolerance: int = 1,
+                    n_fine: int = 40) -> list[Candidate]:
+    """Rank the library hairstyles by how well their projection matches the portrait.
+
+    Parameters
+    ----------
+    library : RetrievalLibrary
+        Built on ``head``.
+    head : Head
+    camera : AffineCamera
+        The portrait's (fitted) camera.
+    region : ndarray (H, W)
+        The portrait's hair region (bool, or alpha in [0, 1], or uint8).
+    theta, confidence : ndarray (H, W), optional
+        The photo's orientation map (radians, undirected) and its confidence; without
+        them only the silhouette counts.
+    orientation_weight : float
+        Weight of the mean orientation difference (in units of 90°) against the
+        boundary distance (in eye spans).
+    work_side : int
+        Longer side of the raster the silhouettes are compared on, pixels.
+    length_tolerance : int
+        Candidates whose length class differs from the portrait's by more are left out
+        (all are kept when none is within it).
+    n_fine : int
+        Candidates scored again at ``work_side`` with the flow term after a first pass
+        on every one at half the size without it.
+
+    Returns
+    -------
+    list of Candidate
+        Best (lowest score) first; only the candidates that passed the length filter;
+        the ``n_fine`` refined ones first, then the rest in their coarse order.
+
+    Raises
+    ------
+    NoHairError
+        If the region is empty.
+    InputError
+        If the region does not fit the camera's image size, or the library was built on
+        another head.
+    """
+    if library.meta.get("head") not in (None, _head_digest(head)):
+        raise InputError("the retrieval library was built on another head; build one for "
+                         "this head with build_retrieval_library(head)")
+    target = _check_region(region, camera)
+    photo = (theta, confidence)
+    # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
+    # silhouette and flow at the work size for the best few dozen.
+    coarse = _score(library, range(len(library)), head, camera, target, (None, None),
+                    max(32, work_side // 2), orientation_weight)
+    target_class = coarse.pop("target_class")
+    classes = {c.index: c.length_class for c in coarse["candidates"]}
+    near = [c for c in coarse["candidates"]
+            if abs(c.length_class - target_class) <= length_tolerance]
+    chosen = sorted(near or coarse["candidates"], key=lambda c: (c.score, c.index))
+    fine_ids = [c.index for c in chosen[:max(1, int(n_fine))]]
+    fine = _score(library, fine_ids, head, camera, target, photo, work_side,
+                  orientation_weight)["candidates"]
+    for c in fine:  # the length class of the coarse pass decided the filter
+        c.length_class = classes[c.index]
+    rest = [c for c in chosen[len(fine_ids):]]
+    worst = max((c.score for c in fine), default=0.0)
+    for c in rest:  # keep the order: unrefined ones rank after every refined one
+        c.score = worst + c.score
+    return sorted(fine, key=lambda c: (c.score, c.index)) + rest
+
+
+def _score(library, indices, head, camera, target, photo, work_side, orientation_weight):
+    import cv2
+
+    h, w = target.shape
+    scale = float(work_side) / max(h, w)
+    shape = (max(8, int(round(h * scale))), max(8, int(round(w * scale))))
+    small = cv2.resize(target.astype(np.float32), shape[::-1], interpolation=cv2.INTER_AREA) > 0.5
+    if not small.any():
+        small = cv2.resize(target.astype(np.uint8), shape[::-1],
+                           interpolation=cv2.INTER_NEAREST) > 0
+    occluder = HeadOccluder(head, camera, shape, scale)
+    lm = camera.project(head.landmarks) * scale
+    ocular = max(1e-6, float(np.linalg.norm(lm[36] - lm[45])))
+    target_edge = _boundary(small)
+    target_dist = _distance_to(target_edge)
+    theta, confidence = photo
+    photo_theta = (None if theta is None else
+                   _downsampled_orientation(theta, confidence, target, shape))
+    out = []
+    for i in indices:
+        if photo_theta is None:
+            mask, th = hair_silhouette(library.points[i], camera, shape, scale=scale,
+                                       occluder=occluder), None
+        else:
+            mask, th = hair_silhouette(library.points[i], camera, shape, scale=scale,
+                                       occluder=occluder, with_orientation=True)
+        edge = _boundary(mask)
+        if not edge.any():
+            bd = float(np.hypot(*shape))
+        else:
+            bd = 0.5 * (float(target_dist[edge].mean())
+                        + float(_distance_to(edge)[target_edge].mean()))
+        ang = 45.0  # no flow to compare: a neutral middle value
+        if th is not None:
+            both = np.isfinite(th) & np.isfinite(photo_theta) & small
+            if both.any():
+                d = np.abs(th[both] - photo_theta[both]) % np.pi
+                ang = float(np.degrees(np.minimum(d, np.pi - d)).mean())
+        e = library.entries[i]
+        out.append(Candidate(int(i), e["family"], int(e["seed"]), dict(e["params"]),
+                             bd / ocular + orientation_weight * ang / 90.0, bd / ocular,
+                             ang, length_class(mask, lm)))
+    return {"candidates": out, "target_class": length_class(small, lm)}
+
+
+def regenerate(candidate: Candidate, head, *, n_strands: int, n_points: int = 100) -> Strands:
+    """Grow a ranked hairstyle again at ``n_strands`` strands of ``n_points`` points.
+
+    Raises
+    ------
+    Struct2HairError
+        From :func:`~struct2hair.library.generate_hairstyle` (e.g. a family this version
+        of the library no longer has).
+    """
+    from .library import generate_hairstyle
+
+    try:
+        strands, _ = generate_hairstyle(candidate.family, head, seed=candidate.seed,
+                                        params=candidate.params, n_strands=int(n_strands),
+                                        n_points=int(n_points))
+    except Struct2HairError:
+        raise
+    return strands

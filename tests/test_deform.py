@@ -1,0 +1,165 @@
+"""Deformation of a hairstyle to a hair region, and the fitted reconstruction."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from struct2hair.deform import boundary_correspondences, deform_strands, fit_warp
+from struct2hair.errors import InputError
+from struct2hair.eval_set import eval_camera, hair_region_mask
+from struct2hair.evaluation import mask_iou
+from struct2hair.library import generate_hairstyle
+from struct2hair.render import render_ground_truth
+from struct2hair.retrieval import build_retrieval_library, hair_silhouette
+from struct2hair.strands import Strands
+
+
+def _disc(shape, centre, radius):
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    return (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 <= radius ** 2
+
+
+def test_correspondences_of_concentric_discs_are_radial():
+    src, dst = boundary_correspondences(_disc((100, 100), (50, 50), 20),
+                                        _disc((100, 100), (50, 50), 30), n_points=60)
+    assert len(src) >= 100
+    r_src = np.linalg.norm(src - 50, axis=1)
+    r_dst = np.linalg.norm(dst - 50, axis=1)
+    assert np.allclose(r_src, 20, atol=1.5) and np.allclose(r_dst, 30, atol=1.5)
+    # Each pair points outwards along the radius.
+    radial = (src - 50) / r_src[:, None]
+    assert np.all(np.einsum("nd,nd->n", dst - src, radial) > 8)
+
+
+def test_correspondences_do_not_cross_a_band():
+    """A point on the inner side of a ring is not pulled to its outer side."""
+    ring = _disc((120, 120), (60, 60), 40) & ~_disc((120, 120), (60, 60), 30)
+    wider = _disc((120, 120), (60, 60), 44) & ~_disc((120, 120), (60, 60), 26)
+    # RETR_EXTERNAL: only the outer boundaries take part; they move 4 px outwards.
+    src, dst = boundary_correspondences(ring, wider)
+    shift = np.linalg.norm(dst - src, axis=1)
+    assert shift.max() < 7
+
+
+def test_warp_field_is_bounded_and_vanishes_far_away():
+    src = np.array([[50.0, 50.0], [52.0, 50.0], [50.0, 52.0]])
+    warp = fit_warp(src, src + [5.0, 0.0], (200, 200), sigma=10.0, grid_step=4.0)
+    d = warp(np.array([[51.0, 51.0], [190.0, 190.0]]))
+    assert 0 < d[0, 0] <= 5.0 + 1e-9 and abs(d[0, 1]) < 1e-6
+    assert np.abs(d[1]).max() < 1e-3
+    with pytest.raises(InputError):
+        fit_warp(src, src[:2], (10, 10))
+
+
+@pytest.fixture(scope="module")
+def bob(diffusion_head):
+    return generate_hairstyle("bob", diffusion_head, seed=11, n_strands=400, n_points=40)[0]
+
+
+def test_deformation_maps_a_silhouette_onto_a_wider_target(bob, diffusion_head):
+    """The target is the same hairstyle made 15 % wider about the head's axis: the
+    deformed silhouette must cover it far better than the original does."""
+    head = diffusion_head
+    camera = eval_camera(256, yaw_deg=5.0)
+    centre = np.asarray(head.roots, np.float64).mean(axis=0)
+    wide = bob.points.astype(np.float64).copy()
+    wide[:, 0] = centre[0] + 1.15 * (wide[:, 0] - centre[0])
+    wide = Strands(head.push_outside(wide, margin=0.0).astype(np.float32), bob.offsets)
+    target = hair_region_mask(render_ground_truth(wide, camera.P, 256, head=head).mask)
+    before = hair_region_mask(render_ground_truth(bob, camera.P, 256, head=head).mask)
+    out, info = deform_strands(bob, camera, target, head)
+    after = hair_region_mask(render_ground_truth(out, camera.P, 256, head=head).mask)
+    assert mask_iou(before, target) < 0.85
+    assert mask_iou(after, target) >= 0.9
+    assert info["iou_after"] > info["iou_before"]
+    # Roots exactly kept, the same point counts, nothing inside the head.
+    assert np.array_equal(out.roots, bob.roots) and np.array_equal(out.counts, bob.counts)
+    body = np.ones(len(out.points), bool)
+    body[out.offsets[:-1]] = False
+    assert head.signed_distance(out.points[body]).min() > 0.0009
+
+
+def test_deformation_to_its_own_silhouette_barely_moves(bob, diffusion_head):
+    camera = eval_camera(256)
+    own = hair_region_mask(render_ground_truth(bob, camera.P, 256, head=diffusion_head).mask)
+    _, info = deform_strands(bob, camera, own, diffusion_head)
+    assert info["mean_shift_px"] < 2.0 and info["iou_after"] >= info["iou_before"] - 0.02
+
+
+# ---------------------------------------------------------------------- fitted
+@pytest.fixture(scope="module")
+def fitted_case(diffusion_head):
+    from struct2hair.fitted import fit_hairstyle
+
+    lib = build_retrieval_library(diffusion_head, count=8, n_strands=150, n_points=16,
+                                  families=("buzz", "bob", "long_straight", "side_part"),
+                                  progress=False)
+    truth = generate_hairstyle("bob", diffusion_head, seed=900_123, n_strands=800)[0]
+    camera = eval_camera(256, yaw_deg=-8.0)
+    gt = render_ground_truth(truth, camera.P, 256, head=diffusion_head)
+    region = hair_region_mask(gt.mask)
+    result = fit_hairstyle(region, camera, diffusion_head, lib, theta=gt.orientation,
+                           n_strands=1000, n_guides=300, seed=4)
+    return result, region, camera
+
+
+def test_fitted_output_stays_outside_the_head_and_inside_the_region(fitted_case,
+                                                                   diffusion_head):
+    from struct2hair.fitted import default_band_px
+
+    result, region, camera = fitted_case
+    strands = result.strands
+    assert 800 <= len(strands) <= 1000
+    assert result.candidates[0]["family"] == "bob"
+    sd = diffusion_head.signed_distance(strands.points)
+    body = np.ones(len(sd), bool)
+    body[strands.offsets[:-1]] = False
+    assert sd[body].min() > 0.0009 and sd.min() > -1e-3
+    # Every point the head does not hide projects into the region dilated by the band
+    # (checked with the evaluation renderer's strand mask, 1 px of strand width more).
+    band = default_band_px(region.shape) + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))
+    allowed = cv2.dilate(region.astype(np.uint8), kernel) > 0
+    shown = render_ground_truth(strands, camera.P, 256, head=diffusion_head).mask
+    assert np.count_nonzero(shown & ~allowed) <= 0.002 * np.count_nonzero(shown)
+    assert mask_iou(hair_region_mask(shown), region) > 0.85
+
+
+def test_clip_cuts_a_planted_stray(diffusion_head):
+    from struct2hair.fitted import clip_to_region
+
+    camera = eval_camera(200)
+    i = int(np.argmax(diffusion_head.roots[:, 2]))  # the most frontal root: it shows
+    root = diffusion_head.roots[i].astype(np.float64)
+    up = np.asarray(diffusion_head.root_normals[i], np.float64)
+    up /= np.linalg.norm(up)
+    # A strand 5 cm out along the scalp normal, then 10 cm sideways: over the background.
+    path = np.vstack([root + 0.002 * k * up for k in range(25)]
+                     + [root + 0.05 * up + [0.004 * k, 0, 0] for k in range(1, 26)])
+    strands = Strands.from_list([path])
+    region = np.zeros((200, 200), bool)
+    uv = camera.project(path[:5])
+    region[int(uv[:, 1].min()) - 3:int(uv[:, 1].max()) + 4,
+           int(uv[:, 0].min()) - 3:int(uv[:, 0].max()) + 4] = True
+    out, report = clip_to_region(strands, camera, region, diffusion_head, band_px=0)
+    assert report == {"cut": 1, "dropped": 0, "band_px": 0}
+    # Cut where it leaves the box, before the sideways part: a prefix of the path.
+    n = int(out.counts[0])
+    assert 5 <= n < 25 and np.allclose(out.points, path[:n])
+    u, v = np.round(camera.project(path[:n + 1])).astype(int).T
+    assert region[v[:n], u[:n]].all() and not region[v[n], u[n]]
+    # A stray whose root shows outside the region is dropped.
+    out, report = clip_to_region(strands, camera, np.roll(region, 60, axis=1),
+                                 diffusion_head, band_px=0)
+    assert len(out) == 0 and report["dropped"] == 1
+
+
+def test_silhouette_of_an_array_and_of_strands_agree(bob):
+    camera = eval_camera(128)
+    arr = bob.points.reshape(len(bob), -1, 3)
+    assert np.array_equal(hair_silhouette(arr, camera, (128, 128)),
+                          hair_silhouette(bob, camera, (128, 128)))
+    with pytest.raises(InputError):
+        hair_silhouette(arr[:, :, :2], camera, (128, 128))

@@ -1,0 +1,133 @@
+"""Retrieval of a whole library hairstyle from a portrait's hair region."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from struct2hair.errors import InputError, NoHairError
+from struct2hair.eval_set import EVAL_SEED_BASE, eval_camera, hair_region_mask
+from struct2hair.render import render_ground_truth
+from struct2hair.retrieval import (
+    LENGTH_CLASSES,
+    RETRIEVAL_SEED_BASE,
+    RetrievalLibrary,
+    build_retrieval_library,
+    default_retrieval_library,
+    hair_silhouette,
+    length_class,
+    project_points,
+    rank_hairstyles,
+    regenerate,
+    unproject_points,
+)
+
+FAMILIES = ("buzz", "bob", "long_straight", "curly", "tied_back", "side_part")
+
+
+@pytest.fixture(scope="module")
+def small_library(diffusion_head):
+    """Two hairstyles of six families, 150 strands of 16 points."""
+    return build_retrieval_library(diffusion_head, count=12, n_strands=150, n_points=16,
+                                   families=FAMILIES, progress=False)
+
+
+def test_library_layout_and_seeds(small_library):
+    lib = small_library
+    assert lib.points.shape == (12, 150, 16, 3)
+    assert [e["family"] for e in lib.entries[:6]] == list(FAMILIES)
+    seeds = [e["seed"] for e in lib.entries]
+    assert len(set(seeds)) == 12
+    # Disjoint from the evaluation sets (and from the CHS database's small seeds).
+    assert all(RETRIEVAL_SEED_BASE <= s < EVAL_SEED_BASE for s in seeds)
+
+
+def test_retrieval_returns_the_source_of_its_own_render(small_library, diffusion_head):
+    """Each hairstyle, rendered by the evaluation renderer (not the retrieval raster),
+    is its own best match, under a turned camera too, but for pairs of one family that
+    look alike from the front (two ponytails hidden behind the head): then the source
+    is second, after its look-alike sibling."""
+    exact = 0
+    for yaw in (0.0, 12.0):
+        camera = eval_camera(256, yaw_deg=yaw, pitch_deg=3.0)
+        for i in range(len(small_library)):
+            truth = render_ground_truth(small_library.strands(i), camera.P, 256,
+                                        head=diffusion_head)
+            ranked = rank_hairstyles(small_library, diffusion_head, camera,
+                                     hair_region_mask(truth.mask), theta=truth.orientation)
+            top = [c.index for c in ranked[:3]]
+            exact += top[0] == i
+            assert top[0] == i or (ranked[0].family == FAMILIES[i % 6] and top[1] == i), \
+                (yaw, i, top)
+    assert exact >= 20
+
+
+def test_regenerate_reproduces_the_reduced_hairstyle(small_library, diffusion_head):
+    ranked = rank_hairstyles(small_library, diffusion_head, eval_camera(256),
+                             hair_region_mask(render_ground_truth(
+                                 small_library.strands(3), eval_camera(256).P, 256,
+                                 head=diffusion_head).mask))
+    again = regenerate(ranked[0], diffusion_head, n_strands=150, n_points=16)
+    assert np.allclose(again.points, small_library.strands(3).points, atol=1e-6)
+
+
+def test_length_class_known_answers():
+    lm = np.zeros((68, 2))
+    lm[36:48, 1] = 100.0          # eyes
+    lm[[1, 15], 1] = 120.0        # middle of the ears
+    lm[[3, 13], 1] = 150.0        # ear lobes
+    lm[[5, 11], 1] = 180.0        # jaw
+    lm[8, 1] = 200.0              # chin; class 4 starts at 200 + 25
+    expected = {110: 0, 130: 1, 170: 2, 210: 3, 260: 4}
+    for lowest, cls in expected.items():
+        mask = np.zeros((300, 100), bool)
+        mask[20:lowest + 1, 30:70] = True
+        mask[lowest + 40:lowest + 41, 50] = lowest + 41 < 300  # a stray pixel is ignored
+        assert length_class(mask, lm) == cls, (lowest, LENGTH_CLASSES[cls])
+    with pytest.raises(InputError):
+        length_class(np.ones((4, 4), bool), np.zeros((5, 2)))
+
+
+def test_projection_helpers_match_the_camera(rng):
+    camera = eval_camera(300, yaw_deg=20, pitch_deg=-4)
+    pts = rng.normal(scale=0.1, size=(50, 3))
+    uv, depth = project_points(camera, pts)
+    assert np.allclose(uv, camera.project(pts)) and np.allclose(depth, camera.depth(pts))
+    assert np.allclose(unproject_points(camera, uv, depth), pts)
+
+
+def test_silhouette_hides_hair_behind_the_head(diffusion_head, small_library):
+    from struct2hair.retrieval import HeadOccluder
+
+    camera = eval_camera(128)
+    back = small_library.points[0].copy()
+    back = back[back[:, 0, 2] < np.median(back[:, 0, 2])]  # strands rooted at the back
+    shown = hair_silhouette(back, camera, (128, 128))
+    hidden = hair_silhouette(back, camera, (128, 128),
+                             occluder=HeadOccluder(diffusion_head, camera, (128, 128)))
+    assert hidden.sum() < 0.5 * shown.sum()
+
+
+def test_bad_input(small_library, diffusion_head):
+    camera = eval_camera(64)
+    with pytest.raises(NoHairError):
+        rank_hairstyles(small_library, diffusion_head, camera, np.zeros((64, 64), bool))
+    with pytest.raises(InputError, match="camera is for a 64x64"):
+        rank_hairstyles(small_library, diffusion_head, camera, np.ones((32, 32), bool))
+    with pytest.raises(InputError, match="another head"):
+        other = RetrievalLibrary(small_library.points, small_library.entries,
+                                 small_library.root_index, {"head": "0123"})
+        rank_hairstyles(other, diffusion_head, camera, np.ones((64, 64), bool))
+
+
+def test_default_library_is_cached(tmp_path, diffusion_head):
+    first = default_retrieval_library(diffusion_head, cache_dir=tmp_path, count=3,
+                                      progress=False)
+    files = list(tmp_path.glob("retrieval_*.npz"))
+    assert len(files) == 1
+    again = default_retrieval_library(diffusion_head, cache_dir=tmp_path, count=3,
+                                      progress=False)
+    assert np.array_equal(first.points, again.points) and first.entries == again.entries
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(InputError, match="not a retrieval library"):
+        RetrievalLibrary.load(tmp_path / "junk.npz")
