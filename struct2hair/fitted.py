@@ -185,7 +185,8 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
 def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   n_strands: int = 10_000, seed: int = 0, n_combine: int = 3,
                   n_guides: int = 1500, combine_margin: float = 0.02,
-                  band_px: int | None = None, progress=None) -> FittedResult:
+                  band_px: int | None = None, growth: str = "interpolate",
+                  cleanup: bool = False, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -212,6 +213,14 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         best's; weights ``exp(-(score - best) / margin)``.
     band_px : int, optional
         Matting band of the clip (:func:`default_band_px`).
+    growth : {"interpolate", "volume"}
+        ``interpolate``: each strand the blend of its winner's nearest deformed guides;
+        ``volume``: strands grown along the 3D orientation field of a hair volume made
+        from the deformed guides, carved to the region and constrained by the photo's
+        orientation map (:mod:`struct2hair.volume`; lengths then come from the volume).
+    cleanup : bool
+        Also run :func:`struct2hair.cleanup.clean_strands` (jumps, reversals, face,
+        isolated points, length outliers) after the clip.
     progress : callable, optional
         ``progress(fraction)`` after each step.
 
@@ -228,6 +237,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         raise InputError(f"n_strands must be between 1 and 200000, got {n_strands}")
     if int(n_combine) < 1 or int(n_guides) < 3:
         raise InputError("n_combine must be >= 1 and n_guides >= 3")
+    if growth not in ("interpolate", "volume"):
+        raise InputError(f"growth must be 'interpolate' or 'volume', got {growth!r}")
     timings: dict[str, float] = {}
     report = progress or (lambda fraction: None)
     t0 = time.perf_counter()
@@ -261,25 +272,32 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     roots = scalp_roots(head, n_strands, seed=seed)
-    owner = rng.choice(len(winners), size=len(roots), p=weights)
-    pieces = [None] * len(winners)
-    starts = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
-    for i in range(len(winners)):
-        mine = owner == i
-        if mine.any():
-            own = Strands.from_array(guides.points.reshape(len(guides), -1, 3)[
-                starts[i]:starts[i + 1]])
-            pieces[i] = densify_from_guides(own, head, roots[mine])
-    dense = np.zeros((len(roots), 100, 3), np.float32)
-    for i, piece in enumerate(pieces):
-        if piece is not None:
-            dense[owner == i] = piece.points.reshape(-1, 100, 3)
-    strands = Strands.from_array(dense)
+    if growth == "volume":
+        strands = _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
+                                  band_px, seed)
+    else:
+        owner = rng.choice(len(winners), size=len(roots), p=weights)
+        starts = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
+        dense = np.zeros((len(roots), 100, 3), np.float32)
+        per_guide = guides.points.reshape(len(guides), -1, 3)
+        for i in range(len(winners)):
+            mine = owner == i
+            if mine.any():
+                own = Strands.from_array(per_guide[starts[i]:starts[i + 1]])
+                dense[mine] = densify_from_guides(own, head, roots[mine]).points.reshape(
+                    -1, 100, 3)
+        strands = Strands.from_array(dense)
     timings["densify"] = time.perf_counter() - t0
     report(0.9)
 
     t0 = time.perf_counter()
     strands, clip_report = clip_to_region(strands, camera, region, head, band_px=band_px)
+    if cleanup and len(strands):
+        from .cleanup import clean_strands
+
+        strands, clip_report["cleanup"] = clean_strands(
+            strands, head, camera=camera, region_mask=region,
+            band_px=default_band_px(np.shape(region)) if band_px is None else band_px)
     timings["clip"] = time.perf_counter() - t0
     report(1.0)
     candidates = [dict(c.to_dict(), weight=float(w)) for c, w in zip(winners, weights,
@@ -288,6 +306,21 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                         guide_roots=np.concatenate(roots_idx), candidates=candidates,
                         meta={"deform": deform_info, "clip": clip_report,
                               "timings": timings, "n_ranked": len(ranked)})
+
+
+def _grow_in_volume(guides, head, camera, region, roots, theta, confidence, band_px, seed):
+    """Strands grown from ``roots`` in the hair volume of the deformed guides."""
+    from .retrieval import _check_region
+    from .volume import carve_to_region, constrain_orientation, grow_strands, volume_from_strands
+
+    mask = _check_region(region, camera)
+    band = default_band_px(mask.shape) if band_px is None else band_px
+    volume = volume_from_strands(guides, head)
+    volume = carve_to_region(volume, camera, mask, head=head, band_px=band)
+    if theta is not None:
+        conf = np.ones(mask.shape) if confidence is None else confidence
+        volume = constrain_orientation(volume, camera, theta, conf, mask, head=head)
+    return grow_strands(volume, head, roots, n_points=100, seed=seed)
 
 
 def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):

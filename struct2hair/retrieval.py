@@ -207,7 +207,7 @@ def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
 
 
 def default_retrieval_library(head=None, *, cache_dir=None, progress: bool = True,
-                              count: int = _DEFAULT_COUNT, rebuild: bool = False
+                              count: int | None = None, rebuild: bool = False
                               ) -> RetrievalLibrary:
     """The retrieval library of ``head``, built once and cached on disk.
 
@@ -223,8 +223,8 @@ def default_retrieval_library(head=None, *, cache_dir=None, progress: bool = Tru
     cache_dir : path, optional
     progress : bool
         Progress bar while building.
-    count : int
-        Hairstyles in the library.
+    count : int, optional
+        Hairstyles in the library (default 204, or 12 per family when that is more).
     rebuild : bool
         Ignore an existing cache.
 
@@ -239,6 +239,8 @@ def default_retrieval_library(head=None, *, cache_dir=None, progress: bool = Tru
         from .head import standard_head
 
         head = standard_head()
+    if count is None:
+        count = max(_DEFAULT_COUNT, 12 * len(FAMILIES))
     key = hashlib.sha256(json.dumps([RETRIEVAL_VERSION, LIBRARY_VERSION, list(FAMILIES),
                                      _head_digest(head), int(count), _DEFAULT_STRANDS,
                                      _DEFAULT_POINTS]).encode()).hexdigest()[:12]
