@@ -71,7 +71,9 @@ def _child(args) -> dict:
         from struct2hair.chs import CHSDatabase
 
         chs = CHSDatabase.load(args.chs)
-    pipeline = Pipeline(chs=chs, options={"n_strands": args.strands})
+    # The stage table below is the thesis method's (benchmarks/fitted_eval.py speed times
+    # the fitted one).
+    pipeline = Pipeline(chs=chs, options={"n_strands": args.strands, "method": "thesis"})
     setup = time.perf_counter() - t0
     runs, cpu = [], []
     result = None

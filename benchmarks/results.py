@@ -214,10 +214,13 @@ def run_pipeline_on_renders(ctx: Context) -> str:
 
     cases = ctx.eval_cases()
     check_held_out(ctx.db, cases)
-    pipe = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 4000 if ctx.quick else 10000})
+    n = 4000 if ctx.quick else 10000
+    pipes = {m: Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": n, "method": m})
+             for m in ("fitted", "thesis")}
     parts = []
     roots = ctx.head.roots[ctx.head.spread_root_indices(500)].astype(np.float64)
-    for mode in ("given camera", "estimated camera"):
+    for method, mode in [(m, c) for m in pipes for c in ("given camera", "estimated camera")]:
+        pipe = pipes[method]
         rows, failures, seconds = [], defaultdict(int), []
         landmark_px, camera_px = [], []
         for case in cases:
@@ -241,7 +244,7 @@ def run_pipeline_on_renders(ctx: Context) -> str:
                                                 head=ctx.head))
             row["family"] = case.meta["family"]
             rows.append(row)
-        head = (f"**{mode}**: {len(rows)} of {len(cases)} cases reconstructed"
+        head = (f"**{method} method, {mode}**: {len(rows)} of {len(cases)} cases reconstructed"
                 + (f" (failed: {dict(failures)})" if failures else "")
                 + (f", {statistics.mean(seconds):.1f} s per portrait" if seconds else "") + ".")
         if camera_px:
@@ -292,28 +295,30 @@ def run_real_portraits(ctx: Context) -> str:
     from struct2hair.eval_set import score_portrait_2d
     from struct2hair.pipeline import Pipeline
 
-    pipe = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 4000 if ctx.quick else 10000})
+    n = 4000 if ctx.quick else 10000
+    pipes = {m: Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": n, "method": m})
+             for m in ("fitted", "thesis")}
     rows = []
     portraits = _real_portraits()
     if ctx.quick:
         portraits = portraits[:2]
-    for name, image, trimap in portraits:
+    for (name, image, trimap), method in [(p, m) for p in portraits for m in pipes]:
         try:
-            res = pipe.run(image, trimap=trimap)
+            res = pipes[method].run(image, trimap=trimap)
         except Struct2HairError as exc:
-            rows.append([name, "user" if trimap is not None else "auto", None, None,
+            rows.append([name, method, "user" if trimap is not None else "auto", None, None,
                          f"failed: {exc.code}"])
             continue
         ref = trimap if trimap is not None else res.region.trimap
         s = score_portrait_2d(image, ref, res.strands, res.camera, head=ctx.head)["2d"]
-        rows.append([name, "reference mask" if trimap is not None else "auto trimap",
+        rows.append([name, method, "reference mask" if trimap is not None else "auto trimap",
                      s["iou"], s["hair_sale_deg"], f"{res.timings.get('total', 0):.1f} s"])
     return ("Real portraits have no 3D truth: the reconstruction is rendered with the "
             "estimated camera and compared with the hair region (the HairNet reference masks "
             "where the portrait has one, else the automatic trimap's sure-hair region — which "
             "the pipeline itself used, so that IoU is optimistic) and with the Gabor "
             "orientation field.\n\n"
-            + _table(["portrait", "reference", "IoU", "HairSale (°)", "time"], rows))
+            + _table(["portrait", "method", "reference", "IoU", "HairSale (°)", "time"], rows))
 
 
 # ============================================================== speed and scale
@@ -324,7 +329,7 @@ from skimage import data, transform
 from struct2hair.pipeline import Pipeline
 size, n = int(sys.argv[1]), int(sys.argv[2])
 img = (transform.resize(data.astronaut(), (size, size), anti_aliasing=True) * 255).astype(np.uint8)
-pipe = Pipeline(options={"n_strands": n})
+pipe = Pipeline(options={"n_strands": n, "method": "thesis"})
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 pipe.run(img)                      # warm-up: numba compilation, model loading
 t0 = time.perf_counter()
@@ -443,7 +448,8 @@ def run_database_size(ctx: Context) -> str:
     case = ctx.eval_cases()[0]
     from struct2hair.pipeline import Pipeline
 
-    res = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 1000}).run(
+    res = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 1000,
+                                                       "method": "thesis"}).run(
         case.portrait, trimap=case.trimap, camera=case.camera)
     strokes = res.sketch.strokes
     camera = eval_camera(512)

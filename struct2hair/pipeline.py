@@ -111,10 +111,10 @@ class PipelineOptions(BaseModel):
         Confidence-weighted refinement passes of the orientation field.
     scaled_orthographic : bool
         Project the fitted affine camera onto rotation + scale + translation (§5.1).
-    method : {"thesis", "fitted"}
-        ``thesis``: sketch strokes lifted to an HSD and diffused (chapters 4-5);
-        ``fitted``: a retrieved library hairstyle deformed to the photo
-        (:mod:`struct2hair.fitted`; ``n_strokes`` guides form its HSD).
+    method : {"fitted", "thesis"}
+        ``fitted`` (default): a retrieved library hairstyle deformed to the photo
+        (:mod:`struct2hair.fitted`; ``n_strokes`` guides form its HSD); ``thesis``:
+        sketch strokes lifted to an HSD and diffused (chapters 4-5).
 
     Examples
     --------
@@ -137,7 +137,7 @@ class PipelineOptions(BaseModel):
     n_orientations: int = Field(32, ge=4, le=180)
     refine_passes: int = Field(2, ge=0, le=10)
     scaled_orthographic: bool = True
-    method: Literal["fitted", "thesis"] = "thesis"
+    method: Literal["fitted", "thesis"] = "fitted"
 
     @field_validator("formats")
     @classmethod

@@ -42,8 +42,8 @@ def astronaut_run(pipeline, astronaut):
 # ---------------------------------------------------------------------- options
 def test_options_defaults_and_validation():
     opts = PipelineOptions()
-    assert (opts.n_strands, opts.n_strokes, opts.patch_size, opts.formats) == \
-        (10_000, 50, 25, ["glb"])
+    assert (opts.n_strands, opts.n_strokes, opts.patch_size, opts.formats, opts.method) == \
+        (10_000, 50, 25, ["glb"], "fitted")
     again = PipelineOptions.parse(opts.model_dump_json())
     assert again == opts
     assert PipelineOptions.parse(formats=[".GLB", "data", "glb"]).formats == ["glb", "data"]
@@ -148,7 +148,8 @@ def test_cli_reconstruct_writes_outputs(tmp_path, astronaut, astronaut_run, chs_
     out = tmp_path / "out"
     rc = main(["reconstruct", str(portrait), "--mask", str(mask),
                "--out", str(out / "hair.glb"), "--out", str(out / "hair.data"),
-               "--strands", "1000", "--strokes", "12", "--chs", str(chs_file)])
+               "--strands", "1000", "--strokes", "12", "--chs", str(chs_file),
+               "--method", "thesis"])
     assert rc == 0, capsys.readouterr().err
     glb, data = read_strands(out / "hair.glb"), read_strands(out / "hair.data")
     assert len(glb) == len(data) == 1000
@@ -164,7 +165,7 @@ def test_cli_reconstruct_writes_outputs(tmp_path, astronaut, astronaut_run, chs_
     rc = main(["reconstruct", str(portrait), "--mask", str(mask),
                "--out", str(tmp_path / "b.obj"),
                "--strands", "1000", "--strokes", "12", "--chs", str(chs_file),
-               "--camera", str(out / "camera.json"), "--no-preview"])
+               "--camera", str(out / "camera.json"), "--no-preview", "--method", "thesis"])
     assert rc == 0
     assert AffineCamera.load(tmp_path / "camera.json") == camera
 
@@ -177,13 +178,13 @@ def test_cli_errors(tmp_path, chs_file, capsys):
     coffee = tmp_path / "coffee.png"
     Image.fromarray(data.coffee()).save(coffee)
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
-               "--chs", str(chs_file), "--strands", "1000"])
+               "--chs", str(chs_file), "--strands", "1000", "--method", "thesis"])
     assert rc == 2 and "error[no_face]" in capsys.readouterr().err
 
     bad = tmp_path / "camera.json"
     bad.write_text(json.dumps({"P": [[1, 0, 0, 0]], "image_size": [1, 1]}))
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
-               "--camera", str(bad), "--chs", str(chs_file)])
+               "--camera", str(bad), "--chs", str(chs_file), "--method", "thesis"])
     assert rc == 2 and "error[invalid_camera]" in capsys.readouterr().err
 
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.png")])
@@ -192,6 +193,10 @@ def test_cli_errors(tmp_path, chs_file, capsys):
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
                "--strands", "50"])
     assert rc == 2 and "n_strands" in capsys.readouterr().err
+
+    rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
+               "--method", "magic"])
+    assert rc == 2 and "method" in capsys.readouterr().err
 
 
 def test_run_options_override_only_what_they_name(pipeline):

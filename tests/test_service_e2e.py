@@ -98,7 +98,7 @@ def _submit(base: str, portrait: dict, seed: int) -> str:
         "portrait": ("p.png", portrait["portrait"], "image/png"),
         "mask": ("m.png", portrait["mask"], "image/png")}, data={
         "camera": json.dumps(portrait["camera"]),
-        "options": json.dumps({"n_strands": 1000, "seed": seed})})
+        "options": json.dumps({"n_strands": 1000, "seed": seed, "method": "thesis"})})
     assert response.status_code == 202, response.text
     return response.json()["id"]
 

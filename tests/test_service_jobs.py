@@ -62,7 +62,8 @@ def _submit(client, portrait: dict, *, options=None, camera=True, mask=True, **e
     files = {"portrait": ("p.png", portrait["portrait"], "image/png")}
     if mask:
         files["mask"] = ("m.png", portrait["mask"], "image/png")
-    data = {"options": json.dumps({"n_strands": 1000, **(options or {})})}
+    # These jobs exercise the CHS index the service keeps: the thesis method uses it.
+    data = {"options": json.dumps({"n_strands": 1000, "method": "thesis", **(options or {})})}
     if camera:
         data["camera"] = json.dumps(portrait["camera"])
     response = client.post("/v1/jobs", files=files, data=data, headers={**USER, **extra})

@@ -65,7 +65,7 @@ def _register_reconstruct(app: typer.Typer) -> None:
         seed: Annotated[int, typer.Option("--seed", help="Seed of every random choice.")] = 0,
         method: Annotated[str, typer.Option(
             "--method", help="fitted (a retrieved library hairstyle deformed to the photo) "
-                             "or thesis (sketch, HSD lifting, diffusion).")] = "thesis",
+                             "or thesis (sketch, HSD lifting, diffusion).")] = "fitted",
         preview: Annotated[bool, typer.Option(
             "--preview/--no-preview", help="Write preview.png beside the first output.")] = True,
     ) -> None:
