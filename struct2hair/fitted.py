@@ -186,7 +186,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   n_strands: int = 10_000, seed: int = 0, n_combine: int = 3,
                   n_guides: int = 1500, combine_margin: float = 0.02,
                   band_px: int | None = None, growth: str = "interpolate",
-                  cleanup: bool = False, progress=None) -> FittedResult:
+                  cleanup: bool = False, hidden_weight: float = 0.0,
+                  progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -221,6 +222,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     cleanup : bool
         Also run :func:`struct2hair.cleanup.clean_strands` (jumps, reversals, face,
         isolated points, length outliers) after the clip.
+    hidden_weight : float
+        Prior against hair the photo cannot see
+        (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 (default) is off.
     progress : callable, optional
         ``progress(fraction)`` after each step.
 
@@ -243,7 +247,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report = progress or (lambda fraction: None)
     t0 = time.perf_counter()
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
-                             confidence=confidence)
+                             confidence=confidence, hidden_weight=hidden_weight)
     best = ranked[0].score
     winners = [c for c in ranked[:int(n_combine)] if c.score - best <= combine_margin]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))

@@ -551,7 +551,7 @@ def _check_region(region, camera) -> np.ndarray:
 def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=None,
                     confidence=None, orientation_weight: float = 0.5,
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
-                    n_fine: int = 40) -> list[Candidate]:
+                    n_fine: int = 40, hidden_weight: float = 0.0) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -577,6 +577,11 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     n_fine : int
         Candidates scored again at ``work_side`` with the flow term after a first pass
         on every one at half the size without it.
+    hidden_weight : float
+        Weight of a prior against hair the photo cannot confirm: the mean length per
+        strand (in units of 10 cm) of the candidate's segments the head hides.  A front
+        view cannot tell a buzz cut from a bun or a ponytail hidden behind the head;
+        with this term the near-ties go to the shorter hairstyle.  0 (default) is off.
 
     Returns
     -------
@@ -600,7 +605,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
     coarse = _score(library, range(len(library)), head, camera, target, (None, None),
-                    max(32, work_side // 2), orientation_weight)
+                    max(32, work_side // 2), orientation_weight, hidden_weight)
     target_class = coarse.pop("target_class")
     classes = {c.index: c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
@@ -608,7 +613,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     chosen = sorted(near or coarse["candidates"], key=lambda c: (c.score, c.index))
     fine_ids = [c.index for c in chosen[:max(1, int(n_fine))]]
     fine = _score(library, fine_ids, head, camera, target, photo, work_side,
-                  orientation_weight)["candidates"]
+                  orientation_weight, hidden_weight)["candidates"]
     for c in fine:  # the length class of the coarse pass decided the filter
         c.length_class = classes[c.index]
     rest = [c for c in chosen[len(fine_ids):]]
@@ -618,7 +623,18 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     return sorted(fine, key=lambda c: (c.score, c.index)) + rest
 
 
-def _score(library, indices, head, camera, target, photo, work_side, orientation_weight):
+def _hidden_length(points: np.ndarray, camera, occluder) -> float:
+    """Mean length per strand (metres) of the segments the head hides."""
+    n_str, n_pts, _ = points.shape
+    flat = points.reshape(-1, 3).astype(np.float64)
+    uv, depth = project_points(camera, flat)
+    hidden = occluder.hidden(uv * occluder.scale, depth).reshape(n_str, n_pts)
+    seg = np.linalg.norm(np.diff(points.astype(np.float64), axis=1), axis=2)
+    return float((seg * (hidden[:, 1:] & hidden[:, :-1])).sum() / max(n_str, 1))
+
+
+def _score(library, indices, head, camera, target, photo, work_side, orientation_weight,
+           hidden_weight=0.0):
     import cv2
 
     h, w = target.shape
@@ -657,9 +673,11 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
                 d = np.abs(th[both] - photo_theta[both]) % np.pi
                 ang = float(np.degrees(np.minimum(d, np.pi - d)).mean())
         e = library.entries[i]
+        prior = (hidden_weight * _hidden_length(library.points[i], camera, occluder) / 0.1
+                 if hidden_weight > 0 else 0.0)
         out.append(Candidate(int(i), e["family"], int(e["seed"]), dict(e["params"]),
-                             bd / ocular + orientation_weight * ang / 90.0, bd / ocular,
-                             ang, length_class(mask, lm)))
+                             bd / ocular + orientation_weight * ang / 90.0 + prior,
+                             bd / ocular, ang, length_class(mask, lm)))
     return {"candidates": out, "target_class": length_class(small, lm)}
 
 

@@ -131,3 +131,24 @@ def test_default_library_is_cached(tmp_path, diffusion_head):
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(InputError, match="not a retrieval library"):
         RetrievalLibrary.load(tmp_path / "junk.npz")
+
+
+def test_hidden_hair_prior_prefers_the_shorter_hidden_hairstyle(small_library, diffusion_head):
+    """A ponytail hides far more hair behind the head than a buzz cut; with the prior
+    on, a score gap of that much turns towards the buzz cut."""
+    from struct2hair.retrieval import HeadOccluder, _hidden_length
+
+    camera = eval_camera(128)
+    occ = HeadOccluder(diffusion_head, camera, (128, 128))
+    buzz, tied = FAMILIES.index("buzz"), FAMILIES.index("tied_back")
+    hidden_buzz = _hidden_length(small_library.points[buzz], camera, occ)
+    hidden_tied = _hidden_length(small_library.points[tied], camera, occ)
+    assert hidden_tied > 3 * hidden_buzz
+    region = hair_region_mask(render_ground_truth(small_library.strands(tied), camera.P, 128,
+                                                  head=diffusion_head).mask)
+    plain = {c.index: c.score for c in rank_hairstyles(small_library, diffusion_head, camera,
+                                                       region, length_tolerance=9)}
+    prior = {c.index: c.score for c in rank_hairstyles(small_library, diffusion_head, camera,
+                                                       region, length_tolerance=9,
+                                                       hidden_weight=0.05)}
+    assert prior[tied] - plain[tied] > prior[buzz] - plain[buzz] + 0.02
