@@ -46,6 +46,7 @@ __all__ = [
     "extrude_to_region",
     "grow_strands",
     "head_occlusion",
+    "project_points",
     "volume_from_strands",
 ]
 
@@ -53,6 +54,8 @@ __all__ = [
 MAX_VOXELS = 80_000_000
 #: Farthest a root-to-tip walk may go, in metres, when the caller gives no bound.
 _DEFAULT_MAX_LENGTH = 1.2
+#: Strands walked per kernel call (bounds the raw walks' memory: ~50 MB at 1.2 m).
+_GROW_CHUNK = 8192
 
 
 # ====================================================================== validation
@@ -472,6 +475,17 @@ def head_occlusion(head, camera, points, *, max_distance: float = 0.6) -> np.nda
     return hidden
 
 
+def project_points(camera, points) -> np.ndarray:
+    """:meth:`AffineCamera.project` for many points, (N, 2) pixels.
+
+    The same product with a contiguous 3x2 matrix: numpy's matmul with the transposed
+    2x3 view falls back to a slow loop (about 1 s per million points).
+    """
+    cam = _check_camera(camera)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return p @ np.ascontiguousarray(cam.P[:, :3].T) + cam.P[:, 3]
+
+
 def _head_front_depth(head, cam: AffineCamera, uv: np.ndarray) -> np.ndarray:
     """Depth of the head's surface nearest the camera along each pixel's ray (NaN if
     the ray misses the head), by sphere tracing its SDF from in front of it."""
@@ -496,7 +510,7 @@ def _head_front_depth(head, cam: AffineCamera, uv: np.ndarray) -> np.ndarray:
 
 def _pixels(cam: AffineCamera, points: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
     """Rounded pixel (row, col) of points and whether it lies in the image."""
-    uv = cam.project(points)
+    uv = project_points(cam, points)
     col = np.rint(uv[:, 0]).astype(np.int64)
     row = np.rint(uv[:, 1]).astype(np.int64)
     inside = (row >= 0) & (row < shape[0]) & (col >= 0) & (col < shape[1])
@@ -562,12 +576,16 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
                       thickness_m: float | None = None, max_pad_m: float = 0.15) -> HairVolume:
     """Add volume where the photo shows hair that the volume does not cover.
 
-    The grid is enlarged to cover the region's unprojection.  A pixel of the region no
-    occupied voxel projects to takes the depth range (front and back) of the nearest
-    covered pixel (at most ``thickness_m`` thick); the voxels projecting there within
-    that range, outside the head, become occupied, and their orientation is diffused
-    from the existing field.  Where the volume covers nothing at all, the depth range
-    is that of the head's front half.
+    Image cells (one voxel's footprint) of the region that no occupied voxel projects
+    to are *missing*.  The volume grows into them from its neighbouring voxels, one
+    voxel per pass (3D region growing: a voxel joins when it touches the volume,
+    projects into a missing cell and lies outside the head), so the new hair takes
+    the depth of the hair next to it — side hair below a too-short prior continues
+    down at the depth of the side hair.  Missing cells the growth cannot reach (no
+    voxel path to them) get a slab copied from the depth range of the nearest covered
+    cell, at most ``thickness_m`` thick and moved in front of the head where it would
+    lie behind it (hair the photo shows is not hidden).  The new voxels' orientation is
+    diffused from the existing field.
 
     Parameters
     ----------
@@ -578,13 +596,14 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     head : Head
         Keeps the new voxels outside the head.
     thickness_m : float, optional
-        Cap on the depth range copied into a new pixel, metres (default 6 voxels).
+        Cap on a copied slab, metres (default 6 voxels).
     max_pad_m : float
-        Most the grid may grow on each side, metres.
+        Most the grid (and the growth) may extend on each side, metres.
 
     Returns
     -------
     HairVolume
+        The grid enlarged as needed; every voxel of ``volume`` is still occupied.
     """
     volume = _check_volume(volume)
     cam = _check_camera(camera)
@@ -596,7 +615,6 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     view = cam.view_direction
     if not mask.any():
         return volume.copy()
-    # Coarse pixel cells (one voxel footprint) so that voxel centres cover every cell.
     scale = float(np.linalg.norm(cam.P[0, :3]))
     cell = max(1.0, vs * scale)
     rows, cols = np.nonzero(mask)
@@ -604,45 +622,38 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     cshape = (int(cr.max()) + 2, int(cc.max()) + 2)
     region = np.zeros(cshape, bool)
     region[cr, cc] = True
-    # The volume's depth range per cell.
-    occ_idx = np.argwhere(volume.occupancy)
-    front = np.full(cshape, -np.inf)
-    back = np.full(cshape, np.inf)
-    if occ_idx.size:
-        c = volume.centres(occ_idx)
-        uv = cam.project(c)
-        vr = np.floor(uv[:, 1] / cell).astype(np.int64)
-        vc = np.floor(uv[:, 0] / cell).astype(np.int64)
-        ok = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
-        depth = c[ok] @ view
-        np.maximum.at(front, (vr[ok], vc[ok]), depth)
-        np.minimum.at(back, (vr[ok], vc[ok]), depth)
-    covered = np.isfinite(front)
-    missing = region & ~covered
+
+    def depth_range(vol):
+        """Front and back depth of the occupied voxels per image cell (-inf / inf)."""
+        front = np.full(cshape, -np.inf)
+        back = np.full(cshape, np.inf)
+        idx = np.argwhere(vol.occupancy)
+        if idx.size:
+            c = vol.centres(idx)
+            uv = project_points(cam, c)
+            vr = np.floor(uv[:, 1] / cell).astype(np.int64)
+            vc = np.floor(uv[:, 0] / cell).astype(np.int64)
+            ok = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
+            depth = c[ok] @ view
+            np.maximum.at(front, (vr[ok], vc[ok]), depth)
+            np.minimum.at(back, (vr[ok], vc[ok]), depth)
+        return front, back
+
+    front, back = depth_range(volume)
+    missing = region & ~np.isfinite(front)
     if not missing.any():
         return volume.copy()
-    if covered.any():
-        _, (nr, nc) = ndimage.distance_transform_edt(~covered, return_indices=True)
-        f = front[nr, nc]
-        b = np.maximum(back[nr, nc], f - thickness)
-    else:
-        hd = head.vertices @ view
-        f = np.full(cshape, hd.max())
-        b = np.full(cshape, 0.5 * (hd.max() + hd.min()))
+
+    # Enlarge the grid to hold the missing cells' rays over the head's and the hair's
+    # depth range (within max_pad of the old grid).
+    hd = np.asarray(head.vertices) @ view
+    occ_depth = front[np.isfinite(front)]
+    d_lo = min(hd.min(), occ_depth.min() if occ_depth.size else hd.min()) - vs
+    d_hi = max(hd.max(), occ_depth.max() if occ_depth.size else hd.max()) + thickness
     mr, mc = np.nonzero(missing)
     uv = np.column_stack([(mc + 0.5) * cell, (mr + 0.5) * cell])
-    # Hair the photo shows lies in front of the head: where the copied slab is behind
-    # the head's surface along this pixel's ray, it moves in front of it.
-    surface = _head_front_depth(head, cam, uv)
-    b = b.copy()
-    f = f.copy()
-    hit = np.isfinite(surface)
-    slab = np.maximum(f[mr, mc] - b[mr, mc], 2 * vs)
-    nb_ = np.where(hit, np.maximum(b[mr, mc], surface + 0.5 * vs), b[mr, mc])
-    f[mr, mc] = np.maximum(f[mr, mc], nb_ + slab)
-    b[mr, mc] = nb_
-    # Grow the grid to hold the missing cells' unprojection (within max_pad).
-    ends = np.concatenate([cam.unproject(uv, f[mr, mc]), cam.unproject(uv, b[mr, mc])])
+    ends = np.concatenate([cam.unproject(uv, np.full(len(uv), d_lo)),
+                           cam.unproject(uv, np.full(len(uv), d_hi))])
     lo = np.maximum(np.minimum(volume.bounds[0], ends.min(axis=0) - vs),
                     volume.bounds[0] - max_pad)
     hi = np.minimum(np.maximum(volume.bounds[1], ends.max(axis=0) + vs),
@@ -657,25 +668,69 @@ def extrude_to_region(volume: HairVolume, camera, region_mask, head, *,
     sl = tuple(slice(int(s), int(s) + n) for s, n in zip(shift, volume.shape, strict=True))
     occ[sl] = volume.occupancy
     ori[sl] = volume.orientation
-    # Candidate voxels: every voxel of the new grid whose centre falls in a missing cell.
+
+    # Voxels that may join: their centre projects into a missing cell, outside the head
+    # and not behind it (the photo shows the hair at that pixel, so it is in front),
+    # within the depth range of the existing hair.
     idx = np.indices(shape).reshape(3, -1).T
     centres = origin + vs * (idx + 0.5)
-    uvc = cam.project(centres)
+    uvc = project_points(cam, centres)
     vr = np.floor(uvc[:, 1] / cell).astype(np.int64)
     vc = np.floor(uvc[:, 0] / cell).astype(np.int64)
     ok = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
     ok[ok] = missing[vr[ok], vc[ok]]
-    depth = centres[ok] @ view
+    surface = np.full(cshape, -np.inf)
+    surface[mr, mc] = np.nan_to_num(_head_front_depth(head, cam, uv), nan=-np.inf)
     sel = np.flatnonzero(ok)
-    within = (depth <= f[vr[sel], vc[sel]] + 0.5 * vs) & (depth >= b[vr[sel], vc[sel]] - 0.5 * vs)
-    sel = sel[within]
     if sel.size:
-        outside_head = np.asarray(head.signed_distance(centres[sel])) > 0.5 * vs
-        sel = sel[outside_head]
-        new = idx[sel]
-        occ[new[:, 0], new[:, 1], new[:, 2]] = True
-        ori = _fill_orientation(occ, ori)
-    return HairVolume(origin, vs, occ, ori)
+        depth = centres[sel] @ view
+        bad = np.asarray(head.signed_distance(centres[sel])) <= 0.5 * vs
+        bad |= depth < surface[vr[sel], vc[sel]]
+        if occ_depth.size:
+            all_back = back[np.isfinite(back)]
+            bad |= (depth > occ_depth.max() + vs) | (depth < all_back.min() - vs)
+        ok[sel[bad]] = False
+    candidate = ok.reshape(shape) & ~occ
+    grown = occ.copy()
+    for _ in range(int(math.ceil(max_pad / vs))):
+        add = ndimage.binary_dilation(grown, iterations=1, mask=candidate) & ~grown
+        if not add.any():
+            break
+        grown |= add
+
+    # Cells still uncovered: a slab from the nearest covered cell, in front of the head.
+    new_vol = HairVolume(origin, vs, grown, np.zeros(shape + (3,), np.float32))
+    front2, back2 = depth_range(new_vol)
+    covered = np.isfinite(front2)
+    left = region & ~covered
+    if left.any() and covered.any():
+        _, (nr, nc) = ndimage.distance_transform_edt(~covered, return_indices=True)
+        lr, lc = np.nonzero(left)
+        f = front2[nr[lr, lc], nc[lr, lc]]
+        b = np.maximum(back2[nr[lr, lc], nc[lr, lc]], f - thickness)
+        luv = np.column_stack([(lc + 0.5) * cell, (lr + 0.5) * cell])
+        surface = _head_front_depth(head, cam, luv)
+        hit = np.isfinite(surface)
+        slab = np.maximum(f - b, 2 * vs)
+        b = np.where(hit, np.maximum(b, surface + 0.5 * vs), b)
+        f = np.maximum(f, b + slab)
+        fmap = np.full(cshape, -np.inf)
+        bmap = np.full(cshape, np.inf)
+        fmap[lr, lc], bmap[lr, lc] = f, b
+        inleft = np.zeros(idx.shape[0], bool)
+        inb = (vr >= 0) & (vr < cshape[0]) & (vc >= 0) & (vc < cshape[1])
+        inleft[inb] = left[vr[inb], vc[inb]]
+        sel = np.flatnonzero(inleft)
+        depth = centres[sel] @ view
+        within = (depth <= fmap[vr[sel], vc[sel]] + 0.5 * vs) & \
+            (depth >= bmap[vr[sel], vc[sel]] - 0.5 * vs)
+        sel = sel[within]
+        if sel.size:
+            sel = sel[np.asarray(head.signed_distance(centres[sel])) > 0.5 * vs]
+            grown.reshape(-1)[sel] = True
+    if not (grown & ~occ).any():
+        return HairVolume(origin, vs, occ, ori)
+    return HairVolume(origin, vs, grown, _fill_orientation(grown, ori))
 
 
 def constrain_orientation(volume: HairVolume, camera, theta, confidence, mask, *,
@@ -708,7 +763,7 @@ def constrain_orientation(volume: HairVolume, camera, theta, confidence, mask, *
     theta : array_like, shape (H, W)
         Orientation, radians in [0, π), image frame (NaN where unknown).
     confidence : array_like, shape (H, W)
-        Orientation confidence (mean about 1 over the hair, 0 where unknown).
+        Orientation confidence (mean about 1 over the hair, 0 or NaN where unknown).
     mask : array_like, shape (H, W)
         Hair region the orientation is valid in.
     strokes : Strands, optional
@@ -736,7 +791,9 @@ def constrain_orientation(volume: HairVolume, camera, theta, confidence, mask, *
     cam = _check_camera(camera)
     m = _check_mask(mask, "mask")
     th = np.asarray(theta, dtype=np.float64)
+    # NaN / infinite confidence (unknown orientation) weighs nothing.
     conf = np.asarray(confidence, dtype=np.float64)
+    conf = np.where(np.isfinite(conf), conf, 0.0)
     if th.shape != m.shape or conf.shape != m.shape:
         raise InputError(f"theta {th.shape}, confidence {conf.shape} and mask {m.shape} "
                          f"must have the same (H, W) shape")
@@ -771,7 +828,7 @@ def constrain_orientation(volume: HairVolume, camera, theta, confidence, mask, *
         depth = centres @ view
         scale = float(np.linalg.norm(cam.P[0, :3]))
         cell = max(1.0, vs * scale)
-        uv = cam.project(centres)
+        uv = project_points(cam, centres)
         cr = np.floor(uv[:, 1] / cell).astype(np.int64)
         cc = np.floor(uv[:, 0] / cell).astype(np.int64)
         cr -= cr.min()
@@ -960,6 +1017,42 @@ def _grow_kernel(roots, start_dir, occ, ori, origin, vs, h, max_steps, cos_turn,
         counts[s] = count
 
 
+@numba.njit(cache=True, nogil=True, parallel=True)
+def _resample_kernel(walks, counts, table, sdf_origin, cell, margin, res):
+    """Resample every walk (its first ``counts[i]`` points) at ``res.shape[1]`` points
+    equally spaced in arc length, linearly; all but the root pushed ``margin`` off the
+    head."""
+    n_out = res.shape[1]
+    for i in numba.prange(walks.shape[0]):
+        n = counts[i]
+        cum = np.empty(n)
+        cum[0] = 0.0
+        for k in range(1, n):
+            d = 0.0
+            for c in range(3):
+                e = float(walks[i, k, c]) - float(walks[i, k - 1, c])
+                d += e * e
+            cum[k] = cum[k - 1] + math.sqrt(d)
+        total = cum[n - 1]
+        seg = 0
+        p = np.empty(3)
+        for t in range(n_out):
+            target = total * t / (n_out - 1)
+            while seg < n - 2 and cum[seg + 1] < target:
+                seg += 1
+            span = cum[seg + 1] - cum[seg] if n > 1 else 0.0
+            f = (target - cum[seg]) / span if span > 0 else 0.0
+            f = min(max(f, 0.0), 1.0)
+            for c in range(3):
+                a = float(walks[i, seg, c])
+                b = float(walks[i, min(seg + 1, n - 1), c])
+                p[c] = a + (b - a) * f
+            if t > 0:
+                _push_point(p, table, sdf_origin, cell, margin, 6)
+            for c in range(3):
+                res[i, t, c] = p[c]
+
+
 def _resolve_roots(head, roots):
     """Root positions (N, 3) and outward normals (N, 3) from points or root indices."""
     arr = np.asarray(roots)
@@ -1045,9 +1138,8 @@ def grow_strands(volume: HairVolume, head, roots, *, n_points: int = 100,
     vs = volume.voxel_size
     h = 0.5 * vs
     max_steps = int(math.ceil(max_len / h))
-    if pts.shape[0] * (max_steps + 1) > 200_000_000:
-        raise InputError(f"{pts.shape[0]} strands x {max_steps} steps is too much work; lower "
-                         f"max_length or use fewer roots")
+    if pts.shape[0] > 1_000_000:
+        raise InputError(f"at most 1,000,000 roots per call, got {pts.shape[0]}")
     # Heading at the root: the field just off the scalp, else the root normal.
     probe = pts + normals * vs
     field = volume.sample_orientation(probe)
@@ -1055,27 +1147,46 @@ def grow_strands(volume: HairVolume, head, roots, *, n_points: int = 100,
     start = np.where(has[:, None], field, normals)
     start = _unit_rows(start + 0.5 * normals * has[:, None])
     grid = head.sdf_grid
+    grace = int(math.ceil(1.5 * vs / h))
+    cos_turn = float(math.cos(math.radians(turn)))
+    # Walk in chunks, so the raw walks (max_steps points each) never hold much memory.
+    parts = []
+    for lo in range(0, pts.shape[0], _GROW_CHUNK):
+        sl = slice(lo, lo + _GROW_CHUNK)
+        parts.append(_walk(volume, head, grid, pts[sl], start[sl], normals[sl], h, max_steps,
+                           cos_turn, grace, margin, n_points, step))
+    return Strands.concat(parts)
+
+
+def _walk(volume, head, grid, pts, start, normals, h, max_steps, cos_turn, grace, margin,
+          n_points, step) -> Strands:
+    """Grow one chunk of strands (see :func:`grow_strands`) and resample them."""
     out = np.zeros((pts.shape[0], max_steps + 1, 3), np.float32)
     counts = np.zeros(pts.shape[0], np.int64)
-    grace = int(math.ceil(1.5 * vs / h))
     _grow_kernel(np.ascontiguousarray(pts), np.ascontiguousarray(start), volume.occupancy,
-                 volume.orientation, volume.origin, float(vs), float(h), max_steps,
-                 float(math.cos(math.radians(turn))), grace, grid.table,
-                 np.asarray(grid.origin, np.float64), float(grid.cell), margin, out, counts)
+                 volume.orientation, volume.origin, float(volume.voxel_size), float(h),
+                 max_steps, cos_turn, grace, grid.table, np.asarray(grid.origin, np.float64),
+                 float(grid.cell), margin, out, counts)
     # Stubs: a root that could not move gets one step along its normal.
     stub = counts < 2
     if stub.any():
         out[stub, 1] = head.push_outside(pts[stub] + h * normals[stub], margin=margin)
         counts[stub] = 2
-    offsets = np.concatenate([[0], np.cumsum(counts)])
-    keep = np.arange(out.shape[1])[None, :] < counts[:, None]
-    strands = Strands(out[keep], offsets)
-    strands = strands.resample(step=step) if step is not None else strands.resample(
-        count=n_points)
-    # The spline through the points may dip a hair's breadth toward the scalp (the
-    # roots stay where they are: on it).
-    pts = strands.points.copy()
-    body = np.ones(len(pts), bool)
-    body[strands.offsets[:-1]] = False
-    pts[body] = head.push_outside(pts[body], margin=0.5 * margin)
-    return strands.with_points(pts)
+    if step is not None:
+        offsets = np.concatenate([[0], np.cumsum(counts)])
+        keep = np.arange(out.shape[1])[None, :] < counts[:, None]
+        strands = Strands(out[keep], offsets).resample(step=step)
+        # The spline through the points may dip a hair's breadth toward the scalp (the
+        # roots stay where they are: on it).
+        pts = strands.points.copy()
+        body = np.ones(len(pts), bool)
+        body[strands.offsets[:-1]] = False
+        pts[body] = head.push_outside(pts[body], margin=0.5 * margin)
+        return strands.with_points(pts)
+    # n_points at equal arc length along each walk: linear between walk points half a
+    # voxel apart (the walk turns little per step, so this is as smooth as a spline and
+    # several times faster), then kept off the head like the walk.
+    res = np.empty((pts.shape[0], n_points, 3), np.float32)
+    _resample_kernel(out, counts, grid.table, np.asarray(grid.origin, np.float64),
+                     float(grid.cell), 0.5 * margin, res)
+    return Strands.from_array(res)
