@@ -317,7 +317,7 @@ from skimage import data, transform
 from struct2hair.pipeline import Pipeline
 size, n = int(sys.argv[1]), int(sys.argv[2])
 img = (transform.resize(data.astronaut(), (size, size), anti_aliasing=True) * 255).astype(np.uint8)
-pipe = Pipeline(options={"n_strands": n})
+pipe = Pipeline(options={"n_strands": n, "method": "thesis"})
 base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 pipe.run(img)                      # warm-up: numba compilation, model loading
 t0 = time.perf_counter()
@@ -436,7 +436,8 @@ def run_database_size(ctx: Context) -> str:
     case = ctx.eval_cases()[0]
     from struct2hair.pipeline import Pipeline
 
-    res = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 1000}).run(
+    res = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 1000,
+                                                       "method": "thesis"}).run(
         case.portrait, trimap=case.trimap, camera=case.camera)
     strokes = res.sketch.strokes
     camera = eval_camera(512)

@@ -11,7 +11,7 @@ from PIL import Image
 from struct2hair.camera import AffineCamera
 from struct2hair.errors import CameraError, InputError, NoFaceError
 from struct2hair.evaluation import mask_iou, mask_precision_recall
-from struct2hair.pipeline import STAGES, Pipeline, PipelineOptions
+from struct2hair.pipeline import FITTED_STAGES, STAGES, Pipeline, PipelineOptions, stages_for
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +30,7 @@ def small_chs(diffusion_head, gravity_hsd_factory):
 @pytest.fixture(scope="module")
 def pipeline(diffusion_head, small_chs):
     return Pipeline(head=diffusion_head, chs=small_chs,
-                    options={"n_strands": 1000, "n_strokes": 20})
+                    options={"n_strands": 1000, "n_strokes": 20, "method": "thesis"})
 
 
 @pytest.fixture(scope="module")
@@ -43,8 +43,8 @@ def astronaut_run(pipeline, astronaut):
 # ---------------------------------------------------------------------- options
 def test_options_defaults_and_validation():
     opts = PipelineOptions()
-    assert (opts.n_strands, opts.n_strokes, opts.patch_size, opts.formats) == \
-        (10_000, 50, 25, ["glb"])
+    assert (opts.n_strands, opts.n_strokes, opts.patch_size, opts.formats, opts.method) == \
+        (10_000, 50, 25, ["glb"], "fitted")
     again = PipelineOptions.parse(opts.model_dump_json())
     assert again == opts
     assert PipelineOptions.parse(formats=[".GLB", "data", "glb"]).formats == ["glb", "data"]
@@ -164,7 +164,8 @@ def test_cli_reconstruct_writes_outputs(tmp_path, astronaut, astronaut_run, chs_
     out = tmp_path / "out"
     rc = main(["reconstruct", str(portrait), "--mask", str(mask),
                "--out", str(out / "hair.glb"), "--out", str(out / "hair.data"),
-               "--strands", "1000", "--strokes", "12", "--chs", str(chs_file)])
+               "--strands", "1000", "--strokes", "12", "--chs", str(chs_file),
+               "--method", "thesis"])
     assert rc == 0, capsys.readouterr().err
     glb, data = read_strands(out / "hair.glb"), read_strands(out / "hair.data")
     assert len(glb) == len(data) == 1000
@@ -180,7 +181,7 @@ def test_cli_reconstruct_writes_outputs(tmp_path, astronaut, astronaut_run, chs_
     rc = main(["reconstruct", str(portrait), "--mask", str(mask),
                "--out", str(tmp_path / "b.obj"),
                "--strands", "1000", "--strokes", "12", "--chs", str(chs_file),
-               "--camera", str(out / "camera.json"), "--no-preview"])
+               "--camera", str(out / "camera.json"), "--no-preview", "--method", "thesis"])
     assert rc == 0
     assert AffineCamera.load(tmp_path / "camera.json") == camera
 
@@ -193,13 +194,13 @@ def test_cli_errors(tmp_path, chs_file, capsys):
     coffee = tmp_path / "coffee.png"
     Image.fromarray(data.coffee()).save(coffee)
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
-               "--chs", str(chs_file), "--strands", "1000"])
+               "--chs", str(chs_file), "--strands", "1000", "--method", "thesis"])
     assert rc == 2 and "error[no_face]" in capsys.readouterr().err
 
     bad = tmp_path / "camera.json"
     bad.write_text(json.dumps({"P": [[1, 0, 0, 0]], "image_size": [1, 1]}))
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
-               "--camera", str(bad), "--chs", str(chs_file)])
+               "--camera", str(bad), "--chs", str(chs_file), "--method", "thesis"])
     assert rc == 2 and "error[invalid_camera]" in capsys.readouterr().err
 
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.png")])
@@ -208,6 +209,10 @@ def test_cli_errors(tmp_path, chs_file, capsys):
     rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
                "--strands", "50"])
     assert rc == 2 and "n_strands" in capsys.readouterr().err
+
+    rc = main(["reconstruct", str(coffee), "--out", str(tmp_path / "h.glb"),
+               "--method", "magic"])
+    assert rc == 2 and "method" in capsys.readouterr().err
 
 
 def test_run_options_override_only_what_they_name(pipeline):
@@ -327,3 +332,77 @@ def test_a_large_photo_works_on_the_head_crop_and_maps_back(pipeline, astronaut_
     assert mask_iou(down, small.region.mask) > 0.9
     strokes = result.sketch.strokes.points
     assert strokes[:, 0].max() > 512 and result.sketch.image_size == (1536, 1536)
+
+
+# ---------------------------------------------------------------------- methods
+def test_method_option_and_stages():
+    assert PipelineOptions.parse(method="fitted").method == "fitted"
+    with pytest.raises(InputError, match="method"):
+        PipelineOptions.parse(method="magic")
+    assert stages_for("thesis") == STAGES and stages_for("fitted") == FITTED_STAGES
+    with pytest.raises(InputError):
+        stages_for("magic")
+
+
+def test_thesis_path_is_the_thesis_stages_unchanged(astronaut_run, pipeline):
+    """The thesis run is exactly the chapter 4-5 stages composed by hand (what
+    Pipeline.run did before the fitted method existed)."""
+    from struct2hair import orientation as orient
+    from struct2hair.diffusion import DiffusionOptions, diffuse_hairstyle
+    from struct2hair.lifting import CHSIndex, build_hsd
+    from struct2hair.sketch import extract_sketch
+
+    result, _ = astronaut_run
+    assert result.method == "thesis" and result.fitted is None
+    opts = pipeline.options
+    hair = result.region.mask.astype(bool)
+    fld = orient.orientation_map(result.image, hair, method=opts.orientation_method,
+                                 n_orientations=opts.n_orientations,
+                                 wavelength=orient.DEFAULT_WAVELENGTH,
+                                 refine_passes=opts.refine_passes)
+    scalp = np.asarray(pipeline.head.roots, np.float64).mean(axis=0)
+    sketch = extract_sketch(result.image, hair, fld, n_strokes=opts.n_strokes, seed=opts.seed,
+                            scalp_center_uv=result.camera.project(scalp)[0])
+    hsd = build_hsd(sketch.strokes, pipeline.chs, result.camera, pipeline.head,
+                    index=CHSIndex(pipeline.chs, result.camera),
+                    k_candidates=opts.k_candidates)
+    strands = diffuse_hairstyle(hsd, pipeline.head, DiffusionOptions(
+        n_strands=opts.n_strands, patch_size=opts.patch_size, fringe_ratio=opts.fringe_ratio,
+        fringe_length=opts.fringe_length, seed=opts.seed))
+    assert strands.allclose(result.strands, atol=0.0)
+
+
+@pytest.fixture(scope="module")
+def small_retrieval(diffusion_head):
+    from struct2hair.retrieval import build_retrieval_library
+
+    return build_retrieval_library(diffusion_head, count=8, n_strands=120, n_points=16,
+                                   families=("buzz", "bob", "long_straight", "side_part"),
+                                   progress=False)
+
+
+def test_fitted_method_on_a_photo(diffusion_head, small_retrieval, astronaut):
+    pipe = Pipeline(head=diffusion_head, retrieval=small_retrieval,
+                    options={"n_strands": 1000, "n_strokes": 12, "method": "fitted"})
+    calls = []
+    result = pipe.run(astronaut, progress=lambda stage, f: calls.append((stage, f)))
+    stages = [s for s, _ in calls]
+    assert sorted(set(stages), key=stages.index) == list(FITTED_STAGES)
+    fractions = [f for _, f in calls]
+    assert all(b >= a - 1e-9 for a, b in zip(fractions, fractions[1:], strict=False))
+    assert fractions[-1] == pytest.approx(1.0)
+    assert result.method == "fitted" and result.sketch is None
+    assert 500 <= len(result.strands) <= 1000
+    sd = diffusion_head.signed_distance(result.strands.points)
+    assert sd.min() > -1e-3
+    # The HSD is made of deformed guides rooted on the head, with their source named.
+    assert 1 <= len(result.hsd) <= 12 and result.hsd.meta["kind"] == "portrait"
+    roots = [p["root"] for p in result.hsd.provenance]
+    assert np.allclose(result.hsd.strokes.roots, diffusion_head.roots[roots], atol=1e-6)
+    assert result.hsd.meta["candidates"][0]["family"] in ("bob", "side_part", "long_straight",
+                                                           "buzz")
+    assert set(FITTED_STAGES) | {"total"} <= set(result.timings)
+    # The fitted method never needed the CHS database.
+    assert pipe._chs is None
+    summary = result.summary()
+    assert summary["method"] == "fitted" and summary["n_strands"] == len(result.strands)
