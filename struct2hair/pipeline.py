@@ -455,6 +455,8 @@ class Pipeline:
                 hair_color, no_hair if region is None else None)
             return result if frame is None else frame.map_back(result, *full)
         hair = _region_mask(region, (height, width))
+        _require_visible_hair(hair, region, landmarks if landmarks is not None
+                              else cam.project(self.head.landmarks))
 
         with clock.stage("orientation"):
             lam = orient.DEFAULT_WAVELENGTH
@@ -789,6 +791,31 @@ def _poor_matches(hsd: HSD, camera: AffineCamera) -> int:
     """Strokes whose eq. 3.3 match distance exceeds :data:`_POOR_MATCH_M` at head scale."""
     limit = _POOR_MATCH_M * camera.decompose()[1]
     return sum(1 for p in hsd.provenance if float(p.get("distance", 0.0)) > limit)
+
+
+#: Below this share of the face's area (the hull of its 68 landmarks) the hair region is
+#: too small to reconstruct from: tracing finds no strand, retrieval has no silhouette. A
+#: short haircut seen from the front covers well over a third of the face's area.
+MIN_HAIR_FACE_RATIO = 0.03
+
+
+def _require_visible_hair(hair: np.ndarray, region, landmarks) -> None:
+    """Raise ``no_hair`` with the reason when the photo shows (almost) no hair to fit."""
+    import cv2
+
+    count = int(hair.sum())
+    hull = cv2.convexHull(np.asarray(landmarks, np.float32).reshape(-1, 1, 2))
+    face_px = max(float(cv2.contourArea(hull)), 1.0)
+    if count >= MIN_HAIR_FACE_RATIO * face_px:
+        return
+    headwear = getattr(region, "headwear", None)
+    hidden = int(np.count_nonzero(headwear)) if headwear is not None else 0
+    reason = (f"; {hidden} px were excluded as headwear, so the hair is hidden under it"
+              if hidden > count else "")
+    raise NoHairError(f"the hair region has only {count} px ({count / face_px:.1%} of the "
+                      f"face's area), too little to reconstruct a hairstyle from{reason}",
+                      details={"hair_px": count, "face_px": round(face_px),
+                               "headwear_px": hidden})
 
 
 def _region_mask(region, shape) -> np.ndarray:

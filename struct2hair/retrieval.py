@@ -44,7 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, Struct2HairError
+from .errors import InputError, NoHairError, Struct2HairError
 from .strands import Strands
 
 __all__ = [
@@ -648,6 +648,9 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
     lm = camera.project(head.landmarks) * scale
     ocular = max(1e-6, float(np.linalg.norm(lm[36] - lm[45])))
     target_edge = _boundary(small)
+    if not target_edge.any():
+        raise NoHairError(f"the hair region has no outline at the {shape[1]}x{shape[0]} px "
+                          "retrieval scale (too small to rank hairstyles against)")
     target_dist = _distance_to(target_edge)
     theta, confidence = photo
     photo_theta = (None if theta is None else

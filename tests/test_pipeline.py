@@ -406,3 +406,24 @@ def test_fitted_method_on_a_photo(diffusion_head, small_retrieval, astronaut):
     assert pipe._chs is None
     summary = result.summary()
     assert summary["method"] == "fitted" and summary["n_strands"] == len(result.strands)
+
+
+def test_hair_hidden_under_headwear_is_no_hair_with_the_reason():
+    """A hat that leaves a few pixels of hair (grace_hopper's cap on the default head) is a
+    clear ``no_hair`` naming the headwear for every method, not a tracing failure (thesis)
+    or a crash in retrieval (fitted); enough hair passes."""
+    from struct2hair.errors import NoHairError
+    from struct2hair.hair_region import HairRegion
+    from struct2hair.pipeline import _require_visible_hair
+
+    landmarks = np.array([[100, 100], [200, 100], [200, 200], [100, 200]], float)  # 10^4 px
+    hair = np.zeros((300, 300), bool)
+    hair[60:65, 100:110] = True  # 50 px, 0.5 % of the face
+    headwear = np.zeros_like(hair)
+    headwear[20:60, 90:210] = True
+    region = HairRegion(alpha=hair.astype(np.float32), mask=hair,
+                        trimap=hair.astype(np.uint8) * 255, source="auto", headwear=headwear)
+    with pytest.raises(NoHairError, match="only 50 px .*4800 px were excluded as headwear"):
+        _require_visible_hair(hair, region, landmarks)
+    hair[30:60, 100:200] = True  # 3,000 px: a short haircut's share of the face
+    _require_visible_hair(hair, region, landmarks)
