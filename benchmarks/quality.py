@@ -662,11 +662,17 @@ def real_report(run: RealRun | None, shared: Path | None, floor: list[float], im
         where = "no shared folder" if shared is None else f"no masked portraits under {shared}"
         return (f"**Skipped**: {where} (set `STRUCT2HAIR_SHARED` or put `shared/` beside the "
                 f"repository). {floor_text}")
+    # The photos' licences are research-only: their contact sheets are for looking at on
+    # this machine and never go into the repository (build/ is ignored by git).
+    local = Path(__file__).resolve().parents[1] / "build" / "results"
+    local.mkdir(parents=True, exist_ok=True)
     pics = []
     for method, entries in run.sheet.items():
         name = f"results_sheet_real_{method}.png"
-        real_sheet(entries, head, images / name)
-        pics.append(f"![{method}: portrait | result front | result side]({image_prefix}{name})")
+        real_sheet(entries, head, local / name)
+        pics.append(f"Contact sheet ({method}: portrait | result front | result side): "
+                    f"written to `build/results/{name}`, outside the repository, because "
+                    "the photos may not be redistributed.")
     return (
         "Real portraits with references the pipeline did not make — hand-made hair masks and "
         "the HairNet masks — reconstructed with the automatic hair region and the camera "
