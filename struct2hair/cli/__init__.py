@@ -1,7 +1,10 @@
 """The ``struct2hair`` command line: every pipeline stage runnable and inspectable alone.
 
 Each area registers its commands from its own module (``core``, ``image``,
-``reconstruct``, ``evaluate``, ``serve``, ``assets``) so that they stay next to the code they drive.
+``reconstruct``, ``evaluate``, ``assets``) so that they stay next to the code they drive.
+Other packages add commands through the :data:`PLUGIN_GROUP` entry-point group (the service's
+``serve`` and the worker's ``worker``, declared in ``pyproject.toml``); each is imported only
+when its command runs (or help lists it), so the library never imports them.
 Errors that are the user's to fix (:class:`~struct2hair.errors.Struct2HairError`) are
 printed as ``error[code]: message`` with exit status 2, never as a traceback.
 """
@@ -9,14 +12,42 @@ printed as ``error[code]: message`` with exit status 2, never as a traceback.
 from __future__ import annotations
 
 import sys
+from importlib.metadata import EntryPoint, entry_points
+from typing import Any
 
 import typer
+from typer.core import TyperGroup
 
 from ..errors import Struct2HairError
 
-__all__ = ["app", "main"]
+__all__ = ["PLUGIN_GROUP", "app", "main"]
+
+#: Entry-point group through which installed packages add commands; each entry names a
+#: one-command ``typer.Typer`` app, and the entry's name is the command's name.
+PLUGIN_GROUP = "struct2hair.cli"
+
+
+def _plugins() -> dict[str, EntryPoint]:
+    return {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP)}
+
+
+class _PluginGroup(TyperGroup):
+    """The root group: built-in commands plus the :data:`PLUGIN_GROUP` ones, loaded lazily."""
+
+    def list_commands(self, ctx: typer.Context) -> list[str]:
+        own = super().list_commands(ctx)
+        return own + sorted(set(_plugins()) - set(own))
+
+    def get_command(self, ctx: typer.Context, cmd_name: str) -> Any:
+        command = super().get_command(ctx, cmd_name)
+        if command is None and (entry := _plugins().get(cmd_name)) is not None:
+            command = typer.main.get_command(entry.load())
+            command.name = cmd_name
+        return command
+
 
 app = typer.Typer(
+    cls=_PluginGroup,
     name="struct2hair",
     help="Struct2Hair: a full-head 3D strand hairstyle from one portrait.",
     no_args_is_help=True,
@@ -39,9 +70,9 @@ def version() -> None:
 
 
 def _register_all() -> None:
-    from . import assets, core, evaluate, image, reconstruct, serve
+    from . import assets, core, evaluate, image, reconstruct
 
-    for module in (core, image, reconstruct, evaluate, serve, assets):
+    for module in (core, image, reconstruct, evaluate, assets):
         module.register(app)
 
 
