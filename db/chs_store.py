@@ -133,8 +133,12 @@ def store_chs(session: Session, chs, kind: str = "library") -> int:
 
 
 def seed_chs(db: Database, *, seed_path: str = "",
-             progress: Callable[[str], None] | None = None) -> int:
-    """Seed an empty index (from ``seed_path`` or ``default_chs_database()``); the version."""
+             progress: Callable[[str, float], None] | None = None) -> int:
+    """Seed an empty index (from ``seed_path`` or ``default_chs_database()``); the version.
+
+    ``progress(stage, fraction)`` (:mod:`struct2hair.progress`) hears 0 as seeding starts and
+    1 once the index is stored; nothing when the index was already there.
+    """
     with db.sessions() as session:
         version = chs_version(session)
         has_rows = session.scalar(select(CHSSource.name).limit(1)) is not None
@@ -142,14 +146,17 @@ def seed_chs(db: Database, *, seed_path: str = "",
         return version
     from struct2hair.chs import CHSDatabase, default_chs_database
 
-    if progress is not None:
-        progress("seeding the CHS index" + (f" from {seed_path}" if seed_path else ""))
+    stage = "seeding the CHS index" + (f" from {seed_path}" if seed_path else "")
+    report = progress or (lambda stage, fraction: None)
+    report(stage, 0.0)
     chs = CHSDatabase.load(seed_path) if seed_path else default_chs_database()
     with db.write_sessions() as session, session.begin():
         # Another process may have seeded while we built: check again under the lock.
-        if chs_version(session) > 0:
-            return chs_version(session)
-        return store_chs(session, chs)
+        version = chs_version(session)
+        if version == 0:
+            version = store_chs(session, chs)
+    report(stage, 1.0)
+    return version
 
 
 class CHSCache:

@@ -151,7 +151,8 @@ def _purge_loop(database: Database, settings: Settings, stopping: threading.Even
 def _seed(database: Database, settings: Settings) -> None:
     try:
         version = seed_chs(database, seed_path=settings.chs_seed_path,
-                           progress=lambda msg: logger.info(msg))
+                           progress=lambda stage, fraction: logger.info(
+                               "%s: %.0f%%", stage, 100 * fraction))
         logger.info("CHS index ready", extra={"chs_version": version})
     except Exception:
         logger.exception("seeding the CHS index failed")

@@ -209,7 +209,8 @@ def run_service(*, host: str = "127.0.0.1", port: int = 8000, n_workers: int = 1
     signal.signal(signal.SIGINT, _stop_seeding)
     database = Database(settings.database_url)
     seed_chs(database, seed_path=settings.chs_seed_path,
-             progress=lambda msg: print(f"struct2hair: {msg}", file=sys.stderr, flush=True))
+             progress=lambda stage, fraction: print(f"struct2hair: {stage}: {100 * fraction:.0f}%",
+                                            file=sys.stderr, flush=True))
     database.dispose()
     grace = settings.shutdown_grace_seconds + 3.0
     config = uvicorn.Config("service.main:create_app", factory=True, host=host, port=port,

@@ -13,7 +13,7 @@ Both work on the hair shape descriptor and then diffuse a full head from it (§5
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -33,6 +33,7 @@ from .diffusion import (
 )
 from .errors import InputError
 from .hsd import HSD
+from .progress import Progress
 from .strands import Strands
 from .vectors import unitize
 
@@ -76,7 +77,7 @@ def _check_weights(weights, k: int) -> np.ndarray:
 
 def blend_hsds(hsds: Sequence[HSD], weights, head, options: DiffusionOptions | None = None,
                *, follicles_per_root: int = 1, n_neighbours: int = 2,
-               progress: Callable[[float], None] | None = None) -> tuple[HSD, Strands]:
+               progress: Progress | None = None) -> tuple[HSD, Strands]:
     """Blend ``K`` hairstyles through their HSDs and diffuse the result (eq. 6.1).
 
     1. Follicles ``F``: the ``e = follicles_per_root`` nearest scalp roots of every
@@ -104,7 +105,7 @@ def blend_hsds(hsds: Sequence[HSD], weights, head, options: DiffusionOptions | N
     n_neighbours : int
         ``u``: strokes of each HSD the orientation is regressed from, at least 1.
     progress : callable, optional
-        Passed to the diffusion.
+        ``progress(stage, fraction)``, passed to the diffusion.
 
     Returns
     -------

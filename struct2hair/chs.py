@@ -41,6 +41,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from .errors import CHSError, InputError
+from .progress import Progress, as_progress, track_progress
 from .strands import Strands
 
 __all__ = [
@@ -1326,7 +1327,7 @@ def _normalise_inputs(inputs) -> list[tuple[str, object]]:
 
 
 def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, seed: int = 0,
-                       progress: bool = True, jobs: int = 1, n_points: int = 32,
+                       progress: Progress | bool | None = True, jobs: int = 1, n_points: int = 32,
                        step: float | None = None, max_iter: int = 20,
                        provenance: dict | None = None) -> CHSDatabase:
     """Build the CHS database of a hairstyle library (thesis §3.2).
@@ -1347,8 +1348,9 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
     seed : int, optional
         Seed; each hairstyle uses a seed derived from it and its id, so results do not
         depend on the order or on ``jobs``.
-    progress : bool, optional
-        Show a tqdm bar over hairstyles.
+    progress : callable or bool, optional
+        ``progress("CHS build", fraction)`` as each hairstyle is done
+        (:mod:`struct2hair.progress`); ``True`` (default) for a tqdm bar, ``False`` for none.
     jobs : int, optional
         Worker processes (1: in this process; also inside a daemonic process, which
         cannot start workers).
@@ -1381,7 +1383,6 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
     >>> # db = build_chs_database("usc_hairsalon/", k=50, m=100, jobs=2)
     >>> # db.save("chs.npz"); db.size_report()["ratio"]
     """
-    from tqdm.auto import tqdm
 
     items = _normalise_inputs(inputs)
     if provenance is None and isinstance(inputs, (str, os.PathLike)):
@@ -1397,12 +1398,11 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
     import multiprocessing as mp
 
     results = {}
-    bar = tqdm(total=len(items), desc="CHS build", unit="hairstyle", disable=not progress)
+    report = as_progress(progress, "CHS build")
     if int(jobs) == 1 or len(items) == 1 or mp.current_process().daemon:
-        for item in items:
+        for item in track_progress(items, report, "CHS build", len(items)):
             src, *rest = _build_one(item, options)
             results[src] = rest
-            bar.update()
     else:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -1410,11 +1410,10 @@ def build_chs_database(inputs, *, k: int = 50, m: int = 100, b: float = 50.0, se
         with ProcessPoolExecutor(max_workers=min(int(jobs), len(items)),
                                  mp_context=mp.get_context("spawn")) as pool:
             futures = [pool.submit(_build_one, item, options) for item in items]
-            for fut in as_completed(futures):
+            for fut in track_progress(as_completed(futures), report, "CHS build",
+                                      len(items)):
                 src, *rest = fut.result()
                 results[src] = rest
-                bar.update()
-    bar.close()
     parts = []
     phi, iters, stops, seconds, skipped = {}, {}, {}, {}, []
     load_seconds = 0.0
@@ -1480,7 +1479,8 @@ DEFAULT_SEED_STRIDE = 10_000
 def default_chs_database(cache_dir: str | Path | None = None, *,
                          per_family: int = DEFAULT_PER_FAMILY,
                          n_strands: int = DEFAULT_STRANDS, k: int = 50, m: int = 100,
-                         seed: int = 0, progress: bool = True, jobs: int | None = None,
+                         seed: int = 0, progress: Progress | bool | None = True,
+                         jobs: int | None = None,
                          rebuild: bool = False) -> CHSDatabase:
     """The CHS database the service starts from, built once from the procedural library.
 
@@ -1503,8 +1503,8 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     jobs : int, optional
         Worker processes generating and clustering hairstyles (default: 2, or 1 on a
         one-core machine); the result does not depend on it.
-    progress : bool, optional
-        Show progress bars while building.
+    progress : callable or bool, optional
+        Progress while building, as for :func:`build_chs_database`.
     rebuild : bool, optional
         Ignore (and overwrite) an existing cache.
 

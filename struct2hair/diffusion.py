@@ -35,7 +35,6 @@ resampled at a fixed ``step`` in metres instead.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 
 import numba
@@ -43,6 +42,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .progress import Progress
 from .strands import Strands
 
 __all__ = [
@@ -1033,7 +1033,7 @@ def _check_head(head) -> None:
 
 
 def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
-            progress: Callable[[float], None] | None = None) -> DiffusionResult:
+            progress: Progress | None = None) -> DiffusionResult:
     """Grow a full head of strands from an HSD (Alg. 5.1), with diagnostics.
 
     Parameters
@@ -1045,7 +1045,8 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
     options : DiffusionOptions, optional
         Parameters; defaults to ``DiffusionOptions()`` (10,000 strands, m = 25).
     progress : callable, optional
-        Called with the fraction of roots grown (0 to 1) after every round.
+        ``progress("diffusion", fraction)`` with the fraction of roots grown (0 to 1)
+        after every round (:mod:`struct2hair.progress`).
 
     Returns
     -------
@@ -1140,7 +1141,7 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
         round_index[new] = len(rounds_grown)
         rounds_grown.append(int(new.size))
         if progress is not None:
-            progress(float(1.0 - remaining.mean()))
+            progress("diffusion", float(1.0 - remaining.mean()))
 
     result = Strands.from_array(s_points[row_of_root])
     if options.step is not None:
@@ -1213,7 +1214,7 @@ def _root_lengths(roots, head, centre_roots, centre_lengths, options):
 
 
 def diffuse_hairstyle(hsd, head, options: DiffusionOptions | None = None, *,
-                      progress: Callable[[float], None] | None = None) -> Strands:
+                      progress: Progress | None = None) -> Strands:
     """Grow a full head of strands from an HSD (Alg. 5.1); see :func:`diffuse`.
 
     Parameters
@@ -1225,7 +1226,7 @@ def diffuse_hairstyle(hsd, head, options: DiffusionOptions | None = None, *,
     options : DiffusionOptions, optional
         Parameters (10,000 strands, m = 25 by default).
     progress : callable, optional
-        Called with the fraction of roots grown after every round.
+        See :func:`diffuse`.
 
     Returns
     -------
@@ -1240,7 +1241,7 @@ def diffuse_hairstyle(hsd, head, options: DiffusionOptions | None = None, *,
 
 
 def regrow_from_chs(db, source: str, head, options: DiffusionOptions | None = None, *,
-                    progress: Callable[[float], None] | None = None) -> Strands:
+                    progress: Progress | None = None) -> Strands:
     """Grow a library hairstyle back from its own HSD, its CHS centres (§5.4.2).
 
     Parameters

@@ -27,6 +27,7 @@ import numpy as np
 from .errors import ImageError, InputError, NoHairError
 from .evaluation import hair_sale, mask_iou, mask_precision_recall, score_3d
 from .masks import as_mask
+from .progress import Progress, as_progress, track_progress
 from .strands import Strands
 
 __all__ = [
@@ -147,7 +148,7 @@ def _save_png(path: Path, image: np.ndarray) -> None:
 
 def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
                   n_strands: int = 4000, head=None, families=None,
-                  max_yaw_deg: float = 15.0, progress: bool = True,
+                  max_yaw_deg: float = 15.0, progress: Progress | bool | None = True,
                   face_features: bool = True) -> list[dict]:
     """Render held-out library hairstyles as portraits with exact ground truth.
 
@@ -169,8 +170,9 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
         Defaults to every family of the procedural library.
     max_yaw_deg : float
         Cameras turn the head by a uniformly random yaw in ±max_yaw_deg (pitch ±5°).
-    progress : bool
-        Show a progress bar.
+    progress : callable or bool
+        ``progress("eval set", fraction)`` after each case (:mod:`struct2hair.progress`);
+        ``True`` (default) for a tqdm bar, ``False`` for none.
     face_features : bool
         Paint eyes, brows, nose and lips on the head (see :func:`render_strands`), so
         that dlib finds the face; ``False`` renders the plain shaded head.
@@ -180,7 +182,6 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
     list of dict
         The ``meta.json`` of each case (also written as ``index.json``).
     """
-    from tqdm import tqdm
 
     from .formats import write_data
     from .head import standard_head
@@ -196,7 +197,8 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
     rng = np.random.default_rng(seed)
     index = []
     plan = eval_case_plan(count, seed=seed, families=families)
-    for i in tqdm(range(count), desc="eval set", disable=not progress):
+    report = as_progress(progress, "eval set")
+    for i in track_progress(range(count), report, "eval set", count):
         family, style_seed = plan[i]["family"], plan[i]["seed"]
         strands, params = generate_hairstyle(family, head, seed=style_seed, n_strands=n_strands)
         yaw = float(rng.uniform(-max_yaw_deg, max_yaw_deg))

@@ -226,7 +226,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         Prior against hair the photo cannot see
         (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 (default) is off.
     progress : callable, optional
-        ``progress(fraction)`` after each step.
+        ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
     Returns
     -------
@@ -244,7 +244,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     if growth not in ("interpolate", "volume"):
         raise InputError(f"growth must be 'interpolate' or 'volume', got {growth!r}")
     timings: dict[str, float] = {}
-    report = progress or (lambda fraction: None)
+    report = progress or (lambda stage, fraction: None)
     t0 = time.perf_counter()
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
                              confidence=confidence, hidden_weight=hidden_weight)
@@ -253,7 +253,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
     weights /= weights.sum()
     timings["retrieval"] = time.perf_counter() - t0
-    report(0.3)
+    report("fitting", 0.3)
 
     t0 = time.perf_counter()
     n_roots = len(head.roots)
@@ -266,12 +266,12 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     guides = Strands(np.concatenate([p.points for p in parts]),
                      np.concatenate([[0], np.cumsum(np.concatenate([p.counts for p in parts]))]))
     timings["guides"] = time.perf_counter() - t0
-    report(0.5)
+    report("fitting", 0.5)
 
     t0 = time.perf_counter()
     guides, deform_info = deform_strands(guides, camera, region, head)
     timings["deformation"] = time.perf_counter() - t0
-    report(0.7)
+    report("fitting", 0.7)
 
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
@@ -292,7 +292,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                     -1, 100, 3)
         strands = Strands.from_array(dense)
     timings["densify"] = time.perf_counter() - t0
-    report(0.9)
+    report("fitting", 0.9)
 
     t0 = time.perf_counter()
     strands, clip_report = clip_to_region(strands, camera, region, head, band_px=band_px)
@@ -303,7 +303,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             strands, head, camera=camera, region_mask=region,
             band_px=default_band_px(np.shape(region)) if band_px is None else band_px)
     timings["clip"] = time.perf_counter() - t0
-    report(1.0)
+    report("fitting", 1.0)
     candidates = [dict(c.to_dict(), weight=float(w)) for c, w in zip(winners, weights,
                                                                      strict=True)]
     return FittedResult(strands=strands, guides=guides, guide_sources=sources,

@@ -53,6 +53,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .progress import Progress, as_progress, track_progress
 from .strands import Strands
 from .vectors import unitize
 
@@ -1001,7 +1002,8 @@ def generate_hairstyle(family: str, head, *, seed: int, n_strands: int | None = 
 
 
 def build_library(out_dir, *, count: int, seed: int, n_strands: int | None = None,
-                  head=None, progress: bool = True, n_points: int = 100) -> list[dict]:
+                  head=None, progress: Progress | bool | None = True,
+                  n_points: int = 100) -> list[dict]:
     """Generate ``count`` hairstyles, families cycling, as ``.data`` files plus ``index.json``.
 
     Parameters
@@ -1016,8 +1018,9 @@ def build_library(out_dir, *, count: int, seed: int, n_strands: int | None = Non
         Strands per hairstyle (default all the head's roots).
     head : Head, optional
         Default :func:`~struct2hair.head.standard_head`.
-    progress : bool
-        Show a tqdm progress bar.
+    progress : callable or bool
+        ``progress("library", fraction)`` after each hairstyle (:mod:`struct2hair.progress`);
+        ``True`` (default) for a tqdm bar, ``False`` for none.
     n_points : int
         Points per strand.
 
@@ -1040,7 +1043,6 @@ def build_library(out_dir, *, count: int, seed: int, n_strands: int | None = Non
     >>> [entry["family"] for entry in index]
     ['buzz', 'short_straight']
     """
-    from tqdm.auto import tqdm
 
     from .formats import write_data
     from .head import standard_head
@@ -1055,7 +1057,8 @@ def build_library(out_dir, *, count: int, seed: int, n_strands: int | None = Non
     head = head if head is not None else standard_head()
     seeds = np.random.default_rng(int(seed)).integers(0, 2**31 - 1, size=count)
     index = []
-    for i in tqdm(range(count), desc="library", unit="hairstyle", disable=not progress):
+    report = as_progress(progress, "library")
+    for i in track_progress(range(count), report, "library", count):
         family = FAMILIES[i % len(FAMILIES)]
         start = time.perf_counter()
         strands, params = generate_hairstyle(family, head, seed=int(seeds[i]),

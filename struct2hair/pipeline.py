@@ -29,7 +29,6 @@ instance serves many jobs (the service keeps one per worker).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -39,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from .camera import AffineCamera, camera_from_landmarks
 from .errors import CameraError, InputError, NoHairError
 from .hsd import HSD
+from .progress import Progress
 from .scalp import BUZZ_LENGTH_M, assess_scalp, short_hair_strands
 from .strands import Strands
 
@@ -79,7 +79,8 @@ _RESIDUAL_WARNING = 0.08
 #: scale) has no real counterpart in the CHS database.
 _POOR_MATCH_M = 0.05
 
-ProgressCallback = Callable[[str, float], None]
+#: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
+ProgressCallback = Progress
 
 
 class PipelineOptions(BaseModel):
@@ -849,8 +850,9 @@ class _StageClock:
         self._report(second, self._before[second])
         self._report(second, self._before[second] + self._weight[second])
 
-    def sub_progress(self, name: str) -> Callable[[float], None]:
-        def report(fraction: float) -> None:
+    def sub_progress(self, name: str) -> Progress:
+        """``progress(stage, fraction)`` for a call inside stage ``name`` (reported as it)."""
+        def report(stage: str, fraction: float) -> None:
             self._report(name, self._before[name] + self._weight[name] * float(fraction))
 
         return report

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError, Struct2HairError
+from .progress import Progress, as_progress, track_progress
 from .strands import Strands
 
 __all__ = [
@@ -153,7 +154,8 @@ def _family_seed(family_index: int, j: int) -> int:
 
 def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
                             n_strands: int = _DEFAULT_STRANDS, n_points: int = _DEFAULT_POINTS,
-                            families=None, progress: bool = True) -> RetrievalLibrary:
+                            families=None,
+                            progress: Progress | bool | None = True) -> RetrievalLibrary:
     """Grow ``count`` reduced library hairstyles on ``head``, families cycling.
 
     Parameters
@@ -166,8 +168,9 @@ def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
         Strands per hairstyle (evenly spread roots) and points per strand.
     families : sequence of str, optional
         Default every family of :data:`struct2hair.library.FAMILIES`.
-    progress : bool
-        Show a tqdm progress bar.
+    progress : callable or bool
+        ``progress("retrieval library", fraction)`` after each hairstyle
+        (:mod:`struct2hair.progress`); ``True`` (default) for a tqdm bar, ``False`` for none.
 
     Returns
     -------
@@ -175,8 +178,6 @@ def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
         Hairstyle ``j`` of family ``f`` (its index in ``families``) has seed
         ``RETRIEVAL_SEED_BASE + 1000 f + j``.
     """
-    from tqdm.auto import tqdm
-
     from .library import FAMILIES, generate_hairstyle
 
     families = tuple(families or FAMILIES)
@@ -187,8 +188,8 @@ def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
     if not 1 <= n_strands <= len(head.roots):
         raise InputError(f"n_strands must be between 1 and {len(head.roots)}, got {n_strands}")
     points, entries = [], []
-    for i in tqdm(range(count), desc="retrieval library", unit="hairstyle",
-                  disable=not progress):
+    report = as_progress(progress, "retrieval library")
+    for i in track_progress(range(count), report, "retrieval library", count):
         fi = i % len(families)
         seed = _family_seed(fi, i // len(families))
         strands, params = generate_hairstyle(families[fi], head, seed=seed,
@@ -206,7 +207,7 @@ def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
                             np.sort(head.spread_root_indices(n_strands)), meta)
 
 
-def default_retrieval_library(head=None, *, cache_dir=None, progress: bool = True,
+def default_retrieval_library(head=None, *, cache_dir=None, progress: Progress | bool | None = True,
                               count: int | None = None, rebuild: bool = False
                               ) -> RetrievalLibrary:
     """The retrieval library of ``head``, built once and cached on disk.
@@ -221,8 +222,8 @@ def default_retrieval_library(head=None, *, cache_dir=None, progress: bool = Tru
     head : Head, optional
         Default the standard head.
     cache_dir : path, optional
-    progress : bool
-        Progress bar while building.
+    progress : callable or bool
+        Progress while building, as for :func:`build_retrieval_library`.
     count : int, optional
         Hairstyles in the library (default 204, or 12 per family when that is more).
     rebuild : bool

@@ -28,7 +28,6 @@ from __future__ import annotations
 import inspect
 import json
 import time
-from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +39,7 @@ import numpy as np
 from .errors import FormatError, InputError, NoHairError
 from .formats.strokes import json_document, jsonable, strokes_from_json, strokes_to_json
 from .masks import as_mask
+from .progress import Progress, scaled_progress
 from .strands import Strands
 from .tracing import (
     DEFAULT_C_LOW,
@@ -75,7 +75,8 @@ _DECIMALS = 2
 #: Refuse sketch documents with more points than this.
 _MAX_POINTS = 5_000_000
 
-ProgressCallback = Callable[[str, float], None]
+#: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
+ProgressCallback = Progress
 
 #: Keyword arguments of :func:`trace_strands` that ``extract_sketch(tracing=...)`` passes.
 _TRACING_OPTIONS = frozenset(
@@ -279,7 +280,7 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
                    max_iter: int = 20, cluster_step: float | None = None,
                    min_cluster_length: float = 20.0,
                    timings: dict | None = None, cpu_timings: dict | None = None,
-                   on_step: Callable[[str], None] | None = None) -> Sketch:
+                   progress: Progress | None = None) -> Sketch:
     """Trace, connect and cluster the strands of a portrait into sketch strokes (§4.3).
 
     Parameters
@@ -314,8 +315,10 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         If given, ``tracing``, ``connection`` and ``clustering`` seconds are stored in it.
     cpu_timings : dict, optional
         The same, in CPU seconds of this process.
-    on_step : callable, optional
-        Called with ``"tracing"``, ``"connection"`` and ``"clustering"`` as each starts.
+    progress : callable, optional
+        ``progress(step, fraction)`` with ``"tracing"`` (0), ``"connection"`` (1/3) and
+        ``"clustering"`` (2/3) as each starts, and ``("clustering", 1.0)`` at the end
+        (:mod:`struct2hair.progress`).
 
     Returns
     -------
@@ -347,7 +350,7 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
 
     timings = {} if timings is None else timings
     cpu_timings = {} if cpu_timings is None else cpu_timings
-    on_step = on_step or (lambda step: None)
+    report = progress or (lambda step, fraction: None)
     shape = None if image is None else np.asarray(image).shape[:2]
     if shape is None:
         if not hasattr(field, "theta"):
@@ -365,7 +368,7 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         raise InputError(f"unknown tracing option(s) {unknown}; valid: "
                          f"{sorted(_TRACING_OPTIONS)}")
     options.setdefault("c_low", DEFAULT_C_LOW)
-    on_step("tracing")
+    report("tracing", 0.0)
     t0, c0 = time.perf_counter(), time.process_time()
     traced, tparams = trace_strands(field, mask, return_parameters=True, **options)
     t1, c1 = time.perf_counter(), time.process_time()
@@ -373,12 +376,12 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
         raise NoHairError("no hair strand could be traced in the hair region (the "
                           "orientation confidence may be too low everywhere; try a "
                           "lower c_low)")
-    on_step("connection")
+    report("connection", 1 / 3)
     connected = connect_strands(traced, field, epsilon=epsilon, max_angle=max_angle)
     connected = orient_root_to_tip(connected, scalp_center_uv, mask=mask)
     centre = (upper_centroid(mask) if scalp_center_uv is None
               else np.asarray(scalp_center_uv, np.float64).reshape(-1))
-    on_step("clustering")
+    report("clustering", 2 / 3)
     t2, c2 = time.perf_counter(), time.process_time()
     pool = np.flatnonzero(connected.lengths() >= float(min_cluster_length))
     if pool.size == 0:
@@ -410,6 +413,7 @@ def extract_sketch(image, region, field, *, n_strokes: int = 50, seed: int = 0,
                        "n_iter": int(n_iter),
                        "step": cluster_step, "distance": "hausdorff_gradient (eq. 3.3)"},
     }
+    report("clustering", 1.0)
     return Sketch(strokes=strokes, traced=traced, connected=connected,
                   image_size=(int(shape[0]), int(shape[1])),
                   member_count=member_count, scalp_center_uv=centre,
@@ -527,7 +531,7 @@ def sketch_pipeline(image, trimap=None, mask=None, *, n_strokes: int = 50, seed:
     sk = extract_sketch(img, hair, fld, n_strokes=n_strokes, seed=seed,
                         scalp_center_uv=scalp_center_uv, tracing=tracing, epsilon=epsilon,
                         max_angle=max_angle, timings=timings, cpu_timings=cpu,
-                        on_step=lambda step: report(step, SKETCH_STEPS.index(step) / n_steps))
+                        progress=scaled_progress(report, 3 / n_steps, 3 / n_steps))
     sk.params["orientation"] = {"method": method, "n_orientations": int(n_orientations),
                                 "wavelength": lam, "refine_passes": int(refine_passes)}
     sk.params["region_source"] = str(getattr(region, "source", "mask"))

@@ -124,8 +124,11 @@ def test_step_resamples_the_output(hsd, diffusion_head):
 def test_progress_reports_growing_fractions(hsd, diffusion_head):
     seen = []
     diffuse(hsd, diffusion_head, DiffusionOptions(n_strands=N, n_points=5),
-            progress=seen.append)
-    assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0) and len(seen) >= 2
+            progress=lambda stage, fraction: seen.append((stage, fraction)))
+    fractions = [fraction for _, fraction in seen]
+    assert {stage for stage, _ in seen} == {"diffusion"}
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
+    assert len(seen) >= 2
 
 
 # ---------------------------------------------------------------------- fringe

@@ -65,8 +65,13 @@ def test_sketch_strokes_are_cluster_centres_root_first(falling_sketch):
 
 def test_sketch_is_deterministic_and_fewer_strokes_when_few_strands(falling_sketch):
     sk, field, mask = falling_sketch
-    again = extract_sketch(None, mask, field, n_strokes=12, seed=3, scalp_center_uv=CENTRE)
+    calls = []
+    again = extract_sketch(None, mask, field, n_strokes=12, seed=3, scalp_center_uv=CENTRE,
+                           progress=lambda step, fraction: calls.append((step, fraction)))
     assert again.strokes == sk.strokes
+    # the one progress protocol: (step, fraction of this call), each step as it starts
+    assert calls == [("tracing", 0.0), ("connection", pytest.approx(1 / 3)),
+                     ("clustering", pytest.approx(2 / 3)), ("clustering", 1.0)]
     # the strokes are exactly the CHS clustering's centres (run here with numba's default
     # threads; extract_sketch runs it on one thread)
     from struct2hair.chs import cluster_strands

@@ -79,6 +79,7 @@ def run_blend(job: ClaimedJob, db: Database, *, chs, head, progress: Progress) -
     """Blend the HSDs of finished jobs into one hairstyle (thesis §6.1)."""
     from struct2hair.applications import blend_hsds
     from struct2hair.diffusion import DiffusionOptions
+    from struct2hair.progress import scaled_progress
 
     timings: dict[str, float] = {}
     progress("load", 0.0)
@@ -91,7 +92,7 @@ def run_blend(job: ClaimedJob, db: Database, *, chs, head, progress: Progress) -
     options = DiffusionOptions(n_strands=int(job.params["n_strands"]),
                                seed=int(job.params["seed"]))
     hsd, strands = blend_hsds(hsds, weights, head, options,
-                              progress=lambda f: progress("blend", 0.1 + 0.9 * f))
+                              progress=scaled_progress(progress, 0.1, 0.9, stage="blend"))
     timings["blend"] = time.perf_counter() - t0
     progress("blend", 1.0)
     return JobOutput(strands, hsd, None, timings)

@@ -233,21 +233,17 @@ def _register_applications(app: typer.Typer) -> None:
         return load_head(head_dir) if head_dir is not None else standard_head(n_strands)
 
     def _diffuse_and_write(hsd, head, options, hsd_paths, strand_paths, head_dir):
-        from tqdm import tqdm
-
         from ..diffusion import diffuse_hairstyle
         from ..formats import write_strands
+        from ..progress import tqdm_progress
 
         for path in hsd_paths:
             hsd.save(path)
             typer.echo(f"wrote {path} ({len(hsd)} strokes)")
         if not strand_paths:
             return
-        with tqdm(total=100, desc="diffusion", unit="%", leave=False) as bar:
-            def progress(fraction: float) -> None:
-                bar.update(round(100 * fraction) - bar.n)
-
-            strands = diffuse_hairstyle(hsd, head, options, progress=progress)
+        strands = diffuse_hairstyle(hsd, head, options,
+                                    progress=tqdm_progress("diffusion", leave=False))
         for path in strand_paths:
             write_strands(path, strands, head=head if head_dir is not None else None)
             typer.echo(f"wrote {path} ({len(strands)} strands)")
