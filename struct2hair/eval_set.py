@@ -453,7 +453,9 @@ def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
     camera : AffineCamera or ndarray (2, 4)
         The portrait's camera: the front view is rendered through it.
     size : int or (int, int)
-        Image size of the portrait in pixels; the side view is square with the larger side.
+        Image size of the portrait in pixels, ``size`` or ``(height, width)``; it must agree
+        with ``camera.image_size`` (``(width, height)``) when the camera has one.  The side
+        view is square with the larger side.
     head : Head, optional
         Occludes hair behind it in both views; defaults to the standard head.
     max_points, seed, chamfer
@@ -467,10 +469,22 @@ def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
         where both have a frontmost strand, and ``side_iou``, ``side_precision``,
         ``side_recall`` of the hair regions rendered from the side (yaw 90°,
         :func:`side_view_camera`).  ``"3d"``: :func:`~struct2hair.evaluation.score_3d`.
+
+    Raises
+    ------
+    InputError
+        If ``size`` is not a valid image size or disagrees with the camera's ``image_size``
+        (the views would be rendered off-frame and scored without a word).
     """
     from .head import standard_head
-    from .render import render_ground_truth
+    from .render import _parse_size, render_ground_truth
 
+    height, width = _parse_size(size)
+    image_size = getattr(camera, "image_size", None)
+    if image_size is not None and (int(image_size[0]), int(image_size[1])) != (width, height):
+        raise InputError(f"size {height}x{width} (height x width) disagrees with the camera's "
+                         f"image_size {int(image_size[1])}x{int(image_size[0])}; score at the "
+                         "portrait's size")
     head = head or standard_head()
     ref = render_ground_truth(gt, getattr(camera, "P", camera), size, head=head)
     mask_p, theta_p = _view_masks(pred, getattr(camera, "P", camera), size, head)

@@ -135,6 +135,22 @@ def small_case():
     return head, strands, eval_camera(192)
 
 
+def test_score_prediction_refuses_a_size_the_camera_was_not_made_for(small_case):
+    from struct2hair.camera import AffineCamera
+    from struct2hair.errors import InputError
+    from struct2hair.eval_set import score_prediction
+
+    head, gt, camera = small_case
+    sized = AffineCamera(getattr(camera, "P", camera), image_size=(192, 192))
+    with pytest.raises(InputError, match="disagrees with the camera's image_size"):
+        score_prediction(gt, gt, sized, 384, head=head)
+    with pytest.raises(InputError, match="disagrees"):
+        score_prediction(gt, gt, AffineCamera(sized.P, image_size=(160, 192)), 192, head=head)
+    # (height, width) against image_size (width, height): a portrait-shaped frame is fine
+    wide = AffineCamera(sized.P, image_size=(160, 192))
+    assert score_prediction(gt, gt, wide, (192, 160), head=head)["2d"]["iou"] == 1.0
+
+
 def test_score_prediction_against_itself_shifted_and_empty(small_case):
     from struct2hair.eval_set import score_prediction
 
