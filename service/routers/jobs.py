@@ -25,7 +25,7 @@ from fastapi.responses import JSONResponse
 from db import jobs as job_store
 from db.callbacks import deliver, validate_callback_url
 from db.models import JobStatus
-from db.results import strands_from_npz
+from db.results import result_hair_color, result_strands
 from struct2hair.errors import CameraError, ImageError, InputError
 
 from ..deps import IdempotencyKey, SessionDep, UserDep, WriteSessionDep
@@ -235,21 +235,6 @@ def delete_job(request: Request, job_id: str, session: WriteSessionDep,
                         status_code=200 if job.status == JobStatus.CANCELLED else 202)
 
 
-def _strands(result):
-    return strands_from_npz(result.strands_npz)
-
-
-def _hair_color(result):
-    """The result's sRGB hair colour ('#rrggbb'), if it carries one (else the default)."""
-    color = getattr(result, "hair_color", None)
-    if color is None:
-        try:
-            color = (json.loads(result.hsd_json).get("meta") or {}).get("hair_color")
-        except (ValueError, AttributeError):
-            color = None
-    return color if isinstance(color, str) else None
-
-
 @router.get("/{job_id}/result.cards.glb", responses={**_ERRORS, 200: {"content": {
     "model/gltf-binary": {}}}}, response_class=Response, summary="Hair cards with LODs")
 def get_cards(request: Request, job_id: str, session: SessionDep, principal: UserDep,
@@ -260,7 +245,7 @@ def get_cards(request: Request, job_id: str, session: SessionDep, principal: Use
 
     result = job_store.succeeded_result(session, job_id, principal.scope)
     head_model = request.app.state.head()
-    cards = build_cards(_strands(result), head_model, color=_hair_color(result))
+    cards = build_cards(result_strands(result), head_model, color=result_hair_color(result))
     data = cards_to_glb(cards, head=head_model if head else None)
     return Response(data, media_type="model/gltf-binary", headers={
         "Content-Disposition": f'attachment; filename="{job_id}.cards.glb"'})
@@ -284,8 +269,8 @@ def get_result(request: Request, job_id: str, fmt: ResultFormat, session: Sessio
     result = job_store.succeeded_result(session, job_id, principal.scope)
     head_model = request.app.state.head() if head and fmt in ("glb", "usda") else None
     options = {"compact": True} if compact and fmt == "glb" else {}
-    data = strands_to_bytes(_strands(result), fmt, head=head_model, color=_hair_color(result),
-                            **options)
+    data = strands_to_bytes(result_strands(result), fmt, head=head_model,
+                            color=result_hair_color(result), **options)
     return Response(data, media_type=CONTENT_TYPES.get(f".{fmt}", "application/octet-stream"),
                     headers={"Content-Disposition": f'attachment; filename="{job_id}.{fmt}"'})
 
@@ -306,8 +291,8 @@ def get_preview(request: Request, job_id: str, session: SessionDep,
     from struct2hair.render import DEFAULT_HAIR_RGB, front_side_preview
 
     result = job_store.succeeded_result(session, job_id, principal.scope)
-    image = front_side_preview(_strands(result), request.app.state.head(),
-                               hair_color=_hair_color(result) or DEFAULT_HAIR_RGB)
+    image = front_side_preview(result_strands(result), request.app.state.head(),
+                               hair_color=result_hair_color(result) or DEFAULT_HAIR_RGB)
     buffer = io.BytesIO()
     Image.fromarray(image).save(buffer, format="PNG")
     return Response(buffer.getvalue(), media_type="image/png")
