@@ -70,7 +70,7 @@ def main() -> int:
 
     from struct2hair.errors import Struct2HairError
     from struct2hair.eval_set import eval_camera, hair_region_mask
-    from struct2hair.hair_color import estimate_hair_color, parse_hex_color
+    from struct2hair.hair_color import estimate_hair_color, parse_color
     from struct2hair.hair_region import hair_region
     from struct2hair.head import standard_head
     from struct2hair.landmarks import detect_faces, find_face
@@ -130,7 +130,7 @@ def main() -> int:
     default = render_strands(long_hair, camera.P, size, head=head, background=bg, seed=1,
                              hair_color=DEFAULT_HAIR_RGB)
     estimated = render_strands(long_hair, camera.P, size, head=head, background=bg, seed=1,
-                               hair_color=parse_hex_color(colour.hex))
+                               hair_color=parse_color(colour.hex))
     rows.append([_panel(np.concatenate([blonde, default], axis=1),
                         "blonde: photo | before (brown)"),
                  _panel(np.concatenate([blonde, estimated], axis=1),

@@ -9,71 +9,24 @@ codes would darken the result), after dropping the darkest and brightest
 band is the diffuse colour; the highlight and shadow means are returned too.
 
 Colours are ``'#rrggbb'`` sRGB hex strings (``hsd.meta['hair_color']``, the glTF / USD /
-cyHair writers), see :func:`parse_hex_color`.
+cyHair writers), see :func:`~struct2hair.formats.color.parse_color`.
 """
 
 from __future__ import annotations
-
-import re
 
 import cv2
 import numpy as np
 
 from .errors import InputError, NoHairError
+from .formats.color import color_to_hex, linear_to_srgb, parse_color, srgb_to_linear
 from .masks import as_mask
 
-__all__ = ["TRIM_FRACTION", "HairColor", "estimate_hair_color", "parse_hex_color",
-           "to_hex_color", "srgb_to_linear", "linear_to_srgb", "delta_e76"]
+# The colour conversions live in one place, struct2hair.formats.color (re-exported here).
+__all__ = ["TRIM_FRACTION", "HairColor", "estimate_hair_color", "parse_color",
+           "color_to_hex", "srgb_to_linear", "linear_to_srgb", "delta_e76"]
 
 #: Share of the confident hair pixels dropped at each end of the luminance range.
 TRIM_FRACTION = 0.15
-_HEX = re.compile(r"^#?([0-9a-fA-F]{6})$")
-
-
-def srgb_to_linear(c) -> np.ndarray:
-    """sRGB in [0, 1] → linear RGB (IEC 61966-2-1)."""
-    c = np.asarray(c, np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def linear_to_srgb(c) -> np.ndarray:
-    """Linear RGB in [0, 1] → sRGB (IEC 61966-2-1)."""
-    c = np.clip(np.asarray(c, np.float64), 0.0, 1.0)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
-
-
-def parse_hex_color(value) -> tuple[float, float, float]:
-    """``'#rrggbb'`` (or ``'rrggbb'``) → sRGB floats in [0, 1].
-
-    Raises
-    ------
-    InputError
-        Not six hexadecimal digits.
-
-    Examples
-    --------
-    >>> parse_hex_color("#ff8000")
-    (1.0, 0.5019607843137255, 0.0)
-    """
-    m = _HEX.match(str(value).strip()) if isinstance(value, str) else None
-    if m is None:
-        raise InputError(f"a colour must be '#rrggbb' (sRGB hex), got {value!r}")
-    digits = m.group(1)
-    return tuple(int(digits[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
-
-
-def to_hex_color(srgb) -> str:
-    """sRGB floats in [0, 1] → ``'#rrggbb'``.
-
-    Examples
-    --------
-    >>> to_hex_color((1.0, 0.5, 0.0))
-    '#ff8000'
-    """
-    c = np.clip(np.asarray(srgb, np.float64).reshape(3), 0.0, 1.0)
-    return "#" + "".join(f"{int(round(v * 255)):02x}" for v in c)
-
-
 def delta_e76(srgb_a, srgb_b) -> float:
     """CIE76 colour difference of two sRGB colours in [0, 1] (D65 CIELAB)."""
     lab = cv2.cvtColor(np.array([[srgb_a, srgb_b]], np.float32), cv2.COLOR_RGB2LAB)[0]
@@ -152,6 +105,12 @@ def estimate_hair_color(image, region) -> HairColor:
     diffuse = linear_to_srgb(body.mean(axis=0))
     shadow = linear_to_srgb(linear[luminance <= lo].mean(axis=0))
     highlight = linear_to_srgb(linear[luminance >= hi].mean(axis=0))
-    return HairColor(hex=to_hex_color(diffuse), srgb=[round(float(v), 4) for v in diffuse],
-                     highlight=to_hex_color(highlight), shadow=to_hex_color(shadow),
+    return HairColor(hex=_hex(diffuse), srgb=[round(float(v), 4) for v in diffuse],
+                     highlight=_hex(highlight), shadow=_hex(shadow),
                      n_pixels=int(pixels.shape[0]))
+
+
+def _hex(srgb) -> str:
+    # linear_to_srgb's output is in [0, 1] up to rounding (1.055 - 0.055 may exceed 1 by an
+    # ulp), which parse_color would refuse.
+    return color_to_hex(np.clip(np.asarray(srgb, np.float64), 0.0, 1.0))

@@ -149,10 +149,10 @@ class PipelineOptions(BaseModel):
     def _hex_colour(cls, value: str | None) -> str | None:
         if value is None:
             return None
-        from .hair_color import parse_hex_color, to_hex_color
+        from .formats.color import color_to_hex, parse_color
 
         try:
-            return to_hex_color(parse_hex_color(value))
+            return color_to_hex(parse_color(value, "hair_color"))
         except InputError as exc:
             raise ValueError(str(exc)) from None
     method: Literal["fitted", "thesis"] = "fitted"

@@ -7,13 +7,12 @@ import numpy as np
 import pytest
 
 from struct2hair.errors import InputError, NoHairError
+from struct2hair.formats.color import color_to_hex, parse_color
 from struct2hair.hair_color import (
     delta_e76,
     estimate_hair_color,
     linear_to_srgb,
-    parse_hex_color,
     srgb_to_linear,
-    to_hex_color,
 )
 
 COLOURS = {"black": (0.06, 0.05, 0.05), "brown": (0.36, 0.24, 0.15),
@@ -49,7 +48,7 @@ def test_estimate_matches_the_rendered_hair(scene, name):
     core = cv2.erode(strand_pixels.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     rendered = linear_to_srgb(np.median(srgb_to_linear(image[core] / 255.0), axis=0))
     estimate = estimate_hair_color(image, hair_region(image))
-    assert delta_e76(rendered, parse_hex_color(estimate.hex)) < 10.0
+    assert delta_e76(rendered, parse_color(estimate.hex)) < 10.0
     assert estimate["n_pixels"] > 1000
 
 
@@ -59,18 +58,18 @@ def test_highlight_and_shadow_bracket_the_diffuse_colour():
     shade = rng.uniform(0.2, 1.0, (40, 40, 1))
     image = (linear_to_srgb(srgb_to_linear(base) * shade) * 255 + 0.5).astype(np.uint8)
     est = estimate_hair_color(image, np.ones((40, 40), bool))
-    lum = [np.mean(parse_hex_color(est[k])) for k in ("shadow", "hex", "highlight")]
+    lum = [np.mean(parse_color(est[k])) for k in ("shadow", "hex", "highlight")]
     assert lum[0] < lum[1] < lum[2]
     # Shading keeps the chromaticity: the diffuse colour has the base's hue.
-    r, g, b = srgb_to_linear(parse_hex_color(est.hex))
+    r, g, b = srgb_to_linear(parse_color(est.hex))
     assert abs(g / r - 0.25 ** 2.2 / 0.4 ** 2.2) < 0.05
 
 
 def test_hex_round_trip_and_errors():
-    assert to_hex_color(parse_hex_color("#1A2b3C")) == "#1a2b3c"
-    for bad in ("#12345", "blue", 12, "#gggggg"):
+    assert color_to_hex(parse_color("#1A2b3C")) == "#1a2b3c"
+    for bad in ("#12345", "blue", 12, "#gggggg", (1, 2, 3)):
         with pytest.raises(InputError):
-            parse_hex_color(bad)
+            parse_color(bad)
     with pytest.raises(NoHairError):
         estimate_hair_color(np.zeros((10, 10, 3), np.uint8), np.zeros((10, 10), bool))
     with pytest.raises(InputError):

@@ -271,9 +271,9 @@ def test_result_records_how_the_face_was_found(astronaut_run):
 
 def test_result_carries_the_hair_colour(astronaut_run, pipeline, astronaut):
     result, _ = astronaut_run
-    from struct2hair.hair_color import parse_hex_color
+    from struct2hair.formats.color import parse_color
 
-    r, g, b = parse_hex_color(result.hair_color)
+    r, g, b = parse_color(result.hair_color)
     assert r > b and max(r, g, b) < 0.6  # the astronaut's hair is a mid brown
     assert result.hsd.meta["hair_color"] == result.hair_color
     assert result.summary()["hair_color"] == result.hair_color

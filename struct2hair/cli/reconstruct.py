@@ -154,11 +154,11 @@ def _save_preview(path, result, head) -> None:
     from PIL import Image
 
     try:
-        from ..hair_color import parse_hex_color
+        from ..formats.color import parse_color
         from ..render import front_side_preview
 
         colour = getattr(result, "hair_color", None)
-        extra = {"hair_color": parse_hex_color(colour)} if colour else {}
+        extra = {"hair_color": parse_color(colour, "hair_color")} if colour else {}
         views = front_side_preview(result.strands, head, size=512, **extra)
     except ImportError:  # pragma: no cover - render module not installed
         views = _matplotlib_preview(result.strands, head)
