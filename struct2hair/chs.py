@@ -41,6 +41,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from .errors import CHSError, InputError
+from .formats.strokes import json_default
 from .progress import Progress, as_progress, track_progress
 from .strands import Strands
 
@@ -1125,7 +1126,7 @@ class CHSDatabase:
         arrays = {name: getattr(self, name) for name in _ARRAY_FIELDS}
         arrays.update(sources=self.sources, source_strands=self.source_strands,
                       source_points=self.source_points,
-                      meta=np.array(json.dumps(self.meta, default=_json_default)),
+                      meta=np.array(json.dumps(self.meta, default=json_default)),
                       format_version=np.array(CHS_FORMAT_VERSION),
                       content_version=np.array(self.version))
         # np.savez appends ".npz" to names without it; write through a handle instead.
@@ -1172,14 +1173,6 @@ class CHSDatabase:
             raise CHSError(f"{path}: content hash {db.version} does not match the stored "
                            f"version {stored_version} (file corrupted?)")
         return db
-
-
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    return str(value)
 
 
 # ====================================================================== building

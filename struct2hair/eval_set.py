@@ -26,6 +26,7 @@ import numpy as np
 
 from .errors import ImageError, InputError, NoHairError
 from .evaluation import hair_sale, mask_iou, mask_precision_recall, score_3d
+from .formats.strokes import json_default
 from .masks import as_mask
 from .progress import Progress, as_progress, track_progress
 from .strands import Strands
@@ -222,18 +223,10 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
                 "seed": style_seed, "yaw_deg": yaw, "pitch_deg": pitch, "size": size,
                 "n_strands": len(strands), "face_features": bool(face_features),
                 "parameters": params}
-        (case / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default))
+        (case / "meta.json").write_text(json.dumps(meta, indent=1, default=json_default))
         index.append(meta)
-    (out / "index.json").write_text(json.dumps(index, indent=1, default=_json_default))
+    (out / "index.json").write_text(json.dumps(index, indent=1, default=json_default))
     return index
-
-
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def load_eval_case(directory) -> EvalCase:

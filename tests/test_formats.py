@@ -442,3 +442,15 @@ l 2"""
     for odd in (b"v 0 0 0 1\nl 1\n", b"v 0 0 0\nl -1\n", b"v 0 0 0\nl 1/1\n"):
         assert formats.obj._decode_obj_vectorised(odd) is None  # left to the line reader
         assert formats.strands_from_bytes(odd, "obj").points.tolist() == [[0, 0, 0]]
+
+
+def test_json_default_writes_numpy_and_paths_and_refuses_the_rest():
+    from pathlib import Path
+
+    from struct2hair.formats import json_default
+
+    text = json.dumps({"f": np.float32(1.5), "i": np.int64(3), "a": np.arange(3),
+                       "p": Path("x") / "y"}, default=json_default)
+    assert json.loads(text) == {"f": 1.5, "i": 3, "a": [0, 1, 2], "p": str(Path("x") / "y")}
+    with pytest.raises(TypeError, match="not JSON serialisable: object"):
+        json.dumps({"o": object()}, default=json_default)

@@ -50,7 +50,7 @@ from .decimate import DEFAULT_TOLERANCE, decimate_strands, polyline_error, simpl
 from .glb import GlbBuilder, meshopt_compress, read_glb, write_glb
 from .hair import read_hair, write_hair
 from .obj import read_obj, read_obj_triangles, write_obj
-from .strokes import json_document, jsonable, strokes_from_json, strokes_to_json
+from .strokes import json_default, json_document, jsonable, strokes_from_json, strokes_to_json
 from .usd import read_usd, write_usd
 
 __all__ = [
@@ -91,6 +91,7 @@ __all__ = [
     "meshopt_compress",
     "json_document",
     "jsonable",
+    "json_default",
     "strokes_from_json",
     "strokes_to_json",
     "DEFAULT_HAIR_COLOR",

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 
 import numpy as np
 
 from ..errors import FormatError
 from ..strands import Strands
 
-__all__ = ["json_document", "strokes_to_json", "strokes_from_json", "jsonable"]
+__all__ = ["json_document", "strokes_to_json", "strokes_from_json", "jsonable", "json_default"]
 
 _AXES = {2: "[u, v]", 3: "[x, y, z]"}
 
@@ -106,6 +107,35 @@ def strokes_from_json(raw, dim: int, what: str, item: str, max_points: int) -> S
             raise FormatError(f"{item} {i} has NaN or infinite coordinates")
         arrays.append(arr)
     return Strands.from_list(arrays, dim=dim) if arrays else Strands.empty(dim)
+
+
+def json_default(value):
+    """``json.dumps(..., default=json_default)``: numpy scalars/arrays and paths as JSON.
+
+    Parameters
+    ----------
+    value : object
+        What :mod:`json` could not serialise itself.
+
+    Returns
+    -------
+    object
+        A plain Python value (``item()`` of a numpy scalar, ``tolist()`` of an array, the
+        string of a path).
+
+    Raises
+    ------
+    TypeError
+        For anything else, as :mod:`json` expects: a value is never written as its
+        ``str()`` by accident.
+    """
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def jsonable(value, *, finite: bool = True):
