@@ -49,6 +49,11 @@ from .errors import InputError
 from .formats.color import color_to_hex, linear_to_srgb, parse_color, srgb_to_linear
 from .formats.glb import GlbBuilder
 from .strands import Strands
+from .vectors import unitize
+
+#: Shorter directions (metres per station, or m² cross products) count as degenerate: the
+#: card frames' rule since they were written, kept so that the cards do not change.
+_DEGENERATE = 1e-9
 
 __all__ = [
     "CardLevel",
@@ -152,12 +157,6 @@ def _check_inputs(strands, head, lod_cards, texture_size, n_tiles):
     return cards
 
 
-def _unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """Rows of ``v`` scaled to unit length; rows shorter than 1e-9 become ``fallback``."""
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return np.where(n > 1e-9, v / np.where(n > 1e-9, n, 1.0), fallback)
-
-
 def _stations(strands: Strands, m: int) -> np.ndarray:
     """(S, m, 3) points at m evenly spaced fractions of each strand's point index (linear
     interpolation; reconstructions have evenly spaced points, so this is by length)."""
@@ -211,12 +210,13 @@ def _ribbon_frames(centre: np.ndarray, head) -> tuple[np.ndarray, np.ndarray, np
     """
     k, m, _ = centre.shape
     tangent = np.gradient(centre, axis=1)
-    tangent = _unit(tangent, np.array([0.0, -1.0, 0.0]))
+    tangent = unitize(tangent, fallback=[0.0, -1.0, 0.0], threshold=_DEGENERATE)
     outward = head.sdf_gradient(centre.reshape(-1, 3)).reshape(k, m, 3)
     outward = outward - (outward * tangent).sum(-1, keepdims=True) * tangent
     # A strand leaving the scalp straight along the normal has no outward left: use +Z.
-    outward = _unit(outward, np.array([0.0, 0.0, 1.0]))
-    across = _unit(np.cross(tangent, outward), np.array([1.0, 0.0, 0.0]))
+    outward = unitize(outward, fallback=[0.0, 0.0, 1.0], threshold=_DEGENERATE)
+    across = unitize(np.cross(tangent, outward), fallback=[1.0, 0.0, 0.0],
+                     threshold=_DEGENERATE)
     return tangent, outward, across
 
 
@@ -588,8 +588,8 @@ def render_cards(cards: HairCards, camera, size, *, lod: int = 0, head=None,
         tri_uv.append(uv[faces])
         tri_z.append(z[faces])
         corners = vertices[faces]
-        face_n = _unit(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
-                       np.array([0.0, 0.0, 1.0]))
+        face_n = unitize(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
+                         fallback=[0.0, 0.0, 1.0], threshold=_DEGENERATE)
         lit = np.abs(face_n @ light)
         if uvs is None:
             tri_tex.append(np.zeros((len(faces), 3, 2)))
