@@ -18,7 +18,6 @@ the default (headwear left out, bare forehead, GrabCut).  IoU of ``region.mask``
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 import time
 from pathlib import Path
@@ -27,6 +26,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _docs import write_section  # noqa: E402
 
 from struct2hair.errors import Struct2HairError  # noqa: E402
 from struct2hair.evaluation import mask_iou  # noqa: E402
@@ -101,12 +102,7 @@ def main(argv=None) -> int:
     table = "\n".join(lines)
     print(table)
     if not args.no_write:
-        text = DOC.read_text() if DOC.exists() else f"# Hair region\n\n{BEGIN}\n{END}\n"
-        if BEGIN not in text:
-            text += f"\n{BEGIN}\n{END}\n"
-        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END),
-                      lambda _: f"{BEGIN}\n{table}\n{END}", text, flags=re.S)
-        DOC.write_text(text)
+        write_section(DOC, BEGIN, END, table, new_page="# Hair region\n")
         print(f"wrote {DOC.relative_to(ROOT)}")
     return 0
 

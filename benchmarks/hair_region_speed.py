@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import re
 import sys
 import time
 from pathlib import Path
@@ -31,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _docs import write_section as write_doc_section  # noqa: E402
 from _timing import best_time_and_result  # noqa: E402
 
 from struct2hair import hair_region as hr  # noqa: E402
@@ -172,14 +172,7 @@ def write_section(path: Path, rows: dict, quad, load) -> None:
               "quadrature pair is only a few hundredths of a degree better, for about a third "
               "more CPU: the default stays `quadrature=False` (the pair remains an option).",
               END]
-    text = path.read_text() if path.exists() else ""
-    section = "\n".join(lines)
-    if BEGIN in text:
-        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END), lambda _: section, text,
-                      flags=re.S)
-    else:
-        text = text.rstrip("\n") + "\n\n" + section + "\n"
-    path.write_text(text)
+    write_doc_section(path, BEGIN, END, "\n".join(lines[1:-1]))
 
 
 def main(argv=None) -> int:

@@ -15,7 +15,6 @@ Wall seconds, best of ``--repeats``.
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from pathlib import Path
 
@@ -26,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from _docs import write_section  # noqa: E402
 from _timing import best_time_and_result  # noqa: E402
 
 BEGIN, END = "<!-- phone-photos -->", "<!-- /phone-photos -->"
@@ -100,12 +100,7 @@ def main(argv=None) -> int:
     table = "\n".join(lines)
     print(table)
     if not args.no_write:
-        text = DOC.read_text()
-        if BEGIN not in text:
-            text += f"\n{BEGIN}\n{END}\n"
-        text = re.sub(re.escape(BEGIN) + ".*?" + re.escape(END),
-                      lambda _: f"{BEGIN}\n{table}\n{END}", text, flags=re.S)
-        DOC.write_text(text)
+        write_section(DOC, BEGIN, END, table, new_page="# Hair region\n")
         print(f"wrote {DOC.relative_to(ROOT)}")
     return 0
 

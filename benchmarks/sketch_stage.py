@@ -26,6 +26,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from _docs import write_section
 
 from struct2hair.sketch import SKETCH_STEPS, sketch_pipeline, stages_figure
 from struct2hair.tracing import (
@@ -69,18 +70,6 @@ def _tracing_cpu(field, mask, repeats: int) -> dict:
 
 
 BEGIN, END = "<!-- BEGIN BENCHMARK -->", "<!-- END BENCHMARK -->"
-
-
-def _write_section(path: Path, text: str) -> None:
-    """Replace the benchmark section of ``path`` (between the markers), or append it."""
-    block = f"{BEGIN}\n{text}\n{END}\n"
-    doc = path.read_text(encoding="utf-8") if path.exists() else "# The 2D hair sketch\n\n"
-    if BEGIN in doc and END in doc:
-        head, rest = doc.split(BEGIN, 1)
-        doc = head + block + rest.split(END, 1)[1].lstrip("\n")
-    else:
-        doc = doc.rstrip("\n") + "\n\n" + block
-    path.write_text(doc, encoding="utf-8")
 
 
 def _portraits(shared: Path) -> list[tuple[str, np.ndarray]]:
@@ -251,7 +240,8 @@ def main() -> None:
     print(text)
     if not args.no_write:
         (ROOT / "docs" / "images").mkdir(parents=True, exist_ok=True)
-        _write_section(ROOT / "docs" / "sketch.md", text)
+        write_section(ROOT / "docs" / "sketch.md", BEGIN, END, text,
+                      new_page="# The 2D hair sketch\n")
         fig = stages_figure(astro.image, astro.field, astro.sketch, height=300)
         cv2.imwrite(str(ROOT / "docs" / "images" / "sketch_stages.png"),
                     cv2.cvtColor(fig, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
