@@ -30,6 +30,7 @@ __all__ = [
     "head_arrays",
     "taper_widths",
     "along_strand",
+    "segment_pairs",
 ]
 
 #: Hair base colour (linear RGB) written where a format stores one and none is given.
@@ -236,3 +237,16 @@ def head_arrays(head) -> tuple[np.ndarray, np.ndarray] | None:
         raise InputError(f"head faces index vertices outside 0..{v.shape[0] - 1}")
     return v, np.ascontiguousarray(f, dtype=np.uint32)
 
+
+def segment_pairs(strands: Strands) -> np.ndarray:
+    """(segments, 2) int64 0-based point-index pairs of every strand segment, in order.
+
+    A one-point strand becomes the degenerate pair ``(i, i)`` so that it survives formats
+    made of line segments (glTF ``LINES``, OBJ ``l`` records).
+    """
+    counts = strands.counts
+    n_seg = np.maximum(counts - 1, 1)
+    seg_strand = np.repeat(np.arange(strands.n_strands), n_seg)
+    local = np.arange(int(n_seg.sum())) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg)
+    start = strands.offsets[:-1][seg_strand] + local
+    return np.stack([start, np.where(counts[seg_strand] > 1, start + 1, start)], axis=1)

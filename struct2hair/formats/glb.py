@@ -30,6 +30,7 @@ from ._core import (
     read_bytes,
     register,
     reject_options,
+    segment_pairs,
 )
 from .color import linear_to_srgb, parse_color, srgb_to_linear
 from .decimate import DEFAULT_TOLERANCE, decimate_strands
@@ -312,7 +313,7 @@ def _encode_glb(strands: Strands, head=None, color=None, tip_color=None, *,
                 if colors is not None:
                     attributes["COLOR_0"] = builder.accessor(colors[lo:hi], "VEC4",
                                                              normalized=True)
-                index = builder.accessor(_line_indices(part).reshape(-1).astype("<u2"),
+                index = builder.accessor(segment_pairs(part).reshape(-1).astype("<u2"),
                                          "SCALAR", indices=True)
                 primitives.append({"attributes": attributes, "indices": index,
                                    "mode": _GLTF_LINES, "material": material_index})
@@ -321,7 +322,7 @@ def _encode_glb(strands: Strands, head=None, color=None, tip_color=None, *,
                                                        bounds=True)}
             if colors is not None:
                 attributes["COLOR_0"] = builder.accessor(colors, "VEC4", normalized=True)
-            index = builder.accessor(_line_indices(strands).reshape(-1).astype("<u4"),
+            index = builder.accessor(segment_pairs(strands).reshape(-1).astype("<u4"),
                                      "SCALAR", indices=True)
             primitives.append({"attributes": attributes, "indices": index,
                                "mode": _GLTF_LINES, "material": material_index})
@@ -465,17 +466,6 @@ def _strands_from_segments(points: np.ndarray, pairs: np.ndarray) -> Strands:
     strand_of = np.repeat(np.cumsum(starts) - 1, emit.sum(axis=1))
     counts = np.bincount(strand_of, minlength=int(starts.sum()))
     return Strands(points[vertex], np.concatenate([[0], np.cumsum(counts)]))
-
-
-def _line_indices(strands: Strands) -> np.ndarray:
-    """Index pairs of every segment; a one-point strand becomes the degenerate pair (i, i)."""
-    counts = strands.counts
-    n_seg = np.maximum(counts - 1, 1)
-    seg_strand = np.repeat(np.arange(strands.n_strands), n_seg)
-    local = np.arange(int(n_seg.sum())) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg)
-    start = strands.offsets[:-1][seg_strand] + local
-    end = np.where(counts[seg_strand] > 1, start + 1, start)
-    return np.stack([start, end], axis=1).astype(np.uint32)
 
 
 

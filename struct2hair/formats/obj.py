@@ -9,7 +9,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..strands import Strands
-from ._core import Codec, check_strands, read_bytes, register, reject_options
+from ._core import Codec, check_strands, read_bytes, register, reject_options, segment_pairs
 
 __all__ = ["read_obj", "write_obj", "read_obj_triangles"]
 
@@ -29,19 +29,9 @@ def _encode_obj(strands: Strands, polylines: bool = False) -> bytes:
     else:
         # One 2-vertex record per segment: Blender's importer keeps only the first
         # segment of a longer `l` record; 2-vertex records sharing vertices chain up.
-        pairs = _segment_pairs(strands) + 1
+        pairs = segment_pairs(strands) + 1
         lines.append(("l %d %d\n" * len(pairs)) % tuple(pairs.ravel().tolist()))
     return "".join(lines).encode("ascii")
-
-
-def _segment_pairs(strands: Strands) -> np.ndarray:
-    """(segments, 2) 0-based vertex pairs; a one-point strand is the pair (i, i)."""
-    counts = strands.counts
-    n_seg = np.maximum(counts - 1, 1)
-    seg_strand = np.repeat(np.arange(strands.n_strands), n_seg)
-    local = np.arange(int(n_seg.sum())) - np.repeat(np.cumsum(n_seg) - n_seg, n_seg)
-    start = strands.offsets[:-1][seg_strand] + local
-    return np.stack([start, np.where(counts[seg_strand] > 1, start + 1, start)], axis=1)
 
 
 def _chain_records(indices: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
