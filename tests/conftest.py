@@ -115,6 +115,23 @@ def service_chs_path(tmp_path_factory) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def client(settings):
+    """A TestClient of the app for the requesting module's ``settings`` fixture (CHS seeded).
+
+    Module-scoped and resolved against each service test module's own ``settings``.
+    """
+    from fastapi.testclient import TestClient
+
+    from db.chs_store import seed_chs
+    from db.engine import Database
+    from service.main import create_app
+
+    seed_chs(Database(settings.database_url), seed_path=settings.chs_seed_path)
+    with TestClient(create_app(settings, seed=False)) as test_client:
+        yield test_client
+
+
 @pytest.fixture(scope="session")
 def service_portrait(grace_hopper_path) -> dict:
     """A small real portrait (160x188 PNG) with its hair mask (PNG) and camera (JSON dict).

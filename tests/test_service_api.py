@@ -12,8 +12,6 @@ import pytest
 from fastapi.testclient import TestClient
 from PIL import Image
 
-from db.chs_store import seed_chs
-from db.engine import Database
 from db.settings import Settings
 from service.main import create_app
 
@@ -34,13 +32,6 @@ def settings(tmp_path_factory, service_chs_path) -> Settings:
                     api_keys="user-key-1,user-key-2", admin_keys="admin-key-1",
                     max_upload_bytes=3_000_000, max_pixels=2_000_000,
                     chs_seed_path=str(service_chs_path))
-
-
-@pytest.fixture(scope="module")
-def client(settings):
-    seed_chs(Database(settings.database_url), seed_path=settings.chs_seed_path)
-    with TestClient(create_app(settings, seed=False)) as test_client:
-        yield test_client
 
 
 @pytest.fixture(scope="module")

@@ -13,16 +13,13 @@ import time
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from PIL import Image
 from sqlalchemy import select, update
 
 from db.callbacks import SIGNATURE_HEADER, TIMESTAMP_HEADER, verify
-from db.chs_store import seed_chs
 from db.engine import Database
 from db.models import Job, JobAttempt, JobInput
 from db.settings import Settings
-from service.main import create_app
 from worker.runner import Worker
 
 USER = {"X-API-Key": "user-key"}
@@ -37,13 +34,6 @@ def settings(tmp_path_factory, service_chs_path) -> Settings:
                     max_attempts=2, retry_backoff_seconds=0.05, poll_seconds=0.05,
                     lease_seconds=30, callback_allowed_hosts="127.0.0.1",
                     callback_secret="s3cret", callback_backoff_seconds=0.05)
-
-
-@pytest.fixture(scope="module")
-def client(settings):
-    seed_chs(Database(settings.database_url), seed_path=settings.chs_seed_path)
-    with TestClient(create_app(settings, seed=False)) as test_client:
-        yield test_client
 
 
 @pytest.fixture(scope="module")

@@ -7,14 +7,10 @@ import json
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from PIL import Image
 from prometheus_client.parser import text_string_to_metric_families
 
-from db.chs_store import seed_chs
-from db.engine import Database
 from db.settings import Settings
-from service.main import create_app
 from worker.runner import Worker
 
 USER = {"X-API-Key": "m-user"}
@@ -27,13 +23,6 @@ def settings(tmp_path_factory, service_chs_path) -> Settings:
     return Settings(database_url=f"sqlite:///{folder / 'metrics.db'}",
                     api_keys="studio_m:m-user", admin_keys="m-admin",
                     chs_seed_path=str(service_chs_path), poll_seconds=0.05, max_attempts=1)
-
-
-@pytest.fixture(scope="module")
-def client(settings):
-    seed_chs(Database(settings.database_url), seed_path=settings.chs_seed_path)
-    with TestClient(create_app(settings, seed=False)) as test_client:
-        yield test_client
 
 
 def _scrape(client, headers=ADMIN) -> dict[tuple, float]:

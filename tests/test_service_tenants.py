@@ -11,7 +11,6 @@ from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
 from db import jobs as job_store
-from db.chs_store import seed_chs
 from db.engine import Database
 from db.models import Job, JobAttempt, JobInput, JobResult, JobStatus, utcnow
 from db.queue import claim_job, complete_job
@@ -35,13 +34,6 @@ def _settings(folder, chs_path, **extra) -> Settings:
 @pytest.fixture(scope="module")
 def settings(tmp_path_factory, service_chs_path) -> Settings:
     return _settings(tmp_path_factory.mktemp("tenants"), service_chs_path)
-
-
-@pytest.fixture(scope="module")
-def client(settings):
-    seed_chs(Database(settings.database_url), seed_path=settings.chs_seed_path)
-    with TestClient(create_app(settings, seed=False)) as test_client:
-        yield test_client
 
 
 def _submit(client, portrait, headers, seed=0) -> str:
