@@ -26,7 +26,9 @@ import numpy as np
 
 from .errors import ImageError, InputError, NoHairError
 from .evaluation import hair_sale, mask_iou, mask_precision_recall, score_3d
+from .formats.strokes import json_default
 from .masks import as_mask
+from .progress import Progress, as_progress, track_progress
 from .strands import Strands
 
 __all__ = [
@@ -147,7 +149,7 @@ def _save_png(path: Path, image: np.ndarray) -> None:
 
 def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
                   n_strands: int = 4000, head=None, families=None,
-                  max_yaw_deg: float = 15.0, progress: bool = True,
+                  max_yaw_deg: float = 15.0, progress: Progress | bool | None = True,
                   face_features: bool = True) -> list[dict]:
     """Render held-out library hairstyles as portraits with exact ground truth.
 
@@ -169,8 +171,9 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
         Defaults to every family of the procedural library.
     max_yaw_deg : float
         Cameras turn the head by a uniformly random yaw in ±max_yaw_deg (pitch ±5°).
-    progress : bool
-        Show a progress bar.
+    progress : callable or bool
+        ``progress("eval set", fraction)`` after each case (:mod:`struct2hair.progress`);
+        ``True`` (default) for a tqdm bar, ``False`` for none.
     face_features : bool
         Paint eyes, brows, nose and lips on the head (see :func:`render_strands`), so
         that dlib finds the face; ``False`` renders the plain shaded head.
@@ -180,7 +183,6 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
     list of dict
         The ``meta.json`` of each case (also written as ``index.json``).
     """
-    from tqdm import tqdm
 
     from .formats import write_data
     from .head import standard_head
@@ -196,7 +198,8 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
     rng = np.random.default_rng(seed)
     index = []
     plan = eval_case_plan(count, seed=seed, families=families)
-    for i in tqdm(range(count), desc="eval set", disable=not progress):
+    report = as_progress(progress, "eval set")
+    for i in track_progress(range(count), report, "eval set", count):
         family, style_seed = plan[i]["family"], plan[i]["seed"]
         strands, params = generate_hairstyle(family, head, seed=style_seed, n_strands=n_strands)
         yaw = float(rng.uniform(-max_yaw_deg, max_yaw_deg))
@@ -220,18 +223,10 @@ def make_eval_set(out_dir, *, count: int, seed: int = 0, size: int = 512,
                 "seed": style_seed, "yaw_deg": yaw, "pitch_deg": pitch, "size": size,
                 "n_strands": len(strands), "face_features": bool(face_features),
                 "parameters": params}
-        (case / "meta.json").write_text(json.dumps(meta, indent=1, default=_json_default))
+        (case / "meta.json").write_text(json.dumps(meta, indent=1, default=json_default))
         index.append(meta)
-    (out / "index.json").write_text(json.dumps(index, indent=1, default=_json_default))
+    (out / "index.json").write_text(json.dumps(index, indent=1, default=json_default))
     return index
-
-
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
 def load_eval_case(directory) -> EvalCase:
@@ -451,7 +446,9 @@ def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
     camera : AffineCamera or ndarray (2, 4)
         The portrait's camera: the front view is rendered through it.
     size : int or (int, int)
-        Image size of the portrait in pixels; the side view is square with the larger side.
+        Image size of the portrait in pixels, ``size`` or ``(height, width)``; it must agree
+        with ``camera.image_size`` (``(width, height)``) when the camera has one.  The side
+        view is square with the larger side.
     head : Head, optional
         Occludes hair behind it in both views; defaults to the standard head.
     max_points, seed, chamfer
@@ -465,10 +462,22 @@ def score_prediction(gt: Strands, pred: Strands, camera, size, *, head=None,
         where both have a frontmost strand, and ``side_iou``, ``side_precision``,
         ``side_recall`` of the hair regions rendered from the side (yaw 90°,
         :func:`side_view_camera`).  ``"3d"``: :func:`~struct2hair.evaluation.score_3d`.
+
+    Raises
+    ------
+    InputError
+        If ``size`` is not a valid image size or disagrees with the camera's ``image_size``
+        (the views would be rendered off-frame and scored without a word).
     """
     from .head import standard_head
-    from .render import render_ground_truth
+    from .render import _parse_size, render_ground_truth
 
+    height, width = _parse_size(size)
+    image_size = getattr(camera, "image_size", None)
+    if image_size is not None and (int(image_size[0]), int(image_size[1])) != (width, height):
+        raise InputError(f"size {height}x{width} (height x width) disagrees with the camera's "
+                         f"image_size {int(image_size[1])}x{int(image_size[0])}; score at the "
+                         "portrait's size")
     head = head or standard_head()
     ref = render_ground_truth(gt, getattr(camera, "P", camera), size, head=head)
     mask_p, theta_p = _view_masks(pred, getattr(camera, "P", camera), size, head)
