@@ -273,7 +273,11 @@ def test_demo_page_uploads_follows_and_shows_the_hair_in_headless_chromium(
         for selector, path in (("#portrait", portrait), ("#mask", mask)):
             node = devtools.call("DOM.querySelector", nodeId=root, selector=selector)["nodeId"]
             devtools.call("DOM.setFileInputFiles", nodeId=node, files=[str(path)])
+        # The thesis method runs on the small CHS index the service was seeded with (the
+        # page's default, fitted, would first build its retrieval library).
+        assert devtools.evaluate("document.getElementById('method').value") == "fitted"
         devtools.evaluate("document.getElementById('n-strands').value = '1000';"
+                          "document.getElementById('method').value = 'thesis';"
                           "document.getElementById('submit').click()")
         seen, state = set(), {}
         deadline = time.monotonic() + 180

@@ -54,7 +54,9 @@ def test_counters_and_gauges_move_as_jobs_run(client, settings, service_portrait
         "portrait": ("p.png", service_portrait["portrait"], "image/png"),
         "mask": ("m.png", service_portrait["mask"], "image/png")}, data={
         "camera": json.dumps(service_portrait["camera"]),
-        "options": json.dumps({"n_strands": 1000})})
+        # The thesis method: its stages (diffusion) run on the small CHS index the service
+        # was seeded with; the fitted method would build its retrieval library first.
+        "options": json.dumps({"n_strands": 1000, "method": "thesis"})})
     blank = io.BytesIO()
     Image.fromarray(np.full((120, 100, 3), 128, np.uint8)).save(blank, format="PNG")
     bad = client.post("/v1/jobs", headers=USER, files={

@@ -40,7 +40,8 @@ async function submit(event) {
   form.append("portrait", $("portrait").files[0]);
   if ($("trimap").files.length) form.append("trimap", $("trimap").files[0]);
   else if ($("mask").files.length) form.append("mask", $("mask").files[0]);
-  form.append("options", JSON.stringify({ n_strands: Number($("n-strands").value) }));
+  form.append("options", JSON.stringify({
+    n_strands: Number($("n-strands").value), method: $("method").value }));
   $("job-error").hidden = true;
   try {
     const response = await api("/v1/jobs", { method: "POST", body: form });
