@@ -7,14 +7,10 @@ import json
 
 import numpy as np
 import pytest
-from fastapi.testclient import TestClient
 from PIL import Image
 from prometheus_client.parser import text_string_to_metric_families
 
-from db.chs_store import seed_chs
-from db.engine import Database
 from db.settings import Settings
-from service.main import create_app
 from worker.runner import Worker
 
 USER = {"X-API-Key": "m-user"}
@@ -27,13 +23,6 @@ def settings(tmp_path_factory, service_chs_path) -> Settings:
     return Settings(database_url=f"sqlite:///{folder / 'metrics.db'}",
                     api_keys="studio_m:m-user", admin_keys="m-admin",
                     chs_seed_path=str(service_chs_path), poll_seconds=0.05, max_attempts=1)
-
-
-@pytest.fixture(scope="module")
-def client(settings):
-    seed_chs(Database(settings.database_url), seed_path=settings.chs_seed_path)
-    with TestClient(create_app(settings, seed=False)) as test_client:
-        yield test_client
 
 
 def _scrape(client, headers=ADMIN) -> dict[tuple, float]:
@@ -65,7 +54,9 @@ def test_counters_and_gauges_move_as_jobs_run(client, settings, service_portrait
         "portrait": ("p.png", service_portrait["portrait"], "image/png"),
         "mask": ("m.png", service_portrait["mask"], "image/png")}, data={
         "camera": json.dumps(service_portrait["camera"]),
-        "options": json.dumps({"n_strands": 1000})})
+        # The thesis method: its stages (diffusion) run on the small CHS index the service
+        # was seeded with; the fitted method would build its retrieval library first.
+        "options": json.dumps({"n_strands": 1000, "method": "thesis"})})
     blank = io.BytesIO()
     Image.fromarray(np.full((120, 100, 3), 128, np.uint8)).save(blank, format="PNG")
     bad = client.post("/v1/jobs", headers=USER, files={
