@@ -226,7 +226,10 @@ def _pipeline_for(database: str, family: str):
         return _STATE["pipe"]
     lofo = _STATE["lofo"]
     if family not in lofo:
+        # Both priors lose the family: the thesis method's CHS database and the fitted
+        # method's retrieval library.
         lofo[family] = Pipeline(head=_STATE["head"], chs=leave_family_out(_STATE["db"], family),
+                                retrieval=_STATE["pipe"].retrieval.without_families(family),
                                 options={"n_strands": N_STRANDS})
     return lofo[family]
 

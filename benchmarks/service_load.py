@@ -118,7 +118,8 @@ def _submit(base: str, tenant: str, portrait: dict, seed: int) -> tuple[str, flo
     body = {"files": {"portrait": ("p.png", portrait["portrait"], "image/png"),
                       "mask": ("m.png", portrait["mask"], "image/png")},
             "data": {"camera": json.dumps(portrait["camera"]),
-                     "options": json.dumps({"n_strands": 1000, "seed": seed})}}
+                     "options": json.dumps({"n_strands": 1000, "seed": seed,
+                                            "method": "thesis"})}}
     for _ in range(50):  # bounded: honour Retry-After a few times at most
         t0 = time.perf_counter()
         response = httpx.post(f"{base}/v1/jobs", headers={"X-API-Key": KEYS[tenant]},

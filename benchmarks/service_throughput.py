@@ -52,7 +52,9 @@ def _portrait() -> dict:
 
     path = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
     image = np.asarray(Image.open(path).convert("RGB").resize((256, 300)))
-    region = hair_region(image)
+    # The colour classification alone, as the service tests do: the refined region leaves
+    # grace_hopper's cap out and what remains is too thin a band to trace at 160 px.
+    region = hair_region(image, refine=False)
     camera, _ = camera_from_landmarks(detect_landmarks(image), standard_head(),
                                       image_size=(256, 300))
     size, scale = (160, 188), 160 / 256
@@ -87,7 +89,7 @@ def _submit(base: str, portrait: dict, seed: int) -> tuple[str, float]:
         "portrait": ("p.png", portrait["portrait"], "image/png"),
         "mask": ("m.png", portrait["mask"], "image/png")}, data={
         "camera": json.dumps(portrait["camera"]),
-        "options": json.dumps({"n_strands": 1000, "seed": seed})})
+        "options": json.dumps({"n_strands": 1000, "seed": seed, "method": "thesis"})})
     elapsed = time.perf_counter() - t0
     response.raise_for_status()
     return response.json()["id"], elapsed

@@ -116,6 +116,22 @@ class RetrievalLibrary:
     def __len__(self) -> int:
         return len(self.points)
 
+    def without_families(self, families) -> RetrievalLibrary:
+        """The library less every hairstyle of ``families`` (leave-one-family-out tests).
+
+        Raises
+        ------
+        InputError
+            When nothing would be left.
+        """
+        drop = {str(f) for f in ([families] if isinstance(families, str) else families)}
+        keep = [i for i, e in enumerate(self.entries) if e["family"] not in drop]
+        if not keep:
+            raise InputError(f"leaving out {sorted(drop)} leaves no hairstyle")
+        meta = {**self.meta, "without_families": sorted(drop)}
+        return RetrievalLibrary(points=self.points[keep], entries=[self.entries[i] for i in keep],
+                                root_index=self.root_index.copy(), meta=meta)
+
     def strands(self, i: int) -> Strands:
         """The reduced strands of hairstyle ``i``."""
         return Strands.from_array(self.points[int(i)])

@@ -152,3 +152,15 @@ def test_hidden_hair_prior_prefers_the_shorter_hidden_hairstyle(small_library, d
                                                        region, length_tolerance=9,
                                                        hidden_weight=0.05)}
     assert prior[tied] - plain[tied] > prior[buzz] - plain[buzz] + 0.02
+
+
+def test_without_families_leaves_the_family_out(small_library):
+    lib = small_library
+    family = lib.entries[0]["family"]
+    rest = lib.without_families(family)
+    assert len(rest) == sum(e["family"] != family for e in lib.entries) < len(lib)
+    assert all(e["family"] != family for e in rest.entries)
+    kept = [i for i, e in enumerate(lib.entries) if e["family"] != family]
+    np.testing.assert_array_equal(rest.points, lib.points[kept])
+    with pytest.raises(InputError, match="leaves no hairstyle"):
+        lib.without_families({e["family"] for e in lib.entries})
