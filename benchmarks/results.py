@@ -296,8 +296,19 @@ def run_constants(ctx: Context) -> str:
          "portraits scored below were not used for it"],
         [f"`hair_region._AUTO_WORK_SIDE` = {hair_region._AUTO_WORK_SIDE} px",
          "the HairNet masks (IoU at 384 vs 640 px)",
-         "**the HairNet rows of the real-portrait table are its tuning set**; the hand-made "
-         "masks (masked/) were never used to tune anything"],
+         "**the HairNet rows of the real-portrait table are its tuning set**"],
+        ["hair-region refinement thresholds (headwear colour/texture tests, GrabCut box, "
+         "colour models)", "the 2 HairNet masks, the 5 HairStep photos and the astronaut / "
+         "grace_hopper samples by eye, and the synthetic hat test",
+         "the HairNet rows are tuning data"],
+        [f"`hair_region._SKIN_MARGIN` = {hair_region._SKIN_MARGIN} nats (bare-forehead rule)",
+         "adjusted once while the IoU of all 12 real photos (masked/ and HairNet) was on "
+         "screen", "**the hand-made-mask rows are not fully untouched** by this one constant; "
+         "nothing else was tuned on them"],
+        ["fitted method: retrieval weights, deformation, clip band, `hidden_weight`",
+         "38 synthetic tuning cases (`benchmarks/fitted_eval.py --set tune`, master seed 1)",
+         "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
+         "were not tuned on"],
         [f"`orientation.DEFAULT_WAVELENGTH` = {orientation.DEFAULT_WAVELENGTH} px",
          "`benchmarks/orientation_filters.py` (synthetic concentric circles)",
          "not a reported case"],
