@@ -559,7 +559,25 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
                               interpolation=cv2.INTER_NEAREST) > 0
     if band_px is None:
         band_px = max(3, int(round(0.02 * min(h, w))))
-    return mask_to_trimap(hair.astype(np.float32), band_px=band_px), headwear
+    trimap = mask_to_trimap(hair.astype(np.float32), band_px=band_px)
+    if refine:
+        trimap[_thin_core(hair, band_px)] = TRIMAP_HAIR
+    return trimap, headwear
+
+
+def _thin_core(hair: np.ndarray, band_px: int) -> np.ndarray:
+    """The middle line of hair thinner than twice the unknown band.
+
+    The trimap's sure hair is the mask eroded by the band, which leaves nothing of a
+    thin lock (grey hair under a cap, a strand over the shoulder), and the matte,
+    with no sure hair near it, then drops it.  The pixels of the mask at least 70 %
+    as far from its edge as the deepest pixel within the band's reach (the ridge of
+    the distance transform, at least 2 pixels in) are sure hair too.
+    """
+    dist = cv2.distanceTransform(hair.astype(np.uint8), cv2.DIST_L2, 3)
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
+    deepest = cv2.dilate(dist, disk)
+    return hair & (dist >= 2.0) & (dist < band_px) & (dist >= 0.7 * deepest)
 
 
 def _auto_hair_mask(img: np.ndarray, seed: int,
@@ -614,9 +632,11 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         raise NoHairError("the region above and beside the face is too small to hold hair")
     # Drop forehead / scalp skin from the hair samples: whatever is as skin-like as
     # a typical pixel of the face.
-    skin_typical = np.median(skin_model.score_samples(skin_samples))
+    skin_scores = skin_model.score_samples(skin_samples)
+    skin_typical = np.median(skin_scores)
     seed_hair = hair_seed.copy()
-    seed_hair[hair_seed] = skin_model.score_samples(lab[hair_seed]) < skin_typical
+    seed_skin = skin_model.score_samples(lab[hair_seed])
+    seed_hair[hair_seed] = seed_skin < skin_typical
     if seed_hair.sum() < max(50, 0.1 * hair_seed.sum()):
         raise NoHairError(
             "the region above and beside the face has the colour of the face's skin: no "
@@ -625,11 +645,25 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     others = [skin_model]
     headwear_model = None
     if refine:
-        hat = _headwear_seed(img, lab, seed_hair & top_seed, seed_hair & side_seed, fh)
+        # The crown is compared with the temples' seeds least like the face's skin
+        # (short hair leaves ears and skin among them).
+        unlike_skin = hair_seed.copy()
+        unlike_skin[hair_seed] = seed_skin < np.percentile(skin_scores, _UNLIKE_SKIN_PERCENTILE)
+        temples = [seed_hair & side_seed]
+        if (temples[0] & unlike_skin).sum() >= 50:
+            temples.append(temples[0] & unlike_skin)
+        hat = _headwear_seed(img, lab, seed_hair & top_seed, temples, fh)
         if hat is not None:
             headwear_model = _fit_colour_model(lab[hat], 2, seed + 3)
             seed_hair &= ~top_seed
     hair_model = _fit_colour_model(lab[seed_hair], 3, seed)
+    if refine and clothes.any():
+        # Long hair over the chest lies where the clothes are sampled: drop from
+        # those samples whatever is as hair-like as a typical hair seed (the rule
+        # that keeps skin out of the hair seeds, the other way round).
+        hair_typical = np.median(hair_model.score_samples(lab[seed_hair]))
+        clothes = clothes.copy()
+        clothes[clothes] = hair_model.score_samples(lab[clothes]) < hair_typical
     if clothes.sum() >= 100:
         others.append(_fit_colour_model(lab[clothes], 2, seed + 1))
     if background.sum() >= 100:
@@ -658,7 +692,14 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
 
     is_hair = _clean_hair_mask(is_hair, seed_hair, fh)
     if refine and is_hair.any():
-        bare = _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far)
+        # Bare scalp is judged against the hair the skin model cannot explain: a
+        # receding hairline puts scalp skin among the crown's seeds, and a hair model
+        # with a skin-coloured component would call that scalp hair.
+        sure_hair = unlike_skin & seed_hair
+        bare_model = hair_model
+        if sure_hair.sum() >= max(50, _BARE_MIN_SHARE * seed_hair.sum()):
+            bare_model = _fit_colour_model(lab[sure_hair], 3, seed)
+        bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far)
         is_hair &= ~bare
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
                                     rel_up, rel_side, too_far | bare | headwear, fh)
@@ -675,6 +716,8 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
 _GRABCUT_ITERATIONS = 2
 #: Smallest share of the colour classification's hair the graph cut may keep.
 _GRABCUT_MIN_KEPT = 0.5
+#: How far (in face heights) the graph cut may move the colour labels' boundary.
+_GRABCUT_BAND = 0.15
 
 
 def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_far,
@@ -701,6 +744,13 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
     clothes = (rel_up < -0.8) & (np.abs(rel_side) < 0.45) & ~hair
     near_person = cv2.dilate(person.astype(np.uint8), disk, iterations=2).astype(bool)
     gc[inner_face | throat | clothes | too_far | ~near_person] = cv2.GC_BGD
+    # The cut only moves the colour labels' boundary, by at most _GRABCUT_BAND face
+    # heights: farther out the pixels keep their colour label as a hard one.
+    reach = max(3, int(round(_GRABCUT_BAND * face_height)) | 1)
+    ring = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
+    hair8 = hair.astype(np.uint8)
+    gc[(gc == cv2.GC_PR_BGD) & ~cv2.dilate(hair8, ring).astype(bool)] = cv2.GC_BGD
+    gc[(gc == cv2.GC_PR_FGD) & cv2.erode(hair8, ring).astype(bool)] = cv2.GC_FGD
     if not np.any(gc == cv2.GC_FGD) and not np.any(gc == cv2.GC_PR_FGD):
         return hair
     # Only the box of the undecided pixels (plus a margin of sure background for the
@@ -730,6 +780,14 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
 #: Log-likelihood margin (nats) by which a pixel must be more skin than hair to count as
 #: bare scalp: blond hair scores close to skin.
 _SKIN_MARGIN = 2.0
+#: A hair seed is "unlike skin" when the skin model scores it below this percentile of
+#: the face's own skin pixels: the temples' sample for the headwear test and the hair
+#: the bare-scalp test compares with (tuned on synthetic renders: receding hairline,
+#: short red hair; HairNet photos unchanged).
+_UNLIKE_SKIN_PERCENTILE = 10.0
+#: The bare-scalp test uses the unlike-skin seeds only when they are at least this
+#: share of the seeds (red and blonde hair are mostly skin-like).
+_BARE_MIN_SHARE = 0.3
 
 
 def _lab_units(lab8: np.ndarray) -> np.ndarray:
@@ -758,12 +816,17 @@ def _headwear_seed(img, lab, top, side, face_height):
 
     A hat, cap or hood sits on the crown where the hair seeds are sampled: its colour
     differs from the hair the temples show, and felt, knit or cloth has no coherent
-    strand orientation (low eq. 4.15 confidence).
+    strand orientation (low eq. 4.15 confidence).  ``side`` may be a list of temple
+    samples (all seeds, those least like skin): the crown is compared with the one
+    closest in colour, since hair matches at least one way of sampling the temples.
     """
-    if top.sum() < 50 or side.sum() < 50:
+    sides = [m for m in (side if isinstance(side, list) else [side]) if m.sum() >= 50]
+    if top.sum() < 50 or not sides:
         return None
-    de = float(np.linalg.norm(np.median(_lab_units(lab[top]), axis=0)
-                              - np.median(_lab_units(lab[side]), axis=0)))
+    crown = np.median(_lab_units(lab[top]), axis=0)
+    diffs = [float(np.linalg.norm(crown - np.median(_lab_units(lab[m]), axis=0)))
+             for m in sides]
+    de, side = min(zip(diffs, sides, strict=True), key=lambda pair: pair[0])
     if de > _HEADWEAR_DE:
         return top
     if de <= _HEADWEAR_DE_TEXTURE:
@@ -804,8 +867,7 @@ def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far) -> np.nda
         return np.zeros(oval.shape, bool)
     skin_like = np.zeros(oval.shape, bool)
     x = lab[region]
-    skin_like[region] = skin_model.score_samples(x) > hair_model.score_samples(x) \
-        + _SKIN_MARGIN
+    skin_like[region] = skin_model.score_samples(x) > hair_model.score_samples(x) + _SKIN_MARGIN
     forehead = oval & (rel_up > 0.15) & (rel_up < 0.4)
     n, labels = cv2.connectedComponents(skin_like.astype(np.uint8), connectivity=4)
     if n <= 1:

@@ -275,3 +275,68 @@ def test_excluded_headwear_is_drawn_in_its_own_colour(synthetic_bob):
     picture = draw_strands(with_hat, empty, excluded=hat)
     assert (picture[hat] == np.array(EXCLUDED_COLOR, np.uint8)).all(axis=1).mean() > 0.3
     assert not (picture[~hat] == np.array(EXCLUDED_COLOR, np.uint8)).all(axis=1).any()
+
+
+# --------------------------------------------------------------------------- refinement
+def _render(family: str, colour: str, yaw: float, background) -> tuple:
+    """A rendered portrait of a library hairstyle at 384 px and its hair truth."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+
+    head, size = standard_head(), 384
+    camera = eval_camera(size, yaw_deg=yaw)
+    strands, _ = generate_hairstyle(family, head, seed=5, n_strands=3000)
+    image = render_strands(strands, camera.P, size, head=head, seed=3, face_features=True,
+                           background=np.array(background, np.uint8), hair_color=colour)
+    truth = hair_region_mask(render_ground_truth(strands, camera.P, size, head=head).mask)
+    return image, truth
+
+
+def test_a_receding_hairline_leaves_the_scalp_out():
+    """The crown's seeds fall on bare scalp: the bare-scalp test compares with the hair
+    seeds least like skin, so the scalp is not hair (the colour labels alone: IoU 0.53)."""
+    image, truth = _render("receding", "#b3b3b3", 0.0, (190, 200, 210))
+    assert iou(hair_region(image).mask, truth) > 0.85  # measured 0.94
+    assert iou(hair_region(image, refine=False).mask, truth) < 0.7
+
+
+def test_long_hair_over_the_chest_is_not_taken_for_clothes():
+    """The clothes are sampled below the chin, where long hair hangs: hair-like samples
+    are left out of the clothes model (before: the lower half was lost, IoU 0.46)."""
+    image, truth = _render("long_wavy", "#5c3d26", -25.0, (230, 225, 215))
+    assert iou(hair_region(image).mask, truth) > 0.75  # measured 0.83
+    assert iou(hair_region(image, refine=False).mask, truth) < 0.6
+
+
+def test_short_red_hair_is_not_headwear():
+    """Short hair shows ears and skin among the temples' seeds; the crown is compared with
+    the temples' hair least like skin, so red hair is not taken for a hat."""
+    image, truth = _render("short_straight", "#99331a", 0.0, (190, 200, 210))
+    region = hair_region(image)
+    assert not region.warnings
+    assert iou(region.mask, truth) > 0.85  # measured 0.95
+
+
+def test_thin_locks_keep_a_core_of_sure_hair():
+    from struct2hair.hair_region import _thin_core
+
+    hair = np.zeros((80, 80), bool)
+    hair[10:70, 10:16] = True  # a lock 6 px wide
+    hair[10:70, 40:75] = True  # a wide mass
+    core = _thin_core(hair, band_px=8)
+    assert core[20:60, 12:14].all()  # the lock's middle line
+    assert not core[:, :10].any() and not core[:, 16:40].any()
+    assert not core[30:50, 50:65].any()  # deep inside the mass the erosion already is sure
+
+
+def test_grey_hair_under_a_cap_is_kept(grace_hopper_path):
+    """grace_hopper: the cap is headwear and her grey hair beside it, a thin band under
+    the cap, stays hair (it was 13 pixels after the matte before the thin-lock core)."""
+    from struct2hair.image_io import load_portrait
+
+    region = hair_region(load_portrait(grace_hopper_path))
+    assert region.headwear.sum() > 1000  # the embroidery; the navy felt is "clothes"
+    assert region.mask.sum() > 500
+    assert not (region.mask & region.headwear).any()
