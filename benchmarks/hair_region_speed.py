@@ -89,6 +89,9 @@ def measure(img, repeats: int) -> dict:
         row["region_before"], _ = cpu_best(lambda: hr.hair_region(img, max_solve_side=None),
                                            repeats)
     row["region"], region = cpu_best(lambda: hr.hair_region(img), repeats)
+    # The colour classification alone: the automatic region before the refinement
+    # (headwear, bare scalp, GrabCut) of issue 11, whose budget is +20 %.
+    row["region_colour"], _ = cpu_best(lambda: hr.hair_region(img, refine=False), repeats)
     with before_path():
         row["orientation_before"], _ = cpu_best(lambda: ori.orientation_map(img, region.mask),
                                                 repeats)
@@ -131,15 +134,20 @@ def write_section(path: Path, rows: dict, quad, load) -> None:
              "portrait when this change began). *Stage* = "
              "`sketch_pipeline`'s CPU time for region + orientation + refinement + tracing + "
              "connection + clustering (the issue's budget: 1 s at 512²).", "",
-             "| portrait | size | hair | region before | region | speed-up | orientation before "
-             "| orientation | speed-up | stage | IoU |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "*Colour only* = `hair_region(refine=False)`, the automatic region without the "
+             "refinement of issue 11 (headwear, bare scalp, GrabCut), measured in the same run; "
+             "*refined ×* = region / colour only (budget: 1.2).", "",
+             "| portrait | size | hair | region before | region | speed-up | colour only "
+             "| refined × | orientation before | orientation | speed-up | stage | IoU |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: "
+             "| ---: |"]
     for name, r in rows.items():
         iou = f"{r['iou']:.3f}" if r.get("iou") is not None else ""
         lines.append(
             f"| {name} | {r['size']} | {100 * r['hair_fraction']:.0f} % | "
             f"{r['region_before']:.2f} s | {r['region']:.2f} s | "
-            f"{r['region_before'] / r['region']:.1f}× | {r['orientation_before']:.2f} s | "
+            f"{r['region_before'] / r['region']:.1f}× | {r['region_colour']:.2f} s | "
+            f"{r['region'] / r['region_colour']:.2f} | {r['orientation_before']:.2f} s | "
             f"{r['orientation']:.2f} s | {r['orientation_before'] / r['orientation']:.1f}× | "
             f"{r['stage']:.2f} s | {iou} |")
     lines += ["", "What made the difference: the face-mesh and selfie-segmentation graphs are "

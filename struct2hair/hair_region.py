@@ -477,7 +477,7 @@ class _ColourModel:
         for c, (mu, prec, norm) in enumerate(zip(self.means, self.precisions, self.log_norms,
                                                  strict=True)):
             d = x - mu
-            per[c] = norm - 0.5 * np.einsum("ni,ij,nj->n", d, prec, d)
+            per[c] = norm - 0.5 * ((d @ prec) * d).sum(axis=1)
         top = per.max(axis=0)
         return top + np.log(np.exp(per - top).sum(axis=0))
 
@@ -711,13 +711,18 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     return is_hair, headwear & ~is_hair
 
 
-#: GrabCut iterations of the refinement (each re-fits both colour mixtures); 4 scored
-#: the same IoU on the HairNet photos as 2, in more time.
-_GRABCUT_ITERATIONS = 2
+#: GrabCut iterations of the refinement (each re-fits both colour mixtures): within the
+#: band around the colour labels one scores the IoUs of 2 and 4 (HairNet photos,
+#: synthetic set) in less time.
+_GRABCUT_ITERATIONS = 1
 #: Smallest share of the colour classification's hair the graph cut may keep.
 _GRABCUT_MIN_KEPT = 0.5
 #: How far (in face heights) the graph cut may move the colour labels' boundary.
 _GRABCUT_BAND = 0.15
+#: Largest face height (pixels) at which the graph cut is solved: at 100 px the HairNet
+#: IoUs and the synthetic set's mean move by under 0.002 against the 384 px working
+#: image, in about a third of the cut's time on large hair.
+_GRABCUT_FACE_PX = 100.0
 
 
 def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_far,
@@ -760,13 +765,28 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
     r0, r1 = max(0, rows[0] - 2 * k), min(h, rows[-1] + 1 + 2 * k)
     c0, c1 = max(0, cols[0] - 2 * k), min(w, cols[-1] + 1 + 2 * k)
     box = np.ascontiguousarray(gc[r0:r1, c0:c1])
+    box_img = np.ascontiguousarray(img[r0:r1, c0:c1])
+    # The cut is solved with the face at most _GRABCUT_FACE_PX pixels tall: its cost goes
+    # with the box's area, and the matte restores the edge at full resolution.
+    scale = min(1.0, _GRABCUT_FACE_PX / max(face_height, 1.0))
+    small = box
+    if scale < 1.0:
+        size = (max(8, int(round((c1 - c0) * scale))), max(8, int(round((r1 - r0) * scale))))
+        box_img = cv2.resize(box_img, size, interpolation=cv2.INTER_AREA)
+        small = cv2.resize(box, size, interpolation=cv2.INTER_NEAREST)
     bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
     cv2.setRNGSeed(0)
     try:
-        cv2.grabCut(cv2.cvtColor(np.ascontiguousarray(img[r0:r1, c0:c1]), cv2.COLOR_RGB2BGR),
-                    box, None, bgd, fgd, _GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
+        cv2.grabCut(cv2.cvtColor(box_img, cv2.COLOR_RGB2BGR), small, None, bgd, fgd,
+                    _GRABCUT_ITERATIONS, cv2.GC_INIT_WITH_MASK)
     except cv2.error:  # a degenerate mixture (one colour everywhere): keep the colour labels
         return hair
+    if scale < 1.0:
+        fg = ((small == cv2.GC_FGD) | (small == cv2.GC_PR_FGD)).astype(np.float32)
+        fg = cv2.resize(fg, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR) >= 0.5
+        # The hard labels stay what they were at the working resolution.
+        fg = np.where(box == cv2.GC_BGD, False, np.where(box == cv2.GC_FGD, True, fg))
+        box = np.where(fg, cv2.GC_PR_FGD, cv2.GC_PR_BGD).astype(np.uint8)
     gc[r0:r1, c0:c1] = box
     out = _clean_hair_mask((gc == cv2.GC_FGD) | (gc == cv2.GC_PR_FGD), seed_hair | anchor,
                            face_height)
