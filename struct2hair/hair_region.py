@@ -575,8 +575,7 @@ def _thin_core(hair: np.ndarray, band_px: int) -> np.ndarray:
     the distance transform, at least 2 pixels in) are sure hair too.
     """
     dist = cv2.distanceTransform(hair.astype(np.uint8), cv2.DIST_L2, 3)
-    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
-    deepest = cv2.dilate(dist, disk)
+    deepest = cv2.dilate(dist, np.ones((2 * band_px + 1, 2 * band_px + 1), np.uint8))
     return hair & (dist >= 2.0) & (dist < band_px) & (dist >= 0.7 * deepest)
 
 
@@ -699,7 +698,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         bare_model = hair_model
         if sure_hair.sum() >= max(50, _BARE_MIN_SHARE * seed_hair.sum()):
             bare_model = _fit_colour_model(lab[sure_hair], 3, seed)
-        bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far)
+        bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far | ~person)
         is_hair &= ~bare
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
                                     rel_up, rel_side, too_far | bare | headwear, fh)
@@ -751,11 +750,13 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
     gc[inner_face | throat | clothes | too_far | ~near_person] = cv2.GC_BGD
     # The cut only moves the colour labels' boundary, by at most _GRABCUT_BAND face
     # heights: farther out the pixels keep their colour label as a hard one.
-    reach = max(3, int(round(_GRABCUT_BAND * face_height)) | 1)
-    ring = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * reach + 1, 2 * reach + 1))
-    hair8 = hair.astype(np.uint8)
-    gc[(gc == cv2.GC_PR_BGD) & ~cv2.dilate(hair8, ring).astype(bool)] = cv2.GC_BGD
-    gc[(gc == cv2.GC_PR_FGD) & cv2.erode(hair8, ring).astype(bool)] = cv2.GC_FGD
+    # (Distances rather than a morphology with a disk of that size: the same sets, in
+    # time independent of the reach.)
+    reach = max(3.0, _GRABCUT_BAND * face_height)
+    outside = cv2.distanceTransform((~hair).astype(np.uint8), cv2.DIST_L2, 3)
+    inside = cv2.distanceTransform(hair.astype(np.uint8), cv2.DIST_L2, 3)
+    gc[(gc == cv2.GC_PR_BGD) & (outside > reach)] = cv2.GC_BGD
+    gc[(gc == cv2.GC_PR_FGD) & (inside > reach)] = cv2.GC_FGD
     if not np.any(gc == cv2.GC_FGD) and not np.any(gc == cv2.GC_PR_FGD):
         return hair
     # Only the box of the undecided pixels (plus a margin of sure background for the
