@@ -552,16 +552,26 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
     scale = min(1.0, _AUTO_WORK_SIDE / max(h, w))
     work = img if scale == 1.0 else cv2.resize(img, (int(round(w * scale)), int(round(h * scale))),
                                                interpolation=cv2.INTER_AREA)
-    hair, headwear = _auto_hair_mask(work, seed, refine)
+    hair, headwear, confident = _auto_hair_mask(work, seed, refine)
     if scale != 1.0:
-        hair = cv2.resize(hair.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-        headwear = cv2.resize(headwear.astype(np.uint8), (w, h),
-                              interpolation=cv2.INTER_NEAREST) > 0
+        hair, headwear, confident = (
+            cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+            for m in (hair, headwear, confident))
     if band_px is None:
         band_px = max(3, int(round(0.02 * min(h, w))))
-    trimap = mask_to_trimap(hair.astype(np.float32), band_px=band_px)
-    if refine:
-        trimap[_thin_core(hair, band_px)] = TRIMAP_HAIR
+    # Thin locks are kept where their colour alone says hair (by _SKIN_MARGIN, without
+    # the prior that favours hair beside the face): not the rim of a bald head's ears.
+    core = _thin_core(hair, band_px) & confident if refine else None
+    try:
+        trimap = mask_to_trimap(hair.astype(np.float32), band_px=band_px)
+    except NoHairError as exc:
+        if not headwear.any():
+            raise
+        n = int(headwear.sum())
+        raise NoHairError(f"{exc.message}; {n} px were excluded as headwear, so the hair is "
+                          "hidden under it", details={"headwear_px": n}) from exc
+    if core is not None:
+        trimap[core] = TRIMAP_HAIR
     return trimap, headwear
 
 
@@ -580,8 +590,8 @@ def _thin_core(hair: np.ndarray, band_px: int) -> np.ndarray:
 
 
 def _auto_hair_mask(img: np.ndarray, seed: int,
-                    refine: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """(hair, headwear) masks of a portrait at its own resolution."""
+                    refine: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(hair, headwear, confident hair) masks of a portrait at its own resolution."""
     h, w = img.shape[:2]
     face = _detect_face(img)
     fh, fw = face.height, face.width
@@ -653,7 +663,12 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
             temples.append(temples[0] & unlike_skin)
         hat = _headwear_seed(img, lab, seed_hair & top_seed, temples, fh)
         if hat is not None:
-            headwear_model = _fit_colour_model(lab[hat], 2, seed + 3)
+            # A "hat" with the colour of the face's skin is a bare crown (a shaved or
+            # bald head lit from above): its seeds go, but it is not headwear.
+            if np.median(unlike_skin[hat]) < 0.5:
+                hat = None
+            else:
+                headwear_model = _fit_colour_model(lab[hat], 2, seed + 3)
             seed_hair &= ~top_seed
     hair_model = _fit_colour_model(lab[seed_hair], 3, seed)
     if refine and clothes.any():
@@ -663,19 +678,28 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         hair_typical = np.median(hair_model.score_samples(lab[seed_hair]))
         clothes = clothes.copy()
         clothes[clothes] = hair_model.score_samples(lab[clothes]) < hair_typical
+    clothes_model = None
     if clothes.sum() >= 100:
-        others.append(_fit_colour_model(lab[clothes], 2, seed + 1))
+        clothes_model = _fit_colour_model(lab[clothes], 2, seed + 1)
+        others.append(clothes_model)
     if background.sum() >= 100:
         others.append(_fit_colour_model(lab[background], 3, seed + 2))
 
     cand_lab = lab[candidate]
     hair_score = hair_model.score_samples(cand_lab)
-    other_score = np.max([m.score_samples(cand_lab) for m in others], axis=0)
+    scores = [m.score_samples(cand_lab) for m in others]
+    other_score = np.max(scores, axis=0)
     headwear = np.zeros((h, w), bool)
     if headwear_model is not None:
         hat_score = headwear_model.score_samples(cand_lab)
-        headwear[candidate] = (hat_score > np.maximum(hair_score, other_score)) \
-            & (rel_up[candidate] > 0.2)
+        # A cap often has the colour of the coat (a uniform): above the eyes what the
+        # hat's or the clothes' model wins over hair, skin and background is headwear.
+        worn = hat_score
+        if clothes_model is not None:
+            worn = np.maximum(worn, scores[others.index(clothes_model)])
+        uncovered = np.max([sc for m, sc in zip(others, scores, strict=True)
+                       if m is not clothes_model], axis=0)
+        headwear[candidate] = (worn > np.maximum(hair_score, uncovered)) & (rel_up[candidate] > 0.2)
         headwear = _clean_hair_mask(headwear, top_seed & headwear, fh)
         other_score = np.maximum(other_score, hat_score)
     # Log-odds prior: beside and above the face the person is mostly hair, inside
@@ -685,6 +709,8 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     prior = np.where(oval[candidate], 0.0, prior)
     is_hair = np.zeros((h, w), bool)
     is_hair[candidate] = hair_score + prior > other_score
+    confident = np.zeros((h, w), bool)
+    confident[candidate] = hair_score > other_score + _SKIN_MARGIN
     is_hair = _fringe_from_hairline(is_hair, oval, rel_up > 0.35)
     # Below the chin keep only the hair that hangs from the hair beside the face.
     is_hair = _hanging_hair(is_hair, below_chin, max(1, int(round(0.015 * fw))))
@@ -698,7 +724,8 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         bare_model = hair_model
         if sure_hair.sum() >= max(50, _BARE_MIN_SHARE * seed_hair.sum()):
             bare_model = _fit_colour_model(lab[sure_hair], 3, seed)
-        bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far | ~person)
+        bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far | ~person,
+                              fh)
         is_hair &= ~bare
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
                                     rel_up, rel_side, too_far | bare | headwear, fh)
@@ -707,7 +734,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
             "too few hair-coloured pixels around the face: no hair found; give a trimap "
             "or a hair mask"
         )
-    return is_hair, headwear & ~is_hair
+    return is_hair, headwear & ~is_hair, confident & is_hair
 
 
 #: GrabCut iterations of the refinement (each re-fits both colour mixtures): within the
@@ -809,6 +836,14 @@ _UNLIKE_SKIN_PERCENTILE = 10.0
 #: The bare-scalp test uses the unlike-skin seeds only when they are at least this
 #: share of the seeds (red and blonde hair are mostly skin-like).
 _BARE_MIN_SHARE = 0.3
+#: Side of the patch (face heights) over which the bare-scalp test averages the skin /
+#: hair log-likelihood difference, clipped to ±_BARE_CLIP nats per pixel.
+_BARE_PATCH = 0.05
+_BARE_CLIP = 10.0
+#: Bare skin's lightness spread over the patch is at most this many times the face's
+#: (cheeks, forehead): a buzz cut's crown (skin between strands) varies more.  2 and 3
+#: gave the same synthetic results (receding hairline, buzz, bob).
+_BARE_SPREAD = 2.0
 
 
 def _lab_units(lab8: np.ndarray) -> np.ndarray:
@@ -874,21 +909,43 @@ def _headwear_seed(img, lab, top, side, face_height):
     return top if ratio < _HEADWEAR_COHERENCE else None
 
 
-def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far) -> np.ndarray:
+def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
+                   face_height: float | None = None) -> np.ndarray:
     """Skin above the eyebrows joined to the forehead: a high or receding hairline.
 
     The face mesh's oval ends near a typical hairline; a receding or bald one leaves
     skin above it, which the hair seeds and the graph cut would otherwise take for
     (grey or blond) hair.  Pixels more skin-like than hair-like in the upper head,
     in components that touch the forehead inside the oval, are not hair.  A fringe
-    covers the forehead, so its pixels are hair-like and nothing is removed.
+    covers the forehead, so its pixels are hair-like and nothing is removed.  With
+    ``face_height`` the likelihoods are averaged over a patch and the patch must be
+    as smooth as the face's skin, so that a buzz cut (skin between short strands)
+    is not taken for bare scalp.
     """
     region = (rel_up > 0.1) & ~too_far
     if not region.any():
         return np.zeros(oval.shape, bool)
     skin_like = np.zeros(oval.shape, bool)
     x = lab[region]
-    skin_like[region] = skin_model.score_samples(x) > hair_model.score_samples(x) + _SKIN_MARGIN
+    margin = skin_model.score_samples(x) - hair_model.score_samples(x)
+    if face_height is None:
+        skin_like[region] = margin > _SKIN_MARGIN
+    else:
+        # Judged over a patch of _BARE_PATCH face heights: bare scalp is skin over an
+        # area, a buzz cut skin between short strands, whose patch is partly hair.
+        k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
+        diff = np.zeros(oval.shape, np.float32)
+        diff[region] = np.clip(margin, -_BARE_CLIP, _BARE_CLIP)
+        weight = cv2.blur(region.astype(np.float32), (k, k))
+        local = cv2.blur(diff, (k, k)) / np.maximum(weight, 1e-6)
+        # Bare skin is smooth: the lightness varies over the patch no more than on the
+        # cheeks and forehead (a buzz cut's strands make it vary much more).
+        light = lab[..., 0].astype(np.float32)
+        spread = np.sqrt(np.maximum(cv2.blur(light * light, (k, k))
+                                    - cv2.blur(light, (k, k)) ** 2, 0.0))
+        smooth = spread <= _BARE_SPREAD * max(float(np.median(spread[oval & (rel_up > -0.35)
+                                                                      & (rel_up < 0.3)])), 1.0)
+        skin_like[region] = (local[region] > _SKIN_MARGIN) & smooth[region]
     forehead = oval & (rel_up > 0.15) & (rel_up < 0.4)
     n, labels = cv2.connectedComponents(skin_like.astype(np.uint8), connectivity=4)
     if n <= 1:

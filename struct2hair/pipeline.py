@@ -437,8 +437,10 @@ class Pipeline:
             try:
                 region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
             except NoHairError as exc:
-                # The automatic path finds no hair on a bald head: not an error.
-                if trimap_arr is not None or mask_arr is not None:
+                # The automatic path finds no hair on a bald head: not an error; hair
+                # hidden under headwear (a cap over thin side hair) stays no_hair.
+                if trimap_arr is not None or mask_arr is not None \
+                        or exc.details.get("headwear_px"):
                     raise
                 region, no_hair = None, str(exc)
             if region is not None:
@@ -549,7 +551,9 @@ class Pipeline:
         hsd = HSD(strands.subset(np.arange(0, len(strands), step)[:opts.n_strokes]),
                   meta={"options": opts.model_dump(), "image_size": [width, height],
                         "face": face, "hair_color": hair_color, "residual_px": residual,
-                        "scalp": scalp, "chs_alignment": self.chs_alignment["method"]})
+                        "scalp": scalp,
+                        # The fitted method never loads the CHS database.
+                        "chs_alignment": (self.chs_alignment or {}).get("method")})
         for name in STAGES:
             clock.timings.setdefault(name, 0.0)
         clock.finish()

@@ -280,14 +280,20 @@ def test_excluded_headwear_is_drawn_in_its_own_colour(synthetic_bob):
 # --------------------------------------------------------------------------- refinement
 def _render(family: str, colour: str, yaw: float, background) -> tuple:
     """A rendered portrait of a library hairstyle at 384 px and its hair truth."""
-    from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.head import standard_head
     from struct2hair.library import generate_hairstyle
+
+    strands, _ = generate_hairstyle(family, standard_head(), seed=5, n_strands=3000)
+    return _render_strands(strands, colour, yaw, background)
+
+
+def _render_strands(strands, colour="#5c3d26", yaw=0.0, background=(190, 200, 210)) -> tuple:
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.head import standard_head
     from struct2hair.render import render_ground_truth, render_strands
 
     head, size = standard_head(), 384
     camera = eval_camera(size, yaw_deg=yaw)
-    strands, _ = generate_hairstyle(family, head, seed=5, n_strands=3000)
     image = render_strands(strands, camera.P, size, head=head, seed=3, face_features=True,
                            background=np.array(background, np.uint8), hair_color=colour)
     truth = hair_region_mask(render_ground_truth(strands, camera.P, size, head=head).mask)
@@ -331,12 +337,25 @@ def test_thin_locks_keep_a_core_of_sure_hair():
     assert not core[30:50, 50:65].any()  # deep inside the mass the erosion already is sure
 
 
-def test_grey_hair_under_a_cap_is_kept(grace_hopper_path):
-    """grace_hopper: the cap is headwear and her grey hair beside it, a thin band under
-    the cap, stays hair (it was 13 pixels after the matte before the thin-lock core)."""
+def test_hair_hidden_under_a_cap_is_no_hair_naming_the_headwear(grace_hopper_path):
+    """grace_hopper: the whole cap is headwear (its navy felt wins the clothes model, the
+    embroidery the hat's), and what is left beside it is too thin a band for sure hair:
+    ``no_hair`` naming the headwear (which the pipeline keeps as ``no_hair``), not the
+    plain "too thin" of a bald head."""
     from struct2hair.image_io import load_portrait
 
-    region = hair_region(load_portrait(grace_hopper_path))
-    assert region.headwear.sum() > 1000  # the embroidery; the navy felt is "clothes"
-    assert region.mask.sum() > 500
-    assert not (region.mask & region.headwear).any()
+    with pytest.raises(NoHairError, match="excluded as headwear") as info:
+        hair_region(load_portrait(grace_hopper_path))
+    assert info.value.details["headwear_px"] > 10_000
+
+
+def test_a_skin_coloured_crown_is_not_headwear():
+    """A shaved head lit from above: the crown differs from the shaded temples like a hat
+    would, but it has the colour of the face's skin, so it is bare scalp, not headwear
+    (no hair: plain ``no_hair``, which the pipeline turns into ``bald``)."""
+    from struct2hair.strands import Strands
+
+    image, _ = _render_strands(Strands.empty(3))
+    with pytest.raises(NoHairError) as info:
+        hair_region(image)
+    assert not info.value.details.get("headwear_px")
