@@ -301,6 +301,17 @@ def test_a_shaved_head_is_bald_not_an_error(pipeline, diffusion_head):
     assert result.hsd.meta["scalp"]["kind"] == "bald"
 
 
+def test_a_shaved_head_with_the_fitted_method_is_bald_too(diffusion_head):
+    """The fitted method never loads the CHS database; the bald / buzz path once read its
+    alignment anyway (TypeError)."""
+    from struct2hair.strands import Strands
+
+    pipe = Pipeline(head=diffusion_head, options={"n_strands": 1000, "method": "fitted"})
+    result = pipe.run(_rendered(diffusion_head, Strands.empty(3)))
+    assert result.hsd.meta["scalp"]["kind"] == "bald"
+    assert result.hsd.meta["chs_alignment"] is None
+
+
 def test_a_buzz_cut_gets_uniform_short_strands(pipeline, diffusion_head):
     from struct2hair.library import generate_hairstyle
 
