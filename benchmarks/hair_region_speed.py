@@ -82,24 +82,36 @@ def portraits(extra: Path | None):
 
 
 def measure(img, repeats: int) -> dict:
+    from struct2hair.errors import NoHairError
     from struct2hair.sketch import sketch_pipeline
+
+    def region_of(**kwargs):
+        # A photo whose hair is hidden under headwear is no_hair (grace_hopper's cap):
+        # the call is still timed, and the orientation runs on the colour-only mask.
+        try:
+            return hr.hair_region(img, **kwargs)
+        except NoHairError:
+            return None
 
     row = {}
     with before_path():
-        row["region_before"], _ = cpu_best(lambda: hr.hair_region(img, max_solve_side=None),
-                                           repeats)
-    row["region"], region = cpu_best(lambda: hr.hair_region(img), repeats)
+        row["region_before"], _ = cpu_best(lambda: region_of(max_solve_side=None), repeats)
+    row["region"], region = cpu_best(lambda: region_of(), repeats)
     # The colour classification alone: the automatic region before the refinement
     # (headwear, bare scalp, GrabCut) of issue 11, whose budget is +20 %.
-    row["region_colour"], _ = cpu_best(lambda: hr.hair_region(img, refine=False), repeats)
+    row["region_colour"], colour = cpu_best(lambda: region_of(refine=False), repeats)
+    mask = (region or colour).mask
     with before_path():
-        row["orientation_before"], _ = cpu_best(lambda: ori.orientation_map(img, region.mask),
+        row["orientation_before"], _ = cpu_best(lambda: ori.orientation_map(img, mask),
                                                 repeats)
-    row["orientation"], _ = cpu_best(lambda: ori.orientation_map(img, region.mask), repeats)
-    result = sketch_pipeline(img, seed=0)
-    row["stage"] = float(sum(result.cpu_timings.values()))
-    row["hair_fraction"] = float(region.mask.mean())
-    row["mask"] = region.mask
+    row["orientation"], _ = cpu_best(lambda: ori.orientation_map(img, mask), repeats)
+    try:
+        result = sketch_pipeline(img, seed=0)
+        row["stage"] = float(sum(result.cpu_timings.values()))
+    except NoHairError:
+        row["stage"] = None
+    row["hair_fraction"] = float(region.mask.mean()) if region is not None else 0.0
+    row["mask"] = region.mask if region is not None else np.zeros(img.shape[:2], bool)
     return row
 
 
@@ -143,13 +155,14 @@ def write_section(path: Path, rows: dict, quad, load) -> None:
              "| ---: |"]
     for name, r in rows.items():
         iou = f"{r['iou']:.3f}" if r.get("iou") is not None else ""
+        stage = f"{r['stage']:.2f} s" if r["stage"] is not None else "no_hair"
         lines.append(
             f"| {name} | {r['size']} | {100 * r['hair_fraction']:.0f} % | "
             f"{r['region_before']:.2f} s | {r['region']:.2f} s | "
             f"{r['region_before'] / r['region']:.1f}× | {r['region_colour']:.2f} s | "
             f"{r['region'] / r['region_colour']:.2f} | {r['orientation_before']:.2f} s | "
             f"{r['orientation']:.2f} s | {r['orientation_before'] / r['orientation']:.1f}× | "
-            f"{r['stage']:.2f} s | {iou} |")
+            f"{stage} | {iou} |")
     lines += ["", "What made the difference: the face-mesh and selfie-segmentation graphs are "
               "built once per process (`hair_region._GRAPHS`, one lock per graph; building "
               "one costs about 0.4 s of CPU), the matte is solved with the unknown band's box "

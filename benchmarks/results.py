@@ -305,6 +305,16 @@ def run_constants(ctx: Context) -> str:
          "adjusted once while the IoU of all 12 real photos (masked/ and HairNet) was on "
          "screen", "**the hand-made-mask rows are not fully untouched** by this one constant; "
          "nothing else was tuned on them"],
+        [f"`hair_region._UNLIKE_SKIN_PERCENTILE` = {hair_region._UNLIKE_SKIN_PERCENTILE}, "
+         f"`_BARE_MIN_SHARE` = {hair_region._BARE_MIN_SHARE}, `_BARE_PATCH` = "
+         f"{hair_region._BARE_PATCH}, `_BARE_SPREAD` = {hair_region._BARE_SPREAD}, "
+         f"`_GRABCUT_BAND` = {hair_region._GRABCUT_BAND}, `_GRABCUT_FACE_PX` = "
+         f"{hair_region._GRABCUT_FACE_PX}, the thin-lock ridge (0.7)",
+         "synthetic renders of 7 library families x 4 colours "
+         "(`benchmarks/hair_region_synthetic.py`), the tests' shaved and buzz renders, the 2 "
+         "HairNet masks, the HairStep photos and grace_hopper by eye",
+         "the masked/ overlays were looked at once before the change (failure modes: bare "
+         "scalp, ears, light ends); no constant was set on their scores"],
         ["fitted method: retrieval weights, deformation, clip band, `hidden_weight`",
          "38 synthetic tuning cases (`benchmarks/fitted_eval.py --set tune`, master seed 1)",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
