@@ -69,6 +69,13 @@ class FittedResult:
     meta: dict = field(default_factory=dict)
 
 
+#: Gathered guide points per block of :func:`densify_from_guides` (about 5 MB).
+_DENSIFY_POINTS = 200_000
+
+#: Strand points per block of :func:`clip_to_region`.
+_CLIP_POINTS = 262_144
+
+
 def default_band_px(shape) -> int:
     """The matting band the clip allows around the hair region: 1 % of the larger side
     of the image (5 px at 512², about the trimap band a user paints)."""
@@ -109,11 +116,18 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
     dist, idx = dist.reshape(len(roots), k), idx.reshape(len(roots), k)
     w = 1.0 / (dist + 1e-3) ** 2
     w /= w.sum(axis=1, keepdims=True)
-    pts = roots[:, None, :] + np.einsum("nk,nkpd->npd", w, offsets[idx])
-    body = pts[:, 1:].reshape(-1, 3)
-    pts[:, 1:] = head.push_outside(body, margin=0.001).reshape(len(roots), n_pts - 1, 3)
-    pts[:, 0] = roots
-    return Strands.from_array(pts.astype(np.float32))
+    out = np.empty((len(roots), n_pts, 3), np.float32)
+    # Blocks of strands: each strand is computed on its own, and the (N, k, points, 3)
+    # gathered guide offsets of a whole 100,000-strand call would take 0.7 GB.
+    block = max(1, _DENSIFY_POINTS // (k * n_pts))
+    for s in range(0, len(roots), block):
+        e = min(s + block, len(roots))
+        pts = roots[s:e, None, :] + np.einsum("nk,nkpd->npd", w[s:e], offsets[idx[s:e]])
+        body = pts[:, 1:].reshape(-1, 3)
+        pts[:, 1:] = head.push_outside(body, margin=0.001).reshape(e - s, n_pts - 1, 3)
+        pts[:, 0] = roots[s:e]
+        out[s:e] = pts
+    return Strands.from_array(out)
 
 
 def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None
@@ -156,27 +170,36 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     if band > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))
         allowed = cv2.dilate(mask.astype(np.uint8), kernel) > 0
-    uv, depth = project_points(camera, strands.points)
     occluder = HeadOccluder(head, camera, (h, w), 1.0)
-    hidden = occluder.hidden(uv, depth)
-    iu = np.round(uv[:, 0]).astype(np.int64)
-    iv = np.round(uv[:, 1]).astype(np.int64)
-    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
-    # Beyond the image frame the photo shows nothing either way: not background.
-    ok = ~inside
-    ok[inside] = allowed[iv[inside], iu[inside]]
-    bad = ~hidden & ~ok
+    bad = np.empty(len(strands.points), bool)
+    # Point by point, in blocks that keep the temporaries small.
+    for s in range(0, len(bad), _CLIP_POINTS):
+        uv, depth = project_points(camera, strands.points[s:s + _CLIP_POINTS])
+        hidden = occluder.hidden(uv, depth)
+        iu = np.round(uv[:, 0]).astype(np.int64)
+        iv = np.round(uv[:, 1]).astype(np.int64)
+        inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+        # Beyond the image frame the photo shows nothing either way: not background.
+        ok = ~inside
+        ok[inside] = allowed[iv[inside], iu[inside]]
+        bad[s:s + _CLIP_POINTS] = ~hidden & ~ok
     n = len(strands)
-    local = np.arange(len(uv)) - np.repeat(strands.offsets[:-1], strands.counts)
-    first_bad = np.minimum.reduceat(np.where(bad, local, np.iinfo(np.int64).max),
-                                    strands.offsets[:-1])
-    keep = np.minimum(first_bad, strands.counts)
+    begin, end = strands.offsets[:-1], strands.offsets[1:]
+    # Each strand's first bad point: the first bad index at or after its start, when it
+    # comes before its end.
+    bad_at = np.flatnonzero(bad)
+    first = bad_at[np.minimum(np.searchsorted(bad_at, begin), max(len(bad_at) - 1, 0))] \
+        if len(bad_at) else np.full(n, np.iinfo(np.int64).max)
+    keep = np.where((first >= begin) & (first < end), first - begin, strands.counts)
     survive = keep >= 2
-    starts = strands.offsets[:-1][survive]
+    starts = begin[survive]
     lengths = keep[survive]
-    take = np.repeat(starts, lengths) + (np.arange(lengths.sum())
-                                         - np.repeat(np.cumsum(lengths) - lengths, lengths))
-    out = Strands(strands.points[take], np.concatenate([[0], np.cumsum(lengths)]))
+    # The kept points, in order: +1 where a kept run starts, -1 where it ends.
+    edge = np.zeros(len(bad) + 1, np.int64)
+    edge[starts] += 1
+    edge[starts + lengths] -= 1
+    out = Strands(strands.points[np.cumsum(edge[:-1]) > 0],
+                  np.concatenate([[0], np.cumsum(lengths)]))
     report = {"cut": int(np.count_nonzero((keep < strands.counts) & survive)),
               "dropped": int(n - np.count_nonzero(survive)), "band_px": band}
     return out, report

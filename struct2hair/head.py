@@ -59,6 +59,7 @@ _MAX_ROOTS = 200_000            # roots of a user head
 _MAX_STANDARD_ROOTS = 100_000   # the diffusion grows up to 100,000 strands
 _MAX_GRID_CELLS = 8_000_000     # ~60 bytes per cell at peak while building the SDF
 _MAX_MESH_FACES = 5_000_000
+_PUSH_BLOCK = 65_536            # points per block of Head.push_outside
 
 #: ``IBUG_MIRROR[i]`` is the landmark that is the mirror image (x -> -x) of landmark ``i``.
 IBUG_MIRROR = np.array(
@@ -386,6 +387,15 @@ class Head:
         arr = _points3(points)
         dtype = arr.dtype if np.issubdtype(arr.dtype, np.floating) else np.float64
         p = arr.astype(np.float64, copy=True)
+        # Every point moves on its own, so blocks of points give the same result as one
+        # call; blocks keep the temporaries in cache (a million-point call was
+        # memory-bound and allocated gigabytes of them).
+        for start in range(0, len(p), _PUSH_BLOCK):
+            self._push_block(p[start:start + _PUSH_BLOCK], margin, iterations)
+        return p.astype(dtype, copy=False)
+
+    def _push_block(self, p: np.ndarray, margin: float, iterations: int) -> None:
+        """:meth:`push_outside` of the float64 points ``p`` (a view), in place."""
         active = np.arange(len(p))
         for _ in range(max(1, int(iterations))):
             d = self.sdf_grid.query(p[active], gradient=False)[0]
@@ -398,7 +408,6 @@ class Head:
             gn = np.linalg.norm(g, axis=1, keepdims=True)
             g = np.where(gn > 1e-9, g / np.maximum(gn, 1e-9), [0.0, 1.0, 0.0])
             p[active] += (margin - d + 1e-5)[:, None] * g
-        return p.astype(dtype, copy=False)
 
     # ------------------------------------------------------------------ roots
     def spread_root_indices(self, count: int) -> np.ndarray:

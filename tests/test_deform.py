@@ -163,3 +163,60 @@ def test_silhouette_of_an_array_and_of_strands_agree(bob):
                           hair_silhouette(bob, camera, (128, 128)))
     with pytest.raises(InputError):
         hair_silhouette(arr[:, :, :2], camera, (128, 128))
+
+
+def _clip_reference(strands, camera, region, head, band):
+    """clip_to_region strand by strand, as its docstring states it."""
+    from struct2hair.retrieval import HeadOccluder
+
+    allowed = cv2.dilate(region.astype(np.uint8), cv2.getStructuringElement(
+        cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))) > 0
+    occluder = HeadOccluder(head, camera, region.shape, 1.0)
+    kept = []
+    for s in strands:
+        s = np.asarray(s, np.float64)
+        uv = camera.project(s)
+        hidden = occluder.hidden(uv, s @ np.asarray(camera.view_direction, np.float64))
+        iu, iv = np.round(uv).astype(int).T
+        inside = (iu >= 0) & (iu < region.shape[1]) & (iv >= 0) & (iv < region.shape[0])
+        shows_bg = ~hidden & inside & ~allowed[np.clip(iv, 0, region.shape[0] - 1),
+                                               np.clip(iu, 0, region.shape[1] - 1)]
+        n = int(np.argmax(shows_bg)) if shows_bg.any() else len(s)
+        if n >= 2:
+            kept.append(s[:n])
+    return kept
+
+
+def test_clip_and_densify_blocks_change_nothing(diffusion_head, monkeypatch):
+    """The block sizes of clip_to_region, densify_from_guides and push_outside are
+    speed settings only: tiny blocks give the same strands, bit for bit, and the clip
+    keeps the same prefix of every strand as a strand-by-strand reference."""
+    import struct2hair.fitted as fitted
+    import struct2hair.head as head_mod
+    from struct2hair.fitted import clip_to_region, densify_from_guides
+
+    camera = eval_camera(160)
+    guides, _ = generate_hairstyle("bob", diffusion_head, seed=3, n_strands=60, n_points=30)
+    roots = diffusion_head.roots[::3]
+    dense = densify_from_guides(guides, diffusion_head, roots)
+    # Strands of several lengths, so that cuts fall at different places.
+    pts = dense.points.reshape(len(dense), -1, 3)
+    strands = Strands.from_list([p[:8 + (i % 23)] for i, p in enumerate(pts)])
+    region = np.zeros((160, 160), bool)
+    region[30:95, 40:125] = True
+    out, report = clip_to_region(strands, camera, region, diffusion_head, band_px=2)
+    reference = _clip_reference(strands, camera, region, diffusion_head, 2)
+    assert 0 < report["cut"] and report["dropped"] + len(out) == len(strands)
+    assert len(out) == len(reference)
+    assert all(np.array_equal(a, b.astype(np.float32)) for a, b in zip(out, reference,
+                                                                      strict=True))
+    monkeypatch.setattr(fitted, "_CLIP_POINTS", 7)
+    monkeypatch.setattr(fitted, "_DENSIFY_POINTS", 100)
+    monkeypatch.setattr(head_mod, "_PUSH_BLOCK", 5)
+    out_small, report_small = clip_to_region(strands, camera, region, diffusion_head,
+                                             band_px=2)
+    assert report_small == report
+    assert np.array_equal(out_small.points, out.points)
+    assert np.array_equal(out_small.offsets, out.offsets)
+    dense_small = densify_from_guides(guides, diffusion_head, roots)
+    assert np.array_equal(dense_small.points, dense.points)
