@@ -321,94 +321,263 @@ def run_constants(ctx: Context) -> str:
 
 
 # ============================================================== speed and scale
+#: The issue's targets for a 512² portrait and 10,000 strands (default method).
+_TARGET_SECONDS = 3.0
+_TARGET_MB = 1536.0
+
+# Run in a fresh process per size and method.  Memory is the kernel's high-water mark
+# of this process's own address space (``VmHWM``): ``getrusage``'s ``ru_maxrss`` is
+# carried over from the parent across fork + exec, so a probe started from a big
+# benchmark process reported the parent's peak (the 2.5 GB of earlier reports).
 _PROBE = r"""
-import json, resource, sys, time
+import json, sys, time
 import numpy as np
-from skimage import data, transform
-from struct2hair.pipeline import Pipeline
-size, n = int(sys.argv[1]), int(sys.argv[2])
-img = (transform.resize(data.astronaut(), (size, size), anti_aliasing=True) * 255).astype(np.uint8)
-pipe = Pipeline(options={"n_strands": n, "method": "thesis"})
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-pipe.run(img)                      # warm-up: numba compilation, model loading
-t0 = time.perf_counter()
-res = pipe.run(img)
-wall = time.perf_counter() - t0
-print(json.dumps({"timings": res.timings, "wall": wall, "base_rss_mb": base / 1024,
-                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+
+def _status(field):
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024.0
+    return None
+
+def _reset_peak():
+    try:  # "5" resets VmHWM to the current RSS (Linux >= 4.0)
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+def main():
+    size, n, method, repeats = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+    from skimage import data, transform
+    from struct2hair.pipeline import Pipeline
+    img = (transform.resize(data.astronaut(), (size, size), anti_aliasing=True)
+           * 255).astype(np.uint8)
+    out = {"rss_imports_mb": _status("VmRSS")}
+    pipe = Pipeline(options={"n_strands": n, "method": method})
+    pipe.retrieval if method == "fitted" else pipe.chs   # the library / CHS database
+    out["rss_constructed_mb"] = _status("VmRSS")
+    pipe.run(img)                      # warm-up: numba compilation, lazy model loading
+    out["rss_warm_mb"] = _status("VmRSS")
+    out["peak_before_runs_mb"] = _status("VmHWM")
+    out["peak_reset"] = _reset_peak()
+    runs = []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = pipe.run(img)
+        runs.append({"wall": time.perf_counter() - t0, "cpu": time.process_time() - c0,
+                     "timings": res.timings, "strands": len(res.strands)})
+    out["peak_runs_mb"] = _status("VmHWM")
+    out["peak_process_mb"] = max(out["peak_before_runs_mb"], out["peak_runs_mb"])
+    out["best"] = min(runs, key=lambda r: r["wall"])
+    out["median_wall"] = float(np.median([r["wall"] for r in runs]))
+    print(json.dumps(out))
+
+main()
 """
 
 
-def _probe(size: int, n_strands: int) -> dict:
-    out = subprocess.run([sys.executable, "-c", _PROBE, str(size), str(n_strands)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=900)
+def _probe(size: int, n_strands: int, method: str = "fitted", repeats: int = 3) -> dict:
+    out = subprocess.run([sys.executable, "-c", _PROBE, str(size), str(n_strands), method,
+                          str(repeats)], capture_output=True, text=True, cwd=ROOT,
+                         timeout=900)
     if out.returncode != 0:
         raise RuntimeError(out.stderr.strip().splitlines()[-1] if out.stderr else "probe failed")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _stage_rows(results: dict, sizes) -> tuple[list, list]:
+    """Table rows (stages, then totals and memory) of one method's probes."""
+    first = results[sizes[0]]["best"]["timings"]
+    stages = [k for k in first if k != "total"]
+    rows = []
+    for st in stages:
+        label = f"  ↳ {st.split('.', 1)[1]}" if "." in st else st
+        rows.append([label] + [results[s]["best"]["timings"].get(st) for s in sizes])
+    rows.append(["**total (wall)**"] + [results[s]["best"]["wall"] for s in sizes])
+    rows.append(["median wall of the runs"] + [results[s]["median_wall"] for s in sizes])
+    rows.append(["CPU (all threads)"] + [results[s]["best"]["cpu"] for s in sizes])
+    rows.append(["strands out"] + [results[s]["best"]["strands"] for s in sizes])
+    rows.append(["RSS after imports (MB)"] + [results[s]["rss_imports_mb"] for s in sizes])
+    rows.append(["RSS after construction (MB)"]
+                + [results[s]["rss_constructed_mb"] for s in sizes])
+    rows.append(["peak RSS during the timed runs (MB)"]
+                + [results[s]["peak_runs_mb"] if results[s]["peak_reset"] else "n/a"
+                   for s in sizes])
+    rows.append(["**peak RSS of the process (MB)**"]
+                + [results[s]["peak_process_mb"] for s in sizes])
+    return stages, rows
+
+
 def run_stage_speed(ctx: Context) -> str:
-    """Per-stage time and peak memory at 256², 512², 1024² (fresh process each)."""
+    """Per-stage time and memory of both methods at 256², 512², 1024² (fresh process
+    each)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     sizes = (256, 512) if ctx.quick else (256, 512, 1024)
-    results = {s: _probe(s, 10_000) for s in sizes}
-    stages = [k for k in results[sizes[0]]["timings"] if k != "total"]
-    rows = [[st] + [results[s]["timings"].get(st) for s in sizes] for st in stages]
-    rows.append(["**total**"] + [results[s]["timings"].get("total", results[s]["wall"])
-                                 for s in sizes])
-    rows.append(["peak RSS (MB)"] + [results[s]["peak_rss_mb"] for s in sizes])
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    bottom = np.zeros(len(sizes))
-    for st in stages:
-        vals = np.array([results[s]["timings"].get(st, 0.0) for s in sizes])
-        ax.bar([f"{s}²" for s in sizes], vals, bottom=bottom, label=st)
-        bottom += vals
-    ax.set_ylabel("seconds")
-    ax.set_title("Portrait → 10,000 strands, per stage")
-    ax.legend(fontsize=7, ncol=2)
+    repeats = 2 if ctx.quick else 3
+    methods = ("fitted", "thesis")
+    results = {m: {s: _probe(s, 10_000, m, repeats) for s in sizes} for m in methods}
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    parts = []
+    for ax, method in zip(axes, methods, strict=True):
+        stages, rows = _stage_rows(results[method], sizes)
+        default = " (the default)" if method == "fitted" else ""
+        parts.append(f"**`{method}`{default}**\n\n"
+                     + _table(["stage (s)"] + [f"{s}²" for s in sizes], rows))
+        bottom = np.zeros(len(sizes))
+        # Stacked bars of the stages that add up to the total (the fitted method's
+        # sub-steps are drawn instead of their ``fitting`` stage).
+        subs = [st for st in stages if "." in st]
+        drawn = [st for st in stages if "." not in st and not (subs and st == "fitting")]
+        drawn += subs
+        for st in drawn:
+            vals = np.array([results[method][s]["best"]["timings"].get(st, 0.0)
+                             for s in sizes])
+            ax.bar([f"{s}²" for s in sizes], vals, bottom=bottom, label=st)
+            bottom += vals
+        ax.axhline(_TARGET_SECONDS, color="k", ls="--", lw=0.8)
+        ax.set_title(f"{method}: portrait → 10,000 strands")
+        ax.legend(fontsize=6, ncol=2)
+    axes[0].set_ylabel("seconds (best run)")
     fig.tight_layout()
     fig.savefig(IMAGES / "results_stage_speed.png", dpi=110)
     plt.close(fig)
-    return ("Astronaut portrait resized to each size, default options (10,000 strands), "
-            "second run in a fresh process (the first warms numba and the models); peak RSS "
-            "of that process.\n\n"
-            + _table(["stage (s)"] + [f"{s}²" for s in sizes], rows)
+
+    def verdict(method):
+        r = results[method][512]
+        wall, peak = r["best"]["wall"], r["peak_process_mb"]
+        return (f"`{method}` at 512²: {wall:.2f} s wall (best of {repeats}; median "
+                f"{r['median_wall']:.2f} s), {r['best']['cpu']:.2f} s CPU, peak RSS "
+                f"{peak:.0f} MB — time target "
+                f"**{'met' if wall <= _TARGET_SECONDS else 'not met'}**, "
+                f"memory target **{'met' if peak <= _TARGET_MB else 'not met'}**")
+
+    return ("Astronaut portrait (`skimage.data.astronaut()`) resized to each size, default "
+            "options, 10,000 strands, one fresh process per size and method: the pipeline "
+            "is built (with its retrieval library or CHS database loaded from the cache), "
+            "run once to warm up (numba compilation, lazily loaded models), then timed "
+            f"{repeats} times; the table gives the stages of the fastest run. The fitted "
+            "method's `fitting` stage is split into its steps (`Pipeline.run`'s "
+            "`fitting.*` timings). CPU adds up every thread. Memory is the process's own "
+            "resident set from `/proc/self/status`: after imports, after construction, "
+            "the high-water mark of the timed runs alone (`VmHWM` reset before them) and "
+            "of the whole process (construction and warm-up included). Earlier reports "
+            "read `getrusage(...).ru_maxrss`, which a child inherits from its parent "
+            "across fork and exec, and so showed the benchmark runner's own 2.5 GB for "
+            "every size.\n\n"
+            f"Targets (issue #10): a 512² portrait to 10,000 strands in ≤ "
+            f"{_TARGET_SECONDS:g} s and ≤ 1.5 GB on 2 cores.\n\n"
+            f"- {verdict('fitted')}\n- {verdict('thesis')}\n\n"
+            + "\n\n".join(parts)
             + "\n\n![per-stage time](images/results_stage_speed.png)")
 
 
 def run_strand_count(ctx: Context) -> str:
-    """Diffusion cost against strand count (1,000 / 10,000 / 100,000)."""
+    """Growth cost against strand count (1,000 / 10,000 / 100,000), both methods."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from _timing import best_time_and_result
+    from growth_scaling import claim_queries, mean_candidates
+    from skimage import data, transform
 
-    from struct2hair.diffusion import DiffusionOptions, diffuse_hairstyle
-    from struct2hair.hsd import hsd_from_chs
+    from struct2hair.diffusion import DiffusionOptions, diffuse
+    from struct2hair.pipeline import Pipeline
 
-    db = ctx.db
-    source = sorted(set(map(str, db.sources)))[0]
-    hsd = hsd_from_chs(db, source)
     counts = (1000, 10000) if ctx.quick else (1000, 10000, 100000)
-    times = []
+    img = (transform.resize(data.astronaut(), (512, 512), anti_aliasing=True)
+           * 255).astype(np.uint8)
+    # The default (fitted) path: the whole pipeline at each count; its growth is the
+    # ``fitting.densify`` step.
+    pipe = Pipeline(head=ctx.head)
+    pipe.run(img, options={"n_strands": 1000})                   # warm-up
+    fitted_rows = []
     for n in counts:
-        t0 = time.perf_counter()
-        diffuse_hairstyle(hsd, ctx.head, DiffusionOptions(n_strands=n, seed=0))
-        times.append(time.perf_counter() - t0)
-    fig, ax = plt.subplots(figsize=(5, 3.4))
-    ax.loglog(counts, times, "o-")
+        best = None
+        for _ in range(2 if n >= 100_000 else 3):
+            t0, c0 = time.perf_counter(), time.process_time()
+            res = pipe.run(img, options={"n_strands": n})
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+            t = {k.split(".", 1)[1]: v for k, v in res.timings.items()
+                 if k.startswith("fitting.")}
+            if best is None or t["densify"] < best["densify"]:
+                best = dict(t, wall=wall, cpu=cpu, strands=len(res.strands))
+        fitted_rows.append((n, best))
+    # The thesis path: diffusion (Alg. 5.1) from the same portrait's HSD.
+    thesis = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 1000,
+                                                          "method": "thesis"}).run(img)
+    hsd = thesis.hsd
+    diffuse(hsd, ctx.head, DiffusionOptions(n_strands=1000, seed=0))   # compile
+    diff_rows = []
+    for n in counts:
+        opts = DiffusionOptions(n_strands=n, seed=0)
+        t, out = best_time_and_result(lambda o=opts: diffuse(hsd, ctx.head, o),
+                                      2 if n >= 100_000 else 3)
+        diff_rows.append((n, t, out.n_rounds, mean_candidates(out.rounds_grown, opts, len(hsd)),
+                          claim_queries(out.rounds_grown, len(hsd)),
+                          out.timings["claims"] / max(sum(out.timings.values()), 1e-12)))
+
+    g0 = fitted_rows[0][1]
+    rows = []
+    for (n, f), (_, td, rounds, cand, claims, share) in zip(fitted_rows, diff_rows,
+                                                            strict=True):
+        rows.append([f"{n:,}", f["densify"], f["densify"] / g0["densify"],
+                     1e6 * f["densify"] / n, f["clip"],
+                     f["clip"] / g0["clip"], f["wall"], f["wall"] / g0["wall"], td,
+                     td / diff_rows[0][1], rounds, cand, claims, f"{100 * share:.0f} %"])
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    ax.loglog(counts, [f["densify"] for _, f in fitted_rows], "o-", label="fitted: densify")
+    ax.loglog(counts, [f["clip"] for _, f in fitted_rows], "s-", label="fitted: clip")
+    ax.loglog(counts, [r[1] for r in diff_rows], "^-", label="thesis: diffusion")
+    ax.loglog(counts, [g0["densify"] * n / counts[0] for n in counts], "k:", lw=0.8,
+              label="linear from 1,000")
     ax.set_xlabel("strands")
-    ax.set_ylabel("diffusion seconds")
-    ax.set_title(f"Full-head diffusion from one HSD ({source})")
+    ax.set_ylabel("seconds")
+    ax.legend(fontsize=7)
+    ax.set_title("Growth cost against strand count")
     fig.tight_layout()
     fig.savefig(IMAGES / "results_strand_count.png", dpi=110)
     plt.close(fig)
-    rows = [[n, t, t / times[0]] for n, t in zip(counts, times, strict=True)]
-    return (_table(["strands", "seconds", "ratio to 1,000"], rows)
+    last = rows[-1]
+    verdict = (f"The default path's growth at {counts[-1]:,} strands takes {last[2]:.0f}× its "
+               f"1,000-strand time (target ≤ 120×: **"
+               f"{'met' if last[2] <= 120 else 'not met'}**); the thesis diffusion "
+               f"{last[9]:.0f}×.") if not ctx.quick else ""
+    return ("Astronaut portrait at 512², measured in one process, best of 3 runs (2 at "
+            "100,000), ratios to the 1,000-strand time of the same run. **fitted** (the "
+            "default): `Pipeline.run` at each count; *densify* (`fitting.densify`) is its growth "
+            "step (scalp roots, then every strand the blend of its winner's three nearest "
+            "deformed guides, kept outside the head), *clip* cuts strands where they show "
+            "over the background; retrieval, guides and deformation work on 1,500 guides "
+            "whatever the count (about "
+            f"{g0['retrieval'] + g0['guides'] + g0['deformation']:.1f} s). **thesis**: "
+            "`diffuse` (Alg. 5.1) from the same portrait's HSD "
+            f"({len(hsd)} strokes); more strands need more rounds, every round every strand "
+            "grown so far claims its 25 nearest free roots (claim queries / strand), and "
+            "round *i* regresses each node over `2u + 2` candidates with `u` growing 1.5× a "
+            "round up to 16 (candidates / strand). From a portrait's HSD, whose strokes "
+            "cover only the visible front of the scalp, the claims spread over the head "
+            "25 roots per strand a round, so the rounds grow about as √N and the claim "
+            "queries, which dominate (claims' share of the diffusion time), as N^1.5. "
+            "An exact pruning of the claims (skip a strand when the triangle inequality "
+            "from a sampled neighbour bounds its 25th-nearest free root inside roots "
+            "already claimed) gave the same claims in every round but no speed: the "
+            "check is itself a KD-tree query far from the free roots, which is what "
+            "makes the claim queries slow. The superlinear cost is the thesis's "
+            "algorithm; the default method does not have it "
+            "([bench_growth.md](bench_growth.md) measures it from a whole-head CHS).\n\n"
+            + verdict + "\n\n"
+            + _table(["strands", "fitted densify (s)", "ratio", "µs / strand",
+                      "fitted clip (s)", "ratio",
+                      "fitted whole run (s)", "ratio", "thesis diffusion (s)", "ratio",
+                      "rounds", "candidates / strand", "claim queries / strand",
+                      "claims' share"], rows)
             + "\n\n![strand count](images/results_strand_count.png)")
 
 

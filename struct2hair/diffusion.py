@@ -35,6 +35,7 @@ resampled at a fixed ``step`` in metres instead.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import asdict, dataclass, field
 
 import numba
@@ -248,6 +249,9 @@ class DiffusionResult:
         Roots in the fringe region (all False when fringe handling is off).
     rounds_grown : list of int
         Strands grown per round.
+    timings : dict
+        Seconds spent, over all rounds, on the claims (every strand's nearest free
+        roots), the candidate neighbours of the new strands and their growth.
     """
 
     strands: Strands
@@ -257,6 +261,7 @@ class DiffusionResult:
     length_neighbours: np.ndarray
     fringe: np.ndarray
     rounds_grown: list[int] = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
 
     @property
     def n_rounds(self) -> int:
@@ -1114,7 +1119,9 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
     round_index = np.full(n_roots, -1, np.int64)
     remaining = np.ones(n_roots, bool)
     rounds_grown: list[int] = []
+    timings = {"claims": 0.0, "neighbours": 0.0, "growth": 0.0}
     while remaining.any():
+        t0 = time.perf_counter()
         free = np.flatnonzero(remaining)
         m = min(options.patch_size, free.size)
         _, claimed = cKDTree(roots[free]).query(s_roots[:n_s], k=m,
@@ -1123,6 +1130,7 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
         is_claimed[np.asarray(claimed).reshape(-1)] = True   # = np.unique, in O(n)
         new = free[is_claimed]
         new = new[np.argsort(curve[new], kind="stable")]
+        t1 = time.perf_counter()
         u = min(direction_neighbour_count(len(rounds_grown), options.u0, options.u_growth,
                                           options.max_direction_neighbours), n_s)
         n_cand = min(_candidate_count(u), n_s)
@@ -1131,8 +1139,12 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
         nb = np.asarray(nb, dtype=np.int64).reshape(new.size, n_cand)
         guide = _Guide(nb, u, s_points[:n_s], s_dirs[:n_s], s_lengths[:n_s])
         rows = slice(n_s, n_s + new.size)
+        t2 = time.perf_counter()
         _grow_batch(roots[new], target[new], [guide], head, options.margin, n_points,
                     keepout, ~fringe[new], out=s_points[rows], out_dirs=s_dirs[rows])
+        timings["claims"] += t1 - t0
+        timings["neighbours"] += t2 - t1
+        timings["growth"] += time.perf_counter() - t2
         s_lengths[rows] = target[new]
         s_roots[rows] = s_points[rows, 0]   # the stored (float32) root, as before
         row_of_root[new] = np.arange(n_s, n_s + new.size)
@@ -1147,7 +1159,7 @@ def diffuse(hsd, head, options: DiffusionOptions | None = None, *,
     if options.step is not None:
         result = result.resample(step=options.step)
     return DiffusionResult(result, roots, round_index, target, length_nb, fringe,
-                           rounds_grown)
+                           rounds_grown, timings)
 
 
 def _stroke_spacing(head, n_strokes: int) -> float:
