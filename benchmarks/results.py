@@ -504,10 +504,10 @@ def run_strand_count(ctx: Context) -> str:
             t0, c0 = time.perf_counter(), time.process_time()
             res = pipe.run(img, options={"n_strands": n})
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            t = {k.split(".", 1)[1]: v for k, v in res.timings.items()
-                 if k.startswith("fitting.")}
-            if best is None or t["densify"] < best["densify"]:
-                best = dict(t, wall=wall, cpu=cpu, strands=len(res.strands))
+            t = dict({k.split(".", 1)[1]: v for k, v in res.timings.items()
+                      if k.startswith("fitting.")}, wall=wall, cpu=cpu)
+            # The best of the runs, step by step (each the least disturbed).
+            best = t if best is None else {k: min(v, t[k]) for k, v in best.items()}
         fitted_rows.append((n, best))
     # The thesis path: diffusion (Alg. 5.1) from the same portrait's HSD.
     thesis = Pipeline(head=ctx.head, chs=ctx.db, options={"n_strands": 1000,
@@ -550,8 +550,9 @@ def run_strand_count(ctx: Context) -> str:
                f"{'met' if last[2] <= 120 else 'not met'}**); the thesis diffusion "
                f"{last[9]:.0f}×.") if not ctx.quick else ""
     return ("Astronaut portrait at 512², measured in one process, best of 3 runs (2 at "
-            "100,000), ratios to the 1,000-strand time of the same run. **fitted** (the "
-            "default): `Pipeline.run` at each count; *densify* (`fitting.densify`) is its growth "
+            "100,000) for every column, ratios to the 1,000-strand time of the same run. "
+            "**fitted** (the default): `Pipeline.run` at each count; *densify* "
+            "(`fitting.densify`) is its growth "
             "step (scalp roots, then every strand the blend of its winner's three nearest "
             "deformed guides, kept outside the head), *clip* cuts strands where they show "
             "over the background; retrieval, guides and deformation work on 1,500 guides "
