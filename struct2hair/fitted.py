@@ -346,16 +346,18 @@ def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
 
 
 def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
-                           landmarks, residual, warnings):
+                           landmarks, residual, warnings, hidden_weight: float = 0.0):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
-    library, returned as a ``PipelineResult`` (sub-step timings under their names)."""
+    library, returned as a ``PipelineResult`` (sub-step timings under their names).
+    ``hidden_weight`` is :func:`fit_hairstyle`'s (the pipeline sets it for short hair)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
         fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
                                theta=field.theta, confidence=field.confidence,
                                n_strands=opts.n_strands, seed=opts.seed,
+                               hidden_weight=hidden_weight,
                                progress=clock.sub_progress("fitting"))
         height, width = hair.shape
         hsd = guides_hsd(fitted, opts.n_strokes, {

@@ -78,6 +78,10 @@ _RESIDUAL_WARNING = 0.08
 #: A sketch stroke matched farther than this (metres at the head, through the camera
 #: scale) has no real counterpart in the CHS database.
 _POOR_MATCH_M = 0.05
+#: Weight of the retrieval prior against hair the photo cannot see
+#: (:func:`~struct2hair.retrieval.rank_hairstyles`'s ``hidden_weight``) when the scalp
+#: pre-step finds short hair and the fitted method retrieves it from the library.
+SHORT_HAIR_HIDDEN_WEIGHT = 1.0
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
 ProgressCallback = Progress
@@ -450,14 +454,32 @@ class Pipeline:
             # reconstructed as what it is, not traced.
             scalp = assess_scalp(None if region is None else region.mask, cam, self.head,
                                  headwear=None if region is None else region.headwear)
-        if scalp["kind"] != "hair":
+        # The fitted method's library holds buzz cuts, clipper cuts and bald-crowned
+        # horseshoes as whole hairstyles: where the photo shows some hair, it retrieves
+        # them (a crop's real lengths and flow, a horseshoe's hidden back) instead of
+        # growing uniform short strands.  A front view cannot tell hair combed flat to a
+        # tie hidden behind the head from a crop, so near-ties go to the hairstyle with
+        # less hair the photo cannot see.
+        hidden_weight = 0.0
+        if scalp["kind"] != "hair" and opts.method == "fitted" and region is not None:
+            hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT
+        if scalp["kind"] != "hair" and not hidden_weight:
             result = self._short_hair_result(
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
                 hair_color, no_hair if region is None else None)
             return result if frame is None else frame.map_back(result, *full)
         hair = _region_mask(region, (height, width))
-        _require_visible_hair(hair, region, landmarks if landmarks is not None
-                              else cam.project(self.head.landmarks))
+        try:
+            _require_visible_hair(hair, region, landmarks if landmarks is not None
+                                  else cam.project(self.head.landmarks))
+        except NoHairError:
+            if not hidden_weight:
+                raise
+            # Too little hair to retrieve a hairstyle by: the short-hair pre-step's result.
+            result = self._short_hair_result(
+                scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
+                hair_color, None)
+            return result if frame is None else frame.map_back(result, *full)
 
         with clock.stage("orientation"):
             lam = orient.DEFAULT_WAVELENGTH
@@ -468,10 +490,16 @@ class Pipeline:
         if opts.method == "fitted":
             from .fitted import fitted_pipeline_result
 
+            if hidden_weight:
+                warnings.append(f"{scalp['kind']}: short hair or a bald crown (crown "
+                                f"{scalp['crown_coverage']:.0%} under hair, hair within "
+                                f"{scalp['extent_m'] * 1000:.0f} mm of the skull); retrieved "
+                                "from the library, preferring less hair the photo cannot see")
             result = fitted_pipeline_result(self, opts, clock, image=image, region=region,
                                             hair=hair, field=fld, camera=cam,
                                             landmarks=landmarks, residual=residual,
-                                            warnings=warnings)
+                                            warnings=warnings, hidden_weight=hidden_weight)
+            result.hsd.meta["scalp"] = scalp
             # What the face and region stages found belongs to every method's result.
             result.face, result.hair_color = face, hair_color
             result.hsd.meta.update(face=face, hair_color=hair_color)
@@ -549,7 +577,8 @@ class Pipeline:
         hsd = HSD(strands.subset(np.arange(0, len(strands), step)[:opts.n_strokes]),
                   meta={"options": opts.model_dump(), "image_size": [width, height],
                         "face": face, "hair_color": hair_color, "residual_px": residual,
-                        "scalp": scalp, "chs_alignment": self.chs_alignment["method"]})
+                        "scalp": scalp, "chs_alignment": (None if self.chs_alignment is None
+                                                          else self.chs_alignment["method"])})
         for name in STAGES:
             clock.timings.setdefault(name, 0.0)
         clock.finish()

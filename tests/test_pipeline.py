@@ -427,3 +427,42 @@ def test_hair_hidden_under_headwear_is_no_hair_with_the_reason():
         _require_visible_hair(hair, region, landmarks)
     hair[30:60, 100:200] = True  # 3,000 px: a short haircut's share of the face
     _require_visible_hair(hair, region, landmarks)
+
+
+@pytest.fixture(scope="module")
+def short_retrieval(diffusion_head):
+    from struct2hair.retrieval import build_retrieval_library
+
+    return build_retrieval_library(diffusion_head, count=9, n_strands=150, n_points=16,
+                                   families=("shaved", "bun", "bob"), progress=False)
+
+
+def test_fitted_method_retrieves_a_clipper_cut_instead_of_uniform_strands(
+        diffusion_head, short_retrieval):
+    """The scalp pre-step calls a clipper cut ``buzz``; the fitted method then retrieves it
+    from the library (its lengths and flow), the near-tie with a bun (hair combed flat to
+    a knot the front cannot see) going to the hairstyle with less hidden hair, instead of
+    the thesis path's uniform 10 mm strands along the normals."""
+    from struct2hair.library import generate_hairstyle
+
+    shaved, _ = generate_hairstyle("shaved", diffusion_head, seed=11, n_strands=1000)
+    pipe = Pipeline(head=diffusion_head, retrieval=short_retrieval,
+                    options={"n_strands": 1500, "n_strokes": 12, "method": "fitted"})
+    result = pipe.run(_rendered(diffusion_head, shaved))
+    assert result.method == "fitted" and result.hsd.meta["scalp"]["kind"] == "buzz"
+    assert any(w.startswith("buzz:") and "retrieved" in w for w in result.warnings)
+    assert result.fitted.candidates[0]["family"] == "shaved"
+    lengths = _strand_lengths(result.strands)
+    assert len(lengths) > 300 and lengths.max() <= 0.03
+    # Not the pre-step's uniform strands: lengths vary as the clipper cut's do.
+    assert np.ptp(lengths) > 2e-3
+
+
+def test_fitted_method_keeps_a_bald_head_bald(diffusion_head, short_retrieval):
+    from struct2hair.strands import Strands
+
+    pipe = Pipeline(head=diffusion_head, retrieval=short_retrieval,
+                    options={"n_strands": 1000, "n_strokes": 12, "method": "fitted"})
+    result = pipe.run(_rendered(diffusion_head, Strands.empty(3)))
+    assert any(w.startswith("bald:") for w in result.warnings)
+    assert all(length <= 0.02 for length in _strand_lengths(result.strands))
