@@ -95,11 +95,14 @@ def _tables(rows: list[dict], methods: list[str]) -> str:
     return "\n".join(lines)
 
 
-def _render_views(strands, camera, size, head):
-    from struct2hair.render import render_strands, standard_views
+def _render_views(strands, camera, size, head, hair_color=None):
+    """Front and side renders, in the pipeline's estimated hair colour when given."""
+    from struct2hair.render import DEFAULT_HAIR_RGB, render_strands, standard_views
 
-    front = render_strands(strands, camera.P, size, head=head)
-    side = render_strands(strands, standard_views(head, size)["side"], size, head=head)
+    color = hair_color or DEFAULT_HAIR_RGB
+    front = render_strands(strands, camera.P, size, head=head, hair_color=color)
+    side = render_strands(strands, standard_views(head, size)["side"], size, head=head,
+                          hair_color=color)
     return front, side
 
 
@@ -174,6 +177,7 @@ def run_synthetic(args) -> None:
                     continue
                 name = method if mode == "given" else f"{method} (est. camera)"
                 t0 = time.perf_counter()
+                color = None
                 try:
                     if method == "bob":
                         strands = bob
@@ -185,15 +189,16 @@ def run_synthetic(args) -> None:
                         pipe = pipes["fitted"]
                         saved, pipe._retrieval = pipe._retrieval, lofo
                         try:
-                            strands = pipe.run(case.portrait, trimap=case.trimap,
-                                               camera=case.camera if mode == "given" else None
-                                               ).strands
+                            res = pipe.run(case.portrait, trimap=case.trimap,
+                                           camera=case.camera if mode == "given" else None)
+                            strands, color = res.strands, res.hair_color
                         finally:
                             pipe._retrieval = saved
                     else:
-                        strands = pipes[method].run(
+                        res = pipes[method].run(
                             case.portrait, trimap=case.trimap,
-                            camera=case.camera if mode == "given" else None).strands
+                            camera=case.camera if mode == "given" else None)
+                        strands, color = res.strands, res.hair_color
                 except Struct2HairError as exc:
                     failures[(name, exc.code)] += 1
                     continue
@@ -206,7 +211,8 @@ def run_synthetic(args) -> None:
                       + " ".join(f"{k}={_fmt(row[k])}" for k, _, _ in METRICS), flush=True)
                 if (mode == "given" and (fam, method) not in sheets and not args.no_sheet
                         and method in ("fitted", "thesis")):
-                    sheets[(fam, method)] = _render_views(strands, case.camera, 512, head)
+                    sheets[(fam, method)] = _render_views(strands, case.camera, 512, head,
+                                                          color)
         if not args.no_sheet and (fam, "truth") not in sheets:
             sheets[(fam, "truth")] = _render_views(case.gt, case.camera, 512, head)
             sheets[(fam, "portrait")] = case.portrait
@@ -306,7 +312,8 @@ def run_real(args) -> None:
                          + (f"; auto region IoU vs hand {mask_iou(hand, auto):.2f}"
                             if hand is not None else "")])
             print(rows[-1], flush=True)
-            f, s = _render_views(res.strands, res.camera, image.shape[:2], head)
+            f, s = _render_views(res.strands, res.camera, image.shape[:2], head,
+                                 res.hair_color)
             tiles += [_label(f, f"{method} front"), _label(s, f"{method} side")]
         grid.append(tiles)
     lines = ["| portrait | method | IoU | precision | recall | reference | notes |",

@@ -279,7 +279,7 @@ def _run_case(case_dir: str, methods: list[str], configs: list[Config],
                 diff = res.camera.project(roots) - case.camera.project(roots)
                 out["camera_px"][method] = float(np.sqrt((diff ** 2).sum(axis=1).mean()))
             if cfg == sheet_config:
-                out["sheet"][method] = res.strands
+                out["sheet"][method] = (res.strands, res.hair_color)
     return out
 
 
@@ -538,18 +538,20 @@ def _label(tile: np.ndarray, text: str) -> np.ndarray:
     return out
 
 
-def _side_render(strands, head, size: int, *others):
+def _side_render(strands, head, size: int, *others, hair_color=None):
     from struct2hair.eval_set import side_view_camera
-    from struct2hair.render import render_strands
+    from struct2hair.render import DEFAULT_HAIR_RGB, render_strands
 
     return render_strands(strands, side_view_camera(head, size, strands, *others), size,
-                          head=head)
+                          head=head, hair_color=hair_color or DEFAULT_HAIR_RGB)
 
 
-def _front_render(strands, camera, shape, head):
-    from struct2hair.render import render_strands
+def _front_render(strands, camera, shape, head, hair_color=None):
+    """The result through the portrait's camera, in its estimated hair colour if any."""
+    from struct2hair.render import DEFAULT_HAIR_RGB, render_strands
 
-    return render_strands(strands, getattr(camera, "P", camera), shape[:2], head=head)
+    return render_strands(strands, getattr(camera, "P", camera), shape[:2], head=head,
+                          hair_color=hair_color or DEFAULT_HAIR_RGB)
 
 
 def _grid(rows_of_tiles: list[list[np.ndarray]], per_line: int) -> np.ndarray:
@@ -581,15 +583,17 @@ def synthetic_sheet(entries, head, path: Path, *, tile: int = 128) -> None:
     strips = []
     from struct2hair.strands import Strands
 
-    for case, strands in entries:
+    for case, result in entries:
+        strands, color = result if result is not None else (None, None)
         portrait = _label(_tile(case.portrait, tile), f"{case.meta['case']} {case.meta['family']}")
         # Truth and result from the side through one camera, as score_prediction sees them.
         truth_side = _tile(_side_render(case.gt, head, 256, strands or Strands.empty()), tile)
         if strands is None or len(strands) == 0:
             strips.append([portrait, _failed_tile(tile), truth_side, _failed_tile(tile)])
             continue
-        front = _tile(_front_render(strands, case.camera, case.portrait.shape, head), tile)
-        side = _tile(_side_render(strands, head, 256, case.gt), tile)
+        front = _tile(_front_render(strands, case.camera, case.portrait.shape, head, color),
+                      tile)
+        side = _tile(_side_render(strands, head, 256, case.gt, hair_color=color), tile)
         strips.append([portrait, front, truth_side, side])
     Image.fromarray(_grid(strips, 3)).save(path, optimize=True)
 
@@ -604,8 +608,9 @@ def real_sheet(entries, head, path: Path, *, tile: int = 160) -> None:
         if res is None:
             strips.append([portrait, _failed_tile(tile), _failed_tile(tile)])
             continue
-        front = _tile(_front_render(res.strands, res.camera, p.image.shape, head), tile)
-        side = _tile(_side_render(res.strands, head, 256), tile)
+        front = _tile(_front_render(res.strands, res.camera, p.image.shape, head,
+                                    res.hair_color), tile)
+        side = _tile(_side_render(res.strands, head, 256, hair_color=res.hair_color), tile)
         strips.append([portrait, front, side])
     Image.fromarray(_grid(strips, 3)).save(path, optimize=True)
 

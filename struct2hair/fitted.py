@@ -70,9 +70,13 @@ class FittedResult:
 
 
 def default_band_px(shape) -> int:
-    """The matting band the clip allows around the hair region: 1 % of the larger side
-    of the image (5 px at 512², about the trimap band a user paints)."""
-    return max(2, int(round(0.01 * max(int(shape[0]), int(shape[1])))))
+    """The margin the clip allows around the hair region: 0.2 % of the larger side of
+    the image, at least 1 px (1 px at 512², 2 px at 1024²).
+
+    The hair region is already the matte's 0.5 level, so a strand that shows beyond it
+    is spill; a wider margin (1 %, 5 px at 512²) cost 4 points of front precision on the
+    tuning set for under 1 point of recall."""
+    return max(1, int(round(0.002 * max(int(shape[0]), int(shape[1])))))
 
 
 def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
