@@ -37,7 +37,7 @@ from .errors import InputError
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "clip_to_region",
-           "default_band_px", "guides_hsd", "fitted_pipeline_result"]
+           "default_band_px", "default_snap_px", "guides_hsd", "fitted_pipeline_result"]
 
 
 @dataclass
@@ -120,16 +120,28 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
     return Strands.from_array(pts.astype(np.float32))
 
 
-def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None
-                   ) -> tuple[Strands, dict]:
+def default_snap_px(shape) -> int:
+    """How far outside the clip's margin a strand point may show and still be moved back
+    onto the region instead of ending its strand: 0.6 % of the larger side of the image
+    (3 px at 512², about the silhouette mismatch the deformation leaves).  On the tuning
+    set it kept 4 mm of mean strand length (tails, long hair) for 1 point of precision."""
+    return max(1, int(round(0.006 * max(int(shape[0]), int(shape[1])))))
+
+
+def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None,
+                   snap_px: int | None = None) -> tuple[Strands, dict]:
     """Cut every strand where it first shows over the portrait's background.
 
     A point *shows* when the head does not hide it
     (:class:`~struct2hair.retrieval.HeadOccluder`); it is over the background when it
     projects inside the image but outside the hair region dilated by ``band_px`` (the
     photo says nothing about hair beyond its frame).
-    Each strand keeps the points before its first such point; a strand left with fewer
-    than two points is dropped.
+    A point (not a root) that shows at most ``snap_px`` beyond that is first moved, in
+    the image plane with its depth kept, to the nearest allowed pixel (and back out of
+    the head): a long strand that strays a few pixels over the outline keeps its length
+    instead of losing everything below the stray.
+    Each strand keeps the points before its first point still over the background; a
+    strand left with fewer than two points is dropped.
 
     Parameters
     ----------
@@ -140,12 +152,15 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     head : Head
     band_px : int, optional
         Default :func:`default_band_px`.
+    snap_px : int, optional
+        Default :func:`default_snap_px`; 0 cuts at every stray.
 
     Returns
     -------
     strands : Strands
     report : dict
-        ``{"cut": strands shortened, "dropped": strands removed, "band_px": band}``.
+        ``{"cut": strands shortened, "dropped": strands removed, "snapped": points moved
+        onto the region, "band_px": band}``.
     """
     import cv2
 
@@ -172,6 +187,23 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     bad = ~hidden & ~ok
     n = len(strands)
     local = np.arange(len(uv)) - np.repeat(strands.offsets[:-1], strands.counts)
+    snap = default_snap_px(mask.shape) if snap_px is None else int(snap_px)
+    points = strands.points
+    moved = np.flatnonzero(bad & (local > 0)) if snap > 0 else np.zeros(0, np.int64)
+    if moved.size:
+        from scipy.ndimage import distance_transform_edt
+
+        from .retrieval import unproject_points
+
+        dist, (near_v, near_u) = distance_transform_edt(~allowed, return_indices=True)
+        moved = moved[dist[iv[moved], iu[moved]] <= snap]
+        if moved.size:
+            target = np.stack([near_u[iv[moved], iu[moved]], near_v[iv[moved], iu[moved]]],
+                              axis=1).astype(np.float64)
+            points = points.copy()
+            points[moved] = head.push_outside(unproject_points(camera, target, depth[moved]),
+                                              margin=0.001).astype(points.dtype)
+            bad[moved] = False
     first_bad = np.minimum.reduceat(np.where(bad, local, np.iinfo(np.int64).max),
                                     strands.offsets[:-1])
     keep = np.minimum(first_bad, strands.counts)
@@ -180,9 +212,10 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     lengths = keep[survive]
     take = np.repeat(starts, lengths) + (np.arange(lengths.sum())
                                          - np.repeat(np.cumsum(lengths) - lengths, lengths))
-    out = Strands(strands.points[take], np.concatenate([[0], np.cumsum(lengths)]))
+    out = Strands(points[take], np.concatenate([[0], np.cumsum(lengths)]))
     report = {"cut": int(np.count_nonzero((keep < strands.counts) & survive)),
-              "dropped": int(n - np.count_nonzero(survive)), "band_px": band}
+              "dropped": int(n - np.count_nonzero(survive)), "snapped": int(moved.size),
+              "band_px": band}
     return out, report
 
 

@@ -143,8 +143,9 @@ def test_clip_cuts_a_planted_stray(diffusion_head):
     uv = camera.project(path[:5])
     region[int(uv[:, 1].min()) - 3:int(uv[:, 1].max()) + 4,
            int(uv[:, 0].min()) - 3:int(uv[:, 0].max()) + 4] = True
-    out, report = clip_to_region(strands, camera, region, diffusion_head, band_px=0)
-    assert report == {"cut": 1, "dropped": 0, "band_px": 0}
+    out, report = clip_to_region(strands, camera, region, diffusion_head, band_px=0,
+                                 snap_px=0)
+    assert report == {"cut": 1, "dropped": 0, "snapped": 0, "band_px": 0}
     # Cut where it leaves the box, before the sideways part: a prefix of the path.
     n = int(out.counts[0])
     assert 5 <= n < 25 and np.allclose(out.points, path[:n])
@@ -154,6 +155,40 @@ def test_clip_cuts_a_planted_stray(diffusion_head):
     out, report = clip_to_region(strands, camera, np.roll(region, 60, axis=1),
                                  diffusion_head, band_px=0)
     assert len(out) == 0 and report["dropped"] == 1
+
+
+def test_clip_moves_a_small_stray_back_and_keeps_the_strand_long(diffusion_head):
+    """A strand that shows a few pixels over the outline half-way down is moved back onto
+    the region there and keeps its length; with snapping off it ends at the stray."""
+    from struct2hair.fitted import clip_to_region
+
+    camera = eval_camera(200)
+    i = int(np.argmax(diffusion_head.roots[:, 2]))
+    root = diffusion_head.roots[i].astype(np.float64)
+    up = np.asarray(diffusion_head.root_normals[i], np.float64)
+    up /= np.linalg.norm(up)
+    # 5 cm out along the normal, then 8 cm down in front of the face.
+    path = np.vstack([root + 0.002 * k * up for k in range(25)]
+                     + [root + 0.05 * up - [0, 0.004 * k, 0] for k in range(1, 21)])
+    uv = camera.project(path)
+    region = np.zeros((200, 200), bool)
+    for (u, v) in np.round(uv).astype(int):
+        region[v - 2:v + 3, u - 2:u + 3] = True
+    stray = path.copy()
+    stray[35] += [0.006, 0, 0]  # a few pixels sideways, off the region
+    su = np.round(camera.project(stray[35:36])[0]).astype(int)
+    assert not region[su[1], su[0]]
+    strands = Strands.from_list([stray])
+    cut, report = clip_to_region(strands, camera, region, diffusion_head, band_px=0,
+                                 snap_px=0)
+    assert int(cut.counts[0]) == 35 and report["cut"] == 1
+    kept, report = clip_to_region(strands, camera, region, diffusion_head, band_px=0,
+                                  snap_px=8)
+    assert int(kept.counts[0]) == len(stray) and report["cut"] == 0
+    assert report["snapped"] == 1
+    u, v = np.round(camera.project(kept.points)).astype(int).T
+    assert region[v, u].all()
+    np.testing.assert_allclose(kept.points[:35], stray[:35])
 
 
 def test_silhouette_of_an_array_and_of_strands_agree(bob):
