@@ -173,7 +173,10 @@ def short_hair_strands(head, camera, hair_mask, *, kind: str, n_strands: int,
         keep[visible] = _covered(_projected(camera, roots[visible]),
                                  as_mask(hair_mask, what="the hair mask"))
     if kind == "buzz":
-        keep |= normals @ _view(camera) < 0.0  # the back the photo cannot see
+        # Every root the photo cannot see, by the same test as the visible ones: roots
+        # seen at a grazing angle (0 <= cos < _VISIBLE_COS) left out made a bald stripe
+        # round the head between the visible hair and the back.
+        keep |= ~visible
     idx = np.flatnonzero(keep)
     if idx.size == 0:
         return Strands.empty(3)
@@ -183,8 +186,3 @@ def short_hair_strands(head, camera, hair_mask, *, kind: str, n_strands: int,
     pts = roots[idx, None, :] + normals[idx, None, :] * t[None, :, None]
     return Strands.from_array(pts.astype(np.float32))
 
-
-def _view(camera) -> np.ndarray:
-    from .render import view_direction
-
-    return view_direction(camera)

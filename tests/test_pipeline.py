@@ -466,3 +466,17 @@ def test_fitted_method_keeps_a_bald_head_bald(diffusion_head, short_retrieval):
     result = pipe.run(_rendered(diffusion_head, Strands.empty(3)))
     assert any(w.startswith("bald:") for w in result.warnings)
     assert all(length <= 0.02 for length in _strand_lengths(result.strands))
+
+
+def test_buzz_strands_leave_no_bald_stripe_round_the_head(diffusion_head):
+    """With the whole picture under hair, a buzz cut's short strands grow on every root:
+    the roots seen at a grazing angle (neither counted visible nor facing away) once made
+    a bald stripe between the visible hair and the back."""
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.scalp import short_hair_strands
+
+    camera = eval_camera(256)
+    everywhere = np.ones((256, 256), bool)
+    strands = short_hair_strands(diffusion_head, camera, everywhere, kind="buzz",
+                                 n_strands=len(diffusion_head.roots))
+    assert len(strands) == len(diffusion_head.roots)
