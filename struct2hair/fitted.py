@@ -37,7 +37,7 @@ from .errors import InputError
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "clip_to_region",
-           "default_band_px", "guides_hsd", "fitted_pipeline_result"]
+           "default_band_px", "default_snap_px", "guides_hsd", "fitted_pipeline_result"]
 
 
 @dataclass
@@ -77,9 +77,13 @@ _CLIP_POINTS = 262_144
 
 
 def default_band_px(shape) -> int:
-    """The matting band the clip allows around the hair region: 1 % of the larger side
-    of the image (5 px at 512², about the trimap band a user paints)."""
-    return max(2, int(round(0.01 * max(int(shape[0]), int(shape[1])))))
+    """The margin the clip allows around the hair region: 0.2 % of the larger side of
+    the image, at least 1 px (1 px at 512², 2 px at 1024²).
+
+    The hair region is already the matte's 0.5 level, so a strand that shows beyond it
+    is spill; a wider margin (1 %, 5 px at 512²) cost 4 points of front precision on the
+    tuning set for under 1 point of recall."""
+    return max(1, int(round(0.002 * max(int(shape[0]), int(shape[1])))))
 
 
 def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
@@ -130,16 +134,28 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
     return Strands.from_array(out)
 
 
-def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None
-                   ) -> tuple[Strands, dict]:
+def default_snap_px(shape) -> int:
+    """How far outside the clip's margin a strand point may show and still be moved back
+    onto the region instead of ending its strand: 0.6 % of the larger side of the image
+    (3 px at 512², about the silhouette mismatch the deformation leaves).  On the tuning
+    set it kept 4 mm of mean strand length (tails, long hair) for 1 point of precision."""
+    return max(1, int(round(0.006 * max(int(shape[0]), int(shape[1])))))
+
+
+def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None,
+                   snap_px: int | None = None) -> tuple[Strands, dict]:
     """Cut every strand where it first shows over the portrait's background.
 
     A point *shows* when the head does not hide it
     (:class:`~struct2hair.retrieval.HeadOccluder`); it is over the background when it
     projects inside the image but outside the hair region dilated by ``band_px`` (the
     photo says nothing about hair beyond its frame).
-    Each strand keeps the points before its first such point; a strand left with fewer
-    than two points is dropped.
+    A point (not a root) that shows at most ``snap_px`` beyond that is first moved, in
+    the image plane with its depth kept, to the nearest allowed pixel (and back out of
+    the head): a long strand that strays a few pixels over the outline keeps its length
+    instead of losing everything below the stray.
+    Each strand keeps the points before its first point still over the background; a
+    strand left with fewer than two points is dropped.
 
     Parameters
     ----------
@@ -150,12 +166,15 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     head : Head
     band_px : int, optional
         Default :func:`default_band_px`.
+    snap_px : int, optional
+        Default :func:`default_snap_px`; 0 cuts at every stray.
 
     Returns
     -------
     strands : Strands
     report : dict
-        ``{"cut": strands shortened, "dropped": strands removed, "band_px": band}``.
+        ``{"cut": strands shortened, "dropped": strands removed, "snapped": points moved
+        onto the region, "band_px": band}``.
     """
     import cv2
 
@@ -185,6 +204,29 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         bad[s:s + _CLIP_POINTS] = ~hidden & ~ok
     n = len(strands)
     begin, end = strands.offsets[:-1], strands.offsets[1:]
+    snap = default_snap_px(mask.shape) if snap_px is None else int(snap_px)
+    points = strands.points
+    moved = np.flatnonzero(bad) if snap > 0 else np.zeros(0, np.int64)
+    # Roots stay where they grow.
+    moved = moved[~np.isin(moved, begin)]
+    if moved.size:
+        from scipy.ndimage import distance_transform_edt
+
+        from .retrieval import unproject_points
+
+        # Only the stray points are projected again: the blocks above keep no uv.
+        uv, depth = project_points(camera, points[moved])
+        iu = np.round(uv[:, 0]).astype(np.int64)
+        iv = np.round(uv[:, 1]).astype(np.int64)
+        dist, (near_v, near_u) = distance_transform_edt(~allowed, return_indices=True)
+        close = dist[iv, iu] <= snap
+        moved, iu, iv, depth = moved[close], iu[close], iv[close], depth[close]
+        if moved.size:
+            target = np.stack([near_u[iv, iu], near_v[iv, iu]], axis=1).astype(np.float64)
+            points = points.copy()
+            points[moved] = head.push_outside(unproject_points(camera, target, depth),
+                                              margin=0.001).astype(points.dtype)
+            bad[moved] = False
     # Each strand's first bad point: the first bad index at or after its start, when it
     # comes before its end.
     bad_at = np.flatnonzero(bad)
@@ -198,10 +240,11 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     edge = np.zeros(len(bad) + 1, np.int64)
     edge[starts] += 1
     edge[starts + lengths] -= 1
-    out = Strands(strands.points[np.cumsum(edge[:-1]) > 0],
+    out = Strands(points[np.cumsum(edge[:-1]) > 0],
                   np.concatenate([[0], np.cumsum(lengths)]))
     report = {"cut": int(np.count_nonzero((keep < strands.counts) & survive)),
-              "dropped": int(n - np.count_nonzero(survive)), "band_px": band}
+              "dropped": int(n - np.count_nonzero(survive)), "snapped": int(moved.size),
+              "band_px": band}
     return out, report
 
 
@@ -369,16 +412,18 @@ def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
 
 
 def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
-                           landmarks, residual, warnings):
+                           landmarks, residual, warnings, hidden_weight: float = 0.0):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
-    library, returned as a ``PipelineResult`` (sub-step timings under their names)."""
+    library, returned as a ``PipelineResult`` (sub-step timings under their names).
+    ``hidden_weight`` is :func:`fit_hairstyle`'s (the pipeline sets it for short hair)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
         fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
                                theta=field.theta, confidence=field.confidence,
                                n_strands=opts.n_strands, seed=opts.seed,
+                               hidden_weight=hidden_weight,
                                progress=clock.sub_progress("fitting"))
         height, width = hair.shape
         hsd = guides_hsd(fitted, opts.n_strokes, {
