@@ -702,11 +702,19 @@ def _gradient_field(ix, iy, mask, n, method, params, want_confidence) -> Orienta
     magnitude = np.hypot(ix, iy)
     conf = None
     if want_confidence:
-        thetas = _orientations(n)
-        chunk = max(1, min(n, _STACK_BUDGET // ix.size))
-        _, _, conf = _reduce_stack(lambda: _gradient_response_chunks(ix, iy, thetas, chunk),
-                                   thetas, ix.shape, want_confidence=True, subbin=False)
+        _, _, conf = _reduce_gradient_stack(ix, iy, n, want_confidence=True, subbin=False)
     return _finish(theta, conf, magnitude, mask, method, dict(params, n_orientations=n))
+
+
+def _reduce_gradient_stack(ix, iy, n: int, *, want_confidence: bool, subbin: bool):
+    """:func:`_reduce_stack` of the steered-gradient responses at ``n`` orientations.
+
+    The stack is built in chunks of at most ``_STACK_BUDGET`` values.
+    """
+    thetas = _orientations(n)
+    chunk = max(1, min(n, _STACK_BUDGET // ix.size))
+    return _reduce_stack(lambda: _gradient_response_chunks(ix, iy, thetas, chunk), thetas,
+                         ix.shape, want_confidence=want_confidence, subbin=subbin)
 
 
 def _gaussian_gradient(gray: np.ndarray, sigma: float):
@@ -714,6 +722,25 @@ def _gaussian_gradient(gray: np.ndarray, sigma: float):
     ix = cv2.sepFilter2D(gray, cv2.CV_32F, dg, g, borderType=cv2.BORDER_REFLECT_101)
     iy = cv2.sepFilter2D(gray, cv2.CV_32F, g, dg, borderType=cv2.BORDER_REFLECT_101)
     return ix, iy
+
+
+def _checked_gaussian_gradient(image, mask, n_orientations, sigma):
+    """The validated inputs of a Gaussian-derivative method and the image gradient.
+
+    Returns
+    -------
+    mask : ndarray of bool or None
+    n : int
+        Number of orientations.
+    sigma : float
+    ix, iy : ndarray, float32
+        Horizontal and vertical derivative of the grey image at scale ``sigma``.
+    """
+    gray = to_gray(image)
+    m = _check_mask(mask, gray.shape)
+    n = _check_n_orientations(n_orientations)
+    s = _check_positive("sigma", sigma, 0.5, 20.0)
+    return (m, n, s, *_gaussian_gradient(gray, s))
 
 
 def dog_orientation(image, mask=None, *, sigma: float = DEFAULT_SIGMA, n_orientations: int = 32,
@@ -744,11 +771,7 @@ def dog_orientation(image, mask=None, *, sigma: float = DEFAULT_SIGMA, n_orienta
     >>> round(float(np.degrees(np.nanmedian(dog_orientation(x).theta))))
     0
     """
-    gray = to_gray(image)
-    m = _check_mask(mask, gray.shape)
-    n = _check_n_orientations(n_orientations)
-    s = _check_positive("sigma", sigma, 0.5, 20.0)
-    ix, iy = _gaussian_gradient(gray, s)
+    m, n, s, ix, iy = _checked_gaussian_gradient(image, mask, n_orientations, sigma)
     return _gradient_field(ix, iy, m, n, "dog", {"sigma": s}, confidence)
 
 
@@ -787,16 +810,9 @@ def steerable_orientation(image, mask=None, *, sigma: float = DEFAULT_SIGMA,
     >>> round(float(np.degrees(np.nanmedian(steerable_orientation(x).theta))))
     90
     """
-    gray = to_gray(image)
-    m = _check_mask(mask, gray.shape)
-    n = _check_n_orientations(n_orientations)
-    s = _check_positive("sigma", sigma, 0.5, 20.0)
-    ix, iy = _gaussian_gradient(gray, s)
-    thetas = _orientations(n)
-    chunk = max(1, min(n, _STACK_BUDGET // ix.size))
-    theta, best, conf = _reduce_stack(
-        lambda: _gradient_response_chunks(ix, iy, thetas, chunk), thetas, gray.shape,
-        want_confidence=confidence, subbin=subbin)
+    m, n, s, ix, iy = _checked_gaussian_gradient(image, mask, n_orientations, sigma)
+    theta, best, conf = _reduce_gradient_stack(ix, iy, n, want_confidence=confidence,
+                                               subbin=subbin)
     return _finish(theta, conf, best, m, "steerable",
                    {"sigma": s, "n_orientations": n, "subbin": subbin})
 

@@ -944,6 +944,26 @@ def _sample_field(ori, origin, vs, x, y, z, out):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _direction_or_fallback(ori, origin, vs, x, y, z, out, fallback, may_fall_back):
+    """One half of the midpoint step: the field direction at (x, y, z) into ``out``.
+
+    Where the field vanishes, ``fallback`` is copied into ``out`` if ``may_fall_back``
+    (the strand is still within its grace steps); otherwise the strand stops.
+
+    Returns
+    -------
+    bool
+        False when the strand must stop here.
+    """
+    if _sample_field(ori, origin, vs, x, y, z, out) <= 1e-6:
+        if not may_fall_back:
+            return False
+        for c in range(3):
+            out[c] = fallback[c]
+    return True
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _occupied(occ, origin, vs, x, y, z):
     i = int(math.floor((x - origin[0]) / vs))
     j = int(math.floor((y - origin[1]) / vs))
@@ -978,20 +998,14 @@ def _grow_kernel(roots, start_dir, occ, ori, origin, vs, h, max_steps, cos_turn,
         count = 1
         for step in range(max_steps):
             # midpoint (RK2) step along the field
-            nrm = _sample_field(ori, origin, vs, p[0], p[1], p[2], d)
-            if nrm <= 1e-6:
-                if step >= grace:
-                    break
-                for c in range(3):
-                    d[c] = prev[c]
+            if not _direction_or_fallback(ori, origin, vs, p[0], p[1], p[2], d, prev,
+                                          step < grace):
+                break
             for c in range(3):
                 mid[c] = p[c] + 0.5 * h * d[c]
-            nrm = _sample_field(ori, origin, vs, mid[0], mid[1], mid[2], mid)
-            if nrm <= 1e-6:
-                if step >= grace:
-                    break
-                for c in range(3):
-                    mid[c] = d[c]
+            if not _direction_or_fallback(ori, origin, vs, mid[0], mid[1], mid[2], mid, d,
+                                          step < grace):
+                break
             # The turn is measured between field headings, not against the step actually
             # taken, which the head may have deflected (a strand sliding over the scalp).
             cosang = mid[0] * heading[0] + mid[1] * heading[1] + mid[2] * heading[2]
