@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from ._options import HeadDir
+
 
 def cards_command(
     hair: Annotated[Path, typer.Argument(
@@ -18,9 +20,7 @@ def cards_command(
     lods: Annotated[int, typer.Option("--lods", help="Levels of detail (1 to 4).")] = 3,
     color: Annotated[str | None, typer.Option(
         "--color", help="sRGB hair colour '#rrggbb' (default: brown).")] = None,
-    head_dir: Annotated[Path | None, typer.Option(
-        "--head", help="Head folder the hair grows from (default: the standard head).")
-    ] = None,
+    head_dir: HeadDir = None,
     with_head: Annotated[bool, typer.Option(
         "--with-head/--no-head", help="Include the head mesh in the .glb.")] = False,
     texture: Annotated[int, typer.Option("--texture", help="Atlas size, pixels.")] = 512,

@@ -10,12 +10,7 @@ from typing import Annotated
 
 import typer
 
-
-def register(app: typer.Typer) -> None:
-    """Add this area's commands to the main app."""
-    _register_convert(app)
-    _register_head_library(app)
-    _register_chs(app)
+from ._options import HeadDir, Seed, command_group, registrar
 
 
 def _register_convert(app: typer.Typer) -> None:
@@ -76,19 +71,17 @@ def _register_head_library(app: typer.Typer) -> None:
         typer.echo(f"wrote {out}: {len(head.vertices)} vertices, {len(head.faces)} faces, "
                    f"{len(head.roots)} roots, 68 landmarks")
 
-    library_app = typer.Typer(help="The procedural hairstyle library.", no_args_is_help=True)
+    library_app = command_group(app, "library", "The procedural hairstyle library.")
 
     @library_app.command("build")
     def library_build(
         out: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
         count: Annotated[int, typer.Option(
             "--count", help="Number of hairstyles (1 to 100000).")] = 12,
-        seed: Annotated[int, typer.Option("--seed", help="Master seed.")] = 0,
+        seed: Seed = 0,
         strands: Annotated[int | None, typer.Option(
             "--strands", help="Strands per hairstyle (default: all roots).")] = None,
-        head_dir: Annotated[Path | None, typer.Option(
-            "--head", help="User head folder (see `struct2hair head`); default the "
-                           "standard head.")] = None,
+        head_dir: HeadDir = None,
     ) -> None:
         """Grow COUNT hairstyles (families cycling) into OUT as .data files + index.json."""
         from ..head import load_head
@@ -101,13 +94,10 @@ def _register_head_library(app: typer.Typer) -> None:
         typer.echo(f"wrote {len(index)} hairstyles to {out} ({seconds:.1f} s), "
                    f"index in {out / 'index.json'}")
 
-    app.add_typer(library_app, name="library")
-
 
 def _register_chs(app: typer.Typer) -> None:
-    chs_app = typer.Typer(help="Critical hair shape (CHS) database: build, inspect, export.",
-                          no_args_is_help=True)
-    app.add_typer(chs_app, name="chs")
+    chs_app = command_group(app, "chs",
+                            "Critical hair shape (CHS) database: build, inspect, export.")
 
     @chs_app.command("build")
     def chs_build(
@@ -120,7 +110,7 @@ def _register_chs(app: typer.Typer) -> None:
         k: Annotated[int, typer.Option("--k", min=1, help="Centres per hairstyle.")] = 50,
         m: Annotated[int, typer.Option("--m", min=2,
                                        help="Maximin representative roots per hairstyle.")] = 100,
-        seed: Annotated[int, typer.Option("--seed", help="Random seed.")] = 0,
+        seed: Seed = 0,
         jobs: Annotated[int | None, typer.Option(
             "--jobs", min=1, help="Worker processes (default: 1 with --library, 2 for the "
                                   "default database).")] = None,
@@ -191,3 +181,6 @@ def _register_chs(app: typer.Typer) -> None:
         hsd = hsd_from_chs(CHSDatabase.load(path), source)
         hsd.save(out)
         typer.echo(f"wrote {out}: {len(hsd)} strokes of {source}")
+
+
+register = registrar(_register_convert, _register_head_library, _register_chs)

@@ -10,12 +10,7 @@ from typing import Annotated
 
 import typer
 
-
-def register(app: typer.Typer) -> None:
-    """Add this area's commands to the main app."""
-    _register_render(app)
-    _register_eval(app)
-
+from ._options import HeadDir, Seed, command_group, registrar
 
 _RENDER_VIEWS = ("front", "side", "back", "three_quarter", "all")
 
@@ -83,19 +78,18 @@ def _register_render(app: typer.Typer) -> None:
 
 
 def _register_eval(app: typer.Typer) -> None:
-    eval_app = typer.Typer(help="Evaluation: synthetic portraits with ground truth, and scores.",
-                           no_args_is_help=True)
-    app.add_typer(eval_app, name="eval")
+    eval_app = command_group(app, "eval",
+                             "Evaluation: synthetic portraits with ground truth, and scores.")
 
     @eval_app.command("make")
     def make(
         out: Annotated[Path, typer.Option("--out", "-o", help="Folder to write the set into.")],
         count: Annotated[int, typer.Option("--count", "-n", help="Number of cases.")] = 12,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of the set.")] = 0,
+        seed: Seed = 0,
         size: Annotated[int, typer.Option("--size", help="Portrait size in pixels.")] = 512,
         strands: Annotated[int, typer.Option(
             "--strands", help="Strands per ground-truth hairstyle.")] = 4000,
-        head: Annotated[Path | None, typer.Option("--head", help="Head directory.")] = None,
+        head: HeadDir = None,
     ) -> None:
         """Render held-out library hairstyles as portraits with exact ground truth."""
         from ..eval_set import make_eval_set
@@ -116,7 +110,7 @@ def _register_eval(app: typer.Typer) -> None:
                           ] = None,
         size: Annotated[int | None, typer.Option(
             "--size", help="Render size (default: the camera's image size).")] = None,
-        head: Annotated[Path | None, typer.Option("--head", help="Head directory.")] = None,
+        head: HeadDir = None,
     ) -> None:
         """Print JSON scores: mask IoU, HairSale, Chamfer, point F1, strand-length error."""
         import json
@@ -140,3 +134,6 @@ def _register_eval(app: typer.Typer) -> None:
         else:
             raise InputError("give --gt (synthetic case) or --portrait with --trimap (real)")
         typer.echo(json.dumps(result, indent=1))
+
+
+register = registrar(_register_render, _register_eval)

@@ -4,11 +4,7 @@ from __future__ import annotations
 
 import typer
 
-
-def register(app: typer.Typer) -> None:
-    """Add this area's commands to the main app."""
-    _register_relief(app)
-    _register_sketch(app)
+from ._options import MaskFile, PortraitArg, TrimapFile, refuse_trimap_and_mask, registrar
 
 
 def _register_relief(app: typer.Typer) -> None:
@@ -16,14 +12,12 @@ def _register_relief(app: typer.Typer) -> None:
 
     @app.command("relief")
     def relief(
-        portrait: str = typer.Argument(..., help="Portrait image (JPEG, PNG, WebP)."),
+        portrait: PortraitArg,
         out: str = typer.Option(
             ..., "--out", "-o", help="Output mesh: .stl, .obj or .glb (a shaded .png is "
             "written beside it)."),
-        trimap: str | None = typer.Option(
-            None, "--trimap", help="Hair trimap: 0 background, 255 hair, grey unknown."),
-        mask: str | None = typer.Option(
-            None, "--mask", help="Hair mask or alpha (grey or RGBA), instead of a trimap."),
+        trimap: TrimapFile = None,
+        mask: MaskFile = None,
         filter_name: str = typer.Option(
             "gabor", "--filter", help="Pre-processing filter: gabor, steerable, dog or sobel."),
         depth: float = typer.Option(4.0, "--depth", help="Relief depth in millimetres."),
@@ -61,8 +55,7 @@ def _register_relief(app: typer.Typer) -> None:
                              f"got {compression!r}")
         if not (1.0 <= width_mm <= 5000.0):
             raise InputError(f"--width must be between 1 and 5000 mm, got {width_mm}")
-        if trimap is not None and mask is not None:
-            raise InputError("give either --trimap or --mask, not both")
+        refuse_trimap_and_mask(trimap, mask)
 
         stages = ["load", "hair region", "filter + Poisson", "mesh", "write"]
         with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
@@ -108,16 +101,14 @@ def _register_relief(app: typer.Typer) -> None:
 def _register_sketch(app: typer.Typer) -> None:
     """The ``sketch`` command (owned by the sketch area)."""
 
-    # Annotations are plain builtins (str, int): this module's header is shared, and typer
-    # resolves annotation strings in the module's globals.
+    # typer resolves annotation strings in the module's globals (the shared aliases
+    # are imported there).
     @app.command("sketch")
     def sketch(
-        portrait: str = typer.Argument(..., help="Portrait image (JPEG, PNG, WebP)."),
+        portrait: PortraitArg,
         out: str = typer.Option(..., "--out", "-o", help="Output directory (created)."),
-        trimap: str | None = typer.Option(
-            None, "--trimap", help="Hair trimap: 0 background, 255 hair, grey unknown."),
-        mask: str | None = typer.Option(
-            None, "--mask", help="Hair mask or alpha (grey or RGBA), instead of a trimap."),
+        trimap: TrimapFile = None,
+        mask: MaskFile = None,
         strokes: int = typer.Option(50, "--strokes",
                                     help="Number of sketch strokes (clusters), 1-1000."),
         seed: int = typer.Option(0, "--seed", help="Seed of the clustering."),
@@ -143,8 +134,7 @@ def _register_sketch(app: typer.Typer) -> None:
         from ..errors import InputError
         from ..orientation import orientation_to_rgb
 
-        if trimap is not None and mask is not None:
-            raise InputError("give --trimap or --mask, not both")
+        refuse_trimap_and_mask(trimap, mask)
         if not 1 <= strokes <= 1000:
             raise InputError(f"--strokes must be between 1 and 1000, got {strokes}")
         out_dir = Path(out)
@@ -188,3 +178,6 @@ def _register_sketch(app: typer.Typer) -> None:
         typer.echo(f"wrote {out_dir}: {len(s.strokes)} strokes from {len(s.connected)} "
                    f"connected / {len(s.traced)} traced strands in {total:.2f} s "
                    + " ".join(f"{k}={v:.2f}" for k, v in result.timings.items()))
+
+
+register = registrar(_register_relief, _register_sketch)

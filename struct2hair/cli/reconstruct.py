@@ -11,21 +11,22 @@ from typing import Annotated
 
 import typer
 
+from ._options import (
+    HeadDir,
+    MaskFile,
+    PortraitArg,
+    Seed,
+    TrimapFile,
+    refuse_trimap_and_mask,
+    registrar,
+)
+
 # Options of ``blend`` and ``edit`` (typer copies an option's info for each command).
 _OutFiles = Annotated[list[Path], typer.Option(
     "--out", "-o", help="Output .hsd.json and/or strand file (repeatable).")]
 _NStrands = Annotated[int, typer.Option("--strands", help="Strands to grow (1000-100000).")]
-_HeadDir = Annotated[Path | None, typer.Option(
-    "--head", help="Head folder (default: the standard head).")]
 _PatchSize = Annotated[int, typer.Option(
     "--patch-size", help="Roots claimed per strand per diffusion round (m).")]
-_Seed = Annotated[int, typer.Option("--seed", help="Seed of the random choices.")]
-
-
-def register(app: typer.Typer) -> None:
-    """Add this area's commands to the main app."""
-    _register_reconstruct(app)
-    _register_applications(app)
 
 
 def _register_reconstruct(app: typer.Typer) -> None:
@@ -33,20 +34,17 @@ def _register_reconstruct(app: typer.Typer) -> None:
 
     @app.command("reconstruct")
     def reconstruct(
-        portrait: Annotated[Path, typer.Argument(help="Portrait photo (JPEG, PNG...).")],
+        portrait: PortraitArg,
         out: Annotated[list[Path], typer.Option(
             "--out", "-o", help="Output hair file (.glb .data .hair .obj .usda .usdc); "
                                 "repeat for several formats.")],
-        trimap: Annotated[Path | None, typer.Option(
-            "--trimap", help="Hair trimap (0 background, 255 hair, grey unknown).")] = None,
-        mask: Annotated[Path | None, typer.Option(
-            "--mask", help="Hair mask or alpha matte (instead of a trimap).")] = None,
+        trimap: TrimapFile = None,
+        mask: MaskFile = None,
         camera: Annotated[Path | None, typer.Option(
             "--camera", help='Camera JSON: "P" (2 rows of 4 numbers) and "image_size" '
                              "(width, height), as written to camera.json; skips face "
                              "landmarks.")] = None,
-        head: Annotated[Path | None, typer.Option(
-            "--head", help="Head directory (default: the standard head).")] = None,
+        head: HeadDir = None,
         chs: Annotated[Path | None, typer.Option(
             "--chs", help="CHS database .npz (default: built from the procedural "
                           "library on first use).")] = None,
@@ -62,7 +60,7 @@ def _register_reconstruct(app: typer.Typer) -> None:
             "--fringe-ratio", help="Fraction of frontal roots forming a fringe (0: off).")] = 0.0,
         fringe_length: Annotated[float, typer.Option(
             "--fringe-length", help="Length proportion of fringe strands.")] = 0.4,
-        seed: Annotated[int, typer.Option("--seed", help="Seed of every random choice.")] = 0,
+        seed: Seed = 0,
         method: Annotated[str, typer.Option(
             "--method", help="fitted (a retrieved library hairstyle deformed to the photo) "
                              "or thesis (sketch, HSD lifting, diffusion).")] = "fitted",
@@ -81,8 +79,7 @@ def _register_reconstruct(app: typer.Typer) -> None:
         from ..formats import FORMATS, write_strands
         from ..pipeline import Pipeline, PipelineOptions, stages_for
 
-        if trimap is not None and mask is not None:
-            raise InputError("give --trimap or --mask, not both")
+        refuse_trimap_and_mask(trimap, mask)
         for path in out:
             if path.suffix.lower() not in FORMATS:
                 raise InputError(f"--out {path}: unknown hair format {path.suffix!r}; use one "
@@ -255,9 +252,9 @@ def _register_applications(app: typer.Typer) -> None:
             "--weights", help="Comma-separated weights, one per HSD, summing to 1.")],
         out: _OutFiles,
         strands: _NStrands = 10000,
-        head_dir: _HeadDir = None,
+        head_dir: HeadDir = None,
         patch_size: _PatchSize = 25,
-        seed: _Seed = 0,
+        seed: Seed = 0,
     ) -> None:
         """Blend hairstyles by their HSDs (thesis §6.1, eq. 6.1) and diffuse the mix."""
         from ..applications import blended_hsd
@@ -293,9 +290,9 @@ def _register_applications(app: typer.Typer) -> None:
         chs_path: Annotated[Path | None, typer.Option(
             "--chs", help="CHS database (.npz) to draw fringe strokes from.")] = None,
         strands: _NStrands = 10000,
-        head_dir: _HeadDir = None,
+        head_dir: HeadDir = None,
         patch_size: _PatchSize = 25,
-        seed: _Seed = 0,
+        seed: Seed = 0,
     ) -> None:
         """Edit a hairstyle's HSD (cut, extend, curl, fringe; thesis §6.2) and re-diffuse."""
         from ..applications import edit_hsd
@@ -336,3 +333,6 @@ def _color_kwargs(writer, color) -> dict:
     except (TypeError, ValueError):
         return {}
     return {"color": color} if "color" in params else {}
+
+
+register = registrar(_register_reconstruct, _register_applications)
