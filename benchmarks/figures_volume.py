@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from _docs import IMAGES  # noqa: E402
 
 from struct2hair.camera import AffineCamera  # noqa: E402
 from struct2hair.cleanup import clean_strands  # noqa: E402
@@ -43,8 +43,6 @@ from struct2hair.volume import (  # noqa: E402
     volume_from_strands,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-IMAGES = ROOT / "docs" / "images"
 FAMILIES = ("short_straight", "bob", "long_wavy", "curly", "tied_back")
 PAIRS = (("bob", "shoulder_length"), ("short_straight", "side_part"),
          ("long_straight", "bob"))

@@ -23,9 +23,9 @@ import argparse
 import os
 import platform
 import time
-from pathlib import Path
 
 import numpy as np
+from _docs import DOCS, ROOT
 from _timing import best_time, best_time_and_result
 
 from struct2hair.chs import chs_of_hairstyle
@@ -40,8 +40,7 @@ from struct2hair.hsd import hsd_from_chs
 from struct2hair.library import generate_hairstyle
 from struct2hair.volume import grow_strands, volume_from_strands
 
-ROOT = Path(__file__).resolve().parents[1]
-DOC = ROOT / "docs" / "bench_growth.md"
+DOC = DOCS / "bench_growth.md"
 
 
 def mean_candidates(rounds_grown: list[int], options: DiffusionOptions, n_hsd: int) -> float:

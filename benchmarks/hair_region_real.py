@@ -27,7 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _docs import write_section  # noqa: E402
+from _docs import publish_table  # noqa: E402
 
 from struct2hair.errors import Struct2HairError  # noqa: E402
 from struct2hair.evaluation import mask_iou  # noqa: E402
@@ -99,11 +99,7 @@ def main(argv=None) -> int:
             a = np.array([r[3][0] for r in sel])
             lines.append(f"| **{group}** | mean of {len(sel)} (min) | **{b.mean():.3f}** "
                          f"({b.min():.2f}) | **{a.mean():.3f}** ({a.min():.2f}) | | | |")
-    table = "\n".join(lines)
-    print(table)
-    if not args.no_write:
-        write_section(DOC, BEGIN, END, table, new_page="# Hair region\n")
-        print(f"wrote {DOC.relative_to(ROOT)}")
+    publish_table(lines, DOC, BEGIN, END, write=not args.no_write, new_page="# Hair region\n")
     return 0
 
 

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from _docs import write_section  # noqa: E402
+from _docs import publish_table  # noqa: E402
 from _timing import best_time_and_result  # noqa: E402
 
 BEGIN, END = "<!-- phone-photos -->", "<!-- /phone-photos -->"
@@ -97,11 +97,7 @@ def main(argv=None) -> int:
     iou = mask_iou(results["12 MP (4000x3000)"].region.mask, before.region.mask)
     lines.append("")
     lines.append(f"Hair mask of the 12 MP photo, head crop against whole photo: IoU {iou:.3f}.")
-    table = "\n".join(lines)
-    print(table)
-    if not args.no_write:
-        write_section(DOC, BEGIN, END, table, new_page="# Hair region\n")
-        print(f"wrote {DOC.relative_to(ROOT)}")
+    publish_table(lines, DOC, BEGIN, END, write=not args.no_write, new_page="# Hair region\n")
     return 0
 
 
