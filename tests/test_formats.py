@@ -76,7 +76,8 @@ def test_data_reads_10k_strands(tmp_path):
     assert formats.read_data(tmp_path / "big.data") == strands
 
 
-@pytest.mark.parametrize("blob, needle", [
+#: Malformed .data input and what its error says.
+_DATA_MALFORMED = [
     (b"\x01\x00", "too short"),
     (struct.pack("<i", -1), "negative"),
     (struct.pack("<i", 2**31 - 1), "room for at most"),
@@ -87,10 +88,7 @@ def test_data_reads_10k_strands(tmp_path):
     (struct.pack("<ii3f", 1, 1, 0, float("nan"), 0), "NaN"),
     (struct.pack("<ii3f", 1, 1, 0, float("inf"), 0), "NaN or infinite"),
     (struct.pack("<ii3f", 1, 1, 0, 0, 0)[:-1], "multiple of 4"),
-])
-def test_data_malformed(blob, needle):
-    with pytest.raises(FormatError, match=needle):
-        formats.strands_from_bytes(blob, ".data")
+]
 
 
 def test_hair_attributes_round_trip(tmp_path):
@@ -132,17 +130,15 @@ def _hair_header(hairs, points, flags=3, signature=b"HAIR"):
     return struct.pack("<4sIIIIff3f88s", signature, hairs, points, flags, 0, 1, 0, 0, 0, 0, b"")
 
 
-@pytest.mark.parametrize("blob, needle", [
+#: Malformed .hair input and what its error says.
+_HAIR_MALFORMED = [
     (b"HAIR" + b"\0" * 20, "too short"),
     (_hair_header(1, 2, signature=b"HAIX") + b"\0" * 26, "signature"),
     (_hair_header(1, 2, flags=1) + b"\0" * 2, "no points"),
     (_hair_header(2**32 - 1, 2**32 - 1) + b"\0" * 64, "needing"),
     (_hair_header(1, 3) + struct.pack("<H", 1) + b"\0" * 36, "imply 2 points"),
     (_hair_header(1, 1) + struct.pack("<H3f", 0, 0, float("nan"), 0), "NaN"),
-])
-def test_hair_malformed(blob, needle):
-    with pytest.raises(FormatError, match=needle):
-        formats.strands_from_bytes(blob, "hair")
+]
 
 
 def test_hair_rejects_too_long_strand(tmp_path):
@@ -271,7 +267,8 @@ g other
     assert strands[1].tolist() == [[5, 5, 5], [0, 0, 0]]
 
 
-@pytest.mark.parametrize("text, needle", [
+#: Malformed .obj input and what its error says.
+_OBJ_MALFORMED = [
     (b"v 0 0 0\nl 1 2\n", "line 2: vertex index out of range"),
     (b"v 0 0 0\nl 0\n", "index 0"),
     (b"v 0 0\n", "3 coordinates"),
@@ -279,10 +276,7 @@ g other
     (b"v 0 x 0\nl 1\n", "not a number"),
     (b"v 0 0 0\nl 1 a\n", "not an integer"),
     (b"\xff\xfe", "UTF-8"),
-])
-def test_obj_malformed(text, needle):
-    with pytest.raises(FormatError, match=needle):
-        formats.strands_from_bytes(text, "obj")
+]
 
 
 def test_usd_layout_and_head(tmp_path):
@@ -318,17 +312,25 @@ def test_usd_z_up_centimetres_converted(tmp_path):
     assert np.allclose(strands[0], [[0, 0, 0], [0, 0.1, 0]])  # 10 cm up along +Y
 
 
-@pytest.mark.parametrize("text, needle", [
+#: Malformed .usda input and what its error says.
+_USD_MALFORMED = [
     (b"#usda 1.0\ndef BasisCurves \"c\"\n{\n int[] curveVertexCounts = [3]\n"
      b" point3f[] points = [(0,0,0)]\n}\n", "sum to 3"),
     (b"#usda 1.0\ndef BasisCurves \"c\"\n{\n int[] curveVertexCounts = [1]\n"
      b" point3f[] points = [(0,nan,0)]\n}\n", "NaN"),
     (b"#usda 1.0\ndef BasisCurves \"c\" { int[] curveVertexCounts = [1\n", "not a readable"),
     (b"not usd at all", "not a readable"),
-])
-def test_usd_malformed(text, needle):
+]
+
+
+@pytest.mark.parametrize("fmt, blob, needle", [
+    (fmt, blob, needle)
+    for fmt, cases in ((".data", _DATA_MALFORMED), ("hair", _HAIR_MALFORMED),
+                       ("obj", _OBJ_MALFORMED), ("usda", _USD_MALFORMED))
+    for blob, needle in cases])
+def test_malformed_input_is_refused_with_a_clear_error(fmt, blob, needle):
     with pytest.raises(FormatError, match=needle):
-        formats.strands_from_bytes(text, "usda")
+        formats.strands_from_bytes(blob, fmt)
 
 
 def test_unknown_extension_and_bad_strands(tmp_path):

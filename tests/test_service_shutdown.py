@@ -15,6 +15,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
@@ -68,6 +70,22 @@ def _reap(proc: subprocess.Popen) -> None:
     proc.wait()
 
 
+@contextmanager
+def _running(env, *args) -> Iterator[subprocess.Popen]:
+    """``python ARGS`` in its own process group, killed (if still there) at the end."""
+    proc = _start(env, *args)
+    try:
+        yield proc
+    finally:
+        _reap(proc)
+
+
+def _terminate(proc: subprocess.Popen, status: int | None = 0) -> None:
+    """SIGTERM ``proc``; it must end with ``status`` within :data:`EXIT_WITHIN` seconds."""
+    proc.send_signal(signal.SIGTERM)
+    assert _stopped_within(proc, EXIT_WITHIN) == status
+
+
 def _until(predicate, timeout: float, what: str, proc: subprocess.Popen | None = None):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -92,6 +110,13 @@ def _queue_job(db: Database, portrait: dict, n_strands: int = 3000) -> str:
 def _job(db: Database, job_id: str) -> Job:
     with db.sessions() as session:
         return session.get(Job, job_id)
+
+
+def _stop_mid_job(proc: subprocess.Popen, db: Database, job_id: str) -> None:
+    """Once ``proc`` runs the job (an early stage), SIGTERM: it exits 0, the job is back."""
+    _until(lambda: _job(db, job_id).stage in _EARLY_STAGES, 90, "the job to run", proc)
+    _terminate(proc)
+    _handed_back(db, job_id)
 
 
 def _handed_back(db: Database, job_id: str) -> None:
@@ -119,27 +144,17 @@ def sqlite_db(tmp_path, service_chs_path):
 # --------------------------------------------------------------------------- worker
 def test_an_idle_worker_exits_promptly_on_sigterm(sqlite_db, service_chs_path):
     url, db = sqlite_db
-    worker = _start(_env(url, service_chs_path), "-m", "worker")
-    try:
+    with _running(_env(url, service_chs_path), "-m", "worker") as worker:
         _until(lambda: _workers(db), 60, "the worker's heartbeat", worker)
-        worker.send_signal(signal.SIGTERM)
-        assert _stopped_within(worker, EXIT_WITHIN) == 0
-    finally:
-        _reap(worker)
+        _terminate(worker)
 
 
 def test_a_worker_mid_job_hands_the_job_back_and_exits(sqlite_db, service_chs_path,
                                                        service_portrait):
     url, db = sqlite_db
     job_id = _queue_job(db, service_portrait)
-    worker = _start(_env(url, service_chs_path), "-m", "worker")
-    try:
-        _until(lambda: _job(db, job_id).stage in _EARLY_STAGES, 90, "the job to run", worker)
-        worker.send_signal(signal.SIGTERM)
-        assert _stopped_within(worker, EXIT_WITHIN) == 0
-        _handed_back(db, job_id)
-    finally:
-        _reap(worker)
+    with _running(_env(url, service_chs_path), "-m", "worker") as worker:
+        _stop_mid_job(worker, db, job_id)
 
 
 @pytest.fixture
@@ -176,14 +191,11 @@ def test_a_worker_blocked_loading_the_chs_exits_within_the_grace_period(chs_lock
                                                                         service_chs_path):
     url, _db, lock, blocked = chs_locked
     lock()
-    worker = _start(_env(url, service_chs_path, shutdown_grace_seconds=2), "-m", "worker")
-    try:
+    with _running(_env(url, service_chs_path, shutdown_grace_seconds=2), "-m",
+                  "worker") as worker:
         _until(blocked, 60, "the worker to block on the CHS index", worker)
-        worker.send_signal(signal.SIGTERM)
         # Its main thread never returns from the driver: the stop watcher ends it.
-        assert _stopped_within(worker, EXIT_WITHIN) == 143
-    finally:
-        _reap(worker)
+        _terminate(worker, 143)
 
 
 @pytest.mark.postgres
@@ -192,21 +204,19 @@ def test_a_second_signal_ends_a_worker_at_once(chs_locked, service_chs_path, sec
     url, _db, lock, blocked = chs_locked
     lock()
     # A grace period far longer than the wait below: only the second signal can end it.
-    worker = _start(_env(url, service_chs_path, shutdown_grace_seconds=300), "-m", "worker")
-    try:
+    with _running(_env(url, service_chs_path, shutdown_grace_seconds=300), "-m",
+                  "worker") as worker:
         _until(blocked, 60, "the worker to block on the CHS index", worker)
         worker.send_signal(signal.SIGTERM)
         time.sleep(1.0)
         assert worker.poll() is None  # the first signal alone waits out the grace period
         worker.send_signal(second)
         assert _stopped_within(worker, 5.0) == 143
-    finally:
-        _reap(worker)
 
 
 # --------------------------------------------------------------------------- serve
-def _serve(env, port: int) -> subprocess.Popen:
-    return _start(env, "-m", "struct2hair", "serve", "--port", str(port), "--workers", "1")
+def _serve_args(port: int) -> tuple[str, ...]:
+    return "-m", "struct2hair", "serve", "--port", str(port), "--workers", "1"
 
 
 def _free_port() -> int:
@@ -232,55 +242,46 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@contextmanager
+def _serving(env) -> Iterator[tuple[subprocess.Popen, str]]:
+    """``struct2hair serve`` (one worker) on a free port, once ready: ``(process, base URL)``."""
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}"
+    with _running(env, *_serve_args(port)) as serve:
+        _until(lambda: _ready(base), 90, "serve to be ready", serve)
+        yield serve, base
+
+
+def _terminate_with_its_workers(serve: subprocess.Popen, db: Database) -> None:
+    """SIGTERM serve: it exits 0 and none of its workers outlives it."""
+    pids = [w.pid for w in _workers(db)]
+    _terminate(serve)
+    assert not [pid for pid in pids if _alive(pid)]
+
+
 def test_serve_idle_exits_promptly_and_stops_its_workers(sqlite_db, service_chs_path):
     url, db = sqlite_db
-    port = _free_port()
-    serve = _serve(_env(url, service_chs_path), port)
-    try:
-        _until(lambda: _ready(f"http://127.0.0.1:{port}"), 90, "serve to be ready", serve)
-        pids = [w.pid for w in _workers(db)]
-        serve.send_signal(signal.SIGTERM)
-        assert _stopped_within(serve, EXIT_WITHIN) == 0
-        assert not [pid for pid in pids if _alive(pid)]
-    finally:
-        _reap(serve)
+    with _serving(_env(url, service_chs_path)) as (serve, _base):
+        _terminate_with_its_workers(serve, db)
 
 
 def test_serve_after_a_worker_was_killed_and_restarted_exits_promptly(sqlite_db,
                                                                       service_chs_path):
     """The scenario that once hung: a worker dies, the pool restarts it, then SIGTERM."""
     url, db = sqlite_db
-    port = _free_port()
-    serve = _serve(_env(url, service_chs_path), port)
-    try:
-        _until(lambda: _ready(f"http://127.0.0.1:{port}"), 90, "serve to be ready", serve)
+    with _serving(_env(url, service_chs_path)) as (serve, _base):
         first = _workers(db)[0]
         os.kill(first.pid, signal.SIGKILL)
         _until(lambda: [w for w in _workers(db) if w.pid != first.pid], 60,
                "the restarted worker's heartbeat", serve)
-        pids = [w.pid for w in _workers(db)]
-        serve.send_signal(signal.SIGTERM)
-        assert _stopped_within(serve, EXIT_WITHIN) == 0
-        assert not [pid for pid in pids if _alive(pid)]
-    finally:
-        _reap(serve)
+        _terminate_with_its_workers(serve, db)
 
 
 def test_serve_mid_job_hands_the_job_back_and_exits(sqlite_db, service_chs_path,
                                                     service_portrait):
     url, db = sqlite_db
-    port = _free_port()
-    base = f"http://127.0.0.1:{port}"
-    serve = _serve(_env(url, service_chs_path), port)
-    try:
-        _until(lambda: _ready(base), 90, "serve to be ready", serve)
-        job_id = _submit(base, service_portrait)
-        _until(lambda: _job(db, job_id).stage in _EARLY_STAGES, 90, "the job to run", serve)
-        serve.send_signal(signal.SIGTERM)
-        assert _stopped_within(serve, EXIT_WITHIN) == 0
-        _handed_back(db, job_id)
-    finally:
-        _reap(serve)
+    with _serving(_env(url, service_chs_path)) as (serve, base):
+        _stop_mid_job(serve, db, job_id=_submit(base, service_portrait))
 
 
 def _submit(base: str, portrait: dict) -> str:
@@ -292,47 +293,38 @@ def _submit(base: str, portrait: dict) -> str:
     return response.json()["id"]
 
 
+@contextmanager
 def _serve_with_a_blocked_job(chs_locked, service_chs_path, service_portrait, grace):
     """serve on PostgreSQL whose worker holds a job and is blocked reloading the CHS."""
     url, db, lock, blocked = chs_locked
-    port = _free_port()
-    base = f"http://127.0.0.1:{port}"
-    serve = _serve(_env(url, service_chs_path, shutdown_grace_seconds=grace), port)
-    _until(lambda: _ready(base), 90, "serve to be ready", serve)
-    lock()
-    with db.write_sessions() as session, session.begin():  # the worker must reload it
-        session.execute(CHSState.__table__.update().values(version=CHSState.version + 1))
-    job_id = _submit(base, service_portrait)
-    _until(blocked, 60, "the worker to block on the CHS index", serve)
-    assert _job(db, job_id).status == "running"
-    return serve, db, job_id
+    with _serving(_env(url, service_chs_path, shutdown_grace_seconds=grace)) as (serve, base):
+        lock()
+        with db.write_sessions() as session, session.begin():  # the worker must reload it
+            session.execute(CHSState.__table__.update().values(version=CHSState.version + 1))
+        job_id = _submit(base, service_portrait)
+        _until(blocked, 60, "the worker to block on the CHS index", serve)
+        assert _job(db, job_id).status == "running"
+        yield serve, db, job_id
 
 
 @pytest.mark.postgres
 def test_serve_with_a_worker_stuck_mid_job_exits_and_the_job_is_handed_back(
         chs_locked, service_chs_path, service_portrait):
-    serve, db, job_id = _serve_with_a_blocked_job(chs_locked, service_chs_path,
-                                                  service_portrait, grace=2)
-    try:
-        serve.send_signal(signal.SIGTERM)
-        assert _stopped_within(serve, EXIT_WITHIN) == 0
+    with _serve_with_a_blocked_job(chs_locked, service_chs_path, service_portrait,
+                                   grace=2) as (serve, db, job_id):
+        _terminate(serve)
         _handed_back(db, job_id)
-    finally:
-        _reap(serve)
 
 
 @pytest.mark.postgres
 def test_a_second_signal_ends_serve_at_once(chs_locked, service_chs_path, service_portrait):
-    serve, _db, _job_id = _serve_with_a_blocked_job(chs_locked, service_chs_path,
-                                                    service_portrait, grace=300)
-    try:
+    with _serve_with_a_blocked_job(chs_locked, service_chs_path, service_portrait,
+                                   grace=300) as (serve, _db, _job_id):
         serve.send_signal(signal.SIGTERM)
         time.sleep(1.5)
         assert serve.poll() is None  # waiting for the stuck worker's grace period
         serve.send_signal(signal.SIGINT)
         assert _stopped_within(serve, 5.0) == 128 + signal.SIGINT
-    finally:
-        _reap(serve)
 
 
 def _group_gone(pgid: int) -> bool:
@@ -349,13 +341,10 @@ def test_serve_while_it_builds_the_default_chs_index_exits_promptly(tmp_path,
     env = _env(f"sqlite:///{tmp_path / 'seed.db'}", service_chs_path)
     del env["STRUCT2HAIR_CHS_SEED_PATH"]
     env["STRUCT2HAIR_DATA_DIR"] = str(tmp_path / "data")
-    serve = _serve(env, _free_port())
-    try:
+    with _running(env, *_serve_args(_free_port())) as serve:
         time.sleep(4.0)  # well inside the build (minutes on a small machine)
         assert serve.poll() is None, "serve ended before the test could stop it"
         serve.send_signal(signal.SIGTERM)
         assert _stopped_within(serve, EXIT_WITHIN) is not None
         # Nothing it started (the build's pool processes) outlives it for long.
         _until(lambda: _group_gone(serve.pid), EXIT_WITHIN, "serve's children to exit")
-    finally:
-        _reap(serve)
