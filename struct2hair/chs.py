@@ -1519,7 +1519,7 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     >>> # db = default_chs_database()      # first call: ~3 min of CPU, then cached
     >>> # len(db)                          # 19 families x 11 hairstyles x 50 centres
     """
-    from .paths import data_dir
+    from .paths import cache_file
 
     if int(per_family) < 1 or int(n_strands) < 2:
         raise InputError(f"per_family must be >= 1 and n_strands >= 2, got {per_family}, "
@@ -1537,12 +1537,9 @@ def default_chs_database(cache_dir: str | Path | None = None, *,
     from .library import LIBRARY_VERSION
 
     # The cache depends on the library's and the head's geometry, not only on the options.
-    key = hashlib.sha256(json.dumps([CHS_FORMAT_VERSION, LIBRARY_VERSION, _STANDARD_HEAD_VERSION,
-                                     per_family, n_strands, k, m, seed,
-                                     DEFAULT_STEP_3D]).encode()).hexdigest()[:12]
-    folder = Path(cache_dir) if cache_dir is not None else data_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"chs_default_{key}.npz"
+    path = cache_file("chs_default", [CHS_FORMAT_VERSION, LIBRARY_VERSION,
+                                      _STANDARD_HEAD_VERSION, per_family, n_strands, k, m,
+                                      seed, DEFAULT_STEP_3D], cache_dir)
     if path.exists() and not rebuild:
         try:
             db = CHSDatabase.load(path)

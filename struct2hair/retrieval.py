@@ -250,7 +250,7 @@ def default_retrieval_library(head=None, *, cache_dir=None, progress: Progress |
     RetrievalLibrary
     """
     from .library import FAMILIES, LIBRARY_VERSION
-    from .paths import data_dir
+    from .paths import cache_file
 
     if head is None:
         from .head import standard_head
@@ -258,12 +258,9 @@ def default_retrieval_library(head=None, *, cache_dir=None, progress: Progress |
         head = standard_head()
     if count is None:
         count = max(_DEFAULT_COUNT, 12 * len(FAMILIES))
-    key = hashlib.sha256(json.dumps([RETRIEVAL_VERSION, LIBRARY_VERSION, list(FAMILIES),
-                                     _head_digest(head), int(count), _DEFAULT_STRANDS,
-                                     _DEFAULT_POINTS]).encode()).hexdigest()[:12]
-    folder = Path(cache_dir) if cache_dir is not None else data_dir()
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"retrieval_{key}.npz"
+    path = cache_file("retrieval", [RETRIEVAL_VERSION, LIBRARY_VERSION, list(FAMILIES),
+                                    _head_digest(head), int(count), _DEFAULT_STRANDS,
+                                    _DEFAULT_POINTS], cache_dir)
     if path.exists() and not rebuild:
         try:
             return RetrievalLibrary.load(path)
