@@ -104,6 +104,24 @@ def _per_point(values, strands: Strands, name: str, width: int) -> np.ndarray:
     return arr
 
 
+#: The optional per-point arrays of a .hair file, in file order: name, flag, values each.
+_HAIR_CHANNELS = (("thickness", _HAIR_THICKNESS, 1), ("transparency", _HAIR_TRANSPARENCY, 1),
+                  ("color", _HAIR_COLOR, 3))
+
+
+def _uniform_value(values, width: int):
+    """The header default a channel given as one value for every point stands for.
+
+    A number for thickness and transparency, a colour (``"#rrggbb"`` or sRGB triple) for
+    ``color`` (converted to linear RGB); ``None`` when ``values`` are per point.
+    """
+    if width == 1:
+        return float(values) if np.ndim(values) == 0 else None
+    if isinstance(values, str) or np.ndim(values) == 1:
+        return tuple(float(c) for c in srgb_to_linear(parse_color(values)))
+    return None
+
+
 def _encode_hair(strands: Strands, thickness=None, color=None, transparency=None,
                  info: str = "struct2hair") -> bytes:
     check_strands(strands)
@@ -117,27 +135,21 @@ def _encode_hair(strands: Strands, thickness=None, color=None, transparency=None
     if strands.n_points >= 2**32:
         raise InputError("too many points for the .hair uint32 point count")
     flags = _HAIR_SEGMENTS | _HAIR_POINTS
-    d_thickness, d_transparency = DEFAULT_HAIR_WIDTH, 0.0
-    d_color = DEFAULT_HAIR_COLOR
+    defaults = {"thickness": DEFAULT_HAIR_WIDTH, "transparency": 0.0,
+                "color": DEFAULT_HAIR_COLOR}
+    given = {"thickness": thickness, "transparency": transparency, "color": color}
     blocks = [(counts - 1).astype("<u2").tobytes(), strands.points.astype("<f4").tobytes()]
-    if thickness is not None:
-        if np.ndim(thickness) == 0:
-            d_thickness = float(thickness)
+    for name, flag, width in _HAIR_CHANNELS:  # the file's order of the optional arrays
+        if given[name] is None:
+            continue
+        value = _uniform_value(given[name], width)
+        if value is not None:
+            defaults[name] = value
         else:
-            flags |= _HAIR_THICKNESS
-            blocks.append(_per_point(thickness, strands, "thickness", 1).tobytes())
-    if transparency is not None:
-        if np.ndim(transparency) == 0:
-            d_transparency = float(transparency)
-        else:
-            flags |= _HAIR_TRANSPARENCY
-            blocks.append(_per_point(transparency, strands, "transparency", 1).tobytes())
-    if color is not None:
-        if isinstance(color, str) or np.ndim(color) == 1:
-            d_color = tuple(float(c) for c in srgb_to_linear(parse_color(color)))
-        else:
-            flags |= _HAIR_COLOR
-            blocks.append(_per_point(color, strands, "color", 3).tobytes())
+            flags |= flag
+            blocks.append(_per_point(given[name], strands, name, width).tobytes())
+    d_thickness, d_transparency, d_color = (defaults[k] for k in
+                                            ("thickness", "transparency", "color"))
     info_bytes = info.encode("utf-8")[:87]
     d_segments = int(counts[0]) - 1 if counts.size and np.all(counts == counts[0]) else 0
     header = _HAIR_HEADER.pack(b"HAIR", strands.n_strands, strands.n_points, flags,
