@@ -35,7 +35,7 @@ resampled at a fixed ``step`` in metres instead.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 
 import numba
 import numpy as np
@@ -80,6 +80,41 @@ _MAX_NODES = 20_000_000
 _RBF_RIDGE = 1e-9
 #: Queries per batched RBF solve, so that (batch, k, k) stays small.
 _RBF_BATCH = 16_384
+
+
+def _integer(default: int, lo: int, hi: int):
+    """An integer option field with its default and its range ``[lo, hi]``."""
+    return field(default=default, metadata={"range": {"lo": lo, "hi": hi, "integer": True}})
+
+
+def _real(default: float | None, lo: float, hi: float, *, open_lo: bool = False,
+          open_hi: bool = False):
+    """A real option field with its default and its range (``open_*``: bound excluded)."""
+    return field(default=default, metadata={"range": {"lo": lo, "hi": hi, "open_lo": open_lo,
+                                                      "open_hi": open_hi}})
+
+
+def _check_in_range(name: str, value, *, lo, hi, integer: bool = False, open_lo: bool = False,
+                    open_hi: bool = False) -> None:
+    """Raise :class:`InputError` unless option ``name``'s ``value`` is a number in range.
+
+    An integer option must be an integer (``bool`` is not); a real one any finite
+    number.  The message names the option, the range and the value.
+    """
+    if integer:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise InputError(f"{name} must be an integer, got {value!r}")
+        if not lo <= value <= hi:
+            raise InputError(f"{name} must be in [{lo}, {hi}], got {value}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+        raise InputError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    bad = (not math.isfinite(value) or value < lo or value > hi
+           or (open_lo and value == lo) or (open_hi and value == hi))
+    if bad:
+        lo_b, hi_b = "(" if open_lo else "[", ")" if open_hi else "]"
+        raise InputError(f"{name} must be in {lo_b}{lo}, {hi}{hi_b}, got {value}")
 
 
 @dataclass(frozen=True)
@@ -157,62 +192,33 @@ class DiffusionOptions:
     10
     """
 
-    n_strands: int = 10_000
-    patch_size: int = 25
-    rbf_beta: float = 0.5
-    rbf_c: float = 0.1
-    n_neighbours: int = 6
-    fringe_ratio: float = 0.0
-    fringe_length: float = 0.4
-    n_points: int = 100
-    step: float | None = None
-    u0: float = 1.5
-    u_growth: float = 1.5
-    max_direction_neighbours: int = 16
-    margin: float = 0.002
-    seed: int = 0
-    length_coverage: float = 1.0
+    n_strands: int = _integer(10_000, MIN_STRANDS, MAX_STRANDS)
+    patch_size: int = _integer(25, 1, 10_000)
+    rbf_beta: float = _real(0.5, 0.0, 10.0, open_lo=True)
+    rbf_c: float = _real(0.1, 0.0, 10.0)
+    n_neighbours: int = _integer(6, 1, 1_000)
+    fringe_ratio: float = _real(0.0, 0.0, 1.0, open_hi=True)
+    fringe_length: float = _real(0.4, 0.0, 1.0)
+    n_points: int = _integer(100, 2, 2_000)
+    step: float | None = _real(None, 0.0, 1.0, open_lo=True)
+    u0: float = _real(1.5, 0.0, 1e6, open_lo=True)
+    u_growth: float = _real(1.5, 1.0, 100.0)
+    max_direction_neighbours: int = _integer(16, 1, 1_000)
+    margin: float = _real(0.002, 0.0, 0.05)
+    seed: int = _integer(0, 0, 2**63 - 1)
+    length_coverage: float = _real(1.0, 0.0, 100.0)
     face_keepout: bool = True
 
     def __post_init__(self) -> None:
-        def _int(name, lo, hi):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-                raise InputError(f"{name} must be an integer, got {value!r}")
-            if not lo <= value <= hi:
-                raise InputError(f"{name} must be in [{lo}, {hi}], got {value}")
-
-        def _real(name, lo, hi, *, open_lo=False, open_hi=False):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
-                raise InputError(f"{name} must be a number, got {value!r}")
-            value = float(value)
-            bad = (not math.isfinite(value) or value < lo or value > hi
-                   or (open_lo and value == lo) or (open_hi and value == hi))
-            if bad:
-                lo_b, hi_b = "(" if open_lo else "[", ")" if open_hi else "]"
-                raise InputError(f"{name} must be in {lo_b}{lo}, {hi}{hi_b}, got {value}")
-
-        _int("n_strands", MIN_STRANDS, MAX_STRANDS)
-        _int("patch_size", 1, 10_000)
-        _int("n_neighbours", 1, 1_000)
-        _int("n_points", 2, 2_000)
-        _int("max_direction_neighbours", 1, 1_000)
-        _int("seed", 0, 2**63 - 1)
+        for spec in fields(self):
+            value = getattr(self, spec.name)
+            # A field whose default is None (``step``) may stay None.
+            if "range" in spec.metadata and not (value is None and spec.default is None):
+                _check_in_range(spec.name, value, **spec.metadata["range"])
         if not isinstance(self.face_keepout, (bool, np.bool_)):
             raise InputError(f"face_keepout must be True or False, got {self.face_keepout!r}")
-        _real("rbf_beta", 0.0, 10.0, open_lo=True)
         if float(self.rbf_beta).is_integer():
             raise InputError(f"rbf_beta must not be an integer (eq. 5.5), got {self.rbf_beta}")
-        _real("rbf_c", 0.0, 10.0)
-        _real("fringe_ratio", 0.0, 1.0, open_hi=True)
-        _real("fringe_length", 0.0, 1.0)
-        _real("u0", 0.0, 1e6, open_lo=True)
-        _real("u_growth", 1.0, 100.0)
-        _real("margin", 0.0, 0.05)
-        _real("length_coverage", 0.0, 100.0)
-        if self.step is not None:
-            _real("step", 0.0, 1.0, open_lo=True)
         if self.n_strands * self.n_points > _MAX_NODES:
             raise InputError(f"n_strands x n_points = {self.n_strands} x {self.n_points} "
                              f"exceeds {_MAX_NODES:,} nodes (several GB of memory); lower "
