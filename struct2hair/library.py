@@ -45,8 +45,10 @@ reference hairstyles).
 
 from __future__ import annotations
 
+import functools
 import json
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -153,6 +155,9 @@ _DEFAULTS: dict[str, float] = {
 def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
     """Random parameters of a hairstyle of ``family``.
 
+    After the draws common to every family, the family's own are made in the order
+    ``hairstyle_families.toml`` lists them (its header gives the forms of an entry).
+
     Parameters
     ----------
     family : str
@@ -181,120 +186,61 @@ def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
     p["length_variation"] = u(0.04, 0.12)
     p["clump"] = u(0.2, 0.5)
     p["n_wisps"] = int(rng.integers(80, 250))
-    if family == "buzz":
-        p.update(length=u(0.015, 0.03), lift=u(0.6, 1.2), gravity=u(3.0, 8.0),
-                 comb_back=u(0.5, 1.5), comb_down=u(0.3, 1.0), volume=u(0.0, 0.003),
-                 side_length=u(0.6, 0.9), back_length=u(0.7, 1.0), clump=u(0.0, 0.15),
-                 length_variation=u(0.03, 0.08))
-    elif family == "short_straight":
-        p.update(length=u(0.05, 0.10), lift=u(0.1, 0.3), gravity=u(10.0, 18.0),
-                 comb_back=u(1.0, 2.0), comb_down=u(0.5, 1.2), volume=u(0.004, 0.01),
-                 side_length=u(0.45, 0.7), back_length=u(0.55, 0.8),
-                 parting_x=side * u(0.015, 0.035), parting_strength=u(0.0, 0.8))
-    elif family == "side_part":
-        p.update(length=u(0.10, 0.20), lift=u(0.1, 0.3), gravity=u(25.0, 35.0),
-                 comb_back=u(0.3, 0.8), comb_down=u(0.8, 1.2), volume=u(0.006, 0.014),
-                 side_length=u(0.6, 0.9), back_length=u(0.7, 1.0),
-                 parting_x=side * u(0.025, 0.04), parting_strength=u(1.5, 2.5))
-    elif family == "bob":
-        p.update(length=u(0.25, 0.32), lift=u(0.15, 0.35), gravity=u(25.0, 40.0),
-                 comb_back=u(0.1, 0.4), comb_down=u(1.0, 1.5), volume=u(0.008, 0.016),
-                 cut_height=u(-0.10, -0.06), cut_slope=u(-0.15, 0.25),
-                 parting_x=float(rng.choice([0.0, side * u(0.02, 0.035)])),
-                 parting_strength=u(1.5, 2.5), length_variation=u(0.02, 0.05))
-    elif family == "shoulder_length":
-        p.update(length=u(0.30, 0.40), lift=u(0.1, 0.3), gravity=u(30.0, 45.0),
-                 comb_back=u(0.2, 0.6), comb_down=u(1.0, 1.5), volume=u(0.008, 0.015),
-                 cut_height=u(-0.26, -0.20), cut_slope=u(-0.1, 0.2),
-                 parting_x=side * u(0.0, 0.03), parting_strength=u(1.2, 2.2))
-    elif family == "long_straight":
-        p.update(length=u(0.40, 0.60), lift=u(0.1, 0.3), gravity=u(35.0, 50.0),
-                 comb_back=u(0.3, 0.8), comb_down=u(1.0, 1.5), volume=u(0.008, 0.015),
-                 side_length=u(0.8, 1.0), parting_x=side * u(0.0, 0.03),
-                 parting_strength=u(1.2, 2.2))
-    elif family == "long_wavy":
-        p.update(length=u(0.35, 0.55), lift=u(0.2, 0.4), gravity=u(30.0, 45.0),
-                 comb_back=u(0.3, 0.8), comb_down=u(1.0, 1.5), volume=u(0.01, 0.02),
-                 wave_amplitude=u(0.004, 0.01), wave_period=u(0.05, 0.09),
-                 parting_x=side * u(0.0, 0.03), parting_strength=u(1.2, 2.2),
-                 clump=u(0.4, 0.6))
-    elif family == "curly":
-        p.update(length=u(0.20, 0.40), lift=u(0.4, 0.8), gravity=u(20.0, 35.0),
-                 comb_back=u(0.3, 0.8), comb_down=u(0.8, 1.2), volume=u(0.015, 0.03),
-                 curl_radius=u(0.007, 0.014), curl_period=u(0.025, 0.045),
-                 parting_x=side * u(0.0, 0.03), parting_strength=u(1.0, 2.0),
-                 clump=u(0.5, 0.7), n_wisps=int(rng.integers(150, 350)))
-    elif family == "tight_curls":
-        p.update(length=u(0.07, 0.15), lift=u(1.0, 2.0), gravity=u(3.0, 8.0),
-                 comb_back=u(0.3, 0.8), comb_down=u(0.2, 0.6), volume=u(0.015, 0.03),
-                 curl_radius=u(0.003, 0.005), curl_period=u(0.008, 0.012),
-                 side_length=u(0.7, 0.9), clump=u(0.3, 0.5), n_wisps=int(rng.integers(300, 600)))
-    elif family == "fringe":
-        p.update(length=u(0.22, 0.45), lift=u(0.15, 0.35), gravity=u(30.0, 45.0),
-                 comb_back=u(0.2, 0.6), comb_down=u(1.0, 1.5), volume=u(0.01, 0.016),
-                 fringe=u(0.15, 0.25), fringe_height=u(0.006, 0.02),
-                 cut_height=float(rng.choice([u(-0.10, -0.06), -1.0])),
-                 parting_strength=u(1.0, 2.0))
-    elif family == "tied_back":
-        p.update(length=u(0.3, 0.5), lift=u(0.05, 0.2), gravity=u(30.0, 45.0),
-                 comb_back=u(1.0, 2.0), comb_down=u(0.2, 0.6), volume=u(0.003, 0.007),
-                 ponytail=1.0, tie_height=u(-0.03, 0.06), tail_length=u(0.18, 0.4),
-                 clump=u(0.3, 0.6), length_variation=u(0.02, 0.06))
-    elif family == "asymmetric":
-        p.update(length=u(0.22, 0.35), lift=u(0.2, 0.4), gravity=u(25.0, 40.0),
-                 comb_back=u(0.1, 0.5), comb_down=u(1.0, 1.5), volume=u(0.008, 0.015),
-                 parting_x=side * u(0.035, 0.05), parting_strength=u(1.8, 2.8),
-                 left_right=-side * u(0.45, 0.7), cut_height=float(rng.choice(
-                     [u(-0.14, -0.08), -1.0])), cut_slope=u(0.0, 0.4))
-    elif family == "afro":
-        # Coils of radius r and period c lengthen the strand by sqrt(1 + (2 pi r / c)^2)
-        # over its axis; the axis stands 10-17 cm off the scalp.
-        radius, period = u(0.003, 0.0045), u(0.010, 0.014)
-        stretch = float(np.sqrt(1 + (2 * np.pi * radius / period) ** 2))
-        # The axes run out from above the head's centre and end on a ball of
-        # puff_radius (the rounded silhouette); length is the longest strand allowed.
-        p.update(length=0.2 * stretch, lift=u(3.0, 4.0), gravity=u(0.5, 2.0),
-                 comb_back=u(0.2, 0.6), comb_down=u(0.0, 0.3), volume=u(0.03, 0.04),
-                 curl_radius=radius, curl_period=period, puff_radius=u(0.17, 0.22),
-                 length_variation=u(0.02, 0.05), clump=u(0.3, 0.5),
-                 n_wisps=int(rng.integers(400, 800)))
-    elif family == "shaved":
-        p.update(length=u(0.007, 0.012), lift=u(0.8, 1.5), gravity=u(1.0, 4.0),
-                 comb_back=u(0.5, 1.5), comb_down=u(0.3, 1.0), volume=0.0,
-                 side_length=u(0.9, 1.0), back_length=u(0.9, 1.0), clump=u(0.0, 0.1),
-                 length_variation=u(0.02, 0.05))
-    elif family == "bald_sides":
-        p.update(length=u(0.01, 0.035), lift=u(0.2, 0.5), gravity=u(10.0, 20.0),
-                 comb_back=u(0.8, 1.5), comb_down=u(0.5, 1.2), volume=u(0.0, 0.003),
-                 crown_band=u(0.035, 0.045), side_length=1.0, back_length=1.0,
-                 clump=u(0.0, 0.2), length_variation=u(0.03, 0.08))
-    elif family == "receding":
-        p.update(length=u(0.03, 0.08), lift=u(0.15, 0.4), gravity=u(8.0, 16.0),
-                 comb_back=u(1.0, 2.0), comb_down=u(0.4, 1.0), volume=u(0.003, 0.008),
-                 side_length=u(0.45, 0.7), back_length=u(0.55, 0.8),
-                 recession=u(0.015, 0.035), temple_recession=u(0.015, 0.03),
-                 parting_x=side * u(0.0, 0.03), parting_strength=u(0.0, 0.6),
-                 clump=u(0.1, 0.3))
-    elif family == "ponytail":
-        p.update(length=u(0.3, 0.5), lift=u(0.05, 0.15), gravity=u(35.0, 50.0),
-                 comb_back=u(1.0, 2.0), comb_down=u(0.0, 0.4), volume=u(0.003, 0.006),
-                 ponytail=1.0, tie_height=u(0.045, 0.09), tail_length=u(0.3, 0.5),
-                 clump=u(0.3, 0.6), length_variation=u(0.02, 0.06))
-    elif family == "bun":
-        radius = u(0.022, 0.032)
-        p.update(length=u(0.3, 0.5), lift=u(0.05, 0.15), gravity=u(30.0, 45.0),
-                 comb_back=u(1.0, 2.0), comb_down=u(0.0, 0.5), volume=u(0.003, 0.006),
-                 ponytail=1.0, bun=1.0, bun_radius=radius, tie_height=u(0.0, 0.08),
-                 tail_length=min(2 * np.pi * radius * u(1.4, 2.2), 0.6),
-                 clump=u(0.1, 0.3), length_variation=u(0.02, 0.05))
-    elif family == "very_long":
-        p.update(length=u(0.55, 0.75), lift=u(0.1, 0.3), gravity=u(40.0, 55.0),
-                 comb_back=u(0.3, 0.8), comb_down=u(1.0, 1.5), volume=u(0.008, 0.015),
-                 side_length=u(0.85, 1.0), back_length=u(1.0, 1.1),
-                 parting_x=side * u(0.0, 0.03), parting_strength=u(1.2, 2.2), torso=1.0,
-                 wave_amplitude=float(rng.choice([0.0, u(0.003, 0.007)])),
-                 wave_period=u(0.06, 0.1), clump=u(0.3, 0.6))
+    for name, spec in _family_draws()[family].items():
+        p[name] = _draw(spec, rng, side, p)
     return {k: (int(v) if k in _INTEGER_PARAMETERS else float(v)) for k, v in p.items()}
+
+
+@functools.cache
+def _family_draws() -> dict[str, dict]:
+    """Each family's parameter draws, in order, from ``hairstyle_families.toml``."""
+    with open(Path(__file__).with_name("hairstyle_families.toml"), "rb") as f:
+        table = tomllib.load(f)
+    if set(table) != set(FAMILIES):
+        raise RuntimeError(f"hairstyle_families.toml lists {sorted(table)}, not FAMILIES")
+    unknown = {k for draws in table.values() for k in draws} - set(_DEFAULTS)
+    if unknown:
+        raise RuntimeError(f"hairstyle_families.toml has unknown parameters {sorted(unknown)}")
+    return table
+
+
+def _draw(spec, rng: np.random.Generator, side: float, drawn: dict):
+    """One parameter's value from its entry in ``hairstyle_families.toml``.
+
+    Parameters
+    ----------
+    spec : list, number or dict
+        The entry (the file's header lists the forms).
+    rng : numpy.random.Generator
+        The hairstyle's generator (each form makes the same draws as it says, in order).
+    side : float
+        The parting side, +1 or -1.
+    drawn : dict
+        The parameters so far (what ``coiled`` and ``bun_turns`` build on).
+
+    Returns
+    -------
+    float or int
+    """
+    if isinstance(spec, list):
+        return rng.uniform(*spec)
+    if not isinstance(spec, dict):
+        return spec
+    if "sided" in spec:
+        return side * rng.uniform(*spec["sided"])
+    if "opposite_side" in spec:
+        return -side * rng.uniform(*spec["opposite_side"])
+    if "count" in spec:
+        return int(rng.integers(*spec["count"]))
+    if "one_of" in spec:
+        return float(rng.choice([_draw(s, rng, side, drawn) for s in spec["one_of"]]))
+    if "coiled" in spec:
+        radius, period = drawn["curl_radius"], drawn["curl_period"]
+        return spec["coiled"] * float(np.sqrt(1 + (2 * np.pi * radius / period) ** 2))
+    if "bun_turns" in spec:
+        return min(2 * np.pi * drawn["bun_radius"] * rng.uniform(*spec["bun_turns"]),
+                   spec["max"])
+    raise RuntimeError(f"hairstyle_families.toml: unknown entry {spec!r}")
 
 
 def _check_family(family) -> None:
