@@ -109,3 +109,40 @@ def test_overshooting_float_portrait_is_not_read_as_0_255():
     assert out.mean() > 100  # before: read as 0-255, nearly black
     # A genuine 0-255 float image still is one.
     np.testing.assert_array_equal(load_portrait(unit[1:, 1:] * 255.0), expected[1:, 1:])
+
+
+def test_a_soft_matte_is_a_coverage_and_its_hard_region_is_alpha_at_least_half():
+    """A 0-255 matte with every level in between: coverage value / 255, hair where
+    coverage >= 0.5 (values 128 and up), the same from the array, its float alpha and
+    its PNG; a matte that reaches 1 only is read as 0/1 (the documented limit)."""
+    matte = np.tile(np.arange(256, dtype=np.uint8), (16, 1))
+    coverage = matte.astype(np.float32) / 255.0
+    np.testing.assert_array_equal(mask_coverage(matte), coverage)
+    np.testing.assert_array_equal(load_mask(matte), coverage)
+    np.testing.assert_array_equal(load_mask(_png(matte)), coverage)
+    hard = matte >= 128
+    assert hard.sum() == 16 * 128
+    for form in (matte, coverage, load_mask(_png(matte))):
+        np.testing.assert_array_equal(as_mask(form), hard)
+    # Its trimap: the partly covered pixels are unknown, sure hair and background only
+    # where the matte is (nearly) 1 and 0.
+    trimap = mask_to_trimap(matte, band_px=1)
+    partial = (coverage > 0.05) & (coverage < 0.95)
+    assert (trimap[partial] == 128).all()
+    assert (coverage[trimap == 255] >= 0.95).all() and (trimap == 255).any()
+    assert (coverage[trimap == 0] <= 0.05).all() and (trimap == 0).any()
+
+
+def test_a_mask_of_another_size_is_refused_by_every_loader_and_stage():
+    m = _hair_mask((64, 64))
+    img = _striped_portrait((64, 80))
+    from struct2hair import orientation, relief
+    from struct2hair.hair_region import hair_region
+
+    for call in (lambda: load_mask(m, img.shape), lambda: load_mask(_png(m.astype(np.uint8)),
+                                                                     img.shape),
+                 lambda: as_mask(m, img.shape), lambda: hair_region(img, mask=m),
+                 lambda: orientation.orientation_map(img, m, method="sobel"),
+                 lambda: relief.filtered_image(img, m, filter="sobel")):
+        with pytest.raises(ImageError, match=r"64x64|\(64, 64\)|size|shape"):
+            call()
