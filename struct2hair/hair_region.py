@@ -371,6 +371,7 @@ class _Face:
     top: np.ndarray  # (u, v) of the forehead's top landmark
     chin: np.ndarray  # (u, v) of the chin
     cheeks: np.ndarray  # (k, 2) skin sample points
+    points: np.ndarray | None = None  # (468, 2) all mesh points
 
     @property
     def height(self) -> float:
@@ -428,7 +429,7 @@ def _detect_face(img: np.ndarray) -> _Face:
         area = 0.5 * abs(np.dot(oval[:, 0], np.roll(oval[:, 1], 1))
                          - np.dot(oval[:, 1], np.roll(oval[:, 0], 1)))
         if best is None or area > best[0]:
-            best = (area, _Face(oval, pts[_FOREHEAD_TOP], pts[_CHIN], pts[list(_CHEEKS)]))
+            best = (area, _Face(oval, pts[_FOREHEAD_TOP], pts[_CHIN], pts[list(_CHEEKS)], pts))
     return best[1]
 
 
@@ -729,6 +730,16 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         is_hair &= ~bare
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
                                     rel_up, rel_side, too_far | bare | headwear, fh)
+        if _EARS:
+            zone = _ear_zone(face, oval, rel_up, rel_side)
+            # The hair the ears are compared with is sampled away from them: the
+            # temples' seeds hold ear pixels, which a hair model would call hair.
+            away = seed_hair & ~zone
+            ear_model = hair_model
+            if away.sum() >= 50:
+                ear_model = _fit_colour_model(lab[away], 3, seed)
+            ears = _ears(lab, skin_model, ear_model, zone, oval, rel_up, is_hair, fh)
+            is_hair &= ~ears
     if is_hair.sum() < 0.02 * fh * fw:
         raise NoHairError(
             "too few hair-coloured pixels around the face: no hair found; give a trimap "
@@ -953,6 +964,115 @@ def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
     touching = np.unique(labels[forehead & skin_like])
     touching = touching[touching > 0]
     return np.isin(labels, touching) & ~oval
+
+
+#: Ear zones: beside the face oval, from the brows down to the lower of the nose base
+#: and jaw points 3 / 13 (iBUG numbering, through ``landmarks.MESH_TO_IBUG``), out to
+#: this many face widths beyond the widest of jaw points 1-3 / 13-15.
+_EAR_REACH = 0.3
+_IBUG_BROWS = tuple(range(17, 27))
+_IBUG_EAR_JAW = (1, 2, 3, 13, 14, 15)
+_IBUG_NOSE_BASE = 33
+#: An ear is a component of such pixels within this many face heights of the oval.
+_EAR_TOUCH = 0.03
+#: Switch of the ear step (benchmarks compare with and without it in one run).
+_EARS = True
+
+
+def _ear_zone(face, oval, rel_up, rel_side) -> np.ndarray:
+    """Where ears sit: outside the face oval, from the brows' height down to the lower
+    of the nose base and jaw points 3 / 13, no farther across than ``_EAR_REACH`` face
+    widths beyond the widest of jaw points 1-3 / 13-15 (iBUG points of the face mesh,
+    :data:`~struct2hair.landmarks.MESH_TO_IBUG`).  Empty without the mesh points."""
+    from .landmarks import MESH_TO_IBUG
+
+    if face.points is None:
+        return np.zeros(oval.shape, bool)
+    h, w = oval.shape
+    pts = face.points[list(MESH_TO_IBUG)]
+    cols = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
+    rows = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
+    up, across = rel_up[rows, cols], rel_side[rows, cols]
+    top = float(np.max(up[list(_IBUG_BROWS)]))
+    bottom = float(min(up[_IBUG_NOSE_BASE], up[3], up[13]))
+    jaw = np.abs(across[list(_IBUG_EAR_JAW)])
+    height = (rel_up >= bottom) & (rel_up <= top)
+    beside = np.abs(rel_side) <= float(jaw.max()) + _EAR_REACH
+    return height & beside & ~oval
+
+
+def _skin_patches(lab, skin_model, hair_model, region, face_height,
+                  smooth_ref=None) -> np.ndarray:
+    """Pixels of ``region`` whose skin − hair log-likelihood, averaged over a patch of
+    ``_BARE_PATCH`` face heights (clipped to ±``_BARE_CLIP`` nats), exceeds
+    ``_SKIN_MARGIN``."""
+    out = np.zeros(region.shape, bool)
+    if not region.any():
+        return out
+    x = lab[region]
+    margin = skin_model.score_samples(x) - hair_model.score_samples(x)
+    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
+    diff = np.zeros(region.shape, np.float32)
+    diff[region] = np.clip(margin, -_BARE_CLIP, _BARE_CLIP)
+    weight = cv2.blur(region.astype(np.float32), (k, k))
+    local = cv2.blur(diff, (k, k)) / np.maximum(weight, 1e-6)
+    out[region] = local[region] > _SKIN_MARGIN
+    if smooth_ref is not None:
+        light = lab[..., 0].astype(np.float32)
+        spread = np.sqrt(np.maximum(cv2.blur(light * light, (k, k))
+                                    - cv2.blur(light, (k, k)) ** 2, 0.0))
+        out &= spread <= _BARE_SPREAD * max(float(np.median(spread[smooth_ref])), 1.0)
+    return out
+
+
+def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
+          face_height) -> np.ndarray:
+    """Skin-coloured ears beside the face, to be left out of the hair.
+
+    Short hair leaves the ears beside the face, where the temples' hair seeds are
+    sampled, so the hair model learns their colour and the graph cut keeps them.  In
+    the ear zones ``zone`` (:func:`_ear_zone`) the pixels of ``hair`` more skin-like than
+    hair-like (by ``_SKIN_MARGIN`` nats over a patch, as the bare-scalp test) and as
+    smooth as the face's skin, in components within ``_EAR_TOUCH`` face heights of
+    the face oval, are ears.  ``hair_model`` should be sampled away from the zones.
+    Hair over the ears is hair-like and stays; the light ends of hair against a bright
+    background are skin-like but not joined to the face.
+
+    Parameters
+    ----------
+    lab : ndarray, shape (H, W, 3)
+        The working image in OpenCV's 8-bit CIELAB.
+    skin_model, hair_model : _ColourModel
+        Colour models of the face's skin and of the hair.
+    zone : ndarray, shape (H, W), bool
+        The ear zones.
+    oval : ndarray, shape (H, W), bool
+        The face oval.
+    rel_up : ndarray, shape (H, W)
+        Face-frame height (face heights above the face's centre).
+    hair : ndarray, shape (H, W), bool
+        The hair found so far.
+    face_height : float
+        Pixels from forehead top to chin.
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+        The ear pixels of ``hair``.
+    """
+    hair_zone = zone & hair
+    # As smooth as the face's skin (the bare-scalp rule): strands vary more.
+    ref = oval & (rel_up > -0.35) & (rel_up < 0.3)
+    skin = _skin_patches(lab, skin_model, hair_model, hair_zone, face_height, ref)
+    # An ear is joined to the side of the face; skin-like pixels away from it are the
+    # light ends of hair against a bright background.
+    n, labels = cv2.connectedComponents(skin.astype(np.uint8), connectivity=4)
+    if n <= 1:
+        return skin
+    k = max(3, int(round(_EAR_TOUCH * face_height)) | 1)
+    rim = cv2.dilate(oval.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    keep = np.unique(labels[rim & skin])
+    return np.isin(labels, keep[keep > 0])
 
 
 def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:

@@ -359,3 +359,32 @@ def test_a_skin_coloured_crown_is_not_headwear():
     with pytest.raises(NoHairError) as info:
         hair_region(image)
     assert not info.value.details.get("headwear_px")
+
+
+def test_skin_coloured_ears_beside_the_face_are_not_hair():
+    """Short hair leaves the ears visible beside the face, among the temples' hair seeds,
+    so the hair model learns their colour: in the ear zones (outside the jaw line, from
+    the brows to the nose base) what is more skin-like than the hair sampled away from
+    the ears, and joined to the face, is not hair (the code before kept 452 px of the
+    left ear as hair)."""
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("short_straight", "#5c3d26", 0.0, (190, 200, 210))
+    head, size = standard_head(), image.shape[0]
+    lm = eval_camera(size).project(head.landmarks)
+    brow, nose = lm[17:27, 1].mean(), lm[33, 1]
+    ears = np.zeros(truth.shape, np.uint8)
+    for j, sgn in ((1, -1), (15, 1)):  # just outside jaw points 1 and 15
+        centre = (int(lm[j, 0] + sgn * 0.02 * size), int((brow + nose) / 2 + 0.01 * size))
+        cv2.ellipse(ears, centre, (int(0.035 * size), int(0.6 * (nose - brow))), 0, 0, 360, 1,
+                    -1)
+    ears = ears.astype(bool) & ~truth
+    # The face's skin (a cheek), shaded as an ear beside the head is.
+    r, c = int(lm[29, 1]), int(lm[2, 0])
+    skin = np.median(image[r - 3:r + 3, c + 15:c + 25].reshape(-1, 3), axis=0)
+    with_ears = image.copy()
+    with_ears[ears] = np.clip(0.7 * skin + np.array([12, -4, -4]), 0, 255).astype(np.uint8)
+    region = hair_region(with_ears)
+    assert (region.mask & ears).sum() < 0.02 * ears.sum()  # measured 0 of 2,400
+    assert iou(region.mask, truth) > 0.9  # measured 0.95 (before: 0.88)
