@@ -984,21 +984,26 @@ def _ear_zone(face, oval, rel_up, rel_side) -> np.ndarray:
     of the nose base and jaw points 3 / 13, no farther across than ``_EAR_REACH`` face
     widths beyond the widest of jaw points 1-3 / 13-15 (iBUG points of the face mesh,
     :data:`~struct2hair.landmarks.MESH_TO_IBUG`).  Empty without the mesh points."""
-    from .landmarks import MESH_TO_IBUG
-
     if face.points is None:
         return np.zeros(oval.shape, bool)
-    h, w = oval.shape
-    pts = face.points[list(MESH_TO_IBUG)]
-    cols = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
-    rows = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
-    up, across = rel_up[rows, cols], rel_side[rows, cols]
+    up, across = _ibug_frame(face, rel_up, rel_side)
     top = float(np.max(up[list(_IBUG_BROWS)]))
     bottom = float(min(up[_IBUG_NOSE_BASE], up[3], up[13]))
     jaw = np.abs(across[list(_IBUG_EAR_JAW)])
     height = (rel_up >= bottom) & (rel_up <= top)
     beside = np.abs(rel_side) <= float(jaw.max()) + _EAR_REACH
     return height & beside & ~oval
+
+
+def _ibug_frame(face, rel_up, rel_side):
+    """Face-frame coordinates (``rel_up``, ``rel_side``) of the 68 iBUG points."""
+    from .landmarks import MESH_TO_IBUG
+
+    h, w = rel_up.shape
+    pts = face.points[list(MESH_TO_IBUG)]
+    cols = np.clip(np.round(pts[:, 0]).astype(int), 0, w - 1)
+    rows = np.clip(np.round(pts[:, 1]).astype(int), 0, h - 1)
+    return rel_up[rows, cols], rel_side[rows, cols]
 
 
 def _skin_patches(lab, skin_model, hair_model, region, face_height,
