@@ -515,7 +515,8 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
     colour differs from the hair at the temples (and has little strand texture, the
     eq. 4.15 confidence) is headwear and gets a colour model of its own; skin joined
     to the forehead above the face oval (a receding hairline) is not hair; and a
-    GrabCut graph cut (Rother et al. 2004) makes the labels follow image edges.
+    GrabCut graph cut (Rother et al. 2004) makes the labels follow image edges,
+    after which skin-coloured ears beside the face are left out.
 
     Parameters
     ----------
