@@ -23,6 +23,34 @@ HeadDir = Annotated[Path | None, typer.Option(
 Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice.")]
 
 
+def option(kind, *flags: str, help: str, **settings):
+    """A command's option in one line: ``Annotated[kind, typer.Option(*flags, ...)]``.
+
+    Parameters
+    ----------
+    kind : type
+        The option's type (``float | None``, ``bool``, ...).
+    *flags : str
+        Its flags (``"--cut"``).
+    help : str
+        Its help line.
+    **settings
+        Anything else :func:`typer.Option` takes (``min=1``, ...).
+
+    Returns
+    -------
+    typing.Annotated
+        The annotation to give the command's parameter.
+
+    Examples
+    --------
+    >>> Cut = option(float | None, "--cut", help="Keep this fraction.")
+    >>> Cut.__metadata__[0].param_decls
+    ('--cut',)
+    """
+    return Annotated[kind, typer.Option(*flags, help=help, **settings)]
+
+
 def refuse_trimap_and_mask(trimap, mask) -> None:
     """Raise :class:`~struct2hair.errors.InputError` when both region inputs are given.
 

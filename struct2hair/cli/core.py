@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from ._options import HeadDir, Seed, command_group, registrar
+from ._options import HeadDir, Seed, command_group, option, registrar
 
 
 def _register_convert(app: typer.Typer) -> None:
@@ -20,18 +20,19 @@ def _register_convert(app: typer.Typer) -> None:
             help="Input hair file: .data .hair .glb .obj .usda .usdc")],
         target: Annotated[Path, typer.Argument(
             help="Output hair file; its extension picks the format.")],
-        head: Annotated[Path | None, typer.Option(
-            "--head", help="Head directory to include in .glb / .usd* output.")] = None,
-        color: Annotated[str | None, typer.Option(
-            "--color", help="sRGB hair colour '#rrggbb' (.glb .hair .usd*).")] = None,
-        compact: Annotated[bool, typer.Option(
-            "--compact", help=".glb: simplified (0.3 mm), 16-bit quantised strands.")] = False,
-        n_strands: Annotated[int | None, typer.Option(
-            "--strands", help=".glb: keep this many strands (seeded subset).")] = None,
-        n_points: Annotated[int | None, typer.Option(
-            "--points", help=".glb: resample every strand to this many points.")] = None,
-        meshopt: Annotated[bool, typer.Option(
-            "--meshopt", help=".glb: EXT_meshopt_compression through gltfpack.")] = False,
+        head: option(Path | None, "--head",
+                     help="Head directory to include in .glb / .usd* output.") = None,
+        color: option(str | None, "--color",
+                      help="sRGB hair colour '#rrggbb' (.glb .hair .usd*).") = None,
+        # The .glb writer's own settings.
+        compact: option(bool, "--compact",
+                        help=".glb: simplified (0.3 mm), 16-bit quantised strands.") = False,
+        n_strands: option(int | None, "--strands",
+                          help=".glb: keep this many strands (seeded subset).") = None,
+        n_points: option(int | None, "--points",
+                         help=".glb: resample every strand to this many points.") = None,
+        meshopt: option(bool, "--meshopt",
+                        help=".glb: EXT_meshopt_compression through gltfpack.") = False,
     ) -> None:
         """Convert a hair file between formats (chosen by the file extensions)."""
         from .. import formats
@@ -101,12 +102,12 @@ def _register_chs(app: typer.Typer) -> None:
 
     @chs_app.command("build")
     def chs_build(
-        library: Annotated[Path | None, typer.Option(
-            "--library", help="Folder of USC-HairSalon .data hairstyles; omit to build the "
-                              "default database from the procedural library.")] = None,
-        out: Annotated[Path | None, typer.Option(
-            "--out", help="Output .npz (required with --library; default database: cache "
-                          "copy).")] = None,
+        library: option(Path | None, "--library",
+                        help="Folder of USC-HairSalon .data hairstyles; omit to build the "
+                             "default database from the procedural library.") = None,
+        out: option(Path | None, "--out",
+                    help="Output .npz (required with --library; default database: cache "
+                         "copy).") = None,
         k: Annotated[int, typer.Option("--k", min=1, help="Centres per hairstyle.")] = 50,
         m: Annotated[int, typer.Option("--m", min=2,
                                        help="Maximin representative roots per hairstyle.")] = 100,

@@ -17,6 +17,7 @@ from ._options import (
     PortraitArg,
     Seed,
     TrimapFile,
+    option,
     refuse_trimap_and_mask,
     registrar,
 )
@@ -279,16 +280,14 @@ def _register_applications(app: typer.Typer) -> None:
     def edit(
         hsd_file: Annotated[Path, typer.Argument(help="HSD file (.hsd.json) to edit.")],
         out: _OutFiles,
-        cut: Annotated[float | None, typer.Option(
-            "--cut", help="Keep this fraction of every stroke's length, in (0, 1].")] = None,
-        extend: Annotated[float | None, typer.Option(
-            "--extend", help="Add this fraction of every stroke's length.")] = None,
-        curl: Annotated[float | None, typer.Option(
-            "--curl", help="Curl radius, in metres.")] = None,
-        fringe: Annotated[bool, typer.Option(
-            "--fringe", help="Add a fringe over the forehead.")] = False,
-        chs_path: Annotated[Path | None, typer.Option(
-            "--chs", help="CHS database (.npz) to draw fringe strokes from.")] = None,
+        cut: option(float | None, "--cut",
+                    help="Keep this fraction of every stroke's length, in (0, 1].") = None,
+        extend: option(float | None, "--extend",
+                       help="Add this fraction of every stroke's length.") = None,
+        curl: option(float | None, "--curl", help="Curl radius, in metres.") = None,
+        fringe: option(bool, "--fringe", help="Add a fringe over the forehead.") = False,
+        chs_path: option(Path | None, "--chs",
+                         help="CHS database (.npz) to draw fringe strokes from.") = None,
         strands: _NStrands = 10000,
         head_dir: HeadDir = None,
         patch_size: _PatchSize = 25,
