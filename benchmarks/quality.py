@@ -616,6 +616,11 @@ def real_sheet(entries, head, path: Path, *, tile: int = 160) -> None:
 
 
 # ============================================================== report text
+REVIEW_LINE = ("What a person sees on these contact sheets, and what is still wrong there, "
+               "is written down by hand after each run in "
+               "[quality_review.md](quality_review.md).")
+
+
 def synthetic_report(run: SyntheticRun, images: Path, head, *, image_prefix="images/") -> str:
     from struct2hair.library import FAMILIES
 
@@ -650,7 +655,7 @@ def synthetic_report(run: SyntheticRun, images: Path, head, *, image_prefix="ima
         + (f"Contact sheet, **{run.sheet_config.label}**"
            + (" (what `Pipeline().run(portrait)` does)" if run.sheet_config == SHEET_CONFIG
               else "") + ":"
-           "\n\n" + "\n\n".join(pics) + "\n\n" if pics else "")
+           "\n\n" + "\n\n".join(pics) + "\n\n" + REVIEW_LINE + "\n\n" if pics else "")
         + f"_{run.seconds:.0f} s for the synthetic runs._"
     )
     return text
@@ -680,7 +685,7 @@ def real_report(run: RealRun | None, shared: Path | None, floor: list[float], im
         real_sheet(entries, head, local / name)
         pics.append(f"Contact sheet ({method}: portrait | result front | result side): "
                     f"written to `build/results/{name}`, outside the repository, because "
-                    "the photos may not be redistributed.")
+                    "the photos may not be redistributed. " + REVIEW_LINE)
     return (
         "Real portraits with references the pipeline did not make — hand-made hair masks and "
         "the HairNet masks — reconstructed with the automatic hair region and the camera "

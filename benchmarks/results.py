@@ -315,7 +315,14 @@ def run_constants(ctx: Context) -> str:
          "HairNet masks, the HairStep photos and grace_hopper by eye",
          "the masked/ overlays were looked at once before the change (failure modes: bare "
          "scalp, ears, light ends); no constant was set on their scores"],
-        ["fitted method: retrieval weights, deformation, clip band, `hidden_weight`",
+        [f"`hair_region._EAR_REACH` = {hair_region._EAR_REACH}, `_EAR_TOUCH` = "
+         f"{hair_region._EAR_TOUCH} (ear zones)",
+         "a synthetic portrait with painted ears (the test), the HairStep photos and the "
+         "package samples by eye, HairNet 1 (its red wisps against the sky)",
+         "the masked/ photos were scored once after the constants were fixed; nothing was "
+         "changed after that run"],
+        ["fitted method: retrieval weights, deformation, clip band (0.2 % of the image "
+         "side) and snap (3 px at 512²), `hidden_weight`, `SHORT_HAIR_HIDDEN_WEIGHT`",
          "38 synthetic tuning cases (`benchmarks/fitted_eval.py --set tune`, master seed 1)",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
          "were not tuned on"],
