@@ -685,7 +685,7 @@ def real_report(run: RealRun | None, shared: Path | None, floor: list[float], im
         real_sheet(entries, head, local / name)
         pics.append(f"Contact sheet ({method}: portrait | result front | result side): "
                     f"written to `build/results/{name}`, outside the repository, because "
-                    "the photos may not be redistributed. " + REVIEW_LINE)
+                    "the photos may not be redistributed.")
     return (
         "Real portraits with references the pipeline did not make — hand-made hair masks and "
         "the HairNet masks — reconstructed with the automatic hair region and the camera "
@@ -694,7 +694,8 @@ def real_report(run: RealRun | None, shared: Path | None, floor: list[float], im
         "hairstyle through the camera fitted to the same landmarks.\n\n"
         + summary_table(run.rows, REAL_METRICS, "reference") + "\n\n<details><summary>Every "
         "portrait</summary>\n\n" + real_table(run.rows) + "\n\n</details>\n\n" + floor_text
-        + "\n\n" + "\n\n".join(pics) + f"\n\n_{run.seconds:.0f} s for the real portraits._")
+        + "\n\n" + "\n\n".join(pics + [REVIEW_LINE])
+        + f"\n\n_{run.seconds:.0f} s for the real portraits._")
 
 
 # ============================================================== stand-alone
