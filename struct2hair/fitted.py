@@ -216,8 +216,9 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
 
         # Only the stray points are projected again: the blocks above keep no uv.
         uv, depth = project_points(camera, points[moved])
-        iu = np.round(uv[:, 0]).astype(np.int64)
-        iv = np.round(uv[:, 1]).astype(np.int64)
+        # The same points as in the blocks, so inside the frame; clipped all the same.
+        iu = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, w - 1)
+        iv = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, h - 1)
         dist, (near_v, near_u) = distance_transform_edt(~allowed, return_indices=True)
         close = dist[iv, iu] <= snap
         moved, iu, iv, depth = moved[close], iu[close], iv[close], depth[close]

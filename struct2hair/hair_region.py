@@ -731,21 +731,24 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         is_hair &= ~bare
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
                                     rel_up, rel_side, too_far | bare | headwear, fh)
-        if _EARS:
-            zone = _ear_zone(face, oval, rel_up, rel_side)
-            # The hair the ears are compared with is sampled away from them: the
-            # temples' seeds hold ear pixels, which a hair model would call hair.
-            away = seed_hair & ~zone
-            ear_model = hair_model
-            if away.sum() >= 50:
-                ear_model = _fit_colour_model(lab[away], 3, seed)
-            ears = _ears(lab, skin_model, ear_model, zone, oval, rel_up, is_hair, fh)
-            is_hair &= ~ears
+        zone = _ear_zone(face, oval, rel_up, rel_side)
+        # The hair the ears are compared with is sampled away from them: the
+        # temples' seeds hold ear pixels, which a hair model would call hair.
+        away = seed_hair & ~zone
+        ear_model = hair_model
+        if away.sum() >= 50:
+            ear_model = _fit_colour_model(lab[away], 3, seed)
+        ears = _ears(lab, skin_model, ear_model, zone, oval, rel_up, is_hair, fh)
+        is_hair &= ~ears
     if is_hair.sum() < 0.02 * fh * fw:
-        raise NoHairError(
-            "too few hair-coloured pixels around the face: no hair found; give a trimap "
-            "or a hair mask"
-        )
+        message = ("too few hair-coloured pixels around the face: no hair found; give a "
+                   "trimap or a hair mask")
+        hidden = int((headwear & ~is_hair).sum())
+        if hidden:
+            # A hat over little hair is not a bald head: say so, as the thin-hair case does.
+            raise NoHairError(f"{message}; {hidden} px were excluded as headwear, so the hair "
+                              "is hidden under it", details={"headwear_px": hidden})
+        raise NoHairError(message)
     return is_hair, headwear & ~is_hair, confident & is_hair
 
 
@@ -976,8 +979,6 @@ _IBUG_EAR_JAW = (1, 2, 3, 13, 14, 15)
 _IBUG_NOSE_BASE = 33
 #: An ear is a component of such pixels within this many face heights of the oval.
 _EAR_TOUCH = 0.03
-#: Switch of the ear step (benchmarks compare with and without it in one run).
-_EARS = True
 
 
 def _ear_zone(face, oval, rel_up, rel_side) -> np.ndarray:

@@ -388,3 +388,17 @@ def test_skin_coloured_ears_beside_the_face_are_not_hair():
     region = hair_region(with_ears)
     assert (region.mask & ears).sum() < 0.02 * ears.sum()  # measured 0 of 2,400
     assert iou(region.mask, truth) > 0.9  # measured 0.95 (before: 0.88)
+
+
+def test_a_hat_on_a_head_without_visible_hair_is_no_hair_naming_the_headwear(synthetic_bob):
+    """A felt hat over a head that shows no hair: the hat is not hair, and the error says
+    the hair is hidden under headwear (``headwear_px``), so that the pipeline keeps it as
+    ``no_hair`` instead of calling the head bald."""
+    from struct2hair.strands import Strands
+
+    _, gt, landmarks = synthetic_bob
+    bald, _ = _render_strands(Strands.empty(3))
+    with_hat, hat = _draw_hat(bald, gt, landmarks)
+    with pytest.raises(NoHairError, match="excluded as headwear") as info:
+        hair_region(with_hat)
+    assert info.value.details["headwear_px"] > 0.5 * hat.sum()
