@@ -925,42 +925,22 @@ def _headwear_seed(img, lab, top, side, face_height):
 
 
 def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
-                   face_height: float | None = None) -> np.ndarray:
+                   face_height: float) -> np.ndarray:
     """Skin above the eyebrows joined to the forehead: a high or receding hairline.
 
     The face mesh's oval ends near a typical hairline; a receding or bald one leaves
     skin above it, which the hair seeds and the graph cut would otherwise take for
     (grey or blond) hair.  Pixels more skin-like than hair-like in the upper head,
     in components that touch the forehead inside the oval, are not hair.  A fringe
-    covers the forehead, so its pixels are hair-like and nothing is removed.  With
-    ``face_height`` the likelihoods are averaged over a patch and the patch must be
-    as smooth as the face's skin, so that a buzz cut (skin between short strands)
-    is not taken for bare scalp.
+    covers the forehead, so its pixels are hair-like and nothing is removed.  The
+    likelihoods are averaged over a patch and the patch must be as smooth as the
+    face's skin (:func:`_skin_patches`), so that a buzz cut (skin between short
+    strands, whose patch is partly hair and whose lightness varies) is not taken for
+    bare scalp.
     """
     region = (rel_up > 0.1) & ~too_far
-    if not region.any():
-        return np.zeros(oval.shape, bool)
-    skin_like = np.zeros(oval.shape, bool)
-    x = lab[region]
-    margin = skin_model.score_samples(x) - hair_model.score_samples(x)
-    if face_height is None:
-        skin_like[region] = margin > _SKIN_MARGIN
-    else:
-        # Judged over a patch of _BARE_PATCH face heights: bare scalp is skin over an
-        # area, a buzz cut skin between short strands, whose patch is partly hair.
-        k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
-        diff = np.zeros(oval.shape, np.float32)
-        diff[region] = np.clip(margin, -_BARE_CLIP, _BARE_CLIP)
-        weight = cv2.blur(region.astype(np.float32), (k, k))
-        local = cv2.blur(diff, (k, k)) / np.maximum(weight, 1e-6)
-        # Bare skin is smooth: the lightness varies over the patch no more than on the
-        # cheeks and forehead (a buzz cut's strands make it vary much more).
-        light = lab[..., 0].astype(np.float32)
-        spread = np.sqrt(np.maximum(cv2.blur(light * light, (k, k))
-                                    - cv2.blur(light, (k, k)) ** 2, 0.0))
-        smooth = spread <= _BARE_SPREAD * max(float(np.median(spread[oval & (rel_up > -0.35)
-                                                                      & (rel_up < 0.3)])), 1.0)
-        skin_like[region] = (local[region] > _SKIN_MARGIN) & smooth[region]
+    skin_like = _skin_patches(lab, skin_model, hair_model, region, face_height,
+                              smooth_ref=oval & (rel_up > -0.35) & (rel_up < 0.3))
     forehead = oval & (rel_up > 0.15) & (rel_up < 0.4)
     n, labels = cv2.connectedComponents(skin_like.astype(np.uint8), connectivity=4)
     if n <= 1:
