@@ -1,7 +1,9 @@
 """The ``struct2hair`` command line: every pipeline stage runnable and inspectable alone.
 
-Each area registers its commands from its own module (``core``, ``image``,
-``reconstruct``, ``evaluate``, ``assets``) so that they stay next to the code they drive.
+Each area declares its commands in its own module (``core``, ``image``, ``reconstruct``,
+``evaluate``, ``assets``) so that they stay next to the code they drive: module-level command
+functions, listed once in the module's ``COMMANDS`` table (name to function) and, for
+``struct2hair NAME COMMAND`` groups, its ``GROUPS`` table; this module registers both.
 Other packages add commands through the :data:`PLUGIN_GROUP` entry-point group (the service's
 ``serve`` and the worker's ``worker``, declared in ``pyproject.toml``); each is imported only
 when its command runs (or help lists it), so the library never imports them.
@@ -12,6 +14,7 @@ printed as ``error[code]: message`` with exit status 2, never as a traceback.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
@@ -69,11 +72,21 @@ def version() -> None:
     typer.echo(__version__)
 
 
+def _add_commands(target: typer.Typer, commands: dict[str, Callable[..., None]]) -> None:
+    for name, command in commands.items():
+        target.command(name)(command)
+
+
 def _register_all() -> None:
+    """Add every area module's ``COMMANDS`` and, where it has groups, its ``GROUPS``."""
     from . import assets, core, evaluate, image, reconstruct
 
     for module in (core, image, reconstruct, evaluate, assets):
-        module.register(app)
+        _add_commands(app, module.COMMANDS)
+        for name, group in getattr(module, "GROUPS", {}).items():
+            sub_app = typer.Typer(help=group.help, no_args_is_help=True)
+            _add_commands(sub_app, group.commands)
+            app.add_typer(sub_app, name=name)
 
 
 _register_all()

@@ -1,4 +1,4 @@
-"""What several CLI area modules share: option aliases, a check and the ``register`` step.
+"""What several CLI area modules share: option aliases, a check and the :class:`Group` table.
 
 An option used by more than one command is declared once here as an ``Annotated`` alias
 (typer copies an option's info for each command that uses it), so that its flag, type and
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NamedTuple
 
 import typer
 
@@ -65,44 +65,16 @@ def refuse_trimap_and_mask(trimap, mask) -> None:
         raise InputError("give either --trimap or --mask, not both")
 
 
-def command_group(app: typer.Typer, name: str, help: str) -> typer.Typer:
-    """A group of sub-commands, ``struct2hair NAME COMMAND``, added to ``app``.
+class Group(NamedTuple):
+    """A group of sub-commands, ``struct2hair NAME COMMAND``, as an area module declares it.
 
-    Parameters
+    Attributes
     ----------
-    app : typer.Typer
-        The main app.
-    name : str
-        The group's command name.
     help : str
-        Its help line.
-
-    Returns
-    -------
-    typer.Typer
-        The group, to register its commands on (it shows its help when run bare).
+        The group's help line (it shows its help when run bare).
+    commands : dict of str to callable
+        Each sub-command's name and its module-level command function.
     """
-    group = typer.Typer(help=help, no_args_is_help=True)
-    app.add_typer(group, name=name)
-    return group
 
-
-def registrar(*steps: Callable[[typer.Typer], None]) -> Callable[[typer.Typer], None]:
-    """The ``register(app)`` of an area module: runs each of its ``_register_*`` steps.
-
-    Parameters
-    ----------
-    *steps : callable
-        ``step(app)`` adds some of the area's commands to the main app.
-
-    Returns
-    -------
-    callable
-        ``register(app)``, which :mod:`struct2hair.cli` calls for every area module.
-    """
-    def register(app: typer.Typer) -> None:
-        for step in steps:
-            step(app)
-
-    register.__doc__ = "Add this area's commands to the main app."
-    return register
+    help: str
+    commands: dict[str, Callable[..., None]]

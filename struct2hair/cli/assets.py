@@ -46,6 +46,5 @@ def cards_command(
                f"texture {texture}x{texture}")
 
 
-def register(app: typer.Typer) -> None:
-    """Add this area's commands to the main app."""
-    app.command("cards")(cards_command)
+#: The commands of this area, by name.
+COMMANDS = {"cards": cards_command}
