@@ -17,7 +17,9 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    winner's three nearest deformed guides (offsets from their roots);
 5. **clip** (:func:`clip_to_region`): every strand is cut where it first shows over the
    background (a visible point outside the hair region dilated by the matting band);
-   strands whose visible root is already outside are dropped.
+   strands whose visible root is already outside are dropped, and as many new roots
+   between the head's own, where the hair survives, take their place (:func:`_refill`),
+   so the result has the strands asked for.
 
 References
 ----------
@@ -269,7 +271,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     theta, confidence : ndarray (H, W), optional
         The photo's orientation map and confidence (ranking by flow).
     n_strands : int
-        Strands of the result before clipping (1 to 200,000).
+        Strands of the result (1 to 200,000); those the clip drops are replaced from new
+        roots where the photo shows hair.
     seed : int
         Seed of the root assignment among winners and of extra roots.
     n_combine : int
@@ -342,27 +345,32 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
 
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
-    roots = scalp_roots(head, n_strands, seed=seed)
-    if growth == "volume":
-        strands = _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
-                                  band_px, seed)
-    else:
+    starts = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
+    per_guide = guides.points.reshape(len(guides), -1, 3)
+
+    def grow(roots):
+        """One strand per root (metres, (N, 3)): from the volume or the winners' guides."""
+        if growth == "volume":
+            return _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
+                                   band_px, seed)
         owner = rng.choice(len(winners), size=len(roots), p=weights)
-        starts = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
         dense = np.zeros((len(roots), 100, 3), np.float32)
-        per_guide = guides.points.reshape(len(guides), -1, 3)
         for i in range(len(winners)):
             mine = owner == i
             if mine.any():
                 own = Strands.from_array(per_guide[starts[i]:starts[i + 1]])
                 dense[mine] = densify_from_guides(own, head, roots[mine]).points.reshape(
                     -1, 100, 3)
-        strands = Strands.from_array(dense)
+        return Strands.from_array(dense)
+
+    strands = grow(scalp_roots(head, n_strands, seed=seed))
     timings["densify"] = time.perf_counter() - t0
     report("fitting", 0.9)
 
     t0 = time.perf_counter()
     strands, clip_report = clip_to_region(strands, camera, region, head, band_px=band_px)
+    strands, clip_report["refilled"] = _refill(strands, n_strands, grow, camera, region,
+                                               head, band_px, seed)
     if cleanup and len(strands):
         from .cleanup import clean_strands
 
@@ -377,6 +385,49 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                         guide_roots=np.concatenate(roots_idx), candidates=candidates,
                         meta={"deform": deform_info, "clip": clip_report,
                               "timings": timings, "n_ranked": len(ranked)})
+
+
+#: Extra roots drawn per strand still missing, over the survival rate of the first pass
+#: (the second pass should rarely fall short), and the rounds of refilling.
+_REFILL_MARGIN = 1.15
+_REFILL_ROUNDS = 2
+
+
+def _refill(strands: Strands, n_strands: int, grow, camera, region, head, band_px,
+            seed: int) -> tuple[Strands, int]:
+    """Top the clipped strands back up to ``n_strands`` from new roots where hair survives.
+
+    The clip drops the strands whose roots show where the photo has no hair (a receding
+    hairline, a bald crown); the strands asked for then belong to the rest of the scalp.
+    New roots are drawn between the head's own (:func:`~struct2hair.diffusion.scalp_roots`'
+    jittered extras, uniform over the scalp), grown and clipped like the first ones, and
+    the first survivors fill the gap, so the density stays even over the hair.
+
+    Returns
+    -------
+    strands : Strands
+        ``n_strands`` strands, unless the new roots survive far less than the first ones.
+    added : int
+        Strands added.
+    """
+    from .diffusion import scalp_roots
+
+    n_head = len(head.roots)
+    added = []
+    missing = n_strands - len(strands)
+    for attempt in range(_REFILL_ROUNDS):
+        if missing <= 0 or not len(strands):
+            break
+        survival = len(strands) / n_strands
+        count = min(int(np.ceil(missing / survival * _REFILL_MARGIN)) + 8, 4 * n_strands)
+        roots = scalp_roots(head, n_head + count, seed=seed + 1 + attempt)[n_head:]
+        extra, _ = clip_to_region(grow(roots), camera, region, head, band_px=band_px)
+        extra = extra.subset(np.arange(min(missing, len(extra))))
+        added.append(extra)
+        missing -= len(extra)
+    if not added:
+        return strands, 0
+    return Strands.concat([strands, *added]), sum(len(a) for a in added)
 
 
 def _grow_in_volume(guides, head, camera, region, roots, theta, confidence, band_px, seed):
@@ -433,9 +484,9 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
             "candidates": fitted.candidates})
     clip = fitted.meta["clip"]
     if clip["dropped"] > 0.2 * opts.n_strands:
-        warnings.append(f"{clip['dropped']} of {opts.n_strands} strands were left out: their "
-                        "roots show where the photo has no hair (a receding hairline or a "
-                        "hair region that misses part of the hair)")
+        warnings.append(f"{clip['dropped']} of {opts.n_strands} scalp roots show where the "
+                        "photo has no hair (a receding hairline or a hair region that misses "
+                        "part of the hair): their strands grow from the rest of the scalp")
     clock.finish()
     timings = dict(clock.timings)
     for name, seconds in fitted.meta["timings"].items():

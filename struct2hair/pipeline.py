@@ -582,14 +582,16 @@ class Pipeline:
                         "scalp": scalp,
                         # The fitted method never loads the CHS database.
                         "chs_alignment": (self.chs_alignment or {}).get("method")})
-        for name in STAGES:
+        for name in stages_for(opts.method):
             clock.timings.setdefault(name, 0.0)
         clock.finish()
         sketch = Sketch(strokes=Strands.empty(2), image_size=(width, height))
+        # Both methods end here on a bald or shaved head; the result says which was asked
+        # for (``hsd.meta["scalp"]`` says the short-hair route was taken).
         return PipelineResult(strands=strands, hsd=hsd, camera=cam, sketch=sketch,
                               timings=clock.timings, residual_px=residual, warnings=warnings,
                               landmarks=landmarks, image=image, region=region, face=face,
-                              hair_color=hair_color)
+                              hair_color=hair_color, method=opts.method)
 
 
 #: Long side (pixels) of the head crop the image stages of a large photo work on: above

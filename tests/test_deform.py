@@ -111,7 +111,9 @@ def test_fitted_output_stays_outside_the_head_and_inside_the_region(fitted_case,
 
     result, region, camera = fitted_case
     strands = result.strands
-    assert 800 <= len(strands) <= 1000
+    # The strands asked for: those the clip drops are grown again where the hair is.
+    assert len(strands) == 1000
+    assert result.meta["clip"]["refilled"] == result.meta["clip"]["dropped"]
     assert result.candidates[0]["family"] == "bob"
     sd = diffusion_head.signed_distance(strands.points)
     body = np.ones(len(sd), bool)
@@ -125,6 +127,31 @@ def test_fitted_output_stays_outside_the_head_and_inside_the_region(fitted_case,
     shown = render_ground_truth(strands, camera.P, 256, head=diffusion_head).mask
     assert np.count_nonzero(shown & ~allowed) <= 0.002 * np.count_nonzero(shown)
     assert mask_iou(hair_region_mask(shown), region) > 0.85
+
+
+def test_fitted_refills_the_strands_a_receding_hairline_drops(fitted_case, diffusion_head):
+    """With the top of the hair region erased (a receding hairline seen from the front)
+    the roots there show over bare skin and their strands are dropped; the result still
+    has the strands asked for, all grown where the region shows hair."""
+    from struct2hair.fitted import clip_to_region, fit_hairstyle
+
+    _, region, camera = fitted_case
+    rows = np.flatnonzero(region.any(axis=1))
+    receding = region.copy()
+    receding[:rows[0] + (rows[-1] - rows[0]) // 4] = False
+    lib = build_retrieval_library(diffusion_head, count=4, n_strands=150, n_points=16,
+                                  families=("bob", "side_part"), progress=False)
+    result = fit_hairstyle(receding, camera, diffusion_head, lib, n_strands=600,
+                           n_guides=200, seed=2)
+    clip = result.meta["clip"]
+    assert clip["dropped"] > 30
+    assert len(result.strands) == 600 and clip["refilled"] == clip["dropped"]
+    # Clipping the result again changes nothing: every added strand obeys the region.
+    again, report = clip_to_region(result.strands, camera, receding, diffusion_head)
+    assert report["dropped"] == 0 and report["cut"] == 0
+    # No two strands share a root: the new roots lie between the head's own.
+    roots = np.round(result.strands.roots.astype(np.float64), 6)
+    assert len(np.unique(roots, axis=0)) == 600
 
 
 def test_clip_cuts_a_planted_stray(diffusion_head):

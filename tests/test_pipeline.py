@@ -310,6 +310,9 @@ def test_a_shaved_head_with_the_fitted_method_is_bald_too(diffusion_head):
     result = pipe.run(_rendered(diffusion_head, Strands.empty(3)))
     assert result.hsd.meta["scalp"]["kind"] == "bald"
     assert result.hsd.meta["chs_alignment"] is None
+    # The result names the method asked for, with that method's stages.
+    assert result.method == "fitted"
+    assert set(result.timings) >= set(stages_for("fitted"))
 
 
 def test_a_buzz_cut_gets_uniform_short_strands(pipeline, diffusion_head):
