@@ -245,7 +245,7 @@ def _arc_weights(strands: Strands, ramp: float) -> np.ndarray:
 def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 3,
                    work_side: int = 256, root_ramp: float = 0.03,
                    sigma_eyes=(0.6, 0.4, 0.25), n_points: int = 160,
-                   max_shift_eyes: float = 1.5) -> tuple[Strands, dict]:
+                   max_shift_eyes: float = 1.5, unseen=None) -> tuple[Strands, dict]:
     """Warp ``strands`` so that their projection through ``camera`` fills ``region``.
 
     Parameters
@@ -271,6 +271,10 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
         Boundary samples per silhouette and round.
     max_shift_eyes : float
         Largest displacement of one round, in eye spans (outer eye corners).
+    unseen : ndarray (H, W), optional
+        Pixels a hat hides (:func:`~struct2hair.retrieval.rank_hairstyles`): outline
+        points inside it or along it take no part in the correspondences, and the
+        silhouette IoUs of ``info`` leave it out.
 
     Returns
     -------
@@ -291,9 +295,11 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
     from .retrieval import (
         HeadOccluder,
         _check_region,
+        _check_unseen,
         hair_silhouette,
         project_points,
         unproject_points,
+        unseen_band,
     )
 
     if not isinstance(strands, Strands) or strands.dim != 3:
@@ -303,6 +309,12 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
     scale = float(work_side) / max(h, w)
     shape = (max(8, int(round(h * scale))), max(8, int(round(w * scale))))
     small = cv2.resize(target.astype(np.float32), shape[::-1], interpolation=cv2.INTER_AREA) > 0.5
+    skip = unseen_band(_check_unseen(unseen, target), shape, 2)
+    seen = None if skip is None else ~skip
+
+    def silhouette_iou(sil):
+        return mask_iou(sil, small) if seen is None else mask_iou(sil & seen, small & seen)
+
     occluder = HeadOccluder(head, camera, shape, scale)
     lm = project_points(camera, head.landmarks)[0]
     eye_span = float(np.linalg.norm(lm[36] - lm[45]))
@@ -321,10 +333,14 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
     iou_before = iou = None
     for k in range(max(0, int(iterations))):
         sil = hair_silhouette(current, camera, shape, scale=scale, occluder=occluder)
-        iou = mask_iou(sil, small)
+        iou = silhouette_iou(sil)
         if iou_before is None:
             iou_before = iou
         src, dst = boundary_correspondences(sil, small, n_points=n_points)
+        if skip is not None and len(src):
+            # Under a hat the photo shows no outline to pull the hair to.
+            keep = ~(_on(skip, src) | _on(skip, dst))
+            src, dst = src[keep], dst[keep]
         if len(src) < 3:
             break
         src = np.vstack([src, pins])
@@ -343,8 +359,16 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
     result = Strands(out.astype(np.float32), strands.offsets.copy())
     final = hair_silhouette(Strands(result.points[sample], sample_offsets), camera, shape,
                             scale=scale, occluder=occluder)
-    info = {"iou_before": float(iou_before if iou_before is not None else mask_iou(final, small)),
-            "iou_after": float(mask_iou(final, small)),
+    info = {"iou_before": float(iou_before if iou_before is not None
+                                else silhouette_iou(final)),
+            "iou_after": float(silhouette_iou(final)),
             "mean_shift_px": float(np.linalg.norm(project_points(camera, out)[0] - original_uv,
                                                   axis=1).mean())}
     return result, info
+
+
+def _on(mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Whether each ``(u, v)`` pixel position (N, 2) falls on ``mask`` (clipped to it)."""
+    iu = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, mask.shape[1] - 1)
+    iv = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, mask.shape[0] - 1)
+    return mask[iv, iu]

@@ -145,7 +145,7 @@ def default_snap_px(shape) -> int:
 
 
 def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None,
-                   snap_px: int | None = None) -> tuple[Strands, dict]:
+                   snap_px: int | None = None, unseen=None) -> tuple[Strands, dict]:
     """Cut every strand where it first shows over the portrait's background.
 
     A point *shows* when the head does not hide it
@@ -170,6 +170,9 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         Default :func:`default_band_px`.
     snap_px : int, optional
         Default :func:`default_snap_px`; 0 cuts at every stray.
+    unseen : ndarray (H, W), optional
+        Pixels a hat hides: the photo shows no background there, so a point over them
+        is kept like one over the region.
 
     Returns
     -------
@@ -180,17 +183,18 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     """
     import cv2
 
-    from .retrieval import HeadOccluder, _check_region, project_points
+    from .retrieval import HeadOccluder, _check_region, _check_unseen, project_points
 
     mask = _check_region(region, camera)
     h, w = mask.shape
     band = default_band_px(mask.shape) if band_px is None else int(band_px)
     if band < 0:
         raise InputError(f"band_px must be >= 0, got {band}")
-    allowed = mask
+    hat = _check_unseen(unseen, mask)
+    allowed = mask if hat is None else mask | hat
     if band > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))
-        allowed = cv2.dilate(mask.astype(np.uint8), kernel) > 0
+        allowed = cv2.dilate(allowed.astype(np.uint8), kernel) > 0
     occluder = HeadOccluder(head, camera, (h, w), 1.0)
     bad = np.empty(len(strands.points), bool)
     # Point by point, in blocks that keep the temporaries small.
@@ -256,7 +260,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   n_guides: int = 1500, combine_margin: float = 0.02,
                   band_px: int | None = None, growth: str = "interpolate",
                   cleanup: bool = False, hidden_weight: float = 0.0,
-                  progress=None) -> FittedResult:
+                  unseen=None, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -295,6 +299,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     hidden_weight : float
         Prior against hair the photo cannot see
         (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 (default) is off.
+    unseen : ndarray (H, W), optional
+        Pixels a hat hides (``HairRegion.headwear``): the hair under it comes from the
+        prior, neither matched to an outline nor clipped away.
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -317,7 +324,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report = progress or (lambda stage, fraction: None)
     t0 = time.perf_counter()
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
-                             confidence=confidence, hidden_weight=hidden_weight)
+                             confidence=confidence, hidden_weight=hidden_weight,
+                             unseen=unseen)
     best = ranked[0].score
     winners = [c for c in ranked[:int(n_combine)] if c.score - best <= combine_margin]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
@@ -339,7 +347,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report("fitting", 0.5)
 
     t0 = time.perf_counter()
-    guides, deform_info = deform_strands(guides, camera, region, head)
+    guides, deform_info = deform_strands(guides, camera, region, head, unseen=unseen)
     timings["deformation"] = time.perf_counter() - t0
     report("fitting", 0.7)
 
@@ -352,7 +360,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         """One strand per root (metres, (N, 3)): from the volume or the winners' guides."""
         if growth == "volume":
             return _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
-                                   band_px, seed)
+                                   band_px, seed, unseen)
         owner = rng.choice(len(winners), size=len(roots), p=weights)
         dense = np.zeros((len(roots), 100, 3), np.float32)
         for i in range(len(winners)):
@@ -368,9 +376,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report("fitting", 0.9)
 
     t0 = time.perf_counter()
-    strands, clip_report = clip_to_region(strands, camera, region, head, band_px=band_px)
+    strands, clip_report = clip_to_region(strands, camera, region, head, band_px=band_px,
+                                          unseen=unseen)
     strands, clip_report["refilled"] = _refill(strands, n_strands, grow, camera, region,
-                                               head, band_px, seed)
+                                               head, band_px, seed, unseen)
     if cleanup and len(strands):
         from .cleanup import clean_strands
 
@@ -394,7 +403,7 @@ _REFILL_ROUNDS = 2
 
 
 def _refill(strands: Strands, n_strands: int, grow, camera, region, head, band_px,
-            seed: int) -> tuple[Strands, int]:
+            seed: int, unseen=None) -> tuple[Strands, int]:
     """Top the clipped strands back up to ``n_strands`` from new roots where hair survives.
 
     The clip drops the strands whose roots show where the photo has no hair (a receding
@@ -421,7 +430,8 @@ def _refill(strands: Strands, n_strands: int, grow, camera, region, head, band_p
         survival = len(strands) / n_strands
         count = min(int(np.ceil(missing / survival * _REFILL_MARGIN)) + 8, 4 * n_strands)
         roots = scalp_roots(head, n_head + count, seed=seed + 1 + attempt)[n_head:]
-        extra, _ = clip_to_region(grow(roots), camera, region, head, band_px=band_px)
+        extra, _ = clip_to_region(grow(roots), camera, region, head, band_px=band_px,
+                                  unseen=unseen)
         extra = extra.subset(np.arange(min(missing, len(extra))))
         added.append(extra)
         missing -= len(extra)
@@ -430,15 +440,18 @@ def _refill(strands: Strands, n_strands: int, grow, camera, region, head, band_p
     return Strands.concat([strands, *added]), sum(len(a) for a in added)
 
 
-def _grow_in_volume(guides, head, camera, region, roots, theta, confidence, band_px, seed):
+def _grow_in_volume(guides, head, camera, region, roots, theta, confidence, band_px, seed,
+                    unseen=None):
     """Strands grown from ``roots`` in the hair volume of the deformed guides."""
-    from .retrieval import _check_region
+    from .retrieval import _check_region, _check_unseen
     from .volume import carve_to_region, constrain_orientation, grow_strands, volume_from_strands
 
     mask = _check_region(region, camera)
     band = default_band_px(mask.shape) if band_px is None else band_px
+    hat = _check_unseen(unseen, mask)
     volume = volume_from_strands(guides, head)
-    volume = carve_to_region(volume, camera, mask, head=head, band_px=band)
+    volume = carve_to_region(volume, camera, mask if hat is None else mask | hat, head=head,
+                             band_px=band)
     if theta is not None:
         conf = np.ones(mask.shape) if confidence is None else confidence
         volume = constrain_orientation(volume, camera, theta, conf, mask, head=head)
@@ -476,6 +489,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
                                theta=field.theta, confidence=field.confidence,
                                n_strands=opts.n_strands, seed=opts.seed,
                                hidden_weight=hidden_weight,
+                               unseen=None if region is None else region.headwear,
                                progress=clock.sub_progress("fitting"))
         height, width = hair.shape
         hsd = guides_hsd(fitted, opts.n_strokes, {

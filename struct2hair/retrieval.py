@@ -79,6 +79,11 @@ _DEFAULT_COUNT = 204
 _DEFAULT_STRANDS = 256
 _DEFAULT_POINTS = 24
 _WORK_SIDE = 128
+#: Weight of the prior that a hat is worn over hair: the fraction of the camera-facing
+#: scalp under the hat that a candidate leaves bare, added to its score.  The photo
+#: shows nothing there, so without it a bald crown ties with a full one and the outline
+#: of the visible side hair alone decides; most people under a hat have hair under it.
+UNSEEN_HAIR_WEIGHT = 0.25
 
 
 # ====================================================================== library
@@ -546,10 +551,13 @@ def _downsampled_orientation(theta, confidence, region, shape):
 
 
 def _check_region(region, camera) -> np.ndarray:
+    from .masks import as_mask
+
     m = np.asarray(region)
     if m.ndim != 2:
         raise InputError(f"the hair region must be a 2D mask, got shape {m.shape}")
-    m = m.astype(bool) if m.dtype == bool else m > (127 if m.dtype == np.uint8 else 0.5)
+    # The one mask convention (a 0/1 uint8 mask is hair, not empty).
+    m = as_mask(m, what="the hair region")
     if not m.any():
         from .errors import NoHairError
 
@@ -565,7 +573,8 @@ def _check_region(region, camera) -> np.ndarray:
 def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=None,
                     confidence=None, orientation_weight: float = 0.5,
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
-                    n_fine: int = 40, hidden_weight: float = 0.0) -> list[Candidate]:
+                    n_fine: int = 40, hidden_weight: float = 0.0,
+                    unseen=None) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -596,6 +605,10 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         strand (in units of 10 cm) of the candidate's segments the head hides.  A front
         view cannot tell a buzz cut from a bun or a ponytail hidden behind the head;
         with this term the near-ties go to the shorter hairstyle.  0 (default) is off.
+    unseen : ndarray (H, W), optional
+        Pixels where something in front (a hat) hides whatever is behind it: the photo
+        says neither hair nor background there, so outlines inside it (the candidate's)
+        or along it (the region's, where the hair goes under the hat) are not compared.
 
     Returns
     -------
@@ -615,11 +628,12 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         raise InputError("the retrieval library was built on another head; build one for "
                          "this head with build_retrieval_library(head)")
     target = _check_region(region, camera)
+    unseen = _check_unseen(unseen, target)
     photo = (theta, confidence)
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
     coarse = _score(library, range(len(library)), head, camera, target, (None, None),
-                    max(32, work_side // 2), orientation_weight, hidden_weight)
+                    max(32, work_side // 2), orientation_weight, hidden_weight, unseen)
     target_class = coarse.pop("target_class")
     classes = {c.index: c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
@@ -627,7 +641,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     chosen = sorted(near or coarse["candidates"], key=lambda c: (c.score, c.index))
     fine_ids = [c.index for c in chosen[:max(1, int(n_fine))]]
     fine = _score(library, fine_ids, head, camera, target, photo, work_side,
-                  orientation_weight, hidden_weight)["candidates"]
+                  orientation_weight, hidden_weight, unseen)["candidates"]
     for c in fine:  # the length class of the coarse pass decided the filter
         c.length_class = classes[c.index]
     rest = [c for c in chosen[len(fine_ids):]]
@@ -647,8 +661,53 @@ def _hidden_length(points: np.ndarray, camera, occluder) -> float:
     return float((seg * (hidden[:, 1:] & hidden[:, :-1])).sum() / max(n_str, 1))
 
 
+def _check_unseen(unseen, target: np.ndarray) -> np.ndarray | None:
+    """``unseen`` as a bool mask of the region's size, without the region; None if empty."""
+    if unseen is None:
+        return None
+    from .masks import as_mask
+
+    mask = as_mask(unseen, target.shape, what="the unseen mask") & ~target
+    return mask if mask.any() else None
+
+
+def unseen_band(unseen: np.ndarray | None, shape, radius: int) -> np.ndarray | None:
+    """``unseen`` resized to ``shape`` (rows, cols) and dilated by ``radius`` pixels.
+
+    The outlines compared against a hair region skip this band: along a hat's edge the
+    region's outline is where the hair goes under the hat, not where it ends.
+    """
+    import cv2
+
+    if unseen is None:
+        return None
+    small = cv2.resize(unseen.astype(np.uint8), (int(shape[1]), int(shape[0])),
+                       interpolation=cv2.INTER_NEAREST) > 0
+    if radius > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1,) * 2)
+        small = cv2.dilate(small.astype(np.uint8), kernel) > 0
+    return small
+
+
+def _scalp_under(unseen: np.ndarray, head, camera, scale: float, shape):
+    """Work-scale pixels ``(rows, cols)`` of the camera-facing scalp roots under ``unseen``
+    (None when there are none)."""
+    facing = np.asarray(head.root_normals, np.float64) @ camera.view_direction > 0.0
+    uv = camera.project(np.asarray(head.roots, np.float64)[facing])
+    iu, iv = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
+    h, w = unseen.shape
+    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+    iu, iv = iu[inside], iv[inside]
+    under = unseen[iv, iu]
+    if not under.any():
+        return None
+    rows = np.clip(np.round(iv[under] * scale).astype(np.int64), 0, shape[0] - 1)
+    cols = np.clip(np.round(iu[under] * scale).astype(np.int64), 0, shape[1] - 1)
+    return rows, cols
+
+
 def _score(library, indices, head, camera, target, photo, work_side, orientation_weight,
-           hidden_weight=0.0):
+           hidden_weight=0.0, unseen=None):
     import cv2
 
     h, w = target.shape
@@ -661,7 +720,11 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
     occluder = HeadOccluder(head, camera, shape, scale)
     lm = camera.project(head.landmarks) * scale
     ocular = max(1e-6, float(np.linalg.norm(lm[36] - lm[45])))
+    skip = unseen_band(unseen, shape, 2)
+    under_hat = None if unseen is None else _scalp_under(unseen, head, camera, scale, shape)
     target_edge = _boundary(small)
+    if skip is not None:
+        target_edge &= ~skip
     if not target_edge.any():
         raise NoHairError(f"the hair region has no outline at the {shape[1]}x{shape[0]} px "
                           "retrieval scale (too small to rank hairstyles against)")
@@ -678,6 +741,8 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
             mask, th = hair_silhouette(library.points[i], camera, shape, scale=scale,
                                        occluder=occluder, with_orientation=True)
         edge = _boundary(mask)
+        if skip is not None:
+            edge &= ~skip
         if not edge.any():
             bd = float(np.hypot(*shape))
         else:
@@ -692,6 +757,8 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
         e = library.entries[i]
         prior = (hidden_weight * _hidden_length(library.points[i], camera, occluder) / 0.1
                  if hidden_weight > 0 else 0.0)
+        if under_hat is not None:
+            prior += UNSEEN_HAIR_WEIGHT * float(1.0 - mask[under_hat].mean())
         out.append(Candidate(int(i), e["family"], int(e["seed"]), dict(e["params"]),
                              bd / ocular + orientation_weight * ang / 90.0 + prior,
                              bd / ocular, ang, length_class(mask, lm)))

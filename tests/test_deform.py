@@ -154,6 +154,37 @@ def test_fitted_refills_the_strands_a_receding_hairline_drops(fitted_case, diffu
     assert len(np.unique(roots, axis=0)) == 600
 
 
+def test_hair_under_a_hat_is_kept_and_fitted_from_the_prior(fitted_case, diffusion_head):
+    """A hat over the top of the hair (``unseen``): the photo shows neither hair nor
+    background there, so the clip keeps what grows under it and the fitted hairstyle
+    covers the crown, where with the hat taken for background the crown is bald."""
+    from struct2hair.fitted import clip_to_region, fit_hairstyle
+
+    result, region, camera = fitted_case
+    rows = np.flatnonzero(region.any(axis=1))
+    hat = np.zeros_like(region)
+    hat[:rows[0] + (rows[-1] - rows[0]) // 3] = True
+    visible = region & ~hat
+    full, _ = clip_to_region(result.strands, camera, region, diffusion_head)
+    as_background, report = clip_to_region(result.strands, camera, visible, diffusion_head)
+    under_hat, hat_report = clip_to_region(result.strands, camera, visible, diffusion_head,
+                                           unseen=hat)
+    assert report["dropped"] > 100
+    assert hat_report["dropped"] <= 0.01 * len(result.strands)
+    assert abs(under_hat.lengths().sum() - full.lengths().sum()) < 0.02 * full.lengths().sum()
+    lib = build_retrieval_library(diffusion_head, count=6, n_strands=150, n_points=16,
+                                  families=("bob", "bald_sides", "side_part"), progress=False)
+    fits = {name: fit_hairstyle(visible, camera, diffusion_head, lib, n_strands=600,
+                                n_guides=200, seed=3, unseen=unseen)
+            for name, unseen in (("background", None), ("hat", hat))}
+    crown = {name: hair_region_mask(render_ground_truth(fit.strands, camera.P, 256,
+                                                        head=diffusion_head).mask)
+             for name, fit in fits.items()}
+    assert (crown["hat"] & hat & region).sum() > 0.8 * (hat & region).sum()
+    assert (crown["background"] & hat & region).sum() < 0.3 * (hat & region).sum()
+    assert fits["hat"].candidates[0]["family"] != "bald_sides"
+
+
 def test_clip_cuts_a_planted_stray(diffusion_head):
     from struct2hair.fitted import clip_to_region
 
