@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .masks import as_mask
 from .strands import Strands
 
 __all__ = [
@@ -126,7 +127,8 @@ def _field_arrays(field, mask=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         if mask.shape != theta.shape:
             raise InputError(f"mask of shape {mask.shape} does not match the orientation "
                              f"field of shape {theta.shape}")
-        valid &= mask.astype(bool) if mask.dtype == bool else (mask > 0.5)
+        # The one mask convention: bool, 0/1, 0/255 or alpha, cut at half coverage.
+        valid &= as_mask(mask, what="the tracing mask")
     return theta, np.where(np.isfinite(conf), conf, 0.0).astype(np.float32), valid
 
 

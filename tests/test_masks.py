@@ -62,14 +62,19 @@ def _png(arr: np.ndarray) -> bytes:
 def test_every_loader_and_stage_gets_the_same_mask():
     """Each consumer of a mask gives one answer for the four forms (before, a 0/1 uint8 mask
     was empty for the orientation and relief stages and 'empty' for mask_to_trimap, and the
-    0.01 haze counted as hair in mask_iou / trimap_from_mask / hair_region_mask)."""
+    0.01 haze counted as hair in mask_iou / trimap_from_mask / hair_region_mask; the
+    retrieval region and the tracing mask had rules of their own)."""
     from struct2hair import orientation, relief
     from struct2hair.hair_region import hair_region
     from struct2hair.pipeline import _region_mask
     from struct2hair.sketch import _region_mask as sketch_region_mask
 
+    from struct2hair.retrieval import _check_region
+    from struct2hair.tracing import trace_strands
+
     m = _hair_mask()
     img = _striped_portrait()
+    field = orientation.orientation_map(img, m, method="sobel", refine_passes=0)
     results: dict[str, list] = {}
     for name, form in _forms(m).items():
         out = [
@@ -83,6 +88,8 @@ def test_every_loader_and_stage_gets_the_same_mask():
             mask_iou(form, m),
             trimap_from_mask(form, band=3),
             hair_region_mask(form, radius=2),
+            _check_region(form, None),
+            trace_strands(field, mask=form, seed_spacing=8).points,
         ]
         if form.dtype == np.uint8:
             out.append(load_mask(_png(form)) >= 0.5)  # the same mask saved as a PNG file
