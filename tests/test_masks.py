@@ -67,9 +67,8 @@ def test_every_loader_and_stage_gets_the_same_mask():
     from struct2hair import orientation, relief
     from struct2hair.hair_region import hair_region
     from struct2hair.pipeline import _region_mask
-    from struct2hair.sketch import _region_mask as sketch_region_mask
-
     from struct2hair.retrieval import _check_region
+    from struct2hair.sketch import _region_mask as sketch_region_mask
     from struct2hair.tracing import trace_strands
 
     m = _hair_mask()
