@@ -624,6 +624,12 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         | (rel_up < -0.5 - 3.0)
     fringe = oval & (rel_up > 0.2)  # hair may cover the upper forehead
     candidate = person & ((~oval & ~neck & ~too_far) | fringe)
+    if np.count_nonzero(person & oval) < _PERSON_MIN_FACE * np.count_nonzero(oval):
+        # The segmentation lost the person whose face it should hold (seen with a hat
+        # drawn over a rendered head): "no hair" would then read as a bald head.
+        raise NoHairError("the person could not be told from the background (the person "
+                          "segmentation misses the face), so the hair cannot be found; give "
+                          "a hair mask or trimap", details={"person_lost": True})
     if not candidate.any():
         raise NoHairError("no part of the person lies outside the face: no hair to find")
 
@@ -1060,6 +1066,10 @@ def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
     rim = cv2.dilate(oval.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
     keep = np.unique(labels[rim & skin])
     return np.isin(labels, keep[keep > 0])
+
+
+#: Share of the face oval the person mask must cover to be trusted.
+_PERSON_MIN_FACE = 0.5
 
 
 def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:

@@ -442,9 +442,10 @@ class Pipeline:
                 region = hair_region(image, trimap=trimap_arr, mask=mask_arr)
             except NoHairError as exc:
                 # The automatic path finds no hair on a bald head: not an error; hair
-                # hidden under headwear (a cap over thin side hair) stays no_hair.
+                # hidden under headwear (a cap over thin side hair) stays no_hair, and so
+                # does a person the segmentation lost (that is not a bald head either).
                 if trimap_arr is not None or mask_arr is not None \
-                        or exc.details.get("headwear_px"):
+                        or exc.details.get("headwear_px") or exc.details.get("person_lost"):
                     raise
                 region, no_hair = None, str(exc)
             if region is not None:

@@ -402,3 +402,20 @@ def test_a_hat_on_a_head_without_visible_hair_is_no_hair_naming_the_headwear(syn
     with pytest.raises(NoHairError, match="excluded as headwear") as info:
         hair_region(with_hat)
     assert info.value.details["headwear_px"] > 0.5 * hat.sum()
+
+
+def test_a_person_the_segmentation_loses_is_no_hair_not_bald(synthetic_bob, monkeypatch):
+    """When the person segmentation comes back without the face (mediapipe's selfie model
+    did so on a rendered head with a hat drawn on), the error says so, and the pipeline
+    keeps it as ``no_hair`` instead of reconstructing a bald head."""
+    from struct2hair import hair_region as module
+    from struct2hair.pipeline import Pipeline
+
+    image, _, _ = synthetic_bob
+    monkeypatch.setattr(module, "_person_mask",
+                        lambda img: np.zeros(img.shape[:2], np.float32))
+    with pytest.raises(NoHairError, match="could not be told from the background") as info:
+        hair_region(image)
+    assert info.value.details == {"person_lost": True}
+    with pytest.raises(NoHairError, match="could not be told from the background"):
+        Pipeline(options={"n_strands": 1000, "method": "fitted"}).run(image)
