@@ -244,7 +244,7 @@ def run_constants(ctx: Context) -> str:
     the evaluation's own seed range (the painted-face calibration)."""
     import inspect
 
-    from struct2hair import hair_region, orientation, render
+    from struct2hair import hair_region, orientation, render, retrieval
     from struct2hair.camera import camera_from_landmarks
     from struct2hair.eval_set import eval_camera, trimap_from_mask
     from struct2hair.landmarks import detect_landmarks
@@ -326,6 +326,14 @@ def run_constants(ctx: Context) -> str:
          "38 synthetic tuning cases (`benchmarks/fitted_eval.py --set tune`, master seed 1)",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
          "were not tuned on"],
+        [f"`retrieval.UNSEEN_HAIR_WEIGHT` = {retrieval.UNSEEN_HAIR_WEIGHT} (prior that a hat "
+         "is worn over hair)",
+         "set on principle (a quarter of the score scale), then checked on 8 synthetic "
+         "tune-set portraits with a drawn hat (neutral there: side IoU -0.004, length "
+         "-2 mm against no prior)",
+         "**added after looking at the fedora photo's ranking (masked/celeb1k_28438, a "
+         "reported case)**, where without it a bald-crowned hairstyle wins under the hat; "
+         "its value was not varied on it"],
         [f"`orientation.DEFAULT_WAVELENGTH` = {orientation.DEFAULT_WAVELENGTH} px",
          "`benchmarks/orientation_filters.py` (synthetic concentric circles)",
          "not a reported case"],
