@@ -623,7 +623,13 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     too_far = (below_chin & (np.abs(rel_side) > 1.6)) | (~below_chin & outside_head) \
         | (rel_up < -0.5 - 3.0)
     fringe = oval & (rel_up > 0.2)  # hair may cover the upper forehead
-    candidate = person & ((~oval & ~neck & ~too_far) | fringe)
+    # A side-swept fringe or a lock falls lower, over an eye or a cheek: the oval down
+    # to the nose base, less the brows, eyes and lips (as dark as hair), may be hair
+    # where the colour alone says so, joined to the hairline (below).
+    features = _face_features(face, (h, w), fh) if refine else np.zeros((h, w), bool)
+    low_fringe = _low_fringe_zone(face, oval, rel_up, rel_side, features) & ~fringe \
+        if refine else np.zeros((h, w), bool)
+    candidate = person & ((~oval & ~neck & ~too_far) | fringe | low_fringe)
     if not candidate.any():
         raise NoHairError("no part of the person lies outside the face: no hair to find")
 
@@ -713,6 +719,9 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     is_hair[candidate] = hair_score + prior > other_score
     confident = np.zeros((h, w), bool)
     confident[candidate] = hair_score > other_score + _SKIN_MARGIN
+    # Over the face below the forehead skin is the rule: only a clear hair colour (by
+    # _SKIN_MARGIN, without the prior) counts.
+    is_hair &= ~low_fringe | confident
     is_hair = _fringe_from_hairline(is_hair, oval, rel_up > 0.35)
     # Below the chin keep only the hair that hangs from the hair beside the face.
     is_hair = _hanging_hair(is_hair, below_chin, max(1, int(round(0.015 * fw))))
@@ -774,8 +783,9 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
     neighbouring pixels agree unless the image has an edge between them, and re-fits
     the hair / not-hair mixtures to the region it finds.  Hard labels where the face
     tells us: the inner face (eyes, nose, mouth), the throat and the clothes below the
-    chin and everything far from the head are not hair; the core of the hair found
-    above the face is hair.  Everything else is only "probably" what the colour said.
+    chin and everything far from the head are not hair, except what the colour labels
+    found there (a fringe or lock over the face); the core of the hair found above the
+    face is hair.  Everything else is only "probably" what the colour said.
     """
     h, w = hair.shape
     k = max(3, int(round(0.06 * face_height)) | 1)
@@ -785,7 +795,9 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
     core = cv2.erode(hair.astype(np.uint8), disk).astype(bool) & ~oval
     anchor = core & cv2.dilate(seed_hair.astype(np.uint8), disk).astype(bool)
     gc[anchor] = cv2.GC_FGD
-    inner_face = cv2.erode(oval.astype(np.uint8), disk).astype(bool) & (rel_up < 0.3)
+    # The inner face is not hair, except where the colour labels found a fringe over it
+    # (before, a fringe below the forehead's top was removed whatever its colour).
+    inner_face = cv2.erode(oval.astype(np.uint8), disk).astype(bool) & (rel_up < 0.3) & ~hair
     throat = (rel_up < -0.5) & (rel_up > -1.2) & (np.abs(rel_side) < 0.25)
     clothes = (rel_up < -0.8) & (np.abs(rel_side) < 0.45) & ~hair
     near_person = cv2.dilate(person.astype(np.uint8), disk, iterations=2).astype(bool)
@@ -975,6 +987,44 @@ def _ear_zone(face, oval, rel_up, rel_side) -> np.ndarray:
     height = (rel_up >= bottom) & (rel_up <= top)
     beside = np.abs(rel_side) <= float(jaw.max()) + _EAR_REACH
     return height & beside & ~oval
+
+
+#: A fringe or lock over the face is looked for down to the nose base (iBUG 33), outside
+#: the brows, eyes and lips grown by this many face heights.
+_FRINGE_FEATURE_MARGIN = 0.03
+_IBUG_EYES = (tuple(range(36, 42)), tuple(range(42, 48)))
+_IBUG_BROW_LINES = (tuple(range(17, 22)), tuple(range(22, 27)))
+_IBUG_LIPS = tuple(range(48, 60))
+
+
+def _face_features(face, shape, face_height) -> np.ndarray:
+    """The brows, eyes and lips of the face mesh (iBUG points through
+    :data:`~struct2hair.landmarks.MESH_TO_IBUG`), grown by ``_FRINGE_FEATURE_MARGIN``
+    face heights: inside the oval, what is as dark as hair without being hair.  Empty
+    without the mesh points."""
+    features = np.zeros(shape, np.uint8)
+    if face.points is None:
+        return features.astype(bool)
+    from .landmarks import MESH_TO_IBUG
+
+    pts = face.points[list(MESH_TO_IBUG)]
+    thick = max(1, int(round(2 * _FRINGE_FEATURE_MARGIN * face_height)))
+    for idx in _IBUG_EYES + (_IBUG_LIPS,):
+        cv2.fillPoly(features, [np.round(pts[list(idx)]).astype(np.int32)], 1)
+    for idx in _IBUG_BROW_LINES:
+        cv2.polylines(features, [np.round(pts[list(idx)]).astype(np.int32)], False, 1, thick)
+    k = 2 * max(1, int(round(_FRINGE_FEATURE_MARGIN * face_height))) + 1
+    return cv2.dilate(features, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+
+
+def _low_fringe_zone(face, oval, rel_up, rel_side, features) -> np.ndarray:
+    """Where hair may fall over the face below the forehead: the oval from its upper
+    fringe band (``rel_up`` 0.2) down to the nose base (iBUG 33), less ``features``
+    (:func:`_face_features`).  Empty without the mesh points."""
+    if face.points is None:
+        return np.zeros(oval.shape, bool)
+    up, _ = _ibug_frame(face, rel_up, rel_side)
+    return oval & (rel_up <= 0.2) & (rel_up >= float(up[_IBUG_NOSE_BASE])) & ~features
 
 
 def _ibug_frame(face, rel_up, rel_side):

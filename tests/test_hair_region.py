@@ -402,3 +402,45 @@ def test_a_hat_on_a_head_without_visible_hair_is_no_hair_naming_the_headwear(syn
     with pytest.raises(NoHairError, match="excluded as headwear") as info:
         hair_region(with_hat)
     assert info.value.details["headwear_px"] > 0.5 * hat.sum()
+
+
+def _paint_lock_beside_the_eye(image, truth):
+    """A lock of the render's own hair falling from the hairline past the outer corner of
+    the left eye (in the picture) to the nose base's height: (portrait, lock mask, the
+    other eye's box)."""
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    size = image.shape[0]
+    lm = eval_camera(size).project(standard_head().landmarks)
+    x = lm[36, 0] - 0.025 * size  # beside the eye's outer corner
+    top, bottom = (x + 0.03 * size, lm[19, 1] - 0.12 * size), (x, lm[33, 1])
+    lock = np.zeros(truth.shape, np.uint8)
+    cv2.line(lock, tuple(int(v) for v in top), tuple(int(v) for v in bottom), 1,
+             int(0.035 * size))
+    lock = lock.astype(bool) & ~truth
+    # Strand texture and colour from the bob's side hair on the same row, moved across.
+    painted = image.copy()
+    for r in np.flatnonzero(lock.any(axis=1)):
+        side = np.flatnonzero(truth[r, : truth.shape[1] // 2])
+        cols = np.flatnonzero(lock[r])
+        assert side.size >= 4, "the lock's rows must have side hair to copy"
+        painted[r, cols] = image[r, side[(cols - cols[0]) % side.size]]
+    other = lm[42:48]
+    box = (slice(int(other[:, 1].min()) - 2, int(other[:, 1].max()) + 3),
+           slice(int(other[:, 0].min()) - 2, int(other[:, 0].max()) + 3))
+    return painted, lock, box
+
+
+def test_a_lock_over_the_face_is_hair():
+    """Hair falling from the hairline over the temple and the cheek, inside the face oval
+    below the forehead: where its colour alone says hair (by 2 nats) and it is joined to
+    the hairline it is hair (the code before looked for a fringe only above the eyes, and
+    the graph cut's "inner face" label removed what the colour had found there)."""
+    image, truth = _render("bob", "#5c3d26", 0.0, (190, 200, 210))
+    painted, lock, other_eye = _paint_lock_beside_the_eye(image, truth)
+    region = hair_region(painted)
+    lower = lock & (np.arange(lock.shape[0])[:, None] > np.median(np.nonzero(lock)[0]))
+    assert (region.mask & lower).sum() > 0.8 * lower.sum()  # measured 1.0 (before: 0.006)
+    assert not region.mask[other_eye].any()  # the uncovered eye stays skin
+    assert iou(region.mask, truth | lock) > 0.9  # measured 0.94 (before: 0.87)
