@@ -738,8 +738,16 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far | ~person,
                               fh)
         is_hair &= ~bare
+        # What the colour alone calls hair by _SKIN_MARGIN beside the face, and has the
+        # strand texture bare skin lacks, the cut may not remove: it took the light or
+        # shaded ends of hair for the background.  Not under headwear: the hair model
+        # then knows only the temples, often shaded skin (a bald head under a hat).
+        sure = None
+        if headwear_model is None:
+            smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
+            sure = confident & ~oval & ~bare & ~smooth
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
-                                    rel_up, rel_side, too_far | bare | headwear, fh)
+                                    rel_up, rel_side, too_far | bare | headwear, fh, sure=sure)
         zone = _ear_zone(face, oval, rel_up, rel_side)
         # The hair the ears are compared with is sampled away from them: the
         # temples' seeds hold ear pixels, which a hair model would call hair.
@@ -776,7 +784,7 @@ _GRABCUT_FACE_PX = 100.0
 
 
 def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_far,
-                      face_height) -> np.ndarray:
+                      face_height, sure=None) -> np.ndarray:
     """GrabCut (Rother et al. 2004) started from the colour classification.
 
     The colour models above label pixels one by one; the graph cut makes the labels of
@@ -785,7 +793,8 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
     tells us: the inner face (eyes, nose, mouth), the throat and the clothes below the
     chin and everything far from the head are not hair, except what the colour labels
     found there (a fringe or lock over the face); the core of the hair found above the
-    face is hair.  Everything else is only "probably" what the colour said.
+    face, and the colour labels' hair that ``sure`` vouches for, are hair.  Everything
+    else is only "probably" what the colour said.
     """
     h, w = hair.shape
     k = max(3, int(round(0.06 * face_height)) | 1)
@@ -795,6 +804,8 @@ def _graph_cut_refine(img, hair, seed_hair, person, oval, rel_up, rel_side, too_
     core = cv2.erode(hair.astype(np.uint8), disk).astype(bool) & ~oval
     anchor = core & cv2.dilate(seed_hair.astype(np.uint8), disk).astype(bool)
     gc[anchor] = cv2.GC_FGD
+    if sure is not None:
+        gc[sure & hair] = cv2.GC_FGD
     # The inner face is not hair, except where the colour labels found a fringe over it
     # (before, a fringe below the forehead's top was removed whatever its colour).
     inner_face = cv2.erode(oval.astype(np.uint8), disk).astype(bool) & (rel_up < 0.3) & ~hair
@@ -1055,11 +1066,19 @@ def _skin_patches(lab, skin_model, hair_model, region, face_height,
     local = cv2.blur(diff, (k, k)) / np.maximum(weight, 1e-6)
     out[region] = local[region] > _SKIN_MARGIN
     if smooth_ref is not None:
-        light = lab[..., 0].astype(np.float32)
-        spread = np.sqrt(np.maximum(cv2.blur(light * light, (k, k))
-                                    - cv2.blur(light, (k, k)) ** 2, 0.0))
-        out &= spread <= _BARE_SPREAD * max(float(np.median(spread[smooth_ref])), 1.0)
+        out &= _smooth_as_skin(lab, smooth_ref, face_height)
     return out
+
+
+def _smooth_as_skin(lab, smooth_ref, face_height) -> np.ndarray:
+    """Pixels whose lightness spread over a patch of ``_BARE_PATCH`` face heights is at
+    most ``_BARE_SPREAD`` times the median over ``smooth_ref`` (the face's cheeks and
+    forehead): bare skin is smooth, strands of hair make the lightness vary."""
+    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
+    light = lab[..., 0].astype(np.float32)
+    spread = np.sqrt(np.maximum(cv2.blur(light * light, (k, k))
+                                - cv2.blur(light, (k, k)) ** 2, 0.0))
+    return spread <= _BARE_SPREAD * max(float(np.median(spread[smooth_ref])), 1.0)
 
 
 def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,

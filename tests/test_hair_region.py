@@ -444,3 +444,16 @@ def test_a_lock_over_the_face_is_hair():
     assert (region.mask & lower).sum() > 0.8 * lower.sum()  # measured 1.0 (before: 0.006)
     assert not region.mask[other_eye].any()  # the uncovered eye stays skin
     assert iou(region.mask, truth | lock) > 0.9  # measured 0.94 (before: 0.87)
+
+
+def test_the_light_ends_of_hair_against_a_dark_background_are_kept():
+    """Blonde hair against a dark background: its lowest ends mix with the background, and
+    the graph cut took them for it.  What the colour alone calls hair by 2 nats beside
+    the face, with the strand texture bare skin lacks, the cut now keeps."""
+    image, truth = _render("short_straight", "#d9b373", 20.0, (40, 45, 50))
+    mask = hair_region(image).mask
+    rows = np.flatnonzero(truth.any(axis=1))
+    ends = truth.copy()
+    ends[: rows[-1] - int(0.15 * (rows[-1] - rows[0]))] = False
+    assert (mask & ends).sum() > 0.3 * ends.sum()  # measured 0.45 (before: 0.05)
+    assert (mask & truth).sum() > 0.97 * mask.sum()  # not bought with background: 0.99
