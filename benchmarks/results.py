@@ -326,6 +326,12 @@ def run_constants(ctx: Context) -> str:
          "38 synthetic tuning cases (`benchmarks/fitted_eval.py --set tune`, master seed 1)",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
          "were not tuned on"],
+        ["hair region: fringe over the face (step 3b, face-feature margin 0.03 face heights) "
+         "and hair ends kept by the cut (step 4), both off under headwear",
+         "the synthetic region set, the 2 HairNet masks, the HairStep photos and the package "
+         "samples by eye",
+         "**the step 3b gate under headwear was decided after one run on the masked/ photos** "
+         "(the fedora fell 0.486 -> 0.358 without it); nothing else was set on them"],
         [f"`retrieval.UNSEEN_HAIR_WEIGHT` = {retrieval.UNSEEN_HAIR_WEIGHT} (prior that a hat "
          "is worn over hair)",
          "set on principle (a quarter of the score scale), then checked on 8 synthetic "
