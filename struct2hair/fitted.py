@@ -16,8 +16,10 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    in proportion to its weight, seeded) and grown as the inverse-distance blend of that
    winner's three nearest deformed guides (offsets from their roots);
 5. **clip** (:func:`clip_to_region`): every strand is cut where it first shows over the
-   background (a visible point outside the hair region dilated by the matting band);
-   strands whose visible root is already outside are dropped.
+   background (a visible point outside the hair region dilated by the matting band) or
+   hangs, hidden behind the head or neck, lower than the hair the photo shows beside
+   it (:func:`hanging_limit_rows`); strands whose visible root is already outside are
+   dropped.
 
 References
 ----------
@@ -37,7 +39,8 @@ from .errors import InputError
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "clip_to_region",
-           "default_band_px", "default_snap_px", "guides_hsd", "fitted_pipeline_result"]
+           "hanging_limit_rows", "default_band_px", "default_snap_px", "guides_hsd",
+           "fitted_pipeline_result"]
 
 
 @dataclass
@@ -142,6 +145,45 @@ def default_snap_px(shape) -> int:
     return max(1, int(round(0.006 * max(int(shape[0]), int(shape[1])))))
 
 
+def hanging_limit_rows(allowed, head_mask, camera, head) -> np.ndarray:
+    """The lowest image row, per column, down to which hair hidden by the head may hang.
+
+    Hair behind the head or neck cannot hang lower than the hair the photo shows beside
+    it: long hair behind the shoulders shows on both sides of the neck, and a bob that
+    ends at the ear shows ending there.  So a column's limit is the lowest row of
+    ``allowed`` within half the head's silhouette width of it (a head's width of columns
+    spans from behind the neck to the hair beside it), and never above the lowest
+    scalp root, where hair still grows.
+
+    Parameters
+    ----------
+    allowed : ndarray (H, W) bool
+        Where hair may show (the hair region dilated by the clip's band).
+    head_mask : ndarray (H, W) bool
+        The head's silhouette (:attr:`~struct2hair.retrieval.HeadOccluder.mask`).
+    camera : AffineCamera
+    head : Head
+
+    Returns
+    -------
+    ndarray (W,) int64
+        Image rows (pixels, v down); a point hidden by the head with a larger row in its
+        column hangs below the photo's hair.
+    """
+    from scipy.ndimage import maximum_filter1d
+
+    from .retrieval import project_points
+
+    h, w = allowed.shape
+    any_hair = allowed.any(axis=0)
+    lowest = np.where(any_hair, h - 1 - np.argmax(allowed[::-1], axis=0), -1)
+    columns = np.flatnonzero(head_mask.any(axis=0))
+    reach = (int(columns[-1] - columns[0] + 1) // 2) if columns.size else 0
+    lowest = maximum_filter1d(lowest, size=2 * reach + 1, mode="constant", cval=-1)
+    root_rows = project_points(camera, head.roots)[0][:, 1]
+    return np.maximum(lowest, int(np.ceil(root_rows.max()))).astype(np.int64)
+
+
 def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None,
                    snap_px: int | None = None) -> tuple[Strands, dict]:
     """Cut every strand where it first shows over the portrait's background.
@@ -154,8 +196,13 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     the image plane with its depth kept, to the nearest allowed pixel (and back out of
     the head): a long strand that strays a few pixels over the outline keeps its length
     instead of losing everything below the stray.
-    Each strand keeps the points before its first point still over the background; a
-    strand left with fewer than two points is dropped.
+    A point the head hides *hangs* when it lies lower in the image than any hair the
+    region shows within half the head's width of its column, and lower than the
+    lowest scalp root (:func:`hanging_limit_rows`): the photo would show such hair
+    beside the neck or below the hair it ends with, so a retrieved hairstyle longer than
+    the photo's hair does not hang on behind the neck.
+    Each strand keeps the points before its first point still over the background or
+    hanging; a strand left with fewer than two points is dropped.
 
     Parameters
     ----------
@@ -174,7 +221,8 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     strands : Strands
     report : dict
         ``{"cut": strands shortened, "dropped": strands removed, "snapped": points moved
-        onto the region, "band_px": band}``.
+        onto the region, "hanging": hidden points hanging below the photo's hair,
+        "band_px": band}``.
     """
     import cv2
 
@@ -190,7 +238,9 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))
         allowed = cv2.dilate(mask.astype(np.uint8), kernel) > 0
     occluder = HeadOccluder(head, camera, (h, w), 1.0)
+    limit = hanging_limit_rows(allowed, occluder.mask, camera, head) + band
     bad = np.empty(len(strands.points), bool)
+    hanging = np.zeros(len(strands.points), bool)
     # Point by point, in blocks that keep the temporaries small.
     for s in range(0, len(bad), _CLIP_POINTS):
         uv, depth = project_points(camera, strands.points[s:s + _CLIP_POINTS])
@@ -201,12 +251,16 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         # Beyond the image frame the photo shows nothing either way: not background.
         ok = ~inside
         ok[inside] = allowed[iv[inside], iu[inside]]
-        bad[s:s + _CLIP_POINTS] = ~hidden & ~ok
+        low = np.zeros_like(inside)
+        low[inside] = iv[inside] > limit[iu[inside]]
+        hanging[s:s + _CLIP_POINTS] = hidden & low
+        bad[s:s + _CLIP_POINTS] = (~hidden & ~ok) | hanging[s:s + _CLIP_POINTS]
     n = len(strands)
     begin, end = strands.offsets[:-1], strands.offsets[1:]
     snap = default_snap_px(mask.shape) if snap_px is None else int(snap_px)
     points = strands.points
-    moved = np.flatnonzero(bad) if snap > 0 else np.zeros(0, np.int64)
+    # Hanging points are hidden: no pixel of the region is theirs to be moved onto.
+    moved = np.flatnonzero(bad & ~hanging) if snap > 0 else np.zeros(0, np.int64)
     # Roots stay where they grow.
     moved = moved[~np.isin(moved, begin)]
     if moved.size:
@@ -245,7 +299,7 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
                   np.concatenate([[0], np.cumsum(lengths)]))
     report = {"cut": int(np.count_nonzero((keep < strands.counts) & survive)),
               "dropped": int(n - np.count_nonzero(survive)), "snapped": int(moved.size),
-              "band_px": band}
+              "hanging": int(np.count_nonzero(hanging)), "band_px": band}
     return out, report
 
 

@@ -145,7 +145,7 @@ def test_clip_cuts_a_planted_stray(diffusion_head):
            int(uv[:, 0].min()) - 3:int(uv[:, 0].max()) + 4] = True
     out, report = clip_to_region(strands, camera, region, diffusion_head, band_px=0,
                                  snap_px=0)
-    assert report == {"cut": 1, "dropped": 0, "snapped": 0, "band_px": 0}
+    assert report == {"cut": 1, "dropped": 0, "snapped": 0, "hanging": 0, "band_px": 0}
     # Cut where it leaves the box, before the sideways part: a prefix of the path.
     n = int(out.counts[0])
     assert 5 <= n < 25 and np.allclose(out.points, path[:n])
@@ -191,6 +191,48 @@ def test_clip_moves_a_small_stray_back_and_keeps_the_strand_long(diffusion_head)
     np.testing.assert_allclose(kept.points[:35], stray[:35])
 
 
+def test_clip_cuts_hidden_hair_hanging_below_the_photos_hair(diffusion_head):
+    """A strand hanging straight down behind the neck, hidden from the camera all the
+    way, is cut below the lowest hair the region shows beside the head (a short cut
+    ending at the ears), and kept whole when the region shows hair beside the neck
+    down past its tip (long hair over the shoulders)."""
+    from struct2hair.fitted import clip_to_region, hanging_limit_rows
+    from struct2hair.retrieval import HeadOccluder
+
+    camera = eval_camera(200)
+    head = diffusion_head
+    back = head.roots[:, 2] < np.percentile(head.roots[:, 2], 5)
+    i = int(np.flatnonzero(back)[np.argmin(head.roots[back, 1])])  # the lowest nape root
+    root = head.roots[i].astype(np.float64)
+    # 2 cm back from the nape, then 20 cm straight down behind the neck.
+    path = np.vstack([root + [0, 0, -0.002 * k] for k in range(10)]
+                     + [root + [0, -0.005 * k, -0.02] for k in range(1, 41)])
+    occluder = HeadOccluder(head, camera, (200, 200))
+    uv = camera.project(path)
+    assert occluder.hidden(uv, camera.depth(path)).all()  # the photo never sees it
+    # Short hair: the hair around the crown reaches down to the ears (the nape roots'
+    # row), nothing lower anywhere.
+    nape_row = int(np.ceil(camera.project(head.roots)[:, 1].max()))
+    short = occluder.mask.copy()
+    short[nape_row + 1:] = False
+    short &= ~cv2.erode(occluder.mask.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
+    assert hanging_limit_rows(short, occluder.mask, camera, head).max() == nape_row
+    strands = Strands.from_list([path])
+    out, report = clip_to_region(strands, camera, short, head, band_px=0)
+    n = int(out.counts[0])
+    assert report["cut"] == 1 and report["hanging"] == np.count_nonzero(uv[:, 1] > nape_row + 0.5)
+    np.testing.assert_allclose(out.points, path[:n].astype(np.float32))
+    assert uv[n - 1, 1] <= nape_row + 0.5 < uv[n, 1]
+    # Long hair: the region also shows hair beside the neck down to the frame's bottom
+    # within half a head's width of the strand, so nothing hangs.
+    long = short.copy()
+    u0 = int(round(uv[0, 0]))
+    long[nape_row:, u0 - 40:u0 - 25] = True
+    out, report = clip_to_region(strands, camera, long, head, band_px=0)
+    assert report["hanging"] == 0 and report["cut"] == 0
+    np.testing.assert_allclose(out.points, path.astype(np.float32))
+
+
 def test_silhouette_of_an_array_and_of_strands_agree(bob):
     camera = eval_camera(128)
     arr = bob.points.reshape(len(bob), -1, 3)
@@ -202,11 +244,13 @@ def test_silhouette_of_an_array_and_of_strands_agree(bob):
 
 def _clip_reference(strands, camera, region, head, band):
     """clip_to_region strand by strand, as its docstring states it."""
+    from struct2hair.fitted import hanging_limit_rows
     from struct2hair.retrieval import HeadOccluder
 
     allowed = cv2.dilate(region.astype(np.uint8), cv2.getStructuringElement(
         cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))) > 0
     occluder = HeadOccluder(head, camera, region.shape, 1.0)
+    limit = hanging_limit_rows(allowed, occluder.mask, camera, head)
     kept = []
     for s in strands:
         s = np.asarray(s, np.float64)
@@ -216,6 +260,9 @@ def _clip_reference(strands, camera, region, head, band):
         inside = (iu >= 0) & (iu < region.shape[1]) & (iv >= 0) & (iv < region.shape[0])
         shows_bg = ~hidden & inside & ~allowed[np.clip(iv, 0, region.shape[0] - 1),
                                                np.clip(iu, 0, region.shape[1] - 1)]
+        # Hidden points lower than the hair beside them (hanging_limit_rows) end it too.
+        hangs = hidden & inside & (iv > limit[np.clip(iu, 0, region.shape[1] - 1)] + band)
+        shows_bg |= hangs
         n = int(np.argmax(shows_bg)) if shows_bg.any() else len(s)
         if n >= 2:
             kept.append(s[:n])
