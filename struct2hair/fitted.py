@@ -17,8 +17,8 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    winner's three nearest deformed guides (offsets from their roots);
 5. **clip** (:func:`clip_to_region`): every strand is cut where it first shows over the
    background (a visible point outside the hair region dilated by the matting band) or
-   hangs, hidden behind the head or neck, lower than the hair the photo shows beside
-   it (:func:`hanging_limit_rows`); strands whose visible root is already outside are
+   hangs, hidden behind the neck, lower than the chin and than the hair the photo shows
+   beside it (:func:`hanging_limit_rows`); strands whose visible root is already outside are
    dropped.
 
 References
@@ -148,12 +148,13 @@ def default_snap_px(shape) -> int:
 def hanging_limit_rows(allowed, head_mask, camera, head) -> np.ndarray:
     """The lowest image row, per column, down to which hair hidden by the head may hang.
 
-    Hair behind the head or neck cannot hang lower than the hair the photo shows beside
-    it: long hair behind the shoulders shows on both sides of the neck, and a bob that
-    ends at the ear shows ending there.  So a column's limit is the lowest row of
-    ``allowed`` within half the head's silhouette width of it (a head's width of columns
-    spans from behind the neck to the hair beside it), and never above the lowest
-    scalp root, where hair still grows.
+    Hair behind the neck cannot hang lower than the hair the photo shows beside it:
+    long hair behind the shoulders shows on both sides of the neck, and a bob that ends
+    at the ear shows ending there.  So a column's limit is the lowest row of ``allowed``
+    within half the head's silhouette width of it (a head's width of columns spans from
+    behind the neck to the hair beside it), and never above the chin (landmark 8) or the
+    lowest scalp root: above the chin the skull and face hide the hair, and nape hair
+    behind them is the photo's to neither confirm nor deny.
 
     Parameters
     ----------
@@ -180,8 +181,8 @@ def hanging_limit_rows(allowed, head_mask, camera, head) -> np.ndarray:
     columns = np.flatnonzero(head_mask.any(axis=0))
     reach = (int(columns[-1] - columns[0] + 1) // 2) if columns.size else 0
     lowest = maximum_filter1d(lowest, size=2 * reach + 1, mode="constant", cval=-1)
-    root_rows = project_points(camera, head.roots)[0][:, 1]
-    return np.maximum(lowest, int(np.ceil(root_rows.max()))).astype(np.int64)
+    rows = project_points(camera, np.vstack([head.roots, head.landmarks[8:9]]))[0][:, 1]
+    return np.maximum(lowest, int(np.ceil(rows.max()))).astype(np.int64)
 
 
 def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None,
@@ -197,10 +198,10 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     the head): a long strand that strays a few pixels over the outline keeps its length
     instead of losing everything below the stray.
     A point the head hides *hangs* when it lies lower in the image than any hair the
-    region shows within half the head's width of its column, and lower than the
-    lowest scalp root (:func:`hanging_limit_rows`): the photo would show such hair
-    beside the neck or below the hair it ends with, so a retrieved hairstyle longer than
-    the photo's hair does not hang on behind the neck.
+    region shows within half the head's width of its column, and lower than the chin
+    (:func:`hanging_limit_rows`): the photo would show such hair beside the neck or
+    below the hair it ends with, so a retrieved hairstyle longer than the photo's hair
+    does not hang on behind the neck.
     Each strand keeps the points before its first point still over the background or
     hanging; a strand left with fewer than two points is dropped.
 

@@ -193,9 +193,9 @@ def test_clip_moves_a_small_stray_back_and_keeps_the_strand_long(diffusion_head)
 
 def test_clip_cuts_hidden_hair_hanging_below_the_photos_hair(diffusion_head):
     """A strand hanging straight down behind the neck, hidden from the camera all the
-    way, is cut below the lowest hair the region shows beside the head (a short cut
-    ending at the ears), and kept whole when the region shows hair beside the neck
-    down past its tip (long hair over the shoulders)."""
+    way, is cut below the lowest hair the region shows beside the head (hair ending at
+    the chin), and kept whole when the region shows hair beside the neck down past its
+    tip (long hair over the shoulders)."""
     from struct2hair.fitted import clip_to_region, hanging_limit_rows
     from struct2hair.retrieval import HeadOccluder
 
@@ -210,24 +210,26 @@ def test_clip_cuts_hidden_hair_hanging_below_the_photos_hair(diffusion_head):
     occluder = HeadOccluder(head, camera, (200, 200))
     uv = camera.project(path)
     assert occluder.hidden(uv, camera.depth(path)).all()  # the photo never sees it
-    # Short hair: the hair around the crown reaches down to the ears (the nape roots'
-    # row), nothing lower anywhere.
-    nape_row = int(np.ceil(camera.project(head.roots)[:, 1].max()))
+    # Short hair: the hair around the crown reaches down to the chin's row (below the
+    # nape roots), nothing lower anywhere.
+    chin_row = int(np.ceil(camera.project(np.vstack([head.roots, head.landmarks[8:9]]))[:, 1]
+                           .max()))
+    assert chin_row == int(np.ceil(camera.project(head.landmarks[8:9])[0, 1]))
     short = occluder.mask.copy()
-    short[nape_row + 1:] = False
+    short[chin_row + 1:] = False
     short &= ~cv2.erode(occluder.mask.astype(np.uint8), np.ones((9, 9), np.uint8)).astype(bool)
-    assert hanging_limit_rows(short, occluder.mask, camera, head).max() == nape_row
+    assert hanging_limit_rows(short, occluder.mask, camera, head).max() == chin_row
     strands = Strands.from_list([path])
     out, report = clip_to_region(strands, camera, short, head, band_px=0)
     n = int(out.counts[0])
-    assert report["cut"] == 1 and report["hanging"] == np.count_nonzero(uv[:, 1] > nape_row + 0.5)
+    assert report["cut"] == 1 and report["hanging"] == np.count_nonzero(uv[:, 1] > chin_row + 0.5)
     np.testing.assert_allclose(out.points, path[:n].astype(np.float32))
-    assert uv[n - 1, 1] <= nape_row + 0.5 < uv[n, 1]
+    assert uv[n - 1, 1] <= chin_row + 0.5 < uv[n, 1]
     # Long hair: the region also shows hair beside the neck down to the frame's bottom
     # within half a head's width of the strand, so nothing hangs.
     long = short.copy()
     u0 = int(round(uv[0, 0]))
-    long[nape_row:, u0 - 40:u0 - 25] = True
+    long[chin_row:, u0 - 40:u0 - 25] = True
     out, report = clip_to_region(strands, camera, long, head, band_px=0)
     assert report["hanging"] == 0 and report["cut"] == 0
     np.testing.assert_allclose(out.points, path.astype(np.float32))
