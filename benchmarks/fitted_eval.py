@@ -152,7 +152,12 @@ def run_synthetic(args) -> None:
     folder = out / f"evalset_{args.set}"
     index = make_eval_set(folder, count=count, seed=master, size=512, head=head,
                           progress=True)
-    cases = [load_eval_case(folder / m["case"]) for m in index]
+    wanted = set(args.families.split(",")) if args.families else None
+    if wanted and not wanted <= set(FAMILIES):
+        raise SystemExit(f"unknown families: {', '.join(sorted(wanted - set(FAMILIES)))}")
+    cases = [load_eval_case(folder / m["case"]) for m in index
+             if (wanted is None or m.get("family") in wanted)
+             and (not args.cases or m["case"] in args.cases.split(","))]
     library = default_retrieval_library(head)
     seeds = {e["seed"] for e in library.entries}
     assert all(RETRIEVAL_SEED_BASE <= s < EVAL_SEED_BASE for s in seeds)
@@ -379,6 +384,10 @@ def main(argv=None) -> int:
     parser.add_argument("--strands", type=int, default=10_000)
     parser.add_argument("--estimated", action="store_true",
                         help="also with the camera estimated from the landmarks")
+    parser.add_argument("--families", default="",
+                        help="comma-separated families to run (default all)")
+    parser.add_argument("--cases", default="",
+                        help="comma-separated case names to run, e.g. case_000 (default all)")
     parser.add_argument("--no-sheet", action="store_true")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "out" / "fitted"))
     args = parser.parse_args(argv)
