@@ -254,7 +254,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   n_guides: int = 1500, combine_margin: float = 0.02,
                   band_px: int | None = None, growth: str = "interpolate",
                   cleanup: bool = False, hidden_weight: float = 0.0,
-                  progress=None) -> FittedResult:
+                  hidden_layer_m: float = 0.0, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -292,6 +292,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     hidden_weight : float
         Prior against hair the photo cannot see
         (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 (default) is off.
+    hidden_layer_m : float
+        Hidden hair within this distance of the head (metres) is left out of that prior
+        (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 (default): all of it counts.
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -314,7 +317,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report = progress or (lambda stage, fraction: None)
     t0 = time.perf_counter()
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
-                             confidence=confidence, hidden_weight=hidden_weight)
+                             confidence=confidence, hidden_weight=hidden_weight,
+                             hidden_layer_m=hidden_layer_m)
     best = ranked[0].score
     winners = [c for c in ranked[:int(n_combine)] if c.score - best <= combine_margin]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
@@ -413,18 +417,20 @@ def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
 
 
 def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
-                           landmarks, residual, warnings, hidden_weight: float = 0.0):
+                           landmarks, residual, warnings, hidden_weight: float = 0.0,
+                           hidden_layer_m: float = 0.0):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
     library, returned as a ``PipelineResult`` (sub-step timings under their names).
-    ``hidden_weight`` is :func:`fit_hairstyle`'s (the pipeline sets it for short hair)."""
+    ``hidden_weight`` and ``hidden_layer_m`` are :func:`fit_hairstyle`'s (the pipeline
+    sets them for short hair)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
         fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
                                theta=field.theta, confidence=field.confidence,
                                n_strands=opts.n_strands, seed=opts.seed,
-                               hidden_weight=hidden_weight,
+                               hidden_weight=hidden_weight, hidden_layer_m=hidden_layer_m,
                                progress=clock.sub_progress("fitting"))
         height, width = hair.shape
         hsd = guides_hsd(fitted, opts.n_strokes, {

@@ -82,6 +82,12 @@ _POOR_MATCH_M = 0.05
 #: (:func:`~struct2hair.retrieval.rank_hairstyles`'s ``hidden_weight``) when the scalp
 #: pre-step finds short hair and the fitted method retrieves it from the library.
 SHORT_HAIR_HIDDEN_WEIGHT = 1.0
+#: The same prior's weight where the hair stands thicker off the skull than a buzz cut
+#: (the scalp pre-step says ``hair``) but the region still ends above the ears: enough
+#: that a knot or a tail hidden behind the head (tens of centimetres beyond the layer the
+#: outline shows) loses to any cap, too little to choose between crops a few
+#: millimetres apart, which the silhouette and the flow decide.
+CROP_HIDDEN_WEIGHT = 0.25
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
 ProgressCallback = Progress
@@ -461,8 +467,8 @@ class Pipeline:
         # them (a crop's real lengths and flow, a horseshoe's hidden back) instead of
         # growing uniform short strands.  A front view cannot tell hair combed flat to a
         # tie hidden behind the head from a crop, so near-ties go to the hairstyle with
-        # less hair the photo cannot see.
-        hidden_weight = 0.0
+        # less hair the photo cannot see beyond the thickness it shows at the outline.
+        hidden_weight, hidden_layer_m = 0.0, float(scalp["extent_m"])
         if scalp["kind"] != "hair" and opts.method == "fitted" and region is not None:
             hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT
         if scalp["kind"] != "hair" and not hidden_weight:
@@ -482,6 +488,12 @@ class Pipeline:
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
                 hair_color, None)
             return result if frame is None else frame.map_back(result, *full)
+        if opts.method == "fitted" and not hidden_weight and _ends_above_ears(
+                hair, cam.project(self.head.landmarks)):
+            # Hair thicker than the buzz threshold that still ends above the ears is a
+            # crop as far as the photo goes: a knot or a tail behind the head would be
+            # free on the silhouette (a bun's front is a cap).
+            hidden_weight = CROP_HIDDEN_WEIGHT
 
         with clock.stage("orientation"):
             lam = orient.DEFAULT_WAVELENGTH
@@ -492,7 +504,7 @@ class Pipeline:
         if opts.method == "fitted":
             from .fitted import fitted_pipeline_result
 
-            if hidden_weight:
+            if hidden_weight and scalp["kind"] != "hair":
                 warnings.append(f"{scalp['kind']}: short hair or a bald crown (crown "
                                 f"{scalp['crown_coverage']:.0%} under hair, hair within "
                                 f"{scalp['extent_m'] * 1000:.0f} mm of the skull); retrieved "
@@ -500,8 +512,11 @@ class Pipeline:
             result = fitted_pipeline_result(self, opts, clock, image=image, region=region,
                                             hair=hair, field=fld, camera=cam,
                                             landmarks=landmarks, residual=residual,
-                                            warnings=warnings, hidden_weight=hidden_weight)
+                                            warnings=warnings, hidden_weight=hidden_weight,
+                                            hidden_layer_m=hidden_layer_m)
             result.hsd.meta["scalp"] = scalp
+            result.hsd.meta["hidden_prior"] = {"weight": hidden_weight,
+                                               "layer_m": hidden_layer_m}
             # What the face and region stages found belongs to every method's result.
             result.face, result.hair_color = face, hair_color
             result.hsd.meta.update(face=face, hair_color=hair_color)
@@ -849,6 +864,14 @@ def _require_visible_hair(hair: np.ndarray, region, landmarks) -> None:
                       f"face's area), too little to reconstruct a hairstyle from{reason}",
                       details={"hair_px": count, "face_px": round(face_px),
                                "headwear_px": hidden})
+
+
+def _ends_above_ears(hair: np.ndarray, landmarks) -> bool:
+    """Whether the hair region ends above the middle of the ears (length class 0 of
+    :func:`~struct2hair.retrieval.length_class`, the class retrieval filters by)."""
+    from .retrieval import LENGTH_CLASSES, length_class
+
+    return length_class(hair, landmarks) == LENGTH_CLASSES.index("above_ears")
 
 
 def _region_mask(region, shape) -> np.ndarray:

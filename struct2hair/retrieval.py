@@ -565,7 +565,8 @@ def _check_region(region, camera) -> np.ndarray:
 def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=None,
                     confidence=None, orientation_weight: float = 0.5,
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
-                    n_fine: int = 40, hidden_weight: float = 0.0) -> list[Candidate]:
+                    n_fine: int = 40, hidden_weight: float = 0.0,
+                    hidden_layer_m: float = 0.0) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -596,6 +597,13 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         strand (in units of 10 cm) of the candidate's segments the head hides.  A front
         view cannot tell a buzz cut from a bun or a ponytail hidden behind the head;
         with this term the near-ties go to the shorter hairstyle.  0 (default) is off.
+    hidden_layer_m : float
+        Hidden hair within this distance of the head surface (metres) is left out of
+        the prior: the photo shows the hair standing this far off the skull at its
+        outline (:func:`~struct2hair.scalp.assess_scalp`'s ``extent_m``), so a cut as
+        thick behind the head as at its outline needs no more evidence, while a knot,
+        a tail or long hair hanging behind the head lies beyond it.  0 (default):
+        every hidden segment counts.
 
     Returns
     -------
@@ -614,12 +622,17 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     if library.meta.get("head") not in (None, _head_digest(head)):
         raise InputError("the retrieval library was built on another head; build one for "
                          "this head with build_retrieval_library(head)")
+    if not (np.isfinite(hidden_weight) and hidden_weight >= 0
+            and np.isfinite(hidden_layer_m) and hidden_layer_m >= 0):
+        raise InputError(f"hidden_weight and hidden_layer_m must be finite and >= 0, got "
+                         f"{hidden_weight} and {hidden_layer_m}")
+    prior = (float(hidden_weight), float(hidden_layer_m))
     target = _check_region(region, camera)
     photo = (theta, confidence)
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
     coarse = _score(library, range(len(library)), head, camera, target, (None, None),
-                    max(32, work_side // 2), orientation_weight, hidden_weight)
+                    max(32, work_side // 2), orientation_weight, prior)
     target_class = coarse.pop("target_class")
     classes = {c.index: c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
@@ -627,7 +640,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     chosen = sorted(near or coarse["candidates"], key=lambda c: (c.score, c.index))
     fine_ids = [c.index for c in chosen[:max(1, int(n_fine))]]
     fine = _score(library, fine_ids, head, camera, target, photo, work_side,
-                  orientation_weight, hidden_weight)["candidates"]
+                  orientation_weight, prior)["candidates"]
     for c in fine:  # the length class of the coarse pass decided the filter
         c.length_class = classes[c.index]
     rest = [c for c in chosen[len(fine_ids):]]
@@ -637,18 +650,27 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     return sorted(fine, key=lambda c: (c.score, c.index)) + rest
 
 
-def _hidden_length(points: np.ndarray, camera, occluder) -> float:
-    """Mean length per strand (metres) of the segments the head hides."""
+def _hidden_length(points: np.ndarray, camera, occluder, head=None,
+                   layer_m: float = 0.0) -> float:
+    """Mean length per strand (metres) of the segments the head hides.
+
+    With ``layer_m > 0`` (and ``head``), only the hidden segments both of whose ends lie
+    farther than ``layer_m`` from the head surface count.
+    """
     n_str, n_pts, _ = points.shape
     flat = points.reshape(-1, 3).astype(np.float64)
     uv, depth = project_points(camera, flat)
-    hidden = occluder.hidden(uv * occluder.scale, depth).reshape(n_str, n_pts)
+    hidden = occluder.hidden(uv * occluder.scale, depth)
+    if layer_m > 0:
+        hidden &= head.signed_distance(flat) > layer_m
+    hidden = hidden.reshape(n_str, n_pts)
     seg = np.linalg.norm(np.diff(points.astype(np.float64), axis=1), axis=2)
     return float((seg * (hidden[:, 1:] & hidden[:, :-1])).sum() / max(n_str, 1))
 
 
 def _score(library, indices, head, camera, target, photo, work_side, orientation_weight,
-           hidden_weight=0.0):
+           prior=(0.0, 0.0)):
+    """Score ``indices``; ``prior`` is ``(hidden_weight, hidden_layer_m)``."""
     import cv2
 
     h, w = target.shape
@@ -690,10 +712,11 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
                 d = np.abs(th[both] - photo_theta[both]) % np.pi
                 ang = float(np.degrees(np.minimum(d, np.pi - d)).mean())
         e = library.entries[i]
-        prior = (hidden_weight * _hidden_length(library.points[i], camera, occluder) / 0.1
-                 if hidden_weight > 0 else 0.0)
+        hidden = (prior[0] * _hidden_length(library.points[i], camera, occluder, head,
+                                            prior[1]) / 0.1
+                  if prior[0] > 0 else 0.0)
         out.append(Candidate(int(i), e["family"], int(e["seed"]), dict(e["params"]),
-                             bd / ocular + orientation_weight * ang / 90.0 + prior,
+                             bd / ocular + orientation_weight * ang / 90.0 + hidden,
                              bd / ocular, ang, length_class(mask, lm)))
     return {"candidates": out, "target_class": length_class(small, lm)}
 

@@ -11,7 +11,14 @@ from PIL import Image
 from struct2hair.camera import AffineCamera
 from struct2hair.errors import CameraError, InputError, NoFaceError
 from struct2hair.evaluation import mask_iou, mask_precision_recall
-from struct2hair.pipeline import FITTED_STAGES, STAGES, Pipeline, PipelineOptions, stages_for
+from struct2hair.pipeline import (
+    CROP_HIDDEN_WEIGHT,
+    FITTED_STAGES,
+    STAGES,
+    Pipeline,
+    PipelineOptions,
+    stages_for,
+)
 
 
 @pytest.fixture(scope="module")
@@ -467,6 +474,35 @@ def test_fitted_method_retrieves_a_clipper_cut_instead_of_uniform_strands(
     assert len(lengths) > 300 and lengths.max() <= 0.03
     # Not the pre-step's uniform strands: lengths vary as the clipper cut's do.
     assert np.ptp(lengths) > 2e-3
+
+
+def test_a_thick_buzz_cut_retrieves_no_hair_hidden_behind_the_head(diffusion_head):
+    """A 3 cm buzz cut stands farther off the skull than the scalp step's buzz threshold
+    (``hair``), but its region still ends above the ears: the fitted method weighs the
+    hair hidden behind the head beyond the thickness the outline shows, so no bun (a
+    cap from the front, its knot hidden) is retrieved or combined, and nothing grows
+    longer than a crop."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask, trimap_from_mask
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import build_retrieval_library
+
+    library = build_retrieval_library(diffusion_head, count=6, n_strands=150, n_points=16,
+                                      families=("buzz", "bun", "shaved"), progress=False)
+    buzz, _ = generate_hairstyle("buzz", diffusion_head, seed=6, n_strands=1000)
+    camera = eval_camera(384)
+    region = hair_region_mask(render_ground_truth(buzz, camera.P, 384,
+                                                  head=diffusion_head).mask)
+    pipe = Pipeline(head=diffusion_head, retrieval=library,
+                    options={"n_strands": 1500, "n_strokes": 12, "method": "fitted"})
+    result = pipe.run(_rendered(diffusion_head, buzz), trimap=trimap_from_mask(region),
+                      camera=camera)
+    scalp = result.hsd.meta["scalp"]
+    assert scalp["kind"] == "hair" and scalp["extent_m"] > 0.015
+    assert result.hsd.meta["hidden_prior"] == {"weight": CROP_HIDDEN_WEIGHT,
+                                              "layer_m": scalp["extent_m"]}
+    assert "bun" not in {c["family"] for c in result.fitted.candidates}
+    assert np.percentile(_strand_lengths(result.strands), 95) < 0.05
 
 
 def test_fitted_method_keeps_a_bald_head_bald(diffusion_head, short_retrieval):

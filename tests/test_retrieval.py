@@ -164,3 +164,38 @@ def test_without_families_leaves_the_family_out(small_library):
     np.testing.assert_array_equal(rest.points, lib.points[kept])
     with pytest.raises(InputError, match="leaves no hairstyle"):
         lib.without_families({e["family"] for e in lib.entries})
+
+
+def test_hidden_prior_forgives_the_thickness_the_outline_shows(diffusion_head):
+    """A 3 cm buzz cut seen from the front: charging every hidden segment sends it to
+    a shorter clipper cut (all hair behind the head costs, so the shortest cut always
+    wins); charging only the hidden hair farther from the scalp than the photo shows it
+    standing at the outline keeps the buzz cut first, while a bun's knot, far beyond
+    that layer, still costs more than any silhouette gap."""
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.scalp import assess_scalp
+
+    lib = build_retrieval_library(diffusion_head, count=6, n_strands=150, n_points=16,
+                                  families=("buzz", "bun", "shaved"), progress=False)
+    camera = eval_camera(256)
+    buzz, _ = generate_hairstyle("buzz", diffusion_head, seed=6, n_strands=1000)
+    region = hair_region_mask(render_ground_truth(buzz, camera.P, 256,
+                                                  head=diffusion_head).mask)
+    layer = assess_scalp(region, camera, diffusion_head)["extent_m"]
+    assert 0.015 < layer < 0.03  # thicker than the scalp step's buzz threshold
+
+    def ranked(**prior):
+        return rank_hairstyles(lib, diffusion_head, camera, region, length_tolerance=9,
+                               **prior)
+
+    plain = {c.index: c.score for c in ranked()}
+    every = ranked(hidden_weight=1.0)
+    layered = ranked(hidden_weight=1.0, hidden_layer_m=layer)
+    assert every[0].family == "shaved"
+    assert layered[0].family == "buzz"
+    assert "bun" not in {c.family for c in layered[:3]}  # nothing combined has a knot
+    charge = {c.index: c.score - plain[c.index] for c in layered}
+    assert max(charge[i] for i in range(6) if lib.entries[i]["family"] == "buzz") < 0.05
+    assert min(charge[i] for i in range(6) if lib.entries[i]["family"] == "bun") > 1.0
+    with pytest.raises(InputError, match="hidden_layer_m"):
+        ranked(hidden_weight=1.0, hidden_layer_m=-0.01)
