@@ -88,6 +88,11 @@ SHORT_HAIR_HIDDEN_WEIGHT = 1.0
 #: outline shows) loses to any cap, too little to choose between crops a few
 #: millimetres apart, which the silhouette and the flow decide.
 CROP_HIDDEN_WEIGHT = 0.25
+#: Hair standing this much farther off the skull in one place of the outline than in the
+#: rest (:func:`~struct2hair.scalp.assess_scalp`'s ``protrusion_m``, metres) is a knot or
+#: a tail the photo shows: the prior against hidden hair is off.  Crops of even thickness
+#: stay within about 5 mm of their median thickness.
+KNOT_PROTRUSION_M = 0.010
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
 ProgressCallback = Progress
@@ -468,10 +473,14 @@ class Pipeline:
         # growing uniform short strands.  A front view cannot tell hair combed flat to a
         # tie hidden behind the head from a crop, so near-ties go to the hairstyle with
         # less hair the photo cannot see beyond the thickness it shows at the outline.
-        hidden_weight, hidden_layer_m = 0.0, float(scalp["extent_m"])
-        if scalp["kind"] != "hair" and opts.method == "fitted" and region is not None:
-            hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT
-        if scalp["kind"] != "hair" and not hidden_weight:
+        # Where the outline shows a knot or a tail standing off beside or above the head,
+        # the hair gathered behind it is what the photo shows: no prior against it.
+        retrieve_short = (scalp["kind"] != "hair" and opts.method == "fitted"
+                          and region is not None)
+        knot_seen = scalp["protrusion_m"] >= KNOT_PROTRUSION_M
+        hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT if retrieve_short and not knot_seen else 0.0
+        hidden_layer_m = float(scalp["extent_m"])
+        if scalp["kind"] != "hair" and not retrieve_short:
             result = self._short_hair_result(
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
                 hair_color, no_hair if region is None else None)
@@ -481,15 +490,15 @@ class Pipeline:
             _require_visible_hair(hair, region, landmarks if landmarks is not None
                                   else cam.project(self.head.landmarks))
         except NoHairError:
-            if not hidden_weight:
+            if not retrieve_short:
                 raise
             # Too little hair to retrieve a hairstyle by: the short-hair pre-step's result.
             result = self._short_hair_result(
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
                 hair_color, None)
             return result if frame is None else frame.map_back(result, *full)
-        if opts.method == "fitted" and not hidden_weight and _ends_above_ears(
-                hair, cam.project(self.head.landmarks)):
+        if opts.method == "fitted" and scalp["kind"] == "hair" and not knot_seen \
+                and _ends_above_ears(hair, cam.project(self.head.landmarks)):
             # Hair thicker than the buzz threshold that still ends above the ears is a
             # crop as far as the photo goes: a knot or a tail behind the head would be
             # free on the silhouette (a bun's front is a cap).
@@ -504,11 +513,13 @@ class Pipeline:
         if opts.method == "fitted":
             from .fitted import fitted_pipeline_result
 
-            if hidden_weight and scalp["kind"] != "hair":
+            if retrieve_short:
                 warnings.append(f"{scalp['kind']}: short hair or a bald crown (crown "
                                 f"{scalp['crown_coverage']:.0%} under hair, hair within "
                                 f"{scalp['extent_m'] * 1000:.0f} mm of the skull); retrieved "
-                                "from the library, preferring less hair the photo cannot see")
+                                "from the library, " + (
+                                    "keeping the knot or tail its outline shows" if knot_seen
+                                    else "preferring less hair the photo cannot see"))
             result = fitted_pipeline_result(self, opts, clock, image=image, region=region,
                                             hair=hair, field=fld, camera=cam,
                                             landmarks=landmarks, residual=residual,

@@ -12,6 +12,11 @@ compares the hair region with the scalp the fitted camera projects:
   percentile of the distance of the hair pixels outside it, in metres through the
   camera's scale).
 
+* ``protrusion_m``: how much farther than the rest of the outline the hair stands off
+  at its thickest place (the largest minus the median of the hair's greatest distance
+  outside the skull outline in each of 72 directions from the skull's centre, metres): a
+  knot or a tail seen beside or above the head, which a crop of even thickness lacks;
+
 and calls the head ``"bald"`` when the crown is mostly skin, ``"buzz"`` when hair
 covers it but stays within :data:`BUZZ_EXTENT_M` of the skull, else ``"hair"``.
 :func:`short_hair_strands` grows uniform short strands (:data:`BUZZ_LENGTH_M`) on the
@@ -81,9 +86,9 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
     -------
     dict
         ``kind`` (``"bald"``, ``"buzz"`` or ``"hair"``), ``crown_coverage``,
-        ``side_coverage``, ``extent_m``.  Roots projecting outside the picture or under
-        headwear are left out; a crown the photo does not show (hat, cropped) is
-        ``"hair"``: the reconstruction decides.
+        ``side_coverage``, ``extent_m``, ``protrusion_m``, ``crown_seen``.  Roots
+        projecting outside the picture or under headwear are left out; a crown the
+        photo does not show (hat, cropped) is ``"hair"``: the reconstruction decides.
 
     References
     ----------
@@ -96,7 +101,7 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
                          "the head")
     if hair_mask is None:
         return {"kind": "bald", "crown_coverage": 0.0, "side_coverage": 0.0, "extent_m": 0.0,
-                "crown_seen": 1.0}
+                "protrusion_m": 0.0, "crown_seen": 1.0}
     size = np.shape(hair_mask)
     hair = as_mask(hair_mask, what="the hair mask")
     uv = _projected(camera, roots[visible])
@@ -115,11 +120,12 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
         head.vertices, np.float64))).astype(np.int32))
     cv2.fillConvexPoly(skull, outline, 1)
     outside = hair & (skull == 0)
-    extent = 0.0
+    extent = protrusion = 0.0
     if outside.any():
         dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
-        scale = float(camera.decompose()[1])
-        extent = float(np.percentile(dist[outside], 95)) / max(scale, 1e-9)
+        scale = max(float(camera.decompose()[1]), 1e-9)
+        extent = float(np.percentile(dist[outside], 95)) / scale
+        protrusion = _thickness_bump(outside, dist, skull) / scale
     if crown_seen < 0.5:
         kind = "hair"  # the photo does not show the crown: nothing to tell
     elif crown_cov < BALD_CROWN_COVERAGE:
@@ -130,7 +136,24 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
         kind = "hair"
     return {"kind": kind, "crown_coverage": round(crown_cov, 3),
             "side_coverage": round(side_cov, 3), "extent_m": round(extent, 4),
-            "crown_seen": round(crown_seen, 3)}
+            "protrusion_m": round(protrusion, 4), "crown_seen": round(crown_seen, 3)}
+
+
+#: Directions round the skull's centre in which the outline's hair thickness is taken.
+_OUTLINE_DIRECTIONS = 72
+
+
+def _thickness_bump(outside: np.ndarray, dist: np.ndarray, skull: np.ndarray) -> float:
+    """Pixels by which the hair's thickest place outside the skull outline exceeds its
+    median thickness over the directions (from the skull's centre) that have hair."""
+    ys, xs = np.nonzero(outside)
+    cy, cx = (float(np.mean(a)) for a in np.nonzero(skull))
+    angle = np.arctan2(ys - cy, xs - cx)
+    bins = ((angle + np.pi) / (2 * np.pi) * _OUTLINE_DIRECTIONS).astype(np.int64)
+    thickness = np.zeros(_OUTLINE_DIRECTIONS)
+    np.maximum.at(thickness, bins % _OUTLINE_DIRECTIONS, dist[ys, xs])
+    thickness = thickness[thickness > 0]
+    return float(thickness.max() - np.median(thickness))
 
 
 def short_hair_strands(head, camera, hair_mask, *, kind: str, n_strands: int,

@@ -499,10 +499,48 @@ def test_a_thick_buzz_cut_retrieves_no_hair_hidden_behind_the_head(diffusion_hea
                       camera=camera)
     scalp = result.hsd.meta["scalp"]
     assert scalp["kind"] == "hair" and scalp["extent_m"] > 0.015
+    assert scalp["protrusion_m"] < 0.005  # an even crop: no knot stands off the outline
     assert result.hsd.meta["hidden_prior"] == {"weight": CROP_HIDDEN_WEIGHT,
                                               "layer_m": scalp["extent_m"]}
     assert "bun" not in {c["family"] for c in result.fitted.candidates}
     assert np.percentile(_strand_lengths(result.strands), 95) < 0.05
+
+
+def test_a_bun_whose_knot_the_outline_shows_keeps_it(diffusion_head):
+    """A sleek bun seen from the front is a cap (the scalp step says ``buzz``) and the
+    prior against hidden hair retrieves a crop; turned 12°, its knot stands off beside
+    the head, a bump in the outline's thickness no crop has, and the prior is off: the
+    bun is retrieved with its knot and tail."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask, trimap_from_mask
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.pipeline import KNOT_PROTRUSION_M
+    from struct2hair.render import render_ground_truth, render_strands
+    from struct2hair.retrieval import build_retrieval_library
+
+    library = build_retrieval_library(diffusion_head, count=6, n_strands=150, n_points=16,
+                                      families=("buzz", "bun", "shaved"), progress=False)
+    bun, _ = generate_hairstyle("bun", diffusion_head, seed=3, n_strands=1000,
+                                params={"tie_height": 0.07, "bun_radius": 0.028,
+                                        "tail_length": 0.26, "volume": 0.004})
+    pipe = Pipeline(head=diffusion_head, retrieval=library,
+                    options={"n_strands": 1500, "n_strokes": 12, "method": "fitted"})
+    found = {}
+    for yaw in (0.0, -12.0):
+        camera = eval_camera(384, yaw_deg=yaw)
+        region = hair_region_mask(render_ground_truth(bun, camera.P, 384,
+                                                      head=diffusion_head).mask)
+        image = render_strands(bun, camera.P, 384, head=diffusion_head, seed=1,
+                               background=np.array([190, 200, 210], np.uint8),
+                               face_features=True)
+        found[yaw] = pipe.run(image, trimap=trimap_from_mask(region), camera=camera)
+    front, turned = found[0.0], found[-12.0]
+    assert front.hsd.meta["scalp"]["protrusion_m"] < KNOT_PROTRUSION_M
+    assert front.hsd.meta["hidden_prior"]["weight"] == 1.0
+    assert front.fitted.candidates[0]["family"] != "bun"
+    assert turned.hsd.meta["scalp"]["protrusion_m"] >= KNOT_PROTRUSION_M
+    assert turned.hsd.meta["hidden_prior"]["weight"] == 0.0
+    assert turned.fitted.candidates[0]["family"] == "bun"
+    assert np.percentile(_strand_lengths(turned.strands), 95) > 0.2  # the tail is kept
 
 
 def test_fitted_method_keeps_a_bald_head_bald(diffusion_head, short_retrieval):
