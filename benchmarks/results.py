@@ -322,8 +322,10 @@ def run_constants(ctx: Context) -> str:
          "the masked/ photos were scored once after the constants were fixed; nothing was "
          "changed after that run"],
         ["fitted method: retrieval weights, deformation, clip band (0.2 % of the image "
-         "side) and snap (3 px at 512²), `hidden_weight`, `SHORT_HAIR_HIDDEN_WEIGHT`",
-         "38 synthetic tuning cases (`benchmarks/fitted_eval.py --set tune`, master seed 1)",
+         "side) and snap (3 px at 512²), `hidden_weight`, `SHORT_HAIR_HIDDEN_WEIGHT`, "
+         "`CROP_HIDDEN_WEIGHT`, `KNOT_PROTRUSION_M`",
+         "38 synthetic tuning cases (`benchmarks/fitted_eval.py --set tune`, master seed 1); "
+         "`KNOT_PROTRUSION_M` also 12 bun / ponytail / tied-back cases of master seed 3",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
          "were not tuned on"],
         [f"`orientation.DEFAULT_WAVELENGTH` = {orientation.DEFAULT_WAVELENGTH} px",
