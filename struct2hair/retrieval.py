@@ -596,7 +596,10 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         Weight of a prior against hair the photo cannot confirm: the mean length per
         strand (in units of 10 cm) of the candidate's segments the head hides.  A front
         view cannot tell a buzz cut from a bun or a ponytail hidden behind the head;
-        with this term the near-ties go to the shorter hairstyle.  0 (default) is off.
+        with this term the near-ties go to the shorter hairstyle.  With it on, the share
+        of the visible crown the photo shows under hair that a candidate leaves bare is
+        charged too (a whole bare crown as much as 10 cm of hidden hair), so that a
+        shorter hidden back does not buy a receded hairline.  0 (default) is off.
     hidden_layer_m : float
         Hidden hair within this distance of the head surface (metres) is left out of
         the prior: the photo shows the hair standing this far off the skull at its
@@ -668,6 +671,20 @@ def _hidden_length(points: np.ndarray, camera, occluder, head=None,
     return float((seg * (hidden[:, 1:] & hidden[:, :-1])).sum() / max(n_str, 1))
 
 
+def _visible_crown_pixels(head, camera, shape, scale):
+    """``(rows, cols)`` on the raster of the scalp roots facing the camera above the
+    forehead (the upper half of them in the image, as the scalp pre-step counts)."""
+    from .scalp import _projected, _visible
+
+    roots = np.asarray(head.roots, np.float64)[_visible(camera, np.asarray(
+        head.root_normals, np.float64))]
+    uv = _projected(camera, roots) * scale
+    uv = uv[uv[:, 1] <= np.median(uv[:, 1])]
+    cols = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, shape[1] - 1)
+    rows = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, shape[0] - 1)
+    return rows, cols
+
+
 def _score(library, indices, head, camera, target, photo, work_side, orientation_weight,
            prior=(0.0, 0.0)):
     """Score ``indices``; ``prior`` is ``(hidden_weight, hidden_layer_m)``."""
@@ -691,6 +708,10 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
     theta, confidence = photo
     photo_theta = (None if theta is None else
                    _downsampled_orientation(theta, confidence, target, shape))
+    crown = _visible_crown_pixels(head, camera, shape, scale) if prior[0] > 0 else None
+    if crown is not None and not crown[0].size:
+        crown = None  # no scalp root faces the camera: nothing to compare
+    photo_crown = float(small[crown].mean()) if crown is not None else 0.0
     out = []
     for i in indices:
         if photo_theta is None:
@@ -712,9 +733,15 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
                 d = np.abs(th[both] - photo_theta[both]) % np.pi
                 ang = float(np.degrees(np.minimum(d, np.pi - d)).mean())
         e = library.entries[i]
-        hidden = (prior[0] * _hidden_length(library.points[i], camera, occluder, head,
-                                            prior[1]) / 0.1
-                  if prior[0] > 0 else 0.0)
+        hidden = 0.0
+        if prior[0] > 0:
+            # A shorter hidden back must not buy a receded hairline: the share of the
+            # visible crown the photo shows under hair that the candidate leaves bare
+            # costs as much as that share of 10 cm of unseen hair.
+            bare = (max(0.0, photo_crown - float(mask[crown].mean()))
+                    if crown is not None else 0.0)
+            hidden = prior[0] * (_hidden_length(library.points[i], camera, occluder, head,
+                                                prior[1]) / 0.1 + bare)
         out.append(Candidate(int(i), e["family"], int(e["seed"]), dict(e["params"]),
                              bd / ocular + orientation_weight * ang / 90.0 + hidden,
                              bd / ocular, ang, length_class(mask, lm)))

@@ -195,7 +195,46 @@ def test_hidden_prior_forgives_the_thickness_the_outline_shows(diffusion_head):
     assert layered[0].family == "buzz"
     assert "bun" not in {c.family for c in layered[:3]}  # nothing combined has a knot
     charge = {c.index: c.score - plain[c.index] for c in layered}
-    assert max(charge[i] for i in range(6) if lib.entries[i]["family"] == "buzz") < 0.05
+    # The buzz cut pays little (mostly the crown pixels its 150 strands leave uncovered).
+    assert max(charge[i] for i in range(6) if lib.entries[i]["family"] == "buzz") < 0.1
     assert min(charge[i] for i in range(6) if lib.entries[i]["family"] == "bun") > 1.0
     with pytest.raises(InputError, match="hidden_layer_m"):
         ranked(hidden_weight=1.0, hidden_layer_m=-0.01)
+
+
+def test_hidden_prior_charges_a_hairline_the_photo_does_not_show(diffusion_head):
+    """With the prior on, a shorter hidden back must not buy a receded hairline: on a
+    clipper cut with its full hairline, the most receded candidate is charged, beyond
+    its hidden hair, more for the crown it leaves bare than any clipper cut; on a photo
+    whose crown is bare itself nothing is charged for it."""
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.retrieval import HeadOccluder, _hidden_length
+    from struct2hair.scalp import assess_scalp
+
+    lib = build_retrieval_library(diffusion_head, count=6, n_strands=150, n_points=16,
+                                  families=("shaved", "receding"), progress=False)
+    camera = eval_camera(256)
+    occluder = HeadOccluder(diffusion_head, camera, (128, 128), 0.5)  # work_side 128
+
+    def bare_charges(family):
+        cut, _ = generate_hairstyle(family, diffusion_head, seed=3, n_strands=1000)
+        region = hair_region_mask(render_ground_truth(cut, camera.P, 256,
+                                                      head=diffusion_head).mask)
+        layer = assess_scalp(region, camera, diffusion_head)["extent_m"]
+        ranked = {}
+        for weight in (0.0, 1.0):
+            ranked[weight] = {c.index: c.score for c in rank_hairstyles(
+                lib, diffusion_head, camera, region, length_tolerance=9, work_side=128,
+                hidden_weight=weight, hidden_layer_m=layer)}
+        return [ranked[1.0][i] - ranked[0.0][i] - _hidden_length(
+            lib.points[i], camera, occluder, diffusion_head, layer) / 0.1
+            for i in range(len(lib))]
+
+    full = bare_charges("shaved")
+    assert min(full) >= -1e-9
+    recession = [e["params"]["recession"] + e["params"]["temple_recession"]
+                 if e["family"] == "receding" else 0.0 for e in lib.entries]
+    deepest = int(np.argmax(recession))
+    shaved = [i for i, e in enumerate(lib.entries) if e["family"] == "shaved"]
+    assert full[deepest] > max(full[i] for i in shaved) + 0.02
+    assert max(bare_charges("bald_sides")) < 0.02
