@@ -574,7 +574,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     confidence=None, orientation_weight: float = 0.5,
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
                     n_fine: int = 40, hidden_weight: float = 0.0,
-                    unseen=None) -> list[Candidate]:
+                    hidden_layer_m: float = 0.0, unseen=None) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -604,7 +604,17 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         Weight of a prior against hair the photo cannot confirm: the mean length per
         strand (in units of 10 cm) of the candidate's segments the head hides.  A front
         view cannot tell a buzz cut from a bun or a ponytail hidden behind the head;
-        with this term the near-ties go to the shorter hairstyle.  0 (default) is off.
+        with this term the near-ties go to the shorter hairstyle.  With it on, the share
+        of the visible crown the photo shows under hair that a candidate leaves bare is
+        charged too (a whole bare crown as much as 10 cm of hidden hair), so that a
+        shorter hidden back does not buy a receded hairline.  0 (default) is off.
+    hidden_layer_m : float
+        Hidden hair within this distance of the head surface (metres) is left out of
+        the prior: the photo shows the hair standing this far off the skull at its
+        outline (:func:`~struct2hair.scalp.assess_scalp`'s ``extent_m``), so a cut as
+        thick behind the head as at its outline needs no more evidence, while a knot,
+        a tail or long hair hanging behind the head lies beyond it.  0 (default):
+        every hidden segment counts.
     unseen : ndarray (H, W), optional
         Pixels where something in front (a hat) hides whatever is behind it: the photo
         says neither hair nor background there, so outlines inside it (the candidate's)
@@ -627,13 +637,18 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     if library.meta.get("head") not in (None, _head_digest(head)):
         raise InputError("the retrieval library was built on another head; build one for "
                          "this head with build_retrieval_library(head)")
+    if not (np.isfinite(hidden_weight) and hidden_weight >= 0
+            and np.isfinite(hidden_layer_m) and hidden_layer_m >= 0):
+        raise InputError(f"hidden_weight and hidden_layer_m must be finite and >= 0, got "
+                         f"{hidden_weight} and {hidden_layer_m}")
+    prior = (float(hidden_weight), float(hidden_layer_m))
     target = _check_region(region, camera)
     unseen = _check_unseen(unseen, target)
     photo = (theta, confidence)
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
     coarse = _score(library, range(len(library)), head, camera, target, (None, None),
-                    max(32, work_side // 2), orientation_weight, hidden_weight, unseen)
+                    max(32, work_side // 2), orientation_weight, prior, unseen)
     target_class = coarse.pop("target_class")
     classes = {c.index: c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
@@ -641,7 +656,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     chosen = sorted(near or coarse["candidates"], key=lambda c: (c.score, c.index))
     fine_ids = [c.index for c in chosen[:max(1, int(n_fine))]]
     fine = _score(library, fine_ids, head, camera, target, photo, work_side,
-                  orientation_weight, hidden_weight, unseen)["candidates"]
+                  orientation_weight, prior, unseen)["candidates"]
     for c in fine:  # the length class of the coarse pass decided the filter
         c.length_class = classes[c.index]
     rest = [c for c in chosen[len(fine_ids):]]
@@ -651,12 +666,20 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     return sorted(fine, key=lambda c: (c.score, c.index)) + rest
 
 
-def _hidden_length(points: np.ndarray, camera, occluder) -> float:
-    """Mean length per strand (metres) of the segments the head hides."""
+def _hidden_length(points: np.ndarray, camera, occluder, head=None,
+                   layer_m: float = 0.0) -> float:
+    """Mean length per strand (metres) of the segments the head hides.
+
+    With ``layer_m > 0`` (and ``head``), only the hidden segments both of whose ends lie
+    farther than ``layer_m`` from the head surface count.
+    """
     n_str, n_pts, _ = points.shape
     flat = points.reshape(-1, 3).astype(np.float64)
     uv, depth = project_points(camera, flat)
-    hidden = occluder.hidden(uv * occluder.scale, depth).reshape(n_str, n_pts)
+    hidden = occluder.hidden(uv * occluder.scale, depth)
+    if layer_m > 0:
+        hidden &= head.signed_distance(flat) > layer_m
+    hidden = hidden.reshape(n_str, n_pts)
     seg = np.linalg.norm(np.diff(points.astype(np.float64), axis=1), axis=2)
     return float((seg * (hidden[:, 1:] & hidden[:, :-1])).sum() / max(n_str, 1))
 
@@ -706,8 +729,24 @@ def _scalp_under(unseen: np.ndarray, head, camera, scale: float, shape):
     return rows, cols
 
 
+def _visible_crown_pixels(head, camera, shape, scale):
+    """``(rows, cols)`` on the raster of the scalp roots facing the camera above the
+    forehead (the upper half of them in the image, as the scalp pre-step counts)."""
+    from .scalp import _projected, _visible
+
+    roots = np.asarray(head.roots, np.float64)[_visible(camera, np.asarray(
+        head.root_normals, np.float64))]
+    uv = _projected(camera, roots) * scale
+    uv = uv[uv[:, 1] <= np.median(uv[:, 1])]
+    cols = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, shape[1] - 1)
+    rows = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, shape[0] - 1)
+    return rows, cols
+
+
 def _score(library, indices, head, camera, target, photo, work_side, orientation_weight,
-           hidden_weight=0.0, unseen=None):
+           prior=(0.0, 0.0), unseen=None):
+    """Score ``indices``; ``prior`` is ``(hidden_weight, hidden_layer_m)``; ``unseen`` as
+    in :func:`rank_hairstyles`."""
     import cv2
 
     h, w = target.shape
@@ -732,6 +771,10 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
     theta, confidence = photo
     photo_theta = (None if theta is None else
                    _downsampled_orientation(theta, confidence, target, shape))
+    crown = _visible_crown_pixels(head, camera, shape, scale) if prior[0] > 0 else None
+    if crown is not None and not crown[0].size:
+        crown = None  # no scalp root faces the camera: nothing to compare
+    photo_crown = float(small[crown].mean()) if crown is not None else 0.0
     out = []
     for i in indices:
         if photo_theta is None:
@@ -755,12 +798,19 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
                 d = np.abs(th[both] - photo_theta[both]) % np.pi
                 ang = float(np.degrees(np.minimum(d, np.pi - d)).mean())
         e = library.entries[i]
-        prior = (hidden_weight * _hidden_length(library.points[i], camera, occluder) / 0.1
-                 if hidden_weight > 0 else 0.0)
+        hidden = 0.0
+        if prior[0] > 0:
+            # A shorter hidden back must not buy a receded hairline: the share of the
+            # visible crown the photo shows under hair that the candidate leaves bare
+            # costs as much as that share of 10 cm of unseen hair.
+            bare = (max(0.0, photo_crown - float(mask[crown].mean()))
+                    if crown is not None else 0.0)
+            hidden = prior[0] * (_hidden_length(library.points[i], camera, occluder, head,
+                                                prior[1]) / 0.1 + bare)
         if under_hat is not None:
-            prior += UNSEEN_HAIR_WEIGHT * float(1.0 - mask[under_hat].mean())
+            hidden += UNSEEN_HAIR_WEIGHT * float(1.0 - mask[under_hat].mean())
         out.append(Candidate(int(i), e["family"], int(e["seed"]), dict(e["params"]),
-                             bd / ocular + orientation_weight * ang / 90.0 + prior,
+                             bd / ocular + orientation_weight * ang / 90.0 + hidden,
                              bd / ocular, ang, length_class(mask, lm)))
     return {"candidates": out, "target_class": length_class(small, lm)}
 
