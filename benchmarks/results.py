@@ -337,8 +337,8 @@ def run_constants(ctx: Context) -> str:
         [f"`retrieval.UNSEEN_HAIR_WEIGHT` = {retrieval.UNSEEN_HAIR_WEIGHT} (prior that a hat "
          "is worn over hair)",
          "set on principle (a quarter of the score scale), then checked on 8 synthetic "
-         "tune-set portraits with a drawn hat (neutral there: side IoU -0.004, length "
-         "-2 mm against no prior)",
+         "tune-set portraits with a drawn hat (neutral there: side IoU -0.003, F1 -0.01, "
+         "length -4 mm against no prior)",
          "**added after looking at the fedora photo's ranking (masked/celeb1k_28438, a "
          "reported case)**, where without it a bald-crowned hairstyle wins under the hat; "
          "its value was not varied on it"],

@@ -712,35 +712,38 @@ def unseen_band(unseen: np.ndarray | None, shape, radius: int) -> np.ndarray | N
     return small
 
 
+def _facing_root_uv(head, camera) -> np.ndarray:
+    """Image positions (N, 2), full-size pixels, of the scalp roots that face the camera
+    (the scalp pre-step's rule, :func:`struct2hair.scalp.assess_scalp`)."""
+    from .scalp import _projected, _visible
+
+    facing = _visible(camera, np.asarray(head.root_normals, np.float64))
+    return _projected(camera, np.asarray(head.roots, np.float64)[facing])
+
+
+def _raster_index(uv: np.ndarray, shape) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, cols)`` of positions ``uv`` (N, 2) on a raster of ``shape``, clipped to it."""
+    cols = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, shape[1] - 1)
+    rows = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, shape[0] - 1)
+    return rows, cols
+
+
 def _scalp_under(unseen: np.ndarray, head, camera, scale: float, shape):
     """Work-scale pixels ``(rows, cols)`` of the camera-facing scalp roots under ``unseen``
     (None when there are none)."""
-    facing = np.asarray(head.root_normals, np.float64) @ camera.view_direction > 0.0
-    uv = camera.project(np.asarray(head.roots, np.float64)[facing])
-    iu, iv = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
+    uv = _facing_root_uv(head, camera)
     h, w = unseen.shape
+    iu, iv = np.round(uv[:, 0]).astype(np.int64), np.round(uv[:, 1]).astype(np.int64)
     inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
-    iu, iv = iu[inside], iv[inside]
-    under = unseen[iv, iu]
-    if not under.any():
-        return None
-    rows = np.clip(np.round(iv[under] * scale).astype(np.int64), 0, shape[0] - 1)
-    cols = np.clip(np.round(iu[under] * scale).astype(np.int64), 0, shape[1] - 1)
-    return rows, cols
+    uv = uv[inside][unseen[iv[inside], iu[inside]]]
+    return _raster_index(uv * scale, shape) if len(uv) else None
 
 
 def _visible_crown_pixels(head, camera, shape, scale):
     """``(rows, cols)`` on the raster of the scalp roots facing the camera above the
     forehead (the upper half of them in the image, as the scalp pre-step counts)."""
-    from .scalp import _projected, _visible
-
-    roots = np.asarray(head.roots, np.float64)[_visible(camera, np.asarray(
-        head.root_normals, np.float64))]
-    uv = _projected(camera, roots) * scale
-    uv = uv[uv[:, 1] <= np.median(uv[:, 1])]
-    cols = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, shape[1] - 1)
-    rows = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, shape[0] - 1)
-    return rows, cols
+    uv = _facing_root_uv(head, camera) * scale
+    return _raster_index(uv[uv[:, 1] <= np.median(uv[:, 1])], shape)
 
 
 def _score(library, indices, head, camera, target, photo, work_side, orientation_weight,
