@@ -229,9 +229,37 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         onto the region, "hanging": hidden points hanging below the photo's hair,
         "band_px": band}``.
     """
+    return _clip(strands, _clip_frame(camera, region, head, band_px, snap_px, unseen))
+
+
+@dataclass
+class _ClipFrame:
+    """What :func:`clip_to_region` derives from the portrait alone (region dilated by the
+    band, head occluder, hanging limits), so that clipping several strand sets against
+    one portrait (the refill) builds it once."""
+
+    camera: object
+    head: object
+    allowed: np.ndarray
+    occluder: object
+    limit: np.ndarray
+    band: int
+    snap: int
+    _nearest: tuple | None = None
+
+    def nearest(self):
+        """Distance to the allowed region and the nearest allowed pixel, per pixel."""
+        if self._nearest is None:
+            from scipy.ndimage import distance_transform_edt
+
+            self._nearest = distance_transform_edt(~self.allowed, return_indices=True)
+        return self._nearest
+
+
+def _clip_frame(camera, region, head, band_px, snap_px, unseen) -> _ClipFrame:
     import cv2
 
-    from .retrieval import HeadOccluder, _check_region, _check_unseen, project_points
+    from .retrieval import HeadOccluder, _check_region, _check_unseen
 
     mask = _check_region(region, camera)
     h, w = mask.shape
@@ -245,6 +273,17 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         allowed = cv2.dilate(allowed.astype(np.uint8), kernel) > 0
     occluder = HeadOccluder(head, camera, (h, w), 1.0)
     limit = hanging_limit_rows(allowed, occluder.mask, camera, head) + band
+    snap = default_snap_px(mask.shape) if snap_px is None else int(snap_px)
+    return _ClipFrame(camera, head, allowed, occluder, limit, band, snap)
+
+
+def _clip(strands: Strands, frame: _ClipFrame) -> tuple[Strands, dict]:
+    """:func:`clip_to_region` of ``strands`` against a prepared frame."""
+    from .retrieval import project_points
+
+    camera, head, allowed, occluder = frame.camera, frame.head, frame.allowed, frame.occluder
+    limit, band, snap = frame.limit, frame.band, frame.snap
+    h, w = allowed.shape
     bad = np.empty(len(strands.points), bool)
     hanging = np.zeros(len(strands.points), bool)
     # Point by point, in blocks that keep the temporaries small.
@@ -263,15 +302,12 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         bad[s:s + _CLIP_POINTS] = (~hidden & ~ok) | hanging[s:s + _CLIP_POINTS]
     n = len(strands)
     begin, end = strands.offsets[:-1], strands.offsets[1:]
-    snap = default_snap_px(mask.shape) if snap_px is None else int(snap_px)
     points = strands.points
     # Hanging points are hidden: no pixel of the region is theirs to be moved onto.
     moved = np.flatnonzero(bad & ~hanging) if snap > 0 else np.zeros(0, np.int64)
     # Roots stay where they grow.
     moved = moved[~np.isin(moved, begin)]
     if moved.size:
-        from scipy.ndimage import distance_transform_edt
-
         from .retrieval import unproject_points
 
         # Only the stray points are projected again: the blocks above keep no uv.
@@ -279,7 +315,7 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         # The same points as in the blocks, so inside the frame; clipped all the same.
         iu = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, w - 1)
         iv = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, h - 1)
-        dist, (near_v, near_u) = distance_transform_edt(~allowed, return_indices=True)
+        dist, (near_v, near_u) = frame.nearest()
         close = dist[iv, iu] <= snap
         moved, iu, iv, depth = moved[close], iu[close], iv[close], depth[close]
         if moved.size:
@@ -434,10 +470,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report("fitting", 0.9)
 
     t0 = time.perf_counter()
-    strands, clip_report = clip_to_region(strands, camera, region, head, band_px=band_px,
-                                          unseen=unseen)
-    strands, clip_report["refilled"] = _refill(strands, n_strands, grow, camera, region,
-                                               head, band_px, seed, unseen)
+    frame = _clip_frame(camera, region, head, band_px, None, unseen)
+    strands, clip_report = _clip(strands, frame)
+    strands, clip_report["refilled"] = _refill(strands, n_strands, grow, frame, head, seed)
     if cleanup and len(strands):
         from .cleanup import clean_strands
 
@@ -460,8 +495,8 @@ _REFILL_MARGIN = 1.15
 _REFILL_ROUNDS = 2
 
 
-def _refill(strands: Strands, n_strands: int, grow, camera, region, head, band_px,
-            seed: int, unseen=None) -> tuple[Strands, int]:
+def _refill(strands: Strands, n_strands: int, grow, frame: _ClipFrame, head,
+            seed: int) -> tuple[Strands, int]:
     """Top the clipped strands back up to ``n_strands`` from new roots where hair survives.
 
     The clip drops the strands whose roots show where the photo has no hair (a receding
@@ -488,8 +523,7 @@ def _refill(strands: Strands, n_strands: int, grow, camera, region, head, band_p
         survival = len(strands) / n_strands
         count = min(int(np.ceil(missing / survival * _REFILL_MARGIN)) + 8, 4 * n_strands)
         roots = scalp_roots(head, n_head + count, seed=seed + 1 + attempt)[n_head:]
-        extra, _ = clip_to_region(grow(roots), camera, region, head, band_px=band_px,
-                                  unseen=unseen)
+        extra, _ = _clip(grow(roots), frame)
         extra = extra.subset(np.arange(min(missing, len(extra))))
         added.append(extra)
         missing -= len(extra)
