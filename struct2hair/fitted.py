@@ -39,7 +39,8 @@ import numpy as np
 from .errors import InputError
 from .strands import Strands
 
-__all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "clip_to_region",
+__all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
+           "clip_to_region",
            "hanging_limit_rows", "default_band_px", "default_snap_px", "guides_hsd",
            "fitted_pipeline_result"]
 
@@ -136,6 +137,110 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
         pts[:, 0] = roots[s:e]
         out[s:e] = pts
     return Strands.from_array(out)
+
+
+#: A turn between two segments of hanging hair counts as a kink when it exceeds this
+#: (degrees) and :data:`KINK_RATIO` times the strand's median turn.  The library's long
+#: hair turns by 40-70° in one segment where it meets the shoulder collider at the neck
+#: cut (y ≈ -0.23 m on the standard head), while its waves turn by at most ~16° per
+#: segment and curls by their median turn or so, so neither counts.
+KINK_DEG = 20.0
+KINK_RATIO = 2.5
+#: Gaussian width (points) of the smoothing round a kink, the half-width (points) of
+#: the zone round a kink that is smoothed, and the passes.
+_KINK_SIGMA = 2.5
+_KINK_ZONE = 4
+_KINK_PASSES = 3
+
+
+def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
+                max_turn_deg: float = KINK_DEG, ratio: float = KINK_RATIO) -> Strands:
+    """Spread the sharp bends of hanging hair over a few segments.
+
+    Long library hairstyles drape over a shoulder collider that the head mesh does not
+    have; where a strand meets it (at the height of the neck cut) it turns by up to 70°
+    within one segment.  Seen from the side, every long strand then bends at the same
+    height, and the bends draw a ring, or leave a horizontal gap, round the nape of a
+    head that has nothing there to bend round.  Here every kink (a turn above
+    ``max_turn_deg`` and ``ratio`` times the strand's median turn, at a point below
+    ``below_y``) gets its neighbourhood's tangents blended with their Gaussian average
+    ``below_y``) has the points around it moved towards their Gaussian average along
+    the strand (fully at the kink, fading out over :data:`_KINK_ZONE` points), a few
+    passes; every point outside those zones, the root, the strand's ends and its waves
+    away from the kink stay where they are, and the corner becomes a drape of a few
+    centimetres' radius (the strand is a few millimetres shorter round it).
+
+    Parameters
+    ----------
+    strands : Strands
+        Strands of one point count, root first, head frame, metres.
+    head : Head
+        Rebuilt points are kept 1 mm outside it (:meth:`~struct2hair.head.Head.push_outside`).
+    below_y : float, optional
+        Only kinks at points lower than this (metres, head frame) are relaxed; default:
+        the chin (landmark 8), so the fringe, partings and curls on the scalp are never
+        touched.
+    max_turn_deg : float
+        Smallest turn between two consecutive segments that counts as a kink, degrees.
+    ratio : float
+        A kink also turns more than ``ratio`` times its strand's median turn.
+
+    Returns
+    -------
+    Strands
+        Same strands and point counts; strands without a kink are unchanged.
+
+    References
+    ----------
+    Issue 10: "3D must be plausible from every side"; the shoulder collider of
+    :mod:`struct2hair.library` (``_push_out_of_body``).
+    """
+    from scipy.ndimage import gaussian_filter1d, maximum_filter1d, uniform_filter1d
+
+    if len(strands) == 0:
+        return strands
+    counts = strands.counts
+    if np.any(counts != counts[0]):
+        raise InputError("relax_kinks needs strands of one point count")
+    n_pts = int(counts[0])
+    if n_pts < 4:
+        return strands
+    if not 0.0 < float(max_turn_deg) < 180.0 or float(ratio) < 0.0:
+        raise InputError("max_turn_deg must be in (0, 180) and ratio >= 0")
+    below = float(head.landmarks[8, 1]) if below_y is None else float(below_y)
+    pts = strands.points.astype(np.float64).reshape(len(strands), n_pts, 3)
+    cos_max = np.cos(np.radians(float(max_turn_deg)))
+    changed = np.zeros(len(strands), bool)
+    for _ in range(_KINK_PASSES):
+        seg = np.diff(pts, axis=1)
+        tangent = seg / np.maximum(np.linalg.norm(seg, axis=2), 1e-12)[..., None]
+        cos = np.clip(np.einsum("nkd,nkd->nk", tangent[:, 1:], tangent[:, :-1]), -1.0, 1.0)
+        turn = np.arccos(cos)
+        median = np.median(turn, axis=1, keepdims=True)
+        # Turn k sits at point k + 1, between segments k and k + 1.
+        kink = (cos < cos_max) & (turn > ratio * median) & (pts[:, 1:-1, 1] < below)
+        rows = np.flatnonzero(kink.any(axis=1))
+        if not rows.size:
+            break
+        changed[rows] = True
+        at = np.zeros((rows.size, n_pts))
+        at[:, 1:-1] = kink[rows]
+        # Points within _KINK_ZONE of a kink move towards their Gaussian average along
+        # the strand, fully near it and fading out (no new kink where the zone ends);
+        # the points outside the zone, the rest of the strand below included, stay
+        # where they are, so the hair keeps its fall and its ends.
+        zone = maximum_filter1d(at, size=2 * _KINK_ZONE + 1, axis=1, mode="constant")
+        weight = uniform_filter1d(zone, size=_KINK_ZONE, axis=1, mode="constant")
+        weight = np.clip(np.maximum(weight, at), 0.0, 1.0)
+        weight[:, [0, -1]] = 0.0
+        smooth = gaussian_filter1d(pts[rows], _KINK_SIGMA, axis=1, mode="nearest")
+        pts[rows] += weight[..., None] * (smooth - pts[rows])
+    if not changed.any():
+        return strands
+    rows = np.flatnonzero(changed)
+    body = pts[rows, 1:].reshape(-1, 3)
+    pts[rows, 1:] = head.push_outside(body, margin=0.001).reshape(rows.size, n_pts - 1, 3)
+    return Strands.from_array(pts.astype(strands.points.dtype))
 
 
 def default_snap_px(shape) -> int:
@@ -350,7 +455,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   n_guides: int = 1500, combine_margin: float = 0.02,
                   band_px: int | None = None, growth: str = "interpolate",
                   cleanup: bool = False, hidden_weight: float = 0.0,
-                  hidden_layer_m: float = 0.0, unseen=None,
+                  hidden_layer_m: float = 0.0, unseen=None, relax: bool = True,
                   progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
@@ -396,6 +501,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     unseen : ndarray (H, W), optional
         Pixels a hat hides (``HairRegion.headwear``): the hair under it comes from the
         prior, neither matched to an outline nor clipped away.
+    relax : bool
+        Spread the sharp bends of hanging hair (:func:`relax_kinks`) where the library's
+        long hair drapes over its shoulder collider at the neck cut (default on).
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -463,7 +571,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                 own = Strands.from_array(per_guide[starts[i]:starts[i + 1]])
                 dense[mine] = densify_from_guides(own, head, roots[mine]).points.reshape(
                     -1, 100, 3)
-        return Strands.from_array(dense)
+        if not relax:
+            return Strands.from_array(dense)
+        return relax_kinks(Strands.from_array(dense), head)
 
     strands = grow(scalp_roots(head, n_strands, seed=seed))
     timings["densify"] = time.perf_counter() - t0

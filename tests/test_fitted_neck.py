@@ -1,0 +1,75 @@
+"""Long hair past the neck cut: the fitted method's strands bend smoothly there."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from struct2hair.errors import InputError
+from struct2hair.fitted import KINK_DEG, relax_kinks
+from struct2hair.library import generate_hairstyle
+from struct2hair.strands import Strands
+
+
+def _turns(strands: Strands):
+    """Turn (degrees) at every interior point, and the points' heights (metres)."""
+    pts = strands.points.astype(np.float64).reshape(len(strands), -1, 3)
+    t = np.diff(pts, axis=1)
+    t /= np.linalg.norm(t, axis=2, keepdims=True)
+    cos = np.clip(np.einsum("nkd,nkd->nk", t[:, 1:], t[:, :-1]), -1.0, 1.0)
+    return np.degrees(np.arccos(cos)), pts[:, 1:-1, 1]
+
+
+@pytest.fixture(scope="module")
+def long_hair(diffusion_head):
+    return generate_hairstyle("long_straight", diffusion_head, seed=7, n_strands=300)[0]
+
+
+def test_relax_kinks_spreads_the_bend_at_the_neck_cut(long_hair, diffusion_head):
+    """The library's long hair turns by tens of degrees within one segment where it
+    meets the shoulders at the neck cut; relaxed, no segment below the chin turns more
+    than the kink threshold, while the strands keep their roots, their tips, everything
+    away from the bend, nearly all their length and their place outside the head."""
+    chin = diffusion_head.landmarks[8, 1]
+    before, y = _turns(long_hair)
+    low = y < chin
+    # The defect is there to be fixed: sharp bends, all near the neck cut (y ≈ -0.23 m).
+    assert before[low].max() > 40.0
+    sharp = before > KINK_DEG
+    assert np.all(np.abs(y[sharp & low] + 0.24) < 0.05)
+    relaxed = relax_kinks(long_hair, diffusion_head)
+    after, _ = _turns(relaxed)
+    assert after[low].max() <= KINK_DEG
+    assert np.array_equal(relaxed.counts, long_hair.counts)
+    shorter = long_hair.lengths() - relaxed.lengths()
+    assert shorter.min() > -1e-6 and shorter.max() < 0.01
+    np.testing.assert_array_equal(relaxed.roots, long_hair.roots)
+    np.testing.assert_allclose(relaxed.tips, long_hair.tips, atol=1e-6)
+    # Only the points round the bend move, and by millimetres.
+    moved = np.linalg.norm(relaxed.points - long_hair.points, axis=1)
+    assert np.all(moved[long_hair.points[:, 1] > -0.17] < 1e-6)
+    assert np.mean(moved > 1e-6) < 0.2 and moved.max() < 0.015
+    sd = diffusion_head.signed_distance(relaxed.points)
+    body = np.ones(len(sd), bool)
+    body[relaxed.offsets[:-1]] = False
+    assert sd[body].min() > 0.0009
+
+
+def test_relax_kinks_keeps_waves_and_curls(diffusion_head):
+    """Waves and curls turn at every segment: they are the hairstyle, not kinks, and
+    away from the neck cut they stay as they were."""
+    for family in ("long_wavy", "tight_curls"):
+        hair = generate_hairstyle(family, diffusion_head, seed=3, n_strands=200)[0]
+        relaxed = relax_kinks(hair, diffusion_head)
+        before, y = _turns(hair)
+        after, _ = _turns(relaxed)
+        away = np.abs(y + 0.24) > 0.06
+        # The waves' turns away from the bend are unchanged.
+        np.testing.assert_allclose(after[away].mean(), before[away].mean(), rtol=0.03)
+        assert before[away].mean() > 4.0
+
+
+def test_relax_kinks_refuses_mixed_point_counts(diffusion_head):
+    mixed = Strands.from_list([np.zeros((5, 3)), np.zeros((6, 3))])
+    with pytest.raises(InputError, match="one point count"):
+        relax_kinks(mixed, diffusion_head)
