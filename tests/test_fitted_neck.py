@@ -73,3 +73,66 @@ def test_relax_kinks_refuses_mixed_point_counts(diffusion_head):
     mixed = Strands.from_list([np.zeros((5, 3)), np.zeros((6, 3))])
     with pytest.raises(InputError, match="one point count"):
         relax_kinks(mixed, diffusion_head)
+
+
+def _strand_turns(strands: Strands):
+    """Turn (degrees) at every interior point of strands of any point counts, and the
+    points' heights (metres)."""
+    turns, heights = [], []
+    for i in range(len(strands)):
+        p = strands.points[strands.offsets[i]:strands.offsets[i + 1]].astype(np.float64)
+        if len(p) < 3:
+            continue
+        t = np.diff(p, axis=0)
+        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-12)
+        turns.append(np.degrees(np.arccos(np.clip(np.sum(t[1:] * t[:-1], axis=1), -1, 1))))
+        heights.append(p[1:-1, 1])
+    return np.concatenate(turns), np.concatenate(heights)
+
+
+def test_fitted_long_hair_falls_smoothly_past_the_neck(diffusion_head):
+    """A long straight hairstyle fitted to its own render: below the chin no strand
+    bends sharply (the prior's shoulder kinks are relaxed), and seen from the side the
+    hair between the ear lobes and 5 cm below the neck cut has no horizontal gap (every
+    image row of that band is covered across the hair's width)."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.fitted import fit_hairstyle
+    from struct2hair.render import render_ground_truth, standard_views
+    from struct2hair.retrieval import build_retrieval_library
+
+    lib = build_retrieval_library(diffusion_head, count=4, n_strands=150, n_points=16,
+                                  families=("long_straight", "bob"), progress=False)
+    truth = generate_hairstyle("long_straight", diffusion_head, seed=900_321,
+                               n_strands=800)[0]
+    camera = eval_camera(256, yaw_deg=5.0)
+    gt = render_ground_truth(truth, camera.P, 256, head=diffusion_head)
+    region = hair_region_mask(gt.mask)
+    result = fit_hairstyle(region, camera, diffusion_head, lib, theta=gt.orientation,
+                           n_strands=1500, n_guides=300, seed=2)
+    assert result.candidates[0]["family"] == "long_straight"
+    strands = result.strands
+    chin = diffusion_head.landmarks[8, 1]
+    turn, y = _strand_turns(strands)
+    low = y < chin
+    assert low.sum() > 10_000          # long hair: much of it hangs below the chin
+    # Bends over 25° between two segments: the prior's kinks at the neck cut made about
+    # one in a hundred of the turns below the chin; what is left (under one in a
+    # thousand) is the clip's doing (points snapped back onto the region).
+    assert np.mean(turn[low] > 25.0) < 0.001
+    # The prior itself had the kinks at the neck cut (so the check above can fail).
+    raw = fit_hairstyle(region, camera, diffusion_head, lib, theta=gt.orientation,
+                        n_strands=1500, n_guides=300, seed=2, relax=False)
+    raw_turn, raw_y = _strand_turns(raw.strands)
+    assert np.mean(raw_turn[raw_y < chin] > 25.0) > 0.005
+    # Side view: no gap band from the ear lobes down to 5 cm below the neck cut.
+    view = standard_views(np.vstack([diffusion_head.vertices, strands.points]), 300)["side"]
+    mask = render_ground_truth(strands, view, 300, head=diffusion_head).mask
+    lobe = diffusion_head.landmarks[[3, 13], 1].mean()
+    neck_cut = diffusion_head.vertices[:, 1].min()
+    rows = np.round(view[1, 1] * np.array([lobe, neck_cut - 0.05]) + view[1, 3]).astype(int)
+    covered = []
+    for r in range(rows.min(), rows.max() + 1):
+        cols = np.flatnonzero(mask[r])
+        assert cols.size, f"side view row {r} has no hair"
+        covered.append(mask[r, cols[0]:cols[-1] + 1].mean())
+    assert min(covered) > 0.9
