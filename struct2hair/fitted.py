@@ -208,23 +208,31 @@ def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
     if not 0.0 < float(max_turn_deg) < 180.0 or float(ratio) < 0.0:
         raise InputError("max_turn_deg must be in (0, 180) and ratio >= 0")
     below = float(head.landmarks[8, 1]) if below_y is None else float(below_y)
-    pts = strands.points.astype(np.float64).reshape(len(strands), n_pts, 3)
-    cos_max = np.cos(np.radians(float(max_turn_deg)))
-    changed = np.zeros(len(strands), bool)
+    # Millimetre moves: single precision is plenty, and half the memory traffic.
+    pts = strands.points.astype(np.float32, copy=True).reshape(len(strands), n_pts, 3)
+    cos_max = np.float32(np.cos(np.radians(float(max_turn_deg))))
+    moved = np.zeros(pts.shape[:2], bool)
+    # A later pass can only find kinks in the strands the pass before smoothed.
+    active = np.arange(len(strands))
     for _ in range(_KINK_PASSES):
-        seg = np.diff(pts, axis=1)
-        tangent = seg / np.maximum(np.linalg.norm(seg, axis=2), 1e-12)[..., None]
-        cos = np.clip(np.einsum("nkd,nkd->nk", tangent[:, 1:], tangent[:, :-1]), -1.0, 1.0)
-        turn = np.arccos(cos)
-        median = np.median(turn, axis=1, keepdims=True)
+        sub = pts[active]
+        seg = np.diff(sub, axis=1)
+        seg /= np.sqrt(np.einsum("nkd,nkd->nk", seg, seg))[..., None] + np.float32(1e-12)
         # Turn k sits at point k + 1, between segments k and k + 1.
-        kink = (cos < cos_max) & (turn > ratio * median) & (pts[:, 1:-1, 1] < below)
-        rows = np.flatnonzero(kink.any(axis=1))
-        if not rows.size:
+        cos = np.einsum("nkd,nkd->nk", seg[:, 1:], seg[:, :-1])
+        sharp = (cos < cos_max) & (sub[:, 1:-1, 1] < below)
+        local = np.flatnonzero(sharp.any(axis=1))
+        if not local.size:
             break
-        changed[rows] = True
-        at = np.zeros((rows.size, n_pts))
-        at[:, 1:-1] = kink[rows]
+        turn = np.arccos(np.clip(cos[local], -1.0, 1.0))
+        kink = sharp[local] & (turn > ratio * np.median(turn, axis=1, keepdims=True))
+        keep = kink.any(axis=1)
+        local, kink = local[keep], kink[keep]
+        if not local.size:
+            break
+        rows = active[local]
+        at = np.zeros((rows.size, n_pts), np.float32)
+        at[:, 1:-1] = kink
         # Points within _KINK_ZONE of a kink move towards their Gaussian average along
         # the strand, fully near it and fading out (no new kink where the zone ends);
         # the points outside the zone, the rest of the strand below included, stay
@@ -233,13 +241,16 @@ def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
         weight = uniform_filter1d(zone, size=_KINK_ZONE, axis=1, mode="constant")
         weight = np.clip(np.maximum(weight, at), 0.0, 1.0)
         weight[:, [0, -1]] = 0.0
-        smooth = gaussian_filter1d(pts[rows], _KINK_SIGMA, axis=1, mode="nearest")
-        pts[rows] += weight[..., None] * (smooth - pts[rows])
-    if not changed.any():
+        mine = sub[local]
+        smooth = gaussian_filter1d(mine, _KINK_SIGMA, axis=1, mode="nearest")
+        mine += weight[..., None] * (smooth - mine)
+        pts[rows] = mine
+        moved[rows] |= weight > 0.0
+        active = rows
+    if not moved.any():
         return strands
-    rows = np.flatnonzero(changed)
-    body = pts[rows, 1:].reshape(-1, 3)
-    pts[rows, 1:] = head.push_outside(body, margin=0.001).reshape(rows.size, n_pts - 1, 3)
+    # Only the moved points can have come closer to the head than densify left them.
+    pts[moved] = head.push_outside(pts[moved], margin=0.001)
     return Strands.from_array(pts.astype(strands.points.dtype))
 
 
