@@ -159,12 +159,11 @@ def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
 
     Long library hairstyles drape over a shoulder collider that the head mesh does not
     have; where a strand meets it (at the height of the neck cut) it turns by up to 70°
-    within one segment.  Seen from the side, every long strand then bends at the same
-    height, and the bends draw a ring, or leave a horizontal gap, round the nape of a
-    head that has nothing there to bend round.  Here every kink (a turn above
-    ``max_turn_deg`` and ``ratio`` times the strand's median turn, at a point below
-    ``below_y``) gets its neighbourhood's tangents blended with their Gaussian average
-    ``below_y``) has the points around it moved towards their Gaussian average along
+    within one segment.  Seen from the side, every long strand then creases at the same
+    height, and the creases draw a hard ring round the nape of a head that has nothing
+    there to bend round.  Here every kink (a turn above ``max_turn_deg`` and ``ratio``
+    times the strand's median turn, at a point below ``below_y``) has the points around
+    it moved towards their Gaussian average along
     the strand (fully at the kink, fading out over :data:`_KINK_ZONE` points), a few
     passes; every point outside those zones, the root, the strand's ends and its waves
     away from the kink stay where they are, and the corner becomes a drape of a few
@@ -175,7 +174,7 @@ def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
     strands : Strands
         Strands of one point count, root first, head frame, metres.
     head : Head
-        Rebuilt points are kept 1 mm outside it (:meth:`~struct2hair.head.Head.push_outside`).
+        Moved points are kept 1 mm outside it (:meth:`~struct2hair.head.Head.push_outside`).
     below_y : float, optional
         Only kinks at points lower than this (metres, head frame) are relaxed; default:
         the chin (landmark 8), so the fringe, partings and curls on the scalp are never
