@@ -14,7 +14,8 @@ translation and scale ("without shape deformation").  This module provides
   closest scaled orthographic one (``s`` times the first two rows of a rotation), the
   camera model the thesis's ``C`` actually describes;
 * :func:`camera_from_landmarks`, the two steps above on the 68 iBUG landmarks minus the
-  jaw contour 0-16.
+  jaw contour 0-16, plus the chin part of that contour as point-to-line constraints
+  (only across the contour, where the chin's outline does not slide with the pose).
 
 Frames (docs/ARCHITECTURE.md): the head frame is right-handed, +Y up, +Z out of the face;
 the image frame has u to the right and v down.  ``view_direction`` points from the head
@@ -39,12 +40,21 @@ __all__ = [
     "camera_from_landmarks",
     "JAW_CONTOUR",
     "CAMERA_LANDMARKS",
+    "CHIN_CONTOUR",
+    "CHIN_WEIGHT",
 ]
 
 #: iBUG indices of the jaw contour (silhouette points, dropped by the thesis).
 JAW_CONTOUR = np.arange(0, 17)
 #: iBUG indices used to fit the camera: eyebrows, nose, eyes and mouth (17-67).
 CAMERA_LANDMARKS = np.arange(17, 68)
+#: iBUG indices of the chin part of the jaw contour, used across the contour only.
+CHIN_CONTOUR = np.arange(5, 12)
+#: Weight of one chin point's across-contour residual (pixels²) relative to one inner
+#: landmark's squared distance.  Low because the standard head's chin is a template: a
+#: real lower face is longer or shorter.  Chosen on the tune set's synthetic portraits
+#: (master seed 1; 0.2-0.3 all cut the roots' error there, see ``camera_from_landmarks``).
+CHIN_WEIGHT = 0.25
 
 # Below this ratio of smallest to largest singular value a point cloud counts as flat.
 _DEGENERATE_RATIO = 1e-6
@@ -374,13 +384,27 @@ def reprojection_rms(camera: AffineCamera, points_2d, points_3d) -> float:
 
 def camera_from_landmarks(landmarks_2d, head, *, scaled_orthographic: bool = True,
                           image_size: Sequence[int] | None = None,
+                          chin_weight: float = CHIN_WEIGHT,
                           ) -> tuple[AffineCamera, float]:
     """Fit the portrait's camera to its 68 iBUG landmarks and the head's 3D landmarks.
 
-    The jaw contour (iBUG 0-16) is left out: those are silhouette points whose 3D
-    position on the head depends on the view (thesis §5.1).  The remaining 51 pairs go
-    to :func:`estimate_affine_camera`; by default the result is projected onto the
-    nearest scaled orthographic camera (:func:`nearest_scaled_orthographic`).
+    The jaw contour (iBUG 0-16) is left out as point pairs: those are silhouette points
+    whose 3D position on the head depends on the view (thesis §5.1).  The remaining 51
+    pairs go to the Gold Standard fit (:func:`estimate_affine_camera`).  The chin part of
+    the contour (:data:`CHIN_CONTOUR`, 5-11) adds one constraint per point, *across* the
+    contour only: the distance along the detected contour's outward normal between the
+    detected point and the projected 3D chin landmark.  Where along the chin outline a
+    detector puts its points slides with the pose, but how far down and out the outline
+    lies does not, much; and that outline lies 4-8 cm below the eyes, so it pins the
+    pitch, the scale and the vertical position of the head, which the 51 inner points
+    (within ±2 cm of the face plane in depth) leave loose.  By default the result is
+    projected onto the nearest scaled orthographic camera
+    (:func:`nearest_scaled_orthographic`, its scale and translation refitted to the same
+    constraints).
+
+    On the tune set's synthetic portraits (dlib's landmarks on painted faces, true camera
+    known) the chin constraints cut the RMS image error of the projected scalp roots from
+    4.8 to 4.3 px at 512² (``benchmarks/results.py`` ``run_constants`` reports it).
 
     Parameters
     ----------
@@ -393,16 +417,31 @@ def camera_from_landmarks(landmarks_2d, head, *, scaled_orthographic: bool = Tru
         affine fit.
     image_size : (int, int), optional
         ``(width, height)`` stored in the camera.
+    chin_weight : float, optional
+        Weight of each chin point's across-contour residual relative to one inner
+        landmark (default :data:`CHIN_WEIGHT`); 0 is the thesis's fit on the 51 inner
+        landmarks alone.
 
     Returns
     -------
     camera : AffineCamera
     residual_px : float
-        RMS reprojection error of the 51 landmarks under the returned camera, in pixels.
+        RMS reprojection error of the 51 inner landmarks under the returned camera, in
+        pixels.
+
+    Raises
+    ------
+    CameraError
+        Not 68 landmarks in 2D and 3D, a negative or non-finite ``chin_weight``, or
+        landmarks that determine no camera.
 
     References
     ----------
-    Thesis §5.1 step 1 (pose estimation and head fitting).
+    Thesis §5.1 step 1 (pose estimation and head fitting).  Across-contour (point to
+    line) constraints for silhouette landmarks as in Zhu et al., *Face alignment across
+    large poses: a 3D solution* (CVPR 2016), whose landmark marching moves contour
+    correspondences with the pose; here only the chin, whose across-contour position
+    the pose barely moves, is used, with a fixed correspondence.
     """
     lm2 = _as_points(landmarks_2d, 2, "landmarks_2d")
     lm3 = getattr(head, "landmarks", head)
@@ -410,11 +449,30 @@ def camera_from_landmarks(landmarks_2d, head, *, scaled_orthographic: bool = Tru
     if lm2.shape[0] != 68 or lm3.shape[0] != 68:
         raise CameraError(f"need 68 iBUG landmarks in 2D and 3D, got {lm2.shape[0]} and "
                           f"{lm3.shape[0]}")
+    try:
+        chin_weight = float(chin_weight)
+    except (TypeError, ValueError):
+        raise CameraError(f"chin_weight must be a number, got {chin_weight!r}") from None
+    if not (np.isfinite(chin_weight) and chin_weight >= 0):
+        raise CameraError(f"chin_weight must be a finite number >= 0, got {chin_weight}")
     x2, x3 = lm2[CAMERA_LANDMARKS], lm3[CAMERA_LANDMARKS]
-    camera, residual = estimate_affine_camera(x2, x3)
-    if scaled_orthographic:
-        camera = nearest_scaled_orthographic(camera, x2, x3)
-        residual = reprojection_rms(camera, x2, x3)
+    if chin_weight == 0:
+        camera, _ = estimate_affine_camera(x2, x3)
+        if scaled_orthographic:
+            camera = nearest_scaled_orthographic(camera, x2, x3)
+    else:
+        x2, x3 = _validate_pairs(x2, x3)
+        lines = _LineConstraints(lm2[CHIN_CONTOUR], lm3[CHIN_CONTOUR],
+                                 _contour_normals(lm2), chin_weight)
+        camera = _affine_with_lines(x2, x3, lines)
+        if scaled_orthographic:
+            rows, _ = _nearest_scaled_rows(camera.P[:, :3])
+            scale, translation = _refit_scale_translation(rows, x2, x3, lines)
+            if scale <= 0:
+                raise CameraError("the landmarks do not fit a scaled orthographic camera "
+                                  "(the refitted scale is not positive)")
+            camera = AffineCamera(np.hstack([scale * rows, translation[:, None]]))
+    residual = reprojection_rms(camera, x2, x3)
     if image_size is not None:
         camera = AffineCamera(camera.P, image_size)
     return camera, residual
@@ -508,8 +566,82 @@ def _nearest_scaled_rows(block: np.ndarray) -> tuple[np.ndarray, float]:
     return u @ vt, float(sv.mean())
 
 
-def _refit_scale_translation(rows: np.ndarray, x2: np.ndarray, x3: np.ndarray):
-    """Least-squares ``s, t`` of ``x2 ≈ s · rows @ x3 + t`` with the rotation rows fixed."""
+class _LineConstraints:
+    """Point-to-line constraints ``n · (P [X; 1]) ≈ n · x`` with a common weight.
+
+    ``x`` (K, 2) image points in pixels, ``X`` (K, 3) head points in metres, ``n`` (K, 2)
+    unit normals of the lines through ``x``, ``weight`` relative to one point pair.
+    """
+
+    __slots__ = ("x", "X", "n", "weight")
+
+    def __init__(self, x, X, n, weight: float):
+        self.x, self.X, self.n, self.weight = x, X, n, weight
+
+
+def _contour_normals(lm2: np.ndarray) -> np.ndarray:
+    """Outward unit normals (K, 2) of the detected jaw contour at :data:`CHIN_CONTOUR`.
+
+    The tangent at each point is the central difference of its neighbours along the
+    17-point contour; the normal points away from the nose (landmarks 27-35), i.e. out of
+    the face.
+    """
+    jaw = lm2[:17]
+    tangent = np.gradient(jaw, axis=0)[CHIN_CONTOUR]
+    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]])
+    norm = np.linalg.norm(normal, axis=1, keepdims=True)
+    if not (norm > 0).all():
+        raise CameraError("the detected jaw contour has coincident points at the chin")
+    normal /= norm
+    away = jaw[CHIN_CONTOUR] - lm2[27:36].mean(axis=0)
+    return normal * np.where(np.sum(normal * away, axis=1) < 0, -1.0, 1.0)[:, None]
+
+
+def _affine_with_lines(x2: np.ndarray, x3: np.ndarray, lines: _LineConstraints
+                       ) -> AffineCamera:
+    """Least-squares affine camera from point pairs plus weighted point-to-line rows.
+
+    The normalisation of :func:`estimate_affine_camera` (a similarity in each space, from
+    the point pairs) is applied to the line constraints too: a 2D similarity keeps their
+    normals and scales their residuals like the points', so the weighting is unchanged.
+    With ``lines.weight = 0`` this is :func:`estimate_affine_camera`.
+    """
+    norm_2d, x2n = _similarity_normalisation(x2, np.sqrt(2.0))
+    norm_3d, x3n = _similarity_normalisation(x3, np.sqrt(3.0))
+    ln2 = lines.x * norm_2d[0, 0] + norm_2d[:2, 2]
+    ln3 = lines.X * norm_3d[0, 0] + norm_3d[:3, 3]
+    ones = np.ones((x3n.shape[0], 1))
+    design = np.column_stack([x3n, ones])
+    zeros = np.zeros_like(design)
+    # Unknowns p = [row u (4), row v (4)]: two rows per pair, one per line constraint.
+    lhs = [np.hstack([design, zeros]), np.hstack([zeros, design])]
+    rhs = [x2n[:, 0], x2n[:, 1]]
+    w = np.sqrt(lines.weight)
+    homog = np.column_stack([ln3, np.ones(ln3.shape[0])])
+    lhs.append(w * np.hstack([lines.n[:, :1] * homog, lines.n[:, 1:] * homog]))
+    rhs.append(w * np.sum(lines.n * ln2, axis=1))
+    solution, *_ = np.linalg.lstsq(np.vstack(lhs), np.concatenate(rhs), rcond=None)
+    full = np.vstack([solution.reshape(2, 4), [0.0, 0.0, 0.0, 1.0]])
+    return AffineCamera((np.linalg.inv(norm_2d) @ full @ norm_3d)[:2])
+
+
+def _refit_scale_translation(rows: np.ndarray, x2: np.ndarray, x3: np.ndarray,
+                             lines: _LineConstraints | None = None):
+    """Least-squares ``s, t`` of ``x2 ≈ s · rows @ x3 + t`` with the rotation rows fixed
+    (plus the weighted point-to-line rows of ``lines``, when given)."""
+    if lines is not None:
+        projected = x3 @ rows.T
+        n = x3.shape[0]
+        lhs = np.zeros((2 * n + lines.x.shape[0], 3))
+        lhs[:n, 0], lhs[:n, 1] = projected[:, 0], 1.0
+        lhs[n:2 * n, 0], lhs[n:2 * n, 2] = projected[:, 1], 1.0
+        w = np.sqrt(lines.weight)
+        line_proj = lines.X @ rows.T
+        lhs[2 * n:, 0] = w * np.sum(lines.n * line_proj, axis=1)
+        lhs[2 * n:, 1:] = w * lines.n
+        rhs = np.concatenate([x2[:, 0], x2[:, 1], w * np.sum(lines.n * lines.x, axis=1)])
+        (scale, tu, tv), *_ = np.linalg.lstsq(lhs, rhs, rcond=None)
+        return float(scale), np.array([tu, tv])
     projected = x3 @ rows.T
     pc = projected - projected.mean(axis=0)
     xc = x2 - x2.mean(axis=0)

@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from struct2hair.camera import (
     CAMERA_LANDMARKS,
+    CHIN_CONTOUR,
     AffineCamera,
     camera_from_landmarks,
     estimate_affine_camera,
@@ -18,6 +19,8 @@ from struct2hair.camera import (
     reprojection_rms,
 )
 from struct2hair.errors import CameraError, Struct2HairError
+from struct2hair.eval_set import eval_camera
+from struct2hair.head import standard_head
 
 
 def _face_points(rng, n=68):
@@ -147,13 +150,76 @@ def test_camera_from_landmarks_ignores_the_jaw(rng):
     lm2 = truth.project(lm3)
     lm2[:17] += rng.normal(scale=40.0, size=(17, 2))  # silhouette points slide on the face
     head = SimpleNamespace(landmarks=lm3)
-    cam, rms = camera_from_landmarks(lm2, head, image_size=(400, 420))
+    # chin_weight=0: the thesis's fit, on the 51 inner landmarks alone.
+    cam, rms = camera_from_landmarks(lm2, head, image_size=(400, 420), chin_weight=0)
     assert np.allclose(cam.P, truth.P, atol=1e-6)
     assert rms < 1e-6
     assert cam.image_size == (400, 420)
     assert CAMERA_LANDMARKS.tolist() == list(range(17, 68))
     with pytest.raises(CameraError, match="68"):
         camera_from_landmarks(lm2[:60], head)
+    for bad in (-0.1, float("nan"), "heavy"):
+        with pytest.raises(CameraError, match="chin_weight"):
+            camera_from_landmarks(lm2, head, chin_weight=bad)
+
+
+def _root_error(camera, truth, roots) -> float:
+    """RMS image distance (pixels) between the roots projected by two cameras."""
+    d = camera.project(roots) - truth.project(roots)
+    return float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+
+
+def _jaw_frame(lm2):
+    """Unit tangents and normals of the 17-point jaw contour in the image."""
+    tangent = np.gradient(lm2[:17], axis=0)
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    return tangent, np.column_stack([tangent[:, 1], -tangent[:, 0]])
+
+
+def test_chin_constrains_across_the_contour_only():
+    head = standard_head(n_roots=1000)
+    roots = head.roots.astype(np.float64)
+    truth = eval_camera(512, yaw_deg=30.0, pitch_deg=5.0)
+    lm2 = truth.project(head.landmarks)
+    cam, rms = camera_from_landmarks(lm2, head)
+    assert _root_error(cam, truth, roots) < 1e-6 and rms < 1e-6
+    tangent, normal = _jaw_frame(lm2)
+    # A detector placing the chin points 3 px further along the outline: the fit barely
+    # moves (the constraint is across the contour) ...
+    slid = lm2.copy()
+    slid[CHIN_CONTOUR] += 3.0 * tangent[CHIN_CONTOUR]
+    assert _root_error(camera_from_landmarks(slid, head)[0], truth, roots) < 0.3
+    # ... while an outline 3 px lower and wider is followed (the chin is used), and the
+    # thesis fit (chin_weight=0) ignores both.
+    across = lm2.copy()
+    across[CHIN_CONTOUR] += 3.0 * normal[CHIN_CONTOUR]
+    assert _root_error(camera_from_landmarks(across, head)[0], truth, roots) > 1.0
+    assert _root_error(camera_from_landmarks(across, head, chin_weight=0)[0], truth,
+                       roots) < 1e-6
+
+
+def test_chin_reduces_the_pose_error_of_noisy_landmarks():
+    """Known answer: landmarks of the standard head through a camera turned 30° (yaw) and
+    5° (pitch), with 1.5 px of detector noise on the inner points and jaw points sliding
+    ~4 px along the outline; the scalp roots land closer to where the true camera puts
+    them with the chin's across-contour constraints than with the inner points alone."""
+    head = standard_head(n_roots=1000)
+    roots = head.roots.astype(np.float64)
+    truth = eval_camera(512, yaw_deg=30.0, pitch_deg=5.0)
+    rng = np.random.default_rng(7)
+    old, new = [], []
+    for _ in range(60):
+        lm2 = truth.project(head.landmarks)
+        lm2[17:] += rng.normal(scale=1.5, size=(51, 2))
+        tangent, _ = _jaw_frame(lm2)
+        lm2[:17] += tangent * rng.normal(scale=4.0, size=(17, 1))
+        lm2[:17] += rng.normal(scale=0.5, size=(17, 2))
+        old.append(_root_error(camera_from_landmarks(lm2, head, chin_weight=0)[0], truth,
+                               roots))
+        new.append(_root_error(camera_from_landmarks(lm2, head)[0], truth, roots))
+    # Measured: 3.55 px mean without the chin, 3.29 px with it (seed 7).
+    assert np.mean(new) < 3.4 < np.mean(old)
+    assert np.mean(new) < 0.95 * np.mean(old)
 
 
 def test_json_round_trip(tmp_path, rng):
