@@ -281,6 +281,15 @@ _TILE_FRACTIONS = (0.5, 0.25)
 _MIN_TILE_PX = 160
 #: Two detections overlapping this much (intersection over union) are one face.
 _SAME_FACE_IOU = 0.3
+#: Shifts of the face box, in box widths, whose predictions are averaged (a 3 × 3 grid).
+#: dlib's predictor is a cascade of regression trees started from the mean shape placed
+#: in the box; where it ends depends on that start by a pixel or two per point (more on
+#: the nose and brows, which set the head's pitch), and it returns whole pixels.  The
+#: mean over the nine starts cut the error of the camera fitted to the landmarks (its
+#: projected scalp roots against the true camera's) from 4.3 to 3.8 px RMS on the tune
+#: set's synthetic portraits (512², master seed 1); 27 starts (box scales 0.93-1.07 too)
+#: did no better.
+_BOX_SHIFTS = (-0.04, 0.0, 0.04)
 
 
 def mesh_to_ibug(mesh_points) -> np.ndarray:
@@ -480,6 +489,31 @@ def _normalising_transform(centre, face_width: float, roll_deg: float):
     return mat, side
 
 
+def _predict(predictor, gray: np.ndarray, box) -> np.ndarray:
+    """dlib's 68 points for one face box, averaged over the box shifts of
+    :data:`_BOX_SHIFTS` (the cascade's start; see there), in pixels, float64.
+
+    References
+    ----------
+    Kazemi & Sullivan (2014), *One millisecond face alignment with an ensemble of
+    regression trees*; Dollár, Welinder & Perona (2010), *Cascaded pose regression*
+    (several starts of a cascade, combined).
+    """
+    import dlib
+
+    left, top, right, bottom = (float(v) for v in box)
+    width, height = right - left, bottom - top
+    shapes = []
+    for dy in _BOX_SHIFTS:
+        for dx in _BOX_SHIFTS:
+            ox, oy = dx * width, dy * height
+            rect = dlib.rectangle(int(round(left + ox)), int(round(top + oy)),
+                                  int(round(right + ox)), int(round(bottom + oy)))
+            shape = predictor(gray, rect)
+            shapes.append([[p.x, p.y] for p in shape.parts()])
+    return np.mean(np.asarray(shapes, dtype=np.float64), axis=0)
+
+
 def _landmarks_normalised(rgb: np.ndarray, gray: np.ndarray, centre, face_width: float,
                           roll_deg: float):
     """Landmarks predicted on the upright, rescaled face; ``(points, source)`` or None."""
@@ -500,8 +534,8 @@ def _landmarks_normalised(rgb: np.ndarray, gray: np.ndarray, centre, face_width:
                 (best is None or dist < best[0]):
             best = (dist, r)
     if best is not None:
-        shape = predictor(crop_gray, best[1])
-        pts = np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
+        r = best[1]
+        pts = _predict(predictor, crop_gray, (r.left(), r.top(), r.right(), r.bottom()))
         return pts @ inverse[:, :2].T + inverse[:, 2], "dlib"
     from .mp_graphs import GRAPHS
 
@@ -610,11 +644,8 @@ def find_face(image, face=None) -> FaceFinding:
     box, detector, score, eyes = faces[chosen]
     others = [tuple(int(v) for v in f[0]) for i, f in enumerate(faces) if i != chosen]
     if detector in ("dlib", "given"):
-        import dlib
-
         _, predictor = _models()
-        shape = predictor(gray, dlib.rectangle(*box))
-        pts = np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
+        pts = _predict(predictor, gray, box)
         roll = _eye_roll(pts)
         if abs(roll) <= _ROLL_REFINE_DEG:
             return FaceFinding(pts, tuple(box), detector, "dlib", roll, False, score, others)
