@@ -244,7 +244,7 @@ def run_constants(ctx: Context) -> str:
     the evaluation's own seed range (the painted-face calibration)."""
     import inspect
 
-    from struct2hair import hair_region, orientation, render, retrieval
+    from struct2hair import camera, hair_region, landmarks, orientation, render, retrieval
     from struct2hair.camera import camera_from_landmarks
     from struct2hair.eval_set import eval_camera, trimap_from_mask
     from struct2hair.landmarks import detect_landmarks
@@ -289,6 +289,13 @@ def run_constants(ctx: Context) -> str:
          f"re-checked here on {n} renders of seeds 5,000,000+ (never reported, never tuned on): "
          f"landmark camera {fmt(fresh)} from the truth vs {fmt(reported)} on the reported "
          "range"],
+        [f"landmark camera: `camera.CHIN_WEIGHT` = {camera.CHIN_WEIGHT} (the chin 5-11 as "
+         "across-contour constraints), `landmarks._BOX_SHIFTS` = "
+         f"{landmarks._BOX_SHIFTS} box widths (dlib's points averaged over 9 starts)",
+         "the 38 tune-set portraits (`benchmarks/fitted_eval.py --set tune`, master seed 1; "
+         "their true cameras)",
+         "neither range above was used: both rows of the landmark camera are out of sample "
+         "for these two constants"],
         ["automatic-trimap ellipse in `hair_region._auto_hair_mask` (1.35 × face width, "
          "1.5 × face height)",
          "one HairStep portrait (0d28…, a person behind)",

@@ -402,9 +402,11 @@ def camera_from_landmarks(landmarks_2d, head, *, scaled_orthographic: bool = Tru
     (:func:`nearest_scaled_orthographic`, its scale and translation refitted to the same
     constraints).
 
-    On the tune set's synthetic portraits (dlib's landmarks on painted faces, true camera
-    known) the chin constraints cut the RMS image error of the projected scalp roots from
-    4.8 to 4.3 px at 512² (``benchmarks/results.py`` ``run_constants`` reports it).
+    On the tune set's 38 synthetic portraits (dlib's landmarks on painted faces, true
+    camera known) the chin constraints cut the RMS image error of the projected scalp
+    roots from 4.8 to 4.3 px at 512² (worst case 12.3 to 10.0 px); with the averaged
+    landmarks of :func:`~struct2hair.landmarks.find_face` it is 3.8 px.  The RESULTS
+    "Constants" section re-checks the camera on renders no tuning used.
 
     Parameters
     ----------
