@@ -194,3 +194,28 @@ def test_find_face_records_the_other_faces(astronaut):
     second = find_face(pair, 1)
     assert second.box == found.other_faces[0] and second.other_faces == [found.box]
     assert found.to_dict()["other_faces"] == [list(found.other_faces[0])]
+
+
+def test_landmarks_follow_a_slightly_resized_or_shifted_photo(astronaut, grace_hopper_path):
+    """The same face rescaled by 0.9-1.1 and shifted by a few pixels: the inner landmarks,
+    mapped back, stay put within a small fraction of the eye span.  One start of dlib's
+    cascade spreads 0.0072 (astronaut) and 0.0151 (grace_hopper) eye spans RMS here; the
+    mean over the nine box shifts 0.0040 and 0.0061."""
+    import cv2
+
+    photos = [astronaut, np.asarray(Image.open(grace_hopper_path).convert("RGB"))]
+    changes = [(1.0, 0, 0), (0.9, 0, 0), (0.95, 3, 1), (1.05, -2, 3), (1.1, 1, -2), (1.0, 4, 4)]
+    spreads = []
+    for photo in photos:
+        h, w = photo.shape[:2]
+        points = []
+        for scale, dx, dy in changes:
+            warp = np.array([[scale, 0, dx], [0, scale, dy]], float)
+            moved = cv2.warpAffine(photo, warp, (int(w * scale) + 8, int(h * scale) + 8),
+                                   flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            points.append((detect_landmarks(moved)[17:] - [dx, dy]) / scale)
+        points = np.asarray(points)
+        eye_span = np.linalg.norm(points[0, 19] - points[0, 28])  # iBUG 36 and 45
+        spread = np.sqrt(np.mean(np.sum((points - points.mean(axis=0)) ** 2, axis=-1)))
+        spreads.append(spread / eye_span)
+    assert max(spreads) < 0.0075 and np.mean(spreads) < 0.006, spreads
