@@ -10,13 +10,16 @@ Usage (from the repository root)::
 ``synthetic`` renders an evaluation set (:func:`struct2hair.eval_set.make_eval_set`; the
 ``tune`` set uses master seed 1, the ``report`` set master seed 2, so nothing is tuned on
 the cases that are reported), reconstructs every case with each method (given camera,
-and with ``--estimated`` the camera from the landmarks too) and scores it against the
+with ``--estimated`` the camera from the landmarks too, with ``--auto-region`` the
+automatic hair region and the camera from the landmarks as a user runs it, the
+configuration of ``benchmarks/quality.py``'s "automatic region") and scores it against the
 true strands: front IoU / precision / recall, side IoU, HairSale, F1 at 3 mm / 30°,
 strand-length error; per family and overall.  ``fitted_lofo`` is the fitted method with
 the case's own family removed from the retrieval library (the prior has never seen that
 kind of hairstyle).  It writes ``<out>/synthetic_<set>.json``, ``.md`` and a contact sheet
 (portrait | fitted front | fitted side | thesis front | thesis side | truth side, one row
-per family).
+per family, or per case with ``--sheet-cases``; with ``--auto-region`` the fitted method's
+automatic-region front and side too).
 
 ``real`` runs both methods on the package sample portraits and, when present, on the
 portraits in ``$STRUCT2HAIR_SHARED/portraits`` (default ``../shared`` beside the
@@ -133,6 +136,24 @@ def _sheet(rows_of_images, path: Path, tile: int = 256) -> None:
 
 
 # ====================================================================== synthetic
+def _reused_set(folder: Path, count: int, master: int) -> list[dict] | None:
+    """The index of an evaluation set already rendered in ``folder`` when its cases are
+    the families and seeds :func:`~struct2hair.eval_set.eval_case_plan` gives now (the
+    renders themselves are trusted: use it between runs of one code version only)."""
+    from struct2hair.eval_set import eval_case_plan
+
+    path = folder / "index.json"
+    if not path.exists():
+        return None
+    index = json.loads(path.read_text())
+    plan = eval_case_plan(count, seed=master)
+    if len(index) != count or any((m["family"], m["seed"]) != (p["family"], p["seed"])
+                                  for m, p in zip(index, plan, strict=True)):
+        return None
+    print(f"reusing the evaluation set in {folder}", flush=True)
+    return index
+
+
 def run_synthetic(args) -> None:
     from struct2hair.errors import Struct2HairError
     from struct2hair.eval_set import EVAL_SEED_BASE, load_eval_case, make_eval_set, score_prediction
@@ -150,8 +171,10 @@ def run_synthetic(args) -> None:
     out = Path(args.out)
     head = standard_head()
     folder = out / f"evalset_{args.set}"
-    index = make_eval_set(folder, count=count, seed=master, size=512, head=head,
-                          progress=True)
+    index = _reused_set(folder, count, master) if args.reuse_set else None
+    if index is None:
+        index = make_eval_set(folder, count=count, seed=master, size=512, head=head,
+                              progress=True)
     wanted = set(args.families.split(",")) if args.families else None
     if wanted and not wanted <= set(FAMILIES):
         raise SystemExit(f"unknown families: {', '.join(sorted(wanted - set(FAMILIES)))}")
@@ -171,7 +194,9 @@ def run_synthetic(args) -> None:
         pipes["thesis"] = Pipeline(head=head, options={"n_strands": args.strands,
                                                        "method": "thesis"})
     bob = generate_hairstyle("bob", head, seed=123, n_strands=args.strands)[0]
-    modes = ["given"] + (["estimated"] if args.estimated else [])
+    modes = (["given"] + (["estimated"] if args.estimated else [])
+             + (["auto"] if args.auto_region else []))
+    suffix = {"given": "", "estimated": " (est. camera)", "auto": " (auto region)"}
     rows, sheets, failures = [], {}, defaultdict(int)
     seconds = defaultdict(list)
     for case in cases:
@@ -180,7 +205,10 @@ def run_synthetic(args) -> None:
             for method in methods:
                 if method == "bob" and mode != "given":
                     continue
-                name = method if mode == "given" else f"{method} (est. camera)"
+                name = method + suffix[mode]
+                # The automatic region is what a user gets: no trimap, camera from the
+                # landmarks (benchmarks/quality.py's "automatic region" configuration).
+                trimap = None if mode == "auto" else case.trimap
                 t0 = time.perf_counter()
                 color = None
                 try:
@@ -194,19 +222,23 @@ def run_synthetic(args) -> None:
                         pipe = pipes["fitted"]
                         saved, pipe._retrieval = pipe._retrieval, lofo
                         try:
-                            res = pipe.run(case.portrait, trimap=case.trimap,
+                            res = pipe.run(case.portrait, trimap=trimap,
                                            camera=case.camera if mode == "given" else None)
                             strands, color = res.strands, res.hair_color
                         finally:
                             pipe._retrieval = saved
                     else:
                         res = pipes[method].run(
-                            case.portrait, trimap=case.trimap,
+                            case.portrait, trimap=trimap,
                             camera=case.camera if mode == "given" else None)
                         strands, color = res.strands, res.hair_color
                 except Struct2HairError as exc:
                     failures[(name, exc.code)] += 1
                     continue
+                if len(strands) == 0:
+                    # An empty hairstyle (a bald head) is an answer and is scored as one
+                    # (front and side IoU 0, no 3D scores); counted here to be seen.
+                    failures[(name, "empty")] += 1
                 seconds[name].append(time.perf_counter() - t0)
                 row = _flat(score_prediction(case.gt, strands, case.camera, 512, head=head,
                                              max_points=100_000))
@@ -214,14 +246,18 @@ def run_synthetic(args) -> None:
                 rows.append(row)
                 print(f"{case.meta['case']} {fam:16s} {name:28s} "
                       + " ".join(f"{k}={_fmt(row[k])}" for k, _, _ in METRICS), flush=True)
-                if (mode == "given" and (fam, method) not in sheets and not args.no_sheet
+                key = case.meta["case"] if args.sheet_cases else fam
+                if ((mode == "given" or (mode == "auto" and method == "fitted"))
+                        and (key, method, mode) not in sheets and not args.no_sheet
                         and method in ("fitted", "thesis")):
-                    sheets[(fam, method)] = _render_views(strands, case.camera, 512, head,
-                                                          color)
-        if not args.no_sheet and (fam, "truth") not in sheets:
-            sheets[(fam, "truth")] = _render_views(case.gt, case.camera, 512, head)
-            sheets[(fam, "portrait")] = case.portrait
-    names = methods + [f"{m} (est. camera)" for m in methods if m != "bob" and args.estimated]
+                    sheets[(key, method, mode)] = _render_views(strands, case.camera, 512,
+                                                                head, color)
+        key = case.meta["case"] if args.sheet_cases else fam
+        if not args.no_sheet and (key, "truth") not in sheets:
+            sheets[(key, "truth")] = _render_views(case.gt, case.camera, 512, head)
+            sheets[(key, "portrait")] = (case.portrait, f"{key} {fam}" if args.sheet_cases
+                                         else fam)
+    names = methods + [m + suffix[mode] for mode in modes[1:] for m in methods if m != "bob"]
     text = (f"Set `{args.set}` (master seed {master}): {len(cases)} held-out cases, "
             f"{len(set(c.meta['family'] for c in cases))} families, 512², {args.strands} "
             f"strands per prediction.\n\nFailures: {dict(failures) or 'none'}.\n\n"
@@ -234,13 +270,19 @@ def run_synthetic(args) -> None:
     print(text)
     if not args.no_sheet:
         grid = []
-        for fam in sorted({c.meta["family"] for c in cases}):
-            row = [_label(sheets[(fam, "portrait")], fam)]
-            for method in ("fitted", "thesis"):
-                if (fam, method) in sheets:
-                    f, s = sheets[(fam, method)]
-                    row += [_label(f, f"{method} front"), _label(s, f"{method} side")]
-            row.append(_label(sheets[(fam, "truth")][1], "truth side"))
+        keys = sorted({c.meta["case"] if args.sheet_cases else c.meta["family"]
+                       for c in cases})
+        for key in keys:
+            portrait, title = sheets[(key, "portrait")]
+            row = [_label(portrait, title)]
+            for method, mode in (("fitted", "given"), ("thesis", "given"), ("fitted", "auto")):
+                tag = method + (" auto" if mode == "auto" else "")
+                if (key, method, mode) in sheets:
+                    f, s = sheets[(key, method, mode)]
+                    row += [_label(f, f"{tag} front"), _label(s, f"{tag} side")]
+                elif mode == "auto" and args.auto_region:
+                    row += [_label(np.full((64, 64, 3), 255, np.uint8), "failed")] * 2
+            row.append(_label(sheets[(key, "truth")][1], "truth side"))
             grid.append(row)
         _sheet(grid, out / f"synthetic_{args.set}_sheet.png", tile=200)
 
@@ -384,6 +426,14 @@ def main(argv=None) -> int:
     parser.add_argument("--strands", type=int, default=10_000)
     parser.add_argument("--estimated", action="store_true",
                         help="also with the camera estimated from the landmarks")
+    parser.add_argument("--auto-region", action="store_true",
+                        help="also with the automatic hair region and the camera from the "
+                             "landmarks (no trimap), as a user runs it")
+    parser.add_argument("--reuse-set", action="store_true",
+                        help="reuse the evaluation set already rendered under --out when it "
+                             "holds the same cases (tuning loops on one code version)")
+    parser.add_argument("--sheet-cases", action="store_true",
+                        help="one contact-sheet row per case instead of per family")
     parser.add_argument("--families", default="",
                         help="comma-separated families to run (default all)")
     parser.add_argument("--cases", default="",

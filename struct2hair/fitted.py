@@ -351,7 +351,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   band_px: int | None = None, growth: str = "interpolate",
                   cleanup: bool = False, hidden_weight: float = 0.0,
                   hidden_layer_m: float = 0.0, unseen=None,
-                  progress=None) -> FittedResult:
+                  orientation_weight: float = 0.5, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -396,6 +396,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     unseen : ndarray (H, W), optional
         Pixels a hat hides (``HairRegion.headwear``): the hair under it comes from the
         prior, neither matched to an outline nor clipped away.
+    orientation_weight : float
+        Weight of the flow term in the ranking
+        (:func:`~struct2hair.retrieval.rank_hairstyles`); the pipeline lowers it where
+        the photo's orientation map cannot show the strands' direction (a buzz cut).
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -419,7 +423,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     t0 = time.perf_counter()
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
                              confidence=confidence, hidden_weight=hidden_weight,
-                             hidden_layer_m=hidden_layer_m, unseen=unseen)
+                             hidden_layer_m=hidden_layer_m, unseen=unseen,
+                             orientation_weight=orientation_weight)
     best = ranked[0].score
     winners = [c for c in ranked[:int(n_combine)] if c.score - best <= combine_margin]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
@@ -570,12 +575,12 @@ def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
 
 def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
                            landmarks, residual, warnings, hidden_weight: float = 0.0,
-                           hidden_layer_m: float = 0.0):
+                           hidden_layer_m: float = 0.0, orientation_weight: float = 0.5):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
     library, returned as a ``PipelineResult`` (sub-step timings under their names).
-    ``hidden_weight`` and ``hidden_layer_m`` are :func:`fit_hairstyle`'s (the pipeline
-    sets them for short hair)."""
+    ``hidden_weight``, ``hidden_layer_m`` and ``orientation_weight`` are
+    :func:`fit_hairstyle`'s (the pipeline sets them for short hair)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
@@ -583,6 +588,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
                                theta=field.theta, confidence=field.confidence,
                                n_strands=opts.n_strands, seed=opts.seed,
                                hidden_weight=hidden_weight, hidden_layer_m=hidden_layer_m,
+                               orientation_weight=orientation_weight,
                                unseen=None if region is None else region.headwear,
                                progress=clock.sub_progress("fitting"))
         height, width = hair.shape

@@ -88,11 +88,27 @@ SHORT_HAIR_HIDDEN_WEIGHT = 1.0
 #: outline shows) loses to any cap, too little to choose between crops a few
 #: millimetres apart, which the silhouette and the flow decide.
 CROP_HIDDEN_WEIGHT = 0.25
+#: Weight of the retrieval's flow term (:func:`~struct2hair.retrieval.rank_hairstyles`'s
+#: ``orientation_weight``, default 0.5) when the scalp pre-step finds hair within the
+#: buzz thickness of the skull.  Strands that short, standing off the scalp, are seen
+#: end-on or a few pixels long: the photo's orientation map there follows their shading,
+#: not their direction (on the tuning set it lies 34-43° from the true flow of buzz and
+#: clipper cuts, and every buzz and clipper cut of the library 45-50° from it, while
+#: flat-combed crops fit it within about 20°), so the flow would pick a crop combed flat
+#: for every buzz cut.  The silhouette and the hidden-hair prior decide (only while that
+#: prior is on: with a knot seen beside the head, the flow weighs as usual).  The cost:
+#: a crop combed flat that also stays within the buzz thickness loses the flow that
+#: tells it from a buzz cut (2 of 8 such 512 px short_straight renders then retrieved a
+#: buzz cut; none of the tuning set's).
+SHORT_HAIR_ORIENTATION_WEIGHT = 0.0
 #: Hair standing this much farther off the skull in one place of the outline than in the
 #: rest (:func:`~struct2hair.scalp.assess_scalp`'s ``protrusion_m``, metres) is a knot or
 #: a tail the photo shows: the prior against hidden hair is off.  Crops of even thickness
 #: stay within about 5 mm of their median thickness.
 KNOT_PROTRUSION_M = 0.010
+
+#: The retrieval's flow weight otherwise (``rank_hairstyles``'s default).
+_FLOW_WEIGHT = 0.5
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
 ProgressCallback = Progress
@@ -481,6 +497,11 @@ class Pipeline:
         knot_seen = scalp["protrusion_m"] >= KNOT_PROTRUSION_M
         hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT if retrieve_short and not knot_seen else 0.0
         hidden_layer_m = float(scalp["extent_m"])
+        # Where the prior against hidden hair decides between caps, a buzz cut's flow
+        # must not pick the crop combed flat; with a knot seen the flow stays.
+        orientation_weight = (SHORT_HAIR_ORIENTATION_WEIGHT
+                              if scalp["kind"] == "buzz" and hidden_weight > 0
+                              else _FLOW_WEIGHT)
         if scalp["kind"] != "hair" and not retrieve_short:
             result = self._short_hair_result(
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
@@ -525,10 +546,12 @@ class Pipeline:
                                             hair=hair, field=fld, camera=cam,
                                             landmarks=landmarks, residual=residual,
                                             warnings=warnings, hidden_weight=hidden_weight,
-                                            hidden_layer_m=hidden_layer_m)
+                                            hidden_layer_m=hidden_layer_m,
+                                            orientation_weight=orientation_weight)
             result.hsd.meta["scalp"] = scalp
             result.hsd.meta["hidden_prior"] = {"weight": hidden_weight,
-                                               "layer_m": hidden_layer_m}
+                                               "layer_m": hidden_layer_m,
+                                               "orientation_weight": orientation_weight}
             # What the face and region stages found belongs to every method's result.
             result.face, result.hair_color = face, hair_color
             result.hsd.meta.update(face=face, hair_color=hair_color)

@@ -504,9 +504,53 @@ def test_a_thick_buzz_cut_retrieves_no_hair_hidden_behind_the_head(diffusion_hea
     assert scalp["kind"] == "hair" and scalp["extent_m"] > 0.015
     assert scalp["protrusion_m"] < 0.005  # an even crop: no knot stands off the outline
     assert result.hsd.meta["hidden_prior"] == {"weight": CROP_HIDDEN_WEIGHT,
-                                              "layer_m": scalp["extent_m"]}
+                                              "layer_m": scalp["extent_m"],
+                                              "orientation_weight": 0.5}
     assert "bun" not in {c["family"] for c in result.fitted.candidates}
     assert np.percentile(_strand_lengths(result.strands), 95) < 0.05
+
+
+def test_a_dense_buzz_cut_is_not_retrieved_as_a_crop_combed_flat():
+    """A dense 16 mm buzz cut at 512 px: its orientation map follows the stubble's
+    shading, and a crop combed flat fits it better than any buzz cut (the flow alone
+    ranks ``short_straight`` first), but the scalp step says ``buzz``, so the silhouette
+    and the hidden-hair prior decide: a buzz or clipper cut, its strands no longer than
+    the photo's and none standing off the crown."""
+    from struct2hair import orientation as orient
+    from struct2hair.eval_set import eval_camera, hair_region_mask, trimap_from_mask
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+    from struct2hair.retrieval import build_retrieval_library, rank_hairstyles
+
+    head, size = standard_head(), 512
+    library = build_retrieval_library(head, count=12, n_strands=150, n_points=16,
+                                      families=("buzz", "short_straight", "shaved"),
+                                      progress=False)
+    buzz, _ = generate_hairstyle("buzz", head, seed=3, n_strands=4000)
+    camera = eval_camera(size)
+    region = hair_region_mask(render_ground_truth(buzz, camera.P, size, head=head).mask)
+    image = render_strands(buzz, camera.P, size, head=head, seed=1, face_features=True,
+                           background=np.array([190, 200, 210], np.uint8))
+    pipe = Pipeline(head=head, retrieval=library,
+                    options={"n_strands": 1500, "n_strokes": 12, "method": "fitted"})
+    result = pipe.run(image, trimap=trimap_from_mask(region), camera=camera)
+    scalp, prior = result.hsd.meta["scalp"], result.hsd.meta["hidden_prior"]
+    assert scalp["kind"] == "buzz" and prior["weight"] == 1.0
+    assert prior["orientation_weight"] == 0.0
+    # The photo's flow on its own would have chosen the crop.
+    field = orient.orientation_map(image, region, wavelength=orient.DEFAULT_WAVELENGTH)
+    by_flow = rank_hairstyles(library, head, camera, region, theta=field.theta,
+                              confidence=field.confidence, hidden_weight=1.0,
+                              hidden_layer_m=scalp["extent_m"])
+    assert by_flow[0].family == "short_straight"
+    assert {c["family"] for c in result.fitted.candidates} <= {"buzz", "shaved"}
+    lengths = _strand_lengths(result.strands)
+    assert np.percentile(lengths, 95) <= 1.3 * buzz.lengths().max()
+    # No crown strays: nothing stands farther off the scalp than the photo's hair does.
+    crown = result.strands.points[:, 1] > np.median(head.roots[:, 1])
+    truth_off = head.signed_distance(buzz.points).max()
+    assert head.signed_distance(result.strands.points[crown]).max() <= truth_off + 0.005
 
 
 def test_a_bun_whose_knot_the_outline_shows_keeps_it(diffusion_head):
