@@ -323,7 +323,7 @@ def run_constants(ctx: Context) -> str:
          "changed after that run"],
         ["fitted method: retrieval weights, deformation, clip band (0.2 % of the image "
          "side) and snap (3 px at 512²), `hidden_weight`, `SHORT_HAIR_HIDDEN_WEIGHT`, "
-         "`CROP_HIDDEN_WEIGHT`, `KNOT_PROTRUSION_M`",
+         "`CROP_HIDDEN_WEIGHT`, `KNOT_PROTRUSION_M`, `SHORT_HAIR_ORIENTATION_WEIGHT`",
          "38 synthetic tuning cases (`benchmarks/fitted_eval.py --set tune`, master seed 1); "
          "`KNOT_PROTRUSION_M` also 12 bun / ponytail / tied-back cases of master seed 3",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "

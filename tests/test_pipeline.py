@@ -475,6 +475,9 @@ def test_fitted_method_retrieves_a_clipper_cut_instead_of_uniform_strands(
     assert result.fitted.candidates[0]["family"] == "shaved"
     lengths = _strand_lengths(result.strands)
     assert len(lengths) > 300 and lengths.max() <= 0.03
+    # Issue 11: a clipper cut is short strands, at most 15 mm (measured 13.5 mm at the
+    # 95th percentile for a cut of 10 mm at most).
+    assert np.percentile(lengths, 95) <= 0.015
     # Not the pre-step's uniform strands: lengths vary as the clipper cut's do.
     assert np.ptp(lengths) > 2e-3
 
