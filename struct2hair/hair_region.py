@@ -731,6 +731,13 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     lock_over_face = headwear_model is None
     is_hair &= ~low_fringe | (confident & lock_over_face)
     is_hair = _fringe_from_hairline(is_hair, oval, rel_up > 0.35)
+    # Below the jaw, clothes as dark as the hair (a jacket beside the jaw or the locks)
+    # are told from hair by texture: hair there has the strands' coherent orientation.
+    clothes_like = np.zeros((h, w), bool)
+    if refine and is_hair.any():
+        clothes_like = _untextured_below_jaw(img, is_hair, seed_hair,
+                                             _below_jaw(face, oval, rel_up, rel_side), fh)
+        is_hair &= ~clothes_like
     # Below the chin keep only the hair that hangs from the hair beside the face.
     is_hair = _hanging_hair(is_hair, below_chin, max(1, int(round(0.015 * fw))))
 
@@ -755,7 +762,8 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
             smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
             sure = confident & ~oval & ~bare & ~smooth
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
-                                    rel_up, rel_side, too_far | bare | headwear, fh, sure=sure,
+                                    rel_up, rel_side, too_far | bare | headwear | clothes_like,
+                                    fh, sure=sure,
                                     fringe_over_face=lock_over_face)
         zone = _ear_zone(face, oval, rel_up, rel_side)
         # The hair the ears are compared with is sampled away from them: the
@@ -983,6 +991,117 @@ def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
     touching = np.unique(labels[forehead & skin_like])
     touching = touching[touching > 0]
     return np.isin(labels, touching) & ~oval
+
+
+#: Below the jaw, hair-coloured pixels whose strand texture (structure-tensor coherence,
+#: at a face height of _TEXTURE_FACE_PX, averaged over the hair of a patch of _HANG_PATCH
+#: face heights) is under _HANG_TEXTURE times the hair seeds' median are clothes, not
+#: hair (set on synthetic long dark hair over a dark jacket; the synthetic set, the
+#: HairNet masks and the HairStep photos are unchanged by it).
+_HANG_TEXTURE = 0.5
+_HANG_PATCH = 0.05
+#: ... in components of at least _HANG_AREA face heights squared: cloth is a large
+#: area, the low-coherence spots inside hair (crossing strands, ends) are small.
+_HANG_AREA = 0.05
+
+
+def _below_jaw(face, oval, rel_up, rel_side) -> np.ndarray:
+    """Outside the face oval and below the ears: below the lower of the nose base and
+    jaw points 3 / 13 (iBUG, through the face mesh), or below the chin without the mesh
+    points."""
+    bottom = -0.5
+    if face.points is not None:
+        up, _ = _ibug_frame(face, rel_up, rel_side)
+        bottom = float(min(up[_IBUG_NOSE_BASE], up[3], up[13]))
+    return (rel_up < bottom) & ~oval
+
+
+def _coherence(img: np.ndarray) -> np.ndarray:
+    """Structure-tensor coherence ``(λ1 − λ2) / (λ1 + λ2)`` of the grey image, in [0, 1).
+
+    The eigenvalues of the Gaussian-weighted (σ 1.5 px) tensor of the Sobel gradients
+    (in grey levels per pixel): about 1 where one direction dominates (strands), about
+    0 where none does (cloth, noise).  Free of the contrast (shaded hair has weak
+    gradients, but along one direction); a floor of two grey levels squared in the
+    denominator keeps flat areas low.
+
+    References
+    ----------
+    Bigün and Granlund (1987), optimal orientation detection of linear symmetry.
+    """
+    grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    jxx = cv2.GaussianBlur(gx * gx, (0, 0), 1.5)
+    jyy = cv2.GaussianBlur(gy * gy, (0, 0), 1.5)
+    jxy = cv2.GaussianBlur(gx * gy, (0, 0), 1.5)
+    diff = np.sqrt((jxx - jyy) ** 2 + 4.0 * jxy * jxy)
+    return diff / (jxx + jyy + 4.0)
+
+
+def _untextured_below_jaw(img, hair, seed_hair, zone, face_height) -> np.ndarray:
+    """The pixels of ``hair`` in ``zone`` without the strand texture of hair.
+
+    A dark jacket or coat beside the jaw has the colour of dark hair, so the colour
+    model calls it hair and the hanging-hair growth carries it down to the frame's
+    bottom.  Cloth has no coherent strand orientation: the structure-tensor coherence
+    (:func:`_coherence`, at a face height of ``_TEXTURE_FACE_PX`` as the headwear test),
+    averaged over the hair pixels of a patch of ``_HANG_PATCH`` face heights, is
+    compared with the median over the hair seeds above and beside the face.  The
+    coherence rather than the Gabor confidence of eq. 4.15: that one scales with the
+    contrast, and long dark hair in the shade below the jaw has little of it (a
+    synthetic long dark cut lost 0.03-0.25 IoU with it).  Only components of at least
+    ``_HANG_AREA`` face heights squared count: crossing strands and ends make small
+    low-coherence spots inside hair.  Long hair over the shoulders keeps its strands'
+    texture and stays; what is left of the jacket no longer hangs from the hair above
+    and :func:`_hanging_hair` drops it.
+
+    Parameters
+    ----------
+    img : ndarray, shape (H, W, 3), uint8
+        The working image, RGB.
+    hair : ndarray, shape (H, W), bool
+        The colour classification's hair.
+    seed_hair : ndarray, shape (H, W), bool
+        The hair seeds (crown and temples): the texture of this portrait's hair.
+    zone : ndarray, shape (H, W), bool
+        Where clothes may be taken for hair (:func:`_below_jaw`).
+    face_height : float
+        Pixels from forehead top to chin.
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+        The pixels of ``hair & zone`` whose texture is under ``_HANG_TEXTURE`` times
+        the seeds' (empty when there are too few of either).
+    """
+    low = hair & zone
+    out = np.zeros(hair.shape, bool)
+    if low.sum() < 50 or seed_hair.sum() < 50:
+        return out
+    rows = np.flatnonzero((low | seed_hair).any(axis=1))
+    cols = np.flatnonzero((low | seed_hair).any(axis=0))
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    box = np.ascontiguousarray(img[r0:r1, c0:c1])
+    bh, bw = box.shape[:2]
+    scale = _TEXTURE_FACE_PX / max(face_height, 1.0)
+    size = (max(16, int(round(bw * scale))), max(16, int(round(bh * scale))))
+    small = cv2.resize(box, size, interpolation=cv2.INTER_AREA if scale < 1 else
+                       cv2.INTER_LINEAR)
+    conf = _coherence(small)
+    hair_small = cv2.resize(hair[r0:r1, c0:c1].astype(np.float32), size,
+                            interpolation=cv2.INTER_AREA)
+    k = max(3, int(round(_HANG_PATCH * _TEXTURE_FACE_PX)) | 1)
+    local = cv2.blur(conf * hair_small, (k, k)) / np.maximum(cv2.blur(hair_small, (k, k)),
+                                                             1e-6)
+    local = cv2.resize(local, (bw, bh), interpolation=cv2.INTER_LINEAR)
+    conf = cv2.resize(conf, (bw, bh), interpolation=cv2.INTER_LINEAR)
+    reference = float(np.median(conf[seed_hair[r0:r1, c0:c1]]))
+    out[r0:r1, c0:c1] = low[r0:r1, c0:c1] & (local < _HANG_TEXTURE * reference)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
+                                                           connectivity=8)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
+    return np.isin(labels, big[big > 0])
 
 
 #: Ear zones: beside the face oval, from the brows down to the lower of the nose base

@@ -474,3 +474,100 @@ def test_the_light_ends_of_hair_against_a_dark_background_are_kept():
     ends[: rows[-1] - int(0.15 * (rows[-1] - rows[0]))] = False
     assert (mask & ends).sum() > 0.3 * ends.sum()  # measured 0.45 (before: 0.05)
     assert (mask & truth).sum() > 0.97 * mask.sum()  # not bought with background: 0.99
+
+
+# --------------------------------------------------------------------------- clothes below the jaw
+def _draw_jacket(image, truth, landmarks, seed=0):
+    """A dark jacket (isotropic fine noise, no strands) over the shoulders, its collar up
+    beside the jaw, with a light open shirt under the chin (where the clothes are
+    sampled), behind the hair; and a dark stubble along the jaw line."""
+    h, w = truth.shape
+    lm = landmarks
+    fw, cx = lm[16, 0] - lm[0, 0], lm[27, 0]
+    top, collar = lm[8, 1] + 0.05 * fw, lm[3, 1]
+    jacket = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(jacket, [np.array(
+        [[cx - 0.35 * fw, top], [cx + 0.35 * fw, top], [lm[13, 0] + 0.05 * fw, collar],
+         [lm[15, 0] + 0.35 * fw, collar], [cx + 1.4 * fw, top + 0.45 * fw], [cx + 1.6 * fw, h],
+         [cx - 1.6 * fw, h], [cx - 1.4 * fw, top + 0.45 * fw], [lm[1, 0] - 0.35 * fw, collar],
+         [lm[3, 0] - 0.05 * fw, collar]], np.int32)], 1)
+    shirt = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(shirt, [np.array([[cx - 0.45 * fw, top], [cx + 0.45 * fw, top],
+                                   [cx + 0.3 * fw, h], [cx - 0.3 * fw, h]], np.int32)], 1)
+    rng = np.random.default_rng(seed)
+    out = image.copy()
+    beard = np.zeros((h, w), np.uint8)
+    cv2.polylines(beard, [np.round(lm[2:15]).astype(np.int32)], False, 1, int(0.08 * fw))
+    beard = (beard > 0) & ~truth & (rng.random((h, w)) < 0.6)
+    out[beard] = (0.35 * out[beard] + 10).astype(np.uint8)
+    noise = cv2.GaussianBlur(rng.normal(0, 6, (h, w)).astype(np.float32), (0, 0), 1.5)
+    cloth = np.clip(np.array([30, 30, 35], np.float32) + noise[..., None], 0, 255)
+    jacket = (jacket > 0) & ~truth & ~(shirt > 0)
+    out[jacket] = cloth[jacket].astype(np.uint8)
+    out[(shirt > 0) & ~truth] = (235, 235, 230)
+    return out, jacket
+
+
+def test_a_dark_jacket_beside_long_dark_hair_is_not_hair(monkeypatch):
+    """Long dark hair over a jacket of the same colour: the colour model calls the jacket
+    hair and the hanging-hair growth carries it down to the frame's bottom (11,133 of its
+    11,655 px before).  Below the jaw, hair-coloured areas without the strands' coherent
+    orientation are clothes; the long hair over the shoulders stays."""
+    from struct2hair import hair_region as hr
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("long_wavy", "#2a1c14", 0.0, (190, 200, 210))
+    lm = eval_camera(image.shape[0]).project(standard_head().landmarks)
+    dressed, jacket = _draw_jacket(image, truth, lm)
+    mask = hair_region(dressed).mask
+    assert (mask & jacket).sum() < 0.4 * jacket.sum()  # measured 0.26 (3,037 px)
+    assert iou(mask, truth) > 0.72  # measured 0.77 (before: 0.61)
+    below_chin = truth.copy()
+    below_chin[: int(lm[8, 1])] = False
+    assert (mask & below_chin).sum() > 0.85 * below_chin.sum()  # the hair on the shoulders
+    # Without a jacket nothing changes.
+    assert iou(hair_region(image).mask, truth) > 0.85  # measured 0.864, as before
+    # With the texture test switched off, the jacket is hair (the code before).
+    monkeypatch.setattr(hr, "_untextured_below_jaw",
+                        lambda img, hair, *a, **k: np.zeros(hair.shape, bool))
+    assert (hair_region(dressed).mask & jacket).sum() > 0.8 * jacket.sum()
+
+
+def test_a_dark_jacket_beside_short_hair_is_not_hair():
+    """A short-haired dark head, stubble on the jaw and a dark jacket's collar up beside
+    it: no jacket pixel is hair, and the hair is still found."""
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("short_straight", "#2a1c14", 20.0, (190, 200, 210))
+    lm = eval_camera(image.shape[0], yaw_deg=20.0).project(standard_head().landmarks)
+    dressed, jacket = _draw_jacket(image, truth, lm)
+    mask = hair_region(dressed).mask
+    assert (mask & jacket).sum() < 0.01 * jacket.sum()  # measured 0
+    assert iou(mask, truth) > 0.8  # measured 0.86
+
+
+def test_strand_texture_tells_hair_from_cloth():
+    from struct2hair.hair_region import _coherence, _untextured_below_jaw
+
+    rng = np.random.default_rng(0)
+    h, w = 200, 160
+    img = np.full((h, w, 3), 40, np.uint8)
+    # Strands: thin vertical lines of varying lightness, 3 px apart, everywhere ...
+    for c in range(0, w, 3):
+        img[:, c] = 40 + rng.integers(10, 40)
+    cloth = cv2.GaussianBlur(rng.normal(0, 6, (h, w)).astype(np.float32), (0, 0), 1.5)
+    # ... but in the lower right quarter: cloth of the same mean colour, fine noise.
+    img[100:, 80:] = np.clip(40 + cloth[100:, 80:, None], 0, 255).astype(np.uint8)
+    coherence = _coherence(img)
+    assert np.median(coherence[20:80, 20:60]) > 2 * np.median(coherence[120:, 100:])
+    hair = np.ones((h, w), bool)
+    seeds = np.zeros((h, w), bool)
+    seeds[:60] = True
+    zone = np.zeros((h, w), bool)
+    zone[100:] = True
+    cloth_found = _untextured_below_jaw(img, hair, seeds, zone, face_height=120.0)
+    assert cloth_found[110:, 95:].mean() > 0.9  # the cloth, less a rim beside the strands
+    assert not cloth_found[:, :70].any()  # the strands below the jaw stay hair
+    assert not cloth_found[:100].any()  # nothing above the zone
