@@ -477,10 +477,12 @@ def test_the_light_ends_of_hair_against_a_dark_background_are_kept():
 
 
 # --------------------------------------------------------------------------- clothes below the jaw
-def _draw_jacket(image, truth, landmarks, seed=0):
+def _draw_jacket(image, truth, landmarks, seed=0, beard=(0.08, 0.35, 0.6)):
     """A dark jacket (isotropic fine noise, no strands) over the shoulders, its collar up
     beside the jaw, with a light open shirt under the chin (where the clothes are
-    sampled), behind the hair; and a dark stubble along the jaw line."""
+    sampled), behind the hair; and a dark stubble along the jaw line: ``beard`` = (width
+    in face widths, skin lightness kept, share of the pixels darkened), from jaw point 2
+    to 14 when it is under 0.1 face widths, else from the sideburns (1 to 15)."""
     h, w = truth.shape
     lm = landmarks
     fw, cx = lm[16, 0] - lm[0, 0], lm[27, 0]
@@ -496,10 +498,12 @@ def _draw_jacket(image, truth, landmarks, seed=0):
                                    [cx + 0.3 * fw, h], [cx - 0.3 * fw, h]], np.int32)], 1)
     rng = np.random.default_rng(seed)
     out = image.copy()
-    beard = np.zeros((h, w), np.uint8)
-    cv2.polylines(beard, [np.round(lm[2:15]).astype(np.int32)], False, 1, int(0.08 * fw))
-    beard = (beard > 0) & ~truth & (rng.random((h, w)) < 0.6)
-    out[beard] = (0.35 * out[beard] + 10).astype(np.uint8)
+    width, dark, share = beard
+    stubble = np.zeros((h, w), np.uint8)
+    jaw = lm[2:15] if width < 0.1 else lm[1:16]
+    cv2.polylines(stubble, [np.round(jaw).astype(np.int32)], False, 1, int(width * fw))
+    stubble = (stubble > 0) & ~truth & (rng.random((h, w)) < share)
+    out[stubble] = (dark * out[stubble] + 10).astype(np.uint8)
     noise = cv2.GaussianBlur(rng.normal(0, 6, (h, w)).astype(np.float32), (0, 0), 1.5)
     cloth = np.clip(np.array([30, 30, 35], np.float32) + noise[..., None], 0, 255)
     jacket = (jacket > 0) & ~truth & ~(shirt > 0)
@@ -534,18 +538,23 @@ def test_a_dark_jacket_beside_long_dark_hair_is_not_hair(monkeypatch):
     assert (hair_region(dressed).mask & jacket).sum() > 0.8 * jacket.sum()
 
 
-def test_a_dark_jacket_beside_short_hair_is_not_hair():
-    """A short-haired dark head, stubble on the jaw and a dark jacket's collar up beside
-    it: no jacket pixel is hair, and the hair is still found."""
+def test_a_dark_jacket_beside_a_bearded_jaw_is_not_hair(monkeypatch):
+    """Short dark hair, a full dark beard up to the sideburns and a dark jacket's collar up
+    beside it: the colour model took the beard's edge and the collar for hair (the
+    collar band, 2,461 px of the jacket); now no jacket pixel is hair."""
+    from struct2hair import hair_region as hr
     from struct2hair.eval_set import eval_camera
     from struct2hair.head import standard_head
 
-    image, truth = _render("short_straight", "#2a1c14", 20.0, (190, 200, 210))
-    lm = eval_camera(image.shape[0], yaw_deg=20.0).project(standard_head().landmarks)
-    dressed, jacket = _draw_jacket(image, truth, lm)
+    image, truth = _render("short_straight", "#2a1c14", 0.0, (190, 200, 210))
+    lm = eval_camera(image.shape[0]).project(standard_head().landmarks)
+    dressed, jacket = _draw_jacket(image, truth, lm, beard=(0.15, 0.2, 0.8))
     mask = hair_region(dressed).mask
     assert (mask & jacket).sum() < 0.01 * jacket.sum()  # measured 0
-    assert iou(mask, truth) > 0.8  # measured 0.86
+    assert iou(mask, truth) > 0.55  # measured 0.62 (the beard is still hair)
+    monkeypatch.setattr(hr, "_untextured_below_jaw",
+                        lambda img, hair, *a, **k: np.zeros(hair.shape, bool))
+    assert (hair_region(dressed).mask & jacket).sum() > 0.05 * jacket.sum()  # 2,461 px
 
 
 def test_strand_texture_tells_hair_from_cloth():
