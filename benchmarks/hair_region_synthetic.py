@@ -9,7 +9,11 @@ Seven families (receding hairline, bald sides, short, bob, long wavy, curly, fri
 four colours (brown, blonde, grey, red), each rendered at 384 px with a painted face, the
 head turned by 0, 20 or -25 degrees and one of three backgrounds (light grey-blue, dark,
 cream), cycled so that every family meets several.  The truth is the rendered hair region
-(``eval_set.hair_region_mask``).  "Before" is the colour classification alone
+(``eval_set.hair_region_mask``).  Four more cases are *dressed* (``eval_set.draw_jacket``:
+a dark jacket of about the hair's colour beside the jaw, a light shirt, stubble): the
+clothes the colour classification took for hair; their table gives the jacket's pixels
+in the mask too, and their mean is kept apart from the 28 bare renders'.  "Before" is
+the colour classification alone
 (``hair_region(..., refine=False)``), "after" the default, in the same run.  This is the
 set the refinement's constants were tuned on (with the HairNet masks and the HairStep
 photos by eye); the real hand-masked photos of ``benchmarks/hair_region_real.py`` are not.
@@ -62,12 +66,44 @@ def cases():
             yield family, name, yaw, image, truth
 
 
-def score(image, truth, refine: bool) -> float:
+#: (family, colour, yaw, beard) of the dressed cases: long dark hair over the jacket, a
+#: short-haired dark head with a full beard and the collar up beside it, and two more.
+DRESSED = (("long_wavy", "#2a1c14", 0.0, (0.08, 0.35, 0.6)),
+           ("short_straight", "#2a1c14", 0.0, (0.15, 0.2, 0.8)),
+           ("shoulder_length", "#5c3d26", 20.0, (0.08, 0.35, 0.6)),
+           ("very_long", "#d9b373", -25.0, (0.0, 1.0, 0.0)))
+
+
+def dressed_cases():
+    """(family, colour, yaw, image, truth, jacket) of the dressed cases, deterministic."""
+    from struct2hair.eval_set import draw_jacket, eval_camera, hair_region_mask
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+
+    head, size = standard_head(), 384
+    for k, (family, colour, yaw, beard) in enumerate(DRESSED):
+        strands, _ = generate_hairstyle(family, head, seed=5, n_strands=3000)
+        camera = eval_camera(size, yaw_deg=yaw)
+        image = render_strands(strands, camera.P, size, head=head, seed=3,
+                               background=np.array(BACKGROUNDS[0], np.uint8),
+                               face_features=True, hair_color=colour)
+        truth = hair_region_mask(render_ground_truth(strands, camera.P, size,
+                                                     head=head).mask)
+        dressed, jacket = draw_jacket(image, truth, camera.project(head.landmarks), seed=k,
+                                      beard=beard)
+        yield family, colour, yaw, dressed, truth, jacket
+
+
+def region_mask(image, refine: bool) -> np.ndarray:
     try:
-        mask = hair_region(image, refine=refine).mask
+        return hair_region(image, refine=refine).mask
     except Struct2HairError:
-        mask = np.zeros(truth.shape, bool)
-    return mask_iou(mask, truth)
+        return np.zeros(image.shape[:2], bool)
+
+
+def score(image, truth, refine: bool) -> float:
+    return mask_iou(region_mask(image, refine), truth)
 
 
 def main(argv=None) -> int:
@@ -89,6 +125,22 @@ def main(argv=None) -> int:
     a = np.array([r[4] for r in rows])
     lines.append(f"| **mean of {len(rows)}** (min) | **{b.mean():.3f}** ({b.min():.2f}) → "
                  f"**{a.mean():.3f}** ({a.min():.2f}) | | | |")
+    lines += ["", "| dressed case | IoU before / after | jacket px in the mask before / after |",
+              "|---|---:|---:|"]
+    dressed = []
+    for family, colour, yaw, image, truth, jacket in dressed_cases():
+        b, a = region_mask(image, False), region_mask(image, True)
+        dressed.append((mask_iou(b, truth), mask_iou(a, truth)))
+        name = f"{family} {colour} yaw {yaw:+.0f}"
+        print(f"dressed {name}  before {dressed[-1][0]:.3f}  after {dressed[-1][1]:.3f}  "
+              f"jacket {int((b & jacket).sum())} / {int((a & jacket).sum())} of "
+              f"{int(jacket.sum())}", flush=True)
+        lines.append(f"| {name} | {dressed[-1][0]:.2f} / {dressed[-1][1]:.2f} | "
+                     f"{int((b & jacket).sum()):,} / {int((a & jacket).sum()):,} of "
+                     f"{int(jacket.sum()):,} |")
+    d = np.array(dressed)
+    lines.append(f"| **mean of {len(d)}** | **{d[:, 0].mean():.3f}** / "
+                 f"**{d[:, 1].mean():.3f}** | |")
     table = "\n".join(lines)
     print(table)
     if not args.no_write:

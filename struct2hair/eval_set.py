@@ -39,6 +39,7 @@ __all__ = [
     "load_eval_case",
     "trimap_from_mask",
     "hair_region_mask",
+    "draw_jacket",
     "eval_case_plan",
     "check_held_out",
     "leave_family_out",
@@ -119,6 +120,80 @@ def hair_region_mask(strand_mask, *, radius: int | None = None) -> np.ndarray:
     r = int(radius if radius is not None else max(2, round(0.015 * max(m.shape))))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     return cv2.morphologyEx(m, cv2.MORPH_CLOSE, kernel) > 0
+
+
+def draw_jacket(image, hair, landmarks, *, seed: int = 0, colour=(30, 30, 35),
+                beard=(0.08, 0.35, 0.6)) -> tuple[np.ndarray, np.ndarray]:
+    """Dress a rendered portrait: a dark jacket, an open shirt and stubble on the jaw.
+
+    The hair region's tuning renders show a bare head; real portraits show clothes, and
+    a jacket of the hair's colour beside the jaw is what the colour classification took
+    for hair (docs/hair_region.md).  Drawn behind the hair (``hair`` pixels are kept):
+    the jacket (``colour`` with fine isotropic noise, σ 6 grey levels blurred by 1.5 px:
+    cloth, no strands) over the shoulders from just below the chin out to 1.6 face
+    widths, its collar up beside the jaw to the height of jaw point 3; a light shirt
+    (0.9 face widths wide under the chin, where the clothes are sampled); stubble along
+    the jaw line.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        The render.
+    hair : ndarray, shape (H, W), bool
+        Its hair region (left untouched).
+    landmarks : ndarray, shape (68, 2)
+        iBUG points of the head in the image (pixels), e.g. ``camera.project(head.landmarks)``.
+    seed : int, optional
+        Seed of the cloth's noise and of the stubble's pixels.
+    colour : sequence of 3 ints, optional
+        The jacket's RGB.
+    beard : (float, float, float), optional
+        Stubble: width (face widths; from jaw point 2 to 14 under 0.1, else from the
+        sideburns, points 1 to 15), the share of the skin's lightness kept, the share
+        of the pixels darkened; width 0 for none.
+
+    Returns
+    -------
+    dressed : ndarray, shape (H, W, 3), uint8
+    jacket : ndarray, shape (H, W), bool
+        The jacket's visible pixels (not the shirt, not the hair).
+    """
+    import cv2
+
+    img = np.asarray(image)
+    hair = as_mask(hair, what="the hair mask")
+    lm = np.asarray(landmarks, np.float64)
+    if img.ndim != 3 or img.shape[2] != 3 or img.shape[:2] != hair.shape or lm.shape != (68, 2):
+        raise InputError(f"draw_jacket needs an (H, W, 3) image, an (H, W) hair mask and (68, 2) "
+                         f"landmarks; got {img.shape}, {hair.shape} and {lm.shape}")
+    h, w = hair.shape
+    fw, cx = lm[16, 0] - lm[0, 0], lm[27, 0]
+    top, collar = lm[8, 1] + 0.05 * fw, lm[3, 1]
+    jacket = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(jacket, [np.array(
+        [[cx - 0.35 * fw, top], [cx + 0.35 * fw, top], [lm[13, 0] + 0.05 * fw, collar],
+         [lm[15, 0] + 0.35 * fw, collar], [cx + 1.4 * fw, top + 0.45 * fw], [cx + 1.6 * fw, h],
+         [cx - 1.6 * fw, h], [cx - 1.4 * fw, top + 0.45 * fw], [lm[1, 0] - 0.35 * fw, collar],
+         [lm[3, 0] - 0.05 * fw, collar]], np.int32)], 1)
+    shirt = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(shirt, [np.array([[cx - 0.45 * fw, top], [cx + 0.45 * fw, top],
+                                   [cx + 0.3 * fw, h], [cx - 0.3 * fw, h]], np.int32)], 1)
+    rng = np.random.default_rng(seed)
+    out = img.astype(np.uint8).copy()
+    width, dark, share = beard
+    if width > 0:
+        stubble = np.zeros((h, w), np.uint8)
+        jaw = lm[2:15] if width < 0.1 else lm[1:16]
+        cv2.polylines(stubble, [np.round(jaw).astype(np.int32)], False, 1,
+                      max(1, int(width * fw)))
+        stubble = (stubble > 0) & ~hair & (rng.random((h, w)) < share)
+        out[stubble] = (dark * out[stubble] + 10).clip(0, 255).astype(np.uint8)
+    noise = cv2.GaussianBlur(rng.normal(0, 6, (h, w)).astype(np.float32), (0, 0), 1.5)
+    cloth = np.clip(np.asarray(colour, np.float32) + noise[..., None], 0, 255)
+    jacket = (jacket > 0) & ~hair & ~(shirt > 0)
+    out[jacket] = cloth[jacket].astype(np.uint8)
+    out[(shirt > 0) & ~hair] = (235, 235, 230)
+    return out, jacket
 
 
 def trimap_from_mask(mask, *, band: int = 6) -> np.ndarray:

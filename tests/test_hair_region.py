@@ -478,38 +478,9 @@ def test_the_light_ends_of_hair_against_a_dark_background_are_kept():
 
 # --------------------------------------------------------------------------- clothes below the jaw
 def _draw_jacket(image, truth, landmarks, seed=0, beard=(0.08, 0.35, 0.6)):
-    """A dark jacket (isotropic fine noise, no strands) over the shoulders, its collar up
-    beside the jaw, with a light open shirt under the chin (where the clothes are
-    sampled), behind the hair; and a dark stubble along the jaw line: ``beard`` = (width
-    in face widths, skin lightness kept, share of the pixels darkened), from jaw point 2
-    to 14 when it is under 0.1 face widths, else from the sideburns (1 to 15)."""
-    h, w = truth.shape
-    lm = landmarks
-    fw, cx = lm[16, 0] - lm[0, 0], lm[27, 0]
-    top, collar = lm[8, 1] + 0.05 * fw, lm[3, 1]
-    jacket = np.zeros((h, w), np.uint8)
-    cv2.fillPoly(jacket, [np.array(
-        [[cx - 0.35 * fw, top], [cx + 0.35 * fw, top], [lm[13, 0] + 0.05 * fw, collar],
-         [lm[15, 0] + 0.35 * fw, collar], [cx + 1.4 * fw, top + 0.45 * fw], [cx + 1.6 * fw, h],
-         [cx - 1.6 * fw, h], [cx - 1.4 * fw, top + 0.45 * fw], [lm[1, 0] - 0.35 * fw, collar],
-         [lm[3, 0] - 0.05 * fw, collar]], np.int32)], 1)
-    shirt = np.zeros((h, w), np.uint8)
-    cv2.fillPoly(shirt, [np.array([[cx - 0.45 * fw, top], [cx + 0.45 * fw, top],
-                                   [cx + 0.3 * fw, h], [cx - 0.3 * fw, h]], np.int32)], 1)
-    rng = np.random.default_rng(seed)
-    out = image.copy()
-    width, dark, share = beard
-    stubble = np.zeros((h, w), np.uint8)
-    jaw = lm[2:15] if width < 0.1 else lm[1:16]
-    cv2.polylines(stubble, [np.round(jaw).astype(np.int32)], False, 1, int(width * fw))
-    stubble = (stubble > 0) & ~truth & (rng.random((h, w)) < share)
-    out[stubble] = (dark * out[stubble] + 10).astype(np.uint8)
-    noise = cv2.GaussianBlur(rng.normal(0, 6, (h, w)).astype(np.float32), (0, 0), 1.5)
-    cloth = np.clip(np.array([30, 30, 35], np.float32) + noise[..., None], 0, 255)
-    jacket = (jacket > 0) & ~truth & ~(shirt > 0)
-    out[jacket] = cloth[jacket].astype(np.uint8)
-    out[(shirt > 0) & ~truth] = (235, 235, 230)
-    return out, jacket
+    from struct2hair.eval_set import draw_jacket
+
+    return draw_jacket(image, truth, landmarks, seed=seed, beard=beard)
 
 
 def test_a_dark_jacket_beside_long_dark_hair_is_not_hair(monkeypatch):
@@ -580,3 +551,18 @@ def test_strand_texture_tells_hair_from_cloth():
     assert cloth_found[110:, 95:].mean() > 0.9  # the cloth, less a rim beside the strands
     assert not cloth_found[:, :70].any()  # the strands below the jaw stay hair
     assert not cloth_found[:100].any()  # nothing above the zone
+
+
+def test_draw_jacket_keeps_the_hair_and_checks_its_input():
+    from struct2hair.errors import InputError
+    from struct2hair.eval_set import draw_jacket, eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("short_straight", "#2a1c14", 0.0, (190, 200, 210))
+    lm = eval_camera(image.shape[0]).project(standard_head().landmarks)
+    dressed, jacket = draw_jacket(image, truth, lm, seed=1)
+    assert (dressed[truth] == image[truth]).all() and not (jacket & truth).any()
+    assert jacket[-1].sum() > 0.5 * image.shape[1]  # the shoulders reach the frame's bottom
+    assert (draw_jacket(image, truth, lm, seed=1)[0] == dressed).all()  # seeded
+    with pytest.raises(InputError):
+        draw_jacket(image, truth, lm[:10])
