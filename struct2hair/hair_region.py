@@ -620,6 +620,10 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     # Above the chin the hair stays inside an ellipse around the face, which leaves
     # out the hair of a person behind (hairstep 0d28...).
     outside_head = (rel_side / 1.35) ** 2 + (rel_up / 1.5) ** 2 > 1.0
+    # Above the brows and beyond _FAR_HEAD face heights from the middle of the skull
+    # (0.1 face heights above the face's middle): where a head behind shows (below).
+    far_head = (rel_up > _FAR_ABOVE) \
+        & ((rel_side * fw / fh) ** 2 + (rel_up - 0.1) ** 2 > _FAR_HEAD ** 2)
     too_far = (below_chin & (np.abs(rel_side) > 1.6)) | (~below_chin & outside_head) \
         | (rel_up < -0.5 - 3.0)
     fringe = oval & (rel_up > 0.2)  # hair may cover the upper forehead
@@ -738,6 +742,14 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         clothes_like = _untextured_below_jaw(img, is_hair, seed_hair,
                                              _below_jaw(face, oval, rel_up, rel_side), fh)
         is_hair &= ~clothes_like
+        # Far from the skull, large areas as smooth as the face's skin are not strands:
+        # an out-of-focus head behind, which the person mask merges in and which the
+        # ellipse above does not reach (hairstep 0d28...: its blurred skin has the colour
+        # of her light brown hair).  Not hair, and background for the graph cut too.
+        behind_head = _smooth_far(lab, candidate & far_head,
+                                  oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
+        is_hair &= ~behind_head
+        clothes_like |= behind_head
     # Below the chin keep only the hair that hangs from the hair beside the face.
     is_hair = _hanging_hair(is_hair, below_chin, max(1, int(round(0.015 * fw))))
 
@@ -1201,6 +1213,39 @@ def _skin_patches(lab, skin_model, hair_model, region, face_height,
     return out
 
 
+def _smooth_far(lab, region, smooth_ref, face_height) -> np.ndarray:
+    """The pixels of ``region`` as smooth as the face's skin, in large components.
+
+    An out-of-focus head behind the person (its hair and skin blurred) has the
+    lightness spread of the face's skin or less (:func:`_smooth_as_skin`, the
+    bare-scalp rule); the person's own hair, in focus, has strands.  Only components of
+    at least ``_HANG_AREA`` face heights squared count: a highlight or a sleek patch of
+    hair is small.
+
+    Parameters
+    ----------
+    lab : ndarray, shape (H, W, 3)
+        The working image in 8-bit CIELAB.
+    region : ndarray, shape (H, W), bool
+        Where to look (the person, far from the skull: ``far_head``).
+    smooth_ref : ndarray, shape (H, W), bool
+        The face's cheeks and forehead, the smoothness reference.
+    face_height : float
+        Pixels from forehead top to chin.
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+    """
+    out = region & _smooth_as_skin(lab, smooth_ref, face_height)
+    if not out.any():
+        return out
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
+                                                           connectivity=8)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
+    return np.isin(labels, big[big > 0])
+
+
 def _smooth_as_skin(lab, smooth_ref, face_height) -> np.ndarray:
     """Pixels whose lightness spread over a patch of ``_BARE_PATCH`` face heights is at
     most ``_BARE_SPREAD`` times the median over ``smooth_ref`` (the face's cheeks and
@@ -1264,6 +1309,13 @@ def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
 
 #: Share of the face oval the person mask must cover to be trusted.
 _PERSON_MIN_FACE = 0.5
+#: A head behind is looked for beyond _FAR_HEAD face heights from the middle of the
+#: skull and above _FAR_ABOVE (rel_up, the brows): at 0.9 hairstep 0d28 lost a notch of
+#: her own crown and the synthetic long wavy cuts 0.02-0.04 IoU; at 1.0 the synthetic set
+#: and the HairNet masks are unchanged.  Below the brows, long hair blown to the side
+#: (HairNet 2) is as smooth as skin at the working resolution.
+_FAR_HEAD = 1.0
+_FAR_ABOVE = 0.3
 
 
 def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:

@@ -566,3 +566,51 @@ def test_draw_jacket_keeps_the_hair_and_checks_its_input():
     assert (draw_jacket(image, truth, lm, seed=1)[0] == dressed).all()  # seeded
     with pytest.raises(InputError):
         draw_jacket(image, truth, lm[:10])
+
+
+# --------------------------------------------------------------------------- a head behind
+def _head_behind(image, truth, behind, behind_truth, background, scale=0.9, offset=(-80, 140),
+                 blur_px=3.0):
+    """``behind`` (a render on the plain ``background``) shrunk by ``scale``, blurred as out
+    of focus by ``blur_px`` and put behind the person of ``image`` with its top-left corner
+    at ``offset`` (rows, columns; may be negative): (picture, its visible hair)."""
+    size = image.shape[0]
+    person = np.abs(image.astype(int) - background).sum(axis=-1) > 12
+    n = int(round(size * scale))
+    shrink = cv2.resize(behind, (n, n), interpolation=cv2.INTER_AREA)
+    shrink = cv2.GaussianBlur(shrink, (0, 0), blur_px)
+    fg = cv2.resize((np.abs(behind.astype(int) - background).sum(axis=-1) > 12).astype(
+        np.uint8), (n, n), interpolation=cv2.INTER_NEAREST) > 0
+    hair = cv2.resize(behind_truth.astype(np.uint8), (n, n), interpolation=cv2.INTER_NEAREST) > 0
+    canvas = np.empty_like(image)
+    canvas[:] = background
+    hair_at = np.zeros(truth.shape, bool)
+    r, c = offset
+    sr, sc, dr, dc = max(0, -r), max(0, -c), max(0, r), max(0, c)
+    hh, ww = min(n - sr, size - dr), min(n - sc, size - dc)
+    sub = fg[sr:sr + hh, sc:sc + ww]
+    canvas[dr:dr + hh, dc:dc + ww][sub] = shrink[sr:sr + hh, sc:sc + ww][sub]
+    hair_at[dr:dr + hh, dc:dc + ww] = hair[sr:sr + hh, sc:sc + ww]
+    return np.where(person[..., None], image, canvas), hair_at & ~person
+
+
+def test_the_hair_of_a_head_behind_is_not_hair(monkeypatch):
+    """A second person behind, out of focus, beside the crown (hairstep 0d28...): the
+    person mask merges the two and the colour model, with the prior beside the face,
+    takes the other head's hair for the person's.  Far from the chosen head's skull,
+    large areas as smooth as the face's skin are not hair: the sharp head's hair stays."""
+    from struct2hair import hair_region as hr
+
+    background = np.array((190, 200, 210), np.uint8)
+    image, truth = _render("bob", "#5c3d26", 0.0, background)
+    behind, behind_truth = _render("bob", "#5c3d26", 20.0, background)
+    scene, other_hair = _head_behind(image, truth, behind, behind_truth, background)
+    assert other_hair.sum() > 5000  # the other head's hair shows (10,225 px)
+    mask = hair_region(scene).mask
+    assert (mask & other_hair).sum() < 0.2 * other_hair.sum()  # measured 0.16
+    assert iou(mask, truth) > 0.8  # measured 0.84
+    # With the rule switched off (the code before) the other head's hair is taken.
+    monkeypatch.setattr(hr, "_FAR_HEAD", np.inf)
+    before = hair_region(scene).mask
+    assert (before & other_hair).sum() > 0.25 * other_hair.sum()  # measured 0.29 (2,950 px)
+    assert iou(before, truth) < iou(mask, truth)  # 0.74
