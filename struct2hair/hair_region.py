@@ -773,6 +773,18 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         if headwear_model is None:
             smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
             sure = confident & ~oval & ~bare & ~smooth
+            if np.isfinite(_SURE_STRANDS):
+                # Below the jaw, the colour labels' hair with the strands' texture (as
+                # coherent as the seeds' median) is sure too: light ends over dark clothes
+                # (ombre, hairstep 5914) are unlike the crown's colour, so neither
+                # confident nor kept by the cut, whose background mixture holds the face.
+                # Away from the jaw line and neck, whose skin edges are coherent too.
+                off_face = cv2.distanceTransform((~oval).astype(np.uint8), cv2.DIST_L2, 3) \
+                    > _SURE_OFF_FACE * fh
+                jaw = _below_jaw(face, oval, rel_up, rel_side) & off_face
+                texture = _below_jaw_texture(img, is_hair, seed_hair, jaw, fh)
+                if texture is not None:
+                    sure |= is_hair & jaw & (texture[0] >= _SURE_STRANDS * texture[1])
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
                                     rel_up, rel_side, too_far | bare | headwear | clothes_like,
                                     fh, sure=sure,
@@ -1089,8 +1101,28 @@ def _untextured_below_jaw(img, hair, seed_hair, zone, face_height) -> np.ndarray
     """
     low = hair & zone
     out = np.zeros(hair.shape, bool)
-    if low.sum() < 50 or seed_hair.sum() < 50:
+    texture = _below_jaw_texture(img, hair, seed_hair, zone, face_height)
+    if texture is None:
         return out
+    local, reference = texture
+    out = low & (local < _HANG_TEXTURE * reference)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
+                                                           connectivity=8)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
+    return np.isin(labels, big[big > 0])
+
+
+def _below_jaw_texture(img, hair, seed_hair, zone, face_height):
+    """(local coherence of ``hair`` around each pixel, the seeds' median), or None.
+
+    The structure-tensor coherence (:func:`_coherence`) at a face height of
+    ``_TEXTURE_FACE_PX``, averaged over the pixels of ``hair`` in a patch of
+    ``_HANG_PATCH`` face heights, zero outside the box of ``hair & zone`` and the seeds;
+    None when either has under 50 pixels.
+    """
+    low = hair & zone
+    if low.sum() < 50 or seed_hair.sum() < 50:
+        return None
     rows = np.flatnonzero((low | seed_hair).any(axis=1))
     cols = np.flatnonzero((low | seed_hair).any(axis=0))
     r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
@@ -1109,11 +1141,9 @@ def _untextured_below_jaw(img, hair, seed_hair, zone, face_height) -> np.ndarray
     local = cv2.resize(local, (bw, bh), interpolation=cv2.INTER_LINEAR)
     conf = cv2.resize(conf, (bw, bh), interpolation=cv2.INTER_LINEAR)
     reference = float(np.median(conf[seed_hair[r0:r1, c0:c1]]))
-    out[r0:r1, c0:c1] = low[r0:r1, c0:c1] & (local < _HANG_TEXTURE * reference)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
-                                                           connectivity=8)
-    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
-    return np.isin(labels, big[big > 0])
+    full = np.zeros(hair.shape, np.float32)
+    full[r0:r1, c0:c1] = local
+    return full, reference
 
 
 #: Ear zones: beside the face oval, from the brows down to the lower of the nose base
@@ -1316,6 +1346,14 @@ _PERSON_MIN_FACE = 0.5
 #: (HairNet 2) is as smooth as skin at the working resolution.
 _FAR_HEAD = 1.0
 _FAR_ABOVE = 0.3
+#: Below the jaw, the colour labels' hair at least _SURE_STRANDS times as coherent as the
+#: hair seeds' median (:func:`_below_jaw_texture`) and more than _SURE_OFF_FACE face
+#: heights from the face oval is sure hair for the graph cut.  On hairstep 5914 (before the
+#: distance rule) 1.0 kept 478 px of its light ends, 0.7 2,699; at 0.15 face heights from
+#: the oval the skin edges of 86a0's and 9746's necks became hair (1,509 / 1,100 px), at
+#: 0.25 28 / 0.
+_SURE_STRANDS = 0.7
+_SURE_OFF_FACE = 0.25
 
 
 def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:

@@ -614,3 +614,26 @@ def test_the_hair_of_a_head_behind_is_not_hair(monkeypatch):
     before = hair_region(scene).mask
     assert (before & other_hair).sum() > 0.25 * other_hair.sum()  # measured 0.29 (2,950 px)
     assert iou(before, truth) < iou(mask, truth)  # 0.74
+
+
+def test_hair_ends_with_strands_below_the_jaw_are_kept(monkeypatch):
+    """Light (grey) long hair over a dark background, the head turned: the graph cut, whose
+    background mixture holds the face, took part of the ends below the jaw for the
+    background.  The colour labels' hair there with the strands' coherent texture, away
+    from the jaw line, is now sure hair for the cut."""
+    from struct2hair import hair_region as hr
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("long_wavy", "#b3b3b3", 20.0, (40, 45, 50))
+    chin = int(eval_camera(image.shape[0], yaw_deg=20.0).project(standard_head().landmarks)[8, 1])
+    below = truth.copy()
+    below[:chin] = False
+    mask = hair_region(image).mask
+    kept = (mask & below).sum() / below.sum()
+    assert kept > 0.77  # measured 0.781
+    assert (mask & ~truth).sum() < 0.03 * mask.sum()  # not bought with background: 379 px
+    monkeypatch.setattr(hr, "_SURE_STRANDS", np.inf)  # the rule off: the code before
+    before = hair_region(image).mask
+    assert (before & below).sum() / below.sum() < kept - 0.02  # measured 0.753
+    assert iou(before, truth) < iou(mask, truth)  # 0.855 < 0.870
