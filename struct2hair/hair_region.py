@@ -747,7 +747,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         # ellipse above does not reach (hairstep 0d28...: its blurred skin has the colour
         # of her light brown hair).  Not hair, and background for the graph cut too.
         behind_head = _smooth_far(lab, candidate & far_head,
-                                  oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
+                                  oval & (rel_up > -0.35) & (rel_up < 0.3), seed_hair, fh)
         is_hair &= ~behind_head
         clothes_like |= behind_head
     # Below the chin keep only the hair that hangs from the hair beside the face.
@@ -1243,14 +1243,16 @@ def _skin_patches(lab, skin_model, hair_model, region, face_height,
     return out
 
 
-def _smooth_far(lab, region, smooth_ref, face_height) -> np.ndarray:
+def _smooth_far(lab, region, smooth_ref, hair_ref, face_height) -> np.ndarray:
     """The pixels of ``region`` as smooth as the face's skin, in large components.
 
     An out-of-focus head behind the person (its hair and skin blurred) has the
     lightness spread of the face's skin or less (:func:`_smooth_as_skin`, the
-    bare-scalp rule); the person's own hair, in focus, has strands.  Only components of
-    at least ``_HANG_AREA`` face heights squared count: a highlight or a sleek patch of
-    hair is small.
+    bare-scalp rule) and much less than the person's own hair, in focus, whose
+    strands make it vary: the spread must also be at most ``_FAR_HAIR_SPREAD`` times
+    the median over ``hair_ref`` (the hair seeds).  Only components of at least
+    ``_HANG_AREA`` face heights squared count: a highlight or a sleek patch of hair is
+    small.
 
     Parameters
     ----------
@@ -1260,6 +1262,8 @@ def _smooth_far(lab, region, smooth_ref, face_height) -> np.ndarray:
         Where to look (the person, far from the skull: ``far_head``).
     smooth_ref : ndarray, shape (H, W), bool
         The face's cheeks and forehead, the smoothness reference.
+    hair_ref : ndarray, shape (H, W), bool
+        The hair seeds: the texture of this person's hair.
     face_height : float
         Pixels from forehead top to chin.
 
@@ -1267,13 +1271,25 @@ def _smooth_far(lab, region, smooth_ref, face_height) -> np.ndarray:
     -------
     ndarray, shape (H, W), bool
     """
-    out = region & _smooth_as_skin(lab, smooth_ref, face_height)
+    spread = _lightness_spread(lab, face_height)
+    limit = _BARE_SPREAD * max(float(np.median(spread[smooth_ref])), 1.0)
+    if hair_ref.any():
+        limit = min(limit, _FAR_HAIR_SPREAD * float(np.median(spread[hair_ref])))
+    out = region & (spread <= limit)
     if not out.any():
         return out
     n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
                                                            connectivity=8)
     big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
     return np.isin(labels, big[big > 0])
+
+
+def _lightness_spread(lab, face_height) -> np.ndarray:
+    """Standard deviation of the lightness over a patch of ``_BARE_PATCH`` face heights."""
+    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
+    light = lab[..., 0].astype(np.float32)
+    return np.sqrt(np.maximum(cv2.blur(light * light, (k, k)) - cv2.blur(light, (k, k)) ** 2,
+                              0.0))
 
 
 def _smooth_as_skin(lab, smooth_ref, face_height) -> np.ndarray:
@@ -1346,6 +1362,9 @@ _PERSON_MIN_FACE = 0.5
 #: (HairNet 2) is as smooth as skin at the working resolution.
 _FAR_HEAD = 1.0
 _FAR_ABOVE = 0.3
+#: ... and at most this share of the hair seeds' median lightness spread: with it, at
+#: 0.9 face heights the synthetic long wavy brown keeps 0.834 (0.810 without).
+_FAR_HAIR_SPREAD = 0.5
 #: Below the jaw, the colour labels' hair at least _SURE_STRANDS times as coherent as the
 #: hair seeds' median (:func:`_below_jaw_texture`) and more than _SURE_OFF_FACE face
 #: heights from the face oval is sure hair for the graph cut.  On hairstep 5914 (before the

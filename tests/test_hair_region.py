@@ -598,22 +598,23 @@ def test_the_hair_of_a_head_behind_is_not_hair(monkeypatch):
     """A second person behind, out of focus, beside the crown (hairstep 0d28...): the
     person mask merges the two and the colour model, with the prior beside the face,
     takes the other head's hair for the person's.  Far from the chosen head's skull,
-    large areas as smooth as the face's skin are not hair: the sharp head's hair stays."""
+    large areas as smooth as the face's skin (and much smoother than the person's own
+    hair) are not hair: the sharp head's hair stays."""
     from struct2hair import hair_region as hr
 
     background = np.array((190, 200, 210), np.uint8)
     image, truth = _render("bob", "#5c3d26", 0.0, background)
     behind, behind_truth = _render("bob", "#5c3d26", 20.0, background)
     scene, other_hair = _head_behind(image, truth, behind, behind_truth, background)
-    assert other_hair.sum() > 5000  # the other head's hair shows (10,225 px)
+    assert other_hair.sum() > 5000  # the other head's hair shows (10,310 px)
     mask = hair_region(scene).mask
-    assert (mask & other_hair).sum() < 0.2 * other_hair.sum()  # measured 0.16
+    assert (mask & other_hair).sum() < 0.2 * other_hair.sum()  # measured 0.157
     assert iou(mask, truth) > 0.8  # measured 0.84
     # With the rule switched off (the code before) the other head's hair is taken.
     monkeypatch.setattr(hr, "_FAR_HEAD", np.inf)
     before = hair_region(scene).mask
-    assert (before & other_hair).sum() > 0.25 * other_hair.sum()  # measured 0.29 (2,950 px)
-    assert iou(before, truth) < iou(mask, truth)  # 0.74
+    assert (before & other_hair).sum() > 0.25 * other_hair.sum()  # measured 0.285 (2,942 px)
+    assert iou(before, truth) < iou(mask, truth)  # 0.76
 
 
 def test_hair_ends_with_strands_below_the_jaw_are_kept(monkeypatch):
