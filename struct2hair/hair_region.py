@@ -516,7 +516,10 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
     eq. 4.15 confidence) is headwear and gets a colour model of its own; skin joined
     to the forehead above the face oval (a receding hairline) is not hair; and a
     GrabCut graph cut (Rother et al. 2004) makes the labels follow image edges,
-    after which skin-coloured ears beside the face are left out.
+    after which skin-coloured ears beside the face are left out.  Far from the skull
+    a large area as smooth as the face's skin (an out-of-focus head behind) is not
+    hair; below the jaw the labels' hair with the strands' texture is sure hair for
+    the cut (light ends over dark clothes).
 
     Parameters
     ----------
