@@ -516,7 +516,10 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
     eq. 4.15 confidence) is headwear and gets a colour model of its own; skin joined
     to the forehead above the face oval (a receding hairline) is not hair; and a
     GrabCut graph cut (Rother et al. 2004) makes the labels follow image edges,
-    after which skin-coloured ears beside the face are left out.
+    after which skin-coloured ears beside the face are left out.  Far from the skull
+    a large area as smooth as the face's skin (an out-of-focus head behind) is not
+    hair; below the jaw the labels' hair with the strands' texture is sure hair for
+    the cut (light ends over dark clothes).
 
     Parameters
     ----------
@@ -620,6 +623,10 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     # Above the chin the hair stays inside an ellipse around the face, which leaves
     # out the hair of a person behind (hairstep 0d28...).
     outside_head = (rel_side / 1.35) ** 2 + (rel_up / 1.5) ** 2 > 1.0
+    # Above the brows and beyond _FAR_HEAD face heights from the middle of the skull
+    # (0.1 face heights above the face's middle): where a head behind shows (below).
+    far_head = (rel_up > _FAR_ABOVE) \
+        & ((rel_side * fw / fh) ** 2 + (rel_up - 0.1) ** 2 > _FAR_HEAD ** 2)
     too_far = (below_chin & (np.abs(rel_side) > 1.6)) | (~below_chin & outside_head) \
         | (rel_up < -0.5 - 3.0)
     fringe = oval & (rel_up > 0.2)  # hair may cover the upper forehead
@@ -731,6 +738,21 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     lock_over_face = headwear_model is None
     is_hair &= ~low_fringe | (confident & lock_over_face)
     is_hair = _fringe_from_hairline(is_hair, oval, rel_up > 0.35)
+    # Below the jaw, clothes as dark as the hair (a jacket beside the jaw or the locks)
+    # are told from hair by texture: hair there has the strands' coherent orientation.
+    clothes_like = np.zeros((h, w), bool)
+    if refine and is_hair.any():
+        clothes_like = _untextured_below_jaw(img, is_hair, seed_hair,
+                                             _below_jaw(face, oval, rel_up, rel_side), fh)
+        is_hair &= ~clothes_like
+        # Far from the skull, large areas as smooth as the face's skin are not strands:
+        # an out-of-focus head behind, which the person mask merges in and which the
+        # ellipse above does not reach (hairstep 0d28...: its blurred skin has the colour
+        # of her light brown hair).  Not hair, and background for the graph cut too.
+        behind_head = _smooth_far(lab, candidate & far_head,
+                                  oval & (rel_up > -0.35) & (rel_up < 0.3), seed_hair, fh)
+        is_hair &= ~behind_head
+        clothes_like |= behind_head
     # Below the chin keep only the hair that hangs from the hair beside the face.
     is_hair = _hanging_hair(is_hair, below_chin, max(1, int(round(0.015 * fw))))
 
@@ -754,8 +776,21 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         if headwear_model is None:
             smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
             sure = confident & ~oval & ~bare & ~smooth
+            if np.isfinite(_SURE_STRANDS):
+                # Below the jaw, the colour labels' hair with the strands' texture (as
+                # coherent as the seeds' median) is sure too: light ends over dark clothes
+                # (ombre, hairstep 5914) are unlike the crown's colour, so neither
+                # confident nor kept by the cut, whose background mixture holds the face.
+                # Away from the jaw line and neck, whose skin edges are coherent too.
+                off_face = cv2.distanceTransform((~oval).astype(np.uint8), cv2.DIST_L2, 3) \
+                    > _SURE_OFF_FACE * fh
+                jaw = _below_jaw(face, oval, rel_up, rel_side) & off_face
+                texture = _below_jaw_texture(img, is_hair, seed_hair, jaw, fh)
+                if texture is not None:
+                    sure |= is_hair & jaw & (texture[0] >= _SURE_STRANDS * texture[1])
         is_hair = _graph_cut_refine(img, is_hair & ~headwear, seed_hair & ~bare, person, oval,
-                                    rel_up, rel_side, too_far | bare | headwear, fh, sure=sure,
+                                    rel_up, rel_side, too_far | bare | headwear | clothes_like,
+                                    fh, sure=sure,
                                     fringe_over_face=lock_over_face)
         zone = _ear_zone(face, oval, rel_up, rel_side)
         # The hair the ears are compared with is sampled away from them: the
@@ -985,6 +1020,135 @@ def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
     return np.isin(labels, touching) & ~oval
 
 
+#: Below the jaw, hair-coloured pixels whose strand texture (structure-tensor coherence,
+#: at a face height of _TEXTURE_FACE_PX, averaged over the hair of a patch of _HANG_PATCH
+#: face heights) is under _HANG_TEXTURE times the hair seeds' median are clothes, not
+#: hair (set on synthetic long dark hair over a dark jacket; the synthetic set, the
+#: HairNet masks and the HairStep photos are unchanged by it).
+_HANG_TEXTURE = 0.5
+_HANG_PATCH = 0.05
+#: ... in components of at least _HANG_AREA face heights squared: cloth is a large
+#: area, the low-coherence spots inside hair (crossing strands, ends) are small.
+_HANG_AREA = 0.05
+
+
+def _below_jaw(face, oval, rel_up, rel_side) -> np.ndarray:
+    """Outside the face oval and below the ears: below the lower of the nose base and
+    jaw points 3 / 13 (iBUG, through the face mesh), or below the chin without the mesh
+    points."""
+    bottom = -0.5
+    if face.points is not None:
+        up, _ = _ibug_frame(face, rel_up, rel_side)
+        bottom = float(min(up[_IBUG_NOSE_BASE], up[3], up[13]))
+    return (rel_up < bottom) & ~oval
+
+
+def _coherence(img: np.ndarray) -> np.ndarray:
+    """Structure-tensor coherence ``(λ1 − λ2) / (λ1 + λ2)`` of the grey image, in [0, 1).
+
+    The eigenvalues of the Gaussian-weighted (σ 1.5 px) tensor of the Sobel gradients
+    (in grey levels per pixel): about 1 where one direction dominates (strands), about
+    0 where none does (cloth, noise).  Free of the contrast (shaded hair has weak
+    gradients, but along one direction); a floor of two grey levels squared in the
+    denominator keeps flat areas low.
+
+    References
+    ----------
+    Bigün and Granlund (1987), optimal orientation detection of linear symmetry.
+    """
+    grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    jxx = cv2.GaussianBlur(gx * gx, (0, 0), 1.5)
+    jyy = cv2.GaussianBlur(gy * gy, (0, 0), 1.5)
+    jxy = cv2.GaussianBlur(gx * gy, (0, 0), 1.5)
+    diff = np.sqrt((jxx - jyy) ** 2 + 4.0 * jxy * jxy)
+    return diff / (jxx + jyy + 4.0)
+
+
+def _untextured_below_jaw(img, hair, seed_hair, zone, face_height) -> np.ndarray:
+    """The pixels of ``hair`` in ``zone`` without the strand texture of hair.
+
+    A dark jacket or coat beside the jaw has the colour of dark hair, so the colour
+    model calls it hair and the hanging-hair growth carries it down to the frame's
+    bottom.  Cloth has no coherent strand orientation: the structure-tensor coherence
+    (:func:`_coherence`, at a face height of ``_TEXTURE_FACE_PX`` as the headwear test),
+    averaged over the hair pixels of a patch of ``_HANG_PATCH`` face heights, is
+    compared with the median over the hair seeds above and beside the face.  The
+    coherence rather than the Gabor confidence of eq. 4.15: that one scales with the
+    contrast, and long dark hair in the shade below the jaw has little of it (a
+    synthetic long dark cut lost 0.03-0.25 IoU with it).  Only components of at least
+    ``_HANG_AREA`` face heights squared count: crossing strands and ends make small
+    low-coherence spots inside hair.  Long hair over the shoulders keeps its strands'
+    texture and stays; what is left of the jacket no longer hangs from the hair above
+    and :func:`_hanging_hair` drops it.
+
+    Parameters
+    ----------
+    img : ndarray, shape (H, W, 3), uint8
+        The working image, RGB.
+    hair : ndarray, shape (H, W), bool
+        The colour classification's hair.
+    seed_hair : ndarray, shape (H, W), bool
+        The hair seeds (crown and temples): the texture of this portrait's hair.
+    zone : ndarray, shape (H, W), bool
+        Where clothes may be taken for hair (:func:`_below_jaw`).
+    face_height : float
+        Pixels from forehead top to chin.
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+        The pixels of ``hair & zone`` whose texture is under ``_HANG_TEXTURE`` times
+        the seeds' (empty when there are too few of either).
+    """
+    low = hair & zone
+    out = np.zeros(hair.shape, bool)
+    texture = _below_jaw_texture(img, hair, seed_hair, zone, face_height)
+    if texture is None:
+        return out
+    local, reference = texture
+    out = low & (local < _HANG_TEXTURE * reference)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
+                                                           connectivity=8)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
+    return np.isin(labels, big[big > 0])
+
+
+def _below_jaw_texture(img, hair, seed_hair, zone, face_height):
+    """(local coherence of ``hair`` around each pixel, the seeds' median), or None.
+
+    The structure-tensor coherence (:func:`_coherence`) at a face height of
+    ``_TEXTURE_FACE_PX``, averaged over the pixels of ``hair`` in a patch of
+    ``_HANG_PATCH`` face heights, zero outside the box of ``hair & zone`` and the seeds;
+    None when either has under 50 pixels.
+    """
+    low = hair & zone
+    if low.sum() < 50 or seed_hair.sum() < 50:
+        return None
+    rows = np.flatnonzero((low | seed_hair).any(axis=1))
+    cols = np.flatnonzero((low | seed_hair).any(axis=0))
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    box = np.ascontiguousarray(img[r0:r1, c0:c1])
+    bh, bw = box.shape[:2]
+    scale = _TEXTURE_FACE_PX / max(face_height, 1.0)
+    size = (max(16, int(round(bw * scale))), max(16, int(round(bh * scale))))
+    small = cv2.resize(box, size, interpolation=cv2.INTER_AREA if scale < 1 else
+                       cv2.INTER_LINEAR)
+    conf = _coherence(small)
+    hair_small = cv2.resize(hair[r0:r1, c0:c1].astype(np.float32), size,
+                            interpolation=cv2.INTER_AREA)
+    k = max(3, int(round(_HANG_PATCH * _TEXTURE_FACE_PX)) | 1)
+    local = cv2.blur(conf * hair_small, (k, k)) / np.maximum(cv2.blur(hair_small, (k, k)),
+                                                             1e-6)
+    local = cv2.resize(local, (bw, bh), interpolation=cv2.INTER_LINEAR)
+    conf = cv2.resize(conf, (bw, bh), interpolation=cv2.INTER_LINEAR)
+    reference = float(np.median(conf[seed_hair[r0:r1, c0:c1]]))
+    full = np.zeros(hair.shape, np.float32)
+    full[r0:r1, c0:c1] = local
+    return full, reference
+
+
 #: Ear zones: beside the face oval, from the brows down to the lower of the nose base
 #: and jaw points 3 / 13 (iBUG numbering, through ``landmarks.MESH_TO_IBUG``), out to
 #: this many face widths beyond the widest of jaw points 1-3 / 13-15.
@@ -1082,6 +1246,55 @@ def _skin_patches(lab, skin_model, hair_model, region, face_height,
     return out
 
 
+def _smooth_far(lab, region, smooth_ref, hair_ref, face_height) -> np.ndarray:
+    """The pixels of ``region`` as smooth as the face's skin, in large components.
+
+    An out-of-focus head behind the person (its hair and skin blurred) has the
+    lightness spread of the face's skin or less (:func:`_smooth_as_skin`, the
+    bare-scalp rule) and much less than the person's own hair, in focus, whose
+    strands make it vary: the spread must also be at most ``_FAR_HAIR_SPREAD`` times
+    the median over ``hair_ref`` (the hair seeds).  Only components of at least
+    ``_HANG_AREA`` face heights squared count: a highlight or a sleek patch of hair is
+    small.
+
+    Parameters
+    ----------
+    lab : ndarray, shape (H, W, 3)
+        The working image in 8-bit CIELAB.
+    region : ndarray, shape (H, W), bool
+        Where to look (the person, far from the skull: ``far_head``).
+    smooth_ref : ndarray, shape (H, W), bool
+        The face's cheeks and forehead, the smoothness reference.
+    hair_ref : ndarray, shape (H, W), bool
+        The hair seeds: the texture of this person's hair.
+    face_height : float
+        Pixels from forehead top to chin.
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+    """
+    spread = _lightness_spread(lab, face_height)
+    limit = _BARE_SPREAD * max(float(np.median(spread[smooth_ref])), 1.0)
+    if hair_ref.any():
+        limit = min(limit, _FAR_HAIR_SPREAD * float(np.median(spread[hair_ref])))
+    out = region & (spread <= limit)
+    if not out.any():
+        return out
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
+                                                           connectivity=8)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
+    return np.isin(labels, big[big > 0])
+
+
+def _lightness_spread(lab, face_height) -> np.ndarray:
+    """Standard deviation of the lightness over a patch of ``_BARE_PATCH`` face heights."""
+    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
+    light = lab[..., 0].astype(np.float32)
+    return np.sqrt(np.maximum(cv2.blur(light * light, (k, k)) - cv2.blur(light, (k, k)) ** 2,
+                              0.0))
+
+
 def _smooth_as_skin(lab, smooth_ref, face_height) -> np.ndarray:
     """Pixels whose lightness spread over a patch of ``_BARE_PATCH`` face heights is at
     most ``_BARE_SPREAD`` times the median over ``smooth_ref`` (the face's cheeks and
@@ -1145,6 +1358,24 @@ def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
 
 #: Share of the face oval the person mask must cover to be trusted.
 _PERSON_MIN_FACE = 0.5
+#: A head behind is looked for beyond _FAR_HEAD face heights from the middle of the
+#: skull and above _FAR_ABOVE (rel_up, the brows): at 0.9 hairstep 0d28 lost a notch of
+#: her own crown and the synthetic long wavy cuts 0.02-0.04 IoU; at 1.0 the synthetic set
+#: and the HairNet masks are unchanged.  Below the brows, long hair blown to the side
+#: (HairNet 2) is as smooth as skin at the working resolution.
+_FAR_HEAD = 1.0
+_FAR_ABOVE = 0.3
+#: ... and at most this share of the hair seeds' median lightness spread: with it, at
+#: 0.9 face heights the synthetic long wavy brown keeps 0.834 (0.810 without).
+_FAR_HAIR_SPREAD = 0.5
+#: Below the jaw, the colour labels' hair at least _SURE_STRANDS times as coherent as the
+#: hair seeds' median (:func:`_below_jaw_texture`) and more than _SURE_OFF_FACE face
+#: heights from the face oval is sure hair for the graph cut.  On hairstep 5914 (before the
+#: distance rule) 1.0 kept 478 px of its light ends, 0.7 2,699; at 0.15 face heights from
+#: the oval the skin edges of 86a0's and 9746's necks became hair (1,509 / 1,100 px), at
+#: 0.25 28 / 0.
+_SURE_STRANDS = 0.7
+_SURE_OFF_FACE = 0.25
 
 
 def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:

@@ -474,3 +474,167 @@ def test_the_light_ends_of_hair_against_a_dark_background_are_kept():
     ends[: rows[-1] - int(0.15 * (rows[-1] - rows[0]))] = False
     assert (mask & ends).sum() > 0.3 * ends.sum()  # measured 0.45 (before: 0.05)
     assert (mask & truth).sum() > 0.97 * mask.sum()  # not bought with background: 0.99
+
+
+# --------------------------------------------------------------------------- clothes below the jaw
+def _draw_jacket(image, truth, landmarks, seed=0, beard=(0.08, 0.35, 0.6)):
+    from struct2hair.eval_set import draw_jacket
+
+    return draw_jacket(image, truth, landmarks, seed=seed, beard=beard)
+
+
+def test_a_dark_jacket_beside_long_dark_hair_is_not_hair(monkeypatch):
+    """Long dark hair over a jacket of the same colour: the colour model calls the jacket
+    hair and the hanging-hair growth carries it down to the frame's bottom (11,133 of its
+    11,655 px before).  Below the jaw, hair-coloured areas without the strands' coherent
+    orientation are clothes; the long hair over the shoulders stays."""
+    from struct2hair import hair_region as hr
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("long_wavy", "#2a1c14", 0.0, (190, 200, 210))
+    lm = eval_camera(image.shape[0]).project(standard_head().landmarks)
+    dressed, jacket = _draw_jacket(image, truth, lm)
+    mask = hair_region(dressed).mask
+    assert (mask & jacket).sum() < 0.4 * jacket.sum()  # measured 0.26 (3,037 px)
+    assert iou(mask, truth) > 0.72  # measured 0.77 (before: 0.61)
+    below_chin = truth.copy()
+    below_chin[: int(lm[8, 1])] = False
+    assert (mask & below_chin).sum() > 0.85 * below_chin.sum()  # the hair on the shoulders
+    # Without a jacket nothing changes.
+    assert iou(hair_region(image).mask, truth) > 0.85  # measured 0.864, as before
+    # With the texture test switched off, the jacket is hair (the code before).
+    monkeypatch.setattr(hr, "_untextured_below_jaw",
+                        lambda img, hair, *a, **k: np.zeros(hair.shape, bool))
+    assert (hair_region(dressed).mask & jacket).sum() > 0.8 * jacket.sum()
+
+
+def test_a_dark_jacket_beside_a_bearded_jaw_is_not_hair(monkeypatch):
+    """Short dark hair, a full dark beard up to the sideburns and a dark jacket's collar up
+    beside it: the colour model took the beard's edge and the collar for hair (the
+    collar band, 2,461 px of the jacket); now no jacket pixel is hair."""
+    from struct2hair import hair_region as hr
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("short_straight", "#2a1c14", 0.0, (190, 200, 210))
+    lm = eval_camera(image.shape[0]).project(standard_head().landmarks)
+    dressed, jacket = _draw_jacket(image, truth, lm, beard=(0.15, 0.2, 0.8))
+    mask = hair_region(dressed).mask
+    assert (mask & jacket).sum() < 0.01 * jacket.sum()  # measured 0
+    assert iou(mask, truth) > 0.55  # measured 0.62 (the beard is still hair)
+    monkeypatch.setattr(hr, "_untextured_below_jaw",
+                        lambda img, hair, *a, **k: np.zeros(hair.shape, bool))
+    assert (hair_region(dressed).mask & jacket).sum() > 0.05 * jacket.sum()  # 2,461 px
+
+
+def test_strand_texture_tells_hair_from_cloth():
+    from struct2hair.hair_region import _coherence, _untextured_below_jaw
+
+    rng = np.random.default_rng(0)
+    h, w = 200, 160
+    img = np.full((h, w, 3), 40, np.uint8)
+    # Strands: thin vertical lines of varying lightness, 3 px apart, everywhere ...
+    for c in range(0, w, 3):
+        img[:, c] = 40 + rng.integers(10, 40)
+    cloth = cv2.GaussianBlur(rng.normal(0, 6, (h, w)).astype(np.float32), (0, 0), 1.5)
+    # ... but in the lower right quarter: cloth of the same mean colour, fine noise.
+    img[100:, 80:] = np.clip(40 + cloth[100:, 80:, None], 0, 255).astype(np.uint8)
+    coherence = _coherence(img)
+    assert np.median(coherence[20:80, 20:60]) > 2 * np.median(coherence[120:, 100:])
+    hair = np.ones((h, w), bool)
+    seeds = np.zeros((h, w), bool)
+    seeds[:60] = True
+    zone = np.zeros((h, w), bool)
+    zone[100:] = True
+    cloth_found = _untextured_below_jaw(img, hair, seeds, zone, face_height=120.0)
+    assert cloth_found[110:, 95:].mean() > 0.9  # the cloth, less a rim beside the strands
+    assert not cloth_found[:, :70].any()  # the strands below the jaw stay hair
+    assert not cloth_found[:100].any()  # nothing above the zone
+
+
+def test_draw_jacket_keeps_the_hair_and_checks_its_input():
+    from struct2hair.errors import InputError
+    from struct2hair.eval_set import draw_jacket, eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("short_straight", "#2a1c14", 0.0, (190, 200, 210))
+    lm = eval_camera(image.shape[0]).project(standard_head().landmarks)
+    dressed, jacket = draw_jacket(image, truth, lm, seed=1)
+    assert (dressed[truth] == image[truth]).all() and not (jacket & truth).any()
+    assert jacket[-1].sum() > 0.5 * image.shape[1]  # the shoulders reach the frame's bottom
+    assert (draw_jacket(image, truth, lm, seed=1)[0] == dressed).all()  # seeded
+    with pytest.raises(InputError):
+        draw_jacket(image, truth, lm[:10])
+
+
+# --------------------------------------------------------------------------- a head behind
+def _head_behind(image, truth, behind, behind_truth, background, scale=0.9, offset=(-80, 140),
+                 blur_px=3.0):
+    """``behind`` (a render on the plain ``background``) shrunk by ``scale``, blurred as out
+    of focus by ``blur_px`` and put behind the person of ``image`` with its top-left corner
+    at ``offset`` (rows, columns; may be negative): (picture, its visible hair)."""
+    size = image.shape[0]
+    person = np.abs(image.astype(int) - background).sum(axis=-1) > 12
+    n = int(round(size * scale))
+    shrink = cv2.resize(behind, (n, n), interpolation=cv2.INTER_AREA)
+    shrink = cv2.GaussianBlur(shrink, (0, 0), blur_px)
+    fg = cv2.resize((np.abs(behind.astype(int) - background).sum(axis=-1) > 12).astype(
+        np.uint8), (n, n), interpolation=cv2.INTER_NEAREST) > 0
+    hair = cv2.resize(behind_truth.astype(np.uint8), (n, n), interpolation=cv2.INTER_NEAREST) > 0
+    canvas = np.empty_like(image)
+    canvas[:] = background
+    hair_at = np.zeros(truth.shape, bool)
+    r, c = offset
+    sr, sc, dr, dc = max(0, -r), max(0, -c), max(0, r), max(0, c)
+    hh, ww = min(n - sr, size - dr), min(n - sc, size - dc)
+    sub = fg[sr:sr + hh, sc:sc + ww]
+    canvas[dr:dr + hh, dc:dc + ww][sub] = shrink[sr:sr + hh, sc:sc + ww][sub]
+    hair_at[dr:dr + hh, dc:dc + ww] = hair[sr:sr + hh, sc:sc + ww]
+    return np.where(person[..., None], image, canvas), hair_at & ~person
+
+
+def test_the_hair_of_a_head_behind_is_not_hair(monkeypatch):
+    """A second person behind, out of focus, beside the crown (hairstep 0d28...): the
+    person mask merges the two and the colour model, with the prior beside the face,
+    takes the other head's hair for the person's.  Far from the chosen head's skull,
+    large areas as smooth as the face's skin (and much smoother than the person's own
+    hair) are not hair: the sharp head's hair stays."""
+    from struct2hair import hair_region as hr
+
+    background = np.array((190, 200, 210), np.uint8)
+    image, truth = _render("bob", "#5c3d26", 0.0, background)
+    behind, behind_truth = _render("bob", "#5c3d26", 20.0, background)
+    scene, other_hair = _head_behind(image, truth, behind, behind_truth, background)
+    assert other_hair.sum() > 5000  # the other head's hair shows (10,310 px)
+    mask = hair_region(scene).mask
+    assert (mask & other_hair).sum() < 0.2 * other_hair.sum()  # measured 0.157
+    assert iou(mask, truth) > 0.8  # measured 0.84
+    # With the rule switched off (the code before) the other head's hair is taken.
+    monkeypatch.setattr(hr, "_FAR_HEAD", np.inf)
+    before = hair_region(scene).mask
+    assert (before & other_hair).sum() > 0.25 * other_hair.sum()  # measured 0.285 (2,942 px)
+    assert iou(before, truth) < iou(mask, truth)  # 0.76
+
+
+def test_hair_ends_with_strands_below_the_jaw_are_kept(monkeypatch):
+    """Light (grey) long hair over a dark background, the head turned: the graph cut, whose
+    background mixture holds the face, took part of the ends below the jaw for the
+    background.  The colour labels' hair there with the strands' coherent texture, away
+    from the jaw line, is now sure hair for the cut."""
+    from struct2hair import hair_region as hr
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    image, truth = _render("long_wavy", "#b3b3b3", 20.0, (40, 45, 50))
+    chin = int(eval_camera(image.shape[0], yaw_deg=20.0).project(standard_head().landmarks)[8, 1])
+    below = truth.copy()
+    below[:chin] = False
+    mask = hair_region(image).mask
+    kept = (mask & below).sum() / below.sum()
+    assert kept > 0.77  # measured 0.781
+    assert (mask & ~truth).sum() < 0.03 * mask.sum()  # not bought with background: 379 px
+    monkeypatch.setattr(hr, "_SURE_STRANDS", np.inf)  # the rule off: the code before
+    before = hair_region(image).mask
+    assert (before & below).sum() / below.sum() < kept - 0.02  # measured 0.753
+    assert iou(before, truth) < iou(mask, truth)  # 0.855 < 0.870
