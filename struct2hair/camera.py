@@ -440,8 +440,8 @@ def camera_from_landmarks(landmarks_2d, head, *, scaled_orthographic: bool = Tru
     References
     ----------
     Thesis §5.1 step 1 (pose estimation and head fitting).  Across-contour (point to
-    line) constraints for silhouette landmarks as in Zhu et al., *Face alignment across
-    large poses: a 3D solution* (CVPR 2016), whose landmark marching moves contour
+    line) constraints for silhouette landmarks as in Zhu et al. (2016), *Face alignment
+    across large poses: a 3D solution*, whose landmark marching moves contour
     correspondences with the pose; here only the chin, whose across-contour position
     the pose barely moves, is used, with a fixed correspondence.
     """
@@ -458,14 +458,19 @@ def camera_from_landmarks(landmarks_2d, head, *, scaled_orthographic: bool = Tru
     if not (np.isfinite(chin_weight) and chin_weight >= 0):
         raise CameraError(f"chin_weight must be a finite number >= 0, got {chin_weight}")
     x2, x3 = lm2[CAMERA_LANDMARKS], lm3[CAMERA_LANDMARKS]
-    if chin_weight == 0:
+    normals = _contour_normals(lm2) if chin_weight > 0 else None
+    # A chin point whose neighbours coincide has no outline direction to constrain
+    # across: it is left out, and with none left the fit is the thesis fit.
+    chin = (np.zeros(0, int) if normals is None
+            else np.flatnonzero(np.isfinite(normals).all(axis=1)))
+    if not chin.size:
         camera, _ = estimate_affine_camera(x2, x3)
         if scaled_orthographic:
             camera = nearest_scaled_orthographic(camera, x2, x3)
     else:
         x2, x3 = _validate_pairs(x2, x3)
-        lines = _LineConstraints(lm2[CHIN_CONTOUR], lm3[CHIN_CONTOUR],
-                                 _contour_normals(lm2), chin_weight)
+        ids = np.asarray(CHIN_CONTOUR)[chin]
+        lines = _LineConstraints(lm2[ids], lm3[ids], normals[chin], chin_weight)
         camera = _affine_with_lines(x2, x3, lines)
         if scaled_orthographic:
             rows, _ = _nearest_scaled_rows(camera.P[:, :3])
@@ -586,15 +591,13 @@ def _contour_normals(lm2: np.ndarray) -> np.ndarray:
 
     The tangent at each point is the central difference of its neighbours along the
     17-point contour; the normal points away from the nose (landmarks 27-35), i.e. out of
-    the face.
+    the face.  A point whose neighbours coincide (no tangent) gets a NaN row.
     """
     jaw = lm2[:17]
     tangent = np.gradient(jaw, axis=0)[CHIN_CONTOUR]
     normal = np.column_stack([tangent[:, 1], -tangent[:, 0]])
     norm = np.linalg.norm(normal, axis=1, keepdims=True)
-    if not (norm > 0).all():
-        raise CameraError("the detected jaw contour has coincident points at the chin")
-    normal /= norm
+    normal = np.where(norm > 0, normal / np.where(norm > 0, norm, 1.0), np.nan)
     away = jaw[CHIN_CONTOUR] - lm2[27:36].mean(axis=0)
     return normal * np.where(np.sum(normal * away, axis=1) < 0, -1.0, 1.0)[:, None]
 

@@ -157,6 +157,12 @@ def draw_jacket(image, hair, landmarks, *, seed: int = 0, colour=(30, 30, 35),
     dressed : ndarray, shape (H, W, 3), uint8
     jacket : ndarray, shape (H, W), bool
         The jacket's visible pixels (not the shirt, not the hair).
+
+    Raises
+    ------
+    InputError
+        If the shapes disagree, the image is not 8-bit, the landmarks are not finite or
+        mirrored, or ``colour`` / ``beard`` are malformed.
     """
     import cv2
 
@@ -166,8 +172,22 @@ def draw_jacket(image, hair, landmarks, *, seed: int = 0, colour=(30, 30, 35),
     if img.ndim != 3 or img.shape[2] != 3 or img.shape[:2] != hair.shape or lm.shape != (68, 2):
         raise InputError(f"draw_jacket needs an (H, W, 3) image, an (H, W) hair mask and (68, 2) "
                          f"landmarks; got {img.shape}, {hair.shape} and {lm.shape}")
+    if img.dtype != np.uint8:
+        raise InputError(f"draw_jacket needs an 8-bit render, got {img.dtype}")
     h, w = hair.shape
     fw, cx = lm[16, 0] - lm[0, 0], lm[27, 0]
+    if not (np.isfinite(lm).all() and fw > 0):
+        raise InputError("draw_jacket needs finite landmarks with the face's right side "
+                         "(point 16) right of its left (point 0)")
+    try:
+        width, dark, share = (float(v) for v in beard)
+        colour = tuple(int(v) for v in colour)
+    except (TypeError, ValueError):
+        raise InputError(f"beard must be three numbers and colour three ints, got {beard!r} "
+                         f"and {colour!r}") from None
+    if len(colour) != 3 or not (width >= 0 and 0 <= dark <= 1 and 0 <= share <= 1):
+        raise InputError(f"colour must be an RGB triple and beard (width >= 0, two shares in "
+                         f"[0, 1]); got {colour!r} and {beard!r}")
     top, collar = lm[8, 1] + 0.05 * fw, lm[3, 1]
     jacket = np.zeros((h, w), np.uint8)
     cv2.fillPoly(jacket, [np.array(
@@ -180,7 +200,6 @@ def draw_jacket(image, hair, landmarks, *, seed: int = 0, colour=(30, 30, 35),
                                    [cx + 0.3 * fw, h], [cx - 0.3 * fw, h]], np.int32)], 1)
     rng = np.random.default_rng(seed)
     out = img.astype(np.uint8).copy()
-    width, dark, share = beard
     if width > 0:
         stubble = np.zeros((h, w), np.uint8)
         jaw = lm[2:15] if width < 0.1 else lm[1:16]

@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
+from .retrieval import ORIENTATION_WEIGHT
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
@@ -147,9 +148,11 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
 KINK_DEG = 20.0
 KINK_RATIO = 2.5
 #: Gaussian width (points) of the smoothing round a kink, the half-width (points) of
-#: the zone round a kink that is smoothed, and the passes.
+#: the zone round a kink that is smoothed fully, the points over which the smoothing
+#: fades out beyond it (a symmetric box of ``2 * _KINK_FADE + 1`` points), and the passes.
 _KINK_SIGMA = 2.5
 _KINK_ZONE = 4
+_KINK_FADE = 2
 _KINK_PASSES = 3
 
 
@@ -163,11 +166,12 @@ def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
     height, and the creases draw a hard ring round the nape of a head that has nothing
     there to bend round.  Here every kink (a turn above ``max_turn_deg`` and ``ratio``
     times the strand's median turn, at a point below ``below_y``) has the points around
-    it moved towards their Gaussian average along
-    the strand (fully at the kink, fading out over :data:`_KINK_ZONE` points), a few
-    passes; every point outside those zones, the root, the strand's ends and its waves
-    away from the kink stay where they are, and the corner becomes a drape of a few
-    centimetres' radius (the strand is a few millimetres shorter round it).
+    it moved towards their Gaussian average along the strand, a few passes: fully within
+    ``_KINK_ZONE - _KINK_FADE`` points of the kink, fading out to nothing at
+    ``_KINK_ZONE + _KINK_FADE + 1`` points (so up to 6 points move on each side); every
+    point farther away, the root, the strand's ends and its waves away from the kink
+    stay where they are, and the corner becomes a drape of a few centimetres' radius
+    (the strand is a few millimetres shorter round it).
 
     Parameters
     ----------
@@ -196,16 +200,21 @@ def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
     """
     from scipy.ndimage import gaussian_filter1d, maximum_filter1d, uniform_filter1d
 
+    if not (0.0 < float(max_turn_deg) < 180.0 and np.isfinite(ratio) and float(ratio) >= 0.0):
+        raise InputError(f"max_turn_deg must be in (0, 180) and ratio finite and >= 0, got "
+                         f"{max_turn_deg} and {ratio}")
+    if below_y is not None and not np.isfinite(below_y):
+        raise InputError(f"below_y must be a finite height in metres, got {below_y}")
     if len(strands) == 0:
         return strands
+    if strands.dim != 3:
+        raise InputError(f"relax_kinks needs 3D strands, got {strands.dim}D")
     counts = strands.counts
     if np.any(counts != counts[0]):
         raise InputError("relax_kinks needs strands of one point count")
     n_pts = int(counts[0])
     if n_pts < 4:
         return strands
-    if not 0.0 < float(max_turn_deg) < 180.0 or float(ratio) < 0.0:
-        raise InputError("max_turn_deg must be in (0, 180) and ratio >= 0")
     below = float(head.landmarks[8, 1]) if below_y is None else float(below_y)
     # Millimetre moves: single precision is plenty, and half the memory traffic.
     pts = strands.points.astype(np.float32, copy=True).reshape(len(strands), n_pts, 3)
@@ -216,9 +225,13 @@ def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
     for _ in range(_KINK_PASSES):
         sub = pts[active]
         seg = np.diff(sub, axis=1)
-        seg /= np.sqrt(np.einsum("nkd,nkd->nk", seg, seg))[..., None] + np.float32(1e-12)
-        # Turn k sits at point k + 1, between segments k and k + 1.
+        length = np.sqrt(np.einsum("nkd,nkd->nk", seg, seg))
+        seg /= length[..., None] + np.float32(1e-12)
+        # Turn k sits at point k + 1, between segments k and k + 1; a zero-length
+        # segment (two points at one place) has no direction and makes no kink.
         cos = np.einsum("nkd,nkd->nk", seg[:, 1:], seg[:, :-1])
+        flat = length < np.float32(1e-7)
+        cos[flat[:, 1:] | flat[:, :-1]] = 1.0
         sharp = (cos < cos_max) & (sub[:, 1:-1, 1] < below)
         local = np.flatnonzero(sharp.any(axis=1))
         if not local.size:
@@ -232,12 +245,12 @@ def relax_kinks(strands: Strands, head, *, below_y: float | None = None,
         rows = active[local]
         at = np.zeros((rows.size, n_pts), np.float32)
         at[:, 1:-1] = kink
-        # Points within _KINK_ZONE of a kink move towards their Gaussian average along
-        # the strand, fully near it and fading out (no new kink where the zone ends);
-        # the points outside the zone, the rest of the strand below included, stay
+        # Points near a kink move towards their Gaussian average along the strand,
+        # fully near it and fading out symmetrically (no new kink where the zone ends);
+        # the points beyond the fade, the rest of the strand below included, stay
         # where they are, so the hair keeps its fall and its ends.
         zone = maximum_filter1d(at, size=2 * _KINK_ZONE + 1, axis=1, mode="constant")
-        weight = uniform_filter1d(zone, size=_KINK_ZONE, axis=1, mode="constant")
+        weight = uniform_filter1d(zone, size=2 * _KINK_FADE + 1, axis=1, mode="constant")
         weight = np.clip(np.maximum(weight, at), 0.0, 1.0)
         weight[:, [0, -1]] = 0.0
         mine = sub[local]
@@ -466,7 +479,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   band_px: int | None = None, growth: str = "interpolate",
                   cleanup: bool = False, hidden_weight: float = 0.0,
                   hidden_layer_m: float = 0.0, unseen=None, relax: bool = True,
-                  orientation_weight: float = 0.5, progress=None) -> FittedResult:
+                  orientation_weight: float = ORIENTATION_WEIGHT,
+                  progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -513,7 +527,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         prior, neither matched to an outline nor clipped away.
     relax : bool
         Spread the sharp bends of hanging hair (:func:`relax_kinks`) where the library's
-        long hair drapes over its shoulder collider at the neck cut (default on).
+        long hair drapes over its shoulder collider at the neck cut (default on).  It
+        acts on the strands densified from the guides (``growth="interpolate"``); the
+        volume growth and the guides themselves (and so :func:`guides_hsd`) keep the
+        prior's bends.
     orientation_weight : float
         Weight of the flow term in the ranking
         (:func:`~struct2hair.retrieval.rank_hairstyles`); the pipeline lowers it where
@@ -695,7 +712,8 @@ def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
 
 def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
                            landmarks, residual, warnings, hidden_weight: float = 0.0,
-                           hidden_layer_m: float = 0.0, orientation_weight: float = 0.5):
+                           hidden_layer_m: float = 0.0,
+                           orientation_weight: float = ORIENTATION_WEIGHT):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
     library, returned as a ``PipelineResult`` (sub-step timings under their names).

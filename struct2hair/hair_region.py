@@ -776,7 +776,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         if headwear_model is None:
             smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
             sure = confident & ~oval & ~bare & ~smooth
-            if np.isfinite(_SURE_STRANDS):
+            if np.isfinite(_SURE_STRANDS):  # inf switches the rule off (tests compare)
                 # Below the jaw, the colour labels' hair with the strands' texture (as
                 # coherent as the seeds' median) is sure too: light ends over dark clothes
                 # (ombre, hairstep 5914) are unlike the crown's colour, so neither
@@ -1026,6 +1026,10 @@ def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
 #: hair (set on synthetic long dark hair over a dark jacket; the synthetic set, the
 #: HairNet masks and the HairStep photos are unchanged by it).
 _HANG_TEXTURE = 0.5
+#: Hair seeds whose median coherence is under this show no strands: neither the clothes
+#: rule nor the sure-strands rule compares against them.  The seeds' median is 0.34-0.70
+#: on the synthetic tuning renders and 0.72-0.84 on the HairStep and HairNet photos.
+_TEXTURE_FLOOR = 0.2
 _HANG_PATCH = 0.05
 #: ... in components of at least _HANG_AREA face heights squared: cloth is a large
 #: area, the low-coherence spots inside hair (crossing strands, ends) are small.
@@ -1109,7 +1113,7 @@ def _untextured_below_jaw(img, hair, seed_hair, zone, face_height) -> np.ndarray
         return out
     local, reference = texture
     out = low & (local < _HANG_TEXTURE * reference)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
                                                            connectivity=8)
     big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
     return np.isin(labels, big[big > 0])
@@ -1121,7 +1125,8 @@ def _below_jaw_texture(img, hair, seed_hair, zone, face_height):
     The structure-tensor coherence (:func:`_coherence`) at a face height of
     ``_TEXTURE_FACE_PX``, averaged over the pixels of ``hair`` in a patch of
     ``_HANG_PATCH`` face heights, zero outside the box of ``hair & zone`` and the seeds;
-    None when either has under 50 pixels.
+    None when either has under 50 pixels or the seeds' median is under
+    ``_TEXTURE_FLOOR`` (no strand texture to compare with).
     """
     low = hair & zone
     if low.sum() < 50 or seed_hair.sum() < 50:
@@ -1144,6 +1149,10 @@ def _below_jaw_texture(img, hair, seed_hair, zone, face_height):
     local = cv2.resize(local, (bw, bh), interpolation=cv2.INTER_LINEAR)
     conf = cv2.resize(conf, (bw, bh), interpolation=cv2.INTER_LINEAR)
     reference = float(np.median(conf[seed_hair[r0:r1, c0:c1]]))
+    if reference < _TEXTURE_FLOOR:
+        # Seeds without strand texture (crushed blacks, blur, flat light) give no
+        # reference: relative to it every cloth would pass for strands.
+        return None
     full = np.zeros(hair.shape, np.float32)
     full[r0:r1, c0:c1] = local
     return full, reference
@@ -1254,7 +1263,7 @@ def _smooth_far(lab, region, smooth_ref, hair_ref, face_height) -> np.ndarray:
     bare-scalp rule) and much less than the person's own hair, in focus, whose
     strands make it vary: the spread must also be at most ``_FAR_HAIR_SPREAD`` times
     the median over ``hair_ref`` (the hair seeds).  Only components of at least
-    ``_HANG_AREA`` face heights squared count: a highlight or a sleek patch of hair is
+    ``_FAR_AREA`` face heights squared count: a highlight or a sleek patch of hair is
     small.
 
     Parameters
@@ -1281,9 +1290,9 @@ def _smooth_far(lab, region, smooth_ref, hair_ref, face_height) -> np.ndarray:
     out = region & (spread <= limit)
     if not out.any():
         return out
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(out.astype(np.uint8),
                                                            connectivity=8)
-    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _HANG_AREA * face_height ** 2)
+    big = np.flatnonzero(stats[:, cv2.CC_STAT_AREA] >= _FAR_AREA * face_height ** 2)
     return np.isin(labels, big[big > 0])
 
 
@@ -1299,10 +1308,7 @@ def _smooth_as_skin(lab, smooth_ref, face_height) -> np.ndarray:
     """Pixels whose lightness spread over a patch of ``_BARE_PATCH`` face heights is at
     most ``_BARE_SPREAD`` times the median over ``smooth_ref`` (the face's cheeks and
     forehead): bare skin is smooth, strands of hair make the lightness vary."""
-    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
-    light = lab[..., 0].astype(np.float32)
-    spread = np.sqrt(np.maximum(cv2.blur(light * light, (k, k))
-                                - cv2.blur(light, (k, k)) ** 2, 0.0))
+    spread = _lightness_spread(lab, face_height)
     return spread <= _BARE_SPREAD * max(float(np.median(spread[smooth_ref])), 1.0)
 
 
@@ -1365,6 +1371,10 @@ _PERSON_MIN_FACE = 0.5
 #: (HairNet 2) is as smooth as skin at the working resolution.
 _FAR_HEAD = 1.0
 _FAR_ABOVE = 0.3
+#: ... in components of at least _FAR_AREA face heights squared (a blurred head is
+#: large; a highlight or a sleek patch of the person's own hair is small).  The same
+#: value as the clothes rule's _HANG_AREA, chosen apart from it.
+_FAR_AREA = 0.05
 #: ... and at most this share of the hair seeds' median lightness spread: with it, at
 #: 0.9 face heights the synthetic long wavy brown keeps 0.834 (0.810 without).
 _FAR_HAIR_SPREAD = 0.5

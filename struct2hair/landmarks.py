@@ -281,7 +281,8 @@ _TILE_FRACTIONS = (0.5, 0.25)
 _MIN_TILE_PX = 160
 #: Two detections overlapping this much (intersection over union) are one face.
 _SAME_FACE_IOU = 0.3
-#: Shifts of the face box, in box widths, whose predictions are averaged (a 3 × 3 grid).
+#: Shifts of the face box, in box widths (across) and box heights (down), whose
+#: predictions are averaged (a 3 × 3 grid).
 #: dlib's predictor is a cascade of regression trees started from the mean shape placed
 #: in the box; where it ends depends on that start by a pixel or two per point (more on
 #: the nose and brows, which set the head's pitch), and it returns whole pixels.  The

@@ -39,6 +39,7 @@ from .camera import AffineCamera, camera_from_landmarks
 from .errors import CameraError, InputError, NoHairError
 from .hsd import HSD
 from .progress import Progress
+from .retrieval import ORIENTATION_WEIGHT
 from .scalp import BUZZ_LENGTH_M, assess_scalp, short_hair_strands
 from .strands import Strands
 
@@ -107,8 +108,6 @@ SHORT_HAIR_ORIENTATION_WEIGHT = 0.0
 #: stay within about 5 mm of their median thickness.
 KNOT_PROTRUSION_M = 0.010
 
-#: The retrieval's flow weight otherwise (``rank_hairstyles``'s default).
-_FLOW_WEIGHT = 0.5
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
 ProgressCallback = Progress
@@ -501,7 +500,7 @@ class Pipeline:
         # must not pick the crop combed flat; with a knot seen the flow stays.
         orientation_weight = (SHORT_HAIR_ORIENTATION_WEIGHT
                               if scalp["kind"] == "buzz" and hidden_weight > 0
-                              else _FLOW_WEIGHT)
+                              else ORIENTATION_WEIGHT)
         if scalp["kind"] != "hair" and not retrieve_short:
             result = self._short_hair_result(
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,

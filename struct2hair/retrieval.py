@@ -52,6 +52,7 @@ __all__ = [
     "RETRIEVAL_VERSION",
     "RETRIEVAL_SEED_BASE",
     "LENGTH_CLASSES",
+    "ORIENTATION_WEIGHT",
     "RetrievalLibrary",
     "Candidate",
     "build_retrieval_library",
@@ -84,6 +85,10 @@ _WORK_SIDE = 128
 #: shows nothing there, so without it a bald crown ties with a full one and the outline
 #: of the visible side hair alone decides; most people under a hat have hair under it.
 UNSEEN_HAIR_WEIGHT = 0.25
+#: Weight of the mean orientation difference (in units of 90°) against the boundary
+#: distance (in eye spans) in :func:`rank_hairstyles`: the default everywhere the
+#: ranking is called (the fitted method, the pipeline's non-buzz cases).
+ORIENTATION_WEIGHT = 0.5
 
 
 # ====================================================================== library
@@ -571,7 +576,7 @@ def _check_region(region, camera) -> np.ndarray:
 
 
 def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=None,
-                    confidence=None, orientation_weight: float = 0.5,
+                    confidence=None, orientation_weight: float = ORIENTATION_WEIGHT,
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
                     n_fine: int = 40, hidden_weight: float = 0.0,
                     hidden_layer_m: float = 0.0, unseen=None) -> list[Candidate]:
@@ -641,6 +646,9 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
             and np.isfinite(hidden_layer_m) and hidden_layer_m >= 0):
         raise InputError(f"hidden_weight and hidden_layer_m must be finite and >= 0, got "
                          f"{hidden_weight} and {hidden_layer_m}")
+    if not (np.isfinite(orientation_weight) and orientation_weight >= 0):
+        raise InputError(f"orientation_weight must be finite and >= 0, got "
+                         f"{orientation_weight}")
     prior = (float(hidden_weight), float(hidden_layer_m))
     target = _check_region(region, camera)
     unseen = _check_unseen(unseen, target)

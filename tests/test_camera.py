@@ -198,6 +198,28 @@ def test_chin_constrains_across_the_contour_only():
                        roots) < 1e-6
 
 
+def test_chin_points_without_a_tangent_are_left_out_not_fatal():
+    """A detector that puts two jaw points on one pixel leaves the chin point between
+    them without an outline direction: that point is left out of the fit (the camera
+    stays exact on otherwise exact landmarks) instead of failing the portrait; with no
+    chin point left the fit is the thesis fit."""
+    head = standard_head(n_roots=1000)
+    roots = head.roots.astype(np.float64)
+    truth = eval_camera(512, yaw_deg=20.0)
+    lm2 = truth.project(head.landmarks)
+    one = lm2.copy()
+    one[6] = one[4]  # point 5's neighbours coincide
+    cam, _ = camera_from_landmarks(one, head)
+    assert np.isfinite(cam.P).all()
+    # Point 6, moved onto point 4, still pulls the fit a little (0.63 px measured); the
+    # left-out point 5 does not break it.
+    assert _root_error(cam, truth, roots) < 1.5
+    flat = lm2.copy()
+    flat[4:13] = flat[8]  # the whole chin on one pixel: no direction anywhere
+    cam, _ = camera_from_landmarks(flat, head)
+    assert np.allclose(cam.P, camera_from_landmarks(flat, head, chin_weight=0)[0].P)
+
+
 def test_chin_reduces_the_pose_error_of_noisy_landmarks():
     """Known answer: landmarks of the standard head through a camera turned 30° (yaw) and
     5° (pitch), with 1.5 px of detector noise on the inner points and jaw points sliding
