@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from struct2hair.errors import ImageError, NoFaceError, NoHairError
+from struct2hair.eval_set import draw_jacket
 from struct2hair.hair_region import auto_trimap, hair_region, knn_matting_region
 from struct2hair.image_io import TRIMAP_HAIR, TRIMAP_UNKNOWN
 
@@ -477,12 +478,6 @@ def test_the_light_ends_of_hair_against_a_dark_background_are_kept():
 
 
 # --------------------------------------------------------------------------- clothes below the jaw
-def _draw_jacket(image, truth, landmarks, seed=0, beard=(0.08, 0.35, 0.6)):
-    from struct2hair.eval_set import draw_jacket
-
-    return draw_jacket(image, truth, landmarks, seed=seed, beard=beard)
-
-
 def test_a_dark_jacket_beside_long_dark_hair_is_not_hair(monkeypatch):
     """Long dark hair over a jacket of the same colour: the colour model calls the jacket
     hair and the hanging-hair growth carries it down to the frame's bottom (11,133 of its
@@ -494,7 +489,7 @@ def test_a_dark_jacket_beside_long_dark_hair_is_not_hair(monkeypatch):
 
     image, truth = _render("long_wavy", "#2a1c14", 0.0, (190, 200, 210))
     lm = eval_camera(image.shape[0]).project(standard_head().landmarks)
-    dressed, jacket = _draw_jacket(image, truth, lm)
+    dressed, jacket = draw_jacket(image, truth, lm)
     mask = hair_region(dressed).mask
     assert (mask & jacket).sum() < 0.4 * jacket.sum()  # measured 0.26 (3,037 px)
     assert iou(mask, truth) > 0.72  # measured 0.77 (before: 0.61)
@@ -519,7 +514,7 @@ def test_a_dark_jacket_beside_a_bearded_jaw_is_not_hair(monkeypatch):
 
     image, truth = _render("short_straight", "#2a1c14", 0.0, (190, 200, 210))
     lm = eval_camera(image.shape[0]).project(standard_head().landmarks)
-    dressed, jacket = _draw_jacket(image, truth, lm, beard=(0.15, 0.2, 0.8))
+    dressed, jacket = draw_jacket(image, truth, lm, beard=(0.15, 0.2, 0.8))
     mask = hair_region(dressed).mask
     assert (mask & jacket).sum() < 0.01 * jacket.sum()  # measured 0
     assert iou(mask, truth) > 0.55  # measured 0.62 (the beard is still hair)
