@@ -974,21 +974,12 @@ def _headwear_seed(img, lab, top, side, face_height):
         return None  # the texture is only asked when the colour leaves a doubt
     from .orientation import orientation_map
 
-    # Strand texture is judged at one scale whatever the photo's: the face resized to
-    # _TEXTURE_FACE_PX pixels, the Gabor wavelength then a few hair widths.
-    # Only the box of the seeds is filtered.
-    rows = np.flatnonzero((top | side).any(axis=1))
-    cols = np.flatnonzero((top | side).any(axis=0))
-    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-    box = np.ascontiguousarray(img[r0:r1, c0:c1])
-    h, w = box.shape[:2]
-    scale = _TEXTURE_FACE_PX / max(face_height, 1.0)
-    size = (max(16, int(round(w * scale))), max(16, int(round(h * scale))))
-    small = cv2.resize(box, size, interpolation=cv2.INTER_AREA if scale < 1 else
-                       cv2.INTER_LINEAR)
+    # Only the box of the seeds is filtered, at the texture scale (the Gabor wavelength
+    # then a few hair widths).
+    (r0, r1, c0, c1), small = _texture_box(img, top | side, face_height)
     conf = orientation_map(small, None, method="gabor", n_orientations=16,
                            refine_passes=0).confidence
-    conf = cv2.resize(conf, (w, h), interpolation=cv2.INTER_LINEAR)
+    conf = cv2.resize(conf, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR)
     ratio = float(np.median(conf[top[r0:r1, c0:c1]])
                   / max(np.median(conf[side[r0:r1, c0:c1]]), 1e-6))
     return top if ratio < _HEADWEAR_COHERENCE else None
@@ -1119,6 +1110,24 @@ def _untextured_below_jaw(img, hair, seed_hair, zone, face_height) -> np.ndarray
     return np.isin(labels, big[big > 0])
 
 
+def _texture_box(img: np.ndarray, where: np.ndarray, face_height: float):
+    """The bounding box ``(r0, r1, c0, c1)`` of ``where`` and that part of ``img`` resized
+    to the texture scale.
+
+    Strand texture is judged at one scale whatever the photo's: the face resized to
+    ``_TEXTURE_FACE_PX`` pixels tall (each side at least 16 px).
+    """
+    rows = np.flatnonzero(where.any(axis=1))
+    cols = np.flatnonzero(where.any(axis=0))
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    box = np.ascontiguousarray(img[r0:r1, c0:c1])
+    scale = _TEXTURE_FACE_PX / max(face_height, 1.0)
+    size = (max(16, int(round((c1 - c0) * scale))), max(16, int(round((r1 - r0) * scale))))
+    small = cv2.resize(box, size, interpolation=cv2.INTER_AREA if scale < 1 else
+                       cv2.INTER_LINEAR)
+    return (r0, r1, c0, c1), small
+
+
 def _below_jaw_texture(img, hair, seed_hair, zone, face_height):
     """(local coherence of ``hair`` around each pixel, the seeds' median), or None.
 
@@ -1131,15 +1140,9 @@ def _below_jaw_texture(img, hair, seed_hair, zone, face_height):
     low = hair & zone
     if low.sum() < 50 or seed_hair.sum() < 50:
         return None
-    rows = np.flatnonzero((low | seed_hair).any(axis=1))
-    cols = np.flatnonzero((low | seed_hair).any(axis=0))
-    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
-    box = np.ascontiguousarray(img[r0:r1, c0:c1])
-    bh, bw = box.shape[:2]
-    scale = _TEXTURE_FACE_PX / max(face_height, 1.0)
-    size = (max(16, int(round(bw * scale))), max(16, int(round(bh * scale))))
-    small = cv2.resize(box, size, interpolation=cv2.INTER_AREA if scale < 1 else
-                       cv2.INTER_LINEAR)
+    (r0, r1, c0, c1), small = _texture_box(img, low | seed_hair, face_height)
+    bh, bw = r1 - r0, c1 - c0
+    size = small.shape[1::-1]
     conf = _coherence(small)
     hair_small = cv2.resize(hair[r0:r1, c0:c1].astype(np.float32), size,
                             interpolation=cv2.INTER_AREA)
