@@ -40,7 +40,7 @@ from .errors import CameraError, InputError, NoHairError
 from .hsd import HSD
 from .progress import Progress
 from .retrieval import ORIENTATION_WEIGHT
-from .scalp import BUZZ_LENGTH_M, assess_scalp, short_hair_strands
+from .scalp import BUZZ_LENGTH_M, assess_scalp, hairline_thinning, short_hair_strands
 from .strands import Strands
 
 __all__ = ["STAGES", "FITTED_STAGES", "METHODS", "stages_for", "PipelineOptions",
@@ -107,6 +107,14 @@ SHORT_HAIR_ORIENTATION_WEIGHT = 0.0
 #: a tail the photo shows: the prior against hidden hair is off.  Crops of even thickness
 #: stay within about 5 mm of their median thickness.
 KNOT_PROTRUSION_M = 0.010
+#: Hair within the buzz thickness whose coverage at the front hairline is less than this
+#: share of its coverage over the top (:func:`~struct2hair.scalp.hairline_thinning`) is
+#: hair gathered to a tie behind the head, combed flat and converging on its way up, not
+#: a clipper cut: the prior against hidden hair is off as for a knot seen.  Tuned on the
+#: tuning set (master seed 1) and a seed-3 set of buns, clipper cuts, buzz cuts and
+#: ties: the gathered families (bun, ponytail, tied_back) measured 0.46-0.59, every other
+#: family 0.64 or more (clipper cuts 0.64-0.74, buzz cuts 0.73-0.83).
+GATHERED_THINNING = 0.6
 
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
@@ -490,10 +498,18 @@ class Pipeline:
         # tie hidden behind the head from a crop, so near-ties go to the hairstyle with
         # less hair the photo cannot see beyond the thickness it shows at the outline.
         # Where the outline shows a knot or a tail standing off beside or above the head,
-        # the hair gathered behind it is what the photo shows: no prior against it.
+        # or a sleek cap thins towards its hairline as hair drawn to a tie does, the hair
+        # gathered behind it is what the photo shows: no prior against it.
         retrieve_short = (scalp["kind"] != "hair" and opts.method == "fitted"
                           and region is not None)
         knot_seen = scalp["protrusion_m"] >= KNOT_PROTRUSION_M
+        if retrieve_short and scalp["kind"] == "buzz" and not knot_seen:
+            # A sleek cap: a clipper cut, or hair combed flat to a knot the front hides;
+            # the hair thinning towards the hairline as it converges tells the knot.
+            thinning = hairline_thinning(image, region.mask, landmarks if landmarks
+                                         is not None else cam.project(self.head.landmarks))
+            scalp["hairline_thinning"] = None if thinning is None else round(thinning, 3)
+            knot_seen = thinning is not None and thinning < GATHERED_THINNING
         hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT if retrieve_short and not knot_seen else 0.0
         hidden_layer_m = float(scalp["extent_m"])
         # Where the prior against hidden hair decides between caps, a buzz cut's flow
@@ -539,7 +555,8 @@ class Pipeline:
                                 f"{scalp['crown_coverage']:.0%} under hair, hair within "
                                 f"{scalp['extent_m'] * 1000:.0f} mm of the skull); retrieved "
                                 "from the library, " + (
-                                    "keeping the knot or tail its outline shows" if knot_seen
+                                    "keeping the knot or tail its outline or its hairline "
+                                    "shows" if knot_seen
                                     else "preferring less hair the photo cannot see"))
             result = fitted_pipeline_result(self, opts, clock, image=image, region=region,
                                             hair=hair, field=fld, camera=cam,

@@ -34,7 +34,7 @@ from .masks import as_mask
 from .strands import Strands
 
 __all__ = ["BUZZ_EXTENT_M", "BUZZ_LENGTH_M", "BALD_CROWN_COVERAGE", "assess_scalp",
-           "short_hair_strands"]
+           "hairline_thinning", "short_hair_strands"]
 
 #: Hair within this distance (metres) of the skull outline is a buzz cut or a crop.
 BUZZ_EXTENT_M = 0.015
@@ -154,6 +154,102 @@ def _thickness_bump(outside: np.ndarray, dist: np.ndarray, skull: np.ndarray) ->
     np.maximum.at(thickness, bins % _OUTLINE_DIRECTIONS, dist[ys, xs])
     thickness = thickness[thickness > 0]
     return float(thickness.max() - np.median(thickness))
+
+
+#: Half-width (eye spans, outer eye corners) of the columns over the forehead in which
+#: :func:`hairline_thinning` compares the hair's coverage.
+_FOREHEAD_HALF_WIDTH = 0.6
+#: The forehead skin sample of :func:`hairline_thinning`: rows from this far to that far
+#: above the brows (eye spans), over the same columns at half their width.
+_SKIN_ROWS = (0.35, 0.2)
+#: Hair and skin colours closer than this (CIELAB distance, 8-bit Lab units) cannot be
+#: told apart pixel by pixel: :func:`hairline_thinning` says nothing.
+_MIN_HAIR_SKIN_DISTANCE = 20.0
+#: Hair drawn to a tie lies side by side over the top of the head: a top third less
+#: covered than this is a cap too sparse to read (on the tuning set and a seed-3 set
+#: every 4,000-strand render covered 0.84-1.0 of it, 1,000-strand caps 0.63-0.80, with
+#: the hairline of a sparse clipper cut as thin as a bun's).
+_DENSE_TOP = 0.85
+#: A lowest third covered less than this is a hair region spilled over the forehead
+#: skin, not a hairline (a spilled automatic region measured 0.0, the sleekest bun 0.41).
+_MIN_HAIRLINE_SHARE = 0.3
+
+
+def hairline_thinning(image, hair_mask, landmarks_uv) -> float | None:
+    """How much thinner the hair covers the scalp at the front hairline than at the top.
+
+    Over the forehead (the columns within :data:`_FOREHEAD_HALF_WIDTH` eye spans of the
+    brows' centre) the hair region's rows are cut in thirds; in each third a region
+    pixel counts as covered when its colour lies nearer the hair's (the median of the
+    top third) than the forehead skin's (CIELAB).  Hair gathered to a tie behind the
+    head runs from every root towards the tie, so the strands converge as they go up:
+    at the hairline each covers only its own root's line and the skin shows between
+    them, while over the top they lie side by side.  A crop or a clipper cut keeps each
+    strand near its root, so its coverage stays nearly even.
+
+    Parameters
+    ----------
+    image : ndarray (H, W, 3) uint8
+        The portrait (RGB).
+    hair_mask : array_like (H, W)
+        The hair region.
+    landmarks_uv : ndarray (68, 2)
+        The face's landmarks in the image (pixels).
+
+    Returns
+    -------
+    float or None
+        Covered share of the lowest third over that of the top third (1: even; lower:
+        thinner at the hairline); None when the region does not reach over the forehead,
+        the hair's colour cannot be told from the skin's there, the top is too sparsely
+        covered to read (:data:`_DENSE_TOP`) or the lowest third is mostly skin (a region
+        spilled over the forehead, :data:`_MIN_HAIRLINE_SHARE`).
+
+    References
+    ----------
+    Thesis §5.1 (the landmarks); the ``tied_back``/``bun`` families of
+    :mod:`struct2hair.library` (strands drawn to a tie point behind the head).
+    """
+    hair = as_mask(hair_mask, what="the hair mask")
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[:2] != hair.shape or img.shape[2] < 3:
+        raise InputError(f"the image of shape {img.shape} does not fit the hair mask "
+                         f"{hair.shape}")
+    lm = np.asarray(landmarks_uv, np.float64)
+    brow = lm[17:27].mean(axis=0)
+    ocular = float(np.linalg.norm(lm[36] - lm[45]))
+    if not np.isfinite(brow).all() or ocular <= 0:
+        return None
+    h, w = hair.shape
+    c0 = int(np.clip(round(brow[0] - _FOREHEAD_HALF_WIDTH * ocular), 0, w))
+    c1 = int(np.clip(round(brow[0] + _FOREHEAD_HALF_WIDTH * ocular), 0, w))
+    band = hair[:, c0:c1]
+    rows = np.flatnonzero(band.any(axis=1))
+    # Only the hair above the brows: a tail hanging below the chin is not the hairline.
+    rows = rows[rows < brow[1]]
+    if rows.size < 6:
+        return None
+    lab = cv2.cvtColor(np.ascontiguousarray(img[..., :3], np.uint8),
+                       cv2.COLOR_RGB2LAB).astype(np.float64)[:, c0:c1]
+    top, bottom = int(rows.min()), int(rows.max()) + 1
+    cuts = np.round(np.linspace(top, bottom, 4)).astype(int)
+    s0 = int(np.clip(round(brow[1] - _SKIN_ROWS[0] * ocular), 0, h))
+    s1 = int(np.clip(round(brow[1] - _SKIN_ROWS[1] * ocular), 0, h))
+    q = (c1 - c0) // 4
+    skin_px = lab[s0:s1, q:c1 - c0 - q][~band[s0:s1, q:c1 - c0 - q]]
+    top_px = lab[cuts[0]:cuts[1]][band[cuts[0]:cuts[1]]]
+    if len(skin_px) < 10 or len(top_px) < 10:
+        return None
+    skin, hair_colour = np.median(skin_px, axis=0), np.median(top_px, axis=0)
+    if np.linalg.norm(hair_colour - skin) < _MIN_HAIR_SKIN_DISTANCE:
+        return None
+    covered = (np.linalg.norm(lab - hair_colour, axis=2)
+               < np.linalg.norm(lab - skin, axis=2)) & band
+    share = [covered[a:b].sum() / max(band[a:b].sum(), 1)
+             for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    if share[0] < _DENSE_TOP or share[2] < _MIN_HAIRLINE_SHARE:
+        return None
+    return float(share[2] / share[0])
 
 
 def short_hair_strands(head, camera, hair_mask, *, kind: str, n_strands: int,

@@ -593,6 +593,86 @@ def test_a_bun_whose_knot_the_outline_shows_keeps_it(diffusion_head):
     assert np.percentile(_strand_lengths(turned.strands), 95) > 0.2  # the tail is kept
 
 
+def _front_render(head, strands, size=512):
+    """A front portrait of ``strands``, its exact hair region and its camera."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.render import render_ground_truth, render_strands
+
+    camera = eval_camera(size)
+    region = hair_region_mask(render_ground_truth(strands, camera.P, size, head=head).mask)
+    image = render_strands(strands, camera.P, size, head=head, seed=1, face_features=True,
+                           background=np.array([190, 200, 210], np.uint8))
+    return image, region, camera
+
+
+@pytest.fixture(scope="module")
+def sleek_caps():
+    """A bun whose knot the front hides and a clipper cut, both within the buzz
+    thickness of the skull seen from the front (standard head, 512 px)."""
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+
+    head = standard_head()
+    bun, _ = generate_hairstyle("bun", head, seed=3, n_strands=4000,
+                                params={"tie_height": 0.03, "bun_radius": 0.028})
+    shaved, _ = generate_hairstyle("shaved", head, seed=11, n_strands=4000)
+    return head, {"bun": (bun, *_front_render(head, bun)),
+                  "shaved": (shaved, *_front_render(head, shaved))}
+
+
+def test_hair_drawn_to_a_tie_thins_towards_the_hairline(sleek_caps):
+    """Hair combed flat to a knot behind the head converges on its way up, so the skin
+    shows between its strands at the hairline; a clipper cut covers its scalp evenly."""
+    from struct2hair.pipeline import GATHERED_THINNING
+    from struct2hair.scalp import hairline_thinning
+
+    head, cases = sleek_caps
+    found = {}
+    for name, (_, image, region, camera) in cases.items():
+        found[name] = hairline_thinning(image, region, camera.project(head.landmarks))
+    assert found["bun"] < GATHERED_THINNING < found["shaved"] <= 1.0
+    # Hair the colour of the forehead cannot be told from it: no evidence either way.
+    _, image, region, camera = cases["bun"]
+    lm = camera.project(head.landmarks)
+    flat = np.empty_like(image)
+    flat[:] = image[int(lm[27, 1]), int(lm[27, 0])]  # the skin between the eyes
+    assert hairline_thinning(flat, region, lm) is None
+    with pytest.raises(InputError):
+        hairline_thinning(image[:100], region, lm)
+
+
+def test_a_sleek_bun_seen_from_the_front_keeps_its_knot(sleek_caps):
+    """A bun seen from the front is a cap within the buzz thickness, its knot hidden;
+    its hairline thins as hair drawn to a tie does, so the prior against hidden hair is
+    off and the bun is retrieved with its coiled length, while a clipper cut of the same
+    thickness keeps the prior and retrieves no knot."""
+    from struct2hair.eval_set import trimap_from_mask
+    from struct2hair.retrieval import build_retrieval_library
+
+    head, cases = sleek_caps
+    library = build_retrieval_library(head, count=6, n_strands=150, n_points=16,
+                                      families=("buzz", "bun", "shaved"), progress=False)
+    pipe = Pipeline(head=head, retrieval=library,
+                    options={"n_strands": 1500, "n_strokes": 12, "method": "fitted"})
+    results = {}
+    for name, (_, image, region, camera) in cases.items():
+        results[name] = pipe.run(image, trimap=trimap_from_mask(region), camera=camera)
+    bun, shaved = results["bun"], results["shaved"]
+    assert bun.hsd.meta["scalp"]["kind"] == "buzz"
+    assert bun.hsd.meta["scalp"]["protrusion_m"] < 0.01  # the outline shows no knot
+    assert bun.hsd.meta["hidden_prior"]["weight"] == 0.0
+    assert bun.fitted.candidates[0]["family"] == "bun"
+    # The knot's coiled length is kept: with this small library the bun is blended with
+    # the caps nearest it (each winner grows its share of the strands), and the bun's
+    # share is as long as the truth's strands.
+    truth = np.median(cases["bun"][0].lengths())
+    lengths = _strand_lengths(bun.strands)
+    assert np.mean(np.abs(lengths - truth) < 0.25 * truth) > 0.3
+    assert shaved.hsd.meta["hidden_prior"]["weight"] == 1.0
+    assert "bun" not in {c["family"] for c in shaved.fitted.candidates}
+    assert np.percentile(_strand_lengths(shaved.strands), 95) <= 0.03
+
+
 def test_fitted_method_keeps_a_bald_head_bald(diffusion_head, short_retrieval):
     from struct2hair.strands import Strands
 
