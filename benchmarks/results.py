@@ -365,6 +365,14 @@ def run_constants(ctx: Context) -> str:
          "the library's long hair (its turns at the neck cut against waves and curls) and "
          "the tune set's long families (master seed 1)",
          "not tuned on the reported sets"],
+        [f"`retrieval.CURL_INCOHERENCE` = {retrieval.CURL_INCOHERENCE}, `CURL_WEIGHT` = "
+         f"{retrieval.CURL_WEIGHT}, `CURL_WINDOW_OCULAR` = {retrieval.CURL_WINDOW_OCULAR}, "
+         f"`CURL_MIN_AREA_OCULAR2` = {retrieval.CURL_MIN_AREA_OCULAR2} (curl prior)",
+         "the tune set (master seed 1: curly and afro 0.10-0.15 below the nose, straight and "
+         "wavy 0.00-0.075, bobs' ends 0.2-0.3 eye spans squared) and the HairNet and HairStep "
+         "photos (straight and wavy up to 0.14, the curly one 0.37)",
+         "looked at once on the masked/ photos before the thresholds were set (curly ones "
+         "0.38-0.44, straight ones 0.04-0.24); not varied on them"],
         [f"`retrieval.UNSEEN_HAIR_WEIGHT` = {retrieval.UNSEEN_HAIR_WEIGHT} (prior that a hat "
          "is worn over hair)",
          "set on principle (a quarter of the score scale), then checked on 8 synthetic "

@@ -500,7 +500,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     seed : int
         Seed of the root assignment among winners and of extra roots.
     n_combine : int
-        At most this many winners are combined.
+        At most this many winners are combined, all of the best one's texture (curled
+        or not, :func:`~struct2hair.retrieval.is_curled`).
     n_guides : int
         Guide strands over all winners.
     combine_margin : float
@@ -544,7 +545,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     """
     from .deform import deform_strands
     from .diffusion import scalp_roots
-    from .retrieval import rank_hairstyles, regenerate
+    from .retrieval import is_curled, rank_hairstyles, regenerate
 
     n_strands = int(n_strands)
     if not 1 <= n_strands <= 200_000:
@@ -561,7 +562,11 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                              hidden_layer_m=hidden_layer_m, unseen=unseen,
                              orientation_weight=orientation_weight)
     best = ranked[0].score
-    winners = [c for c in ranked[:int(n_combine)] if c.score - best <= combine_margin]
+    # Winners of another texture are not blended in: the straight strands of one under
+    # the curls of another hang as a wall of vertical strands below the curls.
+    texture = is_curled(ranked[0].params)
+    winners = [c for c in ranked[:int(n_combine)]
+               if c.score - best <= combine_margin and is_curled(c.params) == texture]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
     weights /= weights.sum()
     timings["retrieval"] = time.perf_counter() - t0

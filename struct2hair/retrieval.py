@@ -64,6 +64,8 @@ __all__ = [
     "length_class",
     "rank_hairstyles",
     "regenerate",
+    "photo_curliness",
+    "is_curled",
 ]
 
 #: Bumped whenever the retrieval library's content for the same options changes.
@@ -89,6 +91,25 @@ UNSEEN_HAIR_WEIGHT = 0.25
 #: distance (in eye spans) in :func:`rank_hairstyles`: the default everywhere the
 #: ranking is called (the fitted method, the pipeline's non-buzz cases).
 ORIENTATION_WEIGHT = 0.5
+#: Curl prior of :func:`rank_hairstyles`: the photo's hair below the nose shows curls
+#: with a probability rising linearly from 0 at an orientation incoherence of
+#: ``CURL_INCOHERENCE[0]`` to 1 at ``CURL_INCOHERENCE[1]`` (:func:`photo_curliness`),
+#: and a straight (or waved) candidate pays ``CURL_WEIGHT`` times that probability.  At
+#: the ranking's 128 px the flow of a curl averages out, so without it the silhouette
+#: alone picks between a curly and a straight hairstyle of one outline.  One-sided: a
+#: coherent map is no evidence against curls (thin, low-contrast curls render coherent
+#: enough: the tune set's curly and afro portraits measure 0.10-0.15, its straight and
+#: wavy ones 0.00-0.075), while real straight and wavy hair measures up to 0.14 (the
+#: HairNet and HairStep photos; JPEG noise and flyaways) and real curls 0.37 and more
+#: (the one HairStep photo with curls).  The lower end sits above the straight photos.
+CURL_INCOHERENCE = (0.12, 0.25)
+CURL_WEIGHT = 0.15
+#: Window of that incoherence: a Gaussian of this many eye spans (σ), about a curl's
+#: width at a portrait's scale; and the least hair below the nose it is measured on,
+#: in squared eye spans (a bob's ends below the nose, 0.2-0.3 on the tune set, tell
+#: nothing; a curly mane's, 1.4 and more, do).
+CURL_WINDOW_OCULAR = 0.1
+CURL_MIN_AREA_OCULAR2 = 0.75
 
 
 # ====================================================================== library
@@ -555,6 +576,91 @@ def _downsampled_orientation(theta, confidence, region, shape):
     return out
 
 
+def _curled_probability(incoherence: float) -> float:
+    """Probability that hair of this orientation incoherence is curled
+    (:data:`CURL_INCOHERENCE`, linear between its two ends); NaN (nothing measured) → 0."""
+    if not np.isfinite(incoherence):
+        return 0.0
+    lo, hi = CURL_INCOHERENCE
+    return float(np.clip((incoherence - lo) / (hi - lo), 0.0, 1.0))
+
+
+def photo_curliness(theta, region, landmarks_uv) -> float:
+    """Incoherence of the photo's hair orientation below the nose, 0 (straight) to 1.
+
+    One minus the mean resultant length of the doubled orientation angle in a Gaussian
+    window of :data:`CURL_WINDOW_OCULAR` eye spans, averaged over the hair pixels below
+    the nose tip (iBUG landmark 30) whose window lies mostly inside the hair.  Straight
+    or wavy hair keeps one direction over a window of that size, curls turn through
+    every direction within it.  The hair above the nose is left out: a crop's, a buzz
+    cut's and a parting's flow changes direction there whatever the texture.
+
+    Parameters
+    ----------
+    theta : ndarray (H, W)
+        The photo's orientation map, radians, undirected; NaN where unknown.
+    region : ndarray (H, W)
+        The hair region (bool, 0/1, 0/255 or alpha).
+    landmarks_uv : ndarray (68, 2)
+        iBUG face landmarks in pixels (the camera's projection of the head's).
+
+    Returns
+    -------
+    float
+        The incoherence, or NaN where less hair than :data:`CURL_MIN_AREA_OCULAR2` eye
+        spans squared lies below the nose (short hair: nothing to tell).
+
+    References
+    ----------
+    Mardia and Jupp, *Directional Statistics* (2000), §2.3.1: the mean resultant length
+    of axial data from the doubled angles.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> lm = np.zeros((68, 2)); lm[36], lm[45], lm[30] = (20, 20), (80, 20), (50, 40)
+    >>> region = np.ones((200, 100), bool)
+    >>> round(photo_curliness(np.full((200, 100), 0.3), region, lm), 3)
+    0.0
+    """
+    import cv2
+
+    from .masks import as_mask
+
+    th = np.asarray(theta, np.float64)
+    if th.ndim != 2:
+        raise InputError(f"theta must be an (H, W) orientation map, got shape {th.shape}")
+    hair = as_mask(region, th.shape, what="the hair region")
+    lm = np.asarray(landmarks_uv, np.float64)
+    if lm.shape != (68, 2) or not np.isfinite(lm).all():
+        raise InputError(f"landmarks_uv must be 68 finite (u, v) points, got shape {lm.shape}")
+    ocular = float(np.linalg.norm(lm[36] - lm[45]))
+    if ocular <= 0:
+        raise InputError("the eye corners (landmarks 36 and 45) coincide")
+    ok = hair & np.isfinite(th)
+    weight = ok.astype(np.float64)
+    sigma = CURL_WINDOW_OCULAR * ocular
+
+    def blur(x):
+        return cv2.GaussianBlur(x, (0, 0), sigma)
+
+    total = blur(weight)
+    cos = blur(np.where(ok, np.cos(2 * th), 0.0))
+    sin = blur(np.where(ok, np.sin(2 * th), 0.0))
+    resultant = np.hypot(cos, sin) / np.maximum(total, 1e-12)
+    inner = ok & (total > 0.8)
+    inner[:max(0, int(np.ceil(lm[30, 1])))] = False
+    if inner.sum() < CURL_MIN_AREA_OCULAR2 * ocular ** 2:
+        return float("nan")
+    return float(1.0 - resultant[inner].mean())
+
+
+def is_curled(params: dict) -> bool:
+    """Whether a library hairstyle's parameters grow curls (a curl radius), not straight
+    or waved strands (:mod:`struct2hair.library`)."""
+    return float(params.get("curl_radius", 0.0) or 0.0) > 0.0
+
+
 def _check_region(region, camera) -> np.ndarray:
     from .masks import as_mask
 
@@ -579,7 +685,8 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     confidence=None, orientation_weight: float = ORIENTATION_WEIGHT,
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
                     n_fine: int = 40, hidden_weight: float = 0.0,
-                    hidden_layer_m: float = 0.0, unseen=None) -> list[Candidate]:
+                    hidden_layer_m: float = 0.0, unseen=None,
+                    curl_weight: float = CURL_WEIGHT) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -624,6 +731,11 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         Pixels where something in front (a hat) hides whatever is behind it: the photo
         says neither hair nor background there, so outlines inside it (the candidate's)
         or along it (the region's, where the hair goes under the hat) are not compared.
+    curl_weight : float
+        Weight of the curl prior (:data:`CURL_WEIGHT`): with an orientation map, the
+        probability that the photo's hair is curled (:func:`photo_curliness`) is charged
+        to every candidate that grows no curls (:func:`is_curled`), in both passes.  0 is
+        off.
 
     Returns
     -------
@@ -646,17 +758,23 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
             and np.isfinite(hidden_layer_m) and hidden_layer_m >= 0):
         raise InputError(f"hidden_weight and hidden_layer_m must be finite and >= 0, got "
                          f"{hidden_weight} and {hidden_layer_m}")
-    if not (np.isfinite(orientation_weight) and orientation_weight >= 0):
-        raise InputError(f"orientation_weight must be finite and >= 0, got "
-                         f"{orientation_weight}")
+    for name, value in (("orientation_weight", orientation_weight),
+                        ("curl_weight", curl_weight)):
+        if not (np.isfinite(value) and value >= 0):
+            raise InputError(f"{name} must be finite and >= 0, got {value}")
     prior = (float(hidden_weight), float(hidden_layer_m))
     target = _check_region(region, camera)
     unseen = _check_unseen(unseen, target)
     photo = (theta, confidence)
+    curl = None
+    if theta is not None and curl_weight > 0:
+        curled = _curled_probability(photo_curliness(theta, target,
+                                                     camera.project(head.landmarks)))
+        curl = (curled, float(curl_weight))
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
     coarse = _score(library, range(len(library)), head, camera, target, (None, None),
-                    max(32, work_side // 2), orientation_weight, prior, unseen)
+                    max(32, work_side // 2), orientation_weight, prior, unseen, curl)
     target_class = coarse.pop("target_class")
     classes = {c.index: c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
@@ -664,7 +782,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     chosen = sorted(near or coarse["candidates"], key=lambda c: (c.score, c.index))
     fine_ids = [c.index for c in chosen[:max(1, int(n_fine))]]
     fine = _score(library, fine_ids, head, camera, target, photo, work_side,
-                  orientation_weight, prior, unseen)["candidates"]
+                  orientation_weight, prior, unseen, curl)["candidates"]
     for c in fine:  # the length class of the coarse pass decided the filter
         c.length_class = classes[c.index]
     rest = [c for c in chosen[len(fine_ids):]]
@@ -755,9 +873,10 @@ def _visible_crown_pixels(head, camera, shape, scale):
 
 
 def _score(library, indices, head, camera, target, photo, work_side, orientation_weight,
-           prior=(0.0, 0.0), unseen=None):
+           prior=(0.0, 0.0), unseen=None, curl=None):
     """Score ``indices``; ``prior`` is ``(hidden_weight, hidden_layer_m)``; ``unseen`` as
-    in :func:`rank_hairstyles`."""
+    in :func:`rank_hairstyles`; ``curl`` is ``(probability the photo's hair is curled,
+    weight)`` or None."""
     import cv2
 
     h, w = target.shape
@@ -820,6 +939,9 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
                                                 prior[1]) / 0.1 + bare)
         if under_hat is not None:
             hidden += UNSEEN_HAIR_WEIGHT * float(1.0 - mask[under_hat].mean())
+        if curl is not None:
+            curled, weight = curl
+            hidden += 0.0 if is_curled(e["params"]) else weight * curled
         out.append(Candidate(int(i), e["family"], int(e["seed"]), dict(e["params"]),
                              bd / ocular + orientation_weight * ang / 90.0 + hidden,
                              bd / ocular, ang, length_class(mask, lm)))

@@ -238,3 +238,76 @@ def test_hidden_prior_charges_a_hairline_the_photo_does_not_show(diffusion_head)
     shaved = [i for i, e in enumerate(lib.entries) if e["family"] == "shaved"]
     assert full[deepest] > max(full[i] for i in shaved) + 0.02
     assert max(bare_charges("bald_sides")) < 0.02
+
+
+def _landmarks_for_curl_tests():
+    """Eye corners 60 px apart at row 40, nose tip at row 80 (the rest unused)."""
+    lm = np.zeros((68, 2))
+    lm[36], lm[45], lm[30] = (70, 40), (130, 40), (100, 80)
+    return lm
+
+
+def _curl_field(shape, period):
+    """Orientation of concentric rings round centres ``period`` px apart: a curl turns
+    through every direction within one period."""
+    v, u = np.mgrid[:shape[0], :shape[1]].astype(np.float64)
+    du = (u % period) - period / 2
+    dv = (v % period) - period / 2
+    return (np.arctan2(dv, du) + np.pi / 2) % np.pi
+
+
+def test_photo_curliness_tells_curls_from_straight_and_wavy_hair():
+    from struct2hair.retrieval import CURL_INCOHERENCE, photo_curliness
+
+    lm = _landmarks_for_curl_tests()
+    shape = (240, 200)
+    region = np.zeros(shape, bool)
+    region[20:230, 20:180] = True
+    v = np.mgrid[:shape[0], :shape[1]][0].astype(np.float64)
+    straight = np.full(shape, 1.4)
+    wavy = 1.4 + 0.3 * np.sin(2 * np.pi * v / 40.0)  # ±17° waves of 40 px
+    curls = _curl_field(shape, 8.0)  # curls of 8 px, an eighth of the eye span
+    assert photo_curliness(straight, region, lm) == pytest.approx(0.0, abs=1e-6)
+    assert photo_curliness(wavy, region, lm) < CURL_INCOHERENCE[0]
+    assert photo_curliness(curls, region, lm) > CURL_INCOHERENCE[1]
+    # Only the hair below the nose counts: curls above it, straight hair below (the
+    # window reaches a few pixels over the nose line).
+    mixed = np.where(v < 80, curls, straight)
+    assert photo_curliness(mixed, region, lm) < CURL_INCOHERENCE[0]
+    # Hair ending above the nose: nothing to tell.
+    short = region & (v < 80)
+    assert np.isnan(photo_curliness(curls, short, lm))
+    with pytest.raises(InputError, match="landmarks_uv"):
+        photo_curliness(straight, region, lm[:10])
+    with pytest.raises(InputError, match="orientation map"):
+        photo_curliness(straight[None], region, lm)
+
+
+def test_curl_prior_charges_straight_candidates_for_curls_only(small_library,
+                                                                diffusion_head):
+    """The same region with a curled and with a straight orientation map: with curls
+    every candidate that grows none pays the curl weight and the curly one nothing; a
+    straight map charges nobody (a coherent map is no evidence against curls)."""
+    from struct2hair.retrieval import CURL_WEIGHT, is_curled
+
+    camera = eval_camera(256)
+    curly = FAMILIES.index("curly")
+    truth = render_ground_truth(small_library.strands(curly), camera.P, 256,
+                                head=diffusion_head)
+    region = hair_region_mask(truth.mask)
+    ocular = np.linalg.norm(np.subtract(*camera.project(diffusion_head.landmarks)[[36, 45]]))
+    fields = {"curled": _curl_field(region.shape, 0.12 * ocular),
+              "straight": np.full(region.shape, np.pi / 2)}
+    for name, theta in fields.items():
+        scores = {}
+        for weight in (0.0, CURL_WEIGHT):
+            scores[weight] = {c.index: c.score for c in rank_hairstyles(
+                small_library, diffusion_head, camera, region, theta=theta,
+                length_tolerance=9, n_fine=len(small_library), curl_weight=weight)}
+        for i, score in scores[CURL_WEIGHT].items():
+            curled = is_curled(small_library.entries[i]["params"])
+            expected = CURL_WEIGHT if name == "curled" and not curled else 0.0
+            assert score - scores[0.0][i] == pytest.approx(expected, abs=1e-9), (name, i)
+    assert not is_curled({"wave_amplitude": 0.01}) and is_curled({"curl_radius": 0.004})
+    with pytest.raises(InputError, match="curl_weight"):
+        rank_hairstyles(small_library, diffusion_head, camera, region, curl_weight=-1.0)
