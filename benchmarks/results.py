@@ -244,7 +244,17 @@ def run_constants(ctx: Context) -> str:
     the evaluation's own seed range (the painted-face calibration)."""
     import inspect
 
-    from struct2hair import camera, fitted, hair_region, landmarks, orientation, render, retrieval
+    from struct2hair import (
+        camera,
+        fitted,
+        hair_region,
+        landmarks,
+        orientation,
+        pipeline,
+        render,
+        retrieval,
+        scalp,
+    )
     from struct2hair.camera import camera_from_landmarks
     from struct2hair.eval_set import eval_camera, trimap_from_mask
     from struct2hair.landmarks import detect_landmarks
@@ -335,6 +345,14 @@ def run_constants(ctx: Context) -> str:
          "`KNOT_PROTRUSION_M` also 12 bun / ponytail / tied-back cases of master seed 3",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
          "were not tuned on"],
+        [f"`pipeline.GATHERED_THINNING` = {pipeline.GATHERED_THINNING}; `scalp._DENSE_TOP` = "
+         f"{scalp._DENSE_TOP}, `_MIN_HAIRLINE_SHARE` = {scalp._MIN_HAIRLINE_SHARE} (a sleek "
+         "cap that thins towards its hairline is gathered to a knot); `_FOREHEAD_HALF_WIDTH`, "
+         "`_SKIN_ROWS`, `_MIN_HAIR_SKIN_DISTANCE` set by hand",
+         "the tune set (master seed 1) and a seed-3 set of bun, shaved, buzz and tied-back "
+         "renders (buns 0.46-0.59, every other family 0.64 and more)",
+         "not tuned on the reported sets; no real photo of a bun or a buzz cut was available "
+         "to check it (all real portraits here score as before)"],
         ["hair region: fringe over the face (step 3b, face-feature margin 0.03 face heights) "
          "and hair ends kept by the cut (step 4), both off under headwear",
          "the synthetic region set, the 2 HairNet masks, the HairStep photos and the package "

@@ -545,7 +545,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     """
     from .deform import deform_strands
     from .diffusion import scalp_roots
-    from .retrieval import is_curled, rank_hairstyles, regenerate
+    from .retrieval import rank_hairstyles, regenerate
 
     n_strands = int(n_strands)
     if not 1 <= n_strands <= 200_000:
@@ -562,11 +562,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                              hidden_layer_m=hidden_layer_m, unseen=unseen,
                              orientation_weight=orientation_weight)
     best = ranked[0].score
-    # Winners of another texture are not blended in: the straight strands of one under
-    # the curls of another hang as a wall of vertical strands below the curls.
-    texture = is_curled(ranked[0].params)
     winners = [c for c in ranked[:int(n_combine)]
-               if c.score - best <= combine_margin and is_curled(c.params) == texture]
+               if c.score - best <= combine_margin and _blendable(ranked[0], c)]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
     weights /= weights.sum()
     timings["retrieval"] = time.perf_counter() - t0
@@ -634,6 +631,16 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                         guide_roots=np.concatenate(roots_idx), candidates=candidates,
                         meta={"deform": deform_info, "clip": clip_report,
                               "timings": timings, "n_ranked": len(ranked)})
+
+
+def _blendable(best, other) -> bool:
+    """Whether ranked hairstyle ``other`` may be blended with the ``best`` one: not
+    across textures, where the straight strands of one under the curls of another hang
+    as a wall of vertical strands below the curls.  (Knots are blended: on the tune set
+    using a ponytail or bun alone lost as much as it won.)"""
+    from .retrieval import is_curled
+
+    return is_curled(best.params) == is_curled(other.params)
 
 
 #: Extra roots drawn per strand still missing, over the survival rate of the first pass
