@@ -40,7 +40,7 @@ from .errors import CameraError, InputError, NoHairError
 from .hsd import HSD
 from .progress import Progress
 from .retrieval import ORIENTATION_WEIGHT
-from .scalp import BUZZ_LENGTH_M, assess_scalp, short_hair_strands
+from .scalp import BUZZ_LENGTH_M, LANDMARK_CAMERA_SLACK, assess_scalp, short_hair_strands
 from .strands import Strands
 
 __all__ = ["STAGES", "FITTED_STAGES", "METHODS", "stages_for", "PipelineOptions",
@@ -480,9 +480,13 @@ class Pipeline:
             else:
                 hair_color = opts.hair_color
             # Pre-step of every reconstruction method: a bald head or a buzz cut is
-            # reconstructed as what it is, not traced.
+            # reconstructed as what it is, not traced.  A camera fitted to the landmarks
+            # puts the skull outline a few pixels off, which alone would make a buzz cut
+            # look thicker than one: the outline may move that much.
             scalp = assess_scalp(None if region is None else region.mask, cam, self.head,
-                                 headwear=None if region is None else region.headwear)
+                                 headwear=None if region is None else region.headwear,
+                                 camera_slack=LANDMARK_CAMERA_SLACK if given_camera is None
+                                 else 0.0)
         # The fitted method's library holds buzz cuts, clipper cuts and bald-crowned
         # horseshoes as whole hairstyles: where the photo shows some hair, it retrieves
         # them (a crop's real lengths and flow, a horseshoe's hidden back) instead of

@@ -10,7 +10,11 @@ compares the hair region with the scalp the fitted camera projects:
 * ``side_coverage``: the same for the lower half (temples, sides, back of the head);
 * ``extent_m``: how far the hair reaches outside the projected skull outline (95th
   percentile of the distance of the hair pixels outside it, in metres through the
-  camera's scale).
+  camera's scale).  A camera fitted to the face landmarks is off by a few pixels, and
+  an outline a few pixels off makes the hair on one side look that much thicker; with
+  ``camera_slack`` the outline is moved to the place within that many pixels where the
+  hair stands least far outside it, and ``extent_m`` (and ``protrusion_m``) are taken
+  there;
 
 * ``protrusion_m``: how much farther than the rest of the outline the hair stands off
   at its thickest place (the largest minus the median of the hair's greatest distance
@@ -33,8 +37,8 @@ from .errors import InputError
 from .masks import as_mask
 from .strands import Strands
 
-__all__ = ["BUZZ_EXTENT_M", "BUZZ_LENGTH_M", "BALD_CROWN_COVERAGE", "assess_scalp",
-           "short_hair_strands"]
+__all__ = ["BUZZ_EXTENT_M", "BUZZ_LENGTH_M", "BALD_CROWN_COVERAGE", "LANDMARK_CAMERA_SLACK",
+           "assess_scalp", "short_hair_strands"]
 
 #: Hair within this distance (metres) of the skull outline is a buzz cut or a crop.
 BUZZ_EXTENT_M = 0.015
@@ -42,6 +46,15 @@ BUZZ_EXTENT_M = 0.015
 BALD_CROWN_COVERAGE = 0.25
 #: Length of the uniform short strands of a buzz cut (and a bald head's fringe).
 BUZZ_LENGTH_M = 0.010
+#: How far (a share of the projected skull outline's width) the skull outline of a camera
+#: fitted to the face landmarks may lie from the true one, for ``assess_scalp``'s
+#: ``camera_slack``.  On the tuning set and two more renders of the short-hair families
+#: (master seeds 3, 4; 512 px, skull outline about 160 px wide) the landmark camera's
+#: outline lay 0.3-3.6 px (up to about 2 %) from the true one, mostly lower and about 1 %
+#: smaller, which made the hair's 95th-percentile extent 1.5-4.6 mm thicker and turned 2
+#: of 6 buzz cuts within the buzz thickness into "hair"; with this slack they are "buzz"
+#: again, and no crop thicker than the buzz threshold through the true camera became one.
+LANDMARK_CAMERA_SLACK = 0.02
 #: Roots whose outward normal faces the camera at least this much are visible.
 _VISIBLE_COS = 0.2
 
@@ -68,7 +81,58 @@ def _inside(uv: np.ndarray, shape) -> np.ndarray:
     return (uv[:, 0] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < shape[0])
 
 
-def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
+def _skull_mask(camera, head, size) -> np.ndarray:
+    """The projected head's silhouette (its convex hull), uint8 0/1 of ``size``."""
+    skull = np.zeros(size, np.uint8)
+    outline = cv2.convexHull(np.round(_projected(camera, np.asarray(
+        head.vertices, np.float64))).astype(np.int32))
+    cv2.fillConvexPoly(skull, outline, 1)
+    return skull
+
+
+def _outline_offsets(skull: np.ndarray, slack: float) -> np.ndarray:
+    """Integer pixel offsets (dx, dy) within ``slack`` times the skull's width of zero."""
+    xs = np.flatnonzero(skull.any(axis=0))
+    radius = slack * float(xs[-1] - xs[0] + 1) if xs.size else 0.0
+    r = int(np.floor(radius))
+    dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
+    keep = dx ** 2 + dy ** 2 <= radius ** 2
+    return np.stack([dx[keep], dy[keep]], axis=1)
+
+
+def _extent_px(ys: np.ndarray, xs: np.ndarray, dist: np.ndarray) -> float:
+    """95th percentile of the distance outside the outline of the hair pixels (ys, xs)
+    that lie outside it (0 when none do), pixels."""
+    ok = (ys >= 0) & (ys < dist.shape[0]) & (xs >= 0) & (xs < dist.shape[1])
+    d = dist[ys[ok], xs[ok]]
+    d = d[d > 0]
+    return float(np.percentile(d, 95)) if d.size else 0.0
+
+
+def _least_extent_offset(hair: np.ndarray, skull: np.ndarray, dist: np.ndarray,
+                         slack: float) -> tuple[int, int]:
+    """The offset (dx, dy) of the skull outline, within ``slack``, at which the hair's
+    95th-percentile extent outside it is least (ties: the smallest offset)."""
+    offsets = _outline_offsets(skull, slack)
+    offsets = offsets[np.argsort((offsets ** 2).sum(axis=1), kind="stable")]
+    ys, xs = np.nonzero(hair)
+    # Moving the outline by (dx, dy) is moving the hair by (-dx, -dy) over one distance map.
+    extents = [_extent_px(ys - dy, xs - dx, dist) for dx, dy in offsets]
+    dx, dy = offsets[int(np.argmin(extents))]
+    return int(dx), int(dy)
+
+
+def _shifted(mask: np.ndarray, dx: int, dy: int) -> np.ndarray:
+    """``mask`` moved by (dx, dy) pixels, zero where it comes in from outside."""
+    out = np.zeros_like(mask)
+    h, w = mask.shape
+    out[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
+        mask[max(-dy, 0):h + min(-dy, 0), max(-dx, 0):w + min(-dx, 0)]
+    return out
+
+
+def assess_scalp(hair_mask, camera, head, *, headwear=None,
+                 camera_slack: float = 0.0) -> dict:
     """How much of the scalp the photo shows under hair, and how thick the hair is.
 
     Parameters
@@ -81,6 +145,12 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
         The head the camera was fitted to (its roots, normals and mesh).
     headwear : array_like (H, W), optional
         Pixels recognised as a hat: the roots under it are unknown, not bald.
+    camera_slack : float
+        How far the camera's skull outline may lie from the true one, as a share of its
+        width (0 to 0.1; :data:`LANDMARK_CAMERA_SLACK` for a camera fitted to the face
+        landmarks, 0 for a known camera): ``extent_m`` and ``protrusion_m`` are taken
+        with the outline moved, within that many pixels, to where the hair stands least
+        far outside it.
 
     Returns
     -------
@@ -94,6 +164,8 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
     ----------
     Thesis §5.1 (the camera that projects the head into the portrait).
     """
+    if not 0.0 <= float(camera_slack) <= 0.1:
+        raise InputError(f"camera_slack must be within 0 to 0.1, got {camera_slack}")
     roots = np.asarray(head.roots, np.float64)
     visible = _visible(camera, np.asarray(head.root_normals, np.float64))
     if not visible.any():
@@ -115,14 +187,16 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None) -> dict:
     crown_cov = float(covered[seen_crown].mean()) if seen_crown.any() else 1.0
     side_cov = float(covered[seen_side].mean()) if seen_side.any() else 1.0
     crown_seen = float(seen_crown.sum() / max(crown.sum(), 1))
-    skull = np.zeros(size, np.uint8)
-    outline = cv2.convexHull(np.round(_projected(camera, np.asarray(
-        head.vertices, np.float64))).astype(np.int32))
-    cv2.fillConvexPoly(skull, outline, 1)
+    skull = _skull_mask(camera, head, size)
+    dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
+    if camera_slack > 0 and (hair & (skull == 0)).any():
+        dx, dy = _least_extent_offset(hair, skull, dist, float(camera_slack))
+        if dx or dy:
+            skull = _shifted(skull, dx, dy)
+            dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
     outside = hair & (skull == 0)
     extent = protrusion = 0.0
     if outside.any():
-        dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
         scale = max(float(camera.decompose()[1]), 1e-9)
         extent = float(np.percentile(dist[outside], 95)) / scale
         protrusion = _thickness_bump(outside, dist, skull) / scale
