@@ -52,8 +52,9 @@ BUZZ_LENGTH_M = 0.010
 #: (master seeds 3, 4; 512 px, skull outline about 160 px wide) the landmark camera's
 #: outline lay 0.3-3.6 px (up to about 2 %) from the true one, mostly lower and about 1 %
 #: smaller, which made the hair's 95th-percentile extent 1.5-4.6 mm thicker and turned 2
-#: of 6 buzz cuts within the buzz thickness into "hair"; with this slack they are "buzz"
-#: again, and no crop thicker than the buzz threshold through the true camera became one.
+#: of the 4 buzz cuts (and 1 of the 3 receding crops) the true camera calls "buzz" into
+#: "hair"; with this slack all 34 cases get the true camera's kind (a 3 % slack, or 1 %
+#: of scale as well, turned 2 of 8 short_straight crops into "buzz").
 LANDMARK_CAMERA_SLACK = 0.02
 #: Roots whose outward normal faces the camera at least this much are visible.
 _VISIBLE_COS = 0.2
