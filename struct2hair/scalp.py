@@ -53,8 +53,9 @@ BUZZ_LENGTH_M = 0.010
 #: outline lay 0.3-3.6 px (up to about 2 %) from the true one, mostly lower and about 1 %
 #: smaller, which made the hair's 95th-percentile extent 1.5-4.6 mm thicker and turned 2
 #: of the 4 buzz cuts (and 1 of the 3 receding crops) the true camera calls "buzz" into
-#: "hair"; with this slack all 34 cases get the true camera's kind (a 3 % slack, or 1 %
-#: of scale as well, turned 2 of 8 short_straight crops into "buzz").
+#: "hair"; with this slack all 34 cases get the true camera's kind (a 3 % slack brought
+#: 2 of the 8 short_straight crops to 15.0 mm, at the threshold, and letting the scale
+#: move 1 % as well to 14.8 mm, under it: "buzz").
 LANDMARK_CAMERA_SLACK = 0.02
 #: Roots whose outward normal faces the camera at least this much are visible.
 _VISIBLE_COS = 0.2
