@@ -345,6 +345,12 @@ def run_constants(ctx: Context) -> str:
          "`KNOT_PROTRUSION_M` also 12 bun / ponytail / tied-back cases of master seed 3",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
          "were not tuned on"],
+        [f"`scalp.LANDMARK_CAMERA_SLACK` = {scalp.LANDMARK_CAMERA_SLACK} (share of the skull "
+         "outline's width it may move before a cut's thickness is taken, landmark camera only)",
+         "the tune set (master seed 1) and seeds 3 and 4 of the buzz, shaved, short_straight, "
+         "receding and bald_sides families (34 cases: every one gets the kind the true camera "
+         "gives; 3 % brought short_straight crops to the buzz threshold)",
+         "not tuned on the reported sets"],
         [f"`pipeline.GATHERED_THINNING` = {pipeline.GATHERED_THINNING}; `scalp._DENSE_TOP` = "
          f"{scalp._DENSE_TOP}, `_MIN_HAIRLINE_SHARE` = {scalp._MIN_HAIRLINE_SHARE} (a sleek "
          "cap that thins towards its hairline is gathered to a knot); `_FOREHEAD_HALF_WIDTH`, "
