@@ -36,11 +36,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ImageError, NoFaceError
+from .errors import ImageError, InputError, NoFaceError
 
 __all__ = ["detect_faces", "detect_landmarks", "select_face", "load_models", "DETECTION_SIDE",
            "MIN_SCORE", "FaceFinding", "find_face", "find_faces", "MESH_TO_IBUG",
-           "mesh_to_ibug"]
+           "mesh_to_ibug", "check_landmarks_uv"]
 
 #: Longer side, in pixels, of the image copy the face detector sees.
 DETECTION_SIDE = 640
@@ -51,6 +51,35 @@ MIN_SCORE = 0.2
 
 _MODELS: dict = {}
 _MODELS_LOCK = threading.Lock()
+
+
+def check_landmarks_uv(landmarks_uv) -> tuple[np.ndarray, float]:
+    """The 68 iBUG landmarks of a face in an image, checked, and its eye span.
+
+    Parameters
+    ----------
+    landmarks_uv : array_like (68, 2)
+        ``(u, v)`` pixel coordinates in iBUG order.
+
+    Returns
+    -------
+    landmarks : ndarray (68, 2), float64
+    ocular : float
+        Distance between the outer eye corners (points 36 and 45), pixels.
+
+    Raises
+    ------
+    InputError
+        Not 68 finite ``(u, v)`` points, or the outer eye corners coincide.
+    """
+    lm = np.asarray(landmarks_uv, np.float64)
+    if lm.shape != (68, 2) or not np.isfinite(lm).all():
+        raise InputError(f"landmarks_uv must be 68 finite (u, v) points, got shape "
+                         f"{lm.shape}" + ("" if lm.shape != (68, 2) else " with NaN or inf"))
+    ocular = float(np.linalg.norm(lm[36] - lm[45]))
+    if ocular <= 0:
+        raise InputError("the outer eye corners (landmarks 36 and 45) coincide")
+    return lm, ocular
 
 
 def _models():

@@ -118,8 +118,9 @@ KNOT_PROTRUSION_M = 0.010
 #: hair gathered to a tie behind the head, combed flat and converging on its way up, not
 #: a clipper cut: the prior against hidden hair is off as for a knot seen.  Tuned on the
 #: tuning set (master seed 1) and a seed-3 set of buns, clipper cuts, buzz cuts and
-#: ties: the gathered families (bun, ponytail, tied_back) measured 0.46-0.59, every other
-#: family 0.64 or more (clipper cuts 0.64-0.74, buzz cuts 0.73-0.83).
+#: ties, with the given camera: the gathered families (bun, ponytail, tied_back)
+#: measured 0.46-0.59, every other family 0.64 or more (clipper cuts 0.64-0.74, buzz
+#: cuts 0.73-0.83); a tight margin, and no real photo of either was there to check it.
 GATHERED_THINNING = 0.6
 
 
@@ -513,11 +514,13 @@ class Pipeline:
         retrieve_short = (scalp["kind"] != "hair" and opts.method == "fitted"
                           and region is not None)
         knot_seen = scalp["protrusion_m"] >= KNOT_PROTRUSION_M
+        scalp["hairline_thinning"] = None
         if retrieve_short and scalp["kind"] == "buzz" and not knot_seen:
             # A sleek cap: a clipper cut, or hair combed flat to a knot the front hides;
-            # the hair thinning towards the hairline as it converges tells the knot.
-            thinning = hairline_thinning(image, region.mask, landmarks if landmarks
-                                         is not None else cam.project(self.head.landmarks))
+            # the hair thinning towards the hairline as it converges tells the knot.  The
+            # head's own landmarks through the camera, as the ranking uses them (and as
+            # GATHERED_THINNING was measured), whether the camera was given or fitted.
+            thinning = hairline_thinning(image, region.mask, cam.project(self.head.landmarks))
             scalp["hairline_thinning"] = None if thinning is None else round(thinning, 3)
             knot_seen = thinning is not None and thinning < GATHERED_THINNING
         hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT if retrieve_short and not knot_seen else 0.0

@@ -66,6 +66,8 @@ __all__ = [
     "regenerate",
     "photo_curliness",
     "is_curled",
+    "CURL_INCOHERENCE",
+    "CURL_WEIGHT",
 ]
 
 #: Bumped whenever the retrieval library's content for the same options changes.
@@ -101,7 +103,11 @@ ORIENTATION_WEIGHT = 0.5
 #: enough: the tune set's curly and afro portraits measure 0.10-0.15, its straight and
 #: wavy ones 0.00-0.075), while real straight and wavy hair measures up to 0.14 (the
 #: HairNet and HairStep photos; JPEG noise and flyaways) and real curls 0.37 and more
-#: (the one HairStep photo with curls).  The lower end sits above the straight photos.
+#: (the one HairStep photo with curls).  The lower end sits near the top of the
+#: straight photos (HairNet 1's wind-blown waves, 0.14, pay a seventh of the weight).
+#: The weight, about half a typical winner's score, was set so that the HairStep curly
+#: bob's curly candidates win (they are 0.03 behind without it) and HairNet 1's winner
+#: stays; it was not varied further.
 CURL_INCOHERENCE = (0.12, 0.25)
 CURL_WEIGHT = 0.15
 #: Window of that incoherence: a Gaussian of this many eye spans (σ), about a curl's
@@ -625,18 +631,14 @@ def photo_curliness(theta, region, landmarks_uv) -> float:
     """
     import cv2
 
+    from .landmarks import check_landmarks_uv
     from .masks import as_mask
 
     th = np.asarray(theta, np.float64)
     if th.ndim != 2:
         raise InputError(f"theta must be an (H, W) orientation map, got shape {th.shape}")
     hair = as_mask(region, th.shape, what="the hair region")
-    lm = np.asarray(landmarks_uv, np.float64)
-    if lm.shape != (68, 2) or not np.isfinite(lm).all():
-        raise InputError(f"landmarks_uv must be 68 finite (u, v) points, got shape {lm.shape}")
-    ocular = float(np.linalg.norm(lm[36] - lm[45]))
-    if ocular <= 0:
-        raise InputError("the eye corners (landmarks 36 and 45) coincide")
+    lm, ocular = check_landmarks_uv(landmarks_uv)
     ok = hair & np.isfinite(th)
     weight = ok.astype(np.float64)
     sigma = CURL_WINDOW_OCULAR * ocular
@@ -648,6 +650,8 @@ def photo_curliness(theta, region, landmarks_uv) -> float:
     cos = blur(np.where(ok, np.cos(2 * th), 0.0))
     sin = blur(np.where(ok, np.sin(2 * th), 0.0))
     resultant = np.hypot(cos, sin) / np.maximum(total, 1e-12)
+    # Pixels whose window lies mostly in the hair: the outline's half-empty windows
+    # would count the region's edge as incoherence.
     inner = ok & (total > 0.8)
     inner[:max(0, int(np.ceil(lm[30, 1])))] = False
     if inner.sum() < CURL_MIN_AREA_OCULAR2 * ocular ** 2:

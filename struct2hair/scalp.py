@@ -233,18 +233,20 @@ def _thickness_bump(outside: np.ndarray, dist: np.ndarray, skull: np.ndarray) ->
 
 
 #: Half-width (eye spans, outer eye corners) of the columns over the forehead in which
-#: :func:`hairline_thinning` compares the hair's coverage.
+#: :func:`hairline_thinning` compares the hair's coverage (set by hand: the forehead's
+#: width between the temples).
 _FOREHEAD_HALF_WIDTH = 0.6
 #: The forehead skin sample of :func:`hairline_thinning`: rows from this far to that far
-#: above the brows (eye spans), over the same columns at half their width.
+#: above the brows (eye spans), over the same columns at half their width (set by hand:
+#: forehead skin below any hairline).
 _SKIN_ROWS = (0.35, 0.2)
 #: Hair and skin colours closer than this (CIELAB distance, 8-bit Lab units) cannot be
-#: told apart pixel by pixel: :func:`hairline_thinning` says nothing.
+#: told apart pixel by pixel: :func:`hairline_thinning` says nothing (set by hand).
 _MIN_HAIR_SKIN_DISTANCE = 20.0
 #: Hair drawn to a tie lies side by side over the top of the head: a top third less
 #: covered than this is a cap too sparse to read (on the tuning set and a seed-3 set
-#: every 4,000-strand render covered 0.84-1.0 of it, 1,000-strand caps 0.63-0.80, with
-#: the hairline of a sparse clipper cut as thin as a bun's).
+#: nearly every 4,000-strand render covered 0.85-1.0 of it (one 0.84), 1,000-strand
+#: caps 0.63-0.80, with the hairline of a sparse clipper cut as thin as a bun's).
 _DENSE_TOP = 0.85
 #: A lowest third covered less than this is a hair region spilled over the forehead
 #: skin, not a hairline (a spilled automatic region measured 0.0, the sleekest bun 0.41).
@@ -275,27 +277,34 @@ def hairline_thinning(image, hair_mask, landmarks_uv) -> float | None:
     Returns
     -------
     float or None
-        Covered share of the lowest third over that of the top third (1: even; lower:
-        thinner at the hairline); None when the region does not reach over the forehead,
+        Covered share of the lowest third over that of the top third (about 1: even;
+        lower: thinner at the hairline); None when the region does not reach over the forehead,
         the hair's colour cannot be told from the skin's there, the top is too sparsely
         covered to read (:data:`_DENSE_TOP`) or the lowest third is mostly skin (a region
         spilled over the forehead, :data:`_MIN_HAIRLINE_SHARE`).
+
+    Raises
+    ------
+    InputError
+        An image that is not 8-bit RGB of the mask's size, or landmarks that are not 68
+        finite points (:func:`~struct2hair.landmarks.check_landmarks_uv`).
 
     References
     ----------
     Thesis §5.1 (the landmarks); the ``tied_back``/``bun`` families of
     :mod:`struct2hair.library` (strands drawn to a tie point behind the head).
     """
+    from .landmarks import check_landmarks_uv
+
     hair = as_mask(hair_mask, what="the hair mask")
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[:2] != hair.shape or img.shape[2] < 3:
         raise InputError(f"the image of shape {img.shape} does not fit the hair mask "
                          f"{hair.shape}")
-    lm = np.asarray(landmarks_uv, np.float64)
+    if img.dtype != np.uint8:
+        raise InputError(f"hairline_thinning needs an 8-bit RGB image, got {img.dtype}")
+    lm, ocular = check_landmarks_uv(landmarks_uv)
     brow = lm[17:27].mean(axis=0)
-    ocular = float(np.linalg.norm(lm[36] - lm[45]))
-    if not np.isfinite(brow).all() or ocular <= 0:
-        return None
     h, w = hair.shape
     c0 = int(np.clip(round(brow[0] - _FOREHEAD_HALF_WIDTH * ocular), 0, w))
     c1 = int(np.clip(round(brow[0] + _FOREHEAD_HALF_WIDTH * ocular), 0, w))

@@ -557,13 +557,14 @@ def test_a_dense_buzz_cut_is_not_retrieved_as_a_crop_combed_flat():
 
 
 def test_a_bun_whose_knot_the_outline_shows_keeps_it(diffusion_head):
-    """A sleek bun seen from the front is a cap (the scalp step says ``buzz``) and the
-    prior against hidden hair retrieves a crop; turned 12°, its knot stands off beside
-    the head, a bump in the outline's thickness no crop has, and the prior is off: the
-    bun is retrieved with its knot and tail."""
+    """A sparse (1,000-strand) sleek bun seen from the front is a cap (the scalp step
+    says ``buzz``) too sparse for the hairline cue to read, so the prior against hidden
+    hair retrieves a crop; turned 12°, its knot stands off beside the head, a bump in
+    the outline's thickness no crop has, and the prior is off: the bun is retrieved with
+    its knot and tail.  (A dense sleek bun seen from the front: the next tests.)"""
     from struct2hair.eval_set import eval_camera, hair_region_mask, trimap_from_mask
     from struct2hair.library import generate_hairstyle
-    from struct2hair.pipeline import KNOT_PROTRUSION_M
+    from struct2hair.pipeline import KNOT_PROTRUSION_M, SHORT_HAIR_HIDDEN_WEIGHT
     from struct2hair.render import render_ground_truth, render_strands
     from struct2hair.retrieval import build_retrieval_library
 
@@ -585,7 +586,8 @@ def test_a_bun_whose_knot_the_outline_shows_keeps_it(diffusion_head):
         found[yaw] = pipe.run(image, trimap=trimap_from_mask(region), camera=camera)
     front, turned = found[0.0], found[-12.0]
     assert front.hsd.meta["scalp"]["protrusion_m"] < KNOT_PROTRUSION_M
-    assert front.hsd.meta["hidden_prior"]["weight"] == 1.0
+    assert front.hsd.meta["scalp"]["hairline_thinning"] is None
+    assert front.hsd.meta["hidden_prior"]["weight"] == SHORT_HAIR_HIDDEN_WEIGHT
     assert front.fitted.candidates[0]["family"] != "bun"
     assert turned.hsd.meta["scalp"]["protrusion_m"] >= KNOT_PROTRUSION_M
     assert turned.hsd.meta["hidden_prior"]["weight"] == 0.0
