@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-from .retrieval import ORIENTATION_WEIGHT
+from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
@@ -480,7 +480,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   cleanup: bool = False, hidden_weight: float = 0.0,
                   hidden_layer_m: float = 0.0, unseen=None, relax: bool = True,
                   orientation_weight: float = ORIENTATION_WEIGHT,
-                  progress=None) -> FittedResult:
+                  curl_weight: float = CURL_WEIGHT, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -536,6 +536,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         Weight of the flow term in the ranking
         (:func:`~struct2hair.retrieval.rank_hairstyles`); the pipeline lowers it where
         the photo's orientation map cannot show the strands' direction (a buzz cut).
+    curl_weight : float
+        Weight of the curl prior in the ranking
+        (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 is off.
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -560,7 +563,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
                              confidence=confidence, hidden_weight=hidden_weight,
                              hidden_layer_m=hidden_layer_m, unseen=unseen,
-                             orientation_weight=orientation_weight)
+                             orientation_weight=orientation_weight,
+                             curl_weight=curl_weight)
     best = ranked[0].score
     winners = [c for c in ranked[:int(n_combine)]
                if c.score - best <= combine_margin and _blendable(ranked[0], c)]

@@ -150,9 +150,9 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None,
     camera_slack : float
         How far the camera's skull outline may lie from the true one, as a share of its
         width (0 to 0.1; :data:`LANDMARK_CAMERA_SLACK` for a camera fitted to the face
-        landmarks, 0 for a known camera): ``extent_m`` and ``protrusion_m`` are taken
-        with the outline moved, within that many pixels, to where the hair stands least
-        far outside it.
+        landmarks, 0 for a known camera): ``extent_m`` is taken with the outline moved,
+        within that many pixels, to where the hair stands least far outside it;
+        ``protrusion_m`` (a bump relative to the rest) against the camera's own outline.
 
     Returns
     -------
@@ -166,8 +166,12 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None,
     ----------
     Thesis §5.1 (the camera that projects the head into the portrait).
     """
-    if not 0.0 <= float(camera_slack) <= 0.1:
-        raise InputError(f"camera_slack must be within 0 to 0.1, got {camera_slack}")
+    try:
+        slack_ok = 0.0 <= float(camera_slack) <= 0.1
+    except (TypeError, ValueError):
+        slack_ok = False
+    if not slack_ok:
+        raise InputError(f"camera_slack must be a number within 0 to 0.1, got {camera_slack!r}")
     roots = np.asarray(head.roots, np.float64)
     visible = _visible(camera, np.asarray(head.root_normals, np.float64))
     if not visible.any():
@@ -191,17 +195,23 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None,
     crown_seen = float(seen_crown.sum() / max(crown.sum(), 1))
     skull = _skull_mask(camera, head, size)
     dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
+    # The knot's bump is taken against the camera's own outline: moving the outline
+    # towards the thickest side (the least extent) would flatten the bump it measures,
+    # and KNOT_PROTRUSION_M was tuned without the slack.
+    bump_skull, bump_dist = skull, dist
     if camera_slack > 0 and (hair & (skull == 0)).any():
         dx, dy = _least_extent_offset(hair, skull, dist, float(camera_slack))
         if dx or dy:
             skull = _shifted(skull, dx, dy)
             dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
     outside = hair & (skull == 0)
+    bump_outside = hair & (bump_skull == 0)
     extent = protrusion = 0.0
+    scale = max(float(camera.decompose()[1]), 1e-9)
     if outside.any():
-        scale = max(float(camera.decompose()[1]), 1e-9)
         extent = float(np.percentile(dist[outside], 95)) / scale
-        protrusion = _thickness_bump(outside, dist, skull) / scale
+    if bump_outside.any():
+        protrusion = _thickness_bump(bump_outside, bump_dist, bump_skull) / scale
     if crown_seen < 0.5:
         kind = "hair"  # the photo does not show the crown: nothing to tell
     elif crown_cov < BALD_CROWN_COVERAGE:

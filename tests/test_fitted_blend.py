@@ -18,3 +18,39 @@ def test_winners_are_blended_within_one_texture_only():
     assert _blendable(bob, side) and _blendable(curly, afro) and _blendable(bob, bun)
     assert not _blendable(bob, curly) and not _blendable(curly, bob)
     assert not _blendable(afro, bun)
+
+
+def test_fit_hairstyle_grows_guides_from_the_best_texture_only(diffusion_head, monkeypatch):
+    """A curly winner and a straight near-tie: the straight one is left out of the
+    guides (its strands would hang as a wall below the curls); two straight near-ties
+    are both used."""
+    import numpy as np
+
+    import struct2hair.retrieval as retrieval
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.fitted import fit_hairstyle
+    from struct2hair.render import render_ground_truth
+
+    library = retrieval.build_retrieval_library(diffusion_head, count=3, n_strands=100,
+                                                n_points=16, families=("bob", "curly",
+                                                                      "side_part"),
+                                                progress=False)
+    entries = {e["family"]: (i, e) for i, e in enumerate(library.entries)}
+
+    def ranked(*families):
+        return [Candidate(entries[f][0], f, entries[f][1]["seed"], entries[f][1]["params"],
+                          0.1 + 0.005 * k, 0.1, 10.0, 2) for k, f in enumerate(families)]
+
+    camera = eval_camera(192)
+    region = hair_region_mask(render_ground_truth(library.strands(entries["curly"][0]),
+                                                  camera.P, 192, head=diffusion_head).mask)
+    sources = {}
+    for order in (("curly", "bob", "side_part"), ("bob", "side_part", "curly")):
+        monkeypatch.setattr(retrieval, "rank_hairstyles",
+                            lambda *a, order=order, **k: ranked(*order))
+        result = fit_hairstyle(region, camera, diffusion_head, library, n_strands=300,
+                               n_guides=60)
+        sources[order[0]] = {s.rsplit("-", 1)[0] for s in result.guide_sources}
+        assert len(result.strands) > 0 and np.isfinite(result.strands.points).all()
+    assert sources["curly"] == {"curly"}
+    assert sources["bob"] == {"bob", "side_part"}
