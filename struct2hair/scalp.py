@@ -93,44 +93,42 @@ def _skull_mask(camera, head, size) -> np.ndarray:
 
 
 def _outline_offsets(skull: np.ndarray, slack: float) -> np.ndarray:
-    """Integer pixel offsets (dx, dy) within ``slack`` times the skull's width of zero."""
+    """Integer pixel offsets (dx, dy) within ``slack`` times the skull's width of zero,
+    nearest first (ties keep their raster order)."""
     xs = np.flatnonzero(skull.any(axis=0))
     radius = slack * float(xs[-1] - xs[0] + 1) if xs.size else 0.0
     r = int(np.floor(radius))
     dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
     keep = dx ** 2 + dy ** 2 <= radius ** 2
-    return np.stack([dx[keep], dy[keep]], axis=1)
+    offsets = np.stack([dx[keep], dy[keep]], axis=1)
+    return offsets[np.argsort((offsets ** 2).sum(axis=1), kind="stable")]
 
 
 def _extent_px(ys: np.ndarray, xs: np.ndarray, dist: np.ndarray) -> float:
     """95th percentile of the distance outside the outline of the hair pixels (ys, xs)
-    that lie outside it (0 when none do), pixels."""
-    ok = (ys >= 0) & (ys < dist.shape[0]) & (xs >= 0) & (xs < dist.shape[1])
-    d = dist[ys[ok], xs[ok]]
+    that lie outside it (0 when none do), pixels; (ys, xs) index ``dist``."""
+    d = dist[ys, xs]
     d = d[d > 0]
     return float(np.percentile(d, 95)) if d.size else 0.0
 
 
-def _least_extent_offset(hair: np.ndarray, skull: np.ndarray, dist: np.ndarray,
-                         slack: float) -> tuple[int, int]:
-    """The offset (dx, dy) of the skull outline, within ``slack``, at which the hair's
-    95th-percentile extent outside it is least (ties: the smallest offset)."""
+def _least_extent(hair: np.ndarray, skull: np.ndarray, slack: float) -> float:
+    """The hair's 95th-percentile extent outside the skull outline (pixels) with the
+    outline moved, within ``slack`` of its width, to where that extent is least.
+
+    One distance map of the outline, padded by the largest move so that the moved
+    outline never leaves it (hair near the frame's edge is measured as it is, with no
+    outline coming in from outside); moving the outline by (dx, dy) is reading the hair
+    at (-dx, -dy) on it.  Only hair within the move of the outline or outside it can
+    lie outside a moved outline, so the rest is left out of the search.
+    """
     offsets = _outline_offsets(skull, slack)
-    offsets = offsets[np.argsort((offsets ** 2).sum(axis=1), kind="stable")]
-    ys, xs = np.nonzero(hair)
-    # Moving the outline by (dx, dy) is moving the hair by (-dx, -dy) over one distance map.
-    extents = [_extent_px(ys - dy, xs - dx, dist) for dx, dy in offsets]
-    dx, dy = offsets[int(np.argmin(extents))]
-    return int(dx), int(dy)
-
-
-def _shifted(mask: np.ndarray, dx: int, dy: int) -> np.ndarray:
-    """``mask`` moved by (dx, dy) pixels, zero where it comes in from outside."""
-    out = np.zeros_like(mask)
-    h, w = mask.shape
-    out[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = \
-        mask[max(-dy, 0):h + min(-dy, 0), max(-dx, 0):w + min(-dx, 0)]
-    return out
+    r = int(np.abs(offsets).max()) if offsets.size else 0
+    padded = cv2.copyMakeBorder(skull, r, r, r, r, cv2.BORDER_CONSTANT, value=0)
+    dist = cv2.distanceTransform((padded == 0).astype(np.uint8), cv2.DIST_L2, 5)
+    depth = cv2.distanceTransform(skull, cv2.DIST_L2, 5)
+    ys, xs = np.nonzero(hair & (depth <= r + 1))
+    return min(_extent_px(ys - dy + r, xs - dx + r, dist) for dx, dy in offsets)
 
 
 def assess_scalp(hair_mask, camera, head, *, headwear=None,
@@ -195,23 +193,16 @@ def assess_scalp(hair_mask, camera, head, *, headwear=None,
     crown_seen = float(seen_crown.sum() / max(crown.sum(), 1))
     skull = _skull_mask(camera, head, size)
     dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
-    # The knot's bump is taken against the camera's own outline: moving the outline
-    # towards the thickest side (the least extent) would flatten the bump it measures,
-    # and KNOT_PROTRUSION_M was tuned without the slack.
-    bump_skull, bump_dist = skull, dist
-    if camera_slack > 0 and (hair & (skull == 0)).any():
-        dx, dy = _least_extent_offset(hair, skull, dist, float(camera_slack))
-        if dx or dy:
-            skull = _shifted(skull, dx, dy)
-            dist = cv2.distanceTransform((skull == 0).astype(np.uint8), cv2.DIST_L2, 5)
     outside = hair & (skull == 0)
-    bump_outside = hair & (bump_skull == 0)
     extent = protrusion = 0.0
     scale = max(float(camera.decompose()[1]), 1e-9)
     if outside.any():
-        extent = float(np.percentile(dist[outside], 95)) / scale
-    if bump_outside.any():
-        protrusion = _thickness_bump(bump_outside, bump_dist, bump_skull) / scale
+        extent = (_least_extent(hair, skull, float(camera_slack)) if camera_slack > 0
+                  else float(np.percentile(dist[outside], 95))) / scale
+        # The knot's bump is taken against the camera's own outline: moving the outline
+        # towards the thickest side (the least extent) would flatten the bump it
+        # measures, and KNOT_PROTRUSION_M was tuned without the slack.
+        protrusion = _thickness_bump(outside, dist, skull) / scale
     if crown_seen < 0.5:
         kind = "hair"  # the photo does not show the crown: nothing to tell
     elif crown_cov < BALD_CROWN_COVERAGE:

@@ -74,3 +74,20 @@ def test_camera_slack_is_checked(diffusion_head):
         assess_scalp(hair, camera, diffusion_head, camera_slack=-0.01)
     with pytest.raises(InputError, match="camera_slack"):
         assess_scalp(hair, camera, diffusion_head, camera_slack=0.5)
+
+
+@pytest.mark.parametrize("offset", [(0, 3), (3, 0), (2, -2)])
+def test_the_slack_measures_a_head_cut_by_the_frame_as_it_is(diffusion_head, offset):
+    """A photo whose top edge cuts through the buzz cut (the crown out of frame): the
+    outline moved by the slack near the frame's edge is measured on one padded distance
+    map, so the moved outline comes in from outside like any other and the cut stays
+    ``buzz``, no thicker than through the true camera."""
+    camera = _moved(eval_camera(SIZE), 0, -142)  # the head 142 px higher: the hair cut off
+    hair = _cut_mask(diffusion_head, camera, 0.0135)
+    assert hair[0].any()  # the hair reaches the frame's top edge
+    true = assess_scalp(hair, camera, diffusion_head)
+    robust = assess_scalp(hair, _moved(camera, *offset), diffusion_head,
+                          camera_slack=LANDMARK_CAMERA_SLACK)
+    assert robust["kind"] == true["kind"]
+    assert robust["extent_m"] <= true["extent_m"] + 1e-4
+    assert robust["extent_m"] >= true["extent_m"] - 3.5 / camera.decompose()[1]
