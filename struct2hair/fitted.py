@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT
+from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT, is_curled
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
@@ -642,8 +642,6 @@ def _blendable(best, other) -> bool:
     across textures, where the straight strands of one under the curls of another hang
     as a wall of vertical strands below the curls.  (Knots are blended: on the tune set
     using a ponytail or bun alone lost as much as it won.)"""
-    from .retrieval import is_curled
-
     return is_curled(best.params) == is_curled(other.params)
 
 

@@ -13,8 +13,8 @@ compares the hair region with the scalp the fitted camera projects:
   camera's scale).  A camera fitted to the face landmarks is off by a few pixels, and
   an outline a few pixels off makes the hair on one side look that much thicker; with
   ``camera_slack`` the outline is moved to the place within that many pixels where the
-  hair stands least far outside it, and ``extent_m`` (and ``protrusion_m``) are taken
-  there;
+  hair stands least far outside it, and ``extent_m`` is taken there (``protrusion_m``,
+  a bump against the rest of the outline, against the camera's own outline);
 
 * ``protrusion_m``: how much farther than the rest of the outline the hair stands off
   at its thickest place (the largest minus the median of the hair's greatest distance
@@ -93,15 +93,13 @@ def _skull_mask(camera, head, size) -> np.ndarray:
 
 
 def _outline_offsets(skull: np.ndarray, slack: float) -> np.ndarray:
-    """Integer pixel offsets (dx, dy) within ``slack`` times the skull's width of zero,
-    nearest first (ties keep their raster order)."""
+    """Integer pixel offsets (dx, dy) within ``slack`` times the skull's width of zero."""
     xs = np.flatnonzero(skull.any(axis=0))
     radius = slack * float(xs[-1] - xs[0] + 1) if xs.size else 0.0
     r = int(np.floor(radius))
     dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
     keep = dx ** 2 + dy ** 2 <= radius ** 2
-    offsets = np.stack([dx[keep], dy[keep]], axis=1)
-    return offsets[np.argsort((offsets ** 2).sum(axis=1), kind="stable")]
+    return np.stack([dx[keep], dy[keep]], axis=1)
 
 
 def _extent_px(ys: np.ndarray, xs: np.ndarray, dist: np.ndarray) -> float:
@@ -315,8 +313,9 @@ def hairline_thinning(image, hair_mask, landmarks_uv) -> float | None:
     rows = rows[rows < brow[1]]
     if rows.size < 6:
         return None
-    lab = cv2.cvtColor(np.ascontiguousarray(img[..., :3], np.uint8),
-                       cv2.COLOR_RGB2LAB).astype(np.float64)[:, c0:c1]
+    # Only the forehead's columns are compared: convert just those.
+    lab = cv2.cvtColor(np.ascontiguousarray(img[:, c0:c1, :3]),
+                       cv2.COLOR_RGB2LAB).astype(np.float64)
     top, bottom = int(rows.min()), int(rows.max()) + 1
     cuts = np.round(np.linspace(top, bottom, 4)).astype(int)
     s0 = int(np.clip(round(brow[1] - _SKIN_ROWS[0] * ocular), 0, h))
