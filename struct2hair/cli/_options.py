@@ -13,15 +13,6 @@ from typing import Annotated, NamedTuple
 
 import typer
 
-PortraitArg = Annotated[Path, typer.Argument(help="Portrait photo (JPEG, PNG, WebP).")]
-TrimapFile = Annotated[Path | None, typer.Option(
-    "--trimap", help="Hair trimap (0 background, 255 hair, grey unknown).")]
-MaskFile = Annotated[Path | None, typer.Option(
-    "--mask", help="Hair mask or alpha matte (grey or RGBA), instead of a trimap.")]
-HeadDir = Annotated[Path | None, typer.Option(
-    "--head", help="Head folder (see `struct2hair head`; default: the standard head).")]
-Seed = Annotated[int, typer.Option("--seed", help="Seed of every random choice.")]
-
 
 def option(kind, *flags: str, help: str, **settings):
     """A command's option in one line: ``Annotated[kind, typer.Option(*flags, ...)]``.
@@ -49,6 +40,16 @@ def option(kind, *flags: str, help: str, **settings):
     ('--cut',)
     """
     return Annotated[kind, typer.Option(*flags, help=help, **settings)]
+
+
+PortraitArg = Annotated[Path, typer.Argument(help="Portrait photo (JPEG, PNG, WebP).")]
+TrimapFile = option(Path | None, "--trimap",
+                    help="Hair trimap (0 background, 255 hair, grey unknown).")
+MaskFile = option(Path | None, "--mask",
+                  help="Hair mask or alpha matte (grey or RGBA), instead of a trimap.")
+HeadDir = option(Path | None, "--head",
+                 help="Head folder (see `struct2hair head`; default: the standard head).")
+Seed = option(int, "--seed", help="Seed of every random choice.")
 
 
 def refuse_trimap_and_mask(trimap, mask) -> None:

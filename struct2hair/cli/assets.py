@@ -7,24 +7,24 @@ from typing import Annotated
 
 import typer
 
-from ._options import HeadDir
+from ._options import HeadDir, option
 
 
 def cards_command(
     hair: Annotated[Path, typer.Argument(
         help="Hair file to make cards from: .data .hair .glb .obj .usda .usdc")],
-    out: Annotated[Path, typer.Option("--out", help="Output .glb.")],
-    cards: Annotated[int, typer.Option(
-        "--cards", help="Cards at the finest level of detail (coarser levels: 3/8 and "
-                        "3/20 of it).")] = 400,
-    lods: Annotated[int, typer.Option("--lods", help="Levels of detail (1 to 4).")] = 3,
-    color: Annotated[str | None, typer.Option(
-        "--color", help="sRGB hair colour '#rrggbb' (default: brown).")] = None,
+    out: option(Path, "--out", help="Output .glb."),
+    cards: option(int, "--cards",
+                  help="Cards at the finest level of detail (coarser levels: 3/8 and "
+                       "3/20 of it).") = 400,
+    lods: option(int, "--lods", help="Levels of detail (1 to 4).") = 3,
+    color: option(str | None, "--color",
+                  help="sRGB hair colour '#rrggbb' (default: brown).") = None,
     head_dir: HeadDir = None,
-    with_head: Annotated[bool, typer.Option(
-        "--with-head/--no-head", help="Include the head mesh in the .glb.")] = False,
-    texture: Annotated[int, typer.Option("--texture", help="Atlas size, pixels.")] = 512,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the clustering.")] = 0,
+    with_head: option(bool, "--with-head/--no-head",
+                      help="Include the head mesh in the .glb.") = False,
+    texture: option(int, "--texture", help="Atlas size, pixels.") = 512,
+    seed: option(int, "--seed", help="Seed of the clustering.") = 0,
 ) -> None:
     """Hair cards (textured, alpha-tested ribbons with levels of detail) as one .glb."""
     from ..cards import build_cards, write_cards

@@ -26,9 +26,9 @@ def convert_command(
     # The .glb writer's own settings.
     compact: option(bool, "--compact",
                     help=".glb: simplified (0.3 mm), 16-bit quantised strands.") = False,
-    n_strands: option(int | None, "--strands",
+    n_strands: option(int | None, "--strands", min=1,
                       help=".glb: keep this many strands (seeded subset).") = None,
-    n_points: option(int | None, "--points",
+    n_points: option(int | None, "--points", min=2,
                      help=".glb: resample every strand to this many points.") = None,
     meshopt: option(bool, "--meshopt",
                     help=".glb: EXT_meshopt_compression through gltfpack.") = False,
@@ -51,10 +51,9 @@ def convert_command(
 
 
 def head_command(
-    out: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
-    roots: Annotated[int, typer.Option(
-        "--roots", help="Number of scalp hair roots (1 to 100000).")] = 10000,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the root sampling.")] = 0,
+    out: option(Path, "--out", help="Output folder (created)."),
+    roots: option(int, "--roots", help="Number of scalp hair roots (1 to 100000).") = 10000,
+    seed: option(int, "--seed", help="Seed of the root sampling.") = 0,
 ) -> None:
     """Write the procedural standard head: head.obj, roots.npy, root_normals.npy,
     landmarks.npy (68 iBUG points) and landmark_ids.npy."""
@@ -70,12 +69,11 @@ def head_command(
 
 
 def library_build_command(
-    out: Annotated[Path, typer.Option("--out", help="Output folder (created).")],
-    count: Annotated[int, typer.Option(
-        "--count", help="Number of hairstyles (1 to 100000).")] = 12,
+    out: option(Path, "--out", help="Output folder (created)."),
+    count: option(int, "--count", help="Number of hairstyles (1 to 100000).") = 12,
     seed: Seed = 0,
-    strands: Annotated[int | None, typer.Option(
-        "--strands", help="Strands per hairstyle (default: all roots).")] = None,
+    strands: option(int | None, "--strands",
+                    help="Strands per hairstyle (default: all roots).") = None,
     head_dir: HeadDir = None,
 ) -> None:
     """Grow COUNT hairstyles (families cycling) into OUT as .data files + index.json."""
@@ -97,21 +95,19 @@ def chs_build_command(
     out: option(Path | None, "--out",
                 help="Output .npz (required with --library; default database: cache "
                      "copy).") = None,
-    k: Annotated[int, typer.Option("--k", min=1, help="Centres per hairstyle.")] = 50,
-    m: Annotated[int, typer.Option("--m", min=2,
-                                   help="Maximin representative roots per hairstyle.")] = 100,
+    k: option(int, "--k", min=1, help="Centres per hairstyle.") = 50,
+    m: option(int, "--m", min=2, help="Maximin representative roots per hairstyle.") = 100,
     seed: Seed = 0,
-    jobs: Annotated[int | None, typer.Option(
+    jobs: option(int | None,
         "--jobs", min=1, help="Worker processes (default: 1 with --library, 2 for the "
-                              "default database).")] = None,
-    points: Annotated[int, typer.Option("--points", min=2,
-                                        help="Points stored per centre.")] = 32,
-    per_family: Annotated[int | None, typer.Option(
+                              "default database).") = None,
+    points: option(int, "--points", min=2, help="Points stored per centre.") = 32,
+    per_family: option(int | None,
         "--per-family", min=1, help="Default database: hairstyles per family "
-                                    "(default chs.DEFAULT_PER_FAMILY, 11).")] = None,
-    strands: Annotated[int | None, typer.Option(
+                                    "(default chs.DEFAULT_PER_FAMILY, 11).") = None,
+    strands: option(int | None,
         "--strands", min=2, help="Default database: strands per hairstyle "
-                                 "(default chs.DEFAULT_STRANDS, 1000).")] = None,
+                                 "(default chs.DEFAULT_STRANDS, 1000).") = None,
 ) -> None:
     """Cluster every hairstyle into k wisp centres and save the CHS database (.npz)."""
     import shutil
@@ -162,7 +158,7 @@ def chs_info_command(
 def chs_hsd_command(
     path: Annotated[Path, typer.Argument(help="CHS database .npz")],
     source: Annotated[str, typer.Argument(help="Hairstyle id in the database")],
-    out: Annotated[Path, typer.Option("--out", help="Output HSD .json")],
+    out: option(Path, "--out", help="Output HSD .json"),
 ) -> None:
     """Export a library hairstyle's HSD (its critical hair shape centres) as JSON."""
     from ..chs import CHSDatabase

@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from ._options import Group, HeadDir, Seed
+from ._options import Group, HeadDir, Seed, option
 
 _RENDER_VIEWS = ("front", "side", "back", "three_quarter", "all")
 
@@ -19,14 +19,12 @@ _RENDER_VIEWS = ("front", "side", "back", "three_quarter", "all")
 def render_command(
     hair: Annotated[Path, typer.Argument(
         help="Hair file: .data .hair .glb .obj .usda .usdc")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output image (.png, .jpg).")],
-    head: Annotated[Path | None, typer.Option(
-        "--head", help="Head directory to draw under the hair.")] = None,
-    view: Annotated[str, typer.Option(
-        "--view", help="front, side, back, three_quarter, or all (a 2x2 grid).")] = "front",
-    size: Annotated[int, typer.Option("--size", help="Pixels per view (square).")] = 512,
-    line_width: Annotated[float, typer.Option(
-        "--line-width", help="Strand width in pixels.")] = 1.0,
+    out: option(Path, "--out", "-o", help="Output image (.png, .jpg)."),
+    head: option(Path | None, "--head", help="Head directory to draw under the hair.") = None,
+    view: option(str, "--view",
+                 help="front, side, back, three_quarter, or all (a 2x2 grid).") = "front",
+    size: option(int, "--size", help="Pixels per view (square).") = 512,
+    line_width: option(float, "--line-width", help="Strand width in pixels.") = 1.0,
 ) -> None:
     """Render a hair file to an image (shaded strands over the shaded head).
 
@@ -77,12 +75,11 @@ def render_command(
 
 
 def eval_make_command(
-    out: Annotated[Path, typer.Option("--out", "-o", help="Folder to write the set into.")],
-    count: Annotated[int, typer.Option("--count", "-n", help="Number of cases.")] = 12,
+    out: option(Path, "--out", "-o", help="Folder to write the set into."),
+    count: option(int, "--count", "-n", help="Number of cases.") = 12,
     seed: Seed = 0,
-    size: Annotated[int, typer.Option("--size", help="Portrait size in pixels.")] = 512,
-    strands: Annotated[int, typer.Option(
-        "--strands", help="Strands per ground-truth hairstyle.")] = 4000,
+    size: option(int, "--size", help="Portrait size in pixels.") = 512,
+    strands: option(int, "--strands", help="Strands per ground-truth hairstyle.") = 4000,
     head: HeadDir = None,
 ) -> None:
     """Render held-out library hairstyles as portraits with exact ground truth."""
@@ -95,15 +92,14 @@ def eval_make_command(
 
 
 def eval_score_command(
-    pred: Annotated[Path, typer.Option("--pred", help="Predicted hair file.")],
-    camera: Annotated[Path, typer.Option("--camera", help="camera.json of the portrait.")],
-    gt: Annotated[Path | None, typer.Option("--gt", help="Ground-truth hair file.")] = None,
-    portrait: Annotated[Path | None, typer.Option(
-        "--portrait", help="Real portrait (2D scores only, with --trimap).")] = None,
-    trimap: Annotated[Path | None, typer.Option("--trimap", help="Trimap of --portrait.")
-                      ] = None,
-    size: Annotated[int | None, typer.Option(
-        "--size", help="Render size (default: the camera's image size).")] = None,
+    pred: option(Path, "--pred", help="Predicted hair file."),
+    camera: option(Path, "--camera", help="camera.json of the portrait."),
+    gt: option(Path | None, "--gt", help="Ground-truth hair file.") = None,
+    portrait: option(Path | None, "--portrait",
+                     help="Real portrait (2D scores only, with --trimap).") = None,
+    trimap: option(Path | None, "--trimap", help="Trimap of --portrait.") = None,
+    size: option(int | None, "--size",
+                 help="Render size (default: the camera's image size).") = None,
     head: HeadDir = None,
 ) -> None:
     """Print JSON scores: mask IoU, HairSale, Chamfer, point F1, strand-length error."""

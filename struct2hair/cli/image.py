@@ -6,34 +6,30 @@ struct2hair/cli/__init__.py to register.
 
 from __future__ import annotations
 
-from typing import Annotated
-
 import typer
 
-from ._options import MaskFile, PortraitArg, TrimapFile, refuse_trimap_and_mask
+from ._options import MaskFile, PortraitArg, TrimapFile, option, refuse_trimap_and_mask
 
 
 def relief_command(
     portrait: PortraitArg,
-    out: Annotated[str, typer.Option(
-        "--out", "-o", help="Output mesh: .stl, .obj or .glb (a shaded .png is written "
-                            "beside it).")],
+    out: option(str, "--out", "-o",
+                help="Output mesh: .stl, .obj or .glb (a shaded .png is written "
+                     "beside it)."),
     trimap: TrimapFile = None,
     mask: MaskFile = None,
-    filter_name: Annotated[str, typer.Option(
-        "--filter", help="Pre-processing filter: gabor, steerable, dog or sobel.")] = "gabor",
-    depth: Annotated[float, typer.Option("--depth", help="Relief depth in millimetres.")] = 4.0,
-    base: Annotated[float, typer.Option(
-        "--base", help="Back plate thickness in millimetres.")] = 2.0,
-    width_mm: Annotated[float, typer.Option(
-        "--width", help="Width of the hair region's bounding box, in millimetres.")] = 100.0,
-    dome: Annotated[float, typer.Option(
-        "--dome", help="Share of the depth given to a rounded base (0 to 1).")] = 0.5,
-    compression: Annotated[str, typer.Option(
-        "--compression", help="Gradient compression: attenuation, log, none.")
-    ] = "attenuation",
-    max_side: Annotated[int, typer.Option(
-        "--max-side", help="Working resolution (long side, pixels) of the relief.")] = 640,
+    filter_name: option(str, "--filter",
+                        help="Pre-processing filter: gabor, steerable, dog or sobel.") = "gabor",
+    depth: option(float, "--depth", help="Relief depth in millimetres.") = 4.0,
+    base: option(float, "--base", help="Back plate thickness in millimetres.") = 2.0,
+    width_mm: option(float, "--width",
+                     help="Width of the hair region's bounding box, in millimetres.") = 100.0,
+    dome: option(float, "--dome",
+                 help="Share of the depth given to a rounded base (0 to 1).") = 0.5,
+    compression: option(str, "--compression",
+                        help="Gradient compression: attenuation, log, none.") = "attenuation",
+    max_side: option(int, "--max-side",
+                     help="Working resolution (long side, pixels) of the relief.") = 640,
 ) -> None:
     """Carve a bas-relief of the hair (thesis §6.3): filter, unsharp mask, compress the
     gradient, solve the Poisson equation, and write a printable solid."""
@@ -104,17 +100,16 @@ def relief_command(
 
 def sketch_command(
     portrait: PortraitArg,
-    out: Annotated[str, typer.Option("--out", "-o", help="Output directory (created).")],
+    out: option(str, "--out", "-o", help="Output directory (created)."),
     trimap: TrimapFile = None,
     mask: MaskFile = None,
-    strokes: Annotated[int, typer.Option(
-        "--strokes", help="Number of sketch strokes (clusters), 1-1000.")] = 50,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the clustering.")] = 0,
-    method: Annotated[str, typer.Option(
-        "--method", help="Orientation filter: gabor, steerable, dog, sobel.")] = "gabor",
-    include_strands: Annotated[bool, typer.Option(
-        "--include-strands",
-        help="Also store the traced and connected strands in sketch.json.")] = False,
+    strokes: option(int, "--strokes", help="Number of sketch strokes (clusters), 1-1000.") = 50,
+    seed: option(int, "--seed", help="Seed of the clustering.") = 0,
+    method: option(str, "--method",
+                   help="Orientation filter: gabor, steerable, dog, sobel.") = "gabor",
+    include_strands: option(bool, "--include-strands",
+                            help="Also store the traced and connected strands in "
+                                 "sketch.json.") = False,
 ) -> None:
     """Extract the 2D hair sketch of a portrait (thesis chapter 4).
 

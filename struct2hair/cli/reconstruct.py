@@ -23,46 +23,43 @@ from ._options import (
 )
 
 # Options of ``blend`` and ``edit`` (typer copies an option's info for each command).
-_OutFiles = Annotated[list[Path], typer.Option(
-    "--out", "-o", help="Output .hsd.json and/or strand file (repeatable).")]
-_NStrands = Annotated[int, typer.Option("--strands", help="Strands to grow (1000-100000).")]
-_PatchSize = Annotated[int, typer.Option(
-    "--patch-size", help="Roots claimed per strand per diffusion round (m).")]
+_OutFiles = option(list[Path], "--out", "-o",
+                   help="Output .hsd.json and/or strand file (repeatable).")
+_NStrands = option(int, "--strands", help="Strands to grow (1000-100000).")
+_PatchSize = option(int, "--patch-size",
+                    help="Roots claimed per strand per diffusion round (m).")
 
 
 def reconstruct_command(
     portrait: PortraitArg,
-    out: Annotated[list[Path], typer.Option(
-        "--out", "-o", help="Output hair file (.glb .data .hair .obj .usda .usdc); "
-                            "repeat for several formats.")],
+    out: option(list[Path], "--out", "-o",
+                help="Output hair file (.glb .data .hair .obj .usda .usdc); "
+                     "repeat for several formats."),
     trimap: TrimapFile = None,
     mask: MaskFile = None,
-    camera: Annotated[Path | None, typer.Option(
-        "--camera", help='Camera JSON: "P" (2 rows of 4 numbers) and "image_size" '
-                         "(width, height), as written to camera.json; skips face "
-                         "landmarks.")] = None,
+    camera: option(Path | None, "--camera",
+                   help='Camera JSON: "P" (2 rows of 4 numbers) and "image_size" '
+                        "(width, height), as written to camera.json; skips face "
+                        "landmarks.") = None,
     head: HeadDir = None,
-    chs: Annotated[Path | None, typer.Option(
-        "--chs", help="CHS database .npz (default: built from the procedural "
-                      "library on first use).")] = None,
-    strands: Annotated[int, typer.Option(
-        "--strands", "-n", help="Strands to grow (1,000-100,000).")] = 10_000,
-    strokes: Annotated[int, typer.Option(
-        "--strokes", help="Sketch / HSD strokes.")] = 50,
-    face_index: Annotated[int | None, typer.Option(
-        "--face", help="Face to use, 0 = largest.")] = None,
-    patch_size: Annotated[int, typer.Option(
-        "--patch-size", help="Roots claimed per strand and diffusion round (m).")] = 25,
-    fringe_ratio: Annotated[float, typer.Option(
-        "--fringe-ratio", help="Fraction of frontal roots forming a fringe (0: off).")] = 0.0,
-    fringe_length: Annotated[float, typer.Option(
-        "--fringe-length", help="Length proportion of fringe strands.")] = 0.4,
+    chs: option(Path | None, "--chs",
+                help="CHS database .npz (default: built from the procedural "
+                     "library on first use).") = None,
+    strands: option(int, "--strands", "-n", help="Strands to grow (1,000-100,000).") = 10_000,
+    strokes: option(int, "--strokes", help="Sketch / HSD strokes.") = 50,
+    face_index: option(int | None, "--face", help="Face to use, 0 = largest.") = None,
+    patch_size: option(int, "--patch-size",
+                       help="Roots claimed per strand and diffusion round (m).") = 25,
+    fringe_ratio: option(float, "--fringe-ratio",
+                         help="Fraction of frontal roots forming a fringe (0: off).") = 0.0,
+    fringe_length: option(float, "--fringe-length",
+                          help="Length proportion of fringe strands.") = 0.4,
     seed: Seed = 0,
-    method: Annotated[str, typer.Option(
-        "--method", help="fitted (a retrieved library hairstyle deformed to the photo) "
-                         "or thesis (sketch, HSD lifting, diffusion).")] = "fitted",
-    preview: Annotated[bool, typer.Option(
-        "--preview/--no-preview", help="Write preview.png beside the first output.")] = True,
+    method: option(str, "--method",
+                   help="fitted (a retrieved library hairstyle deformed to the photo) "
+                        "or thesis (sketch, HSD lifting, diffusion).") = "fitted",
+    preview: option(bool, "--preview/--no-preview",
+                    help="Write preview.png beside the first output.") = True,
 ) -> None:
     """Reconstruct a full-head strand hairstyle from one portrait.
 
@@ -234,8 +231,7 @@ def _diffuse_and_write(hsd, head, options, hsd_paths, strand_paths, head_dir) ->
 
 def blend_command(
     hsd_files: Annotated[list[Path], typer.Argument(help="HSD files (.hsd.json) to blend.")],
-    weights: Annotated[str, typer.Option(
-        "--weights", help="Comma-separated weights, one per HSD, summing to 1.")],
+    weights: option(str, "--weights", help="Comma-separated weights, one per HSD, summing to 1."),
     out: _OutFiles,
     strands: _NStrands = 10000,
     head_dir: HeadDir = None,
