@@ -23,6 +23,12 @@ What it measures, and why each part is there (issue 9 and 10):
 * A **trivial baseline** beside every row: one fixed hairstyle (a bob of the procedural
   library with a seed no evaluation or database hairstyle uses), the same for every
   input, scored the same way.
+* A **noise floor** beside it: the case's own hairstyle grown again from its exact
+  parameters with other random roots and other random fields (``noise_seed``: the smooth
+  length, curl-phase and wisp noise), i.e. the same hairstyle as a person would name it,
+  another instance of it.  A photo cannot tell the two apart, so no method can be
+  expected to score better than this on average; where it is far from perfect (curls'
+  HairSale, long hair's lengths) so is every method.
 * **Methods** are option overrides of one :class:`~struct2hair.pipeline.Pipeline`
   (``{"method": "thesis"}``, ``{"method": "fitted"}``); when ``PipelineOptions`` has no
   ``method`` field only the thesis pipeline runs.
@@ -61,6 +67,12 @@ sys.path.insert(0, str(ROOT))
 BASELINE_FAMILY = "bob"
 BASELINE_SEED = 424_242
 BASELINE_LABEL = f"fixed {BASELINE_FAMILY} (baseline)"
+
+#: The noise floor: each case's hairstyle regrown from its own parameters with the root
+#: sampling's seed and the random fields' ``noise_seed`` moved by these offsets.
+FLOOR_LABEL = "same hairstyle resampled (floor)"
+FLOOR_SEED_OFFSET = 100_003
+FLOOR_NOISE_OFFSET = 7_919
 
 #: Strands the pipeline grows in the evaluation (its default) and the truth has.
 N_STRANDS = 10_000
@@ -170,6 +182,30 @@ def failure_scores(gt) -> dict:
     return out
 
 
+def resampled_hairstyle(meta: dict, head):
+    """The noise floor's hairstyle for one case: its family and parameters, other seeds.
+
+    Parameters
+    ----------
+    meta : dict
+        The case's ``meta.json`` (:func:`struct2hair.eval_set.make_eval_set`): ``family``,
+        ``seed`` and ``parameters`` as :func:`~struct2hair.library.generate_hairstyle`
+        returned them.
+    head : Head
+
+    Returns
+    -------
+    Strands
+        :data:`N_STRANDS` strands of the same hairstyle, another instance of it.
+    """
+    from struct2hair.library import generate_hairstyle
+
+    params = {k: v for k, v in meta["parameters"].items() if k not in ("family", "seed")}
+    params["noise_seed"] = (int(params["noise_seed"]) + FLOOR_NOISE_OFFSET) % (2**31 - 1)
+    return generate_hairstyle(meta["family"], head, seed=int(meta["seed"]) + FLOOR_SEED_OFFSET,
+                              n_strands=N_STRANDS, params=params)[0]
+
+
 def baseline_hairstyle(head):
     """The fixed hairstyle every input gets from the trivial baseline."""
     from struct2hair.library import generate_hairstyle
@@ -252,11 +288,14 @@ def _run_case(case_dir: str, methods: list[str], configs: list[Config],
     out = {"rows": [], "sheet": {}, "camera_px": {}}
     base_row = flat_scores(score_prediction(case.gt, _STATE["baseline"], case.camera, SIZE,
                                             head=head, chamfer=False))
+    floor_row = flat_scores(score_prediction(case.gt, resampled_hairstyle(case.meta, head),
+                                             case.camera, SIZE, head=head, chamfer=False))
     ref = orientation_map(case.portrait, case.gt_mask, **PORTRAIT_ORIENTATION_REFERENCE)
     out["floor"] = hair_sale(case.gt_orientation, ref.theta, case.gt_mask, case.gt_mask)
     roots = head.roots[head.spread_root_indices(500)].astype(np.float64)
     for cfg in configs:
         out["rows"].append(Row(BASELINE_LABEL, cfg.label, name, fam, base_row))
+        out["rows"].append(Row(FLOOR_LABEL, cfg.label, name, fam, floor_row))
         pipe = _pipeline_for(cfg.database, fam)
         for method in methods:
             t0 = time.perf_counter()
@@ -448,12 +487,13 @@ def _aggregate(rows: list[Row], metrics, stat: str) -> list:
 
 
 def _labels(rows: list[Row]) -> list[str]:
-    """Methods in order of first appearance, the baseline last."""
+    """Methods in order of first appearance, then the noise floor and the baseline."""
+    references = (FLOOR_LABEL, BASELINE_LABEL)
     seen = []
     for r in rows:
-        if r.method not in seen and r.method != BASELINE_LABEL:
+        if r.method not in seen and r.method not in references:
             seen.append(r.method)
-    return seen + ([BASELINE_LABEL] if any(r.method == BASELINE_LABEL for r in rows) else [])
+    return seen + [label for label in references if any(r.method == label for r in rows)]
 
 
 def summary_table(rows: list[Row], metrics=METRICS, group_label="configuration") -> str:
@@ -625,7 +665,7 @@ def synthetic_report(run: SyntheticRun, images: Path, head, *, image_prefix="ima
     from struct2hair.library import FAMILIES
 
     fams = sorted({c.meta["family"] for c in run.cases})
-    methods = [m for m in _labels(run.rows) if m != BASELINE_LABEL]
+    methods = [m for m in _labels(run.rows) if m not in (BASELINE_LABEL, FLOOR_LABEL)]
     pics = []
     for method in methods:
         if run.sheet.get(method):
@@ -645,7 +685,10 @@ def synthetic_report(run: SyntheticRun, images: Path, head, *, image_prefix="ima
         "with a CHS database source. Methods: "
         + ", ".join(f"`{m}`" for m in methods)
         + f"; baseline: {BASELINE_LABEL} (seed {BASELINE_SEED}, the same {N_STRANDS:,} strands "
-        "for every input). Failures count as IoU 0 / F1 0 / HairSale 90° / length error = "
+        f"for every input); reference: {FLOOR_LABEL} (each case's hairstyle grown again from "
+        "its own parameters with other random roots and random fields, another instance of "
+        "the same hairstyle: what no method can be expected to beat on average). Failures "
+        "count as IoU 0 / F1 0 / HairSale 90° / length error = "
         "the true mean length. Front scores through the true camera, side scores from +X "
         "(yaw 90°), 3D scores in the head frame.\n\n"
         + (f"The camera estimated from the landmarks puts the hair roots {cam} from where "
