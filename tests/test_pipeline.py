@@ -697,3 +697,29 @@ def test_buzz_strands_leave_no_bald_stripe_round_the_head(diffusion_head):
     strands = short_hair_strands(diffusion_head, camera, everywhere, kind="buzz",
                                  n_strands=len(diffusion_head.roots))
     assert len(strands) == len(diffusion_head.roots)
+
+
+def test_sleek_caps_through_the_automatic_region(sleek_caps):
+    """What a user gets (no trimap, camera from the landmarks): the automatic region of
+    the sleek bun still thins towards its hairline, so the prior against hidden hair is
+    off and the bun is retrieved; the clipper cut keeps the prior and gets no knot.  (A
+    closing of the region before the hairline is read, tried to put back the skin the
+    matte cuts out between a bun's strands, brought clipper cuts under the threshold.)"""
+    from struct2hair.pipeline import GATHERED_THINNING
+    from struct2hair.retrieval import build_retrieval_library
+
+    head, cases = sleek_caps
+    library = build_retrieval_library(head, count=6, n_strands=150, n_points=16,
+                                      families=("buzz", "bun", "shaved"), progress=False)
+    pipe = Pipeline(head=head, retrieval=library,
+                    options={"n_strands": 1500, "n_strokes": 12, "method": "fitted"})
+    results = {name: pipe.run(image) for name, (_, image, _, _) in cases.items()}
+    bun, shaved = results["bun"], results["shaved"]
+    assert bun.region.source == "auto"
+    assert bun.hsd.meta["scalp"]["kind"] == shaved.hsd.meta["scalp"]["kind"] == "buzz"
+    assert bun.hsd.meta["scalp"]["hairline_thinning"] < GATHERED_THINNING
+    assert bun.hsd.meta["hidden_prior"]["weight"] == 0.0
+    assert bun.fitted.candidates[0]["family"] == "bun"
+    assert shaved.hsd.meta["scalp"]["hairline_thinning"] > GATHERED_THINNING
+    assert shaved.hsd.meta["hidden_prior"]["weight"] == 1.0
+    assert "bun" not in {c["family"] for c in shaved.fitted.candidates}
