@@ -377,6 +377,14 @@ class HeadOccluder:
         self.mask = binary_fill_holes(cv2.morphologyEx(splat, cv2.MORPH_CLOSE, kernel) > 0)
         front = np.full(self.shape, -np.inf)
         np.maximum.at(front, (iv[on], iu[on]), depth[on])
+        # Each vertex stands for the disc of radius r about it, as in the silhouette: a
+        # pixel that no front vertex happens to land on (the vertices lie ~2 px apart at
+        # 512²) but a vertex of the back of the skull does would otherwise take the
+        # back's depth, and hair behind the head there would count as in front of it
+        # (a quarter of the head's pixels at 512², the clip then cutting hidden hair
+        # as spill over the face).
+        front = grey_dilation(np.where(np.isfinite(front), front, -1e9), footprint=kernel > 0)
+        front = np.where(front > -1e8, front, -np.inf)
         for _ in range(r + 2):
             empty = ~np.isfinite(front)
             if not (empty & self.mask).any():

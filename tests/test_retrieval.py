@@ -311,3 +311,26 @@ def test_curl_prior_charges_straight_candidates_for_curls_only(small_library,
     assert not is_curled({"wave_amplitude": 0.01}) and is_curled({"curl_radius": 0.004})
     with pytest.raises(InputError, match="curl_weight"):
         rank_hairstyles(small_library, diffusion_head, camera, region, curl_weight=-1.0)
+
+
+def test_occluder_hides_the_back_of_the_head_at_every_pixel_of_the_face():
+    """At 512² the standard head's vertices lie ~2 px apart in the image: a pixel of the
+    face that no front vertex lands on must still have the face's depth, not the depth
+    of a back-of-skull vertex that lands there (a point just behind the skull, seen
+    through the face, would otherwise count as in front of it)."""
+    from struct2hair.head import standard_head
+    from struct2hair.retrieval import HeadOccluder, project_points
+
+    head = standard_head()
+    camera = eval_camera(512, yaw_deg=-6.8, pitch_deg=4.9)
+    occ = HeadOccluder(head, camera, (512, 512), 1.0)
+    verts = np.asarray(head.vertices, np.float64)
+    back = verts[verts[:, 2] < verts[:, 2].min() + 0.02]  # the back of the skull
+    uv, depth = project_points(camera, back * 1.02)  # 2 % outside it
+    face = (uv[:, 1] > 200) & (uv[:, 1] < 320)
+    assert face.sum() > 100
+    assert occ.hidden(uv[face], depth[face]).all()
+    # Nothing in front of the face is hidden.
+    front = verts[verts[:, 2] > verts[:, 2].max() - 0.02]
+    uv, depth = project_points(camera, front + np.array([0.0, 0.0, 0.01]))
+    assert not occ.hidden(uv, depth).any()
