@@ -389,6 +389,11 @@ def run_constants(ctx: Context) -> str:
          "the library's long hair (its turns at the neck cut against waves and curls) and "
          "the tune set's long families (master seed 1)",
          "not tuned on the reported sets"],
+        [f"fitted: `BLEND_LENGTH_RATIO` = {fitted.BLEND_LENGTH_RATIO} (winners of other "
+         "mean strand lengths are not blended)",
+         "set on principle (about the 40 mm length target on shoulder-length hair), then "
+         "checked once on the tune set (master seed 1)",
+         "not varied on the reported sets"],
         [f"`retrieval.CURL_INCOHERENCE` = {retrieval.CURL_INCOHERENCE}, `CURL_WEIGHT` = "
          f"{retrieval.CURL_WEIGHT}, `CURL_WINDOW_OCULAR` = {retrieval.CURL_WINDOW_OCULAR}, "
          f"`CURL_MIN_AREA_OCULAR2` = {retrieval.CURL_MIN_AREA_OCULAR2} (curl prior)",

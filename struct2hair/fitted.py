@@ -567,7 +567,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                              curl_weight=curl_weight)
     best = ranked[0].score
     winners = [c for c in ranked[:int(n_combine)]
-               if c.score - best <= combine_margin and _blendable(ranked[0], c)]
+               if c.score - best <= combine_margin and _blendable(ranked[0], c, library)]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
     weights /= weights.sum()
     timings["retrieval"] = time.perf_counter() - t0
@@ -637,12 +637,37 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                               "timings": timings, "n_ranked": len(ranked)})
 
 
-def _blendable(best, other) -> bool:
+#: Largest ratio of the mean strand lengths of two ranked hairstyles the fitted method
+#: still blends (longer over shorter).  Each densified strand takes the lengths of one
+#: winner drawn by weight, so blending a 36 cm and a 21 cm curly (tune case_007) gives a
+#: patchwork whose length error is about the weighted mean of each winner's (89 mm
+#: before the clip, against 20 mm for the best one grown alone): where the photo cannot
+#: tell the lengths apart (hair hidden behind the head or below the frame) the
+#: best-scored winner's lengths are the answer.
+#: 1.15 is about 5 cm on shoulder-length hair, the length error the evaluation asks for
+#: (issue #10, 40 mm); chosen from that, not swept.
+BLEND_LENGTH_RATIO = 1.15
+
+
+def _mean_length(library, index: int) -> float:
+    """Mean strand length (metres) of a retrieval library hairstyle's stored strands."""
+    pts = np.asarray(library.points[int(index)], np.float64)
+    return float(np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1).mean())
+
+
+def _blendable(best, other, library=None) -> bool:
     """Whether ranked hairstyle ``other`` may be blended with the ``best`` one: not
     across textures, where the straight strands of one under the curls of another hang
-    as a wall of vertical strands below the curls.  (Knots are blended: on the tune set
-    using a ponytail or bun alone lost as much as it won.)"""
-    return is_curled(best.params) == is_curled(other.params)
+    as a wall of vertical strands below the curls (knots are blended: on the tune set
+    using a ponytail or bun alone lost as much as it won), and, given the retrieval
+    ``library`` the candidates index, not across lengths: their mean strand lengths
+    within :data:`BLEND_LENGTH_RATIO` of each other."""
+    if is_curled(best.params) != is_curled(other.params):
+        return False
+    if library is None or best.index == other.index:
+        return True
+    a, b = _mean_length(library, best.index), _mean_length(library, other.index)
+    return max(a, b) <= BLEND_LENGTH_RATIO * max(min(a, b), 1e-9)
 
 
 #: Extra roots drawn per strand still missing, over the survival rate of the first pass

@@ -23,9 +23,11 @@ def test_winners_are_blended_within_one_texture_only():
 def test_fit_hairstyle_grows_guides_from_the_best_texture_only(diffusion_head, monkeypatch):
     """A curly winner and a straight near-tie: the straight one is left out of the
     guides (its strands would hang as a wall below the curls); two straight near-ties
-    are both used."""
+    are both used (their lengths are let through here: the length gate has its own
+    test)."""
     import numpy as np
 
+    import struct2hair.fitted as fitted
     import struct2hair.retrieval as retrieval
     from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.fitted import fit_hairstyle
@@ -41,6 +43,7 @@ def test_fit_hairstyle_grows_guides_from_the_best_texture_only(diffusion_head, m
         return [Candidate(entries[f][0], f, entries[f][1]["seed"], entries[f][1]["params"],
                           0.1 + 0.005 * k, 0.1, 10.0, 2) for k, f in enumerate(families)]
 
+    monkeypatch.setattr(fitted, "BLEND_LENGTH_RATIO", 100.0)
     camera = eval_camera(192)
     region = hair_region_mask(render_ground_truth(library.strands(entries["curly"][0]),
                                                   camera.P, 192, head=diffusion_head).mask)
@@ -54,3 +57,26 @@ def test_fit_hairstyle_grows_guides_from_the_best_texture_only(diffusion_head, m
         assert len(result.strands) > 0 and np.isfinite(result.strands.points).all()
     assert sources["curly"] == {"curly"}
     assert sources["bob"] == {"bob", "side_part"}
+
+
+def test_winners_of_other_lengths_are_not_blended():
+    """Each densified strand takes one winner's lengths: a long and a short winner
+    would make a patchwork of lengths, so they are not blended; near-equal ones are."""
+    import numpy as np
+
+    from struct2hair.fitted import BLEND_LENGTH_RATIO
+    from struct2hair.retrieval import RetrievalLibrary
+
+    def strands(length):
+        t = np.linspace(0.0, length, 8)
+        one = np.stack([np.zeros_like(t), -t, np.zeros_like(t)], 1)
+        return np.repeat(one[None], 4, axis=0)
+
+    lengths = (0.30, 0.30 * (BLEND_LENGTH_RATIO - 0.02), 0.30 * (BLEND_LENGTH_RATIO + 0.05))
+    library = RetrievalLibrary(np.stack([strands(x) for x in lengths]).astype(np.float32),
+                               [{"family": "bob", "seed": 500_000 + i, "params": {}}
+                                for i in range(3)], np.arange(4), {})
+    best, near, far = (_candidate(i, "bob") for i in range(3))
+    assert _blendable(best, near, library) and _blendable(near, best, library)
+    assert not _blendable(best, far, library) and not _blendable(far, best, library)
+    assert _blendable(best, far)  # without the library only the texture counts
