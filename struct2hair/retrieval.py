@@ -332,6 +332,17 @@ def unproject_points(camera, uv, depth) -> np.ndarray:
     return np.einsum("kd,nd->nk", inv, rhs)
 
 
+#: Largest spacing (raster pixels) of the points :class:`HeadOccluder` spreads over each
+#: head triangle for the front depth, and the most subdivisions of a triangle's edge:
+#: under a pixel apart, no pixel inside a triangle is missed; 99 % of the standard head's
+#: triangle edges are under 3 px at 512², so 5 steps at most there.
+_FRONT_SAMPLE_PX = 0.7
+_FRONT_MAX_STEPS = 8
+
+#: Triangles per block of :class:`HeadOccluder`'s front depth (about 10 MB of samples).
+_FRONT_FACES = 20_000
+
+
 class HeadOccluder:
     """The head's projection through a camera, to hide the hair behind it.
 
@@ -360,8 +371,8 @@ class HeadOccluder:
         uv, depth = project_points(camera, verts)
         uv = uv * self.scale
         faces = np.asarray(head.faces, np.int64)
-        # Silhouette and front depth from the (dense, ~2 mm) mesh vertices splatted and
-        # closed: much faster than filling every triangle, and as exact at this scale.
+        # Silhouette from the (dense, ~2 mm) mesh vertices splatted and closed: much
+        # faster than filling every triangle, and as exact at this scale.
         iu = np.clip(np.round(uv[:, 0]).astype(int), 0, self.shape[1] - 1)
         iv = np.clip(np.round(uv[:, 1]).astype(int), 0, self.shape[0] - 1)
         on = ((uv[:, 0] >= 0) & (uv[:, 0] <= self.shape[1] - 1) & (uv[:, 1] >= 0)
@@ -375,16 +386,37 @@ class HeadOccluder:
         from scipy.ndimage import binary_fill_holes, grey_dilation
 
         self.mask = binary_fill_holes(cv2.morphologyEx(splat, cv2.MORPH_CLOSE, kernel) > 0)
-        front = np.full(self.shape, -np.inf)
-        np.maximum.at(front, (iv[on], iu[on]), depth[on])
-        # Each vertex stands for the disc of radius r about it, as in the silhouette: a
-        # pixel that no front vertex happens to land on (the vertices lie ~2 px apart at
-        # 512²) but a vertex of the back of the skull does would otherwise take the
-        # back's depth, and hair behind the head there would count as in front of it
-        # (a quarter of the head's pixels at 512², the clip then cutting hidden hair
-        # as spill over the face).
-        front = grey_dilation(np.where(np.isfinite(front), front, -1e9), footprint=kernel > 0)
-        front = np.where(front > -1e8, front, -np.inf)
+        # The front depth from points spread over every triangle, finer than a pixel
+        # apart: at 512² the vertices alone lie ~2 px apart, and a pixel no front vertex
+        # lands on but a vertex of the back of the skull does took the back's depth (a
+        # quarter of the head's pixels at 512²), so hair behind the head counted as in
+        # front of the face there.  (Dilating the vertices' depths instead would give
+        # the outline the depth of the surface a pixel further in: centimetres.)
+        edge = np.linalg.norm(uv[faces[:, 1]] - uv[faces[:, 0]], axis=1)
+        steps = int(np.clip(np.ceil(np.percentile(edge, 99) / _FRONT_SAMPLE_PX), 1,
+                            _FRONT_MAX_STEPS))
+        a, b = np.meshgrid(np.arange(steps + 1), np.arange(steps + 1), indexing="ij")
+        keep = (a + b) <= steps
+        bary = np.stack([a[keep], b[keep], steps - a[keep] - b[keep]], 1) / steps
+        h, w = self.shape
+
+        def spread(values):
+            # Broadcast sums, not a BLAS product: (F, 3) by (3, K) is many times
+            # slower on some builds (see project_points).
+            return (values[:, 0, None] * bary[:, 0] + values[:, 1, None] * bary[:, 1]
+                    + values[:, 2, None] * bary[:, 2]).ravel()
+
+        front = np.full(h * w, -np.inf)
+        # Triangles under a sample spacing across (a coarse raster): the vertices are
+        # samples enough.
+        np.maximum.at(front, iv[on] * w + iu[on], depth[on])
+        for s in range(0, len(faces) if steps > 1 else 0, _FRONT_FACES):
+            tri = faces[s:s + _FRONT_FACES]
+            su = np.rint(spread(uv[tri, 0])).astype(np.int64)
+            sv = np.rint(spread(uv[tri, 1])).astype(np.int64)
+            ok = (su >= 0) & (su < w) & (sv >= 0) & (sv < h)
+            np.maximum.at(front, sv[ok] * w + su[ok], spread(depth[tri])[ok])
+        front = front.reshape(h, w)
         for _ in range(r + 2):
             empty = ~np.isfinite(front)
             if not (empty & self.mask).any():
