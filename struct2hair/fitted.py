@@ -7,7 +7,8 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
 1. **retrieval** (:func:`~struct2hair.retrieval.rank_hairstyles`): the library
    hairstyles whose projection through the fitted camera best matches the hair region
    and its orientation map, after a length-class filter;
-2. **guides**: the best few (scores within a margin of the best) regenerated at guide
+2. **guides**: the best few (scores within a margin of the best, of its texture and
+   within :data:`BLEND_LENGTH_RATIO` of its mean strand length) regenerated at guide
    resolution from their ``(family, seed, params)``, more guides for a better score;
 3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
    the image plane so that their silhouette fills the hair region, depth kept, roots
@@ -501,7 +502,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         Seed of the root assignment among winners and of extra roots.
     n_combine : int
         At most this many winners are combined, all of the best one's texture (curled
-        or not, :func:`~struct2hair.retrieval.is_curled`).
+        or not, :func:`~struct2hair.retrieval.is_curled`) and length (mean strand
+        lengths within :data:`BLEND_LENGTH_RATIO`).
     n_guides : int
         Guide strands over all winners.
     combine_margin : float
