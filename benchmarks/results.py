@@ -248,6 +248,7 @@ def run_constants(ctx: Context) -> str:
         camera,
         fitted,
         hair_region,
+        image_io,
         landmarks,
         orientation,
         pipeline,
@@ -397,6 +398,15 @@ def run_constants(ctx: Context) -> str:
          "photos (straight and wavy up to 0.14, the curly one 0.37)",
          "looked at once on the masked/ photos before the thresholds were set (curly ones "
          "0.38-0.44, straight ones 0.04-0.24); not varied on them"],
+        [f"`retrieval.CONTINUE_OCULAR` = {retrieval.CONTINUE_OCULAR}, `_TUCK_FULL_M` = "
+         f"{retrieval._TUCK_FULL_M}, `_BODY_CLOSE_SHARE` = {retrieval._BODY_CLOSE_SHARE}, "
+         f"`_BODY_BORDER_PX` = {retrieval._BODY_BORDER_PX}; `image_io._BAR_LINE_PX` = "
+         f"{image_io._BAR_LINE_PX}, `_BAR_LINE_SHARE` = {image_io._BAR_LINE_SHARE} (long hair "
+         "behind the shoulders: continuation reach, sweep ramp, person-mask closing; "
+         "letterbox bars)",
+         "the HairNet 1-2 and HairStep tuning photos (HairNet 2's ranking: reach 0.25, 0.5, "
+         "1.0 eye spans tried; its slanted bars fray 4 px); no bar on the tune set's renders",
+         "not tuned on the reported sets; the synthetic renders draw no body (unchanged)"],
         [f"`retrieval.UNSEEN_HAIR_WEIGHT` = {retrieval.UNSEEN_HAIR_WEIGHT} (prior that a hat "
          "is worn over hair)",
          "set on principle (a quarter of the score scale), then checked on 8 synthetic "

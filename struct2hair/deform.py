@@ -245,7 +245,7 @@ def _arc_weights(strands: Strands, ramp: float) -> np.ndarray:
 def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 3,
                    work_side: int = 256, root_ramp: float = 0.03,
                    sigma_eyes=(0.6, 0.4, 0.25), n_points: int = 160,
-                   max_shift_eyes: float = 1.5, unseen=None) -> tuple[Strands, dict]:
+                   max_shift_eyes: float = 1.5, unseen=None, body=None) -> tuple[Strands, dict]:
     """Warp ``strands`` so that their projection through ``camera`` fills ``region``.
 
     Parameters
@@ -275,6 +275,11 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
         Pixels a hat hides (:func:`~struct2hair.retrieval.rank_hairstyles`): outline
         points inside it or along it take no part in the correspondences, and the
         silhouette IoUs of ``info`` leave it out.
+    body : ndarray (H, W) of bool, optional
+        The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): the
+        hair behind it leaves the silhouette the warp matches to the region
+        (:class:`~struct2hair.retrieval.BodyOccluder`), so hair hanging down the back is
+        not pulled onto the hair beside the face.
 
     Returns
     -------
@@ -294,6 +299,7 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
     from .evaluation import mask_iou
     from .retrieval import (
         HeadOccluder,
+        _check_body,
         _check_region,
         _check_unseen,
         hair_silhouette,
@@ -315,7 +321,7 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
     def silhouette_iou(sil):
         return mask_iou(sil, small) if seen is None else mask_iou(sil & seen, small & seen)
 
-    occluder = HeadOccluder(head, camera, shape, scale)
+    occluder = HeadOccluder(head, camera, shape, scale, body=_check_body(body, target))
     lm = project_points(camera, head.landmarks)[0]
     eye_span = float(np.linalg.norm(lm[36] - lm[45]))
     pins = lm[list(PINNED_LANDMARKS)] * scale

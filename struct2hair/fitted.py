@@ -315,11 +315,13 @@ def hanging_limit_rows(allowed, head_mask, camera, head) -> np.ndarray:
 
 
 def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | None = None,
-                   snap_px: int | None = None, unseen=None) -> tuple[Strands, dict]:
+                   snap_px: int | None = None, unseen=None,
+                   body=None) -> tuple[Strands, dict]:
     """Cut every strand where it first shows over the portrait's background.
 
-    A point *shows* when the head does not hide it
-    (:class:`~struct2hair.retrieval.HeadOccluder`); it is over the background when it
+    A point *shows* when neither the head nor the body hides it
+    (:class:`~struct2hair.retrieval.HeadOccluder`, with ``body`` its
+    :class:`~struct2hair.retrieval.BodyOccluder`); it is over the background when it
     projects inside the image but outside the hair region dilated by ``band_px`` (the
     photo says nothing about hair beyond its frame).
     A point (not a root) that shows at most ``snap_px`` beyond that is first moved, in
@@ -330,7 +332,8 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     region shows within half the head's width of its column, and lower than the chin
     (:func:`hanging_limit_rows`): the photo would show such hair beside the neck or
     below the hair it ends with, so a retrieved hairstyle longer than the photo's hair
-    does not hang on behind the neck.
+    does not hang on behind the neck.  A point the body hides never hangs: the shoulders
+    hide the hair beside the neck too, and long hair behind them goes on down the back.
     Each strand keeps the points before its first point still over the background or
     hanging; a strand left with fewer than two points is dropped.
 
@@ -348,6 +351,10 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     unseen : ndarray (H, W), optional
         Pixels a hat hides: the photo shows no background there, so a point over them
         is kept like one over the region.
+    body : ndarray (H, W) of bool, optional
+        The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): hair
+        behind it (down the back, behind the shoulders) is hidden, not cut as spill;
+        hair in front of the chest outside the region is still cut.
 
     Returns
     -------
@@ -357,7 +364,7 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
         onto the region, "hanging": hidden points hanging below the photo's hair,
         "band_px": band}``.
     """
-    return _clip(strands, _clip_frame(camera, region, head, band_px, snap_px, unseen))
+    return _clip(strands, _clip_frame(camera, region, head, band_px, snap_px, unseen, body))
 
 
 @dataclass
@@ -384,10 +391,10 @@ class _ClipFrame:
         return self._nearest
 
 
-def _clip_frame(camera, region, head, band_px, snap_px, unseen) -> _ClipFrame:
+def _clip_frame(camera, region, head, band_px, snap_px, unseen, body=None) -> _ClipFrame:
     import cv2
 
-    from .retrieval import HeadOccluder, _check_region, _check_unseen
+    from .retrieval import HeadOccluder, _check_body, _check_region, _check_unseen
 
     mask = _check_region(region, camera)
     h, w = mask.shape
@@ -399,7 +406,7 @@ def _clip_frame(camera, region, head, band_px, snap_px, unseen) -> _ClipFrame:
     if band > 0:
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))
         allowed = cv2.dilate(allowed.astype(np.uint8), kernel) > 0
-    occluder = HeadOccluder(head, camera, (h, w), 1.0)
+    occluder = HeadOccluder(head, camera, (h, w), 1.0, body=_check_body(body, mask))
     limit = hanging_limit_rows(allowed, occluder.mask, camera, head) + band
     snap = default_snap_px(mask.shape) if snap_px is None else int(snap_px)
     return _ClipFrame(camera, head, allowed, occluder, limit, band, snap)
@@ -417,7 +424,9 @@ def _clip(strands: Strands, frame: _ClipFrame) -> tuple[Strands, dict]:
     # Point by point, in blocks that keep the temporaries small.
     for s in range(0, len(bad), _CLIP_POINTS):
         uv, depth = project_points(camera, strands.points[s:s + _CLIP_POINTS])
-        hidden = occluder.hidden(uv, depth)
+        by_head = occluder.hidden_by_head(uv, depth)
+        by_body = occluder.hidden_by_body(uv, depth)
+        hidden = by_head | by_body
         iu = np.round(uv[:, 0]).astype(np.int64)
         iv = np.round(uv[:, 1]).astype(np.int64)
         inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
@@ -426,7 +435,7 @@ def _clip(strands: Strands, frame: _ClipFrame) -> tuple[Strands, dict]:
         ok[inside] = allowed[iv[inside], iu[inside]]
         low = np.zeros_like(inside)
         low[inside] = iv[inside] > limit[iu[inside]]
-        hanging[s:s + _CLIP_POINTS] = hidden & low
+        hanging[s:s + _CLIP_POINTS] = by_head & ~by_body & low
         bad[s:s + _CLIP_POINTS] = (~hidden & ~ok) | hanging[s:s + _CLIP_POINTS]
     n = len(strands)
     begin, end = strands.offsets[:-1], strands.offsets[1:]
@@ -480,7 +489,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   cleanup: bool = False, hidden_weight: float = 0.0,
                   hidden_layer_m: float = 0.0, unseen=None, relax: bool = True,
                   orientation_weight: float = ORIENTATION_WEIGHT,
-                  curl_weight: float = CURL_WEIGHT, progress=None) -> FittedResult:
+                  curl_weight: float = CURL_WEIGHT, body=None, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -539,6 +548,11 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     curl_weight : float
         Weight of the curl prior in the ranking
         (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 is off.
+    body : ndarray (H, W) of bool, optional
+        The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): the
+        hair behind it is hidden in the ranking, the deformation and the clip
+        (:class:`~struct2hair.retrieval.BodyOccluder`), so long hair that falls behind
+        the shoulders is neither charged nor cut for it.  Default: the head alone.
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -564,7 +578,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                              confidence=confidence, hidden_weight=hidden_weight,
                              hidden_layer_m=hidden_layer_m, unseen=unseen,
                              orientation_weight=orientation_weight,
-                             curl_weight=curl_weight)
+                             curl_weight=curl_weight, body=body)
     best = ranked[0].score
     winners = [c for c in ranked[:int(n_combine)]
                if c.score - best <= combine_margin and _blendable(ranked[0], c)]
@@ -587,7 +601,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report("fitting", 0.5)
 
     t0 = time.perf_counter()
-    guides, deform_info = deform_strands(guides, camera, region, head, unseen=unseen)
+    guides, deform_info = deform_strands(guides, camera, region, head, unseen=unseen,
+                                         body=body)
     timings["deformation"] = time.perf_counter() - t0
     report("fitting", 0.7)
 
@@ -618,7 +633,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report("fitting", 0.9)
 
     t0 = time.perf_counter()
-    frame = _clip_frame(camera, region, head, band_px, None, unseen)
+    frame = _clip_frame(camera, region, head, band_px, None, unseen, body)
     strands, clip_report = _clip(strands, frame)
     strands, clip_report["refilled"] = _refill(strands, n_strands, grow, frame, head, seed)
     if cleanup and len(strands):
@@ -736,12 +751,24 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
+        from .hair_region import person_mask
+        from .image_io import padding_bars
+        from .retrieval import body_mask
+
+        # The body below the chin hides long hair hanging behind the shoulders; a
+        # letterbox bar shows nothing at all, like a hat.
+        unseen = padding_bars(image)
+        body = body_mask(person_mask(image), hair, camera, pipeline.head, unseen=unseen,
+                         image=image)
+        if region is not None and region.headwear is not None:
+            unseen |= region.headwear
+        unseen = unseen if unseen.any() else None
         fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
                                theta=field.theta, confidence=field.confidence,
                                n_strands=opts.n_strands, seed=opts.seed,
                                hidden_weight=hidden_weight, hidden_layer_m=hidden_layer_m,
                                orientation_weight=orientation_weight,
-                               unseen=None if region is None else region.headwear,
+                               unseen=unseen, body=body,
                                progress=clock.sub_progress("fitting"))
         height, width = hair.shape
         hsd = guides_hsd(fitted, opts.n_strokes, {

@@ -33,6 +33,7 @@ __all__ = [
     "auto_trimap",
     "detect_face_oval",
     "hair_region",
+    "person_mask",
 ]
 
 # Largest box handed to the KNN solver: its long side (pixels) and its area; larger
@@ -433,7 +434,31 @@ def _detect_face(img: np.ndarray) -> _Face:
     return best[1]
 
 
-def _person_mask(img: np.ndarray) -> np.ndarray:
+def person_mask(image) -> np.ndarray:
+    """The probability that each pixel shows the person (hair, face, body, clothes).
+
+    mediapipe's selfie segmentation (the general model, run at 256x256 and resized).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+        The portrait, RGB.
+
+    Returns
+    -------
+    ndarray, shape (H, W), float32
+        Values in [0, 1]; 0.5 is the person's outline.
+
+    Raises
+    ------
+    ImageError
+        If ``image`` is not an (H, W, 3) uint8 array.
+
+    References
+    ----------
+    Google (2021), *MediaPipe Selfie Segmentation* model card (the general model).
+    """
+    img = _check_image(image)
     result = _GRAPHS.process("selfie_segmentation", img)
     return np.clip(result.segmentation_mask, 0.0, 1.0).astype(np.float32)
 
@@ -606,7 +631,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
     oval = np.zeros((h, w), np.uint8)
     cv2.fillPoly(oval, [np.round(face.oval).astype(np.int32)], 1)
     oval = oval.astype(bool)
-    person = _main_person(_person_mask(img) > 0.5, oval)
+    person = _main_person(person_mask(img) > 0.5, oval)
     vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
     # Unit vectors of the face frame: "up" from chin to forehead, "side" across.
     up = (face.top - face.chin) / fh

@@ -34,6 +34,7 @@ __all__ = [
     "load_trimap",
     "load_mask",
     "mask_to_trimap",
+    "padding_bars",
 ]
 
 DEFAULT_MAX_PIXELS = 40_000_000
@@ -438,3 +439,79 @@ def mask_to_trimap(mask, band_px: int | None = None) -> np.ndarray:
     trimap[maybe | partial] = TRIMAP_UNKNOWN
     trimap[sure] = TRIMAP_HAIR
     return trimap
+
+
+#: A padding bar is one colour: every channel within this many levels of the colour at
+#: the image's edge (JPEG ringing stays within a few).
+_BAR_TOLERANCE = 6
+#: The bar ends on a straight line (level, or slanted where the photo was rotated
+#: before padding): its extent from the edge, per column (row), fits a line within this
+#: many pixels at this share of the columns (rows); JPEG frays an edge by a few (HairNet
+#: 2's slanted bars: 4 px).  A plain background above a head is one colour too, but it
+#: ends on the head's curve, or nowhere beside it (no bar on the 38 tune-set renders).
+_BAR_LINE_PX, _BAR_LINE_SHARE = 4.0, 0.9
+#: A bar covers at least 1 % and at most 30 % of the image's side (mean extent).
+_BAR_MIN_SHARE, _BAR_MAX_SHARE = 0.01, 0.3
+
+
+def padding_bars(image) -> np.ndarray:
+    """The letterbox or pillarbox bars a photo was padded with, as a mask.
+
+    A bar is, at one image edge, the pixels of the edge's colour (within
+    :data:`_BAR_TOLERANCE` levels) reached from that edge along each column (row), when
+    those extents lie on one straight line (:data:`_BAR_LINE_PX`,
+    :data:`_BAR_LINE_SHARE`) and cover 1-30 % of that side.  The photo shows nothing
+    there: hair that a reconstruction hangs over a bar is neither confirmed nor refuted
+    (:func:`~struct2hair.retrieval.rank_hairstyles`' ``unseen``).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+        True on the bars; all False for a photo without.
+
+    Raises
+    ------
+    ImageError
+        If ``image`` is not an (H, W, 3) array.
+
+    Examples
+    --------
+    >>> img = np.random.default_rng(0).integers(0, 256, (100, 80, 3), dtype=np.uint8)
+    >>> img[:10] = 0
+    >>> m = padding_bars(img)
+    >>> int(m.sum()), bool(m[:10].all())
+    (800, True)
+    """
+    arr = np.asarray(image)
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise ImageError(f"the portrait must be an (H, W, 3) image, got shape {arr.shape}")
+    arr = arr.astype(np.int16)
+    h, w = arr.shape[:2]
+
+    def extent(lines: np.ndarray) -> np.ndarray | None:
+        """Bar extent per line across ``lines`` (n_deep, n_across, 3) from index 0."""
+        colour = np.median(lines[0], axis=0)
+        same = np.abs(lines - colour).max(axis=2) <= _BAR_TOLERANCE
+        depth = np.where(same.all(axis=0), len(lines), np.argmin(same, axis=0))
+        if not (_BAR_MIN_SHARE * len(lines) <= depth.mean() <= _BAR_MAX_SHARE * len(lines)):
+            return None
+        x = np.arange(len(depth), dtype=np.float64)
+        fit = np.polyval(np.polyfit(x, depth.astype(np.float64), 1), x)
+        if (np.abs(depth - fit) <= _BAR_LINE_PX).mean() < _BAR_LINE_SHARE:
+            return None
+        return np.minimum(depth, np.ceil(fit + _BAR_LINE_PX)).astype(np.int64)
+
+    out = np.zeros((h, w), bool)
+    rows, cols = np.arange(h)[:, None], np.arange(w)[None, :]
+    for lines, mark in ((arr, lambda e: rows < e[None, :]),
+                        (arr[::-1], lambda e: rows >= h - e[None, :]),
+                        (arr.transpose(1, 0, 2), lambda e: cols < e[:, None]),
+                        (arr.transpose(1, 0, 2)[::-1], lambda e: cols >= w - e[:, None])):
+        e = extent(lines)
+        if e is not None:
+            out |= mark(e)
+    return out

@@ -64,6 +64,7 @@ __all__ = [
     "FAMILY_DESCRIPTIONS",
     "LIBRARY_VERSION",
     "generate_hairstyle",
+    "body_centre",
     "sample_parameters",
     "build_library",
 ]
@@ -310,6 +311,14 @@ class _Frame:
         bottom = float(self.chin[1] - self.eye_y) - 0.015 * s
         self.face_mid = 0.5 * (top + bottom)
         self.face_half_height = 0.5 * (top - bottom)
+
+
+def body_centre(head) -> np.ndarray:
+    """Centre of the shoulder ellipsoid the library's long hair drapes over (metres,
+    head frame): 25 cm below and 9.5 cm behind the chin on an average head, the middle
+    of the shoulders between chest and back.  :class:`~struct2hair.retrieval.BodyOccluder`
+    puts the photo's body plane through it."""
+    return _Frame(head).body_centre.copy()
 
 
 def _ellipsoid_distance(p, centre, radii):

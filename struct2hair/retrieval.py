@@ -58,12 +58,17 @@ __all__ = [
     "build_retrieval_library",
     "default_retrieval_library",
     "HeadOccluder",
+    "BodyOccluder",
+    "body_mask",
     "hair_silhouette",
     "project_points",
     "unproject_points",
     "length_class",
     "rank_hairstyles",
     "regenerate",
+    "TUCK_SIDES",
+    "tuck_behind_shoulders",
+    "CONTINUE_OCULAR",
     "photo_curliness",
     "is_curled",
     "CURL_INCOHERENCE",
@@ -343,6 +348,10 @@ class HeadOccluder:
         ``(height, width)`` of the raster, in pixels of ``scale``-scaled image space.
     scale : float
         Raster pixels per image pixel.
+    body : ndarray (H, W) of bool, optional
+        The photo's body below the chin at full image size (:func:`body_mask`): the hair
+        behind it is hidden too (:class:`BodyOccluder`, :attr:`body`).  Default: the
+        head alone.
 
     Notes
     -----
@@ -351,7 +360,7 @@ class HeadOccluder:
     per pixel is the largest depth of the head's triangles drawn there.
     """
 
-    def __init__(self, head, camera, shape, scale: float = 1.0):
+    def __init__(self, head, camera, shape, scale: float = 1.0, body=None):
         import cv2
 
         self.shape = (int(shape[0]), int(shape[1]))
@@ -384,14 +393,200 @@ class HeadOccluder:
             grown = grey_dilation(np.where(np.isfinite(front), front, -1e9), size=3)
             front = np.where(empty & (grown > -1e8), grown, front)
         self.front_depth = np.where(np.isfinite(front), front, -np.inf)
+        #: The body's occluder on the same raster (None without a body).
+        self.body = (None if body is None else
+                     BodyOccluder(body, head, camera, self.shape, self.scale, self.mask))
 
-    def hidden(self, uv_scaled: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    def hidden_by_head(self, uv_scaled: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Which points (raster coordinates, depths in metres) the head hides."""
         iu = np.clip(np.round(uv_scaled[:, 0]).astype(np.int64), 0, self.shape[1] - 1)
         iv = np.clip(np.round(uv_scaled[:, 1]).astype(np.int64), 0, self.shape[0] - 1)
         inside = ((uv_scaled[:, 0] >= 0) & (uv_scaled[:, 0] < self.shape[1])
                   & (uv_scaled[:, 1] >= 0) & (uv_scaled[:, 1] < self.shape[0]))
         return inside & self.mask[iv, iu] & (depth < self.front_depth[iv, iu] - 0.003)
+
+    def hidden_by_body(self, uv_scaled: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Which points the body hides (none without a body)."""
+        if self.body is None:
+            return np.zeros(len(depth), bool)
+        return self.body.hidden(uv_scaled, depth)
+
+    def hidden(self, uv_scaled: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Which points (raster coordinates, depths in metres) the head or the body hides."""
+        out = self.hidden_by_head(uv_scaled, depth)
+        if self.body is not None:
+            out |= self.body.hidden(uv_scaled, depth)
+        return out
+
+
+#: The least share of a raster pixel the body must cover to hide the hair behind it
+#: (the full-size mask averaged down): the body's outline stays where the photo's is.
+_BODY_COVER = 0.5
+#: The person mask is closed by a disc of this share of the image's larger side, and
+#: its holes filled, before it becomes the body, and the body is opened by it at the end:
+#: the selfie segmentation leaves holes in patterned clothes and a few rows short of a
+#: letterbox bar (HairNet 2: a hole in the dress and 3-6 rows above the bar, where hair
+#: behind the body showed as spill), and a rim of blended pixels round the hair is left
+#: between the matte and a flat background (the synthetic renders).
+_BODY_CLOSE_SHARE = 0.015
+#: A background is flat when 90 % of its pixels lie within this many levels (every
+#: channel) of its median colour; a body pixel of that colour is background the person
+#: segmentation took for a body.  mediapipe draws shoulders below a rendered head's neck
+#: over the synthetic sets' one-colour backgrounds (up to 50,000 px at 512², full
+#: confidence below an afro); the real tuning photos' backgrounds spread 49-235 levels.
+_FLAT_BACKGROUND_LEVELS = 6
+
+
+def body_mask(person, region, camera, head, unseen=None, image=None) -> np.ndarray:
+    """The person's body in a portrait: what hides hair that hangs behind the shoulders.
+
+    The pixels of the person (``person`` at 0.5 or more) below the chin (landmark 8
+    projected through ``camera``) that are not hair: the neck, the shoulders, the chest
+    and the clothes.  Long hair that falls behind the shoulders ends, in the photo, where
+    it goes behind them; a hairstyle that hangs down the back projects over these pixels,
+    and is neither spill (the photo could not show it) nor a miss.  Only the depth test
+    of :class:`BodyOccluder` tells hair behind the body from hair in front of the chest.
+
+    Parameters
+    ----------
+    person : ndarray (H, W)
+        The person mask (probability, bool, or 0/255; :func:`~struct2hair.hair_region.person_mask`).
+    region : ndarray (H, W)
+        The hair region (bool, alpha or uint8).
+    camera : AffineCamera
+        The portrait's camera (its image size must be the masks').
+    head : Head
+    unseen : ndarray (H, W), optional
+        Pixels the photo does not show (letterbox bars, :func:`~struct2hair.image_io.padding_bars`):
+        the person goes on under them, so the gaps towards them are closed; they are
+        left out of the body.
+    image : ndarray (H, W, 3) uint8, optional
+        The portrait: over a flat background (:data:`_FLAT_BACKGROUND_LEVELS`) the
+        body's pixels of the background's colour are left out.
+
+    Returns
+    -------
+    ndarray (H, W) of bool
+
+    Raises
+    ------
+    InputError
+        If the masks' shapes differ or do not fit the camera.
+    NoHairError
+        If the region is empty.
+    """
+    from .masks import as_mask
+
+    hair = _check_region(region, camera)
+    p = np.asarray(person)
+    if p.shape != hair.shape:
+        raise InputError(f"the person mask is {p.shape[::-1]} px but the hair region is "
+                         f"{hair.shape[::-1]}")
+    import cv2
+    from scipy.ndimage import binary_fill_holes
+
+    p = (p >= 0.5) if p.dtype.kind == "f" else as_mask(p, hair.shape, what="the person mask")
+    off = (np.zeros_like(p) if unseen is None
+           else as_mask(unseen, hair.shape, what="the unseen mask"))
+    r = max(1, int(round(_BODY_CLOSE_SHARE * max(p.shape))))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    # Padded so that the closing does not eat the person where it meets the frame.
+    padded = cv2.copyMakeBorder((p | off).astype(np.uint8), r, r, r, r, cv2.BORDER_REPLICATE)
+    solid = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, disc)[r:-r, r:-r] > 0
+    solid = binary_fill_holes(solid) & ~off
+    chin_row = float(camera.project(head.landmarks[8:9])[0, 1])
+    below = np.arange(hair.shape[0])[:, None] > chin_row
+    body = solid & below & ~hair
+    if image is not None and body.any():
+        img = np.asarray(image)
+        if img.shape != hair.shape + (3,):
+            raise InputError(f"the image is {img.shape} but the hair region is {hair.shape}")
+        outside = ~p & ~off & ~hair
+        if outside.any():
+            colour = np.median(img[outside], axis=0)
+            spread = np.abs(img[outside].astype(np.int16) - colour).max(axis=1)
+            if np.percentile(spread, 90) <= _FLAT_BACKGROUND_LEVELS:
+                near = np.abs(img.astype(np.int16) - colour).max(axis=2)
+                body &= near > _FLAT_BACKGROUND_LEVELS
+    # Opened by the same disc: what is left between the matte's edge and the
+    # background (a rim of blended pixels round the hair) is no body.
+    return cv2.morphologyEx(body.astype(np.uint8), cv2.MORPH_OPEN, disc) > 0
+
+
+class BodyOccluder:
+    """The photo's body below the chin, hiding the hair that hangs behind it.
+
+    The photo gives the body's outline (:func:`body_mask`), not its depth; the body is
+    taken as the head frame's coronal plane (upright, facing the head's front) through
+    the middle of the shoulders: the centre of the library's shoulder ellipsoid,
+    :func:`~struct2hair.library.body_centre`, 9.5 cm behind the chin.  A hair point that
+    projects onto the body is hidden when it lies behind that plane (its head-frame
+    ``z`` is smaller): hair hanging down the back or behind the neck and the shoulders
+    (the library's drapes behind the shoulders lie 5-12 cm behind it) is hidden, while
+    hair falling in front of the shoulders over the chest (in front of the chest's
+    surface, 11 cm in front of the plane) stays visible and must match the photo's
+    region.  The plane is the body's, not the camera's: a camera looking down on the
+    shoulders still sees the hair on their front half.
+
+    Parameters
+    ----------
+    body : ndarray (H, W) of bool
+        The body at full image size (:func:`body_mask`).
+    head : Head
+    camera : AffineCamera
+    shape : (int, int)
+        ``(height, width)`` of the raster.
+    scale : float
+        Raster pixels per image pixel.
+    head_mask : ndarray of bool, shape ``shape``, optional
+        The head's silhouette on the raster: left out of the body, since the head mesh
+        (its neck included) hides what is behind it with its own depth.
+
+    References
+    ----------
+    Hu et al. 2015 and Chai et al. 2016 compare a candidate's projection with the hair
+    region where the hair is visible; the body's outline here follows Google (2021)'s
+    person segmentation (:func:`~struct2hair.hair_region.person_mask`).
+    """
+
+    def __init__(self, body, head, camera, shape, scale: float = 1.0, head_mask=None):
+        import cv2
+
+        from .library import body_centre
+
+        self.shape = (int(shape[0]), int(shape[1]))
+        full = np.asarray(body, bool)
+        if full.ndim != 2:
+            raise InputError(f"the body mask must be 2D, got shape {full.shape}")
+        size = getattr(camera, "image_size", None)
+        if size is not None and tuple(size) != (full.shape[1], full.shape[0]):
+            raise InputError(f"the camera is for a {size[0]}x{size[1]} image but the body "
+                             f"mask is {full.shape[1]}x{full.shape[0]}")
+        if full.shape == self.shape:
+            small = full.copy()
+        else:
+            small = cv2.resize(full.astype(np.float32), self.shape[::-1],
+                               interpolation=cv2.INTER_AREA) >= _BODY_COVER
+        if head_mask is not None:
+            small &= ~np.asarray(head_mask, bool)
+        self.mask = small
+        self.camera = camera
+        self.scale = float(scale)
+        #: Head-frame ``z`` (metres) of the body's plane.
+        self.plane_z = float(body_centre(head)[2])
+
+    def hidden(self, uv_scaled: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Which points (raster coordinates, depths in metres) the body hides.
+
+        A point beyond the frame counts as over the frame's nearest pixel: a body that
+        reaches the frame's edge goes on beyond it (long hair hangs past the bottom)."""
+        rows, cols = _raster_index(uv_scaled, self.shape)
+        on = self.mask[rows, cols]
+        out = np.zeros(len(depth), bool)
+        if on.any():
+            z = unproject_points(self.camera, uv_scaled[on] / self.scale, depth[on])[:, 2]
+            out[on] = z < self.plane_z
+        return out
 
 
 def _segments_of(points: np.ndarray, offsets: np.ndarray | None):
@@ -545,12 +740,119 @@ class Candidate:
     boundary: float
     orientation_deg: float
     length_class: int
+    #: Which side's long hair the variant sweeps behind the shoulders
+    #: (:data:`TUCK_SIDES`, :func:`tuck_behind_shoulders`).
+    tuck: str = "none"
 
     def to_dict(self) -> dict:
         return {"index": self.index, "family": self.family, "seed": self.seed,
                 "score": round(self.score, 4), "boundary": round(self.boundary, 4),
                 "orientation_deg": round(self.orientation_deg, 2),
-                "length_class": LENGTH_CLASSES[self.length_class]}
+                "length_class": LENGTH_CLASSES[self.length_class], "tuck": self.tuck}
+
+
+#: Variants of a long hairstyle :func:`tuck_behind_shoulders` makes: as grown, the
+#: hair of the person's right (head-frame ``x < 0``) or left side swept behind the
+#: shoulders, or both sides'.
+TUCK_SIDES = ("none", "right", "left", "both")
+#: The sweep starts at the chin and is whole this far below it (metres on an average
+#: head): on the tuning photos the shoulders' outline meets the hair 0-5 cm below the
+#: chin, higher than the library's shoulder ellipsoid (11 cm), and hair swept back only
+#: from the ellipsoid's top showed as a stripe in front of the shoulders (HairNet 2).
+_TUCK_FULL_M = 0.06
+
+
+def tuck_behind_shoulders(strands, head, side: str = "both"):
+    """The hairstyle with its long hair falling behind the shoulders instead of in front.
+
+    The library grows long hair straight down from the sides of the head; it meets the
+    shoulder ellipsoid in front of its ridge and slides down the chest
+    (:mod:`struct2hair.library`), while on many photos the hair goes behind the
+    shoulders and hangs down the back.  Here the points of the strands rooted on
+    ``side`` that hang below the chin in front of the body's middle plane (the coronal
+    plane through :func:`~struct2hair.library.body_centre`) are mirrored behind it,
+    by a smooth ramp from nothing at the chin to all of it :data:`_TUCK_FULL_M` below.
+    The ellipsoid is symmetric about that plane, so hair lying on the chest comes to
+    lie on the back.
+
+    Parameters
+    ----------
+    strands : Strands or ndarray (n_strands, n_points, 3)
+        Head frame, metres, root first.
+    head : Head
+    side : str
+        One of :data:`TUCK_SIDES` ("none" returns the strands unchanged).
+
+    Returns
+    -------
+    Strands or ndarray
+        Of the input's type; the roots and every point above the ramp unchanged, no
+        moved point closer than 1 mm to the head.
+
+    Raises
+    ------
+    InputError
+        For an unknown ``side``.
+
+    References
+    ----------
+    Hu et al. 2015 combine and deform retrieved hairstyles to fit the photo; this is one
+    such deformation, in 3D, for the part of the hair the photo cannot see.
+    """
+    from .library import _Frame
+
+    if side not in TUCK_SIDES:
+        raise InputError(f"side must be one of {TUCK_SIDES}, got {side!r}")
+    is_strands = isinstance(strands, Strands)
+    if side == "none":
+        return strands
+    if is_strands:
+        pts = strands.points.astype(np.float64, copy=True)
+        owner = np.repeat(np.arange(len(strands)), strands.counts)
+        root_x = pts[strands.offsets[:-1], 0][owner]
+        is_root = np.zeros(len(pts), bool)
+        is_root[strands.offsets[:-1]] = True
+    else:
+        arr = np.asarray(strands, np.float64)
+        if arr.ndim != 3 or arr.shape[-1] != 3:
+            raise InputError(f"strands must be a Strands or an (n, points, 3) array, got "
+                             f"shape {arr.shape}")
+        pts = arr.reshape(-1, 3).copy()
+        root_x = np.repeat(arr[:, 0, 0], arr.shape[1])
+        is_root = np.zeros(arr.shape[:2], bool)
+        is_root[:, 0] = True
+        is_root = is_root.reshape(-1)
+    frame = _Frame(head)
+    centre_x = float(frame.centre[0])
+    plane_z = float(frame.body_centre[2])
+    start = float(frame.chin[1])
+    full = start - _TUCK_FULL_M * frame.scale
+    mine = {"right": root_x < centre_x, "left": root_x >= centre_x,
+            "both": np.ones(len(pts), bool)}[side]
+    t = np.clip((start - pts[:, 1]) / max(start - full, 1e-6), 0.0, 1.0)
+    ramp = t * t * (3.0 - 2.0 * t)
+    move = mine & ~is_root & (ramp > 0) & (pts[:, 2] > plane_z)
+    if move.any():
+        pts[move, 2] -= 2.0 * ramp[move] * (pts[move, 2] - plane_z)
+        pts[move] = head.push_outside(pts[move], margin=0.001)
+    if is_strands:
+        return Strands(pts.astype(strands.points.dtype), strands.offsets.copy())
+    return pts.reshape(arr.shape).astype(np.asarray(strands).dtype)
+
+
+def _tucks(points: np.ndarray, head) -> tuple[str, ...]:
+    """The :data:`TUCK_SIDES` variants of one library hairstyle (n_strands, n_points, 3)
+    that differ from it: none for a hairstyle with no hair in front of the body's plane
+    below the chin."""
+    from .library import _Frame
+
+    frame = _Frame(head)
+    start = float(frame.chin[1])
+    low = (points[:, 1:, 1] < start) & (points[:, 1:, 2] > frame.body_centre[2])
+    right = points[:, 0, 0] < frame.centre[0]
+    sides = [s for s, has in (("right", low[right].any()), ("left", low[~right].any()))
+             if has]
+    return ("none",) + (tuple(sides) + ("both",) if len(sides) == 2 else tuple(sides))
 
 
 def _boundary(mask: np.ndarray) -> np.ndarray:
@@ -690,7 +992,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
                     n_fine: int = 40, hidden_weight: float = 0.0,
                     hidden_layer_m: float = 0.0, unseen=None,
-                    curl_weight: float = CURL_WEIGHT) -> list[Candidate]:
+                    curl_weight: float = CURL_WEIGHT, body=None) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -740,6 +1042,12 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         probability that the photo's hair is curled (:func:`photo_curliness`) is charged
         to every candidate that grows no curls (:func:`is_curled`), in both passes.  0 is
         off.
+    body : ndarray (H, W) of bool, optional
+        The photo's body below the chin (:func:`body_mask`): a candidate's hair behind
+        it (:class:`BodyOccluder`: down the back, behind the neck and the shoulders)
+        leaves the candidate's silhouette, so it is neither spill nor a miss, while its
+        hair in front of the chest still has to match the region.  Default: the head
+        alone hides hair.
 
     Returns
     -------
@@ -777,23 +1085,59 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         curl = (curled, float(curl_weight))
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
-    coarse = _score(library, range(len(library)), head, camera, target, (None, None),
-                    max(32, work_side // 2), orientation_weight, prior, unseen, curl)
+    body = _check_body(body, target)
+    items = [(i, "none") for i in range(len(library))]
+    if body is not None and _meets_body(target, body, head, camera, max(32, work_side // 2)):
+        # Where the photo's hair meets the body, long hair may fall behind the shoulders
+        # as well as in front: each long hairstyle is ranked in its swept-back variants
+        # too.  (Not otherwise: without hair to hide, a variant ties with its hairstyle.)
+        items += [(i, t) for i in range(len(library))
+                  for t in _tucks(library.points[i], head)[1:]]
+    coarse = _score(library, items, head, camera, target, (None, None),
+                    max(32, work_side // 2), orientation_weight, prior, unseen, curl, body)
     target_class = coarse.pop("target_class")
-    classes = {c.index: c.length_class for c in coarse["candidates"]}
+    classes = {(c.index, c.tuck): c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
             if abs(c.length_class - target_class) <= length_tolerance]
-    chosen = sorted(near or coarse["candidates"], key=lambda c: (c.score, c.index))
-    fine_ids = [c.index for c in chosen[:max(1, int(n_fine))]]
+    chosen = sorted(near or coarse["candidates"], key=_rank_key)
+    fine_ids = [(c.index, c.tuck) for c in chosen[:max(1, int(n_fine))]]
     fine = _score(library, fine_ids, head, camera, target, photo, work_side,
-                  orientation_weight, prior, unseen, curl)["candidates"]
+                  orientation_weight, prior, unseen, curl, body)["candidates"]
     for c in fine:  # the length class of the coarse pass decided the filter
-        c.length_class = classes[c.index]
+        c.length_class = classes[(c.index, c.tuck)]
     rest = [c for c in chosen[len(fine_ids):]]
     worst = max((c.score for c in fine), default=0.0)
     for c in rest:  # keep the order: unrefined ones rank after every refined one
         c.score = worst + c.score
-    return sorted(fine, key=lambda c: (c.score, c.index)) + rest
+    return sorted(fine, key=_rank_key) + rest
+
+
+def _work_raster(target: np.ndarray, work_side: int):
+    """The region on the ranking's raster: ``(small mask, shape, scale)``."""
+    import cv2
+
+    h, w = target.shape
+    scale = float(work_side) / max(h, w)
+    shape = (max(8, int(round(h * scale))), max(8, int(round(w * scale))))
+    small = cv2.resize(target.astype(np.float32), shape[::-1], interpolation=cv2.INTER_AREA) > 0.5
+    if not small.any():
+        small = cv2.resize(target.astype(np.uint8), shape[::-1],
+                           interpolation=cv2.INTER_NEAREST) > 0
+    return small, shape, scale
+
+
+def _meets_body(target, body, head, camera, work_side: int) -> bool:
+    """Whether the region's outline runs along the body beside the head, on the raster
+    of ``work_side`` (:func:`_body_border`)."""
+    small, shape, scale = _work_raster(target, work_side)
+    occluder = HeadOccluder(head, camera, shape, scale, body=body)
+    return _body_border(_boundary(small), occluder) is not None
+
+
+def _rank_key(c: Candidate):
+    """Best score first; a tie goes to the lower library index, then to the hairstyle as
+    grown before its swept-back variants."""
+    return (c.score, c.index, TUCK_SIDES.index(c.tuck))
 
 
 def _hidden_length(points: np.ndarray, camera, occluder, head=None,
@@ -812,6 +1156,16 @@ def _hidden_length(points: np.ndarray, camera, occluder, head=None,
     hidden = hidden.reshape(n_str, n_pts)
     seg = np.linalg.norm(np.diff(points.astype(np.float64), axis=1), axis=2)
     return float((seg * (hidden[:, 1:] & hidden[:, :-1])).sum() / max(n_str, 1))
+
+
+def _check_body(body, target: np.ndarray) -> np.ndarray | None:
+    """``body`` as a bool mask of the region's size, without the region; None if empty."""
+    if body is None:
+        return None
+    from .masks import as_mask
+
+    mask = as_mask(body, target.shape, what="the body mask") & ~target
+    return mask if mask.any() else None
 
 
 def _check_unseen(unseen, target: np.ndarray) -> np.ndarray | None:
@@ -876,21 +1230,14 @@ def _visible_crown_pixels(head, camera, shape, scale):
     return _raster_index(uv[uv[:, 1] <= np.median(uv[:, 1])], shape)
 
 
-def _score(library, indices, head, camera, target, photo, work_side, orientation_weight,
-           prior=(0.0, 0.0), unseen=None, curl=None):
-    """Score ``indices``; ``prior`` is ``(hidden_weight, hidden_layer_m)``; ``unseen`` as
-    in :func:`rank_hairstyles`; ``curl`` is ``(probability the photo's hair is curled,
-    weight)`` or None."""
-    import cv2
-
-    h, w = target.shape
-    scale = float(work_side) / max(h, w)
-    shape = (max(8, int(round(h * scale))), max(8, int(round(w * scale))))
-    small = cv2.resize(target.astype(np.float32), shape[::-1], interpolation=cv2.INTER_AREA) > 0.5
-    if not small.any():
-        small = cv2.resize(target.astype(np.uint8), shape[::-1],
-                           interpolation=cv2.INTER_NEAREST) > 0
-    occluder = HeadOccluder(head, camera, shape, scale)
+def _score(library, items, head, camera, target, photo, work_side, orientation_weight,
+           prior=(0.0, 0.0), unseen=None, curl=None, body=None):
+    """Score ``items``, ``(library index, tuck side)`` pairs (:data:`TUCK_SIDES`);
+    ``prior`` is ``(hidden_weight, hidden_layer_m)``; ``unseen`` and
+    ``body`` as in :func:`rank_hairstyles`; ``curl`` is ``(probability the photo's hair is
+    curled, weight)`` or None."""
+    small, shape, scale = _work_raster(target, work_side)
+    occluder = HeadOccluder(head, camera, shape, scale, body=body)
     lm = camera.project(head.landmarks) * scale
     ocular = max(1e-6, float(np.linalg.norm(lm[36] - lm[45])))
     skip = unseen_band(unseen, shape, 2)
@@ -902,6 +1249,9 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
         raise NoHairError(f"the hair region has no outline at the {shape[1]}x{shape[0]} px "
                           "retrieval scale (too small to rank hairstyles against)")
     target_dist = _distance_to(target_edge)
+    # Where the region's outline runs along the body, the hair goes behind the body:
+    # there a candidate matches when its hair goes on behind the body, not when it ends.
+    border = _body_border(target_edge, occluder)
     theta, confidence = photo
     photo_theta = (None if theta is None else
                    _downsampled_orientation(theta, confidence, target, shape))
@@ -910,12 +1260,13 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
         crown = None  # no scalp root faces the camera: nothing to compare
     photo_crown = float(small[crown].mean()) if crown is not None else 0.0
     out = []
-    for i in indices:
+    for i, tuck in items:
+        points = tuck_behind_shoulders(library.points[i], head, tuck)
         if photo_theta is None:
-            mask, th = hair_silhouette(library.points[i], camera, shape, scale=scale,
+            mask, th = hair_silhouette(points, camera, shape, scale=scale,
                                        occluder=occluder), None
         else:
-            mask, th = hair_silhouette(library.points[i], camera, shape, scale=scale,
+            mask, th = hair_silhouette(points, camera, shape, scale=scale,
                                        occluder=occluder, with_orientation=True)
         edge = _boundary(mask)
         if skip is not None:
@@ -923,8 +1274,11 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
         if not edge.any():
             bd = float(np.hypot(*shape))
         else:
-            bd = 0.5 * (float(target_dist[edge].mean())
-                        + float(_distance_to(edge)[target_edge].mean()))
+            back = _distance_to(edge)
+            if border is not None:
+                back = np.where(border, _shortfall_behind(points, camera, occluder,
+                                                          ocular), back)
+            bd = 0.5 * (float(target_dist[edge].mean()) + float(back[target_edge].mean()))
         ang = 45.0  # no flow to compare: a neutral middle value
         if th is not None:
             both = np.isfinite(th) & np.isfinite(photo_theta) & small
@@ -939,7 +1293,7 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
             # costs as much as that share of 10 cm of unseen hair.
             bare = (max(0.0, photo_crown - float(mask[crown].mean()))
                     if crown is not None else 0.0)
-            hidden = prior[0] * (_hidden_length(library.points[i], camera, occluder, head,
+            hidden = prior[0] * (_hidden_length(points, camera, occluder, head,
                                                 prior[1]) / 0.1 + bare)
         if under_hat is not None:
             hidden += UNSEEN_HAIR_WEIGHT * float(1.0 - mask[under_hat].mean())
@@ -948,12 +1302,67 @@ def _score(library, indices, head, camera, target, photo, work_side, orientation
             hidden += 0.0 if is_curled(e["params"]) else weight * curled
         out.append(Candidate(int(i), e["family"], int(e["seed"]), dict(e["params"]),
                              bd / ocular + orientation_weight * ang / 90.0 + hidden,
-                             bd / ocular, ang, length_class(mask, lm)))
+                             bd / ocular, ang, length_class(mask, lm), tuck))
     return {"candidates": out, "target_class": length_class(small, lm)}
 
 
+#: The region's outline runs along the body where it lies within this many raster
+#: pixels of a body pixel (the two masks' outlines are drawn independently: the
+#: segmentation's and the matte's edges leave a pixel or two between them).
+_BODY_BORDER_PX = 2
+
+
+def _body_border(target_edge: np.ndarray, occluder: HeadOccluder) -> np.ndarray | None:
+    """The pixels of the region's outline along the body (None without a body there)."""
+    import cv2
+
+    if occluder.body is None or not occluder.body.mask.any():
+        return None
+    size = 2 * _BODY_BORDER_PX + 1
+    near = cv2.dilate(occluder.body.mask.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
+    border = target_edge & near
+    return border if border.any() else None
+
+
+#: Hair that goes behind the body where the region meets it hangs on behind it at least
+#: this many eye spans (about 9 cm on an average head) below that point: over the top of
+#: the shoulder and down behind it.  A candidate's shortfall from it (capped at it) is its
+#: outline distance at those pixels of the region's outline.  Tuned on HairNet 2 by
+#: ranking alone: with 0.25 and 0.5 eye spans the chin-length `side_part` hairstyles,
+#: swept back a few centimetres, still won; with 1.0 `shoulder_length` wins, the long
+#: families within 0.012 of it.
+CONTINUE_OCULAR = 1.0
+#: Columns either side (raster pixels) where the hair behind the body may hang.
+_CONTINUE_COLUMNS = 2
+
+
+def _shortfall_behind(points: np.ndarray, camera, occluder: HeadOccluder,
+                      ocular: float) -> np.ndarray:
+    """Per raster pixel, how far (pixels, downwards) the candidate's hair hidden by the
+    body falls short of reaching :data:`CONTINUE_OCULAR` eye spans below it, in its
+    column or :data:`_CONTINUE_COLUMNS` beside: at most that reach, where it has none
+    (a hairstyle that ends at the body pays as much as one a reach too short)."""
+    from scipy.ndimage import maximum_filter1d
+
+    flat = np.asarray(points, np.float64).reshape(-1, 3)
+    uv, depth = project_points(camera, flat)
+    uv *= occluder.scale
+    behind = occluder.hidden_by_body(uv, depth)
+    h, w = occluder.shape
+    lowest = np.full(w, -float(h))
+    if behind.any():
+        rows, cols = _raster_index(uv[behind], (h, w))
+        np.maximum.at(lowest, cols, rows.astype(np.float64))
+        lowest = maximum_filter1d(lowest, size=2 * _CONTINUE_COLUMNS + 1, mode="nearest")
+    reach = CONTINUE_OCULAR * ocular
+    # The photo cannot ask for hair below its frame.
+    need = np.minimum(np.arange(h, dtype=np.float64) + reach, h - 1)[:, None]
+    return np.clip(need - lowest[None, :], 0.0, reach).astype(np.float32)
+
+
 def regenerate(candidate: Candidate, head, *, n_strands: int, n_points: int = 100) -> Strands:
-    """Grow a ranked hairstyle again at ``n_strands`` strands of ``n_points`` points.
+    """Grow a ranked hairstyle again at ``n_strands`` strands of ``n_points`` points
+    (its long hair swept behind the shoulders as ``candidate.tuck`` says).
 
     Raises
     ------
@@ -969,4 +1378,4 @@ def regenerate(candidate: Candidate, head, *, n_strands: int, n_points: int = 10
                                         n_points=int(n_points))
     except Struct2HairError:
         raise
-    return strands
+    return tuck_behind_shoulders(strands, head, candidate.tuck)

@@ -413,7 +413,7 @@ def test_a_person_the_segmentation_loses_is_no_hair_not_bald(synthetic_bob, monk
     from struct2hair.pipeline import Pipeline
 
     image, _, _ = synthetic_bob
-    monkeypatch.setattr(module, "_person_mask",
+    monkeypatch.setattr(module, "person_mask",
                         lambda img: np.zeros(img.shape[:2], np.float32))
     with pytest.raises(NoHairError, match="could not be told from the background") as info:
         hair_region(image)

@@ -1,0 +1,201 @@
+"""The body below the chin hides long hair hanging behind the shoulders, not hair in
+front of the chest: in the ranking, the deformation's silhouette and the clip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from struct2hair.errors import InputError
+from struct2hair.eval_set import eval_camera
+from struct2hair.fitted import clip_to_region
+from struct2hair.image_io import padding_bars
+from struct2hair.library import body_centre
+from struct2hair.retrieval import (
+    BodyOccluder,
+    HeadOccluder,
+    body_mask,
+    build_retrieval_library,
+    hair_silhouette,
+    project_points,
+    rank_hairstyles,
+    tuck_behind_shoulders,
+)
+from struct2hair.strands import Strands
+
+SIDE = 256
+
+
+@pytest.fixture(scope="module")
+def library(diffusion_head):
+    """Two long straight and two chin-length side-parted hairstyles."""
+    return build_retrieval_library(diffusion_head, count=4, n_strands=200, n_points=20,
+                                   families=("long_straight", "side_part"), progress=False)
+
+
+def _person(camera, head, shape):
+    """A person's body drawn below the chin: shoulders as wide as the frame from a
+    third of an eye span below the chin down, and the neck between."""
+    chin = project_points(camera, head.landmarks[8:9])[0][0]
+    rows = np.arange(shape[0])[:, None]
+    cols = np.arange(shape[1])[None, :]
+    eye = float(np.linalg.norm(np.subtract(*camera.project(head.landmarks[[36, 45]]))))
+    shoulders = rows > chin[1] + 0.35 * eye
+    neck = (rows > chin[1]) & (np.abs(cols - chin[0]) < 0.6 * eye)
+    return shoulders | neck
+
+
+def _drawn_body(camera, head, shape, region):
+    """The body of :func:`_person` as the selfie segmentation gives it (the hair the
+    photo shows in front of it included), through :func:`body_mask`."""
+    person = (_person(camera, head, shape) | region).astype(np.float32)
+    return body_mask(person, region, camera, head)
+
+
+def _long_portrait(library, head, camera):
+    """The region a long hairstyle swept behind the shoulders shows above a body."""
+    long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
+    truth = tuck_behind_shoulders(library.points[long_i], head, "both")
+    shape = (SIDE, SIDE)
+    # The hair's own silhouette with the head hiding what is behind it, then the body
+    # drawn and the hair it hides taken off the region.
+    behind = _person(camera, head, shape)
+    chin_row = project_points(camera, head.landmarks[8:9])[0][0, 1]
+    behind &= np.arange(shape[0])[:, None] > chin_row
+    region = hair_silhouette(truth, camera, shape,
+                             occluder=HeadOccluder(head, camera, shape, body=behind))
+    body = _drawn_body(camera, head, shape, region)
+    return long_i, region, body
+
+
+def test_body_occluder_hides_hair_behind_the_body_plane_only(diffusion_head):
+    """On the body's pixels, a point behind the plane through the shoulders' middle is
+    hidden and one in front of the chest is not; above the chin nothing is."""
+    camera = eval_camera(SIDE)
+    body = np.zeros((SIDE, SIDE), bool)
+    chin_row = int(np.ceil(camera.project(diffusion_head.landmarks[8:9])[0, 1]))
+    body[chin_row + 1:] = True
+    occ = BodyOccluder(body, diffusion_head, camera, (SIDE, SIDE))
+    plane_z = body_centre(diffusion_head)[2]
+    y_low = diffusion_head.landmarks[8, 1] - 0.15
+    pts = np.array([[0.12, y_low, plane_z - 0.06],    # down the back
+                    [0.12, y_low, plane_z + 0.12],    # over the chest
+                    [0.12, 0.05, plane_z - 0.06]])    # beside the head, above the chin
+    uv, depth = project_points(camera, pts)
+    assert occ.hidden(uv, depth).tolist() == [True, False, False]
+    # The plane is the body's: a camera looking down on the shoulders gives the same.
+    tilted = eval_camera(SIDE, pitch_deg=15.0)
+    occ = BodyOccluder(np.ones((SIDE, SIDE), bool), diffusion_head, tilted, (SIDE, SIDE))
+    uv, depth = project_points(tilted, pts[:2])
+    assert occ.hidden(uv, depth).tolist() == [True, False]
+    with pytest.raises(InputError, match="camera is for a 256x256"):
+        BodyOccluder(np.ones((10, 10), bool), diffusion_head, camera, (10, 10))
+
+
+def test_body_mask_is_the_person_below_the_chin_without_the_hair(diffusion_head):
+    camera = eval_camera(SIDE)
+    region = np.zeros((SIDE, SIDE), bool)
+    region[60:200, 40:70] = True
+    body = body_mask(np.ones((SIDE, SIDE), np.float32), region, camera, diffusion_head)
+    chin_row = camera.project(diffusion_head.landmarks[8:9])[0, 1]
+    rows = np.flatnonzero(body.any(axis=1))
+    assert rows.min() > chin_row and rows.max() == SIDE - 1
+    assert not (body & region).any()
+    with pytest.raises(InputError, match="person mask"):
+        body_mask(np.ones((10, 10)), region, camera, diffusion_head)
+    # Over a flat background, a "body" of the background's colour is the segmentation's
+    # guess below a rendered neck, not a body; clothes of another colour stay.
+    image = np.full((SIDE, SIDE, 3), (150, 200, 160), np.uint8)
+    image[region] = (60, 40, 20)
+    person = np.zeros((SIDE, SIDE), np.float32)
+    person[int(chin_row) + 20:] = 1.0
+    assert not body_mask(person, region, camera, diffusion_head, image=image).any()
+    image[int(chin_row) + 20:, 150:] = (30, 30, 120)
+    clothes = body_mask(person, region, camera, diffusion_head, image=image)
+    assert clothes[int(chin_row) + 30:, 160:].all() and not clothes[:, :140].any()
+
+
+def test_tuck_moves_only_the_hair_below_the_chin_behind_the_plane(library, diffusion_head):
+    long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
+    pts = library.points[long_i]
+    tucked = tuck_behind_shoulders(pts, diffusion_head, "both")
+    chin = diffusion_head.landmarks[8, 1]
+    plane_z = body_centre(diffusion_head)[2]
+    np.testing.assert_array_equal(tucked[:, 0], pts[:, 0])       # roots
+    above = pts[..., 1] > chin
+    np.testing.assert_array_equal(tucked[above], pts[above])
+    deep = pts[..., 1] < chin - 0.08
+    assert (pts[deep][:, 2] > plane_z).mean() > 0.2               # the library's front drape
+    assert (tucked[deep][:, 2] <= plane_z + 1e-6).all()
+    right = tuck_behind_shoulders(pts, diffusion_head, "right")
+    left_side = pts[:, 0, 0] >= 0.0
+    np.testing.assert_array_equal(right[left_side], pts[left_side])
+    assert tuck_behind_shoulders(pts, diffusion_head, "none") is pts
+    with pytest.raises(InputError, match="side must be one of"):
+        tuck_behind_shoulders(pts, diffusion_head, "front")
+
+
+def test_long_candidate_is_not_charged_for_hair_behind_the_body(library, diffusion_head):
+    """A portrait of long hair falling behind the shoulders onto a drawn body: with the
+    body, its own hairstyle swept back is the best match and its outline distance
+    is a fraction of what the head alone charges it; the chin-length hairstyles, which
+    end where the region meets the body, rank below it."""
+    camera = eval_camera(SIDE)
+    long_i, region, body = _long_portrait(library, diffusion_head, camera)
+    with_body = rank_hairstyles(library, diffusion_head, camera, region, body=body)
+    head_only = rank_hairstyles(library, diffusion_head, camera, region)
+    assert (with_body[0].index, with_body[0].tuck) == (long_i, "both")
+    assert with_body[0].family == "long_straight"
+    plain = next(c for c in head_only if c.index == long_i)
+    assert with_body[0].boundary < 0.5 * plain.boundary
+    short = min(c.score for c in with_body if c.family == "side_part")
+    assert short > with_body[0].score
+    # Without a body no swept-back variant is ranked: the synthetic set is unchanged.
+    assert {c.tuck for c in head_only} == {"none"}
+
+
+def test_clip_keeps_hair_behind_the_body_and_cuts_hair_over_the_chest(diffusion_head):
+    """Two strands hang from beside the jaw, through the region, down over the body:
+    the one behind the shoulders' plane stays whole with the body given (and is cut
+    without it), the one in front of the chest is cut where it leaves the region."""
+    camera = eval_camera(SIDE)
+    chin = diffusion_head.landmarks[8, 1]
+    plane_z = body_centre(diffusion_head)[2]
+    y = chin + 0.01 - np.linspace(0.0, 0.2, 30)
+    behind = np.column_stack([np.full(30, 0.09), y, np.where(y > chin - 0.04, 0.0,
+                                                             plane_z - 0.07)])
+    front = behind.copy()
+    front[y <= chin - 0.04, 2] = plane_z + 0.14
+    strands = Strands.from_array(np.stack([behind, front]).astype(np.float32))
+    uv = project_points(camera, behind)[0]
+    person = _person(camera, diffusion_head, (SIDE, SIDE))
+    shoulder_row = int(np.flatnonzero(person.all(axis=1))[0])
+    region = np.zeros((SIDE, SIDE), bool)
+    cols = slice(int(uv[:, 0].min()) - 4, int(uv[:, 0].max()) + 5)
+    region[int(uv[:, 1].min()) - 3:shoulder_row + 2, cols] = True
+    body = _drawn_body(camera, diffusion_head, (SIDE, SIDE), region)
+    kept, _ = clip_to_region(strands, camera, region, diffusion_head, body=body, snap_px=0)
+    cut, _ = clip_to_region(strands, camera, region, diffusion_head, snap_px=0)
+    # The region's last rows hold a point or two of each strand, or none (rounding).
+    inside = int(np.count_nonzero(np.round(uv[:, 1]) < shoulder_row + 2))
+    assert 2 <= inside < 20
+    assert kept.counts[0] == 30 and abs(int(kept.counts[1]) - inside) <= 1
+    assert np.all(np.abs(cut.counts - inside) <= 1)
+    # The back strand kept is the hair as it was, not moved.
+    np.testing.assert_allclose(kept.points[:30], behind, atol=1e-6)
+
+
+def test_padding_bars_finds_a_letterbox_not_a_plain_background():
+    rng = np.random.default_rng(4)
+    photo = rng.integers(0, 256, (120, 100, 3), dtype=np.uint8)
+    boxed = photo.copy()
+    boxed[:12] = 0
+    boxed[-9:] = 0
+    bars = padding_bars(boxed)
+    assert bars[:12].all() and bars[-9:].all() and not bars[12:-9].any()
+    assert not padding_bars(photo).any()
+    # A plain background round a head (a disc): one colour, but no straight edge.
+    plain = np.full((120, 100, 3), 200, np.uint8)
+    yy, xx = np.mgrid[:120, :100]
+    plain[(yy - 70) ** 2 + (xx - 50) ** 2 < 40 ** 2] = (90, 60, 40)
+    assert not padding_bars(plain).any()
