@@ -24,8 +24,9 @@ automatic-region front and side too).
 ``real`` runs both methods on the package sample portraits and, when present, on the
 portraits in ``$STRUCT2HAIR_SHARED/portraits`` (default ``../shared`` beside the
 repository; skipped when absent), scored against the hand-made hair masks where there
-are some, and writes a contact sheet (portrait | fitted front | fitted side | thesis
-front | thesis side).
+are some (and, as "IoU past the body", with the hair the photo's body hides taken out
+of the render, which draws the head alone), and writes a contact sheet (portrait |
+fitted front | fitted side | thesis front | thesis side).
 
 ``speed`` times 512² → 10,000 strands end to end for both methods in one process (best
 of 3 after a warm-up).
@@ -324,6 +325,32 @@ def _real_portraits():
     return out
 
 
+def _past_the_body(strands, camera, image, region, head):
+    """The strands as the camera sees them past the photo's body: every run of points
+    the body hides (:class:`~struct2hair.retrieval.BodyOccluder`) taken out, since the
+    renderer draws the head alone and hair hanging down the back would show as spill."""
+    from struct2hair.hair_region import person_mask
+    from struct2hair.image_io import padding_bars
+    from struct2hair.retrieval import HeadOccluder, body_mask, project_points
+    from struct2hair.strands import Strands
+
+    body = body_mask(person_mask(image), region, camera, head, unseen=padding_bars(image),
+                     image=image)
+    if not body.any() or len(strands) == 0:
+        return strands
+    occluder = HeadOccluder(head, camera, body.shape, 1.0, body=body)
+    uv, depth = project_points(camera, strands.points)
+    idx = np.flatnonzero(~occluder.hidden_by_body(uv, depth))
+    if idx.size < 2:
+        return Strands(strands.points[:0], np.zeros(1, np.int64))
+    owner = np.repeat(np.arange(len(strands)), strands.counts)[idx]
+    new = np.ones(idx.size, bool)
+    new[1:] = (np.diff(idx) > 1) | (owner[1:] != owner[:-1])
+    starts = np.flatnonzero(new)
+    runs = Strands(strands.points[idx], np.append(starts, idx.size))
+    return runs.subset(np.flatnonzero(runs.counts >= 2))
+
+
 def run_real(args) -> None:
     from struct2hair.errors import Struct2HairError
     from struct2hair.eval_set import hair_region_mask
@@ -345,7 +372,8 @@ def run_real(args) -> None:
             try:
                 res = pipe.run(image)
             except Struct2HairError as exc:
-                rows.append([name, method, None, None, None, None, f"failed: {exc.code}"])
+                rows.append([name, method, None, None, None, None, None,
+                             f"failed: {exc.code}"])
                 tiles += [np.full((64, 64, 3), 255, np.uint8)] * 2
                 continue
             shown = hair_region_mask(render_ground_truth(res.strands, res.camera.P,
@@ -353,7 +381,11 @@ def run_real(args) -> None:
             auto = res.region.mask.astype(bool)
             ref = hand if hand is not None else auto
             precision, recall = mask_precision_recall(ref, shown)
-            rows.append([name, method, mask_iou(ref, shown), precision, recall,
+            past = hair_region_mask(render_ground_truth(
+                _past_the_body(res.strands, res.camera, image, auto, head), res.camera.P,
+                image.shape[:2], head=head).mask)
+            rows.append([name, method, mask_iou(ref, shown), mask_iou(ref, past), precision,
+                         recall,
                          "hand mask" if hand is not None else "own auto region",
                          f"{res.timings['total']:.1f} s"
                          + (f"; auto region IoU vs hand {mask_iou(hand, auto):.2f}"
@@ -363,8 +395,8 @@ def run_real(args) -> None:
                                  res.hair_color)
             tiles += [_label(f, f"{method} front"), _label(s, f"{method} side")]
         grid.append(tiles)
-    lines = ["| portrait | method | IoU | precision | recall | reference | notes |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| portrait | method | IoU | IoU past the body | precision | recall | reference "
+             "| notes |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(x) if isinstance(x, float) else str(x)
                                        for x in r) + " |")
