@@ -333,7 +333,10 @@ def clip_to_region(strands: Strands, camera, region, head, *, band_px: int | Non
     (:func:`hanging_limit_rows`): the photo would show such hair beside the neck or
     below the hair it ends with, so a retrieved hairstyle longer than the photo's hair
     does not hang on behind the neck.  A point the body hides never hangs: the shoulders
-    hide the hair beside the neck too, and long hair behind them goes on down the back.
+    hide the hair beside the neck too, and long hair behind them goes on down the back;
+    where the region meets the body (the photo's hair goes behind it), the body's rows
+    count as hair beside the neck for the limit, so the hair behind the neck goes on
+    down with it.
     Each strand keeps the points before its first point still over the background or
     hanging; a strand left with fewer than two points is dropped.
 
@@ -394,7 +397,14 @@ class _ClipFrame:
 def _clip_frame(camera, region, head, band_px, snap_px, unseen, body=None) -> _ClipFrame:
     import cv2
 
-    from .retrieval import HeadOccluder, _check_body, _check_region, _check_unseen
+    from .retrieval import (
+        HeadOccluder,
+        _body_border,
+        _boundary,
+        _check_body,
+        _check_region,
+        _check_unseen,
+    )
 
     mask = _check_region(region, camera)
     h, w = mask.shape
@@ -407,7 +417,12 @@ def _clip_frame(camera, region, head, band_px, snap_px, unseen, body=None) -> _C
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))
         allowed = cv2.dilate(allowed.astype(np.uint8), kernel) > 0
     occluder = HeadOccluder(head, camera, (h, w), 1.0, body=_check_body(body, mask))
-    limit = hanging_limit_rows(allowed, occluder.mask, camera, head) + band
+    reach = allowed
+    if occluder.body is not None and _body_border(_boundary(mask), occluder) is not None:
+        # The photo's hair goes behind the shoulders beside the neck: the hair behind
+        # the neck may hang as low as the body hides it.
+        reach = allowed | occluder.body.mask
+    limit = hanging_limit_rows(reach, occluder.mask, camera, head) + band
     snap = default_snap_px(mask.shape) if snap_px is None else int(snap_px)
     return _ClipFrame(camera, head, allowed, occluder, limit, band, snap)
 

@@ -199,3 +199,19 @@ def test_padding_bars_finds_a_letterbox_not_a_plain_background():
     yy, xx = np.mgrid[:120, :100]
     plain[(yy - 70) ** 2 + (xx - 50) ** 2 < 40 ** 2] = (90, 60, 40)
     assert not padding_bars(plain).any()
+
+
+def test_hair_behind_the_neck_goes_on_down_where_the_photo_hair_goes_behind_the_body(
+        library, diffusion_head):
+    """Where the photo's hair goes behind the shoulders, a strand hanging behind the
+    neck below the hair beside it is not cut as hanging; with the head alone it is."""
+    camera = eval_camera(SIDE)
+    _, region, body = _long_portrait(library, diffusion_head, camera)
+    chin = diffusion_head.landmarks[8, 1]
+    y = np.linspace(chin + 0.05, chin - 0.105, 25)
+    neck = np.column_stack([np.zeros(25), y, np.full(25, -0.07)]).astype(np.float32)
+    strands = Strands.from_array(neck[None])
+    kept, info = clip_to_region(strands, camera, region, diffusion_head, body=body)
+    cut, info_cut = clip_to_region(strands, camera, region, diffusion_head)
+    assert kept.counts.tolist() == [25] and info["hanging"] == 0
+    assert info_cut["hanging"] > 0 and cut.counts.sum() < 25
