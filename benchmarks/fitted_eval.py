@@ -325,39 +325,14 @@ def _real_portraits():
     return out
 
 
-def _past_the_body(strands, camera, image, region, head):
-    """The strands as the camera sees them past the photo's body: every run of points
-    the body hides (:class:`~struct2hair.retrieval.BodyOccluder`) taken out, since the
-    renderer draws the head alone and hair hanging down the back would show as spill."""
-    from struct2hair.hair_region import person_mask
-    from struct2hair.image_io import padding_bars
-    from struct2hair.retrieval import HeadOccluder, body_mask, project_points
-    from struct2hair.strands import Strands
-
-    body = body_mask(person_mask(image), region, camera, head, unseen=padding_bars(image),
-                     image=image)
-    if not body.any() or len(strands) == 0:
-        return strands
-    occluder = HeadOccluder(head, camera, body.shape, 1.0, body=body)
-    uv, depth = project_points(camera, strands.points)
-    idx = np.flatnonzero(~occluder.hidden_by_body(uv, depth))
-    if idx.size < 2:
-        return Strands(strands.points[:0], np.zeros(1, np.int64))
-    owner = np.repeat(np.arange(len(strands)), strands.counts)[idx]
-    new = np.ones(idx.size, bool)
-    new[1:] = (np.diff(idx) > 1) | (owner[1:] != owner[:-1])
-    starts = np.flatnonzero(new)
-    runs = Strands(strands.points[idx], np.append(starts, idx.size))
-    return runs.subset(np.flatnonzero(runs.counts >= 2))
-
-
 def run_real(args) -> None:
     from struct2hair.errors import Struct2HairError
-    from struct2hair.eval_set import hair_region_mask
+    from struct2hair.eval_set import hair_region_mask, strands_past_body
     from struct2hair.evaluation import mask_iou, mask_precision_recall
     from struct2hair.head import standard_head
     from struct2hair.pipeline import Pipeline
     from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import photo_body
 
     head = standard_head()
     methods = args.methods.split(",")
@@ -382,7 +357,8 @@ def run_real(args) -> None:
             ref = hand if hand is not None else auto
             precision, recall = mask_precision_recall(ref, shown)
             past = hair_region_mask(render_ground_truth(
-                _past_the_body(res.strands, res.camera, image, auto, head), res.camera.P,
+                strands_past_body(res.strands, res.camera,
+                                  photo_body(image, auto, res.camera, head), head), res.camera.P,
                 image.shape[:2], head=head).mask)
             rows.append([name, method, mask_iou(ref, shown), mask_iou(ref, past), precision,
                          recall,

@@ -92,6 +92,7 @@ METRICS = (
 )
 REAL_METRICS = (
     ("iou", "front IoU", True, 0.0),
+    ("iou_past_body", "IoU past the body", True, 0.0),
     ("precision", "precision", True, 0.0),
     ("recall", "recall", True, 0.0),
 )
@@ -415,20 +416,35 @@ def run_real(db, head, portraits: list[RealPortrait], *, methods: list[str]) -> 
     """Reconstruct each real portrait with the automatic region; score against its mask."""
     from struct2hair.camera import camera_from_landmarks
     from struct2hair.errors import Struct2HairError
-    from struct2hair.eval_set import score_portrait_2d
+    from struct2hair.eval_set import score_portrait_2d, strands_past_body
+    from struct2hair.hair_region import hair_region
     from struct2hair.landmarks import detect_landmarks
     from struct2hair.pipeline import Pipeline
+    from struct2hair.retrieval import photo_body
 
     t_start = time.perf_counter()
     out = RealRun()
     pipe = Pipeline(head=head, chs=db, options={"n_strands": N_STRANDS})
     baseline = baseline_hairstyle(head)
+
+    def scores(p, strands, camera, region):
+        # Twice: the render as it is, and past the body (hair the photo's body hides
+        # behind the shoulders taken out: the render draws the head alone).
+        s = score_portrait_2d(p.image, p.mask, strands, camera, head=head, kind="mask")["2d"]
+        past = strands_past_body(strands, camera, photo_body(p.image, region, camera, head),
+                                 head)
+        s["iou_past_body"] = (s["iou"] if past is strands else score_portrait_2d(
+            p.image, p.mask, past, camera, head=head, kind="mask")["2d"]["iou"])
+        return s
+
     for p in portraits:
         try:  # the baseline needs a camera too: the landmark fit, as the pipeline's
             camera, _ = camera_from_landmarks(detect_landmarks(p.image), head,
                                               image_size=(p.image.shape[1], p.image.shape[0]))
-            s = score_portrait_2d(p.image, p.mask, baseline, camera, head=head, kind="mask")
-            out.rows.append(Row(BASELINE_LABEL, p.reference, p.name, p.reference, s["2d"]))
+            # Its body: below the chin, all the person but the automatic hair region.
+            region = hair_region(p.image).mask
+            out.rows.append(Row(BASELINE_LABEL, p.reference, p.name, p.reference,
+                                scores(p, baseline, camera, region)))
         except Struct2HairError as exc:
             out.rows.append(Row(BASELINE_LABEL, p.reference, p.name, p.reference,
                                 _real_failure(), failed=exc.code))
@@ -442,9 +458,8 @@ def run_real(db, head, portraits: list[RealPortrait], *, methods: list[str]) -> 
                 out.sheet.setdefault(method, []).append((p, None))
                 continue
             seconds = time.perf_counter() - t0
-            s = score_portrait_2d(p.image, p.mask, res.strands, res.camera, head=head,
-                                  kind="mask")
-            out.rows.append(Row(method, p.reference, p.name, p.reference, s["2d"],
+            out.rows.append(Row(method, p.reference, p.name, p.reference,
+                                scores(p, res.strands, res.camera, res.region.mask),
                                 seconds=seconds))
             out.sheet.setdefault(method, []).append((p, res))
     out.seconds = time.perf_counter() - t_start
@@ -734,7 +749,11 @@ def real_report(run: RealRun | None, shared: Path | None, floor: list[float], im
         "the HairNet masks — reconstructed with the automatic hair region and the camera "
         "from the landmarks (no trimap or mask from the reference is fed in); the rendered "
         "hair region is compared with the whole reference mask. The baseline is the fixed "
-        "hairstyle through the camera fitted to the same landmarks.\n\n"
+        "hairstyle through the camera fitted to the same landmarks. *IoU past the body* "
+        "scores the same render with the hair that the photo's body hides taken out "
+        "(`eval_set.strands_past_body`: the person mask below the chin, and only hair behind "
+        "the shoulders' plane; the renderer draws the head alone, so long hair grown down "
+        "the back shows as spill over the clothes in the plain render).\n\n"
         + summary_table(run.rows, REAL_METRICS, "reference") + "\n\n<details><summary>Every "
         "portrait</summary>\n\n" + real_table(run.rows) + "\n\n</details>\n\n" + floor_text
         + "\n\n" + "\n\n".join(pics + [REVIEW_LINE])

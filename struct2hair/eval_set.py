@@ -50,6 +50,7 @@ __all__ = [
     "PORTRAIT_ORIENTATION_REFERENCE",
     "portrait_reference_region",
     "score_portrait_2d",
+    "strands_past_body",
 ]
 
 #: Seeds of held-out hairstyles start here; the default CHS database uses small seeds.
@@ -749,3 +750,48 @@ def score_portrait_2d(portrait, reference, pred: Strands, camera, *, head=None,
         field = orientation_map(image, ref_mask, **PORTRAIT_ORIENTATION_REFERENCE)
         out["hair_sale_deg"] = hair_sale(field.theta, theta_p, ref_mask, mask_p)
     return {"2d": out}
+
+
+def strands_past_body(strands: Strands, camera, body, head) -> Strands:
+    """The strands as the camera sees them past a portrait's body, for a render to compare
+    with the photo's hair mask.
+
+    The renderer draws the head alone; hair a reconstruction grows down the back, behind
+    the shoulders, would show in it as spill over the photo's clothes although the photo
+    cannot show it.  Every run of points the body hides (through the depth test of
+    :class:`~struct2hair.retrieval.BodyOccluder`: only hair behind the shoulders' plane)
+    is taken out; hair in front of the chest stays and is scored.
+
+    Parameters
+    ----------
+    strands : Strands
+        The reconstruction, head frame, metres.
+    camera : AffineCamera
+        Its camera.
+    body : ndarray, shape (H, W), bool
+        The body below the chin (:func:`~struct2hair.retrieval.photo_body`), at the camera's
+        image size.
+    head : Head
+
+    Returns
+    -------
+    Strands
+        The visible runs of at least two points; ``strands`` itself where ``body`` is
+        empty.
+    """
+    from .retrieval import HeadOccluder, project_points
+
+    body = as_mask(body, what="the body mask")
+    if not body.any() or len(strands) == 0:
+        return strands
+    occluder = HeadOccluder(head, camera, body.shape, 1.0, body=body)
+    uv, depth = project_points(camera, strands.points)
+    idx = np.flatnonzero(~occluder.hidden_by_body(uv, depth))
+    if idx.size < 2:
+        return Strands(strands.points[:0], np.zeros(1, np.int64))
+    owner = np.repeat(np.arange(len(strands)), strands.counts)[idx]
+    new = np.ones(idx.size, bool)
+    new[1:] = (np.diff(idx) > 1) | (owner[1:] != owner[:-1])
+    starts = np.flatnonzero(new)
+    runs = Strands(strands.points[idx], np.append(starts, idx.size))
+    return runs.subset(np.flatnonzero(runs.counts >= 2))

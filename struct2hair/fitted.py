@@ -793,15 +793,13 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
-        from .hair_region import person_mask
         from .image_io import padding_bars
-        from .retrieval import body_mask
+        from .retrieval import photo_body
 
         # The body below the chin hides long hair hanging behind the shoulders; a
         # letterbox bar shows nothing at all, like a hat.
         unseen = padding_bars(image)
-        body = body_mask(person_mask(image), hair, camera, pipeline.head, unseen=unseen,
-                         image=image)
+        body = photo_body(image, hair, camera, pipeline.head)
         if region is not None and region.headwear is not None:
             unseen |= region.headwear
         unseen = unseen if unseen.any() else None

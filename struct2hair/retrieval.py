@@ -60,6 +60,7 @@ __all__ = [
     "HeadOccluder",
     "BodyOccluder",
     "body_mask",
+    "photo_body",
     "hair_silhouette",
     "project_points",
     "unproject_points",
@@ -475,6 +476,32 @@ _BODY_CLOSE_SHARE = 0.015
 #: over the synthetic sets' one-colour backgrounds (up to 50,000 px at 512², full
 #: confidence below an afro); the real tuning photos' backgrounds spread 49-235 levels.
 _FLAT_BACKGROUND_LEVELS = 6
+
+
+def photo_body(image, region, camera, head) -> np.ndarray:
+    """The body a real portrait shows below the chin, as the fitted method reads it.
+
+    :func:`body_mask` of the photo's person mask
+    (:func:`~struct2hair.hair_region.person_mask`), its letterbox bars
+    (:func:`~struct2hair.image_io.padding_bars`) unseen.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3), uint8
+    region : ndarray, shape (H, W)
+        The hair region (left out of the body).
+    camera : AffineCamera
+        The portrait's camera (image size that of ``image``).
+    head : Head
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+    """
+    from .hair_region import person_mask
+    from .image_io import padding_bars
+    return body_mask(person_mask(image), region, camera, head, unseen=padding_bars(image),
+                     image=image)
 
 
 def body_mask(person, region, camera, head, unseen=None, image=None) -> np.ndarray:

@@ -215,3 +215,31 @@ def test_hair_behind_the_neck_goes_on_down_where_the_photo_hair_goes_behind_the_
     cut, info_cut = clip_to_region(strands, camera, region, diffusion_head)
     assert kept.counts.tolist() == [25] and info["hanging"] == 0
     assert info_cut["hanging"] > 0 and cut.counts.sum() < 25
+
+
+def test_strands_past_the_body_drop_only_the_hair_the_body_hides(diffusion_head):
+    """The real-portrait score's render past the body: the strand hanging behind the
+    shoulders' plane loses exactly its points over the body, the one in front of the
+    chest and the points above the chin stay as they were; without a body nothing
+    changes."""
+    from struct2hair.eval_set import strands_past_body
+
+    camera = eval_camera(SIDE)
+    chin = diffusion_head.landmarks[8, 1]
+    plane_z = body_centre(diffusion_head)[2]
+    y = chin + 0.03 - np.linspace(0.0, 0.2, 30)
+    behind = np.column_stack([np.full(30, 0.09), y, np.where(y > chin, 0.0, plane_z - 0.07)])
+    front = behind.copy()
+    front[y <= chin, 2] = plane_z + 0.14
+    strands = Strands.from_array(np.stack([behind, front]).astype(np.float32))
+    body = np.zeros((SIDE, SIDE), bool)
+    chin_row = int(np.ceil(camera.project(diffusion_head.landmarks[8:9])[0, 1]))
+    body[chin_row + 1:] = True
+    past = strands_past_body(strands, camera, body, diffusion_head)
+    over_body = np.round(project_points(camera, behind)[0][:, 1]) > chin_row
+    hidden = over_body & (behind[:, 2] < plane_z)
+    assert 5 <= hidden.sum() < 30
+    assert len(past) == 2
+    np.testing.assert_allclose(past[0], behind[~hidden], atol=1e-6)
+    np.testing.assert_allclose(past[1], front, atol=1e-6)
+    assert strands_past_body(strands, camera, np.zeros_like(body), diffusion_head) is strands
