@@ -431,8 +431,12 @@ def run_real(db, head, portraits: list[RealPortrait], *, methods: list[str]) -> 
         # Twice: the render as it is, and past the body (hair the photo's body hides
         # behind the shoulders taken out: the render draws the head alone).
         s = score_portrait_2d(p.image, p.mask, strands, camera, head=head, kind="mask")["2d"]
-        past = strands_past_body(strands, camera, photo_body(p.image, region, camera, head),
-                                 head)
+        try:
+            past = strands_past_body(strands, camera,
+                                     photo_body(p.image, region, camera, head), head)
+        except Struct2HairError:  # no body to read (e.g. an empty region): not scored
+            s["iou_past_body"] = None
+            return s
         s["iou_past_body"] = (s["iou"] if past is strands else score_portrait_2d(
             p.image, p.mask, past, camera, head=head, kind="mask")["2d"]["iou"])
         return s
