@@ -960,6 +960,10 @@ def _headwear_seed(img, lab, top, side, face_height):
     strand orientation (low eq. 4.15 confidence).  ``side`` may be a list of temple
     samples (all seeds, those least like skin): the crown is compared with the one
     closest in colour, since hair matches at least one way of sampling the temples.
+    Where the colour leaves a doubt, a crown whose own median structure-tensor
+    coherence (:func:`_coherence`) reaches :data:`_TEXTURE_FLOOR` shows strands and is
+    hair; else it is a hat when its eq. 4.15 confidence is under
+    :data:`_HEADWEAR_COHERENCE` times the temples'.
     """
     sides = [m for m in (side if isinstance(side, list) else [side]) if m.sum() >= 50]
     if top.sum() < 50 or not sides:
@@ -977,11 +981,20 @@ def _headwear_seed(img, lab, top, side, face_height):
     # Only the box of the seeds is filtered, at the texture scale (the Gabor wavelength
     # then a few hair widths).
     (r0, r1, c0, c1), small = _texture_box(img, top | side, face_height)
+    box = (slice(r0, r1), slice(c0, c1))
+    # A crown with the strands' texture of its own is hair, whatever the temples show:
+    # hair combed sleek to a knot leaves the temples thin strands over skin, far more
+    # contrasted (and coherent) than the dense crown, which the ratio below then took
+    # for a cap (a bun of the seed-3 renders: crown coherence 0.44, temples 0.91).
+    # Felt and cloth have none (drawn felt hats 0.11-0.12).
+    coherence = cv2.resize(_coherence(small), (c1 - c0, r1 - r0),
+                           interpolation=cv2.INTER_LINEAR)
+    if np.median(coherence[top[box]]) >= _TEXTURE_FLOOR:
+        return None
     conf = orientation_map(small, None, method="gabor", n_orientations=16,
                            refine_passes=0).confidence
     conf = cv2.resize(conf, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR)
-    ratio = float(np.median(conf[top[r0:r1, c0:c1]])
-                  / max(np.median(conf[side[r0:r1, c0:c1]]), 1e-6))
+    ratio = float(np.median(conf[top[box]]) / max(np.median(conf[side[box]]), 1e-6))
     return top if ratio < _HEADWEAR_COHERENCE else None
 
 
@@ -1018,8 +1031,11 @@ def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
 #: HairNet masks and the HairStep photos are unchanged by it).
 _HANG_TEXTURE = 0.5
 #: Hair seeds whose median coherence is under this show no strands: neither the clothes
-#: rule nor the sure-strands rule compares against them.  The seeds' median is 0.34-0.70
-#: on the synthetic tuning renders and 0.72-0.84 on the HairStep and HairNet photos.
+#: rule nor the sure-strands rule compares against them, and a crown at or above it is
+#: hair, not headwear (:func:`_headwear_seed`).  The seeds' median is 0.34-0.70 on the
+#: synthetic tuning renders and 0.72-0.84 on the HairStep and HairNet photos; the
+#: crowns 0.73-0.82 on those photos, 0.44-0.51 on sleek buns (seeds 3, 4), 0.11-0.12 on
+#: drawn felt hats and on bare skin.
 _TEXTURE_FLOOR = 0.2
 _HANG_PATCH = 0.05
 #: ... in components of at least _HANG_AREA face heights squared: cloth is a large

@@ -322,6 +322,33 @@ def test_a_shaved_head_with_the_fitted_method_is_bald_too(diffusion_head):
     assert set(result.timings) >= set(stages_for("fitted"))
 
 
+def test_hair_combed_sleek_to_a_bun_is_found_not_taken_for_a_hat():
+    """A bun of the seed-3 renders (512 px, the evaluation set's scene): its hair is
+    combed sleek to the knot, so the temples show thin strands over skin, far more
+    contrasted than the dense crown.  The headwear test took the crown for a cap by
+    that texture ratio alone and the automatic path ended ``no_hair`` ("excluded as
+    headwear"): a photo of a person with hair gave no hair.  The crown has strand
+    texture of its own, so it is hair: the region is found and the pipeline, camera
+    from the landmarks, grows hair."""
+    from struct2hair.eval_set import EVAL_SEED_BASE, eval_camera, hair_region_mask
+    from struct2hair.hair_region import hair_region
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+
+    head, size, seed = standard_head(), 512, EVAL_SEED_BASE + 30_001
+    bun, _ = generate_hairstyle("bun", head, seed=seed, n_strands=4000)
+    camera = eval_camera(size, yaw_deg=-12.18, pitch_deg=-0.67)
+    image = render_strands(bun, camera.P, size, head=head, seed=seed, face_features=True,
+                           background=np.array([199, 202, 190], np.uint8))
+    truth = hair_region_mask(render_ground_truth(bun, camera.P, size, head=head).mask)
+    region = hair_region(image)
+    assert not region.headwear.any() and not region.warnings
+    assert mask_iou(region.mask, truth) > 0.8  # measured 0.92; before: no_hair
+    result = Pipeline(head=head, options={"n_strands": 1000, "method": "fitted"}).run(image)
+    assert result.hsd.meta["scalp"]["kind"] != "bald" and len(result.strands) >= 500
+
+
 def test_a_buzz_cut_gets_uniform_short_strands(pipeline, diffusion_head):
     from struct2hair.library import generate_hairstyle
 
