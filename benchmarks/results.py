@@ -369,9 +369,12 @@ def run_constants(ctx: Context) -> str:
          f"`_HANG_PATCH` = {hair_region._HANG_PATCH}, `_HANG_AREA` = {hair_region._HANG_AREA}; "
          f"hair ends with strand texture kept: `_SURE_STRANDS` = {hair_region._SURE_STRANDS}, "
          f"`_SURE_OFF_FACE` = {hair_region._SURE_OFF_FACE}; `_TEXTURE_FLOOR` = "
-         f"{hair_region._TEXTURE_FLOOR} (set below every seed median seen)",
+         f"{hair_region._TEXTURE_FLOOR} (set below every seed median seen; a crown at or above "
+         "it is hair, not headwear, where the colour leaves a doubt: sleek buns 0.44-0.51, "
+         "felt hats and bare skin 0.11-0.12)",
          "the synthetic region set with its 4 dressed cases (drawn jacket, shirt, stubble), "
-         "the 2 HairNet masks, the HairStep photos by eye",
+         "the 2 HairNet masks, the HairStep photos by eye; the headwear use on the "
+         "short-hair families of master seeds 3-5 and the tests' drawn hats",
          "the masked/ photos were scored once at the end (unchanged to 3 decimals by the "
          "clothes rule); nothing was changed after that run"],
         [f"hair region, a blurred head behind: `_FAR_HEAD` = {hair_region._FAR_HEAD}, "
