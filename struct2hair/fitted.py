@@ -419,7 +419,7 @@ def _clip_frame(camera, region, head, band_px, snap_px, unseen, body=None) -> _C
         allowed = cv2.dilate(allowed.astype(np.uint8), kernel) > 0
     occluder = HeadOccluder(head, camera, (h, w), 1.0, body=_check_body(body, mask))
     reach = allowed
-    if occluder.body is not None and _body_border(_boundary(mask), occluder) is not None:
+    if occluder.body is not None and _body_border(mask, _boundary(mask), occluder) is not None:
         # The photo's hair goes behind the shoulders beside the neck: the hair behind
         # the neck may hang as low as the body hides it.
         reach = allowed | occluder.body.mask
@@ -550,8 +550,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         Hidden hair within this distance of the head (metres) is left out of that prior
         (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 (default): all of it counts.
     unseen : ndarray (H, W), optional
-        Pixels a hat hides (``HairRegion.headwear``): the hair under it comes from the
-        prior, neither matched to an outline nor clipped away.
+        Pixels the photo does not show: a hat (``HairRegion.headwear``) or letterbox
+        bars (:func:`~struct2hair.image_io.padding_bars`; the pipeline passes both): the
+        hair under them comes from the prior, neither matched to an outline nor clipped
+        away.
     relax : bool
         Spread the sharp bends of hanging hair (:func:`relax_kinks`) where the library's
         long hair drapes over its shoulder collider at the neck cut (default on).  It

@@ -464,7 +464,8 @@ class HeadOccluder:
 #: (the full-size mask averaged down): the body's outline stays where the photo's is.
 _BODY_COVER = 0.5
 #: The person mask is closed by a disc of this share of the image's larger side, and
-#: its holes filled, before it becomes the body, and the body is opened by it at the end:
+#: its holes without the hair filled, before it becomes the body, and the body is
+#: opened by it at the end:
 #: the selfie segmentation leaves holes in patterned clothes and a few rows short of a
 #: letterbox bar (HairNet 2: a hole in the dress and 3-6 rows above the bar, where hair
 #: behind the body showed as spill), and a rim of blended pixels round the hair is left
@@ -538,13 +539,19 @@ def body_mask(person, region, camera, head, unseen=None, image=None) -> np.ndarr
     Raises
     ------
     InputError
-        If the masks' shapes differ or do not fit the camera.
+        If the masks' shapes differ or do not fit the camera, or the image is not
+        uint8 RGB of their size.
     NoHairError
         If the region is empty.
     """
     from .masks import as_mask
 
     hair = _check_region(region, camera)
+    if image is not None:
+        img = np.asarray(image)
+        if img.dtype != np.uint8 or img.shape != hair.shape + (3,):
+            raise InputError(f"the image must be {hair.shape[1]}x{hair.shape[0]} RGB uint8 "
+                             f"like the hair region, got shape {img.shape} {img.dtype}")
     p = np.asarray(person)
     if p.shape != hair.shape:
         raise InputError(f"the person mask is {p.shape[::-1]} px but the hair region is "
@@ -560,14 +567,14 @@ def body_mask(person, region, camera, head, unseen=None, image=None) -> np.ndarr
     # Padded so that the closing does not eat the person where it meets the frame.
     padded = cv2.copyMakeBorder((p | off).astype(np.uint8), r, r, r, r, cv2.BORDER_REPLICATE)
     solid = cv2.morphologyEx(padded, cv2.MORPH_CLOSE, disc)[r:-r, r:-r] > 0
-    solid = binary_fill_holes(solid) & ~off
+    # The holes of the person without the hair: a hole in the clothes is body, while the
+    # background the hair encloses with the jaw, the neck and the shoulders is not (it
+    # is open where the hair is).
+    solid = binary_fill_holes(solid & ~hair) & ~off
     chin_row = float(camera.project(head.landmarks[8:9])[0, 1])
     below = np.arange(hair.shape[0])[:, None] > chin_row
     body = solid & below & ~hair
     if image is not None and body.any():
-        img = np.asarray(image)
-        if img.shape != hair.shape + (3,):
-            raise InputError(f"the image is {img.shape} but the hair region is {hair.shape}")
         outside = ~p & ~off & ~hair
         if outside.any():
             colour = np.median(img[outside], axis=0)
@@ -620,11 +627,12 @@ class BodyOccluder:
         import cv2
 
         from .library import body_centre
+        from .masks import as_mask
 
         self.shape = (int(shape[0]), int(shape[1]))
-        full = np.asarray(body, bool)
-        if full.ndim != 2:
-            raise InputError(f"the body mask must be 2D, got shape {full.shape}")
+        if np.ndim(body) != 2:
+            raise InputError(f"the body mask must be 2D, got shape {np.shape(body)}")
+        full = as_mask(body, what="the body mask")
         size = getattr(camera, "image_size", None)
         if size is not None and tuple(size) != (full.shape[1], full.shape[0]):
             raise InputError(f"the camera is for a {size[0]}x{size[1]} image but the body "
@@ -668,7 +676,8 @@ def _segments_of(points: np.ndarray, offsets: np.ndarray | None):
 
 
 def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None,
-                    radius_px: float | None = None, with_orientation: bool = False):
+                    radius_px: float | None = None, with_orientation: bool = False,
+                    behind_body: bool = False):
     """The hair region a hairstyle covers in the image, seen through ``camera``.
 
     Strand segments are sampled densely (about every raster pixel), the samples the
@@ -691,6 +700,9 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
         Closing radius in raster pixels (default 1.5 % of the raster's larger side).
     with_orientation : bool
         Also return the strand direction per pixel.
+    behind_body : bool
+        Also return where the samples the body hides (``occluder.hidden_by_body``, not
+        the head) fall, closed alike: where the hairstyle goes on behind the body.
 
     Returns
     -------
@@ -698,6 +710,7 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
     theta : ndarray of float, shape ``shape`` (only with ``with_orientation``)
         Undirected 2D direction in radians (NaN where no strand sample falls), the
         mean of the doubled angles of the samples in each pixel.
+    behind : ndarray of bool, shape ``shape`` (only with ``behind_body``)
     """
     import cv2
 
@@ -714,12 +727,17 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
     h, w = int(shape[0]), int(shape[1])
     mask = np.zeros((h, w), bool)
     theta = np.full((h, w), np.nan) if with_orientation else None
+    extra = (mask.copy(),) if behind_body else ()
     if len(pts) < 2:
-        return (mask, theta) if with_orientation else mask
+        if not (with_orientation or behind_body):
+            return mask
+        return ((mask, theta) if with_orientation else (mask,)) + extra
     uv, depth = project_points(camera, pts)
     uv *= scale
     hidden = (occluder.hidden(uv, depth) if occluder is not None
               else np.zeros(len(pts), bool))
+    by_body = (occluder.hidden_by_body(uv, depth) & ~occluder.hidden_by_head(uv, depth)
+               if behind_body and occluder is not None else None)
     a, b = _segments_of(pts, offsets)
     seg = np.linalg.norm(uv[b] - uv[a], axis=1)
     n_sub = int(np.clip(np.ceil(np.percentile(seg, 95)), 1, 8)) if len(seg) else 1
@@ -738,8 +756,17 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
     r = max(1, int(round(r)))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+    if behind_body:
+        back = np.zeros((h, w), bool)
+        if by_body is not None and by_body.any():
+            sb = np.where(t[None, :] < 0.5, by_body[a, None], by_body[b, None]).reshape(-1)
+            sb &= ((su[:, 0] >= 0) & (su[:, 0] <= w - 1) & (su[:, 1] >= 0)
+                   & (su[:, 1] <= h - 1))
+            back[np.round(su[sb, 1]).astype(np.int64), np.round(su[sb, 0]).astype(np.int64)] = True
+            back = cv2.morphologyEx(back.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+        extra = (back,)
     if not with_orientation:
-        return closed
+        return (closed,) + extra if behind_body else closed
     d = (uv[b] - uv[a])
     ang = np.repeat(2.0 * np.arctan2(d[:, 1], d[:, 0]), n_sub)[keep]
     flat = iv * w + iu
@@ -747,7 +774,7 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
     s = np.bincount(flat, np.sin(ang), minlength=h * w).reshape(h, w)
     hit = (c * c + s * s) > 1e-12
     theta[hit] = (0.5 * np.arctan2(s[hit], c[hit])) % np.pi
-    return closed, theta
+    return (closed, theta) + extra
 
 
 # ====================================================================== length class
@@ -1113,8 +1140,9 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         The photo's body below the chin (:func:`body_mask`): a candidate's hair behind
         it (:class:`BodyOccluder`: down the back, behind the neck and the shoulders)
         leaves the candidate's silhouette, so it is neither spill nor a miss, while its
-        hair in front of the chest still has to match the region.  Default: the head
-        alone hides hair.
+        hair in front of the chest still has to match the region.  Only where the
+        photo's hair goes behind the body somewhere (:func:`_meets_body`); otherwise,
+        and by default, the head alone hides hair.
 
     Returns
     -------
@@ -1153,11 +1181,17 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
     body = _check_body(body, target)
+    if body is not None and not _meets_body(target, body, head, camera,
+                                            max(32, work_side // 2)):
+        # The photo's hair goes behind the body nowhere (a bob above visible shoulders):
+        # the photo would show a candidate's hair over the body, so the head alone
+        # hides hair, and hair hanging down the back is spill as without a body.
+        body = None
     items = [(i, "none") for i in range(len(library))]
-    if body is not None and _meets_body(target, body, head, camera, max(32, work_side // 2)):
-        # Where the photo's hair meets the body, long hair may fall behind the shoulders
-        # as well as in front: each long hairstyle is ranked in its swept-back variants
-        # too.  (Not otherwise: without hair to hide, a variant ties with its hairstyle.)
+    if body is not None:
+        # Where the photo's hair goes behind the body, long hair may fall behind the
+        # shoulders as well as in front: each long hairstyle is ranked in its
+        # swept-back variants too.
         items += [(i, t) for i in range(len(library))
                   for t in _tucks(library.points[i], head)[1:]]
     coarse = _score(library, items, head, camera, target, (None, None),
@@ -1194,11 +1228,11 @@ def _work_raster(target: np.ndarray, work_side: int):
 
 
 def _meets_body(target, body, head, camera, work_side: int) -> bool:
-    """Whether the region's outline runs along the body beside the head, on the raster
-    of ``work_side`` (:func:`_body_border`)."""
+    """Whether the region's hair goes behind the body somewhere, on the raster of
+    ``work_side`` (:func:`_body_border`)."""
     small, shape, scale = _work_raster(target, work_side)
     occluder = HeadOccluder(head, camera, shape, scale, body=body)
-    return _body_border(_boundary(small), occluder) is not None
+    return _body_border(small, _boundary(small), occluder) is not None
 
 
 def _rank_key(c: Candidate):
@@ -1217,7 +1251,9 @@ def _hidden_length(points: np.ndarray, camera, occluder, head=None,
     n_str, n_pts, _ = points.shape
     flat = points.reshape(-1, 3).astype(np.float64)
     uv, depth = project_points(camera, flat)
-    hidden = occluder.hidden(uv * occluder.scale, depth)
+    # The head's, not the body's: hair behind the body is hair the photo shows going
+    # behind it (the continuation term asks for it), not hair it cannot confirm.
+    hidden = occluder.hidden_by_head(uv * occluder.scale, depth)
     if layer_m > 0:
         hidden &= head.signed_distance(flat) > layer_m
     hidden = hidden.reshape(n_str, n_pts)
@@ -1303,6 +1339,8 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
     ``prior`` is ``(hidden_weight, hidden_layer_m)``; ``unseen`` and
     ``body`` as in :func:`rank_hairstyles`; ``curl`` is ``(probability the photo's hair is
     curled, weight)`` or None."""
+    import cv2
+
     small, shape, scale = _work_raster(target, work_side)
     occluder = HeadOccluder(head, camera, shape, scale, body=body)
     lm = camera.project(head.landmarks) * scale
@@ -1318,7 +1356,8 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
     target_dist = _distance_to(target_edge)
     # Where the region's outline runs along the body, the hair goes behind the body:
     # there a candidate matches when its hair goes on behind the body, not when it ends.
-    border = _body_border(target_edge, occluder)
+    border = _body_border(small, target_edge, occluder)
+    border_dist = (np.float32(np.inf) if border is None else _distance_to(border))
     theta, confidence = photo
     photo_theta = (None if theta is None else
                    _downsampled_orientation(theta, confidence, target, shape))
@@ -1329,12 +1368,13 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
     out = []
     for i, tuck in items:
         points = tuck_behind_shoulders(library.points[i], head, tuck)
-        if photo_theta is None:
-            mask, th = hair_silhouette(points, camera, shape, scale=scale,
-                                       occluder=occluder), None
-        else:
-            mask, th = hair_silhouette(points, camera, shape, scale=scale,
-                                       occluder=occluder, with_orientation=True)
+        out_sil = hair_silhouette(points, camera, shape, scale=scale, occluder=occluder,
+                                  with_orientation=photo_theta is not None,
+                                  behind_body=body is not None)
+        if body is None and photo_theta is None:
+            out_sil = (out_sil,)
+        mask = out_sil[0]
+        th = out_sil[1] if photo_theta is not None else None
         edge = _boundary(mask)
         if skip is not None:
             edge &= ~skip
@@ -1345,7 +1385,18 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
             if border is not None:
                 back = np.where(border, _shortfall_behind(points, camera, occluder,
                                                           ocular), back)
-            bd = 0.5 * (float(target_dist[edge].mean()) + float(back[target_edge].mean()))
+            ahead = target_dist
+            if body is not None:
+                # Where the candidate's hair goes on behind the body, the photo's must
+                # too: its outline there is matched with the region's outline where
+                # the hair goes behind the body (capped as the shortfall is), not with
+                # hair that ends over the clothes.
+                goes_on = edge & (cv2.dilate(out_sil[-1].astype(np.uint8),
+                                             np.ones((3, 3), np.uint8)) > 0)
+                if goes_on.any():
+                    ahead = np.where(goes_on, np.minimum(border_dist, CONTINUE_OCULAR
+                                                         * ocular), target_dist)
+            bd = 0.5 * (float(ahead[edge].mean()) + float(back[target_edge].mean()))
         ang = 45.0  # no flow to compare: a neutral middle value
         if th is not None:
             both = np.isfinite(th) & np.isfinite(photo_theta) & small
@@ -1377,17 +1428,63 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
 #: pixels of a body pixel (the two masks' outlines are drawn independently: the
 #: segmentation's and the matte's edges leave a pixel or two between them).
 _BODY_BORDER_PX = 2
+#: Hair goes behind the body where its outline meets the body's top no lower than this
+#: share of the raster's larger side below the shoulder line beside it (2.5 px on the
+#: ranking's 128 px raster): the shoulders' slope and the two masks' rounding.  Hair
+#: that ends over the clothes ends lower (the test's long hair in front of the chest: a
+#: third of an eye span and more below the shoulders).
+_SHOULDER_LINE_SHARE = 0.02
 
 
-def _body_border(target_edge: np.ndarray, occluder: HeadOccluder) -> np.ndarray | None:
-    """The pixels of the region's outline along the body (None without a body there)."""
-    import cv2
+def _body_border(region: np.ndarray, target_edge: np.ndarray,
+                 occluder: HeadOccluder) -> np.ndarray | None:
+    """The pixels of the region's outline where the hair goes behind the body (None
+    without any).
 
+    Hair that falls behind the shoulders ends, in the photo, on the body's upper edge:
+    its outline lies just above a body pixel of its column, no lower than the shoulder
+    line beside it.  The shoulder line in a column is the lower of the body's tops in the
+    nearest columns either side where the body's top meets the background (the shoulder
+    against the background, not hair or the head).  Hair that ends over the clothes (in
+    front of the chest) ends below that line, and hair beside the neck meets the body
+    sideways, not from above: neither counts.
+
+    Parameters
+    ----------
+    region : ndarray of bool
+        The hair region on the occluder's raster.
+    target_edge : ndarray of bool
+        Its outline (the pixels compared).
+    occluder : HeadOccluder
+        With the body (:class:`BodyOccluder`) on the same raster.
+    """
     if occluder.body is None or not occluder.body.mask.any():
         return None
-    size = 2 * _BODY_BORDER_PX + 1
-    near = cv2.dilate(occluder.body.mask.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
-    border = target_edge & near
+    body = occluder.body.mask
+    h, w = body.shape
+    k = _BODY_BORDER_PX + 1
+    has = body.any(axis=0)
+    top = np.where(has, body.argmax(axis=0), h)
+    cols = np.flatnonzero(has & (top >= k))
+    # Background above the body's top: neither hair nor head for k pixels.
+    clear = np.ones(len(cols), bool)
+    for d in range(1, k + 1):
+        r = top[cols] - d
+        clear &= ~region[r, cols] & ~occluder.mask[r, cols]
+    open_cols = cols[clear]
+    if not len(open_cols):
+        return None
+    idx = np.searchsorted(open_cols, np.arange(w))
+    left = top[open_cols[np.clip(idx - 1, 0, len(open_cols) - 1)]]
+    right = top[open_cols[np.clip(idx, 0, len(open_cols) - 1)]]
+    line = np.where(idx == 0, right, np.where(idx == len(open_cols), left,
+                                              np.maximum(left, right)))
+    tol = _BODY_BORDER_PX + int(round(_SHOULDER_LINE_SHARE * max(h, w)))
+    above = np.zeros_like(body)
+    for d in range(1, k + 1):
+        above[:-d] |= body[d:]
+    rows = np.arange(h)[:, None]
+    border = target_edge & above & (rows <= line[None, :] + tol)
     return border if border.any() else None
 
 

@@ -115,6 +115,29 @@ def test_body_mask_is_the_person_below_the_chin_without_the_hair(diffusion_head)
     assert clothes[int(chin_row) + 30:, 160:].all() and not clothes[:, :140].any()
 
 
+def test_body_mask_fills_holes_in_the_clothes_not_the_background_the_hair_encloses(
+        diffusion_head):
+    """Long hair, the jaw, the neck and the shoulders enclose a pocket of background:
+    it is no body; a hole in the clothes away from the hair is."""
+    camera = eval_camera(SIDE)
+    chin = project_points(camera, diffusion_head.landmarks)[0][8]
+    rows = np.arange(SIDE)[:, None]
+    cols = np.arange(SIDE)[None, :]
+    head_disc = (rows - 90) ** 2 / 60 ** 2 + (cols - 128) ** 2 / 45 ** 2 < 1
+    neck = (rows > 120) & (np.abs(cols - 128) < 18)
+    shoulders = rows > chin[1] + 45
+    hair = ((rows > 60) & (rows < chin[1] + 47) & (np.abs(cols - 128) > 40)
+            & (np.abs(cols - 128) < 60) & ~head_disc)
+    pocket = ((rows > chin[1] + 2) & (rows < chin[1] + 40) & (np.abs(cols - 128) > 22)
+              & (np.abs(cols - 128) < 38))
+    dress_hole = (rows > chin[1] + 52) & (rows < chin[1] + 62) & (np.abs(cols - 128) < 8)
+    person = (head_disc | neck | shoulders | hair) & ~dress_hole
+    assert not (person & pocket).any()
+    body = body_mask(person.astype(np.float32), hair, camera, diffusion_head)
+    assert not (body & pocket).any()
+    assert body[dress_hole].all()
+
+
 def test_tuck_moves_only_the_hair_below_the_chin_behind_the_plane(library, diffusion_head):
     long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
     pts = library.points[long_i]
@@ -152,6 +175,26 @@ def test_long_candidate_is_not_charged_for_hair_behind_the_body(library, diffusi
     assert short > with_body[0].score
     # Without a body no swept-back variant is ranked: the synthetic set is unchanged.
     assert {c.tuck for c in head_only} == {"none"}
+
+
+def test_hair_hanging_in_front_of_the_chest_beats_its_swept_back_variants(
+        library, diffusion_head):
+    """A portrait of long hair as grown, hanging in front over the chest: its outline
+    meets the clothes where the hair ends over them, not where it goes behind the
+    shoulders, so the hairstyle as grown ranks first with the body as without it (its
+    swept-back variants used to take the first six places)."""
+    camera = eval_camera(SIDE)
+    shape = (SIDE, SIDE)
+    long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
+    behind = _person(camera, diffusion_head, shape)
+    chin_row = project_points(camera, diffusion_head.landmarks[8:9])[0][0, 1]
+    behind &= np.arange(SIDE)[:, None] > chin_row
+    region = hair_silhouette(library.points[long_i], camera, shape,
+                             occluder=HeadOccluder(diffusion_head, camera, shape, body=behind))
+    body = _drawn_body(camera, diffusion_head, shape, region)
+    with_body = rank_hairstyles(library, diffusion_head, camera, region, body=body)
+    assert with_body[0].tuck == "none" and with_body[0].family == "long_straight"
+    assert with_body[0].index == long_i
 
 
 def test_clip_keeps_hair_behind_the_body_and_cuts_hair_over_the_chest(diffusion_head):
