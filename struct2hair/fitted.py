@@ -58,7 +58,8 @@ class FittedResult:
     guides : Strands
         The deformed guide strands it was densified from.
     guide_sources : list of str
-        ``"<family>-<seed>"`` of each guide.
+        ``"<family>-<seed>"`` of each guide, ``"<family>-<seed>-<tuck>"`` for a
+        hairstyle swept behind the shoulders (``Candidate.tuck``).
     guide_roots : ndarray of int
         Head root index of each guide.
     candidates : list of dict
@@ -525,7 +526,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     seed : int
         Seed of the root assignment among winners and of extra roots.
     n_combine : int
-        At most this many winners are combined, all of the best one's texture (curled
+        At most this many winners are combined (the best variant of each library
+        hairstyle, ``Candidate.tuck``), all of the best one's texture (curled
         or not, :func:`~struct2hair.retrieval.is_curled`) and length (mean strand
         lengths within :data:`BLEND_LENGTH_RATIO`).
     n_guides : int
@@ -599,7 +601,14 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                              orientation_weight=orientation_weight,
                              curl_weight=curl_weight, body=body)
     best = ranked[0].score
-    winners = [c for c in ranked[:int(n_combine)]
+    # One variant per library hairstyle: its swept-back variants (retrieval.TUCK_SIDES)
+    # are the same strands, and blending them would give it two or three shares.
+    top, seen = [], set()
+    for c in ranked:
+        if c.index not in seen and len(top) < int(n_combine):
+            seen.add(c.index)
+            top.append(c)
+    winners = [c for c in top
                if c.score - best <= combine_margin and _blendable(ranked[0], c, library)]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
     weights /= weights.sum()
@@ -612,7 +621,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     for cand, wgt in zip(winners, weights, strict=True):
         n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
         parts.append(regenerate(cand, head, n_strands=n_g, n_points=100))
-        sources += [f"{cand.family}-{cand.seed}"] * n_g
+        tuck = "" if cand.tuck == "none" else f"-{cand.tuck}"
+        sources += [f"{cand.family}-{cand.seed}{tuck}"] * n_g
         roots_idx.append(np.sort(head.spread_root_indices(n_g)))
     guides = Strands(np.concatenate([p.points for p in parts]),
                      np.concatenate([[0], np.cumsum(np.concatenate([p.counts for p in parts]))]))

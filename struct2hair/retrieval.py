@@ -649,6 +649,10 @@ class BodyOccluder:
         self.scale = float(scale)
         #: Head-frame ``z`` (metres) of the body's plane.
         self.plane_z = float(body_centre(head)[2])
+        lm = camera.project(head.landmarks) * self.scale
+        #: The chin's row and the eye span (landmarks 36-45) on the raster, pixels.
+        self.chin_row = float(lm[8, 1])
+        self.ocular = max(1e-6, float(np.linalg.norm(lm[36] - lm[45])))
 
     def hidden(self, uv_scaled: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """Which points (raster coordinates, depths in metres) the body hides.
@@ -1148,7 +1152,8 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     -------
     list of Candidate
         Best (lowest score) first; only the candidates that passed the length filter;
-        the ``n_fine`` refined ones first, then the rest in their coarse order.
+        the ``n_fine`` refined ones first (the best variant of each of ``n_fine``
+        library hairstyles), then the rest in their coarse order.
 
     Raises
     ------
@@ -1181,8 +1186,9 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
     body = _check_body(body, target)
-    if body is not None and not _meets_body(target, body, head, camera,
-                                            max(32, work_side // 2)):
+    # Read on the fine pass's raster: on the coarse one a bob's ends over the shoulders
+    # lie within a pixel or two of the shoulder line.
+    if body is not None and not _meets_body(target, body, head, camera, work_side):
         # The photo's hair goes behind the body nowhere (a bob above visible shoulders):
         # the photo would show a candidate's hair over the body, so the head alone
         # hides hair, and hair hanging down the back is spill as without a body.
@@ -1201,12 +1207,21 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     near = [c for c in coarse["candidates"]
             if abs(c.length_class - target_class) <= length_tolerance]
     chosen = sorted(near or coarse["candidates"], key=_rank_key)
-    fine_ids = [(c.index, c.tuck) for c in chosen[:max(1, int(n_fine))]]
+    # The fine pass's slots go to different hairstyles: a hairstyle's swept-back
+    # variants rank close together, so only its best one is refined.
+    fine_ids, seen = [], set()
+    for c in chosen:
+        if len(fine_ids) >= max(1, int(n_fine)):
+            break
+        if c.index not in seen:
+            seen.add(c.index)
+            fine_ids.append((c.index, c.tuck))
     fine = _score(library, fine_ids, head, camera, target, photo, work_side,
                   orientation_weight, prior, unseen, curl, body)["candidates"]
     for c in fine:  # the length class of the coarse pass decided the filter
         c.length_class = classes[(c.index, c.tuck)]
-    rest = [c for c in chosen[len(fine_ids):]]
+    refined = set(fine_ids)
+    rest = [c for c in chosen if (c.index, c.tuck) not in refined]
     worst = max((c.score for c in fine), default=0.0)
     for c in rest:  # keep the order: unrefined ones rank after every refined one
         c.score = worst + c.score
@@ -1428,12 +1443,12 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
 #: pixels of a body pixel (the two masks' outlines are drawn independently: the
 #: segmentation's and the matte's edges leave a pixel or two between them).
 _BODY_BORDER_PX = 2
-#: Hair goes behind the body where its outline meets the body's top no lower than this
-#: share of the raster's larger side below the shoulder line beside it (2.5 px on the
-#: ranking's 128 px raster): the shoulders' slope and the two masks' rounding.  Hair
-#: that ends over the clothes ends lower (the test's long hair in front of the chest: a
-#: third of an eye span and more below the shoulders).
-_SHOULDER_LINE_SHARE = 0.02
+#: Hair goes behind the body only where its outline meets the body's top more than
+#: this many eye spans below the chin: the body mask is cut at the chin, so there its
+#: top is the neck's cut, where a bob's ends rest over the neck (the tests' chin-length
+#: `side_part` over the drawn neck: 0.05-0.2 eye spans below the chin; the drawn
+#: shoulders lie 0.35 below it, real ones an eye span and more).
+_NECK_OCULAR = 0.2
 
 
 def _body_border(region: np.ndarray, target_edge: np.ndarray,
@@ -1442,10 +1457,12 @@ def _body_border(region: np.ndarray, target_edge: np.ndarray,
     without any).
 
     Hair that falls behind the shoulders ends, in the photo, on the body's upper edge:
-    its outline lies just above a body pixel of its column, no lower than the shoulder
-    line beside it.  The shoulder line in a column is the lower of the body's tops in the
-    nearest columns either side where the body's top meets the background (the shoulder
-    against the background, not hair or the head).  Hair that ends over the clothes (in
+    its outline lies just above a body pixel of its column (within
+    :data:`_BODY_BORDER_PX`), no lower than the shoulder line beside it (that much
+    again), and below the neck's cut (:data:`_NECK_OCULAR`).  The shoulder line in a
+    column is the lower of the body's tops in the nearest columns either side where the
+    body's top meets the background (the shoulder against the background, not hair or
+    the head).  Hair that ends over the clothes (in
     front of the chest) ends below that line, and hair beside the neck meets the body
     sideways, not from above: neither counts.
 
@@ -1479,12 +1496,13 @@ def _body_border(region: np.ndarray, target_edge: np.ndarray,
     right = top[open_cols[np.clip(idx, 0, len(open_cols) - 1)]]
     line = np.where(idx == 0, right, np.where(idx == len(open_cols), left,
                                               np.maximum(left, right)))
-    tol = _BODY_BORDER_PX + int(round(_SHOULDER_LINE_SHARE * max(h, w)))
     above = np.zeros_like(body)
-    for d in range(1, k + 1):
+    for d in range(1, _BODY_BORDER_PX + 1):
         above[:-d] |= body[d:]
     rows = np.arange(h)[:, None]
-    border = target_edge & above & (rows <= line[None, :] + tol)
+    # Below the neck's top: the body's top at the chin is the mask's cut, not an edge.
+    low = rows > occluder.body.chin_row + _NECK_OCULAR * occluder.body.ocular
+    border = target_edge & above & low & (rows <= line[None, :] + _BODY_BORDER_PX)
     return border if border.any() else None
 
 

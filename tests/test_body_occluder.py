@@ -286,3 +286,59 @@ def test_strands_past_the_body_drop_only_the_hair_the_body_hides(diffusion_head)
     np.testing.assert_allclose(past[0], behind[~hidden], atol=1e-6)
     np.testing.assert_allclose(past[1], front, atol=1e-6)
     assert strands_past_body(strands, camera, np.zeros_like(body), diffusion_head) is strands
+
+
+def test_short_hair_above_the_body_ranks_as_with_the_head_alone(library, diffusion_head):
+    """A chin-length region above visible shoulders: the photo's hair goes behind the
+    body nowhere, so a long candidate's hair down the back is spill as without a body
+    and the ranking is the head-alone one, score for score."""
+    camera = eval_camera(SIDE)
+    shape = (SIDE, SIDE)
+    short_i = next(i for i, e in enumerate(library.entries) if e["family"] == "side_part")
+    occ = HeadOccluder(diffusion_head, camera, shape)
+    region = hair_silhouette(library.points[short_i], camera, shape, occluder=occ)
+    body = _drawn_body(camera, diffusion_head, shape, region)
+    assert body.any()
+    with_body = rank_hairstyles(library, diffusion_head, camera, region, body=body)
+    head_only = rank_hairstyles(library, diffusion_head, camera, region)
+    assert ([(c.index, c.tuck, c.score) for c in with_body]
+            == [(c.index, c.tuck, c.score) for c in head_only])
+
+
+def test_body_inputs_are_checked_and_the_hidden_prior_counts_the_head_only(
+        library, diffusion_head):
+    from struct2hair.retrieval import _hidden_length
+
+    camera = eval_camera(SIDE)
+    shape = (SIDE, SIDE)
+    region = np.zeros(shape, bool)
+    region[60:200, 40:70] = True
+    person = np.ones(shape, np.float32)
+    with pytest.raises(InputError, match="uint8"):
+        body_mask(person, region, camera, diffusion_head,
+                  image=np.zeros(shape + (3,), np.float32))
+    body = body_mask(person, region, camera, diffusion_head)
+    # A 0/255 mask reads as the bool one.
+    occ_bool = BodyOccluder(body, diffusion_head, camera, shape)
+    occ_255 = BodyOccluder(body.astype(np.uint8) * 255, diffusion_head, camera, shape)
+    np.testing.assert_array_equal(occ_bool.mask, occ_255.mask)
+    # Hair hidden by the body is not hair the photo cannot confirm: the prior against
+    # hidden hair is the head's alone.
+    long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
+    tucked = tuck_behind_shoulders(library.points[long_i], diffusion_head, "both")
+    head_occ = HeadOccluder(diffusion_head, camera, shape)
+    body_occ = HeadOccluder(diffusion_head, camera, shape, body=body)
+    uv, depth = project_points(camera, tucked.reshape(-1, 3))
+    assert body_occ.hidden_by_body(uv, depth).any()
+    assert (_hidden_length(tucked, camera, body_occ)
+            == pytest.approx(_hidden_length(tucked, camera, head_occ)))
+
+
+def test_the_fine_pass_refines_one_variant_per_hairstyle(library, diffusion_head):
+    """The swept-back variants of a hairstyle rank side by side in the coarse pass:
+    the fine pass's slots go to different library hairstyles."""
+    camera = eval_camera(SIDE)
+    _, region, body = _long_portrait(library, diffusion_head, camera)
+    ranked = rank_hairstyles(library, diffusion_head, camera, region, body=body, n_fine=4)
+    assert len({c.index for c in ranked[:4]}) == 4 == len(library)
+    assert len(ranked) > len(library)  # the other variants still follow, unrefined

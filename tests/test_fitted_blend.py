@@ -80,3 +80,39 @@ def test_winners_of_other_lengths_are_not_blended():
     assert _blendable(best, near, library) and _blendable(near, best, library)
     assert not _blendable(best, far, library) and not _blendable(far, best, library)
     assert _blendable(best, far)  # without the library only the texture counts
+
+
+def test_winners_are_different_hairstyles_and_their_sources_name_the_tuck(
+        diffusion_head, monkeypatch):
+    """A hairstyle's swept-back variants rank side by side: the winners take its best
+    variant once, the next slot goes to another hairstyle, and the guides' sources say
+    which variant grew them."""
+    import numpy as np
+
+    import struct2hair.fitted as fitted
+    import struct2hair.retrieval as retrieval
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.retrieval import build_retrieval_library
+
+    library = build_retrieval_library(diffusion_head, count=2, n_strands=60, n_points=12,
+                                      families=("bob", "side_part"), progress=False)
+    entries = {e["family"]: (i, e) for i, e in enumerate(library.entries)}
+
+    def cand(family, tuck, k):
+        i, e = entries[family]
+        return Candidate(i, family, e["seed"], e["params"], 0.1 + 0.001 * k, 0.1, 10.0, 2,
+                         tuck)
+
+    ranked = [cand("bob", "both", 0), cand("bob", "left", 1), cand("bob", "none", 2),
+              cand("side_part", "none", 3)]
+    monkeypatch.setattr(retrieval, "rank_hairstyles", lambda *a, **k: ranked)
+    monkeypatch.setattr(fitted, "BLEND_LENGTH_RATIO", 100.0)
+    camera = eval_camera(128)
+    region = np.zeros((128, 128), bool)
+    region[20:70, 30:98] = True
+    result = fitted.fit_hairstyle(region, camera, diffusion_head, library, n_strands=200,
+                                  n_guides=40, n_combine=2)
+    bob, side = entries["bob"][1]["seed"], entries["side_part"][1]["seed"]
+    assert set(result.guide_sources) == {f"bob-{bob}-both", f"side_part-{side}"}
+    assert [(c["index"], c["tuck"]) for c in result.candidates] == [
+        (entries["bob"][0], "both"), (entries["side_part"][0], "none")]
