@@ -405,8 +405,8 @@ def run_constants(ctx: Context) -> str:
          "0.38-0.44, straight ones 0.04-0.24); not varied on them"],
         [f"`retrieval.CONTINUE_OCULAR` = {retrieval.CONTINUE_OCULAR}, `_TUCK_FULL_M` = "
          f"{retrieval._TUCK_FULL_M}, `_BODY_CLOSE_SHARE` = {retrieval._BODY_CLOSE_SHARE}, "
-         f"`_BODY_BORDER_PX` = {retrieval._BODY_BORDER_PX}, `_NECK_OCULAR` = "
-         f"{retrieval._NECK_OCULAR}; `image_io._BAR_LINE_PX` = "
+         f"`_BODY_BORDER_PX` = {retrieval._BODY_BORDER_PX}, `_BORDER_MIN_OCULAR` = "
+         f"{retrieval._BORDER_MIN_OCULAR}; `image_io._BAR_LINE_PX` = "
          f"{image_io._BAR_LINE_PX}, `_BAR_LINE_SHARE` = {image_io._BAR_LINE_SHARE} (long hair "
          "behind the shoulders: continuation reach, sweep ramp, person-mask closing; "
          "letterbox bars)",

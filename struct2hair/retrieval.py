@@ -650,8 +650,7 @@ class BodyOccluder:
         #: Head-frame ``z`` (metres) of the body's plane.
         self.plane_z = float(body_centre(head)[2])
         lm = camera.project(head.landmarks) * self.scale
-        #: The chin's row and the eye span (landmarks 36-45) on the raster, pixels.
-        self.chin_row = float(lm[8, 1])
+        #: The eye span (landmarks 36-45) on the raster, pixels.
         self.ocular = max(1e-6, float(np.linalg.norm(lm[36] - lm[45])))
 
     def hidden(self, uv_scaled: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -1187,7 +1186,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     # silhouette and flow at the work size for the best few dozen.
     body = _check_body(body, target)
     # Read on the fine pass's raster: on the coarse one a bob's ends over the shoulders
-    # lie within a pixel or two of the shoulder line.
+    # lie within a pixel or two of the shoulder line and the neck.
     if body is not None and not _meets_body(target, body, head, camera, work_side):
         # The photo's hair goes behind the body nowhere (a bob above visible shoulders):
         # the photo would show a candidate's hair over the body, so the head alone
@@ -1443,12 +1442,12 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
 #: pixels of a body pixel (the two masks' outlines are drawn independently: the
 #: segmentation's and the matte's edges leave a pixel or two between them).
 _BODY_BORDER_PX = 2
-#: Hair goes behind the body only where its outline meets the body's top more than
-#: this many eye spans below the chin: the body mask is cut at the chin, so there its
-#: top is the neck's cut, where a bob's ends rest over the neck (the tests' chin-length
-#: `side_part` over the drawn neck: 0.05-0.2 eye spans below the chin; the drawn
-#: shoulders lie 0.35 below it, real ones an eye span and more).
-_NECK_OCULAR = 0.2
+#: Hair goes behind the body only along a stretch of the body's top at least this many
+#: eye spans wide: the chin-length `side_part` of the tests rests on slivers 1-2 px wide
+#: (0.05-0.1 eye spans) of the drawn neck beside the head mesh's; HairNet 2's long hair
+#: meets its shoulders over 1.5 eye spans.  (Its shoulders rise to the chin's row, where
+#: the body mask is cut: the cut cannot tell a neck from a shoulder.)
+_BORDER_MIN_OCULAR = 0.25
 
 
 def _body_border(region: np.ndarray, target_edge: np.ndarray,
@@ -1459,7 +1458,7 @@ def _body_border(region: np.ndarray, target_edge: np.ndarray,
     Hair that falls behind the shoulders ends, in the photo, on the body's upper edge:
     its outline lies just above a body pixel of its column (within
     :data:`_BODY_BORDER_PX`), no lower than the shoulder line beside it (that much
-    again), and below the neck's cut (:data:`_NECK_OCULAR`).  The shoulder line in a
+    again), along a stretch of it (:data:`_BORDER_MIN_OCULAR`).  The shoulder line in a
     column is the lower of the body's tops in the nearest columns either side where the
     body's top meets the background (the shoulder against the background, not hair or
     the head).  Hair that ends over the clothes (in
@@ -1500,9 +1499,23 @@ def _body_border(region: np.ndarray, target_edge: np.ndarray,
     for d in range(1, _BODY_BORDER_PX + 1):
         above[:-d] |= body[d:]
     rows = np.arange(h)[:, None]
-    # Below the neck's top: the body's top at the chin is the mask's cut, not an edge.
-    low = rows > occluder.body.chin_row + _NECK_OCULAR * occluder.body.ocular
-    border = target_edge & above & low & (rows <= line[None, :] + _BODY_BORDER_PX)
+    border = target_edge & above & (rows <= line[None, :] + _BODY_BORDER_PX)
+    if border.any():
+        # Along a stretch of the shoulder, not on a sliver of the neck the segmentation
+        # leaves between the head mesh's neck and a bob's ends.
+        # Gaps of a tenth of an eye span (the outline of strands splatted at full size
+        # rises off the shoulder between locks) do not break a stretch.
+        import cv2
+        from scipy.ndimage import find_objects, label
+
+        gap = int(round(0.1 * occluder.body.ocular))
+        joined = cv2.dilate(border.astype(np.uint8), np.ones((3, 2 * gap + 1), np.uint8)) > 0
+        labels, _ = label(joined, structure=np.ones((3, 3), bool))
+        labels = np.where(border, labels, 0)
+        wide = _BORDER_MIN_OCULAR * occluder.body.ocular
+        for k, sl in enumerate(find_objects(labels), start=1):
+            if sl is not None and sl[1].stop - sl[1].start < wide:
+                border[labels == k] = False
     return border if border.any() else None
 
 

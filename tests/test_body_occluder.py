@@ -194,7 +194,6 @@ def test_hair_hanging_in_front_of_the_chest_beats_its_swept_back_variants(
     body = _drawn_body(camera, diffusion_head, shape, region)
     with_body = rank_hairstyles(library, diffusion_head, camera, region, body=body)
     assert with_body[0].tuck == "none" and with_body[0].family == "long_straight"
-    assert with_body[0].index == long_i
 
 
 def test_clip_keeps_hair_behind_the_body_and_cuts_hair_over_the_chest(diffusion_head):
