@@ -341,3 +341,25 @@ def test_the_fine_pass_refines_one_variant_per_hairstyle(library, diffusion_head
     ranked = rank_hairstyles(library, diffusion_head, camera, region, body=body, n_fine=4)
     assert len({c.index for c in ranked[:4]}) == 4 == len(library)
     assert len(ranked) > len(library)  # the other variants still follow, unrefined
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_hair_behind_one_shoulder_and_in_front_of_the_other_keeps_its_side(
+        library, diffusion_head, side):
+    """Long hair swept behind one shoulder and hanging in front of the other: the
+    variant swept behind both pays where its hair goes on behind the body while the
+    photo's hair ends over the chest, so the one-sided variant wins."""
+    camera = eval_camera(SIDE)
+    shape = (SIDE, SIDE)
+    long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
+    truth = tuck_behind_shoulders(library.points[long_i], diffusion_head, side)
+    behind = _person(camera, diffusion_head, shape)
+    chin_row = project_points(camera, diffusion_head.landmarks[8:9])[0][0, 1]
+    behind &= np.arange(SIDE)[:, None] > chin_row
+    region = hair_silhouette(truth, camera, shape,
+                             occluder=HeadOccluder(diffusion_head, camera, shape, body=behind))
+    body = _drawn_body(camera, diffusion_head, shape, region)
+    ranked = rank_hairstyles(library, diffusion_head, camera, region, body=body)
+    assert ranked[0].family == "long_straight" and ranked[0].tuck == side
+    both = min(c.score for c in ranked if c.tuck == "both")
+    assert both > ranked[0].score + 0.1
