@@ -115,6 +115,29 @@ def test_body_mask_is_the_person_below_the_chin_without_the_hair(diffusion_head)
     assert clothes[int(chin_row) + 30:, 160:].all() and not clothes[:, :140].any()
 
 
+def test_body_mask_fills_holes_in_the_clothes_not_the_background_the_hair_encloses(
+        diffusion_head):
+    """Long hair, the jaw, the neck and the shoulders enclose a pocket of background:
+    it is no body; a hole in the clothes away from the hair is."""
+    camera = eval_camera(SIDE)
+    chin = project_points(camera, diffusion_head.landmarks)[0][8]
+    rows = np.arange(SIDE)[:, None]
+    cols = np.arange(SIDE)[None, :]
+    head_disc = (rows - 90) ** 2 / 60 ** 2 + (cols - 128) ** 2 / 45 ** 2 < 1
+    neck = (rows > 120) & (np.abs(cols - 128) < 18)
+    shoulders = rows > chin[1] + 45
+    hair = ((rows > 60) & (rows < chin[1] + 47) & (np.abs(cols - 128) > 40)
+            & (np.abs(cols - 128) < 60) & ~head_disc)
+    pocket = ((rows > chin[1] + 2) & (rows < chin[1] + 40) & (np.abs(cols - 128) > 22)
+              & (np.abs(cols - 128) < 38))
+    dress_hole = (rows > chin[1] + 52) & (rows < chin[1] + 62) & (np.abs(cols - 128) < 8)
+    person = (head_disc | neck | shoulders | hair) & ~dress_hole
+    assert not (person & pocket).any()
+    body = body_mask(person.astype(np.float32), hair, camera, diffusion_head)
+    assert not (body & pocket).any()
+    assert body[dress_hole].all()
+
+
 def test_tuck_moves_only_the_hair_below_the_chin_behind_the_plane(library, diffusion_head):
     long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
     pts = library.points[long_i]
@@ -152,6 +175,25 @@ def test_long_candidate_is_not_charged_for_hair_behind_the_body(library, diffusi
     assert short > with_body[0].score
     # Without a body no swept-back variant is ranked: the synthetic set is unchanged.
     assert {c.tuck for c in head_only} == {"none"}
+
+
+def test_hair_hanging_in_front_of_the_chest_beats_its_swept_back_variants(
+        library, diffusion_head):
+    """A portrait of long hair as grown, hanging in front over the chest: its outline
+    meets the clothes where the hair ends over them, not where it goes behind the
+    shoulders, so the hairstyle as grown ranks first with the body as without it (its
+    swept-back variants used to take the first six places)."""
+    camera = eval_camera(SIDE)
+    shape = (SIDE, SIDE)
+    long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
+    behind = _person(camera, diffusion_head, shape)
+    chin_row = project_points(camera, diffusion_head.landmarks[8:9])[0][0, 1]
+    behind &= np.arange(SIDE)[:, None] > chin_row
+    region = hair_silhouette(library.points[long_i], camera, shape,
+                             occluder=HeadOccluder(diffusion_head, camera, shape, body=behind))
+    body = _drawn_body(camera, diffusion_head, shape, region)
+    with_body = rank_hairstyles(library, diffusion_head, camera, region, body=body)
+    assert with_body[0].tuck == "none" and with_body[0].family == "long_straight"
 
 
 def test_clip_keeps_hair_behind_the_body_and_cuts_hair_over_the_chest(diffusion_head):
@@ -243,3 +285,81 @@ def test_strands_past_the_body_drop_only_the_hair_the_body_hides(diffusion_head)
     np.testing.assert_allclose(past[0], behind[~hidden], atol=1e-6)
     np.testing.assert_allclose(past[1], front, atol=1e-6)
     assert strands_past_body(strands, camera, np.zeros_like(body), diffusion_head) is strands
+
+
+def test_short_hair_above_the_body_ranks_as_with_the_head_alone(library, diffusion_head):
+    """A chin-length region above visible shoulders: the photo's hair goes behind the
+    body nowhere, so a long candidate's hair down the back is spill as without a body
+    and the ranking is the head-alone one, score for score."""
+    camera = eval_camera(SIDE)
+    shape = (SIDE, SIDE)
+    short_i = next(i for i, e in enumerate(library.entries) if e["family"] == "side_part")
+    occ = HeadOccluder(diffusion_head, camera, shape)
+    region = hair_silhouette(library.points[short_i], camera, shape, occluder=occ)
+    body = _drawn_body(camera, diffusion_head, shape, region)
+    assert body.any()
+    with_body = rank_hairstyles(library, diffusion_head, camera, region, body=body)
+    head_only = rank_hairstyles(library, diffusion_head, camera, region)
+    assert ([(c.index, c.tuck, c.score) for c in with_body]
+            == [(c.index, c.tuck, c.score) for c in head_only])
+
+
+def test_body_inputs_are_checked_and_the_hidden_prior_counts_the_head_only(
+        library, diffusion_head):
+    from struct2hair.retrieval import _hidden_length
+
+    camera = eval_camera(SIDE)
+    shape = (SIDE, SIDE)
+    region = np.zeros(shape, bool)
+    region[60:200, 40:70] = True
+    person = np.ones(shape, np.float32)
+    with pytest.raises(InputError, match="uint8"):
+        body_mask(person, region, camera, diffusion_head,
+                  image=np.zeros(shape + (3,), np.float32))
+    body = body_mask(person, region, camera, diffusion_head)
+    # A 0/255 mask reads as the bool one.
+    occ_bool = BodyOccluder(body, diffusion_head, camera, shape)
+    occ_255 = BodyOccluder(body.astype(np.uint8) * 255, diffusion_head, camera, shape)
+    np.testing.assert_array_equal(occ_bool.mask, occ_255.mask)
+    # Hair hidden by the body is not hair the photo cannot confirm: the prior against
+    # hidden hair is the head's alone.
+    long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
+    tucked = tuck_behind_shoulders(library.points[long_i], diffusion_head, "both")
+    head_occ = HeadOccluder(diffusion_head, camera, shape)
+    body_occ = HeadOccluder(diffusion_head, camera, shape, body=body)
+    uv, depth = project_points(camera, tucked.reshape(-1, 3))
+    assert body_occ.hidden_by_body(uv, depth).any()
+    assert (_hidden_length(tucked, camera, body_occ)
+            == pytest.approx(_hidden_length(tucked, camera, head_occ)))
+
+
+def test_the_fine_pass_refines_one_variant_per_hairstyle(library, diffusion_head):
+    """The swept-back variants of a hairstyle rank side by side in the coarse pass:
+    the fine pass's slots go to different library hairstyles."""
+    camera = eval_camera(SIDE)
+    _, region, body = _long_portrait(library, diffusion_head, camera)
+    ranked = rank_hairstyles(library, diffusion_head, camera, region, body=body, n_fine=4)
+    assert len({c.index for c in ranked[:4]}) == 4 == len(library)
+    assert len(ranked) > len(library)  # the other variants still follow, unrefined
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_hair_behind_one_shoulder_and_in_front_of_the_other_keeps_its_side(
+        library, diffusion_head, side):
+    """Long hair swept behind one shoulder and hanging in front of the other: the
+    variant swept behind both pays where its hair goes on behind the body while the
+    photo's hair ends over the chest, so the one-sided variant wins."""
+    camera = eval_camera(SIDE)
+    shape = (SIDE, SIDE)
+    long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
+    truth = tuck_behind_shoulders(library.points[long_i], diffusion_head, side)
+    behind = _person(camera, diffusion_head, shape)
+    chin_row = project_points(camera, diffusion_head.landmarks[8:9])[0][0, 1]
+    behind &= np.arange(SIDE)[:, None] > chin_row
+    region = hair_silhouette(truth, camera, shape,
+                             occluder=HeadOccluder(diffusion_head, camera, shape, body=behind))
+    body = _drawn_body(camera, diffusion_head, shape, region)
+    ranked = rank_hairstyles(library, diffusion_head, camera, region, body=body)
+    assert ranked[0].family == "long_straight" and ranked[0].tuck == side
+    both = min(c.score for c in ranked if c.tuck == "both")
+    assert both > ranked[0].score + 0.1
