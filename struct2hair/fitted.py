@@ -9,7 +9,8 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    and its orientation map, after a length-class filter;
 2. **guides**: the best few (scores within a margin of the best, of its texture and
    within :data:`BLEND_LENGTH_RATIO` of its mean strand length) regenerated at guide
-   resolution from their ``(family, seed, params)``, more guides for a better score;
+   resolution from their ``(family, seed, params)``, more guides for a better score
+   (the length rule only where the hair's region keeps clear of the frame's bottom);
 3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
    the image plane so that their silhouette fills the hair region, depth kept, roots
    on the scalp, the head never penetrated;
@@ -38,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
+from .masks import as_mask
 from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT, is_curled
 from .strands import Strands
 
@@ -528,8 +530,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     n_combine : int
         At most this many winners are combined (the best variant of each library
         hairstyle, ``Candidate.tuck``), all of the best one's texture (curled
-        or not, :func:`~struct2hair.retrieval.is_curled`) and length (mean strand
-        lengths within :data:`BLEND_LENGTH_RATIO`).
+        or not, :func:`~struct2hair.retrieval.is_curled`) and, where the photo shows
+        where the hair ends (its region keeps clear of the frame's bottom edge,
+        :data:`FRAME_BOTTOM_SHARE`), length (mean strand lengths within
+        :data:`BLEND_LENGTH_RATIO`).
     n_guides : int
         Guide strands over all winners.
     combine_margin : float
@@ -608,8 +612,14 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         if c.index not in seen and len(top) < int(n_combine):
             seen.add(c.index)
             top.append(c)
+    # Lengths only where the photo shows where the hair ends: hair running off the
+    # frame's bottom hangs to a length the photo does not hold, and there the blend of
+    # the near-ties hedges (a long-haired portrait whose best winner is shoulder length
+    # came out chin length at the back without it).
+    length_library = library if _ends_in_frame(region) else None
     winners = [c for c in top
-               if c.score - best <= combine_margin and _blendable(ranked[0], c, library)]
+               if c.score - best <= combine_margin
+               and _blendable(ranked[0], c, length_library)]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
     weights /= weights.sum()
     timings["retrieval"] = time.perf_counter() - t0
@@ -691,6 +701,19 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
 #: 1.15 is about 5 cm on shoulder-length hair, the length error the evaluation asks for
 #: (issue #10, 40 mm); chosen from that, not swept.
 BLEND_LENGTH_RATIO = 1.15
+
+
+#: Hair whose region comes this close to the frame's bottom edge (a share of the image's
+#: height) runs off the frame: the photo does not show where it ends.
+FRAME_BOTTOM_SHARE = 0.01
+
+
+def _ends_in_frame(region) -> bool:
+    """Whether the photo shows where the hair ends: its region keeps clear of the
+    frame's bottom edge (:data:`FRAME_BOTTOM_SHARE`)."""
+    mask = as_mask(region, what="the hair region")
+    rows = max(1, int(round(FRAME_BOTTOM_SHARE * mask.shape[0])))
+    return not mask[-rows:].any()
 
 
 def _mean_length(library, index: int) -> float:

@@ -116,3 +116,18 @@ def test_winners_are_different_hairstyles_and_their_sources_name_the_tuck(
     assert set(result.guide_sources) == {f"bob-{bob}-both", f"side_part-{side}"}
     assert [(c["index"], c["tuck"]) for c in result.candidates] == [
         (entries["bob"][0], "both"), (entries["side_part"][0], "none")]
+
+
+def test_lengths_are_blended_only_where_the_photo_shows_the_ends():
+    """The length rule needs the hair's ends in the photo: a region that runs off the
+    frame's bottom edge does not show how long the hair hangs below it."""
+    import numpy as np
+
+    from struct2hair.fitted import FRAME_BOTTOM_SHARE, _ends_in_frame
+
+    region = np.zeros((200, 100), bool)
+    region[20:150, 30:70] = True
+    assert _ends_in_frame(region)
+    region[:200 - int(round(FRAME_BOTTOM_SHARE * 200)) + 1, 30:70] = True
+    assert not _ends_in_frame(region)
+    assert not _ends_in_frame((region * 255).astype(np.uint8))
