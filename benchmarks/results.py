@@ -394,7 +394,9 @@ def run_constants(ctx: Context) -> str:
          "the tune set's long families (master seed 1)",
          "not tuned on the reported sets"],
         [f"fitted: `BLEND_LENGTH_RATIO` = {fitted.BLEND_LENGTH_RATIO} (winners of other "
-         "mean strand lengths are not blended)",
+         "mean strand lengths are not blended), only where the region keeps "
+         f"`FRAME_BOTTOM_SHARE` = {fitted.FRAME_BOTTOM_SHARE} of the height clear of the "
+         "frame's bottom",
          "set on principle (about the 40 mm length target on shoulder-length hair), then "
          "checked once on the tune set (master seed 1)",
          "not varied on the reported sets"],
@@ -409,7 +411,9 @@ def run_constants(ctx: Context) -> str:
         [f"`retrieval.CONTINUE_OCULAR` = {retrieval.CONTINUE_OCULAR}, `_TUCK_FULL_M` = "
          f"{retrieval._TUCK_FULL_M}, `_BODY_CLOSE_SHARE` = {retrieval._BODY_CLOSE_SHARE}, "
          f"`_BODY_BORDER_PX` = {retrieval._BODY_BORDER_PX}, `_BORDER_MIN_OCULAR` = "
-         f"{retrieval._BORDER_MIN_OCULAR}; `image_io._BAR_LINE_PX` = "
+         f"{retrieval._BORDER_MIN_OCULAR}, `_SHOULDER_SPAN_OCULAR` = "
+         f"{retrieval._SHOULDER_SPAN_OCULAR} (a body row must span it: a neck alone is no "
+         "body); `image_io._BAR_LINE_PX` = "
          f"{image_io._BAR_LINE_PX}, `_BAR_LINE_SHARE` = {image_io._BAR_LINE_SHARE} (long hair "
          "behind the shoulders: continuation reach, sweep ramp, person-mask closing; "
          "letterbox bars)",

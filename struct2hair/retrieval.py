@@ -501,8 +501,29 @@ def photo_body(image, region, camera, head) -> np.ndarray:
     """
     from .hair_region import person_mask
     from .image_io import padding_bars
-    return body_mask(person_mask(image), region, camera, head, unseen=padding_bars(image),
+    body = body_mask(person_mask(image), region, camera, head, unseen=padding_bars(image),
                      image=image)
+    return body if _shows_shoulders(body, camera, head) else np.zeros_like(body)
+
+
+#: The body occluder models the shoulders (:class:`BodyOccluder`): a body is taken only
+#: where one of its rows spans at least this many eye spans (the head is about 1.7 wide,
+#: the shoulders about 4.5), so a neck alone (the synthetic renders', or a portrait
+#: cropped above the shoulders) hides nothing and leaves long hair to the head's
+#: occluder, as before the body was read.
+_SHOULDER_SPAN_OCULAR = 2.5
+
+
+def _shows_shoulders(body: np.ndarray, camera, head) -> bool:
+    """Whether a row of ``body`` spans :data:`_SHOULDER_SPAN_OCULAR` eye spans."""
+    if not body.any():
+        return False
+    eye = camera.project(head.landmarks[[36, 45]])
+    ocular = max(1e-6, float(np.linalg.norm(eye[0] - eye[1])))
+    rows = np.flatnonzero(body.any(axis=1))
+    cols = [np.flatnonzero(body[r]) for r in rows]
+    span = max(float(c[-1] - c[0]) for c in cols)
+    return span >= _SHOULDER_SPAN_OCULAR * ocular
 
 
 def body_mask(person, region, camera, head, unseen=None, image=None) -> np.ndarray:

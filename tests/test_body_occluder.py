@@ -363,3 +363,19 @@ def test_hair_behind_one_shoulder_and_in_front_of_the_other_keeps_its_side(
     assert ranked[0].family == "long_straight" and ranked[0].tuck == side
     both = min(c.score for c in ranked if c.tuck == "both")
     assert both > ranked[0].score + 0.1
+
+
+def test_a_neck_alone_is_no_body_the_shoulders_are(diffusion_head):
+    """The body occluder models the shoulders: a neck column below the chin (what the
+    synthetic renders show, or a portrait cropped above the shoulders) is not taken as
+    a body, the drawn shoulders are."""
+    from struct2hair.retrieval import _shows_shoulders
+
+    camera = eval_camera(SIDE)
+    person = _person(camera, diffusion_head, (SIDE, SIDE))
+    chin = project_points(camera, diffusion_head.landmarks[8:9])[0][0]
+    neck = np.zeros_like(person)
+    neck[int(chin[1]) + 1:, int(chin[0]) - 20:int(chin[0]) + 20] = True
+    assert _shows_shoulders(person, camera, diffusion_head)
+    assert not _shows_shoulders(neck, camera, diffusion_head)
+    assert not _shows_shoulders(np.zeros_like(person), camera, diffusion_head)
