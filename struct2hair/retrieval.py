@@ -516,14 +516,15 @@ _SHOULDER_SPAN_OCULAR = 2.5
 
 def _shows_shoulders(body: np.ndarray, camera, head) -> bool:
     """Whether a row of ``body`` spans :data:`_SHOULDER_SPAN_OCULAR` eye spans."""
-    if not body.any():
+    rows = body.any(axis=1)
+    if not rows.any():
         return False
-    eye = camera.project(head.landmarks[[36, 45]])
-    ocular = max(1e-6, float(np.linalg.norm(eye[0] - eye[1])))
-    rows = np.flatnonzero(body.any(axis=1))
-    cols = [np.flatnonzero(body[r]) for r in rows]
-    span = max(float(c[-1] - c[0]) for c in cols)
-    return span >= _SHOULDER_SPAN_OCULAR * ocular
+    from .landmarks import check_landmarks_uv
+
+    _, ocular = check_landmarks_uv(camera.project(head.landmarks))
+    first = body.argmax(axis=1)
+    last = body.shape[1] - 1 - body[:, ::-1].argmax(axis=1)
+    return float((last - first)[rows].max()) >= _SHOULDER_SPAN_OCULAR * ocular
 
 
 def body_mask(person, region, camera, head, unseen=None, image=None) -> np.ndarray:
