@@ -24,9 +24,10 @@ automatic-region front and side too).
 ``real`` runs both methods on the package sample portraits and, when present, on the
 portraits in ``$STRUCT2HAIR_SHARED/portraits`` (default ``../shared`` beside the
 repository; skipped when absent), scored against the hand-made hair masks where there
-are some (and, as "IoU past the body", with the hair the photo's body hides taken out
-of the render, which draws the head alone), and writes a contact sheet (portrait |
-fitted front | fitted side | thesis front | thesis side).
+are some (and, as "IoU past body and headwear", with the hair the photo's body hides
+and the headwear the region left out covers taken out of the render, which draws the
+head alone), and writes a contact sheet (portrait | fitted front | fitted side | thesis
+front | thesis side).
 
 ``speed`` times 512² → 10,000 strands end to end for both methods in one process (best
 of 3 after a warm-up).
@@ -360,6 +361,8 @@ def run_real(args) -> None:
                 strands_past_body(res.strands, res.camera,
                                   photo_body(image, auto, res.camera, head), head), res.camera.P,
                 image.shape[:2], head=head).mask)
+            if res.region.headwear is not None:  # the hair grown under a hat is hidden
+                past &= ~res.region.headwear.astype(bool)
             rows.append([name, method, mask_iou(ref, shown), mask_iou(ref, past), precision,
                          recall,
                          "hand mask" if hand is not None else "own auto region",
@@ -371,8 +374,8 @@ def run_real(args) -> None:
                                  res.hair_color)
             tiles += [_label(f, f"{method} front"), _label(s, f"{method} side")]
         grid.append(tiles)
-    lines = ["| portrait | method | IoU | IoU past the body | precision | recall | reference "
-             "| notes |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| portrait | method | IoU | IoU past body and headwear | precision | recall "
+             "| reference | notes |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append("| " + " | ".join(_fmt(x) if isinstance(x, float) else str(x)
                                        for x in r) + " |")

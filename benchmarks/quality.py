@@ -92,7 +92,7 @@ METRICS = (
 )
 REAL_METRICS = (
     ("iou", "front IoU", True, 0.0),
-    ("iou_past_body", "IoU past the body", True, 0.0),
+    ("iou_as_seen", "IoU past body and headwear", True, 0.0),
     ("precision", "precision", True, 0.0),
     ("recall", "recall", True, 0.0),
 )
@@ -428,17 +428,20 @@ def run_real(db, head, portraits: list[RealPortrait], *, methods: list[str]) -> 
     baseline = baseline_hairstyle(head)
 
     def scores(p, strands, camera, region):
-        # Twice: the render as it is, and past the body (hair the photo's body hides
-        # behind the shoulders taken out: the render draws the head alone).
+        # Twice: the render as it is, and as the photo can show it: the hair the photo's
+        # body hides behind the shoulders and the headwear the region left out covers
+        # taken out (the render draws the head alone, bare).
         s = score_portrait_2d(p.image, p.mask, strands, camera, head=head, kind="mask")["2d"]
         try:
             past = strands_past_body(strands, camera,
-                                     photo_body(p.image, region, camera, head), head)
+                                     photo_body(p.image, region.mask, camera, head), head)
         except Struct2HairError:  # no body to read (e.g. an empty region): not scored
-            s["iou_past_body"] = None
+            s["iou_as_seen"] = None
             return s
-        s["iou_past_body"] = (s["iou"] if past is strands else score_portrait_2d(
-            p.image, p.mask, past, camera, head=head, kind="mask")["2d"]["iou"])
+        s["iou_as_seen"] = (s["iou"] if past is strands and region.headwear is None
+                            else score_portrait_2d(p.image, p.mask, past, camera, head=head,
+                                                   kind="mask", covered=region.headwear
+                                                   )["2d"]["iou"])
         return s
 
     for p in portraits:
@@ -446,7 +449,7 @@ def run_real(db, head, portraits: list[RealPortrait], *, methods: list[str]) -> 
             camera, _ = camera_from_landmarks(detect_landmarks(p.image), head,
                                               image_size=(p.image.shape[1], p.image.shape[0]))
             # Its body: below the chin, all the person but the automatic hair region.
-            region = hair_region(p.image).mask
+            region = hair_region(p.image)
             out.rows.append(Row(BASELINE_LABEL, p.reference, p.name, p.reference,
                                 scores(p, baseline, camera, region)))
         except Struct2HairError as exc:
@@ -463,7 +466,7 @@ def run_real(db, head, portraits: list[RealPortrait], *, methods: list[str]) -> 
                 continue
             seconds = time.perf_counter() - t0
             out.rows.append(Row(method, p.reference, p.name, p.reference,
-                                scores(p, res.strands, res.camera, res.region.mask),
+                                scores(p, res.strands, res.camera, res.region),
                                 seconds=seconds))
             out.sheet.setdefault(method, []).append((p, res))
     out.seconds = time.perf_counter() - t_start
@@ -753,11 +756,14 @@ def real_report(run: RealRun | None, shared: Path | None, floor: list[float], im
         "the HairNet masks — reconstructed with the automatic hair region and the camera "
         "from the landmarks (no trimap or mask from the reference is fed in); the rendered "
         "hair region is compared with the whole reference mask. The baseline is the fixed "
-        "hairstyle through the camera fitted to the same landmarks. *IoU past the body* "
-        "scores the same render with the hair that the photo's body hides taken out "
-        "(`eval_set.strands_past_body`: the person mask below the chin, and only hair behind "
-        "the shoulders' plane; the renderer draws the head alone, so long hair grown down "
-        "the back shows as spill over the clothes in the plain render).\n\n"
+        "hairstyle through the camera fitted to the same landmarks. *IoU past body and "
+        "headwear* scores the same render as the photo can show it: the hair that the "
+        "photo's body hides taken out (`eval_set.strands_past_body`: the person mask below "
+        "the chin, and only hair behind the shoulders' plane; the renderer draws the head "
+        "alone, so long hair grown down the back shows as spill over the clothes in the "
+        "plain render), and the render's hair hidden where the automatic region found "
+        "headwear (`score_portrait_2d(covered=...)`: the hair grown under a hat; reference "
+        "hair there still counts as missed).\n\n"
         + summary_table(run.rows, REAL_METRICS, "reference") + "\n\n<details><summary>Every "
         "portrait</summary>\n\n" + real_table(run.rows) + "\n\n</details>\n\n" + floor_text
         + "\n\n" + "\n\n".join(pics + [REVIEW_LINE])

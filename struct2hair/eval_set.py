@@ -697,7 +697,8 @@ def portrait_reference_region(portrait, reference, *, kind: str = "auto") -> np.
 
 
 def score_portrait_2d(portrait, reference, pred: Strands, camera, *, head=None,
-                      kind: str = "auto", orientation: bool = False) -> dict:
+                      kind: str = "auto", orientation: bool = False,
+                      covered=None) -> dict:
     """2D scores of a reconstruction on a real portrait against an independent reference.
 
     Parameters
@@ -718,6 +719,11 @@ def score_portrait_2d(portrait, reference, pred: Strands, camera, *, head=None,
         Also compute HairSale against :data:`PORTRAIT_ORIENTATION_REFERENCE` (a steerable
         filter at σ = 3 px: a different filter at another scale than the pipeline's).  Off
         by default: that reference is itself far from the true directions (see there).
+    covered : mask (H, W), optional
+        Pixels where something in front of all hair covers it in the photo: the headwear
+        the automatic hair region left out (``HairRegion.headwear``).  The render's hair
+        there is hidden as the photo's is (a reconstruction grows hair under a hat, the
+        photo shows the hat); reference hair there still counts, as a miss.
 
     Returns
     -------
@@ -743,6 +749,10 @@ def score_portrait_2d(portrait, reference, pred: Strands, camera, *, head=None,
     ref_mask = portrait_reference_region(image, reference, kind=kind)
     mask_p, theta_p = _view_masks(pred, getattr(camera, "P", camera), image.shape[:2], head)
     region_p = hair_region_mask(mask_p)
+    if covered is not None:
+        hidden = as_mask(covered, ref_mask.shape, what="the covered pixels")
+        region_p &= ~hidden
+        mask_p = mask_p & ~hidden
     precision, recall = mask_precision_recall(ref_mask, region_p)
     out = {"iou": mask_iou(ref_mask, region_p), "precision": precision, "recall": recall,
            "reference_pixels": int(ref_mask.sum())}

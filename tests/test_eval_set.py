@@ -160,3 +160,28 @@ def test_portrait_score_failures_and_bad_references(rendered_portrait):
                           head=head, kind="trimap")
     with pytest.raises(ImageError, match="pixels"):
         score_portrait_2d(image, region[:64], strands, camera, head=head)
+
+
+def test_portrait_score_hides_the_render_under_covered_pixels(rendered_portrait):
+    """Headwear in front of the hair: against a reference that marks only the hair below
+    a hat, the render's hair under the hat is spill until the hat's pixels are given as
+    covered, and then the truth scores perfectly again; reference hair under covered
+    pixels still counts, as a miss."""
+    from struct2hair.errors import ImageError
+    from struct2hair.eval_set import score_portrait_2d
+
+    head, strands, camera, image, region = rendered_portrait
+    rows = np.flatnonzero(region.any(axis=1))
+    hat = np.zeros_like(region)
+    hat[: rows[0] + (rows[-1] - rows[0]) // 3] = True
+    below_hat = region & ~hat
+    plain = score_portrait_2d(image, below_hat, strands, camera, head=head)["2d"]
+    seen = score_portrait_2d(image, below_hat, strands, camera, head=head, covered=hat)["2d"]
+    assert plain["precision"] < 0.9 and plain["recall"] == 1.0
+    assert seen["iou"] == 1.0 and seen["precision"] == seen["recall"] == 1.0
+    # The whole region as the reference: its hair under the hat is missed, not dropped.
+    missed = score_portrait_2d(image, region, strands, camera, head=head, covered=hat)["2d"]
+    assert missed["precision"] == 1.0
+    assert missed["recall"] == pytest.approx(below_hat.sum() / region.sum())
+    with pytest.raises(ImageError, match="covered pixels is 128x64"):
+        score_portrait_2d(image, region, strands, camera, head=head, covered=hat[:64])
