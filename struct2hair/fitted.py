@@ -577,7 +577,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): the
         hair behind it is hidden in the ranking, the deformation and the clip
         (:class:`~struct2hair.retrieval.BodyOccluder`), so long hair that falls behind
-        the shoulders is neither charged nor cut for it.  Default: the head alone.
+        the shoulders is neither charged nor cut for it; only where the photo's hair
+        goes behind it (:func:`~struct2hair.retrieval.body_behind_hair`).  Default: the
+        head alone.
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -587,7 +589,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     """
     from .deform import deform_strands
     from .diffusion import scalp_roots
-    from .retrieval import rank_hairstyles, regenerate
+    from .retrieval import body_behind_hair, rank_hairstyles, regenerate
 
     n_strands = int(n_strands)
     if not 1 <= n_strands <= 200_000:
@@ -599,6 +601,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     timings: dict[str, float] = {}
     report = progress or (lambda stage, fraction: None)
     t0 = time.perf_counter()
+    # One decision for the ranking, the deformation and the clip: a body that the
+    # photo's hair goes behind nowhere hides no hair (a bob's strands hanging down the
+    # back are spill over visible shoulders, in the clip as in the ranking).
+    body = body_behind_hair(region, body, head, camera)
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
                              confidence=confidence, hidden_weight=hidden_weight,
                              hidden_layer_m=hidden_layer_m, unseen=unseen,

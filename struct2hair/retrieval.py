@@ -61,6 +61,7 @@ __all__ = [
     "BodyOccluder",
     "body_mask",
     "photo_body",
+    "body_behind_hair",
     "hair_silhouette",
     "project_points",
     "unproject_points",
@@ -1166,7 +1167,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         it (:class:`BodyOccluder`: down the back, behind the neck and the shoulders)
         leaves the candidate's silhouette, so it is neither spill nor a miss, while its
         hair in front of the chest still has to match the region.  Only where the
-        photo's hair goes behind the body somewhere (:func:`_meets_body`); otherwise,
+        photo's hair goes behind the body somewhere (:func:`body_behind_hair`); otherwise,
         and by default, the head alone hides hair.
 
     Returns
@@ -1206,14 +1207,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         curl = (curled, float(curl_weight))
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
-    body = _check_body(body, target)
-    # Read on the fine pass's raster: on the coarse one a bob's ends over the shoulders
-    # lie within a pixel or two of the shoulder line and the neck.
-    if body is not None and not _meets_body(target, body, head, camera, work_side):
-        # The photo's hair goes behind the body nowhere (a bob above visible shoulders):
-        # the photo would show a candidate's hair over the body, so the head alone
-        # hides hair, and hair hanging down the back is spill as without a body.
-        body = None
+    body = body_behind_hair(target, body, head, camera, work_side)
     items = [(i, "none") for i in range(len(library))]
     if body is not None:
         # Where the photo's hair goes behind the body, long hair may fall behind the
@@ -1263,12 +1257,47 @@ def _work_raster(target: np.ndarray, work_side: int):
     return small, shape, scale
 
 
-def _meets_body(target, body, head, camera, work_side: int) -> bool:
-    """Whether the region's hair goes behind the body somewhere, on the raster of
-    ``work_side`` (:func:`_body_border`)."""
+def body_behind_hair(region, body, head, camera, work_side: int = _WORK_SIDE):
+    """The photo's body as an occluder of hair, where the photo's hair goes behind it.
+
+    Where the hair region meets the body nowhere (a bob above visible shoulders), the
+    photo would show a reconstruction's hair over the body, so the head alone hides
+    hair and hair hanging down the back is spill, as without a body; the ranking, the
+    deformation and the clip all take that one decision from here.
+
+    Parameters
+    ----------
+    region : ndarray (H, W)
+        The hair region (bool, 0/1, 0/255 or alpha).
+    body : ndarray (H, W) of bool or None
+        The photo's body below the chin (:func:`body_mask`).
+    head : Head
+    camera : AffineCamera
+    work_side : int
+        Side of the raster the border is read on (pixels; the fine ranking pass's: on a
+        quarter of it a bob's ends over the shoulders lie within a pixel or two of the
+        shoulder line and the neck).
+
+    Returns
+    -------
+    ndarray (H, W) of bool or None
+        ``body`` without the region, or None where it is empty or the region's outline
+        runs along it nowhere (:func:`_body_border`).
+
+    Raises
+    ------
+    ImageError
+        If ``body`` and ``region`` differ in size.
+    """
+    from .masks import as_mask
+
+    target = as_mask(region, what="the hair region")
+    body = _check_body(body, target)
+    if body is None:
+        return None
     small, shape, scale = _work_raster(target, work_side)
     occluder = HeadOccluder(head, camera, shape, scale, body=body)
-    return _body_border(small, _boundary(small), occluder) is not None
+    return body if _body_border(small, _boundary(small), occluder) is not None else None
 
 
 def _rank_key(c: Candidate):

@@ -8,12 +8,13 @@ import pytest
 
 from struct2hair.errors import InputError
 from struct2hair.eval_set import eval_camera
-from struct2hair.fitted import clip_to_region
+from struct2hair.fitted import clip_to_region, fit_hairstyle
 from struct2hair.image_io import padding_bars
 from struct2hair.library import body_centre
 from struct2hair.retrieval import (
     BodyOccluder,
     HeadOccluder,
+    body_behind_hair,
     body_mask,
     build_retrieval_library,
     hair_silhouette,
@@ -302,6 +303,17 @@ def test_short_hair_above_the_body_ranks_as_with_the_head_alone(library, diffusi
     head_only = rank_hairstyles(library, diffusion_head, camera, region)
     assert ([(c.index, c.tuck, c.score) for c in with_body]
             == [(c.index, c.tuck, c.score) for c in head_only])
+    # One decision for the whole fit: that body hides nothing in the deformation and
+    # the clip either, so the fit is the head-alone one, point for point ...
+    assert body_behind_hair(region, body, diffusion_head, camera) is None
+    kwargs = dict(n_strands=300, n_guides=60, seed=3)
+    fit_body = fit_hairstyle(region, camera, diffusion_head, library, body=body, **kwargs)
+    fit_head = fit_hairstyle(region, camera, diffusion_head, library, **kwargs)
+    np.testing.assert_array_equal(fit_body.strands.points, fit_head.strands.points)
+    # ... while the body long hair goes behind is kept, without the region.
+    _, long_region, long_body = _long_portrait(library, diffusion_head, camera)
+    kept = body_behind_hair(long_region, long_body, diffusion_head, camera)
+    np.testing.assert_array_equal(kept, long_body & ~long_region)
 
 
 def test_body_inputs_are_checked_and_the_hidden_prior_counts_the_head_only(
