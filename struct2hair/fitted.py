@@ -575,8 +575,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 is off.
     body : ndarray (H, W) of bool, optional
         The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): the
-        hair behind it is hidden in the ranking, the deformation and the clip
-        (:class:`~struct2hair.retrieval.BodyOccluder`), so long hair that falls behind
+        hair behind it is hidden in the ranking, the deformation, the volume growth's
+        carving and the clip (:class:`~struct2hair.retrieval.BodyOccluder`), so long hair that falls behind
         the shoulders is neither charged nor cut for it; only where the photo's hair
         goes behind it (:func:`~struct2hair.retrieval.body_behind_hair`).  Default: the
         head alone.
@@ -660,7 +660,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         """One strand per root (metres, (N, 3)): from the volume or the winners' guides."""
         if growth == "volume":
             return _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
-                                   band_px, seed, unseen)
+                                   band_px, seed, unseen, body)
         owner = rng.choice(len(winners), size=len(roots), p=weights)
         dense = np.zeros((len(roots), 100, 3), np.float32)
         for i in range(len(winners)):
@@ -787,21 +787,48 @@ def _refill(strands: Strands, n_strands: int, grow, frame: _ClipFrame, head,
 
 
 def _grow_in_volume(guides, head, camera, region, roots, theta, confidence, band_px, seed,
-                    unseen=None):
-    """Strands grown from ``roots`` in the hair volume of the deformed guides."""
+                    unseen=None, body=None):
+    """Strands grown from ``roots`` in the hair volume of the deformed guides; voxels the
+    photo's ``body`` hides (behind the shoulders) are kept as the head's are."""
     from .retrieval import _check_region, _check_unseen
     from .volume import carve_to_region, constrain_orientation, grow_strands, volume_from_strands
 
     mask = _check_region(region, camera)
     band = default_band_px(mask.shape) if band_px is None else band_px
     hat = _check_unseen(unseen, mask)
-    volume = volume_from_strands(guides, head)
-    volume = carve_to_region(volume, camera, mask if hat is None else mask | hat, head=head,
+    prior = volume_from_strands(guides, head)
+    volume = carve_to_region(prior, camera, mask if hat is None else mask | hat, head=head,
                              band_px=band)
+    if body is not None:
+        volume = _restore_behind_body(prior, volume, camera, head, body)
     if theta is not None:
         conf = np.ones(mask.shape) if confidence is None else confidence
         volume = constrain_orientation(volume, camera, theta, conf, mask, head=head)
     return grow_strands(volume, head, roots, n_points=100, seed=seed)
+
+
+def _restore_behind_body(prior, carved, camera, head, body):
+    """``carved`` with the voxels of ``prior`` that the photo's body hides put back.
+
+    :func:`~struct2hair.volume.carve_to_region` keeps the voxels the head hides; hair
+    hanging down the back behind the shoulders projects onto the body, not the region,
+    and the photo says nothing about it either (:class:`~struct2hair.retrieval.BodyOccluder`:
+    only behind the shoulders' plane; hair in front of the chest stays carved).
+    """
+    from .retrieval import HeadOccluder, project_points
+    from .volume import HairVolume
+
+    idx = np.argwhere(prior.occupancy & ~carved.occupancy)
+    if not idx.size:
+        return carved
+    occluder = HeadOccluder(head, camera, body.shape, 1.0, body=body)
+    uv, depth = project_points(camera, prior.centres(idx))
+    back = tuple(idx[occluder.hidden_by_body(uv, depth)].T)
+    occ = carved.occupancy.copy()
+    occ[back] = True
+    ori = carved.orientation.copy()
+    ori[back] = prior.orientation[back]
+    return HairVolume(carved.origin, carved.voxel_size, occ, ori)
 
 
 def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):

@@ -391,3 +391,26 @@ def test_a_neck_alone_is_no_body_the_shoulders_are(diffusion_head):
     assert _shows_shoulders(person, camera, diffusion_head)
     assert not _shows_shoulders(neck, camera, diffusion_head)
     assert not _shows_shoulders(np.zeros_like(person), camera, diffusion_head)
+
+
+def test_volume_growth_keeps_the_hair_the_body_hides(library, diffusion_head):
+    """``growth="volume"`` carves the prior's volume to the region: hair hanging down the
+    back behind the shoulders projects onto the body, not the region, and used to be
+    carved away (the strands ended at the chin); with the body the voxels it hides stay,
+    as the head's do, and the strands grow down the back behind it."""
+    camera = eval_camera(SIDE)
+    _, region, body = _long_portrait(library, diffusion_head, camera)
+    chin = diffusion_head.landmarks[8, 1]
+    occluder = HeadOccluder(diffusion_head, camera, region.shape, body=body)
+    kwargs = dict(growth="volume", n_strands=400, n_guides=60, seed=3)
+    for given, reach in ((body, True), (None, False)):
+        strands = fit_hairstyle(region, camera, diffusion_head, library, body=given,
+                                **kwargs).strands
+        low = strands.points[:, 1] < chin - 0.1
+        uv, depth = project_points(camera, strands.points)
+        if reach:  # down the back, behind the body (or the neck)
+            assert low.sum() > 1000
+            assert occluder.hidden(uv, depth)[low].all()
+            assert occluder.hidden_by_body(uv, depth)[low].mean() > 0.9
+        else:
+            assert not low.any()
