@@ -576,8 +576,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     body : ndarray (H, W) of bool, optional
         The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): the
         hair behind it is hidden in the ranking, the deformation, the volume growth's
-        carving and the clip (:class:`~struct2hair.retrieval.BodyOccluder`), so long hair that falls behind
-        the shoulders is neither charged nor cut for it; only where the photo's hair
+        carving and the clip (:class:`~struct2hair.retrieval.BodyOccluder`), so long
+        hair that falls behind the shoulders is neither charged nor cut for it; only
+        where the photo's hair
         goes behind it (:func:`~struct2hair.retrieval.body_behind_hair`).  Default: the
         head alone.
     progress : callable, optional
