@@ -289,14 +289,20 @@ def run_synthetic(args) -> None:
 
 
 # ====================================================================== real
-def _real_portraits():
+def _real_portraits(only=()):
+    """The real portraits (name, image, hand-made hair mask or None); with ``only``, just
+    those whose name starts with one of its prefixes (the others are not even read)."""
     import matplotlib
     from PIL import Image
     from skimage import data
 
-    out = [("astronaut", data.astronaut(), None)]
+    def wanted(name):
+        return not only or any(name.startswith(p) for p in only)
+
+    out = [("astronaut", data.astronaut(), None)] if wanted("astronaut") else []
     gh = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
-    out.append(("grace_hopper", np.asarray(Image.open(gh).convert("RGB")), None))
+    if wanted("grace_hopper"):
+        out.append(("grace_hopper", np.asarray(Image.open(gh).convert("RGB")), None))
     portraits = SHARED / "portraits"
     if not portraits.is_dir():
         print(f"{portraits} is absent: only the package samples are run")
@@ -309,19 +315,20 @@ def _real_portraits():
         return s > 127
 
     for img in sorted((portraits / "masked").glob("*")):
-        if img.stem.endswith("_hair"):
+        if img.stem.endswith("_hair") or not wanted(f"masked/{img.stem}"):
             continue
         hair = img.with_name(img.stem + "_hair.png")
         out.append((f"masked/{img.stem}", np.asarray(Image.open(img).convert("RGB")),
                     mask_of(hair) if hair.exists() else None))
     for name in ("1", "2"):
         img = portraits / "hairnet" / f"{name}.png"
-        if img.exists():
+        if img.exists() and wanted(f"hairnet/{name}"):
             seg = portraits / "hairnet" / f"{name}_seg.png"
             out.append((f"hairnet/{name}", np.asarray(Image.open(img).convert("RGB")),
                         mask_of(seg) if seg.exists() else None))
     for p in sorted((portraits / "hairstep").glob("*.png")):
-        out.append((f"hairstep/{p.stem[:8]}", np.asarray(Image.open(p).convert("RGB")), None))
+        if wanted(f"hairstep/{p.stem[:8]}"):
+            out.append((f"hairstep/{p.stem[:8]}", np.asarray(Image.open(p).convert("RGB")), None))
     return out
 
 
@@ -339,7 +346,8 @@ def run_real(args) -> None:
     pipes = {m: Pipeline(head=head, options={"n_strands": args.strands, "method": m})
              for m in methods if m in ("fitted", "thesis")}
     rows, grid = [], []
-    for name, image, hand in _real_portraits():
+    only = tuple(p for p in args.only.split(",") if p)
+    for name, image, hand in _real_portraits(only):
         if hand is not None and hand.shape != image.shape[:2]:
             hand = None
         tiles = [_label(image, name)]
@@ -446,6 +454,9 @@ def main(argv=None) -> int:
                         help="comma-separated families to run (default all)")
     parser.add_argument("--cases", default="",
                         help="comma-separated case names to run, e.g. case_000 (default all)")
+    parser.add_argument("--only", default="",
+                        help="real: comma-separated name prefixes of the portraits to run, "
+                             "e.g. hairnet/,hairstep/5914 (default all)")
     parser.add_argument("--no-sheet", action="store_true")
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "out" / "fitted"))
     args = parser.parse_args(argv)

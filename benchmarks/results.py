@@ -409,7 +409,11 @@ def run_constants(ctx: Context) -> str:
          "looked at once on the masked/ photos before the thresholds were set (curly ones "
          "0.38-0.44, straight ones 0.04-0.24); not varied on them"],
         [f"`retrieval.CONTINUE_OCULAR` = {retrieval.CONTINUE_OCULAR}, `_TUCK_FULL_M` = "
-         f"{retrieval._TUCK_FULL_M}, `_BODY_CLOSE_SHARE` = {retrieval._BODY_CLOSE_SHARE}, "
+         f"{retrieval._TUCK_FULL_M}, `_TUCK_ABOVE_CHIN_M` = {retrieval._TUCK_ABOVE_CHIN_M}, "
+         f"`_TUCK_LONGER_M` = {retrieval._TUCK_LONGER_M}, "
+         f"`_TUCK_BEHIND_BACK_M` = {retrieval._TUCK_BEHIND_BACK_M} (the sweep's shape from "
+         "the side), "
+         f"`_BODY_CLOSE_SHARE` = {retrieval._BODY_CLOSE_SHARE}, "
          f"`_BODY_BORDER_PX` = {retrieval._BODY_BORDER_PX}, `_BORDER_MIN_OCULAR` = "
          f"{retrieval._BORDER_MIN_OCULAR}, `_SHOULDER_SPAN_OCULAR` = "
          f"{retrieval._SHOULDER_SPAN_OCULAR} (a body row must span it: a neck alone is no "
@@ -418,7 +422,8 @@ def run_constants(ctx: Context) -> str:
          "behind the shoulders: continuation reach, sweep ramp, person-mask closing; "
          "letterbox bars)",
          "the HairNet 1-2 and HairStep tuning photos (HairNet 2's ranking: reach 0.25, 0.5, "
-         "1.0 eye spans tried; its slanted bars fray 4 px); no bar on the tune set's renders",
+         "1.0 eye spans tried; its slanted bars fray 4 px; the sweep's shape: their side "
+         "views); no bar on the tune set's renders",
          "not tuned on the reported sets; the synthetic renders draw no body (unchanged)"],
         [f"`retrieval.UNSEEN_HAIR_WEIGHT` = {retrieval.UNSEEN_HAIR_WEIGHT} (prior that a hat "
          "is worn over hair)",

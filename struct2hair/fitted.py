@@ -663,6 +663,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                 own = Strands.from_array(per_guide[starts[i]:starts[i + 1]])
                 dense[mine] = densify_from_guides(own, head, roots[mine]).points.reshape(
                     -1, 100, 3)
+        dense = _off_shoulders(dense, head)
         if not relax:
             return Strands.from_array(dense)
         return relax_kinks(Strands.from_array(dense), head)
@@ -689,6 +690,36 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                         guide_roots=np.concatenate(roots_idx), candidates=candidates,
                         meta={"deform": deform_info, "clip": clip_report,
                               "timings": timings, "n_ranked": len(ranked)})
+
+
+def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
+    """Strands (n, points, 3) with every point but the roots kept out of the library's
+    shoulder ellipsoid (:func:`~struct2hair.library.body_centre`) by the library's own
+    margin, and then out of the head (1 mm).
+
+    The library grows its hair outside the ellipsoid, but the deformation moves the
+    guides in the image plane alone: on HairNet 1 it drew the swept-back hair of the
+    left side sideways into the shoulders (2.7 % of that side's points more than 2 mm
+    inside), where a body would hide it from the front and the side view showed it
+    falling through the shoulder.
+
+    References
+    ----------
+    The shoulder collider of :mod:`struct2hair.library` (``_push_out_of_body``).
+    """
+    from .library import _Frame, _push_out_of_body
+    from .retrieval import _TUCK_BODY_MARGIN_M
+
+    frame = _Frame(head)
+    body = dense[:, 1:].reshape(-1, 3).astype(np.float64)
+    pushed = _push_out_of_body(body, frame, _TUCK_BODY_MARGIN_M * frame.scale)
+    moved = np.any(pushed != body, axis=1)
+    if not moved.any():
+        return dense
+    pushed[moved] = head.push_outside(pushed[moved], margin=0.001)
+    out = dense.copy()
+    out[:, 1:] = pushed.reshape(len(dense), -1, 3).astype(dense.dtype)
+    return out
 
 
 #: Largest ratio of the mean strand lengths of two ranked hairstyles the fitted method

@@ -874,11 +874,47 @@ class Candidate:
 #: hair of the person's right (head-frame ``x < 0``) or left side swept behind the
 #: shoulders, or both sides'.
 TUCK_SIDES = ("none", "right", "left", "both")
-#: The sweep starts at the chin and is whole this far below it (metres on an average
-#: head): on the tuning photos the shoulders' outline meets the hair 0-5 cm below the
-#: chin, higher than the library's shoulder ellipsoid (11 cm), and hair swept back only
-#: from the ellipsoid's top showed as a stripe in front of the shoulders (HairNet 2).
+#: In front of the face the sweep starts at the chin and is whole this far below it
+#: (metres on an average head), so the hair crosses the body's plane (and leaves the
+#: photo's body's sight) half as far below the chin: on the tuning photos the shoulders'
+#: outline meets the hair 0-5 cm below the chin, higher than the library's shoulder
+#: ellipsoid (11 cm), and hair swept back only from the ellipsoid's top showed as a
+#: stripe in front of the shoulders (HairNet 2).  Beside the face the sweep is longer
+#: (:data:`_TUCK_ABOVE_CHIN_M`, :data:`_TUCK_LONGER_M`).
 _TUCK_FULL_M = 0.06
+#: Beside the face (farther from the middle than the jaw's half width plus 1.2 cm,
+#: ``_Frame.face_half_width``) the sweep starts this far above the chin (metres on an
+#: average head): there the hair hangs beside the jaw and the neck, where going back
+#: changes neither the front view nor what the head hides.  With the 6 cm sweep alone,
+#: hair hanging 5-11 cm in front of the plane went back 10-23 cm within 6 cm, a
+#: near-horizontal shelf at shoulder height from the side (HairNet 1 and 2, HairStep
+#: 5914).  In front of the face nothing moves above the chin: hair over the cheek cannot
+#: go back into it.
+_TUCK_ABOVE_CHIN_M = 0.04
+#: Beside the face the sweep also ends this much lower than :data:`_TUCK_FULL_M` (metres
+#: on an average head): with :data:`_TUCK_ABOVE_CHIN_M` it spans 14 cm and crosses the
+#: plane 3 cm below the chin as before; its steepest segment on the library's long
+#: families goes back 2.5-2.9 times its drop (5.0-6.3 with the 6 cm sweep).  Tried on
+#: the tuning photos (above, longer): (0.02, 0.02) and (0.03, 0.03) steeper (up to 3.9
+#: and 3.3); (0.02, 0.04) 3.3, a small step left at shoulder height on HairNet 2, IoU past
+#: the body HairStep 5914 0.883 against 0.872 here, HairNet 2 0.798 against 0.800;
+#: ending lower crosses the plane lower and leaves hair over the photo's body in sight
+#: ((0.02, 0.06): HairNet 2 0.795, HairStep 5914 0.875).
+_TUCK_LONGER_M = 0.04
+#: Width (metres on an average head), inwards from ``_Frame.face_half_width``, over which
+#: the sweep's ends move from in front of the face to beside it.
+_TUCK_SIDE_BLEND_M = 0.02
+#: Swept back, hair lies at most this far (metres on an average head) behind the
+#: hairstyle's own back at that height (:func:`_rear_profile`): hair
+#: hanging far in front of the chest, mirrored, fell 3-4 cm behind the curtain down the
+#: back and stuck out from it at shoulder height (HairNet 2 and HairStep 5914 side views);
+#: below the ellipsoid's top the shoulders push it out again where they are deeper.
+_TUCK_BEHIND_BACK_M = 0.01
+#: Moved points are kept this far outside the library's shoulder ellipsoid (metres on an
+#: average head; the library's own margin, ``_push_out_of_body``), as the library keeps
+#: its own hair: the blend of the hair as grown and its mirror image, and the bound
+#: behind the back, are no drape over it.
+_TUCK_BODY_MARGIN_M = 0.004
 
 
 def tuck_behind_shoulders(strands, head, side: str = "both"):
@@ -888,11 +924,14 @@ def tuck_behind_shoulders(strands, head, side: str = "both"):
     shoulder ellipsoid in front of its ridge and slides down the chest
     (:mod:`struct2hair.library`), while on many photos the hair goes behind the
     shoulders and hangs down the back.  Here the points of the strands rooted on
-    ``side`` that hang below the chin in front of the body's middle plane (the coronal
-    plane through :func:`~struct2hair.library.body_centre`) are mirrored behind it,
-    by a smooth ramp from nothing at the chin to all of it :data:`_TUCK_FULL_M` below.
-    The ellipsoid is symmetric about that plane, so hair lying on the chest comes to
-    lie on the back.
+    ``side`` that hang in front of the body's middle plane (the coronal plane through
+    :func:`~struct2hair.library.body_centre`) are mirrored behind it, by a smooth ramp
+    from nothing at the chin to all of it :data:`_TUCK_FULL_M` below the chin (beside
+    the face from :data:`_TUCK_ABOVE_CHIN_M` higher to :data:`_TUCK_LONGER_M` lower: a
+    smoother way back, no shelf at shoulder height from the side), and at most
+    :data:`_TUCK_BEHIND_BACK_M` behind the hairstyle's own hair down the back.  The
+    ellipsoid is symmetric about that plane, so hair lying on the chest comes to lie on
+    the back; the moved points are kept out of the head and the ellipsoid.
 
     Parameters
     ----------
@@ -906,7 +945,8 @@ def tuck_behind_shoulders(strands, head, side: str = "both"):
     -------
     Strands or ndarray
         Of the input's type; the roots and every point above the ramp unchanged, no
-        moved point closer than 1 mm to the head.
+        moved point closer than 1 mm to the head nor than :data:`_TUCK_BODY_MARGIN_M`
+        to the shoulder ellipsoid.
 
     Raises
     ------
@@ -918,7 +958,7 @@ def tuck_behind_shoulders(strands, head, side: str = "both"):
     Hu et al. 2015 combine and deform retrieved hairstyles to fit the photo; this is one
     such deformation, in 3D, for the part of the hair the photo cannot see.
     """
-    from .library import _Frame
+    from .library import _Frame, _push_out_of_body
 
     if side not in TUCK_SIDES:
         raise InputError(f"side must be one of {TUCK_SIDES}, got {side!r}")
@@ -944,19 +984,63 @@ def tuck_behind_shoulders(strands, head, side: str = "both"):
     frame = _Frame(head)
     centre_x = float(frame.centre[0])
     plane_z = float(frame.body_centre[2])
-    start = float(frame.chin[1])
-    full = start - _TUCK_FULL_M * frame.scale
     mine = {"right": root_x < centre_x, "left": root_x >= centre_x,
             "both": np.ones(len(pts), bool)}[side]
-    t = np.clip((start - pts[:, 1]) / max(start - full, 1e-6), 0.0, 1.0)
-    ramp = t * t * (3.0 - 2.0 * t)
+    ramp = _tuck_ramp(pts, frame)
     move = mine & ~is_root & (ramp > 0) & (pts[:, 2] > plane_z)
     if move.any():
+        rear = _rear_profile(pts, plane_z, frame.scale)
         pts[move, 2] -= 2.0 * ramp[move] * (pts[move, 2] - plane_z)
+        pts[move, 2] = np.maximum(pts[move, 2], rear[move] - _TUCK_BEHIND_BACK_M * frame.scale)
+        pts[move] = _push_out_of_body(head.push_outside(pts[move], margin=0.001), frame,
+                                      _TUCK_BODY_MARGIN_M * frame.scale)
         pts[move] = head.push_outside(pts[move], margin=0.001)
     if is_strands:
         return Strands(pts.astype(strands.points.dtype), strands.offsets.copy())
     return pts.reshape(arr.shape).astype(np.asarray(strands).dtype)
+
+
+#: Height band (metres on an average head) over which :func:`_rear_profile` takes the
+#: hairstyle's rearmost hair: the curtain down the back, not the crown's bulge above it.
+_REAR_BAND_M = 0.02
+
+
+def _rear_profile(pts: np.ndarray, plane_z: float, scale: float) -> np.ndarray:
+    """The hairstyle's back at each point's height: the rearmost head-frame ``z``
+    (metres) of its hair behind the body's plane (``plane_z``) within
+    :data:`_REAR_BAND_M` of that height; below the lowest such hair, its back at the
+    lowest height it reaches; ``inf`` (no bound) where no hair behind the plane is as
+    high or higher."""
+    band = _REAR_BAND_M * scale
+    y = pts[:, 1]
+    k = np.floor((float(y.max()) - y) / band).astype(np.int64)
+    n = int(k.max()) + 1
+    rear = np.full(n + 2, np.inf)
+    back = pts[:, 2] < plane_z
+    np.minimum.at(rear, k[back] + 1, pts[back, 2])
+    # Each bin with its neighbours: the band either side of a point's height.
+    rear = np.minimum(np.minimum(rear[:-2], rear[1:-1]), rear[2:])
+    # Down from the lowest hair behind the plane, its depth there.
+    filled = np.isfinite(rear)
+    last = np.maximum.accumulate(np.where(filled, np.arange(n), -1))
+    rear = np.where(last >= 0, rear[np.maximum(last, 0)], np.inf)
+    return rear[k]
+
+
+def _tuck_ramp(pts: np.ndarray, frame) -> np.ndarray:
+    """Share (0-1) of each point's way to its mirror image behind the body's plane
+    (:func:`tuck_behind_shoulders`): a smoothstep in height from the sweep's start to
+    its end, the chin and :data:`_TUCK_FULL_M` below it in front of the face,
+    :data:`_TUCK_ABOVE_CHIN_M` higher and :data:`_TUCK_LONGER_M` lower beside it."""
+    from .library import _smoothstep
+
+    s = frame.scale
+    chin = float(frame.chin[1])
+    beside = _smoothstep(1.0 + (np.abs(pts[:, 0] - frame.centre[0]) - frame.face_half_width)
+                         / (_TUCK_SIDE_BLEND_M * s))
+    start = chin + _TUCK_ABOVE_CHIN_M * s * beside
+    full = chin - (_TUCK_FULL_M + _TUCK_LONGER_M * beside) * s
+    return _smoothstep((start - pts[:, 1]) / np.maximum(start - full, 1e-6))
 
 
 def _tucks(points: np.ndarray, head) -> tuple[str, ...]:

@@ -10,8 +10,11 @@ from struct2hair.errors import InputError
 from struct2hair.eval_set import eval_camera
 from struct2hair.fitted import clip_to_region
 from struct2hair.image_io import padding_bars
-from struct2hair.library import body_centre
+from struct2hair.library import _ellipsoid_distance, _Frame, body_centre, generate_hairstyle
 from struct2hair.retrieval import (
+    _TUCK_ABOVE_CHIN_M,
+    _TUCK_BODY_MARGIN_M,
+    _TUCK_SIDE_BLEND_M,
     BodyOccluder,
     HeadOccluder,
     body_mask,
@@ -145,8 +148,15 @@ def test_tuck_moves_only_the_hair_below_the_chin_behind_the_plane(library, diffu
     chin = diffusion_head.landmarks[8, 1]
     plane_z = body_centre(diffusion_head)[2]
     np.testing.assert_array_equal(tucked[:, 0], pts[:, 0])       # roots
-    above = pts[..., 1] > chin
+    # Nothing moves above the sweep's start (the chin in front of the face, a few
+    # centimetres higher beside it).
+    frame = _Frame(diffusion_head)
+    above = pts[..., 1] > chin + _TUCK_ABOVE_CHIN_M * frame.scale
     np.testing.assert_array_equal(tucked[above], pts[above])
+    in_front = ((pts[..., 1] > chin)
+                & (np.abs(pts[..., 0] - frame.centre[0])
+                   < frame.face_half_width - _TUCK_SIDE_BLEND_M * frame.scale))
+    np.testing.assert_array_equal(tucked[in_front], pts[in_front])
     deep = pts[..., 1] < chin - 0.08
     assert (pts[deep][:, 2] > plane_z).mean() > 0.2               # the library's front drape
     assert (tucked[deep][:, 2] <= plane_z + 1e-6).all()
@@ -156,6 +166,50 @@ def test_tuck_moves_only_the_hair_below_the_chin_behind_the_plane(library, diffu
     assert tuck_behind_shoulders(pts, diffusion_head, "none") is pts
     with pytest.raises(InputError, match="side must be one of"):
         tuck_behind_shoulders(pts, diffusion_head, "front")
+
+
+@pytest.mark.parametrize("family", ["long_straight", "shoulder_length", "very_long"])
+def test_tucked_long_hair_falls_smoothly_down_the_back(diffusion_head, family):
+    """Issue 10: swept behind the shoulders, long hair leaves the side of the neck for
+    the back without a shelf.  Between the sweep's start and the shoulder ellipsoid's
+    top no segment goes back more than 3.2 times as far as it drops (the 6 cm sweep
+    from the chin went back 5-6.3 times as far: a near-horizontal shelf at shoulder
+    height from the side, HairNet 1 and 2); no point lies inside the head or the
+    shoulders, and none sticks out behind the hair grown down the back."""
+    head = diffusion_head
+    frame = _Frame(head)
+    chin = float(frame.chin[1])
+    plane_z = float(frame.body_centre[2])
+    pts = generate_hairstyle(family, head, seed=1, n_strands=200,
+                             n_points=24)[0].points.reshape(200, 24, 3).astype(np.float64)
+    tucked = tuck_behind_shoulders(pts, head, "both")
+    a, b = tucked[:, :-1], tucked[:, 1:]
+    drop = a[..., 1] - b[..., 1]
+    back = a[..., 2] - b[..., 2]
+    band = ((b[..., 1] < chin + _TUCK_ABOVE_CHIN_M * frame.scale)
+            & (a[..., 1] > chin - 0.09 * frame.scale) & (drop > 1e-4))
+    assert band.sum() > 500
+    assert (back[band] / drop[band]).max() < 3.2
+    # Out of the head and of the shoulders the library drapes over.
+    assert head.sdf_grid.query(tucked[:, 1:].reshape(-1, 3))[0].min() > 0.0009
+    d_body = _ellipsoid_distance(tucked.reshape(-1, 3), frame.body_centre, frame.body_radii)[0]
+    d_grown = _ellipsoid_distance(pts.reshape(-1, 3), frame.body_centre, frame.body_radii)[0]
+    assert d_body.min() >= min(d_grown.min(), _TUCK_BODY_MARGIN_M) - 1e-4
+    # Nothing sticks out behind the hair down the back: above the ellipsoid's top, at
+    # every height, the swept-back hair lies at most 1.2 cm behind the rearmost hair
+    # grown there (mirrored, the hair that hung far in front of the chest lay 3-4 cm
+    # behind it).
+    top = float(frame.body_centre[1] + frame.body_radii[1])
+    flat_p, flat_t = pts.reshape(-1, 3), tucked.reshape(-1, 3)
+    checked = 0
+    for y in np.arange(top + 0.01, chin, 0.01):
+        grown_back = (np.abs(flat_p[:, 1] - y) < 0.02) & (flat_p[:, 2] < plane_z)
+        here = np.abs(flat_t[:, 1] - y) < 0.005
+        if grown_back.any() and here.any():
+            checked += 1
+            assert (flat_t[here, 2].min()
+                    >= flat_p[grown_back, 2].min() - 0.012 * frame.scale)
+    assert checked >= 5
 
 
 def test_long_candidate_is_not_charged_for_hair_behind_the_body(library, diffusion_head):
@@ -379,3 +433,39 @@ def test_a_neck_alone_is_no_body_the_shoulders_are(diffusion_head):
     assert _shows_shoulders(person, camera, diffusion_head)
     assert not _shows_shoulders(neck, camera, diffusion_head)
     assert not _shows_shoulders(np.zeros_like(person), camera, diffusion_head)
+
+
+def test_fitted_hair_swept_behind_the_shoulders_stays_out_of_them(library, diffusion_head):
+    """Fitted to a portrait of long hair falling behind the shoulders onto a drawn body,
+    the swept-back result keeps out of the head and out of the shoulder ellipsoid its
+    prior drapes over (the deformation moves the guides in the image plane and drew
+    them into it; ``fitted._off_shoulders``), and seen from the side its hair goes back
+    from the neck without a shelf: under 1 % of its length between the chin and the
+    ellipsoid's top runs back flatter than 20° (2.6-9 % on HairNet 1 and 2 with the
+    6 cm sweep)."""
+    from struct2hair.fitted import fit_hairstyle
+
+    head = diffusion_head
+    camera = eval_camera(SIDE)
+    _, region, body = _long_portrait(library, head, camera)
+    result = fit_hairstyle(region, camera, head, library, body=body, n_strands=1500,
+                           n_guides=300, seed=3)
+    assert result.candidates[0]["tuck"] == "both"
+    pts = result.strands.points.astype(np.float64)
+    frame = _Frame(head)
+    assert _ellipsoid_distance(pts, frame.body_centre, frame.body_radii)[0].min() > 0.002
+    roots = np.zeros(len(pts), bool)
+    roots[result.strands.offsets[:-1]] = True
+    assert head.sdf_grid.query(pts[~roots])[0].min() > 0.0005
+    last = np.zeros(len(pts), bool)
+    last[result.strands.offsets[1:] - 1] = True
+    a, b = pts[:-1][~last[:-1]], pts[1:][~last[:-1]]
+    chin = float(frame.chin[1])
+    top = float(frame.body_centre[1] + frame.body_radii[1])
+    band = (a[:, 1] < chin) & (a[:, 1] > top)
+    seg = b - a
+    length = np.linalg.norm(seg, axis=1)
+    flat = (seg[:, 2] < 0) & (-seg[:, 1] < np.tan(np.radians(20.0)) * np.hypot(seg[:, 0],
+                                                                                seg[:, 2]))
+    assert length[band].sum() > 1.0
+    assert length[band & flat].sum() < 0.01 * length[band].sum()
