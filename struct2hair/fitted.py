@@ -701,7 +701,10 @@ def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
     guides in the image plane alone: on HairNet 1 it drew the swept-back hair of the
     left side sideways into the shoulders (2.7 % of that side's points more than 2 mm
     inside), where a body would hide it from the front and the side view showed it
-    falling through the shoulder.
+    falling through the shoulder.  On the tune set (master seed 1, no body, no sweep)
+    the deformed hair of very_long fell through the shoulders the truth drapes over, and
+    ponytails' tails too: side IoU very_long 0.655 -> 0.776, ponytail and tied_back
+    +0.02, all 38 cases 0.861 -> 0.869, length error 47.4 -> 47.5 mm.
 
     References
     ----------
