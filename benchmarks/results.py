@@ -395,10 +395,16 @@ def run_constants(ctx: Context) -> str:
          "not tuned on the reported sets"],
         [f"fitted: `BLEND_LENGTH_RATIO` = {fitted.BLEND_LENGTH_RATIO} (winners of other "
          "mean strand lengths are not blended), only where the region keeps "
-         f"`FRAME_BOTTOM_SHARE` = {fitted.FRAME_BOTTOM_SHARE} of the height clear of the "
-         "frame's bottom",
+         f"`retrieval.FRAME_BOTTOM_SHARE` = {retrieval.FRAME_BOTTOM_SHARE} of the height "
+         "clear of the frame's bottom",
          "set on principle (about the 40 mm length target on shoulder-length hair), then "
          "checked once on the tune set (master seed 1)",
+         "not varied on the reported sets"],
+        [f"`retrieval.PAST_FRAME_FACE` = {retrieval.PAST_FRAME_FACE} eye-to-chin heights, "
+         f"`PAST_FRAME_SHARE` = {retrieval.PAST_FRAME_SHARE} (where the region runs off the "
+         "frame's bottom, only hairstyles whose strands go on past it are ranked)",
+         "the margin of `length_class`'s below-chin class and a majority, read off the "
+         "library's strand ends on tune case_024's framing (master seed 1)",
          "not varied on the reported sets"],
         [f"`retrieval.CURL_INCOHERENCE` = {retrieval.CURL_INCOHERENCE}, `CURL_WEIGHT` = "
          f"{retrieval.CURL_WEIGHT}, `CURL_WINDOW_OCULAR` = {retrieval.CURL_WINDOW_OCULAR}, "

@@ -39,8 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-from .masks import as_mask
-from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT, is_curled
+from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT, is_curled, runs_off_frame
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
@@ -532,7 +531,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         hairstyle, ``Candidate.tuck``), all of the best one's texture (curled
         or not, :func:`~struct2hair.retrieval.is_curled`) and, where the photo shows
         where the hair ends (its region keeps clear of the frame's bottom edge,
-        :data:`FRAME_BOTTOM_SHARE`), length (mean strand lengths within
+        :data:`~struct2hair.retrieval.FRAME_BOTTOM_SHARE`), length (mean strand lengths within
         :data:`BLEND_LENGTH_RATIO`).
     n_guides : int
         Guide strands over all winners.
@@ -703,17 +702,11 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
 BLEND_LENGTH_RATIO = 1.15
 
 
-#: Hair whose region comes this close to the frame's bottom edge (a share of the image's
-#: height) runs off the frame: the photo does not show where it ends.
-FRAME_BOTTOM_SHARE = 0.01
-
-
 def _ends_in_frame(region) -> bool:
     """Whether the photo shows where the hair ends: its region keeps clear of the
-    frame's bottom edge (:data:`FRAME_BOTTOM_SHARE`)."""
-    mask = as_mask(region, what="the hair region")
-    rows = max(1, int(round(FRAME_BOTTOM_SHARE * mask.shape[0])))
-    return not mask[-rows:].any()
+    frame's bottom edge (:data:`~struct2hair.retrieval.FRAME_BOTTOM_SHARE`,
+    :func:`~struct2hair.retrieval.runs_off_frame`)."""
+    return not runs_off_frame(region)
 
 
 def _mean_length(library, index: int) -> float:

@@ -65,6 +65,9 @@ __all__ = [
     "project_points",
     "unproject_points",
     "length_class",
+    "runs_off_frame",
+    "goes_past_frame",
+    "FRAME_BOTTOM_SHARE",
     "rank_hairstyles",
     "regenerate",
     "TUCK_SIDES",
@@ -846,6 +849,80 @@ def length_class(mask, landmarks_uv) -> int:
     return int(np.searchsorted(np.asarray(thresholds), lowest, side="right"))
 
 
+#: Hair whose region comes this close to the frame's bottom edge (a share of the image's
+#: height) runs off the frame: the photo does not show where it ends.
+FRAME_BOTTOM_SHARE = 0.01
+#: A strand goes on past the frame's bottom when it hangs this far below it, in
+#: eye-to-chin heights: the margin :func:`length_class` gives "below the chin".
+PAST_FRAME_FACE = 0.25
+#: A hairstyle goes on past the frame when at least this share of its strands that reach
+#: the frame's bottom go on past it (most of them).  On the tune set's framing (master
+#: seed 1, 512², the frame's bottom 1.5 eye-to-chin heights below the chin) every
+#: library ``shoulder_length`` hairstyle has none or no such strand (their ends lie
+#: within 0.15 of the edge), every ``long_straight``, ``very_long`` and ``long_wavy`` one
+#: 0.70-1.0, the long side of an ``asymmetric`` one 0.61-0.91; not swept.
+PAST_FRAME_SHARE = 0.5
+
+
+def runs_off_frame(region) -> bool:
+    """Whether the hair region runs off the frame's bottom edge (comes within
+    :data:`FRAME_BOTTOM_SHARE` of the image's height of it): the photo then does not show
+    where the hair ends."""
+    from .masks import as_mask
+
+    mask = as_mask(region, what="the hair region")
+    rows = max(1, int(round(FRAME_BOTTOM_SHARE * mask.shape[0])))
+    return bool(mask[-rows:].any())
+
+
+def goes_past_frame(points, camera, shape, landmarks_uv) -> np.ndarray:
+    """Which hairstyles would run off a portrait's frame at its bottom edge, not end at it.
+
+    A strand *reaches* the frame's bottom when it hangs into the bottom rows
+    (:data:`FRAME_BOTTOM_SHARE`) or lower, and *goes on* past it when it hangs
+    :data:`PAST_FRAME_FACE` eye-to-chin heights below the edge; a hairstyle goes on
+    past the frame when it has strands that reach the bottom and at least
+    :data:`PAST_FRAME_SHARE` of them go on.  A portrait whose hair runs off the frame
+    (:func:`runs_off_frame`) shows hair that goes on: a shoulder-length cut whose ends
+    lie just at the edge fills the same outline, but only by the coincidence of the
+    cut and the framing (tune case_024: two ``shoulder_length`` hairstyles of 30 cm
+    ranked second and third behind a 59 cm ``long_straight`` one for a 56 cm truth).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n_styles, n_strands, n_points, 3)
+        Hairstyles in the head frame, metres (:attr:`RetrievalLibrary.points`).
+    camera : AffineCamera
+        The portrait's camera.
+    shape : (int, int)
+        The portrait's ``(height, width)``, pixels.
+    landmarks_uv : ndarray, shape (68, 2)
+        The head's landmarks in the portrait, pixels (eye and chin rows).
+
+    Returns
+    -------
+    ndarray of bool, shape (n_styles,)
+    """
+    lm = np.asarray(landmarks_uv, np.float64)
+    if lm.shape != (68, 2):
+        raise InputError(f"landmarks must be 68 points (68, 2), got {lm.shape}")
+    pts = np.asarray(points)
+    if pts.ndim != 4 or pts.shape[-1] != 3:
+        raise InputError(f"points must be (n_styles, n_strands, n_points, 3), got {pts.shape}")
+    height = int(shape[0])
+    face = max(1e-6, float(lm[8, 1] - lm[36:48, 1].mean()))
+    reach = height - max(1, int(round(FRAME_BOTTOM_SHARE * height)))
+    past = height + PAST_FRAME_FACE * face
+    out = np.zeros(len(pts), bool)
+    for i, style in enumerate(pts):
+        v = project_points(camera, style.reshape(-1, 3))[0][:, 1].reshape(style.shape[:2])
+        lowest = v.max(axis=1)
+        reached = lowest >= reach
+        out[i] = bool(reached.any()) and float(np.mean(lowest[reached] >= past)) \
+            >= PAST_FRAME_SHARE
+    return out
+
+
 # ====================================================================== ranking
 @dataclass
 class Candidate:
@@ -1111,7 +1188,8 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
                     n_fine: int = 40, hidden_weight: float = 0.0,
                     hidden_layer_m: float = 0.0, unseen=None,
-                    curl_weight: float = CURL_WEIGHT, body=None) -> list[Candidate]:
+                    curl_weight: float = CURL_WEIGHT, body=None,
+                    past_frame: bool = True) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -1168,6 +1246,11 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         hair in front of the chest still has to match the region.  Only where the
         photo's hair goes behind the body somewhere (:func:`_meets_body`); otherwise,
         and by default, the head alone hides hair.
+    past_frame : bool
+        Where the region runs off the frame's bottom (:func:`runs_off_frame`), leave out
+        (with the length filter) the hairstyles that end at the frame's edge instead of
+        going on past it (:func:`goes_past_frame`; all are kept when none goes on).
+        Default on.
 
     Returns
     -------
@@ -1227,6 +1310,13 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     classes = {(c.index, c.tuck): c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
             if abs(c.length_class - target_class) <= length_tolerance]
+    if past_frame and runs_off_frame(target):
+        # The photo's hair goes on past the frame's bottom: a hairstyle that ends at the
+        # frame's edge would have to be cut there by chance (its outline ties with the
+        # long ones' all the same, the frame hiding where each ends).
+        going_on = goes_past_frame(library.points, camera, target.shape,
+                                   camera.project(head.landmarks))
+        near = [c for c in near if going_on[c.index]] or near
     chosen = sorted(near or coarse["candidates"], key=_rank_key)
     # The fine pass's slots go to different hairstyles: a hairstyle's swept-back
     # variants rank close together, so only its best one is refined.
