@@ -903,9 +903,9 @@ def goes_past_frame(points, camera, shape, landmarks_uv) -> np.ndarray:
     -------
     ndarray of bool, shape (n_styles,)
     """
-    lm = np.asarray(landmarks_uv, np.float64)
-    if lm.shape != (68, 2):
-        raise InputError(f"landmarks must be 68 points (68, 2), got {lm.shape}")
+    from .landmarks import check_landmarks_uv
+
+    lm, _ = check_landmarks_uv(landmarks_uv)
     pts = np.asarray(points)
     if pts.ndim != 4 or pts.shape[-1] != 3:
         raise InputError(f"points must be (n_styles, n_strands, n_points, 3), got {pts.shape}")
