@@ -406,6 +406,12 @@ def run_constants(ctx: Context) -> str:
          "the margin of `length_class`'s below-chin class and a majority, read off the "
          "library's strand ends on tune case_024's framing (master seed 1)",
          "not varied on the reported sets"],
+        [f"`retrieval.FRAME_TAPER_SHARE` = {retrieval.FRAME_TAPER_SHARE}, "
+         f"`FRAME_TAPER_EYES` = {retrieval.FRAME_TAPER_EYES} eye spans (the frame filter "
+         "above applies only where the region keeps its width down to the frame's edge)",
+         "the middle of the gap between the tune set's off-frame regions (0.96-1.0) and two "
+         "master-seed-4 shoulder cuts touching the edge (0.29, 0.08); not swept",
+         "not varied on the reported sets"],
         [f"`retrieval.CURL_INCOHERENCE` = {retrieval.CURL_INCOHERENCE}, `CURL_WEIGHT` = "
          f"{retrieval.CURL_WEIGHT}, `CURL_WINDOW_OCULAR` = {retrieval.CURL_WINDOW_OCULAR}, "
          f"`CURL_MIN_AREA_OCULAR2` = {retrieval.CURL_MIN_AREA_OCULAR2} (curl prior)",

@@ -7,7 +7,8 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
 1. **retrieval** (:func:`~struct2hair.retrieval.rank_hairstyles`): the library
    hairstyles whose projection through the fitted camera best matches the hair region
    and its orientation map, after a length-class filter (where the region runs off the
-   frame's bottom, only hairstyles that go on past it,
+   frame's bottom at its full width, only hairstyles that go on past it,
+   :func:`~struct2hair.retrieval.keeps_width_to_frame`,
    :func:`~struct2hair.retrieval.goes_past_frame`);
 2. **guides**: the best few (scores within a margin of the best, of its texture and
    within :data:`BLEND_LENGTH_RATIO` of its mean strand length) regenerated at guide

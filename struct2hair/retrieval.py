@@ -67,6 +67,7 @@ __all__ = [
     "length_class",
     "runs_off_frame",
     "goes_past_frame",
+    "keeps_width_to_frame",
     "FRAME_BOTTOM_SHARE",
     "rank_hairstyles",
     "regenerate",
@@ -875,6 +876,54 @@ def runs_off_frame(region) -> bool:
     return bool(mask[-rows:].any())
 
 
+#: The rows above the frame's bottom over which :func:`keeps_width_to_frame` looks for
+#: the hair narrowing to its ends, in eye spans (outer eye corners): about 21 rows at the
+#: tune set's 512² (eye span 85 px), longer than the taper of a cut's ends.
+FRAME_TAPER_EYES = 0.25
+#: Hair keeps its width to the frame's edge when its bottom rows are at least this share
+#: as wide as its widest row within :data:`FRAME_TAPER_EYES` of the edge.  Tuned on the
+#: tune set (master seed 1, 512²) and on 10 ``shoulder_length`` cases of master seed 4:
+#: every tune case whose region runs off the frame (long straight, wavy, very long,
+#: asymmetric, and the tails of ponytails and tied-back hair) has 0.96-1.0 (long hair
+#: widens down to the edge), the two seed-4 shoulder cuts whose ends touch the edge 0.29
+#: and 0.08 (263 -> 75 and 226 -> 17 px); the middle of that gap, not swept.
+FRAME_TAPER_SHARE = 0.75
+
+
+def keeps_width_to_frame(region, landmarks_uv) -> bool:
+    """Whether the hair region keeps its width down to the frame's bottom edge.
+
+    Hair that runs off the frame is cut by the frame's edge at its full width; a cut
+    whose ends just touch the edge narrows to them inside the last rows (the ends of a
+    shoulder cut curving in over the shoulders).  The region keeps its width when its
+    mean width (pixels per row) in the bottom :data:`FRAME_BOTTOM_SHARE` of the rows is
+    at least :data:`FRAME_TAPER_SHARE` of its widest row within
+    :data:`FRAME_TAPER_EYES` eye spans of the edge.
+
+    Parameters
+    ----------
+    region : ndarray (H, W)
+        The hair region (bool, or alpha in [0, 1], or uint8).
+    landmarks_uv : ndarray, shape (68, 2)
+        The head's landmarks in the region's image, pixels (the eye span).
+
+    Returns
+    -------
+    bool
+        False also where the region does not reach the frame's bottom rows.
+    """
+    from .landmarks import check_landmarks_uv
+    from .masks import as_mask
+
+    _, ocular = check_landmarks_uv(landmarks_uv)
+    mask = as_mask(region, what="the hair region")
+    widths = mask.sum(axis=1).astype(np.float64)
+    bottom = max(1, int(round(FRAME_BOTTOM_SHARE * mask.shape[0])))
+    window = max(bottom, int(round(FRAME_TAPER_EYES * ocular)))
+    widest = float(widths[-window:].max())
+    return widest > 0 and float(widths[-bottom:].mean()) >= FRAME_TAPER_SHARE * widest
+
+
 def goes_past_frame(points, camera, shape, landmarks_uv) -> np.ndarray:
     """Which hairstyles would run off a portrait's frame at its bottom edge, not end at it.
 
@@ -1247,9 +1296,10 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         photo's hair goes behind the body somewhere (:func:`_meets_body`); otherwise,
         and by default, the head alone hides hair.
     past_frame : bool
-        Where the region runs off the frame's bottom (:func:`runs_off_frame`), leave out
-        (with the length filter) the hairstyles that end at the frame's edge instead of
-        going on past it (:func:`goes_past_frame`; all are kept when none goes on).
+        Where the region runs off the frame's bottom (:func:`runs_off_frame`) at its
+        full width (:func:`keeps_width_to_frame`), leave out (with the length filter)
+        the hairstyles that end at the frame's edge instead of going on past it
+        (:func:`goes_past_frame`; all are kept when none goes on).
         Default on.
 
     Returns
@@ -1310,12 +1360,14 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     classes = {(c.index, c.tuck): c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
             if abs(c.length_class - target_class) <= length_tolerance]
-    if past_frame and runs_off_frame(target):
-        # The photo's hair goes on past the frame's bottom: a hairstyle that ends at the
-        # frame's edge would have to be cut there by chance (its outline ties with the
-        # long ones' all the same, the frame hiding where each ends).
-        going_on = goes_past_frame(library.points, camera, target.shape,
-                                   camera.project(head.landmarks))
+    landmarks_uv = camera.project(head.landmarks)
+    if past_frame and runs_off_frame(target) and keeps_width_to_frame(target, landmarks_uv):
+        # The photo's hair goes on past the frame's bottom at its full width: a
+        # hairstyle that ends at the frame's edge would have to be cut there by chance
+        # (its outline ties with the long ones' all the same, the frame hiding where
+        # each ends).  A region that narrows to the edge shows the ends of a cut that
+        # touch it (seed-4 shoulder cuts), and is ranked as without the frame.
+        going_on = goes_past_frame(library.points, camera, target.shape, landmarks_uv)
         near = [c for c in near if going_on[c.index]] or near
     chosen = sorted(near or coarse["candidates"], key=_rank_key)
     # The fine pass's slots go to different hairstyles: a hairstyle's swept-back

@@ -382,7 +382,7 @@ def test_hair_running_off_the_frame_ranks_only_hair_that_goes_on(diffusion_head)
     ranking (the photo shows hair going on), while the same region cut off above the
     edge (the photo shows the ends) ranks them as before."""
     from struct2hair.library import generate_hairstyle
-    from struct2hair.retrieval import goes_past_frame, runs_off_frame
+    from struct2hair.retrieval import goes_past_frame, keeps_width_to_frame, runs_off_frame
 
     lib = build_retrieval_library(diffusion_head, count=8, n_strands=150, n_points=16,
                                   families=("shoulder_length", "long_straight"),
@@ -405,3 +405,41 @@ def test_hair_running_off_the_frame_ranks_only_hair_that_goes_on(diffusion_head)
     assert not runs_off_frame(inside)
     assert "shoulder_length" in {c.family for c in rank_hairstyles(lib, diffusion_head,
                                                                    camera, inside)}
+    # The same region narrowing to a third of its width in the rows by the edge: the
+    # ends of a cut that touch the frame, not hair cut off by it; the shoulder cuts stay.
+    lm = camera.project(diffusion_head.landmarks)
+    assert keeps_width_to_frame(region, lm)
+    narrows = region.copy()
+    cols = np.flatnonzero(region[-1])
+    third = (cols.max() - cols.min()) // 3
+    narrows[-4:, :cols.min() + third] = False
+    narrows[-4:, cols.max() - third + 1:] = False
+    assert runs_off_frame(narrows) and not keeps_width_to_frame(narrows, lm)
+    assert "shoulder_length" in {c.family for c in rank_hairstyles(lib, diffusion_head,
+                                                                   camera, narrows)}
+
+
+def test_keeps_width_to_frame_tells_hair_cut_by_the_edge_from_ends_at_it():
+    """A block running off the frame at its full width, and a narrow tail of one width
+    (a ponytail), keep their width; a block that narrows to a quarter in its last rows
+    (a cut's ends touching the edge), and one ending above the edge, do not."""
+    from struct2hair.head import standard_head
+    from struct2hair.retrieval import FRAME_TAPER_EYES, keeps_width_to_frame
+
+    lm = eval_camera(256).project(standard_head().landmarks)
+    span = np.linalg.norm(lm[36] - lm[45])
+    taper = int(FRAME_TAPER_EYES * span)
+    assert taper >= 4
+    block = np.zeros((256, 256), bool)
+    block[120:, 60:200] = True
+    tail = np.zeros_like(block)
+    tail[120:, 120:132] = True
+    narrows = block.copy()
+    narrows[-taper // 2:] = False
+    narrows[-taper // 2:, 112:148] = True
+    above = block.copy()
+    above[-taper:] = False
+    assert [keeps_width_to_frame(m, lm) for m in (block, tail, narrows, above)] == [
+        True, True, False, False]
+    with pytest.raises(InputError):
+        keeps_width_to_frame(block, lm[:60])
