@@ -1134,10 +1134,11 @@ _REAR_BAND_M = 0.02
 
 def _rear_profile(pts: np.ndarray, plane_z: float, scale: float) -> np.ndarray:
     """The hairstyle's back at each point's height: the rearmost head-frame ``z``
-    (metres) of its hair behind the body's plane (``plane_z``) within
-    :data:`_REAR_BAND_M` of that height; below the lowest such hair, its back at the
-    lowest height it reaches; ``inf`` (no bound) where no hair behind the plane is as
-    high or higher."""
+    (metres) of its hair behind the body's plane (``plane_z``) near that height
+    (:data:`_REAR_BAND_M`); below the lowest such hair, its back at the
+    lowest height it reaches; ``-inf`` (no bound) where no hair behind the plane is as
+    high or higher.  The height band is a 2 cm bin and its two neighbours, so 2-4 cm
+    either side of a point's height."""
     band = _REAR_BAND_M * scale
     y = pts[:, 1]
     k = np.floor((float(y.max()) - y) / band).astype(np.int64)
@@ -1150,7 +1151,8 @@ def _rear_profile(pts: np.ndarray, plane_z: float, scale: float) -> np.ndarray:
     # Down from the lowest hair behind the plane, its depth there.
     filled = np.isfinite(rear)
     last = np.maximum.accumulate(np.where(filled, np.arange(n), -1))
-    rear = np.where(last >= 0, rear[np.maximum(last, 0)], np.inf)
+    # Above the highest hair behind the plane (or with none) nothing bounds the sweep.
+    rear = np.where(last >= 0, rear[np.maximum(last, 0)], -np.inf)
     return rear[k]
 
 

@@ -165,6 +165,13 @@ def test_tuck_moves_only_the_hair_below_the_chin_behind_the_plane(library, diffu
     left_side = pts[:, 0, 0] >= 0.0
     np.testing.assert_array_equal(right[left_side], pts[left_side])
     assert tuck_behind_shoulders(pts, diffusion_head, "none") is pts
+    # One strand hanging in front of the chest, no hair behind the plane to bound the
+    # sweep by: it goes behind the plane, every point finite (the bound was +inf).
+    front = pts[[int(np.argmin(pts[:, -1, 1]))]].copy()  # the longest strand
+    front[:, 1:, 2] = np.maximum(front[:, 1:, 2], plane_z + 0.01)
+    alone = tuck_behind_shoulders(front, diffusion_head, "both")
+    assert np.isfinite(alone).all()
+    assert (alone[0][alone[0, :, 1] < chin - 0.12, 2] <= plane_z + 1e-6).all()
     with pytest.raises(InputError, match="side must be one of"):
         tuck_behind_shoulders(pts, diffusion_head, "front")
 
