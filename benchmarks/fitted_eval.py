@@ -387,12 +387,15 @@ def run_real(args) -> None:
     for r in rows:
         lines.append("| " + " | ".join(_fmt(x) if isinstance(x, float) else str(x)
                                        for x in r) + " |")
+    if not grid:
+        raise SystemExit(f"no real portrait matches --only {args.only!r}")
     text = "\n".join(lines) + "\n"
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "real.md").write_text(text)
+    stem = "real" if not only else "real_only"  # a subset never overwrites the full run
+    (out / f"{stem}.md").write_text(text)
     print(text)
-    _sheet(grid, out / "real_sheet.png", tile=200)
+    _sheet(grid, out / f"{stem}_sheet.png", tile=200)
 
 
 # ====================================================================== speed

@@ -432,16 +432,16 @@ def run_real(db, head, portraits: list[RealPortrait], *, methods: list[str]) -> 
         # body hides behind the shoulders and the headwear the region left out covers
         # taken out (the render draws the head alone, bare).
         s = score_portrait_2d(p.image, p.mask, strands, camera, head=head, kind="mask")["2d"]
+        hat = region.headwear if region.headwear is not None and region.headwear.any() \
+            else None
         try:
             past = strands_past_body(strands, camera,
                                      photo_body(p.image, region.mask, camera, head), head)
-        except Struct2HairError:  # no body to read (e.g. an empty region): not scored
-            s["iou_as_seen"] = None
-            return s
-        s["iou_as_seen"] = (s["iou"] if past is strands and region.headwear is None
+        except Struct2HairError:  # no body to read (e.g. an empty region): the head alone
+            past = strands
+        s["iou_as_seen"] = (s["iou"] if past is strands and hat is None
                             else score_portrait_2d(p.image, p.mask, past, camera, head=head,
-                                                   kind="mask", covered=region.headwear
-                                                   )["2d"]["iou"])
+                                                   kind="mask", covered=hat)["2d"]["iou"])
         return s
 
     for p in portraits:
