@@ -792,6 +792,11 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
             bare_model = _fit_colour_model(lab[sure_hair], 3, seed)
         bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far | ~person,
                               fh)
+        if np.isfinite(_CROWN_STEP):  # nan switches the rule off (tests compare)
+            # A bald crown continues the forehead without an edge; the hair model may
+            # know its colour (it is among the crown's seeds), so the test above keeps it.
+            bare |= _bare_crown(lab, skin_model, skin_scores, person & ~too_far, oval,
+                                rel_up)
         is_hair &= ~bare
         # What the colour alone calls hair by _SKIN_MARGIN beside the face, and has the
         # strand texture bare skin lacks, the cut may not remove: it took the light or
@@ -1021,6 +1026,94 @@ def _headwear_seed(img, lab, top, side, face_height):
     conf = cv2.resize(conf, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR)
     ratio = float(np.median(conf[top[box]]) / max(np.median(conf[side[box]]), 1e-6))
     return top if ratio < _HEADWEAR_COHERENCE else None
+
+
+#: Largest CIELAB step (OpenCV's 8-bit units, per channel) between 4-neighbours of the
+#: lightly blurred image (Gaussian sigma _CROWN_BLUR px) along which the bare crown is
+#: followed from the forehead.  A bald crown's shading changes by well under one unit a
+#: pixel; a hairline, even of smooth blond or red hair, and the strands' texture are
+#: steeper.  Tuned on the synthetic set (benchmarks/hair_region_synthetic.py), the
+#: HairNet masks and the HairStep photos by eye, with the fill still kept outside the
+#: oval: at 1 unit bald_sides 0.05-0.14 -> 0.24-0.37 IoU, HairNet and 86a0 unchanged; at 2
+#: and 3 units the receding red and brown renders lost 0.01-0.03 more, and at 3 units
+#: 86a0's smooth blonde crown (13,600 px) went.  Keeping the forehead's own filled skin
+#: out of the hair too (the form here) then gave bald_sides 0.00-0.82 (below).
+_CROWN_STEP = 1.0
+#: Sigma (pixels of the working image) of the blur before the fill: the renders' and
+#: photos' pixel noise alone makes steps of a unit or two.
+_CROWN_BLUR = 1.0
+
+
+def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarray:
+    """Bare skin above the forehead reached from it without crossing an edge.
+
+    A bald crown (or the bare top of a horseshoe of hair at the sides) is the forehead's
+    skin continued over the skull: its colour drifts slowly with the shading, and its
+    pixels are among the crown's hair seeds, so a hair model learns them and
+    :func:`_bare_forehead`, which compares skin with that model, keeps them as hair.
+    Followed here without a hair model: a flood fill (OpenCV's floating range, 4-
+    connected) from the forehead's typical skin (inside the oval, ``rel_up`` 0.15-0.4,
+    scored by the skin model at least at the face's median), through pixels of
+    ``region`` above ``rel_up`` 0.1 that are not unlike skin (the skin model scores them
+    at least at the :data:`_UNLIKE_SKIN_PERCENTILE` of the face's own pixels), taking a
+    step only where the blurred CIELAB colour changes by at most :data:`_CROWN_STEP` per
+    channel.  A hairline stops it, whatever the hair's colour: even smooth blond hair
+    meets the skin with a steeper change, and the strands' texture is steeper still.
+
+    Parameters
+    ----------
+    lab : ndarray, shape (H, W, 3)
+        The working image in OpenCV's 8-bit CIELAB.
+    skin_model : _ColourModel
+        Colour model of the face's skin.
+    skin_scores : ndarray, shape (N,)
+        The skin model's log-likelihoods of the face's own skin samples.
+    region : ndarray, shape (H, W), bool
+        Where bare scalp may be (the person, near the head).
+    oval : ndarray, shape (H, W), bool
+        The face oval.
+    rel_up : ndarray, shape (H, W)
+        Face-frame height (face heights above the face's centre).
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+        The bare crown and the forehead's skin it was reached from (inside the oval:
+        the hair model, which learnt the crown's colour, called patches of the upper
+        forehead hair too).
+
+    References
+    ----------
+    Heckbert, P. S. (1990). A seed fill algorithm. Graphics Gems, 275-277 (flood fill).
+    """
+    look = region & (rel_up > 0.1)
+    out = np.zeros(look.shape, bool)
+    if not look.any():
+        return out
+    score = skin_model.score_samples(lab[look])
+    allowed = out.copy()
+    allowed[look] = score >= np.percentile(skin_scores, _UNLIKE_SKIN_PERCENTILE)
+    typical = out.copy()
+    typical[look] = score >= np.median(skin_scores)
+    todo = oval & (rel_up > 0.15) & (rel_up < 0.4) & typical & allowed
+    h, w = look.shape
+    blurred = cv2.GaussianBlur(lab.astype(np.float32), (0, 0), _CROWN_BLUR)
+    fill = np.ones((h + 2, w + 2), np.uint8)  # 0 where the fill may go, 2 where it went
+    fill[1:-1, 1:-1][allowed] = 0
+    flags = 4 | cv2.FLOODFILL_MASK_ONLY | (2 << 8)
+    step = (_CROWN_STEP,) * 3
+    # The forehead is one or a few pieces: fill from one unfilled pixel at a time.
+    for _ in range(_CROWN_MAX_FILLS):
+        rows, cols = np.nonzero(todo & (fill[1:-1, 1:-1] == 0))
+        if rows.size == 0:
+            break
+        cv2.floodFill(blurred, fill, (int(cols[0]), int(rows[0])), 0, step, step, flags)
+    return fill[1:-1, 1:-1] == 2
+
+
+#: Most flood fills started from the forehead (a bound on the cost; the forehead's
+#: typical skin is one or a few pieces, filled in one to three).
+_CROWN_MAX_FILLS = 50
 
 
 def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,

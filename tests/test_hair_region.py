@@ -633,3 +633,23 @@ def test_hair_ends_with_strands_below_the_jaw_are_kept(monkeypatch):
     before = hair_region(image).mask
     assert (before & below).sum() / below.sum() < kept - 0.02  # measured 0.753
     assert iou(before, truth) < iou(mask, truth)  # 0.855 < 0.870
+
+
+def test_a_bald_crown_above_a_horseshoe_of_hair_is_not_hair(monkeypatch):
+    """A bald crown with a thin horseshoe of hair at the sides (the library's bald_sides):
+    the crown's hair seeds fall on the bare scalp, the hair model learns its colour and
+    the bare-forehead test kept it as hair.  The skin followed from the forehead without
+    crossing an edge (``_bare_crown``) is not hair: the crown leaves the mask and the
+    band of hair above the ear stays."""
+    from struct2hair import hair_region as hr
+
+    image, truth = _render("bald_sides", "#5c3d26", 20.0, (230, 225, 215))
+    crown = np.zeros_like(truth)
+    crown[:np.flatnonzero(truth.any(axis=1))[0]] = True  # above the horseshoe's top: bare
+    mask = hair_region(image).mask
+    assert (mask & crown).sum() < 50  # measured 0
+    assert iou(mask, truth) > 0.5  # measured 0.578
+    monkeypatch.setattr(hr, "_CROWN_STEP", np.nan)  # the rule off: the code before
+    before = hair_region(image).mask
+    assert (before & crown).sum() > 1000  # measured 1,668 px of bare crown
+    assert iou(before, truth) < 0.2  # measured 0.106
