@@ -1042,6 +1042,17 @@ _CROWN_STEP = 1.0
 #: Sigma (pixels of the working image) of the blur before the fill: the renders' and
 #: photos' pixel noise alone makes steps of a unit or two.
 _CROWN_BLUR = 1.0
+#: The fill steps only on pixels the skin model scores at least at this percentile of
+#: the face's own skin samples: a shaved head's stubble, smooth after the blur, is a
+#: little less like skin than a bare crown.  At the bare-skin test's 10th percentile
+#: (:data:`_UNLIKE_SKIN_PERCENTILE`) the fill took 600 of the 3,452 px of the tests'
+#: shaved render (its 95th-percentile strand length 13.9 -> 15.3 mm, over the 15 mm of
+#: a clipper cut) and receding brown at 20° fell 0.885 -> 0.861; at the 25th the shaved
+#: render keeps 3,445 px, receding brown / blonde / grey 0.883 / 0.898 / 0.914 (0.885 /
+#: 0.898 / 0.915 without the fill) and bald_sides at 20° gains less (brown / blonde /
+#: grey 0.11 / 0.11 / 0.12 -> 0.29 / 0.20 / 0.42, against 0.58 / 0.79 / 0.00 at the
+#: 10th); at the 50th the fill does nothing.  Synthetic renders only.
+_CROWN_SKIN_PERCENTILE = 25.0
 
 
 def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarray:
@@ -1054,8 +1065,8 @@ def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarra
     Followed here without a hair model: a flood fill (OpenCV's floating range, 4-
     connected) from the forehead's typical skin (inside the oval, ``rel_up`` 0.15-0.4,
     scored by the skin model at least at the face's median), through pixels of
-    ``region`` above ``rel_up`` 0.1 that are not unlike skin (the skin model scores them
-    at least at the :data:`_UNLIKE_SKIN_PERCENTILE` of the face's own pixels), taking a
+    ``region`` above ``rel_up`` 0.1 that are like skin (the skin model scores them at
+    least at the :data:`_CROWN_SKIN_PERCENTILE` of the face's own pixels), taking a
     step only where the blurred CIELAB colour changes by at most :data:`_CROWN_STEP` per
     channel.  A hairline stops it, whatever the hair's colour: even smooth blond hair
     meets the skin with a steeper change, and the strands' texture is steeper still.
@@ -1092,9 +1103,9 @@ def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarra
         return out
     score = skin_model.score_samples(lab[look])
     allowed = out.copy()
-    allowed[look] = score >= np.percentile(skin_scores, _UNLIKE_SKIN_PERCENTILE)
+    allowed[look] = score >= np.percentile(skin_scores, _CROWN_SKIN_PERCENTILE)
     typical = out.copy()
-    typical[look] = score >= np.median(skin_scores)
+    typical[look] = score >= np.median(skin_scores)  # the face's typical skin
     todo = oval & (rel_up > 0.15) & (rel_up < 0.4) & typical & allowed
     h, w = look.shape
     blurred = cv2.GaussianBlur(lab.astype(np.float32), (0, 0), _CROWN_BLUR)
@@ -1102,18 +1113,13 @@ def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarra
     fill[1:-1, 1:-1][allowed] = 0
     flags = 4 | cv2.FLOODFILL_MASK_ONLY | (2 << 8)
     step = (_CROWN_STEP,) * 3
-    # The forehead is one or a few pieces: fill from one unfilled pixel at a time.
-    for _ in range(_CROWN_MAX_FILLS):
-        rows, cols = np.nonzero(todo & (fill[1:-1, 1:-1] == 0))
-        if rows.size == 0:
-            break
-        cv2.floodFill(blurred, fill, (int(cols[0]), int(rows[0])), 0, step, step, flags)
+    # At a unit's step the forehead's typical skin falls into many pieces (hundreds to
+    # thousands of fills on photos, most of a pixel or two): one fill from every seed
+    # pixel no earlier fill reached.
+    for r, c in zip(*np.nonzero(todo), strict=True):
+        if fill[r + 1, c + 1] == 0:
+            cv2.floodFill(blurred, fill, (int(c), int(r)), 0, step, step, flags)
     return fill[1:-1, 1:-1] == 2
-
-
-#: Most flood fills started from the forehead (a bound on the cost; the forehead's
-#: typical skin is one or a few pieces, filled in one to three).
-_CROWN_MAX_FILLS = 50
 
 
 def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
