@@ -792,11 +792,13 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
             bare_model = _fit_colour_model(lab[sure_hair], 3, seed)
         bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far | ~person,
                               fh)
+        # As smooth as the face's skin: strands, even a shaved head's stubble, vary more.
+        smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
         if np.isfinite(_CROWN_STEP):  # nan switches the rule off (tests compare)
             # A bald crown continues the forehead without an edge; the hair model may
             # know its colour (it is among the crown's seeds), so the test above keeps it.
-            bare |= _bare_crown(lab, skin_model, skin_scores, person & ~too_far, oval,
-                                rel_up)
+            bare |= _bare_crown(lab, skin_model, skin_scores, person & ~too_far & smooth,
+                                oval, rel_up)
         is_hair &= ~bare
         # What the colour alone calls hair by _SKIN_MARGIN beside the face, and has the
         # strand texture bare skin lacks, the cut may not remove: it took the light or
@@ -804,7 +806,6 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         # then knows only the temples, often shaded skin (a bald head under a hat).
         sure = None
         if headwear_model is None:
-            smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
             sure = confident & ~oval & ~bare & ~smooth
             if np.isfinite(_SURE_STRANDS):  # inf switches the rule off (tests compare)
                 # Below the jaw, the colour labels' hair with the strands' texture (as
@@ -1043,16 +1044,21 @@ _CROWN_STEP = 1.0
 #: photos' pixel noise alone makes steps of a unit or two.
 _CROWN_BLUR = 1.0
 #: The fill steps only on pixels the skin model scores at least at this percentile of
-#: the face's own skin samples: a shaved head's stubble, smooth after the blur, is a
-#: little less like skin than a bare crown.  At the bare-skin test's 10th percentile
-#: (:data:`_UNLIKE_SKIN_PERCENTILE`) the fill took 600 of the 3,452 px of the tests'
-#: shaved render (its 95th-percentile strand length 13.9 -> 15.3 mm, over the 15 mm of
-#: a clipper cut) and receding brown at 20° fell 0.885 -> 0.861; at the 25th the shaved
-#: render keeps 3,445 px, receding brown / blonde / grey 0.883 / 0.898 / 0.914 (0.885 /
-#: 0.898 / 0.915 without the fill) and bald_sides at 20° gains less (brown / blonde /
-#: grey 0.11 / 0.11 / 0.12 -> 0.29 / 0.20 / 0.42, against 0.58 / 0.79 / 0.00 at the
-#: 10th); at the 50th the fill does nothing.  Synthetic renders only.
-_CROWN_SKIN_PERCENTILE = 25.0
+#: the face's own skin samples (the bare-skin test's :data:`_UNLIKE_SKIN_PERCENTILE`),
+#: and only on pixels as smooth as the face's skin (:func:`_smooth_as_skin`, the
+#: bare-scalp rule's lightness spread over a patch): a shaved head's stubble is smooth
+#: after the fill's blur and nearly skin-coloured, but its strands make the unblurred
+#: lightness vary.  Without the smoothness gate the fill took 600 of the 3,452 px of the
+#: tests' shaved render (its 95th-percentile strand length 13.9 -> 15.3 mm, over the
+#: 15 mm of a clipper cut), receding brown at 20° fell 0.885 -> 0.861 and a bald head lit
+#: from above kept 562 px of "hair" at the temple (the test expects no hair); a floor at
+#: the 25th percentile instead kept the stubble but neither that head nor most of
+#: bald_sides' gain (brown / blonde / grey at 20°: 0.29 / 0.20 / 0.42).  With the gate
+#: (same run): shaved 3,465 px, that head no hair, bald_sides at 20° 0.11 / 0.11 / 0.12
+#: (rule off) -> 0.58 / 0.79 / 0.00, receding 0.883 / 0.898 / 0.915 (0.885 / 0.898 /
+#: 0.915 off); a spread bound of 1.5 rather than the bare-scalp rule's 2 gave the same
+#: to 0.001.  Synthetic renders only.
+_CROWN_SKIN_PERCENTILE = 10.0
 
 
 def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarray:
@@ -1066,7 +1072,8 @@ def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarra
     connected) from the forehead's typical skin (inside the oval, ``rel_up`` 0.15-0.4,
     scored by the skin model at least at the face's median), through pixels of
     ``region`` above ``rel_up`` 0.1 that are like skin (the skin model scores them at
-    least at the :data:`_CROWN_SKIN_PERCENTILE` of the face's own pixels), taking a
+    least at the :data:`_CROWN_SKIN_PERCENTILE` of the face's own pixels; the caller
+    restricts ``region`` to pixels as smooth as the face's skin), taking a
     step only where the blurred CIELAB colour changes by at most :data:`_CROWN_STEP` per
     channel.  A hairline stops it, whatever the hair's colour: even smooth blond hair
     meets the skin with a steeper change, and the strands' texture is steeper still.
@@ -1080,7 +1087,8 @@ def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarra
     skin_scores : ndarray, shape (N,)
         The skin model's log-likelihoods of the face's own skin samples.
     region : ndarray, shape (H, W), bool
-        Where bare scalp may be (the person, near the head).
+        Where bare scalp may be (the person near the head, as smooth as the face's
+        skin: a shaved head's stubble is not).
     oval : ndarray, shape (H, W), bool
         The face oval.
     rel_up : ndarray, shape (H, W)

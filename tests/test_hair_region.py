@@ -647,9 +647,9 @@ def test_a_bald_crown_above_a_horseshoe_of_hair_is_not_hair(monkeypatch):
     crown = np.zeros_like(truth)
     crown[:np.flatnonzero(truth.any(axis=1))[0]] = True  # above the horseshoe's top: bare
     mask = hair_region(image).mask
-    assert (mask & crown).sum() < 900  # measured 451 (0 with the fill on less skin-like
-    # pixels too, which took a shaved head's stubble: _CROWN_SKIN_PERCENTILE)
-    assert iou(mask, truth) > 0.2  # measured 0.289
+    assert (mask & crown).sum() < 300  # measured 0 (451 with the fill kept off the
+    # stubble by a skin-likeness floor at the 25th percentile instead of the smoothness)
+    assert iou(mask, truth) > 0.4  # measured 0.578 (0.289 with that floor)
     monkeypatch.setattr(hr, "_CROWN_STEP", np.nan)  # the rule off: the code before
     before = hair_region(image).mask
     assert (before & crown).sum() > 1000  # measured 1,668 px of bare crown
