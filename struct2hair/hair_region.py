@@ -792,6 +792,13 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
             bare_model = _fit_colour_model(lab[sure_hair], 3, seed)
         bare = _bare_forehead(lab, skin_model, bare_model, oval, rel_up, too_far | ~person,
                               fh)
+        # As smooth as the face's skin: strands, even a shaved head's stubble, vary more.
+        smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
+        if np.isfinite(_CROWN_STEP):  # nan switches the rule off (tests compare)
+            # A bald crown continues the forehead without an edge; the hair model may
+            # know its colour (it is among the crown's seeds), so the test above keeps it.
+            bare |= _bare_crown(lab, skin_model, skin_scores, person & ~too_far & smooth,
+                                oval, rel_up)
         is_hair &= ~bare
         # What the colour alone calls hair by _SKIN_MARGIN beside the face, and has the
         # strand texture bare skin lacks, the cut may not remove: it took the light or
@@ -799,7 +806,6 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
         # then knows only the temples, often shaded skin (a bald head under a hat).
         sure = None
         if headwear_model is None:
-            smooth = _smooth_as_skin(lab, oval & (rel_up > -0.35) & (rel_up < 0.3), fh)
             sure = confident & ~oval & ~bare & ~smooth
             if np.isfinite(_SURE_STRANDS):  # inf switches the rule off (tests compare)
                 # Below the jaw, the colour labels' hair with the strands' texture (as
@@ -1021,6 +1027,107 @@ def _headwear_seed(img, lab, top, side, face_height):
     conf = cv2.resize(conf, (c1 - c0, r1 - r0), interpolation=cv2.INTER_LINEAR)
     ratio = float(np.median(conf[top[box]]) / max(np.median(conf[side[box]]), 1e-6))
     return top if ratio < _HEADWEAR_COHERENCE else None
+
+
+#: Largest CIELAB step (OpenCV's 8-bit units, per channel) between 4-neighbours of the
+#: lightly blurred image (Gaussian sigma _CROWN_BLUR px) along which the bare crown is
+#: followed from the forehead.  A bald crown's shading changes by well under one unit a
+#: pixel; a hairline, even of smooth blond or red hair, and the strands' texture are
+#: steeper.  Tuned on the synthetic set (benchmarks/hair_region_synthetic.py), the
+#: HairNet masks and the HairStep photos by eye, with the fill still kept outside the
+#: oval: at 1 unit bald_sides 0.05-0.14 -> 0.24-0.37 IoU, HairNet and 86a0 unchanged; at 2
+#: and 3 units the receding red and brown renders lost 0.01-0.03 more, and at 3 units
+#: 86a0's smooth blonde crown (13,600 px) went.  Keeping the forehead's own filled skin
+#: out of the hair too (the form here) then gave bald_sides 0.00-0.82 (below).
+_CROWN_STEP = 1.0
+#: Sigma (pixels of the working image) of the blur before the fill: the renders' and
+#: photos' pixel noise alone makes steps of a unit or two.
+_CROWN_BLUR = 1.0
+#: The fill steps only on pixels the skin model scores at least at this percentile of
+#: the face's own skin samples (the bare-skin test's :data:`_UNLIKE_SKIN_PERCENTILE`),
+#: and only on pixels as smooth as the face's skin (:func:`_smooth_as_skin`, the
+#: bare-scalp rule's lightness spread over a patch): a shaved head's stubble is smooth
+#: after the fill's blur and nearly skin-coloured, but its strands make the unblurred
+#: lightness vary.  Without the smoothness gate the fill took 600 of the 3,452 px of the
+#: tests' shaved render (its 95th-percentile strand length 13.9 -> 15.3 mm, over the
+#: 15 mm of a clipper cut), receding brown at 20° fell 0.885 -> 0.861 and a bald head lit
+#: from above kept 562 px of "hair" at the temple (the test expects no hair); a floor at
+#: the 25th percentile instead kept the stubble but neither that head nor most of
+#: bald_sides' gain (brown / blonde / grey at 20°: 0.29 / 0.20 / 0.42).  With the gate
+#: (same run): shaved 3,465 px, that head no hair, bald_sides at 20° 0.11 / 0.11 / 0.12
+#: (rule off) -> 0.58 / 0.79 / 0.00, receding 0.883 / 0.898 / 0.915 (0.885 / 0.898 /
+#: 0.915 off); a spread bound of 1.5 rather than the bare-scalp rule's 2 gave the same
+#: to 0.001.  Synthetic renders only.
+_CROWN_SKIN_PERCENTILE = 10.0
+
+
+def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarray:
+    """Bare skin above the forehead reached from it without crossing an edge.
+
+    A bald crown (or the bare top of a horseshoe of hair at the sides) is the forehead's
+    skin continued over the skull: its colour drifts slowly with the shading, and its
+    pixels are among the crown's hair seeds, so a hair model learns them and
+    :func:`_bare_forehead`, which compares skin with that model, keeps them as hair.
+    Followed here without a hair model: a flood fill (OpenCV's floating range, 4-
+    connected) from the forehead's typical skin (inside the oval, ``rel_up`` 0.15-0.4,
+    scored by the skin model at least at the face's median), through pixels of
+    ``region`` above ``rel_up`` 0.1 that are like skin (the skin model scores them at
+    least at the :data:`_CROWN_SKIN_PERCENTILE` of the face's own pixels; the caller
+    restricts ``region`` to pixels as smooth as the face's skin), taking a
+    step only where the blurred CIELAB colour changes by at most :data:`_CROWN_STEP` per
+    channel.  A hairline stops it, whatever the hair's colour: even smooth blond hair
+    meets the skin with a steeper change, and the strands' texture is steeper still.
+
+    Parameters
+    ----------
+    lab : ndarray, shape (H, W, 3)
+        The working image in OpenCV's 8-bit CIELAB.
+    skin_model : _ColourModel
+        Colour model of the face's skin.
+    skin_scores : ndarray, shape (N,)
+        The skin model's log-likelihoods of the face's own skin samples.
+    region : ndarray, shape (H, W), bool
+        Where bare scalp may be (the person near the head, as smooth as the face's
+        skin: a shaved head's stubble is not).
+    oval : ndarray, shape (H, W), bool
+        The face oval.
+    rel_up : ndarray, shape (H, W)
+        Face-frame height (face heights above the face's centre).
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+        The bare crown and the forehead's skin it was reached from (inside the oval:
+        the hair model, which learnt the crown's colour, called patches of the upper
+        forehead hair too).
+
+    References
+    ----------
+    Heckbert, P. S. (1990). A seed fill algorithm. Graphics Gems, 275-277 (flood fill).
+    """
+    look = region & (rel_up > 0.1)
+    out = np.zeros(look.shape, bool)
+    if not look.any():
+        return out
+    score = skin_model.score_samples(lab[look])
+    allowed = out.copy()
+    allowed[look] = score >= np.percentile(skin_scores, _CROWN_SKIN_PERCENTILE)
+    typical = out.copy()
+    typical[look] = score >= np.median(skin_scores)  # the face's typical skin
+    todo = oval & (rel_up > 0.15) & (rel_up < 0.4) & typical & allowed
+    h, w = look.shape
+    blurred = cv2.GaussianBlur(lab.astype(np.float32), (0, 0), _CROWN_BLUR)
+    fill = np.ones((h + 2, w + 2), np.uint8)  # 0 where the fill may go, 2 where it went
+    fill[1:-1, 1:-1][allowed] = 0
+    flags = 4 | cv2.FLOODFILL_MASK_ONLY | (2 << 8)
+    step = (_CROWN_STEP,) * 3
+    # At a unit's step the forehead's typical skin falls into many pieces (hundreds to
+    # thousands of fills on photos, most of a pixel or two): one fill from every seed
+    # pixel no earlier fill reached.
+    for r, c in zip(*np.nonzero(todo), strict=True):
+        if fill[r + 1, c + 1] == 0:
+            cv2.floodFill(blurred, fill, (int(c), int(r)), 0, step, step, flags)
+    return fill[1:-1, 1:-1] == 2
 
 
 def _bare_forehead(lab, skin_model, hair_model, oval, rel_up, too_far,
