@@ -395,22 +395,10 @@ def run_constants(ctx: Context) -> str:
          "not tuned on the reported sets"],
         [f"fitted: `BLEND_LENGTH_RATIO` = {fitted.BLEND_LENGTH_RATIO} (winners of other "
          "mean strand lengths are not blended), only where the region keeps "
-         f"`retrieval.FRAME_BOTTOM_SHARE` = {retrieval.FRAME_BOTTOM_SHARE} of the height "
-         "clear of the frame's bottom",
+         f"`FRAME_BOTTOM_SHARE` = {fitted.FRAME_BOTTOM_SHARE} of the height clear of the "
+         "frame's bottom",
          "set on principle (about the 40 mm length target on shoulder-length hair), then "
          "checked once on the tune set (master seed 1)",
-         "not varied on the reported sets"],
-        [f"`retrieval.PAST_FRAME_FACE` = {retrieval.PAST_FRAME_FACE} eye-to-chin heights, "
-         f"`PAST_FRAME_SHARE` = {retrieval.PAST_FRAME_SHARE} (where the region runs off the "
-         "frame's bottom, only hairstyles whose strands go on past it are ranked)",
-         "the margin of `length_class`'s below-chin class and a majority, read off the "
-         "library's strand ends on tune case_024's framing (master seed 1)",
-         "not varied on the reported sets"],
-        [f"`retrieval.FRAME_TAPER_SHARE` = {retrieval.FRAME_TAPER_SHARE}, "
-         f"`FRAME_TAPER_EYES` = {retrieval.FRAME_TAPER_EYES} eye spans (the frame filter "
-         "above applies only where the region keeps its width down to the frame's edge)",
-         "the middle of the gap between the tune set's off-frame regions (0.96-1.0) and two "
-         "master-seed-4 shoulder cuts touching the edge (0.29, 0.08); not swept",
          "not varied on the reported sets"],
         [f"`retrieval.CURL_INCOHERENCE` = {retrieval.CURL_INCOHERENCE}, `CURL_WEIGHT` = "
          f"{retrieval.CURL_WEIGHT}, `CURL_WINDOW_OCULAR` = {retrieval.CURL_WINDOW_OCULAR}, "

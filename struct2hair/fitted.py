@@ -6,10 +6,7 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
 
 1. **retrieval** (:func:`~struct2hair.retrieval.rank_hairstyles`): the library
    hairstyles whose projection through the fitted camera best matches the hair region
-   and its orientation map, after a length-class filter (where the region runs off the
-   frame's bottom at its full width, only hairstyles that go on past it,
-   :func:`~struct2hair.retrieval.keeps_width_to_frame`,
-   :func:`~struct2hair.retrieval.goes_past_frame`);
+   and its orientation map, after a length-class filter;
 2. **guides**: the best few (scores within a margin of the best, of its texture and
    within :data:`BLEND_LENGTH_RATIO` of its mean strand length) regenerated at guide
    resolution from their ``(family, seed, params)``, more guides for a better score
@@ -42,7 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InputError
-from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT, is_curled, runs_off_frame
+from .masks import as_mask
+from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT, is_curled
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
@@ -534,7 +532,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         hairstyle, ``Candidate.tuck``), all of the best one's texture (curled
         or not, :func:`~struct2hair.retrieval.is_curled`) and, where the photo shows
         where the hair ends (its region keeps clear of the frame's bottom edge,
-        :data:`~struct2hair.retrieval.FRAME_BOTTOM_SHARE`), length (mean strand lengths within
+        :data:`FRAME_BOTTOM_SHARE`), length (mean strand lengths within
         :data:`BLEND_LENGTH_RATIO`).
     n_guides : int
         Guide strands over all winners.
@@ -746,11 +744,17 @@ def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
 BLEND_LENGTH_RATIO = 1.15
 
 
+#: Hair whose region comes this close to the frame's bottom edge (a share of the image's
+#: height) runs off the frame: the photo does not show where it ends.
+FRAME_BOTTOM_SHARE = 0.01
+
+
 def _ends_in_frame(region) -> bool:
     """Whether the photo shows where the hair ends: its region keeps clear of the
-    frame's bottom edge (:data:`~struct2hair.retrieval.FRAME_BOTTOM_SHARE`,
-    :func:`~struct2hair.retrieval.runs_off_frame`)."""
-    return not runs_off_frame(region)
+    frame's bottom edge (:data:`FRAME_BOTTOM_SHARE`)."""
+    mask = as_mask(region, what="the hair region")
+    rows = max(1, int(round(FRAME_BOTTOM_SHARE * mask.shape[0])))
+    return not mask[-rows:].any()
 
 
 def _mean_length(library, index: int) -> float:

@@ -66,10 +66,6 @@ __all__ = [
     "project_points",
     "unproject_points",
     "length_class",
-    "runs_off_frame",
-    "goes_past_frame",
-    "keeps_width_to_frame",
-    "FRAME_BOTTOM_SHARE",
     "rank_hairstyles",
     "regenerate",
     "TUCK_SIDES",
@@ -851,128 +847,6 @@ def length_class(mask, landmarks_uv) -> int:
     return int(np.searchsorted(np.asarray(thresholds), lowest, side="right"))
 
 
-#: Hair whose region comes this close to the frame's bottom edge (a share of the image's
-#: height) runs off the frame: the photo does not show where it ends.
-FRAME_BOTTOM_SHARE = 0.01
-#: A strand goes on past the frame's bottom when it hangs this far below it, in
-#: eye-to-chin heights: the margin :func:`length_class` gives "below the chin".
-PAST_FRAME_FACE = 0.25
-#: A hairstyle goes on past the frame when at least this share of its strands that reach
-#: the frame's bottom go on past it (most of them).  On the tune set's framing (master
-#: seed 1, 512², the frame's bottom 1.5 eye-to-chin heights below the chin) every
-#: library ``shoulder_length`` hairstyle has none or no such strand (their ends lie
-#: within 0.15 of the edge), every ``long_straight``, ``very_long`` and ``long_wavy`` one
-#: 0.70-1.0, the long side of an ``asymmetric`` one 0.61-0.91; not swept.
-PAST_FRAME_SHARE = 0.5
-
-
-def runs_off_frame(region) -> bool:
-    """Whether the hair region runs off the frame's bottom edge (comes within
-    :data:`FRAME_BOTTOM_SHARE` of the image's height of it): the photo then does not show
-    where the hair ends."""
-    from .masks import as_mask
-
-    mask = as_mask(region, what="the hair region")
-    rows = max(1, int(round(FRAME_BOTTOM_SHARE * mask.shape[0])))
-    return bool(mask[-rows:].any())
-
-
-#: The rows above the frame's bottom over which :func:`keeps_width_to_frame` looks for
-#: the hair narrowing to its ends, in eye spans (outer eye corners): about 21 rows at the
-#: tune set's 512² (eye span 85 px), longer than the taper of a cut's ends.
-FRAME_TAPER_EYES = 0.25
-#: Hair keeps its width to the frame's edge when its bottom rows are at least this share
-#: as wide as its widest row within :data:`FRAME_TAPER_EYES` of the edge.  Tuned on the
-#: tune set (master seed 1, 512²) and on 10 ``shoulder_length`` cases of master seed 4:
-#: every tune case whose region runs off the frame (long straight, wavy, very long,
-#: asymmetric, and the tails of ponytails and tied-back hair) has 0.96-1.0 (long hair
-#: widens down to the edge), the two seed-4 shoulder cuts whose ends touch the edge 0.29
-#: and 0.08 (263 -> 75 and 226 -> 17 px); the middle of that gap, not swept.
-FRAME_TAPER_SHARE = 0.75
-
-
-def keeps_width_to_frame(region, landmarks_uv) -> bool:
-    """Whether the hair region keeps its width down to the frame's bottom edge.
-
-    Hair that runs off the frame is cut by the frame's edge at its full width; a cut
-    whose ends just touch the edge narrows to them inside the last rows (the ends of a
-    shoulder cut curving in over the shoulders).  The region keeps its width when its
-    mean width (pixels per row) in the bottom :data:`FRAME_BOTTOM_SHARE` of the rows is
-    at least :data:`FRAME_TAPER_SHARE` of its widest row within
-    :data:`FRAME_TAPER_EYES` eye spans of the edge.
-
-    Parameters
-    ----------
-    region : ndarray (H, W)
-        The hair region (bool, or alpha in [0, 1], or uint8).
-    landmarks_uv : ndarray, shape (68, 2)
-        The head's landmarks in the region's image, pixels (the eye span).
-
-    Returns
-    -------
-    bool
-        False also where the region does not reach the frame's bottom rows.
-    """
-    from .landmarks import check_landmarks_uv
-    from .masks import as_mask
-
-    _, ocular = check_landmarks_uv(landmarks_uv)
-    mask = as_mask(region, what="the hair region")
-    widths = mask.sum(axis=1).astype(np.float64)
-    bottom = max(1, int(round(FRAME_BOTTOM_SHARE * mask.shape[0])))
-    window = max(bottom, int(round(FRAME_TAPER_EYES * ocular)))
-    widest = float(widths[-window:].max())
-    return widest > 0 and float(widths[-bottom:].mean()) >= FRAME_TAPER_SHARE * widest
-
-
-def goes_past_frame(points, camera, shape, landmarks_uv) -> np.ndarray:
-    """Which hairstyles would run off a portrait's frame at its bottom edge, not end at it.
-
-    A strand *reaches* the frame's bottom when it hangs into the bottom rows
-    (:data:`FRAME_BOTTOM_SHARE`) or lower, and *goes on* past it when it hangs
-    :data:`PAST_FRAME_FACE` eye-to-chin heights below the edge; a hairstyle goes on
-    past the frame when it has strands that reach the bottom and at least
-    :data:`PAST_FRAME_SHARE` of them go on.  A portrait whose hair runs off the frame
-    (:func:`runs_off_frame`) shows hair that goes on: a shoulder-length cut whose ends
-    lie just at the edge fills the same outline, but only by the coincidence of the
-    cut and the framing (tune case_024: two ``shoulder_length`` hairstyles of 30 cm
-    ranked second and third behind a 59 cm ``long_straight`` one for a 56 cm truth).
-
-    Parameters
-    ----------
-    points : ndarray, shape (n_styles, n_strands, n_points, 3)
-        Hairstyles in the head frame, metres (:attr:`RetrievalLibrary.points`).
-    camera : AffineCamera
-        The portrait's camera.
-    shape : (int, int)
-        The portrait's ``(height, width)``, pixels.
-    landmarks_uv : ndarray, shape (68, 2)
-        The head's landmarks in the portrait, pixels (eye and chin rows).
-
-    Returns
-    -------
-    ndarray of bool, shape (n_styles,)
-    """
-    from .landmarks import check_landmarks_uv
-
-    lm, _ = check_landmarks_uv(landmarks_uv)
-    pts = np.asarray(points)
-    if pts.ndim != 4 or pts.shape[-1] != 3:
-        raise InputError(f"points must be (n_styles, n_strands, n_points, 3), got {pts.shape}")
-    height = int(shape[0])
-    face = max(1e-6, float(lm[8, 1] - lm[36:48, 1].mean()))
-    reach = height - max(1, int(round(FRAME_BOTTOM_SHARE * height)))
-    past = height + PAST_FRAME_FACE * face
-    out = np.zeros(len(pts), bool)
-    for i, style in enumerate(pts):
-        v = project_points(camera, style.reshape(-1, 3))[0][:, 1].reshape(style.shape[:2])
-        lowest = v.max(axis=1)
-        reached = lowest >= reach
-        out[i] = bool(reached.any()) and float(np.mean(lowest[reached] >= past)) \
-            >= PAST_FRAME_SHARE
-    return out
-
-
 # ====================================================================== ranking
 @dataclass
 class Candidate:
@@ -1324,8 +1198,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
                     n_fine: int = 40, hidden_weight: float = 0.0,
                     hidden_layer_m: float = 0.0, unseen=None,
-                    curl_weight: float = CURL_WEIGHT, body=None,
-                    past_frame: bool = True) -> list[Candidate]:
+                    curl_weight: float = CURL_WEIGHT, body=None) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -1382,12 +1255,6 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         hair in front of the chest still has to match the region.  Only where the
         photo's hair goes behind the body somewhere (:func:`body_behind_hair`); otherwise,
         and by default, the head alone hides hair.
-    past_frame : bool
-        Where the region runs off the frame's bottom (:func:`runs_off_frame`) at its
-        full width (:func:`keeps_width_to_frame`), leave out (with the length filter)
-        the hairstyles that end at the frame's edge instead of going on past it
-        (:func:`goes_past_frame`; all are kept when none goes on).
-        Default on.
 
     Returns
     -------
@@ -1440,15 +1307,6 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     classes = {(c.index, c.tuck): c.length_class for c in coarse["candidates"]}
     near = [c for c in coarse["candidates"]
             if abs(c.length_class - target_class) <= length_tolerance]
-    landmarks_uv = camera.project(head.landmarks)
-    if past_frame and runs_off_frame(target) and keeps_width_to_frame(target, landmarks_uv):
-        # The photo's hair goes on past the frame's bottom at its full width: a
-        # hairstyle that ends at the frame's edge would have to be cut there by chance
-        # (its outline ties with the long ones' all the same, the frame hiding where
-        # each ends).  A region that narrows to the edge shows the ends of a cut that
-        # touch it (seed-4 shoulder cuts), and is ranked as without the frame.
-        going_on = goes_past_frame(library.points, camera, target.shape, landmarks_uv)
-        near = [c for c in near if going_on[c.index]] or near
     chosen = sorted(near or coarse["candidates"], key=_rank_key)
     # The fine pass's slots go to different hairstyles: a hairstyle's swept-back
     # variants rank close together, so only its best one is refined.

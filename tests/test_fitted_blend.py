@@ -123,8 +123,7 @@ def test_lengths_are_blended_only_where_the_photo_shows_the_ends():
     frame's bottom edge does not show how long the hair hangs below it."""
     import numpy as np
 
-    from struct2hair.fitted import _ends_in_frame
-    from struct2hair.retrieval import FRAME_BOTTOM_SHARE
+    from struct2hair.fitted import FRAME_BOTTOM_SHARE, _ends_in_frame
 
     region = np.zeros((200, 100), bool)
     region[20:150, 30:70] = True

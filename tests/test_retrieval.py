@@ -147,11 +147,10 @@ def test_hidden_hair_prior_prefers_the_shorter_hidden_hairstyle(small_library, d
     region = hair_region_mask(render_ground_truth(small_library.strands(tied), camera.P, 128,
                                                   head=diffusion_head).mask)
     plain = {c.index: c.score for c in rank_hairstyles(small_library, diffusion_head, camera,
-                                                       region, length_tolerance=9,
-                                                       past_frame=False)}
+                                                       region, length_tolerance=9)}
     prior = {c.index: c.score for c in rank_hairstyles(small_library, diffusion_head, camera,
                                                        region, length_tolerance=9,
-                                                       hidden_weight=0.05, past_frame=False)}
+                                                       hidden_weight=0.05)}
     assert prior[tied] - plain[tied] > prior[buzz] - plain[buzz] + 0.02
 
 
@@ -335,111 +334,3 @@ def test_occluder_hides_the_back_of_the_head_at_every_pixel_of_the_face():
     front = verts[verts[:, 2] > verts[:, 2].max() - 0.02]
     uv, depth = project_points(camera, front + np.array([0.0, 0.0, 0.01]))
     assert not occ.hidden(uv, depth).any()
-
-
-def _vertical_strands(camera, u, v_top, v_end, n_points=16, depth=0.2):
-    """Strands hanging straight down in the image, one per ``(u, v_end)``, at one depth."""
-    out = []
-    for uu, ve in zip(u, v_end, strict=True):
-        v = np.linspace(v_top, ve, n_points)
-        uv = np.stack([np.full(n_points, uu), v], axis=1)
-        out.append(unproject_points(camera, uv, np.full(n_points, depth)))
-    return np.stack(out)
-
-
-def test_goes_past_frame_tells_a_cut_at_the_edge_from_hair_that_goes_on():
-    """Strands hanging from mid-image: those that go on a face's height past the frame's
-    bottom make a hairstyle that runs off the frame; ends just at the edge (a cut that
-    happens to lie there), ends inside the frame, or a minority going on do not."""
-    from struct2hair.head import standard_head
-    from struct2hair.retrieval import PAST_FRAME_FACE, goes_past_frame
-
-    head = standard_head()
-    camera = eval_camera(256)
-    lm = camera.project(head.landmarks)
-    face = lm[8, 1] - lm[36:48, 1].mean()
-    u = np.linspace(60, 200, 20)
-    on = 256 + 2 * PAST_FRAME_FACE * face    # well past the edge
-    edge = 256 + 0.2 * PAST_FRAME_FACE * face  # reaches the edge, ends by it
-    styles = np.stack([
-        _vertical_strands(camera, u, 150, np.full(20, on)),
-        _vertical_strands(camera, u, 150, np.full(20, edge)),
-        _vertical_strands(camera, u, 150, np.full(20, 200.0)),
-        # 6 of the 20 strands that reach the edge go on: a minority
-        _vertical_strands(camera, u, 150, np.where(np.arange(20) < 6, on, edge)),
-        # 12 of 20 go on, the rest end inside the frame (they do not reach the edge)
-        _vertical_strands(camera, u, 150, np.where(np.arange(20) < 12, on, 200.0)),
-    ])
-    assert goes_past_frame(styles, camera, (256, 256), lm).tolist() == [
-        True, False, False, False, True]
-    with pytest.raises(InputError):
-        goes_past_frame(styles[0], camera, (256, 256), lm)
-
-
-def test_hair_running_off_the_frame_ranks_only_hair_that_goes_on(diffusion_head):
-    """A long straight portrait framed so that its hair runs off the frame's bottom:
-    shoulder-length hairstyles whose ends lie at the frame's edge are left out of the
-    ranking (the photo shows hair going on), while the same region cut off above the
-    edge (the photo shows the ends) ranks them as before."""
-    from struct2hair.library import generate_hairstyle
-    from struct2hair.retrieval import goes_past_frame, keeps_width_to_frame, runs_off_frame
-
-    lib = build_retrieval_library(diffusion_head, count=8, n_strands=150, n_points=16,
-                                  families=("shoulder_length", "long_straight"),
-                                  progress=False)
-    camera = eval_camera(256)
-    truth, _ = generate_hairstyle("long_straight", diffusion_head, seed=EVAL_SEED_BASE + 5,
-                                  n_strands=1000)
-    region = hair_region_mask(render_ground_truth(truth, camera.P, 256,
-                                                  head=diffusion_head).mask)
-    assert runs_off_frame(region)
-    going_on = goes_past_frame(lib.points, camera, region.shape,
-                               camera.project(diffusion_head.landmarks))
-    families = np.array([e["family"] for e in lib.entries])
-    assert going_on[families == "long_straight"].all()
-    assert not going_on[families == "shoulder_length"].any()
-    ranked = rank_hairstyles(lib, diffusion_head, camera, region)
-    assert {c.family for c in ranked} == {"long_straight"}
-    inside = region.copy()
-    inside[-12:] = False
-    assert not runs_off_frame(inside)
-    assert "shoulder_length" in {c.family for c in rank_hairstyles(lib, diffusion_head,
-                                                                   camera, inside)}
-    # The same region narrowing to a third of its width in the rows by the edge: the
-    # ends of a cut that touch the frame, not hair cut off by it; the shoulder cuts stay.
-    lm = camera.project(diffusion_head.landmarks)
-    assert keeps_width_to_frame(region, lm)
-    narrows = region.copy()
-    cols = np.flatnonzero(region[-1])
-    third = (cols.max() - cols.min()) // 3
-    narrows[-4:, :cols.min() + third] = False
-    narrows[-4:, cols.max() - third + 1:] = False
-    assert runs_off_frame(narrows) and not keeps_width_to_frame(narrows, lm)
-    assert "shoulder_length" in {c.family for c in rank_hairstyles(lib, diffusion_head,
-                                                                   camera, narrows)}
-
-
-def test_keeps_width_to_frame_tells_hair_cut_by_the_edge_from_ends_at_it():
-    """A block running off the frame at its full width, and a narrow tail of one width
-    (a ponytail), keep their width; a block that narrows to a quarter in its last rows
-    (a cut's ends touching the edge), and one ending above the edge, do not."""
-    from struct2hair.head import standard_head
-    from struct2hair.retrieval import FRAME_TAPER_EYES, keeps_width_to_frame
-
-    lm = eval_camera(256).project(standard_head().landmarks)
-    span = np.linalg.norm(lm[36] - lm[45])
-    taper = int(FRAME_TAPER_EYES * span)
-    assert taper >= 4
-    block = np.zeros((256, 256), bool)
-    block[120:, 60:200] = True
-    tail = np.zeros_like(block)
-    tail[120:, 120:132] = True
-    narrows = block.copy()
-    narrows[-taper // 2:] = False
-    narrows[-taper // 2:, 112:148] = True
-    above = block.copy()
-    above[-taper:] = False
-    assert [keeps_width_to_frame(m, lm) for m in (block, tail, narrows, above)] == [
-        True, True, False, False]
-    with pytest.raises(InputError):
-        keeps_width_to_frame(block, lm[:60])
