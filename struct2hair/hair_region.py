@@ -1058,7 +1058,7 @@ _CROWN_BLUR = 1.0
 #: (rule off) -> 0.58 / 0.79 / 0.00, receding 0.883 / 0.898 / 0.915 (0.885 / 0.898 /
 #: 0.915 off); a spread bound of 1.5 rather than the bare-scalp rule's 2 gave the same
 #: to 0.001.  Synthetic renders only.
-_CROWN_SKIN_PERCENTILE = 10.0
+_CROWN_SKIN_PERCENTILE = _UNLIKE_SKIN_PERCENTILE
 
 
 def _bare_crown(lab, skin_model, skin_scores, region, oval, rel_up) -> np.ndarray:
