@@ -578,9 +578,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         hair behind it is hidden in the ranking, the deformation, the volume growth's
         carving and the clip (:class:`~struct2hair.retrieval.BodyOccluder`), so long
         hair that falls behind the shoulders is neither charged nor cut for it; only
-        where the photo's hair
-        goes behind it (:func:`~struct2hair.retrieval.body_behind_hair`).  Default: the
-        head alone.
+        where the photo's hair goes behind it
+        (:func:`~struct2hair.retrieval.body_behind_hair`).  Default: the head alone.
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -721,9 +720,9 @@ def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
     from .retrieval import _TUCK_BODY_MARGIN_M
 
     frame = _Frame(head)
-    body = dense[:, 1:].reshape(-1, 3).astype(np.float64)
-    pushed = _push_out_of_body(body, frame, _TUCK_BODY_MARGIN_M * frame.scale)
-    moved = np.any(pushed != body, axis=1)
+    points = dense[:, 1:].reshape(-1, 3).astype(np.float64)
+    pushed = _push_out_of_body(points, frame, _TUCK_BODY_MARGIN_M * frame.scale)
+    moved = np.any(pushed != points, axis=1)
     if not moved.any():
         return dense
     pushed[moved] = head.push_outside(pushed[moved], margin=0.001)
