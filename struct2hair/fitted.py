@@ -16,7 +16,9 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    on the scalp, the head never penetrated;
 4. **densify**: ``n_strands`` scalp roots, each given to one of the winners (at random,
    in proportion to its weight, seeded) and grown as the inverse-distance blend of that
-   winner's three nearest deformed guides (offsets from their roots);
+   winner's three nearest deformed guides (offsets from their roots); a root the camera
+   cannot see grows hair only where the winners have some (:func:`_prior_covers`: a
+   bald crown's hidden back stays bare, where the photo cannot say otherwise);
 5. **clip** (:func:`clip_to_region`): every strand is cut where it first shows over the
    background (a visible point outside the hair region dilated by the matting band) or
    hangs, hidden behind the neck, lower than the chin and than the hair the photo shows
@@ -78,6 +80,13 @@ class FittedResult:
     candidates: list[dict]
     meta: dict = field(default_factory=dict)
 
+
+#: A root the camera cannot see grows hair only within this many guide spacings (the
+#: median distance between neighbouring guide roots) of a guide's root: the winners'
+#: own scalp coverage (:func:`_prior_covers`).  Guides are spread evenly over the roots
+#: a hairstyle grows from, so inside its coverage every root lies within about 0.7
+#: spacings of one; 2.5 keeps a blend's sparser winners whole.
+COVER_REACH = 2.5
 
 #: Gathered guide points per block of :func:`densify_from_guides` (about 5 MB).
 _DENSIFY_POINTS = 200_000
@@ -654,10 +663,15 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
     starts = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
+    roots_of = guides.points[guides.offsets[:-1]]
+    covers = _prior_covers([roots_of[starts[i]:starts[i + 1]] for i in range(len(winners))],
+                           head, camera)
     per_guide = guides.points.reshape(len(guides), -1, 3)
 
     def grow(roots):
-        """One strand per root (metres, (N, 3)): from the volume or the winners' guides."""
+        """One strand per root (metres, (N, 3)) where the prior or the photo may have
+        hair (:func:`_prior_covers`): from the volume or the winners' guides."""
+        roots = roots[covers(roots)]
         if growth == "volume":
             return _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
                                    band_px, seed, unseen, body)
@@ -781,6 +795,53 @@ def _blendable(best, other, library=None) -> bool:
 #: (the second pass should rarely fall short), and the rounds of refilling.
 _REFILL_MARGIN = 1.15
 _REFILL_ROUNDS = 2
+
+
+def _prior_covers(guide_roots, head, camera):
+    """A test ``covers(roots) -> (N,) bool`` of where hair may grow from.
+
+    A root facing the camera may grow hair whatever the prior says: the photo shows
+    whether it has some, and the clip drops the strands of the roots it shows bare.  A
+    root the camera cannot see grows hair only where a winner does, within
+    :data:`COVER_REACH` of that winner's guide spacing from one of its guides' roots:
+    densifying every root from its nearest guides would grow a horseshoe's or a receded
+    hairline's hair over the bald scalp behind the crown, where the photo cannot cut it
+    (bald_sides, seen from the side: a tuft on the back of the crown that neither the
+    photo nor the prior has).
+
+    Parameters
+    ----------
+    guide_roots : list of ndarray (G_i, 3)
+        Each winner's guide roots, metres.  Each winner's spacing is its own: the
+        winners' guides are spread over much the same roots, so in the union they can
+        coincide and the union's spacing says nothing.
+    head : Head
+        Its roots and their normals give a new root's facing (the nearest head root's).
+    camera : AffineCamera
+        The portrait's camera.
+    """
+    from scipy.spatial import cKDTree
+
+    from .scalp import _visible
+
+    reach = []
+    for own in guide_roots:
+        own = np.asarray(own, np.float64)
+        tree = cKDTree(own)
+        spacing = (float(np.median(tree.query(own, k=2)[0][:, 1])) if len(own) > 1
+                   else np.inf)
+        reach.append((tree, COVER_REACH * spacing))
+    head_tree = cKDTree(np.asarray(head.roots, np.float64))
+    normals = np.asarray(head.root_normals, np.float64)
+
+    def covers(roots: np.ndarray) -> np.ndarray:
+        roots = np.asarray(roots, np.float64)
+        out = _visible(camera, normals[head_tree.query(roots)[1]])
+        for tree, radius in reach:
+            out |= tree.query(roots)[0] <= radius
+        return out
+
+    return covers
 
 
 def _refill(strands: Strands, n_strands: int, grow, frame: _ClipFrame, head,
