@@ -254,7 +254,12 @@ def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
         seed = _family_seed(fi, i // len(families))
         strands, params = generate_hairstyle(families[fi], head, seed=seed,
                                              n_strands=n_strands, n_points=n_points)
-        points.append(strands.points.reshape(n_strands, n_points, 3))
+        grown = strands.points.reshape(len(strands), n_points, 3)
+        # A hairstyle that grows from part of the scalp (a horseshoe, a receded
+        # hairline) has fewer roots than asked for on a head with few: its strands are
+        # repeated, so every hairstyle keeps one shape in the library's array (the
+        # silhouette splats the same hair; only its sample density differs).
+        points.append(grown[np.resize(np.arange(len(grown)), n_strands)])
         entries.append({"family": families[fi], "seed": seed,
                         "params": {k: v for k, v in params.items()
                                    if k not in ("family", "seed")}})

@@ -334,3 +334,15 @@ def test_occluder_hides_the_back_of_the_head_at_every_pixel_of_the_face():
     front = verts[verts[:, 2] > verts[:, 2].max() - 0.02]
     uv, depth = project_points(camera, front + np.array([0.0, 0.0, 0.01]))
     assert not occ.hidden(uv, depth).any()
+
+
+def test_a_part_scalp_hairstyle_fills_its_library_slot_on_a_head_with_few_roots(
+        diffusion_head):
+    """A horseshoe grows from about 40 % of a 1,000-root head: asked for 600 strands it
+    has fewer, and the library repeats them instead of failing to stack them."""
+    lib = build_retrieval_library(diffusion_head, count=2, n_strands=600, n_points=8,
+                                  families=("bald_sides", "bob"), progress=False)
+    assert lib.points.shape == (2, 600, 8, 3) and np.isfinite(lib.points).all()
+    horseshoe_roots = np.unique(lib.points[0][:, 0], axis=0)
+    assert 100 < len(horseshoe_roots) < 600
+    assert len(np.unique(lib.points[1][:, 0], axis=0)) == 600
