@@ -68,7 +68,10 @@ class FittedResult:
         The winners (:meth:`Candidate.to_dict` plus ``weight``), best first.
     meta : dict
         ``deform`` (silhouette IoU before / after), ``clip`` (strands cut, dropped),
-        ``timings`` (seconds per step).
+        ``timings`` (seconds per step), ``curl`` (the photo's orientation incoherence
+        below the nose, :func:`~struct2hair.retrieval.photo_curliness`, None where
+        nothing was measured, and the probability of curls the ranking charged
+        straight candidates for, :func:`~struct2hair.retrieval.curled_probability`).
     """
 
     strands: Strands
@@ -508,7 +511,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   cleanup: bool = False, hidden_weight: float = 0.0,
                   hidden_layer_m: float = 0.0, unseen=None, relax: bool = True,
                   orientation_weight: float = ORIENTATION_WEIGHT,
-                  curl_weight: float = CURL_WEIGHT, body=None, progress=None) -> FittedResult:
+                  curl_weight: float = CURL_WEIGHT, curl_field=None, body=None,
+                  progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -573,6 +577,13 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     curl_weight : float
         Weight of the curl prior in the ranking
         (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 is off.
+    curl_field : (theta, confidence), optional
+        The photo's *unrefined* orientation map and its confidence
+        (``orientation_map(..., refine_passes=0)``), which the curl prior's incoherence
+        (:func:`~struct2hair.retrieval.photo_curliness`) is measured on: the refined
+        map reads a ringlet as coherent.  Default: ``theta`` and ``confidence``.  The
+        incoherence and the probability of curls it gives are recorded in
+        ``meta["curl"]``.
     body : ndarray (H, W) of bool, optional
         The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): the
         hair behind it is hidden in the ranking, the deformation, the volume growth's
@@ -589,7 +600,13 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     """
     from .deform import deform_strands
     from .diffusion import scalp_roots
-    from .retrieval import body_behind_hair, rank_hairstyles, regenerate
+    from .retrieval import (
+        body_behind_hair,
+        curled_probability,
+        photo_curliness,
+        rank_hairstyles,
+        regenerate,
+    )
 
     n_strands = int(n_strands)
     if not 1 <= n_strands <= 200_000:
@@ -605,11 +622,15 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     # photo's hair goes behind nowhere hides no hair (a bob's strands hanging down the
     # back are spill over visible shoulders, in the clip as in the ranking).
     body = body_behind_hair(region, body, head, camera)
+    curl_theta, curl_confidence = (theta, confidence) if curl_field is None else curl_field
+    incoherence = (photo_curliness(curl_theta, region, camera.project(head.landmarks),
+                                   curl_confidence)
+                   if curl_theta is not None else float("nan"))
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
                              confidence=confidence, hidden_weight=hidden_weight,
                              hidden_layer_m=hidden_layer_m, unseen=unseen,
                              orientation_weight=orientation_weight,
-                             curl_weight=curl_weight, body=body)
+                             curl_weight=curl_weight, body=body, curliness=incoherence)
     best = ranked[0].score
     # One variant per library hairstyle: its swept-back variants (retrieval.TUCK_SIDES)
     # are the same strands, and blending them would give it two or three shares.
@@ -695,7 +716,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     return FittedResult(strands=strands, guides=guides, guide_sources=sources,
                         guide_roots=np.concatenate(roots_idx), candidates=candidates,
                         meta={"deform": deform_info, "clip": clip_report,
-                              "timings": timings, "n_ranked": len(ranked)})
+                              "timings": timings, "n_ranked": len(ranked),
+                              "curl": {"incoherence": (float(incoherence)
+                                                       if np.isfinite(incoherence) else None),
+                                       "probability": curled_probability(incoherence)}})
 
 
 def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
@@ -896,6 +920,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
 
     with clock.stage("fitting"):
         from .image_io import padding_bars
+        from .orientation import DEFAULT_WAVELENGTH, orientation_map
         from .retrieval import photo_body
 
         # The body below the chin hides long hair hanging behind the shoulders; a
@@ -905,8 +930,15 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
         if region is not None and region.headwear is not None:
             unseen |= region.headwear
         unseen = unseen if unseen.any() else None
+        # The curl prior reads the unrefined map: the refinement carries a ringlet's
+        # front diagonal across the ringlet (retrieval.CURL_INCOHERENCE).
+        raw = field if opts.refine_passes == 0 else orientation_map(
+            image, hair, method=opts.orientation_method,
+            n_orientations=opts.n_orientations, wavelength=DEFAULT_WAVELENGTH,
+            refine_passes=0)
         fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
                                theta=field.theta, confidence=field.confidence,
+                               curl_field=(raw.theta, raw.confidence),
                                n_strands=opts.n_strands, seed=opts.seed,
                                hidden_weight=hidden_weight, hidden_layer_m=hidden_layer_m,
                                orientation_weight=orientation_weight,
@@ -916,7 +948,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
         hsd = guides_hsd(fitted, opts.n_strokes, {
             "kind": "portrait", "method": "fitted", "options": opts.model_dump(),
             "image_size": [width, height], "residual_px": residual,
-            "candidates": fitted.candidates})
+            "candidates": fitted.candidates, "curl": fitted.meta["curl"]})
     clip = fitted.meta["clip"]
     if clip["dropped"] > 0.2 * opts.n_strands:
         warnings.append(f"{clip['dropped']} of {opts.n_strands} scalp roots show where the "

@@ -73,6 +73,7 @@ __all__ = [
     "CONTINUE_OCULAR",
     "photo_curliness",
     "is_curled",
+    "curled_probability",
     "CURL_INCOHERENCE",
     "CURL_WEIGHT",
 ]
@@ -105,17 +106,23 @@ ORIENTATION_WEIGHT = 0.5
 #: ``CURL_INCOHERENCE[0]`` to 1 at ``CURL_INCOHERENCE[1]`` (:func:`photo_curliness`),
 #: and a straight (or waved) candidate pays ``CURL_WEIGHT`` times that probability.  At
 #: the ranking's 128 px the flow of a curl averages out, so without it the silhouette
-#: alone picks between a curly and a straight hairstyle of one outline.  One-sided: a
-#: coherent map is no evidence against curls (thin, low-contrast curls render coherent
-#: enough: the tune set's curly and afro portraits measure 0.10-0.15, its straight and
-#: wavy ones 0.00-0.075), while real straight and wavy hair measures up to 0.14 (the
-#: HairNet and HairStep photos; JPEG noise and flyaways) and real curls 0.37 and more
-#: (the one HairStep photo with curls).  The lower end sits near the top of the
-#: straight photos (HairNet 1's wind-blown waves, 0.14, pay a seventh of the weight).
-#: The weight, about half a typical winner's score, was set so that the HairStep curly
-#: bob's curly candidates win (they are 0.03 behind without it) and HairNet 1's winner
-#: stays; it was not varied further.
-CURL_INCOHERENCE = (0.12, 0.25)
+#: alone picks between a curly and a straight hairstyle of one outline (a curly
+#: hairstyle's outline is no better than a shoulder-length or wavy one's, which win it
+#: by 0.006-0.013 on the tune set).  One-sided: a coherent map is no evidence against
+#: curls.  The incoherence is measured on the *unrefined*, confidence-weighted
+#: orientation map (``refine_passes=0``, :func:`fit_hairstyle`'s ``curl_field``): the
+#: refinement passes re-filter along the strands and carry the diagonal of a ringlet's
+#: front turns across the whole ringlet, so on the refined map a ringlet reads as
+#: coherent (the tune set's and master seed 3's curly portraits measured 0.14-0.20 on
+#: it, HairNet 1's wind-blown straight hair 0.14).  On the unrefined map, weighted by
+#: its confidence (JPEG noise and flyaways are weak responses), synthetic curly
+#: portraits (tune set and master seed 3) measure 0.39-0.44 and afros 0.33-0.53, while
+#: straight and wavy ones measure 0.02-0.27 (long_wavy the top) and the HairNet and
+#: HairStep straight photos 0.20-0.24; the HairStep curly bob 0.50.  The ends sit
+#: between those groups.  The weight, about half a typical winner's score, was set so
+#: that the HairStep curly bob's curly candidates win (they are 0.03 behind without it);
+#: it was not varied further.
+CURL_INCOHERENCE = (0.28, 0.40)
 CURL_WEIGHT = 0.15
 #: Window of that incoherence: a Gaussian of this many eye spans (σ), about a curl's
 #: width at a portrait's scale; and the least hair below the nose it is measured on,
@@ -1090,7 +1097,7 @@ def _downsampled_orientation(theta, confidence, region, shape):
     return out
 
 
-def _curled_probability(incoherence: float) -> float:
+def curled_probability(incoherence: float) -> float:
     """Probability that hair of this orientation incoherence is curled
     (:data:`CURL_INCOHERENCE`, linear between its two ends); NaN (nothing measured) → 0."""
     if not np.isfinite(incoherence):
@@ -1099,7 +1106,7 @@ def _curled_probability(incoherence: float) -> float:
     return float(np.clip((incoherence - lo) / (hi - lo), 0.0, 1.0))
 
 
-def photo_curliness(theta, region, landmarks_uv) -> float:
+def photo_curliness(theta, region, landmarks_uv, confidence=None) -> float:
     """Incoherence of the photo's hair orientation below the nose, 0 (straight) to 1.
 
     One minus the mean resultant length of the doubled orientation angle in a Gaussian
@@ -1107,7 +1114,12 @@ def photo_curliness(theta, region, landmarks_uv) -> float:
     the nose tip (iBUG landmark 30) whose window lies mostly inside the hair.  Straight
     or wavy hair keeps one direction over a window of that size, curls turn through
     every direction within it.  The hair above the nose is left out: a crop's, a buzz
-    cut's and a parting's flow changes direction there whatever the texture.
+    cut's and a parting's flow changes direction there whatever the texture.  With a
+    confidence, each pixel's angle counts by its confidence, in the window and in the
+    average over pixels, so that weak responses (noise, flyaways, the shading between
+    strands) do not pass for curls.  :data:`CURL_INCOHERENCE` was set on the unrefined
+    orientation map (``orientation_map(..., refine_passes=0)``) with its confidence;
+    the refined map reads curls as far more coherent.
 
     Parameters
     ----------
@@ -1117,12 +1129,16 @@ def photo_curliness(theta, region, landmarks_uv) -> float:
         The hair region (bool, 0/1, 0/255 or alpha).
     landmarks_uv : ndarray (68, 2)
         iBUG face landmarks in pixels (the camera's projection of the head's).
+    confidence : ndarray (H, W), optional
+        The map's confidence (any positive scale; NaN and negatives count as 0);
+        default: every pixel alike.
 
     Returns
     -------
     float
         The incoherence, or NaN where less hair than :data:`CURL_MIN_AREA_OCULAR2` eye
-        spans squared lies below the nose (short hair: nothing to tell).
+        spans squared lies below the nose (short hair: nothing to tell), or where the
+        confidence there is all zero.
 
     References
     ----------
@@ -1148,23 +1164,33 @@ def photo_curliness(theta, region, landmarks_uv) -> float:
     hair = as_mask(region, th.shape, what="the hair region")
     lm, ocular = check_landmarks_uv(landmarks_uv)
     ok = hair & np.isfinite(th)
-    weight = ok.astype(np.float64)
+    if confidence is None:
+        conf = ok.astype(np.float64)
+    else:
+        conf = np.asarray(confidence, np.float64)
+        if conf.shape != th.shape:
+            raise InputError(f"confidence must have theta's shape {th.shape}, got "
+                             f"{conf.shape}")
+        conf = np.where(ok & np.isfinite(conf), np.maximum(conf, 0.0), 0.0)
     sigma = CURL_WINDOW_OCULAR * ocular
 
     def blur(x):
         return cv2.GaussianBlur(x, (0, 0), sigma)
 
-    total = blur(weight)
-    cos = blur(np.where(ok, np.cos(2 * th), 0.0))
-    sin = blur(np.where(ok, np.sin(2 * th), 0.0))
-    resultant = np.hypot(cos, sin) / np.maximum(total, 1e-12)
+    total = blur(ok.astype(np.float64))
+    weight = blur(conf)
+    cos = blur(np.where(ok, np.cos(2 * th), 0.0) * conf)
+    sin = blur(np.where(ok, np.sin(2 * th), 0.0) * conf)
     # Pixels whose window lies mostly in the hair: the outline's half-empty windows
     # would count the region's edge as incoherence.
     inner = ok & (total > 0.8)
     inner[:max(0, int(np.ceil(lm[30, 1])))] = False
-    if inner.sum() < CURL_MIN_AREA_OCULAR2 * ocular ** 2:
+    if inner.sum() < CURL_MIN_AREA_OCULAR2 * ocular ** 2 or weight[inner].sum() <= 1e-12:
         return float("nan")
-    return float(1.0 - resultant[inner].mean())
+    # The confidence-weighted mean of the windows' resultant lengths: each window's
+    # resultant |Σ c e^{2iθ}| / Σ c counts by its Σ c.
+    resultant = np.hypot(cos[inner], sin[inner]).sum() / weight[inner].sum()
+    return float(1.0 - resultant)
 
 
 def is_curled(params: dict) -> bool:
@@ -1198,7 +1224,8 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     work_side: int = _WORK_SIDE, length_tolerance: int = 1,
                     n_fine: int = 40, hidden_weight: float = 0.0,
                     hidden_layer_m: float = 0.0, unseen=None,
-                    curl_weight: float = CURL_WEIGHT, body=None) -> list[Candidate]:
+                    curl_weight: float = CURL_WEIGHT, body=None,
+                    curliness: float | None = None) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -1248,6 +1275,11 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         probability that the photo's hair is curled (:func:`photo_curliness`) is charged
         to every candidate that grows no curls (:func:`is_curled`), in both passes.  0 is
         off.
+    curliness : float, optional
+        The photo's incoherence (:func:`photo_curliness`) when measured already, on the
+        unrefined orientation map that :data:`CURL_INCOHERENCE` was set on
+        (:func:`~struct2hair.fitted.fit_hairstyle` does); NaN: nothing to tell.  Default:
+        measured here on ``theta`` and ``confidence``.
     body : ndarray (H, W) of bool, optional
         The photo's body below the chin (:func:`body_mask`): a candidate's hair behind
         it (:class:`BodyOccluder`: down the back, behind the neck and the shoulders)
@@ -1287,10 +1319,11 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     unseen = _check_unseen(unseen, target)
     photo = (theta, confidence)
     curl = None
-    if theta is not None and curl_weight > 0:
-        curled = _curled_probability(photo_curliness(theta, target,
-                                                     camera.project(head.landmarks)))
-        curl = (curled, float(curl_weight))
+    if curl_weight > 0 and (curliness is not None or theta is not None):
+        if curliness is None:
+            curliness = photo_curliness(theta, target, camera.project(head.landmarks),
+                                        confidence)
+        curl = (curled_probability(curliness), float(curl_weight))
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
     body = body_behind_hair(target, body, head, camera, work_side)

@@ -1,0 +1,85 @@
+"""Curls through the fitted method: the photo's curl evidence and the strands kept curled."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from struct2hair import orientation as orient
+from struct2hair.eval_set import load_eval_case, make_eval_set
+from struct2hair.retrieval import CURL_INCOHERENCE, curled_probability, photo_curliness
+
+
+def _tortuosity(strands, sigma_share: float = 0.06) -> float:
+    """Mean ratio of a strand's arc length to that of its Gaussian-smoothed copy (σ a
+    share of its points): 1 for a straight or gently bent strand, about √(1 + k²) for a
+    helix of slope k = 2πr / period."""
+    from scipy.ndimage import gaussian_filter1d
+
+    out = []
+    for i in range(len(strands)):
+        p = strands.points[strands.offsets[i]:strands.offsets[i + 1]].astype(np.float64)
+        smooth = gaussian_filter1d(p, sigma_share * len(p), axis=0, mode="nearest")
+        arc = np.linalg.norm(np.diff(smooth, axis=0), axis=1).sum()
+        if arc > 0.02:  # strands of 2 cm and more
+            out.append(np.linalg.norm(np.diff(p, axis=0), axis=1).sum() / arc)
+    return float(np.mean(out))
+
+
+@pytest.fixture(scope="module")
+def curly_and_wavy(tmp_path_factory):
+    """A curly (ringlets of 11 mm) and a long wavy held-out portrait, 512², master seed
+    3 (a tuning seed), 1,200 strands each: (family, portrait, hair region, landmarks)."""
+    from struct2hair.head import standard_head
+
+    head = standard_head()
+    folder = tmp_path_factory.mktemp("curls")
+    index = make_eval_set(folder, count=2, seed=3, size=512, n_strands=1200, head=head,
+                          families=("curly", "long_wavy"), progress=False)
+    out = []
+    for m in index:
+        case = load_eval_case(folder / m["case"])
+        out.append((m["family"], case.portrait, case.trimap >= 128,
+                    case.camera.project(head.landmarks)))
+    return out
+
+
+def test_ringlets_read_as_curls_on_the_unrefined_map_only(curly_and_wavy):
+    """The curl prior's evidence: on the unrefined, confidence-weighted orientation map
+    a rendered curly portrait is incoherent nearly to ``CURL_INCOHERENCE[1]`` (curls
+    all but sure; 1,200 strands leave gaps the full render fills) and a wavy one
+    coherent below ``CURL_INCOHERENCE[0]``; the refined map, which
+    carries a ringlet's front diagonal across it, reads the same ringlets as straight
+    (why curly portraits used to retrieve straight hair)."""
+    lo = CURL_INCOHERENCE[0]
+    for family, portrait, hair, lm in curly_and_wavy:
+        raw = orient.orientation_map(portrait, hair, refine_passes=0)
+        refined = orient.orientation_map(portrait, hair, refine_passes=2)
+        unrefined = photo_curliness(raw.theta, hair, lm, raw.confidence)
+        if family == "curly":
+            assert curled_probability(unrefined) > 0.8, unrefined
+            assert photo_curliness(refined.theta, hair, lm, refined.confidence) < lo
+        else:
+            assert unrefined < lo, unrefined
+            assert curled_probability(unrefined) == 0.0
+    with pytest.raises(Exception, match="confidence"):
+        photo_curliness(raw.theta, hair, lm, raw.confidence[:10])
+
+
+def test_densified_strands_keep_the_curls_of_their_guides(diffusion_head):
+    """Densification (blend of the nearest guides) and the kink relaxation keep a curly
+    library hairstyle's helices: the strands' tortuosity stays within 5 % of the
+    guides' and far above straight hair's."""
+    from struct2hair.fitted import densify_from_guides, relax_kinks
+    from struct2hair.library import generate_hairstyle
+
+    guides = generate_hairstyle("curly", diffusion_head, seed=3, n_strands=300,
+                                n_points=100)[0]
+    straight = generate_hairstyle("long_straight", diffusion_head, seed=3, n_strands=300,
+                                  n_points=100)[0]
+    roots = diffusion_head.roots[np.random.default_rng(0).choice(
+        len(diffusion_head.roots), 400, replace=False)]
+    dense = relax_kinks(densify_from_guides(guides, diffusion_head, roots), diffusion_head)
+    curled = _tortuosity(guides)
+    assert curled > 1.3 and _tortuosity(straight) < 1.15
+    assert _tortuosity(dense) == pytest.approx(curled, rel=0.05)
