@@ -403,11 +403,13 @@ def run_constants(ctx: Context) -> str:
         [f"`retrieval.CURL_INCOHERENCE` = {retrieval.CURL_INCOHERENCE}, `CURL_WEIGHT` = "
          f"{retrieval.CURL_WEIGHT}, `CURL_WINDOW_OCULAR` = {retrieval.CURL_WINDOW_OCULAR}, "
          f"`CURL_MIN_AREA_OCULAR2` = {retrieval.CURL_MIN_AREA_OCULAR2} (curl prior)",
-         "the tune set (master seed 1: curly and afro 0.10-0.15 below the nose, straight and "
-         "wavy 0.00-0.075, bobs' ends 0.2-0.3 eye spans squared) and the HairNet and HairStep "
-         "photos (straight and wavy up to 0.14, the curly one 0.37)",
-         "looked at once on the masked/ photos before the thresholds were set (curly ones "
-         "0.38-0.44, straight ones 0.04-0.24); not varied on them"],
+         "the unrefined, confidence-weighted orientation map of the tune set (master seed "
+         "1) and master seed 3 (curly 0.39-0.53 below the nose, afro 0.33-0.53, straight and "
+         "wavy 0.05-0.27; bobs' ends 0.2-0.3 eye spans squared) and of the HairNet and "
+         "HairStep photos (straight ones 0.20-0.24, the curly one 0.50)",
+         "the thresholds of the refined map's measure (0.12, 0.25, replaced 2026-12-16) were "
+         "looked at once on the masked/ photos; the present ones were not looked at on "
+         "them, nor on the seed-0 or report sets"],
         [f"`retrieval.CONTINUE_OCULAR` = {retrieval.CONTINUE_OCULAR}, `_TUCK_FULL_M` = "
          f"{retrieval._TUCK_FULL_M}, `_TUCK_ABOVE_CHIN_M` = {retrieval._TUCK_ABOVE_CHIN_M}, "
          f"`_TUCK_LONGER_M` = {retrieval._TUCK_LONGER_M}, "

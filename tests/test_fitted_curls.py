@@ -83,3 +83,34 @@ def test_densified_strands_keep_the_curls_of_their_guides(diffusion_head):
     curled = _tortuosity(guides)
     assert curled > 1.3 and _tortuosity(straight) < 1.15
     assert _tortuosity(dense) == pytest.approx(curled, rel=0.05)
+
+
+def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head):
+    """``meta["curl"]`` holds the incoherence of ``curl_field`` (not of ``theta``) and
+    the probability of curls it gives; without one, ``theta``'s."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.fitted import fit_hairstyle
+    from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import build_retrieval_library
+
+    library = build_retrieval_library(diffusion_head, count=3, n_strands=100, n_points=16,
+                                      families=("bob", "curly", "long_straight"),
+                                      progress=False)
+    camera = eval_camera(192)
+    region = hair_region_mask(render_ground_truth(library.strands(1), camera.P, 192,
+                                                  head=diffusion_head).mask)
+    lm = camera.project(diffusion_head.landmarks)
+    period = 0.12 * np.linalg.norm(lm[36] - lm[45])
+    v, u = np.mgrid[:192, :192].astype(np.float64)
+    rings = (np.arctan2((v % period) - period / 2, (u % period) - period / 2)
+             + np.pi / 2) % np.pi
+    straight = np.full((192, 192), np.pi / 2)
+    fits = {name: fit_hairstyle(region, camera, diffusion_head, library, theta=straight,
+                                curl_field=field, n_strands=200, n_guides=30)
+            for name, field in (("rings", (rings, None)), ("none", None))}
+    assert fits["rings"].meta["curl"]["probability"] == 1.0
+    assert fits["rings"].meta["curl"]["incoherence"] > CURL_INCOHERENCE[1]
+    # Without a curl field the straight theta is measured: coherent, no charge.
+    assert fits["none"].meta["curl"]["incoherence"] == pytest.approx(0.0, abs=1e-6)
+    assert fits["none"].meta["curl"]["probability"] == 0.0
+    assert fits["rings"].candidates[0]["family"] == "curly"
