@@ -971,17 +971,18 @@ def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
 def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
                            landmarks, residual, warnings, hidden_weight: float = 0.0,
                            hidden_layer_m: float = 0.0,
-                           orientation_weight: float = ORIENTATION_WEIGHT):
+                           orientation_weight: float = ORIENTATION_WEIGHT, raw_field=None):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
     library, returned as a ``PipelineResult`` (sub-step timings under their names).
     ``hidden_weight``, ``hidden_layer_m`` and ``orientation_weight`` are
-    :func:`fit_hairstyle`'s (the pipeline sets them for short hair)."""
+    :func:`fit_hairstyle`'s (the pipeline sets them for short hair); ``raw_field`` is
+    the orientation stage's field before its refinement (its ``curl_field``; default
+    ``field``, as when the options ask for no refinement)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
         from .image_io import padding_bars
-        from .orientation import DEFAULT_WAVELENGTH, orientation_map
         from .retrieval import photo_body
 
         # The body below the chin hides long hair hanging behind the shoulders; a
@@ -993,10 +994,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
         unseen = unseen if unseen.any() else None
         # The curl prior reads the unrefined map: the refinement carries a ringlet's
         # front diagonal across the ringlet (retrieval.CURL_INCOHERENCE).
-        raw = field if opts.refine_passes == 0 else orientation_map(
-            image, hair, method=opts.orientation_method,
-            n_orientations=opts.n_orientations, wavelength=DEFAULT_WAVELENGTH,
-            refine_passes=0)
+        raw = field if raw_field is None else raw_field
         fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
                                theta=field.theta, confidence=field.confidence,
                                curl_field=(raw.theta, raw.confidence),

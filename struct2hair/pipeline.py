@@ -556,9 +556,13 @@ class Pipeline:
 
         with clock.stage("orientation"):
             lam = orient.DEFAULT_WAVELENGTH
-            fld = orient.orientation_map(image, hair, method=opts.orientation_method,
-                                         n_orientations=opts.n_orientations, wavelength=lam,
-                                         refine_passes=opts.refine_passes)
+            # The filter bank's own field, then its refinement: the fitted method's curl
+            # prior reads the unrefined one (retrieval.CURL_INCOHERENCE), so it is kept
+            # rather than filtered a second time.
+            raw_fld = orient.orientation_map(image, hair, method=opts.orientation_method,
+                                             n_orientations=opts.n_orientations,
+                                             wavelength=lam, refine_passes=0)
+            fld = orient.refine_orientation(raw_fld, opts.refine_passes, wavelength=lam)
 
         if opts.method == "fitted":
             from .fitted import fitted_pipeline_result
@@ -572,7 +576,8 @@ class Pipeline:
                                     "shows" if knot_seen
                                     else "preferring less hair the photo cannot see"))
             result = fitted_pipeline_result(self, opts, clock, image=image, region=region,
-                                            hair=hair, field=fld, camera=cam,
+                                            hair=hair, field=fld, raw_field=raw_fld,
+                                            camera=cam,
                                             landmarks=landmarks, residual=residual,
                                             warnings=warnings, hidden_weight=hidden_weight,
                                             hidden_layer_m=hidden_layer_m,
