@@ -131,3 +131,54 @@ def test_lengths_are_blended_only_where_the_photo_shows_the_ends():
     region[:200 - int(round(FRAME_BOTTOM_SHARE * 200)) + 1, 30:70] = True
     assert not _ends_in_frame(region)
     assert not _ends_in_frame((region * 255).astype(np.uint8))
+
+
+def test_buns_tied_at_other_heights_are_not_blended_into_two_half_knots(diffusion_head,
+                                                                       monkeypatch):
+    """A bun tied high and a near-tie tied low: each densified strand follows one
+    winner, so blending them would wrap half the hair into a knot at either height.
+    Only the best one's knot is grown: the hair standing well behind the skull lies at
+    one height, where the blend spread it over both (BLEND_TIE_M off)."""
+    import numpy as np
+
+    import struct2hair.fitted as fitted
+    import struct2hair.retrieval as retrieval
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.fitted import BLEND_TIE_M, fit_hairstyle
+    from struct2hair.render import render_ground_truth
+
+    library = retrieval.build_retrieval_library(diffusion_head, count=2, n_strands=100,
+                                                n_points=16, families=("bun",),
+                                                progress=False)
+    ties = (0.065, 0.0)
+    assert ties[0] - ties[1] > BLEND_TIE_M
+    ranked = [Candidate(i, "bun", e["seed"], dict(e["params"], tie_height=tie),
+                        0.1 + 0.005 * i, 0.1, 10.0, 0)
+              for i, (e, tie) in enumerate(zip(library.entries, ties, strict=True))]
+    monkeypatch.setattr(retrieval, "rank_hairstyles", lambda *a, **k: ranked)
+    monkeypatch.setattr(fitted, "BLEND_LENGTH_RATIO", 100.0)
+    camera = eval_camera(192)
+    high = retrieval.regenerate(ranked[0], diffusion_head, n_strands=300, n_points=16)
+    region = hair_region_mask(render_ground_truth(high, camera.P, 192,
+                                                  head=diffusion_head).mask)
+    back = float(diffusion_head.vertices[:, 2].min()) - 0.02
+
+    def knot_rows(result):
+        pts = result.strands.points
+        return pts[pts[:, 2] < back, 1]
+
+    alone = fit_hairstyle(region, camera, diffusion_head, library, n_strands=200,
+                          n_guides=60)
+    assert {s.rsplit("-", 1)[0] for s in alone.guide_sources} == {"bun"}
+    assert len(set(alone.guide_sources)) == 1
+    monkeypatch.setattr(fitted, "BLEND_TIE_M", 1.0)
+    blend = fit_hairstyle(region, camera, diffusion_head, library, n_strands=200,
+                          n_guides=60)
+    assert len(set(blend.guide_sources)) == 2
+    one, two = knot_rows(alone), knot_rows(blend)
+    assert one.size > 100 and two.size > 100
+    # One knot: its height spread is the knot's own (a bun's diameter, ~5 cm), the
+    # blend's spans both knots; and it sits at the high tie, above the low one's.
+    spread = lambda y: float(np.percentile(y, 90) - np.percentile(y, 10))  # noqa: E731
+    assert spread(one) < 0.8 * spread(two)
+    assert float(np.median(one)) > float(np.median(two))
