@@ -155,6 +155,11 @@ def test_buns_tied_at_other_heights_are_not_blended_into_two_half_knots(diffusio
     ranked = [Candidate(i, "bun", e["seed"], dict(e["params"], tie_height=tie),
                         0.1 + 0.005 * i, 0.1, 10.0, 0)
               for i, (e, tie) in enumerate(zip(library.entries, ties, strict=True))]
+    assert not _blendable(*ranked) and _blendable(ranked[0], ranked[0])
+    # Tails tied as far apart still blend (one wider tail), and so does a bun with a crop.
+    tail_high = _candidate(5, "ponytail", ponytail=1.0, tie_height=ties[0])
+    tail_low = _candidate(6, "tied_back", ponytail=1.0, tie_height=ties[1])
+    assert _blendable(tail_high, tail_low) and _blendable(ranked[0], _candidate(7, "buzz"))
     monkeypatch.setattr(retrieval, "rank_hairstyles", lambda *a, **k: ranked)
     monkeypatch.setattr(fitted, "BLEND_LENGTH_RATIO", 100.0)
     camera = eval_camera(192)
