@@ -745,7 +745,10 @@ BLEND_LENGTH_RATIO = 1.15
 #: the fitted method still blends.  Each densified strand follows one winner, so a bun
 #: tied high blended with one tied low is two half knots, neither where the hair is
 #: tied (seed-4 render case_000, ties 0.052 and 0.002 m half and half: F1 0.51, side
-#: IoU 0.78; the best alone 0.71, 0.91).  Set by hand to a bun's radius (library
+#: IoU 0.78; the best alone 0.71, 0.91).  The cost: where the best bun is tied at the
+#: wrong height, half the hair at the near-tie's knot was nearer the truth (tune
+#: case_036 with the landmark camera: F1 0.20 -> 0.12, side IoU 0.72 -> 0.65); the
+#: other tune cases do not move.  Set by hand to a bun's radius (library
 #: ``bun_radius`` 0.022-0.032 m): knots closer than that overlap into one.  Tails
 #: (ponytail, tied_back) tied apart still blend: they hang as one wider tail, which
 #: hedges the tie height the front view cannot show (with them kept apart too, tune
