@@ -741,19 +741,6 @@ def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
 #: 1.15 is about 5 cm on shoulder-length hair, the length error the evaluation asks for
 #: (issue #10, 40 mm); chosen from that, not swept.
 BLEND_LENGTH_RATIO = 1.15
-#: Largest difference of the tie heights (library ``tie_height``, metres) of two buns
-#: the fitted method still blends.  Each densified strand follows one winner, so a bun
-#: tied high blended with one tied low is two half knots, neither where the hair is
-#: tied (seed-4 render case_000, ties 0.052 and 0.002 m half and half: F1 0.51, side
-#: IoU 0.78; the best alone 0.71, 0.91).  The cost: where the best bun is tied at the
-#: wrong height, half the hair at the near-tie's knot was nearer the truth (tune
-#: case_036 with the landmark camera: F1 0.20 -> 0.12, side IoU 0.72 -> 0.65); the
-#: other tune cases do not move.  Set by hand to a bun's radius (library
-#: ``bun_radius`` 0.022-0.032 m): knots closer than that overlap into one.  Tails
-#: (ponytail, tied_back) tied apart still blend: they hang as one wider tail, which
-#: hedges the tie height the front view cannot show (with them kept apart too, tune
-#: case_035 lost 0.05 F1 and 6 mm of length, the seed-3 ponytail case_005 19 mm).
-BLEND_TIE_M = 0.025
 
 
 #: Hair whose region comes this close to the frame's bottom edge (a share of the image's
@@ -775,26 +762,14 @@ def _mean_length(library, index: int) -> float:
     return float(np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1).mean())
 
 
-def _knot_height(params: dict) -> float | None:
-    """The tie height (metres above eye height) of a bun's library parameters
-    (``ponytail`` and ``bun`` on), None for hair not wound into a knot."""
-    if float(params.get("ponytail", 0.0)) <= 0.0 or float(params.get("bun", 0.0)) <= 0.0:
-        return None
-    return float(params.get("tie_height", 0.0))
-
-
 def _blendable(best, other, library=None) -> bool:
     """Whether ranked hairstyle ``other`` may be blended with the ``best`` one: not
     across textures, where the straight strands of one under the curls of another hang
     as a wall of vertical strands below the curls (knots are blended: on the tune set
     using a ponytail or bun alone lost as much as it won), and, given the retrieval
     ``library`` the candidates index, not across lengths: their mean strand lengths
-    within :data:`BLEND_LENGTH_RATIO` of each other; and not two buns tied more than
-    :data:`BLEND_TIE_M` apart (two half knots are no knot)."""
+    within :data:`BLEND_LENGTH_RATIO` of each other."""
     if is_curled(best.params) != is_curled(other.params):
-        return False
-    a, b = _knot_height(best.params), _knot_height(other.params)
-    if a is not None and b is not None and abs(a - b) > BLEND_TIE_M:
         return False
     if library is None or best.index == other.index:
         return True
