@@ -634,9 +634,20 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     t0 = time.perf_counter()
     n_roots = len(head.roots)
     parts, sources, roots_idx = [], [], []
+    # Where the photo does not show where the hair ends, the length a loose winner
+    # hangs to below the frame is its library seed's, not the photo's: grow it at its
+    # family's median length instead (see _unseen_length).
+    off_frame = not _ends_in_frame(region)
+    length_prior = []
     for cand, wgt in zip(winners, weights, strict=True):
         n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
-        parts.append(regenerate(cand, head, n_strands=n_g, n_points=100))
+        grown = regenerate(cand, head, n_strands=n_g, n_points=100)
+        if off_frame:
+            grown, change = _unseen_length(cand, grown, head, camera, np.shape(region),
+                                           n_g)
+            if change is not None:
+                length_prior.append({"source": f"{cand.family}-{cand.seed}", **change})
+        parts.append(grown)
         tuck = "" if cand.tuck == "none" else f"-{cand.tuck}"
         sources += [f"{cand.family}-{cand.seed}{tuck}"] * n_g
         roots_idx.append(np.sort(head.spread_root_indices(n_g)))
@@ -695,7 +706,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     return FittedResult(strands=strands, guides=guides, guide_sources=sources,
                         guide_roots=np.concatenate(roots_idx), candidates=candidates,
                         meta={"deform": deform_info, "clip": clip_report,
-                              "timings": timings, "n_ranked": len(ranked)})
+                              "timings": timings, "n_ranked": len(ranked),
+                              "length_prior": length_prior})
 
 
 def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
@@ -775,6 +787,71 @@ def _blendable(best, other, library=None) -> bool:
         return True
     a, b = _mean_length(library, best.index), _mean_length(library, other.index)
     return max(a, b) <= BLEND_LENGTH_RATIO * max(min(a, b), 1e-9)
+
+
+def family_median_length(family: str) -> float | None:
+    """The median ``length`` parameter (metres) the library draws for ``family``: the
+    middle of its uniform range in ``hairstyle_families.toml``; ``None`` where the
+    family's length is not drawn from a plain range (afro's coiled length)."""
+    from .library import _family_draws
+
+    spec = _family_draws()[family].get("length")
+    if not (isinstance(spec, list) and len(spec) == 2):
+        return None
+    return float(0.5 * (spec[0] + spec[1]))
+
+
+def _hangs_loose(params: dict) -> bool:
+    """Whether a library hairstyle's length is its ``length`` parameter alone: loose hair
+    (no ponytail, no bun), uncut (no cut line, whose height sets the length instead), not
+    curled (a curl's length is coiled, :func:`~struct2hair.retrieval.is_curled`)."""
+    return (float(params.get("ponytail", 0.0)) == 0.0 and float(params.get("bun", 0.0)) == 0.0
+            and float(params.get("cut_height", -1.0)) <= -1.0 and not is_curled(params))
+
+
+def _unseen_length(cand, grown: Strands, head, camera, shape,
+                   n_strands: int) -> tuple[Strands, dict | None]:
+    """A winner's guides grown again at its family's median length, where the photo's
+    hair runs off the frame's bottom and the photo cannot show how far it goes on.
+
+    The ranking cannot tell two lengths of loose hair apart once both hang past the
+    frame (nothing below the frame is background), so among the near-ties of one
+    family the winner's length is its library seed's: on the tune set (master seed 1)
+    the long_straight winners of a 43 cm truth hung 57-60 cm, those of a 54 cm truth
+    42-60 cm, blended as a patchwork of both.  The library draws ``length`` uniformly
+    (``hairstyle_families.toml``), so the middle of its range is the length with the
+    least expected error (the median); the seed's other parameters (waves, variation,
+    side and back factors) are kept.  Only for loose, uncut, uncurled hair
+    (:func:`_hangs_loose`) whose guides reach past the frame as grown and still do at
+    the median length: hair the frame shows ending keeps its own.
+
+    Returns
+    -------
+    grown : Strands
+        The guides, regrown or as given.
+    change : dict or None
+        ``{"length": old, "median": new}`` (metres) when regrown.
+    """
+    from dataclasses import replace
+
+    from .retrieval import project_points, regenerate
+
+    median = family_median_length(cand.family)
+    own = float(cand.params.get("length", 0.0))
+    if median is None or not _hangs_loose(cand.params) or abs(median - own) < 1e-6:
+        return grown, None
+    height = int(shape[0])
+
+    def past_frame(strands: Strands) -> bool:
+        return bool(np.any(project_points(camera, strands.points)[0][:, 1] > height - 1))
+
+    if not past_frame(grown):
+        return grown, None
+    regrown = regenerate(replace(cand, params={**cand.params, "length": median}), head,
+                         n_strands=n_strands, n_points=100)
+    if not past_frame(regrown):
+        return grown, None
+    return regrown, {"length": own, "median": median}
 
 
 #: Extra roots drawn per strand still missing, over the survival rate of the first pass

@@ -131,3 +131,46 @@ def test_lengths_are_blended_only_where_the_photo_shows_the_ends():
     region[:200 - int(round(FRAME_BOTTOM_SHARE * 200)) + 1, 30:70] = True
     assert not _ends_in_frame(region)
     assert not _ends_in_frame((region * 255).astype(np.uint8))
+
+
+def test_hair_running_off_the_frame_hangs_to_its_familys_median_length(diffusion_head):
+    """Known answer: a long straight hairstyle grown at its family's median length,
+    framed so that the photo cuts it off below the chin, and a library holding the same
+    hairstyle at its own (seed's) length.  Nothing below the frame tells the lengths
+    apart, so the result hangs to the median length (the least expected error), within
+    a few centimetres of the truth, where the library's length was far off; framed so
+    that the photo shows the ends, the winner keeps its own length."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.evaluation import strand_length_error_mm
+    from struct2hair.fitted import _ends_in_frame, family_median_length, fit_hairstyle
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import build_retrieval_library
+
+    head = diffusion_head
+    library = build_retrieval_library(head, count=1, n_strands=100, n_points=16,
+                                      families=("long_straight",), progress=False)
+    entry = library.entries[0]
+    median = family_median_length("long_straight")
+    assert median == 0.5
+    truth, _ = generate_hairstyle("long_straight", head, seed=entry["seed"],
+                                  params={**entry["params"], "length": median},
+                                  n_strands=600)
+    own, _ = generate_hairstyle("long_straight", head, seed=entry["seed"],
+                                params=entry["params"], n_strands=600)
+    # The library's own length is far from the truth's (else the test shows nothing).
+    assert strand_length_error_mm(truth, own)["mean_abs"] > 60.0
+
+    size = 160
+    for fraction, cut_off in ((0.55, True), (0.2, False)):
+        camera = eval_camera(size, head_height_fraction=fraction)
+        region = hair_region_mask(render_ground_truth(truth, camera.P, size, head=head).mask)
+        assert _ends_in_frame(region) is not cut_off
+        result = fit_hairstyle(region, camera, head, library, n_strands=600, n_guides=60)
+        if cut_off:
+            assert result.meta["length_prior"] == [
+                {"source": f"long_straight-{entry['seed']}",
+                 "length": entry["params"]["length"], "median": median}]
+            assert strand_length_error_mm(truth, result.strands)["mean_abs"] < 35.0
+        else:
+            assert result.meta["length_prior"] == []
