@@ -10,7 +10,9 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
 2. **guides**: the best few (scores within a margin of the best, of its texture and
    within :data:`BLEND_LENGTH_RATIO` of its mean strand length) regenerated at guide
    resolution from their ``(family, seed, params)``, more guides for a better score
-   (the length rule only where the hair's region keeps clear of the frame's bottom);
+   (the length rule only where the hair's region keeps clear of the frame's bottom;
+   where it does not, loose hair that hangs on past the frame is grown at its family's
+   median length, :func:`family_median_length`: the photo cannot show how long it is);
 3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
    the image plane so that their silhouette fills the hair region, depth kept, roots
    on the scalp, the head never penetrated;
@@ -44,6 +46,7 @@ from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT, is_curled
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
+           "family_median_length",
            "clip_to_region",
            "hanging_limit_rows", "default_band_px", "default_snap_px", "guides_hsd",
            "fitted_pipeline_result"]
