@@ -73,10 +73,14 @@ class FittedResult:
         The winners (:meth:`Candidate.to_dict` plus ``weight``), best first.
     meta : dict
         ``deform`` (silhouette IoU before / after), ``clip`` (strands cut, dropped),
-        ``timings`` (seconds per step), ``curl`` (the photo's orientation incoherence
-        below the nose, :func:`~struct2hair.retrieval.photo_curliness`, None where
-        nothing was measured, and the probability of curls the ranking charged
-        straight candidates for, :func:`~struct2hair.retrieval.curled_probability`).
+        ``timings`` (seconds per step), ``n_ranked`` (hairstyles ranked), ``curl`` (the
+        photo's orientation incoherence below the nose,
+        :func:`~struct2hair.retrieval.photo_curliness`, None where nothing was
+        measured, and the probability of curls it gives,
+        :func:`~struct2hair.retrieval.curled_probability`, which the ranking charges
+        straight candidates for at ``curl_weight``), ``length_prior`` (a list of
+        ``{source, length, median}``, metres: the winners regrown at their family's
+        median length, :func:`_unseen_length`).
     """
 
     strands: Strands
@@ -655,7 +659,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     # frame's bottom hangs to a length the photo does not hold, and there the blend of
     # the near-ties hedges (a long-haired portrait whose best winner is shoulder length
     # came out chin length at the back without it).
-    length_library = library if _ends_in_frame(region) else None
+    off_frame = not _ends_in_frame(region)
+    length_library = None if off_frame else library
     winners = [c for c in top
                if c.score - best <= combine_margin
                and _blendable(ranked[0], c, length_library)]
@@ -670,7 +675,6 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     # Where the photo does not show where the hair ends, the length a loose winner
     # hangs to below the frame is its library seed's, not the photo's: grow it at its
     # family's median length instead (see _unseen_length).
-    off_frame = not _ends_in_frame(region)
     length_prior = []
     for cand, wgt in zip(winners, weights, strict=True):
         n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
@@ -682,8 +686,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                 length_prior.append({"source": f"{cand.family}-{cand.seed}", **change})
         parts.append(grown)
         tuck = "" if cand.tuck == "none" else f"-{cand.tuck}"
-        sources += [f"{cand.family}-{cand.seed}{tuck}"] * n_g
-        roots_idx.append(np.sort(head.spread_root_indices(n_g)))
+        sources += [f"{cand.family}-{cand.seed}{tuck}"] * len(grown)
+        # The head roots the guides grow from (a horseshoe or a receded hairline grows
+        # from part of the scalp, fewer than n_g on a head with few roots).
+        roots_idx.append(_nearest_head_roots(head, grown.roots))
     guides = Strands(np.concatenate([p.points for p in parts]),
                      np.concatenate([[0], np.cumsum(np.concatenate([p.counts for p in parts]))]))
     timings["guides"] = time.perf_counter() - t0
@@ -705,12 +711,15 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
 
     def grow(roots):
         """One strand per root (metres, (N, 3)) where the prior or the photo may have
-        hair (:func:`_prior_covers`): from the volume or the winners' guides."""
-        roots = roots[covers(roots)]
+        hair (:func:`_prior_covers`): from the volume or the winners' guides, each root
+        given to a winner that may grow it."""
+        may = covers(roots)
+        keep = may.any(axis=1)
+        roots, may = roots[keep], may[keep]
         if growth == "volume":
             return _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
                                    band_px, seed, unseen, body)
-        owner = rng.choice(len(winners), size=len(roots), p=weights)
+        owner = _owners(may, weights, rng)
         dense = np.zeros((len(roots), 100, 3), np.float32)
         for i in range(len(winners)):
             mine = owner == i
@@ -831,11 +840,32 @@ def _blendable(best, other, library=None) -> bool:
 
 
 def family_median_length(family: str) -> float | None:
-    """The median ``length`` parameter (metres) the library draws for ``family``: the
-    middle of its uniform range in ``hairstyle_families.toml``; ``None`` where the
-    family's length is not drawn from a plain range (afro's coiled length)."""
-    from .library import _family_draws
+    """The median ``length`` parameter the library draws for ``family``.
 
+    Parameters
+    ----------
+    family : str
+        A family of :data:`struct2hair.library.FAMILIES`.
+
+    Returns
+    -------
+    float or None
+        Metres: the middle of the family's uniform range in ``hairstyle_families.toml``;
+        ``None`` where its length is not drawn from a plain range (afro's coiled length).
+
+    Raises
+    ------
+    InputError
+        An unknown family.
+
+    Examples
+    --------
+    >>> family_median_length("long_straight") > family_median_length("bob")
+    True
+    """
+    from .library import _check_family, _family_draws
+
+    _check_family(family)
     spec = _family_draws()[family].get("length")
     if not (isinstance(spec, list) and len(spec) == 2):
         return None
@@ -901,12 +931,36 @@ _REFILL_MARGIN = 1.15
 _REFILL_ROUNDS = 2
 
 
-def _prior_covers(guide_roots, head, camera):
-    """A test ``covers(roots) -> (N,) bool`` of where hair may grow from.
+def _nearest_head_roots(head, points: np.ndarray) -> np.ndarray:
+    """Index of the head root nearest to each point (N, 3), metres."""
+    from scipy.spatial import cKDTree
 
-    A root facing the camera may grow hair whatever the prior says: the photo shows
-    whether it has some, and the clip drops the strands of the roots it shows bare.  A
-    root the camera cannot see grows hair only where a winner does, within
+    return cKDTree(np.asarray(head.roots, np.float64)).query(
+        np.asarray(points, np.float64))[1].astype(np.int64)
+
+
+def _owners(may: np.ndarray, weights: np.ndarray, rng) -> np.ndarray:
+    """The winner each root is grown from: drawn in proportion to ``weights`` among the
+    winners that may grow it (``may``, (N, W) bool, every row with one at least).
+
+    Where every winner may, the draw is ``rng.choice(W, N, p=weights)``'s own (one
+    uniform number per root against the cumulative weights), so hairstyles that cover
+    the whole scalp keep their results bit for bit."""
+    cdf = np.cumsum(np.where(may, np.asarray(weights, np.float64)[None, :], 0.0), axis=1)
+    cdf /= cdf[:, -1:]
+    return np.count_nonzero(cdf <= rng.random(len(may))[:, None], axis=1)
+
+
+def _prior_covers(guide_roots, head, camera):
+    """A test ``covers(roots) -> (N, W) bool``: which of the ``W`` winners may grow
+    hair from each root.
+
+    Every winner may grow a root facing the camera, whatever the prior says: the photo
+    shows whether it has hair there, and the clip drops the strands of the roots it
+    shows bare (under headwear or a letterbox bar the clip keeps them, and there the
+    winners' hair over a bald crown facing the camera is accepted: the ranking's prior
+    already prefers hair under a hat, ``retrieval.UNSEEN_HAIR_WEIGHT``).  A root the
+    camera cannot see is grown only by a winner with hair there, within
     :data:`COVER_REACH` of that winner's guide spacing from one of its guides' roots:
     densifying every root from its nearest guides would grow a horseshoe's or a receded
     hairline's hair over the bald scalp behind the crown, where the photo cannot cut it
@@ -918,11 +972,17 @@ def _prior_covers(guide_roots, head, camera):
     guide_roots : list of ndarray (G_i, 3)
         Each winner's guide roots, metres.  Each winner's spacing is its own: the
         winners' guides are spread over much the same roots, so in the union they can
-        coincide and the union's spacing says nothing.
+        coincide and the union's spacing says nothing.  A winner of one guide covers
+        every root.
     head : Head
         Its roots and their normals give a new root's facing (the nearest head root's).
     camera : AffineCamera
         The portrait's camera.
+
+    Returns
+    -------
+    callable
+        ``covers(roots (N, 3)) -> (N, W) bool``.
     """
     from scipy.spatial import cKDTree
 
@@ -930,7 +990,7 @@ def _prior_covers(guide_roots, head, camera):
 
     reach = []
     for own in guide_roots:
-        own = np.asarray(own, np.float64)
+        own = np.unique(np.asarray(own, np.float64), axis=0)  # a spacing, not 0
         tree = cKDTree(own)
         spacing = (float(np.median(tree.query(own, k=2)[0][:, 1])) if len(own) > 1
                    else np.inf)
@@ -940,10 +1000,9 @@ def _prior_covers(guide_roots, head, camera):
 
     def covers(roots: np.ndarray) -> np.ndarray:
         roots = np.asarray(roots, np.float64)
-        out = _visible(camera, normals[head_tree.query(roots)[1]])
-        for tree, radius in reach:
-            out |= tree.query(roots)[0] <= radius
-        return out
+        facing = _visible(camera, normals[head_tree.query(roots)[1]])
+        return np.stack([facing | (tree.query(roots)[0] <= radius)
+                         for tree, radius in reach], axis=1).reshape(len(roots), len(reach))
 
     return covers
 

@@ -90,3 +90,25 @@ def test_coverage_is_each_winners_own(diffusion_head):
                                head, camera)
     assert not only_front(back).any()
     assert only_front(front).all()
+
+
+def test_each_root_grows_from_a_winner_that_may_grow_it():
+    """Blended winners: a root goes to one of the winners that may grow it, in
+    proportion to their weights, never to one without hair there; where every winner
+    may, the draw is ``rng.choice``'s own, so whole-scalp hairstyles keep their
+    results bit for bit."""
+    from struct2hair.fitted import _owners
+
+    weights = np.array([0.5, 0.3, 0.2])
+    may = np.ones((4000, 3), bool)
+    may[::3, 0] = False          # the first winner (a horseshoe) has no hair here
+    may[1::3, 1:] = False        # only the first one has
+    owner = _owners(may, weights, np.random.default_rng(7))
+    assert may[np.arange(len(may)), owner].all()
+    assert (owner[1::3] == 0).all()
+    # Rows where the first may not: the others in proportion 0.3 : 0.2.
+    share = np.bincount(owner[::3], minlength=3) / len(owner[::3])
+    assert share[0] == 0.0 and abs(share[1] - 0.6) < 0.05
+    full = np.ones((500, 3), bool)
+    assert np.array_equal(_owners(full, weights, np.random.default_rng(11)),
+                          np.random.default_rng(11).choice(3, size=500, p=weights))

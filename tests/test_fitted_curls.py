@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from struct2hair import orientation as orient
+from struct2hair.errors import InputError
 from struct2hair.eval_set import load_eval_case, make_eval_set
 from struct2hair.retrieval import CURL_INCOHERENCE, curled_probability, photo_curliness
 
@@ -62,7 +63,7 @@ def test_ringlets_read_as_curls_on_the_unrefined_map_only(curly_and_wavy):
         else:
             assert unrefined < lo, unrefined
             assert curled_probability(unrefined) == 0.0
-    with pytest.raises(Exception, match="confidence"):
+    with pytest.raises(InputError, match="confidence"):
         photo_curliness(raw.theta, hair, lm, raw.confidence[:10])
 
 
@@ -85,7 +86,7 @@ def test_densified_strands_keep_the_curls_of_their_guides(diffusion_head):
     assert _tortuosity(dense) == pytest.approx(curled, rel=0.05)
 
 
-def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head):
+def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head, monkeypatch):
     """``meta["curl"]`` holds the incoherence of ``curl_field`` (not of ``theta``) and
     the probability of curls it gives; without one, ``theta``'s."""
     from struct2hair.eval_set import eval_camera, hair_region_mask
@@ -105,9 +106,22 @@ def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head):
     rings = (np.arctan2((v % period) - period / 2, (u % period) - period / 2)
              + np.pi / 2) % np.pi
     straight = np.full((192, 192), np.pi / 2)
+    import struct2hair.retrieval as retrieval
+
+    ranked_by = []
+    real_rank = retrieval.rank_hairstyles
+
+    def spy(*args, **kwargs):
+        ranked_by.append(kwargs.get("curliness"))
+        return real_rank(*args, **kwargs)
+
+    monkeypatch.setattr(retrieval, "rank_hairstyles", spy)
     fits = {name: fit_hairstyle(region, camera, diffusion_head, library, theta=straight,
                                 curl_field=field, n_strands=200, n_guides=30)
             for name, field in (("rings", (rings, None)), ("none", None))}
+    # The ranking was charged by the curl field's measure, not the theta's own.
+    assert ranked_by == [fits["rings"].meta["curl"]["incoherence"],
+                         fits["none"].meta["curl"]["incoherence"]]
     assert fits["rings"].meta["curl"]["probability"] == 1.0
     assert fits["rings"].meta["curl"]["incoherence"] > CURL_INCOHERENCE[1]
     # Without a curl field the straight theta is measured: coherent, no charge.
