@@ -400,6 +400,18 @@ def run_constants(ctx: Context) -> str:
          "set on principle (about the 40 mm length target on shoulder-length hair), then "
          "checked once on the tune set (master seed 1)",
          "not varied on the reported sets"],
+        [f"fitted: `COVER_REACH` = {fitted.COVER_REACH} guide spacings (a root the camera "
+         "cannot see grows hair only that close to a winner's guide root)",
+         "set on principle (inside a hairstyle's coverage every root lies within about 0.7 "
+         "spacings of a guide), then checked on the tune set's bald_sides and receding "
+         "cases (master seed 1; receding unchanged, bald_sides side IoU 0.51 -> 0.69)",
+         "not varied on the reported sets"],
+        ["fitted: loose long hair running off the frame regrown at its family's median "
+         "`length` (`family_median_length`, the middle of the library's uniform range)",
+         "no constant: the library's own ranges; checked on the tune set (master seed 1) and "
+         "master seeds 3-4 (long_straight 165 -> 135 mm, long_wavy 112 -> 94 mm)",
+         "the synthetic sets draw their lengths from the same ranges, so the in-distribution "
+         "rows favour it; the leave-one-family-out rows and real photos do not"],
         [f"`retrieval.CURL_INCOHERENCE` = {retrieval.CURL_INCOHERENCE}, `CURL_WEIGHT` = "
          f"{retrieval.CURL_WEIGHT}, `CURL_WINDOW_OCULAR` = {retrieval.CURL_WINDOW_OCULAR}, "
          f"`CURL_MIN_AREA_OCULAR2` = {retrieval.CURL_MIN_AREA_OCULAR2} (curl prior)",
