@@ -412,6 +412,14 @@ def run_constants(ctx: Context) -> str:
          "master seeds 3-4 (long_straight 165 -> 135 mm, long_wavy 112 -> 94 mm)",
          "the synthetic sets draw their lengths from the same ranges, so the in-distribution "
          "rows favour it; the leave-one-family-out rows and real photos do not"],
+        [f"fitted: `ORIENTATION_WAVELENGTH` = {fitted.ORIENTATION_WAVELENGTH} px (Gabor "
+         "wavelength of the photo's orientation map; the curl prior keeps "
+         f"`retrieval.CURL_WAVELENGTH` = {retrieval.CURL_WAVELENGTH} px)",
+         "Chai et al. (2012)'s value, not tuned; the photo map's error against the true "
+         "orientation measured at 8, 5, 4, 3.5, 3 and 2.5 px on the tune set (master seed 1), "
+         "then the fitted method checked once there at 8 and 4 px; the curl wavelength kept "
+         "after the HairNet photos' straight hair read as curls at 4 px",
+         "not varied on the reported sets"],
         [f"`retrieval.CURL_INCOHERENCE` = {retrieval.CURL_INCOHERENCE}, `CURL_WEIGHT` = "
          f"{retrieval.CURL_WEIGHT}, `CURL_WINDOW_OCULAR` = {retrieval.CURL_WINDOW_OCULAR}, "
          f"`CURL_MIN_AREA_OCULAR2` = {retrieval.CURL_MIN_AREA_OCULAR2} (curl prior)",

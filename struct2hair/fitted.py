@@ -91,6 +91,17 @@ class FittedResult:
     meta: dict = field(default_factory=dict)
 
 
+#: Gabor wavelength (pixels of the working image) of the orientation map the fitted
+#: method ranks and grows by: Chai et al. (2012)'s 4 px, not the thesis's 8 px
+#: (:data:`~struct2hair.orientation.DEFAULT_WAVELENGTH`, kept by the thesis method).  At
+#: 8 px a thin cap of hair combed back reads the shading and the outline's band rather
+#: than its strands: on the tune set (master seed 1, exact trimap) the unrefined map is
+#: 26.0 deg from the true front orientation at 8 px against 20.8 at 4 px, the refined one
+#: 24.0 against 16.1 (ponytail case_035 39.6 -> 28.7 at 5 px), and the ranking's flow
+#: term put the library ponytails whose true HairSale is 3 deg behind tied-back cuts of
+#: 28 deg.
+ORIENTATION_WAVELENGTH = 4.0
+
 #: A root the camera cannot see grows hair only within this many guide spacings (the
 #: median distance between neighbouring guide roots) of a guide's root: the winners'
 #: own scalp coverage (:func:`_prior_covers`).  Guides are spread evenly over the roots

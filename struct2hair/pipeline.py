@@ -156,6 +156,11 @@ class PipelineOptions(BaseModel):
         Filter orientations (thesis: 32).
     refine_passes : int
         Confidence-weighted refinement passes of the orientation field.
+    orientation_wavelength : float, optional
+        Gabor wavelength of the orientation field, pixels of the working image; default
+        the method's own: :data:`~struct2hair.fitted.ORIENTATION_WAVELENGTH` (4 px) for
+        ``fitted``, :data:`~struct2hair.orientation.DEFAULT_WAVELENGTH` (8 px) for
+        ``thesis``.
     scaled_orthographic : bool
         Project the fitted affine camera onto rotation + scale + translation (§5.1).
     hair_color : str, optional
@@ -186,6 +191,7 @@ class PipelineOptions(BaseModel):
     orientation_method: str = "gabor"
     n_orientations: int = Field(32, ge=4, le=180)
     refine_passes: int = Field(2, ge=0, le=10)
+    orientation_wavelength: float | None = Field(None, ge=2.0, le=32.0)
     scaled_orthographic: bool = True
     hair_color: str | None = None
 
@@ -555,14 +561,30 @@ class Pipeline:
             hidden_weight = CROP_HIDDEN_WEIGHT
 
         with clock.stage("orientation"):
-            lam = orient.DEFAULT_WAVELENGTH
+            lam = opts.orientation_wavelength
+            if lam is None:
+                from .fitted import ORIENTATION_WAVELENGTH
+
+                lam = (ORIENTATION_WAVELENGTH if opts.method == "fitted"
+                       else orient.DEFAULT_WAVELENGTH)
             # The filter bank's own field, then its refinement: the fitted method's curl
             # prior reads the unrefined one (retrieval.CURL_INCOHERENCE), so it is kept
-            # rather than filtered a second time.
+            # rather than filtered a second time, where it has the wavelength the prior
+            # was set at (retrieval.CURL_WAVELENGTH); the fitted method's own 4 px map
+            # needs one more unrefined pass at 8 px for it.
             raw_fld = orient.orientation_map(image, hair, method=opts.orientation_method,
                                              n_orientations=opts.n_orientations,
                                              wavelength=lam, refine_passes=0)
             fld = orient.refine_orientation(raw_fld, opts.refine_passes, wavelength=lam)
+            curl_fld = raw_fld
+            if opts.method == "fitted":
+                from .retrieval import CURL_WAVELENGTH
+
+                if lam != CURL_WAVELENGTH:
+                    curl_fld = orient.orientation_map(
+                        image, hair, method=opts.orientation_method,
+                        n_orientations=opts.n_orientations, wavelength=CURL_WAVELENGTH,
+                        refine_passes=0)
 
         if opts.method == "fitted":
             from .fitted import fitted_pipeline_result
@@ -576,7 +598,7 @@ class Pipeline:
                                     "shows" if knot_seen
                                     else "preferring less hair the photo cannot see"))
             result = fitted_pipeline_result(self, opts, clock, image=image, region=region,
-                                            hair=hair, field=fld, raw_field=raw_fld,
+                                            hair=hair, field=fld, raw_field=curl_fld,
                                             camera=cam,
                                             landmarks=landmarks, residual=residual,
                                             warnings=warnings, hidden_weight=hidden_weight,

@@ -75,6 +75,7 @@ __all__ = [
     "is_curled",
     "curled_probability",
     "CURL_INCOHERENCE",
+    "CURL_WAVELENGTH",
     "CURL_WEIGHT",
 ]
 
@@ -124,6 +125,13 @@ ORIENTATION_WEIGHT = 0.5
 #: it was not varied further.
 CURL_INCOHERENCE = (0.28, 0.40)
 CURL_WEIGHT = 0.15
+#: Gabor wavelength (pixels) of the unrefined map :data:`CURL_INCOHERENCE` was set on:
+#: the thesis's 8 px (:data:`~struct2hair.orientation.DEFAULT_WAVELENGTH`), whatever
+#: wavelength the fitted method ranks by.  At 4 px the map is finer and less coherent
+#: on real straight hair too (HairNet 1 0.24 -> 0.36, HairNet 2 0.20 -> 0.29, a curl
+#: probability of 0.67 for straight red hair), while synthetic curls move 0.35-0.49 ->
+#: 0.46-0.58: the thresholds would have to move with it, on too few real photos.
+CURL_WAVELENGTH = 8.0
 #: Window of that incoherence: a Gaussian of this many eye spans (σ), about a curl's
 #: width at a portrait's scale; and the least hair below the nose it is measured on,
 #: in squared eye spans (a bob's ends below the nose, 0.2-0.3 on the tune set, tell
