@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from _timing import best_time  # noqa: E402, F401 - used here and by benchmarks/results.py
 
 from struct2hair import orientation as ori  # noqa: E402
+from struct2hair.fitted import ORIENTATION_WAVELENGTH  # noqa: E402
 from struct2hair.orientation import (  # noqa: E402
     angular_difference,
     orientation_map,
@@ -264,8 +265,13 @@ def write_doc(path: Path, timing, accuracy, sweep, backends, args, periods, chos
     add("")
     add(f"Lowest mean error: λ = {chosen:g} px; the library default is "
         f"`DEFAULT_WAVELENGTH` = {ori.DEFAULT_WAVELENGTH:g} px, set from this table (the "
-        "thesis used λ = 10 on its images). Too short a wavelength for the strand spacing "
-        "responds to the noise; too long a one averages over neighbouring strands.")
+        "thesis used λ = 10 on its images) and the thesis method's. Too short a wavelength "
+        "for the strand spacing responds to the noise; too long a one averages over "
+        "neighbouring strands. Rings 6-12 px apart are coarser than hair at the working "
+        "resolution: the fitted method filters at "
+        f"`fitted.ORIENTATION_WAVELENGTH` = {ORIENTATION_WAVELENGTH:g} px (Chai et al. 2012), "
+        "which follows rendered strands 1-2 px apart far better (docs/reconstruction.md, "
+        "Ranking).")
     add("")
     add("## Running time (Table 4.1 re-measured)")
     add("")

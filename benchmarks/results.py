@@ -455,7 +455,8 @@ def run_constants(ctx: Context) -> str:
          "**added after looking at the fedora photo's ranking (masked/celeb1k_28438, a "
          "reported case)**, where without it a bald-crowned hairstyle wins under the hat; "
          "its value was not varied on it"],
-        [f"`orientation.DEFAULT_WAVELENGTH` = {orientation.DEFAULT_WAVELENGTH} px",
+        [f"`orientation.DEFAULT_WAVELENGTH` = {orientation.DEFAULT_WAVELENGTH} px (the thesis "
+         "method's and the curl prior's; the fitted method ranks at `ORIENTATION_WAVELENGTH`)",
          "`benchmarks/orientation_filters.py` (synthetic concentric circles)",
          "not a reported case"],
         ["`eval_set.hair_region_mask` closing radius (1.5 % of the image side), "

@@ -97,9 +97,10 @@ class FittedResult:
 #: 8 px a thin cap of hair combed back reads the shading and the outline's band rather
 #: than its strands: on the tune set (master seed 1, exact trimap) the unrefined map is
 #: 26.0 deg from the true front orientation at 8 px against 20.8 at 4 px, the refined one
-#: 24.0 against 16.1 (ponytail case_035 39.6 -> 28.7 at 5 px), and the ranking's flow
-#: term put the library ponytails whose true HairSale is 3 deg behind tied-back cuts of
-#: 28 deg.
+#: 24.0 against 16.1 (the ponytails and buns 30-40 deg at 8 px, 20-29 at 5 px), and at
+#: 8 px the ranking's flow term put the library ponytails whose true HairSale is 3 deg
+#: behind tied-back cuts of 28 deg (case_035).  Only the ranking's flow term reads this
+#: map in the pipeline (and ``fit_hairstyle(growth="volume")``).
 ORIENTATION_WAVELENGTH = 4.0
 
 #: A root the camera cannot see grows hair only within this many guide spacings (the
@@ -606,7 +607,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         (:func:`~struct2hair.retrieval.rank_hairstyles`); 0 is off.
     curl_field : (theta, confidence), optional
         The photo's *unrefined* orientation map and its confidence
-        (``orientation_map(..., refine_passes=0)``), which the curl prior's incoherence
+        (``orientation_map(..., refine_passes=0)``, at
+        :data:`~struct2hair.retrieval.CURL_WAVELENGTH`, which its thresholds were set
+        at), which the curl prior's incoherence
         (:func:`~struct2hair.retrieval.photo_curliness`) is measured on: the refined
         map reads a ringlet as coherent.  Default: ``theta`` and ``confidence``.  The
         incoherence and the probability of curls it gives are recorded in
@@ -1121,14 +1124,15 @@ def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
 def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
                            landmarks, residual, warnings, hidden_weight: float = 0.0,
                            hidden_layer_m: float = 0.0,
-                           orientation_weight: float = ORIENTATION_WEIGHT, raw_field=None):
+                           orientation_weight: float = ORIENTATION_WEIGHT, curl_field=None):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
     library, returned as a ``PipelineResult`` (sub-step timings under their names).
     ``hidden_weight``, ``hidden_layer_m`` and ``orientation_weight`` are
-    :func:`fit_hairstyle`'s (the pipeline sets them for short hair); ``raw_field`` is
-    the orientation stage's field before its refinement (its ``curl_field``; default
-    ``field``, as when the options ask for no refinement)."""
+    :func:`fit_hairstyle`'s (the pipeline sets them for short hair); ``curl_field`` is
+    the unrefined orientation field the curl prior reads (:func:`fit_hairstyle`'s
+    ``curl_field``: the pipeline's Gabor map at
+    :data:`~struct2hair.retrieval.CURL_WAVELENGTH`; default ``field``)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
@@ -1144,7 +1148,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
         unseen = unseen if unseen.any() else None
         # The curl prior reads the unrefined map: the refinement carries a ringlet's
         # front diagonal across the ringlet (retrieval.CURL_INCOHERENCE).
-        raw = field if raw_field is None else raw_field
+        raw = field if curl_field is None else curl_field
         fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
                                theta=field.theta, confidence=field.confidence,
                                curl_field=(raw.theta, raw.confidence),

@@ -99,14 +99,16 @@ CROP_HIDDEN_WEIGHT = 0.25
 #: ``orientation_weight``, default 0.5) when the scalp pre-step finds hair within the
 #: buzz thickness of the skull.  Strands that short, standing off the scalp, are seen
 #: end-on or a few pixels long: the photo's orientation map there follows their shading,
-#: not their direction (on the tuning set it lies 34-43° from the true flow of buzz and
-#: clipper cuts, and every buzz and clipper cut of the library 45-50° from it, while
+#: not their direction (on the tuning set the 8 px map lies 34-43° from the true flow of
+#: buzz and clipper cuts, and every buzz and clipper cut of the library 45-50° from it, while
 #: flat-combed crops fit it within about 20°), so the flow would pick a crop combed flat
 #: for every buzz cut.  The silhouette and the hidden-hair prior decide (only while that
 #: prior is on: with a knot seen beside the head, the flow weighs as usual).  The cost:
 #: a crop combed flat that also stays within the buzz thickness loses the flow that
 #: tells it from a buzz cut (2 of 8 such 512 px short_straight renders then retrieved a
-#: buzz cut; none of the tuning set's).
+#: buzz cut; none of the tuning set's).  Set on the 8 px map; the fitted method's 4 px
+#: map (``fitted.ORIENTATION_WAVELENGTH``) is 15-25° from the flow of the tune set's
+#: buzz and shaved renders, and this weight was not measured again on it.
 SHORT_HAIR_ORIENTATION_WEIGHT = 0.0
 #: Hair standing this much farther off the skull in one place of the outline than in the
 #: rest (:func:`~struct2hair.scalp.assess_scalp`'s ``protrusion_m``, metres) is a knot or
@@ -155,12 +157,15 @@ class PipelineOptions(BaseModel):
     n_orientations : int
         Filter orientations (thesis: 32).
     refine_passes : int
-        Confidence-weighted refinement passes of the orientation field.
+        Confidence-weighted refinement passes of the orientation field (0-5).
     orientation_wavelength : float, optional
-        Gabor wavelength of the orientation field, pixels of the working image; default
-        the method's own: :data:`~struct2hair.fitted.ORIENTATION_WAVELENGTH` (4 px) for
-        ``fitted``, :data:`~struct2hair.orientation.DEFAULT_WAVELENGTH` (8 px) for
-        ``thesis``.
+        Wavelength of the Gabor filter and of the refinement's envelopes, pixels of the
+        working image; default the method's own:
+        :data:`~struct2hair.fitted.ORIENTATION_WAVELENGTH` (4 px) for ``fitted``,
+        :data:`~struct2hair.orientation.DEFAULT_WAVELENGTH` (8 px) for ``thesis``.  The
+        fitted method's curl prior reads an unrefined Gabor map at
+        :data:`~struct2hair.retrieval.CURL_WAVELENGTH` whatever this says.  The
+        wavelengths used are recorded in ``hsd.meta["orientation"]``.
     scaled_orthographic : bool
         Project the fitted affine camera onto rotation + scale + translation (§5.1).
     hair_color : str, optional
@@ -190,7 +195,7 @@ class PipelineOptions(BaseModel):
     k_candidates: int = Field(128, ge=1, le=10_000)
     orientation_method: str = "gabor"
     n_orientations: int = Field(32, ge=4, le=180)
-    refine_passes: int = Field(2, ge=0, le=10)
+    refine_passes: int = Field(2, ge=0, le=5)
     orientation_wavelength: float | None = Field(None, ge=2.0, le=32.0)
     scaled_orthographic: bool = True
     hair_color: str | None = None
@@ -562,29 +567,37 @@ class Pipeline:
 
         with clock.stage("orientation"):
             lam = opts.orientation_wavelength
-            if lam is None:
+            if lam is None and opts.method == "fitted":
                 from .fitted import ORIENTATION_WAVELENGTH
 
-                lam = (ORIENTATION_WAVELENGTH if opts.method == "fitted"
-                       else orient.DEFAULT_WAVELENGTH)
+                lam = ORIENTATION_WAVELENGTH
+            elif lam is None:
+                lam = orient.DEFAULT_WAVELENGTH
             # The filter bank's own field, then its refinement: the fitted method's curl
             # prior reads the unrefined one (retrieval.CURL_INCOHERENCE), so it is kept
-            # rather than filtered a second time, where it has the wavelength the prior
-            # was set at (retrieval.CURL_WAVELENGTH); the fitted method's own 4 px map
-            # needs one more unrefined pass at 8 px for it.
+            # rather than filtered a second time where it has the wavelength the prior
+            # was set at (retrieval.CURL_WAVELENGTH); at any other Gabor wavelength the
+            # prior gets one more unrefined pass of its own (the other filters have no
+            # wavelength: their unrefined field serves as it is).
             raw_fld = orient.orientation_map(image, hair, method=opts.orientation_method,
                                              n_orientations=opts.n_orientations,
                                              wavelength=lam, refine_passes=0)
             fld = orient.refine_orientation(raw_fld, opts.refine_passes, wavelength=lam)
-            curl_fld = raw_fld
-            if opts.method == "fitted":
+            curl_fld, curl_lam = raw_fld, lam
+            if opts.method == "fitted" and opts.orientation_method == "gabor":
                 from .retrieval import CURL_WAVELENGTH
 
+                curl_lam = CURL_WAVELENGTH
                 if lam != CURL_WAVELENGTH:
                     curl_fld = orient.orientation_map(
                         image, hair, method=opts.orientation_method,
                         n_orientations=opts.n_orientations, wavelength=CURL_WAVELENGTH,
                         refine_passes=0)
+            # The wavelengths actually filtered at (the options say None for "the
+            # method's own").
+            orientation_meta = {"method": opts.orientation_method, "wavelength": float(lam),
+                                "curl_wavelength": (float(curl_lam) if opts.method == "fitted"
+                                                    else None)}
 
         if opts.method == "fitted":
             from .fitted import fitted_pipeline_result
@@ -598,13 +611,14 @@ class Pipeline:
                                     "shows" if knot_seen
                                     else "preferring less hair the photo cannot see"))
             result = fitted_pipeline_result(self, opts, clock, image=image, region=region,
-                                            hair=hair, field=fld, raw_field=curl_fld,
+                                            hair=hair, field=fld, curl_field=curl_fld,
                                             camera=cam,
                                             landmarks=landmarks, residual=residual,
                                             warnings=warnings, hidden_weight=hidden_weight,
                                             hidden_layer_m=hidden_layer_m,
                                             orientation_weight=orientation_weight)
             result.hsd.meta["scalp"] = scalp
+            result.hsd.meta["orientation"] = orientation_meta
             result.hsd.meta["hidden_prior"] = {"weight": hidden_weight,
                                                "layer_m": hidden_layer_m,
                                                "orientation_weight": orientation_weight}
@@ -645,7 +659,7 @@ class Pipeline:
                                 "cm in the image): their depth is a guess; a larger CHS "
                                 "database would help")
             hsd.meta.update(options=opts.model_dump(), image_size=[width, height], face=face,
-                            hair_color=hair_color,
+                            hair_color=hair_color, orientation=orientation_meta,
                             residual_px=residual,
                             chs_alignment=self.chs_alignment["method"])
 

@@ -1131,8 +1131,9 @@ def photo_curliness(theta, region, landmarks_uv, confidence=None) -> float:
     confidence, each pixel's angle counts by its confidence, in the window and in the
     average over pixels, so that weak responses (noise, flyaways, the shading between
     strands) do not pass for curls.  :data:`CURL_INCOHERENCE` was set on the unrefined
-    orientation map (``orientation_map(..., refine_passes=0)``) with its confidence;
-    the refined map reads curls as far more coherent.
+    orientation map (``orientation_map(..., refine_passes=0)``) at
+    :data:`CURL_WAVELENGTH` with its confidence; the refined map reads curls as far more
+    coherent, a finer one straight hair as less.
 
     Parameters
     ----------

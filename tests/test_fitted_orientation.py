@@ -11,7 +11,7 @@ from struct2hair.eval_set import load_eval_case, make_eval_set
 from struct2hair.evaluation import hair_sale
 from struct2hair.fitted import ORIENTATION_WAVELENGTH
 from struct2hair.pipeline import Pipeline, PipelineOptions
-from struct2hair.retrieval import CURL_WAVELENGTH, photo_curliness
+from struct2hair.retrieval import CURL_WAVELENGTH
 
 
 @pytest.fixture(scope="module")
@@ -44,41 +44,51 @@ def test_a_combed_back_cap_reads_its_strands_at_4_px_not_its_shading(gathered_ca
 
 def test_each_method_filters_at_its_own_wavelength(diffusion_head, monkeypatch,
                                                    gathered_caps):
-    """The fitted method ranks by a 4 px map and measures curls on an unrefined 8 px one
-    (``meta["curl"]`` is that map's incoherence); ``orientation_wavelength`` overrides
-    the ranking's; the thesis method's default stays 8 px (its stages are checked bit
-    for bit in test_pipeline)."""
+    """The fitted method ranks by the refined 4 px map and measures curls on the
+    unrefined 8 px one (what reaches ``fit_hairstyle`` is compared bit for bit with
+    both maps filtered here); ``orientation_wavelength`` overrides the ranking's; the
+    wavelengths used are recorded in the HSD; the thesis method's default stays 8 px
+    (its stages are checked bit for bit in test_pipeline)."""
+    import struct2hair.fitted as fitted
+    from struct2hair.errors import InputError
     from struct2hair.retrieval import build_retrieval_library
 
-    assert orient.DEFAULT_WAVELENGTH == CURL_WAVELENGTH == 8.0
+    assert CURL_WAVELENGTH == 8.0 and orient.DEFAULT_WAVELENGTH == 8.0
     assert PipelineOptions().orientation_wavelength is None
-    with pytest.raises(Exception, match="orientation_wavelength"):
+    with pytest.raises(InputError, match="orientation_wavelength"):
         PipelineOptions.parse(orientation_wavelength=1.0)
+    with pytest.raises(InputError, match="refine_passes"):
+        PipelineOptions.parse(refine_passes=6)  # refine_orientation's own limit
     library = build_retrieval_library(diffusion_head, count=3, n_strands=100, n_points=16,
                                       families=("ponytail", "bun", "bob"), progress=False)
     case = gathered_caps[0]
-    calls = []
-    real_map = orient.orientation_map
+    seen = []
+    real_fit = fitted.fit_hairstyle
 
-    def spy(image, mask=None, *args, **kwargs):
-        if "wavelength" in kwargs:  # not the function's own call on the mask's box
-            calls.append((kwargs["wavelength"], kwargs.get("refine_passes")))
-        return real_map(image, mask, *args, **kwargs)
+    def spy(*args, **kwargs):
+        seen.append((kwargs["theta"], kwargs["curl_field"]))
+        return real_fit(*args, **kwargs)
 
-    monkeypatch.setattr(orient, "orientation_map", spy)
+    monkeypatch.setattr(fitted, "fit_hairstyle", spy)
     pipe = Pipeline(head=diffusion_head, retrieval=library,
                     options={"n_strands": 1000, "n_strokes": 12, "method": "fitted"})
     result = pipe.run(case.portrait, trimap=case.trimap, camera=case.camera)
-    assert calls == [(ORIENTATION_WAVELENGTH, 0), (CURL_WAVELENGTH, 0)]
     hair = result.region.mask.astype(bool)
-    curl_map = real_map(result.image, hair, wavelength=CURL_WAVELENGTH, refine_passes=0)
-    landmarks = case.camera.project(diffusion_head.landmarks)
-    expected = photo_curliness(curl_map.theta, hair, landmarks, curl_map.confidence)
-    measured = result.fitted.meta["curl"]["incoherence"]
-    assert (measured is None and not np.isfinite(expected)) or measured == pytest.approx(
-        expected, abs=1e-9)
-    calls.clear()
-    pipe.run(case.portrait, trimap=case.trimap, camera=case.camera,
-             options={"n_strands": 1000, "n_strokes": 12, "method": "fitted",
-                      "orientation_wavelength": CURL_WAVELENGTH})
-    assert calls == [(CURL_WAVELENGTH, 0)]  # one map serves both at 8 px
+    fine = orient.orientation_map(result.image, hair, wavelength=ORIENTATION_WAVELENGTH)
+    coarse = orient.orientation_map(result.image, hair, wavelength=CURL_WAVELENGTH,
+                                    refine_passes=0)
+    (theta, (curl_theta, curl_confidence)), = seen
+    np.testing.assert_array_equal(theta, fine.theta)
+    np.testing.assert_array_equal(curl_theta, coarse.theta)
+    np.testing.assert_array_equal(curl_confidence, coarse.confidence)
+    assert result.hsd.meta["orientation"] == {
+        "method": "gabor", "wavelength": ORIENTATION_WAVELENGTH,
+        "curl_wavelength": CURL_WAVELENGTH}
+    seen.clear()
+    result = pipe.run(case.portrait, trimap=case.trimap, camera=case.camera,
+                      options={"n_strands": 1000, "n_strokes": 12, "method": "fitted",
+                               "orientation_wavelength": 6.0})
+    (theta, _), = seen
+    np.testing.assert_array_equal(
+        theta, orient.orientation_map(result.image, hair, wavelength=6.0).theta)
+    assert result.hsd.meta["orientation"]["wavelength"] == 6.0
