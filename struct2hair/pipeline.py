@@ -108,7 +108,11 @@ CROP_HIDDEN_WEIGHT = 0.25
 #: tells it from a buzz cut (2 of 8 such 512 px short_straight renders then retrieved a
 #: buzz cut; none of the tuning set's).  Set on the 8 px map; the fitted method's 4 px
 #: map (``fitted.ORIENTATION_WAVELENGTH``) is 15-25° from the flow of the tune set's
-#: buzz and shaved renders, and this weight was not measured again on it.
+#: buzz and shaved renders.  Measured again there (the 3 cases the pre-step calls buzz,
+#: same run, weight 0 against 0.5): the flow on took a shaved cut for buzz case_000
+#: (length error 1.4 -> 5.2 mm given camera, 1.6 -> 4.6 mm estimated) and moved the
+#: others both ways (HairSale -0.7 to -1.9° given, +2.1 to -1.4° estimated; front IoU
+#: -0.01 to -0.03 given, +0.01 to +0.05 estimated), so it stays off.
 SHORT_HAIR_ORIENTATION_WEIGHT = 0.0
 #: Hair standing this much farther off the skull in one place of the outline than in the
 #: rest (:func:`~struct2hair.scalp.assess_scalp`'s ``protrusion_m``, metres) is a knot or
