@@ -541,9 +541,10 @@ def test_a_thick_buzz_cut_retrieves_no_hair_hidden_behind_the_head(diffusion_hea
 
 
 def test_a_dense_buzz_cut_is_not_retrieved_as_a_crop_combed_flat():
-    """A dense 16 mm buzz cut at 512 px: its orientation map follows the stubble's
+    """A dense 16 mm buzz cut at 512 px: its 8 px orientation map follows the stubble's
     shading, and a crop combed flat fits it better than any buzz cut (the flow alone
-    ranks ``short_straight`` first), but the scalp step says ``buzz``, so the silhouette
+    ranks ``short_straight`` first; not on the fitted method's 4 px map), but the scalp
+    step says ``buzz``, so the silhouette
     and the hidden-hair prior decide: a buzz or clipper cut, its strands no longer than
     the photo's and none standing off the crown."""
     from struct2hair import orientation as orient
@@ -568,12 +569,19 @@ def test_a_dense_buzz_cut_is_not_retrieved_as_a_crop_combed_flat():
     scalp, prior = result.hsd.meta["scalp"], result.hsd.meta["hidden_prior"]
     assert scalp["kind"] == "buzz" and prior["weight"] == 1.0
     assert prior["orientation_weight"] == 0.0
-    # The photo's flow on its own would have chosen the crop.
-    field = orient.orientation_map(image, region, wavelength=orient.DEFAULT_WAVELENGTH)
-    by_flow = rank_hairstyles(library, head, camera, region, theta=field.theta,
-                              confidence=field.confidence, hidden_weight=1.0,
-                              hidden_layer_m=scalp["extent_m"])
-    assert by_flow[0].family == "short_straight"
+    # On the thesis's 8 px map (where the rule was set) the photo's flow on its own would
+    # have chosen the crop; on the fitted method's 4 px map the buzz cut's own flow
+    # reads through the shading (17 deg against 42 at 8 px) and no crop leads.
+    from struct2hair.fitted import ORIENTATION_WAVELENGTH
+
+    by_flow = {}
+    for lam in (orient.DEFAULT_WAVELENGTH, ORIENTATION_WAVELENGTH):
+        field = orient.orientation_map(image, region, wavelength=lam)
+        by_flow[lam] = rank_hairstyles(library, head, camera, region, theta=field.theta,
+                                       confidence=field.confidence, hidden_weight=1.0,
+                                       hidden_layer_m=scalp["extent_m"])
+    assert by_flow[orient.DEFAULT_WAVELENGTH][0].family == "short_straight"
+    assert by_flow[ORIENTATION_WAVELENGTH][0].family in ("buzz", "shaved")
     assert {c["family"] for c in result.fitted.candidates} <= {"buzz", "shaved"}
     lengths = _strand_lengths(result.strands)
     assert np.percentile(lengths, 95) <= 1.3 * buzz.lengths().max()
