@@ -41,6 +41,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .errors import InputError
 from .masks import as_mask
@@ -147,8 +148,6 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
     Strands
         ``N`` strands with the guides' point count; ``points[offsets[i]] == roots[i]``.
     """
-    from scipy.spatial import cKDTree
-
     counts = guides.counts
     if len(guides) == 0 or np.any(counts != counts[0]):
         raise InputError("guides must be a non-empty set of strands of one point count")
@@ -686,6 +685,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     t0 = time.perf_counter()
     n_roots = len(head.roots)
     parts, sources, roots_idx = [], [], []
+    # One search tree over the head's roots, for the guides' roots and the coverage test.
+    head_tree = cKDTree(np.asarray(head.roots, np.float64))
     # Where the photo does not show where the hair ends, the length a loose winner
     # hangs to below the frame is its library seed's, not the photo's: grow it at its
     # family's median length instead (see _unseen_length).
@@ -703,7 +704,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         sources += [f"{cand.family}-{cand.seed}{tuck}"] * len(grown)
         # The head roots the guides grow from (a horseshoe or a receded hairline grows
         # from part of the scalp, fewer than n_g on a head with few roots).
-        roots_idx.append(_nearest_head_roots(head, grown.roots))
+        roots_idx.append(_nearest_head_roots(head_tree, grown.roots))
     guides = Strands(np.concatenate([p.points for p in parts]),
                      np.concatenate([[0], np.cumsum(np.concatenate([p.counts for p in parts]))]))
     timings["guides"] = time.perf_counter() - t0
@@ -720,7 +721,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     starts = np.concatenate([[0], np.cumsum([len(p) for p in parts])])
     roots_of = guides.points[guides.offsets[:-1]]
     covers = _prior_covers([roots_of[starts[i]:starts[i + 1]] for i in range(len(winners))],
-                           head, camera)
+                           head, camera, head_tree=head_tree)
     per_guide = guides.points.reshape(len(guides), -1, 3)
 
     def grow(roots):
@@ -945,12 +946,10 @@ _REFILL_MARGIN = 1.15
 _REFILL_ROUNDS = 2
 
 
-def _nearest_head_roots(head, points: np.ndarray) -> np.ndarray:
-    """Index of the head root nearest to each point (N, 3), metres."""
-    from scipy.spatial import cKDTree
-
-    return cKDTree(np.asarray(head.roots, np.float64)).query(
-        np.asarray(points, np.float64))[1].astype(np.int64)
+def _nearest_head_roots(head_tree, points: np.ndarray) -> np.ndarray:
+    """Index of the head root nearest to each point (N, 3), metres, in ``head_tree``
+    (a ``cKDTree`` over the head's roots)."""
+    return head_tree.query(np.asarray(points, np.float64))[1].astype(np.int64)
 
 
 def _owners(may: np.ndarray, weights: np.ndarray, rng) -> np.ndarray:
@@ -965,7 +964,7 @@ def _owners(may: np.ndarray, weights: np.ndarray, rng) -> np.ndarray:
     return np.count_nonzero(cdf <= rng.random(len(may))[:, None], axis=1)
 
 
-def _prior_covers(guide_roots, head, camera):
+def _prior_covers(guide_roots, head, camera, *, head_tree=None):
     """A test ``covers(roots) -> (N, W) bool``: which of the ``W`` winners may grow
     hair from each root.
 
@@ -992,14 +991,14 @@ def _prior_covers(guide_roots, head, camera):
         Its roots and their normals give a new root's facing (the nearest head root's).
     camera : AffineCamera
         The portrait's camera.
+    head_tree : scipy.spatial.cKDTree, optional
+        A search tree over ``head.roots`` already built (default: built here).
 
     Returns
     -------
     callable
         ``covers(roots (N, 3)) -> (N, W) bool``.
     """
-    from scipy.spatial import cKDTree
-
     from .scalp import _visible
 
     reach = []
@@ -1009,7 +1008,8 @@ def _prior_covers(guide_roots, head, camera):
         spacing = (float(np.median(tree.query(own, k=2)[0][:, 1])) if len(own) > 1
                    else np.inf)
         reach.append((tree, COVER_REACH * spacing))
-    head_tree = cKDTree(np.asarray(head.roots, np.float64))
+    if head_tree is None:
+        head_tree = cKDTree(np.asarray(head.roots, np.float64))
     normals = np.asarray(head.root_normals, np.float64)
 
     def covers(roots: np.ndarray) -> np.ndarray:
