@@ -24,6 +24,7 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .errors import ImageError, InputError, NoFaceError, NoHairError
+from .formats.color import srgb_to_linear
 from .image_io import TRIMAP_BACKGROUND, TRIMAP_HAIR, TRIMAP_UNKNOWN, mask_to_trimap
 from .mp_graphs import GRAPHS, GraphCache
 
@@ -595,6 +596,14 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
     try:
         trimap = mask_to_trimap(hair.astype(np.float32), band_px=band_px)
     except NoHairError as exc:
+        if core is not None and core.any() and not headwear.any():
+            # Hair all thinner than twice the band (the horseshoe of a bald head seen
+            # from the front, a few pixels wide above the ears): nothing survives the
+            # erosion, but its middle lines are sure hair as thin locks' are, where
+            # they are not skin in shade.
+            core &= _unlike_shaded_skin(img, core, _detect_face(work).oval / scale)
+            if core.sum() >= _THIN_HAIR_MIN_PX:
+                return _thin_trimap(hair, core, band_px), headwear
         if not headwear.any():
             raise
         n = int(headwear.sum())
@@ -603,6 +612,51 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
     if core is not None:
         trimap[core] = TRIMAP_HAIR
     return trimap, headwear
+
+
+#: Least distance between the linear-RGB chromaticities (r, g, b over their sum) of
+#: hair that is all thin and of the face's skin, for that hair to be taken as hair
+#: (:func:`_unlike_shaded_skin`).  Shading scales the three channels alike, so skin in
+#: shade keeps the face's chromaticity: the shaded rim of a bald head's side, which the
+#: colour classification takes for a strip of hair beside the ear, lies 0.005 from it
+#: on the synthetic bald renders (3 backgrounds, yaw 0 and 20°), brown bald_sides
+#: horseshoes 0.25-0.30 (master seeds 5-7); grey hair on that skin lies about 0.14,
+#: blond about 0.15.
+_THIN_HAIR_CHROMA = 0.05
+#: Fewest such pixels of sure hair for hair that is all thin to be hair at all.
+_THIN_HAIR_MIN_PX = 20
+
+
+def _chromaticity(pixels: np.ndarray) -> np.ndarray:
+    """Linear-RGB chromaticities ``(r, g, b) / (r + g + b)`` of sRGB uint8 pixels (N, 3)."""
+    linear = srgb_to_linear(np.asarray(pixels, np.float64) / 255.0)
+    return linear / np.maximum(linear.sum(axis=1, keepdims=True), 1e-6)
+
+
+def _unlike_shaded_skin(img: np.ndarray, where: np.ndarray, oval: np.ndarray) -> np.ndarray:
+    """The pixels of ``where`` whose chromaticity lies :data:`_THIN_HAIR_CHROMA` or more
+    from the median of the face's (inside the face ``oval`` (N, 2), pixels, shrunk by
+    4 px): not the face's skin in shade.  Nothing when the face shows too little skin."""
+    face = np.zeros(where.shape, np.uint8)
+    cv2.fillPoly(face, [np.round(oval).astype(np.int32)], 1)
+    face = cv2.erode(face, np.ones((9, 9), np.uint8)).astype(bool)
+    out = np.zeros(where.shape, bool)
+    if face.sum() < 50:
+        return out
+    skin = np.median(_chromaticity(img[face]), axis=0)
+    out[where] = np.linalg.norm(_chromaticity(img[where]) - skin, axis=1) >= _THIN_HAIR_CHROMA
+    return out
+
+
+def _thin_trimap(hair: np.ndarray, core: np.ndarray, band_px: int) -> np.ndarray:
+    """The trimap of a mask with no sure hair left after the erosion: its thin core
+    sure hair, the mask dilated by the band unknown, the rest background."""
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
+    maybe = cv2.dilate(hair.astype(np.uint8), disk).astype(bool)
+    trimap = np.full(hair.shape, TRIMAP_BACKGROUND, np.uint8)
+    trimap[maybe] = TRIMAP_UNKNOWN
+    trimap[core] = TRIMAP_HAIR
+    return trimap
 
 
 def _thin_core(hair: np.ndarray, band_px: int) -> np.ndarray:

@@ -350,6 +350,38 @@ def test_hair_hidden_under_a_cap_is_no_hair_naming_the_headwear(grace_hopper_pat
     assert info.value.details["headwear_px"] > 10_000
 
 
+@pytest.mark.parametrize("colour", ["#5c3d26", "#b3b3b3", "#d8b070"])
+def test_a_bald_heads_thin_horseshoe_is_hair(colour):
+    """A bald head's horseshoe seen from the front is a few pixels wide above the ears,
+    so no sure hair survived the trimap's erosion and the automatic region was
+    ``no_hair`` (so the pipeline's empty ``bald`` hairstyle) on every one of these
+    renders; its thin core, where it is not the face's skin in shade, is sure hair now
+    (brown, grey and blond: measured IoU 0.61, 0.68, 0.75)."""
+    image, truth = _render("bald_sides", colour, 10.0, (190, 200, 210))
+    region = hair_region(image)
+    assert iou(region.mask, truth) > 0.5
+    assert (region.mask & ~truth).sum() < 0.5 * region.mask.sum()
+
+
+def test_a_bald_heads_thin_horseshoe_is_reconstructed_not_an_empty_hairstyle():
+    """The pipeline on that render (automatic region and camera): a horseshoe from the
+    sides and back, the crown bare (measured: front IoU 0.52, the highest root 4 cm
+    below the scalp's top), not the empty hairstyle of a bald head."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.head import standard_head
+    from struct2hair.pipeline import Pipeline
+    from struct2hair.render import render_ground_truth
+
+    image, truth = _render("bald_sides", "#5c3d26", 10.0, (190, 200, 210))
+    head = standard_head()
+    result = Pipeline(head=head, options={"method": "fitted", "n_strands": 3000}).run(image)
+    assert len(result.strands) == 3000
+    shown = hair_region_mask(render_ground_truth(result.strands, eval_camera(384, yaw_deg=10.0).P,
+                                                 384, head=head).mask)
+    assert iou(shown, truth) > 0.4
+    assert result.strands.roots[:, 1].max() < head.roots[:, 1].max() - 0.025
+
+
 def test_a_skin_coloured_crown_is_not_headwear():
     """A shaved head lit from above: the crown differs from the shaded temples like a hat
     would, but it has the colour of the face's skin, so it is bare scalp, not headwear
