@@ -366,9 +366,10 @@ def run_constants(ctx: Context) -> str:
          "samples by eye",
          "**the step 3b gate under headwear was decided after one run on the masked/ photos** "
          "(the fedora fell 0.486 -> 0.358 without it); nothing else was set on them"],
-        [f"hair region, hair that is all thin (a bald head's horseshoe): "
+        ["hair region, hair that is all thin (a bald head's horseshoe): "
          f"`_THIN_HAIR_CHROMA` = {hair_region._THIN_HAIR_CHROMA} (linear-RGB chromaticity "
-         f"from the face's skin), `_THIN_HAIR_MIN_PX` = {hair_region._THIN_HAIR_MIN_PX}",
+         f"from the face's skin), `_THIN_HAIR_MIN_PX` = {hair_region._THIN_HAIR_MIN_PX}, "
+         f"`_THIN_HAIR_MIN_LINEAR` = {hair_region._THIN_HAIR_MIN_LINEAR}",
          "synthetic bald renders (shaded skin 0.005 from the face) and bald_sides renders of "
          "master seeds 5-7 (brown horseshoes 0.25-0.30); checked on the synthetic region set",
          "not tuned on the reported sets; no real photo of a bald head was available to "

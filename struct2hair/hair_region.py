@@ -535,7 +535,10 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
        and shoulders); hair-coloured pixels of the components touching the crown
        or temples are the hair;
     4. the result is eroded into sure hair and dilated into an unknown band
-       (:func:`~struct2hair.image_io.mask_to_trimap`).
+       (:func:`~struct2hair.image_io.mask_to_trimap`); with ``refine``, the middle
+       lines of hair thinner than twice the band are sure hair too where the colour
+       alone says hair, and when nothing else survives the erosion (a bald head's
+       horseshoe) only where they are not the face's skin in shade.
 
     With ``refine`` (the default) the classification is refined: a crown whose
     colour differs from the hair at the temples (and has little strand texture, the
@@ -583,7 +586,7 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
     scale = min(1.0, _AUTO_WORK_SIDE / max(h, w))
     work = img if scale == 1.0 else cv2.resize(img, (int(round(w * scale)), int(round(h * scale))),
                                                interpolation=cv2.INTER_AREA)
-    hair, headwear, confident = _auto_hair_mask(work, seed, refine)
+    hair, headwear, confident, skin = _auto_hair_mask(work, seed, refine)
     if scale != 1.0:
         hair, headwear, confident = (
             cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
@@ -601,7 +604,7 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
             # from the front, a few pixels wide above the ears): nothing survives the
             # erosion, but its middle lines are sure hair as thin locks' are, where
             # they are not skin in shade.
-            core &= _unlike_shaded_skin(img, core, _detect_face(work).oval / scale)
+            core &= _unlike_shaded_skin(img, core, _skin_chromaticity(work, skin))
             if core.sum() >= _THIN_HAIR_MIN_PX:
                 return _thin_trimap(hair, core, band_px), headwear
         if not headwear.any():
@@ -625,36 +628,42 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
 _THIN_HAIR_CHROMA = 0.05
 #: Fewest such pixels of sure hair for hair that is all thin to be hair at all.
 _THIN_HAIR_MIN_PX = 20
+#: Pixels darker than this (linear R + G + B; sRGB grey 10 sums to 0.009) say nothing
+#: about their chromaticity: black is (0, 0, 0) and one level of sRGB noise moves a
+#: channel that dark by over 10 %.  From sRGB 15 up one level moves the chromaticity by
+#: under 0.03, within :data:`_THIN_HAIR_CHROMA`.  No blur: the core is a pixel or two
+#: wide, and averaging it with the skin beside it pulls dark hair to the skin's
+#: chromaticity (the darkest horseshoe rendered, #2a1c14, was lost with a 3x3 box).
+_THIN_HAIR_MIN_LINEAR = 0.003
 
 
-def _chromaticity(pixels: np.ndarray) -> np.ndarray:
-    """Linear-RGB chromaticities ``(r, g, b) / (r + g + b)`` of sRGB uint8 pixels (N, 3)."""
-    linear = srgb_to_linear(np.asarray(pixels, np.float64) / 255.0)
+def _chromaticity(linear: np.ndarray) -> np.ndarray:
+    """Chromaticities ``(r, g, b) / (r + g + b)`` of linear-RGB pixels (N, 3)."""
     return linear / np.maximum(linear.sum(axis=1, keepdims=True), 1e-6)
 
 
-def _unlike_shaded_skin(img: np.ndarray, where: np.ndarray, oval: np.ndarray) -> np.ndarray:
-    """The pixels of ``where`` whose chromaticity lies :data:`_THIN_HAIR_CHROMA` or more
-    from the median of the face's (inside the face ``oval`` (N, 2), pixels, shrunk by
-    4 px): not the face's skin in shade.  Nothing when the face shows too little skin."""
-    face = np.zeros(where.shape, np.uint8)
-    cv2.fillPoly(face, [np.round(oval).astype(np.int32)], 1)
-    face = cv2.erode(face, np.ones((9, 9), np.uint8)).astype(bool)
+def _skin_chromaticity(img: np.ndarray, skin: np.ndarray) -> np.ndarray:
+    """Median linear-RGB chromaticity (3,) of ``img``'s pixels on the face's ``skin``."""
+    return np.median(_chromaticity(srgb_to_linear(img[skin].astype(np.float64) / 255.0)),
+                     axis=0)
+
+
+def _unlike_shaded_skin(img: np.ndarray, where: np.ndarray, skin: np.ndarray) -> np.ndarray:
+    """The pixels of ``where`` (bool, ``img``'s shape) whose linear-RGB chromaticity lies
+    :data:`_THIN_HAIR_CHROMA` or more from the face's ``skin`` chromaticity
+    (:func:`_skin_chromaticity`) and that are not darker than
+    :data:`_THIN_HAIR_MIN_LINEAR`: not the face's skin in shade."""
+    px = srgb_to_linear(img[where].astype(np.float64) / 255.0)
     out = np.zeros(where.shape, bool)
-    if face.sum() < 50:
-        return out
-    skin = np.median(_chromaticity(img[face]), axis=0)
-    out[where] = np.linalg.norm(_chromaticity(img[where]) - skin, axis=1) >= _THIN_HAIR_CHROMA
+    out[where] = ((np.linalg.norm(_chromaticity(px) - skin, axis=1) >= _THIN_HAIR_CHROMA)
+                  & (px.sum(axis=1) >= _THIN_HAIR_MIN_LINEAR))
     return out
 
 
 def _thin_trimap(hair: np.ndarray, core: np.ndarray, band_px: int) -> np.ndarray:
-    """The trimap of a mask with no sure hair left after the erosion: its thin core
-    sure hair, the mask dilated by the band unknown, the rest background."""
-    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px + 1, 2 * band_px + 1))
-    maybe = cv2.dilate(hair.astype(np.uint8), disk).astype(bool)
-    trimap = np.full(hair.shape, TRIMAP_BACKGROUND, np.uint8)
-    trimap[maybe] = TRIMAP_UNKNOWN
+    """The trimap of a mask with no sure hair left after the erosion: its thin ``core``
+    sure hair, the rest of :func:`~struct2hair.image_io.mask_to_trimap`'s."""
+    trimap = mask_to_trimap(hair.astype(np.float32), band_px=band_px, allow_thin=True)
     trimap[core] = TRIMAP_HAIR
     return trimap
 
@@ -673,9 +682,10 @@ def _thin_core(hair: np.ndarray, band_px: int) -> np.ndarray:
     return hair & (dist >= 2.0) & (dist < band_px) & (dist >= 0.7 * deepest)
 
 
-def _auto_hair_mask(img: np.ndarray, seed: int,
-                    refine: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(hair, headwear, confident hair) masks of a portrait at its own resolution."""
+def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(hair, headwear, confident hair, the face's skin) masks of a portrait at its own
+    resolution."""
     h, w = img.shape[:2]
     face = _detect_face(img)
     fh, fw = face.height, face.width
@@ -895,7 +905,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int,
             raise NoHairError(f"{message}; {hidden} px were excluded as headwear, so the hair "
                               "is hidden under it", details={"headwear_px": hidden})
         raise NoHairError(message)
-    return is_hair, headwear & ~is_hair, confident & is_hair
+    return is_hair, headwear & ~is_hair, confident & is_hair, _skin_band(oval, rel_up)
 
 
 #: GrabCut iterations of the refinement (each re-fits both colour mixtures): within the
@@ -1643,14 +1653,17 @@ def _hanging_hair(hair: np.ndarray, below: np.ndarray, drift: int) -> np.ndarray
     return out
 
 
-def _skin_samples(lab, face: _Face, oval, rel_up) -> np.ndarray:
-    """Skin colours: the oval's middle band (cheeks, nose, forehead), away from its edge."""
+def _skin_band(oval, rel_up) -> np.ndarray:
+    """The face's skin pixels (bool): the oval's middle band (cheeks, nose, forehead),
+    away from its edge; the whole oval when that band has under 50 pixels."""
     core = cv2.erode(oval.astype(np.uint8), np.ones((5, 5), np.uint8), iterations=2).astype(bool)
     band = core & (rel_up > -0.35) & (rel_up < 0.3)
-    samples = lab[band]
-    if samples.shape[0] < 50:
-        samples = lab[oval]
-    return samples
+    return band if band.sum() >= 50 else oval.astype(bool)
+
+
+def _skin_samples(lab, face: _Face, oval, rel_up) -> np.ndarray:
+    """Skin colours: the pixels of :func:`_skin_band`."""
+    return lab[_skin_band(oval, rel_up)]
 
 
 def _clean_hair_mask(mask: np.ndarray, anchor: np.ndarray, face_height: float) -> np.ndarray:

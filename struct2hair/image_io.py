@@ -381,7 +381,7 @@ def _disk(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-def mask_to_trimap(mask, band_px: int | None = None) -> np.ndarray:
+def mask_to_trimap(mask, band_px: int | None = None, *, allow_thin: bool = False) -> np.ndarray:
     """Turn a (soft) hair mask into a trimap with an unknown band along its border.
 
     The mask is thresholded at 0.5; its erosion by ``band_px`` is sure hair, the
@@ -395,6 +395,9 @@ def mask_to_trimap(mask, band_px: int | None = None) -> np.ndarray:
     band_px : int, optional
         Half-width of the unknown band, in pixels.  Default: 2 % of the smaller
         image side, between 3 and 25 pixels.
+    allow_thin : bool, optional
+        Return the trimap even when no sure hair survives the erosion (it then has no
+        sure hair; the caller marks some).  Default: raise.
 
     Returns
     -------
@@ -404,7 +407,8 @@ def mask_to_trimap(mask, band_px: int | None = None) -> np.ndarray:
     Raises
     ------
     NoHairError
-        If the mask is empty, or so thin that no sure hair survives the erosion.
+        If the mask is empty, or so thin that no sure hair survives the erosion (unless
+        ``allow_thin``).
 
     References
     ----------
@@ -431,7 +435,7 @@ def mask_to_trimap(mask, band_px: int | None = None) -> np.ndarray:
     maybe = cv2.dilate(hard, kernel, borderType=cv2.BORDER_REPLICATE).astype(bool)
     partial = (m > 0.05) & (m < 0.95)
     sure &= ~partial
-    if not sure.any():
+    if not sure.any() and not allow_thin:
         raise NoHairError(
             f"the hair mask is too thin: nothing is left after eroding it by {band_px} pixels"
         )

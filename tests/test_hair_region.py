@@ -351,16 +351,40 @@ def test_hair_hidden_under_a_cap_is_no_hair_naming_the_headwear(grace_hopper_pat
 
 
 @pytest.mark.parametrize("colour", ["#5c3d26", "#b3b3b3", "#d8b070"])
-def test_a_bald_heads_thin_horseshoe_is_hair(colour):
+def test_a_bald_heads_thin_horseshoe_is_hair(colour, monkeypatch):
     """A bald head's horseshoe seen from the front is a few pixels wide above the ears,
     so no sure hair survived the trimap's erosion and the automatic region was
     ``no_hair`` (so the pipeline's empty ``bald`` hairstyle) on every one of these
     renders; its thin core, where it is not the face's skin in shade, is sure hair now
     (brown, grey and blond: measured IoU 0.61, 0.68, 0.75)."""
+    from struct2hair import hair_region as module
+
     image, truth = _render("bald_sides", colour, 10.0, (190, 200, 210))
     region = hair_region(image)
     assert iou(region.mask, truth) > 0.5
-    assert (region.mask & ~truth).sum() < 0.5 * region.mask.sum()
+    assert (region.mask & ~truth).sum() < 0.3 * region.mask.sum()
+    with monkeypatch.context() as patch:  # without the thin core: the old no_hair
+        patch.setattr(module, "_THIN_HAIR_MIN_PX", np.inf)
+        with pytest.raises(NoHairError, match="too thin"):
+            hair_region(image)
+
+
+def test_skin_in_shade_is_not_thin_hair(monkeypatch):
+    """The chromaticity test is what keeps a shaved head bald: its shaded side, which the
+    colour classification takes for a strip of hair beside the ear, has the face's
+    chromaticity; with the test off (a threshold of 0) it would be hair."""
+    from struct2hair import hair_region as module
+    from struct2hair.strands import Strands
+
+    image, _ = _render_strands(Strands.empty(3))
+    ok, jpeg = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 75])
+    noisy = np.clip(image + np.random.default_rng(0).normal(0, 4, image.shape), 0, 255)
+    for photo in (image, noisy.astype(np.uint8), cv2.imdecode(jpeg, 1)[..., ::-1].copy()):
+        with pytest.raises(NoHairError, match="too thin"):  # also under noise and JPEG
+            hair_region(photo)
+    with monkeypatch.context() as patch:
+        patch.setattr(module, "_THIN_HAIR_CHROMA", 0.0)
+        assert hair_region(image).mask.sum() > 100
 
 
 def test_a_bald_heads_thin_horseshoe_is_reconstructed_not_an_empty_hairstyle():
