@@ -369,9 +369,12 @@ def run_constants(ctx: Context) -> str:
         ["hair region, hair that is all thin (a bald head's horseshoe): "
          f"`_THIN_HAIR_CHROMA` = {hair_region._THIN_HAIR_CHROMA} (linear-RGB chromaticity "
          f"from the face's skin), `_THIN_HAIR_MIN_PX` = {hair_region._THIN_HAIR_MIN_PX}, "
-         f"`_THIN_HAIR_MIN_LINEAR` = {hair_region._THIN_HAIR_MIN_LINEAR}",
-         "synthetic bald renders (shaded skin 0.005 from the face) and bald_sides renders of "
-         "master seeds 5-7 (brown horseshoes 0.25-0.30); checked on the synthetic region set",
+         f"`_THIN_HAIR_MIN_LINEAR` = {hair_region._THIN_HAIR_MIN_LINEAR}; a small region of "
+         f"shaded skin is no hair: `_SHADED_SKIN_AREA` = {hair_region._SHADED_SKIN_AREA}, "
+         f"`_SHADED_SKIN_SHARE` = {hair_region._SHADED_SKIN_SHARE}",
+         "synthetic bald renders (shaded skin 0.005 from the face; regions 0.00-0.09 unlike "
+         "skin) and bald_sides renders of master seeds 5-7 (brown horseshoes 0.25-0.30; "
+         "regions 0.20-0.27); checked on the synthetic region set and the tuning photos",
          "not tuned on the reported sets; no real photo of a bald head was available to "
          "check it"],
         [f"hair region, clothes below the jaw: `_HANG_TEXTURE` = {hair_region._HANG_TEXTURE}, "

@@ -591,6 +591,9 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
         hair, headwear, confident = (
             cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             for m in (hair, headwear, confident))
+    if refine and not headwear.any() and hair.any():
+        _reject_shaded_skin(img, hair, _skin_chromaticity(work, skin),
+                            float(skin.sum()) / (scale * scale))
     if band_px is None:
         band_px = max(3, int(round(0.02 * min(h, w))))
     # Thin locks are kept where their colour alone says hair (by _SKIN_MARGIN, without
@@ -658,6 +661,39 @@ def _unlike_shaded_skin(img: np.ndarray, where: np.ndarray, skin: np.ndarray) ->
     out[where] = ((np.linalg.norm(_chromaticity(px) - skin, axis=1) >= _THIN_HAIR_CHROMA)
                   & (px.sum(axis=1) >= _THIN_HAIR_MIN_LINEAR))
     return out
+
+
+#: A hair region smaller than this share of the face's skin band
+#: (:func:`_skin_band`) whose pixels are mostly the face's skin in shade
+#: (:data:`_SHADED_SKIN_SHARE`) is no hair at all (:func:`_reject_shaded_skin`).  The
+#: shaded side of a bald head, taken for a strip of hair beside the ear, measured
+#: 0.11-0.19 of it on the synthetic bald renders; hair 0.15-0.67 (bald_sides) and 0.46
+#: and more (every other family of the synthetic region set, the HairNet and HairStep
+#: photos 1.6-3.1).
+_SHADED_SKIN_AREA = 0.3
+#: ... and under this share of its pixels unlike the face's skin in shade
+#: (:func:`_unlike_shaded_skin`): 0.00-0.09 on those bald renders, 0.20-0.27 on the
+#: bald_sides horseshoes (whose region holds shaded skin too), 0.72-0.99 on every other
+#: synthetic family, 0.49-0.97 on the real tuning photos.
+_SHADED_SKIN_SHARE = 0.15
+
+
+def _reject_shaded_skin(img: np.ndarray, hair: np.ndarray, skin: np.ndarray,
+                        skin_area: float) -> None:
+    """Raise ``NoHairError`` when a small ``hair`` region (under
+    :data:`_SHADED_SKIN_AREA` times ``skin_area``, pixels of ``img``) is mostly the face's
+    skin in shade (under :data:`_SHADED_SKIN_SHARE` of its pixels unlike it, the face's
+    ``skin`` chromaticity): a bald head lit from one side, whose shaded side the colour
+    classification took for hair.  A large region is never rejected, whatever its
+    colour (hair of the skin's own chromaticity covers more than that)."""
+    count = int(hair.sum())
+    if count >= _SHADED_SKIN_AREA * skin_area:
+        return
+    share = float(_unlike_shaded_skin(img, hair, skin).sum()) / count
+    if share < _SHADED_SKIN_SHARE:
+        raise NoHairError(f"the hair region found ({count} px) is the face's skin in shade "
+                          f"(only {share:.0%} of it unlike the face's colour): no hair",
+                          details={"shaded_skin_px": count})
 
 
 def _thin_trimap(hair: np.ndarray, core: np.ndarray, band_px: int) -> np.ndarray:

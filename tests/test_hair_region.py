@@ -380,7 +380,7 @@ def test_skin_in_shade_is_not_thin_hair(monkeypatch):
     ok, jpeg = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 75])
     noisy = np.clip(image + np.random.default_rng(0).normal(0, 4, image.shape), 0, 255)
     for photo in (image, noisy.astype(np.uint8), cv2.imdecode(jpeg, 1)[..., ::-1].copy()):
-        with pytest.raises(NoHairError, match="too thin"):  # also under noise and JPEG
+        with pytest.raises(NoHairError, match="too thin|skin in shade"):  # noise, JPEG too
             hair_region(photo)
     with monkeypatch.context() as patch:
         patch.setattr(module, "_THIN_HAIR_CHROMA", 0.0)
@@ -404,6 +404,24 @@ def test_a_bald_heads_thin_horseshoe_is_reconstructed_not_an_empty_hairstyle():
                                                  384, head=head).mask)
     assert iou(shown, truth) > 0.4
     assert result.strands.roots[:, 1].max() < head.roots[:, 1].max() - 0.025
+
+
+@pytest.mark.parametrize("background", [(40, 40, 45), (230, 220, 200)])
+def test_a_bald_heads_shaded_side_is_not_hair(background):
+    """On a dark or a cream background the shaded side of a bald head is thick enough
+    for sure hair, and the pipeline grew a retrieved hairstyle there (3,000 strands);
+    it is the face's skin in shade (under 10 % of it unlike the face's chromaticity), so
+    no hair, and the pipeline's empty ``bald`` hairstyle."""
+    from struct2hair.pipeline import Pipeline
+    from struct2hair.strands import Strands
+
+    image, _ = _render_strands(Strands.empty(3), background=background)
+    with pytest.raises(NoHairError, match="skin in shade") as info:
+        hair_region(image)
+    assert info.value.details["shaded_skin_px"] > 500
+    result = Pipeline(options={"method": "fitted", "n_strands": 2000}).run(image)
+    assert len(result.strands) == 0
+    assert any(w.startswith("bald:") for w in result.warnings)
 
 
 def test_a_skin_coloured_crown_is_not_headwear():
