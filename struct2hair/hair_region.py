@@ -591,9 +591,10 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
         hair, headwear, confident = (
             cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
             for m in (hair, headwear, confident))
+    # The face's skin colour, which hair seen thin must differ from (_unlike_shaded_skin).
+    skin_colour = _skin_chromaticity(work, skin) if refine else None
     if refine and not headwear.any() and hair.any():
-        _reject_shaded_skin(img, hair, _skin_chromaticity(work, skin),
-                            float(skin.sum()) / (scale * scale))
+        _reject_shaded_skin(img, hair, skin_colour, float(skin.sum()) / (scale * scale))
     if band_px is None:
         band_px = max(3, int(round(0.02 * min(h, w))))
     # Thin locks are kept where their colour alone says hair (by _SKIN_MARGIN, without
@@ -607,7 +608,7 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
             # from the front, a few pixels wide above the ears): nothing survives the
             # erosion, but its middle lines are sure hair as thin locks' are, where
             # they are not skin in shade.
-            core &= _unlike_shaded_skin(img, core, _skin_chromaticity(work, skin))
+            core &= _unlike_shaded_skin(img, core, skin_colour)
             if core.sum() >= _THIN_HAIR_MIN_PX:
                 return _thin_trimap(hair, core, band_px), headwear
         if not headwear.any():
@@ -646,7 +647,10 @@ def _chromaticity(linear: np.ndarray) -> np.ndarray:
 
 
 def _skin_chromaticity(img: np.ndarray, skin: np.ndarray) -> np.ndarray:
-    """Median linear-RGB chromaticity (3,) of ``img``'s pixels on the face's ``skin``."""
+    """Median linear-RGB chromaticity (3,) of ``img``'s pixels on the face's ``skin``
+    (NaN where ``skin`` is empty: then no pixel counts as unlike it)."""
+    if not skin.any():
+        return np.full(3, np.nan)
     return np.median(_chromaticity(srgb_to_linear(img[skin].astype(np.float64) / 255.0)),
                      axis=0)
 
