@@ -346,6 +346,12 @@ def run_constants(ctx: Context) -> str:
          "`KNOT_PROTRUSION_M` also 12 bun / ponytail / tied-back cases of master seed 3",
          "the synthetic set reported here (master seed 0) and the fitted report set (seed 2) "
          "were not tuned on"],
+        [f"retrieval library (`RETRIEVAL_VERSION` = {retrieval.RETRIEVAL_VERSION}): 12 "
+         "hairstyles per family, parameters stratified (`library.stratified_parameters`, a "
+         "Latin hypercube) rather than drawn independently",
+         "the tune set (master seed 1), two libraries of each design (seed bases 500,000 and "
+         "600,000); a seed-5 set of buns, ponytails and tied-back cuts",
+         "not tuned on the reported sets"],
         [f"`scalp.LANDMARK_CAMERA_SLACK` = {scalp.LANDMARK_CAMERA_SLACK} (share of the skull "
          "outline's width it may move before a cut's thickness is taken, landmark camera only)",
          "the tune set (master seed 1) and seeds 3 and 4 of the buzz, shaved, short_straight, "

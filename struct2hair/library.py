@@ -66,6 +66,7 @@ __all__ = [
     "generate_hairstyle",
     "body_centre",
     "sample_parameters",
+    "stratified_parameters",
     "build_library",
 ]
 
@@ -153,7 +154,8 @@ _DEFAULTS: dict[str, float] = {
 
 
 # ====================================================================== parameters
-def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
+def sample_parameters(family: str, rng: np.random.Generator | int, *,
+                      quantiles=None) -> dict:
     """Random parameters of a hairstyle of ``family``.
 
     After the draws common to every family, the family's own are made in the order
@@ -165,6 +167,11 @@ def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
         One of :data:`FAMILIES`.
     rng : numpy.random.Generator or int
         Random generator (or its seed).
+    quantiles : sequence of float in [0, 1), optional
+        Where each uniform draw falls in its range, in the order the draws are made
+        (:func:`stratified_parameters` passes a row of a Latin hypercube); draws past
+        its end, and every other kind of draw (the parting side, seeds, counts), come
+        from ``rng``.  Default: every draw from ``rng``.
 
     Returns
     -------
@@ -180,6 +187,11 @@ def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
     """
     _check_family(family)
     rng = np.random.default_rng(rng)
+    return _draw_parameters(family, rng if quantiles is None else _QuantileDraws(rng, quantiles))
+
+
+def _draw_parameters(family: str, rng) -> dict:
+    """:func:`sample_parameters` with a generator (or :class:`_QuantileDraws`) given."""
     u = rng.uniform
     side = float(rng.choice([-1.0, 1.0]))
     p = dict(_DEFAULTS)
@@ -190,6 +202,79 @@ def sample_parameters(family: str, rng: np.random.Generator | int) -> dict:
     for name, spec in _family_draws()[family].items():
         p[name] = _draw(spec, rng, side, p)
     return {k: (int(v) if k in _INTEGER_PARAMETERS else float(v)) for k, v in p.items()}
+
+
+def stratified_parameters(family: str, count: int, seed: int) -> list[dict]:
+    """``count`` parameter sets of ``family`` that cover every one of its ranges evenly.
+
+    Independent draws leave gaps: 12 bun knots drawn at random between 0 and 8 cm above
+    eye height may all sit below 6 cm, and a library holding nothing higher cannot
+    match a knot seen above the crown.  Here the uniform draws of the ``count`` sets
+    form a Latin hypercube (McKay et al. 1979): each parameter's range is cut into
+    ``count`` equal strata and every stratum holds exactly one of the sets, so the
+    value nearest any point of a range is at most one stratum away.
+
+    Parameters
+    ----------
+    family : str
+        One of :data:`FAMILIES`.
+    count : int
+        Number of parameter sets, 1 or more.
+    seed : int
+        Seed of the hypercube; set ``j`` draws its other values (parting side, seeds,
+        counts) from ``seed + j``.
+
+    Returns
+    -------
+    list of dict
+        ``count`` parameter dicts as :func:`sample_parameters` returns them.
+
+    References
+    ----------
+    McKay et al. (1979), Latin hypercube sampling (``docs/REFERENCES.md``);
+    :class:`scipy.stats.qmc.LatinHypercube`.
+
+    Examples
+    --------
+    >>> sets = stratified_parameters("bun", 4, seed=7)
+    >>> sorted(int(4 * p["tie_height"] / 0.08) for p in sets)  # one per quarter of [0, 8 cm]
+    [0, 1, 2, 3]
+    """
+    from scipy.stats import qmc
+
+    _check_family(family)
+    count = int(count)
+    if count < 1:
+        raise InputError(f"count must be at least 1, got {count}")
+    seed = int(seed)
+    # The number of uniform draws a family makes is fixed by its table's entries.
+    counter = _QuantileDraws(np.random.default_rng(seed), ())
+    _draw_parameters(family, counter)
+    cube = qmc.LatinHypercube(d=max(counter.uniform_draws, 1), rng=seed).random(count)
+    return [sample_parameters(family, seed + j, quantiles=row) for j, row in enumerate(cube)]
+
+
+class _QuantileDraws:
+    """A generator whose uniform draws take given quantiles of their ranges, in order.
+
+    Past the quantiles, and for every other kind of draw, the wrapped generator draws;
+    ``uniform_draws`` counts the uniform draws made.
+    """
+
+    def __init__(self, rng: np.random.Generator, quantiles):
+        self._rng = rng
+        self._quantiles = [float(q) for q in quantiles]
+        self.uniform_draws = 0
+
+    def uniform(self, low: float = 0.0, high: float = 1.0) -> float:
+        k = self.uniform_draws
+        self.uniform_draws += 1
+        if k < len(self._quantiles):
+            return low + self._quantiles[k] * (high - low)
+        return float(self._rng.uniform(low, high))
+
+    def __getattr__(self, name):
+        return getattr(self._rng, name)
 
 
 @functools.cache

@@ -80,7 +80,7 @@ __all__ = [
 ]
 
 #: Bumped whenever the retrieval library's content for the same options changes.
-RETRIEVAL_VERSION = 1
+RETRIEVAL_VERSION = 2
 
 #: Seeds of retrieval hairstyles: ``RETRIEVAL_SEED_BASE + 1000 * family_index + j``.
 #: Evaluation hairstyles start at 900,000, the default CHS database stays below 10,000.
@@ -251,9 +251,12 @@ def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
     -------
     RetrievalLibrary
         Hairstyle ``j`` of family ``f`` (its index in ``families``) has seed
-        ``RETRIEVAL_SEED_BASE + 1000 f + j``.
+        ``RETRIEVAL_SEED_BASE + 1000 f + j`` (its wisps) and parameters
+        ``stratified_parameters(family, n_f, seed=RETRIEVAL_SEED_BASE + 1000 f)[j]``
+        (:func:`struct2hair.library.stratified_parameters`, ``n_f`` the family's
+        hairstyles): each family's hairstyles cover its parameter ranges evenly.
     """
-    from .library import FAMILIES, generate_hairstyle
+    from .library import FAMILIES, generate_hairstyle, stratified_parameters
 
     families = tuple(families or FAMILIES)
     count = int(count)
@@ -262,13 +265,20 @@ def build_retrieval_library(head, *, count: int = _DEFAULT_COUNT,
     n_strands = int(n_strands)
     if not 1 <= n_strands <= len(head.roots):
         raise InputError(f"n_strands must be between 1 and {len(head.roots)}, got {n_strands}")
+    # Each family's hairstyles cover its parameter ranges evenly (a Latin hypercube):
+    # a random dozen leaves gaps the photo's hairstyle may fall in (no bun knot higher
+    # than 6 cm above the eyes among the 12 drawn before).
+    per_family = [len(range(fi, count, len(families))) for fi in range(len(families))]
+    designs = [stratified_parameters(family, n, seed=_family_seed(fi, 0)) if n else []
+               for fi, (family, n) in enumerate(zip(families, per_family, strict=True))]
     points, entries = [], []
     report = as_progress(progress, "retrieval library")
     for i in track_progress(range(count), report, "retrieval library", count):
-        fi = i % len(families)
-        seed = _family_seed(fi, i // len(families))
+        fi, j = i % len(families), i // len(families)
+        seed = _family_seed(fi, j)
         strands, params = generate_hairstyle(families[fi], head, seed=seed,
-                                             n_strands=n_strands, n_points=n_points)
+                                             n_strands=n_strands, n_points=n_points,
+                                             params=designs[fi][j])
         grown = strands.points.reshape(len(strands), n_points, 3)
         # A hairstyle that grows from part of the scalp (a horseshoe, a receded
         # hairline) has fewer roots than asked for on a head with few: its strands are
@@ -944,8 +954,10 @@ def tuck_behind_shoulders(strands, head, side: str = "both"):
     The library grows long hair straight down from the sides of the head; it meets the
     shoulder ellipsoid in front of its ridge and slides down the chest
     (:mod:`struct2hair.library`), while on many photos the hair goes behind the
-    shoulders and hangs down the back.  Here the points of the strands rooted on
-    ``side`` that hang in front of the body's middle plane (the coronal plane through
+    shoulders and hangs down the back.  Here the points of the strands that hang on
+    ``side`` (:func:`_hanging_side_x`: where the sweep reaches them, not where they are
+    rooted, since a parting combs hair over to the other side) that hang in front of
+    the body's middle plane (the coronal plane through
     :func:`~struct2hair.library.body_centre`) are mirrored behind it, by a smooth ramp
     from nothing at the chin to all of it :data:`_TUCK_FULL_M` below the chin (beside
     the face from :data:`_TUCK_ABOVE_CHIN_M` higher to :data:`_TUCK_LONGER_M` lower: a
@@ -989,7 +1001,6 @@ def tuck_behind_shoulders(strands, head, side: str = "both"):
     if is_strands:
         pts = strands.points.astype(np.float64, copy=True)
         owner = np.repeat(np.arange(len(strands)), strands.counts)
-        root_x = pts[strands.offsets[:-1], 0][owner]
         is_root = np.zeros(len(pts), bool)
         is_root[strands.offsets[:-1]] = True
     else:
@@ -998,16 +1009,17 @@ def tuck_behind_shoulders(strands, head, side: str = "both"):
             raise InputError(f"strands must be a Strands or an (n, points, 3) array, got "
                              f"shape {arr.shape}")
         pts = arr.reshape(-1, 3).copy()
-        root_x = np.repeat(arr[:, 0, 0], arr.shape[1])
+        owner = np.repeat(np.arange(arr.shape[0]), arr.shape[1])
         is_root = np.zeros(arr.shape[:2], bool)
         is_root[:, 0] = True
         is_root = is_root.reshape(-1)
     frame = _Frame(head)
     centre_x = float(frame.centre[0])
     plane_z = float(frame.body_centre[2])
-    mine = {"right": root_x < centre_x, "left": root_x >= centre_x,
-            "both": np.ones(len(pts), bool)}[side]
     ramp = _tuck_ramp(pts, frame)
+    hang_x = _hanging_side_x(pts, owner, is_root, ramp)[owner]
+    mine = {"right": hang_x < centre_x, "left": hang_x >= centre_x,
+            "both": np.ones(len(pts), bool)}[side]
     move = mine & ~is_root & (ramp > 0) & (pts[:, 2] > plane_z)
     if move.any():
         rear = _rear_profile(pts, plane_z, frame.scale)
@@ -1050,6 +1062,22 @@ def _rear_profile(pts: np.ndarray, plane_z: float, scale: float) -> np.ndarray:
     return rear[k]
 
 
+def _hanging_side_x(pts: np.ndarray, owner: np.ndarray, is_root: np.ndarray,
+                    ramp: np.ndarray) -> np.ndarray:
+    """Per strand, the head-frame ``x`` (metres) of the side its hair hangs on: the mean
+    ``x`` of its points the sweep reaches (``ramp > 0``, :func:`_tuck_ramp`), or of its
+    root where it reaches none.  Hair combed over from a side parting hangs on the
+    other side from its roots: the photo shows it, and sweeps it, where it hangs."""
+    n = int(owner.max()) + 1 if len(owner) else 0
+    reached = (ramp > 0).astype(np.float64)
+    total = np.bincount(owner, weights=reached, minlength=n)
+    mean_x = np.bincount(owner, weights=reached * pts[:, 0], minlength=n) / np.maximum(total,
+                                                                                   1.0)
+    root_x = np.zeros(n)
+    root_x[owner[is_root]] = pts[is_root, 0]
+    return np.where(total > 0, mean_x, root_x)
+
+
 def _tuck_ramp(pts: np.ndarray, frame) -> np.ndarray:
     """Share (0-1) of each point's way to its mirror image behind the body's plane
     (:func:`tuck_behind_shoulders`): a smoothstep in height from the sweep's start to
@@ -1075,7 +1103,13 @@ def _tucks(points: np.ndarray, head) -> tuple[str, ...]:
     frame = _Frame(head)
     start = float(frame.chin[1])
     low = (points[:, 1:, 1] < start) & (points[:, 1:, 2] > frame.body_centre[2])
-    right = points[:, 0, 0] < frame.centre[0]
+    # The side a strand hangs on, as tuck_behind_shoulders sweeps it.
+    flat = points.reshape(-1, 3)
+    owner = np.repeat(np.arange(points.shape[0]), points.shape[1])
+    is_root = np.zeros(points.shape[:2], bool)
+    is_root[:, 0] = True
+    right = _hanging_side_x(flat, owner, is_root.reshape(-1),
+                            _tuck_ramp(flat, frame)) < frame.centre[0]
     sides = [s for s, has in (("right", low[right].any()), ("left", low[~right].any()))
              if has]
     return ("none",) + (tuple(sides) + ("both",) if len(sides) == 2 else tuple(sides))

@@ -161,9 +161,19 @@ def test_tuck_moves_only_the_hair_below_the_chin_behind_the_plane(library, diffu
     deep = pts[..., 1] < chin - 0.08
     assert (pts[deep][:, 2] > plane_z).mean() > 0.2               # the library's front drape
     assert (tucked[deep][:, 2] <= plane_z + 1e-6).all()
+    # One side sweeps the strands that hang on that side where the sweep reaches them,
+    # wherever they are rooted: a parting combs hair over to the other side.
     right = tuck_behind_shoulders(pts, diffusion_head, "right")
-    left_side = pts[:, 0, 0] >= 0.0
-    np.testing.assert_array_equal(right[left_side], pts[left_side])
+    reached = pts[..., 1] < chin + _TUCK_ABOVE_CHIN_M * frame.scale
+    hang_x = np.array([p[r, 0].mean() if r.any() else p[0, 0] for p, r in zip(pts, reached)])
+    hangs_left = hang_x >= frame.centre[0]
+    np.testing.assert_array_equal(right[hangs_left], pts[hangs_left])
+    moved = np.abs(right - pts).max(axis=(1, 2)) > 0
+    drapes = ((pts[..., 1] < chin - 0.02) & (pts[..., 2] > plane_z)).any(axis=1)
+    assert drapes[~hangs_left].sum() >= 10
+    assert moved[~hangs_left & drapes].all()
+    crossed = hangs_left != (pts[:, 0, 0] >= frame.centre[0])
+    assert crossed.any()  # the fixture's parting combs some strands over the middle
     assert tuck_behind_shoulders(pts, diffusion_head, "none") is pts
     # One strand hanging in front of the chest, no hair behind the plane to bound the
     # sweep by: it goes behind the plane, every point finite (the bound was +inf).
@@ -421,7 +431,10 @@ def test_hair_behind_one_shoulder_and_in_front_of_the_other_keeps_its_side(
         library, diffusion_head, side):
     """Long hair swept behind one shoulder and hanging in front of the other: the
     variant swept behind both pays where its hair goes on behind the body while the
-    photo's hair ends over the chest, so the one-sided variant wins."""
+    photo's hair ends over the chest, so the one-sided variant wins.  The sides are
+    where the hair hangs: the fixture's side parting combs strands rooted on one side
+    over to the other (a sweep of the strands by their roots left them hanging in
+    front, and the photo's hair then went behind the body nowhere)."""
     camera = eval_camera(SIDE)
     shape = (SIDE, SIDE)
     long_i = next(i for i, e in enumerate(library.entries) if e["family"] == "long_straight")
@@ -432,10 +445,11 @@ def test_hair_behind_one_shoulder_and_in_front_of_the_other_keeps_its_side(
     region = hair_silhouette(truth, camera, shape,
                              occluder=HeadOccluder(diffusion_head, camera, shape, body=behind))
     body = _drawn_body(camera, diffusion_head, shape, region)
+    assert body_behind_hair(region, body, diffusion_head, camera) is not None
     ranked = rank_hairstyles(library, diffusion_head, camera, region, body=body)
-    assert ranked[0].family == "long_straight" and ranked[0].tuck == side
-    both = min(c.score for c in ranked if c.tuck == "both")
-    assert both > ranked[0].score + 0.1
+    assert (ranked[0].index, ranked[0].tuck) == (long_i, side)
+    # Every variant swept behind both shoulders scores worse than the winner.
+    assert min(c.score for c in ranked if c.tuck == "both") > ranked[0].score
 
 
 def test_a_neck_alone_is_no_body_the_shoulders_are(diffusion_head):

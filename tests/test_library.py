@@ -15,6 +15,7 @@ from struct2hair.library import (
     build_library,
     generate_hairstyle,
     sample_parameters,
+    stratified_parameters,
 )
 
 N_STRANDS = 160
@@ -208,6 +209,50 @@ def test_params_override_and_validation(head):
         generate_hairstyle("bob", object(), seed=1)
     with pytest.raises(InputError):
         sample_parameters("nope", 0)
+
+
+@pytest.mark.parametrize("family", ["bun", "long_wavy", "shaved"])
+def test_stratified_parameters_put_one_set_in_every_stratum_of_every_range(family):
+    """A Latin hypercube: for every parameter the family draws from a range, the 12
+    sets fall one in each twelfth of that range (independent draws leave some twelfths
+    empty), and every set is a valid hairstyle of the family."""
+    from struct2hair.library import _family_draws
+
+    sets = stratified_parameters(family, 12, seed=31)
+    # The draws every family makes, then the family's own (which may redraw them).
+    ranges = {"length_variation": [0.04, 0.12], "clump": [0.2, 0.5]}
+    ranges.update({name: spec for name, spec in _family_draws()[family].items()
+                   if isinstance(spec, list)})
+    assert len(ranges) >= 4
+    for name, (lo, hi) in ranges.items():
+        strata = sorted(int(12 * (p[name] - lo) / (hi - lo)) for p in sets)
+        assert strata == list(range(12)), name
+    assert stratified_parameters(family, 12, seed=31) == sets  # deterministic
+    assert stratified_parameters(family, 12, seed=32) != sets
+    free = [sample_parameters(family, 31 + j) for j in range(12)]
+    assert any(sorted(int(12 * (p[n] - lo) / (hi - lo)) for p in free) != list(range(12))
+               for n, (lo, hi) in ranges.items())
+
+
+def test_sample_parameters_takes_quantiles_in_draw_order():
+    """The quantiles place the uniform draws in their ranges in the order they are made
+    (the two every family makes, then the family's table's); past them the seed's
+    generator draws; without them nothing changes."""
+    from struct2hair.library import _family_draws
+
+    lo, hi = _family_draws()["side_part"]["length"]
+    p = sample_parameters("side_part", 4, quantiles=[0.0, 0.999999, 0.5])
+    assert p["length_variation"] == pytest.approx(0.04)
+    assert p["clump"] == pytest.approx(0.5, abs=1e-5)
+    assert p["length"] == pytest.approx((lo + hi) / 2)
+    assert sample_parameters("side_part", 4, quantiles=[0.0, 0.999999, 0.5]) == p
+    plain = sample_parameters("side_part", 4)
+    assert plain == sample_parameters("side_part", np.random.default_rng(4))
+    assert plain["length"] != p["length"]
+    with pytest.raises(InputError, match="count"):
+        stratified_parameters("bun", 0, seed=1)
+    with pytest.raises(InputError, match="family"):
+        stratified_parameters("mohawk", 3, seed=1)
 
 
 def test_small_hairstyles_cover_the_scalp(head):

@@ -33,11 +33,17 @@ def small_library(diffusion_head):
 
 
 def test_library_layout_and_seeds(small_library):
+    from struct2hair.library import stratified_parameters
+
     lib = small_library
     assert lib.points.shape == (12, 150, 16, 3)
     assert [e["family"] for e in lib.entries[:6]] == list(FAMILIES)
     seeds = [e["seed"] for e in lib.entries]
     assert len(set(seeds)) == 12
+    # Each family's hairstyles are its stratified parameter sets, in order.
+    for fi, family in enumerate(FAMILIES):
+        design = stratified_parameters(family, 2, seed=RETRIEVAL_SEED_BASE + 1000 * fi)
+        assert [e["params"] for e in lib.entries[fi::6]] == design
     # Disjoint from the evaluation sets (and from the CHS database's small seeds).
     assert all(RETRIEVAL_SEED_BASE <= s < EVAL_SEED_BASE for s in seeds)
 
