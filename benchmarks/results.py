@@ -350,7 +350,7 @@ def run_constants(ctx: Context) -> str:
          "hairstyles per family, parameters stratified (`library.stratified_parameters`, a "
          "Latin hypercube) rather than drawn independently",
          "the tune set (master seed 1), two libraries of each design (seed bases 500,000 and "
-         "600,000); a seed-5 set of buns, ponytails and tied-back cuts",
+         "600,000); seed-5 and seed-6 sets of buns, ponytails and tied-back cuts",
          "not tuned on the reported sets"],
         [f"`scalp.LANDMARK_CAMERA_SLACK` = {scalp.LANDMARK_CAMERA_SLACK} (share of the skull "
          "outline's width it may move before a cut's thickness is taken, landmark camera only)",

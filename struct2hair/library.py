@@ -210,9 +210,12 @@ def stratified_parameters(family: str, count: int, seed: int) -> list[dict]:
     Independent draws leave gaps: 12 bun knots drawn at random between 0 and 8 cm above
     eye height may all sit below 6 cm, and a library holding nothing higher cannot
     match a knot seen above the crown.  Here the uniform draws of the ``count`` sets
-    form a Latin hypercube (McKay et al. 1979): each parameter's range is cut into
+    form a Latin hypercube (McKay et al. 1979): each range drawn from uniformly (the
+    table's plain ranges, a ``sided`` entry's magnitude, a bun's turns) is cut into
     ``count`` equal strata and every stratum holds exactly one of the sets, so the
-    value nearest any point of a range is at most one stratum away.
+    value nearest any point of such a range is at most one stratum away.  The other
+    draws are not stratified: the parting side, a ``one_of`` entry's choice (a fringe
+    cut or none, a wave or none), seeds and counts come from ``seed + j`` as before.
 
     Parameters
     ----------

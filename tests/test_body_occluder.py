@@ -17,6 +17,7 @@ from struct2hair.retrieval import (
     _TUCK_SIDE_BLEND_M,
     BodyOccluder,
     HeadOccluder,
+    _score,
     body_behind_hair,
     body_mask,
     build_retrieval_library,
@@ -448,8 +449,15 @@ def test_hair_behind_one_shoulder_and_in_front_of_the_other_keeps_its_side(
     assert body_behind_hair(region, body, diffusion_head, camera) is not None
     ranked = rank_hairstyles(library, diffusion_head, camera, region, body=body)
     assert (ranked[0].index, ranked[0].tuck) == (long_i, side)
-    # Every variant swept behind both shoulders scores worse than the winner.
+    # Every variant swept behind both shoulders scores worse than the winner; the
+    # hairstyle's own, scored as the fine pass scores (work side 128), by a margin.
     assert min(c.score for c in ranked if c.tuck == "both") > ranked[0].score
+    own = {c.tuck: c.score for c in _score(
+        library, [(long_i, t) for t in ("both", side)], diffusion_head, camera,
+        region > 0, (None, None), 128, 0.5,
+        body=body_behind_hair(region, body, diffusion_head, camera))["candidates"]}
+    assert own[side] == pytest.approx(ranked[0].score)
+    assert own["both"] > own[side] + 0.02
 
 
 def test_a_neck_alone_is_no_body_the_shoulders_are(diffusion_head):
