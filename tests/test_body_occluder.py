@@ -166,7 +166,8 @@ def test_tuck_moves_only_the_hair_below_the_chin_behind_the_plane(library, diffu
     # wherever they are rooted: a parting combs hair over to the other side.
     right = tuck_behind_shoulders(pts, diffusion_head, "right")
     reached = pts[..., 1] < chin + _TUCK_ABOVE_CHIN_M * frame.scale
-    hang_x = np.array([p[r, 0].mean() if r.any() else p[0, 0] for p, r in zip(pts, reached)])
+    hang_x = np.array([p[r, 0].mean() if r.any() else p[0, 0]
+                       for p, r in zip(pts, reached, strict=True)])
     hangs_left = hang_x >= frame.centre[0]
     np.testing.assert_array_equal(right[hangs_left], pts[hangs_left])
     moved = np.abs(right - pts).max(axis=(1, 2)) > 0
