@@ -776,7 +776,8 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
         raise NoHairError("no part of the person lies outside the face: no hair to find")
 
     lab = _lab(img).reshape(h, w, 3)
-    skin_samples = _skin_samples(lab, face, oval, rel_up)
+    skin = _skin_band(oval, rel_up)
+    skin_samples = lab[skin]
     # Hair samples: the crown above the forehead and the temples beside the eyes,
     # both within a head's width of the face (not a neighbour's hair).
     top_seed = candidate & ~oval & (rel_up > 0.5) & (rel_up < 0.95) & (np.abs(rel_side) < 0.7)
@@ -945,7 +946,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
             raise NoHairError(f"{message}; {hidden} px were excluded as headwear, so the hair "
                               "is hidden under it", details={"headwear_px": hidden})
         raise NoHairError(message)
-    return is_hair, headwear & ~is_hair, confident & is_hair, _skin_band(oval, rel_up)
+    return is_hair, headwear & ~is_hair, confident & is_hair, skin
 
 
 #: GrabCut iterations of the refinement (each re-fits both colour mixtures): within the
@@ -1700,10 +1701,6 @@ def _skin_band(oval, rel_up) -> np.ndarray:
     band = core & (rel_up > -0.35) & (rel_up < 0.3)
     return band if band.sum() >= 50 else oval.astype(bool)
 
-
-def _skin_samples(lab, face: _Face, oval, rel_up) -> np.ndarray:
-    """Skin colours: the pixels of :func:`_skin_band`."""
-    return lab[_skin_band(oval, rel_up)]
 
 
 def _clean_hair_mask(mask: np.ndarray, anchor: np.ndarray, face_height: float) -> np.ndarray:

@@ -1008,11 +1008,8 @@ def tuck_behind_shoulders(strands, head, side: str = "both"):
         if arr.ndim != 3 or arr.shape[-1] != 3:
             raise InputError(f"strands must be a Strands or an (n, points, 3) array, got "
                              f"shape {arr.shape}")
-        pts = arr.reshape(-1, 3).copy()
-        owner = np.repeat(np.arange(arr.shape[0]), arr.shape[1])
-        is_root = np.zeros(arr.shape[:2], bool)
-        is_root[:, 0] = True
-        is_root = is_root.reshape(-1)
+        pts, owner, is_root = _flat_strands(arr)
+        pts = pts.copy()
     frame = _Frame(head)
     centre_x = float(frame.centre[0])
     plane_z = float(frame.body_centre[2])
@@ -1062,6 +1059,15 @@ def _rear_profile(pts: np.ndarray, plane_z: float, scale: float) -> np.ndarray:
     return rear[k]
 
 
+def _flat_strands(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An (n_strands, n_points, 3) array's points (N, 3), each point's strand (N,) and
+    whether it is a root (N,), as :class:`Strands` stores them."""
+    n, m = points.shape[:2]
+    is_root = np.zeros((n, m), bool)
+    is_root[:, 0] = True
+    return points.reshape(-1, 3), np.repeat(np.arange(n), m), is_root.reshape(-1)
+
+
 def _hanging_side_x(pts: np.ndarray, owner: np.ndarray, is_root: np.ndarray,
                     ramp: np.ndarray) -> np.ndarray:
     """Per strand, the head-frame ``x`` (metres) of the side its hair hangs on: the mean
@@ -1104,12 +1110,8 @@ def _tucks(points: np.ndarray, head) -> tuple[str, ...]:
     start = float(frame.chin[1])
     low = (points[:, 1:, 1] < start) & (points[:, 1:, 2] > frame.body_centre[2])
     # The side a strand hangs on, as tuck_behind_shoulders sweeps it.
-    flat = points.reshape(-1, 3)
-    owner = np.repeat(np.arange(points.shape[0]), points.shape[1])
-    is_root = np.zeros(points.shape[:2], bool)
-    is_root[:, 0] = True
-    right = _hanging_side_x(flat, owner, is_root.reshape(-1),
-                            _tuck_ramp(flat, frame)) < frame.centre[0]
+    flat, owner, is_root = _flat_strands(points)
+    right = _hanging_side_x(flat, owner, is_root, _tuck_ramp(flat, frame)) < frame.centre[0]
     sides = [s for s, has in (("right", low[right].any()), ("left", low[~right].any()))
              if has]
     return ("none",) + (tuple(sides) + ("both",) if len(sides) == 2 else tuple(sides))
