@@ -358,14 +358,17 @@ def run_constants(ctx: Context) -> str:
          "receding and bald_sides families (34 cases: every one gets the kind the true camera "
          "gives; 3 % brought short_straight crops to the buzz threshold)",
          "not tuned on the reported sets"],
-        [f"`pipeline.GATHERED_THINNING` = {pipeline.GATHERED_THINNING}; `scalp._DENSE_TOP` = "
+        [f"`pipeline.GATHERED_CONVERGENCE` = {pipeline.GATHERED_CONVERGENCE}; `scalp._DENSE_TOP` = "
          f"{scalp._DENSE_TOP}, `_MIN_HAIRLINE_SHARE` = {scalp._MIN_HAIRLINE_SHARE} (a sleek "
-         "cap that thins towards its hairline is gathered to a knot); `_FOREHEAD_HALF_WIDTH`, "
-         "`_SKIN_ROWS`, `_MIN_HAIR_SKIN_DISTANCE` set by hand",
-         "the tune set (master seed 1) and a seed-3 set of bun, shaved, buzz and tied-back "
-         "renders (buns 0.46-0.59, every other family 0.64 and more)",
+         "cap whose strands lie that many times denser over the top than at its hairline is "
+         "gathered to a knot); `_FOREHEAD_HALF_WIDTH`, `_SKIN_ROWS`, "
+         "`_MIN_HAIR_SKIN_DISTANCE` set by hand",
+         "the tune set (master seed 1) and sets of bun, tied-back, ponytail, shaved and buzz "
+         "renders of master seeds 5-8 at 3,500-8,000 strands, given trimap (gathered caps "
+         "with no knot on the outline 3.2-7.2, clipper cuts 1.8-3.0), checked on the "
+         "automatic region of the same renders",
          "not tuned on the reported sets; no real photo of a bun or a buzz cut was available "
-         "to check it (all real portraits here score as before)"],
+         "to check it"],
         ["hair region: fringe over the face (step 3b, face-feature margin 0.03 face heights) "
          "and hair ends kept by the cut (step 4), both off under headwear",
          "the synthetic region set, the 2 HairNet masks, the HairStep photos and the package "

@@ -44,7 +44,7 @@ from .scalp import (
     BUZZ_LENGTH_M,
     LANDMARK_CAMERA_SLACK,
     assess_scalp,
-    hairline_thinning,
+    hairline_convergence,
     short_hair_strands,
 )
 from .strands import Strands
@@ -119,15 +119,16 @@ SHORT_HAIR_ORIENTATION_WEIGHT = 0.0
 #: a tail the photo shows: the prior against hidden hair is off.  Crops of even thickness
 #: stay within about 5 mm of their median thickness.
 KNOT_PROTRUSION_M = 0.010
-#: Hair within the buzz thickness whose coverage at the front hairline is less than this
-#: share of its coverage over the top (:func:`~struct2hair.scalp.hairline_thinning`) is
-#: hair gathered to a tie behind the head, combed flat and converging on its way up, not
-#: a clipper cut: the prior against hidden hair is off as for a knot seen.  Tuned on the
-#: tuning set (master seed 1) and a seed-3 set of buns, clipper cuts, buzz cuts and
-#: ties, with the given camera: the gathered families (bun, ponytail, tied_back)
-#: measured 0.46-0.59, every other family 0.64 or more (clipper cuts 0.64-0.74, buzz
-#: cuts 0.73-0.83); a tight margin, and no real photo of either was there to check it.
-GATHERED_THINNING = 0.6
+#: Hair within the buzz thickness whose strands lie this many times denser over the top
+#: than at the front hairline (:func:`~struct2hair.scalp.hairline_convergence`) is hair
+#: gathered to a tie behind the head, combed flat and converging on its way up, not a
+#: clipper cut: the prior against hidden hair is off as for a knot seen.  Set on renders
+#: of the tuning set (master seed 1, 6,000-strand truths) and of buns, ties, clipper cuts
+#: and buzz cuts of master seeds 5-8 at 3,500, 4,500, 6,000 and 8,000 strands, given
+#: trimap and camera: hair drawn to a tie with no knot on the outline measured 3.2-7.2,
+#: clipper cuts 1.8-3.0 (a tight margin; buzz cuts 1.5-3.7, but with the prior off their
+#: flow still retrieves a crop); no real photo of either was there to check it.
+GATHERED_CONVERGENCE = 3.1
 
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
@@ -524,20 +525,22 @@ class Pipeline:
         # tie hidden behind the head from a crop, so near-ties go to the hairstyle with
         # less hair the photo cannot see beyond the thickness it shows at the outline.
         # Where the outline shows a knot or a tail standing off beside or above the head,
-        # or a sleek cap thins towards its hairline as hair drawn to a tie does, the hair
-        # gathered behind it is what the photo shows: no prior against it.
+        # or a sleek cap's strands converge from its hairline as hair drawn to a tie's do,
+        # the hair gathered behind it is what the photo shows: no prior against it.
         retrieve_short = (scalp["kind"] != "hair" and opts.method == "fitted"
                           and region is not None)
         knot_seen = scalp["protrusion_m"] >= KNOT_PROTRUSION_M
-        scalp["hairline_thinning"] = None
+        scalp["hairline_convergence"] = None
         if retrieve_short and scalp["kind"] == "buzz" and not knot_seen:
             # A sleek cap: a clipper cut, or hair combed flat to a knot the front hides;
-            # the hair thinning towards the hairline as it converges tells the knot.  The
+            # the strands converging from the hairline to the top tell the knot.  The
             # head's own landmarks through the camera, as the ranking uses them (and as
-            # GATHERED_THINNING was measured), whether the camera was given or fitted.
-            thinning = hairline_thinning(image, region.mask, cam.project(self.head.landmarks))
-            scalp["hairline_thinning"] = None if thinning is None else round(thinning, 3)
-            knot_seen = thinning is not None and thinning < GATHERED_THINNING
+            # GATHERED_CONVERGENCE was measured), whether the camera was given or fitted.
+            convergence = hairline_convergence(image, region.mask,
+                                               cam.project(self.head.landmarks))
+            scalp["hairline_convergence"] = (None if convergence is None
+                                             else round(convergence, 3))
+            knot_seen = convergence is not None and convergence >= GATHERED_CONVERGENCE
         hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT if retrieve_short and not knot_seen else 0.0
         hidden_layer_m = float(scalp["extent_m"])
         # Where the prior against hidden hair decides between caps, a buzz cut's flow

@@ -38,7 +38,7 @@ from .masks import as_mask
 from .strands import Strands
 
 __all__ = ["BUZZ_EXTENT_M", "BUZZ_LENGTH_M", "BALD_CROWN_COVERAGE", "LANDMARK_CAMERA_SLACK",
-           "assess_scalp", "hairline_thinning", "short_hair_strands"]
+           "assess_scalp", "hairline_convergence", "short_hair_strands"]
 
 #: Hair within this distance (metres) of the skull outline is a buzz cut or a crop.
 BUZZ_EXTENT_M = 0.015
@@ -232,15 +232,15 @@ def _thickness_bump(outside: np.ndarray, dist: np.ndarray, skull: np.ndarray) ->
 
 
 #: Half-width (eye spans, outer eye corners) of the columns over the forehead in which
-#: :func:`hairline_thinning` compares the hair's coverage (set by hand: the forehead's
+#: :func:`hairline_convergence` compares the hair's coverage (set by hand: the forehead's
 #: width between the temples).
 _FOREHEAD_HALF_WIDTH = 0.6
-#: The forehead skin sample of :func:`hairline_thinning`: rows from this far to that far
-#: above the brows (eye spans), over the same columns at half their width (set by hand:
-#: forehead skin below any hairline).
+#: The forehead skin sample of :func:`hairline_convergence`: rows from this far to that
+#: far above the brows (eye spans), over the same columns at half their width (set by
+#: hand: forehead skin below any hairline).
 _SKIN_ROWS = (0.35, 0.2)
 #: Hair and skin colours closer than this (CIELAB distance, 8-bit Lab units) cannot be
-#: told apart pixel by pixel: :func:`hairline_thinning` says nothing (set by hand).
+#: told apart pixel by pixel: :func:`hairline_convergence` says nothing (set by hand).
 _MIN_HAIR_SKIN_DISTANCE = 20.0
 #: Hair drawn to a tie lies side by side over the top of the head: a top third less
 #: covered than this is a cap too sparse to read (on the tuning set and a seed-3 set
@@ -252,47 +252,18 @@ _DENSE_TOP = 0.85
 _MIN_HAIRLINE_SHARE = 0.3
 
 
-def hairline_thinning(image, hair_mask, landmarks_uv) -> float | None:
-    """How much thinner the hair covers the scalp at the front hairline than at the top.
+def _strand_density(covered_share: float, n_pixels: int) -> float:
+    """Strand density (strand widths per unit length, up to a common factor) that covers
+    ``covered_share`` of the scalp: a Boolean model of strands laid down at random covers
+    ``c = 1 - exp(-density * width)``, so the density is ``-ln(1 - c)`` (Hall 1988, ch. 3).
+    A share covered in full says only that the gaps are under a pixel: the uncovered share
+    is taken as at least half a pixel of the ``n_pixels`` it was counted on."""
+    return -float(np.log(max(1.0 - covered_share, 0.5 / max(n_pixels, 1))))
 
-    Over the forehead (the columns within :data:`_FOREHEAD_HALF_WIDTH` eye spans of the
-    brows' centre) the hair region's rows are cut in thirds; in each third a region
-    pixel counts as covered when its colour lies nearer the hair's (the median of the
-    top third) than the forehead skin's (CIELAB).  Hair gathered to a tie behind the
-    head runs from every root towards the tie, so the strands converge as they go up:
-    at the hairline each covers only its own root's line and the skin shows between
-    them, while over the top they lie side by side.  A crop or a clipper cut keeps each
-    strand near its root, so its coverage stays nearly even.
 
-    Parameters
-    ----------
-    image : ndarray (H, W, 3) uint8
-        The portrait (RGB).
-    hair_mask : array_like (H, W)
-        The hair region.
-    landmarks_uv : ndarray (68, 2)
-        The face's landmarks in the image (pixels).
-
-    Returns
-    -------
-    float or None
-        Covered share of the lowest third over that of the top third (about 1: even;
-        lower: thinner at the hairline); None when the region does not reach over the forehead,
-        the hair's colour cannot be told from the skin's there, the top is too sparsely
-        covered to read (:data:`_DENSE_TOP`) or the lowest third is mostly skin (a region
-        spilled over the forehead, :data:`_MIN_HAIRLINE_SHARE`).
-
-    Raises
-    ------
-    InputError
-        An image that is not 8-bit RGB of the mask's size, or landmarks that are not 68
-        finite points (:func:`~struct2hair.landmarks.check_landmarks_uv`).
-
-    References
-    ----------
-    Thesis §5.1 (the landmarks); the ``tied_back``/``bun`` families of
-    :mod:`struct2hair.library` (strands drawn to a tie point behind the head).
-    """
+def _hairline_shares(image, hair_mask, landmarks_uv):
+    """Covered share and pixel count of the hair region's top, middle and lowest third over
+    the forehead (see :func:`hairline_convergence`), or None where they cannot be read."""
     from .landmarks import check_landmarks_uv
 
     hair = as_mask(hair_mask, what="the hair mask")
@@ -301,7 +272,7 @@ def hairline_thinning(image, hair_mask, landmarks_uv) -> float | None:
         raise InputError(f"the image of shape {img.shape} does not fit the hair mask "
                          f"{hair.shape}")
     if img.dtype != np.uint8:
-        raise InputError(f"hairline_thinning needs an 8-bit RGB image, got {img.dtype}")
+        raise InputError(f"hairline_convergence needs an 8-bit RGB image, got {img.dtype}")
     lm, ocular = check_landmarks_uv(landmarks_uv)
     brow = lm[17:27].mean(axis=0)
     h, w = hair.shape
@@ -330,11 +301,76 @@ def hairline_thinning(image, hair_mask, landmarks_uv) -> float | None:
         return None
     covered = (np.linalg.norm(lab - hair_colour, axis=2)
                < np.linalg.norm(lab - skin, axis=2)) & band
-    share = [covered[a:b].sum() / max(band[a:b].sum(), 1)
-             for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
-    if share[0] < _DENSE_TOP or share[2] < _MIN_HAIRLINE_SHARE:
+    thirds = list(zip(cuts[:-1], cuts[1:], strict=True))
+    counts = [int(band[a:b].sum()) for a, b in thirds]
+    shares = [float(covered[a:b].sum()) / max(n, 1)
+              for (a, b), n in zip(thirds, counts, strict=True)]
+    return shares, counts
+
+
+def hairline_convergence(image, hair_mask, landmarks_uv) -> float | None:
+    """How many times denser the strands lie over the top of the head than at the front
+    hairline.
+
+    Over the forehead (the columns within :data:`_FOREHEAD_HALF_WIDTH` eye spans of the
+    brows' centre) the hair region's rows are cut in thirds; in each third a region
+    pixel counts as covered when its colour lies nearer the hair's (the median of the
+    top third) than the forehead skin's (CIELAB).  Strands laid side by side at random
+    cover a share ``c = 1 - exp(-density * width)`` of the scalp, so each third's strand
+    density is ``-ln(1 - c)`` (:func:`_strand_density`), and their ratio does not depend
+    on how many strands there are, which the ratio of the covered shares does (a
+    3,500-strand clipper cut thins towards its hairline as much as an 8,000-strand bun).
+    Hair gathered to a tie behind the head runs from every root towards the tie, so the
+    strands converge as they go up: at the hairline each covers only its own root's line
+    and the skin shows between them, while over the top they lie side by side.  A crop
+    or a clipper cut keeps each strand near its root; its ratio is the foreshortening of
+    the top seen from the front alone (renders of 3,500 to 8,000 strands: clipper cuts
+    1.8-3.0, buzz cuts 1.5-3.7, hair drawn to a tie 3.2-7.2).
+
+    Parameters
+    ----------
+    image : ndarray (H, W, 3) uint8
+        The portrait (RGB).
+    hair_mask : array_like (H, W)
+        The hair region.
+    landmarks_uv : ndarray (68, 2)
+        The face's landmarks in the image (pixels).
+
+    Returns
+    -------
+    float or None
+        Strand density of the top third over that of the lowest third (about 1 to 3:
+        hair that stays near its roots; more: converging towards the top); None when the
+        region does not reach over the forehead, the hair's colour cannot be told from
+        the skin's there, the top is too sparsely covered to read (:data:`_DENSE_TOP`)
+        or the lowest third is mostly skin (a region spilled over the forehead,
+        :data:`_MIN_HAIRLINE_SHARE`).
+
+    Raises
+    ------
+    InputError
+        An image that is not 8-bit RGB of the mask's size, or landmarks that are not 68
+        finite points (:func:`~struct2hair.landmarks.check_landmarks_uv`).
+
+    References
+    ----------
+    Thesis §5.1 (the landmarks); the ``tied_back``/``bun`` families of
+    :mod:`struct2hair.library` (strands drawn to a tie point behind the head); Hall 1988
+    (coverage by a Boolean model).
+
+    Examples
+    --------
+    >>> from struct2hair.scalp import _strand_density
+    >>> round(_strand_density(0.95, 1000) / _strand_density(0.6, 1000), 2)
+    3.27
+    """
+    found = _hairline_shares(image, hair_mask, landmarks_uv)
+    if found is None:
         return None
-    return float(share[2] / share[0])
+    shares, counts = found
+    if shares[0] < _DENSE_TOP or shares[2] < _MIN_HAIRLINE_SHARE:
+        return None
+    return _strand_density(shares[0], counts[0]) / _strand_density(shares[2], counts[2])
 
 
 def short_hair_strands(head, camera, hair_mask, *, kind: str, n_strands: int,

@@ -621,7 +621,7 @@ def test_a_bun_whose_knot_the_outline_shows_keeps_it(diffusion_head):
         found[yaw] = pipe.run(image, trimap=trimap_from_mask(region), camera=camera)
     front, turned = found[0.0], found[-12.0]
     assert front.hsd.meta["scalp"]["protrusion_m"] < KNOT_PROTRUSION_M
-    assert front.hsd.meta["scalp"]["hairline_thinning"] is None
+    assert front.hsd.meta["scalp"]["hairline_convergence"] is None
     assert front.hsd.meta["hidden_prior"]["weight"] == SHORT_HAIR_HIDDEN_WEIGHT
     assert front.fitted.candidates[0]["family"] != "bun"
     assert turned.hsd.meta["scalp"]["protrusion_m"] >= KNOT_PROTRUSION_M
@@ -657,32 +657,33 @@ def sleek_caps():
                   "shaved": (shaved, *_front_render(head, shaved))}
 
 
-def test_hair_drawn_to_a_tie_thins_towards_the_hairline(sleek_caps):
+def test_hair_drawn_to_a_tie_converges_from_the_hairline(sleek_caps):
     """Hair combed flat to a knot behind the head converges on its way up, so the skin
-    shows between its strands at the hairline; a clipper cut covers its scalp evenly."""
-    from struct2hair.pipeline import GATHERED_THINNING
-    from struct2hair.scalp import hairline_thinning
+    shows between its strands at the hairline and not over the top; a clipper cut
+    covers its scalp as evenly as the top's foreshortening lets it."""
+    from struct2hair.pipeline import GATHERED_CONVERGENCE
+    from struct2hair.scalp import hairline_convergence
 
     head, cases = sleek_caps
     found = {}
     for name, (_, image, region, camera) in cases.items():
-        found[name] = hairline_thinning(image, region, camera.project(head.landmarks))
-    assert found["bun"] < GATHERED_THINNING < found["shaved"] <= 1.0
+        found[name] = hairline_convergence(image, region, camera.project(head.landmarks))
+    assert 1.0 <= found["shaved"] < GATHERED_CONVERGENCE < found["bun"]
     # Hair the colour of the forehead cannot be told from it: no evidence either way.
     _, image, region, camera = cases["bun"]
     lm = camera.project(head.landmarks)
     flat = np.empty_like(image)
     flat[:] = image[int(lm[27, 1]), int(lm[27, 0])]  # the skin between the eyes
-    assert hairline_thinning(flat, region, lm) is None
+    assert hairline_convergence(flat, region, lm) is None
     with pytest.raises(InputError):
-        hairline_thinning(image[:100], region, lm)
+        hairline_convergence(image[:100], region, lm)
 
 
 def test_a_sleek_bun_seen_from_the_front_keeps_its_knot(sleek_caps):
     """A bun seen from the front is a cap within the buzz thickness, its knot hidden;
-    its hairline thins as hair drawn to a tie does, so the prior against hidden hair is
-    off and the bun is retrieved with its coiled length, while a clipper cut of the same
-    thickness keeps the prior and retrieves no knot."""
+    its strands converge from the hairline as hair drawn to a tie does, so the prior
+    against hidden hair is off and the bun is retrieved with its coiled length, while a
+    clipper cut of the same thickness keeps the prior and retrieves no knot."""
     from struct2hair.eval_set import trimap_from_mask
     from struct2hair.retrieval import build_retrieval_library
 
@@ -736,11 +737,10 @@ def test_buzz_strands_leave_no_bald_stripe_round_the_head(diffusion_head):
 
 def test_sleek_caps_through_the_automatic_region(sleek_caps):
     """What a user gets (no trimap, camera from the landmarks): the automatic region of
-    the sleek bun still thins towards its hairline, so the prior against hidden hair is
-    off and the bun is retrieved; the clipper cut keeps the prior and gets no knot.  (A
-    closing of the region before the hairline is read, tried to put back the skin the
-    matte cuts out between a bun's strands, brought clipper cuts under the threshold.)"""
-    from struct2hair.pipeline import GATHERED_THINNING
+    the sleek bun's strands still converge from its hairline, so the prior against
+    hidden hair is off and the bun is retrieved; the clipper cut keeps the prior and
+    gets no knot."""
+    from struct2hair.pipeline import GATHERED_CONVERGENCE
     from struct2hair.retrieval import build_retrieval_library
 
     head, cases = sleek_caps
@@ -752,9 +752,9 @@ def test_sleek_caps_through_the_automatic_region(sleek_caps):
     bun, shaved = results["bun"], results["shaved"]
     assert bun.region.source == "auto"
     assert bun.hsd.meta["scalp"]["kind"] == shaved.hsd.meta["scalp"]["kind"] == "buzz"
-    assert bun.hsd.meta["scalp"]["hairline_thinning"] < GATHERED_THINNING
+    assert bun.hsd.meta["scalp"]["hairline_convergence"] >= GATHERED_CONVERGENCE
     assert bun.hsd.meta["hidden_prior"]["weight"] == 0.0
     assert bun.fitted.candidates[0]["family"] == "bun"
-    assert shaved.hsd.meta["scalp"]["hairline_thinning"] > GATHERED_THINNING
+    assert shaved.hsd.meta["scalp"]["hairline_convergence"] < GATHERED_CONVERGENCE
     assert shaved.hsd.meta["hidden_prior"]["weight"] == 1.0
     assert "bun" not in {c["family"] for c in shaved.fitted.candidates}
