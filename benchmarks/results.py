@@ -398,6 +398,15 @@ def run_constants(ctx: Context) -> str:
          "short-hair families of master seeds 3-5 and the tests' drawn hats",
          "the masked/ photos were scored once at the end (unchanged to 3 decimals by the "
          "clothes rule); nothing was changed after that run"],
+        [f"hair region, temples thinned over skin: `_THINNED_OFF_LINE` = "
+         f"{hair_region._THINNED_OFF_LINE} (CIELAB distance of the temples from the line "
+         "between the skin's and the crown's colours under which a large colour step is no "
+         "sign of a hat: the texture decides)",
+         "the tune set's sleek caps (buns, ponytails, tied-backs: 2.0-3.6; one had been "
+         "no_hair) against the tests' drawn hats (12.5, 37) and grace_hopper's cap (8.5)",
+         "not tuned on the reported sets; the real-mask and synthetic region benchmarks, "
+         "the HairStep photos and the package samples give the same regions as without it "
+         "(checked)"],
         [f"hair region, a blurred head behind: `_FAR_HEAD` = {hair_region._FAR_HEAD}, "
          f"`_FAR_ABOVE` = {hair_region._FAR_ABOVE}, `_FAR_AREA` = {hair_region._FAR_AREA}, "
          f"`_FAR_HAIR_SPREAD` = {hair_region._FAR_HAIR_SPREAD}",

@@ -812,7 +812,8 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
         temples = [seed_hair & side_seed]
         if (temples[0] & unlike_skin).sum() >= 50:
             temples.append(temples[0] & unlike_skin)
-        hat = _headwear_seed(img, lab, seed_hair & top_seed, temples, fh)
+        hat = _headwear_seed(img, lab, seed_hair & top_seed, temples, fh,
+                             skin=np.median(skin_samples, axis=0))
         if hat is not None:
             # A "hat" with the colour of the face's skin is a bare crown (a shaved or
             # bald head lit from above): its seeds go, but it is not headwear.
@@ -1088,7 +1089,29 @@ _HEADWEAR_DE_TEXTURE = 25.0
 _HEADWEAR_COHERENCE = 0.55
 
 
-def _headwear_seed(img, lab, top, side, face_height):
+#: Temples within this CIELAB distance (CIE76) of the line from the face's skin colour to
+#: the crown's, between the two, are the crown's hair thinned over skin (hair combed
+#: sleek to a tie leaves the temples a few strands over skin): the tune set's sleek caps
+#: of buns, ponytails and tied-backs 2.0-3.6 (at 0.0-0.4 of the way from the skin to the
+#: crown; colour steps 32-48 ΔE, one over _HEADWEAR_DE, which had made the whole crown a
+#: hat and the portrait no_hair); the tests' drawn hats 12.5 and 37, grace_hopper's cap
+#: 8.5 (where the texture would decide all the same).
+_THINNED_OFF_LINE = 5.0
+
+
+def _thinned_over_skin(temples, crown, skin) -> bool:
+    """Whether the temples' colour lies on the way from the skin's to the crown's (CIE
+    units): hair of the crown's colour seen thin over skin, whose pixels mix the two."""
+    seg = np.asarray(crown, np.float64) - skin
+    span = float(np.dot(seg, seg))
+    if span < 1e-9:
+        return False
+    along = float(np.dot(temples - skin, seg)) / span
+    off = float(np.linalg.norm(temples - (skin + along * seg)))
+    return -0.25 <= along <= 1.0 and off <= _THINNED_OFF_LINE
+
+
+def _headwear_seed(img, lab, top, side, face_height, skin=None):
     """The crown's seed pixels when they are a hat, not hair; else None.
 
     A hat, cap or hood sits on the crown where the hair seeds are sampled: its colour
@@ -1099,7 +1122,10 @@ def _headwear_seed(img, lab, top, side, face_height):
     Where the colour leaves a doubt, a crown whose own median structure-tensor
     coherence (:func:`_coherence`) reaches :data:`_TEXTURE_FLOOR` shows strands and is
     hair; else it is a hat when its eq. 4.15 confidence is under
-    :data:`_HEADWEAR_COHERENCE` times the temples'.
+    :data:`_HEADWEAR_COHERENCE` times the temples'.  ``skin`` (the face's median colour,
+    OpenCV 8-bit CIELAB): temples whose colour lies between it and the crown's
+    (:func:`_thinned_over_skin`) are the crown's hair seen thin over skin, so however far
+    their colour is from the crown's, only the texture tells a hat.
     """
     sides = [m for m in (side if isinstance(side, list) else [side]) if m.sum() >= 50]
     if top.sum() < 50 or not sides:
@@ -1108,7 +1134,9 @@ def _headwear_seed(img, lab, top, side, face_height):
     diffs = [float(np.linalg.norm(crown - np.median(_lab_units(lab[m]), axis=0)))
              for m in sides]
     de, side = min(zip(diffs, sides, strict=True), key=lambda pair: pair[0])
-    if de > _HEADWEAR_DE:
+    thinned = skin is not None and _thinned_over_skin(
+        np.median(_lab_units(lab[side]), axis=0), crown, _lab_units(np.asarray(skin)))
+    if de > _HEADWEAR_DE and not thinned:
         return top
     if de <= _HEADWEAR_DE_TEXTURE:
         return None  # the texture is only asked when the colour leaves a doubt

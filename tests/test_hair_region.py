@@ -326,6 +326,42 @@ def test_short_red_hair_is_not_headwear():
     assert iou(region.mask, truth) > 0.85  # measured 0.95
 
 
+def test_a_sleek_cap_with_skin_between_its_temple_strands_is_not_headwear():
+    """Hair combed sleek to a ponytail leaves the temples a few strands over skin, so the
+    temples' seeds have nearly the skin's colour and differ from the dense crown by more
+    than a hat's colour step (47.9 here, over _HEADWEAR_DE): the whole crown was taken for
+    a hat and the portrait for ``no_hair``.  Temples on the way from the skin's colour to
+    the crown's leave the decision to the texture, which shows strands."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+
+    head = standard_head()
+    # One case of the tuning set (master seed 1, case_016), rendered as make_eval_set does.
+    strands, _ = generate_hairstyle("ponytail", head, seed=910016, n_strands=6000)
+    camera = eval_camera(512, yaw_deg=10.656809228612104, pitch_deg=3.6128349617766844)
+    image = render_strands(strands, camera.P, 512, head=head, seed=910016, face_features=True,
+                           background=np.array([221, 224, 176], np.uint8))
+    truth = hair_region_mask(render_ground_truth(strands, camera.P, 512, head=head).mask)
+    region = hair_region(image)
+    assert not region.headwear.any()
+    assert iou(region.mask, truth) > 0.75  # measured 0.84
+
+
+def test_temples_thinned_over_skin_lie_between_the_skin_and_the_crown():
+    from struct2hair.hair_region import _thinned_over_skin
+
+    skin, crown = np.array([70.0, 15.0, 20.0]), np.array([25.0, 8.0, 12.0])
+    assert _thinned_over_skin(skin + 0.3 * (crown - skin), crown, skin)
+    assert _thinned_over_skin(skin + np.array([0.5, 1.0, -1.0]), crown, skin)  # skin alone
+    # Another colour (a navy cap's crown over grey hair): off the line.
+    assert not _thinned_over_skin(np.array([60.0, -10.0, -25.0]), crown, skin)
+    # Darker than the crown itself is not the crown's hair thinned over skin.
+    assert not _thinned_over_skin(skin + 1.6 * (crown - skin), crown, skin)
+    assert not _thinned_over_skin(skin, skin, skin)
+
+
 def test_thin_locks_keep_a_core_of_sure_hair():
     from struct2hair.hair_region import _thin_core
 
