@@ -365,8 +365,10 @@ def run_constants(ctx: Context) -> str:
          "`_MIN_HAIR_SKIN_DISTANCE` set by hand",
          "the tune set (master seed 1) and sets of bun, tied-back, ponytail, shaved and buzz "
          "renders of master seeds 5-8 at 3,500-8,000 strands, given trimap (gathered caps "
-         "with no knot on the outline 3.2-7.2, clipper cuts 1.8-3.0), checked on the "
-         "automatic region of the same renders",
+         "with no knot on the outline 3.2-6.2, clipper cuts 1.8-3.0, buzz cuts 1.5-2.3), "
+         "checked on the automatic region of the same renders; the floor "
+         f"`scalp._MIN_UNCOVERED` = {scalp._MIN_UNCOVERED} set on principle (a fully "
+         "covered top), moving no decision there or on the reported sets",
          "not tuned on the reported sets; no real photo of a bun or a buzz cut was available "
          "to check it"],
         ["hair region: fringe over the face (step 3b, face-feature margin 0.03 face heights) "

@@ -1090,25 +1090,31 @@ _HEADWEAR_COHERENCE = 0.55
 
 
 #: Temples within this CIELAB distance (CIE76) of the line from the face's skin colour to
-#: the crown's, between the two, are the crown's hair thinned over skin (hair combed
-#: sleek to a tie leaves the temples a few strands over skin): the tune set's sleek caps
-#: of buns, ponytails and tied-backs 2.0-3.6 (at 0.0-0.4 of the way from the skin to the
-#: crown; colour steps 32-48 ΔE, one over _HEADWEAR_DE, which had made the whole crown a
-#: hat and the portrait no_hair); the tests' drawn hats 12.5 and 37, grace_hopper's cap
-#: 8.5 (where the texture would decide all the same).
+#: the crown's, and within :data:`_THINNED_ALONG` of the way along it, are the crown's
+#: hair thinned over skin (hair combed sleek to a tie leaves the temples a few strands
+#: over skin): the tune set's sleek caps of buns, ponytails and tied-backs 2.0-3.6 (at
+#: -0.02 to 0.4 of the way from the skin to the crown; colour steps 32-48 ΔE, one over
+#: _HEADWEAR_DE, which had made the whole crown a hat and the portrait no_hair); the
+#: tests' drawn hats 12.5 and 37, grace_hopper's cap 8.5 (where the texture would decide
+#: all the same).
 _THINNED_OFF_LINE = 5.0
+#: How far along the line from the skin's colour (0) to the crown's (1) such temples may
+#: lie: a little lighter than the face's median skin (temples in the light, -0.25) up to
+#: the crown's own colour.
+_THINNED_ALONG = (-0.25, 1.0)
 
 
 def _thinned_over_skin(temples, crown, skin) -> bool:
     """Whether the temples' colour lies on the way from the skin's to the crown's (CIE
     units): hair of the crown's colour seen thin over skin, whose pixels mix the two."""
-    seg = np.asarray(crown, np.float64) - skin
+    temples, crown, skin = (np.asarray(c, np.float64) for c in (temples, crown, skin))
+    seg = crown - skin
     span = float(np.dot(seg, seg))
     if span < 1e-9:
         return False
     along = float(np.dot(temples - skin, seg)) / span
     off = float(np.linalg.norm(temples - (skin + along * seg)))
-    return -0.25 <= along <= 1.0 and off <= _THINNED_OFF_LINE
+    return _THINNED_ALONG[0] <= along <= _THINNED_ALONG[1] and off <= _THINNED_OFF_LINE
 
 
 def _headwear_seed(img, lab, top, side, face_height, skin=None):
@@ -1131,12 +1137,12 @@ def _headwear_seed(img, lab, top, side, face_height, skin=None):
     if top.sum() < 50 or not sides:
         return None
     crown = np.median(_lab_units(lab[top]), axis=0)
-    diffs = [float(np.linalg.norm(crown - np.median(_lab_units(lab[m]), axis=0)))
-             for m in sides]
-    de, side = min(zip(diffs, sides, strict=True), key=lambda pair: pair[0])
-    thinned = skin is not None and _thinned_over_skin(
-        np.median(_lab_units(lab[side]), axis=0), crown, _lab_units(np.asarray(skin)))
-    if de > _HEADWEAR_DE and not thinned:
+    colours = [np.median(_lab_units(lab[m]), axis=0) for m in sides]
+    de, side, temples = min(((float(np.linalg.norm(crown - c)), m, c)
+                             for m, c in zip(sides, colours, strict=True)),
+                            key=lambda found: found[0])
+    if de > _HEADWEAR_DE and not (skin is not None and _thinned_over_skin(
+            temples, crown, _lab_units(np.asarray(skin)))):
         return top
     if de <= _HEADWEAR_DE_TEXTURE:
         return None  # the texture is only asked when the colour leaves a doubt

@@ -125,9 +125,11 @@ KNOT_PROTRUSION_M = 0.010
 #: clipper cut: the prior against hidden hair is off as for a knot seen.  Set on renders
 #: of the tuning set (master seed 1, 6,000-strand truths) and of buns, ties, clipper cuts
 #: and buzz cuts of master seeds 5-8 at 3,500, 4,500, 6,000 and 8,000 strands, given
-#: trimap and camera: hair drawn to a tie with no knot on the outline measured 3.2-7.2,
-#: clipper cuts 1.8-3.0 (a tight margin; buzz cuts 1.5-3.7, but with the prior off their
-#: flow still retrieves a crop); no real photo of either was there to check it.
+#: trimap and camera: hair drawn to a tie with no knot on the outline measured 3.2-6.2,
+#: clipper cuts 1.8-3.0 (a tight margin), buzz cuts 1.5-2.3; on the automatic region of
+#: the same renders every clipper cut but one 3,500-strand render (3.3, still retrieved
+#: as a clipper cut with the prior off) stays under it; no real photo of either was there
+#: to check it.
 GATHERED_CONVERGENCE = 3.1
 
 

@@ -252,18 +252,27 @@ _DENSE_TOP = 0.85
 _MIN_HAIRLINE_SHARE = 0.3
 
 
-def _strand_density(covered_share: float, n_pixels: int) -> float:
+#: The least uncovered share :func:`_strand_density` reads: the colour test tells the
+#: covered share to about a percent (highlights and shading pass for skin or hair), and a
+#: floor of half a pixel instead made a fully covered top's density grow with its pixel
+#: count, so that any cap covered in full over the top read as converging unless its
+#: hairline was covered above 0.9 (a solid buzz cut, common in photos); at this floor a
+#: fully covered top reads as converging only with a hairline covered at most 0.77.  No
+#: decision on the tuning renders moved (their covered tops are 0.90-1.0).
+_MIN_UNCOVERED = 0.01
+
+
+def _strand_density(covered_share: float) -> float:
     """Strand density (strand widths per unit length, up to a common factor) that covers
     ``covered_share`` of the scalp: a Boolean model of strands laid down at random covers
-    ``c = 1 - exp(-density * width)``, so the density is ``-ln(1 - c)`` (Hall 1988, ch. 3).
-    A share covered in full says only that the gaps are under a pixel: the uncovered share
-    is taken as at least half a pixel of the ``n_pixels`` it was counted on."""
-    return -float(np.log(max(1.0 - covered_share, 0.5 / max(n_pixels, 1))))
+    ``c = 1 - exp(-density * width)``, so the density is ``-ln(1 - c)`` (Hall 1988, ch. 3),
+    the uncovered share taken as at least :data:`_MIN_UNCOVERED`."""
+    return -float(np.log(max(1.0 - covered_share, _MIN_UNCOVERED)))
 
 
-def _hairline_shares(image, hair_mask, landmarks_uv):
-    """Covered share and pixel count of the hair region's top, middle and lowest third over
-    the forehead (see :func:`hairline_convergence`), or None where they cannot be read."""
+def _hairline_shares(image, hair_mask, landmarks_uv) -> list[float] | None:
+    """Covered share of the hair region's top, middle and lowest third over the forehead
+    (see :func:`hairline_convergence`), or None where they cannot be read."""
     from .landmarks import check_landmarks_uv
 
     hair = as_mask(hair_mask, what="the hair mask")
@@ -301,11 +310,8 @@ def _hairline_shares(image, hair_mask, landmarks_uv):
         return None
     covered = (np.linalg.norm(lab - hair_colour, axis=2)
                < np.linalg.norm(lab - skin, axis=2)) & band
-    thirds = list(zip(cuts[:-1], cuts[1:], strict=True))
-    counts = [int(band[a:b].sum()) for a, b in thirds]
-    shares = [float(covered[a:b].sum()) / max(n, 1)
-              for (a, b), n in zip(thirds, counts, strict=True)]
-    return shares, counts
+    return [float(covered[a:b].sum()) / max(int(band[a:b].sum()), 1)
+            for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
 
 
 def hairline_convergence(image, hair_mask, landmarks_uv) -> float | None:
@@ -317,15 +323,17 @@ def hairline_convergence(image, hair_mask, landmarks_uv) -> float | None:
     pixel counts as covered when its colour lies nearer the hair's (the median of the
     top third) than the forehead skin's (CIELAB).  Strands laid side by side at random
     cover a share ``c = 1 - exp(-density * width)`` of the scalp, so each third's strand
-    density is ``-ln(1 - c)`` (:func:`_strand_density`), and their ratio does not depend
-    on how many strands there are, which the ratio of the covered shares does (a
-    3,500-strand clipper cut thins towards its hairline as much as an 8,000-strand bun).
+    density is ``-ln(1 - c)`` (:func:`_strand_density`), and their ratio hardly moves
+    with how many strands there are, which the ratio of the covered shares does (a
+    3,500-strand clipper cut thins towards its hairline as much as an 8,000-strand bun);
+    a top covered in full says only that its density is high, and is read at the floor
+    :data:`_MIN_UNCOVERED`.
     Hair gathered to a tie behind the head runs from every root towards the tie, so the
     strands converge as they go up: at the hairline each covers only its own root's line
     and the skin shows between them, while over the top they lie side by side.  A crop
     or a clipper cut keeps each strand near its root; its ratio is the foreshortening of
-    the top seen from the front alone (renders of 3,500 to 8,000 strands: clipper cuts
-    1.8-3.0, buzz cuts 1.5-3.7, hair drawn to a tie 3.2-7.2).
+    the top seen from the front alone (renders of 3,500 to 8,000 strands, given trimap:
+    clipper cuts 1.8-3.0, buzz cuts 1.5-2.3, hair drawn to a tie 3.2-6.2).
 
     Parameters
     ----------
@@ -361,16 +369,13 @@ def hairline_convergence(image, hair_mask, landmarks_uv) -> float | None:
     Examples
     --------
     >>> from struct2hair.scalp import _strand_density
-    >>> round(_strand_density(0.95, 1000) / _strand_density(0.6, 1000), 2)
+    >>> round(_strand_density(0.95) / _strand_density(0.6), 2)
     3.27
     """
-    found = _hairline_shares(image, hair_mask, landmarks_uv)
-    if found is None:
+    shares = _hairline_shares(image, hair_mask, landmarks_uv)
+    if shares is None or shares[0] < _DENSE_TOP or shares[2] < _MIN_HAIRLINE_SHARE:
         return None
-    shares, counts = found
-    if shares[0] < _DENSE_TOP or shares[2] < _MIN_HAIRLINE_SHARE:
-        return None
-    return _strand_density(shares[0], counts[0]) / _strand_density(shares[2], counts[2])
+    return _strand_density(shares[0]) / _strand_density(shares[2])
 
 
 def short_hair_strands(head, camera, hair_mask, *, kind: str, n_strands: int,

@@ -227,8 +227,9 @@ def synthetic_bob():
     return image, gt, camera.project(head.landmarks)
 
 
-def _draw_hat(image, gt, landmarks, seed=0):
-    """A felt hat (crown and brim, red with fine isotropic noise) over the top of the hair."""
+def _draw_hat(image, gt, landmarks, seed=0, felt_rgb=(150, 40, 45)):
+    """A felt hat (crown and brim, red unless ``felt_rgb`` says otherwise, with fine
+    isotropic noise) over the top of the hair."""
     brow, chin = landmarks[17:27, 1].mean(), landmarks[8, 1]
     fh, cx = chin - brow, landmarks[27, 0]
     top = np.flatnonzero(gt.any(axis=1))[0]
@@ -239,7 +240,7 @@ def _draw_hat(image, gt, landmarks, seed=0):
     hat = hat.astype(bool)
     noise = cv2.GaussianBlur(np.random.default_rng(seed).normal(0, 12, gt.shape).astype(
         np.float32), (0, 0), 2)
-    felt = np.clip(np.array([150, 40, 45], np.float32) + noise[..., None], 0, 255)
+    felt = np.clip(np.array(felt_rgb, np.float32) + noise[..., None], 0, 255)
     out = image.copy()
     out[hat] = felt[hat].astype(np.uint8)
     return out, hat
@@ -332,21 +333,52 @@ def test_a_sleek_cap_with_skin_between_its_temple_strands_is_not_headwear():
     than a hat's colour step (47.9 here, over _HEADWEAR_DE): the whole crown was taken for
     a hat and the portrait for ``no_hair``.  Temples on the way from the skin's colour to
     the crown's leave the decision to the texture, which shows strands."""
+    image, truth, _ = _sleek_ponytail()
+    region = hair_region(image)
+    assert not region.headwear.any()
+    assert iou(region.mask, truth) > 0.75  # measured 0.84
+
+
+def test_a_hat_over_a_sleek_cap_is_still_headwear(monkeypatch):
+    """Temples thinned over skin send a large colour step to the texture tests; a dark
+    brown felt hat drawn over the same sleek cap (its colour, too, on the way from the
+    skin's to the hair's) has no strand texture there and is still headwear: it hides
+    the whole cap, so the portrait is ``no_hair`` naming the headwear."""
+    import struct2hair.hair_region as hair_region_module
+
+    image, truth, landmarks = _sleek_ponytail()
+    with_hat, hat = _draw_hat(image, truth, landmarks, felt_rgb=(60, 40, 30))
+    answers = []
+    real = hair_region_module._thinned_over_skin
+
+    def recorded(*colours):
+        answers.append(real(*colours))
+        return answers[-1]
+
+    # The premise: the colour step alone would have made the crown a hat, and the
+    # temples' colour sends it to the texture tests instead.
+    monkeypatch.setattr(hair_region_module, "_thinned_over_skin", recorded)
+    with pytest.raises(NoHairError) as info:
+        hair_region(with_hat)
+    assert answers == [True]
+    assert info.value.details["headwear_px"] > 0.8 * hat.sum()
+
+
+def _sleek_ponytail():
+    """One case of the tuning set (master seed 1, case_016), rendered as make_eval_set
+    does: a ponytail combed sleek, its temples a few strands over skin (512 px)."""
     from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.head import standard_head
     from struct2hair.library import generate_hairstyle
     from struct2hair.render import render_ground_truth, render_strands
 
     head = standard_head()
-    # One case of the tuning set (master seed 1, case_016), rendered as make_eval_set does.
     strands, _ = generate_hairstyle("ponytail", head, seed=910016, n_strands=6000)
     camera = eval_camera(512, yaw_deg=10.656809228612104, pitch_deg=3.6128349617766844)
     image = render_strands(strands, camera.P, 512, head=head, seed=910016, face_features=True,
                            background=np.array([221, 224, 176], np.uint8))
     truth = hair_region_mask(render_ground_truth(strands, camera.P, 512, head=head).mask)
-    region = hair_region(image)
-    assert not region.headwear.any()
-    assert iou(region.mask, truth) > 0.75  # measured 0.84
+    return image, truth, camera.project(head.landmarks)
 
 
 def test_temples_thinned_over_skin_lie_between_the_skin_and_the_crown():
@@ -355,7 +387,7 @@ def test_temples_thinned_over_skin_lie_between_the_skin_and_the_crown():
     skin, crown = np.array([70.0, 15.0, 20.0]), np.array([25.0, 8.0, 12.0])
     assert _thinned_over_skin(skin + 0.3 * (crown - skin), crown, skin)
     assert _thinned_over_skin(skin + np.array([0.5, 1.0, -1.0]), crown, skin)  # skin alone
-    # Another colour (a navy cap's crown over grey hair): off the line.
+    # Temples of another colour (bluish grey against a brown crown): off the line.
     assert not _thinned_over_skin(np.array([60.0, -10.0, -25.0]), crown, skin)
     # Darker than the crown itself is not the crown's hair thinned over skin.
     assert not _thinned_over_skin(skin + 1.6 * (crown - skin), crown, skin)
