@@ -327,13 +327,13 @@ def hairline_convergence(image, hair_mask, landmarks_uv) -> float | None:
     with how many strands there are, which the ratio of the covered shares does (a
     3,500-strand clipper cut thins towards its hairline as much as an 8,000-strand bun);
     a top covered in full says only that its density is high, and is read at the floor
-    :data:`_MIN_UNCOVERED`.
-    Hair gathered to a tie behind the head runs from every root towards the tie, so the
-    strands converge as they go up: at the hairline each covers only its own root's line
-    and the skin shows between them, while over the top they lie side by side.  A crop
-    or a clipper cut keeps each strand near its root; its ratio is the foreshortening of
-    the top seen from the front alone (renders of 3,500 to 8,000 strands, given trimap:
-    clipper cuts 1.8-3.0, buzz cuts 1.5-2.3, hair drawn to a tie 3.2-6.2).
+    :data:`_MIN_UNCOVERED`.  Hair gathered to a tie behind the head runs from every root
+    towards the tie, so the strands converge as they go up: at the hairline each covers
+    only its own root's line and the skin shows between them, while over the top they
+    lie side by side.  A crop or a clipper cut keeps each strand near its root; its
+    ratio is the foreshortening of the top seen from the front alone (renders of 3,500
+    to 8,000 strands, given trimap: clipper cuts 1.8-3.0, buzz cuts 1.5-2.3, hair drawn
+    to a tie 3.2-6.2).
 
     Parameters
     ----------
