@@ -852,7 +852,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
         uncovered = np.max([sc for m, sc in zip(others, scores, strict=True)
                        if m is not clothes_model], axis=0)
         headwear[candidate] = (worn > np.maximum(hair_score, uncovered)) & (rel_up[candidate] > 0.2)
-        headwear = _clean_hair_mask(headwear, top_seed & headwear, fh)
+        headwear = _whole_hat(headwear, top_seed & headwear, fh)
         other_score = np.maximum(other_score, hat_score)
     # Log-odds prior: beside and above the face the person is mostly hair, inside
     # the face oval (fringe) colour alone decides, below the chin hair is the exception.
@@ -1735,6 +1735,28 @@ def _skin_band(oval, rel_up) -> np.ndarray:
     band = core & (rel_up > -0.35) & (rel_up < 0.3)
     return band if band.sum() >= 50 else oval.astype(bool)
 
+
+
+#: Widest gap (in face heights) across which a piece of the hat's colour still belongs to
+#: the crown's hat: a hat band as dark as hair parts a fedora's brim from its crown
+#: (celeb1k_28438: about 0.07 face heights), and the brim left among the hair was grown
+#: into it by the graph cut.
+_HAT_BAND = 0.1
+
+
+def _whole_hat(worn: np.ndarray, crown: np.ndarray, face_height: float) -> np.ndarray:
+    """The hat: the pieces of ``worn`` (pixels the hat's colour wins) that touch the
+    ``crown`` anchor or lie within :data:`_HAT_BAND` face heights of those that do, and
+    the gaps between them (a hat band) closed."""
+    hat = _clean_hair_mask(worn, crown, face_height)
+    if not hat.any():
+        return hat
+    k = 2 * max(1, int(round(_HAT_BAND * face_height))) + 1  # reaches the band's width
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    reach = cv2.dilate(hat.astype(np.uint8), kernel) > 0
+    pieces = _clean_hair_mask(worn, reach & worn, face_height)
+    closed = cv2.morphologyEx(pieces.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+    return hat | (closed & reach) | pieces
 
 
 def _clean_hair_mask(mask: np.ndarray, anchor: np.ndarray, face_height: float) -> np.ndarray:

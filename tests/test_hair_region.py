@@ -227,9 +227,11 @@ def synthetic_bob():
     return image, gt, camera.project(head.landmarks)
 
 
-def _draw_hat(image, gt, landmarks, seed=0, felt_rgb=(150, 40, 45)):
+def _draw_hat(image, gt, landmarks, seed=0, felt_rgb=(150, 40, 45), band_rgb=None):
     """A felt hat (crown and brim, red unless ``felt_rgb`` says otherwise, with fine
-    isotropic noise) over the top of the hair."""
+    isotropic noise) over the top of the hair; with ``band_rgb`` a band of that colour
+    round the crown just above the brim, parting the two.  Returns the picture, the hat's
+    mask and the band's."""
     brow, chin = landmarks[17:27, 1].mean(), landmarks[8, 1]
     fh, cx = chin - brow, landmarks[27, 0]
     top = np.flatnonzero(gt.any(axis=1))[0]
@@ -243,7 +245,13 @@ def _draw_hat(image, gt, landmarks, seed=0, felt_rgb=(150, 40, 45)):
     felt = np.clip(np.array(felt_rgb, np.float32) + noise[..., None], 0, 255)
     out = image.copy()
     out[hat] = felt[hat].astype(np.uint8)
-    return out, hat
+    if band_rgb is None:
+        return out, hat
+    rows = np.arange(gt.shape[0])[:, None]
+    band = hat & (rows >= line - 0.22 * fh) & (rows < line - 0.12 * fh)
+    out[band] = np.clip(np.array(band_rgb, np.float32) + noise[band][:, None], 0, 255
+                        ).astype(np.uint8)
+    return out, hat, band
 
 
 def test_a_hat_over_the_hair_is_not_hair(synthetic_bob):
@@ -258,6 +266,48 @@ def test_a_hat_over_the_hair_is_not_hair(synthetic_bob):
     assert (region.mask & visible).sum() / (region.mask | visible).sum() > 0.7
     # The colour classification alone (the code before) took the hat for hair.
     assert (hair_region(with_hat, refine=False).mask & hat).sum() > 0.5 * hat.sum()
+
+
+def test_a_hat_band_of_the_hairs_colour_does_not_part_the_brim_from_the_hat(synthetic_bob):
+    """A band of the hair's colour round a hat is the hat's too, and the brim under it
+    stays hat (see the next test for a brim the band parts from the crown's seeds)."""
+    image, gt, landmarks = synthetic_bob
+    hair_rgb = np.median(image[gt], axis=0)
+    with_hat, hat, band = _draw_hat(image, gt, landmarks, band_rgb=hair_rgb)
+    brim = hat & ~band & (np.arange(gt.shape[0])[:, None] > np.flatnonzero(band.any(1))[-1])
+    region = hair_region(with_hat)
+    assert (region.mask & hat).sum() < 0.02 * hat.sum()
+    assert (region.headwear & brim).sum() > 0.9 * brim.sum()
+    assert (region.headwear & band).sum() > 0.8 * band.sum()
+    visible = gt & ~hat
+    assert (region.mask & visible).sum() / (region.mask | visible).sum() > 0.7
+
+
+def test_the_whole_hat_joins_pieces_a_band_apart():
+    """A fedora's dark band parts its brim from its crown (celeb1k_28438 under
+    ../shared): the brim, apart from the crown's seeds, was left among the hair and
+    grown into by the graph cut.  Pieces of the hat's colour within _HAT_BAND face
+    heights of the crown's hat, and the band between them, are the hat; a piece
+    farther off is not."""
+    from struct2hair.hair_region import _HAT_BAND, _whole_hat
+
+    face_height = 100.0
+    worn = np.zeros((200, 300), bool)
+    worn[20:60, 100:200] = True  # the crown
+    gap = int(0.6 * _HAT_BAND * face_height)
+    worn[60 + gap:60 + gap + 12, 40:260] = True  # the brim, under the band
+    worn[150:170, 10:40] = True  # something of the hat's colour far below
+    anchor = np.zeros_like(worn)
+    anchor[25:35, 130:170] = True  # the crown's seeds
+    hat = _whole_hat(worn, anchor, face_height)
+    assert hat[61 + gap:59 + gap + 12, 42:258].all()  # the brim
+    assert hat[60:60 + gap, 110:190].all()  # the band
+    assert not hat[150:170, 10:40].any()
+    assert not hat[:15].any() and not hat[90:140].any()
+    # Without the band's reach, the brim is lost (the rule before).
+    from struct2hair.hair_region import _clean_hair_mask
+
+    assert not _clean_hair_mask(worn, anchor, face_height)[60 + gap + 2:60 + gap + 10].any()
 
 
 def test_no_hat_no_headwear(synthetic_bob):
