@@ -525,8 +525,9 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
        component(s) holding the face), its face mesh the face oval, forehead top and
        chin of the largest face (graphs built once per process and reused);
     2. candidate hair = person minus the face oval and the neck, within an ellipse
-       around the face above the chin (not the hair of someone behind) and within
-       a head's width of it below the chin;
+       around the face above the chin (not the hair of someone behind; with
+       ``refine``, widened while the hair found fills its rim above the face: an
+       afro's volume) and within a head's width of it below the chin;
     3. a colour model (Gaussian mixtures in CIELAB) of hair — sampled on the crown
        just above the forehead and beside the temples — against skin (cheeks,
        forehead), clothes (below the chin) and background labels each candidate
@@ -542,7 +543,8 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
 
     With ``refine`` (the default) the classification is refined: a crown whose
     colour differs from the hair at the temples (and has little strand texture, the
-    eq. 4.15 confidence) is headwear and gets a colour model of its own; skin joined
+    eq. 4.15 confidence) is headwear and gets a colour model of its own (with the
+    pieces of the hat's colour a hat band apart from it, such as a fedora's brim); skin joined
     to the forehead above the face oval (a receding hairline) is not hair; and a
     GrabCut graph cut (Rother et al. 2004) makes the labels follow image edges,
     after which skin-coloured ears beside the face are left out.  Far from the skull
@@ -750,14 +752,18 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     # also drops dark background the person segmentation sometimes merges in).
     neck = below_chin & (np.abs(rel_side) < 0.3)
     # Above the chin the hair stays inside an ellipse around the face, which leaves
-    # out the hair of a person behind (hairstep 0d28...).
-    outside_head = (rel_side / 1.35) ** 2 + (rel_up / 1.5) ** 2 > 1.0
+    # out the hair of a person behind (hairstep 0d28...); voluminous hair that fills
+    # the ellipse's rim widens it (_volume_scale, after the colour labels).
     # Above the brows and beyond _FAR_HEAD face heights from the middle of the skull
     # (0.1 face heights above the face's middle): where a head behind shows (below).
     far_head = (rel_up > _FAR_ABOVE) \
         & ((rel_side * fw / fh) ** 2 + (rel_up - 0.1) ** 2 > _FAR_HEAD ** 2)
-    too_far = (below_chin & (np.abs(rel_side) > 1.6)) | (~below_chin & outside_head) \
-        | (rel_up < -0.5 - 3.0)
+
+    def too_far_at(scale):
+        return (below_chin & (np.abs(rel_side) > 1.6)) \
+            | (~below_chin & _outside_head(rel_up, rel_side, scale)) | (rel_up < -0.5 - 3.0)
+
+    too_far = too_far_at(1.0)
     fringe = oval & (rel_up > 0.2)  # hair may cover the upper forehead
     # A side-swept fringe or a lock falls lower, over an eye or a cheek: the oval down
     # to the nose base, less the brows, eyes and lips (as dark as hair), may be hair
@@ -766,6 +772,9 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     low_fringe = _low_fringe_zone(face, oval, rel_up, rel_side, features) & ~fringe \
         if refine else np.zeros((h, w), bool)
     candidate = person & ((~oval & ~neck & ~too_far) | fringe | low_fringe)
+    # The colour labels are computed as far as the widest ellipse hair may widen to.
+    scored = person & ((~oval & ~neck & ~too_far_at(_VOLUME_MAX_SCALE)) | fringe
+                       | low_fringe) if refine else candidate
     if np.count_nonzero(person & oval) < _PERSON_MIN_FACE * np.count_nonzero(oval):
         # The segmentation lost the person whose face it should hold (seen with a hat
         # drawn over a rendered head): "no hair" would then read as a bald head.
@@ -837,7 +846,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     if background.sum() >= 100:
         others.append(_fit_colour_model(lab[background], 3, seed + 2))
 
-    cand_lab = lab[candidate]
+    cand_lab = lab[scored]
     hair_score = hair_model.score_samples(cand_lab)
     scores = [m.score_samples(cand_lab) for m in others]
     other_score = np.max(scores, axis=0)
@@ -851,18 +860,26 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
             worn = np.maximum(worn, scores[others.index(clothes_model)])
         uncovered = np.max([sc for m, sc in zip(others, scores, strict=True)
                        if m is not clothes_model], axis=0)
-        headwear[candidate] = (worn > np.maximum(hair_score, uncovered)) & (rel_up[candidate] > 0.2)
+        headwear[scored] = (worn > np.maximum(hair_score, uncovered)) & (rel_up[scored] > 0.2)
+        headwear &= candidate
         headwear = _whole_hat(headwear, top_seed & headwear, fh)
         other_score = np.maximum(other_score, hat_score)
     # Log-odds prior: beside and above the face the person is mostly hair, inside
     # the face oval (fringe) colour alone decides, below the chin hair is the exception.
-    rel = rel_up[candidate]
+    rel = rel_up[scored]
     prior = np.where(rel > -0.5, 2.0, -0.5)
-    prior = np.where(oval[candidate], 0.0, prior)
+    prior = np.where(oval[scored], 0.0, prior)
     is_hair = np.zeros((h, w), bool)
-    is_hair[candidate] = hair_score + prior > other_score
+    is_hair[scored] = hair_score + prior > other_score
     confident = np.zeros((h, w), bool)
-    confident[candidate] = hair_score > other_score + _SKIN_MARGIN
+    confident[scored] = hair_score > other_score + _SKIN_MARGIN
+    if refine:
+        scale = _volume_scale(is_hair & ~oval, rel_up, rel_side)
+        if scale > 1.0:
+            too_far = too_far_at(scale)
+            candidate = scored & ~too_far
+        is_hair &= candidate
+        confident &= candidate
     # Over the face below the forehead skin is the rule: only a clear hair colour (by
     # _SKIN_MARGIN, without the prior) counts, and under headwear none does: a brim
     # shades the upper face as dark as hair.
@@ -1757,6 +1774,40 @@ def _whole_hat(worn: np.ndarray, crown: np.ndarray, face_height: float) -> np.nd
     pieces = _clean_hair_mask(worn, reach & worn, face_height)
     closed = cv2.morphologyEx(pieces.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
     return hat | (closed & reach) | pieces
+
+
+#: Semi-axes of the ellipse around the face (in face widths across, face heights up,
+#: from the face's middle) within which hair is looked for above the chin.
+_HEAD_ELLIPSE = (1.35, 1.5)
+#: Share of the ellipse's rim above the face's middle (the outer tenth of its radius)
+#: that the colour labels' hair must fill for the hair to reach past it: an afro's
+#: volume (the tune set's afros lost 22 % of their hair to the ellipse).
+_VOLUME_RIM_SHARE = 0.5
+#: Step by which such hair widens the ellipse, and the widest it may become.
+_VOLUME_STEP = 1.15
+_VOLUME_MAX_SCALE = 2.0
+
+
+def _outside_head(rel_up, rel_side, scale=1.0) -> np.ndarray:
+    """Pixels outside the ellipse around the face (:data:`_HEAD_ELLIPSE` times
+    ``scale``)."""
+    a, b = _HEAD_ELLIPSE
+    return (rel_side / (a * scale)) ** 2 + (rel_up / (b * scale)) ** 2 > 1.0
+
+
+def _volume_scale(hair, rel_up, rel_side) -> float:
+    """How far (a scale of :data:`_HEAD_ELLIPSE`) the hair is looked for: widened by
+    :data:`_VOLUME_STEP` while ``hair`` fills :data:`_VOLUME_RIM_SHARE` of the ellipse's
+    rim above the face's middle, up to :data:`_VOLUME_MAX_SCALE`.  Hair of ordinary
+    volume ends well inside the ellipse; a head behind fills a part of its rim only."""
+    scale = 1.0
+    while scale * _VOLUME_STEP <= _VOLUME_MAX_SCALE + 1e-9:
+        rim = (rel_up > 0) & _outside_head(rel_up, rel_side, 0.9 * scale) \
+            & ~_outside_head(rel_up, rel_side, scale)
+        if not rim.any() or hair[rim].mean() < _VOLUME_RIM_SHARE:
+            break
+        scale *= _VOLUME_STEP
+    return scale
 
 
 def _clean_hair_mask(mask: np.ndarray, anchor: np.ndarray, face_height: float) -> np.ndarray:

@@ -170,6 +170,47 @@ def test_mediapipe_graphs_are_built_once_and_shared_by_threads(small_astronaut,
     np.testing.assert_array_equal(auto_trimap(small_astronaut), astronaut_trimap)
 
 
+def test_volume_scale_widens_the_ellipse_only_for_hair_that_fills_its_rim():
+    from struct2hair.hair_region import _VOLUME_MAX_SCALE, _outside_head, _volume_scale
+
+    vv, uu = np.mgrid[-300:301, -300:301] / 100.0
+    rel_up, rel_side = -vv, uu  # face heights and widths = 100 px, centre in the middle
+    # An afro: hair out to 1.8 times the ellipse all round above the face's middle.
+    afro = ~_outside_head(rel_up, rel_side, 1.8)
+    scale = _volume_scale(afro, rel_up, rel_side)
+    assert 1.5 < scale <= _VOLUME_MAX_SCALE
+    # Ordinary hair ends inside the ellipse; a head behind fills one side of its rim.
+    assert _volume_scale(~_outside_head(rel_up, rel_side, 0.8), rel_up, rel_side) == 1.0
+    behind = ~_outside_head(rel_up, rel_side, 0.8) | (~_outside_head(rel_up, rel_side, 1.8)
+                                                       & (rel_side > 0.6))
+    assert _volume_scale(behind, rel_up, rel_side) == 1.0
+
+
+def test_an_afro_is_found_past_the_ellipse_around_the_face(monkeypatch):
+    """The ellipse that keeps a person behind out cut the volume of an afro: the tune
+    set's afros (master seed 1) kept 76 % of their hair, 98 % with the rim rule."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth, render_strands
+
+    head, size = standard_head(), 384
+    camera = eval_camera(size)
+    strands, _ = generate_hairstyle("afro", head, seed=7, n_strands=3000)
+    image = render_strands(strands, camera.P, size, head=head, seed=2, face_features=True,
+                           background=np.array([200, 205, 215], np.uint8))
+    truth = hair_region_mask(render_ground_truth(strands, camera.P, size, head=head).mask)
+    region = hair_region(image)
+    assert (region.mask & truth).sum() > 0.93 * truth.sum()
+    assert iou(region.mask, truth) > 0.9
+    # Without the rule (the ellipse kept at its size) the volume is cut.
+    import struct2hair.hair_region as hair_region_module
+
+    monkeypatch.setattr(hair_region_module, "_VOLUME_RIM_SHARE", 2.0)  # never filled
+    cut = hair_region(image)
+    assert (cut.mask & truth).sum() < 0.9 * truth.sum()
+
+
 def test_hanging_hair_keeps_long_hair_and_drops_what_only_touches_it():
     from struct2hair.hair_region import _hanging_hair
 
