@@ -111,6 +111,17 @@ ORIENTATION_WAVELENGTH = 4.0
 #: spacings of one; 2.5 keeps a blend's sparser winners whole.
 COVER_REACH = 2.5
 
+#: Gaussian width (points of a 100-point strand, scaled with the point count) that
+#: parts a guide's shape, blended between the nearest guides, from its waves and curls,
+#: taken from the nearest guide alone (:func:`densify_from_guides`): a wave of 6 cm on a
+#: 50 cm strand (12 points) keeps 89 % of its amplitude as detail, while bends longer than
+#: about 25 points are blended.  Guides grow with their own phases, so a blend of three
+#: averaged the coils away: on library hairstyles an afro's strands came out 15 %
+#: shorter (per-strand length error 37 mm, 5 mm with the detail kept) and long waves
+#: lost a fifth of their amplitude.  Only for winners with waves or curls
+#: (:func:`_has_texture`).
+DETAIL_SIGMA = 4.0
+
 #: Gathered guide points per block of :func:`densify_from_guides` (about 5 MB).
 _DENSIFY_POINTS = 200_000
 
@@ -128,9 +139,15 @@ def default_band_px(shape) -> int:
     return max(1, int(round(0.002 * max(int(shape[0]), int(shape[1])))))
 
 
-def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
+def densify_from_guides(guides: Strands, head, roots, *, k: int = 3,
+                        detail_sigma: float | None = None) -> Strands:
     """Strands at ``roots`` blended from the ``k`` nearest guides (inverse squared
     distance weights of the roots), every guide resampled to one point count.
+
+    With ``detail_sigma`` only each guide's shape (its offsets from the root smoothed
+    along the strand by a Gaussian of that many points, per 100 points) is blended; its
+    detail, the rest (waves, curls), comes from the nearest guide alone, so that coils
+    of different phases do not average each other away (:data:`DETAIL_SIGMA`).
 
     Parameters
     ----------
@@ -142,6 +159,9 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
         New roots on the scalp, metres.
     k : int
         Guides blended per strand.
+    detail_sigma : float, optional
+        Points (of a 100-point strand) of the smoothing that parts shape from detail;
+        None blends the whole offsets.
 
     Returns
     -------
@@ -152,8 +172,14 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
     if len(guides) == 0 or np.any(counts != counts[0]):
         raise InputError("guides must be a non-empty set of strands of one point count")
     n_pts = int(counts[0])
+    if detail_sigma is not None and not (np.isfinite(detail_sigma) and detail_sigma > 0):
+        raise InputError(f"detail_sigma must be a positive number of points, got "
+                         f"{detail_sigma}")
     g = guides.points.astype(np.float64).reshape(len(guides), n_pts, 3)
     offsets = g - g[:, :1]
+    detail = None
+    if detail_sigma is not None:
+        offsets, detail = _shape_and_detail(offsets, detail_sigma * n_pts / 100.0)
     roots = np.asarray(roots, np.float64)
     k = int(min(max(1, k), len(guides)))
     dist, idx = cKDTree(g[:, 0]).query(roots, k=k)
@@ -167,11 +193,31 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3) -> Strands:
     for s in range(0, len(roots), block):
         e = min(s + block, len(roots))
         pts = roots[s:e, None, :] + np.einsum("nk,nkpd->npd", w[s:e], offsets[idx[s:e]])
+        if detail is not None:
+            pts += detail[idx[s:e, 0]]
         body = pts[:, 1:].reshape(-1, 3)
         pts[:, 1:] = head.push_outside(body, margin=0.001).reshape(e - s, n_pts - 1, 3)
         pts[:, 0] = roots[s:e]
         out[s:e] = pts
     return Strands.from_array(out)
+
+
+def _has_texture(params: dict) -> bool:
+    """Whether a library hairstyle grows waves or curls, the detail
+    :func:`densify_from_guides` keeps from the nearest guide (straight hair's detail is
+    the strands' own jitter, which the blend of the nearest guides smooths)."""
+    return is_curled(params) or float(params.get("wave_amplitude", 0.0) or 0.0) > 0.0
+
+
+def _shape_and_detail(offsets: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Strand offsets from their roots (N, points, 3) parted into a smooth shape (a
+    Gaussian of ``sigma`` points along the strand, still 0 at the root) and the detail
+    left over (waves and curls), which sum to the offsets."""
+    from scipy.ndimage import gaussian_filter1d
+
+    shape = gaussian_filter1d(offsets, sigma, axis=1, mode="nearest")
+    shape -= shape[:, :1]
+    return shape, offsets - shape
 
 
 #: A turn between two segments of hanging hair counts as a kink when it exceeds this
@@ -740,7 +786,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             mine = owner == i
             if mine.any():
                 own = Strands.from_array(per_guide[starts[i]:starts[i + 1]])
-                dense[mine] = densify_from_guides(own, head, roots[mine]).points.reshape(
+                sigma = DETAIL_SIGMA if _has_texture(winners[i].params) else None
+                dense[mine] = densify_from_guides(own, head, roots[mine],
+                                                  detail_sigma=sigma).points.reshape(
                     -1, 100, 3)
         dense = _off_shoulders(dense, head)
         if not relax:

@@ -86,6 +86,55 @@ def test_densified_strands_keep_the_curls_of_their_guides(diffusion_head):
     assert _tortuosity(dense) == pytest.approx(curled, rel=0.05)
 
 
+def _arc_lengths(strands) -> np.ndarray:
+    return np.array([np.linalg.norm(np.diff(strands.points[strands.offsets[i]:
+                                                           strands.offsets[i + 1]], axis=0),
+                                    axis=1).sum() for i in range(len(strands))])
+
+
+def test_densified_afro_strands_keep_their_guides_coiled_length(diffusion_head):
+    """Coils grown with their own phases average each other away in a blend of the
+    nearest guides, and the strands come out short; with the detail (waves, curls) taken
+    from the nearest guide and only the shape blended, each strand keeps about its
+    guide's length.  The truth here: the library hairstyle's own strands at the roots."""
+    from struct2hair.fitted import DETAIL_SIGMA, densify_from_guides
+    from struct2hair.library import generate_hairstyle
+
+    truth = generate_hairstyle("afro", diffusion_head, seed=11, n_strands=600, n_points=100)[0]
+    pick = np.random.default_rng(0).choice(len(truth), 150, replace=False)
+    guides = truth.subset(pick)
+    roots = truth.points[truth.offsets[:-1]]
+    true = _arc_lengths(truth)
+    blended = _arc_lengths(densify_from_guides(guides, diffusion_head, roots))
+    kept = _arc_lengths(densify_from_guides(guides, diffusion_head, roots,
+                                            detail_sigma=DETAIL_SIGMA))
+    assert np.mean(blended) < 0.93 * np.mean(true)  # the coils averaged away
+    assert np.mean(kept) == pytest.approx(np.mean(true), rel=0.03)
+    assert np.mean(np.abs(kept - true)) < 0.4 * np.mean(np.abs(blended - true))
+    # The curls themselves are kept, not only the length.
+    assert _tortuosity(densify_from_guides(guides, diffusion_head, roots,
+                                           detail_sigma=DETAIL_SIGMA)) == pytest.approx(
+        _tortuosity(truth), rel=0.05)
+
+
+def test_densify_detail_is_the_plain_blend_for_one_guide_and_checks_its_width(diffusion_head):
+    """With a single guide shape and detail come from the same strand, so the detail
+    rule reproduces the plain blend; a width that is not a positive number is refused."""
+    from struct2hair.errors import InputError
+    from struct2hair.fitted import densify_from_guides
+    from struct2hair.library import generate_hairstyle
+
+    guide = generate_hairstyle("curly", diffusion_head, seed=2, n_strands=40, n_points=100)[0]
+    one = type(guide).from_array(guide.points.reshape(len(guide), 100, 3)[:1])
+    roots = diffusion_head.roots[:20]
+    plain = densify_from_guides(one, diffusion_head, roots, k=1)
+    detail = densify_from_guides(one, diffusion_head, roots, k=1, detail_sigma=4.0)
+    np.testing.assert_allclose(detail.points, plain.points, atol=1e-6)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="detail_sigma"):
+            densify_from_guides(one, diffusion_head, roots, detail_sigma=bad)
+
+
 def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head, monkeypatch):
     """``meta["curl"]`` holds the incoherence of ``curl_field`` (not of ``theta``) and
     the probability of curls it gives; without one, ``theta``'s."""
