@@ -874,10 +874,11 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     confident = np.zeros((h, w), bool)
     confident[scored] = hair_score > other_score + _SKIN_MARGIN
     if refine:
-        scale = _volume_scale(is_hair & ~oval, rel_up, rel_side)
+        scale = _volume_scale(is_hair & ~oval, rel_up, rel_side, fw * fh)
         if scale > 1.0:
+            # The headwear stays as found within the ellipse at its own size.
             too_far = too_far_at(scale)
-            candidate = scored & ~too_far
+            candidate = person & ((~oval & ~neck & ~too_far) | fringe | low_fringe)
         is_hair &= candidate
         confident &= candidate
     # Over the face below the forehead skin is the rule: only a clear hair colour (by
@@ -1764,7 +1765,8 @@ _HAT_BAND = 0.1
 def _whole_hat(worn: np.ndarray, crown: np.ndarray, face_height: float) -> np.ndarray:
     """The hat: the pieces of ``worn`` (pixels the hat's colour wins) that touch the
     ``crown`` anchor or lie within :data:`_HAT_BAND` face heights of those that do, and
-    the gaps between them (a hat band) closed."""
+    the gaps between two such pieces (a hat band) closed.  A hat of one piece is that
+    piece, notches and all."""
     hat = _clean_hair_mask(worn, crown, face_height)
     if not hat.any():
         return hat
@@ -1772,8 +1774,15 @@ def _whole_hat(worn: np.ndarray, crown: np.ndarray, face_height: float) -> np.nd
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     reach = cv2.dilate(hat.astype(np.uint8), kernel) > 0
     pieces = _clean_hair_mask(worn, reach & worn, face_height)
+    n, labels = cv2.connectedComponents(pieces.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return pieces
+    # A gap is bridged where it lies within reach of two pieces, not in every notch.
+    near = np.zeros(pieces.shape, np.int32)
+    for i in range(1, n):
+        near += cv2.dilate((labels == i).astype(np.uint8), kernel) > 0
     closed = cv2.morphologyEx(pieces.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
-    return hat | (closed & reach) | pieces
+    return pieces | (closed & (near >= 2))
 
 
 #: Semi-axes of the ellipse around the face (in face widths across, face heights up,
@@ -1795,16 +1804,21 @@ def _outside_head(rel_up, rel_side, scale=1.0) -> np.ndarray:
     return (rel_side / (a * scale)) ** 2 + (rel_up / (b * scale)) ** 2 > 1.0
 
 
-def _volume_scale(hair, rel_up, rel_side) -> float:
+def _volume_scale(hair, rel_up, rel_side, face_area_px: float) -> float:
     """How far (a scale of :data:`_HEAD_ELLIPSE`) the hair is looked for: widened by
     :data:`_VOLUME_STEP` while ``hair`` fills :data:`_VOLUME_RIM_SHARE` of the ellipse's
     rim above the face's middle, up to :data:`_VOLUME_MAX_SCALE`.  Hair of ordinary
-    volume ends well inside the ellipse; a head behind fills a part of its rim only."""
+    volume ends well inside the ellipse; a head behind fills a part of its rim only.
+    The share is of the whole rim's area (``face_area_px``: a face width times a face
+    height, pixels), so the part of the rim beyond the picture counts as no hair."""
+    a, b = _HEAD_ELLIPSE
     scale = 1.0
     while scale * _VOLUME_STEP <= _VOLUME_MAX_SCALE + 1e-9:
         rim = (rel_up > 0) & _outside_head(rel_up, rel_side, 0.9 * scale) \
             & ~_outside_head(rel_up, rel_side, scale)
-        if not rim.any() or hair[rim].mean() < _VOLUME_RIM_SHARE:
+        # Half an elliptic annulus between 0.9 and 1 of the semi-axes.
+        area = 0.5 * np.pi * a * b * scale ** 2 * (1.0 - 0.9 ** 2) * float(face_area_px)
+        if np.count_nonzero(hair & rim) < _VOLUME_RIM_SHARE * area:
             break
         scale *= _VOLUME_STEP
     return scale

@@ -117,6 +117,76 @@ def test_densified_afro_strands_keep_their_guides_coiled_length(diffusion_head):
         _tortuosity(truth), rel=0.05)
 
 
+def test_densify_detail_comes_from_the_nearest_guide(diffusion_head):
+    """Two guides waved in opposite phase: the plain blend at a root between them (nearer
+    the first) keeps a fraction of the wave; with the detail rule the strand waves as
+    its nearest guide does, at its full amplitude, while the shape is still blended."""
+    from struct2hair.fitted import densify_from_guides
+    from struct2hair.strands import Strands
+
+    top = diffusion_head.roots[np.argmax(diffusion_head.roots[:, 1])]
+    t = np.linspace(0.0, 0.3, 100)
+    wave = 0.01 * np.sin(2 * np.pi * t / 0.025)  # 1 cm waves of 2.5 cm, up and away
+    guides = []
+    for shift, sign, lean in ((0.0, 1.0, 0.0), (0.004, -1.0, 0.05)):
+        pts = np.zeros((100, 3))
+        pts[:, 0] = top[0] + shift + sign * wave + lean * t
+        pts[:, 1] = top[1] + t
+        pts[:, 2] = top[2]
+        guides.append(pts)
+    guides = Strands.from_array(np.array(guides, np.float32))
+    root = top + np.array([0.001, 0.0, 0.0])  # a quarter of the way to the second
+    plain = densify_from_guides(guides, diffusion_head, root[None], k=2).points
+    kept = densify_from_guides(guides, diffusion_head, root[None], k=2,
+                               detail_sigma=4.0).points
+
+    def waves(points):  # the x offsets less their trend, as a wave of guide 0's phase
+        x = points[:, 0] - points[0, 0]
+        trend = np.polyval(np.polyfit(t, x, 1), t)
+        return float(np.dot(x - trend, wave) / np.dot(wave, wave))
+
+    assert waves(plain) < 0.7  # opposite phases cancel in the blend
+    assert waves(kept) == pytest.approx(1.0, abs=0.05)
+    # The shape is still the blend's: the strand is not guide 0 moved to the root, it
+    # leans part of the way towards the second guide (whose tip is 15 mm farther out).
+    own = guides.points[:100, 0] - guides.points[0, 0]
+    drift = (kept[:, 0] - kept[0, 0]) - own
+    assert 0.001 < drift[-1] < 0.015
+
+
+def test_fit_hairstyle_keeps_the_detail_of_textured_winners_only(diffusion_head, monkeypatch):
+    """The detail rule is asked for exactly the winners with waves or curls."""
+    import struct2hair.fitted as fitted
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import build_retrieval_library, is_curled
+
+    library = build_retrieval_library(diffusion_head, count=3, n_strands=100, n_points=16,
+                                      families=("bob", "curly", "long_straight"),
+                                      progress=False)
+    camera = eval_camera(192)
+    asked = []
+    real = fitted.densify_from_guides
+
+    def spy(*args, **kwargs):
+        asked.append(kwargs.get("detail_sigma"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(fitted, "densify_from_guides", spy)
+    for index in (0, 1):  # the bob's silhouette, the curly one's
+        region = hair_region_mask(render_ground_truth(library.strands(index), camera.P, 192,
+                                                      head=diffusion_head).mask)
+        asked.clear()
+        fit = fitted.fit_hairstyle(region, camera, diffusion_head, library, n_strands=200,
+                                   n_guides=30)
+        textured = {is_curled(library.entries[c["index"]]["params"])
+                    or library.entries[c["index"]]["params"].get("wave_amplitude", 0) > 0
+                    for c in fit.candidates}
+        assert len(textured) == 1  # no blend across textures
+        want = fitted.DETAIL_SIGMA if textured.pop() else None
+        assert asked and set(asked) == {want}
+
+
 def test_densify_detail_is_the_plain_blend_for_one_guide_and_checks_its_width(diffusion_head):
     """With a single guide shape and detail come from the same strand, so the detail
     rule reproduces the plain blend; a width that is not a positive number is refused."""

@@ -177,13 +177,18 @@ def test_volume_scale_widens_the_ellipse_only_for_hair_that_fills_its_rim():
     rel_up, rel_side = -vv, uu  # face heights and widths = 100 px, centre in the middle
     # An afro: hair out to 1.8 times the ellipse all round above the face's middle.
     afro = ~_outside_head(rel_up, rel_side, 1.8)
-    scale = _volume_scale(afro, rel_up, rel_side)
+    face_area = 100.0 * 100.0
+    scale = _volume_scale(afro, rel_up, rel_side, face_area)
     assert 1.5 < scale <= _VOLUME_MAX_SCALE
     # Ordinary hair ends inside the ellipse; a head behind fills one side of its rim.
-    assert _volume_scale(~_outside_head(rel_up, rel_side, 0.8), rel_up, rel_side) == 1.0
-    behind = ~_outside_head(rel_up, rel_side, 0.8) | (~_outside_head(rel_up, rel_side, 1.8)
-                                                       & (rel_side > 0.6))
-    assert _volume_scale(behind, rel_up, rel_side) == 1.0
+    inside = ~_outside_head(rel_up, rel_side, 0.8)
+    assert _volume_scale(inside, rel_up, rel_side, face_area) == 1.0
+    behind = inside | (~_outside_head(rel_up, rel_side, 1.8) & (rel_side > 0.6))
+    assert _volume_scale(behind, rel_up, rel_side, face_area) == 1.0
+    # A picture cut off just above the face's middle shows a sliver of the rim, full of
+    # hair: the rim beyond the picture is no evidence of volume.
+    cut = slice(280, None)  # rows from 0.2 face heights above the middle down
+    assert _volume_scale(afro[cut], rel_up[cut], rel_side[cut], face_area) == 1.0
 
 
 def test_an_afro_is_found_past_the_ellipse_around_the_face(monkeypatch):
@@ -310,8 +315,10 @@ def test_a_hat_over_the_hair_is_not_hair(synthetic_bob):
 
 
 def test_a_hat_band_of_the_hairs_colour_does_not_part_the_brim_from_the_hat(synthetic_bob):
-    """A band of the hair's colour round a hat is the hat's too, and the brim under it
-    stays hat (see the next test for a brim the band parts from the crown's seeds)."""
+    """A band of the hair's colour round a hat is the hat's too (the regression check:
+    before the band rule 1 % of it was headwear), and the brim under it stays hat.  In
+    this drawing the crown's seeds reach below the band, so the brim was joined before
+    too; the next test parts a brim from the seeds."""
     image, gt, landmarks = synthetic_bob
     hair_rgb = np.median(image[gt], axis=0)
     with_hat, hat, band = _draw_hat(image, gt, landmarks, band_rgb=hair_rgb)
