@@ -409,6 +409,25 @@ def run_constants(ctx: Context) -> str:
          "not tuned on the reported sets; the real-mask and synthetic region benchmarks, "
          "the HairStep photos and the package samples give the same regions as without it "
          "(checked)"],
+        [f"hair region, an afro's volume: `_VOLUME_RIM_SHARE` = "
+         f"{hair_region._VOLUME_RIM_SHARE}, `_VOLUME_STEP` = {hair_region._VOLUME_STEP}, "
+         f"`_VOLUME_MAX_SCALE` = {hair_region._VOLUME_MAX_SCALE} (the ellipse round the face "
+         "widens while the hair fills half its rim)",
+         "the tune set's afros (master seed 1: 0.76 -> 0.98 IoU) against its other 36 cases "
+         "(the ellipse stays at 1.0 on every one)",
+         "not tuned on the reported sets; no real photo here widens it (checked)"],
+        [f"hair region, a hat's band: `_HAT_BAND` = {hair_region._HAT_BAND} face heights (a "
+         "piece of the hat's colour that near the crown's hat is the hat)",
+         "set on principle (a fedora band's width, about 0.07 face heights, with room) and "
+         "the tests' drawn hats",
+         "**the fault was seen on a reported photo** (masked/celeb1k_28438's brim); the value "
+         "was not varied on it; no other real or synthetic region moved"],
+        [f"fitted: `DETAIL_SIGMA` = {fitted.DETAIL_SIGMA} points of 100 (the waves and curls "
+         "of a textured winner come from the nearest guide, only the shape is blended)",
+         "set on principle (a 6 cm wave on a 50 cm strand keeps 89 % of its amplitude), "
+         "measured on library hairstyles, then checked once on the tune set (master seed 1: "
+         "afros' length error 55 -> 25 and 49 -> 20 mm)",
+         "not varied on the reported sets"],
         [f"hair region, a blurred head behind: `_FAR_HEAD` = {hair_region._FAR_HEAD}, "
          f"`_FAR_ABOVE` = {hair_region._FAR_ABOVE}, `_FAR_AREA` = {hair_region._FAR_AREA}, "
          f"`_FAR_HAIR_SPREAD` = {hair_region._FAR_HAIR_SPREAD}",
