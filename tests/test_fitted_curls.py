@@ -154,25 +154,40 @@ def test_densify_detail_comes_from_the_nearest_guide(diffusion_head):
     assert 0.001 < drift[-1] < 0.015
 
 
-def test_fit_hairstyle_keeps_the_detail_of_textured_winners_only(diffusion_head, monkeypatch):
+def _recording(monkeypatch, module, name: str, keyword: str) -> list:
+    """Replace ``module.name`` by a wrapper that records each call's ``keyword``
+    argument (None when not given) and calls the real function; the list of them."""
+    seen, real = [], getattr(module, name)
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get(keyword))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(module, name, spy)
+    return seen
+
+
+@pytest.fixture(scope="module")
+def three_family_library(diffusion_head):
+    """A tiny retrieval library: one bob, one curly, one long_straight hairstyle."""
+    from struct2hair.retrieval import build_retrieval_library
+
+    return build_retrieval_library(diffusion_head, count=3, n_strands=100, n_points=16,
+                                   families=("bob", "curly", "long_straight"), progress=False)
+
+
+def test_fit_hairstyle_keeps_the_detail_of_textured_winners_only(diffusion_head,
+                                                                 three_family_library,
+                                                                 monkeypatch):
     """The detail rule is asked for exactly the winners with waves or curls."""
     import struct2hair.fitted as fitted
     from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.render import render_ground_truth
-    from struct2hair.retrieval import build_retrieval_library, is_curled
+    from struct2hair.retrieval import is_curled
 
-    library = build_retrieval_library(diffusion_head, count=3, n_strands=100, n_points=16,
-                                      families=("bob", "curly", "long_straight"),
-                                      progress=False)
+    library = three_family_library
     camera = eval_camera(192)
-    asked = []
-    real = fitted.densify_from_guides
-
-    def spy(*args, **kwargs):
-        asked.append(kwargs.get("detail_sigma"))
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(fitted, "densify_from_guides", spy)
+    asked = _recording(monkeypatch, fitted, "densify_from_guides", "detail_sigma")
     for index in (0, 1):  # the bob's silhouette, the curly one's
         region = hair_region_mask(render_ground_truth(library.strands(index), camera.P, 192,
                                                       head=diffusion_head).mask)
@@ -205,17 +220,16 @@ def test_densify_detail_is_the_plain_blend_for_one_guide_and_checks_its_width(di
             densify_from_guides(one, diffusion_head, roots, detail_sigma=bad)
 
 
-def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head, monkeypatch):
+def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head,
+                                                              three_family_library,
+                                                              monkeypatch):
     """``meta["curl"]`` holds the incoherence of ``curl_field`` (not of ``theta``) and
     the probability of curls it gives; without one, ``theta``'s."""
     from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.fitted import fit_hairstyle
     from struct2hair.render import render_ground_truth
-    from struct2hair.retrieval import build_retrieval_library
 
-    library = build_retrieval_library(diffusion_head, count=3, n_strands=100, n_points=16,
-                                      families=("bob", "curly", "long_straight"),
-                                      progress=False)
+    library = three_family_library
     camera = eval_camera(192)
     region = hair_region_mask(render_ground_truth(library.strands(1), camera.P, 192,
                                                   head=diffusion_head).mask)
@@ -227,14 +241,7 @@ def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head, mo
     straight = np.full((192, 192), np.pi / 2)
     import struct2hair.retrieval as retrieval
 
-    ranked_by = []
-    real_rank = retrieval.rank_hairstyles
-
-    def spy(*args, **kwargs):
-        ranked_by.append(kwargs.get("curliness"))
-        return real_rank(*args, **kwargs)
-
-    monkeypatch.setattr(retrieval, "rank_hairstyles", spy)
+    ranked_by = _recording(monkeypatch, retrieval, "rank_hairstyles", "curliness")
     fits = {name: fit_hairstyle(region, camera, diffusion_head, library, theta=straight,
                                 curl_field=field, n_strands=200, n_guides=30)
             for name, field in (("rings", (rings, None)), ("none", None))}
