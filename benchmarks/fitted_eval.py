@@ -168,11 +168,13 @@ def run_synthetic(args) -> None:
         default_retrieval_library,
     )
 
-    master = {"tune": 1, "report": 2}[args.set]
+    master = (args.master_seed if args.master_seed is not None
+              else {"tune": 1, "report": 2}[args.set])
     count = args.count or 2 * len(FAMILIES)
     out = Path(args.out)
     head = standard_head()
-    folder = out / f"evalset_{args.set}"
+    tag = args.set if args.master_seed is None else f"seed{master}"
+    folder = out / f"evalset_{tag}"
     index = _reused_set(folder, count, master) if args.reuse_set else None
     if index is None:
         index = make_eval_set(folder, count=count, seed=master, size=512, head=head,
@@ -260,15 +262,15 @@ def run_synthetic(args) -> None:
             sheets[(key, "portrait")] = (case.portrait, f"{key} {fam}" if args.sheet_cases
                                          else fam)
     names = methods + [m + suffix[mode] for mode in modes[1:] for m in methods if m != "bob"]
-    text = (f"Set `{args.set}` (master seed {master}): {len(cases)} held-out cases, "
+    text = (f"Set `{tag}` (master seed {master}): {len(cases)} held-out cases, "
             f"{len(set(c.meta['family'] for c in cases))} families, 512², {args.strands} "
             f"strands per prediction.\n\nFailures: {dict(failures) or 'none'}.\n\n"
             f"Seconds per portrait (mean): "
             + ", ".join(f"{k} {statistics.mean(v):.2f}" for k, v in seconds.items())
             + "\n\n" + _tables(rows, names) + "\n")
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"synthetic_{args.set}.json").write_text(json.dumps(rows, indent=1))
-    (out / f"synthetic_{args.set}.md").write_text(text)
+    (out / f"synthetic_{tag}.json").write_text(json.dumps(rows, indent=1))
+    (out / f"synthetic_{tag}.md").write_text(text)
     print(text)
     if not args.no_sheet:
         grid = []
@@ -278,15 +280,15 @@ def run_synthetic(args) -> None:
             portrait, title = sheets[(key, "portrait")]
             row = [_label(portrait, title)]
             for method, mode in (("fitted", "given"), ("thesis", "given"), ("fitted", "auto")):
-                tag = method + (" auto" if mode == "auto" else "")
+                label = method + (" auto" if mode == "auto" else "")
                 if (key, method, mode) in sheets:
                     f, s = sheets[(key, method, mode)]
-                    row += [_label(f, f"{tag} front"), _label(s, f"{tag} side")]
+                    row += [_label(f, f"{label} front"), _label(s, f"{label} side")]
                 elif mode == "auto" and args.auto_region:
                     row += [_label(np.full((64, 64, 3), 255, np.uint8), "failed")] * 2
             row.append(_label(sheets[(key, "truth")][1], "truth side"))
             grid.append(row)
-        _sheet(grid, out / f"synthetic_{args.set}_sheet.png", tile=200)
+        _sheet(grid, out / f"synthetic_{tag}_sheet.png", tile=200)
 
 
 # ====================================================================== real
@@ -442,6 +444,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("what", choices=("synthetic", "real", "speed"))
     parser.add_argument("--set", choices=("tune", "report"), default="report")
+    parser.add_argument("--master-seed", type=int, default=None,
+                        help="another set's master seed (3-8: the spare tuning sets that "
+                             "neither the tune set nor the held-out report set uses)")
     parser.add_argument("--count", type=int, default=None,
                         help="cases (default two per family)")
     parser.add_argument("--methods", default="fitted,thesis,bob")

@@ -185,3 +185,27 @@ def test_portrait_score_hides_the_render_under_covered_pixels(rendered_portrait)
     assert missed["recall"] == pytest.approx(below_hat.sum() / region.sum())
     with pytest.raises(ImageError, match="covered pixels is 128x64"):
         score_portrait_2d(image, region, strands, camera, head=head, covered=hat[:64])
+
+
+def test_trimap_keeps_sure_hair_in_a_piece_too_thin_for_its_band():
+    """A horseshoe of stubble thinner than twice the band keeps its middle as sure hair
+    (the seed-3 bald_sides renders had none and every method failed on them), while a
+    thick piece is the plain erosion and a speck stays unknown."""
+    import cv2
+
+    from struct2hair.eval_set import trimap_from_mask
+
+    mask = np.zeros((128, 128), np.uint8)
+    mask[10:18, 10:110] = 1                       # 8 px band: the 6 px erosion empties it
+    mask[40:100, 20:80] = 1                       # a thick piece
+    mask[110:115, 110:115] = 1                    # a 25 px speck
+    tri = trimap_from_mask(mask, band=6)
+    band_rows = tri[10:18, 30:90]
+    assert (band_rows[2:6] == 255).all() and (band_rows[[0, 1, 6, 7]] == 128).all()
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (13, 13))
+    thick = np.zeros_like(mask)
+    thick[40:100, 20:80] = 1
+    np.testing.assert_array_equal(tri[30:110, 10:90] == 255,
+                                  cv2.erode(thick, kernel)[30:110, 10:90] > 0)
+    assert (tri[110:115, 110:115] == 128).all()
+    assert ((tri == 128) | (tri == 255))[mask > 0].all()
