@@ -444,11 +444,12 @@ def run_constants(ctx: Context) -> str:
          "the tune set's long families (master seed 1)",
          "not tuned on the reported sets"],
         [f"fitted: `BLEND_LENGTH_RATIO` = {fitted.BLEND_LENGTH_RATIO} (winners of other "
-         "mean strand lengths are not blended), only where the region keeps "
-         f"`FRAME_BOTTOM_SHARE` = {fitted.FRAME_BOTTOM_SHARE} of the height clear of the "
-         "frame's bottom",
+         "mean strand lengths are not blended; where the region comes within "
+         f"`FRAME_BOTTOM_SHARE` = {fitted.FRAME_BOTTOM_SHARE} of the height of the "
+         "frame's bottom, loose winners are compared at their family's median length)",
          "set on principle (about the 40 mm length target on shoulder-length hair), then "
-         "checked once on the tune set (master seed 1)",
+         "checked once on the tune set (master seed 1); the off-frame comparison checked "
+         "on the off-frame cases of the tune set and a seed-3 set",
          "not varied on the reported sets"],
         [f"fitted: `COVER_REACH` = {fitted.COVER_REACH} guide spacings (a root the camera "
          "cannot see grows hair only that close to a winner's guide root)",

@@ -10,9 +10,9 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
 2. **guides**: the best few (scores within a margin of the best, of its texture and
    within :data:`BLEND_LENGTH_RATIO` of its mean strand length) regenerated at guide
    resolution from their ``(family, seed, params)``, more guides for a better score
-   (the length rule only where the hair's region keeps clear of the frame's bottom;
-   where it does not, loose hair that hangs on past the frame is grown at its family's
-   median length, :func:`family_median_length`: the photo cannot show how long it is);
+   (where the hair's region runs off the frame's bottom, loose hair that hangs on past
+   the frame is grown, and compared for the length rule, at its family's median
+   length, :func:`family_median_length`: the photo cannot show how long it is);
 3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
    the image plane so that their silhouette fills the hair region, depth kept, roots
    on the scalp, the head never penetrated;
@@ -714,15 +714,16 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         if c.index not in seen and len(top) < int(n_combine):
             seen.add(c.index)
             top.append(c)
-    # Lengths only where the photo shows where the hair ends: hair running off the
-    # frame's bottom hangs to a length the photo does not hold, and there the blend of
-    # the near-ties hedges (a long-haired portrait whose best winner is shoulder length
-    # came out chin length at the back without it).
+    # No patchwork of lengths, whether or not the photo shows where the hair ends:
+    # where its region runs off the frame's bottom, loose winners hang to their family's
+    # median length (_unseen_length) and are compared at it, so two seeds of one family
+    # still blend, but a cut or gathered winner does not blend with hair twice its
+    # length (a very_long portrait blended with a shoulder-length cut had a third of
+    # its strands 30 cm short).
     off_frame = not _ends_in_frame(region)
-    length_library = None if off_frame else library
     winners = [c for c in top
                if c.score - best <= combine_margin
-               and _blendable(ranked[0], c, length_library)]
+               and _blendable(ranked[0], c, library, off_frame=off_frame)]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
     weights /= weights.sum()
     timings["retrieval"] = time.perf_counter() - t0
@@ -887,18 +888,31 @@ def _mean_length(library, index: int) -> float:
     return float(np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1).mean())
 
 
-def _blendable(best, other, library=None) -> bool:
+def _blend_length(library, cand, off_frame: bool) -> float:
+    """Mean strand length (metres) a ranked hairstyle is blended at: its stored strands',
+    or, where the photo's hair runs off the frame and the winner hangs loose
+    (:func:`_hangs_loose`), scaled to its family's median length, the length
+    :func:`_unseen_length` grows it at."""
+    length = _mean_length(library, cand.index)
+    own = float(cand.params.get("length", 0.0))
+    median = family_median_length(cand.family) if off_frame and _hangs_loose(cand.params) \
+        else None
+    return length * median / own if median is not None and own > 0 else length
+
+
+def _blendable(best, other, library=None, *, off_frame: bool = False) -> bool:
     """Whether ranked hairstyle ``other`` may be blended with the ``best`` one: not
     across textures, where the straight strands of one under the curls of another hang
     as a wall of vertical strands below the curls (knots are blended: on the tune set
     using a ponytail or bun alone lost as much as it won), and, given the retrieval
     ``library`` the candidates index, not across lengths: their mean strand lengths
+    (:func:`_blend_length`, at the family median for loose hair when ``off_frame``)
     within :data:`BLEND_LENGTH_RATIO` of each other."""
     if is_curled(best.params) != is_curled(other.params):
         return False
     if library is None or best.index == other.index:
         return True
-    a, b = _mean_length(library, best.index), _mean_length(library, other.index)
+    a, b = (_blend_length(library, c, off_frame) for c in (best, other))
     return max(a, b) <= BLEND_LENGTH_RATIO * max(min(a, b), 1e-9)
 
 

@@ -82,6 +82,71 @@ def test_winners_of_other_lengths_are_not_blended():
     assert _blendable(best, far)  # without the library only the texture counts
 
 
+def test_off_the_frame_loose_winners_are_compared_at_their_family_median_length():
+    """Where the photo's hair runs off the frame, loose winners are grown at their
+    family's median length, so two long_straight seeds 40 and 60 cm long blend (both
+    hang 50 cm), which they do not where the photo shows their ends; a shoulder-length
+    cut (its length set by its cut line) does not blend with them either way: that
+    patchwork had a third of a very_long result's strands 30 cm short."""
+    import numpy as np
+
+    from struct2hair.fitted import family_median_length
+    from struct2hair.retrieval import RetrievalLibrary
+
+    def strands(length):
+        t = np.linspace(0.0, length, 8)
+        one = np.stack([np.zeros_like(t), -t, np.zeros_like(t)], 1)
+        return np.repeat(one[None], 4, axis=0)
+
+    lengths = (0.40, 0.60, 0.30)
+    library = RetrievalLibrary(np.stack([strands(x) for x in lengths]).astype(np.float32),
+                               [{"family": f, "seed": 500_000 + i, "params": {}}
+                                for i, f in enumerate(("long_straight", "long_straight",
+                                                       "shoulder_length"))],
+                               np.arange(4), {})
+    short = _candidate(0, "long_straight", length=0.40)
+    long_ = _candidate(1, "long_straight", length=0.60)
+    cut = _candidate(2, "shoulder_length", length=0.35, cut_height=-0.22)
+    assert family_median_length("long_straight") == 0.5
+    assert _blendable(short, long_, library, off_frame=True)
+    assert not _blendable(short, long_, library, off_frame=False)
+    for frame in (True, False):
+        assert not _blendable(long_, cut, library, off_frame=frame)
+        assert not _blendable(cut, long_, library, off_frame=frame)
+
+
+def test_fit_hairstyle_off_the_frame_blends_one_length_only(diffusion_head, monkeypatch):
+    """Wiring: with the photo's hair running off the frame's bottom, a shoulder-length
+    near-tie of a very long winner is left out of the guides, and a second very long
+    seed (another length in the library, the same median) is kept."""
+    import numpy as np
+
+    import struct2hair.fitted as fitted
+    import struct2hair.retrieval as retrieval
+    from struct2hair.eval_set import eval_camera
+
+    library = retrieval.build_retrieval_library(diffusion_head, count=4, n_strands=60,
+                                                n_points=12,
+                                                families=("very_long", "shoulder_length"),
+                                                progress=False)
+    by_family = {}
+    for i, e in enumerate(library.entries):
+        by_family.setdefault(e["family"], []).append((i, e))
+    (a, ea), (b, eb) = by_family["very_long"][:2]
+    (c, ec) = by_family["shoulder_length"][0]
+    assert ea["params"]["length"] != eb["params"]["length"]
+    ranked = [Candidate(i, e["family"], e["seed"], e["params"], 0.1 + 0.001 * k, 0.1, 10.0, 2)
+              for k, (i, e) in enumerate(((a, ea), (c, ec), (b, eb)))]
+    monkeypatch.setattr(retrieval, "rank_hairstyles", lambda *a, **k: ranked)
+    camera = eval_camera(128)
+    region = np.zeros((128, 128), bool)
+    region[20:, 30:98] = True                      # down to the frame's bottom edge
+    result = fitted.fit_hairstyle(region, camera, diffusion_head, library, n_strands=200,
+                                  n_guides=40, n_combine=3)
+    assert {s.rsplit("-", 1)[0] for s in result.guide_sources} == {"very_long"}
+    assert len({s for s in result.guide_sources}) == 2
+
+
 def test_winners_are_different_hairstyles_and_their_sources_name_the_tuck(
         diffusion_head, monkeypatch):
     """A hairstyle's swept-back variants rank side by side: the winners take its best
@@ -118,9 +183,9 @@ def test_winners_are_different_hairstyles_and_their_sources_name_the_tuck(
         (entries["bob"][0], "both"), (entries["side_part"][0], "none")]
 
 
-def test_lengths_are_blended_only_where_the_photo_shows_the_ends():
-    """The length rule needs the hair's ends in the photo: a region that runs off the
-    frame's bottom edge does not show how long the hair hangs below it."""
+def test_the_photo_shows_the_hair_ends_only_where_its_region_clears_the_frame_bottom():
+    """A region that runs off the frame's bottom edge does not show how long the hair
+    hangs below it."""
     import numpy as np
 
     from struct2hair.fitted import FRAME_BOTTOM_SHARE, _ends_in_frame
