@@ -522,8 +522,10 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
     """Derive a hair trimap without user input.
 
     1. mediapipe's selfie segmentation gives the person (hair included; only its
-       component(s) holding the face), its face mesh the face oval, forehead top and
-       chin of the largest face (graphs built once per process and reused);
+       component(s) holding the face; where it misses the face before a plain
+       backdrop, what is unlike the backdrop's colour joins it), its face mesh the
+       face oval, forehead top and chin of the largest face (graphs built once per
+       process and reused);
     2. candidate hair = person minus the face oval and the neck, within an ellipse
        around the face above the chin (not the hair of someone behind; with
        ``refine``, widened while the hair found fills its rim above the face: an
@@ -771,16 +773,22 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     features = _face_features(face, (h, w), fh) if refine else np.zeros((h, w), bool)
     low_fringe = _low_fringe_zone(face, oval, rel_up, rel_side, features) & ~fringe \
         if refine else np.zeros((h, w), bool)
+    if np.count_nonzero(person & oval) < _PERSON_MIN_FACE * np.count_nonzero(oval):
+        # The segmentation lost the person whose face it should hold (seen with a hat
+        # drawn over a rendered head, and on a rendered head before a backdrop of about
+        # its skin's colour): on a plain backdrop the person is what is unlike it.
+        backdrop = _unlike_plain_backdrop(img)
+        if backdrop is not None:
+            person = _main_person(person | backdrop, oval)
+    if np.count_nonzero(person & oval) < _PERSON_MIN_FACE * np.count_nonzero(oval):
+        # Still lost: "no hair" would then read as a bald head.
+        raise NoHairError("the person could not be told from the background (the person "
+                          "segmentation misses the face), so the hair cannot be found; give "
+                          "a hair mask or trimap", details={"person_lost": True})
     candidate = person & ((~oval & ~neck & ~too_far) | fringe | low_fringe)
     # The colour labels are computed as far as the widest ellipse hair may widen to.
     scored = person & ((~oval & ~neck & ~too_far_at(_VOLUME_MAX_SCALE)) | fringe
                        | low_fringe) if refine else candidate
-    if np.count_nonzero(person & oval) < _PERSON_MIN_FACE * np.count_nonzero(oval):
-        # The segmentation lost the person whose face it should hold (seen with a hat
-        # drawn over a rendered head): "no hair" would then read as a bald head.
-        raise NoHairError("the person could not be told from the background (the person "
-                          "segmentation misses the face), so the hair cannot be found; give "
-                          "a hair mask or trimap", details={"person_lost": True})
     if not candidate.any():
         raise NoHairError("no part of the person lies outside the face: no hair to find")
 
@@ -1694,6 +1702,45 @@ _FAR_HAIR_SPREAD = 0.5
 #: 0.25 28 / 0.
 _SURE_STRANDS = 0.7
 _SURE_OFF_FACE = 0.25
+
+
+#: The image's border ring (a share of its shorter side, at least 2 px) a plain backdrop
+#: is read from, and how much its colour may spread (CIELAB distance of the ring's 95th
+#: percentile pixel from the ring's median, 8-bit Lab units) for it to count as plain:
+#: the synthetic renders' backdrops are flat (0), a studio wall's gradient and noise a
+#: few units, a room or a street tens.
+_BACKDROP_RING = 0.01
+_PLAIN_BACKDROP_SPREAD = 6.0
+#: A pixel this many times the ring's spread (and at least _BACKDROP_MIN_DISTANCE Lab
+#: units) from the backdrop's colour is not backdrop: on the seed-3 render whose backdrop
+#: the person segmentation took the face for, the face's skin lay 13.8 units from it.
+_BACKDROP_SPREADS = 3.0
+_BACKDROP_MIN_DISTANCE = 8.0
+
+
+def _unlike_plain_backdrop(img: np.ndarray) -> np.ndarray | None:
+    """The pixels unlike a plain backdrop's colour, holes filled, or None when the
+    border ring of the image is not one plain colour (:data:`_PLAIN_BACKDROP_SPREAD`).
+
+    The person segmentation's fallback: where it loses the face before a plain backdrop
+    of about the skin's colour, the person is still everything whose colour the
+    backdrop does not have."""
+    h, w = img.shape[:2]
+    ring_px = max(2, int(round(_BACKDROP_RING * min(h, w))))
+    lab = _lab(img).reshape(h, w, 3)
+    ring = np.ones((h, w), bool)
+    ring[ring_px:h - ring_px, ring_px:w - ring_px] = False
+    colour = np.median(lab[ring], axis=0)
+    spread = float(np.percentile(np.linalg.norm(lab[ring] - colour, axis=1), 95))
+    if spread > _PLAIN_BACKDROP_SPREAD:
+        return None
+    unlike = np.linalg.norm(lab - colour, axis=2) > max(_BACKDROP_SPREADS * spread,
+                                                        _BACKDROP_MIN_DISTANCE)
+    # The backdrop reaches the border; what of its colour does not is the person's own
+    # (a highlight, a shirt of the backdrop's colour): holes, filled.
+    n, labels = cv2.connectedComponents((~unlike).astype(np.uint8), connectivity=4)
+    backdrop = np.unique(labels[ring & ~unlike])
+    return ~np.isin(labels, backdrop[backdrop > 0])
 
 
 def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:

@@ -645,21 +645,52 @@ def test_a_hat_on_a_head_without_visible_hair_is_no_hair_naming_the_headwear(syn
     assert info.value.details["headwear_px"] > 0.5 * hat.sum()
 
 
-def test_a_person_the_segmentation_loses_is_no_hair_not_bald(synthetic_bob, monkeypatch):
+def test_a_person_the_segmentation_loses_is_found_before_a_plain_backdrop(synthetic_bob,
+                                                                          monkeypatch):
     """When the person segmentation comes back without the face (mediapipe's selfie model
-    did so on a rendered head with a hat drawn on), the error says so, and the pipeline
-    keeps it as ``no_hair`` instead of reconstructing a bald head."""
+    did so on a rendered head before a pink backdrop of about its skin's colour, and on
+    one with a hat drawn on), the person is what is unlike a plain backdrop: the hair is
+    found as well as with the segmentation.  Before a backdrop of many colours there is
+    nothing to fall back on: the error says the person was lost, and the pipeline keeps
+    it as ``no_hair`` instead of reconstructing a bald head."""
     from struct2hair import hair_region as module
     from struct2hair.pipeline import Pipeline
 
-    image, _, _ = synthetic_bob
+    image, truth, _ = synthetic_bob
+    found = hair_region(image).mask
     monkeypatch.setattr(module, "person_mask",
                         lambda img: np.zeros(img.shape[:2], np.float32))
+    fallback = hair_region(image).mask
+    assert iou(fallback, truth) > 0.9 and iou(fallback, found) > 0.95
+
+    # The same portrait before a backdrop of random colours (the person left as it was).
+    busy = image.copy()
+    backdrop = np.all(image == np.array([190, 200, 210], np.uint8), axis=2)
+    assert backdrop.mean() > 0.5
+    noise = np.random.default_rng(0).integers(0, 256, image.shape, dtype=np.uint8)
+    busy[backdrop] = noise[backdrop]
     with pytest.raises(NoHairError, match="could not be told from the background") as info:
-        hair_region(image)
+        hair_region(busy)
     assert info.value.details == {"person_lost": True}
     with pytest.raises(NoHairError, match="could not be told from the background"):
-        Pipeline(options={"n_strands": 1000, "method": "fitted"}).run(image)
+        Pipeline(options={"n_strands": 1000, "method": "fitted"}).run(busy)
+
+
+def test_a_plain_backdrop_is_told_from_the_person_and_a_busy_one_is_not():
+    """Known answers of the fallback's backdrop rule: a flat backdrop with a disc of
+    another colour (and a hole of the backdrop's colour inside it) gives the disc, hole
+    filled; a backdrop whose border spreads over many colours gives nothing."""
+    from struct2hair.hair_region import _unlike_plain_backdrop
+
+    img = np.full((100, 100, 3), (200, 170, 170), np.uint8)
+    yy, xx = np.mgrid[:100, :100]
+    disc = (yy - 50) ** 2 + (xx - 50) ** 2 < 30 ** 2
+    img[disc] = (210, 180, 150)                      # skin, ~14 Lab units away
+    img[(yy - 50) ** 2 + (xx - 50) ** 2 < 5 ** 2] = (200, 170, 170)
+    person = _unlike_plain_backdrop(img)
+    np.testing.assert_array_equal(person, disc)
+    img[:10] = np.random.default_rng(1).integers(0, 256, (10, 100, 3), dtype=np.uint8)
+    assert _unlike_plain_backdrop(img) is None
 
 
 def _paint_lock_beside_the_eye(image, truth):
