@@ -129,7 +129,15 @@ KNOT_PROTRUSION_M = 0.010
 #: clipper cuts 1.8-3.0 (a tight margin), buzz cuts 1.5-2.3; on the automatic region of
 #: the same renders every clipper cut but one 3,500-strand render (3.3, still retrieved
 #: as a clipper cut with the prior off) stays under it; no real photo of either was there
-#: to check it.
+#: to check it.  Measured again with the floor ``scalp._MIN_UNCOVERED`` on renders of
+#: master seeds 3-5 (given trimap; caps the pre-step calls buzz, no knot on the
+#: outline): hair drawn to a tie 4.3-9.2 at 3,500 strands but 1.9-5.5 at 6,000 (one
+#: tied_back 5.2 -> 1.9: a top covered in full reads at the floor, and more strands
+#: cover the hairline more), clipper cuts 1.8-3.1, buzz cuts 1.6-2.5, so the margin is
+#: thin both ways and the ratio falls with the strand count once the top is covered:
+#: on real hair, far denser, it may seldom reach the threshold.  The orientation
+#: incoherence over the cap (0.1 eye spans) was tried as a second cue and overlapped
+#: (gathered 0.12-0.23, clipper 0.18-0.36, buzz 0.16-0.24); not used.
 GATHERED_CONVERGENCE = 3.1
 
 
