@@ -4,6 +4,7 @@ Usage (from the repository root)::
 
     PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py synthetic --set report
     PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py synthetic --set tune --methods fitted
+    PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py synthetic --master-seed 3 --methods fitted
     PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py real
     PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py speed
 
@@ -444,9 +445,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("what", choices=("synthetic", "real", "speed"))
     parser.add_argument("--set", choices=("tune", "report"), default="report")
-    parser.add_argument("--master-seed", type=int, default=None,
-                        help="another set's master seed (3-8: the spare tuning sets that "
-                             "neither the tune set nor the held-out report set uses)")
+    parser.add_argument("--master-seed", type=int, default=None, choices=range(3, 9),
+                        metavar="{3..8}",
+                        help="a spare tuning set's master seed, instead of --set (0 is "
+                             "the held-out set RESULTS reports, 1 the tune set, 2 the "
+                             "report set)")
     parser.add_argument("--count", type=int, default=None,
                         help="cases (default two per family)")
     parser.add_argument("--methods", default="fitted,thesis,bob")

@@ -216,29 +216,22 @@ def draw_jacket(image, hair, landmarks, *, seed: int = 0, colour=(30, 30, 35),
     return out, jacket
 
 
-#: A piece of the hair mask at least this many pixels large is hair a person painting the
-#: trimap would mark, even where it is too thin for the band's erosion to leave any sure
-#: hair inside it (a bald man's horseshoe of 14 mm hair: 8-10 px wide at 512²).
-_MIN_PAINTED_PIECE_PX = 144
-
-
-def _thin_piece_cores(mask: np.ndarray, sure: np.ndarray) -> np.ndarray:
-    """The middle of every piece of ``mask`` of at least :data:`_MIN_PAINTED_PIECE_PX`
-    pixels that the erosion left no sure hair in: its pixels more than half its greatest
-    distance from the background (a ridge along a band's centre line)."""
+def _thin_piece_cores(mask: np.ndarray, sure: np.ndarray, band: int) -> np.ndarray:
+    """The middle line (:func:`~struct2hair.hair_region._thin_core`, the rule the
+    automatic region uses for hair thinner than its band) of every piece of ``mask``
+    that the erosion left no sure hair in and that is at least as large as the band's
+    square across (``(2 band)²`` pixels: smaller pieces are specks a person painting
+    the trimap would leave unknown)."""
     import cv2
 
+    from .hair_region import _thin_core
+
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    core = np.zeros(mask.shape, bool)
-    lost = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= _MIN_PAINTED_PIECE_PX
+    lost = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= (2 * band) ** 2
             and not sure[labels == i].any()]
     if not lost:
-        return core
-    dist = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
-    for i in lost:
-        piece = labels == i
-        core |= piece & (dist > 0.5 * float(dist[piece].max()))
-    return core
+        return np.zeros(mask.shape, bool)
+    return _thin_core(np.isin(labels, lost), band)
 
 
 def trimap_from_mask(mask, *, band: int = 6) -> np.ndarray:
@@ -247,16 +240,16 @@ def trimap_from_mask(mask, *, band: int = 6) -> np.ndarray:
     The unknown band is ``band`` pixels wide on both sides of the mask's border, as a user
     would paint it around wisps mixed with the background (thesis Fig. 4.2).  A piece of
     hair too thin to keep any sure hair inside that band (a horseshoe of stubble round a
-    bald crown) keeps its middle as sure hair, as the person painting it would mark it;
-    pieces smaller than :data:`_MIN_PAINTED_PIECE_PX` pixels stay unknown.
+    bald crown) keeps its middle line as sure hair, as the person painting it would mark
+    it (:func:`_thin_piece_cores`); pieces smaller than ``(2 band)²`` pixels stay unknown.
 
     Examples
     --------
     >>> import numpy as np
-    >>> band = np.zeros((64, 64), bool)
-    >>> band[20:28, 4:60] = True          # 8 px thick: the 6 px erosion leaves nothing
-    >>> tri = trimap_from_mask(band)
-    >>> bool((tri == 255).any()), round(float((tri[band] == 255).mean()), 2)
+    >>> stripe = np.zeros((64, 64), bool)
+    >>> stripe[20:28, 4:60] = True        # 8 px thick: the 6 px erosion leaves nothing
+    >>> tri = trimap_from_mask(stripe)
+    >>> bool((tri == 255).any()), round(float((tri[stripe] == 255).mean()), 2)
     (True, 0.46)
     """
     import cv2
@@ -266,7 +259,7 @@ def trimap_from_mask(mask, *, band: int = 6) -> np.ndarray:
         raise InputError(f"band must be at least 1 pixel, got {band}")
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band + 1, 2 * band + 1))
     sure = cv2.erode(m, kernel) > 0
-    sure |= _thin_piece_cores(m, sure)
+    sure |= _thin_piece_cores(m, sure, band)
     maybe = cv2.dilate(m, kernel)
     trimap = np.zeros(m.shape, np.uint8)
     trimap[maybe > 0] = 128

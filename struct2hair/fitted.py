@@ -38,7 +38,7 @@ ACM TOG 34(4), 2015.  M. Chai, T. Shao, H. Wu, Y. Weng, K. Zhou, *AutoHair*, ACM
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -81,7 +81,7 @@ class FittedResult:
         :func:`~struct2hair.retrieval.curled_probability`, which the ranking charges
         straight candidates for at ``curl_weight``), ``length_prior`` (a list of
         ``{source, length, median}``, metres: the winners regrown at their family's
-        median length, :func:`_unseen_length`).
+        median length, :func:`_unseen_median`).
     """
 
     strands: Strands
@@ -607,10 +607,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     n_combine : int
         At most this many winners are combined (the best variant of each library
         hairstyle, ``Candidate.tuck``), all of the best one's texture (curled
-        or not, :func:`~struct2hair.retrieval.is_curled`) and, where the photo shows
-        where the hair ends (its region keeps clear of the frame's bottom edge,
-        :data:`FRAME_BOTTOM_SHARE`), length (mean strand lengths within
-        :data:`BLEND_LENGTH_RATIO`).
+        or not, :func:`~struct2hair.retrieval.is_curled`) and length (mean strand
+        lengths within :data:`BLEND_LENGTH_RATIO`; where the region runs off the
+        frame's bottom edge, :data:`FRAME_BOTTOM_SHARE`, a loose winner's at the length
+        it is grown at there, :func:`_unseen_median`).
     n_guides : int
         Guide strands over all winners.
     combine_margin : float
@@ -715,15 +715,16 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             seen.add(c.index)
             top.append(c)
     # No patchwork of lengths, whether or not the photo shows where the hair ends:
-    # where its region runs off the frame's bottom, loose winners hang to their family's
-    # median length (_unseen_length) and are compared at it, so two seeds of one family
-    # still blend, but a cut or gathered winner does not blend with hair twice its
-    # length (a very_long portrait blended with a shoulder-length cut had a third of
-    # its strands 30 cm short).
-    off_frame = not _ends_in_frame(region)
+    # where its region runs off the frame's bottom, a loose winner whose hair goes on
+    # past the frame is grown at its family's median length (_unseen_median) and
+    # compared at it, so two seeds of one family still blend, but a cut or gathered
+    # winner does not blend with hair twice its length (a very_long portrait blended
+    # with a shoulder-length cut had a third of its strands 30 cm short).
+    grown_at = ({c.index: _unseen_median(c, library, camera, np.shape(region)) for c in top}
+                if not _ends_in_frame(region) else {})
     winners = [c for c in top
                if c.score - best <= combine_margin
-               and _blendable(ranked[0], c, library, off_frame=off_frame)]
+               and _blendable(ranked[0], c, library, grown_at=grown_at)]
     weights = np.exp(-(np.array([c.score for c in winners]) - best) / max(combine_margin, 1e-9))
     weights /= weights.sum()
     timings["retrieval"] = time.perf_counter() - t0
@@ -736,16 +737,18 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     head_tree = cKDTree(np.asarray(head.roots, np.float64))
     # Where the photo does not show where the hair ends, the length a loose winner
     # hangs to below the frame is its library seed's, not the photo's: grow it at its
-    # family's median length instead (see _unseen_length).
+    # family's median length instead (see _unseen_median).
     length_prior = []
     for cand, wgt in zip(winners, weights, strict=True):
         n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
-        grown = regenerate(cand, head, n_strands=n_g, n_points=100)
-        if off_frame:
-            grown, change = _unseen_length(cand, grown, head, camera, np.shape(region),
-                                           n_g)
-            if change is not None:
-                length_prior.append({"source": f"{cand.family}-{cand.seed}", **change})
+        median = grown_at.get(cand.index)
+        if median is None:
+            grown = regenerate(cand, head, n_strands=n_g, n_points=100)
+        else:
+            grown = regenerate(replace(cand, params={**cand.params, "length": median}), head,
+                               n_strands=n_g, n_points=100)
+            length_prior.append({"source": f"{cand.family}-{cand.seed}",
+                                 "length": float(cand.params["length"]), "median": median})
         parts.append(grown)
         tuck = "" if cand.tuck == "none" else f"-{cand.tuck}"
         sources += [f"{cand.family}-{cand.seed}{tuck}"] * len(grown)
@@ -863,7 +866,8 @@ def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
 #: patchwork whose length error is about the weighted mean of each winner's (89 mm
 #: before the clip, against 20 mm for the best one grown alone): where the photo cannot
 #: tell the lengths apart (hair hidden behind the head or below the frame) the
-#: best-scored winner's lengths are the answer.
+#: best-scored winner's lengths are the answer (below the frame, loose hair's at its
+#: family's median, :func:`_unseen_median`).
 #: 1.15 is about 5 cm on shoulder-length hair, the length error the evaluation asks for
 #: (issue #10, 40 mm); chosen from that, not swept.
 BLEND_LENGTH_RATIO = 1.15
@@ -888,31 +892,27 @@ def _mean_length(library, index: int) -> float:
     return float(np.linalg.norm(np.diff(pts, axis=1), axis=2).sum(axis=1).mean())
 
 
-def _blend_length(library, cand, off_frame: bool) -> float:
-    """Mean strand length (metres) a ranked hairstyle is blended at: its stored strands',
-    or, where the photo's hair runs off the frame and the winner hangs loose
-    (:func:`_hangs_loose`), scaled to its family's median length, the length
-    :func:`_unseen_length` grows it at."""
-    length = _mean_length(library, cand.index)
-    own = float(cand.params.get("length", 0.0))
-    median = family_median_length(cand.family) if off_frame and _hangs_loose(cand.params) \
-        else None
-    return length * median / own if median is not None and own > 0 else length
-
-
-def _blendable(best, other, library=None, *, off_frame: bool = False) -> bool:
+def _blendable(best, other, library=None, *, grown_at=None) -> bool:
     """Whether ranked hairstyle ``other`` may be blended with the ``best`` one: not
     across textures, where the straight strands of one under the curls of another hang
     as a wall of vertical strands below the curls (knots are blended: on the tune set
     using a ponytail or bun alone lost as much as it won), and, given the retrieval
     ``library`` the candidates index, not across lengths: their mean strand lengths
-    (:func:`_blend_length`, at the family median for loose hair when ``off_frame``)
-    within :data:`BLEND_LENGTH_RATIO` of each other."""
+    within :data:`BLEND_LENGTH_RATIO` of each other, a winner's scaled to the length it
+    is grown at where ``grown_at`` (library index -> metres or None,
+    :func:`_unseen_median`) names one."""
     if is_curled(best.params) != is_curled(other.params):
         return False
     if library is None or best.index == other.index:
         return True
-    a, b = (_blend_length(library, c, off_frame) for c in (best, other))
+    grown_at = grown_at or {}
+
+    def length(cand):
+        stored = _mean_length(library, cand.index)
+        target = grown_at.get(cand.index)
+        return stored if target is None else stored * target / float(cand.params["length"])
+
+    a, b = length(best), length(other)
     return max(a, b) <= BLEND_LENGTH_RATIO * max(min(a, b), 1e-9)
 
 
@@ -957,10 +957,10 @@ def _hangs_loose(params: dict) -> bool:
             and float(params.get("cut_height", -1.0)) <= -1.0 and not is_curled(params))
 
 
-def _unseen_length(cand, grown: Strands, head, camera, shape,
-                   n_strands: int) -> tuple[Strands, dict | None]:
-    """A winner's guides grown again at its family's median length, where the photo's
-    hair runs off the frame's bottom and the photo cannot show how far it goes on.
+def _unseen_median(cand, library, camera, shape) -> float | None:
+    """The length (metres) a ranked winner is grown at where the photo's hair runs off
+    the frame's bottom and the photo cannot show how far it goes on: its family's
+    median length, or None for its own.
 
     The ranking cannot tell two lengths of loose hair apart once both hang past the
     frame (nothing below the frame is background), so among the near-ties of one
@@ -970,36 +970,31 @@ def _unseen_length(cand, grown: Strands, head, camera, shape,
     (``hairstyle_families.toml``), so the middle of its range is the length with the
     least expected error (the median); the seed's other parameters (waves, variation,
     side and back factors) are kept.  Only for loose, uncut, uncurled hair
-    (:func:`_hangs_loose`) whose guides reach past the frame as grown and still do at
-    the median length: hair the frame shows ending keeps its own.
+    (:func:`_hangs_loose`) whose stored strands in ``library`` reach past the frame,
+    and still do cut to the median length where that is shorter (each strand kept to
+    the same share of its arc length): hair the frame shows ending keeps its own.  One
+    decision for the blend's length rule (:func:`_blendable`) and the guides grown.
 
     Returns
     -------
-    grown : Strands
-        The guides, regrown or as given.
-    change : dict or None
-        ``{"length": old, "median": new}`` (metres) when regrown.
+    float or None
+        The family's median length, or None (the winner keeps its own length).
     """
-    from dataclasses import replace
-
-    from .retrieval import project_points, regenerate
+    from .retrieval import project_points
 
     median = family_median_length(cand.family)
     own = float(cand.params.get("length", 0.0))
-    if median is None or not _hangs_loose(cand.params) or abs(median - own) < 1e-6:
-        return grown, None
-    height = int(shape[0])
-
-    def past_frame(strands: Strands) -> bool:
-        return bool(np.any(project_points(camera, strands.points)[0][:, 1] > height - 1))
-
-    if not past_frame(grown):
-        return grown, None
-    regrown = regenerate(replace(cand, params={**cand.params, "length": median}), head,
-                         n_strands=n_strands, n_points=100)
-    if not past_frame(regrown):
-        return grown, None
-    return regrown, {"length": own, "median": median}
+    if median is None or own <= 0 or not _hangs_loose(cand.params) \
+            or abs(median - own) < 1e-6:
+        return None
+    pts = np.asarray(library.points[int(cand.index)], np.float64)
+    arc = np.concatenate([np.zeros((len(pts), 1)),
+                          np.cumsum(np.linalg.norm(np.diff(pts, axis=1), axis=2), axis=1)],
+                         axis=1)
+    rows = project_points(camera, pts.reshape(-1, 3))[0][:, 1].reshape(arc.shape)
+    past = rows > int(shape[0]) - 1
+    kept = arc <= min(1.0, median / own) * arc[:, -1:] + 1e-9
+    return median if past.any() and (past & kept).any() else None
 
 
 #: Extra roots drawn per strand still missing, over the survival rate of the first pass

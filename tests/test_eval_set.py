@@ -199,6 +199,7 @@ def test_trimap_keeps_sure_hair_in_a_piece_too_thin_for_its_band():
     mask[10:18, 10:110] = 1                       # 8 px band: the 6 px erosion empties it
     mask[40:100, 20:80] = 1                       # a thick piece
     mask[110:115, 110:115] = 1                    # a 25 px speck
+    mask[105:120, 10:60] = 1                      # 15 px: the erosion leaves a line
     tri = trimap_from_mask(mask, band=6)
     band_rows = tri[10:18, 30:90]
     assert (band_rows[2:6] == 255).all() and (band_rows[[0, 1, 6, 7]] == 128).all()
@@ -208,4 +209,8 @@ def test_trimap_keeps_sure_hair_in_a_piece_too_thin_for_its_band():
     np.testing.assert_array_equal(tri[30:110, 10:90] == 255,
                                   cv2.erode(thick, kernel)[30:110, 10:90] > 0)
     assert (tri[110:115, 110:115] == 128).all()
+    strip = np.zeros_like(mask)
+    strip[105:120, 10:60] = 1
+    np.testing.assert_array_equal(tri[100:125, 5:65] == 255,
+                                  cv2.erode(strip, kernel)[100:125, 5:65] > 0)
     assert ((tri == 128) | (tri == 255))[mask > 0].all()

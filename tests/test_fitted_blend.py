@@ -82,15 +82,11 @@ def test_winners_of_other_lengths_are_not_blended():
     assert _blendable(best, far)  # without the library only the texture counts
 
 
-def test_off_the_frame_loose_winners_are_compared_at_their_family_median_length():
-    """Where the photo's hair runs off the frame, loose winners are grown at their
-    family's median length, so two long_straight seeds 40 and 60 cm long blend (both
-    hang 50 cm), which they do not where the photo shows their ends; a shoulder-length
-    cut (its length set by its cut line) does not blend with them either way: that
-    patchwork had a third of a very_long result's strands 30 cm short."""
+def _hanging_library(lengths, families):
+    """A retrieval library of straight strands hanging down from the origin, one
+    hairstyle per length (metres)."""
     import numpy as np
 
-    from struct2hair.fitted import family_median_length
     from struct2hair.retrieval import RetrievalLibrary
 
     def strands(length):
@@ -98,21 +94,45 @@ def test_off_the_frame_loose_winners_are_compared_at_their_family_median_length(
         one = np.stack([np.zeros_like(t), -t, np.zeros_like(t)], 1)
         return np.repeat(one[None], 4, axis=0)
 
-    lengths = (0.40, 0.60, 0.30)
-    library = RetrievalLibrary(np.stack([strands(x) for x in lengths]).astype(np.float32),
-                               [{"family": f, "seed": 500_000 + i, "params": {}}
-                                for i, f in enumerate(("long_straight", "long_straight",
-                                                       "shoulder_length"))],
-                               np.arange(4), {})
-    short = _candidate(0, "long_straight", length=0.40)
-    long_ = _candidate(1, "long_straight", length=0.60)
-    cut = _candidate(2, "shoulder_length", length=0.35, cut_height=-0.22)
-    assert family_median_length("long_straight") == 0.5
-    assert _blendable(short, long_, library, off_frame=True)
-    assert not _blendable(short, long_, library, off_frame=False)
-    for frame in (True, False):
-        assert not _blendable(long_, cut, library, off_frame=frame)
-        assert not _blendable(cut, long_, library, off_frame=frame)
+    return RetrievalLibrary(np.stack([strands(x) for x in lengths]).astype(np.float32),
+                            [{"family": f, "seed": 500_000 + i, "params": {}}
+                             for i, f in enumerate(families)], np.arange(4), {})
+
+
+def test_off_the_frame_a_loose_winner_is_grown_and_compared_at_its_family_median():
+    """Known answers of the one off-frame length decision: through a camera of 200 px/m
+    whose 128-px frame ends 0.32 m below the roots, long_straight seeds 40 and 60 cm
+    long hang past it, are grown at the family's median (50 cm) and so blend, which at
+    their own lengths they do not; a 20 cm one ends inside the frame and keeps its
+    length, as does a cut (its length set by its cut line: scaled wrongly it would
+    reach 50 cm and blend) and a winner with no length; at 100 px/m a 66 cm seed passes
+    the frame but would not at 50 cm, and keeps its own."""
+    import numpy as np
+
+    from struct2hair.camera import AffineCamera
+    from struct2hair.fitted import _unseen_median, family_median_length
+
+    lengths = (0.40, 0.60, 0.20, 0.30, 0.66)
+    library = _hanging_library(lengths, ["long_straight"] * 5)
+    near = AffineCamera(np.array([[200.0, 0, 0, 64], [0, -200.0, 0, 64]]))
+    far = AffineCamera(np.array([[100.0, 0, 0, 64], [0, -100.0, 0, 64]]))
+    short, long_, inside = (_candidate(i, "long_straight", length=x)
+                            for i, x in enumerate(lengths[:3]))
+    cut = _candidate(3, "long_straight", length=0.30, cut_height=-0.22)
+    bare = _candidate(3, "long_straight")
+    median = family_median_length("long_straight")
+    assert median == 0.5
+    grown_at = {c.index: _unseen_median(c, library, near, (128, 128))
+                for c in (short, long_, inside, cut)}
+    assert grown_at == {0: median, 1: median, 2: None, 3: None}
+    assert _unseen_median(bare, library, near, (128, 128)) is None
+    assert _unseen_median(_candidate(4, "long_straight", length=0.66), library, far,
+                          (128, 128)) is None
+    assert _blendable(short, long_, library, grown_at=grown_at)
+    assert not _blendable(short, long_, library)
+    for other in (long_, short):
+        assert not _blendable(other, cut, library, grown_at=grown_at)
+        assert not _blendable(cut, other, library, grown_at=grown_at)
 
 
 def test_fit_hairstyle_off_the_frame_blends_one_length_only(diffusion_head, monkeypatch):
@@ -134,7 +154,8 @@ def test_fit_hairstyle_off_the_frame_blends_one_length_only(diffusion_head, monk
         by_family.setdefault(e["family"], []).append((i, e))
     (a, ea), (b, eb) = by_family["very_long"][:2]
     (c, ec) = by_family["shoulder_length"][0]
-    assert ea["params"]["length"] != eb["params"]["length"]
+    stored = sorted(fitted._mean_length(library, i) for i in (a, b))
+    assert stored[1] > fitted.BLEND_LENGTH_RATIO * stored[0]  # apart at their own lengths
     ranked = [Candidate(i, e["family"], e["seed"], e["params"], 0.1 + 0.001 * k, 0.1, 10.0, 2)
               for k, (i, e) in enumerate(((a, ea), (c, ec), (b, eb)))]
     monkeypatch.setattr(retrieval, "rank_hairstyles", lambda *a, **k: ranked)
