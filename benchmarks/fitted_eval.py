@@ -4,7 +4,7 @@ Usage (from the repository root)::
 
     PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py synthetic --set report
     PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py synthetic --set tune --methods fitted
-    PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py synthetic --master-seed 3 --methods fitted
+    PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py synthetic --master-seed 3
     PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py real
     PYTHONPATH=$PWD .venv/bin/python benchmarks/fitted_eval.py speed
 
