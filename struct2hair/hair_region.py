@@ -584,13 +584,14 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
     return _auto_trimap(_check_image(image), seed, band_px, refine)[0]
 
 
-def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
-    """The automatic trimap and the headwear mask, at the portrait's resolution."""
+def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The automatic trimap and the headwear mask, at the portrait's resolution, and
+    whether the person was told from a plain backdrop (:func:`_unlike_plain_backdrop`)."""
     h, w = img.shape[:2]
     scale = min(1.0, _AUTO_WORK_SIDE / max(h, w))
     work = img if scale == 1.0 else cv2.resize(img, (int(round(w * scale)), int(round(h * scale))),
                                                interpolation=cv2.INTER_AREA)
-    hair, headwear, confident, skin = _auto_hair_mask(work, seed, refine)
+    hair, headwear, confident, skin, from_backdrop = _auto_hair_mask(work, seed, refine)
     if scale != 1.0:
         hair, headwear, confident = (
             cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
@@ -614,7 +615,7 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
             # they are not skin in shade.
             core &= _unlike_shaded_skin(img, core, skin_colour)
             if core.sum() >= _THIN_HAIR_MIN_PX:
-                return _thin_trimap(hair, core, band_px), headwear
+                return _thin_trimap(hair, core, band_px), headwear, from_backdrop
         if not headwear.any():
             raise
         n = int(headwear.sum())
@@ -622,7 +623,7 @@ def _auto_trimap(img, seed, band_px, refine) -> tuple[np.ndarray, np.ndarray]:
                           "hidden under it", details={"headwear_px": n}) from exc
     if core is not None:
         trimap[core] = TRIMAP_HAIR
-    return trimap, headwear
+    return trimap, headwear, from_backdrop
 
 
 #: Least distance between the linear-RGB chromaticities (r, g, b over their sum) of
@@ -729,7 +730,7 @@ def _thin_core(hair: np.ndarray, band_px: int) -> np.ndarray:
 def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(hair, headwear, confident hair, the face's skin) masks of a portrait at its own
-    resolution."""
+    resolution, and whether the person was told from a plain backdrop."""
     h, w = img.shape[:2]
     face = _detect_face(img)
     fh, fw = face.height, face.width
@@ -773,6 +774,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     features = _face_features(face, (h, w), fh) if refine else np.zeros((h, w), bool)
     low_fringe = _low_fringe_zone(face, oval, rel_up, rel_side, features) & ~fringe \
         if refine else np.zeros((h, w), bool)
+    from_backdrop = False
     if np.count_nonzero(person & oval) < _PERSON_MIN_FACE * np.count_nonzero(oval):
         # The segmentation lost the person whose face it should hold (seen with a hat
         # drawn over a rendered head, and on a rendered head before a backdrop of about
@@ -780,6 +782,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
         backdrop = _unlike_plain_backdrop(img)
         if backdrop is not None:
             person = _main_person(person | backdrop, oval)
+            from_backdrop = True
     if np.count_nonzero(person & oval) < _PERSON_MIN_FACE * np.count_nonzero(oval):
         # Still lost: "no hair" would then read as a bald head.
         raise NoHairError("the person could not be told from the background (the person "
@@ -973,7 +976,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
             raise NoHairError(f"{message}; {hidden} px were excluded as headwear, so the hair "
                               "is hidden under it", details={"headwear_px": hidden})
         raise NoHairError(message)
-    return is_hair, headwear & ~is_hair, confident & is_hair, skin
+    return is_hair, headwear & ~is_hair, confident & is_hair, skin, from_backdrop
 
 
 #: GrabCut iterations of the refinement (each re-fits both colour mixtures): within the
@@ -1957,7 +1960,7 @@ def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
         tri = mask_to_trimap(m)
         source = "mask"
     else:
-        tri, headwear = _auto_trimap(img, seed, None, refine)
+        tri, headwear, from_backdrop = _auto_trimap(img, seed, None, refine)
         source = "auto"
     alpha = knn_matting_region(img, tri, max_solve_pixels=max_solve_pixels,
                                max_solve_side=max_solve_side)
@@ -1965,6 +1968,9 @@ def hair_region(image, trimap=None, mask=None, *, seed: int = 0,
     if not hard.any():
         raise NoHairError("the matte has no pixel of hair coverage 0.5 or more")
     notes = []
+    if source == "auto" and from_backdrop:
+        notes.append("person_from_backdrop: the person segmentation missed the face, so the "
+                     "person was told from the plain backdrop by its colour")
     if source == "auto" and headwear.any():
         headwear &= ~hard
         notes.append(f"headwear_excluded: a hat, cap or hood of {int(headwear.sum())} pixels "

@@ -652,16 +652,19 @@ def test_a_person_the_segmentation_loses_is_found_before_a_plain_backdrop(synthe
     one with a hat drawn on), the person is what is unlike a plain backdrop: the hair is
     found as well as with the segmentation.  Before a backdrop of many colours there is
     nothing to fall back on: the error says the person was lost, and the pipeline keeps
-    it as ``no_hair`` instead of reconstructing a bald head."""
+    it as ``no_hair`` instead of reconstructing a bald head.  The fallback is named in
+    the region's warnings (``person_from_backdrop``)."""
     from struct2hair import hair_region as module
     from struct2hair.pipeline import Pipeline
 
     image, truth, _ = synthetic_bob
-    found = hair_region(image).mask
+    normal = hair_region(image)
+    assert not any(w.startswith("person_from_backdrop") for w in normal.warnings)
     monkeypatch.setattr(module, "person_mask",
                         lambda img: np.zeros(img.shape[:2], np.float32))
-    fallback = hair_region(image).mask
-    assert iou(fallback, truth) > 0.9 and iou(fallback, found) > 0.95
+    fallback = hair_region(image)
+    assert iou(fallback.mask, truth) > 0.9 and iou(fallback.mask, normal.mask) > 0.95
+    assert [w for w in fallback.warnings if w.startswith("person_from_backdrop")]
 
     # The same portrait before a backdrop of random colours (the person left as it was).
     busy = image.copy()
