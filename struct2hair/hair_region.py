@@ -1486,6 +1486,10 @@ _IBUG_EAR_JAW = (1, 2, 3, 13, 14, 15)
 _IBUG_NOSE_BASE = 33
 #: An ear is a component of such pixels within this many face heights of the oval.
 _EAR_TOUCH = 0.03
+#: The face's skin and the hair must lie this far apart in chromaticity (CIELAB a*, b*,
+#: 8-bit Lab units) for :func:`_nearer_skin_at_any_lightness` to tell an ear from hair
+#: by colour (set by hand: a few times the spread of one skin's chromaticity).
+_EAR_MIN_CHROMA_GAP = 6.0
 
 
 def _ear_zone(face, oval, rel_up, rel_side) -> np.ndarray:
@@ -1639,10 +1643,13 @@ def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
     sampled, so the hair model learns their colour and the graph cut keeps them.  In
     the ear zones ``zone`` (:func:`_ear_zone`) the pixels of ``hair`` more skin-like than
     hair-like (by ``_SKIN_MARGIN`` nats over a patch, as the bare-scalp test) and as
-    smooth as the face's skin, in components within ``_EAR_TOUCH`` face heights of
-    the face oval, are ears.  ``hair_model`` should be sampled away from the zones.
-    Hair over the ears is hair-like and stays; the light ends of hair against a bright
-    background are skin-like but not joined to the face.
+    smooth as the face's skin, or nearer the face's colour than the hair's (sampled
+    outside the zones) however much lightness counts
+    (:func:`_nearer_skin_at_any_lightness`: an ear in shade or with folds), in
+    components within ``_EAR_TOUCH`` face heights of the face oval, are ears.
+    ``hair_model`` should be sampled away from the zones.  Hair over the ears is
+    hair-like and stays; the light ends of hair against a bright background are
+    skin-like but not joined to the face.
 
     Parameters
     ----------
@@ -1670,6 +1677,14 @@ def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
     # As smooth as the face's skin (the bare-scalp rule): strands vary more.
     ref = oval & (rel_up > -0.35) & (rel_up < 0.3)
     skin = _skin_patches(lab, skin_model, hair_model, hair_zone, face_height, ref)
+    # The likelihood test misses an ear lit or shaded unlike the cheeks (its folds and
+    # its shadow), which neither colour model explains, and the smoothness test misses
+    # its folds: an ear is also what lies nearer the face's colour than the hair's
+    # however much its lightness counts.
+    away = hair & ~zone
+    if ref.sum() >= 50 and away.sum() >= 50:
+        skin |= _nearer_skin_at_any_lightness(lab, hair_zone, np.median(lab[ref], axis=0),
+                                              np.median(lab[away], axis=0), face_height)
     # An ear is joined to the side of the face; skin-like pixels away from it are the
     # light ends of hair against a bright background.
     n, labels = cv2.connectedComponents(skin.astype(np.uint8), connectivity=4)
@@ -1680,6 +1695,43 @@ def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
     keep = np.unique(labels[rim & skin])
     return np.isin(labels, keep[keep > 0])
 
+
+
+def _nearer_skin_at_any_lightness(lab, region, skin, hair, face_height) -> np.ndarray:
+    """Pixels of ``region`` nearer the ``skin`` colour than the ``hair`` colour (CIELAB,
+    averaged over a patch of ``_BARE_PATCH`` face heights) both in chromaticity alone
+    (a*, b*) and in full CIELAB: then nearer at every weight of lightness between none
+    and full, since the squared distances' difference is linear in the squared weight.
+    Chromaticity alone is blind to shading, which moves lightness, but calls near-black
+    hair, whose a* and b* are noise, skin; full CIELAB calls skin in shade hair.  Empty
+    where ``skin`` and ``hair`` lie within ``_EAR_MIN_CHROMA_GAP`` in chromaticity.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> lab = np.zeros((9, 9, 3), np.uint8)
+    >>> lab[:, :4] = (120, 157, 144)  # a shaded, reddish ear
+    >>> lab[:, 4:] = (5, 130, 129)  # dark hair
+    >>> out = _nearer_skin_at_any_lightness(lab, np.ones((9, 9), bool),
+    ...                                     np.array([146., 145., 140.]),
+    ...                                     np.array([3., 130., 129.]), 20.0)
+    >>> bool(out[:, 0].all()), bool(out[:, 8].any())
+    (True, False)
+    """
+    out = np.zeros(region.shape, bool)
+    skin, hair = np.asarray(skin, np.float32), np.asarray(hair, np.float32)
+    if not region.any() or np.linalg.norm(skin[1:] - hair[1:]) < _EAR_MIN_CHROMA_GAP:
+        return out
+    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
+    weight = cv2.blur(region.astype(np.float32), (k, k))
+    inside = np.where(region[..., None], lab, 0).astype(np.float32)
+    local = cv2.blur(inside, (k, k)) / np.maximum(weight, 1e-6)[..., None]
+    local = local[region]
+    to_skin, to_hair = local - skin, local - hair
+    chroma = (np.sum(to_skin[:, 1:] ** 2, axis=1) < np.sum(to_hair[:, 1:] ** 2, axis=1))
+    full = np.sum(to_skin ** 2, axis=1) < np.sum(to_hair ** 2, axis=1)
+    out[region] = chroma & full
+    return out
 
 #: Share of the face oval the person mask must cover to be trusted.
 _PERSON_MIN_FACE = 0.5

@@ -631,6 +631,78 @@ def test_skin_coloured_ears_beside_the_face_are_not_hair():
     assert iou(region.mask, truth) > 0.9  # measured 0.95 (before: 0.88)
 
 
+
+def test_shaded_folded_ears_beside_near_black_hair_are_not_hair(monkeypatch):
+    """An ear in shade, with folds, beside near-black hair: neither as smooth as the
+    cheeks nor well explained by the face's skin model, so the likelihood test keeps it
+    as hair; it still lies nearer the face's colour than the hair's, in chromaticity and
+    in full CIELAB alike, so it is not hair.  Without that second test 59 % of the ears
+    stay (measured 1,406 of 2,400 px; with it 0).  The same ears beside grey or mid-brown
+    hair stay under both tests: in shade their lightness is the hair's."""
+    from struct2hair import hair_region as region_module
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    colour = "#1c1410"
+    image, truth = _render("short_straight", colour, 0.0, (30, 40, 60))
+    head, size = standard_head(), image.shape[0]
+    lm = eval_camera(size).project(head.landmarks)
+    brow, nose = lm[17:27, 1].mean(), lm[33, 1]
+    ears = np.zeros(truth.shape, np.uint8)
+    for j, sgn in ((1, -1), (15, 1)):  # just outside jaw points 1 and 15
+        centre = (int(lm[j, 0] + sgn * 0.02 * size), int((brow + nose) / 2 + 0.01 * size))
+        cv2.ellipse(ears, centre, (int(0.035 * size), int(0.6 * (nose - brow))), 0, 0, 360, 1,
+                    -1)
+    ears = ears.astype(bool) & ~truth
+    r, c = int(lm[29, 1]), int(lm[2, 0])
+    skin = np.median(image[r - 3:r + 3, c + 15:c + 25].reshape(-1, 3), axis=0)
+    # Folds: the ear's lightness swings between 45 % and 95 % of the cheek's in ridges
+    # 3 px apart, reddened as ears are.
+    rows, _ = np.mgrid[0:size, 0:size]
+    shade = 0.7 + 0.25 * np.sin(rows * 2 * np.pi / 6.0)
+    with_ears = image.astype(np.float64)
+    with_ears[ears] = shade[ears, None] * (skin + np.array([16.0, -6.0, -8.0]))
+    with_ears = np.clip(with_ears, 0, 255).astype(np.uint8)
+    kept = (hair_region(with_ears).mask & ears).sum()
+    monkeypatch.setattr(region_module, "_nearer_skin_at_any_lightness",
+                        lambda lab, region, *args: np.zeros(region.shape, bool))
+    kept_before = (hair_region(with_ears).mask & ears).sum()
+    assert kept < 0.05 * ears.sum(), (kept, kept_before, ears.sum())
+    assert kept_before > 0.2 * ears.sum(), (kept, kept_before, ears.sum())
+
+
+def test_nearer_skin_at_any_lightness_known_answers():
+    """The ear test's colour rule on flat patches: a shaded reddish ear beside black hair
+    and an ear beside grey hair of its own lightness are skin-like; the black hair, the
+    grey hair and a dark-brown pixel whose chromaticity alone is nearer the skin (but
+    whose lightness is the hair's) are not; skin and hair of one chromaticity say
+    nothing."""
+    from struct2hair.hair_region import _nearer_skin_at_any_lightness
+
+    face = np.array([146.0, 145.0, 140.0])
+    patches = {"ear_in_shade": (120, 157, 144), "black_hair": (5, 130, 129),
+               "grey_ear": (133, 147, 148), "grey_hair": (133, 128, 128),
+               "dark_brown": (30, 140, 138)}
+    lab = np.zeros((30, 5 * 30, 3), np.uint8)
+    for i, value in enumerate(patches.values()):
+        lab[:, 30 * i:30 * (i + 1)] = value
+    everywhere = np.ones(lab.shape[:2], bool)
+
+    def skin_like(hair):
+        out = _nearer_skin_at_any_lightness(lab, everywhere, face, np.array(hair, float),
+                                            20.0)
+        return {name: bool(out[:, 30 * i + 15].all()) for i, name in enumerate(patches)}
+
+    beside_black = skin_like(patches["black_hair"])
+    assert beside_black["ear_in_shade"] and not beside_black["black_hair"]
+    assert not beside_black["dark_brown"]  # chroma alone: 6.5 vs 13 from the skin's
+    beside_grey = skin_like(patches["grey_hair"])
+    assert beside_grey["grey_ear"] and not beside_grey["grey_hair"]
+    same_chroma = _nearer_skin_at_any_lightness(lab, everywhere, face, face - [100, 0, 0],
+                                                20.0)
+    assert not same_chroma.any()
+
+
 def test_a_hat_on_a_head_without_visible_hair_is_no_hair_naming_the_headwear(synthetic_bob):
     """A felt hat over a head that shows no hair: the hat is not hair, and the error says
     the hair is hidden under headwear (``headwear_px``), so that the pipeline keeps it as
