@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 
 from .errors import InputError
 from .masks import as_mask
-from .retrieval import CURL_WEIGHT, ORIENTATION_WEIGHT, is_curled
+from .retrieval import CURL_WEIGHT, CURL_WHOLE_INCOHERENCE, ORIENTATION_WEIGHT, is_curled
 from .strands import Strands
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
@@ -584,7 +584,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   cleanup: bool = False, hidden_weight: float = 0.0,
                   hidden_layer_m: float = 0.0, unseen=None, relax: bool = True,
                   orientation_weight: float = ORIENTATION_WEIGHT,
-                  curl_weight: float = CURL_WEIGHT, curl_field=None, body=None,
+                  curl_weight: float = CURL_WEIGHT, curl_field=None,
+                  curl_whole_region: bool = False, body=None,
                   progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
@@ -658,7 +659,13 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         (:func:`~struct2hair.retrieval.photo_curliness`) is measured on: the refined
         map reads a ringlet as coherent.  Default: ``theta`` and ``confidence``.  The
         incoherence and the probability of curls it gives are recorded in
-        ``meta["curl"]``.
+        ``meta["curl"]`` (with ``measured``: ``"below_nose"``, ``"whole_region"`` or
+        None).
+    curl_whole_region : bool
+        Where too little hair lies below the nose to read, read the whole region
+        instead, against :data:`~struct2hair.retrieval.CURL_WHOLE_INCOHERENCE` (short
+        curls); the pipeline sets it where its scalp pre-step finds hair thicker than a
+        buzz cut.  Default off.
     body : ndarray (H, W) of bool, optional
         The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): the
         hair behind it is hidden in the ranking, the deformation, the volume growth's
@@ -698,14 +705,25 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     # back are spill over visible shoulders, in the clip as in the ranking).
     body = body_behind_hair(region, body, head, camera)
     curl_theta, curl_confidence = (theta, confidence) if curl_field is None else curl_field
-    incoherence = (photo_curliness(curl_theta, region, camera.project(head.landmarks),
-                                   curl_confidence)
+    face_uv = camera.project(head.landmarks)
+    incoherence = (photo_curliness(curl_theta, region, face_uv, curl_confidence)
                    if curl_theta is not None else float("nan"))
+    measured = "below_nose" if np.isfinite(incoherence) else None
+    curl_probability = curled_probability(incoherence)
+    if measured is None and curl_whole_region and curl_theta is not None:
+        # Short hair: nothing below the nose; its curls show over the whole region,
+        # read against the higher ramp that a crop's turning flow stays under.
+        incoherence = photo_curliness(curl_theta, region, face_uv, curl_confidence,
+                                      below_nose=False)
+        if np.isfinite(incoherence):
+            measured = "whole_region"
+            curl_probability = curled_probability(incoherence, CURL_WHOLE_INCOHERENCE)
     ranked = rank_hairstyles(library, head, camera, region, theta=theta,
                              confidence=confidence, hidden_weight=hidden_weight,
                              hidden_layer_m=hidden_layer_m, unseen=unseen,
                              orientation_weight=orientation_weight,
-                             curl_weight=curl_weight, body=body, curliness=incoherence)
+                             curl_weight=curl_weight, body=body,
+                             curl_probability=curl_probability)
     best = ranked[0].score
     # One variant per library hairstyle: its swept-back variants (retrieval.TUCK_SIDES)
     # are the same strands, and blending them would give it two or three shares.
@@ -823,7 +841,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                               "timings": timings, "n_ranked": len(ranked),
                               "curl": {"incoherence": (float(incoherence)
                                                        if np.isfinite(incoherence) else None),
-                                       "probability": curled_probability(incoherence)},
+                                       "probability": curl_probability,
+                                       "measured": measured},
                               "length_prior": length_prior})
 
 
@@ -1181,7 +1200,8 @@ def guides_hsd(result: FittedResult, n_strokes: int, meta: dict | None = None):
 def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field, camera,
                            landmarks, residual, warnings, hidden_weight: float = 0.0,
                            hidden_layer_m: float = 0.0,
-                           orientation_weight: float = ORIENTATION_WEIGHT, curl_field=None):
+                           orientation_weight: float = ORIENTATION_WEIGHT, curl_field=None,
+                           curl_whole_region: bool = False):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
     library, returned as a ``PipelineResult`` (sub-step timings under their names).
@@ -1189,7 +1209,9 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
     :func:`fit_hairstyle`'s (the pipeline sets them for short hair); ``curl_field`` is
     the unrefined orientation field the curl prior reads (:func:`fit_hairstyle`'s
     ``curl_field``: the pipeline's Gabor map at
-    :data:`~struct2hair.retrieval.CURL_WAVELENGTH`; default ``field``)."""
+    :data:`~struct2hair.retrieval.CURL_WAVELENGTH`; default ``field``);
+    ``curl_whole_region`` is :func:`fit_hairstyle`'s (the pipeline sets it where its
+    scalp pre-step finds hair thicker than a buzz cut)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
@@ -1209,6 +1231,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
         fitted = fit_hairstyle(hair, camera, pipeline.head, pipeline.retrieval,
                                theta=field.theta, confidence=field.confidence,
                                curl_field=(raw.theta, raw.confidence),
+                               curl_whole_region=curl_whole_region,
                                n_strands=opts.n_strands, seed=opts.seed,
                                hidden_weight=hidden_weight, hidden_layer_m=hidden_layer_m,
                                orientation_weight=orientation_weight,

@@ -633,7 +633,8 @@ class Pipeline:
                                             landmarks=landmarks, residual=residual,
                                             warnings=warnings, hidden_weight=hidden_weight,
                                             hidden_layer_m=hidden_layer_m,
-                                            orientation_weight=orientation_weight)
+                                            orientation_weight=orientation_weight,
+                                            curl_whole_region=scalp["kind"] == "hair")
             result.hsd.meta["scalp"] = scalp
             result.hsd.meta["orientation"] = orientation_meta
             result.hsd.meta["hidden_prior"] = {"weight": hidden_weight,

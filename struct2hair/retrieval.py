@@ -75,6 +75,7 @@ __all__ = [
     "is_curled",
     "curled_probability",
     "CURL_INCOHERENCE",
+    "CURL_WHOLE_INCOHERENCE",
     "CURL_WAVELENGTH",
     "CURL_WEIGHT",
 ]
@@ -125,6 +126,17 @@ ORIENTATION_WEIGHT = 0.5
 #: it was not varied further.
 CURL_INCOHERENCE = (0.28, 0.40)
 CURL_WEIGHT = 0.15
+#: The same prior where too little hair lies below the nose to read (short curls): the
+#: incoherence over the whole region (``photo_curliness(..., below_nose=False)``) maps
+#: to a probability of curls rising from 0 to 1 between these two.  Above the nose a
+#: crop's, a parting's and a fringe's flow turns whatever the texture, so the ramp lies
+#: higher: on the tune set (master seed 1, given trimap) short straight hair, bobs,
+#: fringes and side partings measured 0.23-0.29 there and buzz cuts up to 0.42, tight
+#: curls 0.49-0.58; on the real photos it was set on (astronaut 0.32; the HairStep
+#: pixie, wavy bob and tousled crop 0.17-0.26) no straight hair reaches 0.42.  Only
+#: where the scalp pre-step finds hair thicker than a buzz cut (the pipeline's
+#: ``curl_whole_region``): a buzz cut's map follows its shading.
+CURL_WHOLE_INCOHERENCE = (0.42, 0.55)
 #: Gabor wavelength (pixels) of the unrefined map :data:`CURL_INCOHERENCE` was set on:
 #: the thesis's 8 px (:data:`~struct2hair.orientation.DEFAULT_WAVELENGTH`), whatever
 #: wavelength the fitted method ranks by.  At 4 px the map is finer and less coherent
@@ -1146,16 +1158,18 @@ def _downsampled_orientation(theta, confidence, region, shape):
     return out
 
 
-def curled_probability(incoherence: float) -> float:
-    """Probability that hair of this orientation incoherence is curled
-    (:data:`CURL_INCOHERENCE`, linear between its two ends); NaN (nothing measured) → 0."""
+def curled_probability(incoherence: float, ramp=CURL_INCOHERENCE) -> float:
+    """Probability that hair of this orientation incoherence is curled, linear between
+    the two ends of ``ramp`` (:data:`CURL_INCOHERENCE` below the nose,
+    :data:`CURL_WHOLE_INCOHERENCE` over the whole region); NaN (nothing measured) → 0."""
     if not np.isfinite(incoherence):
         return 0.0
-    lo, hi = CURL_INCOHERENCE
+    lo, hi = ramp
     return float(np.clip((incoherence - lo) / (hi - lo), 0.0, 1.0))
 
 
-def photo_curliness(theta, region, landmarks_uv, confidence=None) -> float:
+def photo_curliness(theta, region, landmarks_uv, confidence=None, *,
+                    below_nose: bool = True) -> float:
     """Incoherence of the photo's hair orientation below the nose, 0 (straight) to 1.
 
     One minus the mean resultant length of the doubled orientation angle in a Gaussian
@@ -1182,13 +1196,16 @@ def photo_curliness(theta, region, landmarks_uv, confidence=None) -> float:
     confidence : ndarray (H, W), optional
         The map's confidence (any positive scale; NaN and negatives count as 0);
         default: every pixel alike.
+    below_nose : bool, optional
+        Only the hair below the nose (default); ``False``: the whole region, for short
+        hair (read with :data:`CURL_WHOLE_INCOHERENCE`).
 
     Returns
     -------
     float
         The incoherence, or NaN where less hair than :data:`CURL_MIN_AREA_OCULAR2` eye
-        spans squared lies below the nose (short hair: nothing to tell), or where the
-        confidence there is all zero.
+        spans squared lies below the nose (or in the region), or where the confidence
+        there is all zero.
 
     References
     ----------
@@ -1234,7 +1251,8 @@ def photo_curliness(theta, region, landmarks_uv, confidence=None) -> float:
     # Pixels whose window lies mostly in the hair: the outline's half-empty windows
     # would count the region's edge as incoherence.
     inner = ok & (total > 0.8)
-    inner[:max(0, int(np.ceil(lm[30, 1])))] = False
+    if below_nose:
+        inner[:max(0, int(np.ceil(lm[30, 1])))] = False
     if inner.sum() < CURL_MIN_AREA_OCULAR2 * ocular ** 2 or weight[inner].sum() <= 1e-12:
         return float("nan")
     # The confidence-weighted mean of the windows' resultant lengths: each window's
@@ -1275,7 +1293,8 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     n_fine: int = 40, hidden_weight: float = 0.0,
                     hidden_layer_m: float = 0.0, unseen=None,
                     curl_weight: float = CURL_WEIGHT, body=None,
-                    curliness: float | None = None) -> list[Candidate]:
+                    curliness: float | None = None,
+                    curl_probability: float | None = None) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -1330,6 +1349,10 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         unrefined orientation map that :data:`CURL_INCOHERENCE` was set on
         (:func:`~struct2hair.fitted.fit_hairstyle` does); NaN: nothing to tell.  Default:
         measured here on ``theta`` and ``confidence``.
+    curl_probability : float, optional
+        The probability of curls itself, 0 to 1, when decided already (by
+        :func:`~struct2hair.fitted.fit_hairstyle`, which reads short hair over the whole
+        region); it overrides ``curliness``.
     body : ndarray (H, W) of bool, optional
         The photo's body below the chin (:func:`body_mask`): a candidate's hair behind
         it (:class:`BodyOccluder`: down the back, behind the neck and the shoulders)
@@ -1369,7 +1392,13 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     unseen = _check_unseen(unseen, target)
     photo = (theta, confidence)
     curl = None
-    if curl_weight > 0 and (curliness is not None or theta is not None):
+    if curl_probability is not None:
+        if not (np.isfinite(curl_probability) and 0.0 <= curl_probability <= 1.0):
+            raise InputError(f"curl_probability must be between 0 and 1, got "
+                             f"{curl_probability}")
+        if curl_weight > 0:
+            curl = (float(curl_probability), float(curl_weight))
+    elif curl_weight > 0 and (curliness is not None or theta is not None):
         if curliness is None:
             curliness = photo_curliness(theta, target, camera.project(head.landmarks),
                                         confidence)

@@ -241,16 +241,58 @@ def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head,
     straight = np.full((192, 192), np.pi / 2)
     import struct2hair.retrieval as retrieval
 
-    ranked_by = _recording(monkeypatch, retrieval, "rank_hairstyles", "curliness")
+    ranked_by = _recording(monkeypatch, retrieval, "rank_hairstyles", "curl_probability")
     fits = {name: fit_hairstyle(region, camera, diffusion_head, library, theta=straight,
                                 curl_field=field, n_strands=200, n_guides=30)
             for name, field in (("rings", (rings, None)), ("none", None))}
     # The ranking was charged by the curl field's measure, not the theta's own.
-    assert ranked_by == [fits["rings"].meta["curl"]["incoherence"],
-                         fits["none"].meta["curl"]["incoherence"]]
+    assert ranked_by == [fits["rings"].meta["curl"]["probability"],
+                         fits["none"].meta["curl"]["probability"]]
+    assert fits["rings"].meta["curl"]["measured"] == "below_nose"
     assert fits["rings"].meta["curl"]["probability"] == 1.0
     assert fits["rings"].meta["curl"]["incoherence"] > CURL_INCOHERENCE[1]
     # Without a curl field the straight theta is measured: coherent, no charge.
     assert fits["none"].meta["curl"]["incoherence"] == pytest.approx(0.0, abs=1e-6)
     assert fits["none"].meta["curl"]["probability"] == 0.0
     assert fits["rings"].candidates[0]["family"] == "curly"
+
+
+def test_short_curls_are_read_over_the_whole_region_only_when_asked(diffusion_head,
+                                                                    three_family_library,
+                                                                    monkeypatch):
+    """Hair that ends above the nose leaves the curl prior nothing below it to read:
+    by default no charge (``measured`` None); with ``curl_whole_region`` (the pipeline's
+    hair thicker than a buzz cut) the whole region's incoherence is read against the
+    higher ramp ``CURL_WHOLE_INCOHERENCE``: rings charge the straight candidates in
+    full, a straight map charges nobody."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.fitted import fit_hairstyle
+    from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import CURL_WHOLE_INCOHERENCE
+
+    library = three_family_library
+    camera = eval_camera(192)
+    lm = camera.project(diffusion_head.landmarks)
+    region = hair_region_mask(render_ground_truth(library.strands(1), camera.P, 192,
+                                                  head=diffusion_head).mask)
+    region[int(lm[30, 1]) - 2:] = False  # cut to a crop: nothing below the nose
+    period = 0.12 * np.linalg.norm(lm[36] - lm[45])
+    v, u = np.mgrid[:192, :192].astype(np.float64)
+    rings = (np.arctan2((v % period) - period / 2, (u % period) - period / 2)
+             + np.pi / 2) % np.pi
+    straight = np.full((192, 192), np.pi / 2)
+    import struct2hair.retrieval as retrieval
+
+    ranked_by = _recording(monkeypatch, retrieval, "rank_hairstyles", "curl_probability")
+
+    def fit(field, whole):
+        return fit_hairstyle(region, camera, diffusion_head, library, theta=straight,
+                             curl_field=(field, None), curl_whole_region=whole,
+                             n_strands=200, n_guides=30).meta["curl"]
+
+    off, on, calm = fit(rings, False), fit(rings, True), fit(straight, True)
+    assert off == {"incoherence": None, "probability": 0.0, "measured": None}
+    assert on["measured"] == "whole_region" and on["probability"] == 1.0
+    assert on["incoherence"] > CURL_WHOLE_INCOHERENCE[1]
+    assert calm["measured"] == "whole_region" and calm["probability"] == 0.0
+    assert ranked_by == [0.0, 1.0, 0.0]

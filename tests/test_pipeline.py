@@ -538,6 +538,10 @@ def test_a_thick_buzz_cut_retrieves_no_hair_hidden_behind_the_head(diffusion_hea
                                               "orientation_weight": 0.5}
     assert "bun" not in {c["family"] for c in result.fitted.candidates}
     assert np.percentile(_strand_lengths(result.strands), 95) < 0.05
+    # Hair thicker than a buzz cut and none below the nose: the curl prior reads the
+    # whole region (a crop's flow: no curls).
+    assert result.fitted.meta["curl"]["measured"] == "whole_region"
+    assert result.fitted.meta["curl"]["probability"] == 0.0
 
 
 def test_a_dense_buzz_cut_is_not_retrieved_as_a_crop_combed_flat():
@@ -569,6 +573,8 @@ def test_a_dense_buzz_cut_is_not_retrieved_as_a_crop_combed_flat():
     scalp, prior = result.hsd.meta["scalp"], result.hsd.meta["hidden_prior"]
     assert scalp["kind"] == "buzz" and prior["weight"] == 1.0
     assert prior["orientation_weight"] == 0.0
+    # A buzz cut's map follows its shading: the curl prior does not read it.
+    assert result.fitted.meta["curl"]["measured"] is None
     # On the thesis's 8 px map (where the rule was set) the photo's flow on its own would
     # have chosen the crop; on the fitted method's 4 px map the buzz cut's own flow
     # reads through the shading (17 deg against 42 at 8 px) and no crop leads.

@@ -263,7 +263,12 @@ def _curl_field(shape, period):
 
 
 def test_photo_curliness_tells_curls_from_straight_and_wavy_hair():
-    from struct2hair.retrieval import CURL_INCOHERENCE, photo_curliness
+    from struct2hair.retrieval import (
+        CURL_INCOHERENCE,
+        CURL_WHOLE_INCOHERENCE,
+        curled_probability,
+        photo_curliness,
+    )
 
     lm = _landmarks_for_curl_tests()
     shape = (240, 200)
@@ -280,9 +285,18 @@ def test_photo_curliness_tells_curls_from_straight_and_wavy_hair():
     # window reaches a few pixels over the nose line).
     mixed = np.where(v < 80, curls, straight)
     assert photo_curliness(mixed, region, lm) < CURL_INCOHERENCE[0]
-    # Hair ending above the nose: nothing to tell.
+    # Hair ending above the nose: nothing to tell below it; over the whole region the
+    # curls read as curls and straight hair as straight.
     short = region & (v < 80)
     assert np.isnan(photo_curliness(curls, short, lm))
+    assert photo_curliness(curls, short, lm, below_nose=False) > CURL_WHOLE_INCOHERENCE[1]
+    assert photo_curliness(straight, short, lm, below_nose=False) == pytest.approx(
+        0.0, abs=1e-6)
+    assert (photo_curliness(mixed, region, lm, below_nose=False)
+            > photo_curliness(mixed, region, lm) + 0.2)  # measured 0.27 against 0.0x
+    assert curled_probability(0.40) == 1.0 and curled_probability(0.40,
+                                                                  CURL_WHOLE_INCOHERENCE) == 0.0
+    assert curled_probability(float("nan"), CURL_WHOLE_INCOHERENCE) == 0.0
     with pytest.raises(InputError, match="landmarks_uv"):
         photo_curliness(straight, region, lm[:10])
     with pytest.raises(InputError, match="orientation map"):
