@@ -339,6 +339,12 @@ def run_constants(ctx: Context) -> str:
          "package samples by eye, HairNet 1 (its red wisps against the sky)",
          "the masked/ photos were scored once after the constants were fixed; nothing was "
          "changed after that run"],
+        [f"`hair_region._EAR_MIN_CHROMA_GAP` = {hair_region._EAR_MIN_CHROMA_GAP} (the ear "
+         "colour rule `_nearer_skin_at_any_lightness`: its only constant)",
+         "set by hand; the rule was checked on a painted ear in shade with folds (the test), "
+         "the synthetic region set, the HairNet masks and the HairStep photos",
+         "the rule was first tried on the masked/ photos (where its lightness weight was "
+         "varied before the weight-free form was chosen), then scored there once"],
         ["fitted method: retrieval weights, deformation, clip band (0.2 % of the image "
          "side) and snap (3 px at 512²), `hidden_weight`, `SHORT_HAIR_HIDDEN_WEIGHT`, "
          "`CROP_HIDDEN_WEIGHT`, `KNOT_PROTRUSION_M`, `SHORT_HAIR_ORIENTATION_WEIGHT`",
@@ -481,6 +487,15 @@ def run_constants(ctx: Context) -> str:
          "the thresholds of the refined map's measure (0.12, 0.25, replaced 2026-12-16) were "
          "looked at once on the masked/ photos; the present ones were not looked at on "
          "them, nor on the seed-0 or report sets"],
+        [f"`retrieval.CURL_WHOLE_INCOHERENCE` = {retrieval.CURL_WHOLE_INCOHERENCE} (the curl "
+         "prior over the whole region, for hair thicker than a buzz cut with none below the "
+         "nose)",
+         "the tune set (master seed 1: short straight hair, bobs, fringes and side partings "
+         "0.23-0.29, buzz cuts up to 0.42, tight curls 0.49-0.58) and the astronaut and "
+         "HairStep photos (straight 0.17-0.32)",
+         "the masked/ photos were measured before it was set (a curly-haired man 0.64, an "
+         "afro 0.84, a short straight crop 0.38): the ramp's start keeps a margin over the "
+         "tune set's buzz cuts, not over them"],
         [f"`retrieval.CONTINUE_OCULAR` = {retrieval.CONTINUE_OCULAR}, `_TUCK_FULL_M` = "
          f"{retrieval._TUCK_FULL_M}, `_TUCK_ABOVE_CHIN_M` = {retrieval._TUCK_ABOVE_CHIN_M}, "
          f"`_TUCK_LONGER_M` = {retrieval._TUCK_LONGER_M}, "

@@ -75,13 +75,14 @@ class FittedResult:
     meta : dict
         ``deform`` (silhouette IoU before / after), ``clip`` (strands cut, dropped),
         ``timings`` (seconds per step), ``n_ranked`` (hairstyles ranked), ``curl`` (the
-        photo's orientation incoherence below the nose,
+        photo's orientation incoherence,
         :func:`~struct2hair.retrieval.photo_curliness`, None where nothing was
-        measured, and the probability of curls it gives,
+        measured, the probability of curls it gives,
         :func:`~struct2hair.retrieval.curled_probability`, which the ranking charges
-        straight candidates for at ``curl_weight``), ``length_prior`` (a list of
-        ``{source, length, median}``, metres: the winners regrown at their family's
-        median length, :func:`_unseen_median`).
+        straight candidates for at ``curl_weight``, and where it was ``measured``:
+        ``"below_nose"``, ``"whole_region"`` (``curl_whole_region``) or None),
+        ``length_prior`` (a list of ``{source, length, median}``, metres: the winners
+        regrown at their family's median length, :func:`_unseen_median`).
     """
 
     strands: Strands
@@ -665,7 +666,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         Where too little hair lies below the nose to read, read the whole region
         instead, against :data:`~struct2hair.retrieval.CURL_WHOLE_INCOHERENCE` (short
         curls); the pipeline sets it where its scalp pre-step finds hair thicker than a
-        buzz cut.  Default off.
+        buzz cut (``extent_m`` at least ``scalp.BUZZ_EXTENT_M``).  Default off.
     body : ndarray (H, W) of bool, optional
         The photo's body below the chin (:func:`~struct2hair.retrieval.body_mask`): the
         hair behind it is hidden in the ranking, the deformation, the volume growth's

@@ -1486,8 +1486,8 @@ _IBUG_EAR_JAW = (1, 2, 3, 13, 14, 15)
 _IBUG_NOSE_BASE = 33
 #: An ear is a component of such pixels within this many face heights of the oval.
 _EAR_TOUCH = 0.03
-#: The face's skin and the hair must lie this far apart in chromaticity (CIELAB a*, b*,
-#: 8-bit Lab units) for :func:`_nearer_skin_at_any_lightness` to tell an ear from hair
+#: The face's skin and the hair must lie this far apart in chromaticity (a*, b*, in
+#: OpenCV 8-bit Lab units) for :func:`_nearer_skin_at_any_lightness` to tell an ear from hair
 #: by colour (set by hand: a few times the spread of one skin's chromaticity).
 _EAR_MIN_CHROMA_GAP = 6.0
 
@@ -1567,12 +1567,9 @@ def _skin_patches(lab, skin_model, hair_model, region, face_height,
         return out
     x = lab[region]
     margin = skin_model.score_samples(x) - hair_model.score_samples(x)
-    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
     diff = np.zeros(region.shape, np.float32)
     diff[region] = np.clip(margin, -_BARE_CLIP, _BARE_CLIP)
-    weight = cv2.blur(region.astype(np.float32), (k, k))
-    local = cv2.blur(diff, (k, k)) / np.maximum(weight, 1e-6)
-    out[region] = local[region] > _SKIN_MARGIN
+    out[region] = _patch_mean(diff, region, face_height)[region] > _SKIN_MARGIN
     if smooth_ref is not None:
         out &= _smooth_as_skin(lab, smooth_ref, face_height)
     return out
@@ -1619,9 +1616,25 @@ def _smooth_far(lab, region, smooth_ref, hair_ref, face_height) -> np.ndarray:
     return np.isin(labels, big[big > 0])
 
 
+def _patch_side(face_height) -> int:
+    """Odd side (pixels, at least 3) of a patch of ``_BARE_PATCH`` face heights."""
+    return max(3, int(round(_BARE_PATCH * face_height)) | 1)
+
+
+def _patch_mean(values: np.ndarray, region: np.ndarray, face_height) -> np.ndarray:
+    """Mean of ``values`` (H, W) or (H, W, C) over the ``region`` pixels of a patch of
+    ``_BARE_PATCH`` face heights round each pixel (what lies outside ``region`` does not
+    count); ``values`` must be zero outside it."""
+    k = _patch_side(face_height)
+    weight = cv2.blur(region.astype(np.float32), (k, k))
+    if values.ndim == 3:
+        weight = weight[..., None]
+    return cv2.blur(values.astype(np.float32), (k, k)) / np.maximum(weight, 1e-6)
+
+
 def _lightness_spread(lab, face_height) -> np.ndarray:
     """Standard deviation of the lightness over a patch of ``_BARE_PATCH`` face heights."""
-    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
+    k = _patch_side(face_height)
     light = lab[..., 0].astype(np.float32)
     return np.sqrt(np.maximum(cv2.blur(light * light, (k, k)) - cv2.blur(light, (k, k)) ** 2,
                               0.0))
@@ -1680,7 +1693,9 @@ def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
     # The likelihood test misses an ear lit or shaded unlike the cheeks (its folds and
     # its shadow), which neither colour model explains, and the smoothness test misses
     # its folds: an ear is also what lies nearer the face's colour than the hair's
-    # however much its lightness counts.
+    # however much its lightness counts (_nearer_skin_at_any_lightness).
+    # The hair's colour is the median of the hair found outside the zones (the cut's
+    # result, not only its seeds): a median needs no more, and it holds the crown.
     away = hair & ~zone
     if ref.sum() >= 50 and away.sum() >= 50:
         skin |= _nearer_skin_at_any_lightness(lab, hair_zone, np.median(lab[ref], axis=0),
@@ -1696,15 +1711,36 @@ def _ears(lab, skin_model, hair_model, zone, oval, rel_up, hair,
     return np.isin(labels, keep[keep > 0])
 
 
-
 def _nearer_skin_at_any_lightness(lab, region, skin, hair, face_height) -> np.ndarray:
-    """Pixels of ``region`` nearer the ``skin`` colour than the ``hair`` colour (CIELAB,
-    averaged over a patch of ``_BARE_PATCH`` face heights) both in chromaticity alone
-    (a*, b*) and in full CIELAB: then nearer at every weight of lightness between none
-    and full, since the squared distances' difference is linear in the squared weight.
+    """Pixels of ``region`` nearer the ``skin`` colour than the ``hair`` colour, both in
+    chromaticity alone and with lightness counted in full.
+
+    Colours are OpenCV's 8-bit Lab (L = 2.55 L*, a = a* + 128, b = b* + 128), averaged
+    over the region's pixels of a patch of ``_BARE_PATCH`` face heights.  With lightness
+    weighted by ``w``, ``d² = w² ΔL² + Δa² + Δb²``: the difference of the squared
+    distances to skin and to hair is linear in ``w²``, so nearer at ``w = 0`` and at
+    ``w = 1`` is nearer at every weight between (true CIELAB, ``w`` ≈ 0.39, among them).
     Chromaticity alone is blind to shading, which moves lightness, but calls near-black
-    hair, whose a* and b* are noise, skin; full CIELAB calls skin in shade hair.  Empty
-    where ``skin`` and ``hair`` lie within ``_EAR_MIN_CHROMA_GAP`` in chromaticity.
+    hair, whose a* and b* are noise, skin; lightness in full calls skin in shade hair.
+    Strictly nearer, no margin: the components must still touch the face oval
+    (:func:`_ears`).
+
+    Parameters
+    ----------
+    lab : ndarray, shape (H, W, 3)
+        The working image in OpenCV's 8-bit Lab.
+    region : ndarray, shape (H, W), bool
+        The pixels to test (the ear zones' hair).
+    skin, hair : array_like, shape (3,)
+        The reference colours (8-bit Lab): the face's and the hair's medians.
+    face_height : float
+        Pixels from forehead top to chin.
+
+    Returns
+    -------
+    ndarray, shape (H, W), bool
+        The skin-like pixels; none where ``skin`` and ``hair`` lie within
+        ``_EAR_MIN_CHROMA_GAP`` in chromaticity (nothing to tell them apart by).
 
     Examples
     --------
@@ -1722,16 +1758,14 @@ def _nearer_skin_at_any_lightness(lab, region, skin, hair, face_height) -> np.nd
     skin, hair = np.asarray(skin, np.float32), np.asarray(hair, np.float32)
     if not region.any() or np.linalg.norm(skin[1:] - hair[1:]) < _EAR_MIN_CHROMA_GAP:
         return out
-    k = max(3, int(round(_BARE_PATCH * face_height)) | 1)
-    weight = cv2.blur(region.astype(np.float32), (k, k))
     inside = np.where(region[..., None], lab, 0).astype(np.float32)
-    local = cv2.blur(inside, (k, k)) / np.maximum(weight, 1e-6)[..., None]
-    local = local[region]
+    local = _patch_mean(inside, region, face_height)[region]
     to_skin, to_hair = local - skin, local - hair
-    chroma = (np.sum(to_skin[:, 1:] ** 2, axis=1) < np.sum(to_hair[:, 1:] ** 2, axis=1))
+    chroma = np.sum(to_skin[:, 1:] ** 2, axis=1) < np.sum(to_hair[:, 1:] ** 2, axis=1)
     full = np.sum(to_skin ** 2, axis=1) < np.sum(to_hair ** 2, axis=1)
     out[region] = chroma & full
     return out
+
 
 #: Share of the face oval the person mask must cover to be trusted.
 _PERSON_MIN_FACE = 0.5
@@ -1854,7 +1888,6 @@ def _skin_band(oval, rel_up) -> np.ndarray:
     core = cv2.erode(oval.astype(np.uint8), np.ones((5, 5), np.uint8), iterations=2).astype(bool)
     band = core & (rel_up > -0.35) & (rel_up < 0.3)
     return band if band.sum() >= 50 else oval.astype(bool)
-
 
 
 #: Widest gap (in face heights) across which a piece of the hat's colour still belongs to

@@ -41,6 +41,7 @@ from .hsd import HSD
 from .progress import Progress
 from .retrieval import ORIENTATION_WEIGHT
 from .scalp import (
+    BUZZ_EXTENT_M,
     BUZZ_LENGTH_M,
     LANDMARK_CAMERA_SLACK,
     assess_scalp,
@@ -634,7 +635,9 @@ class Pipeline:
                                             warnings=warnings, hidden_weight=hidden_weight,
                                             hidden_layer_m=hidden_layer_m,
                                             orientation_weight=orientation_weight,
-                                            curl_whole_region=scalp["kind"] == "hair")
+                                            curl_whole_region=(
+                                                scalp["kind"] == "hair"
+                                                and scalp["extent_m"] >= BUZZ_EXTENT_M))
             result.hsd.meta["scalp"] = scalp
             result.hsd.meta["orientation"] = orientation_meta
             result.hsd.meta["hidden_prior"] = {"weight": hidden_weight,

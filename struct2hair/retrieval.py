@@ -133,10 +133,11 @@ CURL_WEIGHT = 0.15
 #: higher: on the tune set (master seed 1, given trimap) short straight hair, bobs,
 #: fringes and side partings measured 0.23-0.29 there and buzz cuts up to 0.42, tight
 #: curls 0.49-0.58; on the real photos it was set on (astronaut 0.32; the HairStep
-#: pixie, wavy bob and tousled crop 0.17-0.26) no straight hair reaches 0.42.  Only
-#: where the scalp pre-step finds hair thicker than a buzz cut (the pipeline's
-#: ``curl_whole_region``): a buzz cut's map follows its shading.
-CURL_WHOLE_INCOHERENCE = (0.42, 0.55)
+#: pixie, wavy bob and tousled crop 0.17-0.26) no straight hair reaches 0.42; the ramp
+#: starts a margin above the buzz cuts.  Only where the scalp pre-step finds hair
+#: thicker than a buzz cut (the pipeline's ``curl_whole_region``): a buzz cut's map
+#: follows its shading.
+CURL_WHOLE_INCOHERENCE = (0.45, 0.58)
 #: Gabor wavelength (pixels) of the unrefined map :data:`CURL_INCOHERENCE` was set on:
 #: the thesis's 8 px (:data:`~struct2hair.orientation.DEFAULT_WAVELENGTH`), whatever
 #: wavelength the fitted method ranks by.  At 4 px the map is finer and less coherent
@@ -1158,26 +1159,47 @@ def _downsampled_orientation(theta, confidence, region, shape):
     return out
 
 
-def curled_probability(incoherence: float, ramp=CURL_INCOHERENCE) -> float:
-    """Probability that hair of this orientation incoherence is curled, linear between
-    the two ends of ``ramp`` (:data:`CURL_INCOHERENCE` below the nose,
-    :data:`CURL_WHOLE_INCOHERENCE` over the whole region); NaN (nothing measured) → 0."""
+def curled_probability(incoherence: float,
+                       ramp: tuple[float, float] = CURL_INCOHERENCE) -> float:
+    """Probability that hair of this orientation incoherence is curled.
+
+    Parameters
+    ----------
+    incoherence : float
+        :func:`photo_curliness`'s measure; NaN (nothing measured) gives 0.
+    ramp : (float, float)
+        The incoherence at probability 0 and at 1, linear between
+        (:data:`CURL_INCOHERENCE` below the nose, :data:`CURL_WHOLE_INCOHERENCE` over the
+        whole region).
+
+    Returns
+    -------
+    float
+        0 to 1.
+    """
+    lo, hi = (float(x) for x in ramp)
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
+        raise InputError(f"the curl ramp must be two finite numbers, the first smaller, "
+                         f"got {ramp}")
     if not np.isfinite(incoherence):
         return 0.0
-    lo, hi = ramp
     return float(np.clip((incoherence - lo) / (hi - lo), 0.0, 1.0))
 
 
 def photo_curliness(theta, region, landmarks_uv, confidence=None, *,
                     below_nose: bool = True) -> float:
-    """Incoherence of the photo's hair orientation below the nose, 0 (straight) to 1.
+    """Incoherence of the photo's hair orientation below the nose (by default), 0
+    (straight) to 1.
 
     One minus the mean resultant length of the doubled orientation angle in a Gaussian
     window of :data:`CURL_WINDOW_OCULAR` eye spans, averaged over the hair pixels below
-    the nose tip (iBUG landmark 30) whose window lies mostly inside the hair.  Straight
+    the nose tip (iBUG landmark 30; with ``below_nose=False`` all of them) whose window
+    lies mostly inside the hair.  Straight
     or wavy hair keeps one direction over a window of that size, curls turn through
-    every direction within it.  The hair above the nose is left out: a crop's, a buzz
-    cut's and a parting's flow changes direction there whatever the texture.  With a
+    every direction within it.  By default the hair above the nose is left out: a
+    crop's, a buzz cut's and a parting's flow changes direction there whatever the
+    texture (read over the whole region, short hair needs the higher
+    :data:`CURL_WHOLE_INCOHERENCE`).  With a
     confidence, each pixel's angle counts by its confidence, in the window and in the
     average over pixels, so that weak responses (noise, flyaways, the shading between
     strands) do not pass for curls.  :data:`CURL_INCOHERENCE` was set on the unrefined
@@ -1340,8 +1362,9 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         says neither hair nor background there, so outlines inside it (the candidate's)
         or along it (the region's, where the hair goes under the hat) are not compared.
     curl_weight : float
-        Weight of the curl prior (:data:`CURL_WEIGHT`): with an orientation map, the
-        probability that the photo's hair is curled (:func:`photo_curliness`) is charged
+        Weight of the curl prior (:data:`CURL_WEIGHT`): with an orientation map (or a
+        given ``curl_probability``), the probability that the photo's hair is curled
+        (:func:`photo_curliness`, :func:`curled_probability`) is charged
         to every candidate that grows no curls (:func:`is_curled`), in both passes.  0 is
         off.
     curliness : float, optional

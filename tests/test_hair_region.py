@@ -631,14 +631,14 @@ def test_skin_coloured_ears_beside_the_face_are_not_hair():
     assert iou(region.mask, truth) > 0.9  # measured 0.95 (before: 0.88)
 
 
-
 def test_shaded_folded_ears_beside_near_black_hair_are_not_hair(monkeypatch):
     """An ear in shade, with folds, beside near-black hair: neither as smooth as the
     cheeks nor well explained by the face's skin model, so the likelihood test keeps it
     as hair; it still lies nearer the face's colour than the hair's, in chromaticity and
     in full CIELAB alike, so it is not hair.  Without that second test 59 % of the ears
-    stay (measured 1,406 of 2,400 px; with it 0).  The same ears beside grey or mid-brown
-    hair stay under both tests: in shade their lightness is the hair's."""
+    stay (measured 1,406 of 2,400 px; with it 0).  (Beside grey or mid-brown hair the
+    same ears were measured to stay under both tests, 1,663 and 1,930 px: in shade
+    their lightness is the hair's; a limit, not asserted.)"""
     from struct2hair import hair_region as region_module
     from struct2hair.eval_set import eval_camera
     from struct2hair.head import standard_head
@@ -695,7 +695,7 @@ def test_nearer_skin_at_any_lightness_known_answers():
 
     beside_black = skin_like(patches["black_hair"])
     assert beside_black["ear_in_shade"] and not beside_black["black_hair"]
-    assert not beside_black["dark_brown"]  # chroma alone: 6.5 vs 13 from the skin's
+    assert not beside_black["dark_brown"]  # chroma alone: 5.4 from the skin's, 13.5 the hair's
     beside_grey = skin_like(patches["grey_hair"])
     assert beside_grey["grey_ear"] and not beside_grey["grey_hair"]
     same_chroma = _nearer_skin_at_any_lightness(lab, everywhere, face, face - [100, 0, 0],

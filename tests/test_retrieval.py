@@ -331,6 +331,24 @@ def test_curl_prior_charges_straight_candidates_for_curls_only(small_library,
     assert not is_curled({"wave_amplitude": 0.01}) and is_curled({"curl_radius": 0.004})
     with pytest.raises(InputError, match="curl_weight"):
         rank_hairstyles(small_library, diffusion_head, camera, region, curl_weight=-1.0)
+    # A probability decided already (fit_hairstyle's whole-region reading) overrides the
+    # straight map's own measure: the straight candidates pay it in full.
+    given = {c.index: c.score for c in rank_hairstyles(
+        small_library, diffusion_head, camera, region, theta=fields["straight"],
+        length_tolerance=9, n_fine=len(small_library), curl_probability=1.0)}
+    for i, score in given.items():
+        curled = is_curled(small_library.entries[i]["params"])
+        assert score - scores[0.0][i] == pytest.approx(0.0 if curled else CURL_WEIGHT,
+                                                       abs=1e-9)
+    for bad in (float("nan"), -0.1, 1.5):
+        with pytest.raises(InputError, match="curl_probability"):
+            rank_hairstyles(small_library, diffusion_head, camera, region,
+                            curl_probability=bad)
+    from struct2hair.retrieval import curled_probability
+
+    for ramp in ((0.5, 0.5), (0.6, 0.4), (0.3, float("nan"))):
+        with pytest.raises(InputError, match="curl ramp"):
+            curled_probability(0.45, ramp)
 
 
 def test_occluder_hides_the_back_of_the_head_at_every_pixel_of_the_face():
