@@ -220,6 +220,13 @@ def test_densify_detail_is_the_plain_blend_for_one_guide_and_checks_its_width(di
             densify_from_guides(one, diffusion_head, roots, detail_sigma=bad)
 
 
+def _rings(shape, period) -> np.ndarray:
+    """Orientation of concentric rings round centres ``period`` px apart (curls)."""
+    v, u = np.mgrid[:shape[0], :shape[1]].astype(np.float64)
+    return (np.arctan2((v % period) - period / 2, (u % period) - period / 2)
+            + np.pi / 2) % np.pi
+
+
 def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head,
                                                               three_family_library,
                                                               monkeypatch):
@@ -234,10 +241,7 @@ def test_fit_hairstyle_records_the_curl_evidence_it_ranked_by(diffusion_head,
     region = hair_region_mask(render_ground_truth(library.strands(1), camera.P, 192,
                                                   head=diffusion_head).mask)
     lm = camera.project(diffusion_head.landmarks)
-    period = 0.12 * np.linalg.norm(lm[36] - lm[45])
-    v, u = np.mgrid[:192, :192].astype(np.float64)
-    rings = (np.arctan2((v % period) - period / 2, (u % period) - period / 2)
-             + np.pi / 2) % np.pi
+    rings = _rings((192, 192), 0.12 * np.linalg.norm(lm[36] - lm[45]))
     straight = np.full((192, 192), np.pi / 2)
     import struct2hair.retrieval as retrieval
 
@@ -276,10 +280,7 @@ def test_short_curls_are_read_over_the_whole_region_only_when_asked(diffusion_he
     region = hair_region_mask(render_ground_truth(library.strands(1), camera.P, 192,
                                                   head=diffusion_head).mask)
     region[int(lm[30, 1]) - 2:] = False  # cut to a crop: nothing below the nose
-    period = 0.12 * np.linalg.norm(lm[36] - lm[45])
-    v, u = np.mgrid[:192, :192].astype(np.float64)
-    rings = (np.arctan2((v % period) - period / 2, (u % period) - period / 2)
-             + np.pi / 2) % np.pi
+    rings = _rings((192, 192), 0.12 * np.linalg.norm(lm[36] - lm[45]))
     straight = np.full((192, 192), np.pi / 2)
     import struct2hair.retrieval as retrieval
 

@@ -602,28 +602,35 @@ def test_a_skin_coloured_crown_is_not_headwear():
     assert not info.value.details.get("headwear_px")
 
 
+def _painted_ears(image, truth) -> tuple:
+    """Two ear ellipses just outside jaw points 1 and 15 of the rendered head (from the
+    brows to below the nose), less the hair truth, and the colour of the face's skin
+    at a cheek beside them: ``(ears mask, skin RGB)``."""
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.head import standard_head
+
+    size = image.shape[0]
+    lm = eval_camera(size).project(standard_head().landmarks)
+    brow, nose = lm[17:27, 1].mean(), lm[33, 1]
+    ears = np.zeros(truth.shape, np.uint8)
+    for j, sgn in ((1, -1), (15, 1)):
+        centre = (int(lm[j, 0] + sgn * 0.02 * size), int((brow + nose) / 2 + 0.01 * size))
+        cv2.ellipse(ears, centre, (int(0.035 * size), int(0.6 * (nose - brow))), 0, 0, 360, 1,
+                    -1)
+    r, c = int(lm[29, 1]), int(lm[2, 0])
+    skin = np.median(image[r - 3:r + 3, c + 15:c + 25].reshape(-1, 3), axis=0)
+    return ears.astype(bool) & ~truth, skin
+
+
 def test_skin_coloured_ears_beside_the_face_are_not_hair():
     """Short hair leaves the ears visible beside the face, among the temples' hair seeds,
     so the hair model learns their colour: in the ear zones (outside the jaw line, from
     the brows to the nose base) what is more skin-like than the hair sampled away from
     the ears, and joined to the face, is not hair (the code before kept 452 px of the
     left ear as hair)."""
-    from struct2hair.eval_set import eval_camera
-    from struct2hair.head import standard_head
-
     image, truth = _render("short_straight", "#5c3d26", 0.0, (190, 200, 210))
-    head, size = standard_head(), image.shape[0]
-    lm = eval_camera(size).project(head.landmarks)
-    brow, nose = lm[17:27, 1].mean(), lm[33, 1]
-    ears = np.zeros(truth.shape, np.uint8)
-    for j, sgn in ((1, -1), (15, 1)):  # just outside jaw points 1 and 15
-        centre = (int(lm[j, 0] + sgn * 0.02 * size), int((brow + nose) / 2 + 0.01 * size))
-        cv2.ellipse(ears, centre, (int(0.035 * size), int(0.6 * (nose - brow))), 0, 0, 360, 1,
-                    -1)
-    ears = ears.astype(bool) & ~truth
+    ears, skin = _painted_ears(image, truth)
     # The face's skin (a cheek), shaded as an ear beside the head is.
-    r, c = int(lm[29, 1]), int(lm[2, 0])
-    skin = np.median(image[r - 3:r + 3, c + 15:c + 25].reshape(-1, 3), axis=0)
     with_ears = image.copy()
     with_ears[ears] = np.clip(0.7 * skin + np.array([12, -4, -4]), 0, 255).astype(np.uint8)
     region = hair_region(with_ears)
@@ -640,22 +647,10 @@ def test_shaded_folded_ears_beside_near_black_hair_are_not_hair(monkeypatch):
     same ears were measured to stay under both tests, 1,663 and 1,930 px: in shade
     their lightness is the hair's; a limit, not asserted.)"""
     from struct2hair import hair_region as region_module
-    from struct2hair.eval_set import eval_camera
-    from struct2hair.head import standard_head
 
-    colour = "#1c1410"
-    image, truth = _render("short_straight", colour, 0.0, (30, 40, 60))
-    head, size = standard_head(), image.shape[0]
-    lm = eval_camera(size).project(head.landmarks)
-    brow, nose = lm[17:27, 1].mean(), lm[33, 1]
-    ears = np.zeros(truth.shape, np.uint8)
-    for j, sgn in ((1, -1), (15, 1)):  # just outside jaw points 1 and 15
-        centre = (int(lm[j, 0] + sgn * 0.02 * size), int((brow + nose) / 2 + 0.01 * size))
-        cv2.ellipse(ears, centre, (int(0.035 * size), int(0.6 * (nose - brow))), 0, 0, 360, 1,
-                    -1)
-    ears = ears.astype(bool) & ~truth
-    r, c = int(lm[29, 1]), int(lm[2, 0])
-    skin = np.median(image[r - 3:r + 3, c + 15:c + 25].reshape(-1, 3), axis=0)
+    image, truth = _render("short_straight", "#1c1410", 0.0, (30, 40, 60))
+    ears, skin = _painted_ears(image, truth)
+    size = image.shape[0]
     # Folds: the ear's lightness swings between 45 % and 95 % of the cheek's in ridges
     # 3 px apart, reddened as ears are.
     rows, _ = np.mgrid[0:size, 0:size]
