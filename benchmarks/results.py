@@ -493,7 +493,7 @@ def run_constants(ctx: Context) -> str:
          "the tune set (master seed 1: short straight hair, bobs, fringes and side partings "
          "0.23-0.29, buzz cuts up to 0.42, tight curls 0.49-0.58) and the astronaut and "
          "HairStep photos (straight 0.17-0.32)",
-         "the masked/ photos were measured before it was set (a curly-haired man 0.64, an "
+         "the masked/ photos were measured before it was set (a curly-haired man 0.65, an "
          "afro 0.84, a short straight crop 0.38): the ramp's start keeps a margin over the "
          "tune set's buzz cuts, not over them"],
         [f"`retrieval.CONTINUE_OCULAR` = {retrieval.CONTINUE_OCULAR}, `_TUCK_FULL_M` = "
