@@ -1827,7 +1827,7 @@ def _unlike_plain_backdrop(img: np.ndarray) -> np.ndarray | None:
                                                         _BACKDROP_MIN_DISTANCE)
     # The backdrop reaches the border; what of its colour does not is the person's own
     # (a highlight, a shirt of the backdrop's colour): holes, filled.
-    n, labels = cv2.connectedComponents((~unlike).astype(np.uint8), connectivity=4)
+    _, labels = cv2.connectedComponents((~unlike).astype(np.uint8), connectivity=4)
     backdrop = np.unique(labels[ring & ~unlike])
     return ~np.isin(labels, backdrop[backdrop > 0])
 
