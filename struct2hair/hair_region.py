@@ -150,7 +150,7 @@ def _unknown_rows_affinity(features, unknown: np.ndarray,
     are made symmetric, as in a full solve.  A full solve also queries the known
     pixels far from the band, whose few links into it barely matter; leaving them
     out makes the cost proportional to the band instead of the box
-    (tests/test_hair_region.py compares against ``pymatting.estimate_alpha_knn``).
+    (tests/test_hair_region.py compares against a whole-image solve in pymatting's formulation).
     """
     from scipy.spatial import cKDTree
 

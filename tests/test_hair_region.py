@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+import scipy.sparse
+import scipy.sparse.linalg
 
 from struct2hair.errors import ImageError, NoFaceError, NoHairError
 from struct2hair.eval_set import draw_jacket
@@ -72,11 +74,51 @@ def test_automatic_region_covers_the_hair_of_a_rendered_portrait():
     assert lowest > 0.5  # the ends of the bob, not only the cap over the forehead
 
 
-def test_matting_matches_a_full_pymatting_solve(small_astronaut, astronaut_trimap):
-    import pymatting
+def _full_knn_matting(image: np.ndarray, trimap: np.ndarray, *, stiffness: float = 100.0):
+    """Whole-image KNN matting (Chen et al. 2012) in pymatting's formulation, solved tightly.
 
+    The reference the boxed, band-limited, scaled solve must agree with: every pixel links
+    to its k nearest pixels in each (r, g, b, w·x, w·y) space (pymatting 1.1.16's
+    ``knn_laplacian``: k = 20, 10; w = 2.0, 0.1; binary kernel, links summed both ways,
+    rows normalised, ``L = I − D⁻¹W``) and the known pixels are held by the soft
+    constraint ``(L + λC) α = λ·fg`` of its ``make_linear_system`` (λ = 100).  Here the
+    neighbours come from scikit-learn's k-d tree (the code under test uses SciPy's) and the
+    system is solved to a relative residual of 1e-10.  Checked once against
+    ``pymatting.estimate_alpha_knn`` on this test's astronaut: largest difference
+    1.9e-4 over the unknown band, IoU 1.0.  pymatting itself is not imported: importing it
+    compiles its numba kernels, a minute of CPU on every fresh install.
+    """
+    from sklearn.neighbors import NearestNeighbors
+
+    h, w = trimap.shape
+    n = h * w
+    rgb = image.reshape(-1, 3).astype(np.float64) / 255.0
+    x = np.tile(np.linspace(0, 1, w), h)
+    y = np.repeat(np.linspace(0, 1, h), w)
+    sources, targets = [], []
+    for k, distance_weight in ((20, 2.0), (10, 0.1)):
+        features = np.column_stack([rgb, distance_weight * x, distance_weight * y])
+        tree = NearestNeighbors(n_neighbors=k, algorithm="kd_tree").fit(features)
+        _, neighbours = tree.kneighbors(features)
+        sources.append(np.repeat(np.arange(n), k))
+        targets.append(neighbours.ravel())
+    rows, cols = np.concatenate(sources + targets), np.concatenate(targets + sources)
+    links = scipy.sparse.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+    degree = np.asarray(links.sum(axis=1)).ravel()
+    laplacian = scipy.sparse.identity(n) - scipy.sparse.diags(1.0 / degree) @ links
+    flat = trimap.ravel()
+    known = (flat == TRIMAP_HAIR) | (flat == 0)
+    system = (laplacian + stiffness * scipy.sparse.diags(known.astype(np.float64))).tocsr()
+    rhs = stiffness * (flat == TRIMAP_HAIR).astype(np.float64)
+    alpha, info = scipy.sparse.linalg.bicgstab(system, rhs, M=scipy.sparse.diags(
+        1.0 / system.diagonal()), rtol=1e-10, maxiter=20000)
+    assert info == 0
+    return np.clip(alpha, 0.0, 1.0).reshape(h, w)
+
+
+def test_matting_matches_a_full_knn_matting_solve(small_astronaut, astronaut_trimap):
     img, tri = small_astronaut, astronaut_trimap
-    full = pymatting.estimate_alpha_knn(img / 255.0, tri / 255.0)
+    full = _full_knn_matting(img, tri)
     boxed = knn_matting_region(img, tri)
     assert boxed.dtype == np.float32 and boxed.shape == tri.shape
     assert iou(boxed, full) > 0.95
