@@ -74,7 +74,8 @@ def test_automatic_region_covers_the_hair_of_a_rendered_portrait():
     assert lowest > 0.5  # the ends of the bob, not only the cap over the forehead
 
 
-def _full_knn_matting(image: np.ndarray, trimap: np.ndarray, *, stiffness: float = 100.0):
+def _full_knn_matting(image: np.ndarray, trimap: np.ndarray, *,
+                      stiffness: float = 100.0) -> np.ndarray:
     """Whole-image KNN matting (Chen et al. 2012) in pymatting's formulation, solved tightly.
 
     The reference the boxed, band-limited, scaled solve must agree with: every pixel links
@@ -110,8 +111,9 @@ def _full_knn_matting(image: np.ndarray, trimap: np.ndarray, *, stiffness: float
     known = (flat == TRIMAP_HAIR) | (flat == 0)
     system = (laplacian + stiffness * scipy.sparse.diags(known.astype(np.float64))).tocsr()
     rhs = stiffness * (flat == TRIMAP_HAIR).astype(np.float64)
-    alpha, info = scipy.sparse.linalg.bicgstab(system, rhs, M=scipy.sparse.diags(
-        1.0 / system.diagonal()), rtol=1e-10, maxiter=20000)
+    jacobi = scipy.sparse.diags(1.0 / system.diagonal())
+    alpha, info = scipy.sparse.linalg.bicgstab(system, rhs, M=jacobi, rtol=1e-10,
+                                               maxiter=20000)
     assert info == 0
     return np.clip(alpha, 0.0, 1.0).reshape(h, w)
 
@@ -122,6 +124,9 @@ def test_matting_matches_a_full_knn_matting_solve(small_astronaut, astronaut_tri
     boxed = knn_matting_region(img, tri)
     assert boxed.dtype == np.float32 and boxed.shape == tri.shape
     assert iou(boxed, full) > 0.95
+    # The values too, not only the half-way contour (0.029 measured on the band).
+    band = tri == TRIMAP_UNKNOWN
+    assert np.abs(boxed - full)[band].mean() < 0.05
     # A box solved at ~0.6 scale and upsampled by the guided filter agrees too.
     rows = np.flatnonzero((tri == TRIMAP_UNKNOWN).any(axis=1))
     cols = np.flatnonzero((tri == TRIMAP_UNKNOWN).any(axis=0))
