@@ -13,6 +13,11 @@ Every photo is scored twice in the same run: "before" is the colour classificati
 (``hair_region(..., refine=False)``, the automatic region before the refinement), "after"
 the default (headwear left out, bare forehead, GrabCut).  IoU of ``region.mask`` (matte
 α ≥ 0.5) against the mask; seconds are wall time of one call.
+
+It also draws where the default region is wrong, one tile per photo (the photo beside it
+with the region's hair that the mask has in green, spill in red, missed hair in blue), to
+``build/results/hair_region_real_sheet.png``: outside the repository (``build/`` is
+ignored), because the photos may not be redistributed.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,6 +42,10 @@ from struct2hair.image_io import load_mask, load_portrait  # noqa: E402
 
 BEGIN, END = "<!-- hair-region-real -->", "<!-- /hair-region-real -->"
 DOC = ROOT / "docs" / "hair_region.md"
+SHEET = ROOT / "build" / "results" / "hair_region_real_sheet.png"
+#: Overlay colours (RGB) of the sheet: hair both agree on, spill, missed hair.
+AGREED, SPILL, MISSED = (0, 200, 0), (255, 0, 0), (0, 80, 255)
+TILE_HEIGHT = 320
 
 
 def photo_pairs(root: Path) -> list[tuple[str, str, Path, Path]]:
@@ -53,18 +63,59 @@ def photo_pairs(root: Path) -> list[tuple[str, str, Path, Path]]:
     return pairs
 
 
-def score(photo: Path, mask: Path, refine: bool) -> tuple[float, float, str]:
+def score(photo: Path, mask: Path, refine: bool
+          ) -> tuple[float, float, str, np.ndarray, np.ndarray, np.ndarray | None]:
+    """IoU, seconds, note, and the photo, reference and region masks (None on failure)."""
     image = load_portrait(photo)
     reference = load_mask(mask, image.shape) >= 0.5
     start = time.perf_counter()
+    found = None
     try:
         region = hair_region(image, refine=refine)
-        iou, note = mask_iou(region.mask, reference), ""
+        found = region.mask
+        iou, note = mask_iou(found, reference), ""
         if region.warnings:
             note = region.warnings[0].split(":")[0]
     except Struct2HairError as exc:
         iou, note = 0.0, exc.code
-    return iou, time.perf_counter() - start, note
+    return iou, time.perf_counter() - start, note, image, reference, found
+
+
+def error_overlay(image: np.ndarray, reference: np.ndarray, found: np.ndarray | None,
+                  alpha: float = 0.45) -> np.ndarray:
+    """``image`` (H, W, 3) uint8 tinted where ``found`` and ``reference`` (H, W) bool agree
+    on hair (:data:`AGREED`), where only ``found`` is hair (:data:`SPILL`) and where only
+    ``reference`` is (:data:`MISSED`); ``found`` None (the region failed) is no hair."""
+    found = np.zeros_like(reference) if found is None else found
+    tint = np.zeros(image.shape, np.float32)
+    for where, colour in ((found & reference, AGREED), (found & ~reference, SPILL),
+                          (~found & reference, MISSED)):
+        tint[where] = colour
+    weight = alpha * (found | reference)[..., None]
+    return (image * (1.0 - weight) + tint * weight).astype(np.uint8)
+
+
+def _tile(image, overlay, title: str) -> np.ndarray:
+    """Photo | overlay, ``TILE_HEIGHT`` pixels tall, ``title`` drawn over the photo."""
+    h, w = image.shape[:2]
+    size = (max(1, round(w * TILE_HEIGHT / h)), TILE_HEIGHT)
+    pair = np.concatenate([cv2.resize(image, size, interpolation=cv2.INTER_AREA),
+                           cv2.resize(overlay, size, interpolation=cv2.INTER_AREA)], axis=1)
+    cv2.putText(pair, title, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 0), 1,
+                cv2.LINE_AA)
+    return pair
+
+
+def write_sheet(tiles: list[np.ndarray], path: Path, columns: int = 2) -> None:
+    """``tiles`` (RGB, one height) in rows of ``columns``, padded white, as a PNG."""
+    width = max(t.shape[1] for t in tiles)
+    padded = [np.pad(t, ((0, 0), (0, width - t.shape[1]), (0, 0)), constant_values=255)
+              for t in tiles]
+    padded += [np.full_like(padded[0], 255)] * (-len(padded) % columns)
+    rows = [np.concatenate(padded[i:i + columns], axis=1)
+            for i in range(0, len(padded), columns)]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), cv2.cvtColor(np.concatenate(rows, axis=0), cv2.COLOR_RGB2BGR))
 
 
 def main(argv=None) -> int:
@@ -75,16 +126,20 @@ def main(argv=None) -> int:
                    ROOT.parent / "shared" / "portraits")
     parser.add_argument("--portraits", type=Path, default=default)
     parser.add_argument("--no-write", action="store_true", help="print only")
+    parser.add_argument("--sheet", type=Path, default=SHEET,
+                        help="the overlays' picture (default build/results/...)")
     args = parser.parse_args(argv)
     pairs = photo_pairs(args.portraits) if args.portraits.is_dir() else []
     if not pairs:
         print(f"skipped: no masked photos under {args.portraits}")
         return 0
-    rows = []
+    rows, tiles = [], []
     for group, name, photo, mask in pairs:
-        before = score(photo, mask, refine=False)
-        after = score(photo, mask, refine=True)
+        before = score(photo, mask, refine=False)[:3]
+        *after, image, reference, found = score(photo, mask, refine=True)
         rows.append((group, name, before, after))
+        tiles.append(_tile(image, error_overlay(image, reference, found),
+                           f"{group}/{name} IoU {after[0]:.3f} {after[2]}"))
         print(f"{group:8s} {name:24s} before {before[0]:.3f} ({before[1]:.1f} s)  "
               f"after {after[0]:.3f} ({after[1]:.1f} s) {after[2]}", flush=True)
     lines = ["| set | photo | IoU before | IoU after | s before | s after | note |",
@@ -100,6 +155,8 @@ def main(argv=None) -> int:
             lines.append(f"| **{group}** | mean of {len(sel)} (min) | **{b.mean():.3f}** "
                          f"({b.min():.2f}) | **{a.mean():.3f}** ({a.min():.2f}) | | | |")
     publish_table(lines, DOC, BEGIN, END, write=not args.no_write, new_page="# Hair region\n")
+    write_sheet(tiles, args.sheet)
+    print(f"overlays (green: hair both agree on, red: spill, blue: missed): {args.sheet}")
     return 0
 
 
