@@ -63,11 +63,9 @@ def photo_pairs(root: Path) -> list[tuple[str, str, Path, Path]]:
     return pairs
 
 
-def score(photo: Path, mask: Path, refine: bool
-          ) -> tuple[float, float, str, np.ndarray, np.ndarray, np.ndarray | None]:
-    """IoU, seconds, note, and the photo, reference and region masks (None on failure)."""
-    image = load_portrait(photo)
-    reference = load_mask(mask, image.shape) >= 0.5
+def score(image: np.ndarray, reference: np.ndarray, refine: bool
+          ) -> tuple[float, float, str, np.ndarray | None]:
+    """IoU against ``reference``, seconds, note, and the region's mask (None on failure)."""
     start = time.perf_counter()
     found = None
     try:
@@ -78,7 +76,7 @@ def score(photo: Path, mask: Path, refine: bool
             note = region.warnings[0].split(":")[0]
     except Struct2HairError as exc:
         iou, note = 0.0, exc.code
-    return iou, time.perf_counter() - start, note, image, reference, found
+    return iou, time.perf_counter() - start, note, found
 
 
 def error_overlay(image: np.ndarray, reference: np.ndarray, found: np.ndarray | None,
@@ -135,8 +133,10 @@ def main(argv=None) -> int:
         return 0
     rows, tiles = [], []
     for group, name, photo, mask in pairs:
-        before = score(photo, mask, refine=False)[:3]
-        *after, image, reference, found = score(photo, mask, refine=True)
+        image = load_portrait(photo)
+        reference = load_mask(mask, image.shape) >= 0.5
+        before = score(image, reference, refine=False)[:3]
+        *after, found = score(image, reference, refine=True)
         rows.append((group, name, before, after))
         tiles.append(_tile(image, error_overlay(image, reference, found),
                            f"{group}/{name} IoU {after[0]:.3f} {after[2]}"))

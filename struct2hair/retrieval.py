@@ -1194,18 +1194,17 @@ def photo_curliness(theta, region, landmarks_uv, confidence=None, *,
     One minus the mean resultant length of the doubled orientation angle in a Gaussian
     window of :data:`CURL_WINDOW_OCULAR` eye spans, averaged over the hair pixels below
     the nose tip (iBUG landmark 30; with ``below_nose=False`` all of them) whose window
-    lies mostly inside the hair.  Straight
-    or wavy hair keeps one direction over a window of that size, curls turn through
-    every direction within it.  By default the hair above the nose is left out: a
-    crop's, a buzz cut's and a parting's flow changes direction there whatever the
-    texture (read over the whole region, short hair needs the higher
-    :data:`CURL_WHOLE_INCOHERENCE`).  With a
-    confidence, each pixel's angle counts by its confidence, in the window and in the
-    average over pixels, so that weak responses (noise, flyaways, the shading between
-    strands) do not pass for curls.  :data:`CURL_INCOHERENCE` was set on the unrefined
-    orientation map (``orientation_map(..., refine_passes=0)``) at
-    :data:`CURL_WAVELENGTH` with its confidence; the refined map reads curls as far more
-    coherent, a finer one straight hair as less.
+    lies mostly inside the hair.  Straight or wavy hair keeps one direction over a
+    window of that size, curls turn through every direction within it.  By default the
+    hair above the nose is left out: a crop's, a buzz cut's and a parting's flow changes
+    direction there whatever the texture (read over the whole region, short hair needs
+    the higher :data:`CURL_WHOLE_INCOHERENCE`).  With a confidence, each pixel's angle
+    counts by its confidence, in the window and in the average over pixels, so that weak
+    responses (noise, flyaways, the shading between strands) do not pass for curls.
+    :data:`CURL_INCOHERENCE` was set on the unrefined orientation map
+    (``orientation_map(..., refine_passes=0)``) at :data:`CURL_WAVELENGTH` with its
+    confidence; the refined map reads curls as far more coherent, a finer one straight
+    hair as less.
 
     Parameters
     ----------
@@ -1315,7 +1314,6 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     n_fine: int = 40, hidden_weight: float = 0.0,
                     hidden_layer_m: float = 0.0, unseen=None,
                     curl_weight: float = CURL_WEIGHT, body=None,
-                    curliness: float | None = None,
                     curl_probability: float | None = None) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
@@ -1367,15 +1365,12 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         (:func:`photo_curliness`, :func:`curled_probability`) is charged
         to every candidate that grows no curls (:func:`is_curled`), in both passes.  0 is
         off.
-    curliness : float, optional
-        The photo's incoherence (:func:`photo_curliness`) when measured already, on the
-        unrefined orientation map that :data:`CURL_INCOHERENCE` was set on
-        (:func:`~struct2hair.fitted.fit_hairstyle` does); NaN: nothing to tell.  Default:
-        measured here on ``theta`` and ``confidence``.
     curl_probability : float, optional
-        The probability of curls itself, 0 to 1, when decided already (by
-        :func:`~struct2hair.fitted.fit_hairstyle`, which reads short hair over the whole
-        region); it overrides ``curliness``.
+        The probability of curls, 0 to 1, when decided already
+        (:func:`~struct2hair.fitted.fit_hairstyle` measures it on the unrefined
+        orientation map that :data:`CURL_INCOHERENCE` was set on, and reads short hair
+        over the whole region).  Default: :func:`curled_probability` of
+        :func:`photo_curliness` measured here on ``theta`` and ``confidence``.
     body : ndarray (H, W) of bool, optional
         The photo's body below the chin (:func:`body_mask`): a candidate's hair behind
         it (:class:`BodyOccluder`: down the back, behind the neck and the shoulders)
@@ -1421,10 +1416,9 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                              f"{curl_probability}")
         if curl_weight > 0:
             curl = (float(curl_probability), float(curl_weight))
-    elif curl_weight > 0 and (curliness is not None or theta is not None):
-        if curliness is None:
-            curliness = photo_curliness(theta, target, camera.project(head.landmarks),
-                                        confidence)
+    elif curl_weight > 0 and theta is not None:
+        curliness = photo_curliness(theta, target, camera.project(head.landmarks),
+                                    confidence)
         curl = (curled_probability(curliness), float(curl_weight))
     # Coarse to fine: every hairstyle's silhouette at a quarter of the work size, then
     # silhouette and flow at the work size for the best few dozen.
