@@ -83,7 +83,7 @@ FAMILY_DESCRIPTIONS: dict[str, str] = {
     "fringe": "bangs cut above the brows over a bob or longer hair",
     "tied_back": "gathered at the back of the head into a ponytail",
     "asymmetric": "deep side parting, one side much longer than the other",
-    "afro": "big rounded volume of tight kinky coils standing 8-20 cm off the scalp",
+    "afro": "rounded volume of tight kinky coils standing 3-18 cm off the scalp, short to big",
     "shaved": "uniform clipper cut, 6-12 mm everywhere",
     "bald_sides": "bald crown and front, a horseshoe of short hair at the sides and back",
     "receding": "short cut with the hairline receded at the temples and the front",
@@ -94,8 +94,9 @@ FAMILY_DESCRIPTIONS: dict[str, str] = {
 FAMILIES: tuple[str, ...] = tuple(FAMILY_DESCRIPTIONS)
 
 #: Bumped whenever the same (family, seed) grows different strands, so that caches built
-#: from the library (the default CHS database) are rebuilt.
-LIBRARY_VERSION = 3
+#: from the library (the default CHS database) are rebuilt.  4: the afro's ball
+#: (``puff_radius``) from 11 cm instead of 17 cm, so short afros are in the library.
+LIBRARY_VERSION = 4
 
 _DOWN = np.array([0.0, -1.0, 0.0])
 _MAX_STRANDS = 200_000

@@ -96,11 +96,14 @@ def test_densified_afro_strands_keep_their_guides_coiled_length(diffusion_head):
     """Coils grown with their own phases average each other away in a blend of the
     nearest guides, and the strands come out short; with the detail (waves, curls) taken
     from the nearest guide and only the shape blended, each strand keeps about its
-    guide's length.  The truth here: the library hairstyle's own strands at the roots."""
+    guide's length.  The truth here: the library hairstyle's own strands at the roots,
+    a big afro (a 20 cm ball: the longest coils, which a blend shortens most)."""
     from struct2hair.fitted import DETAIL_SIGMA, densify_from_guides
-    from struct2hair.library import generate_hairstyle
+    from struct2hair.library import generate_hairstyle, sample_parameters
 
-    truth = generate_hairstyle("afro", diffusion_head, seed=11, n_strands=600, n_points=100)[0]
+    params = {**sample_parameters("afro", 11), "puff_radius": 0.2}
+    truth = generate_hairstyle("afro", diffusion_head, seed=11, n_strands=600, n_points=100,
+                               params=params)[0]
     pick = np.random.default_rng(0).choice(len(truth), 150, replace=False)
     guides = truth.subset(pick)
     roots = truth.points[truth.offsets[:-1]]

@@ -240,15 +240,17 @@ def test_volume_scale_widens_the_ellipse_only_for_hair_that_fills_its_rim():
 
 def test_an_afro_is_found_past_the_ellipse_around_the_face(monkeypatch):
     """The ellipse that keeps a person behind out cut the volume of an afro: the tune
-    set's afros (master seed 1) kept 76 % of their hair, 98 % with the rim rule."""
+    set's afros (master seed 1) kept 76 % of their hair, 98 % with the rim rule.  A big
+    afro (an 18 cm ball: a short one stays inside the ellipse)."""
     from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.head import standard_head
-    from struct2hair.library import generate_hairstyle
+    from struct2hair.library import generate_hairstyle, sample_parameters
     from struct2hair.render import render_ground_truth, render_strands
 
     head, size = standard_head(), 384
     camera = eval_camera(size)
-    strands, _ = generate_hairstyle("afro", head, seed=7, n_strands=3000)
+    params = {**sample_parameters("afro", 7), "puff_radius": 0.18}
+    strands, _ = generate_hairstyle("afro", head, seed=7, n_strands=3000, params=params)
     image = render_strands(strands, camera.P, size, head=head, seed=2, face_features=True,
                            background=np.array([200, 205, 215], np.uint8))
     truth = hair_region_mask(render_ground_truth(strands, camera.P, size, head=head).mask)

@@ -304,13 +304,17 @@ def test_cli_head_and_library_build(tmp_path, head):
 
 
 # ----------------------------------------------------------------- the families of issue 10
-def test_afro_is_a_big_rounded_volume_of_coils(head, styles):
-    strands, params = styles["afro", 3]
+@pytest.mark.parametrize("puff, least_off, least_width", [(0.22, 0.12, 0.4), (0.11, 0.025, 0.2)])
+def test_afro_is_a_rounded_volume_of_coils(head, puff, least_off, least_width):
+    """The family's biggest ball and its smallest (a short afro, library version 4)."""
+    params = sample_parameters("afro", 3)
+    params["puff_radius"] = puff
+    strands, _ = generate_hairstyle("afro", head, seed=3, n_strands=N_STRANDS, params=params)
     tips = strands.tips.astype(np.float64)
-    # Tips stand far off the scalp (8-20 cm), on a rounded silhouette...
+    # Tips stand off the scalp by about the ball's radius less the head's (3-18 cm)...
     out = head.signed_distance(tips)
-    assert out.mean() >= 0.08 and np.percentile(out, 95) <= 0.2
-    assert np.ptp(tips[:, 0]) > 0.3                        # wider than the head by far
+    assert out.mean() >= least_off and np.percentile(out, 95) <= 0.2
+    assert np.ptp(tips[:, 0]) > least_width                # wider than the head
     above = tips[tips[:, 1] > 0.05]
     centre = np.array([0.0, 0.04, -0.037])
     spread = np.linalg.norm(above - centre, axis=1)
