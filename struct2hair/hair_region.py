@@ -762,9 +762,10 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     far_head = (rel_up > _FAR_ABOVE) \
         & ((rel_side * fw / fh) ** 2 + (rel_up - 0.1) ** 2 > _FAR_HEAD ** 2)
 
-    def too_far_at(scale):
+    def too_far_at(scale, widen=(1.0, 1.0)):
         return (below_chin & (np.abs(rel_side) > 1.6)) \
-            | (~below_chin & _outside_head(rel_up, rel_side, scale)) | (rel_up < -0.5 - 3.0)
+            | (~below_chin & _outside_head(rel_up, rel_side, scale, widen)) \
+            | (rel_up < -0.5 - 3.0)
 
     too_far = too_far_at(1.0)
     fringe = oval & (rel_up > 0.2)  # hair may cover the upper forehead
@@ -886,9 +887,10 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     confident[scored] = hair_score > other_score + _SKIN_MARGIN
     if refine:
         scale = _volume_scale(is_hair & ~oval, rel_up, rel_side, fw * fh)
-        if scale > 1.0:
+        widen = _side_widening(is_hair & ~oval, rel_up, rel_side, fw * fh, scale)
+        if scale > 1.0 or widen != (1.0, 1.0):
             # The headwear stays as found within the ellipse at its own size.
-            too_far = too_far_at(scale)
+            too_far = too_far_at(scale, widen)
             candidate = person & ((~oval & ~neck & ~too_far) | fringe | low_fringe)
         is_hair &= candidate
         confident &= candidate
@@ -1932,10 +1934,13 @@ _VOLUME_STEP = 1.15
 _VOLUME_MAX_SCALE = 2.0
 
 
-def _outside_head(rel_up, rel_side, scale=1.0) -> np.ndarray:
+def _outside_head(rel_up, rel_side, scale=1.0, widen=(1.0, 1.0)) -> np.ndarray:
     """Pixels outside the ellipse around the face (:data:`_HEAD_ELLIPSE` times
-    ``scale``)."""
+    ``scale``), its across semi-axis ``widen`` times longer on the side of negative and
+    of positive ``rel_side``."""
     a, b = _HEAD_ELLIPSE
+    if widen != (1.0, 1.0):
+        a = a * np.where(rel_side < 0, widen[0], widen[1])
     return (rel_side / (a * scale)) ** 2 + (rel_up / (b * scale)) ** 2 > 1.0
 
 
@@ -1957,6 +1962,50 @@ def _volume_scale(hair, rel_up, rel_side, face_area_px: float) -> float:
             break
         scale *= _VOLUME_STEP
     return scale
+
+
+def _side_widening(hair, rel_up, rel_side, face_area_px: float, scale: float
+                   ) -> tuple[float, float]:
+    """How much farther across (a factor of the ellipse's across semi-axis, on the side
+    of negative and of positive ``rel_side``) the hair is looked for beside the face.
+
+    :func:`_volume_scale` widens the ellipse where hair fills its rim above the face; a
+    mop of curls seen with the face turned (a face narrow in the picture) reaches past
+    the ellipse on one side only, while the top of its rim lies beyond the picture.  On
+    each side the ellipse is widened by :data:`_VOLUME_STEP` while ``hair`` fills
+    :data:`_VOLUME_RIM_SHARE` of its rim beside the face (the outer tenth of its radius,
+    from the chin's height to half a face height above the face's middle), the share of
+    the rim's whole area as there (:func:`_side_rim_area`: the rim beyond the picture is
+    no hair), up to :data:`_VOLUME_MAX_SCALE` in all.  The price: a head behind that
+    fills that whole band beside the face, as tall as the face, is taken in too.
+    """
+    out = []
+    for sign in (-1.0, 1.0):
+        widen = 1.0
+        while scale * widen * _VOLUME_STEP <= _VOLUME_MAX_SCALE + 1e-9:
+            pair = (widen, 1.0) if sign < 0 else (1.0, widen)
+            rim = (np.abs(rel_up) < 0.5) & (sign * rel_side > 0) \
+                & _outside_head(rel_up, rel_side, 0.9 * scale, pair) \
+                & ~_outside_head(rel_up, rel_side, scale, pair)
+            area = _side_rim_area(scale * widen, scale) * float(face_area_px)
+            if np.count_nonzero(hair & rim) < _VOLUME_RIM_SHARE * area:
+                break
+            widen *= _VOLUME_STEP
+        out.append(widen)
+    return out[0], out[1]
+
+
+def _side_rim_area(across: float, up: float) -> float:
+    """Area (face width times face height units) of one side's rim beside the face
+    (:func:`_side_widening`): between 0.9 and 1 of the ellipse of semi-axes
+    ``across`` and ``up`` times :data:`_HEAD_ELLIPSE`, for ``|rel_up| < 0.5``."""
+    a, b = _HEAD_ELLIPSE[0] * across, _HEAD_ELLIPSE[1] * up
+    u = np.linspace(-0.5, 0.5, 201)
+
+    def half_width(semi_a, semi_b):
+        return semi_a * np.sqrt(np.clip(1.0 - (u / semi_b) ** 2, 0.0, None))
+
+    return float(np.trapezoid(half_width(a, b) - half_width(0.9 * a, 0.9 * b), u))
 
 
 def _clean_hair_mask(mask: np.ndarray, anchor: np.ndarray, face_height: float) -> np.ndarray:

@@ -238,6 +238,37 @@ def test_volume_scale_widens_the_ellipse_only_for_hair_that_fills_its_rim():
     assert _volume_scale(afro[cut], rel_up[cut], rel_side[cut], face_area) == 1.0
 
 
+def test_side_widening_follows_hair_past_the_ellipse_on_its_own_side():
+    from struct2hair.hair_region import (
+        _VOLUME_MAX_SCALE,
+        _outside_head,
+        _side_rim_area,
+        _side_widening,
+    )
+
+    vv, uu = np.mgrid[-300:301, -400:401] / 100.0
+    rel_up, rel_side = -vv, uu  # face heights and widths = 100 px, centre in the middle
+    face_area = 100.0 * 100.0
+    inside = ~_outside_head(rel_up, rel_side, 0.8)
+    assert _side_widening(inside, rel_up, rel_side, face_area, 1.0) == (1.0, 1.0)
+    # Curls beside the face on the right, out to 1.6 times the ellipse there.
+    mop = inside | (~_outside_head(rel_up, rel_side, 1.0, (1.0, 1.6)) & (rel_side > 0))
+    left, right = _side_widening(mop, rel_up, rel_side, face_area, 1.0)
+    assert left == 1.0 and 1.4 < right <= 1.6 * 1.15
+    # Never past the widest ellipse, counting the global scale.
+    wide = np.ones_like(inside)
+    assert max(_side_widening(wide, rel_up, rel_side, face_area, 1.5)) * 1.5 \
+        <= _VOLUME_MAX_SCALE + 1e-9
+    # The same curls with the picture cut off beside the face: the rim beyond it counts
+    # as no hair, so a sliver of hair at the picture's edge widens nothing.
+    edge = slice(None, 525)  # columns up to 1.25 face widths right of the middle
+    assert _side_widening(mop[:, edge], rel_up[:, edge], rel_side[:, edge], face_area,
+                          1.0)[1] == 1.0
+    # The rim's area, a known answer: a thin band's area is about its mean width (0.1
+    # of the semi-axis, 0.135 face widths) times its height (one face height).
+    assert _side_rim_area(1.0, 1.0) == pytest.approx(0.135, rel=0.03)
+
+
 def test_an_afro_is_found_past_the_ellipse_around_the_face(monkeypatch):
     """The ellipse that keeps a person behind out cut the volume of an afro: the tune
     set's afros (master seed 1) kept 76 % of their hair, 98 % with the rim rule.  A big
