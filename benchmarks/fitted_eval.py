@@ -141,8 +141,9 @@ def _sheet(rows_of_images, path: Path, tile: int = 256) -> None:
 # ====================================================================== synthetic
 def _reused_set(folder: Path, count: int, master: int) -> list[dict] | None:
     """The index of an evaluation set already rendered in ``folder`` when its cases are
-    the families and seeds :func:`~struct2hair.eval_set.eval_case_plan` gives now (the
-    renders themselves are trusted: use it between runs of one code version only)."""
+    the families, seeds and parameters :func:`~struct2hair.eval_set.eval_case_plan` gives
+    now (a family's ranges change with the library version; the renders themselves are
+    trusted: use it between runs of one code version only)."""
     from struct2hair.eval_set import eval_case_plan
 
     path = folder / "index.json"
@@ -150,8 +151,14 @@ def _reused_set(folder: Path, count: int, master: int) -> list[dict] | None:
         return None
     index = json.loads(path.read_text())
     plan = eval_case_plan(count, seed=master)
-    if len(index) != count or any((m["family"], m["seed"]) != (p["family"], p["seed"])
-                                  for m, p in zip(index, plan, strict=True)):
+
+    def plain(value):  # as the index's JSON holds it
+        return json.loads(json.dumps(value, default=lambda x: x.item()))
+
+    if len(index) != count or any(
+            (m["family"], m["seed"], m.get("parameters"))
+            != (p["family"], p["seed"], plain(p["parameters"]))
+            for m, p in zip(index, plan, strict=True)):
         return None
     print(f"reusing the evaluation set in {folder}", flush=True)
     return index

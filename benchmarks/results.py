@@ -250,6 +250,7 @@ def run_constants(ctx: Context) -> str:
         hair_region,
         image_io,
         landmarks,
+        library,
         orientation,
         pipeline,
         render,
@@ -421,7 +422,22 @@ def run_constants(ctx: Context) -> str:
          "widens while the hair fills half its rim)",
          "the tune set's afros (master seed 1: 0.76 -> 0.98 IoU) against its other 36 cases "
          "(the ellipse stays at 1.0 on every one)",
-         "not tuned on the reported sets; no real photo here widens it (checked)"],
+         "not tuned on the reported sets; no real photo here widens it above the face "
+         "(checked)"],
+        ["hair region, curls past the ellipse on one side (`_side_widening`: the same share, "
+         "step and limit, the ellipse's across semi-axis on one side)",
+         "no constant of its own; checked on the synthetic region set (unchanged) and the "
+         "HairStep and HairNet photos (no side rim filled)",
+         "**the fault was seen on a reported photo** (masked/figaro_Frame00321's curls past "
+         "the ellipse beside her turned face); no constant was set on it"],
+        [f"library: the afro's ball `puff_radius` 0.11-0.22 m (`LIBRARY_VERSION` = "
+         f"{library.LIBRARY_VERSION}; before, 0.17-0.22 m)",
+         "the range's low end set from the library afro's silhouette on the photo below "
+         "(IoU 0.70 at 10-12 cm, 0.51 at 14 cm) and the tips' height off the scalp it gives "
+         "(3.5 cm mean at 11 cm)",
+         "**the fault was seen on a reported photo** (masked/figaro_Frame00469, an afro "
+         "retrieved as a tight-curl cap); the synthetic sets' afros are drawn from the new "
+         "range too"],
         [f"hair region, a hat's band: `_HAT_BAND` = {hair_region._HAT_BAND} face heights (a "
          "piece of the hat's colour that near the crown's hat is the hat)",
          "set on principle (a fedora band's width, about 0.07 face heights, with room) and "

@@ -529,7 +529,9 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
     2. candidate hair = person minus the face oval and the neck, within an ellipse
        around the face above the chin (not the hair of someone behind; with
        ``refine``, widened while the hair found fills its rim above the face: an
-       afro's volume) and within a head's width of it below the chin;
+       afro's volume; on one side alone while it fills the rim beside the face there:
+       curls past it beside a turned face) and within a head's width of it below the
+       chin;
     3. a colour model (Gaussian mixtures in CIELAB) of hair — sampled on the crown
        just above the forehead and beside the temples — against skin (cheeks,
        forehead), clothes (below the chin) and background labels each candidate
@@ -756,7 +758,8 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     neck = below_chin & (np.abs(rel_side) < 0.3)
     # Above the chin the hair stays inside an ellipse around the face, which leaves
     # out the hair of a person behind (hairstep 0d28...); voluminous hair that fills
-    # the ellipse's rim widens it (_volume_scale, after the colour labels).
+    # the ellipse's rim widens it (_volume_scale, after the colour labels), and hair
+    # that fills its rim beside the face on one side widens that side (_side_widening).
     # Above the brows and beyond _FAR_HEAD face heights from the middle of the skull
     # (0.1 face heights above the face's middle): where a head behind shows (below).
     far_head = (rel_up > _FAR_ABOVE) \
@@ -1927,7 +1930,8 @@ def _whole_hat(worn: np.ndarray, crown: np.ndarray, face_height: float) -> np.nd
 _HEAD_ELLIPSE = (1.35, 1.5)
 #: Share of the ellipse's rim above the face's middle (the outer tenth of its radius)
 #: that the colour labels' hair must fill for the hair to reach past it: an afro's
-#: volume (the tune set's afros lost 22 % of their hair to the ellipse).
+#: volume (the tune set's afros lost 22 % of their hair to the ellipse); the same share
+#: of one side's rim beside the face widens that side (:func:`_side_widening`).
 _VOLUME_RIM_SHARE = 0.5
 #: Step by which such hair widens the ellipse, and the widest it may become.
 _VOLUME_STEP = 1.15
@@ -1976,8 +1980,10 @@ def _side_widening(hair, rel_up, rel_side, face_area_px: float, scale: float
     :data:`_VOLUME_RIM_SHARE` of its rim beside the face (the outer tenth of its radius,
     from the chin's height to half a face height above the face's middle), the share of
     the rim's whole area as there (:func:`_side_rim_area`: the rim beyond the picture is
-    no hair), up to :data:`_VOLUME_MAX_SCALE` in all.  The price: a head behind that
-    fills that whole band beside the face, as tall as the face, is taken in too.
+    no hair), up to :data:`_VOLUME_MAX_SCALE` in all.  The whole half of the ellipse on
+    that side widens, its corner above the face too (only :func:`_smooth_far` guards
+    there).  The price: a head behind that fills that whole band beside the face, as
+    tall as the face, is taken in too.
     """
     out = []
     for sign in (-1.0, 1.0):

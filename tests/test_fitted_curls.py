@@ -99,11 +99,10 @@ def test_densified_afro_strands_keep_their_guides_coiled_length(diffusion_head):
     guide's length.  The truth here: the library hairstyle's own strands at the roots,
     a big afro (a 20 cm ball: the longest coils, which a blend shortens most)."""
     from struct2hair.fitted import DETAIL_SIGMA, densify_from_guides
-    from struct2hair.library import generate_hairstyle, sample_parameters
+    from struct2hair.library import generate_hairstyle
 
-    params = {**sample_parameters("afro", 11), "puff_radius": 0.2}
     truth = generate_hairstyle("afro", diffusion_head, seed=11, n_strands=600, n_points=100,
-                               params=params)[0]
+                               params={"puff_radius": 0.2})[0]
     pick = np.random.default_rng(0).choice(len(truth), 150, replace=False)
     guides = truth.subset(pick)
     roots = truth.points[truth.offsets[:-1]]

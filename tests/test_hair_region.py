@@ -240,7 +240,7 @@ def test_volume_scale_widens_the_ellipse_only_for_hair_that_fills_its_rim():
 
 def test_side_widening_follows_hair_past_the_ellipse_on_its_own_side():
     from struct2hair.hair_region import (
-        _VOLUME_MAX_SCALE,
+        _VOLUME_STEP,
         _outside_head,
         _side_rim_area,
         _side_widening,
@@ -251,22 +251,27 @@ def test_side_widening_follows_hair_past_the_ellipse_on_its_own_side():
     face_area = 100.0 * 100.0
     inside = ~_outside_head(rel_up, rel_side, 0.8)
     assert _side_widening(inside, rel_up, rel_side, face_area, 1.0) == (1.0, 1.0)
-    # Curls beside the face on the right, out to 1.6 times the ellipse there.
-    mop = inside | (~_outside_head(rel_up, rel_side, 1.0, (1.0, 1.6)) & (rel_side > 0))
+    # Curls beside the face on the right, out to 1.2 times the ellipse there: widened
+    # by two steps (1.32, whose rim is still full), not the third (1.52, empty).
+    mop = inside | (~_outside_head(rel_up, rel_side, 1.0, (1.0, 1.2)) & (rel_side > 0))
     left, right = _side_widening(mop, rel_up, rel_side, face_area, 1.0)
-    assert left == 1.0 and 1.4 < right <= 1.6 * 1.15
-    # Never past the widest ellipse, counting the global scale.
+    assert left == 1.0 and right == pytest.approx(_VOLUME_STEP ** 2)
+    # Never past the widest ellipse, counting the global scale (1.5 * 1.32 <= 2).
     wide = np.ones_like(inside)
-    assert max(_side_widening(wide, rel_up, rel_side, face_area, 1.5)) * 1.5 \
-        <= _VOLUME_MAX_SCALE + 1e-9
+    assert _side_widening(wide, rel_up, rel_side, face_area, 1.5) == pytest.approx(
+        (_VOLUME_STEP ** 2, _VOLUME_STEP ** 2))
+    # A head behind above the face, however far it reaches, widens neither side.
+    behind = inside | (~_outside_head(rel_up, rel_side, 1.8) & (rel_up > 0.6))
+    assert _side_widening(behind, rel_up, rel_side, face_area, 1.0) == (1.0, 1.0)
     # The same curls with the picture cut off beside the face: the rim beyond it counts
     # as no hair, so a sliver of hair at the picture's edge widens nothing.
     edge = slice(None, 525)  # columns up to 1.25 face widths right of the middle
     assert _side_widening(mop[:, edge], rel_up[:, edge], rel_side[:, edge], face_area,
                           1.0)[1] == 1.0
-    # The rim's area, a known answer: a thin band's area is about its mean width (0.1
-    # of the semi-axis, 0.135 face widths) times its height (one face height).
-    assert _side_rim_area(1.0, 1.0) == pytest.approx(0.135, rel=0.03)
+    # The rim's area against the rim's pixels counted on a grid 1000 to a face unit.
+    fv, fu = np.mgrid[-500:501, 0:1500] / 1000.0
+    rim = ~_outside_head(fv, fu, 1.0) & _outside_head(fv, fu, 0.9) & (np.abs(fv) < 0.5)
+    assert _side_rim_area(1.0, 1.0) == pytest.approx(rim.sum() / 1e6, rel=0.01)
 
 
 def test_an_afro_is_found_past_the_ellipse_around_the_face(monkeypatch):
@@ -275,13 +280,13 @@ def test_an_afro_is_found_past_the_ellipse_around_the_face(monkeypatch):
     afro (an 18 cm ball: a short one stays inside the ellipse)."""
     from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.head import standard_head
-    from struct2hair.library import generate_hairstyle, sample_parameters
+    from struct2hair.library import generate_hairstyle
     from struct2hair.render import render_ground_truth, render_strands
 
     head, size = standard_head(), 384
     camera = eval_camera(size)
-    params = {**sample_parameters("afro", 7), "puff_radius": 0.18}
-    strands, _ = generate_hairstyle("afro", head, seed=7, n_strands=3000, params=params)
+    strands, _ = generate_hairstyle("afro", head, seed=7, n_strands=3000,
+                                    params={"puff_radius": 0.18})
     image = render_strands(strands, camera.P, size, head=head, seed=2, face_features=True,
                            background=np.array([200, 205, 215], np.uint8))
     truth = hair_region_mask(render_ground_truth(strands, camera.P, size, head=head).mask)

@@ -304,16 +304,22 @@ def test_cli_head_and_library_build(tmp_path, head):
 
 
 # ----------------------------------------------------------------- the families of issue 10
-@pytest.mark.parametrize("puff, least_off, least_width", [(0.22, 0.12, 0.4), (0.11, 0.025, 0.2)])
-def test_afro_is_a_rounded_volume_of_coils(head, puff, least_off, least_width):
-    """The family's biggest ball and its smallest (a short afro, library version 4)."""
-    params = sample_parameters("afro", 3)
-    params["puff_radius"] = puff
-    strands, _ = generate_hairstyle("afro", head, seed=3, n_strands=N_STRANDS, params=params)
+def test_afro_family_runs_from_short_afros_to_big_ones():
+    """Library version 4: the afro's ball starts at 11 cm (a short afro), not 17 cm."""
+    balls = [p["puff_radius"] for p in stratified_parameters("afro", 12, seed=0)]
+    assert 0.11 <= min(balls) < 0.13 and 0.2 < max(balls) <= 0.22
+
+
+@pytest.mark.parametrize("puff, least_off, most_off, least_width",
+                         [(0.22, 0.12, 0.2, 0.4), (0.11, 0.025, 0.08, 0.2)])
+def test_afro_is_a_rounded_volume_of_coils(head, puff, least_off, most_off, least_width):
+    """The family's biggest ball and its smallest (a short afro)."""
+    strands, _ = generate_hairstyle("afro", head, seed=3, n_strands=N_STRANDS,
+                                    params={"puff_radius": puff})
     tips = strands.tips.astype(np.float64)
     # Tips stand off the scalp by about the ball's radius less the head's (3-18 cm)...
     out = head.signed_distance(tips)
-    assert out.mean() >= least_off and np.percentile(out, 95) <= 0.2
+    assert out.mean() >= least_off and np.percentile(out, 95) <= most_off
     assert np.ptp(tips[:, 0]) > least_width                # wider than the head
     above = tips[tips[:, 1] > 0.05]
     centre = np.array([0.0, 0.04, -0.037])
