@@ -432,7 +432,7 @@ def run_constants(ctx: Context) -> str:
          "the ellipse beside her turned face); no constant was set on it"],
         [f"library: the afro's ball `puff_radius` 0.11-0.22 m (`LIBRARY_VERSION` = "
          f"{library.LIBRARY_VERSION}; before, 0.17-0.22 m)",
-         "the range's low end set from the library afro's silhouette on the photo below "
+         "the range's low end set from a library afro's silhouette on that photo "
          "(IoU 0.70 at 10-12 cm, 0.51 at 14 cm) and the tips' height off the scalp it gives "
          "(3.5 cm mean at 11 cm)",
          "**the fault was seen on a reported photo** (masked/figaro_Frame00469, an afro "
