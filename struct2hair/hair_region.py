@@ -1956,16 +1956,27 @@ def _volume_scale(hair, rel_up, rel_side, face_area_px: float) -> float:
     The share is of the whole rim's area (``face_area_px``: a face width times a face
     height, pixels), so the part of the rim beyond the picture counts as no hair."""
     a, b = _HEAD_ELLIPSE
-    scale = 1.0
-    while scale * _VOLUME_STEP <= _VOLUME_MAX_SCALE + 1e-9:
+
+    def rim_at(scale):
         rim = (rel_up > 0) & _outside_head(rel_up, rel_side, 0.9 * scale) \
             & ~_outside_head(rel_up, rel_side, scale)
         # Half an elliptic annulus between 0.9 and 1 of the semi-axes.
-        area = 0.5 * np.pi * a * b * scale ** 2 * (1.0 - 0.9 ** 2) * float(face_area_px)
+        return rim, 0.5 * np.pi * a * b * scale ** 2 * (1.0 - 0.9 ** 2) * float(face_area_px)
+
+    return _widen_while_rim_filled(hair, rim_at)
+
+
+def _widen_while_rim_filled(hair, rim_at, base: float = 1.0) -> float:
+    """The factor, from 1 in steps of :data:`_VOLUME_STEP` while ``base`` times it stays
+    within :data:`_VOLUME_MAX_SCALE`, up to which ``hair`` fills :data:`_VOLUME_RIM_SHARE`
+    of the rim ``rim_at(factor)`` gives (its mask and its whole area, pixels)."""
+    factor = 1.0
+    while base * factor * _VOLUME_STEP <= _VOLUME_MAX_SCALE + 1e-9:
+        rim, area = rim_at(factor)
         if np.count_nonzero(hair & rim) < _VOLUME_RIM_SHARE * area:
             break
-        scale *= _VOLUME_STEP
-    return scale
+        factor *= _VOLUME_STEP
+    return factor
 
 
 def _side_widening(hair, rel_up, rel_side, face_area_px: float, scale: float
@@ -1985,20 +1996,17 @@ def _side_widening(hair, rel_up, rel_side, face_area_px: float, scale: float
     there).  The price: a head behind that fills that whole band beside the face, as
     tall as the face, is taken in too.
     """
-    out = []
-    for sign in (-1.0, 1.0):
-        widen = 1.0
-        while scale * widen * _VOLUME_STEP <= _VOLUME_MAX_SCALE + 1e-9:
+    def side(sign):
+        def rim_at(widen):
             pair = (widen, 1.0) if sign < 0 else (1.0, widen)
             rim = (np.abs(rel_up) < 0.5) & (sign * rel_side > 0) \
                 & _outside_head(rel_up, rel_side, 0.9 * scale, pair) \
                 & ~_outside_head(rel_up, rel_side, scale, pair)
-            area = _side_rim_area(scale * widen, scale) * float(face_area_px)
-            if np.count_nonzero(hair & rim) < _VOLUME_RIM_SHARE * area:
-                break
-            widen *= _VOLUME_STEP
-        out.append(widen)
-    return out[0], out[1]
+            return rim, _side_rim_area(scale * widen, scale) * float(face_area_px)
+
+        return _widen_while_rim_filled(hair, rim_at, base=scale)
+
+    return side(-1.0), side(1.0)
 
 
 def _side_rim_area(across: float, up: float) -> float:
