@@ -28,6 +28,7 @@ __all__ = [
     "load_chs",
     "store_chs",
     "seed_chs",
+    "refresh_library",
     "CHSCache",
     "chs_part_from_hsd",
 ]
@@ -133,29 +134,94 @@ def store_chs(session: Session, chs, kind: str = "library") -> int:
 
 
 def seed_chs(db: Database, *, seed_path: str = "",
-             progress: Callable[[str, float], None] | None = None) -> int:
-    """Seed an empty index (from ``seed_path`` or ``default_chs_database()``); the version.
+             progress: Callable[[str, float], None] | None = None,
+             default_library: Callable[[], object] | None = None) -> int:
+    """Seed an empty index (from ``seed_path`` or the default library); the version.
 
-    ``progress(stage, fraction)`` (:mod:`struct2hair.progress`) hears 0 as seeding starts and
-    1 once the index is stored; nothing when the index was already there.
+    Seeded from the default library (no ``seed_path``), the index records its
+    ``LIBRARY_VERSION`` (``chs_state.library_version``).  When the library changes
+    (a new release grows other hairstyles: version 4's afros are smaller) an index seeded
+    from an older default library would go on serving the old hairstyles to the thesis
+    method, while the fitted method's retrieval library, cached by that version, has the
+    new ones.  So an index whose library sources are from another version (or of unknown
+    version: stored before migration 0004) has every ``library`` source replaced with the
+    current default library's, in one transaction; the hairstyles and HSDs an admin
+    appended are kept (:func:`refresh_library`).  An index seeded from a CHS file is the
+    operator's and is left as it is.
+
+    Parameters
+    ----------
+    db : Database
+    seed_path : str, optional
+        A CHS database file (``CHSDatabase.save``) to seed an empty index from.
+    progress : callable, optional
+        ``progress(stage, fraction)`` (:mod:`struct2hair.progress`) hears 0 as seeding
+        starts and 1 once the index is stored; nothing when the index is already current.
+    default_library : callable, optional
+        Returns the default library's ``CHSDatabase`` (default:
+        :func:`struct2hair.chs.default_chs_database`, built once and cached on disk).
+
+    Returns
+    -------
+    int
+        The index version.
     """
+    from struct2hair.library import LIBRARY_VERSION
+
     with db.sessions() as session:
         version = chs_version(session)
         has_rows = session.scalar(select(CHSSource.name).limit(1)) is not None
-    if version > 0 or has_rows:
+        stored_library = session.scalar(select(CHSState.library_version)
+                                        .where(CHSState.id == 1))
+        has_library = session.scalar(select(CHSSource.name)
+                                     .where(CHSSource.kind == "library").limit(1)) is not None
+    empty = version == 0 and not has_rows
+    stale = (not empty and not seed_path and has_library
+             and stored_library != LIBRARY_VERSION)
+    if not (empty or stale):
         return version
     from struct2hair.chs import CHSDatabase, default_chs_database
 
-    stage = "seeding the CHS index" + (f" from {seed_path}" if seed_path else "")
+    if seed_path:
+        stage = f"seeding the CHS index from {seed_path}"
+    elif empty:
+        stage = "seeding the CHS index"
+    else:
+        stage = (f"replacing the CHS index's library hairstyles (library version "
+                 f"{stored_library if stored_library is not None else 'unknown'} -> "
+                 f"{LIBRARY_VERSION})")
     report = progress or (lambda stage, fraction: None)
     report(stage, 0.0)
-    chs = CHSDatabase.load(seed_path) if seed_path else default_chs_database()
+    chs = (CHSDatabase.load(seed_path) if seed_path
+           else (default_library or default_chs_database)())
     with db.write_sessions() as session, session.begin():
-        # Another process may have seeded while we built: check again under the lock.
-        version = chs_version(session)
-        if version == 0:
+        # Another process may have seeded or refreshed while we built: check again under
+        # the lock.
+        state = _state(session)
+        if empty and chs_version(session) == 0:
             version = store_chs(session, chs)
+            if not seed_path:
+                state.library_version = LIBRARY_VERSION
+        elif stale and state.library_version != LIBRARY_VERSION:
+            version = refresh_library(session, chs, LIBRARY_VERSION)
+        else:
+            version = chs_version(session)
     report(stage, 1.0)
+    return version
+
+
+def refresh_library(session: Session, chs, library_version: int) -> int:
+    """Replace every ``library`` source with those of ``chs``; the new version.
+
+    The sources of other kinds (appended hairstyles and HSDs) stay.  A library hairstyle
+    an admin removed comes back with the new library: it named a hairstyle that the new
+    library grows differently.  One transaction (the caller's), so workers load either
+    the old index or the new one.
+    """
+    session.execute(delete(CHSSource).where(CHSSource.kind == "library"))
+    version = store_chs(session, chs)
+    state = _state(session)
+    state.library_version = int(library_version)
     return version
 
 

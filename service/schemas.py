@@ -113,6 +113,9 @@ class CHSView(BaseModel):
     n_sources: int
     n_centres: int
     n_points: int | None = Field(None, description="Points per centre.")
+    library_version: int | None = Field(
+        None, description="Version of the default library the `library` sources come "
+        "from (replaced when the service seeds a newer one); null: from a CHS file.")
     sources: list[CHSSourceView]
 
 

@@ -175,6 +175,78 @@ def test_chs_store_round_trip_versions_and_cache_reload(database, service_chs_pa
     assert len(reloaded) == len(chs) - len(chs.indices_of(first))
 
 
+def _clear_chs(database) -> None:
+    from db.models import CHSState
+
+    with database.sessions() as session, session.begin():
+        for row in chs_store.list_sources(session):
+            chs_store.remove_source(session, row.name)
+        state = session.get(CHSState, 1)
+        state.version, state.n_points, state.library_version = 0, None, None
+
+
+def test_seed_replaces_an_older_default_library_keeping_appended_sources(
+        database, service_chs_path):
+    from db.models import CHSSource, CHSState
+    from struct2hair.chs import CHSDatabase
+    from struct2hair.library import LIBRARY_VERSION
+
+    chs = CHSDatabase.load(service_chs_path)
+    library = [str(s) for s in chs.sources]
+    builds = []
+
+    def default_library():
+        builds.append(1)
+        return chs
+
+    _clear_chs(database)
+    version = chs_store.seed_chs(database, default_library=default_library)
+    assert version == len(library) and len(builds) == 1
+    with database.sessions() as session:
+        assert session.get(CHSState, 1).library_version == LIBRARY_VERSION
+    # Current: nothing is built or stored again.
+    assert chs_store.seed_chs(database, default_library=default_library) == version
+    assert len(builds) == 1
+    # An index seeded by an older release, with one hairstyle an admin appended (kind
+    # "hsd") and one library hairstyle whose centres the new library grows otherwise.
+    appended = chs.subset(sources=[library[0]])
+    with database.sessions() as session, session.begin():
+        chs_store.put_source(session, "admin_hsd", "hsd", appended)
+        session.get(CHSState, 1).library_version = LIBRARY_VERSION - 1
+        row = session.get(CHSSource, library[1])
+        row.n_centres = 1  # stands for the old library's centres
+    with database.sessions() as session:
+        before = chs_store.chs_version(session)
+    stages = []
+    refreshed = chs_store.seed_chs(database, default_library=default_library,
+                                   progress=lambda stage, f: stages.append((stage, f)))
+    assert len(builds) == 2 and refreshed > before
+    assert stages[0][1] == 0.0 and stages[-1][1] == 1.0
+    assert f"{LIBRARY_VERSION - 1} -> {LIBRARY_VERSION}" in stages[0][0]
+    with database.sessions() as session:
+        rows = {r.name: r for r in chs_store.list_sources(session)}
+        assert session.get(CHSState, 1).library_version == LIBRARY_VERSION
+        loaded, _ = chs_store.load_chs(session)
+    assert set(rows) == {*library, "admin_hsd"}
+    assert rows["admin_hsd"].kind == "hsd"
+    assert rows[library[1]].n_centres == len(chs.indices_of(library[1]))
+    assert len(loaded) == len(chs) + len(appended)
+    # Of unknown version (stored before migration 0004): replaced too, but an index
+    # seeded from a CHS file is the operator's and stays.
+    with database.sessions() as session, session.begin():
+        session.get(CHSState, 1).library_version = None
+    assert chs_store.seed_chs(database, seed_path=str(service_chs_path)) == refreshed
+    assert len(builds) == 2
+    assert chs_store.seed_chs(database, default_library=default_library) > refreshed
+    assert len(builds) == 3
+    _clear_chs(database)
+    chs_store.seed_chs(database, seed_path=str(service_chs_path))
+    with database.sessions() as session:
+        assert session.get(CHSState, 1).library_version is None
+    assert chs_store.seed_chs(database, seed_path=str(service_chs_path)) == len(library)
+    assert len(builds) == 3
+
+
 def test_migrations_build_exactly_the_models_schema(database):
     from alembic.autogenerate import compare_metadata
     from alembic.migration import MigrationContext
@@ -183,7 +255,7 @@ def test_migrations_build_exactly_the_models_schema(database):
 
     with database.engine.connect() as connection:
         context = MigrationContext.configure(connection)
-        assert context.get_current_revision() == "0003"
+        assert context.get_current_revision() == "0004"
         assert compare_metadata(context, Base.metadata) == []
     with database.sessions() as session:
         assert session.get(CHSState, 1) is not None  # created by migration 0002

@@ -80,6 +80,7 @@ def get_chs(session: SessionDep, principal: AdminDep) -> CHSView:
         version=chs_store.chs_version(session), n_sources=len(rows),
         n_centres=sum(r.n_centres for r in rows),
         n_points=state.n_points if state is not None else None,
+        library_version=state.library_version if state is not None else None,
         sources=[CHSSourceView(name=r.name, kind=r.kind, n_centres=r.n_centres,
                                created_at=r.created_at) for r in rows])
 
