@@ -26,7 +26,11 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    hangs, hidden behind the neck, lower than the chin and than the hair the photo shows
    beside it (:func:`hanging_limit_rows`); strands whose visible root is already outside
    are dropped, and as many new roots between the head's own, where the hair survives,
-   take their place (:func:`_refill`), so the result has the strands asked for.
+   take their place (:func:`_refill`), so the result has the strands asked for;
+6. **temples** (:func:`_fill_temples`): where the photo shows hair over the temples
+   that the strands leave bare (the standard head's scalp ends at the brows' height
+   beside the eyes), strands are rooted on the temples' skin the camera sees, grown and
+   clipped as in 4-5, in place of as many of the scalp's.
 
 References
 ----------
@@ -534,7 +538,7 @@ def _clip(strands: Strands, frame: _ClipFrame) -> tuple[Strands, dict]:
         hanging[s:s + _CLIP_POINTS] = by_head & ~by_body & low
         bad[s:s + _CLIP_POINTS] = (~hidden & ~ok) | hanging[s:s + _CLIP_POINTS]
     n = len(strands)
-    begin, end = strands.offsets[:-1], strands.offsets[1:]
+    begin = strands.offsets[:-1]
     points = strands.points
     # Hanging points are hidden: no pixel of the region is theirs to be moved onto.
     moved = np.flatnonzero(bad & ~hanging) if snap > 0 else np.zeros(0, np.int64)
@@ -557,11 +561,33 @@ def _clip(strands: Strands, frame: _ClipFrame) -> tuple[Strands, dict]:
             points[moved] = head.push_outside(unproject_points(camera, target, depth),
                                               margin=0.001).astype(points.dtype)
             bad[moved] = False
+    out, keep, survive = _cut_at_first(strands, points, bad)
+    report = {"cut": int(np.count_nonzero((keep < strands.counts) & survive)),
+              "dropped": int(n - np.count_nonzero(survive)), "snapped": int(moved.size),
+              "hanging": int(np.count_nonzero(hanging)), "band_px": band}
+    return out, report
+
+
+def _cut_at_first(strands: Strands, points: np.ndarray, bad: np.ndarray
+                  ) -> tuple[Strands, np.ndarray, np.ndarray]:
+    """Each strand of ``strands`` (with ``points`` for its points) up to its first
+    ``bad`` point (per point, bool), exclusive; strands left with fewer than two points
+    are dropped.
+
+    Returns
+    -------
+    strands : Strands
+    keep : ndarray of int
+        Points kept per input strand.
+    survive : ndarray of bool
+        Which input strands are in the result.
+    """
+    begin, end = strands.offsets[:-1], strands.offsets[1:]
     # Each strand's first bad point: the first bad index at or after its start, when it
     # comes before its end.
     bad_at = np.flatnonzero(bad)
     first = bad_at[np.minimum(np.searchsorted(bad_at, begin), max(len(bad_at) - 1, 0))] \
-        if len(bad_at) else np.full(n, np.iinfo(np.int64).max)
+        if len(bad_at) else np.full(len(strands), np.iinfo(np.int64).max)
     keep = np.where((first >= begin) & (first < end), first - begin, strands.counts)
     survive = keep >= 2
     starts = begin[survive]
@@ -572,10 +598,7 @@ def _clip(strands: Strands, frame: _ClipFrame) -> tuple[Strands, dict]:
     edge[starts + lengths] -= 1
     out = Strands(points[np.cumsum(edge[:-1]) > 0],
                   np.concatenate([[0], np.cumsum(lengths)]))
-    report = {"cut": int(np.count_nonzero((keep < strands.counts) & survive)),
-              "dropped": int(n - np.count_nonzero(survive)), "snapped": int(moved.size),
-              "hanging": int(np.count_nonzero(hanging)), "band_px": band}
-    return out, report
+    return out, keep, survive
 
 
 def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
@@ -586,7 +609,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   hidden_layer_m: float = 0.0, unseen=None, relax: bool = True,
                   orientation_weight: float = ORIENTATION_WEIGHT,
                   curl_weight: float = CURL_WEIGHT, curl_field=None,
-                  curl_whole_region: bool = False, body=None,
+                  curl_whole_region: bool = False, body=None, temples: bool = True,
                   progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
@@ -674,6 +697,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         hair that falls behind the shoulders is neither charged nor cut for it; only
         where the photo's hair goes behind it
         (:func:`~struct2hair.retrieval.body_behind_hair`).  Default: the head alone.
+    temples : bool, optional
+        After the clip, root strands on the temples' skin where the photo shows hair
+        that the strands leave bare (:func:`_fill_temples`; default on).
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -826,6 +852,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     frame = _clip_frame(camera, region, head, band_px, None, unseen, body)
     strands, clip_report = _clip(strands, frame)
     strands, clip_report["refilled"] = _refill(strands, n_strands, grow, frame, head, seed)
+    if temples and len(strands):
+        strands, clip_report["temples"] = _fill_temples(strands, region, grow, frame, head,
+                                                        head_tree, seed)
     if cleanup and len(strands):
         from .cleanup import clean_strands
 
@@ -1133,6 +1162,113 @@ def _refill(strands: Strands, n_strands: int, grow, frame: _ClipFrame, head,
     if not added:
         return strands, 0
     return Strands.concat([strands, *added]), sum(len(a) for a in added)
+
+
+#: The temple zone :func:`_fill_temples` may root hair in, in the head frame: beside the
+#: eyes (``|x|`` beyond the outer eye corners, iBUG 36 and 45), above the jaw contour's
+#: third point (iBUG 2 and 14, about the ear lobes' height) and no more than this many
+#: metres behind the contour's top (iBUG 0 and 16, in front of the ears): the skin where
+#: sideburns and the hair over the temples lie.  The standard head's scalp stops at the
+#: brows' height there.
+TEMPLE_BEHIND_M = 0.02
+#: Head mesh vertices farther than this (metres) from every scalp root are skin; the
+#: scalp's vertices are counted on every this many.
+_SCALP_REACH_M = 0.004
+_SCALP_SAMPLE_STRIDE = 10
+#: At most this share of the strands is rooted on the temples.
+TEMPLE_MAX_SHARE = 0.15
+#: About this many of the strands draw the silhouette the bare temples are read from.
+_TEMPLE_SILHOUETTE_STRANDS = 3000
+
+
+def _temple_floor(head) -> float:
+    """Head-frame height (metres) of the temple zone's floor: the ear lobes (iBUG 2, 14)."""
+    lm = np.asarray(head.landmarks, np.float64)
+    return float(max(lm[2, 1], lm[14, 1]))
+
+
+def _temple_zone(head, vertices: np.ndarray) -> np.ndarray:
+    """Which head-frame ``vertices`` lie in the temple zone (:data:`TEMPLE_BEHIND_M`)."""
+    lm = np.asarray(head.landmarks, np.float64)
+    eye_x = min(abs(lm[36, 0]), abs(lm[45, 0]))
+    back_z = min(lm[0, 2], lm[16, 2]) - TEMPLE_BEHIND_M
+    return (np.abs(vertices[:, 0]) > eye_x) & (vertices[:, 1] > _temple_floor(head)) \
+        & (vertices[:, 2] > back_z)
+
+
+def _fill_temples(strands: Strands, region, grow, frame: _ClipFrame, head, head_tree,
+                  seed: int) -> tuple[Strands, int]:
+    """Strands rooted on the temples' skin where the photo shows hair the strands leave
+    bare; the strand count kept.
+
+    The standard head's scalp ends at the brows' height beside the eyes, so hair the
+    photo shows over the temples and in front of the ears (sideburns, an afro's or a
+    curly crop's sides) has no root there: the strands around it lie on the side of the
+    skull, 4-20 cm behind the temple's skin, which hides them (on the afro
+    figaro_Frame00469 the band beside her face was 23,000 of the 34,000 hair pixels the
+    front render missed; maskgan_1's 12,000 of 23,000).  Head vertices of the temple
+    zone (:func:`_temple_zone`) that the camera sees, off the scalp, over hair pixels
+    the strands' visible silhouette does not cover, become roots, as many as the scalp
+    has per vertex (at most :data:`TEMPLE_MAX_SHARE` of the strands), grown from the
+    winners' guides like the scalp's (the nearest guides, at the hairline above) and
+    clipped to the photo's hair; as many of the scalp's strands (a seeded choice) make
+    room for the survivors.
+
+    Returns
+    -------
+    strands : Strands
+    added : int
+        Strands rooted on the temples.
+    """
+    from .retrieval import _check_region, hair_silhouette, project_points
+
+    mask = _check_region(region, frame.camera)
+    occluder = frame.occluder
+    h, w = occluder.shape
+    # Every strand's silhouette costs a quarter of a second at 512² for 10,000 strands; a
+    # spread third of them, closed as the silhouette is, covers the same pixels.
+    step = max(1, len(strands) // _TEMPLE_SILHOUETTE_STRANDS)
+    shown = hair_silhouette(strands.subset(np.arange(0, len(strands), step)), frame.camera,
+                            (h, w), occluder=occluder)
+    bare = mask & ~shown & occluder.mask
+    if not bare.any():
+        return strands, 0
+    verts = np.asarray(head.vertices, np.float64)
+    zone = _temple_zone(head, verts)
+    zone[zone] = head_tree.query(verts[zone])[0] > _SCALP_REACH_M  # skin, not scalp
+    if not zone.any():
+        return strands, 0
+    uv, depth = project_points(frame.camera, verts[zone])
+    iu = np.round(uv[:, 0]).astype(np.int64)
+    iv = np.round(uv[:, 1]).astype(np.int64)
+    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+    iu, iv = np.clip(iu, 0, w - 1), np.clip(iv, 0, h - 1)
+    seen = inside & (depth >= occluder.front_depth[iv, iu] - 0.003)
+    pick = np.flatnonzero(zone)[seen & bare[iv, iu]]
+    if not len(pick):
+        return strands, 0
+    # The scalp's share of the (evenly spaced) vertices, from every tenth of them.
+    sample = verts[::_SCALP_SAMPLE_STRIDE]
+    scalp = _SCALP_SAMPLE_STRIDE * int(np.count_nonzero(
+        head_tree.query(sample)[0] <= _SCALP_REACH_M))
+    count = min(int(round(len(strands) * len(pick) / max(scalp, 1))),
+                int(TEMPLE_MAX_SHARE * len(strands)), len(pick))
+    if count < 1:
+        return strands, 0
+    rng = np.random.default_rng(seed + 7)
+    roots = verts[rng.choice(pick, size=count, replace=False)]
+    grown = grow(roots)
+    # Hair on the temples, not a beard: each strand ends where it leaves the zone's
+    # height, at the ear lobes (a curl's guide hangs on down the cheek, where the photo's
+    # hair is the curls hanging beside the face from above).
+    grown, _, _ = _cut_at_first(grown, grown.points,
+                                grown.points[:, 1] < _temple_floor(head))
+    extra, _ = _clip(grown, frame)
+    if not len(extra):
+        return strands, 0
+    keep = np.sort(rng.choice(len(strands), size=max(0, len(strands) - len(extra)),
+                              replace=False))
+    return Strands.concat([strands.subset(keep), extra]), len(extra)
 
 
 def _grow_in_volume(guides, head, camera, region, roots, theta, confidence, band_px, seed,
