@@ -8,6 +8,7 @@ version they see differs from the one they loaded (:class:`CHSCache`).
 from __future__ import annotations
 
 import io
+import logging
 import threading
 from collections.abc import Callable
 
@@ -17,6 +18,8 @@ from sqlalchemy.orm import Session
 
 from .engine import Database
 from .models import CHSSource, CHSState, utcnow
+
+logger = logging.getLogger(__name__)
 
 __all__ = [
     "CHS_ARRAYS",
@@ -29,6 +32,7 @@ __all__ = [
     "store_chs",
     "seed_chs",
     "refresh_library",
+    "FROM_FILE",
     "CHSCache",
     "chs_part_from_hsd",
 ]
@@ -133,21 +137,37 @@ def store_chs(session: Session, chs, kind: str = "library") -> int:
     return version
 
 
+#: ``chs_state.library_version`` of an index seeded from a CHS file: the operator's, never
+#: replaced by the default library.
+FROM_FILE = 0
+
+
+def _needs_library(stored: int | None, current: int) -> bool:
+    """Whether an index whose library sources are of version ``stored`` (None: stored
+    before migration 0004, :data:`FROM_FILE`: from a file) takes the ``current``
+    default library's: only an older (or unknown) one, so that a node still on an older
+    release never swaps a newer library back."""
+    return stored is None or FROM_FILE < stored < current
+
+
 def seed_chs(db: Database, *, seed_path: str = "",
              progress: Callable[[str, float], None] | None = None,
              default_library: Callable[[], object] | None = None) -> int:
     """Seed an empty index (from ``seed_path`` or the default library); the version.
 
     Seeded from the default library (no ``seed_path``), the index records its
-    ``LIBRARY_VERSION`` (``chs_state.library_version``).  When the library changes
-    (a new release grows other hairstyles: version 4's afros are smaller) an index seeded
-    from an older default library would go on serving the old hairstyles to the thesis
-    method, while the fitted method's retrieval library, cached by that version, has the
-    new ones.  So an index whose library sources are from another version (or of unknown
-    version: stored before migration 0004) has every ``library`` source replaced with the
-    current default library's, in one transaction; the hairstyles and HSDs an admin
-    appended are kept (:func:`refresh_library`).  An index seeded from a CHS file is the
-    operator's and is left as it is.
+    ``LIBRARY_VERSION`` (``chs_state.library_version``), from a file :data:`FROM_FILE`.
+    When the library changes (a new release grows other hairstyles: version 4's afros
+    are smaller) an index seeded from an older default library would go on serving the
+    old hairstyles to the thesis method, while the fitted method's retrieval library,
+    cached by that version, has the new ones.  So, when the service seeds from the
+    default library, an index whose library sources are of an older version, or of an
+    unknown one (stored before migration 0004), has them replaced with the current
+    library's in one transaction (:func:`refresh_library`); the hairstyles and HSDs an
+    admin appended are kept.  An index seeded from a file, or from a newer library (a
+    node still on an older release), is left as it is; so is one whose refresh fails
+    (logged: the old index goes on serving).  Given ``seed_path``, an index of unknown
+    version is taken as the file's.
 
     Parameters
     ----------
@@ -166,18 +186,25 @@ def seed_chs(db: Database, *, seed_path: str = "",
     int
         The index version.
     """
+    from struct2hair.errors import CHSError
     from struct2hair.library import LIBRARY_VERSION
 
     with db.sessions() as session:
         version = chs_version(session)
         has_rows = session.scalar(select(CHSSource.name).limit(1)) is not None
-        stored_library = session.scalar(select(CHSState.library_version)
-                                        .where(CHSState.id == 1))
+        stored = session.scalar(select(CHSState.library_version).where(CHSState.id == 1))
         has_library = session.scalar(select(CHSSource.name)
                                      .where(CHSSource.kind == "library").limit(1)) is not None
     empty = version == 0 and not has_rows
+    if not empty and seed_path and stored is None:
+        with db.write_sessions() as session, session.begin():
+            _state(session).library_version = FROM_FILE
+        return version
     stale = (not empty and not seed_path and has_library
-             and stored_library != LIBRARY_VERSION)
+             and _needs_library(stored, LIBRARY_VERSION))
+    if not empty and not seed_path and stored is not None and stored > LIBRARY_VERSION:
+        logger.warning("the CHS index holds library version %d, newer than this release's "
+                       "%d: left as it is", stored, LIBRARY_VERSION)
     if not (empty or stale):
         return version
     from struct2hair.chs import CHSDatabase, default_chs_database
@@ -188,39 +215,78 @@ def seed_chs(db: Database, *, seed_path: str = "",
         stage = "seeding the CHS index"
     else:
         stage = (f"replacing the CHS index's library hairstyles (library version "
-                 f"{stored_library if stored_library is not None else 'unknown'} -> "
-                 f"{LIBRARY_VERSION})")
+                 f"{stored if stored is not None else 'unknown'} -> {LIBRARY_VERSION})")
     report = progress or (lambda stage, fraction: None)
     report(stage, 0.0)
     chs = (CHSDatabase.load(seed_path) if seed_path
            else (default_library or default_chs_database)())
-    with db.write_sessions() as session, session.begin():
-        # Another process may have seeded or refreshed while we built: check again under
-        # the lock.
-        state = _state(session)
-        if empty and chs_version(session) == 0:
-            version = store_chs(session, chs)
-            if not seed_path:
-                state.library_version = LIBRARY_VERSION
-        elif stale and state.library_version != LIBRARY_VERSION:
-            version = refresh_library(session, chs, LIBRARY_VERSION)
-        else:
-            version = chs_version(session)
+    try:
+        with db.write_sessions() as session, session.begin():
+            # Another process may have seeded or refreshed while we built: check again
+            # under the lock.
+            state = _state(session)
+            if empty and chs_version(session) == 0:
+                version = store_chs(session, chs)
+                state.library_version = FROM_FILE if seed_path else LIBRARY_VERSION
+            elif stale and _needs_library(state.library_version, LIBRARY_VERSION):
+                version = refresh_library(session, chs, LIBRARY_VERSION)
+            else:
+                version = chs_version(session)
+    except CHSError as exc:
+        if empty:
+            raise
+        logger.error("replacing the CHS index's library hairstyles failed, the old ones "
+                     "stay: %s", exc.message)
+        with db.sessions() as session:
+            return chs_version(session)
     report(stage, 1.0)
     return version
 
 
 def refresh_library(session: Session, chs, library_version: int) -> int:
-    """Replace every ``library`` source with those of ``chs``; the new version.
+    """Replace every ``library`` source of the index with those of ``chs``.
 
-    The sources of other kinds (appended hairstyles and HSDs) stay.  A library hairstyle
-    an admin removed comes back with the new library: it named a hairstyle that the new
-    library grows differently.  One transaction (the caller's), so workers load either
-    the old index or the new one.
+    The sources of other kinds (appended hairstyles and HSDs) stay, and so does a source
+    of another kind that took a library hairstyle's name (an admin's ``replace``): that
+    library hairstyle is not stored.  A library hairstyle an admin removed comes back
+    with the new library: it named a hairstyle that the new library grows differently.
+    One transaction (the caller's), so workers load either the old index or the new one.
+
+    Parameters
+    ----------
+    session : Session
+        In a transaction (its writes commit or roll back together).
+    chs : CHSDatabase
+        The new library.
+    library_version : int
+        Its ``LIBRARY_VERSION``, recorded in ``chs_state.library_version``.
+
+    Returns
+    -------
+    int
+        The new index version.
+
+    Raises
+    ------
+    CHSError
+        ``invalid_chs``: the new library's centres have another number of points than
+        the appended sources that stay (before anything is changed).
     """
-    session.execute(delete(CHSSource).where(CHSSource.kind == "library"))
-    version = store_chs(session, chs)
+    from struct2hair.errors import CHSError
+
     state = _state(session)
+    kept = set(session.scalars(select(CHSSource.name).where(CHSSource.kind != "library")))
+    n_points = int(np.asarray(chs.points).shape[1])
+    if kept and state.n_points is not None and n_points != state.n_points:
+        raise CHSError(f"the new library's centres have {n_points} points each; the "
+                       f"appended sources use {state.n_points}", code="invalid_chs")
+    session.execute(delete(CHSSource).where(CHSSource.kind == "library"))
+    if not kept:
+        state.n_points = None
+    version = state.version
+    for name in chs.sources.tolist():
+        if str(name) not in kept:
+            version = put_source(session, str(name), "library", chs.subset(sources=[name]))
     state.library_version = int(library_version)
     return version
 

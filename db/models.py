@@ -209,7 +209,8 @@ class CHSState(Base):
     version: Mapped[int] = mapped_column(Integer, default=0)
     n_points: Mapped[int | None]
     #: ``struct2hair.library.LIBRARY_VERSION`` of the default library whose hairstyles
-    #: the ``library`` sources are; None when they came from a CHS file
-    #: (``chs_seed_path``) or were stored before this column (migration 0004).
+    #: the ``library`` sources are; 0 (``chs_store.FROM_FILE``) when they came from a
+    #: CHS file (``chs_seed_path``), None when stored before this column (migration
+    #: 0004).
     library_version: Mapped[int | None]
     updated_at: Mapped[dt.datetime] = mapped_column(default=utcnow, onupdate=utcnow)

@@ -65,7 +65,8 @@ def create_app(settings: Settings | None = None, *, seed: bool = True) -> FastAP
     settings : Settings, optional
         Default: from the environment.
     seed : bool
-        Seed an empty CHS index on start (in a background thread).
+        Seed an empty CHS index on start, or replace the library hairstyles of one seeded
+        from an older default library (in a background thread; ``db.chs_store.seed_chs``).
 
     Returns
     -------

@@ -115,7 +115,8 @@ class CHSView(BaseModel):
     n_points: int | None = Field(None, description="Points per centre.")
     library_version: int | None = Field(
         None, description="Version of the default library the `library` sources come "
-        "from (replaced when the service seeds a newer one); null: from a CHS file.")
+        "from (replaced when the service seeds a newer one); 0: from a CHS file; null: "
+        "stored before migration 0004.")
     sources: list[CHSSourceView]
 
 

@@ -77,8 +77,9 @@ class FittedResult:
     candidates : list of dict
         The winners (:meth:`Candidate.to_dict` plus ``weight``), best first.
     meta : dict
-        ``deform`` (silhouette IoU before / after), ``clip`` (strands cut, dropped),
-        ``timings`` (seconds per step), ``n_ranked`` (hairstyles ranked), ``curl`` (the
+        ``deform`` (silhouette IoU before / after), ``clip`` (strands cut, dropped,
+        ``refilled`` from new scalp roots, rooted on the ``temples``), ``timings``
+        (seconds per step), ``n_ranked`` (hairstyles ranked), ``curl`` (the
         photo's orientation incoherence,
         :func:`~struct2hair.retrieval.photo_curliness`, None where nothing was
         measured, the probability of curls it gives,
@@ -852,6 +853,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     frame = _clip_frame(camera, region, head, band_px, None, unseen, body)
     strands, clip_report = _clip(strands, frame)
     strands, clip_report["refilled"] = _refill(strands, n_strands, grow, frame, head, seed)
+    clip_report["temples"] = 0
     if temples and len(strands):
         strands, clip_report["temples"] = _fill_temples(strands, region, grow, frame, head,
                                                         head_tree, seed)
@@ -1171,14 +1173,25 @@ def _refill(strands: Strands, n_strands: int, grow, frame: _ClipFrame, head,
 #: sideburns and the hair over the temples lie.  The standard head's scalp stops at the
 #: brows' height there.
 TEMPLE_BEHIND_M = 0.02
-#: Head mesh vertices farther than this (metres) from every scalp root are skin; the
+#: Head mesh vertices farther than this (metres), or than the roots' median spacing
+#: where that is wider (a head with few roots), from every scalp root are skin; the
 #: scalp's vertices are counted on every this many.
 _SCALP_REACH_M = 0.004
 _SCALP_SAMPLE_STRIDE = 10
+#: Seed stream of the temple roots' and the strands' they replace choice.
+_TEMPLE_SEED_OFFSET = 7
 #: At most this share of the strands is rooted on the temples.
 TEMPLE_MAX_SHARE = 0.15
 #: About this many of the strands draw the silhouette the bare temples are read from.
 _TEMPLE_SILHOUETTE_STRANDS = 3000
+
+
+def _scalp_reach(head_tree) -> float:
+    """How far (metres) from its nearest scalp root a head vertex is still scalp
+    (:data:`_SCALP_REACH_M`, or the roots' median spacing on a head with few roots)."""
+    roots = head_tree.data[::_SCALP_SAMPLE_STRIDE]
+    spacing = float(np.median(head_tree.query(roots, k=2)[0][:, 1]))
+    return max(_SCALP_REACH_M, spacing)
 
 
 def _temple_floor(head) -> float:
@@ -1188,12 +1201,14 @@ def _temple_floor(head) -> float:
 
 
 def _temple_zone(head, vertices: np.ndarray) -> np.ndarray:
-    """Which head-frame ``vertices`` lie in the temple zone (:data:`TEMPLE_BEHIND_M`)."""
+    """Which head-frame ``vertices`` lie in the temple zone (:data:`TEMPLE_BEHIND_M`):
+    on each side beyond that side's outer eye corner."""
     lm = np.asarray(head.landmarks, np.float64)
-    eye_x = min(abs(lm[36, 0]), abs(lm[45, 0]))
+    corners = lm[[36, 45], 0]
+    x = vertices[:, 0]
+    beside = (x > corners.max()) | (x < corners.min())
     back_z = min(lm[0, 2], lm[16, 2]) - TEMPLE_BEHIND_M
-    return (np.abs(vertices[:, 0]) > eye_x) & (vertices[:, 1] > _temple_floor(head)) \
-        & (vertices[:, 2] > back_z)
+    return beside & (vertices[:, 1] > _temple_floor(head)) & (vertices[:, 2] > back_z)
 
 
 def _fill_temples(strands: Strands, region, grow, frame: _ClipFrame, head, head_tree,
@@ -1225,37 +1240,37 @@ def _fill_temples(strands: Strands, region, grow, frame: _ClipFrame, head, head_
     mask = _check_region(region, frame.camera)
     occluder = frame.occluder
     h, w = occluder.shape
-    # Every strand's silhouette costs a quarter of a second at 512² for 10,000 strands; a
-    # spread third of them, closed as the silhouette is, covers the same pixels.
-    step = max(1, len(strands) // _TEMPLE_SILHOUETTE_STRANDS)
-    shown = hair_silhouette(strands.subset(np.arange(0, len(strands), step)), frame.camera,
-                            (h, w), occluder=occluder)
+    # Every strand's silhouette costs 0.28 s at 512² for 10,000 strands; an evenly spread
+    # _TEMPLE_SILHOUETTE_STRANDS of them, closed as the silhouette is, cover the hair.
+    spread = np.unique(np.linspace(0, len(strands) - 1, min(len(strands),
+                                                            _TEMPLE_SILHOUETTE_STRANDS))
+                       .round().astype(np.int64))
+    shown = hair_silhouette(strands.subset(spread), frame.camera, (h, w), occluder=occluder)
     bare = mask & ~shown & occluder.mask
     if not bare.any():
         return strands, 0
     verts = np.asarray(head.vertices, np.float64)
+    reach = _scalp_reach(head_tree)
     zone = _temple_zone(head, verts)
-    zone[zone] = head_tree.query(verts[zone])[0] > _SCALP_REACH_M  # skin, not scalp
+    zone[zone] = head_tree.query(verts[zone])[0] > reach  # skin, not scalp
     if not zone.any():
         return strands, 0
     uv, depth = project_points(frame.camera, verts[zone])
-    iu = np.round(uv[:, 0]).astype(np.int64)
-    iv = np.round(uv[:, 1]).astype(np.int64)
-    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
-    iu, iv = np.clip(iu, 0, w - 1), np.clip(iv, 0, h - 1)
-    seen = inside & (depth >= occluder.front_depth[iv, iu] - 0.003)
+    iu = np.clip(np.round(uv[:, 0]).astype(np.int64), 0, w - 1)
+    iv = np.clip(np.round(uv[:, 1]).astype(np.int64), 0, h - 1)
+    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    seen = inside & ~occluder.hidden_by_head(uv, depth)
     pick = np.flatnonzero(zone)[seen & bare[iv, iu]]
     if not len(pick):
         return strands, 0
     # The scalp's share of the (evenly spaced) vertices, from every tenth of them.
     sample = verts[::_SCALP_SAMPLE_STRIDE]
-    scalp = _SCALP_SAMPLE_STRIDE * int(np.count_nonzero(
-        head_tree.query(sample)[0] <= _SCALP_REACH_M))
+    scalp = _SCALP_SAMPLE_STRIDE * int(np.count_nonzero(head_tree.query(sample)[0] <= reach))
     count = min(int(round(len(strands) * len(pick) / max(scalp, 1))),
                 int(TEMPLE_MAX_SHARE * len(strands)), len(pick))
     if count < 1:
         return strands, 0
-    rng = np.random.default_rng(seed + 7)
+    rng = np.random.default_rng(seed + _TEMPLE_SEED_OFFSET)
     roots = verts[rng.choice(pick, size=count, replace=False)]
     grown = grow(roots)
     # Hair on the temples, not a beard: each strand ends where it leaves the zone's

@@ -17,7 +17,7 @@ def crop(diffusion_head):
     import cv2
 
     from struct2hair.eval_set import eval_camera, hair_region_mask
-    from struct2hair.fitted import _temple_zone
+    from struct2hair.fitted import _scalp_reach, _temple_zone
     from struct2hair.render import render_ground_truth
     from struct2hair.retrieval import HeadOccluder, build_retrieval_library, project_points
 
@@ -28,11 +28,12 @@ def crop(diffusion_head):
     region = hair_region_mask(render_ground_truth(library.strands(0), camera.P, SIZE,
                                                   head=head).mask)
     verts = np.asarray(head.vertices, np.float64)
-    skin = cKDTree(np.asarray(head.roots, np.float64)).query(verts)[0] > 0.004
+    tree = cKDTree(np.asarray(head.roots, np.float64))
+    skin = tree.query(verts)[0] > _scalp_reach(tree)
     occluder = HeadOccluder(head, camera, (SIZE, SIZE))
     uv, depth = project_points(camera, verts[skin & _temple_zone(head, verts)])
     iu, iv = np.round(uv).astype(int).T
-    seen = depth >= occluder.front_depth[iv, iu] - 0.003
+    seen = ~occluder.hidden_by_head(uv, depth)
     temples = np.zeros((SIZE, SIZE), np.uint8)
     temples[iv[seen], iu[seen]] = 1
     temples = (cv2.dilate(temples, np.ones((3, 3), np.uint8)) > 0) & occluder.mask & ~region
@@ -92,8 +93,10 @@ def test_hair_over_the_temples_grows_there_and_only_where_the_photo_shows_it(
     added = with_temples.meta["clip"]["temples"]
     assert added > 10
     assert len(with_temples.strands) == len(without.strands)
+    from struct2hair.fitted import _scalp_reach
     roots = with_temples.strands.roots.astype(np.float64)
-    off_scalp = cKDTree(np.asarray(head.roots, np.float64)).query(roots)[0] > 0.004
+    tree = cKDTree(np.asarray(head.roots, np.float64))
+    off_scalp = tree.query(roots)[0] > _scalp_reach(tree)
     assert int(off_scalp.sum()) == added
     from struct2hair.fitted import _temple_floor, _temple_zone
     assert _temple_zone(head, roots[off_scalp]).all()
@@ -112,4 +115,5 @@ def test_hair_over_the_temples_grows_there_and_only_where_the_photo_shows_it(
     assert spill.sum() <= 0.01 * wider.sum()
     # The crop's own region: its temples show no hair, so hardly any strand is added.
     own = _fit(crop, head, region, temples=True)
-    assert own.meta["clip"].get("temples", 0) <= 0.02 * len(own.strands)
+    assert own.meta["clip"]["temples"] <= 0.02 * len(own.strands)
+    assert without.meta["clip"]["temples"] == 0

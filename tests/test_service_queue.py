@@ -199,24 +199,29 @@ def test_seed_replaces_an_older_default_library_keeping_appended_sources(
         builds.append(1)
         return chs
 
+    def state():
+        with database.sessions() as session:
+            row = session.get(CHSState, 1)
+            return row.version, row.library_version
+
     _clear_chs(database)
     version = chs_store.seed_chs(database, default_library=default_library)
     assert version == len(library) and len(builds) == 1
-    with database.sessions() as session:
-        assert session.get(CHSState, 1).library_version == LIBRARY_VERSION
+    assert state()[1] == LIBRARY_VERSION
     # Current: nothing is built or stored again.
     assert chs_store.seed_chs(database, default_library=default_library) == version
     assert len(builds) == 1
-    # An index seeded by an older release, with one hairstyle an admin appended (kind
-    # "hsd") and one library hairstyle whose centres the new library grows otherwise.
+    # An index seeded by an older release: one hairstyle an admin appended (kind "hsd"),
+    # one that took a library hairstyle's name, one library hairstyle the new library
+    # no longer has, one whose centres the new library grows otherwise.
     appended = chs.subset(sources=[library[0]])
     with database.sessions() as session, session.begin():
         chs_store.put_source(session, "admin_hsd", "hsd", appended)
+        chs_store.put_source(session, library[2], "hairstyle", appended)
+        chs_store.put_source(session, "old_only", "library", appended)
         session.get(CHSState, 1).library_version = LIBRARY_VERSION - 1
-        row = session.get(CHSSource, library[1])
-        row.n_centres = 1  # stands for the old library's centres
-    with database.sessions() as session:
-        before = chs_store.chs_version(session)
+        session.get(CHSSource, library[1]).n_centres = 1  # the old library's centres
+    before = state()[0]
     stages = []
     refreshed = chs_store.seed_chs(database, default_library=default_library,
                                    progress=lambda stage, f: stages.append((stage, f)))
@@ -225,25 +230,48 @@ def test_seed_replaces_an_older_default_library_keeping_appended_sources(
     assert f"{LIBRARY_VERSION - 1} -> {LIBRARY_VERSION}" in stages[0][0]
     with database.sessions() as session:
         rows = {r.name: r for r in chs_store.list_sources(session)}
-        assert session.get(CHSState, 1).library_version == LIBRARY_VERSION
         loaded, _ = chs_store.load_chs(session)
-    assert set(rows) == {*library, "admin_hsd"}
-    assert rows["admin_hsd"].kind == "hsd"
+    assert state()[1] == LIBRARY_VERSION
+    assert set(rows) == {*library, "admin_hsd"}  # old_only is gone
+    assert rows["admin_hsd"].kind == "hsd" and rows[library[2]].kind == "hairstyle"
     assert rows[library[1]].n_centres == len(chs.indices_of(library[1]))
-    assert len(loaded) == len(chs) + len(appended)
-    # Of unknown version (stored before migration 0004): replaced too, but an index
-    # seeded from a CHS file is the operator's and stays.
+    assert len(loaded) == len(chs) - len(chs.indices_of(library[2])) + 2 * len(appended)
+    # A newer library (a node still on an older release restarting): left as it is.
+    with database.sessions() as session, session.begin():
+        session.get(CHSState, 1).library_version = LIBRARY_VERSION + 1
+    assert chs_store.seed_chs(database, default_library=default_library) == refreshed
+    assert len(builds) == 2
+    # Of unknown version (stored before migration 0004): replaced when the service
+    # seeds from the default library; taken as the file's when it seeds from a file,
+    # and then never replaced.
     with database.sessions() as session, session.begin():
         session.get(CHSState, 1).library_version = None
-    assert chs_store.seed_chs(database, seed_path=str(service_chs_path)) == refreshed
-    assert len(builds) == 2
     assert chs_store.seed_chs(database, default_library=default_library) > refreshed
+    assert len(builds) == 3 and state()[1] == LIBRARY_VERSION
+    with database.sessions() as session, session.begin():
+        session.get(CHSState, 1).library_version = None
+    current = chs_store.seed_chs(database, seed_path=str(service_chs_path))
+    assert state() == (current, chs_store.FROM_FILE)
+    assert chs_store.seed_chs(database, default_library=default_library) == current
     assert len(builds) == 3
+    # A refresh that cannot be stored (the new centres have another point count than
+    # the appended sources): logged, the old index stays.
+    with database.sessions() as session, session.begin():
+        session.get(CHSState, 1).library_version = LIBRARY_VERSION - 1
+    from struct2hair.chs import build_chs_database
+    from struct2hair.head import standard_head
+    from struct2hair.library import generate_hairstyle
+
+    strands = generate_hairstyle("bob", standard_head(), seed=0, n_strands=100)[0]
+    other = build_chs_database([(library[0], strands)], k=4, m=8, seed=0,
+                               n_points=chs.n_points // 2, progress=False)
+    assert chs_store.seed_chs(database, default_library=lambda: other) == current
+    assert state() == (current, LIBRARY_VERSION - 1)
+    # Seeded from a file: recorded as the file's.
     _clear_chs(database)
     chs_store.seed_chs(database, seed_path=str(service_chs_path))
-    with database.sessions() as session:
-        assert session.get(CHSState, 1).library_version is None
-    assert chs_store.seed_chs(database, seed_path=str(service_chs_path)) == len(library)
+    assert state() == (len(library), chs_store.FROM_FILE)
+    assert chs_store.seed_chs(database, default_library=default_library) == len(library)
     assert len(builds) == 3
 
 

@@ -2,7 +2,8 @@
 
 An index seeded before this column holds NULL: ``db.chs_store.seed_chs`` then replaces
 its library sources once with the current default library's when the service seeds from
-the default library (no ``chs_seed_path``), as it does when the library version changes.
+the default library (no ``chs_seed_path``), as it does when the library version grows;
+with ``chs_seed_path`` set it takes the index as the file's (0).
 
 Revision ID: 0004
 Revises: 0003
