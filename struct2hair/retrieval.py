@@ -781,8 +781,6 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
         mean of the doubled angles of the samples in each pixel.
     behind : ndarray of bool, shape ``shape`` (only with ``behind_body``)
     """
-    import cv2
-
     if isinstance(strands, Strands):
         pts = strands.points.astype(np.float64)
         offsets = strands.offsets
@@ -793,57 +791,133 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
                              f"shape {arr.shape}")
         pts = arr.reshape(-1, 3)
         offsets = np.arange(0, arr.shape[0] + 1) * arr.shape[1]
+    closed, theta, back = _silhouettes([(pts, offsets)], camera, shape, scale, occluder,
+                                       radius_px, with_orientation, behind_body)[0]
+    if not (with_orientation or behind_body):
+        return closed
+    return ((closed, theta) if with_orientation else (closed,)) \
+        + ((back,) if behind_body else ())
+
+
+#: Hairstyles :func:`_silhouettes` samples together (bounds the memory of one pass:
+#: about 60 MB for the library's hairstyles at the ranking's coarse size).
+_SILHOUETTE_BATCH = 64
+
+
+def _silhouettes(parts, camera, shape, scale, occluder, radius_px, with_orientation,
+                 behind_body) -> list[tuple]:
+    """:func:`hair_silhouette` of each ``(points (N, 3) float64, offsets or None)`` of
+    ``parts``, as ``(mask, theta or None, behind or None)``: the same masks as one call
+    per hairstyle, with the projection, the hidden test and the sampling done for many
+    hairstyles at once (the ranking scores a few hundred small ones, where the calls'
+    own overhead was most of the time)."""
+    import cv2
+
     h, w = int(shape[0]), int(shape[1])
-    mask = np.zeros((h, w), bool)
-    theta = np.full((h, w), np.nan) if with_orientation else None
-    extra = (mask.copy(),) if behind_body else ()
-    if len(pts) < 2:
-        if not (with_orientation or behind_body):
-            return mask
-        return ((mask, theta) if with_orientation else (mask,)) + extra
-    uv, depth = project_points(camera, pts)
-    uv *= scale
-    hidden = (occluder.hidden(uv, depth) if occluder is not None
-              else np.zeros(len(pts), bool))
-    by_body = (occluder.hidden_by_body(uv, depth) & ~occluder.hidden_by_head(uv, depth)
-               if behind_body and occluder is not None else None)
-    a, b = _segments_of(pts, offsets)
-    seg = np.linalg.norm(uv[b] - uv[a], axis=1)
-    n_sub = int(np.clip(np.ceil(np.percentile(seg, 95)), 1, 8)) if len(seg) else 1
-    t = ((np.arange(n_sub) + 0.5) / n_sub).astype(np.float32)
-    ua, ub = uv[a].astype(np.float32), uv[b].astype(np.float32)
-    su = (ua[:, None, :] * (1 - t)[None, :, None] + ub[:, None, :] * t[None, :, None])
-    # A sample is hidden when the strand point it is nearer to is.
-    sh = np.where(t[None, :] < 0.5, hidden[a, None], hidden[b, None])
-    su = su.reshape(-1, 2)
-    keep = ~sh.reshape(-1)
-    keep &= (su[:, 0] >= 0) & (su[:, 0] <= w - 1) & (su[:, 1] >= 0) & (su[:, 1] <= h - 1)
-    iu = np.round(su[keep, 0]).astype(np.int64)
-    iv = np.round(su[keep, 1]).astype(np.int64)
-    mask[iv, iu] = True
     r = radius_px if radius_px is not None else max(1.0, 0.015 * max(h, w))
     r = max(1, int(round(r)))
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    closed = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
-    if behind_body:
-        back = np.zeros((h, w), bool)
-        if by_body is not None and by_body.any():
-            sb = np.where(t[None, :] < 0.5, by_body[a, None], by_body[b, None]).reshape(-1)
-            sb &= ((su[:, 0] >= 0) & (su[:, 0] <= w - 1) & (su[:, 1] >= 0)
-                   & (su[:, 1] <= h - 1))
-            back[np.round(su[sb, 1]).astype(np.int64), np.round(su[sb, 0]).astype(np.int64)] = True
-            back = cv2.morphologyEx(back.astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
-        extra = (back,)
-    if not with_orientation:
-        return (closed,) + extra if behind_body else closed
-    d = (uv[b] - uv[a])
-    ang = np.repeat(2.0 * np.arctan2(d[:, 1], d[:, 0]), n_sub)[keep]
-    flat = iv * w + iu
-    c = np.bincount(flat, np.cos(ang), minlength=h * w).reshape(h, w)
-    s = np.bincount(flat, np.sin(ang), minlength=h * w).reshape(h, w)
-    hit = (c * c + s * s) > 1e-12
-    theta[hit] = (0.5 * np.arctan2(s[hit], c[hit])) % np.pi
-    return (closed, theta) + extra
+    out: list[tuple | None] = [None] * len(parts)
+    live = []
+    for k, (pts, _) in enumerate(parts):
+        if len(pts) < 2:
+            out[k] = (np.zeros((h, w), bool),
+                      np.full((h, w), np.nan) if with_orientation else None,
+                      np.zeros((h, w), bool) if behind_body else None)
+        else:
+            live.append(k)
+    for s in range(0, len(live), _SILHOUETTE_BATCH):
+        batch = live[s:s + _SILHOUETTE_BATCH]
+        for k, sil in zip(batch, _silhouette_batch([parts[k] for k in batch], camera, h, w,
+                                                   scale, occluder, kernel,
+                                                   with_orientation, behind_body),
+                          strict=True):
+            out[k] = sil
+    return out
+
+
+def _silhouette_batch(parts, camera, h, w, scale, occluder, kernel, with_orientation,
+                      behind_body) -> list[tuple]:
+    """:func:`_silhouettes` of a few dozen hairstyles of two points or more each."""
+    import cv2
+
+    sizes = np.array([len(p) for p, _ in parts])
+    first = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    pts = np.concatenate([p for p, _ in parts]) if len(parts) > 1 else parts[0][0]
+    uv, depth = project_points(camera, pts)
+    uv *= scale
+    if occluder is None:
+        hidden, by_body = np.zeros(len(pts), bool), None
+    else:
+        by_head = occluder.hidden_by_head(uv, depth)
+        body_hides = occluder.hidden_by_body(uv, depth)
+        hidden = by_head | body_hides
+        by_body = body_hides & ~by_head if behind_body else None
+    # Segments of every hairstyle, laid end to end; each hairstyle's are contiguous.
+    ends = [_segments_of(p, off) for p, off in parts]
+    n_seg = np.array([len(a) for a, _ in ends])
+    a = np.concatenate([e[0] + f for e, f in zip(ends, first, strict=True)])
+    b = a + 1
+    seg = np.linalg.norm(uv[b] - uv[a], axis=1)
+    seg_first = np.concatenate([[0], np.cumsum(n_seg)[:-1]])
+    # Samples about every raster pixel: each hairstyle at the 95th percentile of its own
+    # segments' lengths (up to 8 per segment), as one call for it would sample.
+    if len(set(n_seg.tolist())) == 1 and n_seg[0] > 0:
+        p95 = np.percentile(seg.reshape(len(parts), -1), 95, axis=1)
+    else:
+        p95 = np.array([np.percentile(seg[f:f + n], 95) if n else 0.0
+                        for f, n in zip(seg_first, n_seg, strict=True)])
+    n_sub = np.clip(np.ceil(p95), 1, 8).astype(int)
+    masks = np.zeros((len(parts), h, w), bool)
+    backs = np.zeros((len(parts), h, w), bool) if by_body is not None else None
+    thetas = np.full((len(parts), h, w), np.nan) if with_orientation else None
+    for sub in np.unique(n_sub):
+        group = np.flatnonzero(n_sub == sub)
+        pick = np.concatenate([np.arange(seg_first[g], seg_first[g] + n_seg[g])
+                               for g in group])
+        owner = np.repeat(np.arange(len(group)), n_seg[group])
+        ga, gb = a[pick], b[pick]
+        t = ((np.arange(sub) + 0.5) / sub).astype(np.float32)
+        ua, ub = uv[ga].astype(np.float32), uv[gb].astype(np.float32)
+        su = (ua[:, None, :] * (1 - t)[None, :, None] + ub[:, None, :] * t[None, :, None])
+        # A sample is hidden when the strand point it is nearer to is.
+        sh = np.where(t[None, :] < 0.5, hidden[ga, None], hidden[gb, None])
+        su = su.reshape(-1, 2)
+        inside = (su[:, 0] >= 0) & (su[:, 0] <= w - 1) & (su[:, 1] >= 0) & (su[:, 1] <= h - 1)
+        keep = ~sh.reshape(-1) & inside
+        sample_owner = np.repeat(owner, sub)
+        flat = (sample_owner[keep] * (h * w) + np.round(su[keep, 1]).astype(np.int64) * w
+                + np.round(su[keep, 0]).astype(np.int64))
+        block = np.zeros(len(group) * h * w, bool)
+        block[flat] = True
+        masks[group] = block.reshape(len(group), h, w)
+        if backs is not None:
+            sb = np.where(t[None, :] < 0.5, by_body[ga, None], by_body[gb, None]).reshape(-1)
+            sb &= inside
+            block = np.zeros(len(group) * h * w, bool)
+            block[sample_owner[sb] * (h * w) + np.round(su[sb, 1]).astype(np.int64) * w
+                  + np.round(su[sb, 0]).astype(np.int64)] = True
+            backs[group] = block.reshape(len(group), h, w)
+        if thetas is not None:
+            d = uv[gb] - uv[ga]
+            ang = np.repeat(2.0 * np.arctan2(d[:, 1], d[:, 0]), sub)[keep]
+            c = np.bincount(flat, np.cos(ang), minlength=len(group) * h * w)
+            s = np.bincount(flat, np.sin(ang), minlength=len(group) * h * w)
+            th = np.full(len(group) * h * w, np.nan)
+            hit = (c * c + s * s) > 1e-12
+            th[hit] = (0.5 * np.arctan2(s[hit], c[hit])) % np.pi
+            thetas[group] = th.reshape(len(group), h, w)
+    out = []
+    for k in range(len(parts)):
+        closed = cv2.morphologyEx(masks[k].astype(np.uint8), cv2.MORPH_CLOSE, kernel) > 0
+        back = None
+        if behind_body:
+            back = np.zeros((h, w), bool)
+            if backs is not None and backs[k].any():
+                back = cv2.morphologyEx(backs[k].astype(np.uint8), cv2.MORPH_CLOSE,
+                                        kernel) > 0
+        out.append((closed, None if thetas is None else thetas[k], back))
+    return out
 
 
 # ====================================================================== length class
@@ -1646,15 +1720,13 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
         crown = None  # no scalp root faces the camera: nothing to compare
     photo_crown = float(small[crown].mean()) if crown is not None else 0.0
     out = []
-    for i, tuck in items:
-        points = tuck_behind_shoulders(library.points[i], head, tuck)
-        out_sil = hair_silhouette(points, camera, shape, scale=scale, occluder=occluder,
-                                  with_orientation=photo_theta is not None,
-                                  behind_body=body is not None)
-        if body is None and photo_theta is None:
-            out_sil = (out_sil,)
-        mask = out_sil[0]
-        th = out_sil[1] if photo_theta is not None else None
+    item_points = [tuck_behind_shoulders(library.points[i], head, tuck) for i, tuck in items]
+    silhouettes = _silhouettes(
+        [(np.asarray(p, np.float64).reshape(-1, 3), np.arange(0, len(p) + 1) * np.shape(p)[1])
+         for p in item_points], camera, shape, scale, occluder, None,
+        photo_theta is not None, body is not None)
+    for (i, tuck), points, (mask, th, behind) in zip(items, item_points, silhouettes,
+                                                     strict=True):
         edge = _boundary(mask)
         if skip is not None:
             edge &= ~skip
@@ -1671,7 +1743,7 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
                 # too: its outline there is matched with the region's outline where
                 # the hair goes behind the body (capped as the shortfall is), not with
                 # hair that ends over the clothes.
-                goes_on = edge & (cv2.dilate(out_sil[-1].astype(np.uint8),
+                goes_on = edge & (cv2.dilate(behind.astype(np.uint8),
                                              np.ones((3, 3), np.uint8)) > 0)
                 if goes_on.any():
                     ahead = np.where(goes_on, np.minimum(border_dist, CONTINUE_OCULAR

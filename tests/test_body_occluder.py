@@ -534,3 +534,34 @@ def test_fitted_hair_swept_behind_the_shoulders_stays_out_of_them(library, diffu
                                                                                 seg[:, 2]))
     assert length[band].sum() > 1.0
     assert length[band & flat].sum() < 0.01 * length[band].sum()
+
+
+def test_silhouettes_of_many_hairstyles_at_once_are_each_ones_own(library, diffusion_head):
+    """The ranking samples a few hundred hairstyles in one pass (``_silhouettes``): each
+    one's mask, flow and hair behind the body are exactly what a call for it alone
+    gives, whatever else shares the pass (other sample counts per segment, swept-back
+    variants, an empty hairstyle), at the coarse and the fine size."""
+    from struct2hair.retrieval import _silhouettes
+
+    camera = eval_camera(SIDE)
+    long_i, region, body = _long_portrait(library, diffusion_head, camera)
+    hairstyles = [tuck_behind_shoulders(library.points[i], diffusion_head, tuck)
+                  for i in range(len(library)) for tuck in ("none", "both")]
+    # A short hairstyle beside long ones: a different number of samples per segment.
+    hairstyles.append(library.points[long_i][:, :4])
+    for scale in (0.25, 0.5):
+        shape = (int(SIDE * scale), int(SIDE * scale))
+        occluder = HeadOccluder(diffusion_head, camera, shape, scale, body=body)
+        parts = [(np.asarray(h, np.float64).reshape(-1, 3),
+                  np.arange(0, len(h) + 1) * h.shape[1]) for h in hairstyles]
+        parts.append((np.zeros((1, 3)), None))
+        together = _silhouettes(parts, camera, shape, scale, occluder, None, True, True)
+        for h, (mask, theta, behind) in zip(hairstyles, together, strict=False):
+            alone_mask, alone_theta, alone_behind = hair_silhouette(
+                h, camera, shape, scale=scale, occluder=occluder, with_orientation=True,
+                behind_body=True)
+            assert np.array_equal(mask, alone_mask) and mask.any()
+            assert np.array_equal(theta, alone_theta, equal_nan=True)
+            assert np.array_equal(behind, alone_behind)
+        assert any(b.any() for _, _, b in together)  # the body hides some long hair
+        assert not together[-1][0].any() and not together[-1][2].any()
