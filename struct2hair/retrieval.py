@@ -47,6 +47,7 @@ import numpy as np
 from .errors import InputError, NoHairError, Struct2HairError
 from .progress import Progress, as_progress, track_progress
 from .strands import Strands
+from .vectors import row_norms
 
 __all__ = [
     "RETRIEVAL_VERSION",
@@ -431,8 +432,8 @@ class HeadOccluder:
         iv = np.clip(np.round(uv[:, 1]).astype(int), 0, self.shape[0] - 1)
         on = ((uv[:, 0] >= 0) & (uv[:, 0] <= self.shape[1] - 1) & (uv[:, 1] >= 0)
               & (uv[:, 1] <= self.shape[0] - 1))
-        spacing = float(np.median(np.linalg.norm(verts[faces[:, 0]] - verts[faces[:, 1]],
-                                                 axis=1))) * camera.decompose()[1] * self.scale
+        spacing = (float(np.median(row_norms(verts[faces[:, 0]] - verts[faces[:, 1]])))
+                   * camera.decompose()[1] * self.scale)
         r = max(1, int(np.ceil(spacing)))
         splat = np.zeros(self.shape, np.uint8)
         splat[iv[on], iu[on]] = 1
@@ -446,7 +447,7 @@ class HeadOccluder:
         # quarter of the head's pixels at 512²), so hair behind the head counted as in
         # front of the face there.  (Dilating the vertices' depths instead would give
         # the outline the depth of the surface a pixel further in: centimetres.)
-        edge = np.linalg.norm(uv[faces[:, 1]] - uv[faces[:, 0]], axis=1)
+        edge = row_norms(uv[faces[:, 1]] - uv[faces[:, 0]])
         steps = int(np.clip(np.ceil(np.percentile(edge, 99) / _FRONT_SAMPLE_PX), 1,
                             _FRONT_MAX_STEPS))
         a, b = np.meshgrid(np.arange(steps + 1), np.arange(steps + 1), indexing="ij")
@@ -858,7 +859,7 @@ def _silhouette_batch(parts, camera, h, w, scale, occluder, kernel, with_orienta
     n_seg = np.array([len(a) for a, _ in ends])
     a = np.concatenate([e[0] + f for e, f in zip(ends, first, strict=True)])
     b = a + 1
-    seg = np.linalg.norm(uv[b] - uv[a], axis=1)
+    seg = row_norms(uv[b] - uv[a])
     seg_first = np.concatenate([[0], np.cumsum(n_seg)[:-1]])
     # Samples about every raster pixel: each hairstyle at the 95th percentile of its own
     # segments' lengths (up to 8 per segment), as one call for it would sample.
@@ -1611,7 +1612,7 @@ def _hidden_length(points: np.ndarray, camera, occluder, head=None,
     if layer_m > 0:
         hidden &= head.signed_distance(flat) > layer_m
     hidden = hidden.reshape(n_str, n_pts)
-    seg = np.linalg.norm(np.diff(points.astype(np.float64), axis=1), axis=2)
+    seg = row_norms(np.diff(points.astype(np.float64), axis=1))
     return float((seg * (hidden[:, 1:] & hidden[:, :-1])).sum() / max(n_str, 1))
 
 

@@ -19,10 +19,44 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["DEGENERATE_NORM", "unitize", "vertex_normals"]
+__all__ = ["DEGENERATE_NORM", "row_norms", "unitize", "vertex_normals"]
 
 #: Vectors with a norm at most this are degenerate (no direction): they get the fallback.
 DEGENERATE_NORM = 1e-12
+
+
+def row_norms(vectors) -> np.ndarray:
+    """Euclidean norms of vectors of 2 or 3 components along the last axis (float64).
+
+    The same numbers as ``np.linalg.norm(vectors, axis=-1)`` (the squares summed in
+    order, then the square root), several times faster on millions of short vectors,
+    where the generic reduction over a two- or three-long axis is most of the cost.
+
+    Parameters
+    ----------
+    vectors : array_like, shape (..., 2) or (..., 3)
+
+    Returns
+    -------
+    ndarray, shape ``vectors.shape[:-1]``
+
+    Raises
+    ------
+    InputError
+        If the last axis is not 2 or 3 long.
+
+    Examples
+    --------
+    >>> row_norms([[3.0, 4.0], [0.0, 0.0]]).tolist()
+    [5.0, 0.0]
+    """
+    v = np.asarray(vectors, np.float64)
+    if v.ndim == 0 or v.shape[-1] not in (2, 3):
+        raise InputError(f"row_norms needs vectors of 2 or 3 components, got shape {v.shape}")
+    squares = v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1]
+    if v.shape[-1] == 3:
+        squares += v[..., 2] * v[..., 2]
+    return np.sqrt(squares)
 
 
 def unitize(vectors, *, fallback=None, threshold: float = DEGENERATE_NORM) -> np.ndarray:

@@ -72,3 +72,19 @@ def test_vertex_normals_of_unused_or_degenerate_vertices_get_the_fallback():
 def test_vertex_normals_reject_bad_meshes(vertices, faces, match):
     with pytest.raises(InputError, match=match):
         vertex_normals(vertices, faces)
+
+
+def test_row_norms_are_numpys_norms_exactly():
+    """The ranking's segment lengths moved from ``np.linalg.norm(..., axis=1)`` to
+    ``row_norms``: the same numbers bit for bit (the ranking's scores must not move),
+    for 2 and 3 components over many magnitudes."""
+    from struct2hair.vectors import row_norms
+
+    rng = np.random.default_rng(7)
+    for shape in ((20_000, 2), (20_000, 3), (40, 9, 3)):
+        for scale in (1e-4, 1.0, 1e4):
+            v = rng.normal(size=shape) * scale
+            assert np.array_equal(row_norms(v), np.linalg.norm(v, axis=-1))
+    assert row_norms([3.0, 4.0]) == 5.0
+    with pytest.raises(InputError, match="2 or 3 components"):
+        row_norms(np.ones((4, 4)))
