@@ -365,17 +365,21 @@ def run_constants(ctx: Context) -> str:
          "receding and bald_sides families (34 cases: every one gets the kind the true camera "
          "gives; 3 % brought short_straight crops to the buzz threshold)",
          "not tuned on the reported sets"],
-        [f"`pipeline.GATHERED_CONVERGENCE` = {pipeline.GATHERED_CONVERGENCE}; `scalp._DENSE_TOP` = "
+        [f"`pipeline.GATHERED_CONVERGENCE` = {pipeline.GATHERED_CONVERGENCE} and "
+         f"`pipeline.GATHERED_FLOW` = {pipeline.GATHERED_FLOW}; `scalp._DENSE_TOP` = "
          f"{scalp._DENSE_TOP}, `_MIN_HAIRLINE_SHARE` = {scalp._MIN_HAIRLINE_SHARE} (a sleek "
-         "cap whose strands lie that many times denser over the top than at its hairline is "
-         "gathered to a knot); `_FOREHEAD_HALF_WIDTH`, `_SKIN_ROWS`, "
-         "`_MIN_HAIR_SKIN_DISTANCE` set by hand",
-         "the tune set (master seed 1) and sets of bun, tied-back, ponytail, shaved and buzz "
-         "renders of master seeds 5-8 at 3,500-8,000 strands, given trimap (gathered caps "
-         "with no knot on the outline 3.2-6.2, clipper cuts 1.8-3.0, buzz cuts 1.5-2.3), "
-         "checked on the automatic region of the same renders; the floor "
-         f"`scalp._MIN_UNCOVERED` = {scalp._MIN_UNCOVERED} set on principle (a fully "
-         "covered top), moving no decision there or on the reported sets",
+         "cap whose strands lie that many times denser over the top than at its hairline, "
+         "and point up to the top that well, is gathered to a knot); `_FOREHEAD_HALF_WIDTH`, "
+         "`_SKIN_ROWS`, `_MIN_HAIR_SKIN_DISTANCE`, `scalp._MIN_FLOW_PIXELS` set by hand",
+         "the caps the pre-step calls buzz with no knot on the outline in the tune set "
+         "(master seed 1) and spare sets of master seeds 3-8 (6,000 strands, given trimap and "
+         "camera, and the automatic region; 108 readings): ties 2.37-7.53 and flow 0.53-0.70, "
+         "clipper and buzz cuts 1.60-3.24 and 0.35-0.50, receding crops 0.66-3.44 and "
+         "0.63-0.76; the ratio's floor midway between the crops' 2.45 and the ties' 2.84, the "
+         "flow's midway between the cuts and the ties (the ratio alone at 3.1, set before on "
+         "seeds 1 and 5-8 at 3,500-8,000 strands, was wrong on 4 of the 108, the two cues on "
+         f"2); the floor `scalp._MIN_UNCOVERED` = {scalp._MIN_UNCOVERED} set on principle (a "
+         "fully covered top)",
          "not tuned on the reported sets; no real photo of a bun or a buzz cut was available "
          "to check it"],
         ["hair region: fringe over the face (step 3b, face-feature margin 0.03 face heights) "

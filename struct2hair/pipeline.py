@@ -46,6 +46,7 @@ from .scalp import (
     LANDMARK_CAMERA_SLACK,
     assess_scalp,
     hairline_convergence,
+    hairline_flow,
     short_hair_strands,
 )
 from .strands import Strands
@@ -120,26 +121,34 @@ SHORT_HAIR_ORIENTATION_WEIGHT = 0.0
 #: a tail the photo shows: the prior against hidden hair is off.  Crops of even thickness
 #: stay within about 5 mm of their median thickness.
 KNOT_PROTRUSION_M = 0.010
-#: Hair within the buzz thickness whose strands lie this many times denser over the top
-#: than at the front hairline (:func:`~struct2hair.scalp.hairline_convergence`) is hair
-#: gathered to a tie behind the head, combed flat and converging on its way up, not a
-#: clipper cut: the prior against hidden hair is off as for a knot seen.  Set on renders
-#: of the tuning set (master seed 1, 6,000-strand truths) and of buns, ties, clipper cuts
-#: and buzz cuts of master seeds 5-8 at 3,500, 4,500, 6,000 and 8,000 strands, given
-#: trimap and camera: hair drawn to a tie with no knot on the outline measured 3.2-6.2,
-#: clipper cuts 1.8-3.0 (a tight margin), buzz cuts 1.5-2.3; on the automatic region of
-#: the same renders every clipper cut but one 3,500-strand render (3.3, still retrieved
-#: as a clipper cut with the prior off) stays under it; no real photo of either was there
-#: to check it.  Measured again with the floor ``scalp._MIN_UNCOVERED`` on renders of
-#: master seeds 3-5 (given trimap; caps the pre-step calls buzz, no knot on the
-#: outline): hair drawn to a tie 4.3-9.2 at 3,500 strands but 1.9-5.5 at 6,000 (one
-#: tied_back 5.2 -> 1.9: a top covered in full reads at the floor, and more strands
-#: cover the hairline more), clipper cuts 1.8-3.1, buzz cuts 1.6-2.5, so the margin is
-#: thin both ways and the ratio falls with the strand count once the top is covered:
-#: on real hair, far denser, it may seldom reach the threshold.  The orientation
-#: incoherence over the cap (0.1 eye spans) was tried as a second cue and overlapped
-#: (gathered 0.12-0.23, clipper 0.18-0.36, buzz 0.16-0.24); not used.
-GATHERED_CONVERGENCE = 3.1
+#: Hair within the buzz thickness whose strands lie at least this many times denser over
+#: the top than at the front hairline (:func:`~struct2hair.scalp.hairline_convergence`)
+#: and flow up to the top (:data:`GATHERED_FLOW`) is hair gathered to a tie behind the
+#: head, combed flat and converging on its way up, not a clipper cut: the prior against
+#: hidden hair is off as for a knot seen.  The ratio alone was the rule first (at 3.1,
+#: set on renders of the tuning set, master seed 1, and of buns, ties, clipper cuts and
+#: buzz cuts of master seeds 5-8 at 3,500-8,000 strands, given trimap and camera: hair
+#: drawn to a tie with no knot on the outline 3.2-6.2, clipper cuts 1.8-3.0, buzz cuts
+#: 1.5-2.3).  With the floor ``scalp._MIN_UNCOVERED`` its margin was thin both ways:
+#: on the caps the pre-step calls buzz with no knot on the outline, at 6,000 strands, of
+#: master seeds 1 and 3-8 (given trimap and camera, and the automatic region with the
+#: landmark camera; 108 readings), hair drawn to a tie read 2.37-7.53, clipper and buzz
+#: cuts 1.60-3.24 and receding crops combed back 0.66-3.44, so 4 decisions were wrong
+#: (a tie at 2.84 taken for a cut, a clipper cut at 3.24 for a tie, a tie at 2.37, a
+#: combed crop at 3.44).  The flow tells the cuts apart (:data:`GATHERED_FLOW`); the
+#: ratio is left to tell the combed crops, whose flow reads like a tie's: their readings
+#: under 2.45 and the ties' from 2.84 up (but for the one at 2.37) put the floor midway.
+#: On those readings the two cues together are wrong on 2 (the tie at 2.37, the crop at
+#: 3.44); no real photo of either was there to check them.
+GATHERED_CONVERGENCE = 2.65
+#: Least :func:`~struct2hair.scalp.hairline_flow` (how well the strands over the
+#: forehead point to the top of the hair) of hair gathered to a tie, with
+#: :data:`GATHERED_CONVERGENCE`.  On the readings named there, hair drawn to a tie read
+#: 0.53-0.70 and receding crops combed back 0.63-0.76, while clipper and buzz cuts, whose
+#: orientation map follows their shading across that direction, read 0.35-0.50: set
+#: midway.  The orientation incoherence over the cap had been tried as the second cue
+#: before and overlapped (gathered 0.12-0.23, clipper 0.18-0.36, buzz 0.16-0.24).
+GATHERED_FLOW = 0.51
 
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
@@ -541,24 +550,20 @@ class Pipeline:
         retrieve_short = (scalp["kind"] != "hair" and opts.method == "fitted"
                           and region is not None)
         knot_seen = scalp["protrusion_m"] >= KNOT_PROTRUSION_M
-        scalp["hairline_convergence"] = None
-        if retrieve_short and scalp["kind"] == "buzz" and not knot_seen:
+        scalp["hairline_convergence"] = scalp["hairline_flow"] = None
+        # The head's own landmarks through the camera, as the ranking uses them (and as
+        # GATHERED_CONVERGENCE and GATHERED_FLOW were measured), whether the camera was
+        # given or fitted.
+        head_uv = cam.project(self.head.landmarks)
+        sleek_cap = retrieve_short and scalp["kind"] == "buzz" and not knot_seen
+        if sleek_cap:
             # A sleek cap: a clipper cut, or hair combed flat to a knot the front hides;
-            # the strands converging from the hairline to the top tell the knot.  The
-            # head's own landmarks through the camera, as the ranking uses them (and as
-            # GATHERED_CONVERGENCE was measured), whether the camera was given or fitted.
-            convergence = hairline_convergence(image, region.mask,
-                                               cam.project(self.head.landmarks))
+            # the strands converging from the hairline to the top tell the knot, with
+            # their flow towards the top once the orientation map is there.
+            convergence = hairline_convergence(image, region.mask, head_uv)
             scalp["hairline_convergence"] = (None if convergence is None
                                              else round(convergence, 3))
-            knot_seen = convergence is not None and convergence >= GATHERED_CONVERGENCE
-        hidden_weight = SHORT_HAIR_HIDDEN_WEIGHT if retrieve_short and not knot_seen else 0.0
-        hidden_layer_m = float(scalp["extent_m"])
-        # Where the prior against hidden hair decides between caps, a buzz cut's flow
-        # must not pick the crop combed flat; with a knot seen the flow stays.
-        orientation_weight = (SHORT_HAIR_ORIENTATION_WEIGHT
-                              if scalp["kind"] == "buzz" and hidden_weight > 0
-                              else ORIENTATION_WEIGHT)
+            sleek_cap = convergence is not None and convergence >= GATHERED_CONVERGENCE
         if scalp["kind"] != "hair" and not retrieve_short:
             result = self._short_hair_result(
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
@@ -576,12 +581,11 @@ class Pipeline:
                 scalp, region, image, cam, opts, clock, warnings, residual, landmarks, face,
                 hair_color, None)
             return result if frame is None else frame.map_back(result, *full)
-        if opts.method == "fitted" and scalp["kind"] == "hair" and not knot_seen \
-                and _ends_above_ears(hair, cam.project(self.head.landmarks)):
-            # Hair thicker than the buzz threshold that still ends above the ears is a
-            # crop as far as the photo goes: a knot or a tail behind the head would be
-            # free on the silhouette (a bun's front is a cap).
-            hidden_weight = CROP_HIDDEN_WEIGHT
+        # Hair thicker than the buzz threshold that still ends above the ears is a crop
+        # as far as the photo goes: a knot or a tail behind the head would be free on
+        # the silhouette (a bun's front is a cap).
+        crop = (opts.method == "fitted" and scalp["kind"] == "hair" and not knot_seen
+                and _ends_above_ears(hair, head_uv))
 
         with clock.stage("orientation"):
             lam = opts.orientation_wavelength
@@ -617,6 +621,21 @@ class Pipeline:
                                 "curl_wavelength": (float(curl_lam) if opts.method == "fitted"
                                                     else None)}
 
+        if sleek_cap:
+            # Converging strands alone are also a clipper cut's foreshortened top; hair
+            # drawn to a tie flows up to the top as well, a clipper cut's map follows
+            # its shading across that way.
+            flow = hairline_flow(fld.theta, fld.confidence, hair, head_uv)
+            scalp["hairline_flow"] = None if flow is None else round(flow, 3)
+            knot_seen = flow is not None and flow >= GATHERED_FLOW
+        hidden_weight = (SHORT_HAIR_HIDDEN_WEIGHT if retrieve_short and not knot_seen
+                         else CROP_HIDDEN_WEIGHT if crop else 0.0)
+        hidden_layer_m = float(scalp["extent_m"])
+        # Where the prior against hidden hair decides between caps, a buzz cut's flow
+        # must not pick the crop combed flat; with a knot seen the flow stays.
+        orientation_weight = (SHORT_HAIR_ORIENTATION_WEIGHT
+                              if scalp["kind"] == "buzz" and hidden_weight > 0
+                              else ORIENTATION_WEIGHT)
         if opts.method == "fitted":
             from .fitted import fitted_pipeline_result
 

@@ -38,7 +38,7 @@ from .masks import as_mask
 from .strands import Strands
 
 __all__ = ["BUZZ_EXTENT_M", "BUZZ_LENGTH_M", "BALD_CROWN_COVERAGE", "LANDMARK_CAMERA_SLACK",
-           "assess_scalp", "hairline_convergence", "short_hair_strands"]
+           "assess_scalp", "hairline_convergence", "hairline_flow", "short_hair_strands"]
 
 #: Hair within this distance (metres) of the skull outline is a buzz cut or a crop.
 BUZZ_EXTENT_M = 0.015
@@ -270,11 +270,25 @@ def _strand_density(covered_share: float) -> float:
     return -float(np.log(max(1.0 - covered_share, _MIN_UNCOVERED)))
 
 
+def _forehead_band(hair: np.ndarray, landmarks_uv):
+    """The brows' centre (pixels), the eye span, the columns ``c0:c1`` over the forehead
+    (within :data:`_FOREHEAD_HALF_WIDTH` eye spans of the brows' centre) and the rows
+    above the brows where the hair region has pixels in them."""
+    from .landmarks import check_landmarks_uv
+
+    lm, ocular = check_landmarks_uv(landmarks_uv)
+    brow = lm[17:27].mean(axis=0)
+    w = hair.shape[1]
+    c0 = int(np.clip(round(brow[0] - _FOREHEAD_HALF_WIDTH * ocular), 0, w))
+    c1 = int(np.clip(round(brow[0] + _FOREHEAD_HALF_WIDTH * ocular), 0, w))
+    rows = np.flatnonzero(hair[:, c0:c1].any(axis=1))
+    # Only the hair above the brows: a tail hanging below the chin is not the hairline.
+    return brow, ocular, c0, c1, rows[rows < brow[1]]
+
+
 def _hairline_shares(image, hair_mask, landmarks_uv) -> list[float] | None:
     """Covered share of the hair region's top, middle and lowest third over the forehead
     (see :func:`hairline_convergence`), or None where they cannot be read."""
-    from .landmarks import check_landmarks_uv
-
     hair = as_mask(hair_mask, what="the hair mask")
     img = np.asarray(image)
     if img.ndim != 3 or img.shape[:2] != hair.shape or img.shape[2] < 3:
@@ -282,15 +296,9 @@ def _hairline_shares(image, hair_mask, landmarks_uv) -> list[float] | None:
                          f"{hair.shape}")
     if img.dtype != np.uint8:
         raise InputError(f"hairline_convergence needs an 8-bit RGB image, got {img.dtype}")
-    lm, ocular = check_landmarks_uv(landmarks_uv)
-    brow = lm[17:27].mean(axis=0)
-    h, w = hair.shape
-    c0 = int(np.clip(round(brow[0] - _FOREHEAD_HALF_WIDTH * ocular), 0, w))
-    c1 = int(np.clip(round(brow[0] + _FOREHEAD_HALF_WIDTH * ocular), 0, w))
+    brow, ocular, c0, c1, rows = _forehead_band(hair, landmarks_uv)
+    h = hair.shape[0]
     band = hair[:, c0:c1]
-    rows = np.flatnonzero(band.any(axis=1))
-    # Only the hair above the brows: a tail hanging below the chin is not the hairline.
-    rows = rows[rows < brow[1]]
     if rows.size < 6:
         return None
     # Only the forehead's columns are compared: convert just those.
@@ -376,6 +384,92 @@ def hairline_convergence(image, hair_mask, landmarks_uv) -> float | None:
     if shares is None or shares[0] < _DENSE_TOP or shares[2] < _MIN_HAIRLINE_SHARE:
         return None
     return _strand_density(shares[0]) / _strand_density(shares[2])
+
+
+#: Fewest region pixels with an orientation over the forehead for
+#: :func:`hairline_flow` to read (set by hand: a few rows of the band).
+_MIN_FLOW_PIXELS = 20
+
+
+def hairline_flow(theta, confidence, hair_mask, landmarks_uv) -> float | None:
+    """How well the strands over the forehead point to the top of the hair there.
+
+    Over the forehead's columns (those of :func:`hairline_convergence`), each region
+    pixel above the brows compares the photo's strand direction with the direction from
+    the pixel to the top of the region over the brows' centre; the result is the mean
+    ``|cos|`` of the angle between them, weighted by the orientation's confidence.  Hair
+    gathered to a tie behind the head runs from every root up over the top towards the
+    tie, so seen from the front its strands converge on the top of the head (renders of
+    buns, ties and ponytails with the knot hidden, given and automatic region, master
+    seeds 1 and 3-8: 0.53-0.70); hair combed back without a tie reads alike (receding
+    crops 0.63-0.76), which :func:`hairline_convergence` tells apart.  A clipper or buzz
+    cut's strands are a few millimetres long and seen end-on: its orientation map
+    follows the shading, in bands round the skull's outline, across that direction
+    (0.35-0.50), whatever its coverage ratio reads.
+
+    Parameters
+    ----------
+    theta : ndarray (H, W)
+        The photo's orientation map (radians, undirected, image axes: x right, y down;
+        NaN where none), :class:`~struct2hair.orientation.OrientationField` ``theta``.
+    confidence : ndarray (H, W) or None
+        Its confidence (eq. 4.15); None weighs every pixel alike.
+    hair_mask : array_like (H, W)
+        The hair region.
+    landmarks_uv : ndarray (68, 2)
+        The face's landmarks in the image (pixels).
+
+    Returns
+    -------
+    float or None
+        Between 0 (every strand across the direction to the top) and 1 (every strand
+        along it); about 0.64 for directions at random.  None when the region does not
+        reach over the forehead or too few of its pixels there have an orientation.
+
+    Raises
+    ------
+    InputError
+        A map or confidence of another size than the mask, or landmarks that are not
+        68 finite points (:func:`~struct2hair.landmarks.check_landmarks_uv`).
+
+    References
+    ----------
+    Thesis §4.2 (the orientation map and its confidence, eqs. 4.11-4.15); the
+    ``tied_back``/``bun``/``ponytail`` families of :mod:`struct2hair.library`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from struct2hair.head import standard_head
+    >>> from struct2hair.eval_set import eval_camera
+    >>> camera = eval_camera(256)
+    >>> lm = camera.project(standard_head().landmarks)
+    >>> hair = np.zeros((256, 256), bool)
+    >>> hair[40:int(lm[19, 1]) - 5, 60:200] = True
+    >>> vertical = np.where(hair, np.pi / 2, np.nan)
+    >>> round(hairline_flow(vertical, None, hair, lm), 2)  # combed straight up
+    0.83
+    >>> round(hairline_flow(np.where(hair, 0.0, np.nan), None, hair, lm), 2)  # across
+    0.42
+    """
+    hair = as_mask(hair_mask, what="the hair mask")
+    th = np.asarray(theta, np.float64)
+    conf = np.ones(hair.shape) if confidence is None else np.asarray(confidence, np.float64)
+    if th.shape != hair.shape or conf.shape != hair.shape:
+        raise InputError(f"the orientation map {th.shape} and its confidence {conf.shape} "
+                         f"must have the hair mask's size {hair.shape}")
+    brow, _, c0, c1, rows = _forehead_band(hair, landmarks_uv)
+    if rows.size < 6:
+        return None
+    band = np.zeros(hair.shape, bool)
+    band[rows, c0:c1] = hair[rows, c0:c1]
+    band &= np.isfinite(th) & np.isfinite(conf)
+    vv, uu = np.nonzero(band)
+    if len(vv) < _MIN_FLOW_PIXELS:
+        return None
+    weight = np.clip(conf[vv, uu], 0.0, None) + 1e-6
+    toward_top = np.arctan2(rows.min() - vv, brow[0] - uu)
+    return float((np.abs(np.cos(th[vv, uu] - toward_top)) * weight).sum() / weight.sum())
 
 
 def short_hair_strands(head, camera, hair_mask, *, kind: str, n_strands: int,

@@ -685,6 +685,69 @@ def test_hair_drawn_to_a_tie_converges_from_the_hairline(sleek_caps):
         hairline_convergence(image[:100], region, lm)
 
 
+def _pipeline_orientation(image, region):
+    """The fitted method's refined orientation map of ``region``, as Pipeline.run
+    filters it."""
+    from struct2hair import orientation as orient
+    from struct2hair.fitted import ORIENTATION_WAVELENGTH
+    from struct2hair.pipeline import PipelineOptions
+
+    opts = PipelineOptions(method="fitted")
+    raw = orient.orientation_map(image, region, method=opts.orientation_method,
+                                 n_orientations=opts.n_orientations,
+                                 wavelength=ORIENTATION_WAVELENGTH, refine_passes=0)
+    return orient.refine_orientation(raw, opts.refine_passes, wavelength=ORIENTATION_WAVELENGTH)
+
+
+def test_hair_drawn_to_a_tie_flows_up_to_the_top(sleek_caps):
+    """Seen from the front, hair gathered to a hidden knot runs from the hairline up to
+    the top of the head; a clipper cut's orientation map follows its shading, across
+    that direction."""
+    from struct2hair.pipeline import GATHERED_FLOW
+    from struct2hair.scalp import hairline_flow
+
+    head, cases = sleek_caps
+    found = {}
+    for name, (_, image, region, camera) in cases.items():
+        field = _pipeline_orientation(image, region)
+        found[name] = hairline_flow(field.theta, field.confidence, region,
+                                    camera.project(head.landmarks))
+    assert 0.0 < found["shaved"] < GATHERED_FLOW < found["bun"] < 1.0
+    _, image, region, camera = cases["bun"]
+    lm = camera.project(head.landmarks)
+    assert hairline_flow(np.zeros(region.shape), None, np.zeros_like(region), lm) is None
+    with pytest.raises(InputError, match="hair mask's size"):
+        hairline_flow(np.zeros((10, 10)), None, region, lm)
+
+
+def test_a_clipper_cut_whose_top_reads_converging_keeps_the_prior(sleek_caps, monkeypatch):
+    """A clipper cut's foreshortened top can read as dense as a tie's over its hairline
+    (one at 3.24 on the spare renders); its flow does not go up to the top, so the prior
+    against hidden hair stays on and no knot is retrieved, while the bun keeps its knot.
+    Here the ratio's floor is lowered until the clipper cut passes it, leaving the flow
+    to decide."""
+    import struct2hair.pipeline as pipeline_module
+    from struct2hair.eval_set import trimap_from_mask
+    from struct2hair.pipeline import GATHERED_FLOW
+    from struct2hair.retrieval import build_retrieval_library
+
+    head, cases = sleek_caps
+    monkeypatch.setattr(pipeline_module, "GATHERED_CONVERGENCE", 1.0)
+    library = build_retrieval_library(head, count=6, n_strands=150, n_points=16,
+                                      families=("buzz", "bun", "shaved"), progress=False)
+    pipe = Pipeline(head=head, retrieval=library,
+                    options={"n_strands": 1500, "n_strokes": 12, "method": "fitted"})
+    results = {name: pipe.run(image, trimap=trimap_from_mask(region), camera=camera)
+               for name, (_, image, region, camera) in cases.items()}
+    shaved, bun = results["shaved"].hsd.meta, results["bun"].hsd.meta
+    assert shaved["scalp"]["hairline_convergence"] >= 1.0
+    assert shaved["scalp"]["hairline_flow"] < GATHERED_FLOW
+    assert shaved["hidden_prior"]["weight"] == 1.0
+    assert "bun" not in {c["family"] for c in results["shaved"].fitted.candidates}
+    assert bun["scalp"]["hairline_flow"] >= GATHERED_FLOW
+    assert bun["hidden_prior"]["weight"] == 0.0
+
+
 def test_a_sleek_bun_seen_from_the_front_keeps_its_knot(sleek_caps):
     """A bun seen from the front is a cap within the buzz thickness, its knot hidden;
     its strands converge from the hairline as hair drawn to a tie does, so the prior
@@ -704,6 +767,7 @@ def test_a_sleek_bun_seen_from_the_front_keeps_its_knot(sleek_caps):
     bun, shaved = results["bun"], results["shaved"]
     assert bun.hsd.meta["scalp"]["kind"] == "buzz"
     assert bun.hsd.meta["scalp"]["protrusion_m"] < 0.01  # the outline shows no knot
+    assert bun.hsd.meta["scalp"]["hairline_flow"] is not None
     assert bun.hsd.meta["hidden_prior"]["weight"] == 0.0
     assert bun.fitted.candidates[0]["family"] == "bun"
     # The knot's coiled length is kept: with this small library the bun is blended with
@@ -746,7 +810,7 @@ def test_sleek_caps_through_the_automatic_region(sleek_caps):
     the sleek bun's strands still converge from its hairline, so the prior against
     hidden hair is off and the bun is retrieved; the clipper cut keeps the prior and
     gets no knot."""
-    from struct2hair.pipeline import GATHERED_CONVERGENCE
+    from struct2hair.pipeline import GATHERED_CONVERGENCE, GATHERED_FLOW
     from struct2hair.retrieval import build_retrieval_library
 
     head, cases = sleek_caps
@@ -761,6 +825,10 @@ def test_sleek_caps_through_the_automatic_region(sleek_caps):
     assert bun.hsd.meta["scalp"]["hairline_convergence"] >= GATHERED_CONVERGENCE
     assert bun.hsd.meta["hidden_prior"]["weight"] == 0.0
     assert bun.fitted.candidates[0]["family"] == "bun"
-    assert shaved.hsd.meta["scalp"]["hairline_convergence"] < GATHERED_CONVERGENCE
+    # The clipper cut's automatic region reads about as converging as a tie's (2.88):
+    # its flow, across the way to the top, keeps it a cut.
+    scalp = shaved.hsd.meta["scalp"]
+    assert (scalp["hairline_convergence"] < GATHERED_CONVERGENCE
+            or scalp["hairline_flow"] < GATHERED_FLOW)
     assert shaved.hsd.meta["hidden_prior"]["weight"] == 1.0
     assert "bun" not in {c["family"] for c in shaved.fitted.candidates}
