@@ -146,8 +146,12 @@ GATHERED_CONVERGENCE = 2.65
 #: :data:`GATHERED_CONVERGENCE`.  On the readings named there, hair drawn to a tie read
 #: 0.53-0.70 and receding crops combed back 0.63-0.76, while clipper and buzz cuts, whose
 #: orientation map follows their shading across that direction, read 0.35-0.50: set
-#: midway.  The orientation incoherence over the cap had been tried as the second cue
-#: before and overlapped (gathered 0.12-0.23, clipper 0.18-0.36, buzz 0.16-0.24).
+#: midway.  Read on the fitted method's map (Gabor filters at
+#: ``fitted.ORIENTATION_WAVELENGTH``, refined); another filter or wavelength chosen in
+#: the options reads on its own scale, not measured.  With too few oriented pixels to
+#: read (None) the prior stays on.  The orientation incoherence over the cap had been
+#: tried as the second cue before and overlapped (gathered 0.12-0.23, clipper
+#: 0.18-0.36, buzz 0.16-0.24).
 GATHERED_FLOW = 0.51
 
 

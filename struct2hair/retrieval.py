@@ -800,9 +800,12 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
         + ((back,) if behind_body else ())
 
 
-#: Hairstyles :func:`_silhouettes` samples together (bounds the memory of one pass:
-#: about 60 MB for the library's hairstyles at the ranking's coarse size).
-_SILHOUETTE_BATCH = 64
+#: Most strand points and raster pixels (hairstyles times the raster's pixels) that
+#: :func:`_silhouettes` samples in one pass: 64 of the library's hairstyles (256 strands
+#: of 24 points) at the ranking's sizes, about 60-80 MB of temporaries; fewer of larger
+#: hairstyles or on larger rasters.
+_SILHOUETTE_BATCH_POINTS = 400_000
+_SILHOUETTE_BATCH_PIXELS = 4_000_000
 
 
 def _silhouettes(parts, camera, shape, scale, occluder, radius_px, with_orientation,
@@ -827,13 +830,18 @@ def _silhouettes(parts, camera, shape, scale, occluder, radius_px, with_orientat
                       np.zeros((h, w), bool) if behind_body else None)
         else:
             live.append(k)
-    for s in range(0, len(live), _SILHOUETTE_BATCH):
-        batch = live[s:s + _SILHOUETTE_BATCH]
-        for k, sil in zip(batch, _silhouette_batch([parts[k] for k in batch], camera, h, w,
-                                                   scale, occluder, kernel,
-                                                   with_orientation, behind_body),
-                          strict=True):
-            out[k] = sil
+    batch, points = [], 0
+    for pos, k in enumerate(live):
+        batch.append(k)
+        points += len(parts[k][0])
+        if (pos + 1 == len(live) or points >= _SILHOUETTE_BATCH_POINTS
+                or (len(batch) + 1) * h * w > _SILHOUETTE_BATCH_PIXELS):
+            for j, sil in zip(batch, _silhouette_batch([parts[j] for j in batch], camera, h,
+                                                       w, scale, occluder, kernel,
+                                                       with_orientation, behind_body),
+                              strict=True):
+                out[j] = sil
+            batch, points = [], 0
     return out
 
 
@@ -868,6 +876,8 @@ def _silhouette_batch(parts, camera, h, w, scale, occluder, kernel, with_orienta
     else:
         p95 = np.array([np.percentile(seg[f:f + n], 95) if n else 0.0
                         for f, n in zip(seg_first, n_seg, strict=True)])
+    if not np.isfinite(p95).all():
+        raise InputError("strand points must be finite numbers")
     n_sub = np.clip(np.ceil(p95), 1, 8).astype(int)
     masks = np.zeros((len(parts), h, w), bool)
     backs = np.zeros((len(parts), h, w), bool) if by_body is not None else None

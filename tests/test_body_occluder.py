@@ -536,7 +536,8 @@ def test_fitted_hair_swept_behind_the_shoulders_stays_out_of_them(library, diffu
     assert length[band & flat].sum() < 0.01 * length[band].sum()
 
 
-def test_silhouettes_of_many_hairstyles_at_once_are_each_ones_own(library, diffusion_head):
+def test_silhouettes_of_many_hairstyles_at_once_are_each_ones_own(library, diffusion_head,
+                                                                  monkeypatch):
     """The ranking samples a few hundred hairstyles in one pass (``_silhouettes``): each
     one's mask, flow and hair behind the body are exactly what a call for it alone
     gives, whatever else shares the pass (other sample counts per segment, swept-back
@@ -565,3 +566,19 @@ def test_silhouettes_of_many_hairstyles_at_once_are_each_ones_own(library, diffu
             assert np.array_equal(behind, alone_behind)
         assert any(b.any() for _, _, b in together)  # the body hides some long hair
         assert not together[-1][0].any() and not together[-1][2].any()
+        # Hairstyles of one size (the library's, as the ranking passes them) share the
+        # percentile of one array; a batch bound of one hairstyle splits every pass.
+        same = parts[0:2 * len(library):2]  # each library hairstyle as grown
+        for batch_points in (10**9, 1):
+            monkeypatch.setattr("struct2hair.retrieval._SILHOUETTE_BATCH_POINTS",
+                                batch_points)
+            for (mask, theta, _), h in zip(
+                    _silhouettes(same, camera, shape, scale, occluder, None, True, False),
+                    hairstyles[0:2 * len(library):2], strict=True):
+                alone_mask, alone_theta = hair_silhouette(h, camera, shape, scale=scale,
+                                                          occluder=occluder,
+                                                          with_orientation=True)
+                assert np.array_equal(mask, alone_mask)
+                assert np.array_equal(theta, alone_theta, equal_nan=True)
+    with pytest.raises(InputError, match="finite"):
+        hair_silhouette(np.full((2, 3, 3), np.nan), camera, (32, 32))
