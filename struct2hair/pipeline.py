@@ -576,7 +576,7 @@ class Pipeline:
         hair = _region_mask(region, (height, width))
         try:
             _require_visible_hair(hair, region, landmarks if landmarks is not None
-                                  else cam.project(self.head.landmarks))
+                                  else head_uv)
         except NoHairError:
             if not retrieve_short:
                 raise
