@@ -484,9 +484,11 @@ def run_constants(ctx: Context) -> str:
          "cases (master seed 1; receding unchanged, bald_sides side IoU 0.51 -> 0.69)",
          "not varied on the reported sets"],
         ["fitted: loose long hair running off the frame regrown at its family's median "
-         "`length` (`family_median_length`, the middle of the library's uniform range)",
+         "`length`, a tied tail running off it at its family's median `tail_length` "
+         "(`family_median_length`, the middle of the library's uniform range)",
          "no constant: the library's own ranges; checked on the tune set (master seed 1) and "
-         "master seeds 3-4 (long_straight 165 -> 135 mm, long_wavy 112 -> 94 mm)",
+         "master seeds 3-4 (long_straight 165 -> 135 mm, long_wavy 112 -> 94 mm; the "
+         "tails: ponytail and tied_back 41.7 -> 39.5 mm over 12 cases)",
          "the synthetic sets draw their lengths from the same ranges, so the in-distribution "
          "rows favour it; the leave-one-family-out rows and real photos do not"],
         [f"fitted: `ORIENTATION_WAVELENGTH` = {fitted.ORIENTATION_WAVELENGTH} px (Gabor "

@@ -10,9 +10,10 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
 2. **guides**: the best few (scores within a margin of the best, of its texture and
    within :data:`BLEND_LENGTH_RATIO` of its mean strand length) regenerated at guide
    resolution from their ``(family, seed, params)``, more guides for a better score
-   (where the hair's region runs off the frame's bottom, loose hair that hangs on past
-   the frame is grown, and compared for the length rule, at its family's median
-   length, :func:`family_median_length`: the photo cannot show how long it is);
+   (where the hair's region runs off the frame's bottom, loose hair or a tied tail that
+   hangs on past the frame is grown, and compared for the length rule, at its family's
+   median length or tail length, :func:`family_median_length`: the photo cannot show
+   how long it is);
 3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
    the image plane so that their silhouette fills the hair region, depth kept, roots
    on the scalp, the head never penetrated;
@@ -86,8 +87,9 @@ class FittedResult:
         :func:`~struct2hair.retrieval.curled_probability`, which the ranking charges
         straight candidates for at ``curl_weight``, and where it was ``measured``:
         ``"below_nose"``, ``"whole_region"`` (``curl_whole_region``) or None),
-        ``length_prior`` (a list of ``{source, length, median}``, metres: the winners
-        regrown at their family's median length, :func:`_unseen_median`).
+        ``length_prior`` (a list of ``{source, parameter, length, median}``: the
+        winners regrown at their family's median ``length`` or ``tail_length``, the
+        ``parameter``, from their own, metres, :func:`_unseen_median`).
     """
 
     strands: Strands
@@ -635,8 +637,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         hairstyle, ``Candidate.tuck``), all of the best one's texture (curled
         or not, :func:`~struct2hair.retrieval.is_curled`) and length (mean strand
         lengths within :data:`BLEND_LENGTH_RATIO`; where the region runs off the
-        frame's bottom edge, :data:`FRAME_BOTTOM_SHARE`, a loose winner's at the length
-        it is grown at there, :func:`_unseen_median`).
+        frame's bottom edge, :data:`FRAME_BOTTOM_SHARE`, a loose or tied winner's at
+        the length it is grown at there, :func:`_unseen_median`).
     n_guides : int
         Guide strands over all winners.
     combine_margin : float
@@ -761,11 +763,12 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             seen.add(c.index)
             top.append(c)
     # No patchwork of lengths, whether or not the photo shows where the hair ends:
-    # where its region runs off the frame's bottom, a loose winner whose hair goes on
-    # past the frame is grown at its family's median length (_unseen_median) and
-    # compared at it, so two seeds of one family still blend, but a cut or gathered
-    # winner does not blend with hair twice its length (a very_long portrait blended
-    # with a shoulder-length cut had a third of its strands 30 cm short).
+    # where its region runs off the frame's bottom, a loose winner whose hair (or a
+    # tied winner whose tail) goes on past the frame is grown at its family's median
+    # length (tail length, _unseen_median) and compared at it, so two seeds of one
+    # family still blend, but a cut or gathered winner does not blend with hair twice
+    # its length (a very_long portrait blended with a shoulder-length cut had a third
+    # of its strands 30 cm short).
     grown_at = ({c.index: _unseen_median(c, library, camera, np.shape(region)) for c in top}
                 if not _ends_in_frame(region) else {})
     winners = [c for c in top
@@ -781,9 +784,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     parts, sources, roots_idx = [], [], []
     # One search tree over the head's roots, for the guides' roots and the coverage test.
     head_tree = cKDTree(np.asarray(head.roots, np.float64))
-    # Where the photo does not show where the hair ends, the length a loose winner
-    # hangs to below the frame is its library seed's, not the photo's: grow it at its
-    # family's median length instead (see _unseen_median).
+    # Where the photo does not show where the hair ends, the length a loose winner (a
+    # tied winner's tail) hangs to below the frame is its library seed's, not the
+    # photo's: grow it at its family's median instead (see _unseen_median).
     length_prior = []
     for cand, wgt in zip(winners, weights, strict=True):
         n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
@@ -791,10 +794,12 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         if median is None:
             grown = regenerate(cand, head, n_strands=n_g, n_points=100)
         else:
-            grown = regenerate(replace(cand, params={**cand.params, "length": median}), head,
+            parameter = _unseen_parameter(cand.params)
+            grown = regenerate(replace(cand, params={**cand.params, parameter: median}), head,
                                n_strands=n_g, n_points=100)
             length_prior.append({"source": f"{cand.family}-{cand.seed}",
-                                 "length": float(cand.params["length"]), "median": median})
+                                 "parameter": parameter,
+                                 "length": float(cand.params[parameter]), "median": median})
         parts.append(grown)
         tuck = "" if cand.tuck == "none" else f"-{cand.tuck}"
         sources += [f"{cand.family}-{cand.seed}{tuck}"] * len(grown)
@@ -961,82 +966,117 @@ def _blendable(best, other, library=None, *, grown_at=None) -> bool:
     def length(cand):
         stored = _mean_length(library, cand.index)
         target = grown_at.get(cand.index)
-        return stored if target is None else stored * target / float(cand.params["length"])
+        if target is None:
+            return stored
+        parameter = _unseen_parameter(cand.params)
+        return _grown_length(stored, parameter, float(cand.params[parameter]), target)
 
     a, b = length(best), length(other)
     return max(a, b) <= BLEND_LENGTH_RATIO * max(min(a, b), 1e-9)
 
 
-def family_median_length(family: str) -> float | None:
-    """The median ``length`` parameter the library draws for ``family``.
+def family_median_length(family: str, parameter: str = "length") -> float | None:
+    """The median of a length parameter the library draws for ``family``.
 
     Parameters
     ----------
     family : str
         A family of :data:`struct2hair.library.FAMILIES`.
+    parameter : {"length", "tail_length"}
+        The scalp hair's ``length`` (default) or a tied tail's ``tail_length`` below
+        its tie.
 
     Returns
     -------
     float or None
         Metres: the middle of the family's uniform range in ``hairstyle_families.toml``;
-        ``None`` where its length is not drawn from a plain range (afro's coiled length).
+        ``None`` where the parameter is not drawn from a plain range (afro's coiled
+        length, a bun's turns, a loose family's fixed tail).
 
     Raises
     ------
     InputError
-        An unknown family.
+        An unknown family or parameter.
 
     Examples
     --------
     >>> family_median_length("long_straight") > family_median_length("bob")
     True
+    >>> family_median_length("ponytail", "tail_length")
+    0.4
     """
     from .library import _check_family, _family_draws
 
     _check_family(family)
-    spec = _family_draws()[family].get("length")
+    if parameter not in ("length", "tail_length"):
+        raise InputError(f"parameter must be 'length' or 'tail_length', got {parameter!r}")
+    spec = _family_draws()[family].get(parameter)
     if not (isinstance(spec, list) and len(spec) == 2):
         return None
     return float(0.5 * (spec[0] + spec[1]))
 
 
-def _hangs_loose(params: dict) -> bool:
-    """Whether a library hairstyle's length is its ``length`` parameter alone: loose hair
-    (no ponytail, no bun), uncut (no cut line, whose height sets the length instead), not
-    curled (a curl's length is coiled, :func:`~struct2hair.retrieval.is_curled`)."""
-    return (float(params.get("ponytail", 0.0)) == 0.0 and float(params.get("bun", 0.0)) == 0.0
-            and float(params.get("cut_height", -1.0)) <= -1.0 and not is_curled(params))
+def _unseen_parameter(params: dict) -> str | None:
+    """The parameter that alone sets how far a library hairstyle hangs, or None.
+
+    ``"length"`` for loose hair (no ponytail, no bun), ``"tail_length"`` for hair tied
+    to a tail (a ponytail or a tie at the back, no bun: each strand is its way to the
+    tie plus the tail, ``library._length_field``'s tied branch); uncut (no cut line,
+    whose height sets the length instead) and not curled (a curl's length is coiled,
+    :func:`~struct2hair.retrieval.is_curled`) in both cases.  A bun's coil is None: it
+    never hangs.
+    """
+    if is_curled(params) or float(params.get("cut_height", -1.0)) > -1.0:
+        return None
+    if float(params.get("bun", 0.0)) != 0.0:
+        return None
+    return "length" if float(params.get("ponytail", 0.0)) == 0.0 else "tail_length"
+
+
+def _grown_length(stored, parameter: str, own: float, value: float):
+    """A strand's (or a mean) arc length, metres, once its hairstyle's ``parameter``
+    goes from ``own`` to ``value``: scalp hair in proportion (every strand keeps its
+    share of the length), a tail by the difference (the way to the tie stays)."""
+    if parameter == "length":
+        return stored * value / own
+    return stored + (value - own)
 
 
 def _unseen_median(cand, library, camera, shape) -> float | None:
     """The length (metres) a ranked winner is grown at where the photo's hair runs off
     the frame's bottom and the photo cannot show how far it goes on: its family's
-    median length, or None for its own.
+    median of the parameter that sets how far it hangs (:func:`_unseen_parameter`:
+    loose hair's ``length``, a tied tail's ``tail_length``), or None for its own.
 
     The ranking cannot tell two lengths of loose hair apart once both hang past the
     frame (nothing below the frame is background), so among the near-ties of one
     family the winner's length is its library seed's: on the tune set (master seed 1)
     the long_straight winners of a 43 cm truth hung 57-60 cm, those of a 54 cm truth
-    42-60 cm, blended as a patchwork of both.  The library draws ``length`` uniformly
-    (``hairstyle_families.toml``), so the middle of its range is the length with the
-    least expected error (the median); the seed's other parameters (waves, variation,
-    side and back factors) are kept.  Only for loose, uncut, uncurled hair
-    (:func:`_hangs_loose`) whose stored strands in ``library`` reach past the frame,
-    and still do cut to the median length where that is shorter (each strand kept to
-    the same share of its arc length): hair the frame shows ending keeps its own.  One
-    decision for the blend's length rule (:func:`_blendable`) and the guides grown.
+    42-60 cm, blended as a patchwork of both.  A tail that runs off the frame is the
+    same: tune-set tied_back case_029's winners had 20 and 22 cm tails where the
+    truth's is 33 cm.  The library draws both uniformly (``hairstyle_families.toml``),
+    so the middle of the range is the length with the least expected error (the
+    median); the seed's other parameters (waves, variation, side and back factors, the
+    tie) are kept.  Only where the winner's stored strands in ``library`` reach past
+    the frame, and still do cut to the median where that is shorter (scalp hair: each
+    strand kept to the same share of its arc length; a tail: each strand shortened by
+    the same amount, :func:`_grown_length`): hair the frame shows ending keeps its
+    own.  One decision for the blend's length rule (:func:`_blendable`) and the guides
+    grown.
 
     Returns
     -------
     float or None
-        The family's median length, or None (the winner keeps its own length).
+        The family's median of that parameter, or None (the winner keeps its own).
     """
     from .retrieval import project_points
 
-    median = family_median_length(cand.family)
-    own = float(cand.params.get("length", 0.0))
-    if median is None or own <= 0 or not _hangs_loose(cand.params) \
-            or abs(median - own) < 1e-6:
+    parameter = _unseen_parameter(cand.params)
+    if parameter is None:
+        return None
+    median = family_median_length(cand.family, parameter)
+    own = float(cand.params.get(parameter, 0.0))
+    if median is None or own <= 0 or abs(median - own) < 1e-6:
         return None
     pts = np.asarray(library.points[int(cand.index)], np.float64)
     arc = np.concatenate([np.zeros((len(pts), 1)),
@@ -1044,7 +1084,8 @@ def _unseen_median(cand, library, camera, shape) -> float | None:
                          axis=1)
     rows = project_points(camera, pts.reshape(-1, 3))[0][:, 1].reshape(arc.shape)
     past = rows > int(shape[0]) - 1
-    kept = arc <= min(1.0, median / own) * arc[:, -1:] + 1e-9
+    total = arc[:, -1:]
+    kept = arc <= np.minimum(total, _grown_length(total, parameter, own, median)) + 1e-9
     return median if past.any() and (past & kept).any() else None
 
 

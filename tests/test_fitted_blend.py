@@ -135,6 +135,44 @@ def test_off_the_frame_a_loose_winner_is_grown_and_compared_at_its_family_median
         assert not _blendable(cut, other, library, grown_at=grown_at)
 
 
+def test_off_the_frame_a_tied_tail_is_grown_and_compared_at_its_family_median():
+    """Known answers for a tail: through the same camera (the frame ends 0.32 m below
+    the roots) tied_back winners whose stored strands pass the frame are grown at the
+    family's median tail (29 cm), each strand changed by the tail's difference (the
+    way to the tie stays): 46 cm with a 38 cm tail becomes 37 cm and 38 cm with a
+    31 cm tail 36 cm, so they blend, which at their own lengths they do not.  A tail
+    ending inside the frame keeps its own, and so does one that shortened to the
+    median would end inside it (35 cm with a 40 cm tail: 24 cm); a bun's coil never
+    hangs."""
+    import numpy as np
+
+    from struct2hair.camera import AffineCamera
+    from struct2hair.fitted import _unseen_median, family_median_length
+
+    median = family_median_length("tied_back", "tail_length")
+    assert abs(median - 0.29) < 1e-9
+    assert family_median_length("bun", "tail_length") is None
+    library = _hanging_library((0.46, 0.38, 0.30, 0.35, 0.45), ["tied_back"] * 4 + ["bun"])
+    near = AffineCamera(np.array([[200.0, 0, 0, 64], [0, -200.0, 0, 64]]))
+    tied = {"ponytail": 1.0, "tie_height": 0.0}
+    first = _candidate(0, "tied_back", **tied, tail_length=0.38)
+    second = _candidate(1, "tied_back", **tied, tail_length=0.31)
+    inside = _candidate(2, "tied_back", **tied, tail_length=0.36)
+    shortened = _candidate(3, "tied_back", **tied, tail_length=0.40)
+    bun = _candidate(4, "bun", **tied, bun=1.0, tail_length=0.3)
+    grown_at = {c.index: _unseen_median(c, library, near, (128, 128))
+                for c in (first, second, inside, shortened, bun)}
+    assert grown_at == {0: median, 1: median, 2: None, 3: None, 4: None}
+    assert _blendable(first, second, library, grown_at=grown_at)
+    assert not _blendable(first, second, library)
+    # The same strands as loose hair scale in proportion instead: 46 cm at a 35 cm
+    # length grown to the long_straight median (50 cm) hangs 66 cm, past 1.15 x 36 cm.
+    loose = _candidate(0, "long_straight", length=0.35)
+    assert _unseen_median(loose, library, near, (128, 128)) == 0.5
+    assert not _blendable(loose, second, library,
+                          grown_at={0: 0.5, 1: median})
+
+
 def test_fit_hairstyle_off_the_frame_blends_one_length_only(diffusion_head, monkeypatch):
     """Wiring: with the photo's hair running off the frame's bottom, a shoulder-length
     near-tie of a very long winner is left out of the guides, and a second very long
@@ -255,7 +293,7 @@ def test_hair_running_off_the_frame_hangs_to_its_familys_median_length(diffusion
         result = fit_hairstyle(region, camera, head, library, n_strands=600, n_guides=60)
         if cut_off:
             assert result.meta["length_prior"] == [
-                {"source": f"long_straight-{entry['seed']}",
+                {"source": f"long_straight-{entry['seed']}", "parameter": "length",
                  "length": entry["params"]["length"], "median": median}]
             assert strand_length_error_mm(truth, result.strands)["mean_abs"] < 35.0
         else:
