@@ -117,3 +117,71 @@ def test_hair_over_the_temples_grows_there_and_only_where_the_photo_shows_it(
     own = _fit(crop, head, region, temples=True)
     assert own.meta["clip"]["temples"] <= 0.02 * len(own.strands)
     assert without.meta["clip"]["temples"] == 0
+
+
+def test_strands_rooted_on_a_receded_forehead_start_again_at_the_photos_hairline(
+        crop, diffusion_head):
+    """A full hairline fitted to a receded one: the region loses the front of the
+    hair (the band where the frontmost scalp roots show).  The clip alone drops the
+    strands rooted there and with them the hair they carry over the crown; slid to
+    the hairline first, each of them is a piece of its own strand moved by at most
+    :data:`SLIDE_REACH_M`, rooted on a scalp root the photo shows as hair, and most of
+    them survive the clip."""
+    import cv2
+
+    from struct2hair.fitted import (
+        SLIDE_REACH_M,
+        _clip,
+        _clip_frame,
+        _slide_to_hairline,
+        _visible_bad,
+    )
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.retrieval import project_points
+
+    head = diffusion_head
+    library, camera, region = crop[0], crop[1], crop[2]
+    entry = library.entries[0]
+    strands, _ = generate_hairstyle(entry["family"], head, seed=entry["seed"],
+                                    params=entry["params"], n_strands=1000, n_points=32)
+    roots = strands.points[strands.offsets[:-1]].astype(np.float64)
+    uv, _ = project_points(camera, roots)
+    # The pixels round the frontmost 10 % of the roots (by depth toward the camera)
+    # become skin: a receded hairline.
+    front = roots[:, 2] > np.quantile(roots[:, 2], 0.9)
+    bald = np.zeros_like(region)
+    iu, iv = np.round(uv[front]).astype(int).T
+    bald[np.clip(iv, 0, SIZE - 1), np.clip(iu, 0, SIZE - 1)] = True
+    bald = cv2.dilate(bald.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    receded = region & ~bald
+    frame = _clip_frame(camera, receded, head, None, None, None)
+    on_skin = _visible_bad(frame, strands.points[strands.offsets[:-1]])
+    assert on_skin.sum() > 10
+    slid, count = _slide_to_hairline(strands, frame)
+    assert 0 < count <= on_skin.sum()
+    assert len(slid) == len(strands)
+    moved = slid.subset(np.arange(len(slid) - count, len(slid)))
+    new_roots = moved.points[moved.offsets[:-1]].astype(np.float64)
+    assert not _visible_bad(frame, new_roots).any()
+    assert cKDTree(np.asarray(head.roots, np.float64)).query(new_roots)[0].max() < 1e-6
+    # Each moved strand is a translated piece of an original strand rooted on skin.
+    originals = [strands.points[a:b].astype(np.float64) for a, b in
+                 zip(strands.offsets[:-1][on_skin], strands.offsets[1:][on_skin],
+                     strict=True)]
+    for a, b in zip(moved.offsets[:-1], moved.offsets[1:], strict=True):
+        piece = moved.points[a:b].astype(np.float64)
+        shape, source = min(
+            (np.abs((o[-len(piece):] - o[-len(piece)]) - (piece - piece[0])).max(), i)
+            for i, o in enumerate(originals) if len(o) >= len(piece))
+        assert shape < 0.003  # the shape kept (the head push moves a few points by mm)
+        start = originals[source][-len(piece)]
+        assert np.linalg.norm(start - piece[0]) <= SLIDE_REACH_M + 1e-6
+    plain, plain_report = _clip(strands, frame)
+    after, after_report = _clip(slid, frame)
+    # The clip drops the strands rooted on skin; slid, most of them survive it, so the
+    # hair the region shows keeps them instead of hair refilled elsewhere.
+    assert plain_report["dropped"] >= on_skin.sum()
+    assert len(after) - len(plain) >= 0.7 * count
+    covered = [(_shown(s, camera, head) & receded).sum() / receded.sum()
+               for s in (plain, after)]
+    assert covered[1] >= covered[0]
