@@ -1116,10 +1116,10 @@ def _unseen_parameter(params: dict) -> str | None:
 
     ``"length"`` for loose hair (no ponytail, no bun), ``"tail_length"`` for hair tied
     to a tail (a ponytail or a tie at the back, no bun: each strand is its way to the
-    tie plus the tail, ``library._length_field``'s tied branch); uncut (no cut line,
-    whose height sets the length instead) and not curled (a curl's length is coiled,
-    :func:`~struct2hair.retrieval.is_curled`) in both cases.  A bun's coil is None: it
-    never hangs.
+    tie plus the tail, as :func:`~struct2hair.library.generate_hairstyle` grows it);
+    uncut (no cut line, whose height sets the length instead) and not curled (a curl's
+    length is coiled, :func:`~struct2hair.retrieval.is_curled`) in both cases.  A
+    bun's coil is None: it never hangs.
     """
     if is_curled(params) or float(params.get("cut_height", -1.0)) > -1.0:
         return None
