@@ -484,8 +484,8 @@ def run_constants(ctx: Context) -> str:
          "cases (master seed 1; receding unchanged, bald_sides side IoU 0.51 -> 0.69)",
          "not varied on the reported sets"],
         [f"fitted: `SLIDE_REACH_M` = {fitted.SLIDE_REACH_M} m (a strand rooted on the "
-         "photo's skin starts again at the nearest scalp root over hair within that reach "
-         "of its first point over hair, `_slide_to_hairline`)",
+         "photo's skin starts again at the nearest scalp root not over skin within that "
+         "reach of its first point not over skin, `_slide_to_hairline`)",
          "set on principle (short hair lies within about a centimetre of the scalp); "
          "checked on real celeb1k_28508 (median distance 5 mm, 90th percentile 11 mm) and "
          "the tune set's short families (master seed 1)",

@@ -26,8 +26,9 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    background (a visible point outside the hair region dilated by the matting band) or
    hangs, hidden behind the neck, lower than the chin and than the hair the photo shows
    beside it (:func:`hanging_limit_rows`); a strand whose visible root shows over skin
-   (a receded hairline the winner does not have) first starts again where it reaches
-   the photo's hair, on the scalp root nearest there (:func:`_slide_to_hairline`);
+   (a receded hairline the winner does not have) first starts again where it no
+   longer shows over skin, on the nearest scalp root that does not either
+   (:func:`_slide_to_hairline`);
    those that cannot are dropped, and as many new roots between the head's own, where
    the hair survives, take their place (:func:`_refill`), so the result has the
    strands asked for;
@@ -576,9 +577,10 @@ def _clip(strands: Strands, frame: _ClipFrame) -> tuple[Strands, dict]:
 
 
 #: A strand rooted on the photo's skin starts again at the scalp root nearest to its
-#: first point over the photo's hair when that root lies at most this far (metres) from
-#: the point (:func:`_slide_to_hairline`): hair lying on the scalp, not a strand that
-#: crosses the face in the air.
+#: first point not over skin (over the photo's hair, or hidden) among the roots not over
+#: skin either, when that root lies at most this far (metres) from the point
+#: (:func:`_slide_to_hairline`): hair lying on the scalp, not a strand that crosses the
+#: face in the air.
 SLIDE_REACH_M = 0.012
 
 
@@ -649,19 +651,22 @@ def _slide_to_hairline(strands: Strands, frame: _ClipFrame) -> tuple[Strands, in
     new_roots = roots[np.minimum(nearest, len(roots) - 1)]
     if not usable.any():
         return strands, 0
-    pieces, counts = [], []
-    for i in np.flatnonzero(usable):
-        piece = sub.points[first[i]:sub_end[i]].astype(np.float64)
-        piece = piece + (new_roots[i] - piece[0])
-        piece[1:] = frame.head.push_outside(piece[1:], margin=0.001)
-        piece[0] = new_roots[i]
-        pieces.append(piece.astype(strands.points.dtype))
-        counts.append(len(piece))
+    # Every kept piece at once: its points' indices, each moved by its strand's shift.
+    idx = np.flatnonzero(usable)
+    counts = sub_end[idx] - first[idx]
+    offsets = np.concatenate([[0], np.cumsum(counts)])
+    take = np.repeat(first[idx] - offsets[:-1], counts) + np.arange(offsets[-1])
+    shift = new_roots[idx] - sub.points[first[idx]].astype(np.float64)
+    points = sub.points[take].astype(np.float64) + np.repeat(shift, counts, axis=0)
+    body = np.ones(len(points), bool)
+    body[offsets[:-1]] = False
+    points[body] = frame.head.push_outside(points[body], margin=0.001)
+    points[offsets[:-1]] = new_roots[idx]
     keep = np.ones(len(strands), bool)
-    keep[on_skin[usable]] = False
+    keep[on_skin[idx]] = False
     kept = strands.subset(np.flatnonzero(keep))
-    slid = Strands(np.concatenate(pieces), np.concatenate([[0], np.cumsum(counts)]))
-    return Strands.concat([kept, slid]), len(pieces)
+    slid = Strands(points.astype(strands.points.dtype), offsets)
+    return Strands.concat([kept, slid]), len(idx)
 
 
 def _cut_at_first(strands: Strands, points: np.ndarray, bad: np.ndarray
@@ -1131,7 +1136,9 @@ def _unseen_parameter(params: dict) -> str | None:
 def _grown_length(stored, parameter: str, own: float, value: float):
     """A strand's (or a mean) arc length, metres, once its hairstyle's ``parameter``
     goes from ``own`` to ``value``: scalp hair in proportion (every strand keeps its
-    share of the length), a tail by the difference (the way to the tie stays)."""
+    share of the length), a tail by the difference (the way to the tie stays; the
+    library scales the tail by the strand's length variation too, at most 6 %, which
+    this leaves out)."""
     if parameter == "length":
         return stored * value / own
     return stored + (value - own)
@@ -1155,7 +1162,7 @@ def _unseen_median(cand, library, camera, shape) -> float | None:
     tie) are kept.  Only where the winner's stored strands in ``library`` reach past
     the frame, and still do cut to the median where that is shorter (scalp hair: each
     strand kept to the same share of its arc length; a tail: each strand shortened by
-    the same amount, :func:`_grown_length`): hair the frame shows ending keeps its
+    about the same amount, :func:`_grown_length`): hair the frame shows ending keeps its
     own.  One decision for the blend's length rule (:func:`_blendable`) and the guides
     grown.
 
@@ -1531,10 +1538,13 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
             "image_size": [width, height], "residual_px": residual,
             "candidates": fitted.candidates, "curl": fitted.meta["curl"]})
     clip = fitted.meta["clip"]
-    if clip["dropped"] > 0.2 * opts.n_strands:
-        warnings.append(f"{clip['dropped']} of {opts.n_strands} scalp roots show where the "
+    # The strands slid to the photo's hairline were rooted over skin too.
+    bare = clip["dropped"] + clip.get("slid", 0)
+    if bare > 0.2 * opts.n_strands:
+        warnings.append(f"{bare} of {opts.n_strands} scalp roots show where the "
                         "photo has no hair (a receding hairline or a hair region that misses "
-                        "part of the hair): their strands grow from the rest of the scalp")
+                        "part of the hair): their strands start again at the photo's "
+                        "hairline or grow from the rest of the scalp")
     clock.finish()
     timings = dict(clock.timings)
     for name, seconds in fitted.meta["timings"].items():

@@ -147,7 +147,12 @@ def test_off_the_frame_a_tied_tail_is_grown_and_compared_at_its_family_median():
     import numpy as np
 
     from struct2hair.camera import AffineCamera
-    from struct2hair.fitted import _unseen_median, family_median_length
+    from struct2hair.fitted import (
+        _grown_length,
+        _unseen_median,
+        _unseen_parameter,
+        family_median_length,
+    )
 
     median = family_median_length("tied_back", "tail_length")
     assert abs(median - 0.29) < 1e-9
@@ -160,6 +165,12 @@ def test_off_the_frame_a_tied_tail_is_grown_and_compared_at_its_family_median():
     inside = _candidate(2, "tied_back", **tied, tail_length=0.36)
     shortened = _candidate(3, "tied_back", **tied, tail_length=0.40)
     bun = _candidate(4, "bun", **tied, bun=1.0, tail_length=0.3)
+    # A tail changes each strand by its difference, scalp hair in proportion.
+    assert abs(_grown_length(0.46, "tail_length", 0.38, 0.29) - 0.37) < 1e-9
+    assert abs(_grown_length(0.46, "length", 0.38, 0.29) - 0.46 * 0.29 / 0.38) < 1e-9
+    # A tie coiled to a bun never hangs, whatever its family.
+    assert _unseen_parameter({**tied, "bun": 1.0}) is None
+    assert _unseen_parameter(tied) == "tail_length" and _unseen_parameter({}) == "length"
     grown_at = {c.index: _unseen_median(c, library, near, (128, 128))
                 for c in (first, second, inside, shortened, bun)}
     assert grown_at == {0: median, 1: median, 2: None, 3: None, 4: None}

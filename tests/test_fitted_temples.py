@@ -164,18 +164,32 @@ def test_strands_rooted_on_a_receded_forehead_start_again_at_the_photos_hairline
     new_roots = moved.points[moved.offsets[:-1]].astype(np.float64)
     assert not _visible_bad(frame, new_roots).any()
     assert cKDTree(np.asarray(head.roots, np.float64)).query(new_roots)[0].max() < 1e-6
-    # Each moved strand is a translated piece of an original strand rooted on skin.
-    originals = [strands.points[a:b].astype(np.float64) for a, b in
-                 zip(strands.offsets[:-1][on_skin], strands.offsets[1:][on_skin],
-                     strict=True)]
-    for a, b in zip(moved.offsets[:-1], moved.offsets[1:], strict=True):
-        piece = moved.points[a:b].astype(np.float64)
-        shape, source = min(
-            (np.abs((o[-len(piece):] - o[-len(piece)]) - (piece - piece[0])).max(), i)
-            for i, o in enumerate(originals) if len(o) >= len(piece))
-        assert shape < 0.003  # the shape kept (the head push moves a few points by mm)
-        start = originals[source][-len(piece)]
-        assert np.linalg.norm(start - piece[0]) <= SLIDE_REACH_M + 1e-6
+    # The moved strands, in order, are the on-skin strands' pieces from their first
+    # point not over skin: matched one by one, by length (an off-by-one start would not
+    # match) and shape (the head push moves a few points by a millimetre or less).
+    pieces = [moved.points[a:b].astype(np.float64)
+              for a, b in zip(moved.offsets[:-1], moved.offsets[1:], strict=True)]
+    matched = 0
+    for a, b in zip(strands.offsets[:-1][on_skin], strands.offsets[1:][on_skin],
+                    strict=True):
+        if matched == len(pieces):
+            break
+        original = strands.points[a:b].astype(np.float64)
+        bad = _visible_bad(frame, original)
+        assert bad[0]
+        k = int(np.argmax(~bad)) if (~bad).any() else len(original)
+        piece = pieces[matched]
+        if len(piece) != len(original) - k:
+            continue
+        tail = original[k:]
+        if np.abs((tail - tail[0]) - (piece - piece[0])).max() < 0.003:
+            assert np.linalg.norm(tail[0] - piece[0]) <= SLIDE_REACH_M + 1e-6
+            matched += 1
+    assert matched == len(pieces) == count
+    # Moved out of the head (the root on the scalp itself).
+    body = np.ones(len(moved.points), bool)
+    body[moved.offsets[:-1]] = False
+    assert head.signed_distance(moved.points[body].astype(np.float64)).min() > 0.0009
     plain, plain_report = _clip(strands, frame)
     after, after_report = _clip(slid, frame)
     # The clip drops the strands rooted on skin; slid, most of them survive it, so the
@@ -184,4 +198,7 @@ def test_strands_rooted_on_a_receded_forehead_start_again_at_the_photos_hairline
     assert len(after) - len(plain) >= 0.7 * count
     covered = [(_shown(s, camera, head) & receded).sum() / receded.sum()
                for s in (plain, after)]
-    assert covered[1] >= covered[0]
+    assert covered[1] > covered[0]
+    # Wired into the fit: its report counts the strands slid.
+    result = _fit(crop, head, receded, temples=False)
+    assert result.meta["clip"]["slid"] > 0
