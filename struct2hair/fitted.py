@@ -56,6 +56,7 @@ from .errors import InputError
 from .masks import as_mask
 from .retrieval import CURL_WEIGHT, CURL_WHOLE_INCOHERENCE, ORIENTATION_WEIGHT, is_curled
 from .strands import Strands
+from .vectors import unitize
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
            "family_median_length",
@@ -612,10 +613,11 @@ def _slide_to_hairline(strands: Strands, frame: _ClipFrame) -> tuple[Strands, in
     the hair survives do not bring back (real celeb1k_28508: a band beside the temples,
     459 of the 651 strands over it rooted on the bare forehead).  Each such strand
     keeps its points from the first that the camera does not see over skin or
-    background (:func:`_visible_bad`), moved so that point lands on the nearest scalp
-    root that is not over skin either, when that root lies within
-    :data:`SLIDE_REACH_M` of it (the strand lies on the scalp there); the moved points
-    are pushed out of the head.  The rest are left to the clip, which drops them.
+    background (:func:`_visible_bad`), moved so that point lands on the head's surface
+    right under it, when that lies within :data:`SLIDE_REACH_M` of it (the strand lies
+    on the scalp there), within the same reach of a scalp root not over skin, and not
+    over skin itself; the moved points are pushed out of the head.  The rest are left
+    to the clip, which drops them.
 
     Returns
     -------
@@ -646,9 +648,15 @@ def _slide_to_hairline(strands: Strands, frame: _ClipFrame) -> tuple[Strands, in
     if not usable.any() or not len(roots):
         return strands, 0
     starts = np.where(usable, first, sub_begin)
-    dist, nearest = cKDTree(roots).query(sub.points[starts].astype(np.float64))
-    usable &= dist <= SLIDE_REACH_M
-    new_roots = roots[np.minimum(nearest, len(roots) - 1)]
+    # The new root is the head's surface right under that point (its own, so no two
+    # strands share a root: the head's roots near the hairline all grow strands
+    # already), on the scalp: within the reach of a scalp root not over skin.
+    at = sub.points[starts].astype(np.float64)
+    depth = frame.head.signed_distance(at)
+    new_roots = at - depth[:, None] * unitize(frame.head.sdf_gradient(at))
+    usable &= np.abs(depth) <= SLIDE_REACH_M
+    usable &= cKDTree(roots).query(new_roots)[0] <= SLIDE_REACH_M
+    usable &= ~_visible_bad(frame, new_roots)
     if not usable.any():
         return strands, 0
     # Every kept piece at once: its points' indices, each moved by its strand's shift.
