@@ -483,14 +483,6 @@ def run_constants(ctx: Context) -> str:
          "spacings of a guide), then checked on the tune set's bald_sides and receding "
          "cases (master seed 1; receding unchanged, bald_sides side IoU 0.51 -> 0.69)",
          "not varied on the reported sets"],
-        [f"fitted: `SLIDE_REACH_M` = {fitted.SLIDE_REACH_M} m (a strand rooted on the "
-         "photo's skin starts again at the nearest scalp root not over skin within that "
-         "reach of its first point not over skin, `_slide_to_hairline`)",
-         "set on principle (short hair lies within about a centimetre of the scalp); "
-         "checked on real celeb1k_28508 (median distance 5 mm, 90th percentile 11 mm) and "
-         "the tune set's short families (master seed 1)",
-         "**the fault was seen on a reported photo** (celeb1k_28508's temples); the value "
-         "was not varied on it"],
         ["fitted: loose long hair running off the frame regrown at its family's median "
          "`length`, a tied tail running off it at its family's median `tail_length` "
          "(`family_median_length`, the middle of the library's uniform range)",

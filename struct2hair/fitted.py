@@ -25,12 +25,9 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
 5. **clip** (:func:`clip_to_region`): every strand is cut where it first shows over the
    background (a visible point outside the hair region dilated by the matting band) or
    hangs, hidden behind the neck, lower than the chin and than the hair the photo shows
-   beside it (:func:`hanging_limit_rows`); a strand whose visible root shows over skin
-   (a receded hairline the winner does not have) first starts again where it no
-   longer shows over skin, on the nearest scalp root that does not either
-   (:func:`_slide_to_hairline`);
-   those that cannot are dropped, and as many new roots between the head's own, where
-   the hair survives, take their place (:func:`_refill`), so the result has the
+   beside it (:func:`hanging_limit_rows`); strands whose visible root is already outside
+   are dropped, and as many new roots between the head's own, where the hair survives,
+   take their place (:func:`_refill`), so the result has the
    strands asked for;
 6. **temples** (:func:`_fill_temples`): where the photo shows hair over the temples
    that the strands leave bare (the standard head's scalp ends at the brows' height
@@ -56,7 +53,6 @@ from .errors import InputError
 from .masks import as_mask
 from .retrieval import CURL_WEIGHT, CURL_WHOLE_INCOHERENCE, ORIENTATION_WEIGHT, is_curled
 from .strands import Strands
-from .vectors import unitize
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
            "family_median_length",
@@ -84,8 +80,7 @@ class FittedResult:
         The winners (:meth:`Candidate.to_dict` plus ``weight``), best first.
     meta : dict
         ``deform`` (silhouette IoU before / after), ``clip`` (strands cut, dropped,
-        ``slid`` to the photo's hairline, ``refilled`` from new scalp roots, rooted on
-        the ``temples``), ``timings``
+        ``refilled`` from new scalp roots, rooted on the ``temples``), ``timings``
         (seconds per step), ``n_ranked`` (hairstyles ranked), ``curl`` (the
         photo's orientation incoherence,
         :func:`~struct2hair.retrieval.photo_curliness`, None where nothing was
@@ -577,106 +572,6 @@ def _clip(strands: Strands, frame: _ClipFrame) -> tuple[Strands, dict]:
     return out, report
 
 
-#: A strand rooted on the photo's skin starts again at the scalp root nearest to its
-#: first point not over skin (over the photo's hair, or hidden) among the roots not over
-#: skin either, when that root lies at most this far (metres) from the point
-#: (:func:`_slide_to_hairline`): hair lying on the scalp, not a strand that crosses the
-#: face in the air.
-SLIDE_REACH_M = 0.012
-
-
-def _visible_bad(frame: _ClipFrame, points: np.ndarray) -> np.ndarray:
-    """Which ``points`` (metres, (N, 3)) the camera sees over the photo's background
-    or skin: inside the picture, hidden by neither the head nor the body, outside the
-    region dilated by the band (:class:`_ClipFrame`)."""
-    from .retrieval import project_points
-
-    h, w = frame.allowed.shape
-    uv, depth = project_points(frame.camera, points)
-    hidden = frame.occluder.hidden_by_head(uv, depth) | frame.occluder.hidden_by_body(uv,
-                                                                                    depth)
-    iu = np.round(uv[:, 0]).astype(np.int64)
-    iv = np.round(uv[:, 1]).astype(np.int64)
-    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
-    bad = np.zeros(len(points), bool)
-    bad[inside] = ~frame.allowed[iv[inside], iu[inside]]
-    return bad & ~hidden
-
-
-def _slide_to_hairline(strands: Strands, frame: _ClipFrame) -> tuple[Strands, int]:
-    """Strands rooted where the photo shows skin start again where they first lie over
-    the photo's hair, rooted on the scalp there.
-
-    A winner with a full hairline, fitted to a receding one (or to a horseshoe), roots
-    its front strands on the forehead's skin; the clip drops them, and the hair they
-    carry over the sides and the crown goes with them, which the roots refilled where
-    the hair survives do not bring back (real celeb1k_28508: a band beside the temples,
-    459 of the 651 strands over it rooted on the bare forehead).  Each such strand
-    keeps its points from the first that the camera does not see over skin or
-    background (:func:`_visible_bad`), moved so that point lands on the head's surface
-    right under it, when that lies within :data:`SLIDE_REACH_M` of it (the strand lies
-    on the scalp there), within the same reach of a scalp root not over skin, and not
-    over skin itself; the moved points are pushed out of the head.  The rest are left
-    to the clip, which drops them.
-
-    Returns
-    -------
-    strands : Strands
-    slid : int
-        Strands that start again at a new root.
-    """
-    begin = strands.offsets[:-1]
-    if not len(strands):
-        return strands, 0
-    on_skin = np.flatnonzero(_visible_bad(frame, strands.points[begin]))
-    if not len(on_skin):
-        return strands, 0
-    sub = strands.subset(on_skin)
-    bad = _visible_bad(frame, sub.points)
-    sub_begin, sub_end = sub.offsets[:-1], sub.offsets[1:]
-    # Each strand's first point not over skin: the first good index at or after its
-    # start, when it comes before its last point (a root alone is no strand).
-    good = np.flatnonzero(~bad)
-    first = good[np.minimum(np.searchsorted(good, sub_begin), max(len(good) - 1, 0))] \
-        if len(good) else np.full(len(sub), np.iinfo(np.int64).max)
-    usable = (first >= sub_begin) & (first < sub_end - 1)
-    # The new root is the nearest scalp root the photo does not show as skin (its hair
-    # or hidden): the root right under the strand's first point over the hair can
-    # still lie on the skin's side of the hairline.
-    roots = np.asarray(frame.head.roots, np.float64)
-    roots = roots[~_visible_bad(frame, roots)]
-    if not usable.any() or not len(roots):
-        return strands, 0
-    starts = np.where(usable, first, sub_begin)
-    # The new root is the head's surface right under that point (its own, so no two
-    # strands share a root: the head's roots near the hairline all grow strands
-    # already), on the scalp: within the reach of a scalp root not over skin.
-    at = sub.points[starts].astype(np.float64)
-    depth = frame.head.signed_distance(at)
-    new_roots = at - depth[:, None] * unitize(frame.head.sdf_gradient(at))
-    usable &= np.abs(depth) <= SLIDE_REACH_M
-    usable &= cKDTree(roots).query(new_roots)[0] <= SLIDE_REACH_M
-    usable &= ~_visible_bad(frame, new_roots)
-    if not usable.any():
-        return strands, 0
-    # Every kept piece at once: its points' indices, each moved by its strand's shift.
-    idx = np.flatnonzero(usable)
-    counts = sub_end[idx] - first[idx]
-    offsets = np.concatenate([[0], np.cumsum(counts)])
-    take = np.repeat(first[idx] - offsets[:-1], counts) + np.arange(offsets[-1])
-    shift = new_roots[idx] - sub.points[first[idx]].astype(np.float64)
-    points = sub.points[take].astype(np.float64) + np.repeat(shift, counts, axis=0)
-    body = np.ones(len(points), bool)
-    body[offsets[:-1]] = False
-    points[body] = frame.head.push_outside(points[body], margin=0.001)
-    points[offsets[:-1]] = new_roots[idx]
-    keep = np.ones(len(strands), bool)
-    keep[on_skin[idx]] = False
-    kept = strands.subset(np.flatnonzero(keep))
-    slid = Strands(points.astype(strands.points.dtype), offsets)
-    return Strands.concat([kept, slid]), len(idx)
-
-
 def _cut_at_first(strands: Strands, points: np.ndarray, bad: np.ndarray
                   ) -> tuple[Strands, np.ndarray, np.ndarray]:
     """Each strand of ``strands`` (with ``points`` for its points) up to its first
@@ -962,9 +857,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
 
     t0 = time.perf_counter()
     frame = _clip_frame(camera, region, head, band_px, None, unseen, body)
-    strands, slid = _slide_to_hairline(strands, frame)
     strands, clip_report = _clip(strands, frame)
-    clip_report["slid"] = slid
     strands, clip_report["refilled"] = _refill(strands, n_strands, grow, frame, head, seed)
     clip_report["temples"] = 0
     if temples and len(strands):
@@ -1546,13 +1439,10 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
             "image_size": [width, height], "residual_px": residual,
             "candidates": fitted.candidates, "curl": fitted.meta["curl"]})
     clip = fitted.meta["clip"]
-    # The strands slid to the photo's hairline were rooted over skin too.
-    bare = clip["dropped"] + clip.get("slid", 0)
-    if bare > 0.2 * opts.n_strands:
-        warnings.append(f"{bare} of {opts.n_strands} scalp roots show where the "
+    if clip["dropped"] > 0.2 * opts.n_strands:
+        warnings.append(f"{clip['dropped']} of {opts.n_strands} scalp roots show where the "
                         "photo has no hair (a receding hairline or a hair region that misses "
-                        "part of the hair): their strands start again at the photo's "
-                        "hairline or grow from the rest of the scalp")
+                        "part of the hair): their strands grow from the rest of the scalp")
     clock.finish()
     timings = dict(clock.timings)
     for name, seconds in fitted.meta["timings"].items():
