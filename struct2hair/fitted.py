@@ -27,8 +27,7 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    hangs, hidden behind the neck, lower than the chin and than the hair the photo shows
    beside it (:func:`hanging_limit_rows`); strands whose visible root is already outside
    are dropped, and as many new roots between the head's own, where the hair survives,
-   take their place (:func:`_refill`), so the result has the
-   strands asked for;
+   take their place (:func:`_refill`), so the result has the strands asked for;
 6. **temples** (:func:`_fill_temples`): where the photo shows hair over the temples
    that the strands leave bare (the standard head's scalp ends at the brows' height
    beside the eyes), strands are rooted on the temples' skin the camera sees, grown and

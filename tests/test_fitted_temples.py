@@ -117,4 +117,3 @@ def test_hair_over_the_temples_grows_there_and_only_where_the_photo_shows_it(
     own = _fit(crop, head, region, temples=True)
     assert own.meta["clip"]["temples"] <= 0.02 * len(own.strands)
     assert without.meta["clip"]["temples"] == 0
-
