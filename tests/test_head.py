@@ -182,6 +182,51 @@ def test_signed_distance_sign_and_accuracy(head, rng):
     assert np.percentile(np.abs(np.linalg.norm(grad, axis=1) - 1.0), 98) < 0.15
 
 
+def test_sdf_query_matches_scipys_trilinear_interpolation_bit_for_bit(head, rng):
+    """The compiled trilinear kernel against ``scipy.ndimage.map_coordinates(order=1)``
+    on the grid's channels: inside the grid, on its first and last nodes, beyond it
+    (clamped, plus the distance to it), and with a non-finite coordinate (scipy's own
+    handling, the rest of the call unchanged)."""
+    from scipy import ndimage
+
+    grid = head.sdf_grid
+    shape = np.array(grid.shape)
+    g = rng.uniform(-0.1, 1.1, (5000, 3)) * (shape - 1)
+    g[:3] = [0.0, 0.0, 0.0]
+    g[3:6] = shape - 1.0  # the last node: the cell below it, weight 1 on the node
+    g[6] = [shape[0] - 1.0, 0.5, shape[2] - 1.0]
+    points = grid.origin + g * grid.cell
+    dist, grad = grid.query(points)
+    g = (points - grid.origin) / grid.cell  # as the query computes it (a node ± 1e-14)
+    clamped = np.clip(g, 0.0, shape - 1.0)
+
+    def scipy_channel(c, at):
+        return ndimage.map_coordinates(np.ascontiguousarray(grid.table[..., c]), at.T,
+                                       order=1, prefilter=False).astype(np.float64)
+
+    inside = np.all(g == clamped, axis=1)
+    assert inside.sum() > 2000 and (~inside).sum() > 1000
+    np.testing.assert_array_equal(dist[inside], scipy_channel(0, clamped[inside]))
+    np.testing.assert_array_equal(grad[inside], np.column_stack(
+        [scipy_channel(c, clamped[inside]) for c in (1, 2, 3)]))
+    # Beyond the grid: the clamped value plus the distance to the grid, pointing away.
+    gap = np.linalg.norm((g - clamped)[~inside] * grid.cell, axis=1)
+    np.testing.assert_allclose(dist[~inside], scipy_channel(0, clamped[~inside]) + gap,
+                               rtol=0, atol=1e-12)
+    clear = gap > 1e-9  # beyond the grid by more than rounding
+    assert clear.sum() > 1000
+    np.testing.assert_allclose(np.linalg.norm(grad[~inside][clear], axis=1), 1.0, atol=1e-9)
+    # The distance alone is the same as with the gradient.
+    np.testing.assert_array_equal(grid.query(points, gradient=False)[0], dist)
+    # A non-finite row goes through scipy; the finite rows keep their values.
+    broken = points[:50].copy()
+    broken[7, 1] = np.nan
+    d2, g2 = grid.query(broken)
+    keep = np.arange(50) != 7
+    np.testing.assert_array_equal(d2[keep], dist[:50][keep])
+    np.testing.assert_array_equal(g2[keep], grad[:50][keep])
+
+
 def test_push_outside_moves_inside_points_out(head, rng):
     pts = head.roots[:300].astype(np.float64) - 0.01 * head.root_normals[:300]
     assert np.all(head.signed_distance(pts) < 0)
