@@ -575,8 +575,11 @@ class Pipeline:
             return result if frame is None else frame.map_back(result, *full)
         hair = _region_mask(region, (height, width))
         try:
-            _require_visible_hair(hair, region, landmarks if landmarks is not None
-                                  else head_uv)
+            # The face's size as the camera places the head (its landmarks through the
+            # camera, fitted or given): the detected jaw contour, which the camera fit
+            # leaves out as unreliable, made a thin horseshoe "too little hair" with the
+            # landmark camera and a horseshoe with the true one.
+            _require_visible_hair(hair, region, head_uv)
         except NoHairError:
             if not retrieve_short:
                 raise
@@ -992,14 +995,17 @@ def _poor_matches(hsd: HSD, camera: AffineCamera) -> int:
     return sum(1 for p in hsd.provenance if float(p.get("distance", 0.0)) > limit)
 
 
-#: Below this share of the face's area (the hull of its 68 landmarks) the hair region is
+#: Below this share of the face's area (the hull of the head's 68 landmarks through the
+#: camera, fitted or given, not of the detected ones) the hair region is
 #: too small to reconstruct from: tracing finds no strand, retrieval has no silhouette. A
 #: short haircut seen from the front covers well over a third of the face's area.
 MIN_HAIR_FACE_RATIO = 0.03
 
 
 def _require_visible_hair(hair: np.ndarray, region, landmarks) -> None:
-    """Raise ``no_hair`` with the reason when the photo shows (almost) no hair to fit."""
+    """Raise ``no_hair`` with the reason when the photo shows (almost) no hair to fit:
+    less than :data:`MIN_HAIR_FACE_RATIO` of the face's area, the hull of ``landmarks``
+    (the pipeline passes the head's 68 landmarks through the camera)."""
     import cv2
 
     count = int(hair.sum())

@@ -477,6 +477,47 @@ def test_hair_hidden_under_headwear_is_no_hair_with_the_reason():
     _require_visible_hair(hair, region, landmarks)
 
 
+def test_thin_hair_is_measured_against_the_face_the_camera_places(tmp_path):
+    """The too-little-hair threshold compares the region with the head's landmarks
+    through the camera, not with the detected ones: a bald_sides horseshoe thinned to a
+    size between the two hulls' 3 % (the detected jaw contour, which the camera fit
+    leaves out, lies wider) is retrieved from the library with the landmark camera, as
+    it is with the true one, instead of falling to the bald pre-step's few strands."""
+    import cv2
+
+    from struct2hair.camera import camera_from_landmarks
+    from struct2hair.eval_set import load_eval_case, make_eval_set
+    from struct2hair.head import standard_head
+    from struct2hair.landmarks import find_face
+    from struct2hair.pipeline import MIN_HAIR_FACE_RATIO
+
+    head = standard_head()
+    index = make_eval_set(tmp_path, count=1, seed=3, size=512, n_strands=2000, head=head,
+                          families=("bald_sides",), progress=False)
+    case = load_eval_case(tmp_path / index[0]["case"])
+
+    def hull(points):
+        return cv2.contourArea(cv2.convexHull(np.asarray(points, np.float32)[:, None]))
+
+    detected = find_face(case.portrait).landmarks
+    camera, _ = camera_from_landmarks(detected, head)
+    placed, seen = hull(camera.project(head.landmarks)), hull(detected)
+    if seen <= placed * 1.02:
+        pytest.skip(f"the detected landmarks' hull ({seen:.0f} px²) is not wider than the "
+                    f"placed head's ({placed:.0f} px²) on this render")
+    # Keep the horseshoe's deepest pixels, as many as lie between the two thresholds.
+    hair = case.trimap >= 128
+    keep = int(round(MIN_HAIR_FACE_RATIO * np.sqrt(placed * seen)))
+    assert hair.sum() > keep
+    depth = cv2.distanceTransform(hair.astype(np.uint8), cv2.DIST_L2, 3)
+    thin = np.zeros_like(hair)
+    thin.flat[np.argsort(-depth, axis=None, kind="stable")[:keep]] = True
+    result = Pipeline(head=head, options={"method": "fitted", "n_strands": 2000}).run(
+        case.portrait, trimap=thin.astype(np.uint8) * 255)  # no band: exactly these pixels
+    assert any("retrieved from the library" in w for w in result.warnings), result.warnings
+    assert len(result.strands) == 2000
+
+
 @pytest.fixture(scope="module")
 def short_retrieval(diffusion_head):
     from struct2hair.retrieval import build_retrieval_library
