@@ -1415,8 +1415,9 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
 
         # The body below the chin hides long hair hanging behind the shoulders; a
         # letterbox bar shows nothing at all, like a hat.
-        unseen = padding_bars(image)
-        body = photo_body(image, hair, camera, pipeline.head)
+        bars = padding_bars(image)
+        body = photo_body(image, hair, camera, pipeline.head, bars=bars)
+        unseen = bars.copy()
         if region is not None and region.headwear is not None:
             unseen |= region.headwear
         unseen = unseen if unseen.any() else None

@@ -524,7 +524,7 @@ _BODY_CLOSE_SHARE = 0.015
 _FLAT_BACKGROUND_LEVELS = 6
 
 
-def photo_body(image, region, camera, head) -> np.ndarray:
+def photo_body(image, region, camera, head, *, bars=None) -> np.ndarray:
     """The body a real portrait shows below the chin, as the fitted method reads it.
 
     :func:`body_mask` of the photo's person mask
@@ -539,6 +539,9 @@ def photo_body(image, region, camera, head) -> np.ndarray:
     camera : AffineCamera
         The portrait's camera (image size that of ``image``).
     head : Head
+    bars : ndarray (H, W) of bool, optional
+        ``padding_bars(image)`` when the caller has it already (the fitted method
+        passes the bars it also treats as unseen); computed here by default.
 
     Returns
     -------
@@ -546,8 +549,13 @@ def photo_body(image, region, camera, head) -> np.ndarray:
     """
     from .hair_region import person_mask
     from .image_io import padding_bars
-    body = body_mask(person_mask(image), region, camera, head, unseen=padding_bars(image),
-                     image=image)
+
+    if bars is None:
+        bars = padding_bars(image)
+    elif np.shape(bars) != np.shape(image)[:2]:
+        raise InputError(f"bars of shape {np.shape(bars)} do not fit the image "
+                         f"{np.shape(image)[:2]}")
+    body = body_mask(person_mask(image), region, camera, head, unseen=bars, image=image)
     return body if _shows_shoulders(body, camera, head) else np.zeros_like(body)
 
 

@@ -582,3 +582,25 @@ def test_silhouettes_of_many_hairstyles_at_once_are_each_ones_own(library, diffu
                 assert np.array_equal(theta, alone_theta, equal_nan=True)
     with pytest.raises(InputError, match="finite"):
         hair_silhouette(np.full((2, 3, 3), np.nan), camera, (32, 32))
+
+
+def test_photo_body_takes_the_bars_the_caller_has_already(diffusion_head):
+    """``photo_body(..., bars=padding_bars(image))`` is the body it finds itself (the
+    fitted method passes the bars it also treats as unseen, read once); bars of another
+    size are an input error."""
+    from skimage import data
+
+    from struct2hair.retrieval import photo_body
+
+    image = np.ascontiguousarray(data.astronaut()[::2, ::2])  # 256², her shoulders below
+    image[:24] = 0  # a letterbox bar
+    bars = padding_bars(image)
+    assert bars[:24].all() and bars.mean() < 0.15  # the bar, a few dark pixels under it
+    camera = eval_camera(SIDE)
+    region = np.zeros((SIDE, SIDE), bool)
+    region[40:120, 80:180] = True
+    own = photo_body(image, region, camera, diffusion_head)
+    np.testing.assert_array_equal(photo_body(image, region, camera, diffusion_head,
+                                             bars=bars), own)
+    with pytest.raises(InputError, match="bars of shape"):
+        photo_body(image, region, camera, diffusion_head, bars=bars[:-1])
