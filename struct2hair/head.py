@@ -121,16 +121,21 @@ class _SDFGrid:
         coordinates ``g`` (N, 3), as float64 (N, channels).
 
         The compiled kernel (:func:`_trilinear`) gives scipy's
-        ``map_coordinates(order=1)`` result bit for bit (both sum the eight corners in
-        float64 and round to the table's float32) in a fifth of its time for the
-        distance and the gradient together; rows with a non-finite coordinate, and a
-        grid too thin for a cell, keep scipy's own handling.
+        ``map_coordinates(order=1)`` result in a fifth of its time for the distance and
+        the gradient together: both sum the eight corners in float64 and round to the
+        table's float32, in another order, so the float64 sums differ by an ulp about
+        half the time and the rounded values about once in 10^8-10^9 (none in the
+        tests' and the pipeline comparisons' millions).  Rows with a non-finite
+        coordinate, a grid too thin for a cell, and a table that is not float32 with
+        the four channels keep scipy's own handling.
         """
-        out = np.empty((len(g), channels), np.float32)
+        table = self.table
+        fast = (min(self.shape) >= 2 and table.dtype == np.float32 and table.ndim == 4
+                and table.shape[3] >= channels)
+        out = np.empty((len(g), channels), table.dtype if not fast else np.float32)
         finite = np.isfinite(g).all(axis=1)
-        fast = min(self.shape) >= 2
         rows = finite if fast else np.zeros(len(g), bool)
-        if rows.all():
+        if fast and rows.all():
             _trilinear(self._table(), np.ascontiguousarray(g), channels, out)
         else:
             if rows.any():

@@ -593,14 +593,23 @@ def test_photo_body_takes_the_bars_the_caller_has_already(diffusion_head):
     from struct2hair.retrieval import photo_body
 
     image = np.ascontiguousarray(data.astronaut()[::2, ::2])  # 256², her shoulders below
-    image[:24] = 0  # a letterbox bar
+    image[-24:] = (0, 255, 0)  # a letterbox bar over her shoulders, unlike the photo
     bars = padding_bars(image)
-    assert bars[:24].all() and bars.mean() < 0.15  # the bar, a few dark pixels under it
+    assert bars[-24:].all() and bars.mean() < 0.15  # the bar, a few dark pixels over it
     camera = eval_camera(SIDE)
     region = np.zeros((SIDE, SIDE), bool)
     region[40:120, 80:180] = True
     own = photo_body(image, region, camera, diffusion_head)
-    np.testing.assert_array_equal(photo_body(image, region, camera, diffusion_head,
-                                             bars=bars), own)
+    given = photo_body(image, region, camera, diffusion_head, bars=bars)
+    np.testing.assert_array_equal(given, own)
+    assert given.any() and not (given & bars).any()  # the bar shows no body
+    # The bars given are the ones used: a patch of the body passed as a bar is left out.
+    ys, xs = np.nonzero(own)
+    patch = np.zeros_like(bars)
+    cy, cx = int(np.median(ys)), int(np.median(xs))
+    patch[cy - 8:cy + 8, cx - 8:cx + 8] = True
+    assert (own & patch).sum() > 200
+    patched = photo_body(image, region, camera, diffusion_head, bars=patch)
+    assert patched.any() and not (patched & patch).any()
     with pytest.raises(InputError, match="bars of shape"):
         photo_body(image, region, camera, diffusion_head, bars=bars[:-1])

@@ -225,6 +225,20 @@ def test_sdf_query_matches_scipys_trilinear_interpolation_bit_for_bit(head, rng)
     keep = np.arange(50) != 7
     np.testing.assert_array_equal(d2[keep], dist[:50][keep])
     np.testing.assert_array_equal(g2[keep], grad[:50][keep])
+    # A grid one node thin, and a float64 table, are scipy's alone (the kernel needs
+    # a cell and reads float32).
+    from struct2hair.head import _SDFGrid
+
+    for table in (grid.table[:1], grid.table.astype(np.float64)):
+        small = _SDFGrid(origin=grid.origin, cell=grid.cell, table=table)
+        n = np.array(small.shape)
+        at = rng.uniform(0, 1, (200, 3)) * (n - 1)
+        got = small.query(small.origin + at * small.cell)[0]
+        want = ndimage.map_coordinates(np.ascontiguousarray(table[..., 0]),
+                                       ((small.origin + at * small.cell - small.origin)
+                                        / small.cell).T, order=1, prefilter=False)
+        np.testing.assert_array_equal(got, want.astype(np.float64))
+        assert got.dtype == np.float64
 
 
 def test_push_outside_moves_inside_points_out(head, rng):

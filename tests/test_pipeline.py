@@ -482,7 +482,8 @@ def test_thin_hair_is_measured_against_the_face_the_camera_places(tmp_path):
     through the camera, not with the detected ones: a bald_sides horseshoe thinned to a
     size between the two hulls' 3 % (the detected jaw contour, which the camera fit
     leaves out, lies wider) is retrieved from the library with the landmark camera, as
-    it is with the true one, instead of falling to the bald pre-step's few strands."""
+    it is with the true one, instead of falling to the bald pre-step's few strands
+    (with the detected hull: 27 strands and no retrieval)."""
     import cv2
 
     from struct2hair.camera import camera_from_landmarks
@@ -502,9 +503,9 @@ def test_thin_hair_is_measured_against_the_face_the_camera_places(tmp_path):
     detected = find_face(case.portrait).landmarks
     camera, _ = camera_from_landmarks(detected, head)
     placed, seen = hull(camera.project(head.landmarks)), hull(detected)
-    if seen <= placed * 1.02:
-        pytest.skip(f"the detected landmarks' hull ({seen:.0f} px²) is not wider than the "
-                    f"placed head's ({placed:.0f} px²) on this render")
+    # The render is deterministic: the detected jaw lies wider (1.12 times the area
+    # when written), so some sizes fall between the two thresholds.
+    assert seen > placed * 1.04, (seen, placed)
     # Keep the horseshoe's deepest pixels, as many as lie between the two thresholds.
     hair = case.trimap >= 128
     keep = int(round(MIN_HAIR_FACE_RATIO * np.sqrt(placed * seen)))
