@@ -132,7 +132,7 @@ class _SDFGrid:
         table = self.table
         fast = (min(self.shape) >= 2 and table.dtype == np.float32 and table.ndim == 4
                 and table.shape[3] >= channels)
-        out = np.empty((len(g), channels), table.dtype if not fast else np.float32)
+        out = np.empty((len(g), channels), table.dtype)
         finite = np.isfinite(g).all(axis=1)
         rows = finite if fast else np.zeros(len(g), bool)
         if fast and rows.all():
@@ -152,7 +152,7 @@ class _SDFGrid:
     def _table(self) -> np.ndarray:
         cache = self.__dict__.setdefault("_contiguous", {})
         if "table" not in cache:
-            cache["table"] = np.ascontiguousarray(self.table, dtype=np.float32)
+            cache["table"] = np.ascontiguousarray(self.table)  # float32 (``fast``)
         return cache["table"]
 
 
