@@ -161,7 +161,9 @@ def _unknown_rows_affinity(features, unknown: np.ndarray,
     for feats, k in zip(features, _KNN_NEIGHBOURS, strict=True):
         # scipy's tree rather than pymatting's numba one: same neighbours, no JIT start-up.
         tree = cKDTree(feats, balanced_tree=False, compact_nodes=False)
-        _, neighbours = tree.query(feats[query], k=min(k, n))
+        # Every core: the neighbours are the same for any thread count (each query is
+        # answered alone), and these queries were a third of the region's time on one.
+        _, neighbours = tree.query(feats[query], k=min(k, n), workers=-1)
         neighbours = neighbours.reshape(query.size, -1)
         rows.append(np.repeat(query, neighbours.shape[1]))
         cols.append(neighbours.ravel().astype(np.int64))

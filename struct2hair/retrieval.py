@@ -42,6 +42,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from .errors import InputError, NoHairError, Struct2HairError
@@ -890,38 +891,24 @@ def _silhouette_batch(parts, camera, h, w, scale, occluder, kernel, with_orienta
     masks = np.zeros((len(parts), h, w), bool)
     backs = np.zeros((len(parts), h, w), bool) if by_body is not None else None
     thetas = np.full((len(parts), h, w), np.nan) if with_orientation else None
+    uv32 = uv.astype(np.float32)
+    if with_orientation:
+        # Per segment, as the samples along it take it (doubled: an undirected angle).
+        d = uv[b] - uv[a]
+        ang = 2.0 * np.arctan2(d[:, 1], d[:, 0])
+        cos2, sin2 = np.cos(ang), np.sin(ang)
+    else:
+        cos2 = sin2 = np.zeros(0)
+    near_body = by_body if by_body is not None else np.zeros(0, bool)
     for sub in np.unique(n_sub):
         group = np.flatnonzero(n_sub == sub)
-        pick = np.concatenate([np.arange(seg_first[g], seg_first[g] + n_seg[g])
-                               for g in group])
-        owner = np.repeat(np.arange(len(group)), n_seg[group])
-        ga, gb = a[pick], b[pick]
         t = ((np.arange(sub) + 0.5) / sub).astype(np.float32)
-        ua, ub = uv[ga].astype(np.float32), uv[gb].astype(np.float32)
-        su = (ua[:, None, :] * (1 - t)[None, :, None] + ub[:, None, :] * t[None, :, None])
-        # A sample is hidden when the strand point it is nearer to is.
-        sh = np.where(t[None, :] < 0.5, hidden[ga, None], hidden[gb, None])
-        su = su.reshape(-1, 2)
-        inside = (su[:, 0] >= 0) & (su[:, 0] <= w - 1) & (su[:, 1] >= 0) & (su[:, 1] <= h - 1)
-        keep = ~sh.reshape(-1) & inside
-        sample_owner = np.repeat(owner, sub)
-        flat = (sample_owner[keep] * (h * w) + np.round(su[keep, 1]).astype(np.int64) * w
-                + np.round(su[keep, 0]).astype(np.int64))
-        block = np.zeros(len(group) * h * w, bool)
-        block[flat] = True
-        masks[group] = block.reshape(len(group), h, w)
-        if backs is not None:
-            sb = np.where(t[None, :] < 0.5, by_body[ga, None], by_body[gb, None]).reshape(-1)
-            sb &= inside
-            block = np.zeros(len(group) * h * w, bool)
-            block[sample_owner[sb] * (h * w) + np.round(su[sb, 1]).astype(np.int64) * w
-                  + np.round(su[sb, 0]).astype(np.int64)] = True
-            backs[group] = block.reshape(len(group), h, w)
-        if thetas is not None:
-            d = uv[gb] - uv[ga]
-            ang = np.repeat(2.0 * np.arctan2(d[:, 1], d[:, 0]), sub)[keep]
-            c = np.bincount(flat, np.cos(ang), minlength=len(group) * h * w)
-            s = np.bincount(flat, np.sin(ang), minlength=len(group) * h * w)
+        c = np.zeros(len(group) * h * w if with_orientation else 0)
+        s = np.zeros_like(c)
+        _raster_segment_samples(uv32, a, seg_first, n_seg, group, t, (1 - t), hidden,
+                                near_body, cos2, sin2, masks,
+                                backs if backs is not None else masks[:0], c, s)
+        if with_orientation:
             th = np.full(len(group) * h * w, np.nan)
             hit = (c * c + s * s) > 1e-12
             th[hit] = (0.5 * np.arctan2(s[hit], c[hit])) % np.pi
@@ -937,6 +924,44 @@ def _silhouette_batch(parts, camera, h, w, scale, occluder, kernel, with_orienta
                                         kernel) > 0
         out.append((closed, None if thetas is None else thetas[k], back))
     return out
+
+
+@numba.njit(cache=True)
+def _raster_segment_samples(uv, a, seg_first, n_seg, group, t, one_minus_t, hidden,
+                            near_body, cos2, sin2, masks, backs, c, s):  # pragma: no cover
+    """Mark the raster pixels of ``len(t)`` samples along every segment ``(a, a + 1)``
+    of the hairstyles ``group`` (:func:`_silhouette_batch`'s sampling).
+
+    A sample at ``uv[a] (1 - t) + uv[a + 1] t`` (float32, as the arrays' own
+    arithmetic) is hidden when the segment end it is nearer to is; inside the raster, a
+    visible sample sets ``masks[g]`` at its rounded pixel (half to even) and adds the
+    segment's ``cos2``/``sin2`` to ``c``/``s`` at that pixel of the group's raster (when
+    they are given: summed in the samples' order, as ``np.bincount``), and a sample
+    whose nearer end ``near_body`` marks sets ``backs[g]`` (when given).
+    """
+    h, w = masks.shape[1], masks.shape[2]
+    with_theta, with_back = c.shape[0] > 0, backs.shape[0] > 0
+    for gi in range(group.shape[0]):
+        g = group[gi]
+        base = gi * h * w
+        for si in range(seg_first[g], seg_first[g] + n_seg[g]):
+            ia = a[si]
+            ib = ia + 1
+            for j in range(t.shape[0]):
+                u = uv[ia, 0] * one_minus_t[j] + uv[ib, 0] * t[j]
+                v = uv[ia, 1] * one_minus_t[j] + uv[ib, 1] * t[j]
+                if not (u >= 0 and u <= w - 1 and v >= 0 and v <= h - 1):
+                    continue
+                near = ia if t[j] < 0.5 else ib
+                iu = int(np.rint(u))
+                iv = int(np.rint(v))
+                if not hidden[near]:
+                    masks[g, iv, iu] = True
+                    if with_theta:
+                        c[base + iv * w + iu] += cos2[si]
+                        s[base + iv * w + iu] += sin2[si]
+                if with_back and near_body[near]:
+                    backs[g, iv, iu] = True
 
 
 # ====================================================================== length class

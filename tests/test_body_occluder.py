@@ -584,6 +584,73 @@ def test_silhouettes_of_many_hairstyles_at_once_are_each_ones_own(library, diffu
         hair_silhouette(np.full((2, 3, 3), np.nan), camera, (32, 32))
 
 
+def _sampled_pixels(uv, starts, sub, hidden, near_body, h, w):
+    """The sampling rule of ``retrieval._raster_segment_samples`` written out one sample
+    at a time: ``sub`` float32 samples per segment, each hidden (or behind the body)
+    as the segment end it is nearer to, rounded half to even to its pixel."""
+    mask, behind = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    c, s = np.zeros((h, w)), np.zeros((h, w))
+    uv32 = uv.astype(np.float32)
+    for a in starts:
+        d = uv[a + 1] - uv[a]
+        ang = 2.0 * np.arctan2(d[1], d[0])
+        for j in range(sub):
+            t = np.float32((j + 0.5) / sub)
+            p = uv32[a] * (np.float32(1) - t) + uv32[a + 1] * t
+            if not (0 <= p[0] <= w - 1 and 0 <= p[1] <= h - 1):
+                continue
+            near = a if t < 0.5 else a + 1
+            iu, iv = int(np.rint(p[0])), int(np.rint(p[1]))
+            if not hidden[near]:
+                mask[iv, iu] = True
+                c[iv, iu] += np.cos(ang)
+                s[iv, iu] += np.sin(ang)
+            behind[iv, iu] |= near_body[near]
+    theta = np.full((h, w), np.nan)
+    hit = c * c + s * s > 1e-12
+    theta[hit] = (0.5 * np.arctan2(s[hit], c[hit])) % np.pi
+    return mask, theta, behind
+
+
+def test_the_compiled_sampling_marks_what_each_sample_marks():
+    """``_raster_segment_samples`` (the ranking's compiled sampling) marks exactly the
+    pixels, flow and hair behind the body that the rule written out sample by sample
+    gives: hidden samples leave no mark, samples off the raster none at all, the flow
+    of a pixel is the mean doubled angle of the visible samples on it."""
+    from struct2hair.retrieval import _raster_segment_samples
+
+    rng = np.random.default_rng(7)
+    h, w, n = 40, 50, 60
+    # Two hairstyles of 3 strands of 10 points, wandering across (and off) the raster.
+    uv = np.cumsum(rng.normal(0.0, 2.5, (n, 2)), axis=0) + [25.0, 20.0]
+    # One strand along a row on half pixels, its midpoints too: rounding half to even.
+    uv[:10] = np.column_stack([3.5 + 2.0 * np.arange(10), np.full(10, 12.5)])
+    hidden, near_body = rng.random(n) < 0.3, rng.random(n) < 0.3
+    hidden[:10] = False
+    starts = np.array([i for i in range(n - 1) if (i + 1) % 10])
+    seg_first, n_seg = np.array([0, 9 * 3]), np.array([9 * 3, 9 * 3])
+    for sub in (1, 3, 8):
+        t = ((np.arange(sub) + 0.5) / sub).astype(np.float32)
+        masks, backs = np.zeros((2, h, w), bool), np.zeros((2, h, w), bool)
+        c, s = np.zeros(2 * h * w), np.zeros(2 * h * w)
+        d = uv[starts + 1] - uv[starts]
+        ang = 2.0 * np.arctan2(d[:, 1], d[:, 0])
+        _raster_segment_samples(uv.astype(np.float32), starts, seg_first, n_seg,
+                                np.array([0, 1]), t, 1 - t, hidden, near_body, np.cos(ang),
+                                np.sin(ang), masks, backs, c, s)
+        for g in range(2):
+            mine = starts[seg_first[g]:seg_first[g] + n_seg[g]]
+            mask, theta, behind = _sampled_pixels(uv, mine, sub, hidden, near_body, h, w)
+            assert np.array_equal(masks[g], mask) and mask.any()
+            assert np.array_equal(backs[g], behind) and behind.any()
+            cg, sg = c[g * h * w:(g + 1) * h * w], s[g * h * w:(g + 1) * h * w]
+            got = np.full(h * w, np.nan)
+            hit = cg * cg + sg * sg > 1e-12
+            got[hit] = (0.5 * np.arctan2(sg[hit], cg[hit])) % np.pi
+            assert np.allclose(got.reshape(h, w), theta, equal_nan=True, atol=1e-12)
+        assert (uv < 0).any() or (uv[:, 0] > w - 1).any()  # some samples fell off
+
+
 def test_photo_body_takes_the_bars_the_caller_has_already(diffusion_head):
     """``photo_body(..., bars=padding_bars(image))`` is the body it finds itself (the
     fitted method passes the bars it also treats as unseen, read once); bars of another
