@@ -45,6 +45,7 @@ from scipy.spatial import cKDTree
 from .errors import InputError
 from .progress import Progress
 from .strands import Strands
+from .threads import worker_threads
 
 __all__ = [
     "DiffusionOptions",
@@ -560,9 +561,10 @@ def _strand_directions(points, out):
 
 
 def _workers(neighbours: int) -> int:
-    """Threads for a KD-tree query returning ``neighbours`` neighbours in all: all
-    cores for big queries, one for small ones (threads cost more than they save)."""
-    return -1 if neighbours >= 200_000 else 1
+    """Threads for a KD-tree query returning ``neighbours`` neighbours in all: the
+    worker's cores (:func:`~struct2hair.threads.worker_threads`) for big queries, one
+    for small ones (threads cost more than they save)."""
+    return worker_threads() if neighbours >= 200_000 else 1
 
 
 def _spatial_rank(points: np.ndarray, bits: int = 10) -> np.ndarray:

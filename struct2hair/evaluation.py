@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 from .errors import InputError
 from .masks import as_mask
 from .strands import Strands
+from .threads import worker_threads
 
 __all__ = [
     "F1_THRESHOLDS",
@@ -177,8 +178,8 @@ def chamfer_mm(gt: Strands, pred: Strands, *, max_points: int | None = 200_000,
         return {"gt_to_pred": None, "pred_to_gt": None, "mean": None}
     g, _ = _points_and_tangents(gt, max_points, seed)
     p, _ = _points_and_tangents(pred, max_points, seed + 1)
-    d_gp = cKDTree(p).query(g, workers=-1)[0].mean() * 1000.0
-    d_pg = cKDTree(g).query(p, workers=-1)[0].mean() * 1000.0
+    d_gp = cKDTree(p).query(g, workers=worker_threads())[0].mean() * 1000.0
+    d_pg = cKDTree(g).query(p, workers=worker_threads())[0].mean() * 1000.0
     return {"gt_to_pred": float(d_gp), "pred_to_gt": float(d_pg), "mean": float((d_gp + d_pg) / 2)}
 
 
@@ -205,7 +206,7 @@ def _neighbours(src_p, src_t, dst_tree, dst_t, dist, k):
     bounded at that distance would return.
     """
     k = min(k, dst_tree.n)
-    d, idx = dst_tree.query(src_p, k=k, distance_upper_bound=dist, workers=-1)
+    d, idx = dst_tree.query(src_p, k=k, distance_upper_bound=dist, workers=worker_threads())
     if k == 1:
         d, idx = d[:, None], idx[:, None]
     idx = np.where(np.isfinite(d), idx, 0)
@@ -280,7 +281,7 @@ def strand_length_error_mm(gt: Strands, pred: Strands) -> dict:
     if len(gt) == 0 or len(pred) == 0:
         return {"mean_abs": None, "median_abs": None, "mean_relative": None,
                 "root_distance_mm": None}
-    d, idx = cKDTree(gt.roots).query(pred.roots, workers=-1)
+    d, idx = cKDTree(gt.roots).query(pred.roots, workers=worker_threads())
     lg = gt.lengths()[idx]
     lp = pred.lengths()
     err = np.abs(lp - lg)

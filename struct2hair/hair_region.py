@@ -27,6 +27,7 @@ from .errors import ImageError, InputError, NoFaceError, NoHairError
 from .formats.color import srgb_to_linear
 from .image_io import TRIMAP_BACKGROUND, TRIMAP_HAIR, TRIMAP_UNKNOWN, mask_to_trimap
 from .mp_graphs import GRAPHS, GraphCache
+from .threads import worker_threads
 
 __all__ = [
     "HairRegion",
@@ -161,9 +162,9 @@ def _unknown_rows_affinity(features, unknown: np.ndarray,
     for feats, k in zip(features, _KNN_NEIGHBOURS, strict=True):
         # scipy's tree rather than pymatting's numba one: same neighbours, no JIT start-up.
         tree = cKDTree(feats, balanced_tree=False, compact_nodes=False)
-        # Every core: the neighbours are the same for any thread count (each query is
-        # answered alone), and these queries were a third of the region's time on one.
-        _, neighbours = tree.query(feats[query], k=min(k, n), workers=-1)
+        # The worker's cores (struct2hair.threads): the neighbours are the same for any
+        # thread count, and these queries were a third of the region's time on one.
+        _, neighbours = tree.query(feats[query], k=min(k, n), workers=worker_threads())
         neighbours = neighbours.reshape(query.size, -1)
         rows.append(np.repeat(query, neighbours.shape[1]))
         cols.append(neighbours.ravel().astype(np.int64))

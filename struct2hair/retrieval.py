@@ -811,8 +811,9 @@ def hair_silhouette(strands, camera, shape, *, scale: float = 1.0, occluder=None
 
 #: Most strand points and raster pixels (hairstyles times the raster's pixels) that
 #: :func:`_silhouettes` samples in one pass: 64 of the library's hairstyles (256 strands
-#: of 24 points) at the ranking's sizes, about 60-80 MB of temporaries; fewer of larger
-#: hairstyles or on larger rasters.
+#: of 24 points) at the ranking's sizes; fewer of larger hairstyles or on larger rasters.
+#: The points bound the per-point arrays (projections, hidden tests), the pixels the
+#: pass's masks and its flow sums (two float64 rasters per hairstyle).
 _SILHOUETTE_BATCH_POINTS = 400_000
 _SILHOUETTE_BATCH_PIXELS = 4_000_000
 
@@ -933,11 +934,15 @@ def _raster_segment_samples(uv, a, seg_first, n_seg, group, t, one_minus_t, hidd
     of the hairstyles ``group`` (:func:`_silhouette_batch`'s sampling).
 
     A sample at ``uv[a] (1 - t) + uv[a + 1] t`` (float32, as the arrays' own
-    arithmetic) is hidden when the segment end it is nearer to is; inside the raster, a
-    visible sample sets ``masks[g]`` at its rounded pixel (half to even) and adds the
-    segment's ``cos2``/``sin2`` to ``c``/``s`` at that pixel of the group's raster (when
-    they are given: summed in the samples' order, as ``np.bincount``), and a sample
-    whose nearer end ``near_body`` marks sets ``backs[g]`` (when given).
+    arithmetic) is hidden when the segment end it is nearer to is (the ``a + 1`` end
+    at ``t = 0.5``); inside the raster, a visible sample sets ``masks[g]`` at its
+    rounded pixel (half to even) and adds the segment's ``cos2``/``sin2`` to ``c``/``s``
+    at that pixel of the ``gi``-th raster (``gi`` the hairstyle's position in ``group``,
+    where ``masks`` and ``backs`` take the hairstyle ``g`` itself; summed in the
+    samples' order, as ``np.bincount`` sums), when ``c`` is not empty; a sample whose
+    nearer end ``near_body`` marks sets ``backs[g]``, when ``backs`` is not empty.
+    No ``fastmath``: a fused multiply-add or a reordered sum would move samples by an
+    ulp and the scores with them.
     """
     h, w = masks.shape[1], masks.shape[2]
     with_theta, with_back = c.shape[0] > 0, backs.shape[0] > 0

@@ -621,29 +621,33 @@ def test_the_compiled_sampling_marks_what_each_sample_marks():
 
     rng = np.random.default_rng(7)
     h, w, n = 40, 50, 60
-    # Two hairstyles of 3 strands of 10 points, wandering across (and off) the raster.
+    # Six strands of 10 points, wandering across (and off) the raster.
     uv = np.cumsum(rng.normal(0.0, 2.5, (n, 2)), axis=0) + [25.0, 20.0]
     # One strand along a row on half pixels, its midpoints too: rounding half to even.
     uv[:10] = np.column_stack([3.5 + 2.0 * np.arange(10), np.full(10, 12.5)])
     hidden, near_body = rng.random(n) < 0.3, rng.random(n) < 0.3
     hidden[:10] = False
     starts = np.array([i for i in range(n - 1) if (i + 1) % 10])
-    seg_first, n_seg = np.array([0, 9 * 3]), np.array([9 * 3, 9 * 3])
+    # Three hairstyles of two strands (18 segments) each; the pass takes the third and
+    # the first, in that order: masks by hairstyle, flow sums by place in the pass.
+    seg_first, n_seg = np.array([0, 18, 36]), np.array([18, 18, 18])
+    group = np.array([2, 0])
     for sub in (1, 3, 8):
         t = ((np.arange(sub) + 0.5) / sub).astype(np.float32)
-        masks, backs = np.zeros((2, h, w), bool), np.zeros((2, h, w), bool)
+        masks, backs = np.zeros((3, h, w), bool), np.zeros((3, h, w), bool)
         c, s = np.zeros(2 * h * w), np.zeros(2 * h * w)
         d = uv[starts + 1] - uv[starts]
         ang = 2.0 * np.arctan2(d[:, 1], d[:, 0])
-        _raster_segment_samples(uv.astype(np.float32), starts, seg_first, n_seg,
-                                np.array([0, 1]), t, 1 - t, hidden, near_body, np.cos(ang),
-                                np.sin(ang), masks, backs, c, s)
-        for g in range(2):
+        _raster_segment_samples(uv.astype(np.float32), starts, seg_first, n_seg, group, t,
+                                1 - t, hidden, near_body, np.cos(ang), np.sin(ang), masks,
+                                backs, c, s)
+        assert not masks[1].any() and not backs[1].any()  # not in the pass
+        for gi, g in enumerate(group):
             mine = starts[seg_first[g]:seg_first[g] + n_seg[g]]
             mask, theta, behind = _sampled_pixels(uv, mine, sub, hidden, near_body, h, w)
             assert np.array_equal(masks[g], mask) and mask.any()
             assert np.array_equal(backs[g], behind) and behind.any()
-            cg, sg = c[g * h * w:(g + 1) * h * w], s[g * h * w:(g + 1) * h * w]
+            cg, sg = c[gi * h * w:(gi + 1) * h * w], s[gi * h * w:(gi + 1) * h * w]
             got = np.full(h * w, np.nan)
             hit = cg * cg + sg * sg > 1e-12
             got[hit] = (0.5 * np.arctan2(sg[hit], cg[hit])) % np.pi
