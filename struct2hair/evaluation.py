@@ -178,8 +178,9 @@ def chamfer_mm(gt: Strands, pred: Strands, *, max_points: int | None = 200_000,
         return {"gt_to_pred": None, "pred_to_gt": None, "mean": None}
     g, _ = _points_and_tangents(gt, max_points, seed)
     p, _ = _points_and_tangents(pred, max_points, seed + 1)
-    d_gp = cKDTree(p).query(g, workers=worker_threads())[0].mean() * 1000.0
-    d_pg = cKDTree(g).query(p, workers=worker_threads())[0].mean() * 1000.0
+    workers = worker_threads()
+    d_gp = cKDTree(p).query(g, workers=workers)[0].mean() * 1000.0
+    d_pg = cKDTree(g).query(p, workers=workers)[0].mean() * 1000.0
     return {"gt_to_pred": float(d_gp), "pred_to_gt": float(d_pg), "mean": float((d_gp + d_pg) / 2)}
 
 

@@ -425,7 +425,8 @@ def _fft_correlate_chunks(gray: np.ndarray, kernels: np.ndarray, chunk: int):
     padded = cv2.copyMakeBorder(gray, r, r, r, r, cv2.BORDER_REFLECT_101)
     shape = (scipy.fft.next_fast_len(h + 2 * r, real=True),
              scipy.fft.next_fast_len(w + 2 * r, real=True))
-    image_ft = scipy.fft.rfft2(padded, s=shape, workers=worker_threads())
+    workers = worker_threads()
+    image_ft = scipy.fft.rfft2(padded, s=shape, workers=workers)
     key = (shape, chunk, hashlib.blake2b(np.ascontiguousarray(kernels).tobytes(),
                                          digest_size=16).hexdigest())
     cacheable = kernels.shape[0] * shape[0] * (shape[1] // 2 + 1) <= _SPECTRA_CACHE_LIMIT
@@ -436,11 +437,11 @@ def _fft_correlate_chunks(gray: np.ndarray, kernels: np.ndarray, chunk: int):
             kernel_ft = cached[n_block]
         else:
             block = kernels[start : start + chunk, ::-1, ::-1]  # correlation = flipped conv.
-            kernel_ft = scipy.fft.rfft2(block, s=shape, axes=(1, 2), workers=worker_threads())
+            kernel_ft = scipy.fft.rfft2(block, s=shape, axes=(1, 2), workers=workers)
             if cacheable:
                 blocks.append(kernel_ft)
         out = scipy.fft.irfft2(kernel_ft * image_ft[None], s=shape, axes=(1, 2),
-                               workers=worker_threads())
+                               workers=workers)
         yield start, np.ascontiguousarray(out[:, 2 * r : 2 * r + h, 2 * r : 2 * r + w],
                                           dtype=np.float32)
     if cacheable and cached is None:
@@ -511,7 +512,8 @@ def _steered_fft_chunks(wc, ws, kernels, cos_t, sin_t, spectra: dict, chunk: int
              scipy.fft.next_fast_len(w + 2 * r, real=True))
     pads = [cv2.copyMakeBorder(np.ascontiguousarray(f, dtype=np.float32), r, r, r, r,
                                cv2.BORDER_REFLECT_101) for f in (wc, ws)]
-    fc, fs = (scipy.fft.rfft2(p, s=shape, workers=worker_threads()) for p in pads)
+    workers = worker_threads()
+    fc, fs = (scipy.fft.rfft2(p, s=shape, workers=workers) for p in pads)
     n = kernels.shape[0]
     keep = n * shape[0] * (shape[1] // 2 + 1) <= _STACK_BUDGET
     for start in range(0, n, chunk):
@@ -519,12 +521,12 @@ def _steered_fft_chunks(wc, ws, kernels, cos_t, sin_t, spectra: dict, chunk: int
         kernel_ft = spectra.get(start)
         if kernel_ft is None:
             kernel_ft = scipy.fft.rfft2(kernels[start:stop, ::-1, ::-1], s=shape, axes=(1, 2),
-                                        workers=worker_threads())
+                                        workers=workers)
             if keep:
                 spectra[start] = kernel_ft
         mix = (cos_t[start:stop, None, None] * fc[None]
                + sin_t[start:stop, None, None] * fs[None]) * kernel_ft
-        out = scipy.fft.irfft2(mix, s=shape, axes=(1, 2), workers=worker_threads())
+        out = scipy.fft.irfft2(mix, s=shape, axes=(1, 2), workers=workers)
         yield start, out[:, 2 * r:2 * r + h, 2 * r:2 * r + w].astype(np.float32)
 
 

@@ -877,7 +877,8 @@ def _silhouette_batch(parts, camera, h, w, scale, occluder, kernel, with_orienta
     n_seg = np.array([len(a) for a, _ in ends])
     a = np.concatenate([e[0] + f for e, f in zip(ends, first, strict=True)])
     b = a + 1
-    seg = row_norms(uv[b] - uv[a])
+    d = uv[b] - uv[a]
+    seg = row_norms(d)
     seg_first = np.concatenate([[0], np.cumsum(n_seg)[:-1]])
     # Samples about every raster pixel: each hairstyle at the 95th percentile of its own
     # segments' lengths (up to 8 per segment), as one call for it would sample.
@@ -895,7 +896,6 @@ def _silhouette_batch(parts, camera, h, w, scale, occluder, kernel, with_orienta
     uv32 = uv.astype(np.float32)
     if with_orientation:
         # Per segment, as the samples along it take it (doubled: an undirected angle).
-        d = uv[b] - uv[a]
         ang = 2.0 * np.arctan2(d[:, 1], d[:, 0])
         cos2, sin2 = np.cos(ang), np.sin(ang)
     else:
