@@ -613,7 +613,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   orientation_weight: float = ORIENTATION_WEIGHT,
                   curl_weight: float = CURL_WEIGHT, curl_field=None,
                   curl_whole_region: bool = False, body=None, temples: bool = True,
-                  progress=None) -> FittedResult:
+                  flow_align: bool = False, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -703,6 +703,12 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     temples : bool, optional
         After the clip, root strands on the temples' skin where the photo shows hair
         that the strands leave bare (:func:`_fill_temples`; default on).
+    flow_align : bool, optional
+        Last, bend the visible strands onto ``theta`` where ``confidence`` is high
+        (:func:`~struct2hair.flow_align.align_to_flow`; ``meta["clip"]["flow_align"]``
+        says how many).  Default off: on the tune set it brought the front flow
+        closer to the truth's (HairSale -0.55°) and the 3D points farther (F1 at
+        3 mm / 30° -0.014), see ``docs/reconstruction.md``.
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -869,6 +875,13 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             strands, head, camera=camera, region_mask=region,
             band_px=default_band_px(np.shape(region)) if band_px is None else band_px)
     timings["clip"] = time.perf_counter() - t0
+    if flow_align and theta is not None and confidence is not None and len(strands):
+        from .flow_align import align_to_flow
+
+        t0 = time.perf_counter()
+        strands, clip_report["flow_align"] = align_to_flow(strands, camera, head, theta,
+                                                           confidence, region)
+        timings["flow_align"] = time.perf_counter() - t0
     report("fitting", 1.0)
     candidates = [dict(c.to_dict(), weight=float(w)) for c, w in zip(winners, weights,
                                                                      strict=True)]
