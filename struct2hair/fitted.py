@@ -613,7 +613,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   orientation_weight: float = ORIENTATION_WEIGHT,
                   curl_weight: float = CURL_WEIGHT, curl_field=None,
                   curl_whole_region: bool = False, body=None, temples: bool = True,
-                  flow_align: bool = False, progress=None) -> FittedResult:
+                  comb: bool = False, flow_align: bool = False,
+                  progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -703,6 +704,13 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     temples : bool, optional
         After the clip, root strands on the temples' skin where the photo shows hair
         that the strands leave bare (:func:`_fill_temples`; default on).
+    comb : bool, optional
+        After the clip, turn the buzz-length strands about their roots to the way the
+        photo's confident orientation map combs them
+        (:func:`~struct2hair.flow_align.comb_to_flow`; ``meta["clip"]["comb"]`` says how
+        many).  The pipeline sets it where the ranking's flow term is off for hair
+        within the buzz thickness (``pipeline.SHORT_HAIR_ORIENTATION_WEIGHT``): the
+        silhouette cannot choose a buzz cut's combing, the photo can.  Default off.
     flow_align : bool, optional
         Last, bend the visible strands onto ``theta`` where ``confidence`` is high
         (:func:`~struct2hair.flow_align.align_to_flow`; ``meta["clip"]["flow_align"]``
@@ -875,6 +883,13 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             strands, head, camera=camera, region_mask=region,
             band_px=default_band_px(np.shape(region)) if band_px is None else band_px)
     timings["clip"] = time.perf_counter() - t0
+    if comb and theta is not None and confidence is not None and len(strands):
+        from .flow_align import comb_to_flow
+
+        t0 = time.perf_counter()
+        strands, clip_report["comb"] = comb_to_flow(strands, camera, head, theta,
+                                                    confidence, region)
+        timings["comb"] = time.perf_counter() - t0
     if flow_align and theta is not None and confidence is not None and len(strands):
         from .flow_align import align_to_flow
 
@@ -1409,7 +1424,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
                            landmarks, residual, warnings, hidden_weight: float = 0.0,
                            hidden_layer_m: float = 0.0,
                            orientation_weight: float = ORIENTATION_WEIGHT, curl_field=None,
-                           curl_whole_region: bool = False):
+                           curl_whole_region: bool = False, comb: bool = False):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
     library, returned as a ``PipelineResult`` (sub-step timings under their names).
@@ -1418,8 +1433,9 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
     the unrefined orientation field the curl prior reads (:func:`fit_hairstyle`'s
     ``curl_field``: the pipeline's Gabor map at
     :data:`~struct2hair.retrieval.CURL_WAVELENGTH`; default ``field``);
-    ``curl_whole_region`` is :func:`fit_hairstyle`'s (the pipeline sets it where its
-    scalp pre-step finds hair thicker than a buzz cut)."""
+    ``curl_whole_region`` and ``comb`` are :func:`fit_hairstyle`'s (the pipeline sets
+    the first where its scalp pre-step finds hair thicker than a buzz cut, the second
+    where it takes the ranking's flow term out for a buzz cut)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
@@ -1444,7 +1460,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
                                n_strands=opts.n_strands, seed=opts.seed,
                                hidden_weight=hidden_weight, hidden_layer_m=hidden_layer_m,
                                orientation_weight=orientation_weight,
-                               unseen=unseen, body=body,
+                               unseen=unseen, body=body, comb=comb,
                                progress=clock.sub_progress("fitting"))
         height, width = hair.shape
         hsd = guides_hsd(fitted, opts.n_strokes, {

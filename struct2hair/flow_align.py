@@ -1,5 +1,15 @@
 """Bending the strands the photo shows onto the photo's own flow.
 
+Two ways, for two kinds of hair:
+
+- :func:`comb_to_flow` turns each buzz-length strand rigidly about its root's normal
+  (in the scalp's tangent plane) to the combing the photo's orientation map shows: a
+  buzz cut's silhouette cannot choose its combing, so the pipeline runs it after the
+  retrieval wherever it takes the ranking's flow term out for a buzz cut (on by
+  default there);
+- :func:`align_to_flow` bends the visible part of any strand in the image plane (off
+  by default: see below).
+
 The fitted method's strands come from a library hairstyle warped to the hair region's
 outline (:mod:`struct2hair.deform`): the outline moves, the combing does not, so the
 flow of a retrieved crop (where its parting lies, how its strands fan over the crown)
@@ -51,7 +61,8 @@ import numpy as np
 from .errors import InputError
 from .strands import Strands
 
-__all__ = ["align_to_flow", "REACH_PX", "EDGE_PX", "CONFIDENCE_FULL", "MAX_TURN_DEG"]
+__all__ = ["align_to_flow", "comb_to_flow", "REACH_PX", "EDGE_PX", "CONFIDENCE_FULL",
+           "MAX_TURN_DEG", "COMB_LENGTHS_M", "COMB_ANGLES_DEG", "COMB_NEIGHBOURS"]
 
 #: How far along a strand (pixels of the image) an aligned run may drift from where
 #: it was before its anchors pull it back: the anchor of a point is
@@ -260,3 +271,185 @@ def align_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     return (Strands(out.astype(strands.points.dtype), strands.offsets),
             {"aligned": int((flow > 0).sum()), "strands": int(bent.size),
              "moved_px": float(shift.mean()) if shift.size else 0.0})
+
+
+#: Strands this long (metres, arc length) are combed round to the photo's flow by
+#: :func:`comb_to_flow`: a buzz cut's (the library's 1.5-3 cm), not a shaved head's
+#: stubble (0.7-1.2 cm, 10-15 px at 512², whose map reads the shading: on the tune
+#: set and master seeds 3 and 4 combing them turned 3 of 6 shaved heads 1-3° worse),
+#: nor a crop's (a turned 5-10 cm strand leaves the silhouette: short_straight front
+#: IoU 0.95 -> 0.75).
+COMB_LENGTHS_M = (0.013, 0.04)
+
+#: The turns about the root's normal :func:`comb_to_flow` tries, degrees.
+COMB_ANGLES_DEG = tuple(float(a) for a in range(-40, 41, 5))
+
+#: Roots whose costs are pooled before a turn is chosen: neighbouring strands of a
+#: cut lie combed alike, and one strand's few visible pixels are noise.
+COMB_NEIGHBOURS = 64
+
+#: Every how many points a strand is scored by (:func:`comb_to_flow`).
+_COMB_STRIDE = 10
+
+#: At most this many strands are scored (evenly spread over the chosen ones); every
+#: strand takes the turn of the nearest scored root (the pooling spans several anyway).
+_COMB_SCORED = 2000
+
+
+def _turned(offsets, normals, angle):
+    """Offsets (N, K, 3) turned by ``angle`` (radians, (N,) or a number) about unit
+    ``normals`` (N, 3) (Rodrigues' formula)."""
+    a = np.broadcast_to(np.asarray(angle, np.float64), (len(offsets),))[:, None, None]
+    n = normals[:, None, :]
+    along = np.einsum("nkd,nd->nk", offsets, normals)[..., None]
+    return (offsets * np.cos(a) + np.cross(np.broadcast_to(n, offsets.shape), offsets)
+            * np.sin(a) + n * along * (1.0 - np.cos(a)))
+
+
+def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
+                 lengths=COMB_LENGTHS_M, angles=COMB_ANGLES_DEG,
+                 neighbours: int = COMB_NEIGHBOURS) -> tuple[Strands, dict]:
+    """Turn short strands about their roots' normals to the way the photo combs them.
+
+    A buzz cut's silhouette is its skull's: whichever way the library crop that wins
+    is combed, its outline fits, so the ranking cannot choose the combing (and the
+    pipeline takes its flow term out for hair this thin,
+    ``pipeline.SHORT_HAIR_ORIENTATION_WEIGHT``), while the photo's orientation map,
+    where confident, shows it (on tune-set buzz case_000 its upper half of confidence
+    lies 5° from the true flow, the retrieved strands 16°).  Every strand of
+    ``lengths`` is tried turned by each of ``angles`` about the scalp's normal at its
+    root (a rigid turn in the scalp's tangent plane: the strand keeps its shape,
+    length and root), scored by the confidence- and length-weighted angle between its
+    visible segments over the region and the map; the scores of its ``neighbours``
+    nearest roots are pooled and the best turn taken.  Strands with nothing visible
+    near them are left as they are.
+
+    Parameters
+    ----------
+    strands : Strands
+        Strands (any point counts), root first, head frame, metres.
+    camera : AffineCamera
+    head : Head
+        Hides the hair behind it; turned points are kept 1 mm outside it; its distance
+        field gives the roots' normals.
+    theta, confidence : ndarray (H, W)
+        The photo's orientation map (radians, undirected) and its confidence.
+    region : ndarray (H, W)
+        The hair region: only segments over it are scored.
+    lengths : (float, float)
+        Arc lengths (metres) of the strands turned (:data:`COMB_LENGTHS_M`).
+    angles : sequence of float
+        Turns tried, degrees (:data:`COMB_ANGLES_DEG`; 0 among them).
+    neighbours : int
+        Roots pooled (:data:`COMB_NEIGHBOURS`).
+
+    Returns
+    -------
+    strands : Strands
+        Same strands, counts and roots.
+    report : dict
+        ``{"combed": strands turned, "mean_turn_deg": their mean absolute turn}``.
+
+    Raises
+    ------
+    InputError
+        Maps or region of different shapes, or settings out of range.
+
+    References
+    ----------
+    Chai et al. (2012) (strands follow the image's orientation field); issue #10 ("the
+    visible part follows the dense 2D orientation map").
+    """
+    from scipy.spatial import cKDTree
+
+    from .masks import as_mask
+    from .retrieval import HeadOccluder, project_points
+
+    theta = np.asarray(theta, np.float64)
+    confidence = np.asarray(confidence, np.float64)
+    if theta.ndim != 2 or theta.shape != confidence.shape:
+        raise InputError("theta and confidence must be two images of one shape")
+    hair = as_mask(region, what="the hair region")
+    if hair.shape != theta.shape:
+        raise InputError(f"the hair region is {hair.shape[0]}x{hair.shape[1]}, the "
+                         f"orientation map {theta.shape[0]}x{theta.shape[1]}")
+    lo, hi = (float(x) for x in lengths)
+    turns = np.radians(np.asarray(angles, np.float64))
+    if not (0 <= lo < hi) or turns.size == 0 or not np.any(turns == 0) or int(neighbours) < 1:
+        raise InputError(f"lengths must be 0 <= lo < hi metres, angles must hold 0 and "
+                         f"neighbours be >= 1, got {lengths}, {angles}, {neighbours}")
+    none = {"combed": 0, "mean_turn_deg": 0.0}
+    arc = strands.lengths() if len(strands) else np.zeros(0)
+    chosen = np.flatnonzero((arc >= lo) & (arc <= hi) & (strands.counts >= 2)
+                            if len(strands) else arc > 0)
+    if not chosen.size:
+        return strands, none
+    all_counts = np.asarray(strands.counts, np.int64)[chosen]
+    all_start = np.asarray(strands.offsets[:-1], np.int64)[chosen]
+    pts = strands.points.astype(np.float64)
+    all_root = pts[all_start]
+    # The strands scored: every m-th chosen one (deterministic), pooled over as many
+    # roots as ``neighbours`` of all the chosen ones span.
+    step = max(1, int(np.ceil(len(chosen) / _COMB_SCORED)))
+    scored = np.arange(0, len(chosen), step)
+    pool = max(1, int(round(int(neighbours) / step)))
+    counts, start = all_counts[scored], all_start[scored]
+    # Scored on every _COMB_STRIDE-th point (and the tip): a buzz strand's 100 points
+    # lie a fraction of a pixel apart.
+    k = int(counts.max())
+    at = np.unique(np.concatenate([np.arange(0, k, _COMB_STRIDE), [k - 1]]))
+    index = start[:, None] + np.minimum(at[None, :], counts[:, None] - 1)
+    root = pts[start]
+    normals = head.sdf_grid.query(root)[1]
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    offsets = pts[index] - root[:, None]
+    h, w = theta.shape
+    occluder = HeadOccluder(head, camera, (h, w))
+    cost = np.empty((turns.size, len(scored)))
+    weight = np.empty_like(cost)
+    for j, a in enumerate(turns):
+        q = root[:, None] + _turned(offsets, normals, a)
+        uv, depth = project_points(camera, q.reshape(-1, 3))
+        seen = ~occluder.hidden_by_head(uv, depth).reshape(q.shape[:2])
+        uv = uv.reshape(q.shape[0], q.shape[1], 2)
+        seg = np.diff(uv, axis=1)
+        mid = 0.5 * (uv[:, 1:] + uv[:, :-1])
+        iu = np.round(mid[..., 0]).astype(np.int64)
+        iv = np.round(mid[..., 1]).astype(np.int64)
+        inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+        iu, iv = np.clip(iu, 0, w - 1), np.clip(iv, 0, h - 1)
+        th = theta[iv, iu]
+        c = np.where(np.isfinite(th) & inside & hair[iv, iu] & seen[:, 1:] & seen[:, :-1],
+                     np.nan_to_num(confidence[iv, iu]), 0.0)
+        d = np.abs(np.arctan2(seg[..., 1], seg[..., 0]) - np.nan_to_num(th)) % np.pi
+        d = np.minimum(d, np.pi - d)
+        wt = c * np.sqrt((seg ** 2).sum(axis=2))
+        cost[j], weight[j] = (wt * d).sum(axis=1), wt.sum(axis=1)
+    # Pooled over the nearest roots, each turn's cost over the weight the strands have
+    # as they are (a turn that hides a strand does not win by showing less of it).
+    tree = cKDTree(root)
+    nb = tree.query(root, k=min(pool, len(scored)))[1].reshape(len(scored), -1)
+    zero = int(np.flatnonzero(turns == 0)[0])
+    pooled = cost[:, nb].sum(axis=2) / np.maximum(weight[zero][nb].sum(axis=1), 1e-12)
+    best = turns[np.argmin(pooled, axis=0)]
+    best[weight[zero][nb].sum(axis=1) <= 0] = 0.0
+    pick = best[tree.query(all_root)[1]]
+    moved = np.flatnonzero(pick != 0)
+    if not moved.size:
+        return strands, none
+    # Whole strands turn (every point, not only the scored ones), padded to one count.
+    n_pts = all_counts[moved]
+    full = all_start[moved, None] + np.minimum(np.arange(int(n_pts.max()))[None, :],
+                                               n_pts[:, None] - 1)
+    body = np.arange(full.shape[1])[None, :] < n_pts[:, None]
+    body[:, 0] = False
+    m_root = all_root[moved]
+    m_normals = head.sdf_grid.query(m_root)[1]
+    m_normals /= np.maximum(np.linalg.norm(m_normals, axis=1, keepdims=True), 1e-12)
+    turned = m_root[:, None] + _turned(pts[full] - m_root[:, None], m_normals, pick[moved])
+    rows = full[body]
+    out = pts.copy()
+    out[rows] = head.push_outside(turned[body], margin=0.001)
+    return (Strands(out.astype(strands.points.dtype), strands.offsets),
+            {"combed": int(moved.size),
+             "mean_turn_deg": float(np.degrees(np.abs(pick[moved])).mean())})

@@ -640,9 +640,9 @@ class Pipeline:
         hidden_layer_m = float(scalp["extent_m"])
         # Where the prior against hidden hair decides between caps, a buzz cut's flow
         # must not pick the crop combed flat; with a knot seen the flow stays.
-        orientation_weight = (SHORT_HAIR_ORIENTATION_WEIGHT
-                              if scalp["kind"] == "buzz" and hidden_weight > 0
-                              else ORIENTATION_WEIGHT)
+        # The photo combs it instead, once retrieved (fitted.fit_hairstyle's comb).
+        buzz_cap = scalp["kind"] == "buzz" and hidden_weight > 0
+        orientation_weight = SHORT_HAIR_ORIENTATION_WEIGHT if buzz_cap else ORIENTATION_WEIGHT
         if opts.method == "fitted":
             from .fitted import fitted_pipeline_result
 
@@ -661,6 +661,7 @@ class Pipeline:
                                             warnings=warnings, hidden_weight=hidden_weight,
                                             hidden_layer_m=hidden_layer_m,
                                             orientation_weight=orientation_weight,
+                                            comb=buzz_cap,
                                             curl_whole_region=(
                                                 scalp["kind"] == "hair"
                                                 and scalp["extent_m"] >= BUZZ_EXTENT_M))

@@ -166,3 +166,75 @@ def test_fit_hairstyle_bends_its_strands_towards_the_photos_flow_only_when_asked
     # 14.2 -> 13.1° here.
     assert after < before - 0.75
     np.testing.assert_allclose(bent.strands.roots, plain.strands.roots, atol=1e-7)
+
+
+# ---------------------------------------------------------------- comb_to_flow
+def _buzz(head, length=0.02, n_points=20, turn_deg=0.0):
+    """Straight strands of ``length`` from the head's camera-facing roots, combed up
+    along the scalp and turned by ``turn_deg`` about each root's normal."""
+    from struct2hair.flow_align import _turned
+
+    roots = np.asarray(head.roots, np.float64)
+    normals = np.asarray(head.root_normals, np.float64)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    front = (normals[:, 2] > 0.5) & (roots[:, 1] > np.median(roots[:, 1]))
+    roots, normals = roots[front], normals[front]
+    up = np.array([0.0, 1.0, 0.0]) - normals[:, 1:2] * normals
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    t = np.linspace(0.0, length, n_points)[None, :, None]
+    offsets = _turned(t * up[:, None, :], normals, np.radians(turn_deg))
+    return Strands.from_array(roots[:, None] + offsets + 0.001 * normals[:, None])
+
+
+def _flow_of(strands, camera, size, head):
+    from struct2hair.eval_set import hair_region_mask
+    from struct2hair.render import render_ground_truth
+
+    shown = render_ground_truth(strands, camera.P, size, head=head)
+    return shown, hair_region_mask(shown.mask)
+
+
+def test_comb_turns_a_buzz_cut_to_the_photos_combing(diffusion_head):
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.evaluation import hair_sale
+    from struct2hair.flow_align import comb_to_flow
+
+    head, size = diffusion_head, 256
+    camera = eval_camera(size)
+    photo, region = _flow_of(_buzz(head, turn_deg=20.0), camera, size, head)
+    theta = np.where(photo.mask, photo.orientation, np.nan)
+    confidence = photo.mask.astype(float)
+    strands = _buzz(head)
+    out, report = comb_to_flow(strands, camera, head, theta, confidence, region)
+    assert report["combed"] > 0.8 * len(strands)
+    assert abs(report["mean_turn_deg"] - 20.0) <= 5.0
+    np.testing.assert_allclose(out.roots, strands.roots, atol=1e-7)
+    np.testing.assert_allclose(out.lengths(), strands.lengths(), rtol=0.02)
+    before, _ = _flow_of(strands, camera, size, head)
+    after, _ = _flow_of(out, camera, size, head)
+    err_before = hair_sale(theta, before.orientation, photo.mask, before.mask)
+    err_after = hair_sale(theta, after.orientation, photo.mask, after.mask)
+    assert err_before > 12.0 and err_after < 0.5 * err_before
+
+
+def test_comb_leaves_other_lengths_and_unconfident_flow_alone(diffusion_head):
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.flow_align import comb_to_flow
+
+    head, size = diffusion_head, 256
+    camera = eval_camera(size)
+    photo, region = _flow_of(_buzz(head, turn_deg=20.0), camera, size, head)
+    theta = np.where(photo.mask, photo.orientation, np.nan)
+    # Stubble (8 mm) and a crop (8 cm) are not a buzz cut's length.
+    for length in (0.008, 0.08):
+        strands = _buzz(head, length=length)
+        out, report = comb_to_flow(strands, camera, head, theta, photo.mask * 1.0, region)
+        assert out == strands and report["combed"] == 0
+    strands = _buzz(head)
+    out, report = comb_to_flow(strands, camera, head, theta, np.zeros_like(theta), region)
+    assert out == strands and report["combed"] == 0
+    with pytest.raises(InputError, match="angles"):
+        comb_to_flow(strands, camera, head, theta, photo.mask * 1.0, region,
+                     angles=(-10.0, 10.0))
+    with pytest.raises(InputError, match="orientation map"):
+        comb_to_flow(strands, camera, head, theta, photo.mask * 1.0, region[:-1])
