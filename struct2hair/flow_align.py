@@ -379,15 +379,18 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
         raise InputError(f"lengths must be 0 <= lo < hi metres, angles must hold 0 and "
                          f"neighbours be >= 1, got {lengths}, {angles}, {neighbours}")
     none = {"combed": 0, "mean_turn_deg": 0.0}
-    arc = strands.lengths() if len(strands) else np.zeros(0)
-    chosen = np.flatnonzero((arc >= lo) & (arc <= hi) & (strands.counts >= 2)
-                            if len(strands) else arc > 0)
+    if len(strands) == 0:
+        return strands, none
+    arc = strands.lengths()
+    chosen = np.flatnonzero((arc >= lo) & (arc <= hi) & (strands.counts >= 2))
     if not chosen.size:
         return strands, none
     all_counts = np.asarray(strands.counts, np.int64)[chosen]
     all_start = np.asarray(strands.offsets[:-1], np.int64)[chosen]
     pts = strands.points.astype(np.float64)
     all_root = pts[all_start]
+    all_normals = head.sdf_grid.query(all_root)[1]
+    all_normals /= np.maximum(np.linalg.norm(all_normals, axis=1, keepdims=True), 1e-12)
     # The strands scored: every m-th chosen one (deterministic), pooled over as many
     # roots as ``neighbours`` of all the chosen ones span.
     step = max(1, int(np.ceil(len(chosen) / _COMB_SCORED)))
@@ -399,9 +402,7 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     k = int(counts.max())
     at = np.unique(np.concatenate([np.arange(0, k, _COMB_STRIDE), [k - 1]]))
     index = start[:, None] + np.minimum(at[None, :], counts[:, None] - 1)
-    root = pts[start]
-    normals = head.sdf_grid.query(root)[1]
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    root, normals = all_root[scored], all_normals[scored]
     offsets = pts[index] - root[:, None]
     h, w = theta.shape
     occluder = HeadOccluder(head, camera, (h, w))
@@ -444,9 +445,8 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     body = np.arange(full.shape[1])[None, :] < n_pts[:, None]
     body[:, 0] = False
     m_root = all_root[moved]
-    m_normals = head.sdf_grid.query(m_root)[1]
-    m_normals /= np.maximum(np.linalg.norm(m_normals, axis=1, keepdims=True), 1e-12)
-    turned = m_root[:, None] + _turned(pts[full] - m_root[:, None], m_normals, pick[moved])
+    turned = m_root[:, None] + _turned(pts[full] - m_root[:, None], all_normals[moved],
+                                       pick[moved])
     rows = full[body]
     out = pts.copy()
     out[rows] = head.push_outside(turned[body], margin=0.001)

@@ -114,7 +114,11 @@ CROP_HIDDEN_WEIGHT = 0.25
 #: same run, weight 0 against 0.5): the flow on took a shaved cut for buzz case_000
 #: (length error 1.4 -> 5.2 mm given camera, 1.6 -> 4.6 mm estimated) and moved the
 #: others both ways (HairSale -0.7 to -1.9° given, +2.1 to -1.4° estimated; front IoU
-#: -0.01 to -0.03 given, +0.01 to +0.05 estimated), so it stays off.
+#: -0.01 to -0.03 given, +0.01 to +0.05 estimated), so it stays off.  The photo's flow
+#: comes back after the retrieval instead: the retrieved buzz cut is combed the way the
+#: confident map combs it (``fitted.fit_hairstyle(comb=True)``,
+#: :func:`~struct2hair.flow_align.comb_to_flow`), where a rigid turn on the scalp cannot
+#: move the silhouette the ranking chose.
 SHORT_HAIR_ORIENTATION_WEIGHT = 0.0
 #: Hair standing this much farther off the skull in one place of the outline than in the
 #: rest (:func:`~struct2hair.scalp.assess_scalp`'s ``protrusion_m``, metres) is a knot or
