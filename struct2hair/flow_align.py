@@ -86,6 +86,39 @@ CONFIDENCE_FULL = 0.5
 MAX_TURN_DEG = 60.0
 
 
+def _check_flow(theta, confidence, region):
+    """The photo's orientation map, its confidence (float64) and the hair region (bool),
+    checked to be images of one shape."""
+    from .masks import as_mask
+
+    theta = np.asarray(theta, np.float64)
+    confidence = np.asarray(confidence, np.float64)
+    if theta.ndim != 2 or theta.shape != confidence.shape:
+        raise InputError("theta and confidence must be two images of one shape")
+    hair = as_mask(region, what="the hair region")
+    if hair.shape != theta.shape:
+        raise InputError(f"the hair region is {hair.shape[0]}x{hair.shape[1]}, the "
+                         f"orientation map {theta.shape[0]}x{theta.shape[1]}")
+    return theta, confidence, hair
+
+
+def _map_at_segments(uv, theta, confidence, hair):
+    """The map at the midpoint of every segment of strands ``uv`` (N, K, 2), pixels:
+    the segments (N, K-1, 2), the orientation there (0 where there is none) and the
+    confidence (0 where there is no orientation, off the image or off the region)."""
+    h, w = theta.shape
+    seg = np.diff(uv, axis=1)
+    mid = 0.5 * (uv[:, 1:] + uv[:, :-1])
+    iu = np.round(mid[..., 0]).astype(np.int64)
+    iv = np.round(mid[..., 1]).astype(np.int64)
+    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
+    iu, iv = np.clip(iu, 0, w - 1), np.clip(iv, 0, h - 1)
+    th = theta[iv, iu]
+    conf = np.where(np.isfinite(th) & inside & hair[iv, iu],
+                    np.nan_to_num(confidence[iv, iu]), 0.0)
+    return seg, np.nan_to_num(th), conf
+
+
 def _undirected_cos(dx, dy, theta):
     """``|cos|`` of the angle between segments ``(dx, dy)`` and undirected
     orientations ``theta`` (radians), and the sign that turns ``theta`` onto the
@@ -194,17 +227,9 @@ def align_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     """
     from scipy.ndimage import distance_transform_edt
 
-    from .masks import as_mask
     from .retrieval import HeadOccluder, project_points, unproject_points
 
-    theta = np.asarray(theta, np.float64)
-    confidence = np.asarray(confidence, np.float64)
-    if theta.ndim != 2 or theta.shape != confidence.shape:
-        raise InputError("theta and confidence must be two images of one shape")
-    hair = as_mask(region, what="the hair region")
-    if hair.shape != theta.shape:
-        raise InputError(f"the hair region is {hair.shape[0]}x{hair.shape[1]}, the "
-                         f"orientation map {theta.shape[0]}x{theta.shape[1]}")
+    theta, confidence, hair = _check_flow(theta, confidence, region)
     settings = (reach_px, edge_px, full)
     if not all(np.isfinite(x) and x > 0 for x in settings) or not 0 < max_turn_deg <= 90:
         raise InputError(f"reach_px, edge_px and full must be positive and max_turn_deg "
@@ -224,17 +249,9 @@ def align_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     h, w = theta.shape
     hidden = HeadOccluder(head, camera, (h, w)).hidden_by_head(uv_all, depth_all)[index]
     uv = uv_all[index]
-    mid = 0.5 * (uv[:, 1:] + uv[:, :-1])
-    iu = np.round(mid[..., 0]).astype(np.int64)
-    iv = np.round(mid[..., 1]).astype(np.int64)
-    inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
-    iu, iv = np.clip(iu, 0, w - 1), np.clip(iv, 0, h - 1)
-    th = theta[iv, iu]
-    conf = np.where(np.isfinite(th), np.nan_to_num(confidence[iv, iu]), 0.0)
-    th = np.nan_to_num(th)
-    seg = np.diff(uv, axis=1)
+    seg, th, conf = _map_at_segments(uv, theta, confidence, hair)
     cos_turn, sign = _undirected_cos(seg[..., 0], seg[..., 1], th)
-    visible = inside & ~hidden[:, 1:] & ~hidden[:, :-1] & real[:, 1:] & hair[iv, iu]
+    visible = ~hidden[:, 1:] & ~hidden[:, :-1] & real[:, 1:]
     flow = _segment_weights(cos_turn, conf, visible, float(full), float(max_turn_deg))
     bent = np.flatnonzero((flow > 0).any(axis=1))
     if not bent.size:
@@ -362,17 +379,9 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     """
     from scipy.spatial import cKDTree
 
-    from .masks import as_mask
     from .retrieval import HeadOccluder, project_points
 
-    theta = np.asarray(theta, np.float64)
-    confidence = np.asarray(confidence, np.float64)
-    if theta.ndim != 2 or theta.shape != confidence.shape:
-        raise InputError("theta and confidence must be two images of one shape")
-    hair = as_mask(region, what="the hair region")
-    if hair.shape != theta.shape:
-        raise InputError(f"the hair region is {hair.shape[0]}x{hair.shape[1]}, the "
-                         f"orientation map {theta.shape[0]}x{theta.shape[1]}")
+    theta, confidence, hair = _check_flow(theta, confidence, region)
     lo, hi = (float(x) for x in lengths)
     turns = np.radians(np.asarray(angles, np.float64))
     if not (0 <= lo < hi) or turns.size == 0 or not np.any(turns == 0) or int(neighbours) < 1:
@@ -413,16 +422,9 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
         uv, depth = project_points(camera, q.reshape(-1, 3))
         seen = ~occluder.hidden_by_head(uv, depth).reshape(q.shape[:2])
         uv = uv.reshape(q.shape[0], q.shape[1], 2)
-        seg = np.diff(uv, axis=1)
-        mid = 0.5 * (uv[:, 1:] + uv[:, :-1])
-        iu = np.round(mid[..., 0]).astype(np.int64)
-        iv = np.round(mid[..., 1]).astype(np.int64)
-        inside = (iu >= 0) & (iu < w) & (iv >= 0) & (iv < h)
-        iu, iv = np.clip(iu, 0, w - 1), np.clip(iv, 0, h - 1)
-        th = theta[iv, iu]
-        c = np.where(np.isfinite(th) & inside & hair[iv, iu] & seen[:, 1:] & seen[:, :-1],
-                     np.nan_to_num(confidence[iv, iu]), 0.0)
-        d = np.abs(np.arctan2(seg[..., 1], seg[..., 0]) - np.nan_to_num(th)) % np.pi
+        seg, th, c = _map_at_segments(uv, theta, confidence, hair)
+        c = np.where(seen[:, 1:] & seen[:, :-1], c, 0.0)
+        d = np.abs(np.arctan2(seg[..., 1], seg[..., 0]) - th) % np.pi
         d = np.minimum(d, np.pi - d)
         wt = c * np.sqrt((seg ** 2).sum(axis=2))
         cost[j], weight[j] = (wt * d).sum(axis=1), wt.sum(axis=1)
