@@ -72,8 +72,8 @@ REACH_PX = 200.0
 
 #: Points within about this many pixels of the hair region's outline are held there
 #: (anchor ``exp(-distance / EDGE_PX)``): the deformation matched the outline, and a
-#: turned strand that drifts past it is spill.  1.5 px more than 3 kept 0.009 of F1
-#: for 0.2° of HairSale on the tune cases; 2 px lost 0.014 of F1 more.
+#: turned strand that drifts past it is spill.  On 14 tune cases (F1 at 3 mm / 30°,
+#: HairSale): 6 px gave 0.848 / 11.08°, 3 px 0.839 / 10.87°, 2 px 0.825 / 10.71°.
 EDGE_PX = 3.0
 
 #: Orientation confidence (the refined map's) at which a segment's wish weighs as
