@@ -888,14 +888,16 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
 
         t0 = time.perf_counter()
         strands, clip_report["comb"] = comb_to_flow(strands, camera, head, theta,
-                                                    confidence, region)
+                                                    confidence, region,
+                                                    occluder=frame.occluder)
         timings["comb"] = time.perf_counter() - t0
     if flow_align and theta is not None and confidence is not None and len(strands):
         from .flow_align import align_to_flow
 
         t0 = time.perf_counter()
         strands, clip_report["flow_align"] = align_to_flow(strands, camera, head, theta,
-                                                           confidence, region)
+                                                           confidence, region,
+                                                           occluder=frame.occluder)
         timings["flow_align"] = time.perf_counter() - t0
     report("fitting", 1.0)
     candidates = [dict(c.to_dict(), weight=float(w)) for c, w in zip(winners, weights,

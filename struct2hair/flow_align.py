@@ -180,7 +180,8 @@ def _solve_tridiagonal(sub, diag, sup, rhs):
 def align_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
                   reach_px: float = REACH_PX, edge_px: float = EDGE_PX,
                   full: float = CONFIDENCE_FULL,
-                  max_turn_deg: float = MAX_TURN_DEG) -> tuple[Strands, dict]:
+                  max_turn_deg: float = MAX_TURN_DEG,
+                  occluder=None) -> tuple[Strands, dict]:
     """Bend the visible part of every strand onto the photo's orientation map.
 
     Parameters
@@ -204,6 +205,9 @@ def align_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
         Confidence at which a segment's wish weighs fully (:data:`CONFIDENCE_FULL`).
     max_turn_deg : float
         :data:`MAX_TURN_DEG`, in (0, 90].
+    occluder : HeadOccluder, optional
+        The head's occluder through ``camera`` at the map's size (the clip's, reused);
+        default: built here.
 
     Returns
     -------
@@ -247,7 +251,8 @@ def align_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     flat = strands.points.astype(np.float64)
     uv_all, depth_all = project_points(camera, flat)
     h, w = theta.shape
-    hidden = HeadOccluder(head, camera, (h, w)).hidden_by_head(uv_all, depth_all)[index]
+    occluder = occluder or HeadOccluder(head, camera, (h, w))
+    hidden = occluder.hidden_by_head(uv_all, depth_all)[index]
     uv = uv_all[index]
     seg, th, conf = _map_at_segments(uv, theta, confidence, hair)
     cos_turn, sign = _undirected_cos(seg[..., 0], seg[..., 1], th)
@@ -325,7 +330,8 @@ def _turned(offsets, normals, angle):
 
 def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
                  lengths=COMB_LENGTHS_M, angles=COMB_ANGLES_DEG,
-                 neighbours: int = COMB_NEIGHBOURS) -> tuple[Strands, dict]:
+                 neighbours: int = COMB_NEIGHBOURS,
+                 occluder=None) -> tuple[Strands, dict]:
     """Turn short strands about their roots' normals to the way the photo combs them.
 
     A buzz cut's silhouette is its skull's: whichever way the library crop that wins
@@ -359,6 +365,8 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
         Turns tried, degrees (:data:`COMB_ANGLES_DEG`; 0 among them).
     neighbours : int
         Roots pooled (:data:`COMB_NEIGHBOURS`).
+    occluder : HeadOccluder, optional
+        As in :func:`align_to_flow`.
 
     Returns
     -------
@@ -414,7 +422,7 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     root, normals = all_root[scored], all_normals[scored]
     offsets = pts[index] - root[:, None]
     h, w = theta.shape
-    occluder = HeadOccluder(head, camera, (h, w))
+    occluder = occluder or HeadOccluder(head, camera, (h, w))
     cost = np.empty((turns.size, len(scored)))
     weight = np.empty_like(cost)
     for j, a in enumerate(turns):
