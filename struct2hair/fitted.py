@@ -11,9 +11,11 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    within :data:`BLEND_LENGTH_RATIO` of its mean strand length) regenerated at guide
    resolution from their ``(family, seed, params)``, more guides for a better score
    (where the hair's region runs off the frame's bottom, loose hair or a tied tail that
-   hangs on past the frame is grown, and compared for the length rule, at its family's
-   median length or tail length, :func:`family_median_length`: the photo cannot show
-   how long it is);
+   hangs on past the frame is grown, and compared for the length rule, at the median
+   of its family's length or tail length range above the length at which it is seen
+   to reach past the frame, :func:`_unseen_median`: the photo cannot show how long it
+   is, only that it is that long at least; loose hair the photo sees end inside the
+   frame keeps its own);
 3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
    the image plane so that their silhouette fills the hair region, depth kept, roots
    on the scalp, the head never penetrated;
@@ -783,7 +785,11 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     # family still blend, but a cut or gathered winner does not blend with hair twice
     # its length (a very_long portrait blended with a shoulder-length cut had a third
     # of its strands 30 cm short).
-    grown_at = ({c.index: _unseen_median(c, library, camera, np.shape(region)) for c in top}
+    # The clip's frame now: its head (and body) occluder also tells which winners'
+    # hair the photo sees ending inside the frame (_unseen_median).
+    frame = _clip_frame(camera, region, head, band_px, None, unseen, body)
+    grown_at = ({c.index: _unseen_median(c, library, camera, np.shape(region),
+                                         occluder=frame.occluder) for c in top}
                 if not _ends_in_frame(region) else {})
     winners = [c for c in top
                if c.score - best <= combine_margin
@@ -869,7 +875,6 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report("fitting", 0.9)
 
     t0 = time.perf_counter()
-    frame = _clip_frame(camera, region, head, band_px, None, unseen, body)
     strands, clip_report = _clip(strands, frame)
     strands, clip_report["refilled"] = _refill(strands, n_strands, grow, frame, head, seed)
     clip_report["temples"] = 0
@@ -1035,6 +1040,13 @@ def family_median_length(family: str, parameter: str = "length") -> float | None
     >>> family_median_length("ponytail", "tail_length")
     0.4
     """
+    span = _family_length_range(family, parameter)
+    return None if span is None else float(0.5 * (span[0] + span[1]))
+
+
+def _family_length_range(family: str, parameter: str) -> tuple[float, float] | None:
+    """The uniform range (metres) the library draws ``parameter`` from for ``family``
+    (:func:`family_median_length`'s checks), or None where it is no plain range."""
     from .library import _check_family, _family_draws
 
     _check_family(family)
@@ -1043,7 +1055,7 @@ def family_median_length(family: str, parameter: str = "length") -> float | None
     spec = _family_draws()[family].get(parameter)
     if not (isinstance(spec, list) and len(spec) == 2):
         return None
-    return float(0.5 * (spec[0] + spec[1]))
+    return float(spec[0]), float(spec[1])
 
 
 def _unseen_parameter(params: dict) -> str | None:
@@ -1074,7 +1086,86 @@ def _grown_length(stored, parameter: str, own: float, value: float):
     return stored + (value - own)
 
 
-def _unseen_median(cand, library, camera, shape) -> float | None:
+#: A loose winner at least this share of whose strands end in sight inside the frame
+#: (:func:`_seen_ending_share`) keeps its own length off the frame too: the photo
+#: shows where that share of its hair ends, and the ranking chose its length by it.
+#: Between the shares measured on the tune set's off-frame winners (master seed 1):
+#: 0.43-0.51 for asymmetric cuts, whose short side ends at the jaw (their own lengths
+#: 0.24-0.28 m against truths of 0.24, the family's median 0.285), and 0 to 0.19 for
+#: long, wavy and very long hair, whose few tips in sight are a layer's.
+SEEN_ENDING_SHARE = 0.25
+
+
+def _seen_ending_share(points, camera, shape, occluder) -> float:
+    """The share of strands (points (n, m, 3), metres) whose tips project inside the
+    frame of ``shape`` (above its bottom :data:`FRAME_BOTTOM_SHARE`) where neither the
+    head nor the body (``occluder``, :class:`~struct2hair.retrieval.HeadOccluder`)
+    hides them: hair the photo would show ending."""
+    from .retrieval import project_points
+
+    tips = np.asarray(points, np.float64)[:, -1]
+    uv, depth = project_points(camera, tips)
+    h, w = int(shape[0]), int(shape[1])
+    rows = max(1, int(round(FRAME_BOTTOM_SHARE * h)))
+    inside = ((uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0)
+              & (uv[:, 1] < h - rows))
+    if not len(tips):
+        return 0.0
+    hidden = occluder.hidden(uv, depth) if occluder is not None else np.zeros(len(tips), bool)
+    return float((inside & ~hidden).mean())
+
+
+def _frame_reach(points, parameter: str, own: float, camera, shape, occluder,
+                 quantile: float = 0.02) -> float:
+    """The least value of a hairstyle's hanging ``parameter`` (metres; its strands,
+    points (n, m, 3), stored at ``own``) at which its hair is seen crossing the frame's
+    bottom row: per strand, the arc length at which it first projects below the frame
+    (the stored polyline, or past its tip along its last segment, which a hanging
+    strand or tail goes on along), turned into the parameter's value as
+    :func:`_grown_length` grows it, where ``occluder`` hides neither that point nor
+    its head; the ``quantile`` of that over the strands (a few strays do not set it).
+    ``inf`` where no strand is seen to cross, or none heads down."""
+    from .retrieval import project_points
+
+    pts = np.asarray(points, np.float64)
+    n, m = pts.shape[:2]
+    seg = np.linalg.norm(np.diff(pts, axis=1), axis=2)
+    arc = np.concatenate([np.zeros((n, 1)), np.cumsum(seg, axis=1)], axis=1)
+    total = arc[:, -1]
+    rows = project_points(camera, pts.reshape(-1, 3))[0][:, 1].reshape(n, m)
+    bottom = float(shape[0]) - 1.0
+    below = rows > bottom
+    crossed = below.any(axis=1)
+    # Where a strand crosses the bottom row: between its last point in the frame and
+    # its first below it, in proportion (a root below the frame crosses at its root).
+    after = np.maximum(np.argmax(below, axis=1), 1)
+    before, idx = after - 1, np.arange(n)
+    rise = rows[idx, after] - rows[idx, before]
+    share = np.clip((bottom - rows[idx, before]) / np.where(rise > 0, rise, 1.0), 0.0, 1.0)
+    share = np.where(below[:, 0], 0.0, share)
+    inner = arc[idx, before] + share * seg[idx, before]
+    inner_at = (pts[idx, before] + share[:, None] * (pts[idx, after] - pts[idx, before]))
+    # Past the tip: on along the last segment, so many rows down per metre of arc.
+    step = np.maximum(seg[:, -1], 1e-9)
+    down = (rows[:, -1] - rows[:, -2]) / step
+    extra = np.where(down > 1e-6, (bottom - rows[:, -1]) / np.where(down > 1e-6, down, 1.0),
+                     np.inf)
+    at = np.where(crossed, inner, total + extra)
+    where = np.where(crossed[:, None], inner_at,
+                     pts[:, -1] + np.where(np.isfinite(extra), extra, 0.0)[:, None]
+                     * (pts[:, -1] - pts[:, -2]) / step[:, None])
+    uv, depth = project_points(camera, where)
+    uv[:, 1] = np.minimum(uv[:, 1], bottom)  # seen at the frame's last row
+    hidden = occluder.hidden(uv, depth) if occluder is not None else np.zeros(n, bool)
+    seen = np.isfinite(at) & ~hidden
+    if not seen.any():
+        return float("inf")
+    value = (own * at / np.maximum(total, 1e-9) if parameter == "length"
+             else own + (at - total))
+    return float(np.quantile(value[seen], quantile))
+
+
+def _unseen_median(cand, library, camera, shape, occluder=None) -> float | None:
     """The length (metres) a ranked winner is grown at where the photo's hair runs off
     the frame's bottom and the photo cannot show how far it goes on: its family's
     median of the parameter that sets how far it hangs (:func:`_unseen_parameter`:
@@ -1087,38 +1178,57 @@ def _unseen_median(cand, library, camera, shape) -> float | None:
     42-60 cm, blended as a patchwork of both.  A tail that runs off the frame is the
     same: tune-set tied_back case_029's winners had 20 and 22 cm tails where the
     truth's is 33 cm.  The library draws both uniformly (``hairstyle_families.toml``),
-    so the middle of the range is the length with the least expected error (the
-    median); the seed's other parameters (waves, variation, side and back factors, the
-    tie) are kept.  Only where the winner's stored strands in ``library`` reach past
-    the frame, and still do cut to the median where that is shorter (scalp hair: each
-    strand kept to the same share of its arc length; a tail: each strand shortened by
-    about the same amount, :func:`_grown_length`): hair the frame shows ending keeps its
-    own.  One decision for the blend's length rule (:func:`_blendable`) and the guides
-    grown.
+    and the photo's hair runs past the frame, so the truth's value is at least the one
+    at which the winner's hair is seen reaching past it (:func:`_frame_reach`): the
+    middle of the range above that is the length with the least expected error (the
+    median given the photo; the family's median, :func:`family_median_length`, where
+    the whole range reaches); the seed's other parameters (waves, variation, side and
+    back factors, the tie) are kept (scalp hair: each strand kept to the same share of
+    its arc length; a tail: each strand changed by about the same amount,
+    :func:`_grown_length`).  A winner that could not reach within the range keeps its
+    own, and so does loose hair of which the photo sees a good share end inside the frame
+    (given the ``occluder``, :data:`SEEN_ENDING_SHARE`): an asymmetric cut whose long
+    side runs off the frame while its short side ends at the jaw, which sets the
+    length the ranking chose (a tail hangs behind the neck, which hides its end from
+    the synthetic renders' occluder only in part, and is left to the frame test).  One
+    decision for the blend's length rule (:func:`_blendable`) and the guides grown.
+
+    Parameters
+    ----------
+    cand : Candidate
+        A ranked winner.
+    library : RetrievalLibrary
+        The library ``cand`` indexes.
+    camera : AffineCamera
+    shape : (int, int)
+        The portrait's ``(height, width)``, pixels.
+    occluder : HeadOccluder, optional
+        The head (and body) through ``camera`` on that raster
+        (:class:`~struct2hair.retrieval.HeadOccluder`); without it the share of loose
+        hair seen ending is not looked at.
 
     Returns
     -------
     float or None
-        The family's median of that parameter, or None (the winner keeps its own).
+        The median of that parameter's range above the reach, metres, or None (the
+        winner keeps its own).
     """
-    from .retrieval import project_points
-
     parameter = _unseen_parameter(cand.params)
     if parameter is None:
         return None
-    median = family_median_length(cand.family, parameter)
+    span = _family_length_range(cand.family, parameter)
     own = float(cand.params.get(parameter, 0.0))
-    if median is None or own <= 0 or abs(median - own) < 1e-6:
+    if span is None or own <= 0:
         return None
     pts = np.asarray(library.points[int(cand.index)], np.float64)
-    arc = np.concatenate([np.zeros((len(pts), 1)),
-                          np.cumsum(np.linalg.norm(np.diff(pts, axis=1), axis=2), axis=1)],
-                         axis=1)
-    rows = project_points(camera, pts.reshape(-1, 3))[0][:, 1].reshape(arc.shape)
-    past = rows > int(shape[0]) - 1
-    total = arc[:, -1:]
-    kept = arc <= np.minimum(total, _grown_length(total, parameter, own, median)) + 1e-9
-    return median if past.any() and (past & kept).any() else None
+    if (parameter == "length"
+            and _seen_ending_share(pts, camera, shape, occluder) >= SEEN_ENDING_SHARE):
+        return None
+    reach = _frame_reach(pts, parameter, own, camera, shape, occluder)
+    if not reach < span[1]:
+        return None
+    value = 0.5 * (max(span[0], reach) + span[1])
+    return None if abs(value - own) < 1e-6 else float(value)
 
 
 #: Extra roots drawn per strand still missing, over the survival rate of the first pass

@@ -103,10 +103,11 @@ def test_off_the_frame_a_loose_winner_is_grown_and_compared_at_its_family_median
     """Known answers of the one off-frame length decision: through a camera of 200 px/m
     whose 128-px frame ends 0.32 m below the roots, long_straight seeds 40 and 60 cm
     long hang past it, are grown at the family's median (50 cm) and so blend, which at
-    their own lengths they do not; a 20 cm one ends inside the frame and keeps its
-    length, as does a cut (its length set by its cut line: scaled wrongly it would
-    reach 50 cm and blend) and a winner with no length; at 100 px/m a 66 cm seed passes
-    the frame but would not at 50 cm, and keeps its own."""
+    their own lengths they do not; a 20 cm one ends in sight inside the frame and
+    keeps its length, as does a cut (its length set by its cut line: scaled wrongly it
+    would reach 50 cm and blend) and a winner with no length; at 100 px/m a 66 cm seed
+    would reach the frame only at 63 cm, past the family's range, and keeps its
+    own."""
     import numpy as np
 
     from struct2hair.camera import AffineCamera
@@ -135,15 +136,16 @@ def test_off_the_frame_a_loose_winner_is_grown_and_compared_at_its_family_median
         assert not _blendable(cut, other, library, grown_at=grown_at)
 
 
-def test_off_the_frame_a_tied_tail_is_grown_and_compared_at_its_family_median():
-    """Known answers for a tail: through the same camera (the frame ends 0.32 m below
-    the roots) tied_back winners whose stored strands pass the frame are grown at the
-    family's median tail (29 cm), each strand changed by the tail's difference (the
-    way to the tie stays): 46 cm with a 38 cm tail becomes 37 cm and 38 cm with a
-    31 cm tail 36 cm, so they blend, which at their own lengths they do not.  A tail
-    ending inside the frame keeps its own, and so does one that shortened to the
-    median would end inside it (35 cm with a 40 cm tail: 24 cm); a bun's coil never
-    hangs."""
+def test_off_the_frame_a_tied_tail_is_grown_at_its_median_given_that_it_reaches_past():
+    """Known answers for a tail: through the same camera the frame's bottom row lies
+    0.315 m below the roots, so a tied_back strand of arc T with a tail t is seen
+    crossing it once its tail is t + 0.315 - T long.  The photo's hair runs past the
+    frame, so the truth's tail is at least that: it is grown at the median of the
+    family's range (18-40 cm) above it.  46 cm with a 38 cm tail reaches at 23.5 cm and
+    is grown at 31.75 cm (37.75 cm of arc), 38 cm with a 31 cm tail at 32.25 cm (39.25
+    cm), so they blend, which at their own lengths they do not; a tail ending inside
+    the frame (30 cm with a 36 cm tail) is lengthened to reach past it (38.75 cm); one
+    that cannot reach within the range keeps its own; a bun's coil never hangs."""
     import numpy as np
 
     from struct2hair.camera import AffineCamera
@@ -154,16 +156,16 @@ def test_off_the_frame_a_tied_tail_is_grown_and_compared_at_its_family_median():
         family_median_length,
     )
 
-    median = family_median_length("tied_back", "tail_length")
-    assert abs(median - 0.29) < 1e-9
+    assert abs(family_median_length("tied_back", "tail_length") - 0.29) < 1e-9
     assert family_median_length("bun", "tail_length") is None
-    library = _hanging_library((0.46, 0.38, 0.30, 0.35, 0.45), ["tied_back"] * 4 + ["bun"])
+    library = _hanging_library((0.46, 0.38, 0.30, 0.02, 0.45),
+                               ["tied_back"] * 4 + ["bun"])
     near = AffineCamera(np.array([[200.0, 0, 0, 64], [0, -200.0, 0, 64]]))
     tied = {"ponytail": 1.0, "tie_height": 0.0}
     first = _candidate(0, "tied_back", **tied, tail_length=0.38)
     second = _candidate(1, "tied_back", **tied, tail_length=0.31)
     inside = _candidate(2, "tied_back", **tied, tail_length=0.36)
-    shortened = _candidate(3, "tied_back", **tied, tail_length=0.40)
+    unreachable = _candidate(3, "tied_back", **tied, tail_length=0.12)
     bun = _candidate(4, "bun", **tied, bun=1.0, tail_length=0.3)
     # A tail changes each strand by its difference, scalp hair in proportion.
     assert abs(_grown_length(0.46, "tail_length", 0.38, 0.29) - 0.37) < 1e-9
@@ -172,16 +174,63 @@ def test_off_the_frame_a_tied_tail_is_grown_and_compared_at_its_family_median():
     assert _unseen_parameter({**tied, "bun": 1.0}) is None
     assert _unseen_parameter(tied) == "tail_length" and _unseen_parameter({}) == "length"
     grown_at = {c.index: _unseen_median(c, library, near, (128, 128))
-                for c in (first, second, inside, shortened, bun)}
-    assert grown_at == {0: median, 1: median, 2: None, 3: None, 4: None}
+                for c in (first, second, inside, unreachable, bun)}
+    expected = {0: 0.3175, 1: 0.3225, 2: 0.3875}
+    for index, value in expected.items():
+        assert abs(grown_at[index] - value) < 1e-6, (index, grown_at[index])
+    # 2 cm with a 12 cm tail would reach the frame at a 41.5 cm tail, past the range.
+    assert grown_at[3] is None and grown_at[4] is None
     assert _blendable(first, second, library, grown_at=grown_at)
     assert not _blendable(first, second, library)
     # The same strands as loose hair scale in proportion instead: 46 cm at a 35 cm
-    # length grown to the long_straight median (50 cm) hangs 66 cm, past 1.15 x 36 cm.
+    # length reaches at 24 cm, below the long_straight range, so is grown to its
+    # median (50 cm) and hangs 66 cm, past 1.15 x 39 cm.
     loose = _candidate(0, "long_straight", length=0.35)
     assert _unseen_median(loose, library, near, (128, 128)) == 0.5
-    assert not _blendable(loose, second, library,
-                          grown_at={0: 0.5, 1: median})
+    assert not _blendable(loose, second, library, grown_at={0: 0.5, 1: grown_at[1]})
+
+
+def test_off_the_frame_loose_hair_seen_ending_inside_it_keeps_its_length(diffusion_head):
+    """An asymmetric cut whose long side runs off the frame while its short side ends
+    in sight: the photo shows where that hair ends, and the winner keeps its length;
+    the same tips hidden behind the head do not count, and the cut is grown at the
+    family's median like any loose hair running off the frame."""
+    import numpy as np
+
+    from struct2hair.camera import AffineCamera
+    from struct2hair.fitted import SEEN_ENDING_SHARE, _unseen_median
+    from struct2hair.retrieval import HeadOccluder, RetrievalLibrary
+
+    near = AffineCamera(np.array([[200.0, 0, 0, 64], [0, -200.0, 0, 64]]))
+
+    def hanging(x, z, length):
+        t = np.linspace(0.0, length, 8)
+        return np.stack([np.full_like(t, x), -t, np.full_like(t, z)], 1)
+
+    def library_of(z_short):
+        # Two long strands beside the head running off the frame, two short ones
+        # ending inside it, in front of the face or behind the head.
+        long_ = [hanging(0.2, 0.0, 0.60), hanging(0.22, 0.0, 0.60)]
+        short = [hanging(0.0, z_short, 0.12), hanging(0.01, z_short, 0.12)]
+        return RetrievalLibrary(np.stack([np.stack(long_ + short)]).astype(np.float32),
+                                [{"family": "asymmetric", "seed": 500_000, "params": {}}],
+                                np.arange(4), {})
+
+    cut = _candidate(0, "asymmetric", length=0.30)
+    assert 0.5 >= SEEN_ENDING_SHARE
+    # In sight: half the tips end inside the frame, the winner keeps its own length,
+    # with the head as occluder too.
+    occluder = HeadOccluder(diffusion_head, near, (128, 128))
+    assert _unseen_median(cut, library_of(0.3), near, (128, 128)) is None
+    assert _unseen_median(cut, library_of(0.3), near, (128, 128), occluder=occluder) is None
+    # Behind the head (its silhouette covers the image's centre, its front surface
+    # lies in front of z = -0.3): hidden, so only the frame decides: the long side
+    # reaches it at a length of 16 cm, below the range's 22 cm, so the median.
+    behind = library_of(-0.3)
+    assert occluder.hidden(near.project(behind.points[0][2:, -1].astype(np.float64)),
+                           np.array([-0.3, -0.3])).all()
+    assert abs(_unseen_median(cut, behind, near, (128, 128), occluder=occluder)
+               - 0.285) < 1e-9
 
 
 def test_fit_hairstyle_off_the_frame_blends_one_length_only(diffusion_head, monkeypatch):
