@@ -1122,8 +1122,9 @@ def _frame_reach(points, parameter: str, own: float, camera, shape, occluder,
     bottom row: per strand, the arc length at which it first projects below the frame
     (the stored polyline, or past its tip along its last segment, which a hanging
     strand or tail goes on along), turned into the parameter's value as
-    :func:`_grown_length` grows it, where ``occluder`` hides neither that point nor
-    its head; the ``quantile`` of that over the strands (a few strays do not set it).
+    :func:`_grown_length` grows it, where the crossing lies within the frame's width
+    and ``occluder`` hides it neither by the head nor by the body; the ``quantile`` of
+    that over the strands (a few strays do not set it).
     ``inf`` where no strand is seen to cross, or none heads down."""
     from .retrieval import project_points
 
@@ -1157,7 +1158,10 @@ def _frame_reach(points, parameter: str, own: float, camera, shape, occluder,
     uv, depth = project_points(camera, where)
     uv[:, 1] = np.minimum(uv[:, 1], bottom)  # seen at the frame's last row
     hidden = occluder.hidden(uv, depth) if occluder is not None else np.zeros(n, bool)
-    seen = np.isfinite(at) & ~hidden
+    # Seen only within the frame's width: hair leaving by a side edge is not seen
+    # reaching the bottom.
+    within = (uv[:, 0] >= 0) & (uv[:, 0] <= float(shape[1]) - 1.0)
+    seen = np.isfinite(at) & within & ~hidden
     if not seen.any():
         return float("inf")
     value = (own * at / np.maximum(total, 1e-9) if parameter == "length"

@@ -358,3 +358,31 @@ def test_hair_running_off_the_frame_hangs_to_its_familys_median_length(diffusion
             assert strand_length_error_mm(truth, result.strands)["mean_abs"] < 35.0
         else:
             assert result.meta["length_prior"] == []
+
+
+def test_the_reach_past_the_frame_is_where_hair_is_seen_crossing_its_bottom_row():
+    """Known answers of ``_frame_reach`` through a 200 px/m camera whose 128-px frame's
+    last row lies 0.315 m below the roots: a 40 cm strand stored at a length of 0.40 m
+    crosses at 31.5 cm of its arc, so a length of 0.315 m reaches (scalp hair scales in
+    proportion); a 20 cm one at the same length crosses 11.5 cm on past its tip, so a
+    length of 0.63 m reaches; hanging beside the frame (its crossing left of the
+    frame's first column) it is not seen and nothing reaches; a tail reaches by the
+    difference."""
+    import numpy as np
+
+    from struct2hair.camera import AffineCamera
+    from struct2hair.fitted import _frame_reach
+
+    near = AffineCamera(np.array([[200.0, 0, 0, 64], [0, -200.0, 0, 64]]))
+
+    def hanging(x, length):
+        t = np.linspace(0.0, length, 8)
+        return np.stack([np.full_like(t, x), -t, np.zeros_like(t)], 1)[None]
+
+    for length in (0.40, 0.20):
+        reach = _frame_reach(hanging(0.0, length), "length", 0.40, near, (128, 128), None)
+        assert abs(reach - 0.40 * 0.315 / length) < 1e-6
+    assert _frame_reach(hanging(-0.4, 0.40), "length", 0.40, near, (128, 128),
+                        None) == float("inf")
+    tail = _frame_reach(hanging(0.0, 0.46), "tail_length", 0.38, near, (128, 128), None)
+    assert abs(tail - (0.38 + 0.315 - 0.46)) < 1e-6
