@@ -1104,13 +1104,13 @@ def _seen_ending_share(points, camera, shape, occluder) -> float:
     from .retrieval import project_points
 
     tips = np.asarray(points, np.float64)[:, -1]
+    if not len(tips):
+        return 0.0
     uv, depth = project_points(camera, tips)
     h, w = int(shape[0]), int(shape[1])
     rows = max(1, int(round(FRAME_BOTTOM_SHARE * h)))
     inside = ((uv[:, 0] >= 0) & (uv[:, 0] <= w - 1) & (uv[:, 1] >= 0)
               & (uv[:, 1] < h - rows))
-    if not len(tips):
-        return 0.0
     hidden = occluder.hidden(uv, depth) if occluder is not None else np.zeros(len(tips), bool)
     return float((inside & ~hidden).mean())
 
@@ -1171,9 +1171,11 @@ def _frame_reach(points, parameter: str, own: float, camera, shape, occluder,
 
 def _unseen_median(cand, library, camera, shape, occluder=None) -> float | None:
     """The length (metres) a ranked winner is grown at where the photo's hair runs off
-    the frame's bottom and the photo cannot show how far it goes on: its family's
-    median of the parameter that sets how far it hangs (:func:`_unseen_parameter`:
-    loose hair's ``length``, a tied tail's ``tail_length``), or None for its own.
+    the frame's bottom and the photo cannot show how far it goes on: the median of its
+    family's range of the parameter that sets how far it hangs
+    (:func:`_unseen_parameter`: loose hair's ``length``, a tied tail's
+    ``tail_length``) above the value at which it is seen reaching past the frame, or
+    None for its own.
 
     The ranking cannot tell two lengths of loose hair apart once both hang past the
     frame (nothing below the frame is background), so among the near-ties of one
@@ -1191,7 +1193,7 @@ def _unseen_median(cand, library, camera, shape, occluder=None) -> float | None:
     its arc length; a tail: each strand changed by about the same amount,
     :func:`_grown_length`).  A winner that could not reach within the range keeps its
     own, and so does loose hair of which the photo sees a good share end inside the frame
-    (given the ``occluder``, :data:`SEEN_ENDING_SHARE`): an asymmetric cut whose long
+    (:data:`SEEN_ENDING_SHARE`, :func:`_seen_ending_share`): an asymmetric cut whose long
     side runs off the frame while its short side ends at the jaw, which sets the
     length the ranking chose (a tail hangs behind the neck, which hides its end from
     the synthetic renders' occluder only in part, and is left to the frame test).  One
@@ -1208,8 +1210,8 @@ def _unseen_median(cand, library, camera, shape, occluder=None) -> float | None:
         The portrait's ``(height, width)``, pixels.
     occluder : HeadOccluder, optional
         The head (and body) through ``camera`` on that raster
-        (:class:`~struct2hair.retrieval.HeadOccluder`); without it the share of loose
-        hair seen ending is not looked at.
+        (:class:`~struct2hair.retrieval.HeadOccluder`), which hides tips and
+        crossings from the photo; without it nothing is hidden.
 
     Returns
     -------
