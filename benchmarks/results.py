@@ -472,7 +472,8 @@ def run_constants(ctx: Context) -> str:
         [f"fitted: `BLEND_LENGTH_RATIO` = {fitted.BLEND_LENGTH_RATIO} (winners of other "
          "mean strand lengths are not blended; where the region comes within "
          f"`FRAME_BOTTOM_SHARE` = {fitted.FRAME_BOTTOM_SHARE} of the height of the "
-         "frame's bottom, loose winners are compared at their family's median length)",
+         "frame's bottom, loose winners are compared at the length they are grown at, "
+         "`_unseen_median`)",
          "set on principle (about the 40 mm length target on shoulder-length hair), then "
          "checked once on the tune set (master seed 1); the off-frame comparison checked "
          "on the off-frame cases of the tune set and a seed-3 set",

@@ -90,8 +90,9 @@ class FittedResult:
         straight candidates for at ``curl_weight``, and where it was ``measured``:
         ``"below_nose"``, ``"whole_region"`` (``curl_whole_region``) or None),
         ``length_prior`` (a list of ``{source, parameter, length, median}``: the
-        winners regrown at their family's median ``length`` or ``tail_length``, the
-        ``parameter``, from their own, metres, :func:`_unseen_median`).
+        winners regrown at the median of their family's ``length`` or ``tail_length``
+        range above their reach past the frame, the ``parameter``, from their own,
+        metres, :func:`_unseen_median`).
     """
 
     strands: Strands
@@ -780,11 +781,11 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             top.append(c)
     # No patchwork of lengths, whether or not the photo shows where the hair ends:
     # where its region runs off the frame's bottom, a loose winner whose hair (or a
-    # tied winner whose tail) goes on past the frame is grown at its family's median
-    # length (tail length, _unseen_median) and compared at it, so two seeds of one
-    # family still blend, but a cut or gathered winner does not blend with hair twice
-    # its length (a very_long portrait blended with a shoulder-length cut had a third
-    # of its strands 30 cm short).
+    # tied winner whose tail) goes on past the frame is grown at the median of its
+    # family's length (tail length) range above its reach (_unseen_median) and
+    # compared at it, so two seeds of one family still blend, but a cut or gathered
+    # winner does not blend with hair twice its length (a very_long portrait blended
+    # with a shoulder-length cut had a third of its strands 30 cm short).
     # The clip's frame now: its head (and body) occluder also tells which winners'
     # hair the photo sees ending inside the frame (_unseen_median).
     frame = _clip_frame(camera, region, head, band_px, None, unseen, body)
@@ -806,7 +807,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     head_tree = cKDTree(np.asarray(head.roots, np.float64))
     # Where the photo does not show where the hair ends, the length a loose winner (a
     # tied winner's tail) hangs to below the frame is its library seed's, not the
-    # photo's: grow it at its family's median instead (see _unseen_median).
+    # photo's: grow it at its family's median given the reach instead (_unseen_median).
     length_prior = []
     for cand, wgt in zip(winners, weights, strict=True):
         n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
@@ -958,7 +959,7 @@ def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
 #: before the clip, against 20 mm for the best one grown alone): where the photo cannot
 #: tell the lengths apart (hair hidden behind the head or below the frame) the
 #: best-scored winner's lengths are the answer (below the frame, loose hair's at its
-#: family's median, :func:`_unseen_median`).
+#: family's median given its reach past the frame, :func:`_unseen_median`).
 #: 1.15 is about 5 cm on shoulder-length hair, the length error the evaluation asks for
 #: (issue #10, 40 mm); chosen from that, not swept.
 BLEND_LENGTH_RATIO = 1.15
