@@ -889,22 +889,17 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             strands, head, camera=camera, region_mask=region,
             band_px=default_band_px(np.shape(region)) if band_px is None else band_px)
     timings["clip"] = time.perf_counter() - t0
-    if comb and theta is not None and confidence is not None and len(strands):
-        from .flow_align import comb_to_flow
+    # The photo's flow, last: a buzz cut combed by it (comb), the visible strands bent
+    # onto it (flow_align); each timed and reported under its own name.
+    from . import flow_align as flow_steps
 
-        t0 = time.perf_counter()
-        strands, clip_report["comb"] = comb_to_flow(strands, camera, head, theta,
-                                                    confidence, region,
-                                                    occluder=frame.occluder)
-        timings["comb"] = time.perf_counter() - t0
-    if flow_align and theta is not None and confidence is not None and len(strands):
-        from .flow_align import align_to_flow
-
-        t0 = time.perf_counter()
-        strands, clip_report["flow_align"] = align_to_flow(strands, camera, head, theta,
-                                                           confidence, region,
-                                                           occluder=frame.occluder)
-        timings["flow_align"] = time.perf_counter() - t0
+    for wanted, name, step in ((comb, "comb", flow_steps.comb_to_flow),
+                               (flow_align, "flow_align", flow_steps.align_to_flow)):
+        if wanted and theta is not None and confidence is not None and len(strands):
+            t0 = time.perf_counter()
+            strands, clip_report[name] = step(strands, camera, head, theta, confidence,
+                                              region, occluder=frame.occluder)
+            timings[name] = time.perf_counter() - t0
     report("fitting", 1.0)
     candidates = [dict(c.to_dict(), weight=float(w)) for c, w in zip(winners, weights,
                                                                      strict=True)]
