@@ -14,8 +14,9 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    hangs on past the frame is grown, and compared for the length rule, at the median
    of its family's length or tail length range above the length at which it is seen
    to reach past the frame, :func:`_unseen_median`: the photo cannot show how long it
-   is, only that it is that long at least; loose hair the photo sees end inside the
-   frame keeps its own);
+   is, only that it is that long at least; and without the seed's smooth field of
+   length variation over the scalp, :func:`_unseen_params`; loose hair the photo sees
+   end inside the frame keeps its own);
 3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
    the image plane so that their silhouette fills the hair region, depth kept, roots
    on the scalp, the head never penetrated;
@@ -806,8 +807,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     # One search tree over the head's roots, for the guides' roots and the coverage test.
     head_tree = cKDTree(np.asarray(head.roots, np.float64))
     # Where the photo does not show where the hair ends, the length a loose winner (a
-    # tied winner's tail) hangs to below the frame is its library seed's, not the
-    # photo's: grow it at its family's median given the reach instead (_unseen_median).
+    # tied winner's tail) hangs to below the frame, and how that length varies over the
+    # scalp, are its library seed's, not the photo's: grow it at its family's median
+    # given the reach (_unseen_median) and without the seed's length field
+    # (_unseen_params).
     length_prior = []
     for cand, wgt in zip(winners, weights, strict=True):
         n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
@@ -816,8 +819,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
             grown = regenerate(cand, head, n_strands=n_g, n_points=100)
         else:
             parameter = _unseen_parameter(cand.params)
-            grown = regenerate(replace(cand, params={**cand.params, parameter: median}), head,
-                               n_strands=n_g, n_points=100)
+            grown = regenerate(replace(cand, params=_unseen_params(cand.params, median)),
+                               head, n_strands=n_g, n_points=100)
             length_prior.append({"source": f"{cand.family}-{cand.seed}",
                                  "parameter": parameter,
                                  "length": float(cand.params[parameter]), "median": median})
@@ -1069,6 +1072,27 @@ def _unseen_parameter(params: dict) -> str | None:
     if float(params.get("bun", 0.0)) != 0.0:
         return None
     return "length" if float(params.get("ponytail", 0.0)) == 0.0 else "tail_length"
+
+
+def _unseen_params(params: dict, median: float) -> dict:
+    """The parameters a winner whose hair runs off the frame is grown with: its length
+    (tail length, :func:`_unseen_parameter`) at the ``median`` the photo leaves
+    (:func:`_unseen_median`), and no ``length_variation``.
+
+    The library varies every strand's length by a smooth random field of the seed
+    (``length_variation``, 4-12 % of the length in the families' ranges), and where the
+    photo does not show the ends it cannot show that field either: the truth's is
+    independent of the winner's, and against an unknown field of zero median no field
+    is the least expected error (the median again).  On the tune set (master seed 1,
+    given camera) the ten winners grown off the frame: length error 26.1 -> 24.7 mm over
+    all 38 cases, side IoU 0.897 -> 0.896; on master seeds 5 and 6 (12 cases each of
+    the families that run off the frame) 64.2 -> 57.3 and 62.7 -> 57.1 mm, side IoU
+    0.821 -> 0.855 and 0.849 -> 0.865 (docs/reconstruction.md).
+
+    >>> _unseen_params({"length": 0.3, "length_variation": 0.08, "ponytail": 0.0}, 0.45)
+    {'length': 0.45, 'length_variation': 0.0, 'ponytail': 0.0}
+    """
+    return {**params, _unseen_parameter(params): float(median), "length_variation": 0.0}
 
 
 def _grown_length(stored, parameter: str, own: float, value: float):

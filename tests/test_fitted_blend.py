@@ -318,12 +318,14 @@ def test_the_photo_shows_the_hair_ends_only_where_its_region_clears_the_frame_bo
 
 
 def test_hair_running_off_the_frame_hangs_to_its_familys_median_length(diffusion_head):
-    """Known answer: a long straight hairstyle grown at its family's median length,
-    framed so that the photo cuts it off below the chin, and a library holding the same
-    hairstyle at its own (seed's) length.  Nothing below the frame tells the lengths
-    apart, so the result hangs to the median length (the least expected error), within
-    a few centimetres of the truth, where the library's length was far off; framed so
-    that the photo shows the ends, the winner keeps its own length."""
+    """Known answer: a long straight hairstyle grown at its family's median length with
+    no length field over the scalp, framed so that the photo cuts it off below the chin,
+    and a library holding the same hairstyle at its own (seed's) length and field.
+    Nothing below the frame tells the lengths or the field apart, so the result hangs to
+    the median length without the seed's field (the least expected error of both),
+    within two centimetres of the truth, where the library's length was far off and its
+    field alone 3 cm; framed so that the photo shows the ends, the winner keeps its own
+    length."""
     from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.evaluation import strand_length_error_mm
     from struct2hair.fitted import _ends_in_frame, family_median_length, fit_hairstyle
@@ -338,12 +340,17 @@ def test_hair_running_off_the_frame_hangs_to_its_familys_median_length(diffusion
     median = family_median_length("long_straight")
     assert median == 0.5
     truth, _ = generate_hairstyle("long_straight", head, seed=entry["seed"],
-                                  params={**entry["params"], "length": median},
-                                  n_strands=600)
+                                  params={**entry["params"], "length": median,
+                                          "length_variation": 0.0}, n_strands=600)
     own, _ = generate_hairstyle("long_straight", head, seed=entry["seed"],
                                 params=entry["params"], n_strands=600)
-    # The library's own length is far from the truth's (else the test shows nothing).
+    field, _ = generate_hairstyle("long_straight", head, seed=entry["seed"],
+                                  params={**entry["params"], "length": median},
+                                  n_strands=600)
+    # The library's own length and its own field are far from the truth's (else the
+    # test shows nothing).
     assert strand_length_error_mm(truth, own)["mean_abs"] > 60.0
+    assert strand_length_error_mm(truth, field)["mean_abs"] > 30.0
 
     size = 160
     for fraction, cut_off in ((0.55, True), (0.2, False)):
@@ -355,7 +362,7 @@ def test_hair_running_off_the_frame_hangs_to_its_familys_median_length(diffusion
             assert result.meta["length_prior"] == [
                 {"source": f"long_straight-{entry['seed']}", "parameter": "length",
                  "length": entry["params"]["length"], "median": median}]
-            assert strand_length_error_mm(truth, result.strands)["mean_abs"] < 35.0
+            assert strand_length_error_mm(truth, result.strands)["mean_abs"] < 25.0
         else:
             assert result.meta["length_prior"] == []
 
