@@ -487,14 +487,16 @@ def run_constants(ctx: Context) -> str:
         ["fitted: loose long hair running off the frame regrown at the median of its "
          "family's `length` range above the length at which it is seen reaching past the "
          "frame, a tied tail at the same of its `tail_length` range (`_unseen_median`, "
-         "`_frame_reach`); loose hair with `SEEN_ENDING_SHARE` = "
+         "`_frame_reach`), both without the seed's `length_variation` field "
+         "(`_unseen_params`); loose hair with `SEEN_ENDING_SHARE` = "
          f"{fitted.SEEN_ENDING_SHARE} of its tips in sight inside the frame keeps its own",
          "no constant but the share: the library's own ranges; checked on the tune set "
          "(master seed 1) and master seeds 3-4 (long_straight 165 -> 135 mm, long_wavy 112 "
          "-> 94 mm; the tails: ponytail and tied_back 41.7 -> 39.5 mm over 12 cases); the "
          "reach and the share (set between the tune set's asymmetric winners' 0.43-0.51 "
          "and the long ones' 0-0.19) on the tune set (30.2 -> 26.1 mm) and master seeds "
-         "5-6",
+         "5-6; no field, on the tune set (26.1 -> 24.7 mm) and master seeds 5-6 (64.2 -> "
+         "57.3 and 62.7 -> 57.1 mm over 12 cases each)",
          "the synthetic sets draw their lengths from the same ranges, so the in-distribution "
          "rows favour it; the leave-one-family-out rows and real photos do not"],
         [f"fitted: `ORIENTATION_WAVELENGTH` = {fitted.ORIENTATION_WAVELENGTH} px (Gabor "
