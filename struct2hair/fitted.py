@@ -1084,10 +1084,10 @@ def _unseen_params(params: dict, median: float) -> dict:
     photo does not show the ends it cannot show that field either: the truth's is
     independent of the winner's, and against an unknown field of zero median no field
     is the least expected error (the median again).  On the tune set (master seed 1,
-    given camera) the ten winners grown off the frame: length error 26.1 -> 24.7 mm over
-    all 38 cases, side IoU 0.897 -> 0.896; on master seeds 5 and 6 (12 cases each of
-    the families that run off the frame) 64.2 -> 57.3 and 62.7 -> 57.1 mm, side IoU
-    0.821 -> 0.855 and 0.849 -> 0.865 (docs/reconstruction.md).
+    given camera) the ten cases whose winners are grown off the frame change: length
+    error 26.1 -> 24.7 mm over all 38 cases, side IoU 0.897 -> 0.896; on master seeds 5
+    and 6 (12 cases each of the families that run off the frame) 64.2 -> 57.3 and
+    62.7 -> 57.1 mm, side IoU 0.821 -> 0.855 and 0.849 -> 0.865 (docs/reconstruction.md).
 
     >>> _unseen_params({"length": 0.3, "length_variation": 0.08, "ponytail": 0.0}, 0.45)
     {'length': 0.45, 'length_variation': 0.0, 'ponytail': 0.0}

@@ -323,8 +323,8 @@ def test_hair_running_off_the_frame_hangs_to_its_familys_median_length(diffusion
     and a library holding the same hairstyle at its own (seed's) length and field.
     Nothing below the frame tells the lengths or the field apart, so the result hangs to
     the median length without the seed's field (the least expected error of both),
-    within two centimetres of the truth, where the library's length was far off and its
-    field alone 3 cm; framed so that the photo shows the ends, the winner keeps its own
+    within 2.5 cm of the truth, where the library's length was far off and its field
+    alone 3 cm; framed so that the photo shows the ends, the winner keeps its own
     length."""
     from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.evaluation import strand_length_error_mm
