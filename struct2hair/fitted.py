@@ -618,7 +618,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   curl_weight: float = CURL_WEIGHT, curl_field=None,
                   curl_whole_region: bool = False, body=None, temples: bool = True,
                   comb: bool = False, flow_align: bool = False,
-                  progress=None) -> FittedResult:
+                  flow_margin_px: float = 0.0, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
 
     Parameters
@@ -721,6 +721,15 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         says how many).  Default off: on the tune set it brought the front flow
         closer to the truth's (HairSale -0.55°) and the 3D points farther (F1 at
         3 mm / 30° -0.014), see ``docs/reconstruction.md``.
+    flow_margin_px : float, optional
+        The ranking reads the photo's flow only this many pixels inside the region
+        (:func:`~struct2hair.retrieval.rank_hairstyles`,
+        :func:`~struct2hair.retrieval.flow_support`).  Default 0, the whole region:
+        8 px (two wavelengths of the map) for the hair the pipeline sees drawn to a
+        knot or a tie brought the tune set's and a spare set's HairSale down by 0.35
+        and 0.45° (given camera) and let buns with more hair wound into the knot win
+        on the spare set (length error +3.6 mm with the landmark camera), see
+        ``docs/reconstruction.md``.
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -771,7 +780,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                              hidden_layer_m=hidden_layer_m, unseen=unseen,
                              orientation_weight=orientation_weight,
                              curl_weight=curl_weight, body=body,
-                             curl_probability=curl_probability)
+                             curl_probability=curl_probability,
+                             flow_margin_px=flow_margin_px)
     best = ranked[0].score
     # One variant per library hairstyle: its swept-back variants (retrieval.TUCK_SIDES)
     # are the same strands, and blending them would give it two or three shares.

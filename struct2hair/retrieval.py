@@ -69,6 +69,7 @@ __all__ = [
     "unproject_points",
     "length_class",
     "rank_hairstyles",
+    "flow_support",
     "regenerate",
     "TUCK_SIDES",
     "tuck_behind_shoulders",
@@ -1266,13 +1267,49 @@ def _distance_to(mask_boundary: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform((~mask_boundary).astype(np.uint8), cv2.DIST_L2, 3)
 
 
-def _downsampled_orientation(theta, confidence, region, shape):
-    """The photo's orientation map at the raster size (doubled-angle averaging)."""
+def flow_support(region, margin_px: float) -> np.ndarray:
+    """The pixels of ``region`` whose orientation reading is the strands', not the outline's.
+
+    Parameters
+    ----------
+    region : ndarray (H, W)
+        The hair region (bool, or alpha in [0, 1], or uint8: nonzero is hair).
+    margin_px : float
+        Pixels within this distance of the region's outline are left out; the margin is
+        capped at half the region's deepest distance inside, so that a thin band of hair
+        keeps its middle.  0 keeps the whole region.
+
+    Returns
+    -------
+    ndarray (H, W) of bool
+
+    Examples
+    --------
+    >>> disk = np.hypot(*np.mgrid[-20:21, -20:21]) <= 15
+    >>> int(disk.sum()), int(flow_support(disk, 8.0).sum()) < int(disk.sum())
+    (709, True)
+    """
+    import cv2
+
+    hair = np.asarray(region) > 0
+    if not (np.isfinite(margin_px) and margin_px >= 0):
+        raise InputError(f"margin_px must be finite and >= 0, got {margin_px}")
+    if margin_px == 0 or not hair.any():
+        return hair
+    # cv2 measures to the nearest zero pixel; the frame's edge is not an outline (hair
+    # running off the frame has no edge there to read).
+    inside = cv2.distanceTransform(hair.astype(np.uint8), cv2.DIST_L2, 3)
+    return hair & (inside > min(float(margin_px), 0.5 * float(inside.max())))
+
+
+def _downsampled_orientation(theta, confidence, region, shape, margin_px: float = 0.0):
+    """The photo's orientation map at the raster size (doubled-angle averaging), read
+    on :func:`flow_support` of ``region`` with ``margin_px``."""
     import cv2
 
     th = np.asarray(theta, np.float64)
     conf = np.ones_like(th) if confidence is None else np.asarray(confidence, np.float64)
-    ok = np.isfinite(th) & np.asarray(region, bool) & np.isfinite(conf)
+    ok = np.isfinite(th) & flow_support(region, margin_px) & np.isfinite(conf)
     wgt = np.where(ok, np.clip(conf, 0, None) + 1e-6, 0.0)
     c = cv2.resize(np.where(ok, np.cos(2 * th), 0) * wgt, shape[::-1], interpolation=cv2.INTER_AREA)
     s = cv2.resize(np.where(ok, np.sin(2 * th), 0) * wgt, shape[::-1], interpolation=cv2.INTER_AREA)
@@ -1437,7 +1474,8 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
                     n_fine: int = 40, hidden_weight: float = 0.0,
                     hidden_layer_m: float = 0.0, unseen=None,
                     curl_weight: float = CURL_WEIGHT, body=None,
-                    curl_probability: float | None = None) -> list[Candidate]:
+                    curl_probability: float | None = None,
+                    flow_margin_px: float = 0.0) -> list[Candidate]:
     """Rank the library hairstyles by how well their projection matches the portrait.
 
     Parameters
@@ -1501,6 +1539,13 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         hair in front of the chest still has to match the region.  Only where the
         photo's hair goes behind the body somewhere (:func:`body_behind_hair`); otherwise,
         and by default, the head alone hides hair.
+    flow_margin_px : float
+        The photo's flow is compared only more than this many pixels (of the portrait)
+        inside the region, and at most half the region's deepest distance inside it
+        (:func:`flow_support`): where strands meet the outline at an angle (hair drawn
+        back to a tie or a knot) an orientation filter within about two wavelengths of
+        the outline reads the edge between hair and background, not the strands.  0
+        (default): the whole region.
 
     Returns
     -------
@@ -1525,13 +1570,13 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         raise InputError(f"hidden_weight and hidden_layer_m must be finite and >= 0, got "
                          f"{hidden_weight} and {hidden_layer_m}")
     for name, value in (("orientation_weight", orientation_weight),
-                        ("curl_weight", curl_weight)):
+                        ("curl_weight", curl_weight), ("flow_margin_px", flow_margin_px)):
         if not (np.isfinite(value) and value >= 0):
             raise InputError(f"{name} must be finite and >= 0, got {value}")
     prior = (float(hidden_weight), float(hidden_layer_m))
     target = _check_region(region, camera)
     unseen = _check_unseen(unseen, target)
-    photo = (theta, confidence)
+    photo = (theta, confidence, float(flow_margin_px))
     curl = None
     if curl_probability is not None:
         if not (np.isfinite(curl_probability) and 0.0 <= curl_probability <= 1.0):
@@ -1553,7 +1598,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         # swept-back variants too.
         items += [(i, t) for i in range(len(library))
                   for t in _tucks(library.points[i], head)[1:]]
-    coarse = _score(library, items, head, camera, target, (None, None),
+    coarse = _score(library, items, head, camera, target, (None, None, 0.0),
                     max(32, work_side // 2), orientation_weight, prior, unseen, curl, body)
     target_class = coarse.pop("target_class")
     classes = {(c.index, c.tuck): c.length_class for c in coarse["candidates"]}
@@ -1761,9 +1806,9 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
     # there a candidate matches when its hair goes on behind the body, not when it ends.
     border = _body_border(small, target_edge, occluder)
     border_dist = (np.float32(np.inf) if border is None else _distance_to(border))
-    theta, confidence = photo
+    theta, confidence, flow_margin = photo
     photo_theta = (None if theta is None else
-                   _downsampled_orientation(theta, confidence, target, shape))
+                   _downsampled_orientation(theta, confidence, target, shape, flow_margin))
     crown = _visible_crown_pixels(head, camera, shape, scale) if prior[0] > 0 else None
     if crown is not None and not crown[0].size:
         crown = None  # no scalp root faces the camera: nothing to compare

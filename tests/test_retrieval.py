@@ -384,3 +384,61 @@ def test_a_part_scalp_hairstyle_fills_its_library_slot_on_a_head_with_few_roots(
     horseshoe_roots = np.unique(lib.points[0][:, 0], axis=0)
     assert 100 < len(horseshoe_roots) < 600
     assert len(np.unique(lib.points[1][:, 0], axis=0)) == 600
+
+
+def test_flow_support_leaves_out_the_outline_band_and_keeps_a_thin_bands_middle():
+    """Known answers: a disk of radius 25 px read more than 8 px inside is the disk of
+    radius about 17; a band 7 px thick keeps its middle rows (the margin is capped at
+    half its depth); no margin keeps the whole region."""
+    import cv2
+
+    from struct2hair.retrieval import flow_support
+
+    yy, xx = np.mgrid[-30:31, -30:31]
+    disk = np.hypot(yy, xx) <= 25
+    kept = flow_support(disk, 8.0)
+    depth = cv2.distanceTransform(disk.astype(np.uint8), cv2.DIST_L2, 3)
+    assert kept.any() and (depth[kept] > 8.0).all() and (kept <= disk).all()
+    assert 16.0 < np.hypot(yy, xx)[kept].max() < 18.0 and kept[30, 30]
+    band = np.zeros((40, 60), bool)
+    band[10:17] = True
+    middle = flow_support(band, 8.0)
+    assert middle.any() and middle[13, 10:50].all() and not middle[10].any()
+    assert (flow_support(disk, 0.0) == disk).all()
+    with pytest.raises(InputError, match="margin_px"):
+        flow_support(disk, -1.0)
+
+
+def test_flow_margin_keeps_the_outline_band_out_of_the_flow_term(small_library,
+                                                                 diffusion_head):
+    """A map that reads the outline's tangent in a band along it (an orientation filter
+    seeing the edge between hair and background) moves the flow term of every candidate
+    without the margin; with the margin the band is not read: the flow terms are those
+    of the clean map to the last digit, and the source still ranks first."""
+    import cv2
+
+    camera = eval_camera(256)
+    source = FAMILIES.index("tied_back")
+    truth = render_ground_truth(small_library.strands(source), camera.P, 256,
+                                head=diffusion_head)
+    region = hair_region_mask(truth.mask)
+    depth = cv2.distanceTransform(region.astype(np.uint8), cv2.DIST_L2, 3)
+    gy, gx = np.gradient(depth)
+    band = min(4.0, 0.4 * float(depth.max()))  # within the margin's cap
+    edged = np.where(region & (depth <= band), np.arctan2(gx, -gy) % np.pi,
+                     truth.orientation)  # the tangent: across the depth gradient
+
+    def flow_terms(theta, margin):
+        return {c.index: c.orientation_deg for c in rank_hairstyles(
+            small_library, diffusion_head, camera, region, theta=theta,
+            length_tolerance=9, n_fine=len(small_library), flow_margin_px=margin)}
+
+    clean, corrupted = flow_terms(truth.orientation, 4.0), flow_terms(edged, 4.0)
+    assert corrupted == clean
+    assert flow_terms(edged, 0.0)[source] > flow_terms(truth.orientation, 0.0)[source] + 1.0
+    ranked = rank_hairstyles(small_library, diffusion_head, camera, region, theta=edged,
+                             length_tolerance=9, n_fine=len(small_library),
+                             flow_margin_px=4.0)
+    assert ranked[0].index == source
+    with pytest.raises(InputError, match="flow_margin_px"):
+        rank_hairstyles(small_library, diffusion_head, camera, region, flow_margin_px=-2.0)
