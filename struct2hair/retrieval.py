@@ -1576,7 +1576,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
     prior = (float(hidden_weight), float(hidden_layer_m))
     target = _check_region(region, camera)
     unseen = _check_unseen(unseen, target)
-    photo = (theta, confidence, float(flow_margin_px))
+    photo = (theta, confidence)
     curl = None
     if curl_probability is not None:
         if not (np.isfinite(curl_probability) and 0.0 <= curl_probability <= 1.0):
@@ -1598,7 +1598,7 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
         # swept-back variants too.
         items += [(i, t) for i in range(len(library))
                   for t in _tucks(library.points[i], head)[1:]]
-    coarse = _score(library, items, head, camera, target, (None, None, 0.0),
+    coarse = _score(library, items, head, camera, target, (None, None),
                     max(32, work_side // 2), orientation_weight, prior, unseen, curl, body)
     target_class = coarse.pop("target_class")
     classes = {(c.index, c.tuck): c.length_class for c in coarse["candidates"]}
@@ -1615,7 +1615,8 @@ def rank_hairstyles(library: RetrievalLibrary, head, camera, region, *, theta=No
             seen.add(c.index)
             fine_ids.append((c.index, c.tuck))
     fine = _score(library, fine_ids, head, camera, target, photo, work_side,
-                  orientation_weight, prior, unseen, curl, body)["candidates"]
+                  orientation_weight, prior, unseen, curl, body,
+                  float(flow_margin_px))["candidates"]
     for c in fine:  # the length class of the coarse pass decided the filter
         c.length_class = classes[(c.index, c.tuck)]
     refined = set(fine_ids)
@@ -1782,11 +1783,11 @@ def _visible_crown_pixels(head, camera, shape, scale):
 
 
 def _score(library, items, head, camera, target, photo, work_side, orientation_weight,
-           prior=(0.0, 0.0), unseen=None, curl=None, body=None):
+           prior=(0.0, 0.0), unseen=None, curl=None, body=None, flow_margin_px=0.0):
     """Score ``items``, ``(library index, tuck side)`` pairs (:data:`TUCK_SIDES`);
-    ``prior`` is ``(hidden_weight, hidden_layer_m)``; ``unseen`` and
-    ``body`` as in :func:`rank_hairstyles`; ``curl`` is ``(probability the photo's hair is
-    curled, weight)`` or None."""
+    ``prior`` is ``(hidden_weight, hidden_layer_m)``; ``unseen``, ``body`` and
+    ``flow_margin_px`` as in :func:`rank_hairstyles`; ``curl`` is ``(probability the
+    photo's hair is curled, weight)`` or None."""
     import cv2
 
     small, shape, scale = _work_raster(target, work_side)
@@ -1806,9 +1807,10 @@ def _score(library, items, head, camera, target, photo, work_side, orientation_w
     # there a candidate matches when its hair goes on behind the body, not when it ends.
     border = _body_border(small, target_edge, occluder)
     border_dist = (np.float32(np.inf) if border is None else _distance_to(border))
-    theta, confidence, flow_margin = photo
+    theta, confidence = photo
     photo_theta = (None if theta is None else
-                   _downsampled_orientation(theta, confidence, target, shape, flow_margin))
+                   _downsampled_orientation(theta, confidence, target, shape,
+                                            flow_margin_px))
     crown = _visible_crown_pixels(head, camera, shape, scale) if prior[0] > 0 else None
     if crown is not None and not crown[0].size:
         crown = None  # no scalp root faces the camera: nothing to compare
