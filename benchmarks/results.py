@@ -499,6 +499,18 @@ def run_constants(ctx: Context) -> str:
          "57.3 and 62.7 -> 57.1 mm over 12 cases each)",
          "the synthetic sets draw their lengths from the same ranges, so the in-distribution "
          "rows favour it; the leave-one-family-out rows and real photos do not"],
+        [f"`pipeline.KNOT_FLOW_MARGIN` = {pipeline.KNOT_FLOW_MARGIN} wavelengths (where the "
+         "outline shows a knot or a tail, not on a sleek cap, the ranking reads the "
+         "photo's flow only that far inside the region, `retrieval.flow_support`); a bun "
+         "winner grown with its family's median wound tail (`family_median_length(\"bun\", "
+         "\"tail_length\")`)",
+         "the margin from the map's error by distance to the outline on the tune set "
+         "(master seed 1: 20-43 deg within two wavelengths, 3-9 deg deeper), on for "
+         "knots only after the whole region lost a crop there and the sleek caps a "
+         "bun to a shaved head; checked with the median tail on the tune set and master "
+         "seeds 3 and 5; the median tail: "
+         "no constant, the library's own ranges",
+         "not varied on the reported sets"],
         [f"fitted: `ORIENTATION_WAVELENGTH` = {fitted.ORIENTATION_WAVELENGTH} px (Gabor "
          "wavelength of the photo's orientation map; the curl prior keeps "
          f"`retrieval.CURL_WAVELENGTH` = {retrieval.CURL_WAVELENGTH} px)",

@@ -92,8 +92,9 @@ class FittedResult:
         ``"below_nose"``, ``"whole_region"`` (``curl_whole_region``) or None),
         ``length_prior`` (a list of ``{source, parameter, length, median}``: the
         winners regrown at the median of their family's ``length`` or ``tail_length``
-        range above their reach past the frame, the ``parameter``, from their own,
-        metres, :func:`_unseen_median`).
+        range above their reach past the frame, :func:`_unseen_median`, and the buns at
+        their family's median wound ``tail_length``, :func:`family_median_length`: the
+        ``parameter``, from their own, metres).
     """
 
     strands: Strands
@@ -724,12 +725,11 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     flow_margin_px : float, optional
         The ranking reads the photo's flow only this many pixels inside the region
         (:func:`~struct2hair.retrieval.rank_hairstyles`,
-        :func:`~struct2hair.retrieval.flow_support`).  Default 0, the whole region:
-        8 px (two wavelengths of the map) for the hair the pipeline sees drawn to a
-        knot or a tie brought the tune set's and a spare set's HairSale down by 0.35
-        and 0.45° (given camera) and let buns with more hair wound into the knot win
-        on the spare set (length error +3.6 mm with the landmark camera), see
-        ``docs/reconstruction.md``.
+        :func:`~struct2hair.retrieval.flow_support`).  Default 0, the whole region;
+        the pipeline sets 8 px (two wavelengths of the map,
+        ``pipeline.KNOT_FLOW_MARGIN``) for hair it sees drawn to a knot or a tie,
+        where the map's outline band reads the edge rather than the strands (see
+        ``docs/reconstruction.md``).
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
 
@@ -820,17 +820,18 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     # tied winner's tail) hangs to below the frame, and how that length varies over the
     # scalp, are its library seed's, not the photo's: grow it at its family's median
     # given the reach (_unseen_median) and without the seed's length field
-    # (_unseen_params).
+    # (_unseen_params).  The length wound into a bun's knot no view shows at all: a
+    # bun is grown at its family's median tail (family_median_length).
     length_prior = []
     for cand, wgt in zip(winners, weights, strict=True):
         n_g = int(np.clip(round(n_guides * wgt), 3, n_roots))
-        median = grown_at.get(cand.index)
-        if median is None:
+        plan = _regrown_at(cand, grown_at)
+        if plan is None:
             grown = regenerate(cand, head, n_strands=n_g, n_points=100)
         else:
-            parameter = _unseen_parameter(cand.params)
-            grown = regenerate(replace(cand, params=_unseen_params(cand.params, median)),
-                               head, n_strands=n_g, n_points=100)
+            parameter, median, params = plan
+            grown = regenerate(replace(cand, params=params), head, n_strands=n_g,
+                               n_points=100)
             length_prior.append({"source": f"{cand.family}-{cand.seed}",
                                  "parameter": parameter,
                                  "length": float(cand.params[parameter]), "median": median})
@@ -1009,10 +1010,10 @@ def _blendable(best, other, library=None, *, grown_at=None) -> bool:
 
     def length(cand):
         stored = _mean_length(library, cand.index)
-        target = grown_at.get(cand.index)
-        if target is None:
+        plan = _regrown_at(cand, grown_at)
+        if plan is None:
             return stored
-        parameter = _unseen_parameter(cand.params)
+        parameter, target, _ = plan
         return _grown_length(stored, parameter, float(cand.params[parameter]), target)
 
     a, b = length(best), length(other)
@@ -1033,9 +1034,10 @@ def family_median_length(family: str, parameter: str = "length") -> float | None
     Returns
     -------
     float or None
-        Metres: the middle of the family's uniform range in ``hairstyle_families.toml``;
-        ``None`` where the parameter is not drawn from a plain range (afro's coiled
-        length, a bun's turns, a loose family's fixed tail).
+        Metres: the middle of the family's uniform range in ``hairstyle_families.toml``,
+        for a bun's tail ``2 pi bun_radius`` times its turns at the middle of both
+        ranges; ``None`` where the parameter is not drawn from a range (afro's coiled
+        length, a loose family's fixed tail).
 
     Raises
     ------
@@ -1048,9 +1050,30 @@ def family_median_length(family: str, parameter: str = "length") -> float | None
     True
     >>> family_median_length("ponytail", "tail_length")
     0.4
+    >>> round(family_median_length("bun", "tail_length"), 3)
+    0.305
     """
+    wound = _wound_tail_median(family) if parameter == "tail_length" else None
+    if wound is not None:
+        return wound
     span = _family_length_range(family, parameter)
     return None if span is None else float(0.5 * (span[0] + span[1]))
+
+
+def _wound_tail_median(family: str) -> float | None:
+    """The median tail (metres) a family that coils it into a bun draws: ``2 pi
+    bun_radius`` times the turns (``hairstyle_families.toml``'s ``bun_turns``), both at
+    the middle of their ranges, capped at its ``max``; None for a family whose tail is
+    no bun's."""
+    from .library import _check_family, _family_draws
+
+    _check_family(family)
+    draws = _family_draws()[family]
+    spec, radius = draws.get("tail_length"), draws.get("bun_radius")
+    if not (isinstance(spec, dict) and "bun_turns" in spec and isinstance(radius, list)):
+        return None
+    turns = 0.5 * (spec["bun_turns"][0] + spec["bun_turns"][1])
+    return float(min(2.0 * np.pi * 0.5 * (radius[0] + radius[1]) * turns, spec["max"]))
 
 
 def _family_length_range(family: str, parameter: str) -> tuple[float, float] | None:
@@ -1082,6 +1105,27 @@ def _unseen_parameter(params: dict) -> str | None:
     if float(params.get("bun", 0.0)) != 0.0:
         return None
     return "length" if float(params.get("ponytail", 0.0)) == 0.0 else "tail_length"
+
+
+def _regrown_at(cand, grown_at: dict) -> tuple[str, float, dict] | None:
+    """``(parameter, metres, parameters)``: what a winner is regrown at in place of its
+    own parameters, or None: below the frame its hanging length's median (``grown_at``,
+    :func:`_unseen_median`, :func:`_unseen_params`), else a bun's wound tail at its
+    family's median (:func:`family_median_length`)."""
+    median = grown_at.get(cand.index)
+    if median is not None:
+        return (_unseen_parameter(cand.params), float(median),
+                _unseen_params(cand.params, median))
+    if not _is_bun(cand.params):
+        return None
+    wound = family_median_length(cand.family, "tail_length")
+    return None if wound is None else ("tail_length", wound,
+                                       {**cand.params, "tail_length": wound})
+
+
+def _is_bun(params: dict) -> bool:
+    """Whether a library hairstyle's tail is coiled into a bun."""
+    return float(params.get("bun", 0.0)) != 0.0 and float(params.get("ponytail", 0.0)) != 0.0
 
 
 def _unseen_params(params: dict, median: float) -> dict:
@@ -1572,7 +1616,8 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
                            landmarks, residual, warnings, hidden_weight: float = 0.0,
                            hidden_layer_m: float = 0.0,
                            orientation_weight: float = ORIENTATION_WEIGHT, curl_field=None,
-                           curl_whole_region: bool = False, comb: bool = False):
+                           curl_whole_region: bool = False, comb: bool = False,
+                           flow_margin_px: float = 0.0):
     """The ``fitting`` stage of :meth:`struct2hair.pipeline.Pipeline.run` for
     ``method="fitted"``: :func:`fit_hairstyle` on the pipeline's head and retrieval
     library, returned as a ``PipelineResult`` (sub-step timings under their names).
@@ -1581,9 +1626,10 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
     the unrefined orientation field the curl prior reads (:func:`fit_hairstyle`'s
     ``curl_field``: the pipeline's Gabor map at
     :data:`~struct2hair.retrieval.CURL_WAVELENGTH`; default ``field``);
-    ``curl_whole_region`` and ``comb`` are :func:`fit_hairstyle`'s (the pipeline sets
-    the first where its scalp pre-step finds hair thicker than a buzz cut, the second
-    where it takes the ranking's flow term out for a buzz cut)."""
+    ``curl_whole_region``, ``comb`` and ``flow_margin_px`` are :func:`fit_hairstyle`'s
+    (the pipeline sets the first where its scalp pre-step finds hair thicker than a
+    buzz cut, the second where it takes the ranking's flow term out for a buzz cut, the
+    third where it sees hair drawn to a knot or a tie)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
@@ -1609,6 +1655,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
                                hidden_weight=hidden_weight, hidden_layer_m=hidden_layer_m,
                                orientation_weight=orientation_weight,
                                unseen=unseen, body=body, comb=comb,
+                               flow_margin_px=flow_margin_px,
                                progress=clock.sub_progress("fitting"))
         height, width = hair.shape
         hsd = guides_hsd(fitted, opts.n_strokes, {

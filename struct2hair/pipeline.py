@@ -157,6 +157,17 @@ GATHERED_CONVERGENCE = 2.65
 #: tried as the second cue before and overlapped (gathered 0.12-0.23, clipper
 #: 0.18-0.36, buzz 0.16-0.24).
 GATHERED_FLOW = 0.51
+#: Where the outline shows a knot or a tail (:data:`KNOT_PROTRUSION_M`), the fitted
+#: method's ranking reads the photo's flow only this many Gabor wavelengths inside the
+#: hair region's outline (:func:`~struct2hair.retrieval.flow_support`): within about two
+#: wavelengths the map reads the edge between hair and background, 20-43 deg from the
+#: true strands where they meet the outline at an angle (tune set, master seed 1:
+#: ponytails, buns, buzz cuts; 3-9 deg deeper in), which ordered the library's
+#: ponytails by tie height the wrong way.  Everywhere it turned a crop into a buzz cut,
+#: whose difference only the band showed; on a sleek cap's hair drawn to a tie
+#: (:data:`GATHERED_FLOW`), whose thin region is mostly the band, it let a shaved head
+#: win (docs/reconstruction.md).
+KNOT_FLOW_MARGIN = 2.0
 
 
 #: ``progress(stage, fraction)`` (:data:`struct2hair.progress.Progress`).
@@ -645,6 +656,12 @@ class Pipeline:
         # Where the prior against hidden hair decides between caps, a buzz cut's flow
         # must not pick the crop combed flat; with a knot seen the flow stays.
         # The photo combs it instead, once retrieved (fitted.fit_hairstyle's comb).
+        # Hair drawn to a knot the outline shows meets the outline at an angle, and
+        # there the map reads the edge, not the strands (retrieval.flow_support): the
+        # ranking reads its flow inside the band.  Not on a sleek cap, whose thin
+        # region is mostly that band: its flow is what tells it from a shaved head.
+        flow_margin_px = (KNOT_FLOW_MARGIN * float(lam)
+                          if scalp["protrusion_m"] >= KNOT_PROTRUSION_M else 0.0)
         buzz_cap = scalp["kind"] == "buzz" and hidden_weight > 0
         orientation_weight = SHORT_HAIR_ORIENTATION_WEIGHT if buzz_cap else ORIENTATION_WEIGHT
         if opts.method == "fitted":
@@ -666,6 +683,7 @@ class Pipeline:
                                             hidden_layer_m=hidden_layer_m,
                                             orientation_weight=orientation_weight,
                                             comb=buzz_cap,
+                                            flow_margin_px=flow_margin_px,
                                             curl_whole_region=(
                                                 scalp["kind"] == "hair"
                                                 and scalp["extent_m"] >= BUZZ_EXTENT_M))
@@ -673,7 +691,8 @@ class Pipeline:
             result.hsd.meta["orientation"] = orientation_meta
             result.hsd.meta["hidden_prior"] = {"weight": hidden_weight,
                                                "layer_m": hidden_layer_m,
-                                               "orientation_weight": orientation_weight}
+                                               "orientation_weight": orientation_weight,
+                                               "flow_margin_px": flow_margin_px}
             # What the face and region stages found belongs to every method's result.
             result.face, result.hair_color = face, hair_color
             result.hsd.meta.update(face=face, hair_color=hair_color)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from struct2hair.fitted import _blendable
 from struct2hair.retrieval import Candidate
 
@@ -157,7 +159,9 @@ def test_off_the_frame_a_tied_tail_is_grown_at_its_median_given_that_it_reaches_
     )
 
     assert abs(family_median_length("tied_back", "tail_length") - 0.29) < 1e-9
-    assert family_median_length("bun", "tail_length") is None
+    # A bun's tail is wound into its knot: 2 pi bun_radius times the turns, the middle of
+    # both ranges (2.2-3.2 cm, 1.4-2.2 turns).
+    assert abs(family_median_length("bun", "tail_length") - 2 * math.pi * 0.027 * 1.8) < 1e-9
     library = _hanging_library((0.46, 0.38, 0.30, 0.02, 0.45),
                                ["tied_back"] * 4 + ["bun"])
     near = AffineCamera(np.array([[200.0, 0, 0, 64], [0, -200.0, 0, 64]]))
@@ -365,6 +369,41 @@ def test_hair_running_off_the_frame_hangs_to_its_familys_median_length(diffusion
             assert strand_length_error_mm(truth, result.strands)["mean_abs"] < 25.0
         else:
             assert result.meta["length_prior"] == []
+
+
+def test_a_bun_is_grown_with_its_familys_median_wound_length(diffusion_head):
+    """Known answer: a bun whose library seed winds 1.4 turns round its knot, and a
+    truth that is the same bun with the family's median tail wound into it.  No view
+    shows how much hair a knot holds, so the result winds the median: within 2.5 cm of
+    the truth's lengths, where the library's own tail is more than 4 cm off."""
+    import numpy as np
+
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.evaluation import strand_length_error_mm
+    from struct2hair.fitted import family_median_length, fit_hairstyle
+    from struct2hair.library import generate_hairstyle
+    from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import build_retrieval_library
+
+    head = diffusion_head
+    library = build_retrieval_library(head, count=1, n_strands=100, n_points=16,
+                                      families=("bun",), progress=False)
+    entry = library.entries[0]
+    entry["params"]["tail_length"] = 2 * np.pi * entry["params"]["bun_radius"] * 1.4
+    wound = family_median_length("bun", "tail_length")
+    truth, _ = generate_hairstyle("bun", head, seed=entry["seed"],
+                                  params={**entry["params"], "tail_length": wound},
+                                  n_strands=600)
+    own, _ = generate_hairstyle("bun", head, seed=entry["seed"], params=entry["params"],
+                                n_strands=600)
+    assert strand_length_error_mm(truth, own)["mean_abs"] > 40.0
+    camera = eval_camera(160, head_height_fraction=0.3)
+    region = hair_region_mask(render_ground_truth(truth, camera.P, 160, head=head).mask)
+    result = fit_hairstyle(region, camera, head, library, n_strands=600, n_guides=60)
+    assert result.meta["length_prior"] == [
+        {"source": f"bun-{entry['seed']}", "parameter": "tail_length",
+         "length": entry["params"]["tail_length"], "median": wound}]
+    assert strand_length_error_mm(truth, result.strands)["mean_abs"] < 25.0
 
 
 def test_the_reach_past_the_frame_is_where_hair_is_seen_crossing_its_bottom_row():

@@ -577,7 +577,8 @@ def test_a_thick_buzz_cut_retrieves_no_hair_hidden_behind_the_head(diffusion_hea
     assert scalp["protrusion_m"] < 0.005  # an even crop: no knot stands off the outline
     assert result.hsd.meta["hidden_prior"] == {"weight": CROP_HIDDEN_WEIGHT,
                                               "layer_m": scalp["extent_m"],
-                                              "orientation_weight": 0.5}
+                                              "orientation_weight": 0.5,
+                                              "flow_margin_px": 0.0}
     assert "bun" not in {c["family"] for c in result.fitted.candidates}
     assert np.percentile(_strand_lengths(result.strands), 95) < 0.05
     # Hair thicker than a buzz cut and none below the nose: the curl prior reads the
@@ -674,6 +675,13 @@ def test_a_bun_whose_knot_the_outline_shows_keeps_it(diffusion_head):
     assert front.fitted.candidates[0]["family"] != "bun"
     assert turned.hsd.meta["scalp"]["protrusion_m"] >= KNOT_PROTRUSION_M
     assert turned.hsd.meta["hidden_prior"]["weight"] == 0.0
+    # With a knot on the outline the ranking reads the flow inside the outline's band.
+    from struct2hair.fitted import ORIENTATION_WAVELENGTH
+    from struct2hair.pipeline import KNOT_FLOW_MARGIN
+
+    assert turned.hsd.meta["hidden_prior"]["flow_margin_px"] == (KNOT_FLOW_MARGIN
+                                                                 * ORIENTATION_WAVELENGTH)
+    assert front.hsd.meta["hidden_prior"]["flow_margin_px"] == 0.0
     assert turned.fitted.candidates[0]["family"] == "bun"
     assert np.percentile(_strand_lengths(turned.strands), 95) > 0.2  # the tail is kept
 
@@ -811,6 +819,8 @@ def test_a_sleek_bun_seen_from_the_front_keeps_its_knot(sleek_caps):
     assert bun.hsd.meta["scalp"]["protrusion_m"] < 0.01  # the outline shows no knot
     assert bun.hsd.meta["scalp"]["hairline_flow"] is not None
     assert bun.hsd.meta["hidden_prior"]["weight"] == 0.0
+    # A sleek cap is mostly the outline's band: the ranking reads all of its flow.
+    assert bun.hsd.meta["hidden_prior"]["flow_margin_px"] == 0.0
     assert bun.fitted.candidates[0]["family"] == "bun"
     # The knot's coiled length is kept: with this small library the bun is blended with
     # the caps nearest it (each winner grows its share of the strands), and the bun's
