@@ -727,8 +727,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         (:func:`~struct2hair.retrieval.rank_hairstyles`,
         :func:`~struct2hair.retrieval.flow_support`).  Default 0, the whole region;
         the pipeline sets 8 px (two wavelengths of the map,
-        ``pipeline.KNOT_FLOW_MARGIN``) for hair it sees drawn to a knot or a tie,
-        where the map's outline band reads the edge rather than the strands (see
+        ``pipeline.KNOT_FLOW_MARGIN``) where the region's outline shows a knot or a
+        tail, where the map's outline band reads the edge rather than the strands (see
         ``docs/reconstruction.md``).
     progress : callable, optional
         ``progress("fitting", fraction)`` after each step (:mod:`struct2hair.progress`).
@@ -1629,7 +1629,7 @@ def fitted_pipeline_result(pipeline, opts, clock, *, image, region, hair, field,
     ``curl_whole_region``, ``comb`` and ``flow_margin_px`` are :func:`fit_hairstyle`'s
     (the pipeline sets the first where its scalp pre-step finds hair thicker than a
     buzz cut, the second where it takes the ranking's flow term out for a buzz cut, the
-    third where it sees hair drawn to a knot or a tie)."""
+    third where the region's outline shows a knot or a tail)."""
     from .pipeline import PipelineResult
 
     with clock.stage("fitting"):
