@@ -346,6 +346,16 @@ def run_constants(ctx: Context) -> str:
          "the synthetic region set, the HairNet masks and the HairStep photos",
          "the rule was first tried on the masked/ photos (where its lightness weight was "
          "varied before the weight-free form was chosen), then scored there once"],
+        [f"`hair_region._EAR_MIN_LIGHTNESS_GAP` = {hair_region._EAR_MIN_LIGHTNESS_GAP} "
+         "(beside hair of the skin's own chromaticity the ear rule decides by lightness "
+         "alone where the two lie that far apart)",
+         "set on principle (a hair's highlight-to-shadow range); the fallback was built on the "
+         "tune set's shaded ears (master seed 1: shaved, bun, ponytail, bald_sides; skin and "
+         "hair 82-125 apart) and checked on master seed 3, the synthetic region set, the "
+         "HairNet masks and the HairStep photos",
+         "**the guard was added after one run on the masked/ photos**: without it the "
+         "fallback took celeb1k_28412's light brown curls beside the face for an ear "
+         "(0.897 -> 0.839; skin and hair 22 apart); with it every masked photo is as before"],
         ["fitted method: retrieval weights, deformation, clip band (0.2 % of the image "
          "side) and snap (3 px at 512²), `hidden_weight`, `SHORT_HAIR_HIDDEN_WEIGHT`, "
          "`CROP_HIDDEN_WEIGHT`, `KNOT_PROTRUSION_M`, `SHORT_HAIR_ORIENTATION_WEIGHT`",

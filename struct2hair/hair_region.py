@@ -1495,9 +1495,15 @@ _IBUG_NOSE_BASE = 33
 #: An ear is a component of such pixels within this many face heights of the oval.
 _EAR_TOUCH = 0.03
 #: The face's skin and the hair must lie this far apart in chromaticity (a*, b*, in
-#: OpenCV 8-bit Lab units) for :func:`_nearer_skin_at_any_lightness` to tell an ear from hair
-#: by colour (set by hand: a few times the spread of one skin's chromaticity).
+#: OpenCV 8-bit Lab units) for :func:`_nearer_skin_at_any_lightness` to compare their
+#: chromaticities; nearer, full CIELAB decides alone (set by hand: a few times the
+#: spread of one skin's chromaticity).
 _EAR_MIN_CHROMA_GAP = 6.0
+#: Where their chromaticities are that near, the skin and the hair must lie this far
+#: apart in lightness (OpenCV 8-bit L, 2.55 per L*) for the lightness alone to tell an
+#: ear from hair (set on principle: about the lightness range of one hair's highlights
+#: and shadows, so that light brown curls in a highlight do not pass for skin).
+_EAR_MIN_LIGHTNESS_GAP = 40.0
 
 
 def _ear_zone(face, oval, rel_up, rel_side) -> np.ndarray:
@@ -1730,8 +1736,13 @@ def _nearer_skin_at_any_lightness(lab, region, skin, hair, face_height) -> np.nd
     ``w = 1`` is nearer at every weight between (true CIELAB, ``w`` ≈ 0.39, among them).
     Chromaticity alone is blind to shading, which moves lightness, but calls near-black
     hair, whose a* and b* are noise, skin; lightness in full calls skin in shade hair.
-    Strictly nearer, no margin: the components must still touch the face oval
-    (:func:`_ears`).
+    Where the skin and the hair lie within ``_EAR_MIN_CHROMA_GAP`` in chromaticity (hair
+    of the skin's own hue, only darker or lighter, as brown hair often is), the
+    chromaticity test has nothing to compare and full CIELAB decides alone, if the two
+    lie at least ``_EAR_MIN_LIGHTNESS_GAP`` apart in lightness: an ear in shade is still
+    nearer the face's lightness than dark hair's, while hair nearly as light as the skin
+    would pass for it in every highlight.  Strictly nearer, no margin: the components
+    must still touch the face oval (:func:`_ears`).
 
     Parameters
     ----------
@@ -1747,8 +1758,9 @@ def _nearer_skin_at_any_lightness(lab, region, skin, hair, face_height) -> np.nd
     Returns
     -------
     ndarray, shape (H, W), bool
-        The skin-like pixels; none where ``skin`` and ``hair`` lie within
-        ``_EAR_MIN_CHROMA_GAP`` in chromaticity (nothing to tell them apart by).
+        The skin-like pixels (by full CIELAB alone where ``skin`` and ``hair`` lie
+        within ``_EAR_MIN_CHROMA_GAP`` in chromaticity and ``_EAR_MIN_LIGHTNESS_GAP``
+        apart in lightness; none where they lie within both).
 
     Examples
     --------
@@ -1764,13 +1776,19 @@ def _nearer_skin_at_any_lightness(lab, region, skin, hair, face_height) -> np.nd
     """
     out = np.zeros(region.shape, bool)
     skin, hair = np.asarray(skin, np.float32), np.asarray(hair, np.float32)
-    if not region.any() or np.linalg.norm(skin[1:] - hair[1:]) < _EAR_MIN_CHROMA_GAP:
+    if not region.any():
         return out
     inside = np.where(region[..., None], lab, 0).astype(np.float32)
     local = _patch_mean(inside, region, face_height)[region]
     to_skin, to_hair = local - skin, local - hair
-    chroma = np.sum(to_skin[:, 1:] ** 2, axis=1) < np.sum(to_hair[:, 1:] ** 2, axis=1)
     full = np.sum(to_skin ** 2, axis=1) < np.sum(to_hair ** 2, axis=1)
+    if np.linalg.norm(skin[1:] - hair[1:]) < _EAR_MIN_CHROMA_GAP:
+        # One hue: which of the two a pixel's a*, b* lie nearer is noise, so full
+        # CIELAB (in effect the lightness) decides alone, where the lightness can.
+        if abs(float(skin[0] - hair[0])) >= _EAR_MIN_LIGHTNESS_GAP:
+            out[region] = full
+        return out
+    chroma = np.sum(to_skin[:, 1:] ** 2, axis=1) < np.sum(to_hair[:, 1:] ** 2, axis=1)
     out[region] = chroma & full
     return out
 

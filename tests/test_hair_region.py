@@ -755,8 +755,8 @@ def test_nearer_skin_at_any_lightness_known_answers():
     """The ear test's colour rule on flat patches: a shaded reddish ear beside black hair
     and an ear beside grey hair of its own lightness are skin-like; the black hair, the
     grey hair and a dark-brown pixel whose chromaticity alone is nearer the skin (but
-    whose lightness is the hair's) are not; skin and hair of one chromaticity say
-    nothing."""
+    whose lightness is the hair's) are not; beside hair of the skin's own chromaticity
+    the lightness decides alone, and says nothing where the two are nearly as light."""
     from struct2hair.hair_region import _nearer_skin_at_any_lightness
 
     face = np.array([146.0, 145.0, 140.0])
@@ -778,9 +778,38 @@ def test_nearer_skin_at_any_lightness_known_answers():
     assert not beside_black["dark_brown"]  # chroma alone: 5.4 from the skin's, 13.5 the hair's
     beside_grey = skin_like(patches["grey_hair"])
     assert beside_grey["grey_ear"] and not beside_grey["grey_hair"]
+    # Hair of the face's hue, 100 units darker: what lies nearer the face's lightness
+    # (the shaded ear at 120, the grey patches at 133) is skin-like, the black hair and
+    # the dark brown (30) are not.
     same_chroma = _nearer_skin_at_any_lightness(lab, everywhere, face, face - [100, 0, 0],
                                                 20.0)
-    assert not same_chroma.any()
+    by_patch = {name: bool(same_chroma[:, 30 * i + 15].all()) for i, name in enumerate(patches)}
+    assert by_patch == {"ear_in_shade": True, "black_hair": False, "grey_ear": True,
+                        "grey_hair": True, "dark_brown": False}
+    # Only 20 units darker (light brown curls beside the face): nothing to tell them by.
+    nearly_as_light = _nearer_skin_at_any_lightness(lab, everywhere, face,
+                                                    face - [20, 0, 0], 20.0)
+    assert not nearly_as_light.any()
+
+
+def test_a_shaded_ear_beside_brown_hair_of_the_skins_hue_is_not_hair(monkeypatch):
+    """The renderer's brown hair has the face's own chromaticity (a*, b* within 1 unit),
+    only darker, so the ear rule's chromaticity test cannot compare them; a shaved head
+    turned 10° leaves its far ear in shade, which the hair model took for hair.  The
+    lightness alone tells it (skin 167, hair 85, the ear about 130 in 8-bit L): with
+    that fallback off, 228 px of it stayed hair (measured; 34 with it)."""
+    from struct2hair import hair_region as region_module
+
+    image, truth = _render("shaved", "#5c3d26", -10.0, (190, 200, 210))
+    region = hair_region(image)
+    spill, missed = (region.mask & ~truth).sum(), (truth & ~region.mask).sum()
+    monkeypatch.setattr(region_module, "_EAR_MIN_LIGHTNESS_GAP", np.inf)
+    before = hair_region(image)
+    spill_before = (before.mask & ~truth).sum()
+    missed_before = (truth & ~before.mask).sum()
+    assert spill < 0.02 * truth.sum(), (spill, spill_before)  # measured 34 of 3,980
+    assert spill_before > 4 * spill, (spill, spill_before)  # measured 228
+    assert missed <= missed_before + 0.01 * truth.sum(), (missed, missed_before)  # 231, 213
 
 
 def test_a_hat_on_a_head_without_visible_hair_is_no_hair_naming_the_headwear(synthetic_bob):
