@@ -796,8 +796,9 @@ def test_a_shaded_ear_beside_brown_hair_of_the_skins_hue_is_not_hair(monkeypatch
     """The renderer's brown hair has the face's own chromaticity (a*, b* within 1 unit),
     only darker, so the ear rule's chromaticity test cannot compare them; a shaved head
     turned 10° leaves its far ear in shade, which the hair model took for hair.  The
-    lightness alone tells it (skin 167, hair 85, the ear about 130 in 8-bit L): with
-    that fallback off, 228 px of it stayed hair (measured; 34 with it)."""
+    lightness alone tells it (on the tune set's 512² renders skin 167-171, hair 46-85,
+    the ear about 130 in 8-bit L): with that fallback off, 228 px of this ear stayed
+    hair (measured; 34 with it)."""
     from struct2hair import hair_region as region_module
 
     image, truth = _render("shaved", "#5c3d26", -10.0, (190, 200, 210))
