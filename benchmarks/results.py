@@ -494,6 +494,16 @@ def run_constants(ctx: Context) -> str:
          "spacings of a guide), then checked on the tune set's bald_sides and receding "
          "cases (master seed 1; receding unchanged, bald_sides side IoU 0.51 -> 0.69)",
          "not varied on the reported sets"],
+        [f"fitted: bare bands beside the hair (`_fill_bare`): `BARE_MIN_WIDTH_SHARE` = "
+         f"{fitted.BARE_MIN_WIDTH_SHARE}, `BARE_REACH_SHARE` = {fitted.BARE_REACH_SHARE}, "
+         f"`BARE_MAX_SHARE` = {fitted.BARE_MAX_SHARE}, `BARE_BEND_M` = {fitted.BARE_BEND_M}",
+         "the width: the least at which no case of the tune set (master seed 1, exact trimap "
+         "and automatic region) lost front IoU or precision (none: precision 0.973 -> 0.964 "
+         "and 0.922 -> 0.910; 0.01: one case lost), checked on master seed 3; the reach, "
+         "share and bend set on principle (about 2 cm, the temples' share, a strand's bend)",
+         "**the fault was seen on the masked/ photos' overlays, and they were scored at three "
+         "widths while the step was built** (none, 0.01, 0.02: masked mean 0.804 at 0.01); "
+         "the width was then fixed by the tune-set rule, not by their scores"],
         ["fitted: loose long hair running off the frame regrown at the median of its "
          "family's `length` range above the length at which it is seen reaching past the "
          "frame, a tied tail at the same of its `tail_length` range (`_unseen_median`, "

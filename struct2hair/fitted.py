@@ -34,7 +34,12 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
 6. **temples** (:func:`_fill_temples`): where the photo shows hair over the temples
    that the strands leave bare (the standard head's scalp ends at the brows' height
    beside the eyes), strands are rooted on the temples' skin the camera sees, grown and
-   clipped as in 4-5, in place of as many of the scalp's.
+   clipped as in 4-5, in place of as many of the scalp's;
+7. **bare bands** (:func:`_fill_bare`): where the photo shows hair off the head beside
+   the strands' silhouette that they leave bare (a winner thinner than the photo's hair
+   beside a wider head, locks beside the neck), copies of the nearest visible strands
+   are moved out over it in the image plane, roots kept, and clipped as in 5, in place
+   of as many others.
 
 References
 ----------
@@ -82,7 +87,8 @@ class FittedResult:
         The winners (:meth:`Candidate.to_dict` plus ``weight``), best first.
     meta : dict
         ``deform`` (silhouette IoU before / after), ``clip`` (strands cut, dropped,
-        ``refilled`` from new scalp roots, rooted on the ``temples``), ``timings``
+        ``refilled`` from new scalp roots, rooted on the ``temples``, copied out over
+        ``bare`` hair), ``timings``
         (seconds per step), ``n_ranked`` (hairstyles ranked), ``curl`` (the
         photo's orientation incoherence,
         :func:`~struct2hair.retrieval.photo_curliness`, None where nothing was
@@ -618,6 +624,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                   orientation_weight: float = ORIENTATION_WEIGHT,
                   curl_weight: float = CURL_WEIGHT, curl_field=None,
                   curl_whole_region: bool = False, body=None, temples: bool = True,
+                  bare: bool = True,
                   comb: bool = False, flow_align: bool = False,
                   flow_margin_px: float = 0.0, progress=None) -> FittedResult:
     """Reconstruct a hairstyle by retrieval, deformation, densification and clipping.
@@ -709,6 +716,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     temples : bool, optional
         After the clip, root strands on the temples' skin where the photo shows hair
         that the strands leave bare (:func:`_fill_temples`; default on).
+    bare : bool, optional
+        Then copy strands out over the hair the photo shows off the head beside the
+        strands' silhouette that they leave bare (:func:`_fill_bare`;
+        ``meta["clip"]["bare"]`` the count; default on).
     comb : bool, optional
         After the clip, turn the buzz-length strands about their roots to the way the
         photo's confident orientation map combs them
@@ -896,13 +907,19 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     if temples and len(strands):
         strands, clip_report["temples"] = _fill_temples(strands, region, grow, frame, head,
                                                         head_tree, seed)
+    clip_report["bare"] = 0
+    if bare and len(strands):
+        t_bare = time.perf_counter()
+        strands, clip_report["bare"] = _fill_bare(strands, region, frame, head, seed)
+        timings["bare"] = time.perf_counter() - t_bare
     if cleanup and len(strands):
         from .cleanup import clean_strands
 
         strands, clip_report["cleanup"] = clean_strands(
             strands, head, camera=camera, region_mask=region,
             band_px=default_band_px(np.shape(region)) if band_px is None else band_px)
-    timings["clip"] = time.perf_counter() - t0
+    # The bare bands' copies are timed on their own (``timings["bare"]``).
+    timings["clip"] = time.perf_counter() - t0 - timings.get("bare", 0.0)
     # The photo's flow, last: a buzz cut combed by it (comb), the visible strands bent
     # onto it (flow_align); each timed and reported under its own name.
     from . import flow_align as flow_steps
@@ -1548,6 +1565,136 @@ def _fill_temples(strands: Strands, region, grow, frame: _ClipFrame, head, head_
                               replace=False))
     return Strands.concat([strands.subset(keep), extra]), len(extra)
 
+
+#: Hair the photo shows off the head and beside the strands' silhouette, no farther from
+#: it than this share of the image's larger side, is filled by :func:`_fill_bare`: about
+#: 2 cm on a head 200 px tall in a 512 px portrait, the bands a thinner winner leaves.
+BARE_REACH_SHARE = 0.04
+#: Bare hair narrower than this share of the image's larger side is left as it is
+#: (:func:`_fill_bare` opens the bare pixels by a disc of that diameter, 10 px at 512²):
+#: where the deformation met the region's outline it leaves slivers, and filling them
+#: is spill.  The least width at which no case of the tune set (master seed 1, exact
+#: trimap and given camera, and the automatic region with the landmark camera) lost
+#: front IoU or precision: with no opening their precision fell 0.973 -> 0.964 (exact
+#: trimap) and 0.922 -> 0.910 (automatic region), at 0.01 very_long case_018's
+#: automatic region lost 0.014.
+BARE_MIN_WIDTH_SHARE = 0.02
+#: At most this share of the strands is copied out over bare hair.
+BARE_MAX_SHARE = 0.15
+#: Bare hair under this share of the image's pixels is left as it is (the matting
+#: band's stragglers along the outline).
+_BARE_MIN_SHARE = 0.0005
+#: Arc length (metres) over which a copy's move fades out rootward of the point that
+#: lay nearest the bare hair: above it the copy keeps its donor's course.
+BARE_BEND_M = 0.05
+#: The first centimetres of a copy never move (the deformation's root ramp), so its
+#: root stays on the scalp.
+_BARE_ROOT_RAMP_M = 0.03
+#: Seed stream of :func:`_fill_bare`'s choices.
+_BARE_SEED_OFFSET = 11
+
+
+def _bare_offsets(bare: np.ndarray, nearest: np.ndarray, count: int, rng
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` pixels drawn from ``bare`` (uniformly, without replacement) as image
+    positions ``(u, v)``, and for each the pixel ``nearest`` names (rows, then columns:
+    ``distance_transform_edt``'s indices of the nearest shown pixel)."""
+    near_v, near_u = nearest
+    flat = np.flatnonzero(bare.ravel())
+    pick = flat[rng.choice(len(flat), size=count, replace=False)]
+    tv, tu = np.divmod(pick, bare.shape[1])
+    target = np.stack([tu, tv], axis=1).astype(np.float64)
+    source = np.stack([near_u[tv, tu], near_v[tv, tu]], axis=1).astype(np.float64)
+    return target, source
+
+
+def _fill_bare(strands: Strands, region, frame: _ClipFrame, head,
+               seed: int) -> tuple[Strands, int]:
+    """Copies of the strands beside hair the photo shows off the head and the strands
+    leave bare, bent out over it; the strand count kept.
+
+    The deformation matches the strands' outline to the region's with one smooth field,
+    and the clip takes off what spills, but a winner thinner than the photo's hair
+    beside a head wider than the standard one, or the locks hanging beside the neck,
+    leave bands of the region bare: on the ten masked photos 1.6-15 % of the region, off
+    the head's silhouette.  Pixels of such a band (hair region, off the head, not
+    covered by the strands' visible silhouette and within :data:`BARE_REACH_SHARE` of
+    it) are drawn at the density the visible strands have over their silhouette (at
+    most :data:`BARE_MAX_SHARE` of the strands); each takes the visible strand point
+    nearest to the silhouette pixel nearest to it, and a copy of that point's strand is
+    moved in the image plane by the offset between the two pixels, depth kept: in full
+    from that point on to the tip, fading over :data:`BARE_BEND_M` rootward of it, never
+    within :data:`_BARE_ROOT_RAMP_M` of the root (whose place on the scalp stays).  The
+    copies are kept out of the head and clipped like every strand (:func:`_clip`), and
+    as many of the other strands (a seeded choice) make room for the survivors.
+
+    Hair over the head's own silhouette (an ear or a temple the photo shows covered) is
+    left bare: a copy moved there would have to be lifted in depth onto the skin, which
+    from the side showed as loose strands in front of the ears on the masked photos.
+
+    Returns
+    -------
+    strands : Strands
+    added : int
+        Copies added.
+    """
+    import cv2
+    from scipy.ndimage import distance_transform_edt
+    from scipy.spatial import cKDTree
+
+    from .deform import _arc_weights
+    from .retrieval import _check_region, hair_silhouette, project_points, unproject_points
+
+    mask = _check_region(region, frame.camera)
+    occluder, camera = frame.occluder, frame.camera
+    h, w = occluder.shape
+    spread = np.unique(np.linspace(0, len(strands) - 1, min(len(strands),
+                                                            _TEMPLE_SILHOUETTE_STRANDS))
+                       .round().astype(np.int64))
+    shown = hair_silhouette(strands.subset(spread), camera, (h, w), occluder=occluder)
+    if not shown.any():
+        return strands, 0
+    distance, nearest = distance_transform_edt(~shown, return_indices=True)
+    bare = mask & ~shown & ~occluder.mask & (distance <= BARE_REACH_SHARE * max(h, w))
+    # Only bands wider than the outline's slivers (BARE_MIN_WIDTH_SHARE).
+    radius = max(1, int(round(BARE_MIN_WIDTH_SHARE * max(h, w) / 2)))
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    bare = cv2.morphologyEx(bare.astype(np.uint8), cv2.MORPH_OPEN, disc) > 0
+    n_bare = int(bare.sum())
+    if n_bare < _BARE_MIN_SHARE * h * w:
+        return strands, 0
+    uv, depth = project_points(camera, strands.points)
+    seen = (~occluder.hidden(uv, depth) & (uv[:, 0] >= 0) & (uv[:, 0] < w)
+            & (uv[:, 1] >= 0) & (uv[:, 1] < h))
+    if not seen.any():
+        return strands, 0
+    owner = strands.strand_index()
+    # Copies at the density the visible strands have over their silhouette.
+    count = min(int(round(len(np.unique(owner[seen])) * n_bare / int(shown.sum()))),
+                int(BARE_MAX_SHARE * len(strands)), n_bare)
+    if count < 1:
+        return strands, 0
+    rng = np.random.default_rng(seed + _BARE_SEED_OFFSET)
+    target, source = _bare_offsets(bare, nearest, count, rng)
+    seen_points = np.flatnonzero(seen)
+    donor_point = seen_points[cKDTree(uv[seen_points]).query(source)[1]]
+    donor = owner[donor_point]
+    copies = strands.subset(donor)
+    arc = copies.cumulative_lengths()
+    at = np.repeat(strands.cumulative_lengths()[donor_point], copies.counts)
+    fade = np.where(arc >= at, 1.0, np.exp(-((at - arc) / BARE_BEND_M) ** 2))
+    weight = _arc_weights(copies, _BARE_ROOT_RAMP_M) * fade
+    points = copies.points.astype(np.float64)
+    c_uv, c_depth = project_points(camera, points)
+    c_uv += weight[:, None] * np.repeat(target - source, copies.counts, axis=0)
+    moved = head.push_outside(unproject_points(camera, c_uv, c_depth), margin=0.001)
+    moved[copies.offsets[:-1]] = points[copies.offsets[:-1]]
+    extra, _ = _clip(Strands(moved.astype(strands.points.dtype), copies.offsets), frame)
+    if not len(extra):
+        return strands, 0
+    keep = np.sort(rng.choice(len(strands), size=max(0, len(strands) - len(extra)),
+                              replace=False))
+    return Strands.concat([strands.subset(keep), extra]), len(extra)
 
 def _grow_in_volume(guides, head, camera, region, roots, theta, confidence, band_px, seed,
                     unseen=None, body=None):

@@ -44,8 +44,10 @@ def _fit(crop, head, region, temples: bool):
     from struct2hair.fitted import fit_hairstyle
 
     library, camera = crop[0], crop[1]
+    # The bare bands' copies (on by default) would copy temple strands too: the temple
+    # step is looked at alone.
     return fit_hairstyle(region, camera, head, library, n_strands=600, n_guides=300,
-                         temples=temples)
+                         temples=temples, bare=False)
 
 
 def _shown(strands, camera, head):
