@@ -72,6 +72,28 @@ def gravity_hsd_factory():
     return _gravity_hsd
 
 
+def _one_style_render(head, family, size, *, n_strands, n_points):
+    """A one-hairstyle retrieval library of ``family``, the evaluation's front camera at
+    ``size`` and the hair region of the hairstyle's render through it."""
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import build_retrieval_library
+
+    library = build_retrieval_library(head, count=1, n_strands=n_strands, n_points=n_points,
+                                      families=(family,), progress=False)
+    camera = eval_camera(size)
+    region = hair_region_mask(render_ground_truth(library.strands(0), camera.P, size,
+                                                  head=head).mask)
+    return library, camera, region
+
+
+@pytest.fixture(scope="session")
+def one_style_render():
+    """``make(head, family, size, n_strands=..., n_points=...) -> (library, camera,
+    region)``: a library of one hairstyle, the front camera and its render's region."""
+    return _one_style_render
+
+
 # --- dependencies that must not skip under CI ---
 def in_ci() -> bool:
     """Whether this run is CI (``CI`` set, and not ``false`` / ``0``; as scripts/test)."""

@@ -13,22 +13,17 @@ SIZE = 192
 
 
 @pytest.fixture(scope="module")
-def bob(diffusion_head):
+def bob(diffusion_head, one_style_render):
     """A bob library hairstyle, its camera and render's hair region, and a band of
     hair beside its left side off the head, 7 px wide (the reach and the least width
     at this size lie at 7.7 and 3.8 px)."""
     import cv2
 
-    from struct2hair.eval_set import eval_camera, hair_region_mask
-    from struct2hair.render import render_ground_truth
-    from struct2hair.retrieval import HeadOccluder, build_retrieval_library
+    from struct2hair.retrieval import HeadOccluder
 
     head = diffusion_head
-    library = build_retrieval_library(head, count=1, n_strands=400, n_points=24,
-                                      families=("bob",), progress=False)
-    camera = eval_camera(SIZE)
-    region = hair_region_mask(render_ground_truth(library.strands(0), camera.P, SIZE,
-                                                  head=head).mask)
+    library, camera, region = one_style_render(head, "bob", SIZE, n_strands=400,
+                                               n_points=24)
     occluder = HeadOccluder(head, camera, (SIZE, SIZE))
 
     def band(width):

@@ -11,22 +11,17 @@ SIZE = 192
 
 
 @pytest.fixture(scope="module")
-def crop(diffusion_head):
+def crop(diffusion_head, one_style_render):
     """A short straight library hairstyle, its render's hair region and camera, and the
     same region with hair over both temples (the head's temple skin the camera sees)."""
     import cv2
 
-    from struct2hair.eval_set import eval_camera, hair_region_mask
     from struct2hair.fitted import _scalp_reach, _temple_zone
-    from struct2hair.render import render_ground_truth
-    from struct2hair.retrieval import HeadOccluder, build_retrieval_library, project_points
+    from struct2hair.retrieval import HeadOccluder, project_points
 
     head = diffusion_head
-    library = build_retrieval_library(head, count=1, n_strands=300, n_points=16,
-                                      families=("short_straight",), progress=False)
-    camera = eval_camera(SIZE)
-    region = hair_region_mask(render_ground_truth(library.strands(0), camera.P, SIZE,
-                                                  head=head).mask)
+    library, camera, region = one_style_render(head, "short_straight", SIZE,
+                                               n_strands=300, n_points=16)
     verts = np.asarray(head.vertices, np.float64)
     tree = cKDTree(np.asarray(head.roots, np.float64))
     skin = tree.query(verts)[0] > _scalp_reach(tree)
