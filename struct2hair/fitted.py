@@ -1491,6 +1491,22 @@ def _temple_zone(head, vertices: np.ndarray) -> np.ndarray:
     return beside & (vertices[:, 1] > _temple_floor(head)) & (vertices[:, 2] > back_z)
 
 
+def _shown_silhouette(strands: Strands, frame: _ClipFrame) -> np.ndarray:
+    """The hair region the strands' visible part covers through the frame's camera.
+
+    Every strand's silhouette costs 0.28 s at 512² for 10,000 strands; an evenly spread
+    :data:`_TEMPLE_SILHOUETTE_STRANDS` of them, closed as the silhouette is, cover the
+    hair.
+    """
+    from .retrieval import hair_silhouette
+
+    spread = np.unique(np.linspace(0, len(strands) - 1, min(len(strands),
+                                                            _TEMPLE_SILHOUETTE_STRANDS))
+                       .round().astype(np.int64))
+    return hair_silhouette(strands.subset(spread), frame.camera, frame.occluder.shape,
+                           occluder=frame.occluder)
+
+
 def _fill_temples(strands: Strands, region, grow, frame: _ClipFrame, head, head_tree,
                   seed: int) -> tuple[Strands, int]:
     """Strands rooted on the temples' skin where the photo shows hair the strands leave
@@ -1515,17 +1531,12 @@ def _fill_temples(strands: Strands, region, grow, frame: _ClipFrame, head, head_
     added : int
         Strands rooted on the temples.
     """
-    from .retrieval import _check_region, hair_silhouette, project_points
+    from .retrieval import _check_region, project_points
 
     mask = _check_region(region, frame.camera)
     occluder = frame.occluder
     h, w = occluder.shape
-    # Every strand's silhouette costs 0.28 s at 512² for 10,000 strands; an evenly spread
-    # _TEMPLE_SILHOUETTE_STRANDS of them, closed as the silhouette is, cover the hair.
-    spread = np.unique(np.linspace(0, len(strands) - 1, min(len(strands),
-                                                            _TEMPLE_SILHOUETTE_STRANDS))
-                       .round().astype(np.int64))
-    shown = hair_silhouette(strands.subset(spread), frame.camera, (h, w), occluder=occluder)
+    shown = _shown_silhouette(strands, frame)
     bare = mask & ~shown & occluder.mask
     if not bare.any():
         return strands, 0
@@ -1643,15 +1654,12 @@ def _fill_bare(strands: Strands, region, frame: _ClipFrame, head,
     from scipy.spatial import cKDTree
 
     from .deform import _arc_weights
-    from .retrieval import _check_region, hair_silhouette, project_points, unproject_points
+    from .retrieval import _check_region, project_points, unproject_points
 
     mask = _check_region(region, frame.camera)
     occluder, camera = frame.occluder, frame.camera
     h, w = occluder.shape
-    spread = np.unique(np.linspace(0, len(strands) - 1, min(len(strands),
-                                                            _TEMPLE_SILHOUETTE_STRANDS))
-                       .round().astype(np.int64))
-    shown = hair_silhouette(strands.subset(spread), camera, (h, w), occluder=occluder)
+    shown = _shown_silhouette(strands, frame)
     if not shown.any():
         return strands, 0
     distance, nearest = distance_transform_edt(~shown, return_indices=True)
