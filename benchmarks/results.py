@@ -421,6 +421,18 @@ def run_constants(ctx: Context) -> str:
          "short-hair families of master seeds 3-5 and the tests' drawn hats",
          "the masked/ photos were scored once at the end (unchanged to 3 decimals by the "
          "clothes rule); nothing was changed after that run"],
+        [f"hair region, strands over the face (`_strands_over_face`): "
+         f"`_FACE_TEXTURE_SIGMA` = {hair_region._FACE_TEXTURE_SIGMA} px, "
+         f"`_FACE_TEXTURE_ORIENTATIONS` = {hair_region._FACE_TEXTURE_ORIENTATIONS}, the "
+         f"threshold `_SURE_STRANDS` = {hair_region._SURE_STRANDS} of the seeds' median "
+         "(the rule below the jaw), the eye sockets grown by `_FRINGE_FEATURE_MARGIN`",
+         "the constants are the existing ones or set on principle (the smoothing about a "
+         "strand's width at 384 px; 8 orientations: only the confidence is read); the "
+         "synthetic region set (mean unchanged) and the HairNet masks (unchanged)",
+         "**found on the masked/ photos' stage-by-stage overlays; three forms were scored "
+         "on them** (competitors over the face, no eye sockets, sure hair for the cut: "
+         "masked mean 0.824-0.830); the form kept is the one that made no photo worse "
+         "(0.818 -> 0.824), not the best mean"],
         [f"hair region, temples thinned over skin: `_THINNED_OFF_LINE` = "
          f"{hair_region._THINNED_OFF_LINE} (CIELAB distance of the temples from the line "
          "between the skin's and the crown's colours under which a large colour step is no "

@@ -552,7 +552,9 @@ def auto_trimap(image, *, seed: int = 0, band_px: int | None = None,
     colour differs from the hair at the temples (and has little strand texture, the
     eq. 4.15 confidence) is headwear and gets a colour model of its own (with the
     pieces of the hat's colour a hat band apart from it, such as a fedora's brim); skin joined
-    to the forehead above the face oval (a receding hairline) is not hair; and a
+    to the forehead above the face oval (a receding hairline) is not hair; a fringe or
+    lock over the face whose colour leans to the hair's rather than the skin's and which
+    has the strands' texture (the Gabor confidence of eq. 4.15) is hair; and a
     GrabCut graph cut (Rother et al. 2004) makes the labels follow image edges,
     after which skin-coloured ears beside the face are left out.  Far from the skull
     a large area as smooth as the face's skin (an out-of-focus head behind) is not
@@ -904,7 +906,17 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
     # _SKIN_MARGIN, without the prior) counts, and under headwear none does: a brim
     # shades the upper face as dark as hair.
     lock_over_face = headwear_model is None
-    is_hair &= ~low_fringe | (confident & lock_over_face)
+    # A fringe or lock over the face whose colour is nearer the hair's than the skin's
+    # and which has the strands' texture is hair, whatever the backdrop or clothes
+    # models say of its colour (a blonde fringe over a beige wall); not under headwear.
+    strands_over_face = np.zeros((h, w), bool)
+    if refine and lock_over_face:
+        leans = np.zeros((h, w), bool)
+        leans[scored] = hair_score > scores[0]  # scores[0]: the skin model's
+        strands_over_face = _strands_over_face(
+            img, (fringe | low_fringe) & leans & ~_eye_sockets(face, (h, w), fh), seed_hair)
+    is_hair &= ~low_fringe | (confident & lock_over_face) | strands_over_face
+    is_hair |= strands_over_face
     is_hair = _fringe_from_hairline(is_hair, oval, rel_up > 0.35)
     # Below the jaw, clothes as dark as the hair (a jacket beside the jaw or the locks)
     # are told from hair by texture: hair there has the strands' coherent orientation.
@@ -942,6 +954,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
             # know its colour (it is among the crown's seeds), so the test above keeps it.
             bare |= _bare_crown(lab, skin_model, skin_scores, person & ~too_far & smooth,
                                 oval, rel_up)
+        bare &= ~strands_over_face
         is_hair &= ~bare
         # What the colour alone calls hair by _SKIN_MARGIN beside the face, and has the
         # strand texture bare skin lacks, the cut may not remove: it took the light or
@@ -1550,6 +1563,23 @@ def _face_features(face, shape, face_height) -> np.ndarray:
     return cv2.dilate(features, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
 
 
+def _eye_sockets(face, shape, face_height) -> np.ndarray:
+    """Each brow with its eye, the hull of their iBUG points grown by
+    ``_FRINGE_FEATURE_MARGIN`` face heights: lashes, lids and make-up have a strand-like
+    texture of their own.  Empty without the mesh points."""
+    sockets = np.zeros(shape, np.uint8)
+    if face.points is None:
+        return sockets.astype(bool)
+    from .landmarks import MESH_TO_IBUG
+
+    pts = face.points[list(MESH_TO_IBUG)]
+    for brow, eye in zip(_IBUG_BROW_LINES, _IBUG_EYES, strict=True):
+        hull = cv2.convexHull(np.round(pts[list(brow + eye)]).astype(np.int32))
+        cv2.fillConvexPoly(sockets, hull, 1)
+    k = 2 * max(1, int(round(_FRINGE_FEATURE_MARGIN * face_height))) + 1
+    return cv2.dilate(sockets, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))) > 0
+
+
 def _low_fringe_zone(face, oval, rel_up, rel_side, features) -> np.ndarray:
     """Where hair may fall over the face below the forehead: the oval from its upper
     fringe band (``rel_up`` 0.2) down to the nose base (iBUG 33), less ``features``
@@ -1867,6 +1897,51 @@ def _main_person(person: np.ndarray, oval: np.ndarray) -> np.ndarray:
     keep = np.unique(labels[ring & person])
     keep = keep[keep > 0]
     return np.isin(labels, keep) if keep.size else person
+
+
+#: Over the face, a pixel has the strands' texture when its Gabor confidence (eq. 4.15,
+#: smoothed over _FACE_TEXTURE_SIGMA pixels of the working image) is at least
+#: _SURE_STRANDS times the hair seeds' median: the rule below the jaw, with the Gabor
+#: confidence rather than the structure-tensor coherence, which is as high on the face's
+#: edges (brows, wrinkles, the nose) as on strands.  Forehead skin scores 0.2-0.4 of the
+#: seeds' median (median over the zone), a fringe 0.9-1.5.
+_FACE_TEXTURE_SIGMA = 3.0
+#: Gabor orientations of that texture test: the confidence, not the direction, is wanted.
+_FACE_TEXTURE_ORIENTATIONS = 8
+
+
+def _strands_over_face(img: np.ndarray, zone: np.ndarray, seed_hair: np.ndarray) -> np.ndarray:
+    """The pixels of ``zone`` with the strands' texture (bool, the working image's shape).
+
+    ``zone`` is where a fringe or lock may cover the face and the colour leans to hair;
+    the texture is the Gabor confidence (eq. 4.15) over the box of ``zone`` and the hair
+    seeds, smoothed, against the seeds' median (:data:`_FACE_TEXTURE_SIGMA`).  Empty
+    when either has under 50 pixels or the seeds have no strand texture
+    (:data:`_TEXTURE_FLOOR` of their coherence is not reached).
+
+    References
+    ----------
+    Thesis eq. 4.15 (the confidence of the orientation estimate).
+    """
+    from .orientation import gabor_orientation
+
+    out = np.zeros(zone.shape, bool)
+    if zone.sum() < 50 or seed_hair.sum() < 50:
+        return out
+    rows = np.flatnonzero((zone | seed_hair).any(axis=1))
+    cols = np.flatnonzero((zone | seed_hair).any(axis=0))
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    box = np.ascontiguousarray(img[r0:r1, c0:c1])
+    if min(box.shape[:2]) < 16:
+        return out
+    conf = gabor_orientation(box, n_orientations=_FACE_TEXTURE_ORIENTATIONS).confidence
+    conf = cv2.GaussianBlur(conf.astype(np.float32), (0, 0), _FACE_TEXTURE_SIGMA)
+    reference = float(np.median(conf[seed_hair[r0:r1, c0:c1]]))
+    if reference <= 0 or float(np.median(_coherence(box)[seed_hair[r0:r1, c0:c1]])) \
+            < _TEXTURE_FLOOR:
+        return out
+    out[r0:r1, c0:c1] = zone[r0:r1, c0:c1] & (conf >= _SURE_STRANDS * reference)
+    return out
 
 
 def _fringe_from_hairline(hair: np.ndarray, oval: np.ndarray, upper: np.ndarray) -> np.ndarray:

@@ -339,6 +339,55 @@ def test_main_person_and_fringe_keep_only_what_joins_the_face():
     assert not kept[24:26, 22:28].any()
 
 
+
+def _stripes(shape, wavelength: float, contrast: float, angle_deg: float = 60.0) -> np.ndarray:
+    """Grey strands: a sinusoid of ``wavelength`` px across ``angle_deg``, RGB uint8."""
+    v, u = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float64)
+    a = np.deg2rad(angle_deg)
+    grey = 120 + contrast * np.sin(2 * np.pi * (u * np.cos(a) + v * np.sin(a)) / wavelength)
+    return np.repeat(grey[..., None], 3, axis=2).clip(0, 255).astype(np.uint8)
+
+
+def test_strands_over_the_face_are_told_from_smooth_skin_by_their_texture():
+    from struct2hair.hair_region import _strands_over_face
+
+    img = np.full((120, 160, 3), 190, np.uint8)  # smooth skin
+    img[:40] = _stripes((40, 160), 8.0, 40.0)  # the hair above the face: the seeds
+    img[40:80, :80] = _stripes((40, 80), 8.0, 36.0, 100.0)  # a fringe: fainter, other angle
+    noise = np.random.default_rng(0).normal(0, 2, (40, 80, 3))
+    img[40:80, 80:] = (img[40:80, 80:] + noise).clip(0, 255).astype(np.uint8)
+    seeds = np.zeros(img.shape[:2], bool)
+    seeds[5:35, 10:150] = True
+    zone = np.zeros_like(seeds)
+    zone[45:75, 10:150] = True  # fringe on the left, skin (with sensor noise) on the right
+    found = _strands_over_face(img, zone, seeds)
+    assert found[50:75, 15:65].mean() > 0.9
+    assert found[45:75, 90:150].mean() < 0.02
+    assert not found[~zone].any()
+    # Seeds without strand texture give no reference: nothing is called strands.
+    flat = img.copy()
+    flat[:40] = 60
+    assert not _strands_over_face(flat, zone, seeds).any()
+
+
+def test_eye_sockets_cover_brow_to_eye_not_the_cheek():
+    from struct2hair.hair_region import _IBUG_BROW_LINES, _IBUG_EYES, _eye_sockets, _Face
+    from struct2hair.landmarks import MESH_TO_IBUG
+
+    points = np.zeros((468, 2))
+    ibug = np.zeros((68, 2))
+    for brow, eye, centre in zip(_IBUG_BROW_LINES, _IBUG_EYES, (60.0, 140.0), strict=True):
+        ibug[list(brow)] = np.c_[np.linspace(centre - 25, centre + 25, 5), np.full(5, 70.0)]
+        ibug[list(eye)] = np.c_[centre + 15 * np.cos(np.linspace(0, 2 * np.pi, 6, False)),
+                                100 + 5 * np.sin(np.linspace(0, 2 * np.pi, 6, False))]
+    points[list(MESH_TO_IBUG)] = ibug
+    face = _Face(oval=np.zeros((36, 2)), top=np.array([100.0, 20.0]),
+                 chin=np.array([100.0, 220.0]), cheeks=np.zeros((1, 2)), points=points)
+    sockets = _eye_sockets(face, (240, 200), face.height)
+    assert sockets[85, 60] and sockets[85, 140]  # between each brow and its eye
+    assert not sockets[150, 60] and not sockets[40, 100]  # the cheek, the forehead
+
+
 # --------------------------------------------------------------------------- headwear
 @pytest.fixture(scope="module")
 def synthetic_bob():
