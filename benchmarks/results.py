@@ -500,6 +500,13 @@ def run_constants(ctx: Context) -> str:
          "checked once on the tune set (master seed 1); the off-frame comparison checked "
          "on the off-frame cases of the tune set and a seed-3 set",
          "not varied on the reported sets"],
+        [f"fitted: guides not blended across a parting (`_same_side`): `PART_TURN_DEG` = "
+         f"{fitted.PART_TURN_DEG}, `PART_LEAD_SHARE` = {fitted.PART_LEAD_SHARE}",
+         "set on principle (two sides of a parting leave their roots in opposite "
+         "directions; a tenth of the strand is its leaving direction, past the root's "
+         "jitter), then checked once on the tune set (master seed 1: given camera HairSale "
+         "12.75 -> 12.60, length error 24.9 -> 23.9 mm; landmark camera 14.31 -> 14.15)",
+         "not varied on the reported sets"],
         [f"fitted: `COVER_REACH` = {fitted.COVER_REACH} guide spacings (a root the camera "
          "cannot see grows hair only that close to a winner's guide root)",
          "set on principle (inside a hairstyle's coverage every root lies within about 0.7 "

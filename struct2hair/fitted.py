@@ -204,6 +204,8 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3,
     dist, idx = cKDTree(g[:, 0]).query(roots, k=k)
     dist, idx = dist.reshape(len(roots), k), idx.reshape(len(roots), k)
     w = 1.0 / (dist + 1e-3) ** 2
+    if k > 1:
+        w *= _same_side(offsets, idx)
     w /= w.sum(axis=1, keepdims=True)
     out = np.empty((len(roots), n_pts, 3), np.float32)
     # Blocks of strands: each strand is computed on its own, and the (N, k, points, 3)
@@ -219,6 +221,29 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3,
         pts[:, 0] = roots[s:e]
         out[s:e] = pts
     return Strands.from_array(out)
+
+
+#: Share of a guide's points over which its leaving direction is read for
+#: :func:`_same_side`.
+PART_LEAD_SHARE = 0.1
+#: Guides whose leaving directions differ by more than this (degrees) lie on two sides of
+#: a parting or a crown's whorl and are not blended.
+PART_TURN_DEG = 90.0
+
+
+def _same_side(offsets: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(N, k) 1 where the ``k`` nearest guides of a root (``idx``, nearest first) leave
+    their roots within :data:`PART_TURN_DEG` of the nearest one's direction, else 0.
+
+    The blend of guides from two sides of a parting runs neither way: a strand rooted on
+    the parting line would stand up or point at the face, where the photo shows the hair
+    parted (HairSale's largest errors on straight hair lay along the parting).
+    """
+    lead = max(1, int(round(PART_LEAD_SHARE * (offsets.shape[1] - 1))))
+    leave = offsets[:, lead]
+    leave = leave / np.maximum(np.linalg.norm(leave, axis=1, keepdims=True), 1e-12)
+    cos = np.einsum("nkd,nd->nk", leave[idx], leave[idx[:, 0]])
+    return (cos >= np.cos(np.deg2rad(PART_TURN_DEG))).astype(np.float64)
 
 
 def _has_texture(params: dict) -> bool:

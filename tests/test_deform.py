@@ -367,3 +367,33 @@ def test_clip_and_densify_blocks_change_nothing(diffusion_head, monkeypatch):
     assert np.array_equal(out_small.offsets, out.offsets)
     dense_small = densify_from_guides(guides, diffusion_head, roots)
     assert np.array_equal(dense_small.points, dense.points)
+
+
+def test_densify_does_not_blend_guides_across_a_parting(diffusion_head):
+    """Two guides rooted 8 mm apart on the crown, combed to opposite sides (a parting),
+    and a third beside the first combed its way: a strand rooted between the parted
+    pair follows its nearest guide's side, where the plain blend of the two sides would
+    leave the root straight up; between the two guides of one side it is still their
+    blend."""
+    from struct2hair.fitted import _same_side, densify_from_guides
+
+    top = diffusion_head.roots[np.argmax(diffusion_head.roots[:, 1])]
+    t = np.linspace(0.0, 1.0, 100)[:, None]
+    guides = []
+    for shift, side in ((-0.004, -1.0), (0.004, 1.0), (-0.012, -1.0)):
+        pts = top + np.array([shift, 0.0, 0.0]) + t * np.array([side * 0.12, 0.03, 0.0])
+        guides.append(pts)
+    guides = Strands.from_array(np.array(guides, np.float32))
+    root = top + np.array([-0.001, 0.0, 0.0])  # nearer the first guide
+    strand = densify_from_guides(guides, diffusion_head, root[None], k=3).points
+    leave = strand[10] - strand[0]
+    assert leave[0] < -0.95 * np.linalg.norm(leave)  # combed to the first guide's side
+    # Between the two guides of the left side the strand is their blend: its tip lies
+    # between theirs.
+    between = top + np.array([-0.008, 0.0, 0.0])
+    tip = densify_from_guides(guides, diffusion_head, between[None], k=3).points[-1]
+    assert guides.points[299, 0] < tip[0] < guides.points[99, 0]
+    # The rule itself: the nearest guide's side keeps weight, the other side none.
+    offsets = guides.points.reshape(3, 100, 3) - guides.points.reshape(3, 100, 3)[:, :1]
+    assert _same_side(offsets, np.array([[0, 1, 2], [1, 0, 2]])).tolist() == [
+        [1.0, 0.0, 1.0], [1.0, 0.0, 0.0]]
