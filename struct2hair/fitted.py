@@ -163,6 +163,10 @@ def densify_from_guides(guides: Strands, head, roots, *, k: int = 3,
     """Strands at ``roots`` blended from the ``k`` nearest guides (inverse squared
     distance weights of the roots), every guide resampled to one point count.
 
+    Guides on the other side of a parting from the nearest one (leaving their roots
+    more than :data:`PART_TURN_DEG` from its direction, :func:`_same_side`) are not
+    blended: the average of hair combed left and right would stand up off the parting.
+
     With ``detail_sigma`` only each guide's shape (its offsets from the root smoothed
     along the strand by a Gaussian of that many points, per 100 points) is blended; its
     detail, the rest (waves, curls), comes from the nearest guide alone, so that coils
