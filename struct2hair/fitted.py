@@ -60,6 +60,7 @@ from .errors import InputError
 from .masks import as_mask
 from .retrieval import CURL_WEIGHT, CURL_WHOLE_INCOHERENCE, ORIENTATION_WEIGHT, is_curled
 from .strands import Strands
+from .vectors import unitize
 
 __all__ = ["FittedResult", "fit_hairstyle", "densify_from_guides", "relax_kinks",
            "family_median_length",
@@ -244,10 +245,11 @@ def _same_side(offsets: np.ndarray, idx: np.ndarray) -> np.ndarray:
     parted (HairSale's largest errors on straight hair lay along the parting).
     """
     lead = max(1, int(round(PART_LEAD_SHARE * (offsets.shape[1] - 1))))
-    leave = offsets[:, lead]
-    leave = leave / np.maximum(np.linalg.norm(leave, axis=1, keepdims=True), 1e-12)
+    leave = unitize(offsets[:, lead])
     cos = np.einsum("nkd,nd->nk", leave[idx], leave[idx[:, 0]])
-    return (cos >= np.cos(np.deg2rad(PART_TURN_DEG))).astype(np.float64)
+    same = (cos >= np.cos(np.deg2rad(PART_TURN_DEG))).astype(np.float64)
+    same[:, 0] = 1.0  # the nearest guide always counts (a guide that has not left its root)
+    return same
 
 
 def _has_texture(params: dict) -> bool:
