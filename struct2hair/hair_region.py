@@ -915,7 +915,7 @@ def _auto_hair_mask(img: np.ndarray, seed: int, refine: bool = True
         leans[scored] = hair_score > scores[0]  # scores[0]: the skin model's
         strands_over_face = _strands_over_face(
             img, (fringe | low_fringe) & leans & ~_eye_sockets(face, (h, w), fh), seed_hair)
-    is_hair &= ~low_fringe | (confident & lock_over_face) | strands_over_face
+    is_hair &= ~low_fringe | (confident & lock_over_face)
     is_hair |= strands_over_face
     is_hair = _fringe_from_hairline(is_hair, oval, rel_up > 0.35)
     # Below the jaw, clothes as dark as the hair (a jacket beside the jaw or the locks)
