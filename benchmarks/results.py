@@ -507,6 +507,16 @@ def run_constants(ctx: Context) -> str:
          "jitter), then checked once on the tune set (master seed 1: given camera HairSale "
          "12.75 -> 12.60, length error 24.9 -> 23.9 mm; landmark camera 14.31 -> 14.15)",
          "not varied on the reported sets"],
+        [f"fitted: winners warped one by one (`_deform_each`) and each root drawn among "
+         f"them by the flow their guides near it show (`_flow_shares`): `FLOW_SHARE_DEG` = "
+         f"{fitted.FLOW_SHARE_DEG}, `FLOW_SHARE_NEIGHBOURS` = {fitted.FLOW_SHARE_NEIGHBOURS}",
+         "found on the tune set's orientation error maps (case_015: a receding cut blended "
+         "with a crop); the two steps checked once on the tune set (master seed 1, same "
+         "session): given camera HairSale 12.60 -> 12.52 (warp alone) -> 12.29, length "
+         "error 23.9 -> 22.8 mm, F1 0.785 -> 0.797; landmark camera HairSale 14.15 -> "
+         "13.92, length error 25.7 -> 24.7 mm, precision 0.922 -> 0.918; 5 deg set on "
+         "principle (about the flow error two seeds of one family differ by), not varied",
+         "not varied on the reported sets"],
         [f"fitted: `COVER_REACH` = {fitted.COVER_REACH} guide spacings (a root the camera "
          "cannot see grows hair only that close to a winner's guide root)",
          "set on principle (inside a hairstyle's coverage every root lies within about 0.7 "

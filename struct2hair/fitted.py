@@ -17,12 +17,14 @@ this path starts from a whole example hairstyle (Hu et al. 2015; AutoHair, Chai 
    is, only that it is that long at least; and without the seed's smooth field of
    length variation over the scalp, :func:`_unseen_params`; loose hair the photo sees
    end inside the frame keeps its own);
-3. **deformation** (:func:`~struct2hair.deform.deform_strands`): the guides warped in
-   the image plane so that their silhouette fills the hair region, depth kept, roots
-   on the scalp, the head never penetrated;
+3. **deformation** (:func:`~struct2hair.deform.deform_strands`): each winner's guides
+   warped in the image plane so that their silhouette fills the hair region, depth
+   kept, roots on the scalp, the head never penetrated (:func:`_deform_each`);
 4. **densify**: ``n_strands`` scalp roots, each given to one of the winners (at random,
-   in proportion to its weight, seeded) and grown as the inverse-distance blend of that
-   winner's three nearest deformed guides (offsets from their roots); a root the camera
+   in proportion to its weight times how much better than the others its guides near
+   the root follow the photo's flow, :func:`_flow_shares`, seeded) and grown as the
+   inverse-distance blend of that winner's three nearest deformed guides (offsets from
+   their roots); a root the camera
    cannot see grows hair only where the winners have some (:func:`_prior_covers`: a
    bald crown's hidden back stays bare, where the photo cannot say otherwise);
 5. **clip** (:func:`clip_to_region`): every strand is cut where it first shows over the
@@ -779,7 +781,6 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     -------
     FittedResult
     """
-    from .deform import deform_strands
     from .diffusion import scalp_roots
     from .retrieval import (
         body_behind_hair,
@@ -889,8 +890,8 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     report("fitting", 0.5)
 
     t0 = time.perf_counter()
-    guides, deform_info = deform_strands(guides, camera, region, head, unseen=unseen,
-                                         body=body)
+    guides, deform_info = _deform_each(guides, [len(p) for p in parts], camera, region, head,
+                                       unseen=unseen, body=body)
     timings["deformation"] = time.perf_counter() - t0
     report("fitting", 0.7)
 
@@ -901,6 +902,14 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     covers = _prior_covers([roots_of[starts[i]:starts[i + 1]] for i in range(len(winners))],
                            head, camera, head_tree=head_tree)
     per_guide = guides.points.reshape(len(guides), -1, 3)
+    # Each winner's guides scored against the photo's flow, so a root goes to the winner
+    # whose combing the photo shows near it (_flow_shares).
+    flow_errors = None
+    if len(winners) > 1 and theta is not None and confidence is not None:
+        flow_errors = [_guide_flow_error(per_guide[starts[i]:starts[i + 1]], camera,
+                                         theta, confidence, as_mask(region),
+                                         frame.occluder)
+                       for i in range(len(winners))]
 
     def grow(roots):
         """One strand per root (metres, (N, 3)) where the prior or the photo may have
@@ -912,7 +921,10 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         if growth == "volume":
             return _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
                                    band_px, seed, unseen, body)
-        owner = _owners(may, weights, rng)
+        shares = (weights if flow_errors is None else
+                  _flow_shares(roots, [roots_of[starts[i]:starts[i + 1]]
+                                       for i in range(len(winners))], flow_errors, weights))
+        owner = _owners(may, shares, rng)
         dense = np.zeros((len(roots), 100, 3), np.float32)
         for i in range(len(winners)):
             mine = owner == i
@@ -974,6 +986,39 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
                                        "probability": curl_probability,
                                        "measured": measured},
                               "length_prior": length_prior})
+
+
+def _deform_each(guides: Strands, sizes: list, camera, region, head, *, unseen=None,
+                 body=None) -> tuple[Strands, dict]:
+    """Each winner's guides (``sizes`` strands each, in order) warped onto the region on
+    their own (:func:`~struct2hair.deform.deform_strands`).
+
+    A root grows from one winner's guides (:func:`_owners`), so each winner's hair must
+    fill the region by itself.  One warp of the union moved each winner by the union's
+    outline: a cut that already matched the region was pulled in where a larger winner
+    overshot it (a bob blended with a long cut: its own silhouette IoU 0.96 → 0.85), and
+    a receding cut blended with a crop was dragged forward over its own sides (tune
+    case_015).
+
+    Returns
+    -------
+    guides : Strands
+        The deformed guides, in the same order.
+    info : dict
+        The best (first) winner's :func:`~struct2hair.deform.deform_strands` info, and
+        ``per_winner``: every winner's.
+    """
+    from .deform import deform_strands
+
+    bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    per_guide = guides.points.reshape(len(guides), -1, 3)
+    out, infos = [], []
+    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+        warped, info = deform_strands(Strands.from_array(per_guide[start:stop]), camera,
+                                      region, head, unseen=unseen, body=body)
+        out.append(warped.points.reshape(len(warped), -1, 3))
+        infos.append(info)
+    return Strands.from_array(np.concatenate(out)), dict(infos[0], per_winner=infos)
 
 
 def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
@@ -1372,15 +1417,91 @@ def _nearest_head_roots(head_tree, points: np.ndarray) -> np.ndarray:
 
 
 def _owners(may: np.ndarray, weights: np.ndarray, rng) -> np.ndarray:
-    """The winner each root is grown from: drawn in proportion to ``weights`` among the
-    winners that may grow it (``may``, (N, W) bool, every row with one at least).
+    """The winner each root is grown from: drawn in proportion to ``weights`` ((W,), or
+    (N, W) per root) among the winners that may grow it (``may``, (N, W) bool, every row
+    with one at least).
 
     Where every winner may, the draw is ``rng.choice(W, N, p=weights)``'s own (one
     uniform number per root against the cumulative weights), so hairstyles that cover
     the whole scalp keep their results bit for bit."""
-    cdf = np.cumsum(np.where(may, np.asarray(weights, np.float64)[None, :], 0.0), axis=1)
+    weights = np.asarray(weights, np.float64)
+    per_root = weights if weights.ndim == 2 else weights[None, :]
+    cdf = np.cumsum(np.where(may, per_root, 0.0), axis=1)
     cdf /= cdf[:, -1:]
     return np.count_nonzero(cdf <= rng.random(len(may))[:, None], axis=1)
+
+
+#: Where the winners' guides near a root follow the photo's flow unequally, the root's
+#: draw among them (:func:`_owners`) is weighted by ``exp(-excess / FLOW_SHARE_DEG)``,
+#: the excess the winner's flow error there has over the best winner's (degrees).  A
+#: root given to each winner at random in proportion to its weight alone interleaves
+#: two combings wherever the winners disagree: on a receding hairline blended with a
+#: short crop (tune case_015) the crop's strands swept forward lay as bands across the
+#: receding cut's combed-back sides, 15 deg of HairSale against 8 for the best winner
+#: alone.
+FLOW_SHARE_DEG = 5.0
+#: A root's flow error for a winner: the mean over that winner's this many nearest
+#: guides (by root) that the photo sees.
+FLOW_SHARE_NEIGHBOURS = 8
+
+
+def _guide_flow_error(guides: np.ndarray, camera, theta, confidence, region,
+                      occluder) -> np.ndarray:
+    """Each guide's mean angle to the photo's orientation map where the photo sees it.
+
+    Parameters
+    ----------
+    guides : ndarray (G, K, 3)
+        Guide strands, head frame, metres.
+    camera : AffineCamera
+    theta, confidence : ndarray (H, W)
+        The photo's undirected orientation (radians, image axes) and its confidence.
+    region : ndarray (H, W) of bool
+        The photo's hair region: the map counts only there.
+    occluder : HeadOccluder
+        Hides the segments behind the head.
+
+    Returns
+    -------
+    ndarray (G,)
+        Degrees, the segments weighted by confidence and projected length; NaN for a
+        guide no segment of which the photo shows.
+    """
+    from .flow_align import _map_at_segments
+    from .retrieval import project_points
+
+    n, k = guides.shape[:2]
+    uv, depth = project_points(camera, guides.reshape(-1, 3))
+    seen = ~occluder.hidden_by_head(uv, depth).reshape(n, k)
+    seg, th, conf = _map_at_segments(uv.reshape(n, k, 2), theta, confidence, region)
+    conf = np.where(seen[:, 1:] & seen[:, :-1], conf, 0.0)
+    diff = np.abs(np.arctan2(seg[..., 1], seg[..., 0]) - th) % np.pi
+    diff = np.minimum(diff, np.pi - diff)
+    weight = conf * np.sqrt((seg ** 2).sum(axis=2))
+    total = weight.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(total > 1e-9, np.degrees((weight * diff).sum(axis=1) / total), np.nan)
+
+
+def _flow_shares(roots: np.ndarray, winner_roots: list, winner_errors: list,
+                 weights: np.ndarray) -> np.ndarray:
+    """Per-root weights (N, W) of the winners: ``weights`` times
+    ``exp(-excess / FLOW_SHARE_DEG)``, the excess of the winner's flow error near the
+    root (the mean of :func:`_guide_flow_error` over its
+    :data:`FLOW_SHARE_NEIGHBOURS` nearest seen guides) over the best winner's there.  A
+    winner the photo sees nowhere keeps its weight."""
+    roots = np.asarray(roots, np.float64)
+    local = np.full((len(roots), len(winner_roots)), np.nan)
+    for i, (own, err) in enumerate(zip(winner_roots, winner_errors, strict=True)):
+        seen = np.isfinite(err)
+        if not seen.any():
+            continue
+        kk = min(FLOW_SHARE_NEIGHBOURS, int(seen.sum()))
+        nb = cKDTree(np.asarray(own, np.float64)[seen]).query(roots, k=kk)[1]
+        local[:, i] = err[seen][nb.reshape(len(roots), kk)].mean(axis=1)
+    best = np.nanmin(np.where(np.isfinite(local), local, np.inf), axis=1, keepdims=True)
+    excess = np.where(np.isfinite(local) & np.isfinite(best), local - best, 0.0)
+    return np.asarray(weights, np.float64)[None, :] * np.exp(-excess / FLOW_SHARE_DEG)
 
 
 def _prior_covers(guide_roots, head, camera, *, head_tree=None):

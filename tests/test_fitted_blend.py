@@ -432,3 +432,100 @@ def test_the_reach_past_the_frame_is_where_hair_is_seen_crossing_its_bottom_row(
                         None) == float("inf")
     tail = _frame_reach(hanging(0.0, 0.46), "tail_length", 0.38, near, (128, 128), None)
     assert abs(tail - (0.38 + 0.315 - 0.46)) < 1e-6
+
+
+def test_each_winner_is_warped_onto_the_region_on_its_own(diffusion_head):
+    """A bob that already fills the region blended with a long cut that overshoots it:
+    warped together, the union's outline pulled the bob in (its own silhouette IoU
+    0.96 → 0.85); warped one by one, the bob keeps its fit and the long cut is pulled
+    onto the region."""
+    import numpy as np
+
+    from struct2hair.eval_set import eval_camera, hair_region_mask
+    from struct2hair.evaluation import mask_iou
+    from struct2hair.fitted import _deform_each
+    from struct2hair.render import render_ground_truth
+    from struct2hair.retrieval import HeadOccluder, build_retrieval_library, hair_silhouette
+    from struct2hair.strands import Strands
+
+    head = diffusion_head
+    library = build_retrieval_library(head, count=2, n_strands=300, n_points=16,
+                                      families=("bob", "long_straight"), progress=False)
+    camera = eval_camera(192)
+    bob, long_cut = library.strands(0), library.strands(1)
+    region = hair_region_mask(render_ground_truth(bob, camera.P, 192, head=head).mask)
+    occluder = HeadOccluder(head, camera, (192, 192))
+
+    def iou(strands):
+        return mask_iou(hair_silhouette(strands, camera, (192, 192), occluder=occluder),
+                        region)
+
+    union = Strands.from_array(np.concatenate([bob.points.reshape(len(bob), -1, 3),
+                                               long_cut.points.reshape(len(long_cut), -1,
+                                                                       3)]))
+    warped, info = _deform_each(union, [len(bob), len(long_cut)], camera, region, head)
+    parts = warped.points.reshape(len(warped), -1, 3)
+    assert np.array_equal(parts[:, 0], union.points.reshape(len(union), -1, 3)[:, 0])
+    assert iou(Strands.from_array(parts[:len(bob)])) >= iou(bob) - 0.02 > 0.9
+    assert iou(Strands.from_array(parts[len(bob):])) > iou(long_cut) + 0.15
+    assert len(info["per_winner"]) == 2 and info["iou_after"] == info["per_winner"][0][
+        "iou_after"]
+
+
+def test_a_guides_flow_error_is_its_angle_to_the_map_where_the_photo_sees_it(
+        diffusion_head):
+    """Known answers: a horizontal guide over a map of 0 rad is 0° off, over a map of
+    π/6 30°, a vertical one 90°; off the hair region or behind the head it is unseen."""
+    import numpy as np
+
+    from struct2hair.eval_set import eval_camera
+    from struct2hair.fitted import _guide_flow_error
+    from struct2hair.retrieval import HeadOccluder, unproject_points
+
+    camera = eval_camera(192)
+    occluder = HeadOccluder(diffusion_head, camera, (192, 192))
+    t = np.linspace(0.0, 1.0, 12)
+
+    def guide(u0, v0, du, dv, depth):
+        uv = np.column_stack([u0 + du * t, v0 + dv * t])
+        return unproject_points(camera, uv, np.full(len(t), depth))
+
+    guides = np.stack([guide(60, 80, 60, 0, 1.0),     # horizontal, in front of the head
+                       guide(96, 40, 0, 60, 1.0),     # vertical
+                       guide(60, 180, 60, 0, 1.0),    # horizontal, off the region
+                       guide(70, 100, 50, 0, -1.0)])  # horizontal, behind the head
+    region = np.ones((192, 192), bool)
+    region[170:] = False
+    confidence = np.ones((192, 192))
+    err = _guide_flow_error(guides, camera, np.zeros((192, 192)), confidence, region,
+                            occluder)
+    assert abs(err[0]) < 1e-6 and abs(err[1] - 90.0) < 1e-6
+    assert np.isnan(err[2]) and np.isnan(err[3])
+    tilted = _guide_flow_error(guides[:1], camera, np.full((192, 192), np.pi / 6),
+                               confidence, region, occluder)
+    assert abs(tilted[0] - 30.0) < 1e-6
+
+
+def test_a_root_goes_to_the_winner_whose_guides_there_follow_the_photo():
+    """Two winners of equal weight disagree: the first follows the photo on the left
+    (5° against 35°), the second on the right.  Each root's draw favours the one that
+    fits near it by exp(-30 / FLOW_SHARE_DEG); a winner the photo sees nowhere keeps
+    its weight."""
+    import numpy as np
+
+    from struct2hair.fitted import FLOW_SHARE_DEG, _flow_shares
+
+    rng = np.random.default_rng(3)
+    roots = rng.normal(size=(400, 3))
+    roots /= np.linalg.norm(roots, axis=1, keepdims=True)
+    left = roots[:, 0] < 0
+    errors = [np.where(left, 5.0, 35.0), np.where(left, 35.0, 5.0), np.full(400, np.nan)]
+    weights = np.array([0.4, 0.4, 0.2])
+    shares = _flow_shares(roots, [roots, roots, roots], errors, weights)
+    far = np.abs(roots[:, 0]) > 0.3   # all 8 nearest guides on the root's own side
+    ratio = np.exp(-30.0 / FLOW_SHARE_DEG)
+    assert np.allclose(shares[far & left, 0], 0.4)
+    assert np.allclose(shares[far & left, 1], 0.4 * ratio)
+    assert np.allclose(shares[far & ~left, 0], 0.4 * ratio)
+    assert np.allclose(shares[far & ~left, 1], 0.4)
+    assert np.allclose(shares[:, 2], 0.2)
