@@ -904,12 +904,13 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     per_guide = guides.points.reshape(len(guides), -1, 3)
     # Each winner's guides scored against the photo's flow, so a root goes to the winner
     # whose combing the photo shows near it (_flow_shares).
-    flow_errors = None
+    flow_shares = None
     if len(winners) > 1 and theta is not None and confidence is not None:
-        flow_errors = [_guide_flow_error(per_guide[starts[i]:starts[i + 1]], camera,
-                                         theta, confidence, as_mask(region),
-                                         frame.occluder)
-                       for i in range(len(winners))]
+        flow_shares = _flow_shares(
+            [roots_of[starts[i]:starts[i + 1]] for i in range(len(winners))],
+            [_guide_flow_error(per_guide[starts[i]:starts[i + 1]], camera, theta,
+                               confidence, as_mask(region), frame.occluder)
+             for i in range(len(winners))], weights)
 
     def grow(roots):
         """One strand per root (metres, (N, 3)) where the prior or the photo may have
@@ -921,10 +922,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
         if growth == "volume":
             return _grow_in_volume(guides, head, camera, region, roots, theta, confidence,
                                    band_px, seed, unseen, body)
-        shares = (weights if flow_errors is None else
-                  _flow_shares(roots, [roots_of[starts[i]:starts[i + 1]]
-                                       for i in range(len(winners))], flow_errors, weights))
-        owner = _owners(may, shares, rng)
+        owner = _owners(may, weights if flow_shares is None else flow_shares(roots), rng)
         dense = np.zeros((len(roots), 100, 3), np.float32)
         for i in range(len(winners)):
             mine = owner == i
@@ -1483,25 +1481,34 @@ def _guide_flow_error(guides: np.ndarray, camera, theta, confidence, region,
         return np.where(total > 1e-9, np.degrees((weight * diff).sum(axis=1) / total), np.nan)
 
 
-def _flow_shares(roots: np.ndarray, winner_roots: list, winner_errors: list,
-                 weights: np.ndarray) -> np.ndarray:
-    """Per-root weights (N, W) of the winners: ``weights`` times
-    ``exp(-excess / FLOW_SHARE_DEG)``, the excess of the winner's flow error near the
-    root (the mean of :func:`_guide_flow_error` over its
-    :data:`FLOW_SHARE_NEIGHBOURS` nearest seen guides) over the best winner's there.  A
-    winner the photo sees nowhere keeps its weight."""
-    roots = np.asarray(roots, np.float64)
-    local = np.full((len(roots), len(winner_roots)), np.nan)
-    for i, (own, err) in enumerate(zip(winner_roots, winner_errors, strict=True)):
+def _flow_shares(winner_roots: list, winner_errors: list, weights: np.ndarray):
+    """A rule ``shares(roots (N, 3)) -> (N, W)``: the winners' per-root weights,
+    ``weights`` times ``exp(-excess / FLOW_SHARE_DEG)``, the excess of the winner's flow
+    error near the root (the mean of :func:`_guide_flow_error` over its
+    :data:`FLOW_SHARE_NEIGHBOURS` nearest seen guides, ``winner_roots[i]`` (G_i, 3) and
+    ``winner_errors[i]`` (G_i,)) over the best winner's there.  A winner the photo sees
+    nowhere keeps its weight."""
+    weights = np.asarray(weights, np.float64)
+    seen_guides = []
+    for own, err in zip(winner_roots, winner_errors, strict=True):
         seen = np.isfinite(err)
-        if not seen.any():
-            continue
-        kk = min(FLOW_SHARE_NEIGHBOURS, int(seen.sum()))
-        nb = cKDTree(np.asarray(own, np.float64)[seen]).query(roots, k=kk)[1]
-        local[:, i] = err[seen][nb.reshape(len(roots), kk)].mean(axis=1)
-    best = np.nanmin(np.where(np.isfinite(local), local, np.inf), axis=1, keepdims=True)
-    excess = np.where(np.isfinite(local) & np.isfinite(best), local - best, 0.0)
-    return np.asarray(weights, np.float64)[None, :] * np.exp(-excess / FLOW_SHARE_DEG)
+        seen_guides.append((cKDTree(np.asarray(own, np.float64)[seen]), err[seen])
+                           if seen.any() else None)
+
+    def shares(roots: np.ndarray) -> np.ndarray:
+        roots = np.asarray(roots, np.float64)
+        local = np.full((len(roots), len(seen_guides)), np.inf)
+        for i, guides in enumerate(seen_guides):
+            if guides is not None:
+                tree, err = guides
+                kk = min(FLOW_SHARE_NEIGHBOURS, len(err))
+                nb = tree.query(roots, k=kk)[1].reshape(len(roots), kk)
+                local[:, i] = err[nb].mean(axis=1)
+        best = local.min(axis=1, keepdims=True)
+        excess = np.where(np.isfinite(local), local - best, 0.0)
+        return weights[None, :] * np.exp(-excess / FLOW_SHARE_DEG)
+
+    return shares
 
 
 def _prior_covers(guide_roots, head, camera, *, head_tree=None):

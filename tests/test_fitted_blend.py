@@ -521,7 +521,7 @@ def test_a_root_goes_to_the_winner_whose_guides_there_follow_the_photo():
     left = roots[:, 0] < 0
     errors = [np.where(left, 5.0, 35.0), np.where(left, 35.0, 5.0), np.full(400, np.nan)]
     weights = np.array([0.4, 0.4, 0.2])
-    shares = _flow_shares(roots, [roots, roots, roots], errors, weights)
+    shares = _flow_shares([roots, roots, roots], errors, weights)(roots)
     far = np.abs(roots[:, 0]) > 0.3   # all 8 nearest guides on the root's own side
     ratio = np.exp(-30.0 / FLOW_SHARE_DEG)
     assert np.allclose(shares[far & left, 0], 0.4)
