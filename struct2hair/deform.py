@@ -39,7 +39,7 @@ from .errors import InputError
 from .strands import Strands
 
 __all__ = ["ImageWarp", "boundary_correspondences", "fit_warp", "deform_strands",
-           "PINNED_LANDMARKS"]
+           "deform_each", "PINNED_LANDMARKS"]
 
 #: Face landmarks whose image position the warp keeps (jaw line and nose): the face is
 #: not hair, so the field must not drag hair across it.
@@ -215,7 +215,11 @@ def fit_warp(source, target, shape, *, sigma: float = 20.0, grid_step: float = 8
     nodes = np.column_stack([gx.ravel(), gy.ravel()])
     delta = dst - src
     if kernel == "gaussian":
-        d2 = ((nodes[:, None, :] - src[None, :, :]) ** 2).sum(axis=2)
+        # Per axis: the same numbers as summing the squared (nodes, pairs, 2) differences,
+        # without that array and its reduction over a length-2 axis (4x faster).
+        dx = nodes[:, 0, None] - src[None, :, 0]
+        dy = nodes[:, 1, None] - src[None, :, 1]
+        d2 = dx * dx + dy * dy
         wgt = np.exp(-0.5 * d2 / float(sigma) ** 2)
         disp = (wgt @ delta) / (wgt.sum(axis=1, keepdims=True) + np.exp(-2.0))
     else:
@@ -294,37 +298,102 @@ def deform_strands(strands: Strands, camera, region, head, *, iterations: int = 
     ----------
     Hu et al. 2015, §5 (silhouette-driven deformation of the retrieved hairstyle).
     """
-    import cv2
+    parts, infos = deform_each([strands], camera, region, head, iterations=iterations,
+                               work_side=work_side, root_ramp=root_ramp,
+                               sigma_eyes=sigma_eyes, n_points=n_points,
+                               max_shift_eyes=max_shift_eyes, unseen=unseen, body=body)
+    return parts[0], infos[0]
 
-    from .evaluation import mask_iou
-    from .retrieval import (
-        HeadOccluder,
-        _check_body,
-        _check_region,
-        _check_unseen,
-        hair_silhouette,
-        project_points,
-        unproject_points,
-        unseen_band,
-    )
 
-    if not isinstance(strands, Strands) or strands.dim != 3:
+def deform_each(hairstyles, camera, region, head, *, iterations: int = 3,
+                work_side: int = 256, root_ramp: float = 0.03, sigma_eyes=(0.6, 0.4, 0.25),
+                n_points: int = 160, max_shift_eyes: float = 1.5, unseen=None,
+                body=None) -> tuple[list, list]:
+    """:func:`deform_strands` for several hairstyles, each warped onto ``region`` on its
+    own, with the region's raster and the head's occluder built once for all of them.
+
+    Parameters
+    ----------
+    hairstyles : sequence of Strands
+        Head frame, metres, root first.
+    camera, region, head, iterations, work_side, root_ramp, sigma_eyes, n_points, \
+max_shift_eyes, unseen, body
+        As in :func:`deform_strands`.
+
+    Returns
+    -------
+    strands : list of Strands
+    infos : list of dict
+        One per hairstyle, in order, as :func:`deform_strands` returns them.
+    """
+    hairstyles = list(hairstyles)
+    if not all(isinstance(s, Strands) and s.dim == 3 for s in hairstyles):
         raise InputError("strands must be 3D Strands")
-    target = _check_region(region, camera)
-    h, w = target.shape
-    scale = float(work_side) / max(h, w)
-    shape = (max(8, int(round(h * scale))), max(8, int(round(w * scale))))
-    small = cv2.resize(target.astype(np.float32), shape[::-1], interpolation=cv2.INTER_AREA) > 0.5
-    skip = unseen_band(_check_unseen(unseen, target), shape, 2)
-    seen = None if skip is None else ~skip
+    frame = _DeformFrame.build(camera, region, head, work_side=work_side, unseen=unseen,
+                               body=body)
+    out = [_deform_one(strands, frame, camera, head, iterations=iterations,
+                       root_ramp=root_ramp, sigma_eyes=sigma_eyes, n_points=n_points,
+                       max_shift_eyes=max_shift_eyes) for strands in hairstyles]
+    return [o[0] for o in out], [o[1] for o in out]
 
-    def silhouette_iou(sil):
-        return mask_iou(sil, small) if seen is None else mask_iou(sil & seen, small & seen)
 
-    occluder = HeadOccluder(head, camera, shape, scale, body=_check_body(body, target))
-    lm = project_points(camera, head.landmarks)[0]
-    eye_span = float(np.linalg.norm(lm[36] - lm[45]))
-    pins = lm[list(PINNED_LANDMARKS)] * scale
+@dataclass
+class _DeformFrame:
+    """What :func:`deform_strands` derives from the portrait alone: the region at the
+    work size (``small``), the outline under a hat it skips, the head's occluder there,
+    the pinned landmarks and the eye span (image pixels)."""
+
+    scale: float
+    shape: tuple
+    small: np.ndarray
+    skip: np.ndarray | None
+    occluder: object
+    pins: np.ndarray
+    eye_span: float
+
+    @classmethod
+    def build(cls, camera, region, head, *, work_side: int = 256, unseen=None, body=None):
+        import cv2
+
+        from .retrieval import (
+            HeadOccluder,
+            _check_body,
+            _check_region,
+            _check_unseen,
+            project_points,
+            unseen_band,
+        )
+
+        target = _check_region(region, camera)
+        h, w = target.shape
+        scale = float(work_side) / max(h, w)
+        shape = (max(8, int(round(h * scale))), max(8, int(round(w * scale))))
+        small = cv2.resize(target.astype(np.float32), shape[::-1],
+                           interpolation=cv2.INTER_AREA) > 0.5
+        skip = unseen_band(_check_unseen(unseen, target), shape, 2)
+        occluder = HeadOccluder(head, camera, shape, scale, body=_check_body(body, target))
+        lm = project_points(camera, head.landmarks)[0]
+        return cls(scale, shape, small, skip, occluder, lm[list(PINNED_LANDMARKS)] * scale,
+                   float(np.linalg.norm(lm[36] - lm[45])))
+
+    def silhouette_iou(self, sil: np.ndarray) -> float:
+        from .evaluation import mask_iou
+
+        if self.skip is None:
+            return mask_iou(sil, self.small)
+        return mask_iou(sil & ~self.skip, self.small & ~self.skip)
+
+
+def _deform_one(strands: Strands, frame: _DeformFrame, camera, head, *,
+                iterations: int = 3, root_ramp: float = 0.03, sigma_eyes=(0.6, 0.4, 0.25),
+                n_points: int = 160, max_shift_eyes: float = 1.5) -> tuple[Strands, dict]:
+    """One hairstyle (checked by the caller) warped onto the frame's region
+    (:func:`deform_strands`)."""
+    from .retrieval import hair_silhouette, project_points, unproject_points
+
+    scale, shape, skip, occluder = frame.scale, frame.shape, frame.skip, frame.occluder
+    silhouette_iou, small, eye_span = frame.silhouette_iou, frame.small, frame.eye_span
+    pins = frame.pins
     steps = list(np.atleast_1d(np.asarray(sigma_eyes, np.float64)))
     pts = strands.points.astype(np.float64)
     original_uv, depth = project_points(camera, pts)

@@ -989,7 +989,7 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
 def _deform_each(guides: Strands, sizes: list, camera, region, head, *, unseen=None,
                  body=None) -> tuple[Strands, dict]:
     """Each winner's guides (``sizes`` strands each, in order) warped onto the region on
-    their own (:func:`~struct2hair.deform.deform_strands`).
+    their own (:func:`~struct2hair.deform.deform_each`).
 
     A root grows from one winner's guides (:func:`_owners`), so each winner's hair must
     fill the region by itself.  One warp of the union moved each winner by the union's
@@ -1006,17 +1006,16 @@ def _deform_each(guides: Strands, sizes: list, camera, region, head, *, unseen=N
         The best (first) winner's :func:`~struct2hair.deform.deform_strands` info, and
         ``per_winner``: every winner's.
     """
-    from .deform import deform_strands
+    from .deform import deform_each
 
     bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     per_guide = guides.points.reshape(len(guides), -1, 3)
-    out, infos = [], []
-    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
-        warped, info = deform_strands(Strands.from_array(per_guide[start:stop]), camera,
-                                      region, head, unseen=unseen, body=body)
-        out.append(warped.points.reshape(len(warped), -1, 3))
-        infos.append(info)
-    return Strands.from_array(np.concatenate(out)), dict(infos[0], per_winner=infos)
+    warped, infos = deform_each([Strands.from_array(per_guide[start:stop])
+                                 for start, stop in zip(bounds[:-1], bounds[1:], strict=True)],
+                                camera, region, head, unseen=unseen, body=body)
+    return (Strands.from_array(np.concatenate([w.points.reshape(len(w), -1, 3)
+                                               for w in warped])),
+            dict(infos[0], per_winner=infos))
 
 
 def _off_shoulders(dense: np.ndarray, head) -> np.ndarray:
