@@ -1464,17 +1464,9 @@ def _guide_flow_error(guides: np.ndarray, camera, theta, confidence, region,
         Degrees, the segments weighted by confidence and projected length; NaN for a
         guide no segment of which the photo shows.
     """
-    from .flow_align import _map_at_segments
-    from .retrieval import project_points
+    from .flow_align import segment_flow_error
 
-    n, k = guides.shape[:2]
-    uv, depth = project_points(camera, guides.reshape(-1, 3))
-    seen = ~occluder.hidden_by_head(uv, depth).reshape(n, k)
-    seg, th, conf = _map_at_segments(uv.reshape(n, k, 2), theta, confidence, region)
-    conf = np.where(seen[:, 1:] & seen[:, :-1], conf, 0.0)
-    diff = np.abs(np.arctan2(seg[..., 1], seg[..., 0]) - th) % np.pi
-    diff = np.minimum(diff, np.pi - diff)
-    weight = conf * np.sqrt((seg ** 2).sum(axis=2))
+    diff, weight = segment_flow_error(guides, camera, theta, confidence, region, occluder)
     total = weight.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(total > 1e-9, np.degrees((weight * diff).sum(axis=1) / total), np.nan)

@@ -61,8 +61,9 @@ import numpy as np
 from .errors import InputError
 from .strands import Strands
 
-__all__ = ["align_to_flow", "comb_to_flow", "REACH_PX", "EDGE_PX", "CONFIDENCE_FULL",
-           "MAX_TURN_DEG", "COMB_LENGTHS_M", "COMB_ANGLES_DEG", "COMB_NEIGHBOURS"]
+__all__ = ["align_to_flow", "comb_to_flow", "segment_flow_error", "REACH_PX", "EDGE_PX",
+           "CONFIDENCE_FULL", "MAX_TURN_DEG", "COMB_LENGTHS_M", "COMB_ANGLES_DEG",
+           "COMB_NEIGHBOURS"]
 
 #: How far along a strand (pixels of the image) an aligned run may drift from where
 #: it was before its anchors pull it back: the anchor of a point is
@@ -117,6 +118,30 @@ def _map_at_segments(uv, theta, confidence, hair):
     conf = np.where(np.isfinite(th) & inside & hair[iv, iu],
                     np.nan_to_num(confidence[iv, iu]), 0.0)
     return seg, np.nan_to_num(th), conf
+
+
+def segment_flow_error(points, camera, theta, confidence, hair, occluder):
+    """The angle of every segment of strands ``points`` (N, K, 3), head frame, metres, to
+    the photo's orientation map, and the segment's weight.
+
+    Returns
+    -------
+    angle : ndarray (N, K-1)
+        Radians, 0 to π/2 (the map is undirected).
+    weight : ndarray (N, K-1)
+        The map's confidence at the segment times its projected length (pixels); 0 where
+        the head hides the segment (``occluder.hidden_by_head``) or the map has nothing
+        there (:func:`_map_at_segments`).
+    """
+    from .retrieval import project_points
+
+    n, k = points.shape[:2]
+    uv, depth = project_points(camera, points.reshape(-1, 3))
+    seen = ~occluder.hidden_by_head(uv, depth).reshape(n, k)
+    seg, th, conf = _map_at_segments(uv.reshape(n, k, 2), theta, confidence, hair)
+    conf = np.where(seen[:, 1:] & seen[:, :-1], conf, 0.0)
+    angle = np.abs(np.arctan2(seg[..., 1], seg[..., 0]) - th) % np.pi
+    return np.minimum(angle, np.pi - angle), conf * np.sqrt((seg ** 2).sum(axis=2))
 
 
 def _undirected_cos(dx, dy, theta):
@@ -387,7 +412,7 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     """
     from scipy.spatial import cKDTree
 
-    from .retrieval import HeadOccluder, project_points
+    from .retrieval import HeadOccluder
 
     theta, confidence, hair = _check_flow(theta, confidence, region)
     lo, hi = (float(x) for x in lengths)
@@ -427,14 +452,7 @@ def comb_to_flow(strands: Strands, camera, head, theta, confidence, region, *,
     weight = np.empty_like(cost)
     for j, a in enumerate(turns):
         q = root[:, None] + _turned(offsets, normals, a)
-        uv, depth = project_points(camera, q.reshape(-1, 3))
-        seen = ~occluder.hidden_by_head(uv, depth).reshape(q.shape[:2])
-        uv = uv.reshape(q.shape[0], q.shape[1], 2)
-        seg, th, c = _map_at_segments(uv, theta, confidence, hair)
-        c = np.where(seen[:, 1:] & seen[:, :-1], c, 0.0)
-        d = np.abs(np.arctan2(seg[..., 1], seg[..., 0]) - th) % np.pi
-        d = np.minimum(d, np.pi - d)
-        wt = c * np.sqrt((seg ** 2).sum(axis=2))
+        d, wt = segment_flow_error(q, camera, theta, confidence, hair, occluder)
         cost[j], weight[j] = (wt * d).sum(axis=1), wt.sum(axis=1)
     # Pooled over the nearest roots, each turn's cost over the weight the strands have
     # as they are (a turn that hides a strand does not win by showing less of it).
