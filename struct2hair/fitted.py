@@ -905,7 +905,9 @@ def fit_hairstyle(region, camera, head, library, *, theta=None, confidence=None,
     # Each winner's guides scored against the photo's flow, so a root goes to the winner
     # whose combing the photo shows near it (_flow_shares).
     flow_shares = None
-    if len(winners) > 1 and theta is not None and confidence is not None:
+    # (The volume growth draws no owners.)
+    if (len(winners) > 1 and growth != "volume" and theta is not None
+            and confidence is not None):
         flow_shares = _flow_shares(
             [roots_of[starts[i]:starts[i + 1]] for i in range(len(winners))],
             [_guide_flow_error(per_guide[starts[i]:starts[i + 1]], camera, theta,
